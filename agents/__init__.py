@@ -1,0 +1,1 @@
+"""Controllers: classical baselines and RL training/benchmark tools."""

@@ -1,0 +1,76 @@
+"""The ``piezohyd`` console script: one entry point, one subcommand per job.
+
+    piezohyd reproduce   regenerate the paper's table and figures into results/
+    piezohyd calibrate   fit the open parameters to Table 2, rewrite configs/actuator_calibrated.toml
+    piezohyd accuracy    integrator accuracy against a tight Radau reference (results/accuracy.*)
+
+Each subcommand has ``--help``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _cmd_calibrate(a: argparse.Namespace) -> int:
+    from .calibration import calibrate
+
+    t0 = time.perf_counter()
+    out = calibrate(out_config=a.out, results_dir=a.results, loop_target=a.loop_target,
+                    chamber2_fraction=a.chamber2_fraction)
+    print(f"wrote {a.out or 'configs/actuator_calibrated.toml'} and {a.results}/table2_comparison.(csv|md) "
+          f"in {time.perf_counter() - t0:.1f} s; worst error {out['worst_error_pct']:.2f} %")
+    return 0
+
+
+def _cmd_reproduce(a: argparse.Namespace) -> int:
+    from .reproduce import reproduce
+
+    reproduce(Path(a.results), quick=a.quick)
+    return 0
+
+
+def _cmd_accuracy(a: argparse.Namespace) -> int:
+    from .accuracy import accuracy_study
+
+    accuracy_study(Path(a.results), quick=a.quick)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="piezohyd", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    c = sub.add_parser("calibrate", help="fit the model to the paper's Table 2")
+    c.add_argument("--out", type=Path, default=None, help="parameter file to write (default configs/actuator_calibrated.toml)")
+    c.add_argument("--results", type=Path, default=REPO / "results", help="folder for table2_comparison.*")
+    c.add_argument("--loop-target", type=float, default=0.12,
+                   help="assumed stack minor-loop width, fraction of the 1000 V stroke (default 0.12)")
+    c.add_argument("--chamber2-fraction", type=float, default=0.25, help="V20 / (V1 + V20) (default 0.25)")
+    c.set_defaults(func=_cmd_calibrate)
+
+    r = sub.add_parser("reproduce", help="regenerate the paper's table and figures into results/")
+    r.add_argument("--results", type=Path, default=REPO / "results", help="output folder")
+    r.add_argument("--quick", action="store_true", help="coarser runs (for tests)")
+    r.set_defaults(func=_cmd_reproduce)
+
+    s = sub.add_parser("accuracy", help="integrator accuracy vs scipy Radau, convergence order")
+    s.add_argument("--results", type=Path, default=REPO / "results", help="output folder")
+    s.add_argument("--quick", action="store_true", help="fewer step sizes, shorter horizon (for tests)")
+    s.set_defaults(func=_cmd_accuracy)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = build_parser()
+    a = ap.parse_args(argv)
+    return int(a.func(a) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

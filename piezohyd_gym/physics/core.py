@@ -1,0 +1,77 @@
+"""The batched actuator core shared by :func:`simulate` and both environments.
+
+A :class:`CoreState` holds N actuators: the ODE state, the hysteron state of the stack,
+the applied voltage and the stack force at the last sample.  :func:`advance` moves every
+actuator one sample ``dt`` forward to new voltages, in ``substeps`` integrator steps:
+
+1. the stack force at the new sample is evaluated (linear law, or the HEM relay update
+   for the field moving monotonically from the old to the new sample);
+2. the force is interpolated linearly over the sample (first-order hold) and the ODE is
+   integrated with the chosen method (:mod:`~piezohyd_gym.physics.integrators`).
+
+Pure functions: nothing is modified in place, a new state is returned.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .integrators import METHODS, step
+from .model import OperatingPoint, Plant
+from .stack import field_from_voltage, linear_force
+
+__all__ = ["CoreState", "initial_state", "advance", "stack_force"]
+
+
+@dataclass(frozen=True)
+class CoreState:
+    x: np.ndarray  # (N, 6) ODE state, see model.py
+    hysterons: np.ndarray | None  # (N, M) hysteron fractions, or None for the linear stack
+    voltage_v: np.ndarray  # (N,) [V] voltage at this sample
+    force_n: np.ndarray  # (N,) [N] stack blocked force at this sample
+
+
+def stack_force(
+    plant: Plant, voltage_v: np.ndarray, hysterons: np.ndarray | None, dt: float
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Stack force at ``voltage_v`` and the updated hysteron state."""
+    stack = plant.params.stack
+    if plant.hem is None:
+        return linear_force(voltage_v, stack), None
+    e = field_from_voltage(voltage_v, stack)
+    h_new = plant.hem.update(e, hysterons, dt)
+    return plant.hem.force(e, h_new, plant.hem_p0), h_new
+
+
+def initial_state(plant: Plant, op: OperatingPoint) -> CoreState:
+    """All N actuators at rest: zero voltage, poled stack, equilibrium pressures."""
+    n = op.n
+    hyst = plant.hem.poled_state(n) if plant.hem is not None else None
+    return CoreState(
+        x=plant.rest_state(op), hysterons=hyst, voltage_v=np.zeros(n), force_n=np.zeros(n)
+    )
+
+
+def advance(
+    plant: Plant,
+    op: OperatingPoint,
+    state: CoreState,
+    voltage_v: np.ndarray,
+    dt: float,
+    substeps: int = 1,
+    method: str = "ros2",
+) -> CoreState:
+    """Advance all actuators by one sample ``dt`` [s] to the new voltages ``voltage_v`` (N,)."""
+    if method not in METHODS:
+        raise ValueError(f"unknown integrator {method!r}; choose one of {METHODS}")
+    f_new, h_new = stack_force(plant, voltage_v, state.hysterons, dt)
+    x = state.x
+    h = dt / substeps
+    f0 = state.force_n
+    for k in range(substeps):
+        fa = f0 + (f_new - f0) * (k / substeps)
+        fb = f0 + (f_new - f0) * ((k + 1) / substeps)
+        x = step(plant, op, x, fa, fb, h, method)
+    return CoreState(x=x, hysterons=h_new, voltage_v=np.asarray(voltage_v, float), force_n=f_new)

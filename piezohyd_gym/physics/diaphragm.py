@@ -1,0 +1,182 @@
+"""Ogden rubber diaphragm: constitutive law and kinematics (paper eqs. 16-18).
+
+All functions are pure and vectorised: ``x`` is the diaphragm apex displacement [m]
+measured from the *unstretched* state, any shape.  Each kinematic variant supplies
+
+* ``pressure(x)``   -- the static pressure difference that holds the membrane at ``x`` [Pa],
+* ``dpressure(x)``  -- its derivative [Pa/m],
+* ``volume(x)``     -- the volume swept by the membrane from the unstretched state [m^3],
+* ``area(x)``       -- the effective area ``dV/dx`` [m^2], and ``darea(x)`` [m].
+
+The equation of motion (see :mod:`piezohyd_gym.physics.model`) is then the virtual-work form
+
+    m_r x'' + c_r x' = A_eff(x) * ((P2 - P0) - P_el(x)),
+
+which for the paper's free sphere (``A_eff = A_r``) is exactly eq. 16 with the exact
+elastic force ``F_el = A_r P_ogden(lambda)`` in place of the tangent-stiffness form.
+
+Ogden thin spherical membrane, incompressible, equibiaxial stretch ``lambda``; with the
+current thickness ``H / lambda^2`` and curvature ``kappa`` the Laplace law gives
+
+    P = 2 H kappa g(lambda),   g(lambda) = sum_p mu_p (lambda^(alpha_p - 2) - lambda^(-2 alpha_p - 2)).
+
+For the free sphere ``kappa = 1/(lambda R)``, which gives the paper's eq. 17,
+``P = (2H/R) sum mu_p (lambda^(alpha_p-3) - lambda^(-2 alpha_p-3))``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .params import DiaphragmParams
+
+__all__ = [
+    "ogden_g",
+    "ogden_dg",
+    "ogden_sphere_pressure",
+    "pressure",
+    "dpressure",
+    "volume",
+    "area",
+    "darea",
+    "stretch",
+    "MIN_STRETCH",
+]
+
+MIN_STRETCH = 0.2  # [-] stretches below this are clamped in the law (the env terminates earlier)
+
+
+def ogden_g(lam: np.ndarray, mu: tuple[float, ...], alpha: tuple[float, ...]) -> np.ndarray:
+    """``g(lambda) = sum mu (lambda^(a-2) - lambda^(-2a-2))`` [Pa]: membrane stress times 1/lambda^2."""
+    lam = np.asarray(lam, dtype=float)
+    out = np.zeros_like(lam)
+    for m, a in zip(mu, alpha):
+        out = out + m * (lam ** (a - 2.0) - lam ** (-2.0 * a - 2.0))
+    return out
+
+
+def ogden_dg(lam: np.ndarray, mu: tuple[float, ...], alpha: tuple[float, ...]) -> np.ndarray:
+    """Derivative of :func:`ogden_g` with respect to the stretch [Pa]."""
+    lam = np.asarray(lam, dtype=float)
+    out = np.zeros_like(lam)
+    for m, a in zip(mu, alpha):
+        out = out + m * ((a - 2.0) * lam ** (a - 3.0) + (2.0 * a + 2.0) * lam ** (-2.0 * a - 3.0))
+    return out
+
+
+def ogden_sphere_pressure(lam: np.ndarray, p: DiaphragmParams) -> np.ndarray:
+    """Paper eq. 17: inflation pressure of a free Ogden sphere at stretch ``lam`` [Pa]."""
+    lam = np.asarray(lam, dtype=float)
+    return (2.0 * p.thickness_m / p.radius_m) * ogden_g(lam, p.ogden_mu_pa, p.ogden_alpha) / lam
+
+
+# --------------------------------------------------------------------------- free sphere
+def _fs_lam(x, p):
+    return np.maximum(1.0 + x / p.radius_m, MIN_STRETCH)
+
+
+def _fs_pressure(x, p):
+    return ogden_sphere_pressure(_fs_lam(x, p), p)
+
+
+def _fs_dpressure(x, p):
+    lam = _fs_lam(x, p)
+    g = ogden_g(lam, p.ogden_mu_pa, p.ogden_alpha)
+    dg = ogden_dg(lam, p.ogden_mu_pa, p.ogden_alpha)
+    dlam = np.where(1.0 + x / p.radius_m > MIN_STRETCH, 1.0 / p.radius_m, 0.0)
+    return (2.0 * p.thickness_m / p.radius_m) * (dg / lam - g / lam**2) * dlam
+
+
+# ------------------------------------------------------------------ clamped + cylindrical cavity
+def _cc_parts(x, p):
+    """Stretch, curvature and their x-derivatives for the clamped-cavity kinematics (|x|)."""
+    R = p.radius_m
+    h = np.abs(x)
+    u = np.minimum(h / R, 1.0)
+    small = u < 1e-4
+    us = np.where(small, 1.0, u)
+    at = np.arctan(us)
+    lam_cap = np.where(small, 1.0 + 2.0 * u**2 / 3.0, (1.0 + us**2) * at / us)
+    dlam_cap = np.where(small, 4.0 * u / 3.0, ((us**2 - 1.0) * at + us) / us**2) / R
+    kap_cap = 2.0 * u / (R * (1.0 + u**2))
+    dkap_cap = 2.0 * (1.0 - u**2) / (R**2 * (1.0 + u**2) ** 2)
+    skirt = h > R
+    lam = np.where(skirt, 0.5 * np.pi + (h - R) / R, lam_cap)
+    dlam = np.where(skirt, 1.0 / R, dlam_cap)
+    kap = np.where(skirt, 1.0 / R, kap_cap)
+    dkap = np.where(skirt, 0.0, dkap_cap)
+    return h, lam, dlam, kap, dkap
+
+
+def _cc_pressure(x, p):
+    _, lam, _, kap, _ = _cc_parts(x, p)
+    return np.sign(x) * 2.0 * p.thickness_m * kap * ogden_g(lam, p.ogden_mu_pa, p.ogden_alpha)
+
+
+def _cc_dpressure(x, p):
+    _, lam, dlam, kap, dkap = _cc_parts(x, p)
+    g = ogden_g(lam, p.ogden_mu_pa, p.ogden_alpha)
+    dg = ogden_dg(lam, p.ogden_mu_pa, p.ogden_alpha)
+    return 2.0 * p.thickness_m * (dkap * g + kap * dg * dlam)
+
+
+def _cc_volume(x, p):
+    R = p.radius_m
+    h = np.abs(x)
+    cap = np.pi * h * (3.0 * R**2 + h**2) / 6.0
+    sk = 2.0 * np.pi * R**3 / 3.0 + np.pi * R**2 * (h - R)
+    return np.sign(x) * np.where(h > R, sk, cap)
+
+
+def _cc_area(x, p):
+    R = p.radius_m
+    h = np.abs(x)
+    return np.where(h > R, np.pi * R**2, 0.5 * np.pi * (R**2 + h**2))
+
+
+def _cc_darea(x, p):
+    h = np.abs(x)
+    return np.where(h > p.radius_m, 0.0, np.pi * x)
+
+
+# ------------------------------------------------------------------------------ dispatch
+def stretch(x, p: DiaphragmParams) -> np.ndarray:
+    """Membrane stretch at displacement ``x`` [-]."""
+    x = np.asarray(x, dtype=float)
+    if p.kinematics == "free_sphere":
+        return 1.0 + x / p.radius_m
+    return _cc_parts(x, p)[1]
+
+
+def pressure(x, p: DiaphragmParams) -> np.ndarray:
+    """Static pressure difference holding the membrane at displacement ``x`` [Pa]."""
+    x = np.asarray(x, dtype=float)
+    return _fs_pressure(x, p) if p.kinematics == "free_sphere" else _cc_pressure(x, p)
+
+
+def dpressure(x, p: DiaphragmParams) -> np.ndarray:
+    """``d pressure / dx`` [Pa/m]."""
+    x = np.asarray(x, dtype=float)
+    return _fs_dpressure(x, p) if p.kinematics == "free_sphere" else _cc_dpressure(x, p)
+
+
+def volume(x, p: DiaphragmParams) -> np.ndarray:
+    """Volume swept from the unstretched state [m^3] (paper eq. 15: ``A_r x`` for the sphere)."""
+    x = np.asarray(x, dtype=float)
+    return p.area_m2 * x if p.kinematics == "free_sphere" else _cc_volume(x, p)
+
+
+def area(x, p: DiaphragmParams) -> np.ndarray:
+    """Effective area ``dV/dx`` [m^2]."""
+    x = np.asarray(x, dtype=float)
+    if p.kinematics == "free_sphere":
+        return np.full_like(x, p.area_m2)
+    return _cc_area(x, p)
+
+
+def darea(x, p: DiaphragmParams) -> np.ndarray:
+    """``d area / dx`` [m]."""
+    x = np.asarray(x, dtype=float)
+    if p.kinematics == "free_sphere":
+        return np.zeros_like(x)
+    return _cc_darea(x, p)

@@ -1,0 +1,88 @@
+"""Lumped fluid: bulk-modulus law, chamber capacitance and nozzle resistance (paper eqs. 8-15).
+
+Pressures are in the model datum (the paper's: 0 Pa is the lab condition of Table 2);
+``FluidParams.atmospheric_pressure_pa`` converts to absolute pressure where physics needs
+it (the entrained-air compressibility).
+
+Bulk modulus, ``bulk_modulus_model``:
+
+* ``"constant"``: ``beta = bulk_modulus_pa`` (the paper).
+* ``"entrained_air"`` (default): the paper's 70 MPa (against 1150 MPa for pure oil) stands
+  for entrained air and seal compliance.  A fraction ``f = air_compliance_fraction`` of the
+  excess compliance ``1/beta_ref - 1/beta_oil`` is free air, compressed isothermally
+  (air volume ~ 1/P_abs, so its compliance ~ 1/P_abs^2); the rest is seal compliance and
+  stays constant::
+
+      1/beta(P) = 1/beta_oil + (1/beta_ref - 1/beta_oil) * ((1 - f) + f (P_ref / P_abs)^2)
+
+  calibrated so that ``beta(P_ref) = beta_ref``.  This is the physical route by which the
+  ambient pressure changes the plant when the bias tracks ambient: a higher absolute
+  pressure stiffens the oil, so less of the piston's swept volume is lost to compression.
+  ``P_abs`` is floored at :data:`MIN_ABS_PRESSURE_PA` (below it the oil would cavitate; the
+  environment terminates there).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .params import FluidParams
+
+__all__ = [
+    "MIN_ABS_PRESSURE_PA",
+    "bulk_modulus",
+    "dbulk_modulus",
+    "compression_integral",
+    "nozzle_resistance",
+]
+
+MIN_ABS_PRESSURE_PA = 10e3  # [Pa] floor of the absolute pressure in the air law
+
+
+def _coeffs(f: FluidParams) -> tuple[float, float]:
+    excess = 1.0 / f.bulk_modulus_pa - 1.0 / f.oil_bulk_modulus_pa
+    if f.bulk_modulus_model == "constant":
+        return 1.0 / f.bulk_modulus_pa, 0.0
+    frac = f.air_compliance_fraction
+    return 1.0 / f.oil_bulk_modulus_pa + (1.0 - frac) * excess, frac * excess
+
+
+def bulk_modulus(pressure_pa: np.ndarray, f: FluidParams) -> np.ndarray:
+    """Effective bulk modulus at model pressure ``pressure_pa`` [Pa]."""
+    a, b = _coeffs(f)
+    p_abs = np.maximum(np.asarray(pressure_pa, float) + f.atmospheric_pressure_pa, MIN_ABS_PRESSURE_PA)
+    r = f.reference_abs_pressure_pa / p_abs
+    return 1.0 / (a + b * r * r)
+
+
+def dbulk_modulus(pressure_pa: np.ndarray, f: FluidParams) -> np.ndarray:
+    """``d beta / dP`` [-]."""
+    a, b = _coeffs(f)
+    p_raw = np.asarray(pressure_pa, float) + f.atmospheric_pressure_pa
+    p_abs = np.maximum(p_raw, MIN_ABS_PRESSURE_PA)
+    r = f.reference_abs_pressure_pa / p_abs
+    beta = 1.0 / (a + b * r * r)
+    return np.where(p_raw > MIN_ABS_PRESSURE_PA, 2.0 * b * beta**2 * r * r / p_abs, 0.0)
+
+
+def compression_integral(p_from: np.ndarray, p_to: np.ndarray, f: FluidParams) -> np.ndarray:
+    """``int_{p_from}^{p_to} dP / beta(P)`` [-]: relative volume lost to compression."""
+    a, b = _coeffs(f)
+    atm, ref = f.atmospheric_pressure_pa, f.reference_abs_pressure_pa
+    pa0 = np.maximum(np.asarray(p_from, float) + atm, MIN_ABS_PRESSURE_PA)
+    pa1 = np.maximum(np.asarray(p_to, float) + atm, MIN_ABS_PRESSURE_PA)
+    return a * (pa1 - pa0) + b * ref * ref * (1.0 / pa0 - 1.0 / pa1)
+
+
+def nozzle_resistance(f: FluidParams, piston_area_m2: float) -> float:
+    """Linearised nozzle resistance R_f [Pa s/kg] (paper eqs. 11-12).
+
+    Bernoulli loss ``dP = (rho Q^2/2) [(1 + K_L)/A_o^2 - 1/A_pi^2]`` with ``A_o`` the
+    orifice area; with mass flow ``m' = rho Q``, ``R_f = d(dP)/dm' = Q_nom [(1+K_L)/A_o^2 - 1/A_pi^2]``
+    frozen at the nominal flow ``Q_nom`` (the paper found the flow dependence negligible).
+    """
+    a_o = np.pi * (0.5 * f.orifice_diameter_m) ** 2
+    k = (1.0 + f.loss_coefficient) / a_o**2 - 1.0 / piston_area_m2**2
+    if k <= 0:
+        raise ValueError("FluidParams: orifice must be smaller than the piston for a positive loss")
+    return float(f.nominal_flow_m3_per_s * k)

@@ -1,0 +1,73 @@
+"""Time integrators for the stiff actuator ODE, batched over actuators.
+
+Over one step of length ``h`` the stack force is linear in time, from ``force0`` at the
+start to ``force1`` at the end (first-order hold of the voltage samples: a ramp, as a
+slew-limited amplifier produces).  All methods are *linearly implicit*: one Jacobian and
+one (scaled, pivoted) LU solve per stage, no Newton iteration.
+
+* ``"ros2"`` (default) -- the two-stage Rosenbrock method ROS2 of Verwer, Spee, Blom and
+  Hundsdorfer (SIAM J. Sci. Comput. 20, 1999), ``gamma = 1 + 1/sqrt(2)``: second order
+  (also with an inexact Jacobian, it is a W-method) and **L-stable**, so the very fast
+  fluid and stack modes are damped, not rung, at large steps.  The input's time
+  derivative enters exactly (ROS2 applied to the autonomous system with time as a state).
+* ``"crank_nicolson"`` -- the paper's eq. 21, ``x+ = (I - h/2 A)^-1 [(I + h/2 A) x + h B u]``
+  with ``A`` frozen at the old state, i.e. ``x+ = x + (I - h/2 J)^-1 h f(x, u_mid)``.
+  Second order, A-stable but not L-stable: fast modes ring (amplification -> -1).
+* ``"backward_euler"`` -- linearly implicit Euler, first order, L-stable.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .model import NX, V1, OperatingPoint, Plant, rhs_jac
+
+__all__ = ["METHODS", "step", "STATE_SCALE"]
+
+METHODS = ("ros2", "crank_nicolson", "backward_euler")
+GAMMA = 1.0 + 1.0 / np.sqrt(2.0)
+#: typical magnitudes of the states, used to scale the linear solves
+STATE_SCALE = np.array([1e-5, 1e-2, 1e5, 1e5, 1e-3, 1.0])
+
+_EYE = np.eye(NX)
+
+
+def _solver(J: np.ndarray, c: float):
+    """Factor ``W = I - c J`` (scaled) once; return a function solving ``W k = b``."""
+    s = STATE_SCALE
+    W = _EYE - c * J * (s[None, :] / s[:, None])[None]  # D^-1 W D
+    # batched LU via solve on the stacked right-hand sides (numpy factors each call; the
+    # second stage re-factors -- cheap at 6x6, see `perf` for the chain-structured solver)
+    def solve(b: np.ndarray) -> np.ndarray:
+        y = np.linalg.solve(W, (b / s)[..., None])[..., 0]
+        return y * s
+
+    return solve
+
+
+def step(
+    plant: Plant,
+    op: OperatingPoint,
+    x: np.ndarray,
+    force0: np.ndarray,
+    force1: np.ndarray,
+    h: float,
+    method: str = "ros2",
+) -> np.ndarray:
+    """Advance states ``x`` (N, 6) by ``h`` seconds; the force ramps ``force0 -> force1``."""
+    if method == "ros2":
+        f0, J = rhs_jac(plant, op, x, force0)
+        solve = _solver(J, GAMMA * h)
+        ft = np.zeros_like(x)
+        ft[:, V1] = (force1 - force0) / (h * plant.m_p)  # d f / d t through the input
+        k1 = solve(f0 + GAMMA * h * ft)
+        f1, _ = rhs_jac(plant, op, x + h * k1, force1, jacobian=False)
+        k2 = solve(f1 - 2.0 * k1 - GAMMA * h * ft)
+        return x + h * (1.5 * k1 + 0.5 * k2)
+    if method == "crank_nicolson":
+        f0, J = rhs_jac(plant, op, x, 0.5 * (force0 + force1))
+        return x + h * _solver(J, 0.5 * h)(f0)
+    if method == "backward_euler":
+        f0, J = rhs_jac(plant, op, x, force1)
+        return x + h * _solver(J, h)(f0)
+    raise ValueError(f"unknown integrator {method!r}; choose one of {METHODS}")

@@ -1,0 +1,144 @@
+"""Open-loop simulation API: :func:`simulate`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from .physics.core import advance, initial_state
+from .physics.integrators import METHODS
+from .physics.model import P1, P2, X1, X2, Plant
+from .physics.params import ActuatorParams, load_params
+from .physics.stack import field_from_voltage
+
+__all__ = ["simulate", "SimulationResult", "get_plant"]
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """Trajectories of an open-loop run; every array has the shape of the voltage input.
+
+    ``displacement`` is the diaphragm displacement from its biased rest position (what the
+    paper's probe measured); ``diaphragm_position`` is measured from the unstretched
+    membrane.  ``polarization`` is ``None`` for the linear stack.
+    """
+
+    t: np.ndarray  # [s] sample times, shape (T,)
+    voltage: np.ndarray  # [V]
+    displacement: np.ndarray  # [m] diaphragm, from its rest position
+    diaphragm_position: np.ndarray  # [m] diaphragm, from the unstretched membrane
+    piston_displacement: np.ndarray  # [m]
+    pressure1: np.ndarray  # [Pa] cylinder head
+    pressure2: np.ndarray  # [Pa] at the diaphragm
+    stack_force: np.ndarray  # [N] blocked force of the stack
+    polarization: np.ndarray | None  # [C/m^2] homogenized polarization
+    ambient_pressure: np.ndarray  # [Pa] per actuator, shape (N,) or ()
+    params: ActuatorParams
+
+
+@lru_cache(maxsize=16)
+def _plant_cached(params: ActuatorParams) -> Plant:
+    return Plant(params)
+
+
+def get_plant(params: ActuatorParams | str | None = None) -> Plant:
+    """The :class:`Plant` (derived constants) of a parameter set, cached."""
+    if not isinstance(params, ActuatorParams):
+        params = load_params(params)
+    return _plant_cached(params)
+
+
+def _check_voltage(voltage) -> np.ndarray:
+    v = np.asarray(voltage, dtype=float)
+    if v.ndim not in (1, 2):
+        raise ValueError(f"voltage must have shape (T,) or (N, T), got shape {v.shape}")
+    if v.shape[-1] < 1 or (v.ndim == 2 and v.shape[0] < 1):
+        raise ValueError(f"voltage must not be empty, got shape {v.shape}")
+    if not np.all(np.isfinite(v)):
+        bad = "NaN" if np.any(np.isnan(v)) else "infinite"
+        raise ValueError(f"voltage contains {bad} values")
+    return v
+
+
+def simulate(
+    voltage,
+    dt: float,
+    *,
+    params: ActuatorParams | str | None = None,
+    ambient_pressure=0.0,
+    method: str = "ros2",
+    substeps: int = 1,
+) -> SimulationResult:
+    """Simulate actuators driven by sampled voltages.
+
+    Parameters
+    ----------
+    voltage : array, shape (T,) or (N, T)
+        Stack voltage [V] at the sample times ``t = k dt``; linear between samples.  Before
+        the first sample every actuator is at rest at 0 V (the first sample is reached by
+        a ramp over one ``dt``).
+    dt : float
+        Sample interval [s].
+    params : ActuatorParams, name or path, optional
+        Parameter set; default the calibrated one (:func:`load_params`).
+    ambient_pressure : float or array (N,)
+        Pressure on the diaphragm's outer face [Pa] (model datum, 0 = Table 2 condition).
+    method : {"ros2", "crank_nicolson", "backward_euler"}
+        Integrator (see :mod:`piezohyd_gym.physics.integrators`).
+    substeps : int
+        Integrator steps per sample.
+    """
+    v = _check_voltage(voltage)
+    if not (isinstance(dt, (int, float)) and np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
+    if not (isinstance(substeps, (int, np.integer)) and substeps >= 1):
+        raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+    if method not in METHODS:
+        raise ValueError(f"unknown integrator {method!r}; choose one of {METHODS}")
+    plant = get_plant(params)
+    batched = v.ndim == 2
+    vb = v if batched else v[None, :]
+    n, T = vb.shape
+    amb = np.asarray(ambient_pressure, dtype=float)
+    if amb.ndim > 1 or (amb.ndim == 1 and amb.shape[0] != n):
+        raise ValueError(
+            f"ambient_pressure must be a scalar or have shape ({n},), got shape {amb.shape}"
+        )
+    op = plant.operating_point(amb, n=n)
+
+    state = initial_state(plant, op)
+    xs = np.empty((T, n, 6))
+    forces = np.empty((T, n))
+    pol = np.empty((T, n)) if plant.hem is not None else None
+    for k in range(T):
+        state = advance(plant, op, state, vb[:, k], float(dt), substeps, method)
+        xs[k] = state.x
+        forces[k] = state.force_n
+        if pol is not None:
+            e = field_from_voltage(vb[:, k], plant.params.stack)
+            pol[k] = plant.hem.polarization(e, state.hysterons)
+    if not np.all(np.isfinite(xs)):
+        raise FloatingPointError(
+            "the simulation produced non-finite states; reduce dt or use more substeps"
+        )
+
+    def out(a):
+        a = np.moveaxis(a, 0, -1)  # (n, T)
+        return a if batched else a[0]
+
+    x2 = xs[..., X2]
+    return SimulationResult(
+        t=np.arange(T) * float(dt),
+        voltage=v.copy(),
+        displacement=out(x2 - op.x2_rest_m[None, :]),
+        diaphragm_position=out(x2),
+        piston_displacement=out(xs[..., X1]),
+        pressure1=out(xs[..., P1]),
+        pressure2=out(xs[..., P2]),
+        stack_force=out(forces),
+        polarization=None if pol is None else out(pol),
+        ambient_pressure=op.ambient_pa if batched else op.ambient_pa[0],
+        params=plant.params,
+    )
