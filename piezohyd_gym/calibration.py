@@ -276,6 +276,26 @@ def calibrate(out_config: Path | None = None, results_dir: Path | None = None, t
     paper_st = paper0.replace(hysteresis=dataclasses.asdict(stacked.hysteresis))
     paper = dataclasses.replace(_fit_hydraulics(paper_st, table, "bias", chamber2_fraction), name="paper_refit")
 
+    out_config = Path(out_config) if out_config else CONFIG_DIR / "actuator_calibrated.toml"
+    header = ("Calibrated parameter set: written by `piezohyd calibrate` (piezohyd_gym/calibration.py).\n"
+              "Do not edit by hand; change configs/actuator_uncalibrated.toml or the calibration instead.")
+    save_params(cal, out_config, header=header)
+    save_params(paper, out_config.with_name("actuator_paper_refit.toml"),
+                header="The paper's model form (free sphere, constant beta) refit by `piezohyd calibrate`.")
+    results_dir = Path(results_dir) if results_dir else REPO / "results"
+    rows = table2_comparison(cal, paper, results_dir, table, dt=dt, say=say)
+    worst = max(abs(r["calibrated_error_pct"]) for r in rows)
+    say(f"worst |error| of the calibrated model: {worst:.2f} %")
+    return {"rows": rows, "params": cal, "paper": paper, "worst_error_pct": worst}
+
+
+def table2_comparison(cal: ActuatorParams, paper: ActuatorParams, results_dir: Path, table: Table2 | None = None,
+                      dt: float = 5e-5, say=print) -> list[dict]:
+    """Dynamic 1 Hz runs of the calibrated set (both stacks) and the refit paper form vs Table 2.
+
+    Writes ``results_dir/table2_comparison.csv`` and ``.md``; returns the rows.
+    """
+    table = table or load_table2()
     rows = []
     variants = {
         "calibrated (ferroelectric)": cal,
@@ -299,18 +319,9 @@ def calibrate(out_config: Path | None = None, results_dir: Path | None = None, t
                 row["model_pzt_free_um"] = fr * 1e6
         rows.append(row)
 
-    out_config = Path(out_config) if out_config else CONFIG_DIR / "actuator_calibrated.toml"
-    header = ("Calibrated parameter set: written by `piezohyd calibrate` (piezohyd_gym/calibration.py).\n"
-              "Do not edit by hand; change configs/actuator_uncalibrated.toml or the calibration instead.")
-    save_params(cal, out_config, header=header)
-    save_params(paper, out_config.with_name("actuator_paper_refit.toml"),
-                header="The paper's model form (free sphere, constant beta) refit by `piezohyd calibrate`.")
-    results_dir = Path(results_dir) if results_dir else REPO / "results"
     results_dir.mkdir(parents=True, exist_ok=True)
     _write_table(rows, results_dir, cal, paper)
-    worst = max(abs(r["calibrated_error_pct"]) for r in rows)
-    say(f"worst |error| of the calibrated model: {worst:.2f} %")
-    return {"rows": rows, "params": cal, "paper": paper, "worst_error_pct": worst}
+    return rows
 
 
 def _write_table(rows, results_dir: Path, cal: ActuatorParams, paper: ActuatorParams) -> None:
@@ -327,7 +338,7 @@ def _write_table(rows, results_dir: Path, cal: ActuatorParams, paper: ActuatorPa
         "# Table 2: paper vs model (1 Hz sinusoid, 0 to V, ambient 0 Pa)",
         "",
         "Regenerate: `piezohyd calibrate` (fits and rewrites `configs/actuator_calibrated.toml`).",
-        "Model numbers are peaks of the *dynamic* simulation (ROS2, dt = 50 us) of one period.",
+        "Model numbers are peaks of the *dynamic* simulation (TR-BDF2, dt = 50 us) of one period.",
         "",
         "| V | paper free [um] | model free [um] | paper diaphragm [um] | calibrated [um] | error | amplification paper / model | linear stack [um] | error | paper form refit [um] | error |",
         "|---|---|---|---|---|---|---|---|---|---|---|",

@@ -68,7 +68,7 @@ def simulate(
     *,
     params: ActuatorParams | str | None = None,
     ambient_pressure=0.0,
-    method: str = "ros2",
+    method: str = "trbdf2",
     substeps: int = 1,
 ) -> SimulationResult:
     """Simulate actuators driven by sampled voltages.
@@ -85,7 +85,7 @@ def simulate(
         Parameter set; default the calibrated one (:func:`load_params`).
     ambient_pressure : float or array (N,)
         Pressure on the diaphragm's outer face [Pa] (model datum, 0 = Table 2 condition).
-    method : {"ros2", "crank_nicolson", "backward_euler"}
+    method : {"trbdf2", "ros2", "crank_nicolson", "backward_euler"}
         Integrator (see :mod:`piezohyd_gym.physics.integrators`).
     substeps : int
         Integrator steps per sample.

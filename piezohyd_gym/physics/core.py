@@ -61,7 +61,7 @@ def advance(
     voltage_v: np.ndarray,
     dt: float,
     substeps: int = 1,
-    method: str = "ros2",
+    method: str = "trbdf2",
 ) -> CoreState:
     """Advance all actuators by one sample ``dt`` [s] to the new voltages ``voltage_v`` (N,)."""
     if method not in METHODS:

@@ -5,7 +5,14 @@ start to ``force1`` at the end (first-order hold of the voltage samples: a ramp,
 slew-limited amplifier produces).  All methods are *linearly implicit*: one Jacobian and
 one (scaled, pivoted) LU solve per stage, no Newton iteration.
 
-* ``"ros2"`` (default) -- the two-stage Rosenbrock method ROS2 of Verwer, Spee, Blom and
+* ``"trbdf2"`` (default) -- TR-BDF2 (Bank et al. 1985; Hosea and Shampine 1996),
+  ``gamma = 2 - sqrt(2)``: a trapezoidal stage to ``t + gamma h`` then a BDF2 stage, both
+  with the same matrix ``I - (gamma/2) h J``, each solved by one Newton step from an
+  explicit predictor (the stiff part of this model is nearly linear, so one step
+  suffices; see the accuracy study).  Second order, **L-stable**, and a local error
+  constant about 30x smaller than ROS2's on the lightly damped diaphragm mode, which is
+  what decides accuracy at the environment's step.
+* ``"ros2"`` -- the two-stage Rosenbrock method ROS2 of Verwer, Spee, Blom and
   Hundsdorfer (SIAM J. Sci. Comput. 20, 1999), ``gamma = 1 + 1/sqrt(2)``: second order
   (also with an inexact Jacobian, it is a W-method) and **L-stable**, so the very fast
   fluid and stack modes are damped, not rung, at large steps.  The input's time
@@ -20,11 +27,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .model import NX, V1, OperatingPoint, Plant, rhs_jac
+from .model import NX, V1, OperatingPoint, Plant, rhs, rhs_jac
 
 __all__ = ["METHODS", "step", "STATE_SCALE"]
 
-METHODS = ("ros2", "crank_nicolson", "backward_euler")
+METHODS = ("trbdf2", "ros2", "crank_nicolson", "backward_euler")
+TRBDF2_GAMMA = 2.0 - np.sqrt(2.0)
 GAMMA = 1.0 + 1.0 / np.sqrt(2.0)
 #: typical magnitudes of the states, used to scale the linear solves
 STATE_SCALE = np.array([1e-5, 1e-2, 1e5, 1e5, 1e-3, 1.0])
@@ -52,9 +60,26 @@ def step(
     force0: np.ndarray,
     force1: np.ndarray,
     h: float,
-    method: str = "ros2",
+    method: str = "trbdf2",
 ) -> np.ndarray:
     """Advance states ``x`` (N, 6) by ``h`` seconds; the force ramps ``force0 -> force1``."""
+    if method == "trbdf2":
+        g = TRBDF2_GAMMA
+        d = 0.5 * g  # = (1 - g)/(2 - g): both stages share the matrix I - d h J
+        fg_force = force0 + g * (force1 - force0)
+        f0, J = rhs_jac(plant, op, x, force0)
+        solve = _solver(J, d * h)
+        # stage 1, trapezoidal rule to t + g h: one Newton step from the Euler predictor
+        y = x + g * h * f0
+        fy = rhs(plant, op, y, fg_force)
+        yg = y - solve(y - x - d * h * (f0 + fy))
+        # stage 2, BDF2 through (t, x), (t + g h, yg) to t + h: one Newton step from the
+        # linear extrapolation of the two
+        a = 1.0 / (g * (2.0 - g))
+        b = (1.0 - g) ** 2 / (g * (2.0 - g))
+        y = yg + ((1.0 - g) / g) * (yg - x)
+        fy = rhs(plant, op, y, force1)
+        return y - solve(y - a * yg + b * x - d * h * fy)
     if method == "ros2":
         f0, J = rhs_jac(plant, op, x, force0)
         solve = _solver(J, GAMMA * h)

@@ -1,0 +1,135 @@
+"""The open-loop API, the parameter files, calibration against Table 2, and bad input."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import piezohyd_gym as pg
+from piezohyd_gym.calibration import load_table2, peak_response
+from piezohyd_gym.physics.params import ActuatorParams, FluidParams, StackParams
+
+
+def test_simulate_shapes_and_fields():
+    v = np.linspace(0, 300, 50)
+    r = pg.simulate(v, 2e-5)
+    for name in ("t", "displacement", "diaphragm_position", "piston_displacement", "pressure1", "pressure2",
+                 "stack_force", "polarization"):
+        assert getattr(r, name).shape == (50,), name
+    assert r.t[1] - r.t[0] == pytest.approx(2e-5)
+    rb = pg.simulate(np.stack([v, v]), 2e-5)
+    assert rb.displacement.shape == (2, 50)
+    assert pg.simulate(v, 2e-5, params=pg.load_params().replace(stack={"model": "linear"})).polarization is None
+
+
+def test_batch_is_identical_to_one_by_one():
+    dt = 2e-5
+    t = np.arange(300) * dt
+    V = np.stack([800 * np.sin(2 * np.pi * 300 * t) ** 2, 400 * (t > 2e-3), 1000 * t / t[-1]])
+    amb = np.array([0.0, 300e3, 690e3])
+    rb = pg.simulate(V, dt, ambient_pressure=amb)
+    for i in range(3):
+        ri = pg.simulate(V[i], dt, ambient_pressure=amb[i])
+        np.testing.assert_allclose(rb.displacement[i], ri.displacement, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(rb.pressure1[i], ri.pressure1, rtol=1e-14)
+
+
+def test_default_params_are_the_calibrated_set():
+    assert pg.load_params() == pg.load_params("calibrated")
+    assert {"calibrated", "paper", "paper_refit", "uncalibrated"} <= set(pg.available_params())
+
+
+def test_params_round_trip(tmp_path):
+    p = pg.load_params()
+    pg.save_params(p, tmp_path / "x.toml")
+    assert pg.load_params(tmp_path / "x.toml") == p
+
+
+def test_calibrated_model_reproduces_table2_within_5_percent():
+    """The calibration goal: one parameter set, one bias, four voltages within 5 %."""
+    tb = load_table2()
+    p = pg.load_params("calibrated")
+    out = peak_response(p, tb.voltage_v, dt=1e-4)
+    err = out["diaphragm"] / tb.diaphragm_m - 1
+    assert np.all(np.abs(err) < 0.05), err
+    amp = out["diaphragm"] / out["free"]
+    assert np.all(np.diff(amp) < 0), amp  # amplification rises as voltage falls
+    assert len({p.operating.bias_pressure_pa}) == 1
+
+
+# ------------------------------------------------------------------------------ bad input
+@pytest.mark.parametrize(
+    "voltage, match",
+    [
+        (np.array([0.0, np.nan, 1.0]), "voltage contains NaN values"),
+        (np.array([0.0, np.inf]), "voltage contains infinite values"),
+        (np.zeros((2, 3, 4)), r"voltage must have shape \(T,\) or \(N, T\), got shape \(2, 3, 4\)"),
+        (np.zeros(0), "voltage must not be empty"),
+    ],
+)
+def test_bad_voltage_is_refused(voltage, match):
+    with pytest.raises(ValueError, match=match):
+        pg.simulate(voltage, 1e-5)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"dt": -1.0}, "dt must be a positive finite number of seconds"),
+        ({"dt": float("nan")}, "dt must be a positive finite number of seconds"),
+        ({"dt": 1e-5, "substeps": 0}, "substeps must be an integer >= 1"),
+        ({"dt": 1e-5, "method": "rk4"}, "unknown integrator 'rk4'"),
+        ({"dt": 1e-5, "ambient_pressure": np.zeros(3)}, r"ambient_pressure must be a scalar or have shape \(1,\)"),
+        ({"dt": 1e-5, "ambient_pressure": float("nan")}, "ambient_pressure must be finite"),
+        ({"dt": 1e-5, "params": "nonexistent"}, "unknown parameter set 'nonexistent'"),
+    ],
+)
+def test_bad_arguments_are_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        pg.simulate(np.zeros(3), **kwargs)
+
+
+@pytest.mark.parametrize(
+    "build, match",
+    [
+        (lambda: FluidParams(chamber1_volume_m3=-1e-6), r"FluidParams.chamber1_volume_m3 must be > 0, got -1e-06"),
+        (lambda: FluidParams(chamber2_volume_m3=0.0), r"FluidParams.chamber2_volume_m3 must be > 0"),
+        (lambda: StackParams(mass_kg=float("nan")), r"StackParams.mass_kg must be finite"),
+        (lambda: StackParams(model="quadratic"), r"StackParams.model must be one of \('linear', 'ferroelectric'\)"),
+        (lambda: FluidParams(air_compliance_fraction=1.5), r"air_compliance_fraction must be in \[0, 1\]"),
+    ],
+)
+def test_impossible_parameters_are_refused(build, match):
+    with pytest.raises(ValueError, match=match):
+        build()
+
+
+def test_unknown_config_key_is_refused(tmp_path):
+    good = (pg.load_params().to_dict())
+    bad = dict(good)
+    bad["fluid"] = dict(good["fluid"], chamber_volume_m3=1e-6)
+    with pytest.raises(ValueError, match=r"unknown config key fluid.'chamber_volume_m3'"):
+        ActuatorParams.from_dict(bad)
+    path = tmp_path / "bad.toml"
+    path.write_text('name = "x"\n[pump]\nrate = 1.0\n')
+    with pytest.raises(ValueError, match=r"unknown config key 'pump' in .*bad.toml"):
+        pg.load_params(path)
+    path.write_text('[fluid]\nchamber1_volume_m3 = "big"\n')
+    with pytest.raises(ValueError, match=r"FluidParams.chamber1_volume_m3 in .* must be a number"):
+        pg.load_params(path)
+    with pytest.raises(ValueError, match=r"unknown key 'volume' in section \[fluid\]"):
+        pg.load_params().replace(fluid={"volume": 1.0})
+
+
+def test_bias_above_instability_is_refused():
+    p = pg.load_params("paper").replace(operating={"bias_pressure_pa": 450e3})
+    with pytest.raises(ValueError, match="at or above the instability pressure"):
+        pg.simulate(np.zeros(2), 1e-5, params=p)
+
+
+def test_params_are_frozen():
+    p = pg.load_params()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        p.fluid.chamber1_volume_m3 = 1.0  # type: ignore[misc]
