@@ -1,0 +1,214 @@
+"""``PiezoHydraulic-v0``: the scalar Gymnasium environment (a thin shell, N = 1)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from .functional import EnvConfig, PiezoBatch, observation_names
+from .render import RENDER_FPS, RENDER_HISTORY, Renderer
+
+__all__ = ["PiezoHydraulicEnv"]
+
+
+def _scalar_info(info: dict[str, np.ndarray], i: int = 0) -> dict[str, Any]:
+    """Row ``i`` of the batched info as Python scalars (floats, bools, list of names)."""
+    out: dict[str, Any] = {}
+    for k, v in info.items():
+        x = v[i]
+        if v.dtype == object:
+            out[k] = list(x)
+        elif v.dtype == bool:
+            out[k] = bool(x)
+        else:
+            out[k] = float(x)
+    return out
+
+
+class PiezoHydraulicEnv(gym.Env):
+    """Track pulsed microjet openings with a piezohydraulic actuator.
+
+    ## Description
+
+    A PZT stack (ferroelectric, hysteretic) drives a piston into an oil-filled cylinder;
+    the oil pushes a rubber diaphragm towards the seat of a microjet valve.  The agent
+    sets the stack voltage increment every control step (``dt``, default 20 us) so that
+    the jet opening follows a pulsed target (random pulse trains, 100-1000 Hz by
+    default).  The physics is :func:`piezohyd_gym.physics.core.advance` (stiff ODE of
+    piston, two oil chambers and the Ogden diaphragm, integrated with ``substeps``
+    L-stable TR-BDF2 steps per control step); the env adds the valve, targets, amplifier
+    limits, reward and episode logic (:mod:`piezohyd_gym.envs.functional`, shared with
+    the native vector env).
+
+    The **valve** (:mod:`piezohyd_gym.envs.valve`) is normally open:
+    ``opening = clip(4 (seat_gap_m - displacement) / jet_diameter_m, 0, 1)`` with the
+    displacement of the diaphragm apex from its rest position (default jet 400 um, seat
+    gap 1.0 mm: closing starts at 0.9 mm and the jet is shut at 1.0 mm).  The seat is
+    non-blocking (no contact force), a known simplification.
+
+    The **ambient pressure** P0 acts on the outside of the diaphragm; the rest pressure
+    follows it, and it changes the stiffness of the oil (entrained air), so the plant
+    changes with P0.  It is drawn per episode and, by default, **not observed**: the
+    benchmark asks for a controller robust to an unobserved ambient pressure.
+
+    ## Action Space
+
+    ``Box(-1, 1, (1,), float32)``: the voltage increment as a fraction of
+    ``max_voltage_step_v``.
+
+    | Num | Action            | Min | Max | Unit                      |
+    |-----|-------------------|-----|-----|---------------------------|
+    | 0   | voltage increment | -1  | 1   | ``max_voltage_step_v`` V  |
+
+    The applied voltage is ``V = clip(V_prev + clip(clip(a, -1, 1) max_voltage_step_v,
+    -slew, slew), min_voltage_v, max_voltage_v)``, with the amplifier's current limit
+    ``slew = supply_current_a dt / stack_capacitance_f`` (7 A, 1 uF: 140 V per 20 us).
+    ``info["action_clipped"]`` (``|a| > 1``), ``info["slew_limited"]`` and
+    ``info["voltage_clipped"]`` report each clipping.  An action with NaN, infinity or
+    a shape other than ``(1,)`` (a scalar is accepted) raises ``ValueError``.
+
+    ## Observation Space
+
+    ``Box(low, high, (17,), float32)`` with the defaults (18 with ``observe_ambient``),
+    finite bounds; an observation outside them is clipped (``info["obs_clipped"]``).
+
+    | Num   | Observation                                           | Min  | Max | Scale        |
+    |-------|-------------------------------------------------------|------|-----|--------------|
+    | 0     | diaphragm displacement from rest                      | -10  | 10  | 1 mm         |
+    | 1     | jet opening                                           | 0    | 1   | -            |
+    | 2     | cylinder-head pressure ``P1 - P_rest``                | -10  | 10  | 1 MPa        |
+    | 3     | diaphragm-side pressure ``P2 - P_rest``               | -10  | 10  | 1 MPa        |
+    | 4-7   | last ``n_past_voltages`` applied voltages, oldest first (7: the current one) | 0 | 1 | ``max_voltage_v`` |
+    | 8     | current target opening                                | 0    | 1   | -            |
+    | 9-16  | ``n_preview`` future targets at steps ``t + 1 + preview_stride j``, j = 0..7 (t+1, t+3, ..., t+15) | 0 | 1 | - |
+    | 17    | ambient pressure P0 (only if ``observe_ambient``)     | -10  | 10  | 690 kPa      |
+
+    (The rows shift with ``n_past_voltages`` and ``n_preview``; the attribute
+    ``observation_names`` lists the entries.)
+
+    ## Rewards
+
+    ``r = -(opening - target)^2 - effort_weight * (dV / max_voltage_step_v)^2``, with the
+    opening after the step, the target sample of that step and ``dV`` the voltage change
+    actually applied; bounded in ``[-(1 + effort_weight), 0]`` (a non-finite state gets
+    the lower bound).  ``info`` has ``tracking_error`` (opening - target), ``voltage``
+    [V], ``opening``, ``target``, ``displacement`` [m] and ``ambient_pressure`` [Pa].
+
+    ## Starting State
+
+    At rest at 0 V: poled stack, equilibrium pressures (``P_rest = P0 + bias``), the
+    diaphragm at its rest displacement (observed displacement 0, opening 1).  P0 is
+    drawn uniformly from ``ambient_range`` (default 0-690 kPa) with the env's
+    ``np_random`` unless fixed by ``ambient_pressure`` or ``reset(options=
+    {"ambient_pressure": P0})``.  The target sequence is drawn for the whole episode
+    (:mod:`piezohyd_gym.envs.targets`): frequency ~ U(100, 1000) Hz, duty ~ U(0.2, 0.8),
+    low ~ U(0, 0.4), high ~ U(0.6, 1), raised-cosine edges of U(0.02, 0.2) periods,
+    random phase; or given by ``reset(options={"target": seq})``: a 1-D sequence of
+    openings in [0, 1], sample ``k`` for step ``k``, held at its last value when shorter
+    than the episode plus the preview horizon.  The same seed gives the same episode.
+
+    ## Episode End
+
+    * Termination on a physical-limit violation, named in ``info["violations"]``
+      (a list, empty when none): ``"over_stretch"`` (membrane stretch >
+      ``max_stretch``), ``"cavitation"`` (absolute pressure of a chamber <
+      ``min_abs_pressure_pa``), ``"over_pressure"`` (model pressure >
+      ``max_pressure_pa``), ``"non_finite"`` (the integration diverged).
+    * Truncation after ``max_episode_steps`` steps (default 1000 = 20 ms), by the env
+      itself (the registered spec has the same default, so ``gymnasium.make`` adds a
+      ``TimeLimit(1000)`` that coincides).  Note: ``gymnasium.make(id,
+      max_episode_steps=K)`` is consumed by Gymnasium (a ``TimeLimit(K)`` wrapper, which
+      truncates at ``K``) and does not reach the env, whose own limit stays at 1000
+      steps: for ``K > 1000`` construct the class directly (``make_vec`` passes the
+      keyword through to the vector env).
+
+    ``step`` after the end of an episode without ``reset`` raises ``RuntimeError``.
+
+    ## Arguments
+
+    ```python
+    gymnasium.make("PiezoHydraulic-v0", render_mode=None, params=None, dt=2e-5,
+                   substeps=2, method="trbdf2", max_episode_steps=1000,
+                   max_voltage_step_v=100.0, min_voltage_v=0.0, max_voltage_v=1000.0,
+                   supply_current_a=7.0, stack_capacitance_f=1e-6, effort_weight=0.01,
+                   ambient_pressure=None, ambient_range=(0.0, 690e3), observe_ambient=False,
+                   n_past_voltages=4, n_preview=8, preview_stride=2,
+                   jet_diameter_m=400e-6, seat_gap_m=1e-3,
+                   target_frequency_range=(100.0, 1000.0), target_duty_range=(0.2, 0.8),
+                   target_low_range=(0.0, 0.4), target_high_range=(0.6, 1.0),
+                   target_edge_range=(0.02, 0.2),
+                   max_stretch=3.0, min_abs_pressure_pa=20e3, max_pressure_pa=5e6)
+    ```
+
+    * ``params``: actuator parameters, ``None`` (the calibrated set), a name, a TOML
+      path or an :class:`~piezohyd_gym.physics.params.ActuatorParams`.
+    * ``dt``, ``substeps``, ``method``: control step [s], integrator steps per control
+      step, integrator (``"trbdf2"`` (L-stable, default), ``"ros2"``, ``"crank_nicolson"``, ``"backward_euler"``).
+    * ``ambient_pressure``: ``None`` (random per episode from ``ambient_range``), a
+      fixed value [Pa, model datum, 0 = lab], or a callable ``f(np_random) -> P0`` for
+      any other distribution.
+    * ``observe_ambient``: append P0 to the observation (default ``False``).
+    * everything else as described above.
+
+    An unknown keyword raises ``TypeError`` naming it; a bad value ``ValueError``.
+
+    ## Version History
+
+    * v0: initial version.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": RENDER_FPS}
+
+    def __init__(self, render_mode: str | None = None, **kwargs: Any):
+        self.config = EnvConfig.from_kwargs(kwargs)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
+            )
+        self.render_mode = render_mode
+        self._batch = PiezoBatch(self.config, 1, history=RENDER_HISTORY if render_mode else 0)
+        low, high = self._batch.low, self._batch.high
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
+        self.observation_names = observation_names(self.config)
+        self._renderer = Renderer(render_mode) if render_mode else None
+
+    @property
+    def plant(self):
+        """The :class:`~piezohyd_gym.physics.model.Plant` simulated."""
+        return self._batch.plant
+
+    @property
+    def batch(self) -> PiezoBatch:
+        """The shared batched core (N = 1) holding the episode state."""
+        return self._batch
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Start an episode; ``options``: ``"ambient_pressure"`` [Pa], ``"target"`` (1-D)."""
+        super().reset(seed=seed)
+        obs, info = self._batch.reset([self.np_random], None, options)
+        if self.render_mode == "human":
+            self.render()
+        return obs[0].copy(), _scalar_info(info)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self._batch.step(action)
+        if self.render_mode == "human":
+            self.render()
+        return obs[0].copy(), float(reward[0]), bool(terminated[0]), bool(truncated[0]), _scalar_info(info)
+
+    def render(self):
+        if self._renderer is None:
+            gym.logger.warn(
+                "You are calling render method without specifying any render mode. "
+                'You can specify the render_mode at initialization, e.g. gymnasium.make("PiezoHydraulic-v0", render_mode="rgb_array")'
+            )
+            return None
+        return self._renderer.render(self._batch.snapshot(0))
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()

@@ -1,0 +1,236 @@
+"""The native batched ``PiezoHydraulic-v0``: all sub-envs advance in one core call."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from .functional import EnvConfig, PiezoBatch, observation_names
+from .render import RENDER_FPS, RENDER_HISTORY, Renderer
+
+__all__ = ["PiezoHydraulicVectorEnv"]
+
+
+def _masked(info: dict[str, np.ndarray], mask: np.ndarray, copy: bool = False) -> dict[str, Any]:
+    """Info arrays restricted to ``mask`` (zeros / None elsewhere) with ``_key`` masks."""
+    out: dict[str, Any] = {}
+    full = bool(mask.all())
+    for k, v in info.items():
+        if full:
+            a = v.copy() if copy else v
+        elif v.dtype == object:
+            a = np.full(v.shape, None, dtype=object)
+            a[mask] = v[mask]
+        else:
+            a = np.zeros_like(v)
+            a[mask] = v[mask]
+        out[k] = a
+        out["_" + k] = mask.copy()
+    return out
+
+
+class PiezoHydraulicVectorEnv(VectorEnv):
+    """``num_envs`` independent ``PiezoHydraulic-v0`` actuators, simulated as one batch.
+
+    ## Description
+
+    Everything (spaces, dynamics, valve, targets, reward, limits, keyword arguments) is
+    that of :class:`~piezohyd_gym.envs.piezo_env.PiezoHydraulicEnv` -- see its
+    docstring for the tables.  Both shells run the same
+    :class:`~piezohyd_gym.envs.functional.PiezoBatch`, here with ``N = num_envs``, so one
+    :func:`~piezohyd_gym.physics.core.advance` call steps every actuator.
+    ``gymnasium.make_vec("PiezoHydraulic-v0", num_envs=N, **kwargs)`` returns this class.
+
+    ## Action Space
+
+    ``Box(-1, 1, (num_envs, 1), float32)`` (``single_action_space`` is the scalar env's);
+    actions of shape ``(num_envs,)`` are accepted too.  ``info["action_clipped"]``,
+    ``info["voltage_clipped"]`` and ``info["slew_limited"]`` are bool arrays.
+
+    ## Observation Space
+
+    ``Box(low, high, (num_envs, d), float32)``, rows as in the scalar env.
+
+    ## Rewards
+
+    As in the scalar env, an array ``(num_envs,)``.
+
+    ## Starting State
+
+    As in the scalar env, per sub-env.  Seeding: each sub-env has its own generator and
+    draws from it in the same order as the scalar env.  ``reset(seed=s)`` seeds sub-env
+    ``i`` with ``s + i`` (a list gives one seed per sub-env), exactly as
+    ``SyncVectorEnv`` does, so the trajectories equal those of a ``SyncVectorEnv`` of
+    scalar envs in ``SAME_STEP`` autoreset mode (to the last bits of the batched linear
+    algebra).  ``reset(options=...)``: ``"ambient_pressure"`` (a number, or an array
+    ``(num_envs,)``), ``"target"`` (1-D for all, or ``(num_envs, T)`` per sub-env),
+    ``"reset_mask"`` (bool ``(num_envs,)``: reset only those sub-envs; the info entries
+    are then masked to them).
+
+    ## Episode End
+
+    Termination and truncation as in the scalar env; the time limit
+    (``max_episode_steps``) is handled here (``make_vec`` passes it as a keyword).
+    ``info["violations"]`` is an object array of per-env lists of violation names.
+
+    Autoreset: ``AutoresetMode.SAME_STEP`` (``metadata["autoreset_mode"]``).  A sub-env
+    whose episode ends in a step is reset in that same step (without a seed: its
+    generator continues).  As in Gymnasium's ``SyncVectorEnv``: the returned
+    observation is the first of the new episode; ``info["final_obs"]`` is an object
+    array holding the last observation where ``info["_final_obs"]`` (else None);
+    ``info["final_info"]`` holds the step info of the ended sub-envs (with its own
+    ``_key`` masks); the other info entries of that sub-env are those of its reset.
+    Every info entry ``key`` comes with a bool mask ``_key``.
+
+    ## Arguments
+
+    ``num_envs`` (int >= 1), ``render_mode`` (``None``, ``"rgb_array"``: ``render()``
+    returns a tuple of frames, one per sub-env; ``"human"``: shows sub-env 0), and every
+    keyword of the scalar env.
+
+    ## Version History
+
+    * v0: initial version.
+    """
+
+    metadata = {
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": RENDER_FPS,
+        "autoreset_mode": AutoresetMode.SAME_STEP,
+    }
+
+    def __init__(self, num_envs: int = 1, render_mode: str | None = None, **kwargs: Any):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        self.config = EnvConfig.from_kwargs(kwargs)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
+            )
+        self.num_envs = int(num_envs)
+        self.render_mode = render_mode
+        self._batch = PiezoBatch(self.config, self.num_envs, history=RENDER_HISTORY if render_mode else 0)
+        self.single_observation_space = spaces.Box(self._batch.low, self._batch.high, dtype=np.float32)
+        self.single_action_space = spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_names = observation_names(self.config)
+        self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
+        self._seeds: list[int | None] = [None] * self.num_envs
+        self._renderers: list[Renderer] | None = None
+
+    # ----------------------------------------------------------------- generators
+    @property
+    def np_random(self) -> tuple[np.random.Generator, ...]:
+        """The sub-envs' generators (created unseeded on first use)."""
+        for i, r in enumerate(self._rngs):
+            if r is None:
+                self._rngs[i], self._seeds[i] = seeding.np_random()
+        return tuple(self._rngs)
+
+    @np_random.setter
+    def np_random(self, value) -> None:
+        value = list(value)
+        if len(value) != self.num_envs:
+            raise ValueError(f"np_random needs {self.num_envs} generators, got {len(value)}")
+        self._rngs = value
+        self._seeds = [-1] * self.num_envs
+
+    @property
+    def np_random_seed(self) -> tuple[int | None, ...]:
+        self.np_random  # noqa: B018  (creates missing generators)
+        return tuple(self._seeds)
+
+    @property
+    def plant(self):
+        return self._batch.plant
+
+    @property
+    def batch(self) -> PiezoBatch:
+        return self._batch
+
+    # ---------------------------------------------------------------------- reset
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
+        n = self.num_envs
+        if seed is None:
+            seeds: list[int | None] = [None] * n
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            seeds = [int(seed) + i for i in range(n)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != n:
+                raise ValueError(
+                    f"If seeds are passed as a list the length must match num_envs={n} but got length={len(seeds)}."
+                )
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        if mask is not None:
+            if not isinstance(mask, np.ndarray):
+                raise TypeError(f"`options['reset_mask']` must be a numpy array, got {type(mask)}")
+            if mask.shape != (n,):
+                raise ValueError(f"`options['reset_mask']` must have shape `({n},)`, got {mask.shape}")
+            if mask.dtype != np.bool_:
+                raise TypeError(f"`options['reset_mask']` must have `dtype=np.bool_`, got {mask.dtype}")
+            if not mask.any():
+                raise ValueError(
+                    f"`options['reset_mask']` must contain a boolean array with at least one True value, got reset_mask={mask}"
+                )
+        else:
+            mask = np.ones(n, bool)
+        for i in np.flatnonzero(mask):
+            if seeds[i] is not None or self._rngs[i] is None:
+                self._rngs[i], self._seeds[i] = seeding.np_random(seeds[i])
+        obs, info = self._batch.reset(self._rngs, mask, options)
+        if self.render_mode == "human":
+            self.render()
+        return obs.copy(), _masked(info, mask)
+
+    # ----------------------------------------------------------------------- step
+    def step(self, actions):
+        obs, reward, terminated, truncated, info = self._batch.step(actions)
+        done = terminated | truncated
+        reward = reward.copy()
+        terminated = terminated.copy()
+        truncated = truncated.copy()
+        if done.any():
+            final_obs = np.full(self.num_envs, None, dtype=object)
+            for i in np.flatnonzero(done):
+                final_obs[i] = obs[i].copy()
+            final_info = _masked(info, done, copy=True)
+            obs, rinfo = self._batch.reset(self._rngs, done, None)
+            for k, v in rinfo.items():
+                info[k][done] = v[done]
+            out_info = _masked(info, np.ones(self.num_envs, bool))
+            out_info["final_obs"] = final_obs
+            out_info["_final_obs"] = done.copy()
+            out_info["final_info"] = final_info
+            out_info["_final_info"] = done.copy()
+        else:
+            out_info = _masked(info, np.ones(self.num_envs, bool))
+        if self.render_mode == "human":
+            self.render()
+        return obs.copy(), reward, terminated, truncated, out_info
+
+    # --------------------------------------------------------------------- render
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("You are calling render method without specifying any render mode.")
+            return None
+        if self._renderers is None:
+            k = 1 if self.render_mode == "human" else self.num_envs
+            self._renderers = [Renderer(self.render_mode) for _ in range(k)]
+        if self.render_mode == "human":
+            return self._renderers[0].render(self._batch.snapshot(0))
+        return tuple(r.render(self._batch.snapshot(i)) for i, r in enumerate(self._renderers))
+
+    def close_extras(self, **kwargs: Any) -> None:
+        if self._renderers is not None:
+            for r in self._renderers:
+                r.close()
+            self._renderers = None
