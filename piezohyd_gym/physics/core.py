@@ -10,10 +10,18 @@ actuator one sample ``dt`` forward to new voltages, in ``substeps`` integrator s
    integrated with the chosen method (:mod:`~piezohyd_gym.physics.integrators`).
 
 Pure functions: nothing is modified in place, a new state is returned.
+
+Backends: the NumPy code here is the reference; :mod:`~piezohyd_gym.physics.fast` is a
+compiled (numba) version of the same numerics, 1e-13-level agreement.  The module default
+:data:`BACKEND` is ``"auto"`` (numba if it is installed, else NumPy), overridden by the
+environment variable ``PIEZOHYD_BACKEND=numpy|numba|auto`` at import and per call by
+``advance(..., backend="numpy")``.
 """
 
 from __future__ import annotations
 
+import importlib.util
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,7 +30,38 @@ from .integrators import METHODS, step
 from .model import OperatingPoint, Plant
 from .stack import field_from_voltage, linear_force
 
-__all__ = ["CoreState", "initial_state", "advance", "stack_force"]
+__all__ = ["CoreState", "initial_state", "advance", "stack_force", "BACKEND", "BACKENDS", "resolve_backend"]
+
+BACKENDS = ("auto", "numpy", "numba")
+#: module default backend; "auto" = numba when importable, else numpy
+BACKEND = os.environ.get("PIEZOHYD_BACKEND", "auto").strip().lower() or "auto"
+if BACKEND not in BACKENDS:
+    raise ValueError(f"PIEZOHYD_BACKEND must be one of {BACKENDS}, got {BACKEND!r}")
+_HAVE_NUMBA = importlib.util.find_spec("numba") is not None
+_fast = None  # piezohyd_gym.physics.fast, imported on first use (numba start-up ~0.5 s)
+
+
+def resolve_backend(backend: str | None = None) -> str:
+    """The backend a call with ``backend`` uses: ``"numpy"`` or ``"numba"``."""
+    b = BACKEND if backend is None else backend
+    if b == "auto":
+        return "numba" if _HAVE_NUMBA else "numpy"
+    if b == "numba":
+        if not _HAVE_NUMBA:
+            raise ImportError("backend 'numba' requested but numba is not installed (pip install numba)")
+        return b
+    if b == "numpy":
+        return b
+    raise ValueError(f"unknown backend {b!r}; choose one of {BACKENDS}")
+
+
+def _fast_module():
+    global _fast
+    if _fast is None:
+        from . import fast
+
+        _fast = fast
+    return _fast
 
 
 @dataclass(frozen=True)
@@ -62,10 +101,25 @@ def advance(
     dt: float,
     substeps: int = 1,
     method: str = "trbdf2",
+    backend: str | None = None,
 ) -> CoreState:
-    """Advance all actuators by one sample ``dt`` [s] to the new voltages ``voltage_v`` (N,)."""
+    """Advance all actuators by one sample ``dt`` [s] to the new voltages ``voltage_v`` (N,).
+
+    ``backend``: ``"numpy"`` (reference), ``"numba"`` (compiled) or ``"auto"``; ``None``
+    uses the module default :data:`BACKEND`.
+    """
     if method not in METHODS:
         raise ValueError(f"unknown integrator {method!r}; choose one of {METHODS}")
+    if resolve_backend(backend) == "numba":
+        v = np.asarray(voltage_v, float)
+        x0 = state.x
+        if v.ndim == 1 and x0.ndim == 2 and v.shape[0] == x0.shape[0]:
+            x, h_new, f_new = _fast_module().advance_arrays(
+                plant, x0, state.hysterons, state.force_n, v, op.ambient_pa, op.rest_pa,
+                dt, substeps, method,
+            )
+            return CoreState(x=x, hysterons=h_new, voltage_v=v, force_n=f_new)
+        # other shapes (broadcast voltages): the reference path
     f_new, h_new = stack_force(plant, voltage_v, state.hysterons, dt)
     x = state.x
     h = dt / substeps
