@@ -12,8 +12,8 @@ actuator one sample ``dt`` forward to new voltages, in ``substeps`` integrator s
 Pure functions: nothing is modified in place, a new state is returned.
 
 Backends: the NumPy code here is the reference; :mod:`~piezohyd_gym.physics.fast` is a
-compiled (numba) version of the same numerics, 1e-13-level agreement.  The module default
-:data:`BACKEND` is ``"auto"`` (numba if it is installed, else NumPy), overridden by the
+compiled (numba) version of the same numerics (they differ by rounding only, ~1e-10
+relative).  The module default :data:`BACKEND` is ``"auto"`` (numba if it is installed, else NumPy), overridden by the
 environment variable ``PIEZOHYD_BACKEND=numpy|numba|auto`` at import and per call by
 ``advance(..., backend="numpy")``.
 """
@@ -37,7 +37,10 @@ BACKENDS = ("auto", "numpy", "numba")
 BACKEND = os.environ.get("PIEZOHYD_BACKEND", "auto").strip().lower() or "auto"
 if BACKEND not in BACKENDS:
     raise ValueError(f"PIEZOHYD_BACKEND must be one of {BACKENDS}, got {BACKEND!r}")
-_HAVE_NUMBA = importlib.util.find_spec("numba") is not None
+try:
+    _HAVE_NUMBA = importlib.util.find_spec("numba") is not None
+except (ImportError, ValueError):  # pragma: no cover - broken installation
+    _HAVE_NUMBA = False
 _fast = None  # piezohyd_gym.physics.fast, imported on first use (numba start-up ~0.5 s)
 
 
@@ -55,11 +58,17 @@ def resolve_backend(backend: str | None = None) -> str:
     raise ValueError(f"unknown backend {b!r}; choose one of {BACKENDS}")
 
 
-def _fast_module():
-    global _fast
+def _fast_module(strict: bool):
+    """The fast module, or None (``strict=False``) if numba is there but fails to import."""
+    global _fast, _HAVE_NUMBA
     if _fast is None:
-        from . import fast
-
+        try:
+            from . import fast
+        except ImportError:
+            if strict:
+                raise
+            _HAVE_NUMBA = False  # "auto" falls back to NumPy from now on
+            return None
         _fast = fast
     return _fast
 
@@ -113,8 +122,9 @@ def advance(
     if resolve_backend(backend) == "numba":
         v = np.asarray(voltage_v, float)
         x0 = state.x
-        if v.ndim == 1 and x0.ndim == 2 and v.shape[0] == x0.shape[0]:
-            x, h_new, f_new = _fast_module().advance_arrays(
+        fast = _fast_module(strict=(BACKEND if backend is None else backend) == "numba")
+        if fast is not None and v.ndim == 1 and x0.ndim == 2 and v.shape[0] == x0.shape[0]:
+            x, h_new, f_new = fast.advance_arrays(
                 plant, x0, state.hysterons, state.force_n, v, op.ambient_pa, op.rest_pa,
                 dt, substeps, method,
             )

@@ -1,0 +1,508 @@
+"""Speed and accuracy of the simulator and environments, measured in one run.
+
+:func:`run_perf` writes ``perf.json`` and ``perf.md`` (atomically) with
+
+* the **core**: :func:`~piezohyd_gym.physics.core.advance` per call at N = 1 ... 4096,
+  NumPy backend ("before") against the numba backend ("after");
+* the **scalar env** step (``gymnasium.make("PiezoHydraulic-v0").unwrapped``) against
+  Gymnasium's ``Pendulum-v1`` (also unwrapped), as a ratio;
+* the **native vector env** throughput (env-steps/s) at N = 1, 64, 1024, 4096 against
+  Gymnasium's ``CartPoleVectorEnv`` (``make_vec("CartPole-v1", vectorization_mode=
+  "vector_entry_point")``), as ratios, and the cost per env-step as N grows;
+* the same for the **linear stack** (``params=...replace(stack={"model": "linear"})``),
+  so that the cost of the hysteresis model shows;
+* both backends for the env numbers (before/after ratios from the same run);
+* the **accuracy** at the environment's default step against the tight Radau reference
+  (:mod:`piezohyd_gym.accuracy`), with both backends;
+* the share of **SB3 PPO** training wall time spent inside the environment
+  (``SB3VecEnvAdapter`` around the native vector env, timed ``step_wait``/``reset``);
+* the numba **first-call time** (cache load in a fresh process; a cold compile into an
+  empty cache unless ``quick``).
+
+The machine may be shared with other jobs: every number is the median of several
+repeats, and the comparisons are ratios of numbers measured in the same run.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+__all__ = ["run_perf"]
+
+GOALS = {
+    "scalar_step_vs_pendulum_max": 2.0,
+    "vector_n1024_env_steps_per_s_min": 1.0e6,
+    "rel_rms_error_max": 0.01,
+    "ppo_env_fraction_max": 0.20,
+}
+
+
+def _median_time(fn: Callable[[], Any], repeats: int, setup: Callable[[], Any] | None = None) -> float:
+    """Median wall time of ``fn()`` over ``repeats`` runs (``setup`` untimed before each)."""
+    ts = []
+    for _ in range(repeats):
+        if setup is not None:
+            setup()
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts))
+
+
+class _Backend:
+    """Context manager: set the module default backend of the core."""
+
+    def __init__(self, name: str):
+        self.name = name
+
+    def __enter__(self):
+        from .physics import core
+
+        self._old = core.BACKEND
+        core.BACKEND = self.name
+        return self
+
+    def __exit__(self, *exc):
+        from .physics import core
+
+        core.BACKEND = self._old
+
+
+def _backends() -> list[str]:
+    from .physics import core
+
+    return ["numpy", "numba"] if core._HAVE_NUMBA else ["numpy"]
+
+
+# ------------------------------------------------------------------------- pieces
+def _first_call_times(quick: bool) -> dict[str, float | None]:
+    """numba start-up in a fresh interpreter: cache load (warm cache) and cold compile."""
+    code = (
+        "import time; t0 = time.perf_counter()\n"
+        "from piezohyd_gym.physics import fast\n"
+        "t1 = time.perf_counter(); w = fast.warmup()\n"
+        "print(t1 - t0, w)\n"
+    )
+    out: dict[str, float | None] = {"import_numba_s": None, "cache_load_s": None, "cold_compile_s": None}
+    try:
+        env = dict(os.environ)
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                           check=True, timeout=600)  # fills the cache if needed
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                           check=True, timeout=600)
+        a, b = (float(v) for v in r.stdout.split()[-2:])
+        out["import_numba_s"], out["cache_load_s"] = a, b
+        if not quick:
+            with tempfile.TemporaryDirectory() as d:
+                env["NUMBA_CACHE_DIR"] = d
+                r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                                   env=env, check=True, timeout=900)
+                out["cold_compile_s"] = float(r.stdout.split()[-1])
+    except (subprocess.SubprocessError, ValueError, OSError) as exc:  # pragma: no cover
+        out["error"] = repr(exc)  # type: ignore[assignment]
+    return out
+
+
+def _core_times(ns: list[int], repeats: int) -> dict[str, Any]:
+    from .envs.functional import DEFAULT_METHOD, DEFAULT_SUBSTEPS
+    from .envs import DEFAULT_DT
+    from .physics.core import advance, initial_state
+    from .simulate import get_plant
+
+    plant = get_plant(None)
+    rows = []
+    for n in ns:
+        op = plant.operating_point(np.linspace(0.0, 690e3, n), n=n)
+        s0 = initial_state(plant, op)
+        rng = np.random.default_rng(0)
+        volts = rng.uniform(0.0, 1000.0, (8, n))
+        row: dict[str, Any] = {"n": n}
+        for be in _backends():
+            calls = 8 if be == "numpy" else max(8, min(400, 40000 // n))
+
+            def run(be=be, calls=calls):
+                s = s0
+                for k in range(calls):
+                    s = advance(plant, op, s, volts[k % 8], DEFAULT_DT, DEFAULT_SUBSTEPS, DEFAULT_METHOD, backend=be)
+
+            run(calls=1)  # warm-up
+            t = _median_time(run, repeats) / calls
+            row[f"{be}_us_per_call"] = t * 1e6
+            row[f"{be}_ns_per_actuator"] = t / n * 1e9
+        if "numba_us_per_call" in row:
+            row["speedup"] = row["numpy_us_per_call"] / row["numba_us_per_call"]
+        rows.append(row)
+    return {"method": DEFAULT_METHOD, "substeps": DEFAULT_SUBSTEPS, "dt_s": DEFAULT_DT, "rows": rows}
+
+
+def _scalar_step(env_id: str, steps: int, repeats: int, **kwargs) -> float:
+    """Median seconds per ``step`` of the *unwrapped* env, random actions pre-generated,
+    resets outside the timed loop (``steps`` is shorter than an episode)."""
+    import gymnasium as gym
+
+    env = gym.make(env_id, **kwargs).unwrapped
+    env.action_space.seed(0)
+    acts = [env.action_space.sample() for _ in range(steps)]
+    seed = [0]
+
+    def setup():
+        seed[0] += 1
+        env.reset(seed=seed[0])
+
+    def run():
+        step = env.step
+        for a in acts:
+            _, _, term, trunc, _ = step(a)
+            if term or trunc:  # not expected within `steps`; keep going regardless
+                env.reset()
+
+    setup()
+    run()  # warm-up
+    t = _median_time(run, repeats, setup) / steps
+    env.close()
+    return t
+
+
+def _vector_rate(env_id: str, n: int, steps: int, repeats: int, **kwargs) -> float:
+    """Median env-steps/s of ``make_vec(env_id, num_envs=n)`` (autoreset inside)."""
+    import gymnasium as gym
+
+    if env_id == "CartPole-v1":
+        env = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
+    else:
+        env = gym.make_vec(env_id, num_envs=n, **kwargs)
+    env.action_space.seed(0)
+    acts = [env.action_space.sample() for _ in range(steps)]
+    env.reset(seed=0)
+
+    def run():
+        step = env.step
+        for a in acts:
+            step(a)
+
+    for a in acts[: min(3, steps)]:
+        env.step(a)
+    t = _median_time(run, repeats)
+    env.close()
+    return n * steps / t
+
+
+def _env_numbers(ns: list[int], quick: bool) -> dict[str, Any]:
+    from .physics.params import load_params
+
+    linear = load_params().replace(stack={"model": "linear"})
+    rep = 3 if quick else 7
+    out: dict[str, Any] = {"wrapping": "unwrapped (gymnasium.make(...).unwrapped) for both scalar envs; "
+                           "make_vec as is for the vector envs"}
+    t_pend = _scalar_step("Pendulum-v1", 500 if quick else 900, rep)
+    scal: dict[str, Any] = {"pendulum_us": t_pend * 1e6}
+    for be in _backends():
+        with _Backend(be):
+            n_steps = (60 if quick else 200) if be == "numpy" else (500 if quick else 900)
+            for variant, kw in (("ferroelectric", {}), ("linear", {"params": linear})):
+                t = _scalar_step("PiezoHydraulic-v0", n_steps, rep, **kw)
+                scal[f"{be}_{variant}_us"] = t * 1e6
+                scal[f"{be}_{variant}_vs_pendulum"] = t / t_pend
+    out["scalar"] = scal
+
+    vec_rows = []
+    for n in ns:
+        steps_fast = max(5, min(300, (30000 if quick else 100000) // n))
+        steps_slow = max(3, min(50, (2000 if quick else 6000) // n))
+        row: dict[str, Any] = {"n": n, "cartpole_steps_per_s": _vector_rate("CartPole-v1", n, steps_fast, rep)}
+        for be in _backends():
+            with _Backend(be):
+                for variant, kw in (("ferroelectric", {}), ("linear", {"params": linear})):
+                    st = steps_slow if be == "numpy" else steps_fast
+                    r = _vector_rate("PiezoHydraulic-v0", n, st, rep, **kw)
+                    row[f"{be}_{variant}_steps_per_s"] = r
+                    row[f"{be}_{variant}_vs_cartpole"] = r / row["cartpole_steps_per_s"]
+                    row[f"{be}_{variant}_us_per_env_step"] = 1e6 / r
+        vec_rows.append(row)
+    out["vector"] = vec_rows
+    return out
+
+
+def _accuracy() -> dict[str, Any]:
+    from .accuracy import case_voltage, integrator_run, reference_run, rel_rms
+    from .envs.functional import DEFAULT_METHOD, DEFAULT_SUBSTEPS
+
+    v, dt = case_voltage("pulse_500hz", quick=True)
+    t0 = time.perf_counter()
+    ref = reference_run(v, dt)
+    out: dict[str, Any] = {"case": "pulse_500hz (quick)", "dt_s": dt, "substeps": DEFAULT_SUBSTEPS,
+                           "method": DEFAULT_METHOD, "n_samples": len(v),
+                           "reference_s": time.perf_counter() - t0}
+    runs = {}
+    for be in _backends():
+        with _Backend(be):
+            t0 = time.perf_counter()
+            x = integrator_run(v, dt, DEFAULT_SUBSTEPS, DEFAULT_METHOD)
+            out[f"{be}_rel_rms_error"] = rel_rms(x, ref)
+            out[f"{be}_seconds"] = time.perf_counter() - t0
+            runs[be] = x
+    if "numba" in runs:
+        out["numba_vs_numpy_max_abs_diff_m"] = float(np.max(np.abs(runs["numba"] - runs["numpy"])))
+    return out
+
+
+def _ppo_fraction(total_steps: int, n_envs: int) -> dict[str, Any]:
+    try:
+        import torch
+        from stable_baselines3 import PPO
+        from stable_baselines3.common.vec_env import VecEnvWrapper
+    except ImportError as exc:  # pragma: no cover
+        return {"skipped": f"stable-baselines3/torch not installed ({exc})"}
+    import gymnasium as gym
+
+    from .envs.sb3_adapter import SB3VecEnvAdapter
+
+    class _Timed(VecEnvWrapper):
+        def __init__(self, venv):
+            super().__init__(venv)
+            self.env_s = 0.0
+            self.calls = 0
+
+        def reset(self):
+            t0 = time.perf_counter()
+            obs = self.venv.reset()
+            self.env_s += time.perf_counter() - t0
+            return obs
+
+        def step_async(self, actions):
+            t0 = time.perf_counter()
+            self.venv.step_async(actions)
+            self.env_s += time.perf_counter() - t0
+
+        def step_wait(self):
+            t0 = time.perf_counter()
+            r = self.venv.step_wait()
+            self.env_s += time.perf_counter() - t0
+            self.calls += 1
+            return r
+
+    venv = _Timed(SB3VecEnvAdapter(gym.make_vec("PiezoHydraulic-v0", num_envs=n_envs)))
+    n_steps = max(16, min(256, total_steps // n_envs))
+    model = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=min(256, n_steps * n_envs),
+                n_epochs=4 if total_steps < 10000 else 10, seed=0, device="cpu", verbose=0)
+    venv.env_s = 0.0
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=total_steps)
+    wall = time.perf_counter() - t0
+    venv.close()
+    return {"total_timesteps": total_steps, "n_envs": n_envs, "n_steps": n_steps,
+            "n_epochs": model.n_epochs, "torch_threads": torch.get_num_threads(),
+            "wall_s": wall, "env_s": venv.env_s, "env_fraction": venv.env_s / wall,
+            "backend": _backends()[-1]}
+
+
+def _profile_scalar_env(steps: int = 2000) -> list[dict[str, Any]]:
+    """Top functions (own time) of the scalar env's step, outside the physics core."""
+    import cProfile
+    import pstats
+
+    import gymnasium as gym
+
+    env = gym.make("PiezoHydraulic-v0").unwrapped
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    acts = [env.action_space.sample() for _ in range(steps)]
+    for a in acts[:50]:
+        env.step(a)
+    env.reset(seed=1)
+    pr = cProfile.Profile()
+    pr.enable()
+    for a in acts[:900]:
+        env.step(a)
+    pr.disable()
+    st = pstats.Stats(pr)
+    total = sum(v[2] for v in st.stats.values())  # type: ignore[attr-defined]
+    rows = []
+    for (fname, line, func), (cc, nc, tt, ct, _) in st.stats.items():  # type: ignore[attr-defined]
+        rows.append({"function": f"{Path(fname).name}:{line}({func})", "calls_per_step": nc / 900,
+                     "own_us_per_step": tt / 900 * 1e6, "cum_us_per_step": ct / 900 * 1e6,
+                     "own_share": tt / total if total else 0.0})
+    rows.sort(key=lambda r: -r["own_us_per_step"])
+    return rows[:15]
+
+
+# --------------------------------------------------------------------------- main
+def run_perf(results_dir: Path, quick: bool = False) -> dict:
+    """Measure speed and accuracy; write ``perf.json`` and ``perf.md`` into ``results_dir``."""
+    import gymnasium as gym
+
+    import piezohyd_gym  # noqa: F401  (registers the env)
+    from .physics import core
+
+    results_dir = Path(results_dir)
+    results_dir.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+    ns = [1, 64, 1024, 4096]
+    data: dict[str, Any] = {
+        "quick": quick,
+        "machine": {"platform": platform.platform(), "python": platform.python_version(),
+                    "cpus": os.cpu_count(), "loadavg_start": _loadavg(),
+                    "numpy": np.__version__, "gymnasium": gym.__version__},
+        "default_backend": core.resolve_backend(),
+        "goals": GOALS,
+    }
+    try:
+        import numba
+
+        data["machine"]["numba"] = numba.__version__
+        from .physics import fast
+
+        data["numba_parallel_min_n"] = fast.PARALLEL_MIN_N
+    except ImportError:
+        data["machine"]["numba"] = None
+    data["first_call"] = _first_call_times(quick) if core._HAVE_NUMBA else None
+    data["core"] = _core_times(ns, 3 if quick else 7)
+    data["env"] = _env_numbers(ns, quick)
+    data["accuracy"] = _accuracy()
+    data["ppo"] = _ppo_fraction(4000 if quick else 20000, 8 if quick else 16)
+    data["profile_scalar_env_step"] = _profile_scalar_env()
+    data["machine"]["loadavg_end"] = _loadavg()
+    data["seconds"] = time.perf_counter() - t_start
+    data["summary"] = _summary(data)
+    _write(results_dir, data)
+    return data
+
+
+def _loadavg() -> list[float] | None:
+    try:
+        return list(os.getloadavg())
+    except OSError:  # pragma: no cover
+        return None
+
+
+def _summary(d: dict[str, Any]) -> dict[str, Any]:
+    be = "numba" if "numba_ferroelectric_us" in d["env"]["scalar"] else "numpy"
+    sc = d["env"]["scalar"]
+    v1024 = next(r for r in d["env"]["vector"] if r["n"] == 1024)
+    s: dict[str, Any] = {
+        "backend": be,
+        "scalar_step_vs_pendulum": sc[f"{be}_ferroelectric_vs_pendulum"],
+        "vector_n1024_env_steps_per_s": v1024[f"{be}_ferroelectric_steps_per_s"],
+        "rel_rms_error": d["accuracy"][f"{be}_rel_rms_error"],
+        "ppo_env_fraction": d["ppo"].get("env_fraction"),
+    }
+    g = GOALS
+    s["met"] = {
+        "scalar_step_vs_pendulum": s["scalar_step_vs_pendulum"] <= g["scalar_step_vs_pendulum_max"],
+        "vector_n1024_env_steps_per_s": s["vector_n1024_env_steps_per_s"] >= g["vector_n1024_env_steps_per_s_min"],
+        "rel_rms_error": s["rel_rms_error"] <= g["rel_rms_error_max"],
+        "ppo_env_fraction": (s["ppo_env_fraction"] is not None and s["ppo_env_fraction"] <= g["ppo_env_fraction_max"]),
+    }
+    return s
+
+
+def _fmt_rate(r: float) -> str:
+    return f"{r / 1e6:.2f} M" if r >= 1e6 else f"{r / 1e3:.1f} k"
+
+
+def _write(results: Path, d: dict[str, Any]) -> None:
+    tmp = results / "perf.json.tmp"
+    tmp.write_text(json.dumps(d, indent=2))
+    tmp.replace(results / "perf.json")
+    bes = _backends()
+    s = d["summary"]
+    m = d["machine"]
+    L: list[str] = [
+        "# Performance", "",
+        "Regenerate: `piezohyd perf`" + (" (this file: --quick)" if d["quick"] else "") + ".", "",
+        f"Machine: {m['platform']}, {m['cpus']} CPUs, Python {m['python']}, numpy {m['numpy']}, "
+        f"gymnasium {m['gymnasium']}, numba {m['numba']}; load average {m['loadavg_start']} at the start, "
+        f"{m['loadavg_end']} at the end (the machine may be shared: compare the ratios, all "
+        "measured in this run; every number is a median of repeats).", "",
+        f"Default backend: **{d['default_backend']}** (`PIEZOHYD_BACKEND=numpy|numba`). "
+        "\"before\" = the NumPy reference path, \"after\" = the numba kernels.", "",
+        "## Goals", "",
+        "| goal | target | measured | met |", "|---|---|---|---|",
+        f"| scalar env step / Pendulum-v1 step | <= {GOALS['scalar_step_vs_pendulum_max']:g} | "
+        f"{s['scalar_step_vs_pendulum']:.2f} | {'yes' if s['met']['scalar_step_vs_pendulum'] else 'no'} |",
+        f"| vector env N=1024 env-steps/s | >= {GOALS['vector_n1024_env_steps_per_s_min']:.0e} | "
+        f"{s['vector_n1024_env_steps_per_s']:.3g} | {'yes' if s['met']['vector_n1024_env_steps_per_s'] else 'no'} |",
+        f"| rel. RMS error at the default step | <= {GOALS['rel_rms_error_max']:g} | {s['rel_rms_error']:.2e} | "
+        f"{'yes' if s['met']['rel_rms_error'] else 'no'} |",
+        f"| env share of PPO wall time | <= {GOALS['ppo_env_fraction_max']:g} | "
+        + (f"{s['ppo_env_fraction']:.2f}" if s["ppo_env_fraction"] is not None else "n/a")
+        + f" | {'yes' if s['met']['ppo_env_fraction'] else 'no'} |", "",
+    ]
+    fc = d.get("first_call")
+    if fc:
+        L += ["## numba start-up", "",
+              f"In a fresh interpreter: importing the kernels (numba) {fc.get('import_numba_s') or float('nan'):.2f} s, "
+              f"first calls with a warm on-disk cache {fc.get('cache_load_s') or float('nan'):.2f} s"
+              + (f", cold compile into an empty cache {fc['cold_compile_s']:.1f} s" if fc.get("cold_compile_s") else "")
+              + ". The cache lives in `__pycache__` next to `physics/fast.py` (`NUMBA_CACHE_DIR` moves it).", ""]
+    c = d["core"]
+    L += ["## Core: `advance` per call", "",
+          f"{c['method']}, {c['substeps']} substeps, dt = {c['dt_s'] * 1e6:g} us, ferroelectric stack (32 nodes), "
+          "clamped-cavity diaphragm, entrained-air bulk modulus.", "",
+          "| N | " + " | ".join(f"{b} us/call | {b} ns/actuator" for b in bes) + (" | speed-up |" if len(bes) > 1 else ""),
+          "|---|" + "---|---|" * len(bes) + ("---|" if len(bes) > 1 else "")]
+    for r in c["rows"]:
+        L.append(f"| {r['n']} | " + " | ".join(f"{r[f'{b}_us_per_call']:.1f} | {r[f'{b}_ns_per_actuator']:.0f}" for b in bes)
+                 + (f" | {r['speedup']:.1f}x |" if "speedup" in r else ""))
+    sc = d["env"]["scalar"]
+    L += ["", "## Scalar env step vs Pendulum-v1", "", d["env"]["wrapping"] + ".", "",
+          f"Pendulum-v1: {sc['pendulum_us']:.1f} us per step.", "",
+          "| backend | ferroelectric us | / Pendulum | linear stack us | / Pendulum |", "|---|---|---|---|---|"]
+    for b in bes:
+        L.append(f"| {b} | {sc[f'{b}_ferroelectric_us']:.1f} | {sc[f'{b}_ferroelectric_vs_pendulum']:.2f} | "
+                 f"{sc[f'{b}_linear_us']:.1f} | {sc[f'{b}_linear_vs_pendulum']:.2f} |")
+    if len(bes) > 1:
+        L.append("")
+        L.append(f"Before/after: {sc['numpy_ferroelectric_us'] / sc['numba_ferroelectric_us']:.1f}x faster "
+                 f"(ferroelectric), {sc['numpy_linear_us'] / sc['numba_linear_us']:.1f}x (linear).")
+    L += ["", "## Native vector env vs CartPoleVectorEnv", "",
+          "env-steps/s (ratio to CartPole at the same N; us per env-step).", "",
+          "| N | CartPole | " + " | ".join(f"{b} ferroelectric | {b} linear" for b in bes) + " |",
+          "|---|---|" + "---|---|" * len(bes)]
+    for r in d["env"]["vector"]:
+        cells = []
+        for b in bes:
+            for v in ("ferroelectric", "linear"):
+                cells.append(f"{_fmt_rate(r[f'{b}_{v}_steps_per_s'])} ({r[f'{b}_{v}_vs_cartpole']:.3f}; "
+                             f"{r[f'{b}_{v}_us_per_env_step']:.2f} us)")
+        L.append(f"| {r['n']} | {_fmt_rate(r['cartpole_steps_per_s'])} | " + " | ".join(cells) + " |")
+    if len(bes) > 1:
+        L += ["", "Before/after (numba / numpy env-steps/s, ferroelectric): "
+              + ", ".join(f"N={r['n']}: {r['numba_ferroelectric_steps_per_s'] / r['numpy_ferroelectric_steps_per_s']:.1f}x"
+                          for r in d["env"]["vector"]) + "."]
+    a = d["accuracy"]
+    L += ["", "## Accuracy at the default step", "",
+          f"{a['case']}: {a['n_samples']} samples of {a['dt_s'] * 1e6:g} us, {a['method']} with {a['substeps']} substeps, "
+          f"against piecewise Radau (rtol 1e-10, {a['reference_s']:.1f} s).", "",
+          "| backend | rel. RMS error | run time s |", "|---|---|---|"]
+    for b in bes:
+        L.append(f"| {b} | {a[f'{b}_rel_rms_error']:.3e} | {a[f'{b}_seconds']:.3f} |")
+    if "numba_vs_numpy_max_abs_diff_m" in a:
+        L.append(f"\nLargest numba - numpy difference of the displacement: {a['numba_vs_numpy_max_abs_diff_m']:.2e} m.")
+    p = d["ppo"]
+    L += ["", "## Share of PPO training time in the environment", ""]
+    if "skipped" in p:
+        L.append(p["skipped"])
+    else:
+        L.append(f"SB3 PPO (MlpPolicy, {p['n_envs']} envs x {p['n_steps']} steps per rollout, {p['n_epochs']} epochs, "
+                 f"{p['torch_threads']} torch threads), {p['total_timesteps']} steps on `SB3VecEnvAdapter` around the "
+                 f"native vector env ({p['backend']} backend): wall {p['wall_s']:.1f} s, inside the env "
+                 f"(reset/step_async/step_wait, adapter included) {p['env_s']:.2f} s = **{p['env_fraction'] * 100:.1f} %**.")
+    L += ["", "## Where the scalar env step spends its time (cProfile, own time)", "",
+          "| function | calls/step | own us/step | cum us/step |", "|---|---|---|---|"]
+    for r in d["profile_scalar_env_step"][:12]:
+        L.append(f"| `{r['function']}` | {r['calls_per_step']:.1f} | {r['own_us_per_step']:.2f} | {r['cum_us_per_step']:.2f} |")
+    L += ["", "(cProfile inflates per-call overheads of small functions; the ranking is what matters.)", ""]
+    tmp = results / "perf.md.tmp"
+    tmp.write_text("\n".join(L) + "\n")
+    tmp.replace(results / "perf.md")

@@ -1,0 +1,199 @@
+"""The compiled (numba) fast path of ``advance`` against the NumPy reference."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pytest.importorskip("numba")
+
+from piezohyd_gym.physics import core  # noqa: E402
+from piezohyd_gym.physics.core import CoreState, advance, initial_state  # noqa: E402
+from piezohyd_gym.physics.integrators import METHODS, STATE_SCALE  # noqa: E402
+from piezohyd_gym.physics.model import Plant  # noqa: E402
+from piezohyd_gym.physics.params import load_params  # noqa: E402
+
+DT = 2e-5  # [s] the environment's control step
+AMBIENT = np.array([0.0, 300e3, 690e3])  # [Pa]
+RTOL = 1e-9
+
+
+def voltage_sequence(n_samples: int = 300) -> np.ndarray:
+    """(T, 3): a 500 Hz pulse train 200 <-> 800 V, then a ramp to 1000 V; rows scaled."""
+    t = np.arange(n_samples) * DT
+    v = np.where((np.floor(t * 500.0 * 2.0) % 2) == 0, 800.0, 200.0)
+    v[0] = 0.0
+    k = (2 * n_samples) // 3
+    v[k:] = np.linspace(200.0, 1000.0, n_samples - k)
+    return v[:, None] * np.array([1.0, 0.9, 1.05])[None, :]
+
+
+def _params(stack: str, kinematics: str, bulk: str, kinetic: bool = False):
+    p = load_params()
+    # the free sphere snaps through below the calibrated 406 kPa bias: run it at 200 kPa
+    bias = 406e3 if kinematics == "clamped_cavity" else 200e3
+    p = p.replace(
+        stack={"model": stack},
+        diaphragm={"kinematics": kinematics},
+        fluid={"bulk_modulus_model": bulk},
+        operating={"bias_pressure_pa": bias},
+    )
+    if kinetic:
+        p = p.replace(hysteresis={"kinetic_time_s": 3e-5})
+    return p
+
+
+def _run_both(plant: Plant, method: str, substeps: int = 2, n_samples: int = 300):
+    op = plant.operating_point(AMBIENT, n=3)
+    a = b = initial_state(plant, op)
+    worst = 0.0
+    for v in voltage_sequence(n_samples):
+        a = advance(plant, op, a, v, DT, substeps, method, backend="numpy")
+        b = advance(plant, op, b, v, DT, substeps, method, backend="numba")
+        _assert_close(a, b)
+        worst = max(worst, float(np.max(np.abs(a.x - b.x) / (STATE_SCALE + np.abs(a.x)))))
+    return a, b, worst
+
+
+def _assert_close(a: CoreState, b: CoreState) -> None:
+    # state-scale-aware absolute floor: RTOL times the typical magnitude of each state
+    assert np.all(np.abs(b.x - a.x) <= RTOL * (np.abs(a.x) + STATE_SCALE[None, :])), (a.x, b.x)
+    np.testing.assert_allclose(b.force_n, a.force_n, rtol=RTOL, atol=RTOL * 1.0)
+    np.testing.assert_array_equal(b.voltage_v, a.voltage_v)
+    if a.hysterons is None:
+        assert b.hysterons is None
+    else:
+        np.testing.assert_allclose(b.hysterons, a.hysterons, rtol=RTOL, atol=RTOL * 1e5)
+
+
+CASES = list(
+    itertools.product(METHODS, ("linear", "ferroelectric"), ("free_sphere", "clamped_cavity"),
+                      ("constant", "entrained_air"))
+)
+
+
+@pytest.mark.parametrize("method, stack, kinematics, bulk", CASES)
+def test_numba_matches_numpy(method, stack, kinematics, bulk):
+    plant = Plant(_params(stack, kinematics, bulk))
+    a, b, worst = _run_both(plant, method)
+    assert np.all(np.isfinite(a.x))
+    # the run really moved the diaphragm (not a trivial rest-state comparison)
+    op = plant.operating_point(AMBIENT, n=3)
+    assert np.all(np.abs(a.x[:, 4] - op.x2_rest_m) > 1e-5)
+    assert worst < RTOL
+
+
+@pytest.mark.parametrize("method", ["trbdf2", "ros2"])
+def test_numba_matches_numpy_kinetic_hem_and_substeps(method):
+    plant = Plant(_params("ferroelectric", "clamped_cavity", "entrained_air", kinetic=True))
+    for substeps in (1, 3):
+        _run_both(plant, method, substeps=substeps, n_samples=120)
+
+
+def test_outputs_are_fresh_arrays_and_inputs_untouched():
+    plant = Plant(load_params())
+    op = plant.operating_point(AMBIENT, n=3)
+    s0 = initial_state(plant, op)
+    x0, h0 = s0.x.copy(), s0.hysterons.copy()
+    v = np.array([500.0, 600.0, 700.0])
+    s1 = advance(plant, op, s0, v, DT, 2, backend="numba")
+    np.testing.assert_array_equal(s0.x, x0)
+    np.testing.assert_array_equal(s0.hysterons, h0)
+    assert not np.shares_memory(s1.x, s0.x) and not np.shares_memory(s1.hysterons, s0.hysterons)
+    assert s1.x.shape == (3, 6) and s1.hysterons.shape == h0.shape and s1.force_n.shape == (3,)
+
+
+def test_large_batch_parallel_driver_matches_serial():
+    from piezohyd_gym.physics import fast
+
+    plant = Plant(load_params())
+    n = fast.PARALLEL_MIN_N + 37
+    op = plant.operating_point(np.linspace(0.0, 690e3, n), n=n)
+    s = initial_state(plant, op)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        v = rng.uniform(0.0, 1000.0, n)
+        args = (plant, s.x, s.hysterons, s.force_n, v, op.ambient_pa, op.rest_pa, DT, 2, "trbdf2")
+        xs, hs, fs = fast.advance_arrays(*args, parallel=False)
+        xp, hp, fp = fast.advance_arrays(*args, parallel=True)
+        np.testing.assert_array_equal(xs, xp)
+        np.testing.assert_array_equal(hs, hp)
+        np.testing.assert_array_equal(fs, fp)
+        s = CoreState(x=xs, hysterons=hs, voltage_v=v, force_n=fs)
+    ref = advance(plant, op, s, v, DT, 2, backend="numpy")
+    fst = advance(plant, op, s, v, DT, 2)  # default backend: numba when installed
+    _assert_close(ref, fst)
+
+
+def test_backend_keyword_selects_numpy(monkeypatch):
+    from piezohyd_gym.physics import fast
+
+    plant = Plant(load_params())
+    op = plant.operating_point(0.0, n=1)
+    s = initial_state(plant, op)
+
+    def boom(*a, **k):
+        raise AssertionError("the numba kernel was called")
+
+    monkeypatch.setattr(fast, "advance_arrays", boom)
+    monkeypatch.setattr(core, "_fast", fast)
+    advance(plant, op, s, np.array([100.0]), DT, 2, backend="numpy")  # must not call numba
+    with pytest.raises(AssertionError, match="numba kernel"):
+        advance(plant, op, s, np.array([100.0]), DT, 2, backend="numba")
+    monkeypatch.setattr(core, "BACKEND", "numpy")
+    advance(plant, op, s, np.array([100.0]), DT, 2)  # module default numpy
+    assert core.resolve_backend() == "numpy"
+    with pytest.raises(ValueError, match="unknown backend"):
+        advance(plant, op, s, np.array([100.0]), DT, 2, backend="cuda")
+
+
+@pytest.mark.parametrize("value, expected", [("numpy", "numpy"), ("numba", "numba"), ("auto", "numba")])
+def test_environment_variable_selects_backend(value, expected):
+    code = (
+        "import sys\n"
+        "from piezohyd_gym.physics import core\n"
+        "print(core.BACKEND, core.resolve_backend())\n"
+        "import numpy as np\n"
+        "from piezohyd_gym.simulate import simulate\n"
+        "simulate(np.linspace(0, 500, 5), 2e-5)\n"
+        "print('fast' if 'piezohyd_gym.physics.fast' in sys.modules else 'nofast')\n"
+    )
+    env = dict(os.environ, PIEZOHYD_BACKEND=value)
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True, timeout=120).stdout.split()
+    assert out[0] == value and out[1] == expected
+    assert out[2] == ("fast" if expected == "numba" else "nofast")
+
+
+def test_nan_propagates_per_row_and_shapes_are_checked():
+    from piezohyd_gym.physics import fast
+
+    plant = Plant(load_params())
+    op = plant.operating_point(0.0, n=2)
+    s = initial_state(plant, op)
+    x = s.x.copy()
+    x[1, 2] = np.nan  # NaN propagates in its own row, no exception (as np.linalg.solve)
+    xn, _, _ = fast.advance_arrays(plant, x, s.hysterons, s.force_n, np.array([1.0, 1.0]),
+                                   op.ambient_pa, op.rest_pa, DT, 2, "trbdf2")
+    assert np.all(np.isfinite(xn[0])) and not np.all(np.isfinite(xn[1]))
+    with pytest.raises(ValueError):
+        fast.advance_arrays(plant, x, s.hysterons, s.force_n, np.array([1.0]), op.ambient_pa,
+                            op.rest_pa, DT, 2, "trbdf2")
+
+
+def test_zero_pivot_is_reported_as_singular():
+    """W = I - c J with J = I / c is exactly zero: the factorization reports it (and
+    advance_arrays turns that into numpy.linalg.LinAlgError, as np.linalg.solve)."""
+    from piezohyd_gym.physics import fast
+
+    W = np.empty((6, 6))
+    piv = np.empty(6, np.int64)
+    assert not fast._factor(np.eye(6), 1.0, np.ones((6, 6)), W, piv)
+    J = np.diag([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    assert fast._factor(J, 0.1, np.ones((6, 6)), W, piv)
+    np.testing.assert_allclose(np.diag(W), 1.0 - 0.1 * np.diag(J))
