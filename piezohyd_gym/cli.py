@@ -3,6 +3,8 @@
     piezohyd reproduce   regenerate the paper's table and figures into results/
     piezohyd calibrate   fit the open parameters to Table 2, rewrite configs/actuator_calibrated.toml
     piezohyd accuracy    integrator accuracy against a tight Radau reference (results/accuracy.*)
+    piezohyd train       train PPO / SAC / TD3 (configs/<algo>.yml), resumable, into results/models/
+    piezohyd benchmark   every controller on the same held-out episodes (results/benchmark.*)
 
 Each subcommand has ``--help``.
 """
@@ -42,6 +44,37 @@ def _cmd_accuracy(a: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_train(a: argparse.Namespace) -> int:
+    from agents.train import run_from_namespace
+
+    return run_from_namespace(a)
+
+
+def _cmd_benchmark(a: argparse.Namespace) -> int:
+    from agents.benchmark import run_from_namespace
+
+    return run_from_namespace(a, a.argv)
+
+
+def _add_rl_commands(sub) -> None:
+    # agents.train / agents.benchmark import torch and SB3 only inside their functions
+    from agents.benchmark import add_benchmark_arguments
+    from agents.train import add_train_arguments
+
+    t = sub.add_parser("train", help="train PPO / SAC / TD3 on PiezoHydraulic-v0 (resumes an interrupted run)",
+                       description="Train an SB3 agent; hyperparameters from configs/<algo>.yml (rl-baselines3-zoo "
+                       "style). Logs, TensorBoard and checkpoints in runs/<algo>_s<seed>; the model goes to "
+                       "results/models/<algo>_s<seed>.zip. Rerun the same command to resume.")
+    add_train_arguments(t)
+    t.set_defaults(func=_cmd_train)
+
+    b = sub.add_parser("benchmark", help="benchmark the shipped models and the classical controllers",
+                       description="Evaluate every controller (results/models/*.zip and the classical ones) on "
+                       "the same seeded held-out episodes; writes results/benchmark.{csv,md} and plots.")
+    add_benchmark_arguments(b)
+    b.set_defaults(func=_cmd_benchmark)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="piezohyd", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
@@ -63,12 +96,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--results", type=Path, default=REPO / "results", help="output folder")
     s.add_argument("--quick", action="store_true", help="fewer step sizes, shorter horizon (for tests)")
     s.set_defaults(func=_cmd_accuracy)
+
+    _add_rl_commands(sub)
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
     a = ap.parse_args(argv)
+    a.argv = argv[1:]  # the subcommand's own arguments (the benchmark records its command line)
     return int(a.func(a) or 0)
 
 

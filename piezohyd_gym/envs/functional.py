@@ -58,6 +58,7 @@ __all__ = [
     "action_to_voltage",
     "tracking_reward",
     "check_limits",
+    "stretch_limit_displacement",
     "build_observation",
     "PiezoBatch",
 ]
@@ -362,25 +363,50 @@ def tracking_reward(
     return np.where(np.isfinite(r), np.clip(r, lo, 0.0), lo)
 
 
-def check_limits(cfg: EnvConfig, plant, x: np.ndarray) -> dict[str, np.ndarray]:
+def stretch_limit_displacement(max_stretch: float, diaphragm) -> float:
+    """Displacement [m] from the unstretched membrane at which the stretch reaches ``max_stretch``.
+
+    The stretch grows monotonically with the displacement (with ``|x2|`` for the
+    clamped-cavity kinematics), so the over-stretch check is a comparison with this value
+    (found once by bisection) instead of evaluating the kinematics every step.
+    """
+    lo, hi = 0.0, diaphragm.radius_m
+    while float(dia.stretch(np.array(hi), diaphragm)) < max_stretch:
+        hi *= 2.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if float(dia.stretch(np.array(mid), diaphragm)) < max_stretch:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
+def check_limits(cfg: EnvConfig, plant, x: np.ndarray, x2_limit_m: float | None = None) -> dict[str, np.ndarray]:
     """Physical-limit violations of states ``x`` (n, 6), one bool array (n,) per name.
 
-    * ``over_stretch``  -- membrane stretch > ``max_stretch``;
+    * ``over_stretch``  -- membrane stretch > ``max_stretch`` (``x2_limit_m``: the
+      displacement of that stretch, from :func:`stretch_limit_displacement`; computed if
+      not given);
     * ``cavitation``    -- absolute pressure (``P + atmospheric_pressure_pa``) of either
       chamber < ``min_abs_pressure_pa``;
     * ``over_pressure`` -- model pressure of either chamber > ``max_pressure_pa``;
     * ``non_finite``    -- any state entry NaN or infinite.
     """
     pr = plant.params
+    if x2_limit_m is None:
+        x2_limit_m = stretch_limit_displacement(cfg.max_stretch, pr.diaphragm)
+    x2 = x[:, X2]
+    p1, p2 = x[:, P1], x[:, P2]
     with np.errstate(invalid="ignore"):
-        lam = dia.stretch(x[:, X2], pr.diaphragm)
-        p_lo = np.minimum(x[:, P1], x[:, P2])
-        p_hi = np.maximum(x[:, P1], x[:, P2])
+        reach = np.abs(x2) if pr.diaphragm.kinematics == "clamped_cavity" else x2
+        p_lo = np.minimum(p1, p2)
+        p_hi = np.maximum(p1, p2)
         return {
-            "over_stretch": lam > cfg.max_stretch,
+            "over_stretch": reach > x2_limit_m,
             "cavitation": p_lo + pr.fluid.atmospheric_pressure_pa < cfg.min_abs_pressure_pa,
             "over_pressure": p_hi > cfg.max_pressure_pa,
-            "non_finite": ~np.all(np.isfinite(x), axis=1),
+            "non_finite": ~np.isfinite(x).all(axis=1),
         }
 
 
@@ -450,6 +476,7 @@ class PiezoBatch:
         self.cfg = cfg
         self.n = n
         self.plant = get_plant(cfg.params)
+        self.x2_limit_m = stretch_limit_displacement(cfg.max_stretch, cfg.params.diaphragm)
         self.low, self.high = observation_bounds(cfg)
         self.obs = np.zeros((n, self.low.size), np.float32)
         self._rows = np.arange(n)
@@ -634,7 +661,7 @@ class PiezoBatch:
         vh = self.vhist
         vh[:, :-1] = vh[:, 1:]
         vh[:, -1] = v_new
-        flags = check_limits(cfg, self.plant, self.core.x)
+        flags = check_limits(cfg, self.plant, self.core.x, self.x2_limit_m)
         info = self._observe(dv, a_clip, v_clip, slew, flags)
         terminated = np.zeros(self.n, bool)
         for f in flags.values():
@@ -672,13 +699,12 @@ class PiezoBatch:
             self.obs,
         )
         violations = np.empty(self.n, dtype=object)
-        any_flag = None
-        for f in flags.values():
-            any_flag = f if any_flag is None else (any_flag | f)
         for i in range(self.n):
-            violations[i] = (
-                [name for name in VIOLATIONS if flags[name][i]] if any_flag is not None and any_flag[i] else []
-            )
+            violations[i] = []
+        if flags:
+            any_flag = np.logical_or.reduce([flags[name] for name in VIOLATIONS])
+            for i in np.flatnonzero(any_flag):
+                violations[i] = [name for name in VIOLATIONS if flags[name][i]]
         return {
             "tracking_error": opening - target_now,
             "voltage": self.core.voltage_v.copy(),

@@ -1,0 +1,623 @@
+"""The control benchmark: every controller on the same seeded held-out episodes.
+
+::
+
+    piezohyd benchmark                 # shipped models in results/models + classical controllers
+    piezohyd benchmark --quick         # 8 short episodes (seconds; for tests)
+    piezohyd benchmark --retrain       # retrain every algo/seed from scratch first (long)
+
+Held-out episodes: ``n_episodes`` (default 100) run as one batch on the native vector
+env; episode ``i`` is seeded ``seed + i`` (default base 10 000: disjoint from the
+training envs, seeded ``s + i`` for a training seed ``s``, and from the evaluation
+episodes during training, base 1 000 000) and gets an ambient pressure from
+:func:`agents.rollout.stratified_ambient` -- uniform on 0-690 kPa, stratified so every
+pressure bin has its share of episodes.  Every controller sees exactly these episodes.
+
+Metrics per controller (``results/benchmark.csv``, one row each):
+
+* ``rmse`` -- RMS of ``opening - target`` over all steps of all episodes; ``mae`` its mean
+  absolute value; ``max_abs_error``;
+* ``worst10_rmse`` -- mean of the per-episode RMSE over the worst 10 % of episodes;
+* ``violations`` / ``violation_rate`` -- episodes ended by a physical limit, and
+  ``viol_<name>`` per limit (an episode cut short by a limit is scored on its steps
+  until then);
+* ``effort_mean_abs_dv_v`` -- mean |dV| per step [V]; ``rms_voltage_v`` -- RMS voltage [V];
+* ``mean_return`` -- mean undiscounted episode return;
+* ``rmse_<lo>_<hi>kPa`` -- RMSE by ambient-pressure bin;
+* ``predict_ms_per_step`` -- the controller's time per batched ``predict`` call.
+
+Files (all written atomically: an interrupted run leaves the previous files intact):
+``benchmark.csv``, ``benchmark_episodes.csv`` (per-episode RMSE, ambient, violations),
+``benchmark.md`` (tables, the command, the plots), ``benchmark_traces.png``,
+``benchmark_error_vs_ambient.png`` and ``learning_curves.png`` (from
+``results/learning_curves/<algo>_s<seed>.csv``, written by ``piezohyd train``).
+
+A controller is any object with SB3's ``predict`` (:class:`agents.rollout.Controller`);
+:func:`run_benchmark` takes a ``{name: controller}`` dict, so your own controller runs
+through the same benchmark::
+
+    from agents.benchmark import run_benchmark, default_controllers
+    ctrls = default_controllers()
+    ctrls["mine"] = MyController()
+    run_benchmark(ctrls)
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import math
+import re
+import shlex
+import sys
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .atomic import atomic_savefig, atomic_write_text
+from .rollout import Rollout, make_eval_env, rollout
+
+__all__ = [
+    "DEFAULT_SEED",
+    "AMBIENT_BINS_PA",
+    "BenchmarkResult",
+    "default_controllers",
+    "controller_metrics",
+    "run_benchmark",
+    "add_benchmark_arguments",
+    "main",
+]
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_SEED = 10_000
+DEFAULT_EPISODES = 100
+QUICK_EPISODES = 8
+QUICK_STEPS = 200
+AMBIENT_BINS_PA = (0.0, 230e3, 460e3, 690e3)
+VIOLATION_NAMES = ("over_stretch", "cavitation", "over_pressure", "non_finite")
+_SEED_RE = re.compile(r"^(?P<group>.+)_s(?P<seed>\d+)$")
+
+
+# ------------------------------------------------------------------ controllers
+def classical_controllers(env_config: Any) -> dict[str, Any]:
+    """The classical controllers of :mod:`agents.controllers`, built for ``env_config``."""
+    try:
+        from . import controllers as ctl
+    except ImportError as exc:  # not written yet / broken: benchmark the rest
+        warnings.warn(f"agents.controllers not available ({exc}); skipping the classical controllers")
+        return {}
+    out: dict[str, Any] = {}
+    for cls_name, default in (("LinearFeedforward", "feedforward"), ("FeedforwardPI", "feedforward_pi")):
+        cls = getattr(ctl, cls_name, None)
+        if cls is None:
+            warnings.warn(f"agents.controllers has no {cls_name}; skipping it")
+            continue
+        c = cls.from_env_config(env_config)
+        name = getattr(c, "name", None)
+        out[name if isinstance(name, str) and name else default] = c
+    return out
+
+
+def sb3_controllers(models_dir: Path, expected_obs_shape: tuple[int, ...] | None = None) -> dict[str, Any]:
+    """Every ``models_dir/*.zip`` (algo from the prefix), with its VecNormalize statistics."""
+    from .sb3_models import load_sb3_controller
+
+    out: dict[str, Any] = {}
+    for path in sorted(Path(models_dir).glob("*.zip")):
+        ctrl = load_sb3_controller(path)
+        shape = tuple(ctrl.model.observation_space.shape)
+        if expected_obs_shape is not None and shape != tuple(expected_obs_shape):
+            raise ValueError(
+                f"{path}: the model expects observations of shape {shape}, the benchmark env gives "
+                f"{tuple(expected_obs_shape)} (trained with other env_kwargs?)"
+            )
+        out[path.stem] = ctrl
+    return out
+
+
+def default_controllers(
+    env_kwargs: Mapping[str, Any] | None = None,
+    models_dir: Path | None = REPO / "results" / "models",
+    classical: bool = True,
+) -> dict[str, Any]:
+    """Classical controllers (for the benchmark env's config) plus every shipped SB3 model."""
+    from piezohyd_gym.envs.functional import EnvConfig, observation_bounds
+
+    cfg = EnvConfig.from_kwargs(dict(env_kwargs or {}))
+    out: dict[str, Any] = {}
+    if classical:
+        out.update(classical_controllers(cfg))
+    if models_dir is not None and Path(models_dir).is_dir():
+        out.update(sb3_controllers(Path(models_dir), observation_bounds(cfg)[0].shape))
+    return out
+
+
+def _kind(ctrl: Any) -> str:
+    from .sb3_models import NormalizedPolicy
+
+    if isinstance(ctrl, NormalizedPolicy):
+        return "sb3"
+    mod = type(ctrl).__module__
+    if mod.startswith("stable_baselines3"):
+        return "sb3"
+    if mod == "agents.controllers":
+        return "classical"
+    return "user"
+
+
+# ---------------------------------------------------------------------- metrics
+def _bin_label(lo: float, hi: float) -> str:
+    return f"{lo / 1e3:.0f}_{hi / 1e3:.0f}kPa"
+
+
+def controller_metrics(ro: Rollout, bins: Sequence[float] = AMBIENT_BINS_PA) -> dict[str, float]:
+    """The benchmark metrics of one controller's rollout (see the module docstring)."""
+    err = ro.error[ro.active]
+    ep_rmse = ro.episode_rmse()
+    k = max(1, int(math.ceil(0.1 * ro.n_episodes)))
+    worst = np.sort(ep_rmse)[::-1][:k]
+    row: dict[str, float] = {
+        "rmse": float(np.sqrt(np.mean(err**2))),
+        "mae": float(np.mean(np.abs(err))),
+        "worst10_rmse": float(worst.mean()),
+        "max_abs_error": float(np.max(np.abs(err))),
+        "mean_episode_rmse": float(ep_rmse.mean()),
+        "violations": int(ro.terminated.sum()),
+        "violation_rate": float(ro.terminated.mean()),
+    }
+    for name in VIOLATION_NAMES:
+        row[f"viol_{name}"] = int(sum(name in v for v in ro.violations))
+    row["effort_mean_abs_dv_v"] = float(np.mean(np.abs(ro.dv[ro.active])))
+    row["rms_voltage_v"] = float(np.sqrt(np.mean(ro.voltage[ro.active] ** 2)))
+    row["mean_return"] = float(ro.returns.mean())
+    amb = ro.ambient
+    for j, (lo, hi) in enumerate(zip(bins[:-1], bins[1:])):
+        last = j == len(bins) - 2
+        sel = (amb >= lo) & ((amb <= hi) if last else (amb < hi))
+        if sel.any():
+            e = ro.error[:, sel][ro.active[:, sel]]
+            row[f"rmse_{_bin_label(lo, hi)}"] = float(np.sqrt(np.mean(e**2)))
+        else:
+            row[f"rmse_{_bin_label(lo, hi)}"] = float("nan")
+    row["n_episodes"] = ro.n_episodes
+    row["steps"] = int(ro.active.sum())
+    n_calls = max(1, int(ro.length.max()))
+    row["predict_ms_per_step"] = 1e3 * ro.predict_s / n_calls
+    return row
+
+
+# ---------------------------------------------------------------------- results
+@dataclass
+class BenchmarkResult:
+    rows: list[dict[str, Any]]  # one per controller, sorted by rmse
+    rollouts: dict[str, Rollout]
+    files: dict[str, Path]
+    wall_s: float
+
+
+def _csv_text(rows: list[dict[str, Any]], columns: Sequence[str]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(columns), lineterminator="\n", extrasaction="ignore")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (f"{r[k]:.6g}" if isinstance(r.get(k), float) else r.get(k)) for k in columns})
+    return buf.getvalue()
+
+
+def _md_table(rows: list[dict[str, Any]], cols: Sequence[tuple[str, str]]) -> str:
+    head = "| " + " | ".join(h for _, h in cols) + " |"
+    sep = "|" + "|".join("---" if i == 0 else "---:" for i in range(len(cols))) + "|"
+    lines = [head, sep]
+    for r in rows:
+        cells = []
+        for k, _ in cols:
+            v = r.get(k)
+            if isinstance(v, float):
+                cells.append("-" if math.isnan(v) else (f"{v:.4f}" if abs(v) < 100 else f"{v:.1f}"))
+            else:
+                cells.append(str(v))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _groups(names: Sequence[str]) -> dict[str, list[str]]:
+    """``ppo_s0, ppo_s1 -> {"ppo": [...]}``; names without a seed suffix are their own group."""
+    out: dict[str, list[str]] = {}
+    for n in names:
+        m = _SEED_RE.match(n)
+        out.setdefault(m.group("group") if m else n, []).append(n)
+    return out
+
+
+def _representatives(rows: list[dict[str, Any]]) -> list[str]:
+    """One controller per group: the best seed (lowest rmse) of each trained algorithm."""
+    rmse = {r["controller"]: r["rmse"] for r in rows}
+    reps = []
+    for g, members in _groups([r["controller"] for r in rows]).items():
+        reps.append(min(members, key=lambda n: rmse[n]))
+    order = {r["controller"]: i for i, r in enumerate(rows)}
+    return sorted(reps, key=lambda n: order[n])
+
+
+# ------------------------------------------------------------------------ plots
+def _figure(w: float, h: float):
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(w, h), layout="constrained")
+
+
+def plot_traces(rollouts: dict[str, Rollout], names: Sequence[str], dt: float, path: Path, n_show: int = 3) -> list[int]:
+    """Opening vs target of the same ``n_show`` episodes (low/mid/high ambient), controllers side by side."""
+    ro0 = rollouts[names[0]]
+    amb = ro0.ambient
+    lo, hi = float(amb.min()), float(amb.max())
+    picks: list[int] = []
+    for q in np.linspace(1 / 6, 5 / 6, n_show) if n_show > 1 else [0.5]:
+        order = np.argsort(np.abs(amb - (lo + q * (hi - lo))))
+        picks.append(int(next(i for i in order if i not in picks)))
+    ncol = len(names)
+    fig = _figure(2.6 * ncol + 0.8, 2.0 * len(picks) + 0.6)
+    axes = fig.subplots(len(picks), ncol, sharex=True, sharey=True, squeeze=False)
+    for c, name in enumerate(names):
+        ro = rollouts[name]
+        for r, ep in enumerate(picks):
+            ax = axes[r][c]
+            n = int(ro.length[ep])
+            t = np.arange(1, n + 1) * dt * 1e3
+            ax.plot(t, ro.target[:n, ep], color="0.2", lw=1.0, ls="--", label="target")
+            ax.plot(t, ro.opening[:n, ep], color=f"C{c}", lw=1.0, label="opening")
+            e = ro.error[:n, ep]
+            title = f"P0 {ro.ambient[ep] / 1e3:.0f} kPa, RMSE {np.sqrt(np.mean(e**2)):.3f}"
+            if ro.terminated[ep]:
+                title += f"\nterminated: {', '.join(ro.violations[ep])}"
+            ax.set_title(title, fontsize=8)
+            ax.set_ylim(-0.05, 1.05)
+            if r == 0:
+                ax.text(0.5, 1.28, name, transform=ax.transAxes, ha="center", fontsize=10, weight="bold")
+            if r == len(picks) - 1:
+                ax.set_xlabel("time [ms]")
+            if c == 0:
+                ax.set_ylabel(f"episode {ep}\nopening [-]")
+    axes[0][0].legend(fontsize=7, loc="lower right")
+    atomic_savefig(fig, path, dpi=110)
+    return picks
+
+
+def plot_error_vs_ambient(rollouts: dict[str, Rollout], rows: list[dict[str, Any]], path: Path,
+                          bins: Sequence[float] = AMBIENT_BINS_PA) -> None:
+    """Per-episode RMSE against the ambient pressure; seeds of one algorithm averaged per episode."""
+    fig = _figure(7.5, 4.5)
+    ax = fig.subplots()
+    names = [r["controller"] for r in rows]
+    edges = np.linspace(bins[0], bins[-1], 7)
+    for i, (g, members) in enumerate(_groups(names).items()):
+        ep = np.mean([rollouts[m].episode_rmse() for m in members], axis=0)
+        amb = rollouts[members[0]].ambient / 1e3
+        label = g if len(members) == 1 else f"{g} (mean of {len(members)} seeds)"
+        ax.scatter(amb, ep, s=10, alpha=0.45, color=f"C{i}")
+        centers, means = [], []
+        for lo, hi in zip(edges[:-1], edges[1:]):
+            sel = (amb >= lo / 1e3) & (amb <= hi / 1e3)
+            if sel.any():
+                centers.append(0.5 * (lo + hi) / 1e3)
+                means.append(ep[sel].mean())
+        ax.plot(centers, means, color=f"C{i}", lw=1.8, marker="o", ms=3, label=label)
+    for b in bins[1:-1]:
+        ax.axvline(b / 1e3, color="0.7", lw=0.8, ls=":")
+    ax.set_xlabel("ambient pressure P0 [kPa]")
+    ax.set_ylabel("episode RMSE of the opening [-]")
+    ax.set_title("Tracking error against the (unobserved) ambient pressure\n(dots: episodes, lines: binned means)")
+    ax.set_ylim(bottom=0)
+    ax.legend(fontsize=8)
+    atomic_savefig(fig, path, dpi=110)
+
+
+def read_learning_curves(curves_dir: Path) -> dict[str, dict[int, dict[str, np.ndarray]]]:
+    """``{algo: {seed: {column: array}}}`` from ``<algo>_s<seed>.csv`` files."""
+    out: dict[str, dict[int, dict[str, np.ndarray]]] = {}
+    for p in sorted(Path(curves_dir).glob("*.csv")):
+        m = _SEED_RE.match(p.stem)
+        if not m:
+            continue
+        with open(p, newline="", encoding="utf-8") as f:
+            rows = list(csv.DictReader(f))
+        if not rows:
+            continue
+        cols = {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+        out.setdefault(m.group("group"), {})[int(m.group("seed"))] = cols
+    return out
+
+
+def plot_learning_curves(curves_dir: Path, path: Path, references: Mapping[str, float] | None = None) -> dict[str, int]:
+    """Mean and min-max spread over seeds of the evaluation return and RMSE, per algorithm."""
+    curves = read_learning_curves(curves_dir)
+    fig = _figure(11, 4.2)
+    ax_r, ax_e = fig.subplots(1, 2)
+    for i, (algo, seeds) in enumerate(sorted(curves.items())):
+        t_end = min(c["timesteps"].max() for c in seeds.values())
+        grid = np.unique(np.concatenate([c["timesteps"] for c in seeds.values()]))
+        grid = grid[grid <= t_end]
+        for ax, col in ((ax_r, "mean_reward"), (ax_e, "rmse")):
+            ys = np.array([np.interp(grid, c["timesteps"], c[col]) for c in seeds.values()])
+            ax.plot(grid, ys.mean(axis=0), color=f"C{i}", lw=1.8, label=f"{algo.upper()} ({len(seeds)} seed{'s' if len(seeds) > 1 else ''})")
+            if len(seeds) > 1:
+                ax.fill_between(grid, ys.min(axis=0), ys.max(axis=0), color=f"C{i}", alpha=0.2, lw=0)
+    for j, (name, v) in enumerate((references or {}).items()):
+        ax_e.axhline(v, color=f"C{len(curves) + j}", ls="--", lw=1.2, label=f"{name} (benchmark set)")
+    if not curves:
+        for ax in (ax_r, ax_e):
+            ax.text(0.5, 0.5, f"no learning curves in\n{curves_dir}", ha="center", va="center", transform=ax.transAxes)
+    ax_r.set_ylabel("mean evaluation return")
+    ax_e.set_ylabel("evaluation RMSE of the opening [-]")
+    for ax in (ax_r, ax_e):
+        ax.set_xlabel("environment steps")
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
+    fig.suptitle("Learning curves: mean over seeds, shaded min-max (fixed held-out evaluation episodes)")
+    atomic_savefig(fig, path, dpi=110)
+    return {a: len(s) for a, s in curves.items()}
+
+
+# ------------------------------------------------------------------------- main
+def run_benchmark(
+    controllers: Mapping[str, Any] | None = None,
+    n_episodes: int | None = None,
+    seed: int = DEFAULT_SEED,
+    out_dir: Path = REPO / "results",
+    quick: bool = False,
+    env_kwargs: Mapping[str, Any] | None = None,
+    curves_dir: Path | None = None,
+    command: str | None = None,
+    verbose: bool = False,
+) -> BenchmarkResult:
+    """Evaluate ``controllers`` (``{name: obj with predict}``; default :func:`default_controllers`).
+
+    ``quick``: ``QUICK_EPISODES`` episodes of ``QUICK_STEPS`` steps (unless ``n_episodes`` /
+    ``env_kwargs["max_episode_steps"]`` say otherwise).  Returns the rows (sorted by
+    ``rmse``), the rollouts and the files written into ``out_dir``.
+    """
+    t0 = time.perf_counter()
+    out_dir = Path(out_dir)
+    env_kwargs = dict(env_kwargs or {})
+    if quick:
+        env_kwargs.setdefault("max_episode_steps", QUICK_STEPS)
+    n = int(n_episodes if n_episodes is not None else (QUICK_EPISODES if quick else DEFAULT_EPISODES))
+    if controllers is None:
+        controllers = default_controllers(env_kwargs)
+    if not controllers:
+        raise ValueError("no controllers to benchmark")
+    for name, c in controllers.items():
+        if not callable(getattr(c, "predict", None)):
+            raise TypeError(f"controller {name!r} ({type(c).__name__}) has no predict(observation, state, episode_start, deterministic)")
+    env = make_eval_env(n, env_kwargs)
+    cfg = env.unwrapped.config
+    rollouts: dict[str, Rollout] = {}
+    rows: list[dict[str, Any]] = []
+    for name, ctrl in controllers.items():
+        ro = rollout(ctrl, n, seed, env=env)
+        rollouts[name] = ro
+        row = {"controller": name, "kind": _kind(ctrl), **controller_metrics(ro)}
+        rows.append(row)
+        if verbose:
+            print(f"  {name:24s} rmse {row['rmse']:.4f}  worst10 {row['worst10_rmse']:.4f}  "
+                  f"violations {row['violations']}  ({ro.wall_s:.1f} s)", flush=True)
+    env.close()
+    rows.sort(key=lambda r: (r["rmse"] if np.isfinite(r["rmse"]) else np.inf))
+
+    files = _write_outputs(
+        rows, rollouts, cfg, out_dir, n=n, seed=seed, quick=quick, env_kwargs=env_kwargs,
+        curves_dir=Path(curves_dir) if curves_dir else out_dir / "learning_curves",
+        command=command or ("piezohyd benchmark" + (" --quick" if quick else "")),
+    )
+    return BenchmarkResult(rows=rows, rollouts=rollouts, files=files, wall_s=time.perf_counter() - t0)
+
+
+def _write_outputs(rows, rollouts, cfg, out_dir: Path, *, n, seed, quick, env_kwargs, curves_dir, command) -> dict[str, Path]:
+    files = {
+        "csv": out_dir / "benchmark.csv",
+        "episodes": out_dir / "benchmark_episodes.csv",
+        "md": out_dir / "benchmark.md",
+        "traces": out_dir / "benchmark_traces.png",
+        "ambient": out_dir / "benchmark_error_vs_ambient.png",
+        "curves": out_dir / "learning_curves.png",
+    }
+    columns = ["controller", "kind"] + [k for k in rows[0] if k not in ("controller", "kind")]
+    # per-episode table
+    ep_rows = []
+    for r in rows:
+        ro = rollouts[r["controller"]]
+        er = ro.episode_rmse()
+        for i in range(ro.n_episodes):
+            ep_rows.append({
+                "controller": r["controller"], "episode": i, "seed": int(ro.seeds[i]),
+                "ambient_kpa": float(ro.ambient[i] / 1e3), "rmse": float(er[i]), "length": int(ro.length[i]),
+                "return": float(ro.returns[i]), "violations": ";".join(ro.violations[i]),
+            })
+    reps = _representatives(rows)
+    picks = plot_traces(rollouts, reps, cfg.dt, files["traces"])
+    plot_error_vs_ambient(rollouts, rows, files["ambient"])
+    refs = {} if quick else {r["controller"]: r["rmse"] for r in rows if r["kind"] == "classical"}
+    n_curves = plot_learning_curves(curves_dir, files["curves"], refs)
+    atomic_write_text(files["episodes"], _csv_text(ep_rows, list(ep_rows[0])))
+    atomic_write_text(files["md"], _markdown(rows, rollouts, cfg, n=n, seed=seed, quick=quick, env_kwargs=env_kwargs,
+                                             command=command, picks=picks, reps=reps, n_curves=n_curves, files=files,
+                                             out_dir=out_dir))
+    atomic_write_text(files["csv"], _csv_text(rows, columns))  # last: its presence means a complete run
+    return files
+
+
+def _markdown(rows, rollouts, cfg, *, n, seed, quick, env_kwargs, command, picks, reps, n_curves, files, out_dir) -> str:
+    bins = [k for k in rows[0] if k.startswith("rmse_") and k.endswith("kPa")]
+    amb = next(iter(rollouts.values())).ambient
+    counts = []
+    for lo, hi in zip(AMBIENT_BINS_PA[:-1], AMBIENT_BINS_PA[1:]):
+        last = hi == AMBIENT_BINS_PA[-1]
+        counts.append(int(((amb >= lo) & ((amb <= hi) if last else (amb < hi))).sum()))
+    main_cols = [
+        ("controller", "controller"), ("kind", "kind"), ("rmse", "RMSE"), ("mae", "MAE"),
+        ("worst10_rmse", "worst 10 % RMSE"), ("max_abs_error", "max abs err"),
+        ("violations", "violations"), ("effort_mean_abs_dv_v", "mean abs dV [V]"),
+        ("rms_voltage_v", "RMS voltage [V]"), ("mean_return", "mean return"),
+        ("predict_ms_per_step", "predict [ms/step]"),
+    ]
+    bin_cols = [("controller", "controller")] + [
+        (k, f"{k[5:-3].replace('_', '-')} kPa ({c} ep.)") for k, c in zip(bins, counts)
+    ]
+    viol_rows = [r for r in rows if r["violations"]]
+    kw = ", ".join(f"{k}={v!r}" for k, v in env_kwargs.items()) or "defaults"
+    lines = [
+        "# Control benchmark: tracking pulsed microjet openings under ambient-pressure randomization",
+        "",
+        f"{n} held-out episodes of {cfg.max_episode_steps} steps ({cfg.max_episode_steps * cfg.dt * 1e3:.0f} ms), "
+        f"episode seeds {seed}-{seed + n - 1}, ambient pressure uniform on "
+        f"{cfg.ambient_range[0] / 1e3:.0f}-{cfg.ambient_range[1] / 1e3:.0f} kPa (stratified, not observed), "
+        f"env keyword arguments: {kw}. Every controller runs the same episodes (one batch on the native vector env)."
+        + (" **Quick mode** (a smoke run: not comparable with the full benchmark)." if quick else ""),
+        "",
+        "Regenerate with:",
+        "",
+        "```",
+        command,
+        "```",
+        "",
+        "## Results (sorted by RMSE)",
+        "",
+        "RMSE / MAE / max: of `opening - target` over all steps of all episodes (max: every episode starts "
+        "at rest, fully open); worst 10 %: mean of the "
+        "per-episode RMSE over the worst 10 % of episodes; violations: episodes ended by a physical limit; "
+        "effort: mean |dV| per step and RMS voltage.",
+        "",
+        _md_table(rows, main_cols),
+        "",
+        "## RMSE by ambient-pressure bin",
+        "",
+        _md_table(rows, bin_cols),
+        "",
+    ]
+    if viol_rows:
+        lines += ["## Limit violations by name", "",
+                  _md_table(viol_rows, [("controller", "controller")] + [(f"viol_{v}", v) for v in VIOLATION_NAMES]), ""]
+    groups = {g: m for g, m in _groups([r["controller"] for r in rows]).items() if len(m) > 1}
+    if groups:
+        by = {r["controller"]: r for r in rows}
+        lines += ["## Spread over training seeds", "",
+                  "| algorithm | seeds | RMSE mean | RMSE min | RMSE max |", "|---|---:|---:|---:|---:|"]
+        for g, m in groups.items():
+            v = np.array([by[x]["rmse"] for x in m])
+            lines.append(f"| {g} | {len(m)} | {v.mean():.4f} | {v.min():.4f} | {v.max():.4f} |")
+        lines.append("")
+
+    def rel(p: Path) -> str:
+        try:
+            return p.relative_to(out_dir).as_posix()
+        except ValueError:
+            return p.as_posix()
+
+    curves_txt = ", ".join(f"{a.upper()}: {k} seed{'s' if k > 1 else ''}" for a, k in sorted(n_curves.items())) or "none found"
+    lines += [
+        "## Plots",
+        "",
+        f"Tracking traces (episodes {', '.join(map(str, picks))}; best seed of each trained algorithm):",
+        "",
+        f"![traces]({rel(files['traces'])})",
+        "",
+        "Per-episode RMSE against the ambient pressure:",
+        "",
+        f"![error vs ambient]({rel(files['ambient'])})",
+        "",
+        f"Learning curves ({curves_txt}):",
+        "",
+        f"![learning curves]({rel(files['curves'])})",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+# -------------------------------------------------------------------------- CLI
+def add_benchmark_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--models", type=Path, default=REPO / "results" / "models",
+                   help="folder of SB3 models <algo>_s<seed>.zip (default results/models)")
+    p.add_argument("--out", type=Path, default=REPO / "results", help="output folder (default results/)")
+    p.add_argument("--episodes", type=int, default=None, help=f"held-out episodes (default {DEFAULT_EPISODES}, quick {QUICK_EPISODES})")
+    p.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"base seed of the episodes (default {DEFAULT_SEED})")
+    p.add_argument("--quick", action="store_true", help=f"{QUICK_EPISODES} episodes of {QUICK_STEPS} steps (seconds)")
+    p.add_argument("--no-classical", dest="classical", action="store_false", help="skip the classical controllers")
+    p.add_argument("--curves", type=Path, default=None, help="learning-curve CSVs (default <out>/learning_curves)")
+    p.add_argument("--retrain", action="store_true",
+                   help="first train every --algos x --seeds from scratch into --models (long)")
+    p.add_argument("--algos", nargs="+", default=None,
+                   help="algorithms for --retrain (default: those with configs/<algo>.yml)")
+    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2], help="training seeds for --retrain (default 0 1 2)")
+    p.add_argument("--runs", type=Path, default=REPO / "runs",
+                   help="root of the run folders for --retrain (default runs/; <runs>/<algo>_s<seed>)")
+    p.add_argument("--retrain-timesteps", type=lambda s: int(float(s)), default=None,
+                   help="override n_timesteps of the configs for --retrain")
+
+
+def _command(a: argparse.Namespace) -> str:
+    """The command line that regenerates this benchmark (without retraining)."""
+
+    def path(p: Path) -> str:
+        p = Path(p).resolve()
+        try:
+            return shlex.quote(p.relative_to(REPO).as_posix())
+        except ValueError:
+            return shlex.quote(str(p))
+
+    parts = ["piezohyd benchmark"]
+    if a.quick:
+        parts.append("--quick")
+    if a.episodes is not None:
+        parts.append(f"--episodes {a.episodes}")
+    if a.seed != DEFAULT_SEED:
+        parts.append(f"--seed {a.seed}")
+    if Path(a.models).resolve() != (REPO / "results" / "models").resolve():
+        parts.append(f"--models {path(a.models)}")
+    if Path(a.out).resolve() != (REPO / "results").resolve():
+        parts.append(f"--out {path(a.out)}")
+    if a.curves is not None:
+        parts.append(f"--curves {path(a.curves)}")
+    if not a.classical:
+        parts.append("--no-classical")
+    return " ".join(parts)
+
+
+def run_from_namespace(a: argparse.Namespace, argv: Sequence[str] | None = None) -> int:
+    curves = a.curves or a.out / "learning_curves"
+    if a.retrain:
+        from .train import TrainArgs, train
+
+        algos = a.algos or [x for x in ("ppo", "sac", "td3") if (REPO / "configs" / f"{x}.yml").exists()]
+        for algo in algos:
+            for s in a.seeds:
+                print(f"training {algo} seed {s} from scratch ...", flush=True)
+                res = train(TrainArgs(algo=algo, seed=s, total_timesteps=a.retrain_timesteps, resume=False,
+                                      log_dir=a.runs / f"{algo}_s{s}", model_out=a.models / f"{algo}_s{s}.zip",
+                                      curve_out=curves / f"{algo}_s{s}.csv", progress_bar=sys.stdout.isatty()))
+                print(f"  {res.num_timesteps} steps in {res.wall_s:.0f} s", flush=True)
+    env_kwargs = {"max_episode_steps": QUICK_STEPS} if a.quick else {}
+    ctrls = default_controllers(env_kwargs, a.models, classical=a.classical)
+    command = _command(a)
+    print(f"benchmarking {len(ctrls)} controllers: {', '.join(ctrls)}", flush=True)
+    res = run_benchmark(ctrls, n_episodes=a.episodes, seed=a.seed, out_dir=a.out, quick=a.quick,
+                        env_kwargs=env_kwargs, curves_dir=curves, command=command, verbose=True)
+    print(f"wrote {', '.join(str(p) for p in res.files.values())} in {res.wall_s:.1f} s")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m agents.benchmark", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_benchmark_arguments(p)
+    argv = sys.argv[1:] if argv is None else argv
+    return run_from_namespace(p.parse_args(argv), argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,231 @@
+"""Hyperparameter files in the style of rl-baselines3-zoo (``configs/<algo>.yml``).
+
+::
+
+    PiezoHydraulic-v0:
+      n_timesteps: !!float 1e6      # total environment steps
+      policy: 'MlpPolicy'
+      n_envs: 16                    # sub-envs of the native vector env
+      normalize: true               # VecNormalize (or "dict(norm_obs=True, norm_reward=False)")
+      env_kwargs: {}                # keyword arguments of PiezoHydraulic-v0
+      learning_rate: !!float 3e-4   # or 'lin_3e-4' (linear decay to 0)
+      policy_kwargs: "dict(net_arch=[64, 64])"
+      ...                           # any other keyword argument of the SB3 algorithm
+
+The file has exactly one top-level key, the env id.  Besides the meta keys above (and
+``noise_type`` / ``noise_std`` for the action noise of TD3/SAC, as in the zoo), every
+key must be a keyword argument of the algorithm's constructor; an unknown key raises
+``ValueError`` naming it.  ``policy_kwargs`` (and a ``normalize`` string) are parsed by
+a small safe evaluator of ``dict(...)`` expressions -- literals, lists, tuples, nested
+``dict(...)`` and the activation classes ``nn.ReLU``, ``nn.Tanh``, ... -- never by
+``eval``.
+"""
+
+from __future__ import annotations
+
+import ast
+import inspect
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+__all__ = ["ENV_ID", "META_KEYS", "AlgoConfig", "parse_dict_expr", "load_algo_config", "linear_schedule"]
+
+ENV_ID = "PiezoHydraulic-v0"
+META_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "noise_type", "noise_std")
+#: constructor arguments set by the training command, not by the file
+_RESERVED = ("self", "policy", "env", "tensorboard_log", "verbose", "seed", "device", "_init_setup_model")
+_SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf")
+_NN_NAMES = ("ReLU", "Tanh", "ELU", "LeakyReLU", "SiLU", "GELU", "Sigmoid", "Softplus", "Identity")
+
+
+class _DictExprError(ValueError):
+    pass
+
+
+def _eval_node(node: ast.AST, where: str) -> Any:
+    if isinstance(node, ast.Constant):
+        return node.value
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
+        v = _eval_node(node.operand, where)
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise _DictExprError(f"{where}: unary sign on a non-number")
+        return -v if isinstance(node.op, ast.USub) else v
+    if isinstance(node, ast.List):
+        return [_eval_node(e, where) for e in node.elts]
+    if isinstance(node, ast.Tuple):
+        return tuple(_eval_node(e, where) for e in node.elts)
+    if isinstance(node, ast.Dict):
+        if any(k is None for k in node.keys):
+            raise _DictExprError(f"{where}: '**' is not allowed")
+        return {_eval_node(k, where): _eval_node(v, where) for k, v in zip(node.keys, node.values)}
+    if isinstance(node, ast.Call):
+        if not (isinstance(node.func, ast.Name) and node.func.id == "dict") or node.args:
+            raise _DictExprError(f"{where}: only dict(key=value, ...) calls are allowed, got {ast.unparse(node)!r}")
+        out = {}
+        for kw in node.keywords:
+            if kw.arg is None:
+                raise _DictExprError(f"{where}: '**' is not allowed")
+            out[kw.arg] = _eval_node(kw.value, where)
+        return out
+    if isinstance(node, (ast.Attribute, ast.Name)):
+        text = ast.unparse(node)
+        name = text.rsplit(".", 1)[-1]
+        prefix = text[: -len(name)].rstrip(".")
+        if name in _NN_NAMES and prefix in ("nn", "th.nn", "torch.nn", ""):
+            import torch.nn as nn
+
+            return getattr(nn, name)
+        if text in ("True", "False", "None"):
+            return {"True": True, "False": False, "None": None}[text]
+        raise _DictExprError(f"{where}: name {text!r} is not allowed (only nn.{'/'.join(_NN_NAMES)})")
+    raise _DictExprError(f"{where}: {type(node).__name__} is not allowed in {ast.unparse(node)!r}")
+
+
+def parse_dict_expr(text: str | dict, where: str = "policy_kwargs") -> dict:
+    """Parse a zoo-style ``"dict(net_arch=[64, 64], activation_fn=nn.Tanh)"`` safely.
+
+    Also accepts a ``{...}`` literal or an already parsed mapping.
+    """
+    if isinstance(text, dict):
+        return dict(text)
+    if not isinstance(text, str):
+        raise ValueError(f"{where} must be a string like 'dict(net_arch=[64, 64])' or a mapping, got {text!r}")
+    try:
+        tree = ast.parse(text.strip(), mode="eval")
+    except SyntaxError as exc:
+        raise ValueError(f"{where}: cannot parse {text!r}: {exc.msg}") from None
+    try:
+        value = _eval_node(tree.body, where)
+    except _DictExprError as exc:
+        raise ValueError(str(exc)) from None
+    if not isinstance(value, dict):
+        raise ValueError(f"{where} must be a dict, got {text!r}")
+    return value
+
+
+def linear_schedule(initial: float) -> Callable[[float], float]:
+    """Linear decay from ``initial`` to 0 over training (``progress_remaining`` 1 -> 0)."""
+
+    def schedule(progress_remaining: float) -> float:
+        return progress_remaining * initial
+
+    return schedule
+
+
+def _schedule(key: str, value: Any) -> Any:
+    if isinstance(value, str):
+        if value.startswith("lin_"):
+            try:
+                return linear_schedule(float(value[4:]))
+            except ValueError:
+                pass
+        raise ValueError(f"{key}: expected a number or 'lin_<number>', got {value!r}")
+    return value
+
+
+@dataclass
+class AlgoConfig:
+    """The parsed hyperparameter file of one algorithm."""
+
+    algo: str
+    path: Path | None
+    n_timesteps: int
+    policy: str
+    n_envs: int
+    normalize: dict | None  # VecNormalize kwargs, None = off
+    env_kwargs: dict = field(default_factory=dict)
+    hyperparams: dict = field(default_factory=dict)  # constructor kwargs, parsed
+    raw: dict = field(default_factory=dict)  # the file's mapping as read
+
+
+def _algo_kwargs(algo: str) -> set[str]:
+    from .sb3_models import algo_class
+
+    sig = inspect.signature(algo_class(algo).__init__)
+    return {p for p in sig.parameters if p not in _RESERVED}
+
+
+def load_algo_config(path: str | Path, algo: str) -> AlgoConfig:
+    """Read and validate ``path`` for ``algo``; unknown keys raise ``ValueError`` naming them."""
+    import yaml
+
+    path = Path(path)
+    with open(path, encoding="utf-8") as f:
+        doc = yaml.safe_load(f)
+    if not isinstance(doc, dict):
+        raise ValueError(f"{path}: expected a mapping with the top-level key {ENV_ID!r}")
+    extra = [k for k in doc if k != ENV_ID]
+    if extra:
+        raise ValueError(f"{path}: unknown top-level key {extra[0]!r}; the only allowed key is {ENV_ID!r}")
+    if ENV_ID not in doc or not isinstance(doc[ENV_ID], dict):
+        raise ValueError(f"{path}: missing the mapping {ENV_ID!r}:")
+    raw = dict(doc[ENV_ID])
+    return config_from_mapping(raw, algo, path)
+
+
+def config_from_mapping(raw: dict, algo: str, path: Path | None = None) -> AlgoConfig:
+    """Validate a zoo-style mapping (the part under the env id)."""
+    where = str(path) if path else "config"
+    allowed = _algo_kwargs(algo)
+    for k in raw:
+        if k not in META_KEYS and k not in allowed:
+            raise ValueError(
+                f"{where}: unknown key {k!r} for {algo.upper()}; allowed are {', '.join(META_KEYS)} and the "
+                f"{algo.upper()} arguments {', '.join(sorted(allowed))}"
+            )
+    hp: dict[str, Any] = {}
+    for k, v in raw.items():
+        if k in META_KEYS:
+            continue
+        if k == "policy_kwargs":
+            v = parse_dict_expr(v, f"{where}: policy_kwargs")
+        elif k in _SCHEDULE_KEYS:
+            v = _schedule(k, v)
+        elif k == "train_freq" and isinstance(v, list):
+            v = tuple(v)
+        hp[k] = v
+    if "n_timesteps" not in raw:
+        raise ValueError(f"{where}: missing n_timesteps")
+    n_timesteps = raw["n_timesteps"]
+    if isinstance(n_timesteps, str):
+        n_timesteps = float(n_timesteps)
+    n_timesteps = int(n_timesteps)
+    n_envs = int(raw.get("n_envs", 1))
+    if n_envs < 1:
+        raise ValueError(f"{where}: n_envs must be >= 1, got {n_envs}")
+    norm = raw.get("normalize", False)
+    if isinstance(norm, str):
+        norm = parse_dict_expr(norm, f"{where}: normalize")
+    elif norm is True:
+        norm = {}
+    elif norm is False or norm is None:
+        norm = None
+    elif not isinstance(norm, dict):
+        raise ValueError(f"{where}: normalize must be a bool or 'dict(...)', got {norm!r}")
+    env_kwargs = raw.get("env_kwargs") or {}
+    if not isinstance(env_kwargs, dict):
+        raise ValueError(f"{where}: env_kwargs must be a mapping, got {env_kwargs!r}")
+    noise_type = raw.get("noise_type")
+    if noise_type is not None:
+        import numpy as np
+        from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
+
+        std = float(raw.get("noise_std", 0.1))
+        cls = {"normal": NormalActionNoise, "ornstein-uhlenbeck": OrnsteinUhlenbeckActionNoise}.get(noise_type)
+        if cls is None:
+            raise ValueError(f"{where}: noise_type must be 'normal' or 'ornstein-uhlenbeck', got {noise_type!r}")
+        hp["action_noise"] = cls(mean=np.zeros(1), sigma=std * np.ones(1))
+    elif "noise_std" in raw:
+        raise ValueError(f"{where}: noise_std needs noise_type")
+    return AlgoConfig(
+        algo=algo,
+        path=path,
+        n_timesteps=n_timesteps,
+        policy=str(raw.get("policy", "MlpPolicy")),
+        n_envs=n_envs,
+        normalize=norm,
+        env_kwargs=dict(env_kwargs),
+        hyperparams=hp,
+        raw=raw,
+    )

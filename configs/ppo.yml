@@ -1,0 +1,19 @@
+# PPO on PiezoHydraulic-v0 (rl-baselines3-zoo style; read by agents/train.py).
+# An episode is 1000 steps of 20 us; reward -(opening - target)^2 - 0.01 (dV / 100 V)^2.
+PiezoHydraulic-v0:
+  n_timesteps: !!float 2e6  # ~8000 steps/s on 2 CPU cores: ~4-5 min
+  policy: 'MlpPolicy'
+  n_envs: 16
+  normalize: "dict(norm_obs=True, norm_reward=True, gamma=0.98)"
+  env_kwargs: {}
+  n_steps: 256            # per env: 16 x 256 = 4096 steps per rollout
+  batch_size: 1024
+  n_epochs: 10
+  gamma: 0.98
+  gae_lambda: 0.95
+  learning_rate: !!float 3e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  max_grad_norm: 0.5
+  use_sde: false
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), log_std_init=-1.0)"

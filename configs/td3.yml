@@ -1,0 +1,18 @@
+# TD3 on PiezoHydraulic-v0 (rl-baselines3-zoo style; read by agents/train.py).
+PiezoHydraulic-v0:
+  n_timesteps: !!float 3e5  # SAC ~290, TD3 ~450 steps/s on 2 CPU cores: 17 / 11 min
+  policy: 'MlpPolicy'
+  n_envs: 8
+  normalize: false
+  env_kwargs: {}
+  buffer_size: 200000
+  learning_starts: 5000
+  batch_size: 256
+  train_freq: 1           # one vector step (8 env steps) ...
+  gradient_steps: 4       # ... then 4 gradient steps
+  gamma: 0.98
+  tau: 0.005
+  learning_rate: !!float 1e-3
+  noise_type: 'normal'
+  noise_std: 0.1
+  policy_kwargs: "dict(net_arch=[128, 128])"

@@ -1,0 +1,186 @@
+"""The benchmark: quick mode writes every file; any object with ``predict`` runs through it."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.atomic import atomic_open, atomic_write_text
+from agents.benchmark import controller_metrics, default_controllers, main, run_benchmark
+from agents.rollout import Controller, rollout, stratified_ambient
+
+FILES = (
+    "benchmark.csv",
+    "benchmark_episodes.csv",
+    "benchmark.md",
+    "benchmark_traces.png",
+    "benchmark_error_vs_ambient.png",
+    "learning_curves.png",
+)
+
+
+class ConstantVoltage:
+    """A user-defined controller: steer the stack voltage to a constant (no state)."""
+
+    def __init__(self, volts: float):
+        self.volts = volts
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        v = observation[:, 7] * 1000.0  # voltage[t] / max_voltage_v
+        return np.clip((self.volts - v) / 100.0, -1.0, 1.0)[:, None], None
+
+
+class CountingController:
+    """A stateful user controller: its state counts the steps since the episode start."""
+
+    def __init__(self):
+        self.calls = 0
+        self.starts: list[np.ndarray] = []
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        n = len(observation)
+        if state is None:
+            state = np.zeros(n, np.int64)
+        state = np.where(episode_start, 0, state) + 1
+        self.calls += 1
+        self.starts.append(np.array(episode_start))
+        return np.zeros((n, 1), np.float32), state
+
+
+def _read_csv(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_controller_protocol_is_structural():
+    assert isinstance(ConstantVoltage(0.0), Controller)
+    assert not isinstance(object(), Controller)
+
+
+def test_stratified_ambient_covers_every_bin():
+    a = stratified_ambient(100, 10_000)
+    assert a.min() >= 0 and a.max() <= 690e3
+    counts = np.histogram(a, bins=[0, 230e3, 460e3, 690e3])[0]
+    assert np.all(np.abs(counts - 100 / 3) <= 1), counts
+    np.testing.assert_array_equal(a, stratified_ambient(100, 10_000))
+
+
+def test_rollout_masks_autoreset_episodes_and_passes_episode_start():
+    c = CountingController()
+    ro = rollout(c, 3, 10_000, env_kwargs={"max_episode_steps": 30, "max_pressure_pa": 0.9e6},
+                 ambient=np.array([0.0, 300e3, 690e3]))
+    assert c.starts[0].all() and c.calls == ro.length.max()
+    assert ro.active.sum() == ro.length.sum()
+    for i in range(3):
+        assert ro.active[: ro.length[i], i].all() and not ro.active[ro.length[i]:, i].any()
+    # at rest the diaphragm side sits at P0 + bias: the highest P0 exceeds 0.9 MPa and ends at once
+    assert ro.terminated[2] and ro.violations[2] == ["over_pressure"] and ro.length[2] == 1
+    assert c.starts[1][2] and not c.starts[1][:2].any()  # the autoreset row restarts its state
+    m = controller_metrics(ro)
+    assert m["violations"] == int(ro.terminated.sum()) and m["viol_over_pressure"] >= 1
+
+
+def test_quick_benchmark_writes_every_file_and_runs_user_controllers(tmp_path):
+    counting = CountingController()
+    ctrls = {"hold_0V": ConstantVoltage(0.0), "hold_470V": ConstantVoltage(470.0), "counting": counting}
+    res = run_benchmark(ctrls, out_dir=tmp_path, quick=True)
+    for name in FILES:
+        assert (tmp_path / name).stat().st_size > 0, name
+    assert not list(tmp_path.glob("*.tmp")) and not list(tmp_path.glob(".*.tmp"))
+    rows = _read_csv(tmp_path / "benchmark.csv")
+    assert sorted(r["controller"] for r in rows) == sorted(ctrls)
+    for col in ("rmse", "mae", "worst10_rmse", "violations", "effort_mean_abs_dv_v", "rms_voltage_v",
+                "rmse_0_230kPa", "rmse_230_460kPa", "rmse_460_690kPa"):
+        assert col in rows[0], col
+    rmse = {r["controller"]: float(r["rmse"]) for r in rows}
+    assert rmse["hold_0V"] == pytest.approx(rmse["counting"])  # both never move: the same episodes
+    assert all(r["kind"] == "user" for r in rows)
+    assert [float(r["rmse"]) for r in rows] == sorted(float(r["rmse"]) for r in rows)
+    assert len(_read_csv(tmp_path / "benchmark_episodes.csv")) == 3 * 8
+    md = (tmp_path / "benchmark.md").read_text()
+    assert "piezohyd benchmark --quick" in md and "hold_470V" in md and "benchmark_traces.png" in md
+    assert counting.calls == 200
+    assert res.rows[0]["n_episodes"] == 8 and res.rows[0]["steps"] == 8 * 200
+
+
+def test_benchmark_refuses_an_object_without_predict(tmp_path):
+    with pytest.raises(TypeError, match="predict"):
+        run_benchmark({"nope": object()}, out_dir=tmp_path, quick=True)
+
+
+def test_benchmark_loads_sb3_models_with_vecnormalize_and_plots_curves(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    import pickle
+
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from agents.callbacks import write_curve
+    from agents.sb3_models import NormalizedPolicy
+    from piezohyd_gym.envs.sb3_adapter import SB3VecEnvAdapter
+
+    models = tmp_path / "models"
+    models.mkdir()
+    venv = VecNormalize(VecMonitor(SB3VecEnvAdapter(gym.make_vec("PiezoHydraulic-v0", num_envs=2, max_episode_steps=20))))
+    venv.reset()
+    for _ in range(5):
+        venv.step(np.zeros((2, 1), np.float32))
+    model = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, policy_kwargs=dict(net_arch=[8]), seed=0)
+    model.save(models / "ppo_s0.zip")
+    with open(models / "ppo_s0_vecnormalize.pkl", "wb") as f:
+        pickle.dump(venv, f)
+    for s in (0, 1):  # learning curves of two seeds
+        write_curve(tmp_path / "results" / "learning_curves" / f"ppo_s{s}.csv", [
+            {"timesteps": t, "mean_reward": -100 + t / 100 + s, "std_reward": 1.0, "rmse": 0.5 - t / 1e5,
+             "mean_length": 1000, "violations": 0, "wall_time_s": t / 1000} for t in (0, 1000, 2000)
+        ])
+    ctrls = default_controllers({"max_episode_steps": 200}, models, classical=False)
+    assert list(ctrls) == ["ppo_s0"] and isinstance(ctrls["ppo_s0"], NormalizedPolicy)
+    assert ctrls["ppo_s0"].vecnormalize is not None
+    ctrls["mine"] = ConstantVoltage(450.0)
+    res = run_benchmark(ctrls, out_dir=tmp_path / "results", quick=True)
+    kinds = {r["controller"]: r["kind"] for r in res.rows}
+    assert kinds == {"ppo_s0": "sb3", "mine": "user"}
+    assert "PPO: 2 seeds" in (tmp_path / "results" / "benchmark.md").read_text()
+
+
+def test_benchmark_cli_quick(tmp_path, capsys):
+    """``piezohyd benchmark --quick``: the classical controllers (when present) and no models."""
+    out = tmp_path / "res"
+    assert main(["--quick", "--out", str(out), "--models", str(tmp_path / "none")]) == 0
+    for name in FILES:
+        assert (out / name).exists(), name
+    rows = _read_csv(out / "benchmark.csv")
+    try:
+        import agents.controllers  # noqa: F401
+    except ImportError:
+        pytest.skip("agents.controllers not available")
+    assert {r["kind"] for r in rows} == {"classical"} and len(rows) >= 2
+
+
+def test_atomic_write_keeps_the_old_file_on_error(tmp_path):
+    p = tmp_path / "x.csv"
+    atomic_write_text(p, "old\n")
+    with pytest.raises(RuntimeError):
+        with atomic_open(p, "w") as f:
+            f.write("half")
+            raise RuntimeError("interrupted")
+    assert p.read_text() == "old\n" and [q.name for q in tmp_path.iterdir()] == ["x.csv"]
+
+
+def test_benchmark_cli_retrain_is_wired(tmp_path):
+    """``--retrain`` trains (here: one tiny PPO run) into --models, then benchmarks it."""
+    pytest.importorskip("stable_baselines3")
+    out, models, runs = tmp_path / "res", tmp_path / "models", tmp_path / "runs"
+    argv = ["--quick", "--retrain", "--algos", "ppo", "--seeds", "5", "--retrain-timesteps", "64",
+            "--out", str(out), "--models", str(models), "--runs", str(runs), "--no-classical"]
+    assert main(argv) == 0
+    assert (models / "ppo_s5.zip").exists() and (runs / "ppo_s5" / "learning_curve.csv").exists()
+    assert (out / "learning_curves" / "ppo_s5.csv").exists()
+    rows = _read_csv(out / "benchmark.csv")
+    assert [r["controller"] for r in rows] == ["ppo_s5"]
+    assert "--retrain" not in (out / "benchmark.md").read_text()

@@ -1,0 +1,196 @@
+"""Training: YAML configs, a smoke run (save, reload, predict), resume from a checkpoint."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+pytest.importorskip("yaml")
+
+from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
+
+from agents.callbacks import latest_checkpoint, read_curve  # noqa: E402
+from agents.hyperparams import load_algo_config, parse_dict_expr  # noqa: E402
+from agents.sb3_models import load_sb3_controller, vecnormalize_path  # noqa: E402
+from agents.train import TrainArgs, train  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+SHORT_ENV = {"max_episode_steps": 100}
+
+PPO_TINY = """\
+PiezoHydraulic-v0:
+  n_timesteps: 2048
+  policy: 'MlpPolicy'
+  n_envs: 2
+  normalize: "dict(norm_obs=True, norm_reward=True, gamma=0.98)"
+  env_kwargs: {max_episode_steps: 100}
+  n_steps: 256
+  batch_size: 256
+  n_epochs: 2
+  gamma: 0.98
+  learning_rate: lin_3e-4
+  policy_kwargs: "dict(net_arch=[16, 16], activation_fn=nn.Tanh)"
+"""
+
+SAC_TINY = """\
+PiezoHydraulic-v0:
+  n_timesteps: 400
+  policy: 'MlpPolicy'
+  n_envs: 2
+  normalize: false
+  env_kwargs: {max_episode_steps: 100}
+  buffer_size: 5000
+  learning_starts: 100
+  batch_size: 32
+  train_freq: 1
+  gradient_steps: 1
+  gamma: 0.98
+  policy_kwargs: "dict(net_arch=[16, 16])"
+"""
+
+
+def _cfg(tmp_path: Path, text: str, name: str = "tiny.yml") -> Path:
+    p = tmp_path / name
+    p.write_text(text, encoding="utf-8")
+    return p
+
+
+def _args(tmp_path: Path, cfg: Path, algo: str = "ppo", **kw) -> TrainArgs:
+    base = dict(
+        algo=algo,
+        seed=3,
+        config=cfg,
+        eval_freq=1024,
+        n_eval_episodes=2,
+        checkpoint_freq=1024,
+        log_dir=tmp_path / "run",
+        model_out=tmp_path / "models" / f"{algo}_s3.zip",
+        curve_out=tmp_path / "curves" / f"{algo}_s3.csv",
+        progress_bar=False,
+    )
+    base.update(kw)
+    return TrainArgs(**base)
+
+
+# --------------------------------------------------------------------------- configs
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
+def test_shipped_configs_parse(algo):
+    cfg = load_algo_config(REPO / "configs" / f"{algo}.yml", algo)
+    assert cfg.n_timesteps > 0 and cfg.n_envs >= 1
+    assert 0 < cfg.hyperparams["gamma"] <= 1
+    assert "net_arch" in cfg.hyperparams["policy_kwargs"]
+
+
+def test_unknown_yaml_key_is_refused_by_name(tmp_path):
+    p = _cfg(tmp_path, PPO_TINY + "  learning_rat: 0.001\n")
+    with pytest.raises(ValueError, match="learning_rat"):
+        load_algo_config(p, "ppo")
+    p = _cfg(tmp_path, PPO_TINY.replace("PiezoHydraulic-v0:", "Pendulum-v1:"), "other.yml")
+    with pytest.raises(ValueError, match="Pendulum-v1"):
+        load_algo_config(p, "ppo")
+    # a SAC-only key is unknown to PPO
+    p = _cfg(tmp_path, PPO_TINY + "  buffer_size: 1000\n", "ppo_buf.yml")
+    with pytest.raises(ValueError, match="buffer_size"):
+        load_algo_config(p, "ppo")
+
+
+def test_policy_kwargs_parser_is_safe():
+    import torch.nn as nn
+
+    assert parse_dict_expr("dict(net_arch=dict(pi=[64, 64], vf=[32]), log_std_init=-1.0, activation_fn=nn.ReLU)") == {
+        "net_arch": {"pi": [64, 64], "vf": [32]},
+        "log_std_init": -1.0,
+        "activation_fn": nn.ReLU,
+    }
+    for bad in ("__import__('os').system('true')", "dict(a=open('x'))", "dict(**x)", "dict(a=os.sep)", "[1, 2]"):
+        with pytest.raises(ValueError):
+            parse_dict_expr(bad)
+
+
+# ------------------------------------------------------------------------- training
+def test_smoke_training_saves_reloads_and_predicts(tmp_path):
+    a = _args(tmp_path, _cfg(tmp_path, PPO_TINY))
+    res = train(a)
+    assert res.num_timesteps >= 2048 and res.resumed_from is None
+    assert a.model_out.exists() and vecnormalize_path(a.model_out).exists()
+    meta = json.loads(a.model_out.with_suffix(".json").read_text())
+    assert meta["algo"] == "ppo" and meta["num_timesteps"] == res.num_timesteps
+    curve = read_curve(tmp_path / "run" / "learning_curve.csv")
+    assert [r["timesteps"] for r in curve][0] == 0 and curve[-1]["timesteps"] == res.num_timesteps
+    assert np.isfinite([r["rmse"] for r in curve]).all()
+    assert read_curve(a.curve_out) == curve
+    assert (tmp_path / "run" / "evaluations.npz").exists()
+    assert list((tmp_path / "run").glob("PPO_*/events.out.tfevents.*")), "no TensorBoard log"
+    # reload (with its VecNormalize statistics) and predict a batch
+    ctrl = load_sb3_controller(a.model_out)
+    assert ctrl.vecnormalize is not None
+    obs = np.zeros((5, 17), np.float32)
+    act, state = ctrl.predict(obs, deterministic=True)
+    assert act.shape == (5, 1) and np.all(np.abs(act) <= 1) and state is None
+    # normalization applied: the raw model sees other inputs
+    act_raw, _ = ctrl.model.predict(obs, deterministic=True)
+    assert not np.allclose(act, act_raw) or np.allclose(ctrl.vecnormalize.obs_rms.mean, 0)
+
+
+class _Stop(Exception):
+    pass
+
+
+class _StopAt(BaseCallback):
+    def __init__(self, n: int):
+        super().__init__()
+        self.n = n
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self.n:
+            raise _Stop
+        return True
+
+
+def test_interrupted_training_resumes_from_checkpoint(tmp_path):
+    cfg = _cfg(tmp_path, PPO_TINY)
+    a = _args(tmp_path, cfg, total_timesteps=4096)
+    with pytest.raises(_Stop):
+        train(a, extra_callbacks=[_StopAt(2600)])  # "killed" mid-rollout after 2600 steps
+    found = latest_checkpoint(a.log_dir)
+    assert found is not None and found[1]["num_timesteps"] == 2048
+    assert (found[0] / "vecnormalize.pkl").exists()
+    before = read_curve(a.log_dir / "learning_curve.csv")
+    assert [r["timesteps"] for r in before] == [0, 1024, 2048]
+    assert not a.model_out.exists()  # only a finished run writes the model
+
+    res = train(a)  # the same command again
+    assert res.resumed_from == 2048 and res.num_timesteps == 4096
+    assert res.model.num_timesteps == 4096
+    after = read_curve(a.log_dir / "learning_curve.csv")
+    ts = [r["timesteps"] for r in after]
+    assert ts[:3] == [0, 1024, 2048] and ts[-1] == 4096 and len(after) > len(before)
+    assert all(x < y for x, y in zip(ts, ts[1:])), ts
+    assert after[:3] == before  # finished work kept as it was
+    assert after[-1]["wall_time_s"] > before[-1]["wall_time_s"]
+    # finished: rerunning does no work
+    again = train(a)
+    assert again.resumed_from == 4096 and again.num_timesteps == 4096
+
+
+def test_off_policy_checkpoint_keeps_replay_buffer(tmp_path):
+    cfg = _cfg(tmp_path, SAC_TINY)
+    a = _args(tmp_path, cfg, algo="sac", total_timesteps=200, eval_freq=0, checkpoint_freq=100)
+    train(a)
+    folder, state = latest_checkpoint(a.log_dir)
+    assert state["num_timesteps"] == 200 and (folder / "replay_buffer.pkl").exists()
+    res = train(_args(tmp_path, cfg, algo="sac", total_timesteps=400, eval_freq=0, checkpoint_freq=100))
+    assert res.resumed_from == 200 and res.num_timesteps == 400
+    assert res.model.replay_buffer.size() * 2 == 400  # 2 envs: the first 200 steps were kept
+
+
+def test_no_resume_starts_from_scratch(tmp_path):
+    cfg = _cfg(tmp_path, SAC_TINY)
+    a = _args(tmp_path, cfg, algo="sac", total_timesteps=200, eval_freq=0, checkpoint_freq=100)
+    train(a)
+    res = train(_args(tmp_path, cfg, algo="sac", total_timesteps=200, eval_freq=0, checkpoint_freq=100, resume=False))
+    assert res.resumed_from is None and res.num_timesteps == 200
