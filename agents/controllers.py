@@ -223,15 +223,22 @@ class FeedforwardPI(LinearFeedforward):
         return self._to_action(v, obs, single), integ
 
 
-def tune_pi(kp_grid=(0.1, 0.2, 0.4, 0.6), fi_grid=(1000.0, 2000.0, 4000.0), n_episodes: int = 8, steps: int = 500):
-    """Grid-search the PI gains on the nominal plant (207 kPa); returns (rmse table, best)."""
-    from agents.evaluate import rollout  # small helper shared with the tests
+def tune_pi(kp_grid=(0.1, 0.2, 0.4, 0.6), fi_grid=(1000.0, 2000.0, 4000.0), n_episodes: int = 8, steps: int = 500,
+            seed: int = 0):
+    """Grid-search the PI gains on the nominal plant (207 kPa); returns ({(kp, f_i): rmse}, best).
 
+    Tuning episodes use seeds ``seed..seed+n-1``, disjoint from the benchmark's (10 000+).
+    """
+    from agents.rollout import rollout
+
+    env_kwargs = {"ambient_pressure": NOMINAL_AMBIENT_PA, "max_episode_steps": steps}
+    cfg = EnvConfig.from_kwargs(env_kwargs)
     out = {}
     for kp in kp_grid:
         for fi in fi_grid:
-            out[(kp, fi)] = rollout(lambda cfg: FeedforwardPI(cfg, kp_loop=kp, f_integral_hz=fi), n_episodes, steps,
-                                    ambient_pressure=NOMINAL_AMBIENT_PA)["rmse"]
+            ro = rollout(FeedforwardPI(cfg, kp_loop=kp, f_integral_hz=fi), n_episodes, seed,
+                         env_kwargs=env_kwargs, ambient=np.full(n_episodes, NOMINAL_AMBIENT_PA))
+            out[(kp, fi)] = ro.rmse()
     best = min(out, key=out.get)
     return out, best
 

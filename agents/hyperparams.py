@@ -32,7 +32,7 @@ from typing import Any, Callable
 __all__ = ["ENV_ID", "META_KEYS", "AlgoConfig", "parse_dict_expr", "load_algo_config", "linear_schedule"]
 
 ENV_ID = "PiezoHydraulic-v0"
-META_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "noise_type", "noise_std")
+META_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "noise_type", "noise_std", "action_mode")
 #: constructor arguments set by the training command, not by the file
 _RESERVED = ("self", "policy", "env", "tensorboard_log", "verbose", "seed", "device", "_init_setup_model")
 _SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf")
@@ -137,6 +137,7 @@ class AlgoConfig:
     env_kwargs: dict = field(default_factory=dict)
     hyperparams: dict = field(default_factory=dict)  # constructor kwargs, parsed
     raw: dict = field(default_factory=dict)  # the file's mapping as read
+    action_mode: str = "increment"  # "increment" | "absolute" (agents/action_modes.py)
 
 
 def _algo_kwargs(algo: str) -> set[str]:
@@ -218,8 +219,12 @@ def config_from_mapping(raw: dict, algo: str, path: Path | None = None) -> AlgoC
         hp["action_noise"] = cls(mean=np.zeros(1), sigma=std * np.ones(1))
     elif "noise_std" in raw:
         raise ValueError(f"{where}: noise_std needs noise_type")
+    action_mode = str(raw.get("action_mode", "increment"))
+    if action_mode not in ("increment", "absolute"):
+        raise ValueError(f"{where}: action_mode must be 'increment' or 'absolute', got {action_mode!r}")
     return AlgoConfig(
         algo=algo,
+        action_mode=action_mode,
         path=path,
         n_timesteps=n_timesteps,
         policy=str(raw.get("policy", "MlpPolicy")),

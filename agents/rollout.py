@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any, Mapping, Protocol, runtime_checkable
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -36,21 +36,7 @@ __all__ = [
 AMBIENT_RANGE_PA = (0.0, 690e3)
 
 
-try:  # the protocol is defined with the classical controllers
-    from .controllers import Controller
-except ImportError:  # pragma: no cover - only while agents.controllers is missing
-
-    @runtime_checkable
-    class Controller(Protocol):  # type: ignore[no-redef]
-        """Anything with SB3's ``predict`` (trained agents, classical controllers, your own)."""
-
-        def predict(
-            self,
-            observation: np.ndarray,
-            state: Any = None,
-            episode_start: np.ndarray | None = None,
-            deterministic: bool = True,
-        ) -> tuple[np.ndarray, Any]: ...
+from .controllers import Controller
 
 
 def stratified_ambient(n: int, seed: int, low: float = AMBIENT_RANGE_PA[0], high: float = AMBIENT_RANGE_PA[1]) -> np.ndarray:

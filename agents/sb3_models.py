@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import json
 import pickle
 import re
 from pathlib import Path
@@ -53,15 +54,29 @@ class NormalizedPolicy:
     pickle); only its ``normalize_obs`` is used, which does not update the statistics.
     """
 
-    def __init__(self, model: Any, vecnormalize: Any = None):
+    def __init__(self, model: Any, vecnormalize: Any = None, action_mode: str = "increment", env_config: Any = None):
+        from .action_modes import ACTION_MODES
+
+        if action_mode not in ACTION_MODES:
+            raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
+        if action_mode == "absolute" and env_config is None:
+            raise ValueError("action_mode 'absolute' needs the env_config to convert the actions")
         self.model = model
         self.vecnormalize = vecnormalize
+        self.action_mode = action_mode
+        self.env_config = env_config
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        obs = np.asarray(observation, np.float32)
-        if self.vecnormalize is not None:
-            obs = self.vecnormalize.normalize_obs(obs)
-        return self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
+        raw = np.asarray(observation, np.float32)
+        obs = raw if self.vecnormalize is None else self.vecnormalize.normalize_obs(raw)
+        action, state = self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
+        if self.action_mode == "absolute":
+            from .action_modes import absolute_to_increment
+
+            single = raw.ndim == 1
+            action = absolute_to_increment(np.atleast_2d(action), np.atleast_2d(raw), self.env_config)
+            action = action[0] if single else action
+        return action, state
 
     def __repr__(self) -> str:
         norm = ", normalized" if self.vecnormalize is not None else ""
@@ -84,4 +99,12 @@ def load_sb3_controller(path: str | Path, algo: str | None = None, device: str =
     model = algo_class(algo).load(path, device=device)
     vpath = vecnormalize_path(path)
     vn = load_vecnormalize(vpath) if vpath.exists() else None
-    return NormalizedPolicy(model, vn)
+    meta_path = path.with_suffix(".json")
+    meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
+    mode = meta.get("action_mode", "increment")
+    cfg = None
+    if mode == "absolute":
+        from piezohyd_gym.envs.functional import EnvConfig
+
+        cfg = EnvConfig.from_kwargs(dict(meta.get("env_kwargs") or {}))
+    return NormalizedPolicy(model, vn, action_mode=mode, env_config=cfg)

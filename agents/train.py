@@ -118,7 +118,7 @@ def _set_threads(n: int) -> None:
         torch.set_num_threads(int(n))
 
 
-def _make_train_env(n_envs: int, env_kwargs: dict, seed: int):
+def _make_train_env(n_envs: int, env_kwargs: dict, seed: int, action_mode: str = "increment"):
     import gymnasium as gym
     from stable_baselines3.common.vec_env import VecMonitor
 
@@ -127,6 +127,12 @@ def _make_train_env(n_envs: int, env_kwargs: dict, seed: int):
 
     venv = SB3VecEnvAdapter(gym.make_vec("PiezoHydraulic-v0", num_envs=n_envs, **env_kwargs))
     venv.seed(seed)
+    if action_mode == "absolute":
+        from piezohyd_gym.envs.functional import EnvConfig
+
+        from .action_modes import AbsoluteVoltageVecEnv
+
+        venv = AbsoluteVoltageVecEnv(venv, EnvConfig.from_kwargs(dict(env_kwargs)))
     return VecMonitor(venv)
 
 
@@ -177,7 +183,7 @@ def train(args: TrainArgs, extra_callbacks: Sequence[Any] = ()) -> TrainResult:
 
     # a resumed run reseeds its envs past the first session's streams (new episodes, still reproducible)
     env_seed = a.seed if found is None else a.seed + 7919 * (1 + int(found[1]["num_timesteps"]))
-    env = _make_train_env(n_envs, env_kwargs, env_seed)
+    env = _make_train_env(n_envs, env_kwargs, env_seed, cfg.action_mode)
     if cfg.normalize is not None:
         env = VecNormalize(env, **cfg.normalize)
 
@@ -221,6 +227,7 @@ def train(args: TrainArgs, extra_callbacks: Sequence[Any] = ()) -> TrainResult:
         "n_envs": n_envs,
         "env_kwargs": env_kwargs,
         "normalize": cfg.normalize,
+        "action_mode": cfg.action_mode,
         "hyperparams": cfg.raw,
     }
     cb = EvalCheckpointCallback(

@@ -1,8 +1,11 @@
 # PPO on PiezoHydraulic-v0 (rl-baselines3-zoo style; read by agents/train.py).
 # An episode is 1000 steps of 20 us; reward -(opening - target)^2 - 0.01 (dV / 100 V)^2.
 PiezoHydraulic-v0:
-  n_timesteps: !!float 2e6  # ~8000 steps/s on 2 CPU cores: ~4-5 min
+  n_timesteps: !!float 2e6  # ~9000 steps/s on 2 CPU cores: ~4 min
   policy: 'MlpPolicy'
+  # the agent commands an absolute voltage, converted to the env's increment action
+  # (agents/action_modes.py); with increments PPO settles on bang-bang (RMSE 0.27)
+  action_mode: absolute
   n_envs: 16
   normalize: "dict(norm_obs=True, norm_reward=True, gamma=0.98)"
   env_kwargs: {}
@@ -16,4 +19,4 @@ PiezoHydraulic-v0:
   ent_coef: 0.0
   max_grad_norm: 0.5
   use_sde: false
-  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), log_std_init=-1.0)"
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), log_std_init=-2.0)"

@@ -1,7 +1,8 @@
 # TD3 on PiezoHydraulic-v0 (rl-baselines3-zoo style; read by agents/train.py).
 PiezoHydraulic-v0:
-  n_timesteps: !!float 3e5  # SAC ~290, TD3 ~450 steps/s on 2 CPU cores: 17 / 11 min
+  n_timesteps: !!float 2e5  # SAC ~290, TD3 ~450 steps/s on 2 CPU cores: ~12 / 8 min
   policy: 'MlpPolicy'
+  action_mode: absolute   # see configs/ppo.yml
   n_envs: 8
   normalize: false
   env_kwargs: {}

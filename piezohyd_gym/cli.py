@@ -3,6 +3,7 @@
     piezohyd reproduce   regenerate the paper's table and figures into results/
     piezohyd calibrate   fit the open parameters to Table 2, rewrite configs/actuator_calibrated.toml
     piezohyd accuracy    integrator accuracy against a tight Radau reference (results/accuracy.*)
+    piezohyd perf        speed vs Gymnasium's own environments, accuracy at the default step (results/perf.*)
     piezohyd train       train PPO / SAC / TD3 (configs/<algo>.yml), resumable, into results/models/
     piezohyd benchmark   every controller on the same held-out episodes (results/benchmark.*)
 
@@ -41,6 +42,16 @@ def _cmd_accuracy(a: argparse.Namespace) -> int:
     from .accuracy import accuracy_study
 
     accuracy_study(Path(a.results), quick=a.quick)
+    return 0
+
+
+def _cmd_perf(a: argparse.Namespace) -> int:
+    import json
+
+    from .perf import run_perf
+
+    d = run_perf(Path(a.results), quick=a.quick)
+    print(json.dumps(d["summary"], indent=2, default=float))
     return 0
 
 
@@ -96,6 +107,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--results", type=Path, default=REPO / "results", help="output folder")
     s.add_argument("--quick", action="store_true", help="fewer step sizes, shorter horizon (for tests)")
     s.set_defaults(func=_cmd_accuracy)
+
+    f = sub.add_parser("perf", help="speed and accuracy vs Gymnasium's Pendulum-v1 / CartPoleVectorEnv (results/perf.*)")
+    f.add_argument("--results", type=Path, default=REPO / "results", help="output folder")
+    f.add_argument("--quick", action="store_true", help="fewer repeats and sizes (for tests)")
+    f.set_defaults(func=_cmd_perf)
 
     _add_rl_commands(sub)
     return ap
