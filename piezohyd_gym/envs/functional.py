@@ -336,14 +336,15 @@ def action_to_voltage(
     (flag ``voltage_clipped``).  Returns ``(V, V - V_prev, action_clipped,
     voltage_clipped, slew_limited)``.
     """
-    a = np.clip(action, -1.0, 1.0)
+    # np.minimum/np.maximum: same result as np.clip, less call overhead on small arrays
+    a = np.minimum(np.maximum(action, -1.0), 1.0)
     action_clipped = a != action
     dv_cmd = a * cfg.max_voltage_step_v
     slew = cfg.slew_limit_v
-    dv = np.clip(dv_cmd, -slew, slew)
+    dv = np.minimum(np.maximum(dv_cmd, -slew), slew)
     slew_limited = dv != dv_cmd
     v_want = v_prev + dv
-    v = np.clip(v_want, cfg.min_voltage_v, cfg.max_voltage_v)
+    v = np.minimum(np.maximum(v_want, cfg.min_voltage_v), cfg.max_voltage_v)
     voltage_clipped = v != v_want
     return v, v - v_prev, action_clipped, voltage_clipped, slew_limited
 
@@ -360,7 +361,7 @@ def tracking_reward(
     eff = dv_applied / cfg.max_voltage_step_v
     r = -(err * err) - cfg.effort_weight * (eff * eff)
     lo = -(1.0 + cfg.effort_weight)
-    return np.where(np.isfinite(r), np.clip(r, lo, 0.0), lo)
+    return np.where(r >= lo, np.minimum(r, 0.0), lo)  # NaN compares False: the lower bound
 
 
 def stretch_limit_displacement(max_stretch: float, diaphragm) -> float:
@@ -444,12 +445,13 @@ def build_observation(
     out[:, j : j + cfg.n_preview] = preview
     if cfg.observe_ambient:
         out[:, j + cfg.n_preview] = ambient * (1.0 / AMBIENT_SCALE_PA)
+    inside = (out >= low) & (out <= high)  # False for NaN too
+    if inside.all():  # the common case: one pass, no clipping
+        return np.zeros(out.shape[0], bool)
     bad = ~np.isfinite(out)
-    if bad.any():
-        out[bad] = 0.0
-    clipped = bad.any(axis=1) | np.any(out < low, axis=1) | np.any(out > high, axis=1)
-    if clipped.any():
-        np.clip(out, low, high, out=out)
+    out[bad] = 0.0
+    clipped = ~inside.all(axis=1)
+    np.clip(out, low, high, out=out)
     return clipped
 
 

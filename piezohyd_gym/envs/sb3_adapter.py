@@ -37,22 +37,28 @@ _PER_ENV_ATTRS = ("np_random", "np_random_seed")
 
 
 def _split_info(info: dict[str, Any], n: int) -> list[dict[str, Any]]:
-    """Gymnasium's batched info dict -> one dict per env (masked entries only)."""
-    out: list[dict[str, Any]] = [{} for _ in range(n)]
+    """Gymnasium's batched info dict -> one dict per env (masked entries only).
+
+    Column-wise: each array is turned into Python values once (``tolist``), then the
+    per-env dicts are zipped together; only partially masked keys are filled row by row.
+    """
+    keys: list[str] = []
+    cols: list[list[Any]] = []
+    partial: list[tuple[str, list[Any], np.ndarray]] = []
     for k, v in info.items():
         if k.startswith("_") or k in ("final_obs", "final_info"):
             continue
+        col = _split_info(v, n) if isinstance(v, dict) else (v.tolist() if isinstance(v, np.ndarray) else list(v))
         mask = info.get("_" + k)
-        if isinstance(v, dict):
-            sub = _split_info(v, n)
-            for i in range(n):
-                if mask is None or mask[i]:
-                    out[i][k] = sub[i]
-            continue
-        for i in range(n):
-            if mask is None or mask[i]:
-                x = v[i]
-                out[i][k] = x.item() if isinstance(x, np.generic) else x
+        if mask is None or np.all(mask):
+            keys.append(k)
+            cols.append(col)
+        else:
+            partial.append((k, col, np.asarray(mask)))
+    out = [dict(zip(keys, row)) for row in zip(*cols)] if keys else [{} for _ in range(n)]
+    for k, col, mask in partial:
+        for i in np.flatnonzero(mask):
+            out[i][k] = col[i]
     return out
 
 
