@@ -14,5 +14,5 @@ PiezoHydraulic-v0:
   gamma: 0.98
   tau: 0.005
   learning_rate: !!float 3e-4
-  ent_coef: 'auto'
+  ent_coef: 'auto_0.01'   # start the entropy weight low: per-step rewards are ~-0.07, an initial 1.0 drowns them
   policy_kwargs: "dict(net_arch=[128, 128])"
