@@ -318,8 +318,8 @@ def test_termination_on_limit_violation(kwargs, name):
 def test_no_violation_reported_normally():
     env = PiezoHydraulicEnv(**SHORT)
     _, info = env.reset(seed=0)
-    assert info["violations"] == []
-    assert env.step(np.zeros(1, np.float32))[4]["violations"] == []
+    assert info["violations"] == ()
+    assert env.step(np.zeros(1, np.float32))[4]["violations"] == ()
 
 
 # -------------------------------------------------------------------------- rendering

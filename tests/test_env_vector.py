@@ -151,7 +151,7 @@ def test_vector_clipping_flags_are_arrays():
     np.testing.assert_array_equal(info["voltage_clipped"], [False, True, False])
     np.testing.assert_array_equal(info["slew_limited"], [False, False, False])
     np.testing.assert_allclose(info["voltage"], [100.0, 0.0, 50.0])
-    assert info["violations"].dtype == object and list(info["violations"]) == [[], [], []]
+    assert info["violations"].dtype == object and list(info["violations"]) == [(), (), ()]
 
 
 def test_vector_render_rgb_array():

@@ -701,12 +701,11 @@ class PiezoBatch:
             self.obs,
         )
         violations = np.empty(self.n, dtype=object)
-        for i in range(self.n):
-            violations[i] = []
+        violations.fill(())  # one shared immutable empty tuple: no per-row Python work
         if flags:
             any_flag = np.logical_or.reduce([flags[name] for name in VIOLATIONS])
             for i in np.flatnonzero(any_flag):
-                violations[i] = [name for name in VIOLATIONS if flags[name][i]]
+                violations[i] = tuple(name for name in VIOLATIONS if flags[name][i])
         return {
             "tracking_error": opening - target_now,
             "voltage": self.core.voltage_v.copy(),

@@ -15,12 +15,12 @@ __all__ = ["PiezoHydraulicEnv"]
 
 
 def _scalar_info(info: dict[str, np.ndarray], i: int = 0) -> dict[str, Any]:
-    """Row ``i`` of the batched info as Python scalars (floats, bools, list of names)."""
+    """Row ``i`` of the batched info as Python scalars (floats, bools, tuple of names)."""
     out: dict[str, Any] = {}
     for k, v in info.items():
         x = v[i]
         if v.dtype == object:
-            out[k] = list(x)
+            out[k] = tuple(x)
         elif v.dtype == bool:
             out[k] = bool(x)
         else:
@@ -113,7 +113,7 @@ class PiezoHydraulicEnv(gym.Env):
     ## Episode End
 
     * Termination on a physical-limit violation, named in ``info["violations"]``
-      (a list, empty when none): ``"over_stretch"`` (membrane stretch >
+      (a tuple, empty when none): ``"over_stretch"`` (membrane stretch >
       ``max_stretch``), ``"cavitation"`` (absolute pressure of a chamber <
       ``min_abs_pressure_pa``), ``"over_pressure"`` (model pressure >
       ``max_pressure_pa``), ``"non_finite"`` (the integration diverged).

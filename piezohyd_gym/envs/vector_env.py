@@ -77,7 +77,8 @@ class PiezoHydraulicVectorEnv(VectorEnv):
 
     Termination and truncation as in the scalar env; the time limit
     (``max_episode_steps``) is handled here (``make_vec`` passes it as a keyword).
-    ``info["violations"]`` is an object array of per-env lists of violation names.
+    ``info["violations"]`` is an object array of per-env tuples of violation names
+    (``()`` when none), as the scalar env reports them.
 
     Autoreset: ``AutoresetMode.SAME_STEP`` (``metadata["autoreset_mode"]``).  A sub-env
     whose episode ends in a step is reset in that same step (without a seed: its

@@ -16,8 +16,9 @@ Per actuator the work is a loop over scalars and 6-vectors in preallocated works
 6x6 matrix is factored once per step and reused by both TR-BDF2 stages (NumPy re-factors;
 the factors are identical).  Two drivers: a serial one (small batches: no thread start-up)
 and a ``prange`` one over contiguous chunks of actuators for very large batches
-(:data:`PARALLEL_MIN_N`, default 8192: on a 2-core shared machine the threaded driver lost
-to the serial one inside an env loop).
+(:data:`PARALLEL_MIN_N`, default 1024: on an idle 2-core machine the threaded driver gives
+1.5x at N = 1024 in the env loop (400k -> 604k env-steps/s); on a machine loaded by other
+processes it can lose badly to the serial one -- raise the threshold there).
 
 A singular matrix (an exactly zero pivot, as LAPACK's ``getrf`` reports it) makes
 :func:`advance_arrays` raise :class:`numpy.linalg.LinAlgError` like ``np.linalg.solve``.
@@ -48,7 +49,7 @@ __all__ = ["pack", "Packed", "advance_arrays", "warmup", "METHOD_CODES", "PARALL
 #: High by default: on a small or shared machine the worker threads compete with the
 #: Python thread that runs the environment between calls (OpenMP workers spin), which
 #: makes the threaded driver *slower* in an env loop even where it wins back-to-back.
-PARALLEL_MIN_N = int(os.environ.get("PIEZOHYD_PARALLEL_MIN_N", "8192"))
+PARALLEL_MIN_N = int(os.environ.get("PIEZOHYD_PARALLEL_MIN_N", "1024"))
 
 METHOD_CODES = {"trbdf2": 0, "ros2": 1, "crank_nicolson": 2, "backward_euler": 3}
 
@@ -446,7 +447,10 @@ def _advance_range(lo, hi, c, og, ec, wt, scale, ratio, kin, ferro, method,
                 if tau > 0.0:
                     t = t + (s_old - t) * decay
                 h_out[n, k] = t
-                acc += 0.5 * math.erfc(t / c[C_BDEN]) * wt[k]
+                q = t / c[C_BDEN]
+                # erfc(q) rounds to exactly 2.0 for q < -6 (erfc(6) = 2e-17 < eps(2) / 2):
+                # skipping it is bit-exact and saves the deeply poled nodes' erfc
+                acc += wt[k] if q < -6.0 else 0.5 * math.erfc(q) * wt[k]
             pol = e * c[C_INVETA] + c[C_PR] * (2.0 * acc - 1.0)
             f_new = c[C_A1] * (pol - c[C_P0])
         else:
