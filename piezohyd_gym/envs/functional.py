@@ -520,7 +520,7 @@ class PiezoBatch:
                 a = None
             if a is None or a.ndim > 1 or (a.ndim == 1 and a.shape[0] != self.n):
                 raise ValueError(
-                    f"options['ambient_pressure'] must be a number"
+                    "options['ambient_pressure'] must be a number"
                     + (f" or an array of shape ({self.n},)" if self.n > 1 else "")
                     + f", got {value!r}"
                 )
