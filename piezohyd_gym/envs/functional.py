@@ -483,6 +483,9 @@ class PiezoBatch:
         self.obs = np.zeros((n, self.low.size), np.float32)
         self._rows = np.arange(n)
         self._preview_offsets = 1 + cfg.preview_stride * np.arange(cfg.n_preview)
+        # flat indices into self.targets (n, T): row starts, and the preview offsets
+        self._row_start = self._rows * cfg.n_target_samples
+        self._preview_flat = self._row_start[:, None] + self._preview_offsets
         self.targets = np.zeros((n, cfg.n_target_samples))
         self.trains: list[tg.PulseTrain | None] = [None] * n
         self.steps = np.zeros(n, np.int64)
@@ -684,8 +687,9 @@ class PiezoBatch:
         disp = x[:, X2] - self.op.x2_rest_m
         opening = valve_opening(disp, cfg.jet_diameter_m, cfg.seat_gap_m)
         steps = self.steps
-        target_now = self.targets[self._rows, steps]
-        preview = self.targets[self._rows[:, None], steps[:, None] + self._preview_offsets]
+        flat = self.targets.reshape(-1)  # a view: targets is C-contiguous (n, T)
+        target_now = flat[self._row_start + steps]
+        preview = flat[self._preview_flat + steps[:, None]]
         obs_clipped = build_observation(
             cfg,
             disp,
