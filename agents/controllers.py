@@ -217,7 +217,11 @@ class FeedforwardPI(LinearFeedforward):
         ki = 2 * np.pi * self.f_integral_hz * kp
         v_ff = self.feedforward_voltage(obs)
         v_try = v_ff + kp * e + ki * (integ + e * c.dt)
-        saturated = (v_try > c.max_voltage_v) | (v_try < c.min_voltage_v)
+        # conditional integration: hold the integral while the command saturates, at the
+        # amplifier range or at the per-step increment limit (the approach from 0 V at reset)
+        v_prev = obs[:, self._i_v] * self._vscale
+        step_cap = min(c.max_voltage_step_v, c.slew_limit_v)
+        saturated = (v_try > c.max_voltage_v) | (v_try < c.min_voltage_v) | (np.abs(v_try - v_prev) > step_cap)
         integ = np.where(saturated, integ, integ + e * c.dt)
         v = v_ff + kp * e + ki * integ
         return self._to_action(v, obs, single), integ

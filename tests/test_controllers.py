@@ -67,9 +67,22 @@ def test_pi_integrator_resets_on_episode_start():
 
     ctrl = FeedforwardPI(EnvConfig())
     obs = np.zeros((2, 17), np.float32)
-    obs[:, 8] = 0.5
+    obs[:, 8] = 0.5  # target: half open
+    obs[:, 0] = 0.94  # displacement [mm], a little short of the target's 0.95 mm
+    obs[:, 7] = ctrl.design.v0_v / 1000.0  # applied voltage near the feedforward's: no saturation
     _, s = ctrl.predict(obs, None, np.ones(2, bool))
     _, s = ctrl.predict(obs, s, np.zeros(2, bool))
-    assert np.all(s != 0)
+    assert np.all(s > 0)
     _, s2 = ctrl.predict(obs, s, np.array([True, False]))
     assert abs(s2[0]) < abs(s2[1])
+
+
+def test_pi_integrator_holds_while_the_increment_saturates():
+    """Anti-windup: during the approach from 0 V (command beyond one step) nothing integrates."""
+    from piezohyd_gym.envs.functional import EnvConfig
+
+    ctrl = FeedforwardPI(EnvConfig())
+    obs = np.zeros((1, 17), np.float32)
+    obs[:, 8] = 0.5  # at rest (0 V, displacement 0) the command is ~455 V away
+    a, s = ctrl.predict(obs, None, np.ones(1, bool))
+    assert a[0, 0] == 1.0 and s[0] == 0.0
