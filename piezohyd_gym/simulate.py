@@ -7,6 +7,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from .checks import require_finite
 from .physics.core import advance, initial_state
 from .physics.integrators import METHODS
 from .physics.model import P1, P2, X1, X2, Plant
@@ -56,9 +57,7 @@ def _check_voltage(voltage) -> np.ndarray:
         raise ValueError(f"voltage must have shape (T,) or (N, T), got shape {v.shape}")
     if v.shape[-1] < 1 or (v.ndim == 2 and v.shape[0] < 1):
         raise ValueError(f"voltage must not be empty, got shape {v.shape}")
-    if not np.all(np.isfinite(v)):
-        bad = "NaN" if np.any(np.isnan(v)) else "infinite"
-        raise ValueError(f"voltage contains {bad} values")
+    require_finite(v, "voltage")
     return v
 
 

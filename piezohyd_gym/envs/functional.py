@@ -31,6 +31,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from ..checks import require_finite
 from ..physics import diaphragm as dia
 from ..physics.core import CoreState, advance, initial_state, stack_force
 from ..physics.integrators import METHODS
@@ -319,9 +320,7 @@ def validate_actions(actions: Any, n: int) -> np.ndarray:
     else:
         expect = "(1,)" if n == 1 else f"({n}, 1)"
         raise ValueError(f"action must have shape {expect}, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        kind = "NaN" if np.any(np.isnan(a)) else "infinite"
-        raise ValueError(f"action contains {kind} values: {a!r}")
+    require_finite(a, "action")
     return a
 
 
