@@ -1,6 +1,6 @@
 # TD3 on PiezoHydraulic-v0 (rl-baselines3-zoo style; read by agents/train.py).
 PiezoHydraulic-v0:
-  n_timesteps: !!float 2e5  # SAC ~290, TD3 ~450 steps/s on 2 CPU cores: ~12 / 8 min
+  n_timesteps: !!float 6e5  # SAC ~260, TD3 ~390 steps/s on 2 CPU cores: ~40 / 26 min
   policy: 'MlpPolicy'
   action_mode: absolute   # see configs/ppo.yml
   n_envs: 8
