@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .calibration import load_table2, stack_loop, table2_comparison
+from .calibration import load_table2, peak_response, stack_loop, table2_comparison
 from .physics import diaphragm as dia
 from .physics.core import advance, initial_state
 from .physics.model import V1, X2, rhs_jac
@@ -37,6 +37,17 @@ def _plt():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def _finish(fig, ax, path: Path, xlabel: str, ylabel: str, title: str) -> None:
+    """Label one axis, add its legend, save the figure, close it."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    _plt().close(fig)
 
 
 def ogden_landmarks(p) -> dict:
@@ -113,19 +124,12 @@ def _fig_stack(results: Path, out: dict) -> None:
     ax.plot(v / cal.stack.layer_thickness_m / 1e6, lin.stack.force_per_volt * v / lin.stack.stiffness_n_per_m * 1e6,
             "k--", label="linear piezoelectric")
     ax.plot(tb.voltage_v / cal.stack.layer_thickness_m / 1e6, tb.pzt_free_m * 1e6, "kD", label="Table 2 free stroke")
-    ax.set_xlabel("field E [MV/m]")
-    ax.set_ylabel("free stack displacement [um]")
-    ax.set_title("Fig. 6: stack displacement vs field (minor loops)")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(results / "fig_stack.png", dpi=110)
-    plt.close(fig)
+    _finish(fig, ax, results / "fig_stack.png", "field E [MV/m]", "free stack displacement [um]", "Fig. 6: stack displacement vs field (minor loops)")
 
 
 def _one_hz(params, volts, dt, ambient=0.0):
-    t = np.arange(int(round(1.0 / dt)) + 1) * dt
-    V = np.asarray(volts, float)[:, None] * 0.5 * (1.0 - np.cos(2.0 * np.pi * t))[None]
-    return simulate(V, dt, params=params, ambient_pressure=ambient)
+    """One period of ``V (1 - cos 2 pi t)/2`` at 1 Hz (the calibration's run)."""
+    return peak_response(params, np.asarray(volts, float), dt=dt, ambient_pa=ambient)["result"]
 
 
 def _fig_diaphragm(results: Path, out: dict, dt: float) -> None:
@@ -154,13 +158,7 @@ def _fig_diaphragm(results: Path, out: dict, dt: float) -> None:
             "linear_peak_um": float(rl.displacement[i].max() * 1e6), "linear_loop_gap_at_half_um": float(gap_l * 1e6)}
     ax.plot(volts, tb.diaphragm_m * 1e6, "kD", label="Table 2 (measured peaks)")
     ax.plot([], [], "k:", label="linear stack (same set)")
-    ax.set_xlabel("voltage [V]")
-    ax.set_ylabel("diaphragm displacement [um]")
-    ax.set_title("Figs. 5/10: 1 Hz sinusoids 0 to V, calibrated model")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(results / "fig_diaphragm_vs_voltage.png", dpi=110)
-    plt.close(fig)
+    _finish(fig, ax, results / "fig_diaphragm_vs_voltage.png", "voltage [V]", "diaphragm displacement [um]", "Figs. 5/10: 1 Hz sinusoids 0 to V, calibrated model")
 
 
 def _fig_ambient(results: Path, out: dict, dt: float) -> None:
@@ -176,13 +174,7 @@ def _fig_ambient(results: Path, out: dict, dt: float) -> None:
         out["ambient"][f"{amb / 1e3:.0f}kPa"] = {
             "peak_600V_um": float(r.displacement[0].max() * 1e6), "peak_1000V_um": float(r.displacement[1].max() * 1e6),
             "amplification_1000V": float(r.displacement[1].max() / (r.stack_force[1].max() / cal.stack.stiffness_n_per_m))}
-    ax.set_xlabel("voltage [V]")
-    ax.set_ylabel("diaphragm displacement [um]")
-    ax.set_title("Fig. 11: ambient pressure on the diaphragm (bias tracks ambient)")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(results / "fig_ambient.png", dpi=110)
-    plt.close(fig)
+    _finish(fig, ax, results / "fig_ambient.png", "voltage [V]", "diaphragm displacement [um]", "Fig. 11: ambient pressure on the diaphragm (bias tracks ambient)")
 
 
 def _operating_state(params, volts: float, ambient: float = 0.0, dt: float = 2e-5, t_ramp: float = 0.02, t_hold: float = 0.03):
