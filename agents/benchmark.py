@@ -2,18 +2,18 @@
 
 ::
 
-    piezohyd benchmark                 # shipped models in results/models + classical controllers
-    piezohyd benchmark --quick         # 8 short episodes (seconds; for tests)
+    piezohyd benchmark                 # shipped models + classical controllers -> ./results/benchmark/
+    piezohyd benchmark --quick         # 8 short episodes (seconds) -> ./results/quick/benchmark/
     piezohyd benchmark --retrain       # retrain every algo/seed from scratch first (long)
 
 Held-out episodes: ``n_episodes`` (default 100) run as one batch on the native vector
 env; episode ``i`` is seeded ``seed + i`` (default base 10 000: disjoint from the
 training envs, seeded ``s + i`` for a training seed ``s``, and from the evaluation
 episodes during training, base 1 000 000) and gets an ambient pressure from
-:func:`agents.rollout.stratified_ambient` -- uniform on 0-690 kPa, stratified so every
+:func:`piezohyd_gym.agents.rollout.stratified_ambient` -- uniform on 0-690 kPa, stratified so every
 pressure bin has its share of episodes.  Every controller sees exactly these episodes.
 
-Metrics per controller (``results/benchmark.csv``, one row each):
+Metrics per controller (``results/benchmark/benchmark.csv``, one row each):
 
 * ``rmse`` -- RMS of ``opening - target`` over all steps of all episodes; ``mae`` its mean
   absolute value; ``max_abs_error``;
@@ -26,17 +26,18 @@ Metrics per controller (``results/benchmark.csv``, one row each):
 * ``rmse_<lo>_<hi>kPa`` -- RMSE by ambient-pressure bin;
 * ``predict_ms_per_step`` -- the controller's time per batched ``predict`` call.
 
-Files (all written atomically: an interrupted run leaves the previous files intact):
-``benchmark.csv``, ``benchmark_episodes.csv`` (per-episode RMSE, ambient, violations),
-``benchmark.md`` (tables, the command, the plots), ``benchmark_traces.png``,
-``benchmark_error_vs_ambient.png`` and ``learning_curves.png`` (from
-``results/learning_curves/<algo>_s<seed>.csv``, written by ``piezohyd train``).
+Files, in ``<results>/benchmark/``, replaced as one set (written into a temporary
+folder that then replaces the old one: an interrupted run leaves the old set or the new
+one): ``benchmark.csv``, ``benchmark_episodes.csv`` (per-episode RMSE, ambient,
+violations), ``benchmark.md`` (tables, the command, the plots), ``benchmark_traces.png``,
+``benchmark_error_vs_ambient.png`` and ``learning_curves.png`` (from the models'
+``learning_curves/<algo>_s<seed>.csv``, written by ``piezohyd train``).
 
-A controller is any object with SB3's ``predict`` (:class:`agents.rollout.Controller`);
+A controller is any object with SB3's ``predict`` (:class:`piezohyd_gym.agents.controllers.Controller`);
 :func:`run_benchmark` takes a ``{name: controller}`` dict, so your own controller runs
 through the same benchmark::
 
-    from agents.benchmark import run_benchmark, default_controllers
+    from piezohyd_gym.agents.benchmark import run_benchmark, default_controllers
     ctrls = default_controllers()
     ctrls["mine"] = MyController()
     run_benchmark(ctrls)
@@ -52,14 +53,13 @@ import re
 import shlex
 import sys
 import time
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .atomic import atomic_savefig, atomic_write_text
+from .atomic import atomic_dir, atomic_savefig, atomic_write_text
 from .rollout import Rollout, make_eval_env, rollout
 
 __all__ = [
@@ -73,7 +73,6 @@ __all__ = [
     "main",
 ]
 
-REPO = Path(__file__).resolve().parents[1]
 DEFAULT_SEED = 10_000
 DEFAULT_EPISODES = 100
 QUICK_EPISODES = 8
@@ -85,18 +84,11 @@ _SEED_RE = re.compile(r"^(?P<group>.+)_s(?P<seed>\d+)$")
 
 # ------------------------------------------------------------------ controllers
 def classical_controllers(env_config: Any) -> dict[str, Any]:
-    """The classical controllers of :mod:`agents.controllers`, built for ``env_config``."""
-    try:
-        from . import controllers as ctl
-    except ImportError as exc:  # not written yet / broken: benchmark the rest
-        warnings.warn(f"agents.controllers not available ({exc}); skipping the classical controllers")
-        return {}
+    """The classical controllers of :mod:`piezohyd_gym.agents.controllers`, built for ``env_config``."""
+    from . import controllers as ctl
+
     out: dict[str, Any] = {}
-    for cls_name, default in (("LinearFeedforward", "feedforward"), ("FeedforwardPI", "feedforward_pi")):
-        cls = getattr(ctl, cls_name, None)
-        if cls is None:
-            warnings.warn(f"agents.controllers has no {cls_name}; skipping it")
-            continue
+    for cls, default in ((ctl.LinearFeedforward, "feedforward"), (ctl.FeedforwardPI, "feedforward_pi")):
         c = cls.from_env_config(env_config)
         name = getattr(c, "name", None)
         out[name if isinstance(name, str) and name else default] = c
@@ -122,18 +114,27 @@ def sb3_controllers(models_dir: Path, expected_obs_shape: tuple[int, ...] | None
 
 def default_controllers(
     env_kwargs: Mapping[str, Any] | None = None,
-    models_dir: Path | None = REPO / "results" / "models",
+    models_dir: Path | str | None = None,
     classical: bool = True,
+    sb3: bool = True,
 ) -> dict[str, Any]:
-    """Classical controllers (for the benchmark env's config) plus every shipped SB3 model."""
+    """Classical controllers (for the benchmark env's config) plus every SB3 model of ``models_dir``.
+
+    ``models_dir=None``: the shipped models (package data; ``results/models`` in the project).
+    A ``models_dir`` that does not exist raises; ``sb3=False`` loads no model.
+    """
     from piezohyd_gym.envs.functional import EnvConfig, observation_bounds
+    from piezohyd_gym.package_data import shipped_models_dir
 
     cfg = EnvConfig.from_kwargs(dict(env_kwargs or {}))
     out: dict[str, Any] = {}
     if classical:
         out.update(classical_controllers(cfg))
-    if models_dir is not None and Path(models_dir).is_dir():
-        out.update(sb3_controllers(Path(models_dir), observation_bounds(cfg)[0].shape))
+    if sb3:
+        d = shipped_models_dir() if models_dir is None else Path(models_dir)
+        if not d.is_dir():
+            raise FileNotFoundError(f"models folder {str(d)!r} does not exist")
+        out.update(sb3_controllers(d, observation_bounds(cfg)[0].shape))
     return out
 
 
@@ -145,7 +146,7 @@ def _kind(ctrl: Any) -> str:
     mod = type(ctrl).__module__
     if mod.startswith("stable_baselines3"):
         return "sb3"
-    if mod == "agents.controllers":
+    if mod == "piezohyd_gym.agents.controllers":
         return "classical"
     return "user"
 
@@ -256,6 +257,7 @@ def plot_traces(rollouts: dict[str, Rollout], names: Sequence[str], dt: float, p
     ro0 = rollouts[names[0]]
     amb = ro0.ambient
     lo, hi = float(amb.min()), float(amb.max())
+    n_show = min(n_show, len(amb))  # a benchmark of fewer episodes shows them all
     picks: list[int] = []
     for q in np.linspace(1 / 6, 5 / 6, n_show) if n_show > 1 else [0.5]:
         order = np.argsort(np.abs(amb - (lo + q * (hi - lo))))
@@ -365,11 +367,18 @@ def plot_learning_curves(curves_dir: Path, path: Path, references: Mapping[str, 
 
 
 # ------------------------------------------------------------------------- main
+def _default_curves(models_dir: Path | None) -> Path:
+    """Learning curves that go with ``models_dir``: the shipped ones, or ``<models>/../learning_curves``."""
+    from piezohyd_gym.package_data import shipped_curves_dir
+
+    return shipped_curves_dir() if models_dir is None else Path(models_dir).parent / "learning_curves"
+
+
 def run_benchmark(
     controllers: Mapping[str, Any] | None = None,
     n_episodes: int | None = None,
     seed: int = DEFAULT_SEED,
-    out_dir: Path = REPO / "results",
+    out_dir: Path | str = "results",
     quick: bool = False,
     env_kwargs: Mapping[str, Any] | None = None,
     curves_dir: Path | None = None,
@@ -379,8 +388,10 @@ def run_benchmark(
     """Evaluate ``controllers`` (``{name: obj with predict}``; default :func:`default_controllers`).
 
     ``quick``: ``QUICK_EPISODES`` episodes of ``QUICK_STEPS`` steps (unless ``n_episodes`` /
-    ``env_kwargs["max_episode_steps"]`` say otherwise).  Returns the rows (sorted by
-    ``rmse``), the rollouts and the files written into ``out_dir``.
+    ``env_kwargs["max_episode_steps"]`` say otherwise).  The files go into
+    ``out_dir/benchmark/`` (:data:`BENCHMARK_FILES`), replacing the previous set as one
+    set; ``curves_dir`` (default: the shipped learning curves) feeds the learning-curve plot.
+    Returns the rows (sorted by ``rmse``), the rollouts and the files written.
     """
     t0 = time.perf_counter()
     out_dir = Path(out_dir)
@@ -412,21 +423,27 @@ def run_benchmark(
 
     files = _write_outputs(
         rows, rollouts, cfg, out_dir, n=n, seed=seed, quick=quick, env_kwargs=env_kwargs,
-        curves_dir=Path(curves_dir) if curves_dir else out_dir / "learning_curves",
+        curves_dir=Path(curves_dir) if curves_dir else _default_curves(None),
         command=command or ("piezohyd benchmark" + (" --quick" if quick else "")),
     )
     return BenchmarkResult(rows=rows, rollouts=rollouts, files=files, wall_s=time.perf_counter() - t0)
 
 
+#: the benchmark's set of files, replaced as one set in ``<results>/benchmark/``
+BENCHMARK_FILES = {
+    "csv": "benchmark.csv",
+    "episodes": "benchmark_episodes.csv",
+    "md": "benchmark.md",
+    "traces": "benchmark_traces.png",
+    "ambient": "benchmark_error_vs_ambient.png",
+    "curves": "learning_curves.png",
+}
+
+
 def _write_outputs(rows, rollouts, cfg, out_dir: Path, *, n, seed, quick, env_kwargs, curves_dir, command) -> dict[str, Path]:
-    files = {
-        "csv": out_dir / "benchmark.csv",
-        "episodes": out_dir / "benchmark_episodes.csv",
-        "md": out_dir / "benchmark.md",
-        "traces": out_dir / "benchmark_traces.png",
-        "ambient": out_dir / "benchmark_error_vs_ambient.png",
-        "curves": out_dir / "learning_curves.png",
-    }
+    """Write the set into ``out_dir/benchmark/``: all of it or (on any error) none of it."""
+    final = out_dir / "benchmark"
+    files = {k: final / v for k, v in BENCHMARK_FILES.items()}
     columns = ["controller", "kind"] + [k for k in rows[0] if k not in ("controller", "kind")]
     # per-episode table
     ep_rows = []
@@ -440,15 +457,17 @@ def _write_outputs(rows, rollouts, cfg, out_dir: Path, *, n, seed, quick, env_kw
                 "return": float(ro.returns[i]), "violations": ";".join(ro.violations[i]),
             })
     reps = _representatives(rows)
-    picks = plot_traces(rollouts, reps, cfg.dt, files["traces"])
-    plot_error_vs_ambient(rollouts, rows, files["ambient"])
-    refs = {} if quick else {r["controller"]: r["rmse"] for r in rows if r["kind"] == "classical"}
-    n_curves = plot_learning_curves(curves_dir, files["curves"], refs)
-    atomic_write_text(files["episodes"], _csv_text(ep_rows, list(ep_rows[0])))
-    atomic_write_text(files["md"], _markdown(rows, rollouts, cfg, n=n, seed=seed, quick=quick, env_kwargs=env_kwargs,
-                                             command=command, picks=picks, reps=reps, n_curves=n_curves, files=files,
-                                             out_dir=out_dir))
-    atomic_write_text(files["csv"], _csv_text(rows, columns))  # last: its presence means a complete run
+    with atomic_dir(final) as tmp:
+        at = {k: tmp / v for k, v in BENCHMARK_FILES.items()}
+        picks = plot_traces(rollouts, reps, cfg.dt, at["traces"])
+        plot_error_vs_ambient(rollouts, rows, at["ambient"])
+        refs = {} if quick else {r["controller"]: r["rmse"] for r in rows if r["kind"] == "classical"}
+        n_curves = plot_learning_curves(curves_dir, at["curves"], refs)
+        atomic_write_text(at["episodes"], _csv_text(ep_rows, list(ep_rows[0])))
+        atomic_write_text(at["md"], _markdown(rows, rollouts, cfg, n=n, seed=seed, quick=quick, env_kwargs=env_kwargs,
+                                              command=command, picks=picks, reps=reps, n_curves=n_curves, files=files,
+                                              out_dir=final))
+        atomic_write_text(at["csv"], _csv_text(rows, columns))
     return files
 
 
@@ -541,21 +560,25 @@ def _markdown(rows, rollouts, cfg, *, n, seed, quick, env_kwargs, command, picks
 
 # -------------------------------------------------------------------------- CLI
 def add_benchmark_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--models", type=Path, default=REPO / "results" / "models",
-                   help="folder of SB3 models <algo>_s<seed>.zip (default results/models)")
-    p.add_argument("--out", type=Path, default=REPO / "results", help="output folder (default results/)")
+    p.add_argument("--models", type=Path, default=None,
+                   help="folder of SB3 models <algo>_s<seed>.zip (default: the shipped models)")
+    p.add_argument("--no-models", dest="sb3", action="store_false", help="benchmark no SB3 model")
+    p.add_argument("--results", "--out", dest="results", type=Path, default=None,
+                   help="results folder; the set goes into <results>/benchmark/ (default ./results, "
+                   "with --quick ./results/quick)")
     p.add_argument("--episodes", type=int, default=None, help=f"held-out episodes (default {DEFAULT_EPISODES}, quick {QUICK_EPISODES})")
     p.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"base seed of the episodes (default {DEFAULT_SEED})")
     p.add_argument("--quick", action="store_true", help=f"{QUICK_EPISODES} episodes of {QUICK_STEPS} steps (seconds)")
     p.add_argument("--no-classical", dest="classical", action="store_false", help="skip the classical controllers")
-    p.add_argument("--curves", type=Path, default=None, help="learning-curve CSVs (default <out>/learning_curves)")
+    p.add_argument("--curves", type=Path, default=None,
+                   help="learning-curve CSVs (default: those of the models, <models>/../learning_curves)")
     p.add_argument("--retrain", action="store_true",
-                   help="first train every --algos x --seeds from scratch into --models (long)")
+                   help="first train every --algos x --seeds from scratch into <results>/models (long)")
     p.add_argument("--algos", nargs="+", default=None,
-                   help="algorithms for --retrain (default: those with configs/<algo>.yml)")
+                   help="algorithms for --retrain (default: ppo sac td3, those with a shipped config)")
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2], help="training seeds for --retrain (default 0 1 2)")
-    p.add_argument("--runs", type=Path, default=REPO / "runs",
-                   help="root of the run folders for --retrain (default runs/; <runs>/<algo>_s<seed>)")
+    p.add_argument("--runs", type=Path, default=Path("runs"),
+                   help="root of the run folders for --retrain (default ./runs; <runs>/<algo>_s<seed>)")
     p.add_argument("--retrain-timesteps", type=lambda s: int(float(s)), default=None,
                    help="override n_timesteps of the configs for --retrain")
 
@@ -564,11 +587,8 @@ def _command(a: argparse.Namespace) -> str:
     """The command line that regenerates this benchmark (without retraining)."""
 
     def path(p: Path) -> str:
-        p = Path(p).resolve()
-        try:
-            return shlex.quote(p.relative_to(REPO).as_posix())
-        except ValueError:
-            return shlex.quote(str(p))
+        p = Path(p)
+        return shlex.quote(p.as_posix() if not p.is_absolute() else str(p))
 
     parts = ["piezohyd benchmark"]
     if a.quick:
@@ -577,10 +597,12 @@ def _command(a: argparse.Namespace) -> str:
         parts.append(f"--episodes {a.episodes}")
     if a.seed != DEFAULT_SEED:
         parts.append(f"--seed {a.seed}")
-    if Path(a.models).resolve() != (REPO / "results" / "models").resolve():
+    if a.models is not None:
         parts.append(f"--models {path(a.models)}")
-    if Path(a.out).resolve() != (REPO / "results").resolve():
-        parts.append(f"--out {path(a.out)}")
+    if not a.sb3:
+        parts.append("--no-models")
+    if a.results is not None:
+        parts.append(f"--results {path(a.results)}")
     if a.curves is not None:
         parts.append(f"--curves {path(a.curves)}")
     if not a.classical:
@@ -589,30 +611,38 @@ def _command(a: argparse.Namespace) -> str:
 
 
 def run_from_namespace(a: argparse.Namespace, argv: Sequence[str] | None = None) -> int:
-    curves = a.curves or a.out / "learning_curves"
+    from piezohyd_gym.package_data import default_results_dir, shipped_config
+
+    results = a.results if a.results is not None else default_results_dir(a.quick)
+    models = a.models
     if a.retrain:
         from .train import TrainArgs, train
 
-        algos = a.algos or [x for x in ("ppo", "sac", "td3") if (REPO / "configs" / f"{x}.yml").exists()]
+        models = models if models is not None else results / "models"
+        curves = a.curves or models.parent / "learning_curves"
+        algos = a.algos or ["ppo", "sac", "td3"]
+        for algo in algos:
+            shipped_config(f"{algo}.yml")  # a clear error before hours of training
         for algo in algos:
             for s in a.seeds:
                 print(f"training {algo} seed {s} from scratch ...", flush=True)
                 res = train(TrainArgs(algo=algo, seed=s, total_timesteps=a.retrain_timesteps, resume=False,
-                                      log_dir=a.runs / f"{algo}_s{s}", model_out=a.models / f"{algo}_s{s}.zip",
+                                      log_dir=a.runs / f"{algo}_s{s}", model_out=models / f"{algo}_s{s}.zip",
                                       curve_out=curves / f"{algo}_s{s}.csv", progress_bar=sys.stdout.isatty()))
                 print(f"  {res.num_timesteps} steps in {res.wall_s:.0f} s", flush=True)
+    curves = a.curves or _default_curves(models)
     env_kwargs = {"max_episode_steps": QUICK_STEPS} if a.quick else {}
-    ctrls = default_controllers(env_kwargs, a.models, classical=a.classical)
+    ctrls = default_controllers(env_kwargs, models, classical=a.classical, sb3=a.sb3)
     command = _command(a)
     print(f"benchmarking {len(ctrls)} controllers: {', '.join(ctrls)}", flush=True)
-    res = run_benchmark(ctrls, n_episodes=a.episodes, seed=a.seed, out_dir=a.out, quick=a.quick,
+    res = run_benchmark(ctrls, n_episodes=a.episodes, seed=a.seed, out_dir=results, quick=a.quick,
                         env_kwargs=env_kwargs, curves_dir=curves, command=command, verbose=True)
-    print(f"wrote {', '.join(str(p) for p in res.files.values())} in {res.wall_s:.1f} s")
+    print(f"wrote {results / 'benchmark'}/ ({', '.join(p.name for p in res.files.values())}) in {res.wall_s:.1f} s")
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m agents.benchmark", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m piezohyd_gym.agents.benchmark", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     add_benchmark_arguments(p)
     argv = sys.argv[1:] if argv is None else argv

@@ -31,7 +31,7 @@ delay ``T`` of the linearised voltage-to-displacement transfer function
   diaphragm displacement against the displacement the current target asks for, with
   anti-windup (the integrator stops when the voltage saturates).  Gains: proportional
   ``kp_loop / K`` and integral ``2 pi f_i kp_loop / K``; defaults tuned at the nominal
-  plant by :func:`tune_pi` (see the module's ``__main__``).
+  plant by :func:`piezohyd_gym.agents.tuning.tune_pi` (``python -m piezohyd_gym.agents.tuning``).
 """
 
 from __future__ import annotations
@@ -87,9 +87,9 @@ class FeedforwardDesign:
 
 @lru_cache(maxsize=8)
 def _design(lin: ActuatorParams, x0: float, ambient: float) -> FeedforwardDesign:
-    from piezohyd_gym.calibration import quasi_static_peaks
+    from piezohyd_gym.physics.statics import quasi_static_peaks
     from piezohyd_gym.physics.model import V1, X2, rhs_jac
-    from piezohyd_gym.simulate import get_plant
+    from piezohyd_gym.physics.model import get_plant
 
     volts = np.linspace(0.0, 1000.0, 401)
     disp = quasi_static_peaks(lin, lin.stack.force_per_volt * volts, ambient_pa=ambient)
@@ -225,34 +225,3 @@ class FeedforwardPI(LinearFeedforward):
         integ = np.where(saturated, integ, integ + e * c.dt)
         v = v_ff + kp * e + ki * integ
         return self._to_action(v, obs, single), integ
-
-
-def tune_pi(kp_grid=(0.1, 0.2, 0.4, 0.6), fi_grid=(1000.0, 2000.0, 4000.0), n_episodes: int = 8, steps: int = 500,
-            seed: int = 0):
-    """Grid-search the PI gains on the nominal plant (207 kPa); returns ({(kp, f_i): rmse}, best).
-
-    Tuning episodes use seeds ``seed..seed+n-1``, disjoint from the benchmark's (10 000+).
-    """
-    from agents.rollout import rollout
-
-    env_kwargs = {"ambient_pressure": NOMINAL_AMBIENT_PA, "max_episode_steps": steps}
-    cfg = EnvConfig.from_kwargs(env_kwargs)
-    out = {}
-    for kp in kp_grid:
-        for fi in fi_grid:
-            ro = rollout(FeedforwardPI(cfg, kp_loop=kp, f_integral_hz=fi), n_episodes, seed,
-                         env_kwargs=env_kwargs, ambient=np.full(n_episodes, NOMINAL_AMBIENT_PA))
-            out[(kp, fi)] = ro.rmse()
-    best = min(out, key=out.get)
-    return out, best
-
-
-if __name__ == "__main__":  # python -m agents.controllers : print the design and the PI tuning grid
-    from piezohyd_gym.envs.functional import EnvConfig as _C
-
-    cfg = _C()
-    print(LinearFeedforward(cfg).design)
-    table, best = tune_pi()
-    for k, v in sorted(table.items()):
-        print(f"kp_loop={k[0]:.2f} f_i={k[1]:5.0f} Hz  rmse={v:.4f}")
-    print("best", best)

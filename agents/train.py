@@ -39,7 +39,6 @@ from typing import Any, Sequence
 
 __all__ = ["TrainArgs", "TrainResult", "train", "add_train_arguments", "args_from_namespace", "main"]
 
-REPO = Path(__file__).resolve().parents[1]
 ALGOS = ("ppo", "sac", "td3")
 
 
@@ -52,7 +51,7 @@ class TrainArgs:
     seed: int = 0
     """seed of the algorithm (torch, action sampling) and of the training envs (sub-env ``i`` gets ``seed + i``)"""
     config: Path | None = None
-    """hyperparameter file (rl-baselines3-zoo style YAML); default ``configs/<algo>.yml``"""
+    """hyperparameter file (rl-baselines3-zoo style YAML); default the shipped ``configs/<algo>.yml``"""
     total_timesteps: int | None = None
     """total environment steps (over all sub-envs); default ``n_timesteps`` of the config"""
     n_envs: int | None = None
@@ -67,12 +66,14 @@ class TrainArgs:
     """base seed of the evaluation episodes (fixed: every evaluation sees the same episodes)"""
     checkpoint_freq: int = 50_000
     """write a resumable checkpoint every this many environment steps (0: only at the end)"""
+    results: Path | None = None
+    """output folder of the model and its curve; default ``./results`` (of the working directory)"""
     log_dir: Path | None = None
-    """run folder (TensorBoard, learning curve, checkpoints); default ``runs/<algo>_s<seed>``"""
+    """run folder (TensorBoard, learning curve, checkpoints); default ``./runs/<algo>_s<seed>``"""
     model_out: Path | None = None
-    """where the final model goes; default ``results/models/<algo>_s<seed>.zip``"""
+    """where the final model goes; default ``<results>/models/<algo>_s<seed>.zip``"""
     curve_out: Path | None = None
-    """copy of the learning curve; default ``results/learning_curves/<algo>_s<seed>.csv``"""
+    """copy of the learning curve; default ``<results>/learning_curves/<algo>_s<seed>.csv``"""
     progress_bar: bool = True
     """show SB3's progress bar (needs tqdm and rich; silently off without them)"""
     resume: bool = True
@@ -89,14 +90,18 @@ class TrainArgs:
         algo = self.algo.lower()
         if algo not in ALGOS:
             raise ValueError(f"unknown algo {self.algo!r}; expected one of {ALGOS}")
+        from piezohyd_gym.package_data import default_results_dir, shipped_config
+
         tag = f"{algo}_s{self.seed}"
+        results = Path(self.results) if self.results else default_results_dir()
         return dataclasses.replace(
             self,
             algo=algo,
-            config=Path(self.config) if self.config else REPO / "configs" / f"{algo}.yml",
-            log_dir=Path(self.log_dir) if self.log_dir else REPO / "runs" / tag,
-            model_out=Path(self.model_out) if self.model_out else REPO / "results" / "models" / f"{tag}.zip",
-            curve_out=Path(self.curve_out) if self.curve_out else REPO / "results" / "learning_curves" / f"{tag}.csv",
+            config=Path(self.config) if self.config else shipped_config(f"{algo}.yml"),
+            results=results,
+            log_dir=Path(self.log_dir) if self.log_dir else Path("runs") / tag,
+            model_out=Path(self.model_out) if self.model_out else results / "models" / f"{tag}.zip",
+            curve_out=Path(self.curve_out) if self.curve_out else results / "learning_curves" / f"{tag}.csv",
         )
 
 
@@ -307,7 +312,7 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     d = TrainArgs()
     p.add_argument("--algo", choices=ALGOS, default=d.algo, help="algorithm (default ppo)")
     p.add_argument("--seed", type=int, default=d.seed, help="seed (default 0)")
-    p.add_argument("--config", type=Path, default=None, help="hyperparameter YAML (default configs/<algo>.yml)")
+    p.add_argument("--config", type=Path, default=None, help="hyperparameter YAML (default: the shipped configs/<algo>.yml)")
     p.add_argument("--total-timesteps", type=lambda s: int(float(s)), default=None,
                    help="total environment steps (default: n_timesteps of the config)")
     p.add_argument("--n-envs", type=int, default=None, help="sub-envs (default: n_envs of the config)")
@@ -319,10 +324,12 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"episodes per evaluation (default {d.n_eval_episodes})")
     p.add_argument("--checkpoint-freq", type=lambda s: int(float(s)), default=d.checkpoint_freq,
                    help=f"checkpoint every N env steps (default {d.checkpoint_freq})")
-    p.add_argument("--log-dir", type=Path, default=None, help="run folder (default runs/<algo>_s<seed>)")
-    p.add_argument("--model-out", type=Path, default=None, help="final model (default results/models/<algo>_s<seed>.zip)")
+    p.add_argument("--results", type=Path, default=None,
+                   help="output folder of the model and its learning curve (default ./results)")
+    p.add_argument("--log-dir", type=Path, default=None, help="run folder (default ./runs/<algo>_s<seed>)")
+    p.add_argument("--model-out", type=Path, default=None, help="final model (default <results>/models/<algo>_s<seed>.zip)")
     p.add_argument("--curve-out", type=Path, default=None,
-                   help="learning-curve copy (default results/learning_curves/<algo>_s<seed>.csv)")
+                   help="learning-curve copy (default <results>/learning_curves/<algo>_s<seed>.csv)")
     p.add_argument("--no-progress-bar", dest="progress_bar", action="store_false", help="no progress bar")
     p.add_argument("--no-resume", dest="resume", action="store_false",
                    help="start from scratch even if a checkpoint exists (deletes it)")
@@ -352,7 +359,7 @@ def run_from_namespace(ns: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m agents.train", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m piezohyd_gym.agents.train", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     add_train_arguments(p)
     return run_from_namespace(p.parse_args(argv))

@@ -1,87 +1,125 @@
 """The ``piezohyd`` console script: one entry point, one subcommand per job.
 
-    piezohyd reproduce   regenerate the paper's table and figures into results/
-    piezohyd calibrate   fit the open parameters to Table 2, rewrite configs/actuator_calibrated.toml
+    piezohyd reproduce   regenerate the paper's table and figures (results/fig_*, reproduce.*)
+    piezohyd calibrate   fit the open parameters to Table 2 (results/calibration/, table2_comparison.*)
     piezohyd accuracy    integrator accuracy against a tight Radau reference (results/accuracy.*)
     piezohyd perf        speed vs Gymnasium's own environments, accuracy at the default step (results/perf.*)
-    piezohyd train       train PPO / SAC / TD3 (configs/<algo>.yml), resumable, into results/models/
-    piezohyd benchmark   every controller on the same held-out episodes (results/benchmark.*)
+    piezohyd train       train PPO / SAC / TD3 (shipped configs/<algo>.yml), resumable (results/models/)
+    piezohyd benchmark   every controller on the same held-out episodes (results/benchmark/)
 
-Each subcommand has ``--help``.
+Every command writes under ./results of the current folder (--results DIR to change it);
+--quick runs write under ./results/quick.  train and benchmark need the [rl] extra.
+Each subcommand has --help.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import sys
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+from .package_data import default_results_dir
+
+#: modules of the [rl] extra that train / benchmark import
+RL_MODULES = ("stable_baselines3", "torch", "yaml")
+RL_INSTALL = 'pip install "piezohyd-gym[rl]"'
+
+
+def _results(a: argparse.Namespace) -> Path:
+    """``--results`` or the default: ``./results`` (``./results/quick`` with ``--quick``)."""
+    return Path(a.results) if a.results is not None else default_results_dir(getattr(a, "quick", False))
+
+
+def missing_rl_modules() -> list[str]:
+    """The [rl] extra's modules that are not installed."""
+    return [m for m in RL_MODULES if importlib.util.find_spec(m) is None]
+
+
+def _require_rl(command: str) -> int | None:
+    """Exit code 2 with a one-line message when the [rl] extra is missing, else ``None``."""
+    missing = missing_rl_modules()
+    if missing:
+        print(f"piezohyd {command} needs the [rl] extra (missing: {', '.join(missing)}): {RL_INSTALL}",
+              file=sys.stderr)
+        return 2
+    return None
 
 
 def _cmd_calibrate(a: argparse.Namespace) -> int:
-    from .calibration import calibrate
+    from .studies.calibration import calibrate
 
     t0 = time.perf_counter()
-    out = calibrate(out_config=a.out, results_dir=a.results, loop_target=a.loop_target,
+    results = _results(a)
+    out_config = a.out or results / "calibration" / "actuator_calibrated.toml"
+    out = calibrate(out_config=out_config, results_dir=results, loop_target=a.loop_target,
                     chamber2_fraction=a.chamber2_fraction)
-    print(f"wrote {a.out or 'configs/actuator_calibrated.toml'} and {a.results}/table2_comparison.(csv|md) "
+    print(f"wrote {out_config} (and actuator_paper_refit.toml beside it) and {results}/table2_comparison.(csv|md) "
           f"in {time.perf_counter() - t0:.1f} s; worst error {out['worst_error_pct']:.2f} %")
     return 0
 
 
 def _cmd_reproduce(a: argparse.Namespace) -> int:
-    from .reproduce import reproduce
+    from .studies.reproduce import reproduce
 
-    reproduce(Path(a.results), quick=a.quick)
+    reproduce(_results(a), quick=a.quick)
     return 0
 
 
 def _cmd_accuracy(a: argparse.Namespace) -> int:
-    from .accuracy import accuracy_study
+    from .studies.accuracy import accuracy_study
 
-    accuracy_study(Path(a.results), quick=a.quick)
+    accuracy_study(_results(a), quick=a.quick)
     return 0
 
 
 def _cmd_perf(a: argparse.Namespace) -> int:
     import json
 
-    from .perf import run_perf
+    from .studies.perf import run_perf
 
-    d = run_perf(Path(a.results), quick=a.quick)
+    d = run_perf(_results(a), quick=a.quick)
     print(json.dumps(d["summary"], indent=2, default=float))
     return 0
 
 
 def _cmd_train(a: argparse.Namespace) -> int:
-    from agents.train import run_from_namespace
+    code = _require_rl("train")
+    if code is not None:
+        return code
+    from .agents.train import run_from_namespace
 
     return run_from_namespace(a)
 
 
 def _cmd_benchmark(a: argparse.Namespace) -> int:
-    from agents.benchmark import run_from_namespace
+    if a.sb3 or a.retrain:  # the classical controllers alone need no [rl]
+        code = _require_rl("benchmark")
+        if code is not None:
+            return code
+    from .agents.benchmark import run_from_namespace
 
     return run_from_namespace(a, a.argv)
 
 
 def _add_rl_commands(sub) -> None:
     # agents.train / agents.benchmark import torch and SB3 only inside their functions
-    from agents.benchmark import add_benchmark_arguments
-    from agents.train import add_train_arguments
+    from .agents.benchmark import add_benchmark_arguments
+    from .agents.train import add_train_arguments
 
     t = sub.add_parser("train", help="train PPO / SAC / TD3 on PiezoHydraulic-v0 (resumes an interrupted run)",
-                       description="Train an SB3 agent; hyperparameters from configs/<algo>.yml (rl-baselines3-zoo "
-                       "style). Logs, TensorBoard and checkpoints in runs/<algo>_s<seed>; the model goes to "
-                       "results/models/<algo>_s<seed>.zip. Rerun the same command to resume.")
+                       description="Train an SB3 agent; hyperparameters from the shipped configs/<algo>.yml "
+                       "(rl-baselines3-zoo style) or --config. Logs, TensorBoard and checkpoints in "
+                       "./runs/<algo>_s<seed>; the model goes to ./results/models/<algo>_s<seed>.zip. Rerun the "
+                       f"same command to resume. Needs the [rl] extra: {RL_INSTALL}")
     add_train_arguments(t)
     t.set_defaults(func=_cmd_train)
 
     b = sub.add_parser("benchmark", help="benchmark the shipped models and the classical controllers",
-                       description="Evaluate every controller (results/models/*.zip and the classical ones) on "
-                       "the same seeded held-out episodes; writes results/benchmark.{csv,md} and plots.")
+                       description="Evaluate every controller (the shipped SB3 models or --models DIR, and the "
+                       "classical ones) on the same seeded held-out episodes; writes ./results/benchmark/ "
+                       f"(tables and plots, replaced as one set). SB3 models need the [rl] extra: {RL_INSTALL}")
     add_benchmark_arguments(b)
     b.set_defaults(func=_cmd_benchmark)
 
@@ -91,25 +129,27 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
 
     c = sub.add_parser("calibrate", help="fit the model to the paper's Table 2")
-    c.add_argument("--out", type=Path, default=None, help="parameter file to write (default configs/actuator_calibrated.toml)")
-    c.add_argument("--results", type=Path, default=REPO / "results", help="folder for table2_comparison.*")
+    c.add_argument("--out", type=Path, default=None,
+                   help="parameter file to write (default <results>/calibration/actuator_calibrated.toml; "
+                   "in the project, --out configs/actuator_calibrated.toml updates the shipped set)")
+    c.add_argument("--results", type=Path, default=None, help="folder for table2_comparison.* (default ./results)")
     c.add_argument("--loop-target", type=float, default=0.12,
                    help="assumed stack minor-loop width, fraction of the 1000 V stroke (default 0.12)")
     c.add_argument("--chamber2-fraction", type=float, default=0.25, help="V20 / (V1 + V20) (default 0.25)")
     c.set_defaults(func=_cmd_calibrate)
 
-    r = sub.add_parser("reproduce", help="regenerate the paper's table and figures into results/")
-    r.add_argument("--results", type=Path, default=REPO / "results", help="output folder")
+    r = sub.add_parser("reproduce", help="regenerate the paper's table and figures into ./results")
+    r.add_argument("--results", type=Path, default=None, help="output folder (default ./results, quick: ./results/quick)")
     r.add_argument("--quick", action="store_true", help="coarser runs (for tests)")
     r.set_defaults(func=_cmd_reproduce)
 
     s = sub.add_parser("accuracy", help="integrator accuracy vs scipy Radau, convergence order")
-    s.add_argument("--results", type=Path, default=REPO / "results", help="output folder")
+    s.add_argument("--results", type=Path, default=None, help="output folder (default ./results, quick: ./results/quick)")
     s.add_argument("--quick", action="store_true", help="fewer step sizes, shorter horizon (for tests)")
     s.set_defaults(func=_cmd_accuracy)
 
     f = sub.add_parser("perf", help="speed and accuracy vs Gymnasium's Pendulum-v1 / CartPoleVectorEnv (results/perf.*)")
-    f.add_argument("--results", type=Path, default=REPO / "results", help="output folder")
+    f.add_argument("--results", type=Path, default=None, help="output folder (default ./results, quick: ./results/quick)")
     f.add_argument("--quick", action="store_true", help="fewer repeats and sizes (for tests)")
     f.set_defaults(func=_cmd_perf)
 

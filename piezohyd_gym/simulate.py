@@ -3,18 +3,17 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 
 from .checks import require_finite
 from .physics.core import advance, initial_state
 from .physics.integrators import METHODS
-from .physics.model import P1, P2, X1, X2, Plant
-from .physics.params import ActuatorParams, load_params
+from .physics.model import P1, P2, X1, X2, get_plant
+from .physics.params import ActuatorParams
 from .physics.stack import field_from_voltage
 
-__all__ = ["simulate", "SimulationResult", "get_plant"]
+__all__ = ["simulate", "SimulationResult"]
 
 
 @dataclass(frozen=True)
@@ -37,18 +36,6 @@ class SimulationResult:
     polarization: np.ndarray | None  # [C/m^2] homogenized polarization
     ambient_pressure: np.ndarray  # [Pa] per actuator, shape (N,) or ()
     params: ActuatorParams
-
-
-@lru_cache(maxsize=16)
-def _plant_cached(params: ActuatorParams) -> Plant:
-    return Plant(params)
-
-
-def get_plant(params: ActuatorParams | str | None = None) -> Plant:
-    """The :class:`Plant` (derived constants) of a parameter set, cached."""
-    if not isinstance(params, ActuatorParams):
-        params = load_params(params)
-    return _plant_cached(params)
 
 
 def _check_voltage(voltage) -> np.ndarray:

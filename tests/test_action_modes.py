@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.action_modes import absolute_to_increment
-from agents.hyperparams import config_from_mapping
+from piezohyd_gym.agents.action_modes import absolute_to_increment
+from piezohyd_gym.agents.hyperparams import config_from_mapping
 from piezohyd_gym.envs.functional import EnvConfig, observation_names
 
 
@@ -35,8 +35,8 @@ def test_absolute_mode_trains_and_reloads(tmp_path):
     """A tiny absolute-mode PPO run saves its mode, and the reloaded controller converts."""
     import yaml
 
-    from agents.sb3_models import load_sb3_controller
-    from agents.train import TrainArgs, train
+    from piezohyd_gym.agents.sb3_models import load_sb3_controller
+    from piezohyd_gym.agents.train import TrainArgs, train
 
     cfg_path = tmp_path / "ppo.yml"
     cfg_path.write_text(yaml.safe_dump({"PiezoHydraulic-v0": {

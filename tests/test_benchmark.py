@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.atomic import atomic_open, atomic_write_text
-from agents.benchmark import controller_metrics, default_controllers, main, run_benchmark
-from agents.rollout import Controller, rollout, stratified_ambient
+from piezohyd_gym.agents.atomic import atomic_open, atomic_write_text
+from piezohyd_gym.agents.benchmark import controller_metrics, default_controllers, main, run_benchmark
+from piezohyd_gym.agents.rollout import Controller, rollout, stratified_ambient
 
 FILES = (
     "benchmark.csv",
@@ -87,10 +87,12 @@ def test_quick_benchmark_writes_every_file_and_runs_user_controllers(tmp_path):
     counting = CountingController()
     ctrls = {"hold_0V": ConstantVoltage(0.0), "hold_470V": ConstantVoltage(470.0), "counting": counting}
     res = run_benchmark(ctrls, out_dir=tmp_path, quick=True)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["benchmark"]  # no temporary folder left
+    out = tmp_path / "benchmark"
     for name in FILES:
-        assert (tmp_path / name).stat().st_size > 0, name
-    assert not list(tmp_path.glob("*.tmp")) and not list(tmp_path.glob(".*.tmp"))
-    rows = _read_csv(tmp_path / "benchmark.csv")
+        assert (out / name).stat().st_size > 0, name
+    assert not list(out.glob("*.tmp")) and not list(out.glob(".*.tmp"))
+    rows = _read_csv(out / "benchmark.csv")
     assert sorted(r["controller"] for r in rows) == sorted(ctrls)
     for col in ("rmse", "mae", "worst10_rmse", "violations", "effort_mean_abs_dv_v", "rms_voltage_v",
                 "rmse_0_230kPa", "rmse_230_460kPa", "rmse_460_690kPa"):
@@ -99,8 +101,8 @@ def test_quick_benchmark_writes_every_file_and_runs_user_controllers(tmp_path):
     assert rmse["hold_0V"] == pytest.approx(rmse["counting"])  # both never move: the same episodes
     assert all(r["kind"] == "user" for r in rows)
     assert [float(r["rmse"]) for r in rows] == sorted(float(r["rmse"]) for r in rows)
-    assert len(_read_csv(tmp_path / "benchmark_episodes.csv")) == 3 * 8
-    md = (tmp_path / "benchmark.md").read_text()
+    assert len(_read_csv(out / "benchmark_episodes.csv")) == 3 * 8
+    md = (out / "benchmark.md").read_text()
     assert "piezohyd benchmark --quick" in md and "hold_470V" in md and "benchmark_traces.png" in md
     assert counting.calls == 200
     assert res.rows[0]["n_episodes"] == 8 and res.rows[0]["steps"] == 8 * 200
@@ -119,8 +121,8 @@ def test_benchmark_loads_sb3_models_with_vecnormalize_and_plots_curves(tmp_path)
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-    from agents.callbacks import write_curve
-    from agents.sb3_models import NormalizedPolicy
+    from piezohyd_gym.agents.callbacks import write_curve
+    from piezohyd_gym.agents.sb3_models import NormalizedPolicy
     from piezohyd_gym.envs.sb3_adapter import SB3VecEnvAdapter
 
     models = tmp_path / "models"
@@ -134,7 +136,7 @@ def test_benchmark_loads_sb3_models_with_vecnormalize_and_plots_curves(tmp_path)
     with open(models / "ppo_s0_vecnormalize.pkl", "wb") as f:
         pickle.dump(venv, f)
     for s in (0, 1):  # learning curves of two seeds
-        write_curve(tmp_path / "results" / "learning_curves" / f"ppo_s{s}.csv", [
+        write_curve(tmp_path / "learning_curves" / f"ppo_s{s}.csv", [
             {"timesteps": t, "mean_reward": -100 + t / 100 + s, "std_reward": 1.0, "rmse": 0.5 - t / 1e5,
              "mean_length": 1000, "violations": 0, "wall_time_s": t / 1000} for t in (0, 1000, 2000)
         ])
@@ -142,23 +144,20 @@ def test_benchmark_loads_sb3_models_with_vecnormalize_and_plots_curves(tmp_path)
     assert list(ctrls) == ["ppo_s0"] and isinstance(ctrls["ppo_s0"], NormalizedPolicy)
     assert ctrls["ppo_s0"].vecnormalize is not None
     ctrls["mine"] = ConstantVoltage(450.0)
-    res = run_benchmark(ctrls, out_dir=tmp_path / "results", quick=True)
+    res = run_benchmark(ctrls, out_dir=tmp_path / "results", quick=True, curves_dir=tmp_path / "learning_curves")
     kinds = {r["controller"]: r["kind"] for r in res.rows}
     assert kinds == {"ppo_s0": "sb3", "mine": "user"}
-    assert "PPO: 2 seeds" in (tmp_path / "results" / "benchmark.md").read_text()
+    assert "PPO: 2 seeds" in (tmp_path / "results" / "benchmark" / "benchmark.md").read_text()
 
 
 def test_benchmark_cli_quick(tmp_path, capsys):
-    """``piezohyd benchmark --quick``: the classical controllers (when present) and no models."""
-    out = tmp_path / "res"
-    assert main(["--quick", "--out", str(out), "--models", str(tmp_path / "none")]) == 0
+    """``piezohyd benchmark --quick --no-models``: the classical controllers only."""
+    res = tmp_path / "res"
+    assert main(["--quick", "--results", str(res), "--no-models"]) == 0
+    out = res / "benchmark"
     for name in FILES:
         assert (out / name).exists(), name
     rows = _read_csv(out / "benchmark.csv")
-    try:
-        import agents.controllers  # noqa: F401
-    except ImportError:
-        pytest.skip("agents.controllers not available")
     assert {r["kind"] for r in rows} == {"classical"} and len(rows) >= 2
 
 
@@ -177,10 +176,54 @@ def test_benchmark_cli_retrain_is_wired(tmp_path):
     pytest.importorskip("stable_baselines3")
     out, models, runs = tmp_path / "res", tmp_path / "models", tmp_path / "runs"
     argv = ["--quick", "--retrain", "--algos", "ppo", "--seeds", "5", "--retrain-timesteps", "64",
-            "--out", str(out), "--models", str(models), "--runs", str(runs), "--no-classical"]
+            "--results", str(out), "--models", str(models), "--runs", str(runs), "--no-classical"]
     assert main(argv) == 0
     assert (models / "ppo_s5.zip").exists() and (runs / "ppo_s5" / "learning_curve.csv").exists()
-    assert (out / "learning_curves" / "ppo_s5.csv").exists()
-    rows = _read_csv(out / "benchmark.csv")
+    assert (tmp_path / "learning_curves" / "ppo_s5.csv").exists()  # beside the models folder
+    rows = _read_csv(out / "benchmark" / "benchmark.csv")
     assert [r["controller"] for r in rows] == ["ppo_s5"]
-    assert "--retrain" not in (out / "benchmark.md").read_text()
+    md = (out / "benchmark" / "benchmark.md").read_text()
+    assert "--retrain" not in md and "PPO: 1 seed" in md
+
+
+def test_benchmark_set_is_replaced_as_one_set(tmp_path, monkeypatch):
+    """An exception between two files leaves the old set intact and no temporary files."""
+    import piezohyd_gym.agents.benchmark as bm
+
+    ctrls = {"hold_0V": ConstantVoltage(0.0)}
+    run_benchmark(ctrls, out_dir=tmp_path, quick=True, n_episodes=2)
+    out = tmp_path / "benchmark"
+    old = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert sorted(old) == sorted(FILES)
+    real = bm.atomic_write_text
+    calls = []
+
+    def failing(path, text):
+        calls.append(Path(path).name)
+        if len(calls) == 2:  # the episodes table and three plots are written by now
+            raise KeyboardInterrupt("killed between files")
+        real(path, text)
+
+    monkeypatch.setattr(bm, "atomic_write_text", failing)
+    with pytest.raises(KeyboardInterrupt):
+        run_benchmark({"hold_470V": ConstantVoltage(470.0)}, out_dir=tmp_path, quick=True, n_episodes=3)
+    assert calls == ["benchmark_episodes.csv", "benchmark.md"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["benchmark"]
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == old
+    monkeypatch.setattr(bm, "atomic_write_text", real)
+    run_benchmark({"hold_470V": ConstantVoltage(470.0)}, out_dir=tmp_path, quick=True, n_episodes=3)
+    assert [r["controller"] for r in _read_csv(out / "benchmark.csv")] == ["hold_470V"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["benchmark"]
+
+
+def test_benchmark_set_recovers_from_a_kill_between_the_renames(tmp_path):
+    """A process killed after moving the old set aside: the next run puts it back first."""
+    from piezohyd_gym.agents.atomic import atomic_dir, recover_dir
+
+    final = tmp_path / "benchmark"
+    with atomic_dir(final) as d:
+        (d / "a.csv").write_text("old")
+    final.rename(tmp_path / ".benchmark.old.tmp")  # what a kill between the two renames leaves
+    (tmp_path / ".benchmark.new.tmp").mkdir()
+    recover_dir(final)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["benchmark"] and (final / "a.csv").read_text() == "old"

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from piezohyd_gym.accuracy import case_voltage, integrator_run, reference_run, rel_rms
+from piezohyd_gym.studies.accuracy import case_voltage, integrator_run, reference_run, rel_rms
 from piezohyd_gym.physics.integrators import step
 from piezohyd_gym.physics.model import V1
-from piezohyd_gym.simulate import get_plant
+from piezohyd_gym.physics.model import get_plant
 
 
 @pytest.fixture(scope="module")

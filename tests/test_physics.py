@@ -10,7 +10,7 @@ from piezohyd_gym.physics import diaphragm as dia
 from piezohyd_gym.physics import fluid as fl
 from piezohyd_gym.physics.params import DiaphragmParams, HysteresisParams
 from piezohyd_gym.physics.stack import hem_grid
-from piezohyd_gym.simulate import get_plant
+from piezohyd_gym.physics.model import get_plant
 
 
 def _params(kinematics: str, stack: str = "linear", beta_model: str = "entrained_air"):

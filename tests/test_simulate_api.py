@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import piezohyd_gym as pg
-from piezohyd_gym.calibration import load_table2, peak_response
+from piezohyd_gym.studies.calibration import load_table2, peak_response
 from piezohyd_gym.physics.params import ActuatorParams, FluidParams, StackParams
 
 

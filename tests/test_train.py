@@ -13,10 +13,10 @@ pytest.importorskip("yaml")
 
 from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 
-from agents.callbacks import latest_checkpoint, read_curve  # noqa: E402
-from agents.hyperparams import load_algo_config, parse_dict_expr  # noqa: E402
-from agents.sb3_models import load_sb3_controller, vecnormalize_path  # noqa: E402
-from agents.train import TrainArgs, train  # noqa: E402
+from piezohyd_gym.agents.callbacks import latest_checkpoint, read_curve  # noqa: E402
+from piezohyd_gym.agents.hyperparams import load_algo_config, parse_dict_expr  # noqa: E402
+from piezohyd_gym.agents.sb3_models import load_sb3_controller, vecnormalize_path  # noqa: E402
+from piezohyd_gym.agents.train import TrainArgs, train  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SHORT_ENV = {"max_episode_steps": 100}

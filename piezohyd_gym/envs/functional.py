@@ -33,11 +33,10 @@ import numpy as np
 
 from ..checks import require_finite
 from ..physics import diaphragm as dia
-from ..physics.core import CoreState, advance, initial_state, stack_force
+from ..physics.core import CoreState, advance, initial_state
 from ..physics.integrators import METHODS
-from ..physics.model import P1, P2, X2, OperatingPoint
+from ..physics.model import P1, P2, X2, get_plant
 from ..physics.params import ActuatorParams, load_params
-from ..simulate import get_plant
 from . import targets as tg
 from .valve import DEFAULT_JET_DIAMETER_M, DEFAULT_SEAT_GAP_M, valve_opening
 
@@ -455,11 +454,6 @@ def build_observation(
 
 
 # ------------------------------------------------------------------------ batch state
-def _subset_op(op: OperatingPoint, i: int) -> OperatingPoint:
-    s = slice(i, i + 1)
-    return OperatingPoint(op.ambient_pa[s], op.rest_pa[s], op.x2_rest_m[s])
-
-
 class PiezoBatch:
     """Episode state and dynamics of ``n`` actuators (the shared core of both envs).
 
@@ -624,31 +618,6 @@ class PiezoBatch:
         return self.obs, info
 
     # ------------------------------------------------------------------------- step
-    def _advance(self, v_new: np.ndarray) -> CoreState:
-        cfg = self.cfg
-        with np.errstate(all="ignore"):
-            try:
-                return advance(self.plant, self.op, self.core, v_new, cfg.dt, cfg.substeps, cfg.method)
-            except np.linalg.LinAlgError:
-                pass
-            # a singular solve in some row: advance the rows one by one, failures -> NaN
-            x = np.empty_like(self.core.x)
-            for i in range(self.n):
-                sub = CoreState(
-                    x=self.core.x[i : i + 1],
-                    hysterons=None if self.core.hysterons is None else self.core.hysterons[i : i + 1],
-                    voltage_v=self.core.voltage_v[i : i + 1],
-                    force_n=self.core.force_n[i : i + 1],
-                )
-                try:
-                    r = advance(self.plant, _subset_op(self.op, i), sub, v_new[i : i + 1], cfg.dt, cfg.substeps, cfg.method)
-                    x[i] = r.x[0]
-                except np.linalg.LinAlgError:
-                    x[i] = np.nan
-        # the stack force / hysterons do not depend on the ODE state: recompute batched
-        f_new, h_new = stack_force(self.plant, v_new, self.core.hysterons, cfg.dt)
-        return CoreState(x=x, hysterons=h_new, voltage_v=np.asarray(v_new, float), force_n=f_new)
-
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
         """Apply actions (n, 1) to all rows: ``(obs, reward, terminated, truncated, info)``."""
         if not self.started.all():
@@ -660,7 +629,7 @@ class PiezoBatch:
         cfg = self.cfg
         a = validate_actions(actions, self.n)
         v_new, dv, a_clip, v_clip, slew = action_to_voltage(cfg, self.core.voltage_v, a)
-        self.core = self._advance(v_new)
+        self.core = advance(self.plant, self.op, self.core, v_new, cfg.dt, cfg.substeps, cfg.method)
         self.steps += 1
         vh = self.vhist
         vh[:, :-1] = vh[:, 1:]

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,11 +45,35 @@ except (ImportError, ValueError):  # pragma: no cover - broken installation
 _fast = None  # piezohyd_gym.physics.fast, imported on first use (numba start-up ~0.5 s)
 
 
+_warned_slow = False
+
+
+def _warn_slow_path(reason: str) -> None:
+    """Warn once per process that the NumPy reference path runs although nobody asked for it."""
+    global _warned_slow
+    if not _warned_slow:
+        _warned_slow = True
+        warnings.warn(
+            f"piezohyd_gym runs its physics on the NumPy reference path ({reason}), about 10x "
+            "slower than the numba core: reinstall numba (a dependency of piezohyd-gym), or set "
+            "PIEZOHYD_BACKEND=numpy to choose the reference path and silence this warning",
+            RuntimeWarning,
+            stacklevel=4,
+        )
+
+
 def resolve_backend(backend: str | None = None) -> str:
-    """The backend a call with ``backend`` uses: ``"numpy"`` or ``"numba"``."""
+    """The backend a call with ``backend`` uses: ``"numpy"`` or ``"numba"``.
+
+    ``"auto"`` without a working numba falls back to NumPy with one ``RuntimeWarning`` per
+    process; ``"numpy"`` (argument or ``PIEZOHYD_BACKEND``) is the reference path, silently.
+    """
     b = BACKEND if backend is None else backend
     if b == "auto":
-        return "numba" if _HAVE_NUMBA else "numpy"
+        if _HAVE_NUMBA:
+            return "numba"
+        _warn_slow_path("numba is not installed or failed to import")
+        return "numpy"
     if b == "numba":
         if not _HAVE_NUMBA:
             raise ImportError("backend 'numba' requested but numba is not installed (pip install numba)")
@@ -68,6 +93,7 @@ def _fast_module(strict: bool):
             if strict:
                 raise
             _HAVE_NUMBA = False  # "auto" falls back to NumPy from now on
+            _warn_slow_path("numba failed to import")
             return None
         _fast = fast
     return _fast
@@ -116,9 +142,40 @@ def advance(
 
     ``backend``: ``"numpy"`` (reference), ``"numba"`` (compiled) or ``"auto"``; ``None``
     uses the module default :data:`BACKEND`.
+
+    A singular linear solve in some row does not stop the batch: the rows are then
+    advanced one by one, and a row whose own solve fails gets a NaN state (its stack
+    force and hysterons are still updated), for the caller's finiteness check to report.
     """
     if method not in METHODS:
         raise ValueError(f"unknown integrator {method!r}; choose one of {METHODS}")
+    try:
+        with np.errstate(all="ignore"):
+            return _advance(plant, op, state, voltage_v, dt, substeps, method, backend)
+    except np.linalg.LinAlgError:
+        pass
+    v = np.broadcast_to(np.asarray(voltage_v, float), (op.n,))
+    x = np.empty_like(state.x)
+    for i in range(op.n):
+        r = slice(i, i + 1)
+        sub = CoreState(
+            x=state.x[r],
+            hysterons=None if state.hysterons is None else state.hysterons[r],
+            voltage_v=state.voltage_v[r],
+            force_n=state.force_n[r],
+        )
+        op_i = OperatingPoint(op.ambient_pa[r], op.rest_pa[r], op.x2_rest_m[r])
+        try:
+            with np.errstate(all="ignore"):
+                x[i] = _advance(plant, op_i, sub, v[r], dt, substeps, method, backend).x[0]
+        except np.linalg.LinAlgError:
+            x[i] = np.nan
+    # the stack force and the hysterons do not depend on the ODE state: batched
+    f_new, h_new = stack_force(plant, v, state.hysterons, dt)
+    return CoreState(x=x, hysterons=h_new, voltage_v=np.array(v), force_n=f_new)
+
+
+def _advance(plant, op, state, voltage_v, dt, substeps, method, backend) -> CoreState:
     if resolve_backend(backend) == "numba":
         v = np.asarray(voltage_v, float)
         x0 = state.x

@@ -29,15 +29,16 @@ parameters.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
 from . import diaphragm as dia
 from . import fluid as fl
-from .params import ActuatorParams
+from .params import ActuatorParams, load_params
 from .stack import HEMGrid, hem_grid
 
-__all__ = ["Plant", "OperatingPoint", "X1", "V1", "P1", "P2", "X2", "V2", "NX", "rhs", "rhs_jac"]
+__all__ = ["Plant", "get_plant", "OperatingPoint", "X1", "V1", "P1", "P2", "X2", "V2", "NX", "rhs", "rhs_jac"]
 
 X1, V1, P1, P2, X2, V2 = range(6)
 NX = 6
@@ -140,6 +141,18 @@ class Plant:
         x[:, P2] = op.rest_pa
         x[:, X2] = op.x2_rest_m
         return x
+
+
+@lru_cache(maxsize=16)
+def _plant_cached(params: ActuatorParams) -> Plant:
+    return Plant(params)
+
+
+def get_plant(params: ActuatorParams | str | None = None) -> Plant:
+    """The :class:`Plant` (derived constants) of a parameter set, cached."""
+    if not isinstance(params, ActuatorParams):
+        params = load_params(params)
+    return _plant_cached(params)
 
 
 def rhs(plant: Plant, op: OperatingPoint, x: np.ndarray, force_n: np.ndarray) -> np.ndarray:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+from importlib import resources
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -34,11 +35,21 @@ __all__ = [
     "load_params",
     "save_params",
     "available_params",
-    "CONFIG_DIR",
+    "CONFIG_PACKAGE",
 ]
 
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
-_PACKAGE_CONFIG_DIR = Path(__file__).resolve().parents[1] / "data"
+#: the package holding the shipped parameter sets (``configs/`` of the project, package data)
+CONFIG_PACKAGE = "piezohyd_gym.configs"
+
+
+def _shipped_sets() -> dict[str, Any]:
+    """``{name: resource}`` of the shipped ``actuator_<name>.toml`` files (importlib.resources)."""
+    root = resources.files(CONFIG_PACKAGE)
+    return {
+        p.name.removeprefix("actuator_").removesuffix(".toml"): p
+        for p in root.iterdir()
+        if p.name.startswith("actuator_") and p.name.endswith(".toml")
+    }
 
 
 def _check_finite(obj: Any) -> None:
@@ -355,22 +366,20 @@ def _coerce(klass: type, key: str, f: dataclasses.Field, v: Any, source: str) ->
 
 
 def available_params() -> list[str]:
-    """Names of the parameter sets shipped in ``configs/`` (``actuator_<name>.toml``)."""
-    names = set()
-    for d in (CONFIG_DIR, _PACKAGE_CONFIG_DIR):
-        if d.is_dir():
-            names.update(p.stem.removeprefix("actuator_") for p in d.glob("actuator_*.toml"))
-    return sorted(names)
+    """Names of the shipped parameter sets (``configs/actuator_<name>.toml``, package data)."""
+    return sorted(_shipped_sets())
 
 
-def _resolve(name_or_path: str | Path) -> Path:
+def _read(name_or_path: str | Path) -> tuple[str, bytes]:
+    """``(source, TOML bytes)`` of a set name or a ``.toml`` path."""
     p = Path(name_or_path)
-    if p.suffix == ".toml" and p.is_file():
-        return p
-    for d in (CONFIG_DIR, _PACKAGE_CONFIG_DIR):
-        cand = d / f"actuator_{name_or_path}.toml"
-        if cand.is_file():
-            return cand
+    if p.suffix == ".toml":
+        if not p.is_file():
+            raise ValueError(f"parameter file {str(p)!r} does not exist")
+        return str(p), p.read_bytes()
+    shipped = _shipped_sets()
+    if str(name_or_path) in shipped:
+        return f"<{CONFIG_PACKAGE}>/actuator_{name_or_path}.toml", shipped[str(name_or_path)].read_bytes()
     raise ValueError(
         f"unknown parameter set {str(name_or_path)!r}: not a .toml file and not one of "
         f"{available_params()}"
@@ -380,17 +389,17 @@ def _resolve(name_or_path: str | Path) -> Path:
 def load_params(name_or_path: str | Path | None = None) -> ActuatorParams:
     """Load a parameter set by name (``"calibrated"``, ``"paper"``, ...) or TOML path.
 
-    ``None`` gives the default set, the calibrated one.
+    ``None`` gives the default set, the calibrated one.  The named sets are package data
+    (``configs/actuator_<name>.toml`` in the project), read with :mod:`importlib.resources`.
     """
     if isinstance(name_or_path, ActuatorParams):
         return name_or_path
-    path = _resolve("calibrated" if name_or_path is None else name_or_path)
-    with open(path, "rb") as fh:
-        try:
-            data = tomllib.load(fh)
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"cannot parse parameter file {path}: {exc}") from exc
-    return ActuatorParams.from_dict(data, source=str(path))
+    source, raw = _read("calibrated" if name_or_path is None else name_or_path)
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"cannot parse parameter file {source}: {exc}") from exc
+    return ActuatorParams.from_dict(data, source=source)
 
 
 def _toml_value(v: Any) -> str:

@@ -27,23 +27,21 @@ from __future__ import annotations
 import csv
 import dataclasses
 import itertools
+from importlib import resources
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from scipy.optimize import least_squares, minimize
 
-from .physics import diaphragm as dia
-from .physics import fluid as fl
-from .physics.params import CONFIG_DIR, ActuatorParams, load_params, save_params
-from .physics.stack import field_from_voltage, hem_grid
-from .simulate import simulate
+from ..physics.params import ActuatorParams, load_params, save_params
+from ..physics.statics import loop_width, peak_force, quasi_static_peaks
+from ..simulate import simulate
 
 __all__ = ["Table2", "load_table2", "fit_stack", "quasi_static_peaks", "calibrate", "peak_response"]
 
-REPO = Path(__file__).resolve().parents[1]
-DEFAULT_TABLE = REPO.parent / "shared" / "data" / "paper_table2.csv"
-PACKAGED_TABLE = Path(__file__).resolve().parent / "data" / "paper_table2.csv"
+#: the package's copy of the paper's Table 2 (``shared/data/paper_table2.csv`` in the project)
+TABLE2_RESOURCE = "data/paper_table2.csv"
 
 
 @dataclass(frozen=True)
@@ -60,8 +58,11 @@ class Table2:
 def load_table2(path: str | Path | None = None) -> Table2:
     """Read Table 2 (``voltage_V, pzt_free_um, diaphragm_um`` columns; ``#`` comments)."""
     if path is None:
-        path = DEFAULT_TABLE if DEFAULT_TABLE.is_file() else PACKAGED_TABLE
-    rows = [ln for ln in Path(path).read_text().splitlines() if ln.strip() and not ln.startswith("#")]
+        path = "<package>/" + TABLE2_RESOURCE
+        text = resources.files("piezohyd_gym").joinpath(TABLE2_RESOURCE).read_text()
+    else:
+        text = Path(path).read_text()
+    rows = [ln for ln in text.splitlines() if ln.strip() and not ln.startswith("#")]
     rd = list(csv.DictReader(rows))
     for col in ("voltage_V", "pzt_free_um", "diaphragm_um"):
         if col not in rd[0]:
@@ -71,43 +72,6 @@ def load_table2(path: str | Path | None = None) -> Table2:
 
 
 # ---------------------------------------------------------------------------- stack
-def _ascending_dpol(params: ActuatorParams, voltages: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(field [V/m], switched-fraction change) at the peaks of 0 -> V ramps from the poled state."""
-    g = hem_grid(params.hysteresis)
-    e = field_from_voltage(voltages, params.stack)
-    s0 = g.poled_state(len(voltages))
-    s1 = g.relay_target(e, s0)
-    return e, g.up_fraction(s1) - g.up_fraction(s0)
-
-
-def stack_loop(params: ActuatorParams, v_max: float = 1000.0, n: int = 41) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Free stroke [m] of the stack over one quasi-static ``0 -> v_max -> 0`` cycle.
-
-    Returns (voltage up, stroke up, stroke down at the same voltages).
-    """
-    g = hem_grid(params.hysteresis)
-    h = params.hysteresis
-    v = np.linspace(0.0, v_max, n)
-    path = np.r_[v, v[::-1][1:]]
-    e = field_from_voltage(path, params.stack)
-    s = g.poled_state(1)
-    p0 = g.rest_polarization()
-    out = np.empty(len(path))
-    for i, ei in enumerate(e):
-        s = g.relay_target(np.array([ei]), s)
-        out[i] = g.polarization(np.array([ei]), s)[0] - p0
-    stroke = h.force_coeff_n_m2_per_c * out / params.stack.stiffness_n_per_m
-    return v, stroke[:n], stroke[n - 1 :][::-1]
-
-
-def loop_width(params: ActuatorParams, v_max: float = 1000.0) -> float:
-    """Largest descending-minus-ascending gap of the 0 -> V_max -> 0 stroke, over the peak [-]."""
-    _, up, down = stack_loop(params, v_max)
-    if not up[-1] > 0:
-        return 0.0
-    return float(np.max(down - up) / up[-1])
-
-
 def fit_stack(params: ActuatorParams, table: Table2, loop_target: float = 0.12) -> ActuatorParams:
     """Fit the HEM (``a1``, ``1/eta``, median ``E_c``, spread ``b``) of the stack.
 
@@ -138,59 +102,6 @@ def fit_stack(params: ActuatorParams, table: Table2, loop_target: float = 0.12) 
     return with_q(best.x)
 
 
-def peak_force(params: ActuatorParams, voltages: np.ndarray) -> np.ndarray:
-    """Stack blocked force [N] at the peak of a 0 -> V ramp from the poled rest state."""
-    if params.stack.model == "linear":
-        return params.stack.force_per_volt * np.asarray(voltages, float)
-    h = params.hysteresis
-    e, dfrac = _ascending_dpol(params, np.asarray(voltages, float))
-    return h.force_coeff_n_m2_per_c * (e * h.inv_eta_f_per_m + 2.0 * h.remanent_polarization_c_per_m2 * dfrac)
-
-
-# ----------------------------------------------------------------------- hydraulics
-def quasi_static_peaks(params: ActuatorParams, forces_n: np.ndarray, ambient_pa: float = 0.0) -> np.ndarray:
-    """Quasi-static diaphragm displacement from rest [m] under stack forces ``forces_n``.
-
-    Follows the stable branch upward from rest (continuation in the force): if the branch
-    folds (snap-through of the free sphere) the displacement jumps to the next branch, as
-    the dynamic response does.
-    """
-    from .physics.model import Plant
-
-    plant = Plant(params)
-    op = plant.operating_point(ambient_pa, n=1)
-    d, f = params.diaphragm, params.fluid
-    x2r = float(op.x2_rest_m[0])
-    p_rest = float(op.rest_pa[0])
-    vol = f.chamber1_volume_m3 + f.chamber2_volume_m3
-    A, k = params.stack.piston_area_m2, params.stack.stiffness_n_per_m
-    grid = x2r + np.linspace(0.0, 8.0 * d.radius_m, 8001)
-    P = ambient_pa + dia.pressure(grid, d)
-    comp = fl.compression_integral(p_rest, P, f)
-    dvd = dia.volume(grid, d) - dia.volume(x2r, d)
-    base = -(P - p_rest) * A * A / k - dvd - (vol + dvd) * comp  # residual without the force term
-    out = []
-    i_prev = 0
-    for F in np.sort(np.asarray(forces_n, float)):
-        r = A * F / k + base
-        neg = np.nonzero(r[i_prev:] <= 0)[0]
-        if neg.size == 0:
-            out.append(np.nan)
-            continue
-        i = i_prev + int(neg[0])
-        if i == 0:
-            out.append(0.0)
-            continue
-        # linear interpolation between grid points i-1 and i
-        x = grid[i - 1] + (grid[i] - grid[i - 1]) * r[i - 1] / (r[i - 1] - r[i])
-        out.append(x - x2r)
-        i_prev = i - 1
-    order = np.argsort(np.asarray(forces_n, float))
-    res = np.empty(len(out))
-    res[order] = out
-    return res
-
-
 def _with_hydraulics(base: ActuatorParams, q: np.ndarray, chamber2_fraction: float, free: str) -> ActuatorParams:
     vol = float(np.exp(q[0]))
     mu = np.array(base.diaphragm.ogden_mu_pa)
@@ -218,7 +129,7 @@ def _fit_hydraulics(base: ActuatorParams, table: Table2, free: str, chamber2_fra
 
     if free == "bias":
         # the paper's free sphere snaps: the objective is piecewise flat, so search a grid
-        from .physics.model import Plant
+        from ..physics.model import Plant
 
         p_max = 0.98 * Plant(base).instability_pa
         best = None
@@ -276,13 +187,15 @@ def calibrate(out_config: Path | None = None, results_dir: Path | None = None, t
     paper_st = paper0.replace(hysteresis=dataclasses.asdict(stacked.hysteresis))
     paper = dataclasses.replace(_fit_hydraulics(paper_st, table, "bias", chamber2_fraction), name="paper_refit")
 
-    out_config = Path(out_config) if out_config else CONFIG_DIR / "actuator_calibrated.toml"
-    header = ("Calibrated parameter set: written by `piezohyd calibrate` (piezohyd_gym/calibration.py).\n"
-              "Do not edit by hand; change configs/actuator_uncalibrated.toml or the calibration instead.")
+    results_dir = Path(results_dir) if results_dir else Path("results")
+    out_config = Path(out_config) if out_config else results_dir / "calibration" / "actuator_calibrated.toml"
+    out_config.parent.mkdir(parents=True, exist_ok=True)
+    header = ("Calibrated parameter set: written by `piezohyd calibrate` (piezohyd_gym/studies/calibration.py).\n"
+              "Do not edit by hand; change configs/actuator_uncalibrated.toml or the calibration and rerun\n"
+              "`piezohyd calibrate --out configs/actuator_calibrated.toml` from the project root.")
     save_params(cal, out_config, header=header)
     save_params(paper, out_config.with_name("actuator_paper_refit.toml"),
                 header="The paper's model form (free sphere, constant beta) refit by `piezohyd calibrate`.")
-    results_dir = Path(results_dir) if results_dir else REPO / "results"
     rows = table2_comparison(cal, paper, results_dir, table, dt=dt, say=say)
     worst = max(abs(r["calibrated_error_pct"]) for r in rows)
     say(f"worst |error| of the calibrated model: {worst:.2f} %")

@@ -26,10 +26,10 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .physics.core import advance, initial_state, stack_force
-from .physics.integrators import METHODS, STATE_SCALE
-from .physics.model import X2, rhs_jac
-from .simulate import get_plant
+from ..physics.core import advance, initial_state, stack_force
+from ..physics.integrators import METHODS, STATE_SCALE
+from ..physics.model import X2, rhs_jac
+from ..physics.model import get_plant
 
 __all__ = ["reference_run", "integrator_run", "case_voltage", "accuracy_study", "ENV_DT"]
 

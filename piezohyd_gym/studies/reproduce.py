@@ -20,12 +20,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .calibration import load_table2, peak_response, stack_loop, table2_comparison
-from .physics import diaphragm as dia
-from .physics.core import advance, initial_state
-from .physics.model import V1, X2, rhs_jac
-from .physics.params import load_params
-from .simulate import get_plant, simulate
+from ..physics.statics import stack_loop
+from .calibration import load_table2, peak_response, table2_comparison
+from ..physics import diaphragm as dia
+from ..physics.core import advance, initial_state
+from ..physics.model import V1, X2, rhs_jac
+from ..physics.params import load_params
+from ..physics.model import get_plant
+from ..simulate import simulate
 
 __all__ = ["reproduce", "frequency_response", "ogden_landmarks"]
 
@@ -188,7 +190,7 @@ def _operating_state(params, volts: float, ambient: float = 0.0, dt: float = 2e-
 
 
 def _dforce_dvolt(params, st, plant, dv: float = 1.0) -> float:
-    from .physics.core import stack_force
+    from ..physics.core import stack_force
 
     f1, _ = stack_force(plant, st.voltage_v + dv, st.hysterons, 0.0)
     return float((f1[0] - st.force_n[0]) / dv)

@@ -66,20 +66,20 @@ class _Backend:
         self.name = name
 
     def __enter__(self):
-        from .physics import core
+        from ..physics import core
 
         self._old = core.BACKEND
         core.BACKEND = self.name
         return self
 
     def __exit__(self, *exc):
-        from .physics import core
+        from ..physics import core
 
         core.BACKEND = self._old
 
 
 def _backends() -> list[str]:
-    from .physics import core
+    from ..physics import core
 
     return ["numpy", "numba"] if core._HAVE_NUMBA else ["numpy"]
 
@@ -114,10 +114,10 @@ def _first_call_times(quick: bool) -> dict[str, float | None]:
 
 
 def _core_times(ns: list[int], repeats: int) -> dict[str, Any]:
-    from .envs.functional import DEFAULT_METHOD, DEFAULT_SUBSTEPS
-    from .envs import DEFAULT_DT
-    from .physics.core import advance, initial_state
-    from .simulate import get_plant
+    from ..envs.functional import DEFAULT_METHOD, DEFAULT_SUBSTEPS
+    from ..envs import DEFAULT_DT
+    from ..physics.core import advance, initial_state
+    from ..physics.model import get_plant
 
     plant = get_plant(None)
     rows = []
@@ -198,7 +198,7 @@ def _vector_rate(env_id: str, n: int, steps: int, repeats: int, **kwargs) -> flo
 
 
 def _env_numbers(ns: list[int], quick: bool) -> dict[str, Any]:
-    from .physics.params import load_params
+    from ..physics.params import load_params
 
     linear = load_params().replace(stack={"model": "linear"})
     rep = 3 if quick else 7
@@ -235,7 +235,7 @@ def _env_numbers(ns: list[int], quick: bool) -> dict[str, Any]:
 
 def _accuracy() -> dict[str, Any]:
     from .accuracy import case_voltage, integrator_run, reference_run, rel_rms
-    from .envs.functional import DEFAULT_METHOD, DEFAULT_SUBSTEPS
+    from ..envs.functional import DEFAULT_METHOD, DEFAULT_SUBSTEPS
 
     v, dt = case_voltage("pulse_500hz", quick=True)
     t0 = time.perf_counter()
@@ -265,7 +265,7 @@ def _ppo_fraction(total_steps: int, n_envs: int) -> dict[str, Any]:
         return {"skipped": f"stable-baselines3/torch not installed ({exc})"}
     import gymnasium as gym
 
-    from .envs.sb3_adapter import SB3VecEnvAdapter
+    from ..envs.sb3_adapter import SB3VecEnvAdapter
 
     class _Timed(VecEnvWrapper):
         def __init__(self, venv):
@@ -342,7 +342,7 @@ def run_perf(results_dir: Path, quick: bool = False) -> dict:
     import gymnasium as gym
 
     import piezohyd_gym  # noqa: F401  (registers the env)
-    from .physics import core
+    from ..physics import core
 
     results_dir = Path(results_dir)
     results_dir.mkdir(parents=True, exist_ok=True)
@@ -360,7 +360,7 @@ def run_perf(results_dir: Path, quick: bool = False) -> dict:
         import numba
 
         data["machine"]["numba"] = numba.__version__
-        from .physics import fast
+        from ..physics import fast
 
         data["numba_parallel_min_n"] = fast.PARALLEL_MIN_N
     except ImportError:
