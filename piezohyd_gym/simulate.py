@@ -7,6 +7,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from .checks import require_finite
+from .physics.bounds import (
+    STATE_BOUND_NAMES,
+    SimulationDiverged,
+    describe_violation,
+    input_range_violation,
+    state_violations,
+)
 from .physics.core import advance, initial_state
 from .physics.integrators import METHODS
 from .physics.model import P1, P2, X1, X2, get_plant
@@ -38,6 +45,19 @@ class SimulationResult:
     params: ActuatorParams
 
 
+def _diverged(bad: dict[str, np.ndarray], k: int, dt: float, substeps: int, method: str) -> None:
+    names = [name for name in STATE_BOUND_NAMES if bad[name].any()]
+    row = int(np.flatnonzero(bad[names[0]])[0])
+    h = dt / substeps
+    raise SimulationDiverged(
+        f"the simulation diverged at t = {(k + 1) * dt:.6g} s (sample {k}) in actuator {row}: "
+        f"{'; '.join(describe_violation(n) for n in names)}. The integrator ({method}, step "
+        f"h = dt/substeps = {h:.3g} s) is too coarse for this parameter set: reduce dt or raise "
+        f"substeps, e.g. substeps={10 * substeps} (h = {h / 10:.3g} s). Measured: the paper's printed "
+        "nozzle constants (V20 = 0.01 mL, R_f = 8.8e3 Pa s/m^3) need h <= 1e-6 s."
+    )
+
+
 def _check_voltage(voltage) -> np.ndarray:
     v = np.asarray(voltage, dtype=float)
     if v.ndim not in (1, 2):
@@ -56,6 +76,7 @@ def simulate(
     ambient_pressure=0.0,
     method: str = "trbdf2",
     substeps: int = 1,
+    allow_out_of_range: bool = False,
 ) -> SimulationResult:
     """Simulate actuators driven by sampled voltages.
 
@@ -75,6 +96,20 @@ def simulate(
         Integrator (see :mod:`piezohyd_gym.physics.integrators`).
     substeps : int
         Integrator steps per sample.
+    allow_out_of_range : bool
+        Run inputs outside the documented range (stack voltage beyond its rated field,
+        ambient pressure outside [0, 2 MPa]; :mod:`piezohyd_gym.physics.bounds`) instead
+        of refusing them.  An ambient pressure below vacuum is refused always.
+
+    Raises
+    ------
+    ValueError
+        Bad input, named (shape, NaN, ``dt``, integrator, parameter set, an input outside
+        the documented range).
+    SimulationDiverged
+        (a ``FloatingPointError``) when a state leaves the physical bounds of
+        :data:`~piezohyd_gym.physics.bounds.STATE_BOUNDS` (a failed integration, even if
+        still finite), naming the bound, the time and the actuator.
     """
     v = _check_voltage(voltage)
     if not (isinstance(dt, (int, float)) and np.isfinite(dt) and dt > 0):
@@ -92,6 +127,15 @@ def simulate(
         raise ValueError(
             f"ambient_pressure must be a scalar or have shape ({n},), got shape {amb.shape}"
         )
+    if not np.all(np.isfinite(amb)):
+        raise ValueError("ambient_pressure must be finite, got NaN or infinity")
+    p_vac = -plant.params.fluid.atmospheric_pressure_pa
+    if amb.size and not np.all(amb >= p_vac):
+        raise ValueError(f"ambient_pressure {float(np.min(amb)):.6g} Pa is below vacuum ({p_vac:.6g} Pa)")
+    if not allow_out_of_range:
+        msg = input_range_violation(plant.params, vb, amb)
+        if msg is not None:
+            raise ValueError(msg + "; pass allow_out_of_range=True to simulate it anyway")
     op = plant.operating_point(amb, n=n)
 
     state = initial_state(plant, op)
@@ -100,15 +144,14 @@ def simulate(
     pol = np.empty((T, n)) if plant.hem is not None else None
     for k in range(T):
         state = advance(plant, op, state, vb[:, k], float(dt), substeps, method)
+        bad = state_violations(plant, op, state.x, state.hysterons)
+        if any(b.any() for b in bad.values()):
+            _diverged(bad, k, float(dt), substeps, method)
         xs[k] = state.x
         forces[k] = state.force_n
         if pol is not None:
             e = field_from_voltage(vb[:, k], plant.params.stack)
             pol[k] = plant.hem.polarization(e, state.hysterons)
-    if not np.all(np.isfinite(xs)):
-        raise FloatingPointError(
-            "the simulation produced non-finite states; reduce dt or use more substeps"
-        )
 
     def out(a):
         a = np.moveaxis(a, 0, -1)  # (n, T)
