@@ -53,6 +53,7 @@ import re
 import shlex
 import sys
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -367,6 +368,28 @@ def plot_learning_curves(curves_dir: Path, path: Path, references: Mapping[str, 
 
 
 # ------------------------------------------------------------------------- main
+@contextmanager
+def torch_single_thread():
+    """Run torch on one intra-op thread (restored afterwards), if torch is loaded.
+
+    A matrix product's summation order depends on how many threads share it, so the SB3
+    rows of the benchmark would differ in the last digits between machines with another
+    core count; with one thread they are bit-identical wherever the CPU's floating-point
+    kernels are the same (a CPU with other SIMD kernels may still differ in the last
+    digits).  The policies are small MLPs: one thread is also the fastest.
+    """
+    torch = sys.modules.get("torch")
+    if torch is None:
+        yield
+        return
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(n)
+
+
 def _default_curves(models_dir: Path | None) -> Path:
     """Learning curves that go with ``models_dir``: the shipped ones, or ``<models>/../learning_curves``."""
     from piezohyd_gym.package_data import shipped_curves_dir
@@ -411,7 +434,8 @@ def run_benchmark(
     rollouts: dict[str, Rollout] = {}
     rows: list[dict[str, Any]] = []
     for name, ctrl in controllers.items():
-        ro = rollout(ctrl, n, seed, env=env)
+        with torch_single_thread():
+            ro = rollout(ctrl, n, seed, env=env)
         rollouts[name] = ro
         row = {"controller": name, "kind": _kind(ctrl), **controller_metrics(ro)}
         rows.append(row)

@@ -227,3 +227,23 @@ def test_benchmark_set_recovers_from_a_kill_between_the_renames(tmp_path):
     (tmp_path / ".benchmark.new.tmp").mkdir()
     recover_dir(final)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["benchmark"] and (final / "a.csv").read_text() == "old"
+
+
+def test_sb3_predictions_run_on_one_torch_thread(tmp_path):
+    """Bit-reproducible SB3 rows: predict runs on one intra-op thread, restored afterwards."""
+    torch = pytest.importorskip("torch")
+    from piezohyd_gym.agents.benchmark import torch_single_thread
+
+    seen = []
+
+    class Probe(ConstantVoltage):
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            seen.append(torch.get_num_threads())
+            return super().predict(obs, state, episode_start, deterministic)
+
+    torch.set_num_threads(2)
+    run_benchmark({"probe": Probe(300.0)}, out_dir=tmp_path, quick=True, n_episodes=2)
+    assert set(seen) == {1} and torch.get_num_threads() == 2
+    with torch_single_thread():
+        assert torch.get_num_threads() == 1
+    assert torch.get_num_threads() == 2
