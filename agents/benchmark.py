@@ -15,6 +15,10 @@ pressure bin has its share of episodes.  Every controller sees exactly these epi
 
 Metrics per controller (``results/benchmark/benchmark.csv``, one row each):
 
+* ``rmse_settled`` -- the headline: RMS of ``opening - target`` over the settled window,
+  the steps after the first :data:`SETTLE_TIME_S` (2 ms) of every episode (each starts at
+  rest at 0 V, valve fully open, ambient unknown); ``rmse_startup`` over the window before;
+  ``cvar10_settled_rmse`` -- the mean per-episode settled RMSE of the worst 10 % episodes;
 * ``rmse`` -- RMS of ``opening - target`` over all steps of all episodes; ``mae`` its mean
   absolute value; ``max_abs_error``;
 * ``worst10_rmse`` -- mean of the per-episode RMSE over the worst 10 % of episodes;
@@ -25,6 +29,10 @@ Metrics per controller (``results/benchmark/benchmark.csv``, one row each):
 * ``mean_return`` -- mean undiscounted episode return;
 * ``rmse_<lo>_<hi>kPa`` -- RMSE by ambient-pressure bin;
 * ``predict_ms_per_step`` -- the controller's time per batched ``predict`` call.
+
+Over training seeds (``<algo>_s<seed>`` models), ``benchmark.md`` reports the per-seed
+settled RMSE, the IQM with a 95 % stratified-bootstrap interval and the probability of
+improvement over the best classical controller (:func:`seed_statistics`).
 
 Files, in ``<results>/benchmark/``, replaced as one set (written into a temporary
 folder that then replaces the old one: an interrupted run leaves the old set or the new
@@ -62,6 +70,7 @@ import numpy as np
 
 from .atomic import atomic_dir, atomic_savefig, atomic_write_text
 from .rollout import Rollout, make_eval_env, rollout
+from .stats import iqm, probability_of_improvement, stratified_bootstrap_ci, window_rmse
 
 __all__ = [
     "DEFAULT_SEED",
@@ -79,6 +88,10 @@ DEFAULT_EPISODES = 100
 QUICK_EPISODES = 8
 QUICK_STEPS = 200
 AMBIENT_BINS_PA = (0.0, 230e3, 460e3, 690e3)
+#: [s] start-up window: every episode starts at rest at 0 V, valve fully open, ambient
+#: unknown; the headline metric is the RMSE after it (the settled window)
+SETTLE_TIME_S = 2e-3
+SETTLE_STEPS = 100  # SETTLE_TIME_S at the default dt of 20 us
 VIOLATION_NAMES = ("over_stretch", "cavitation", "over_pressure", "non_finite")
 _SEED_RE = re.compile(r"^(?P<group>.+)_s(?P<seed>\d+)$")
 
@@ -157,16 +170,32 @@ def _bin_label(lo: float, hi: float) -> str:
     return f"{lo / 1e3:.0f}_{hi / 1e3:.0f}kPa"
 
 
-def controller_metrics(ro: Rollout, bins: Sequence[float] = AMBIENT_BINS_PA) -> dict[str, float]:
-    """The benchmark metrics of one controller's rollout (see the module docstring)."""
+def _cvar10(per_episode: np.ndarray) -> float:
+    """Mean of the worst 10 % (at least one) of per-episode values (NaN left out)."""
+    v = np.sort(per_episode[np.isfinite(per_episode)])[::-1]
+    if v.size == 0:
+        return float("nan")
+    return float(v[: max(1, int(math.ceil(0.1 * v.size)))].mean())
+
+
+def controller_metrics(ro: Rollout, bins: Sequence[float] = AMBIENT_BINS_PA,
+                       settle_steps: int = SETTLE_STEPS) -> dict[str, float]:
+    """The benchmark metrics of one controller's rollout (see the module docstring).
+
+    ``settle_steps``: length of the start-up window; ``rmse_settled`` is the RMSE over the
+    steps after it (the headline), ``rmse_startup`` over the steps before it.
+    """
     err = ro.error[ro.active]
     ep_rmse = ro.episode_rmse()
-    k = max(1, int(math.ceil(0.1 * ro.n_episodes)))
-    worst = np.sort(ep_rmse)[::-1][:k]
+    ep_settled, rmse_settled = window_rmse(ro.error, ro.active, settle_steps)
+    _, rmse_startup = window_rmse(ro.error, ro.active, 0, settle_steps)
     row: dict[str, float] = {
+        "rmse_settled": rmse_settled,
+        "rmse_startup": rmse_startup,
+        "cvar10_settled_rmse": _cvar10(ep_settled),
         "rmse": float(np.sqrt(np.mean(err**2))),
         "mae": float(np.mean(np.abs(err))),
-        "worst10_rmse": float(worst.mean()),
+        "worst10_rmse": _cvar10(ep_rmse),
         "max_abs_error": float(np.max(np.abs(err))),
         "mean_episode_rmse": float(ep_rmse.mean()),
         "violations": int(ro.terminated.sum()),
@@ -238,7 +267,7 @@ def _groups(names: Sequence[str]) -> dict[str, list[str]]:
 
 def _representatives(rows: list[dict[str, Any]]) -> list[str]:
     """One controller per group: the best seed (lowest rmse) of each trained algorithm."""
-    rmse = {r["controller"]: r["rmse"] for r in rows}
+    rmse = {r["controller"]: r["rmse_settled"] for r in rows}
     reps = []
     for g, members in _groups([r["controller"] for r in rows]).items():
         reps.append(min(members, key=lambda n: rmse[n]))
@@ -431,19 +460,20 @@ def run_benchmark(
             raise TypeError(f"controller {name!r} ({type(c).__name__}) has no predict(observation, state, episode_start, deterministic)")
     env = make_eval_env(n, env_kwargs)
     cfg = env.unwrapped.config
+    settle = int(round(SETTLE_TIME_S / cfg.dt))
     rollouts: dict[str, Rollout] = {}
     rows: list[dict[str, Any]] = []
     for name, ctrl in controllers.items():
         with torch_single_thread():
             ro = rollout(ctrl, n, seed, env=env)
         rollouts[name] = ro
-        row = {"controller": name, "kind": _kind(ctrl), **controller_metrics(ro)}
+        row = {"controller": name, "kind": _kind(ctrl), **controller_metrics(ro, settle_steps=settle)}
         rows.append(row)
         if verbose:
-            print(f"  {name:24s} rmse {row['rmse']:.4f}  worst10 {row['worst10_rmse']:.4f}  "
+            print(f"  {name:24s} settled rmse {row['rmse_settled']:.4f}  rmse {row['rmse']:.4f}  "
                   f"violations {row['violations']}  ({ro.wall_s:.1f} s)", flush=True)
     env.close()
-    rows.sort(key=lambda r: (r["rmse"] if np.isfinite(r["rmse"]) else np.inf))
+    rows.sort(key=lambda r: (r["rmse_settled"] if np.isfinite(r["rmse_settled"]) else np.inf))
 
     files = _write_outputs(
         rows, rollouts, cfg, out_dir, n=n, seed=seed, quick=quick, env_kwargs=env_kwargs,
@@ -474,10 +504,12 @@ def _write_outputs(rows, rollouts, cfg, out_dir: Path, *, n, seed, quick, env_kw
     for r in rows:
         ro = rollouts[r["controller"]]
         er = ro.episode_rmse()
+        es = window_rmse(ro.error, ro.active, int(round(SETTLE_TIME_S / cfg.dt)))[0]
         for i in range(ro.n_episodes):
             ep_rows.append({
                 "controller": r["controller"], "episode": i, "seed": int(ro.seeds[i]),
-                "ambient_kpa": float(ro.ambient[i] / 1e3), "rmse": float(er[i]), "length": int(ro.length[i]),
+                "ambient_kpa": float(ro.ambient[i] / 1e3), "rmse_settled": float(es[i]), "rmse": float(er[i]),
+                "length": int(ro.length[i]),
                 "return": float(ro.returns[i]), "violations": ";".join(ro.violations[i]),
             })
     reps = _representatives(rows)
@@ -495,6 +527,56 @@ def _write_outputs(rows, rollouts, cfg, out_dir: Path, *, n, seed, quick, env_kw
     return files
 
 
+def seed_statistics(rows, rollouts, settle_steps: int) -> list[dict[str, Any]]:
+    """Per trained algorithm (``<algo>_s<seed>`` groups): per-seed settled RMSE, the IQM of the
+    per-episode settled RMSE over seeds x episodes with its 95 % stratified-bootstrap interval,
+    and the probability that a seed beats the best classical controller on an episode."""
+    kinds = {r["controller"]: r["kind"] for r in rows}
+    settled = {name: window_rmse(ro.error, ro.active, settle_steps)[0] for name, ro in rollouts.items()}
+    classical = [r for r in rows if r["kind"] == "classical"]
+    best_cl = min(classical, key=lambda r: r["rmse_settled"])["controller"] if classical else None
+    out = []
+    for g, members in _groups([r["controller"] for r in rows]).items():
+        if not all(_SEED_RE.match(m) for m in members) or kinds[members[0]] == "classical":
+            continue
+        members = sorted(members, key=lambda m: int(_SEED_RE.match(m).group("seed")))
+        scores = np.stack([settled[m] for m in members])  # (seeds, episodes)
+        by = {r["controller"]: r for r in rows}
+        lo, hi = stratified_bootstrap_ci(scores)
+        out.append({
+            "algorithm": g,
+            "seeds": len(members),
+            "per_seed": {int(_SEED_RE.match(m).group("seed")): by[m]["rmse_settled"] for m in members},
+            "iqm": iqm(scores), "ci_low": lo, "ci_high": hi,
+            "p_improvement": (probability_of_improvement(scores, settled[best_cl][None]) if best_cl else float("nan")),
+            "versus": best_cl,
+        })
+    return out
+
+
+def _seed_statistics(rows, rollouts, settle) -> list[str]:
+    stats = seed_statistics(rows, rollouts, settle)
+    if not stats:
+        return []
+    vs = stats[0]["versus"]
+    lines = [
+        "## Statistics over training seeds",
+        "",
+        "Per-episode settled RMSE of every seed on every episode: the interquartile mean (IQM) over seeds x "
+        "episodes with a 95 % stratified-bootstrap interval (seeds resampled within each episode, 2000 "
+        f"resamples), and the probability of improvement P(seed's episode RMSE < {vs}'s), the best classical "
+        "controller here (`piezohyd_gym.agents.stats`).",
+        "",
+        "| algorithm | seeds | settled RMSE per seed | IQM | 95 % CI | P(improvement) |",
+        "|---|---:|---|---:|---|---:|",
+    ]
+    for s in stats:
+        per = ", ".join(f"s{k}: {v:.4f}" for k, v in s["per_seed"].items())
+        lines.append(f"| {s['algorithm']} | {s['seeds']} | {per} | {s['iqm']:.4f} | "
+                     f"[{s['ci_low']:.4f}, {s['ci_high']:.4f}] | {s['p_improvement']:.3f} |")
+    return lines + [""]
+
+
 def _markdown(rows, rollouts, cfg, *, n, seed, quick, env_kwargs, command, picks, reps, n_curves, files, out_dir) -> str:
     bins = [k for k in rows[0] if k.startswith("rmse_") and k.endswith("kPa")]
     amb = next(iter(rollouts.values())).ambient
@@ -503,7 +585,9 @@ def _markdown(rows, rollouts, cfg, *, n, seed, quick, env_kwargs, command, picks
         last = hi == AMBIENT_BINS_PA[-1]
         counts.append(int(((amb >= lo) & ((amb <= hi) if last else (amb < hi))).sum()))
     main_cols = [
-        ("controller", "controller"), ("kind", "kind"), ("rmse", "RMSE"), ("mae", "MAE"),
+        ("controller", "controller"), ("kind", "kind"), ("rmse_settled", "settled RMSE"),
+        ("rmse_startup", "start-up RMSE"), ("rmse", "RMSE (whole)"),
+        ("cvar10_settled_rmse", "worst 10 % settled"), ("mae", "MAE"),
         ("worst10_rmse", "worst 10 % RMSE"), ("max_abs_error", "max abs err"),
         ("violations", "violations"), ("effort_mean_abs_dv_v", "mean abs dV [V]"),
         ("rms_voltage_v", "RMS voltage [V]"), ("mean_return", "mean return"),
@@ -513,6 +597,7 @@ def _markdown(rows, rollouts, cfg, *, n, seed, quick, env_kwargs, command, picks
         (k, f"{k[5:-3].replace('_', '-')} kPa ({c} ep.)") for k, c in zip(bins, counts)
     ]
     viol_rows = [r for r in rows if r["violations"]]
+    settle = int(round(SETTLE_TIME_S / cfg.dt))
     kw = ", ".join(f"{k}={v!r}" for k, v in env_kwargs.items()) or "defaults"
     lines = [
         "# Control benchmark: tracking pulsed microjet openings under ambient-pressure randomization",
@@ -529,12 +614,14 @@ def _markdown(rows, rollouts, cfg, *, n, seed, quick, env_kwargs, command, picks
         command,
         "```",
         "",
-        "## Results (sorted by RMSE)",
+        "## Results (sorted by the settled RMSE)",
         "",
-        "RMSE / MAE / max: of `opening - target` over all steps of all episodes (max: every episode starts "
-        "at rest, fully open); worst 10 %: mean of the "
-        "per-episode RMSE over the worst 10 % of episodes; violations: episodes ended by a physical limit; "
-        "effort: mean |dV| per step and RMS voltage.",
+        f"Errors are `opening - target`. **Settled RMSE** (the headline): over the steps after the first "
+        f"{SETTLE_TIME_S * 1e3:g} ms ({settle} steps) of every episode; **start-up RMSE**: over those first steps "
+        "(every episode starts at rest at 0 V, valve fully open, ambient unknown); RMSE (whole) / MAE / max: over "
+        "all steps; worst 10 % settled / worst 10 % RMSE: mean of the per-episode (settled / whole) RMSE over the "
+        "worst 10 % of episodes (CVaR); violations: episodes ended by a physical limit; effort: mean |dV| per "
+        "step and RMS voltage.",
         "",
         _md_table(rows, main_cols),
         "",
@@ -543,18 +630,10 @@ def _markdown(rows, rollouts, cfg, *, n, seed, quick, env_kwargs, command, picks
         _md_table(rows, bin_cols),
         "",
     ]
+    lines += _seed_statistics(rows, rollouts, settle)
     if viol_rows:
         lines += ["## Limit violations by name", "",
                   _md_table(viol_rows, [("controller", "controller")] + [(f"viol_{v}", v) for v in VIOLATION_NAMES]), ""]
-    groups = {g: m for g, m in _groups([r["controller"] for r in rows]).items() if len(m) > 1}
-    if groups:
-        by = {r["controller"]: r for r in rows}
-        lines += ["## Spread over training seeds", "",
-                  "| algorithm | seeds | RMSE mean | RMSE min | RMSE max |", "|---|---:|---:|---:|---:|"]
-        for g, m in groups.items():
-            v = np.array([by[x]["rmse"] for x in m])
-            lines.append(f"| {g} | {len(m)} | {v.mean():.4f} | {v.min():.4f} | {v.max():.4f} |")
-        lines.append("")
 
     def rel(p: Path) -> str:
         try:

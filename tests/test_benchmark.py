@@ -247,3 +247,22 @@ def test_sb3_predictions_run_on_one_torch_thread(tmp_path):
     with torch_single_thread():
         assert torch.get_num_threads() == 1
     assert torch.get_num_threads() == 2
+
+
+def test_settled_metrics_and_seed_statistics_in_the_tables(tmp_path):
+    from piezohyd_gym.agents.controllers import FeedforwardPI
+    from piezohyd_gym.envs.functional import EnvConfig
+
+    ff = FeedforwardPI.from_env_config(EnvConfig(max_episode_steps=200))
+    ctrls = {"feedforward_pi": ff, "hold_s0": ConstantVoltage(440.0), "hold_s1": ConstantVoltage(470.0)}
+    res = run_benchmark(ctrls, out_dir=tmp_path, quick=True, n_episodes=4)
+    by = {r["controller"]: r for r in res.rows}
+    for r in res.rows:  # start-up (100 steps) and settled (100 steps) windows combine to the whole
+        assert r["rmse"] ** 2 == pytest.approx(0.5 * (r["rmse_startup"] ** 2 + r["rmse_settled"] ** 2))
+        assert r["cvar10_settled_rmse"] >= r["rmse_settled"] - 1e-12 or r["n_episodes"] < 10
+    assert [r["rmse_settled"] for r in res.rows] == sorted(r["rmse_settled"] for r in res.rows)
+    assert by["feedforward_pi"]["kind"] == "classical"
+    md = (tmp_path / "benchmark" / "benchmark.md").read_text()
+    assert "## Statistics over training seeds" in md and "| hold | 2 |" in md and "feedforward_pi's" in md
+    eps = _read_csv(tmp_path / "benchmark" / "benchmark_episodes.csv")
+    assert "rmse_settled" in eps[0]
