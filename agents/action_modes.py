@@ -1,64 +1,39 @@
-"""How an agent's action maps to the environment's voltage-increment action.
+"""How an agent's action reaches the env: the ``env_wrapper`` of a model, and the old names.
 
-The environment's action is a voltage *increment* (``PiezoHydraulic-v0``: ``dV = a *
-max_voltage_step_v``).  An agent may act on it directly (``action_mode: increment``) or
-command an *absolute* voltage (``action_mode: absolute``): ``a`` in [-1, 1] maps to
-``V_cmd = min_voltage_v + (a + 1)/2 (max_voltage_v - min_voltage_v)``, and the increment
-sent to the env is ``clip((V_cmd - V_prev) / max_voltage_step_v, -1, 1)`` with ``V_prev``
-the applied voltage the observation reports.  The env and its limits are unchanged: the
-conversion is part of the agent, done by :class:`AbsoluteVoltageVecEnv` during training
-and by :class:`~agents.sb3_models.NormalizedPolicy` at evaluation.
+The environment's action is a voltage *increment*.  An agent may act on it directly (no
+wrapper) or command an *absolute* voltage through
+:class:`piezohyd_gym.wrappers.AbsoluteVoltage` (``env_wrapper:
+piezohyd_gym.wrappers.AbsoluteVoltage`` in ``configs/<algo>.yml``; its vector form
+:class:`~piezohyd_gym.wrappers.AbsoluteVoltageVector` for the native vector env) -- see
+:mod:`piezohyd_gym.wrappers` for the conversion and why.
 
-Why: with increments, Gaussian exploration noise integrates into a random walk of the
-voltage, and holding the valve's ~70 V wide band is hard to discover; PPO and SAC then
-settle on bang-bang (fully open / shut in phase with the target, RMSE ~0.27).  With
-absolute commands the noise does not accumulate and the mean action starts mid-range.
+A trained model's metadata (``<model>.json`` beside the zip) names its wrapper under
+``env_wrapper``.  Models written before the wrapper existed say ``action_mode:
+absolute`` (or ``increment``, or nothing) instead; :func:`env_wrapper_from_metadata`
+reads those as the wrapper they are.
 """
 
 from __future__ import annotations
 
-import numpy as np
+from typing import Any, Mapping
 
-from piezohyd_gym.envs.functional import EnvConfig, observation_names
+__all__ = ["ABSOLUTE_VOLTAGE", "LEGACY_ACTION_MODES", "env_wrapper_from_metadata"]
 
-__all__ = ["ACTION_MODES", "absolute_to_increment", "AbsoluteVoltageVecEnv"]
-
-ACTION_MODES = ("increment", "absolute")
-
-
-def absolute_to_increment(action: np.ndarray, raw_obs: np.ndarray, cfg: EnvConfig) -> np.ndarray:
-    """Env actions (n, 1) that move the voltage towards the commanded absolute voltages."""
-    a = np.clip(np.asarray(action, np.float64).reshape(len(raw_obs), -1)[:, 0], -1.0, 1.0)
-    v_cmd = cfg.min_voltage_v + 0.5 * (a + 1.0) * (cfg.max_voltage_v - cfg.min_voltage_v)
-    i_v = observation_names(cfg).index("voltage[t]")
-    v_prev = np.asarray(raw_obs, np.float64)[:, i_v] * cfg.voltage_scale_v
-    return np.clip((v_cmd - v_prev) / cfg.max_voltage_step_v, -1.0, 1.0).astype(np.float32)[:, None]
+#: the ``env_wrapper`` value of the absolute-voltage mode
+ABSOLUTE_VOLTAGE = "piezohyd_gym.wrappers.AbsoluteVoltage"
+#: the old ``action_mode`` entries and the wrapper each one means
+LEGACY_ACTION_MODES = {"increment": None, "absolute": ABSOLUTE_VOLTAGE}
 
 
-def _vec_env_wrapper_base():
-    from stable_baselines3.common.vec_env import VecEnvWrapper
+def env_wrapper_from_metadata(meta: Mapping[str, Any], where: str = "model metadata") -> Any:
+    """The ``env_wrapper`` value of a model's metadata; an old ``action_mode`` is translated.
 
-    return VecEnvWrapper
-
-
-class AbsoluteVoltageVecEnv(_vec_env_wrapper_base()):
-    """SB3 VecEnv wrapper: the agent commands absolute voltages (must see raw observations,
-    so it goes directly on the adapter, below VecNormalize)."""
-
-    def __init__(self, venv, cfg: EnvConfig):
-        super().__init__(venv)
-        self.cfg = cfg
-        self._last_obs = None
-
-    def reset(self):
-        obs = self.venv.reset()
-        self._last_obs = obs
-        return obs
-
-    def step_async(self, actions):
-        self.venv.step_async(absolute_to_increment(actions, self._last_obs, self.cfg))
-
-    def step_wait(self):
-        obs, rew, done, infos = self.venv.step_wait()
-        self._last_obs = obs  # after an autoreset: the new episode's first observation
-        return obs, rew, done, infos
+    ``env_wrapper`` wins when present; else ``action_mode`` (``"absolute"`` -> the
+    absolute-voltage wrapper, ``"increment"`` -> none); neither -> none.
+    """
+    if "env_wrapper" in meta:
+        return meta["env_wrapper"]
+    mode = meta.get("action_mode", "increment")
+    if mode not in LEGACY_ACTION_MODES:
+        raise ValueError(f"{where}: action_mode must be one of {tuple(LEGACY_ACTION_MODES)}, got {mode!r}")
+    return LEGACY_ACTION_MODES[mode]

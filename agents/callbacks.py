@@ -122,13 +122,7 @@ class EvalCheckpointCallback(BaseCallback):
     def evaluate(self) -> dict[str, float]:
         if self._eval_env is None:
             self._eval_env = make_eval_env(self.n_eval_episodes, self.env_kwargs)
-        mode = self.run_info.get("action_mode", "increment")
-        cfg = None
-        if mode == "absolute":
-            from piezohyd_gym.envs.functional import EnvConfig
-
-            cfg = EnvConfig.from_kwargs(dict(self.env_kwargs))
-        policy = NormalizedPolicy(self.model, self._vecnormalize(), action_mode=mode, env_config=cfg)
+        policy = NormalizedPolicy(self.model, self._vecnormalize(), env_wrapper=self.run_info.get("env_wrapper"))
         ro = rollout(policy, self.n_eval_episodes, self.eval_seed, env=self._eval_env)
         ret = ro.returns
         row = {

@@ -1,38 +1,63 @@
-"""Hyperparameter files in the style of rl-baselines3-zoo (``configs/<algo>.yml``).
+"""Hyperparameter files of rl-baselines3-zoo (``configs/<algo>.yml``), read as the zoo reads them.
 
 ::
 
     PiezoHydraulic-v0:
       n_timesteps: !!float 1e6      # total environment steps
       policy: 'MlpPolicy'
-      n_envs: 16                    # sub-envs of the native vector env
+      n_envs: 16                    # sub-envs (here: of the native vector env)
       normalize: true               # VecNormalize (or "dict(norm_obs=True, norm_reward=False)")
       env_kwargs: {}                # keyword arguments of PiezoHydraulic-v0
+      env_wrapper: piezohyd_gym.wrappers.AbsoluteVoltage   # optional: Gymnasium wrapper(s)
       learning_rate: !!float 3e-4   # or 'lin_3e-4' (linear decay to 0)
       policy_kwargs: "dict(net_arch=[64, 64])"
       ...                           # any other keyword argument of the SB3 algorithm
 
-The file has exactly one top-level key, the env id.  Besides the meta keys above (and
-``noise_type`` / ``noise_std`` for the action noise of TD3/SAC, as in the zoo), every
-key must be a keyword argument of the algorithm's constructor; an unknown key raises
-``ValueError`` naming it.  ``policy_kwargs`` (and a ``normalize`` string) are parsed by
-a small safe evaluator of ``dict(...)`` expressions -- literals, lists, tuples, nested
-``dict(...)`` and the activation classes ``nn.ReLU``, ``nn.Tanh``, ... -- never by
-``eval``.
+Only the zoo's own keys: the same file trains with ``piezohyd train`` and with
+``python -m rl_zoo3.train --env PiezoHydraulic-v0 --gym-packages piezohyd_gym --conf-file
+configs/<algo>.yml``.  The file has exactly one top-level key, the env id.  Besides the
+keys above (and ``noise_type`` / ``noise_std`` for the action noise of TD3/SAC), every key
+must be a keyword argument of the algorithm's constructor; an unknown key raises
+``ValueError`` naming it, and so do the zoo keys that the native training cannot honour
+(:data:`ZOO_ONLY_KEYS`: use ``rl_zoo3.train`` for those).
+
+As in the zoo: ``env_wrapper`` is a dotted class name, a one-entry mapping ``{name:
+kwargs}``, or a list of those, applied in order; ``normalize`` gets the algorithm's
+``gamma`` when the file sets one.  ``piezohyd train`` keeps the native batched env, so
+each wrapper must have a vector form, its ``vector_wrapper`` attribute (e.g.
+:class:`piezohyd_gym.wrappers.AbsoluteVoltageVector`).  ``policy_kwargs`` (and a
+``normalize`` string) are parsed by a small safe evaluator of ``dict(...)`` expressions --
+literals, lists, tuples, nested ``dict(...)`` and the activation classes ``nn.ReLU``,
+``nn.Tanh``, ... -- never by ``eval`` (the zoo evals them: keep to that subset).
 """
 
 from __future__ import annotations
 
 import ast
+import importlib
 import inspect
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-__all__ = ["ENV_ID", "META_KEYS", "AlgoConfig", "parse_dict_expr", "load_algo_config", "linear_schedule"]
+__all__ = [
+    "ENV_ID",
+    "META_KEYS",
+    "ZOO_ONLY_KEYS",
+    "AlgoConfig",
+    "parse_dict_expr",
+    "load_algo_config",
+    "config_from_mapping",
+    "linear_schedule",
+    "env_wrapper_spec",
+    "vector_env_wrapper",
+]
 
 ENV_ID = "PiezoHydraulic-v0"
-META_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "noise_type", "noise_std", "action_mode")
+META_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "env_wrapper", "noise_type", "noise_std")
+#: rl-baselines3-zoo keys that ``piezohyd train`` refuses: its evaluation and the benchmark
+#: feed the models single, unwrapped observations of the native vector env
+ZOO_ONLY_KEYS = ("frame_stack", "vec_env_wrapper", "callback", "monitor_kwargs")
 #: constructor arguments set by the training command, not by the file
 _RESERVED = ("self", "policy", "env", "tensorboard_log", "verbose", "seed", "device", "_init_setup_model")
 _SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf")
@@ -124,6 +149,87 @@ def _schedule(key: str, value: Any) -> Any:
     return value
 
 
+# --------------------------------------------------------------------- env_wrapper
+def env_wrapper_spec(value: Any, where: str = "env_wrapper") -> Any:
+    """A zoo-style ``env_wrapper`` value in its stored (JSON) form, checked for shape.
+
+    ``None``, a dotted class name, a one-entry mapping ``{name: kwargs}`` or a list of
+    those (classes are written as their dotted names); an empty list is ``None``.
+    """
+    if value is None:
+        return None
+    items = value if isinstance(value, list) else [value]
+    out: list[Any] = []
+    for item in items:
+        if isinstance(item, type):
+            out.append(f"{item.__module__}.{item.__qualname__}")
+        elif isinstance(item, str) and item.strip():
+            out.append(item.strip())
+        elif isinstance(item, dict) and len(item) == 1 and isinstance(next(iter(item)), str):
+            name, kwargs = next(iter(item.items()))
+            if kwargs is None:
+                kwargs = {}
+            if not isinstance(kwargs, dict):
+                raise ValueError(f"{where}: the keyword arguments of {name!r} must be a mapping, got {kwargs!r}")
+            out.append({name: dict(kwargs)})
+        else:
+            raise ValueError(
+                f"{where}: expected a dotted class name, a mapping {{name: kwargs}} or a list of those, got {item!r}"
+            )
+    if not out:
+        return None
+    return out if isinstance(value, list) else out[0]
+
+
+def _wrapper_entries(spec: Any) -> list[tuple[str, dict]]:
+    items = [] if spec is None else (spec if isinstance(spec, list) else [spec])
+    return [(next(iter(i)), next(iter(i.values()))) if isinstance(i, dict) else (i, {}) for i in items]
+
+
+def _import_class(name: str, where: str) -> type:
+    module, _, attr = name.rpartition(".")
+    if not module:
+        raise ValueError(f"{where}: {name!r} is not a dotted class name (module.Class)")
+    try:
+        mod = importlib.import_module(module)
+    except ImportError as exc:
+        raise ValueError(f"{where}: cannot import {module!r} for {name!r}: {exc}") from None
+    try:
+        return getattr(mod, attr)
+    except AttributeError:
+        raise ValueError(f"{where}: module {module!r} has no {attr!r}") from None
+
+
+def vector_env_wrapper(spec: Any, where: str = "env_wrapper") -> Callable[[Any], Any] | None:
+    """The native-vector-env form of a zoo ``env_wrapper`` value: ``wrap(vector_env)``, or ``None``.
+
+    Each wrapper class must name its vector form in a ``vector_wrapper`` attribute (a
+    Gymnasium ``VectorWrapper`` taking the same keyword arguments); one without raises
+    ``ValueError`` naming it.  Wrappers apply in the order given, as in the zoo.
+    """
+    spec = env_wrapper_spec(spec, where)
+    chain = []
+    for name, kwargs in _wrapper_entries(spec):
+        cls = _import_class(name, where)
+        vec = getattr(cls, "vector_wrapper", None)
+        if vec is None:
+            raise ValueError(
+                f"{where}: {name!r} has no vector form (a 'vector_wrapper' attribute) for the native vector env "
+                "of piezohyd train; train this config with python -m rl_zoo3.train"
+            )
+        chain.append((vec, kwargs))
+    if not chain:
+        return None
+
+    def wrap(venv):
+        for vec, kwargs in chain:
+            venv = vec(venv, **kwargs)
+        return venv
+
+    return wrap
+
+
+# -------------------------------------------------------------------------- config
 @dataclass
 class AlgoConfig:
     """The parsed hyperparameter file of one algorithm."""
@@ -137,7 +243,8 @@ class AlgoConfig:
     env_kwargs: dict = field(default_factory=dict)
     hyperparams: dict = field(default_factory=dict)  # constructor kwargs, parsed
     raw: dict = field(default_factory=dict)  # the file's mapping as read
-    action_mode: str = "increment"  # "increment" | "absolute" (agents/action_modes.py)
+    env_wrapper: Any = None  # the zoo env_wrapper value (stored form, see env_wrapper_spec), None = none
+    wrap_vector_env: Callable[[Any], Any] | None = None  # its native-vector-env form (vector_env_wrapper)
 
 
 def _algo_kwargs(algo: str) -> set[str]:
@@ -169,7 +276,18 @@ def config_from_mapping(raw: dict, algo: str, path: Path | None = None) -> AlgoC
     """Validate a zoo-style mapping (the part under the env id)."""
     where = str(path) if path else "config"
     allowed = _algo_kwargs(algo)
+    if "action_mode" in raw:
+        raise ValueError(
+            f"{where}: 'action_mode' is not an rl-baselines3-zoo key; for absolute voltage commands write "
+            "env_wrapper: piezohyd_gym.wrappers.AbsoluteVoltage (for increments, no env_wrapper)"
+        )
     for k in raw:
+        if k in ZOO_ONLY_KEYS:
+            raise ValueError(
+                f"{where}: {k!r} is an rl-baselines3-zoo key that piezohyd train does not support (its evaluation "
+                "and the benchmark feed the models the native env's observations); train this config with "
+                "python -m rl_zoo3.train"
+            )
         if k not in META_KEYS and k not in allowed:
             raise ValueError(
                 f"{where}: unknown key {k!r} for {algo.upper()}; allowed are {', '.join(META_KEYS)} and the "
@@ -204,6 +322,8 @@ def config_from_mapping(raw: dict, algo: str, path: Path | None = None) -> AlgoC
         norm = None
     elif not isinstance(norm, dict):
         raise ValueError(f"{where}: normalize must be a bool or 'dict(...)', got {norm!r}")
+    if norm is not None and "gamma" in raw:
+        norm = dict(norm, gamma=raw["gamma"])  # as rl-baselines3-zoo: VecNormalize discounts with the algo's gamma
     env_kwargs = raw.get("env_kwargs") or {}
     if not isinstance(env_kwargs, dict):
         raise ValueError(f"{where}: env_kwargs must be a mapping, got {env_kwargs!r}")
@@ -219,12 +339,11 @@ def config_from_mapping(raw: dict, algo: str, path: Path | None = None) -> AlgoC
         hp["action_noise"] = cls(mean=np.zeros(1), sigma=std * np.ones(1))
     elif "noise_std" in raw:
         raise ValueError(f"{where}: noise_std needs noise_type")
-    action_mode = str(raw.get("action_mode", "increment"))
-    if action_mode not in ("increment", "absolute"):
-        raise ValueError(f"{where}: action_mode must be 'increment' or 'absolute', got {action_mode!r}")
+    wrapper = env_wrapper_spec(raw.get("env_wrapper"), f"{where}: env_wrapper")
     return AlgoConfig(
         algo=algo,
-        action_mode=action_mode,
+        env_wrapper=wrapper,
+        wrap_vector_env=vector_env_wrapper(wrapper, f"{where}: env_wrapper"),
         path=path,
         n_timesteps=n_timesteps,
         policy=str(raw.get("policy", "MlpPolicy")),

@@ -14,6 +14,11 @@ num_envs=N)``: sub-env ``i`` is seeded with ``seed + i`` and gets the ambient pr
 the same episodes.  The vector env autoresets a sub-env whose episode ends; those
 follow-up episodes are masked out of every statistic (``Rollout.active``), while
 ``episode_start`` is still passed correctly so stateful controllers stay consistent.
+
+A controller that acts on a *wrapped* env (a model trained with an ``env_wrapper``, such as
+the absolute-voltage commands of :mod:`piezohyd_gym.wrappers`) says so with a method
+``wrap_vector_env(env) -> env``; :func:`rollout` steps the env it returns
+(:class:`~piezohyd_gym.agents.sb3_models.NormalizedPolicy` has one).
 """
 
 from __future__ import annotations
@@ -140,6 +145,9 @@ def rollout(
         env = make_eval_env(n, env_kwargs)
     elif env.num_envs != n:
         raise ValueError(f"env has {env.num_envs} sub-envs, need {n}")
+    wrap = getattr(controller, "wrap_vector_env", None)
+    if callable(wrap):
+        env = wrap(env)  # the env the controller acts on; the same episodes underneath
     cfg = env.unwrapped.config
     if ambient is None and cfg.ambient_pressure is None:
         ambient = stratified_ambient(n, seed, *cfg.ambient_range)

@@ -4,6 +4,12 @@
 ``normalize`` (VecNormalize), its observation statistics lie next to it as
 ``<algo>_s<seed>_vecnormalize.pkl`` and :class:`NormalizedPolicy` applies them before
 ``predict``, so the wrapped model sees the observations it was trained on.
+
+A model trained on a wrapped env (``env_wrapper`` in its config, e.g. the absolute-voltage
+commands of :class:`piezohyd_gym.wrappers.AbsoluteVoltage`) acts on that wrapped env: its
+metadata (``<model>.json``) names the wrapper, and :class:`NormalizedPolicy` carries it
+as :meth:`~NormalizedPolicy.wrap_vector_env`, which :func:`~piezohyd_gym.agents.rollout.rollout`
+(so the evaluation and the benchmark) applies to the native vector env.
 """
 
 from __future__ import annotations
@@ -48,39 +54,36 @@ def vecnormalize_path(model_path: str | Path) -> Path:
 
 
 class NormalizedPolicy:
-    """An SB3 model behind its VecNormalize observation normalization (the controller protocol).
+    """An SB3 model behind its VecNormalize observation normalization and its env wrapper.
 
     ``vecnormalize`` is a ``VecNormalize`` (live, during training, or loaded from its
     pickle); only its ``normalize_obs`` is used, which does not update the statistics.
+    ``env_wrapper`` is the zoo-style ``env_wrapper`` value the model was trained with
+    (``None``: the bare env).  ``predict`` returns the model's actions, which are actions
+    of the *wrapped* env: step ``wrap_vector_env(env)``, not ``env`` (the rollout does).
     """
 
-    def __init__(self, model: Any, vecnormalize: Any = None, action_mode: str = "increment", env_config: Any = None):
-        from .action_modes import ACTION_MODES
+    def __init__(self, model: Any, vecnormalize: Any = None, env_wrapper: Any = None):
+        from .hyperparams import env_wrapper_spec, vector_env_wrapper
 
-        if action_mode not in ACTION_MODES:
-            raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
-        if action_mode == "absolute" and env_config is None:
-            raise ValueError("action_mode 'absolute' needs the env_config to convert the actions")
         self.model = model
         self.vecnormalize = vecnormalize
-        self.action_mode = action_mode
-        self.env_config = env_config
+        self.env_wrapper = env_wrapper_spec(env_wrapper)
+        self._wrap = vector_env_wrapper(self.env_wrapper)
+
+    def wrap_vector_env(self, env: Any) -> Any:
+        """The native vector env as this model acts on it (wrapped by its ``env_wrapper``)."""
+        return env if self._wrap is None else self._wrap(env)
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         raw = np.asarray(observation, np.float32)
         obs = raw if self.vecnormalize is None else self.vecnormalize.normalize_obs(raw)
-        action, state = self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
-        if self.action_mode == "absolute":
-            from .action_modes import absolute_to_increment
-
-            single = raw.ndim == 1
-            action = absolute_to_increment(np.atleast_2d(action), np.atleast_2d(raw), self.env_config)
-            action = action[0] if single else action
-        return action, state
+        return self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
 
     def __repr__(self) -> str:
         norm = ", normalized" if self.vecnormalize is not None else ""
-        return f"NormalizedPolicy({type(self.model).__name__}{norm})"
+        wrap = f", {self.env_wrapper}" if self.env_wrapper is not None else ""
+        return f"NormalizedPolicy({type(self.model).__name__}{norm}{wrap})"
 
 
 def load_vecnormalize(path: str | Path):
@@ -93,7 +96,8 @@ def load_vecnormalize(path: str | Path):
 
 
 def load_sb3_controller(path: str | Path, algo: str | None = None, device: str = "cpu") -> NormalizedPolicy:
-    """Load ``path`` (SB3 zip) and its VecNormalize statistics if present."""
+    """Load ``path`` (SB3 zip), its VecNormalize statistics if present and the env wrapper
+    its metadata names (``env_wrapper``, or an old ``action_mode``; none without a json)."""
     path = Path(path)
     algo = algo or algo_from_name(path)
     model = algo_class(algo).load(path, device=device)
@@ -101,10 +105,6 @@ def load_sb3_controller(path: str | Path, algo: str | None = None, device: str =
     vn = load_vecnormalize(vpath) if vpath.exists() else None
     meta_path = path.with_suffix(".json")
     meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
-    mode = meta.get("action_mode", "increment")
-    cfg = None
-    if mode == "absolute":
-        from piezohyd_gym.envs.functional import EnvConfig
+    from .action_modes import env_wrapper_from_metadata
 
-        cfg = EnvConfig.from_kwargs(dict(meta.get("env_kwargs") or {}))
-    return NormalizedPolicy(model, vn, action_mode=mode, env_config=cfg)
+    return NormalizedPolicy(model, vn, env_wrapper=env_wrapper_from_metadata(meta, str(meta_path)))

@@ -6,9 +6,11 @@
     piezohyd train --algo sac --seed 1 --total-timesteps 200000
     python -m agents.train --algo td3 --seed 0 --no-resume  # from scratch
 
-The hyperparameters come from ``configs/<algo>.yml`` (rl-baselines3-zoo style, see
-:mod:`agents.hyperparams`); the arguments of :class:`TrainArgs` override the file's
-``n_timesteps``, ``n_envs`` and ``env_kwargs``.
+The hyperparameters come from ``configs/<algo>.yml`` (rl-baselines3-zoo's format, which
+``python -m rl_zoo3.train`` reads as well; see :mod:`agents.hyperparams`); the arguments of
+:class:`TrainArgs` override the file's ``n_timesteps``, ``n_envs`` and ``env_kwargs``.  The
+file's ``env_wrapper`` (e.g. :class:`piezohyd_gym.wrappers.AbsoluteVoltage`) is applied in
+its vector form to the native vector env, which the training keeps.
 
 A run writes into ``log_dir`` (default ``runs/<algo>_s<seed>``, git-ignored):
 TensorBoard events (``tensorboard --logdir runs``), ``learning_curve.csv`` and
@@ -123,21 +125,19 @@ def _set_threads(n: int) -> None:
         torch.set_num_threads(int(n))
 
 
-def _make_train_env(n_envs: int, env_kwargs: dict, seed: int, action_mode: str = "increment"):
+def _make_train_env(n_envs: int, env_kwargs: dict, seed: int, wrap_vector_env=None):
+    """The native vector env, wrapped by the config's ``env_wrapper`` (vector form), as an SB3 VecEnv."""
     import gymnasium as gym
     from stable_baselines3.common.vec_env import VecMonitor
 
     import piezohyd_gym  # noqa: F401
     from piezohyd_gym.envs.sb3_adapter import SB3VecEnvAdapter
 
-    venv = SB3VecEnvAdapter(gym.make_vec("PiezoHydraulic-v0", num_envs=n_envs, **env_kwargs))
+    vec = gym.make_vec("PiezoHydraulic-v0", num_envs=n_envs, **env_kwargs)
+    if wrap_vector_env is not None:
+        vec = wrap_vector_env(vec)
+    venv = SB3VecEnvAdapter(vec)
     venv.seed(seed)
-    if action_mode == "absolute":
-        from piezohyd_gym.envs.functional import EnvConfig
-
-        from .action_modes import AbsoluteVoltageVecEnv
-
-        venv = AbsoluteVoltageVecEnv(venv, EnvConfig.from_kwargs(dict(env_kwargs)))
     return VecMonitor(venv)
 
 
@@ -188,7 +188,7 @@ def train(args: TrainArgs, extra_callbacks: Sequence[Any] = ()) -> TrainResult:
 
     # a resumed run reseeds its envs past the first session's streams (new episodes, still reproducible)
     env_seed = a.seed if found is None else a.seed + 7919 * (1 + int(found[1]["num_timesteps"]))
-    env = _make_train_env(n_envs, env_kwargs, env_seed, cfg.action_mode)
+    env = _make_train_env(n_envs, env_kwargs, env_seed, cfg.wrap_vector_env)
     if cfg.normalize is not None:
         env = VecNormalize(env, **cfg.normalize)
 
@@ -232,7 +232,7 @@ def train(args: TrainArgs, extra_callbacks: Sequence[Any] = ()) -> TrainResult:
         "n_envs": n_envs,
         "env_kwargs": env_kwargs,
         "normalize": cfg.normalize,
-        "action_mode": cfg.action_mode,
+        "env_wrapper": cfg.env_wrapper,
         "hyperparams": cfg.raw,
     }
     cb = EvalCheckpointCallback(

@@ -1,11 +1,13 @@
-# PPO on PiezoHydraulic-v0 (rl-baselines3-zoo style; read by agents/train.py).
+# PPO on PiezoHydraulic-v0, in rl-baselines3-zoo's format (its keys only): the same file trains with
+#   piezohyd train --algo ppo --seed 0
+#   python -m rl_zoo3.train --algo ppo --env PiezoHydraulic-v0 --gym-packages piezohyd_gym --conf-file configs/ppo.yml
 # An episode is 1000 steps of 20 us; reward -(opening - target)^2 - 0.01 (dV / 100 V)^2.
 PiezoHydraulic-v0:
   n_timesteps: !!float 2e6  # ~9000 steps/s on 2 CPU cores: ~4 min
   policy: 'MlpPolicy'
   # the agent commands an absolute voltage, converted to the env's increment action
-  # (agents/action_modes.py); with increments PPO settles on bang-bang (RMSE 0.27)
-  action_mode: absolute
+  # (piezohyd_gym/wrappers.py); with increments PPO settles on bang-bang (RMSE 0.27)
+  env_wrapper: piezohyd_gym.wrappers.AbsoluteVoltage
   n_envs: 16
   normalize: "dict(norm_obs=True, norm_reward=True, gamma=0.98)"
   env_kwargs: {}

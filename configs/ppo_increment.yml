@@ -1,5 +1,5 @@
-# PPO ablation: the agent acts on the env's voltage increments directly (action_mode
-# increment) with the first PPO settings. It settles on bang-bang tracking (held-out RMSE
+# PPO ablation: the agent acts on the env's voltage increments directly (no env_wrapper)
+# with the first PPO settings. It settles on bang-bang tracking (held-out RMSE
 # 0.264, flat from 2e5 to 2e6 steps): see README, "Why absolute voltage commands".
 # Reproduce the shipped results/models/ppo_increment_s0.zip with
 #   piezohyd train --algo ppo --seed 0 --config configs/ppo_increment.yml \
@@ -8,7 +8,6 @@
 PiezoHydraulic-v0:
   n_timesteps: !!float 2e6
   policy: 'MlpPolicy'
-  action_mode: increment
   n_envs: 16
   normalize: "dict(norm_obs=True, norm_reward=True, gamma=0.98)"
   env_kwargs: {}

@@ -1,8 +1,8 @@
-# TD3 on PiezoHydraulic-v0 (rl-baselines3-zoo style; read by agents/train.py).
+# TD3 on PiezoHydraulic-v0, in rl-baselines3-zoo's format: read by piezohyd train and rl_zoo3.train.
 PiezoHydraulic-v0:
   n_timesteps: !!float 6e5  # SAC ~260, TD3 ~390 steps/s on 2 CPU cores: ~40 / 26 min
   policy: 'MlpPolicy'
-  action_mode: absolute   # see configs/ppo.yml
+  env_wrapper: piezohyd_gym.wrappers.AbsoluteVoltage   # absolute voltage commands, see configs/ppo.yml
   n_envs: 8
   normalize: false
   env_kwargs: {}
