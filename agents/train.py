@@ -30,6 +30,7 @@ Heavy imports (torch, SB3) happen inside the functions, so importing this module
 from __future__ import annotations
 
 import argparse
+import ast
 import dataclasses
 import json
 import shutil
@@ -39,7 +40,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
-__all__ = ["TrainArgs", "TrainResult", "train", "add_train_arguments", "args_from_namespace", "main"]
+__all__ = [
+    "TrainArgs",
+    "TrainResult",
+    "EnvKwargError",
+    "train",
+    "parse_env_kwarg",
+    "check_env_kwargs",
+    "add_train_arguments",
+    "args_from_namespace",
+    "main",
+]
 
 ALGOS = ("ppo", "sac", "td3")
 
@@ -125,6 +136,46 @@ def _set_threads(n: int) -> None:
         torch.set_num_threads(int(n))
 
 
+class EnvKwargError(ValueError):
+    """An env keyword argument (``--env-kwarg`` or the config's ``env_kwargs``) the env refuses."""
+
+
+def _probe_env(env_kwargs: dict) -> None:
+    """Build and reset one scalar env with ``env_kwargs``: raises what the env raises."""
+    from piezohyd_gym.envs.piezo_env import PiezoHydraulicEnv
+
+    env = PiezoHydraulicEnv(**env_kwargs)
+    try:
+        env.reset(seed=0)
+    finally:
+        env.close()
+
+
+def _reason(exc: Exception) -> str:
+    return str(exc) if isinstance(exc, (ValueError, TypeError)) else f"{type(exc).__name__}: {exc}"
+
+
+def check_env_kwargs(config_kwargs: dict, cli_kwargs: dict, config_where: str = "config") -> None:
+    """Check the env keyword arguments before training; the error names the one at fault.
+
+    The config's ``env_kwargs`` first (``<config>: env_kwargs: <reason>``), then each
+    ``--env-kwarg`` in order on top of those before it (``--env-kwarg KEY=VALUE: <reason>``,
+    the value as it was read): an unknown keyword, a value of the wrong type or out of
+    range, or one the env refuses at reset.  Raises :class:`EnvKwargError`.
+    """
+    merged = dict(config_kwargs)
+    try:
+        _probe_env(merged)
+    except Exception as exc:  # noqa: BLE001 - reported, with the keyword, as the env's refusal
+        raise EnvKwargError(f"{config_where}: env_kwargs: {_reason(exc)}") from None
+    for key, value in cli_kwargs.items():
+        merged[key] = value
+        try:
+            _probe_env(merged)
+        except Exception as exc:  # noqa: BLE001
+            raise EnvKwargError(f"--env-kwarg {key}={value!r}: {_reason(exc)}") from None
+
+
 def _make_train_env(n_envs: int, env_kwargs: dict, seed: int, wrap_vector_env=None):
     """The native vector env, wrapped by the config's ``env_wrapper`` (vector form), as an SB3 VecEnv."""
     import gymnasium as gym
@@ -174,6 +225,7 @@ def train(args: TrainArgs, extra_callbacks: Sequence[Any] = ()) -> TrainResult:
     cfg = load_algo_config(a.config, a.algo)
     total = int(a.total_timesteps if a.total_timesteps is not None else cfg.n_timesteps)
     n_envs = int(a.n_envs if a.n_envs is not None else cfg.n_envs)
+    check_env_kwargs(cfg.env_kwargs, a.env_kwargs, str(a.config))
     env_kwargs = {**cfg.env_kwargs, **a.env_kwargs}
     _set_threads(a.torch_threads)
     log_dir = a.log_dir
@@ -298,13 +350,23 @@ def _progress_available() -> bool:
 
 
 # ----------------------------------------------------------------------------- CLI
-def _kv(text: str) -> tuple[str, Any]:
-    import yaml
+def parse_env_kwarg(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` of ``--env-kwarg``: the value as a Python literal, else the plain string.
 
+    ``ast.literal_eval`` reads numbers (``1e5``, ``2.07e5``, ``-3``), ``True`` / ``False``,
+    ``None``, strings in quotes, tuples and lists (``(0, 2.07e5)``); anything else
+    (``trbdf2``, ``calibrated``) is taken as the string it is.
+    """
     if "=" not in text:
         raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
-    k, v = text.split("=", 1)
-    return k.strip(), yaml.safe_load(v)
+    key, value = text.split("=", 1)
+    key, value = key.strip(), value.strip()
+    if not key.isidentifier():
+        raise argparse.ArgumentTypeError(f"--env-kwarg {text}: {key!r} is not a keyword name")
+    try:
+        return key, ast.literal_eval(value)
+    except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
+        return key, value
 
 
 def add_train_arguments(p: argparse.ArgumentParser) -> None:
@@ -316,8 +378,9 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--total-timesteps", type=lambda s: int(float(s)), default=None,
                    help="total environment steps (default: n_timesteps of the config)")
     p.add_argument("--n-envs", type=int, default=None, help="sub-envs (default: n_envs of the config)")
-    p.add_argument("--env-kwarg", dest="env_kwargs", type=_kv, action="append", default=[], metavar="KEY=VALUE",
-                   help="keyword argument of PiezoHydraulic-v0 (YAML value), repeatable")
+    p.add_argument("--env-kwarg", dest="env_kwargs", type=parse_env_kwarg, action="append", default=[],
+                   metavar="KEY=VALUE", help="keyword argument of PiezoHydraulic-v0, repeatable; VALUE as a Python "
+                   "literal (1e5, True, None, (0, 2e5)), else a string")
     p.add_argument("--eval-freq", type=lambda s: int(float(s)), default=d.eval_freq,
                    help=f"evaluate every N env steps (default {d.eval_freq}; 0 = never)")
     p.add_argument("--n-eval-episodes", type=int, default=d.n_eval_episodes,
@@ -347,7 +410,11 @@ def args_from_namespace(ns: argparse.Namespace) -> TrainArgs:
 
 def run_from_namespace(ns: argparse.Namespace) -> int:
     a = args_from_namespace(ns)
-    res = train(a)
+    try:
+        res = train(a)
+    except EnvKwargError as exc:  # a usage error: one line, before any training
+        print(f"piezohyd train: error: {exc}", file=sys.stderr)
+        return 2
     src = f" (resumed from {res.resumed_from})" if res.resumed_from is not None else ""
     last = res.curve[-1] if res.curve else None
     ev = f"; last eval: return {last['mean_reward']:.2f}, rmse {last['rmse']:.4f}" if last else ""

@@ -194,3 +194,84 @@ def test_no_resume_starts_from_scratch(tmp_path):
     train(a)
     res = train(_args(tmp_path, cfg, algo="sac", total_timesteps=200, eval_freq=0, checkpoint_freq=100, resume=False))
     assert res.resumed_from is None and res.num_timesteps == 200
+
+
+# ----------------------------------------------------------------------- --env-kwarg
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        ("ambient_pressure=1e5", ("ambient_pressure", 100000.0)),
+        ("ambient_pressure=1.0e5", ("ambient_pressure", 100000.0)),
+        ("ambient_pressure=2.07e5", ("ambient_pressure", 207000.0)),
+        ("n_preview=-3", ("n_preview", -3)),
+        (" observe_ambient = True ", ("observe_ambient", True)),
+        ("ambient_pressure=None", ("ambient_pressure", None)),
+        ("ambient_range=(0, 2.07e5)", ("ambient_range", (0, 207000.0))),
+        ("ambient_range=[0, 1e5]", ("ambient_range", [0, 100000.0])),
+        ("method=trbdf2", ("method", "trbdf2")),
+        ("params='1e5'", ("params", "1e5")),  # quoted: a string, as in Python
+        ("params=", ("params", "")),
+    ],
+)
+def test_env_kwarg_values_are_read_like_python(text, expected):
+    from piezohyd_gym.agents.train import parse_env_kwarg
+
+    got = parse_env_kwarg(text)
+    assert got == expected and type(got[1]) is type(expected[1])
+
+
+def test_env_kwarg_errors_name_the_keyword():
+    import argparse
+
+    from piezohyd_gym.agents.train import EnvKwargError, check_env_kwargs, parse_env_kwarg
+    from piezohyd_gym.envs.functional import EnvConfig
+
+    with pytest.raises(argparse.ArgumentTypeError) as e:
+        parse_env_kwarg("ambient_pressure")
+    assert str(e.value) == "expected KEY=VALUE, got 'ambient_pressure'"
+    with pytest.raises(argparse.ArgumentTypeError) as e:
+        parse_env_kwarg("1x=3")
+    assert str(e.value) == "--env-kwarg 1x=3: '1x' is not a keyword name"
+
+    def msg(config, cli, where="c.yml"):
+        with pytest.raises(EnvKwargError) as e:
+            check_env_kwargs(config, cli, where)
+        return str(e.value)
+
+    assert msg({}, {"ambient_presure": 1e5}) == (
+        "--env-kwarg ambient_presure=100000.0: PiezoHydraulic-v0 got unknown keyword argument 'ambient_presure'; "
+        f"valid keyword arguments are: render_mode, {', '.join(EnvConfig.field_names())}"
+    )
+    assert msg({}, {"ambient_pressure": "1e5x"}) == (
+        "--env-kwarg ambient_pressure='1e5x': ambient_pressure must be a number, got '1e5x'"
+    )
+    assert msg({}, {"ambient_pressure": 1e5, "max_voltage_v": -3}) == (
+        "--env-kwarg max_voltage_v=-3: the voltage range must contain the rest voltage 0 V: need "
+        "min_voltage_v <= 0 < max_voltage_v, got [0.0, -3.0]"
+    )
+    assert msg({}, {"params": "nope"}) == (
+        "--env-kwarg params='nope': unknown parameter set 'nope': not a .toml file and not one of "
+        "['calibrated', 'paper', 'paper_refit', 'uncalibrated']"
+    )
+    assert msg({"method": "rk4"}, {"ambient_pressure": 1e5}) == (
+        "c.yml: env_kwargs: method must be one of ('trbdf2', 'ros2', 'crank_nicolson', 'backward_euler'), got 'rk4'"
+    )
+    check_env_kwargs({}, {"ambient_pressure": 1e5, "ambient_range": (0, 2.07e5)})  # fine
+
+
+def test_train_cli_reports_a_bad_env_kwarg_before_training(tmp_path, capsys):
+    from piezohyd_gym.cli import build_parser, main
+
+    run = tmp_path / "run"
+    argv = ["train", "--log-dir", str(run), "--results", str(tmp_path / "res"), "--no-progress-bar",
+            "--env-kwarg", "ambient_pressure=1e5", "--env-kwarg", "ambient_pressure=-5e5"]
+    assert main(argv) == 2
+    assert capsys.readouterr().err == (
+        "piezohyd train: error: --env-kwarg ambient_pressure=-500000.0: ambient_pressure must be >= "
+        "-101325.0 Pa (vacuum), got -500000.0\n"
+    )
+    assert not run.exists()  # nothing started
+    from piezohyd_gym.agents.train import args_from_namespace
+
+    ns = build_parser().parse_args(["train", "--env-kwarg", "ambient_pressure=1.0e5", "--env-kwarg", "observe_ambient=True"])
+    assert args_from_namespace(ns).env_kwargs == {"ambient_pressure": 100000.0, "observe_ambient": True}
