@@ -38,7 +38,7 @@ from .atomic import atomic_open, atomic_write_text
 from .rollout import make_eval_env, rollout
 from .sb3_models import NormalizedPolicy
 
-__all__ = ["CURVE_COLUMNS", "EvalCheckpointCallback", "latest_checkpoint", "read_curve", "write_curve"]
+__all__ = ["CURVE_COLUMNS", "EvalCheckpointCallback", "latest_checkpoint", "read_curve", "write_curve", "write_evaluations"]
 
 CURVE_COLUMNS = ("timesteps", "mean_reward", "std_reward", "rmse", "mean_length", "violations", "wall_time_s")
 
@@ -59,6 +59,18 @@ def write_curve(path: Path, rows: list[dict[str, float]]) -> None:
     for r in rows:
         w.writerow({k: (int(r[k]) if k in ("timesteps", "violations") else f"{r[k]:.6g}") for k in CURVE_COLUMNS})
     atomic_write_text(path, buf.getvalue())
+
+
+def write_evaluations(log_dir: Path, rows: list[dict[str, float]]) -> None:
+    """``<log_dir>/evaluations.npz`` (SB3 ``EvalCallback`` layout, plus ``rmse``) from the curve rows."""
+    with atomic_open(Path(log_dir) / "evaluations.npz", "wb") as f:
+        np.savez(
+            f,
+            timesteps=np.array([r["timesteps"] for r in rows], np.int64),
+            results=np.array([[r["mean_reward"]] for r in rows]).reshape(len(rows), 1),
+            ep_lengths=np.array([[r["mean_length"]] for r in rows]).reshape(len(rows), 1),
+            rmse=np.array([r["rmse"] for r in rows]),
+        )
 
 
 def latest_checkpoint(log_dir: Path) -> tuple[Path, dict[str, Any]] | None:
@@ -136,14 +148,7 @@ class EvalCheckpointCallback(BaseCallback):
         }
         self.rows.append(row)
         write_curve(self.curve_path, self.rows)
-        with atomic_open(self.log_dir / "evaluations.npz", "wb") as f:
-            np.savez(
-                f,
-                timesteps=np.array([r["timesteps"] for r in self.rows], np.int64),
-                results=np.array([[r["mean_reward"]] for r in self.rows]),
-                ep_lengths=np.array([[r["mean_length"]] for r in self.rows]),
-                rmse=np.array([r["rmse"] for r in self.rows]),
-            )
+        write_evaluations(self.log_dir, self.rows)
         for k in ("mean_reward", "rmse", "mean_length", "violations"):
             self.logger.record(f"eval/{k}", row[k])
         self._last_eval = self.num_timesteps

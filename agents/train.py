@@ -18,7 +18,10 @@ TensorBoard events (``tensorboard --logdir runs``), ``learning_curve.csv`` and
 ``checkpoints/`` (see :mod:`agents.callbacks`).  Run again with the same arguments and
 it resumes from the newest checkpoint with ``reset_num_timesteps=False`` for the
 remaining steps (replay buffer and VecNormalize statistics included); the learning
-curve is continued.  At the end the model goes to ``model_out`` (default
+curve is continued from the checkpoint (rows past its step count, evaluations of lost
+work, are dropped) and so is its ``wall_time_s`` (from the checkpoint's recorded wall
+time).  Without a checkpoint (a run killed before its first one) it starts from scratch
+with a fresh curve.  At the end the model goes to ``model_out`` (default
 ``results/models/<algo>_s<seed>.zip``), its VecNormalize statistics (if ``normalize``)
 to ``<model>_vecnormalize.pkl``, a ``<model>.json`` with the run's metadata, and the
 learning curve to ``results/learning_curves/<algo>_s<seed>.csv``; all atomically.
@@ -218,7 +221,7 @@ def train(args: TrainArgs, extra_callbacks: Sequence[Any] = ()) -> TrainResult:
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from .callbacks import EvalCheckpointCallback, latest_checkpoint, read_curve, write_curve
+    from .callbacks import EvalCheckpointCallback, latest_checkpoint, read_curve, write_curve, write_evaluations
     from .hyperparams import load_algo_config
     from .sb3_models import algo_class
 
@@ -235,6 +238,9 @@ def train(args: TrainArgs, extra_callbacks: Sequence[Any] = ()) -> TrainResult:
     found = latest_checkpoint(log_dir) if a.resume else None
     if not a.resume:
         shutil.rmtree(log_dir / "checkpoints", ignore_errors=True)
+    if found is None:
+        # from scratch: a fresh curve, also after a run killed before its first checkpoint
+        # (its evaluations belong to lost work, and would make this run skip its own)
         for name in ("learning_curve.csv", "evaluations.npz"):
             (log_dir / name).unlink(missing_ok=True)
 
@@ -262,9 +268,12 @@ def train(args: TrainArgs, extra_callbacks: Sequence[Any] = ()) -> TrainResult:
         if (folder / "replay_buffer.pkl").exists():
             model.load_replay_buffer(folder / "replay_buffer.pkl")
         # evaluations after the checkpoint belonged to lost work: drop them, then continue the curve
+        # (and its wall time, from the checkpoint's)
         curve_path = log_dir / "learning_curve.csv"
         rows = [r for r in read_curve(curve_path) if r["timesteps"] <= resumed_from]
         write_curve(curve_path, rows)
+        if rows or (log_dir / "evaluations.npz").exists():
+            write_evaluations(log_dir, rows)
     else:
         model = cls(
             cfg.policy,

@@ -13,7 +13,7 @@ pytest.importorskip("yaml")
 
 from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 
-from piezohyd_gym.agents.callbacks import latest_checkpoint, read_curve  # noqa: E402
+from piezohyd_gym.agents.callbacks import latest_checkpoint, read_curve, write_curve  # noqa: E402
 from piezohyd_gym.agents.hyperparams import load_algo_config, parse_dict_expr  # noqa: E402
 from piezohyd_gym.agents.sb3_models import load_sb3_controller, vecnormalize_path  # noqa: E402
 from piezohyd_gym.agents.train import TrainArgs, train  # noqa: E402
@@ -162,6 +162,10 @@ def test_interrupted_training_resumes_from_checkpoint(tmp_path):
     before = read_curve(a.log_dir / "learning_curve.csv")
     assert [r["timesteps"] for r in before] == [0, 1024, 2048]
     assert not a.model_out.exists()  # only a finished run writes the model
+    # as if the dead run had evaluated once more past its checkpoint, and had run 500 s by it
+    write_curve(a.log_dir / "learning_curve.csv", before + [dict(before[-1], timesteps=2560, mean_reward=999.0)])
+    state = json.loads((found[0] / "state.json").read_text())
+    (found[0] / "state.json").write_text(json.dumps(dict(state, wall_time_s=500.0)))
 
     res = train(a)  # the same command again
     assert res.resumed_from == 2048 and res.num_timesteps == 4096
@@ -169,12 +173,37 @@ def test_interrupted_training_resumes_from_checkpoint(tmp_path):
     after = read_curve(a.log_dir / "learning_curve.csv")
     ts = [r["timesteps"] for r in after]
     assert ts[:3] == [0, 1024, 2048] and ts[-1] == 4096 and len(after) > len(before)
-    assert all(x < y for x, y in zip(ts, ts[1:])), ts
+    assert all(x < y for x, y in zip(ts, ts[1:])), ts  # the lost row at 2560 is gone
+    assert 999.0 not in [r["mean_reward"] for r in after]
     assert after[:3] == before  # finished work kept as it was
-    assert after[-1]["wall_time_s"] > before[-1]["wall_time_s"]
+    assert all(r["wall_time_s"] > 500.0 for r in after[3:])  # wall time continues from the checkpoint's
+    assert json.loads(a.model_out.with_suffix(".json").read_text())["wall_time_s"] > 500.0
+    assert np.load(a.log_dir / "evaluations.npz")["timesteps"].tolist() == ts
     # finished: rerunning does no work
     again = train(a)
     assert again.resumed_from == 4096 and again.num_timesteps == 4096
+
+
+def test_run_killed_before_its_first_checkpoint_restarts_with_a_fresh_curve(tmp_path):
+    """The dead run's evaluations neither stay in the curve nor make the rerun skip its own."""
+    a = _args(tmp_path, _cfg(tmp_path, PPO_TINY), total_timesteps=1024, eval_freq=512, checkpoint_freq=2048)
+    with pytest.raises(_Stop):
+        train(a, extra_callbacks=[_StopAt(300)])  # killed after the evaluation at step 0, before any checkpoint
+    assert latest_checkpoint(a.log_dir) is None
+    dead = read_curve(a.log_dir / "learning_curve.csv")
+    assert [r["timesteps"] for r in dead] == [0]
+    # mark the dead run's row (as if it had differed, and taken long)
+    write_curve(a.log_dir / "learning_curve.csv", [dict(dead[0], mean_reward=999.0, wall_time_s=5000.0)])
+
+    res = train(a)
+    assert res.resumed_from is None and res.num_timesteps == 1024
+    curve = read_curve(a.log_dir / "learning_curve.csv")
+    assert [r["timesteps"] for r in curve] == [0, 512, 1024]
+    assert 999.0 not in [r["mean_reward"] for r in curve] and curve[0]["mean_reward"] == dead[0]["mean_reward"]
+    wall = [r["wall_time_s"] for r in curve]
+    assert all(x < y for x, y in zip(wall, wall[1:])) and wall[-1] < 5000.0
+    assert read_curve(a.curve_out) == curve
+    assert np.load(a.log_dir / "evaluations.npz")["timesteps"].tolist() == [0, 512, 1024]
 
 
 def test_off_policy_checkpoint_keeps_replay_buffer(tmp_path):
