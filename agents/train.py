@@ -6,9 +6,11 @@
     piezohyd train --algo sac --seed 1 --total-timesteps 200000
     python -m agents.train --algo td3 --seed 0 --no-resume  # from scratch
 
-The hyperparameters come from ``configs/<algo>.yml`` (rl-baselines3-zoo style, see
-:mod:`agents.hyperparams`); the arguments of :class:`TrainArgs` override the file's
-``n_timesteps``, ``n_envs`` and ``env_kwargs``.
+The hyperparameters come from ``configs/<algo>.yml`` (rl-baselines3-zoo's format, which
+``python -m rl_zoo3.train`` reads as well; see :mod:`agents.hyperparams`); the arguments of
+:class:`TrainArgs` override the file's ``n_timesteps``, ``n_envs`` and ``env_kwargs``.  The
+file's ``env_wrapper`` (e.g. :class:`piezohyd_gym.wrappers.AbsoluteVoltage`) is applied in
+its vector form to the native vector env, which the training keeps.
 
 A run writes into ``log_dir`` (default ``runs/<algo>_s<seed>``, git-ignored):
 TensorBoard events (``tensorboard --logdir runs``), ``learning_curve.csv`` and
@@ -16,7 +18,10 @@ TensorBoard events (``tensorboard --logdir runs``), ``learning_curve.csv`` and
 ``checkpoints/`` (see :mod:`agents.callbacks`).  Run again with the same arguments and
 it resumes from the newest checkpoint with ``reset_num_timesteps=False`` for the
 remaining steps (replay buffer and VecNormalize statistics included); the learning
-curve is continued.  At the end the model goes to ``model_out`` (default
+curve is continued from the checkpoint (rows past its step count, evaluations of lost
+work, are dropped) and so is its ``wall_time_s`` (from the checkpoint's recorded wall
+time).  Without a checkpoint (a run killed before its first one) it starts from scratch
+with a fresh curve.  At the end the model goes to ``model_out`` (default
 ``results/models/<algo>_s<seed>.zip``), its VecNormalize statistics (if ``normalize``)
 to ``<model>_vecnormalize.pkl``, a ``<model>.json`` with the run's metadata, and the
 learning curve to ``results/learning_curves/<algo>_s<seed>.csv``; all atomically.
@@ -28,6 +33,7 @@ Heavy imports (torch, SB3) happen inside the functions, so importing this module
 from __future__ import annotations
 
 import argparse
+import ast
 import dataclasses
 import json
 import shutil
@@ -37,7 +43,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
-__all__ = ["TrainArgs", "TrainResult", "train", "add_train_arguments", "args_from_namespace", "main"]
+__all__ = [
+    "TrainArgs",
+    "TrainResult",
+    "EnvKwargError",
+    "train",
+    "parse_env_kwarg",
+    "check_env_kwargs",
+    "add_train_arguments",
+    "args_from_namespace",
+    "main",
+]
 
 ALGOS = ("ppo", "sac", "td3")
 
@@ -123,21 +139,59 @@ def _set_threads(n: int) -> None:
         torch.set_num_threads(int(n))
 
 
-def _make_train_env(n_envs: int, env_kwargs: dict, seed: int, action_mode: str = "increment"):
+class EnvKwargError(ValueError):
+    """An env keyword argument (``--env-kwarg`` or the config's ``env_kwargs``) the env refuses."""
+
+
+def _probe_env(env_kwargs: dict) -> None:
+    """Build and reset one scalar env with ``env_kwargs``: raises what the env raises."""
+    from piezohyd_gym.envs.piezo_env import PiezoHydraulicEnv
+
+    env = PiezoHydraulicEnv(**env_kwargs)
+    try:
+        env.reset(seed=0)
+    finally:
+        env.close()
+
+
+def _reason(exc: Exception) -> str:
+    return str(exc) if isinstance(exc, (ValueError, TypeError)) else f"{type(exc).__name__}: {exc}"
+
+
+def check_env_kwargs(config_kwargs: dict, cli_kwargs: dict, config_where: str = "config") -> None:
+    """Check the env keyword arguments before training; the error names the one at fault.
+
+    The config's ``env_kwargs`` first (``<config>: env_kwargs: <reason>``), then each
+    ``--env-kwarg`` in order on top of those before it (``--env-kwarg KEY=VALUE: <reason>``,
+    the value as it was read): an unknown keyword, a value of the wrong type or out of
+    range, or one the env refuses at reset.  Raises :class:`EnvKwargError`.
+    """
+    merged = dict(config_kwargs)
+    try:
+        _probe_env(merged)
+    except Exception as exc:  # noqa: BLE001 - reported, with the keyword, as the env's refusal
+        raise EnvKwargError(f"{config_where}: env_kwargs: {_reason(exc)}") from None
+    for key, value in cli_kwargs.items():
+        merged[key] = value
+        try:
+            _probe_env(merged)
+        except Exception as exc:  # noqa: BLE001
+            raise EnvKwargError(f"--env-kwarg {key}={value!r}: {_reason(exc)}") from None
+
+
+def _make_train_env(n_envs: int, env_kwargs: dict, seed: int, wrap_vector_env=None):
+    """The native vector env, wrapped by the config's ``env_wrapper`` (vector form), as an SB3 VecEnv."""
     import gymnasium as gym
     from stable_baselines3.common.vec_env import VecMonitor
 
     import piezohyd_gym  # noqa: F401
     from piezohyd_gym.envs.sb3_adapter import SB3VecEnvAdapter
 
-    venv = SB3VecEnvAdapter(gym.make_vec("PiezoHydraulic-v0", num_envs=n_envs, **env_kwargs))
+    vec = gym.make_vec("PiezoHydraulic-v0", num_envs=n_envs, **env_kwargs)
+    if wrap_vector_env is not None:
+        vec = wrap_vector_env(vec)
+    venv = SB3VecEnvAdapter(vec)
     venv.seed(seed)
-    if action_mode == "absolute":
-        from piezohyd_gym.envs.functional import EnvConfig
-
-        from .action_modes import AbsoluteVoltageVecEnv
-
-        venv = AbsoluteVoltageVecEnv(venv, EnvConfig.from_kwargs(dict(env_kwargs)))
     return VecMonitor(venv)
 
 
@@ -167,13 +221,14 @@ def train(args: TrainArgs, extra_callbacks: Sequence[Any] = ()) -> TrainResult:
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from .callbacks import EvalCheckpointCallback, latest_checkpoint, read_curve, write_curve
+    from .callbacks import EvalCheckpointCallback, latest_checkpoint, read_curve, write_curve, write_evaluations
     from .hyperparams import load_algo_config
     from .sb3_models import algo_class
 
     cfg = load_algo_config(a.config, a.algo)
     total = int(a.total_timesteps if a.total_timesteps is not None else cfg.n_timesteps)
     n_envs = int(a.n_envs if a.n_envs is not None else cfg.n_envs)
+    check_env_kwargs(cfg.env_kwargs, a.env_kwargs, str(a.config))
     env_kwargs = {**cfg.env_kwargs, **a.env_kwargs}
     _set_threads(a.torch_threads)
     log_dir = a.log_dir
@@ -183,12 +238,15 @@ def train(args: TrainArgs, extra_callbacks: Sequence[Any] = ()) -> TrainResult:
     found = latest_checkpoint(log_dir) if a.resume else None
     if not a.resume:
         shutil.rmtree(log_dir / "checkpoints", ignore_errors=True)
+    if found is None:
+        # from scratch: a fresh curve, also after a run killed before its first checkpoint
+        # (its evaluations belong to lost work, and would make this run skip its own)
         for name in ("learning_curve.csv", "evaluations.npz"):
             (log_dir / name).unlink(missing_ok=True)
 
     # a resumed run reseeds its envs past the first session's streams (new episodes, still reproducible)
     env_seed = a.seed if found is None else a.seed + 7919 * (1 + int(found[1]["num_timesteps"]))
-    env = _make_train_env(n_envs, env_kwargs, env_seed, cfg.action_mode)
+    env = _make_train_env(n_envs, env_kwargs, env_seed, cfg.wrap_vector_env)
     if cfg.normalize is not None:
         env = VecNormalize(env, **cfg.normalize)
 
@@ -210,9 +268,12 @@ def train(args: TrainArgs, extra_callbacks: Sequence[Any] = ()) -> TrainResult:
         if (folder / "replay_buffer.pkl").exists():
             model.load_replay_buffer(folder / "replay_buffer.pkl")
         # evaluations after the checkpoint belonged to lost work: drop them, then continue the curve
+        # (and its wall time, from the checkpoint's)
         curve_path = log_dir / "learning_curve.csv"
         rows = [r for r in read_curve(curve_path) if r["timesteps"] <= resumed_from]
         write_curve(curve_path, rows)
+        if rows or (log_dir / "evaluations.npz").exists():
+            write_evaluations(log_dir, rows)
     else:
         model = cls(
             cfg.policy,
@@ -232,7 +293,7 @@ def train(args: TrainArgs, extra_callbacks: Sequence[Any] = ()) -> TrainResult:
         "n_envs": n_envs,
         "env_kwargs": env_kwargs,
         "normalize": cfg.normalize,
-        "action_mode": cfg.action_mode,
+        "env_wrapper": cfg.env_wrapper,
         "hyperparams": cfg.raw,
     }
     cb = EvalCheckpointCallback(
@@ -298,13 +359,23 @@ def _progress_available() -> bool:
 
 
 # ----------------------------------------------------------------------------- CLI
-def _kv(text: str) -> tuple[str, Any]:
-    import yaml
+def parse_env_kwarg(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` of ``--env-kwarg``: the value as a Python literal, else the plain string.
 
+    ``ast.literal_eval`` reads numbers (``1e5``, ``2.07e5``, ``-3``), ``True`` / ``False``,
+    ``None``, strings in quotes, tuples and lists (``(0, 2.07e5)``); anything else
+    (``trbdf2``, ``calibrated``) is taken as the string it is.
+    """
     if "=" not in text:
         raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
-    k, v = text.split("=", 1)
-    return k.strip(), yaml.safe_load(v)
+    key, value = text.split("=", 1)
+    key, value = key.strip(), value.strip()
+    if not key.isidentifier():
+        raise argparse.ArgumentTypeError(f"--env-kwarg {text}: {key!r} is not a keyword name")
+    try:
+        return key, ast.literal_eval(value)
+    except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
+        return key, value
 
 
 def add_train_arguments(p: argparse.ArgumentParser) -> None:
@@ -316,8 +387,9 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--total-timesteps", type=lambda s: int(float(s)), default=None,
                    help="total environment steps (default: n_timesteps of the config)")
     p.add_argument("--n-envs", type=int, default=None, help="sub-envs (default: n_envs of the config)")
-    p.add_argument("--env-kwarg", dest="env_kwargs", type=_kv, action="append", default=[], metavar="KEY=VALUE",
-                   help="keyword argument of PiezoHydraulic-v0 (YAML value), repeatable")
+    p.add_argument("--env-kwarg", dest="env_kwargs", type=parse_env_kwarg, action="append", default=[],
+                   metavar="KEY=VALUE", help="keyword argument of PiezoHydraulic-v0, repeatable; VALUE as a Python "
+                   "literal (1e5, True, None, (0, 2e5)), else a string")
     p.add_argument("--eval-freq", type=lambda s: int(float(s)), default=d.eval_freq,
                    help=f"evaluate every N env steps (default {d.eval_freq}; 0 = never)")
     p.add_argument("--n-eval-episodes", type=int, default=d.n_eval_episodes,
@@ -347,7 +419,11 @@ def args_from_namespace(ns: argparse.Namespace) -> TrainArgs:
 
 def run_from_namespace(ns: argparse.Namespace) -> int:
     a = args_from_namespace(ns)
-    res = train(a)
+    try:
+        res = train(a)
+    except EnvKwargError as exc:  # a usage error: one line, before any training
+        print(f"piezohyd train: error: {exc}", file=sys.stderr)
+        return 2
     src = f" (resumed from {res.resumed_from})" if res.resumed_from is not None else ""
     last = res.curve[-1] if res.curve else None
     ev = f"; last eval: return {last['mean_reward']:.2f}, rmse {last['rmse']:.4f}" if last else ""

@@ -13,7 +13,7 @@ pytest.importorskip("yaml")
 
 from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 
-from piezohyd_gym.agents.callbacks import latest_checkpoint, read_curve  # noqa: E402
+from piezohyd_gym.agents.callbacks import latest_checkpoint, read_curve, write_curve  # noqa: E402
 from piezohyd_gym.agents.hyperparams import load_algo_config, parse_dict_expr  # noqa: E402
 from piezohyd_gym.agents.sb3_models import load_sb3_controller, vecnormalize_path  # noqa: E402
 from piezohyd_gym.agents.train import TrainArgs, train  # noqa: E402
@@ -162,6 +162,10 @@ def test_interrupted_training_resumes_from_checkpoint(tmp_path):
     before = read_curve(a.log_dir / "learning_curve.csv")
     assert [r["timesteps"] for r in before] == [0, 1024, 2048]
     assert not a.model_out.exists()  # only a finished run writes the model
+    # as if the dead run had evaluated once more past its checkpoint, and had run 500 s by it
+    write_curve(a.log_dir / "learning_curve.csv", before + [dict(before[-1], timesteps=2560, mean_reward=999.0)])
+    state = json.loads((found[0] / "state.json").read_text())
+    (found[0] / "state.json").write_text(json.dumps(dict(state, wall_time_s=500.0)))
 
     res = train(a)  # the same command again
     assert res.resumed_from == 2048 and res.num_timesteps == 4096
@@ -169,12 +173,37 @@ def test_interrupted_training_resumes_from_checkpoint(tmp_path):
     after = read_curve(a.log_dir / "learning_curve.csv")
     ts = [r["timesteps"] for r in after]
     assert ts[:3] == [0, 1024, 2048] and ts[-1] == 4096 and len(after) > len(before)
-    assert all(x < y for x, y in zip(ts, ts[1:])), ts
+    assert all(x < y for x, y in zip(ts, ts[1:])), ts  # the lost row at 2560 is gone
+    assert 999.0 not in [r["mean_reward"] for r in after]
     assert after[:3] == before  # finished work kept as it was
-    assert after[-1]["wall_time_s"] > before[-1]["wall_time_s"]
+    assert all(r["wall_time_s"] > 500.0 for r in after[3:])  # wall time continues from the checkpoint's
+    assert json.loads(a.model_out.with_suffix(".json").read_text())["wall_time_s"] > 500.0
+    assert np.load(a.log_dir / "evaluations.npz")["timesteps"].tolist() == ts
     # finished: rerunning does no work
     again = train(a)
     assert again.resumed_from == 4096 and again.num_timesteps == 4096
+
+
+def test_run_killed_before_its_first_checkpoint_restarts_with_a_fresh_curve(tmp_path):
+    """The dead run's evaluations neither stay in the curve nor make the rerun skip its own."""
+    a = _args(tmp_path, _cfg(tmp_path, PPO_TINY), total_timesteps=1024, eval_freq=512, checkpoint_freq=2048)
+    with pytest.raises(_Stop):
+        train(a, extra_callbacks=[_StopAt(300)])  # killed after the evaluation at step 0, before any checkpoint
+    assert latest_checkpoint(a.log_dir) is None
+    dead = read_curve(a.log_dir / "learning_curve.csv")
+    assert [r["timesteps"] for r in dead] == [0]
+    # mark the dead run's row (as if it had differed, and taken long)
+    write_curve(a.log_dir / "learning_curve.csv", [dict(dead[0], mean_reward=999.0, wall_time_s=5000.0)])
+
+    res = train(a)
+    assert res.resumed_from is None and res.num_timesteps == 1024
+    curve = read_curve(a.log_dir / "learning_curve.csv")
+    assert [r["timesteps"] for r in curve] == [0, 512, 1024]
+    assert 999.0 not in [r["mean_reward"] for r in curve] and curve[0]["mean_reward"] == dead[0]["mean_reward"]
+    wall = [r["wall_time_s"] for r in curve]
+    assert all(x < y for x, y in zip(wall, wall[1:])) and wall[-1] < 5000.0
+    assert read_curve(a.curve_out) == curve
+    assert np.load(a.log_dir / "evaluations.npz")["timesteps"].tolist() == [0, 512, 1024]
 
 
 def test_off_policy_checkpoint_keeps_replay_buffer(tmp_path):
@@ -194,3 +223,84 @@ def test_no_resume_starts_from_scratch(tmp_path):
     train(a)
     res = train(_args(tmp_path, cfg, algo="sac", total_timesteps=200, eval_freq=0, checkpoint_freq=100, resume=False))
     assert res.resumed_from is None and res.num_timesteps == 200
+
+
+# ----------------------------------------------------------------------- --env-kwarg
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        ("ambient_pressure=1e5", ("ambient_pressure", 100000.0)),
+        ("ambient_pressure=1.0e5", ("ambient_pressure", 100000.0)),
+        ("ambient_pressure=2.07e5", ("ambient_pressure", 207000.0)),
+        ("n_preview=-3", ("n_preview", -3)),
+        (" observe_ambient = True ", ("observe_ambient", True)),
+        ("ambient_pressure=None", ("ambient_pressure", None)),
+        ("ambient_range=(0, 2.07e5)", ("ambient_range", (0, 207000.0))),
+        ("ambient_range=[0, 1e5]", ("ambient_range", [0, 100000.0])),
+        ("method=trbdf2", ("method", "trbdf2")),
+        ("params='1e5'", ("params", "1e5")),  # quoted: a string, as in Python
+        ("params=", ("params", "")),
+    ],
+)
+def test_env_kwarg_values_are_read_like_python(text, expected):
+    from piezohyd_gym.agents.train import parse_env_kwarg
+
+    got = parse_env_kwarg(text)
+    assert got == expected and type(got[1]) is type(expected[1])
+
+
+def test_env_kwarg_errors_name_the_keyword():
+    import argparse
+
+    from piezohyd_gym.agents.train import EnvKwargError, check_env_kwargs, parse_env_kwarg
+    from piezohyd_gym.envs.functional import EnvConfig
+
+    with pytest.raises(argparse.ArgumentTypeError) as e:
+        parse_env_kwarg("ambient_pressure")
+    assert str(e.value) == "expected KEY=VALUE, got 'ambient_pressure'"
+    with pytest.raises(argparse.ArgumentTypeError) as e:
+        parse_env_kwarg("1x=3")
+    assert str(e.value) == "--env-kwarg 1x=3: '1x' is not a keyword name"
+
+    def msg(config, cli, where="c.yml"):
+        with pytest.raises(EnvKwargError) as e:
+            check_env_kwargs(config, cli, where)
+        return str(e.value)
+
+    assert msg({}, {"ambient_presure": 1e5}) == (
+        "--env-kwarg ambient_presure=100000.0: PiezoHydraulic-v0 got unknown keyword argument 'ambient_presure'; "
+        f"valid keyword arguments are: render_mode, {', '.join(EnvConfig.field_names())}"
+    )
+    assert msg({}, {"ambient_pressure": "1e5x"}) == (
+        "--env-kwarg ambient_pressure='1e5x': ambient_pressure must be a number, got '1e5x'"
+    )
+    assert msg({}, {"ambient_pressure": 1e5, "max_voltage_v": -3}) == (
+        "--env-kwarg max_voltage_v=-3: the voltage range must contain the rest voltage 0 V: need "
+        "min_voltage_v <= 0 < max_voltage_v, got [0.0, -3.0]"
+    )
+    assert msg({}, {"params": "nope"}) == (
+        "--env-kwarg params='nope': unknown parameter set 'nope': not a .toml file and not one of "
+        "['calibrated', 'paper', 'paper_refit', 'uncalibrated']"
+    )
+    assert msg({"method": "rk4"}, {"ambient_pressure": 1e5}) == (
+        "c.yml: env_kwargs: method must be one of ('trbdf2', 'ros2', 'crank_nicolson', 'backward_euler'), got 'rk4'"
+    )
+    check_env_kwargs({}, {"ambient_pressure": 1e5, "ambient_range": (0, 2.07e5)})  # fine
+
+
+def test_train_cli_reports_a_bad_env_kwarg_before_training(tmp_path, capsys):
+    from piezohyd_gym.cli import build_parser, main
+
+    run = tmp_path / "run"
+    argv = ["train", "--log-dir", str(run), "--results", str(tmp_path / "res"), "--no-progress-bar",
+            "--env-kwarg", "ambient_pressure=1e5", "--env-kwarg", "ambient_pressure=-5e5"]
+    assert main(argv) == 2
+    assert capsys.readouterr().err == (
+        "piezohyd train: error: --env-kwarg ambient_pressure=-500000.0: ambient_pressure must be >= "
+        "-101325.0 Pa (vacuum), got -500000.0\n"
+    )
+    assert not run.exists()  # nothing started
+    from piezohyd_gym.agents.train import args_from_namespace
+
+    ns = build_parser().parse_args(["train", "--env-kwarg", "ambient_pressure=1.0e5", "--env-kwarg", "observe_ambient=True"])
+    assert args_from_namespace(ns).env_kwargs == {"ambient_pressure": 100000.0, "observe_ambient": True}
