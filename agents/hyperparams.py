@@ -219,9 +219,12 @@ def config_from_mapping(raw: dict, algo: str, path: Path | None = None) -> AlgoC
         hp["action_noise"] = cls(mean=np.zeros(1), sigma=std * np.ones(1))
     elif "noise_std" in raw:
         raise ValueError(f"{where}: noise_std needs noise_type")
+    from .action_modes import ACTION_MODES  # the one table of action modes (imports the env: lazy)
+
     action_mode = str(raw.get("action_mode", "increment"))
-    if action_mode not in ("increment", "absolute"):
-        raise ValueError(f"{where}: action_mode must be 'increment' or 'absolute', got {action_mode!r}")
+    if action_mode not in ACTION_MODES:
+        allowed = " or ".join(repr(m) for m in ACTION_MODES)
+        raise ValueError(f"{where}: action_mode must be {allowed}, got {action_mode!r}")
     return AlgoConfig(
         algo=algo,
         action_mode=action_mode,

@@ -8,7 +8,7 @@ import numpy as np
 
 from .checks import require_finite
 from .physics.core import advance, initial_state
-from .physics.integrators import METHODS
+from .physics.choices import METHOD
 from .physics.model import P1, P2, X1, X2, get_plant
 from .physics.params import ActuatorParams
 from .physics.stack import field_from_voltage
@@ -81,8 +81,7 @@ def simulate(
         raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
     if not (isinstance(substeps, (int, np.integer)) and substeps >= 1):
         raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
-    if method not in METHODS:
-        raise ValueError(f"unknown integrator {method!r}; choose one of {METHODS}")
+    METHOD.check(method)
     plant = get_plant(params)
     batched = v.ndim == 2
     vb = v if batched else v[None, :]

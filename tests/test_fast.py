@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import itertools
 import os
 import subprocess
@@ -12,9 +13,10 @@ import pytest
 
 pytest.importorskip("numba")
 
+from piezohyd_gym.physics import choices as ch  # noqa: E402
 from piezohyd_gym.physics import core  # noqa: E402
 from piezohyd_gym.physics.core import CoreState, advance, initial_state  # noqa: E402
-from piezohyd_gym.physics.integrators import METHODS, STATE_SCALE  # noqa: E402
+from piezohyd_gym.physics.integrators import STATE_SCALE  # noqa: E402
 from piezohyd_gym.physics.model import Plant  # noqa: E402
 from piezohyd_gym.physics.params import load_params  # noqa: E402
 
@@ -72,8 +74,8 @@ def _assert_close(a: CoreState, b: CoreState) -> None:
 
 
 CASES = list(
-    itertools.product(METHODS, ("linear", "ferroelectric"), ("free_sphere", "clamped_cavity"),
-                      ("constant", "entrained_air"))
+    itertools.product(ch.METHOD.values, ch.STACK_MODEL.values, ch.KINEMATICS.values,
+                      ch.BULK_MODULUS_MODEL.values)
 )
 
 
@@ -86,6 +88,94 @@ def test_numba_matches_numpy(method, stack, kinematics, bulk):
     op = plant.operating_point(AMBIENT, n=3)
     assert np.all(np.abs(a.x[:, 4] - op.x2_rest_m) > 1e-5)
     assert worst < RTOL
+
+
+# Every combination of every choice table (plus the HEM's relay or kinetic form, a numeric
+# switch: kinetic_time_s 0 or > 0, meaningful for the ferroelectric stack only), on a short
+# random-walk drive: the numba path must agree with the NumPy reference in each.
+HEM_FORMS = {"relay": 0.0, "kinetic": 3e-5}  # [s] kinetic_time_s
+ALL_CHOICES = [
+    combo
+    for combo in itertools.product(ch.METHOD.values, ch.STACK_MODEL.values, ch.KINEMATICS.values,
+                                   ch.BULK_MODULUS_MODEL.values, ch.BIAS_MODE.values, HEM_FORMS)
+    if combo[1] == "ferroelectric" or combo[5] == "relay"
+]
+
+
+def test_all_choice_tables_are_covered():
+    # the product above covers every table of choices.py that the physics reads
+    assert {ch.METHOD, ch.STACK_MODEL, ch.KINEMATICS, ch.BULK_MODULUS_MODEL, ch.BIAS_MODE} == set(
+        ch.PARAM_CHOICES) | {ch.METHOD}
+    assert len(ALL_CHOICES) == len(ch.METHOD.values) * 2 * 2 * 2 * (1 + 2)
+
+
+@pytest.mark.parametrize("method, stack, kinematics, bulk, bias_mode, hem", ALL_CHOICES)
+def test_numba_matches_numpy_for_every_choice(method, stack, kinematics, bulk, bias_mode, hem):
+    bias = 406e3 if kinematics == "clamped_cavity" else 200e3  # free sphere: below its snap
+    p = load_params().replace(
+        stack={"model": stack},
+        diaphragm={"kinematics": kinematics},
+        fluid={"bulk_modulus_model": bulk},
+        operating={"bias_pressure_pa": bias, "bias_mode": bias_mode},
+        hysteresis={"kinetic_time_s": HEM_FORMS[hem]},
+    )
+    plant = Plant(p)
+    # an absolute bias loads the membrane with bias - P0: keep P0 below the bias
+    amb = AMBIENT if bias_mode == "tracks_ambient" else np.array([0.0, 0.25, 0.5]) * bias
+    op = plant.operating_point(amb, n=3)
+    rng = np.random.default_rng(sum(map(ord, method + stack + kinematics + bulk + bias_mode + hem)))
+    a = b = initial_state(plant, op)
+    v = np.zeros(3)
+    for _ in range(40):
+        v = np.clip(v + rng.uniform(-100.0, 150.0, 3), 0.0, 1000.0)  # [V] random walk
+        a = advance(plant, op, a, v, DT, 2, method, backend="numpy")
+        b = advance(plant, op, b, v, DT, 2, method, backend="numba")
+        _assert_close(a, b)
+    assert np.all(np.isfinite(a.x))
+    assert np.all(np.abs(a.x[:, 4] - op.x2_rest_m) > 1e-6)  # the drive moved the diaphragm
+
+
+def _corrupt(params, choice, value):
+    """A copy of ``params`` whose ``choice`` field is ``value``, bypassing validation."""
+    sec = copy.copy(getattr(params, choice.section))
+    object.__setattr__(sec, choice.field, value)
+    out = copy.copy(params)
+    object.__setattr__(out, choice.section, sec)
+    return out
+
+
+@pytest.mark.parametrize("choice", [ch.STACK_MODEL, ch.KINEMATICS, ch.BULK_MODULUS_MODEL], ids=lambda c: c.key)
+def test_packing_refuses_an_unknown_choice(choice):
+    """No silent default: a value outside the table raises, naming the key and the values."""
+    from piezohyd_gym.physics import fast
+
+    plant = Plant(load_params())
+    plant.params = _corrupt(plant.params, choice, "bogus")  # as if validation were bypassed
+    with pytest.raises(ValueError) as err:
+        fast.pack(plant)
+    assert str(err.value) == f"{choice.key} must be one of {choice.values}, got 'bogus'"
+
+
+def test_fast_driver_refuses_an_unknown_method():
+    from piezohyd_gym.physics import fast
+
+    plant = Plant(load_params())
+    op = plant.operating_point(0.0, n=1)
+    s = initial_state(plant, op)
+    with pytest.raises(ValueError, match=r"^method must be one of \('trbdf2', 'ros2', 'crank_nicolson', "
+                                         r"'backward_euler'\), got 'rk4'$"):
+        fast.advance_arrays(plant, s.x, s.hysterons, s.force_n, np.ones(1), op.ambient_pa, op.rest_pa,
+                            DT, 1, "rk4")
+
+
+def test_kernel_codes_come_from_the_tables():
+    from piezohyd_gym.physics import fast
+
+    assert fast.METHOD_CODES == {m: i for i, m in enumerate(ch.METHOD.values)}
+    assert (fast.KIN_FREE_SPHERE, fast.KIN_CLAMPED_CAVITY) == tuple(
+        ch.KINEMATICS.values.index(v) for v in ("free_sphere", "clamped_cavity"))
+    assert (fast.STACK_LINEAR, fast.STACK_FERRO) == tuple(
+        ch.STACK_MODEL.values.index(v) for v in ("linear", "ferroelectric"))
 
 
 @pytest.mark.parametrize("method", ["trbdf2", "ros2"])
@@ -148,7 +238,7 @@ def test_backend_keyword_selects_numpy(monkeypatch):
     monkeypatch.setattr(core, "BACKEND", "numpy")
     advance(plant, op, s, np.array([100.0]), DT, 2)  # module default numpy
     assert core.resolve_backend() == "numpy"
-    with pytest.raises(ValueError, match="unknown backend"):
+    with pytest.raises(ValueError, match=r"backend must be one of \('auto', 'numpy', 'numba'\), got 'cuda'"):
         advance(plant, op, s, np.array([100.0]), DT, 2, backend="cuda")
 
 

@@ -194,3 +194,41 @@ def test_ambient_pressure_changes_the_plant_when_bias_tracks_it():
     lo_c = pg.simulate(v, dt, params=same, ambient_pressure=0.0).displacement.max()
     hi_c = pg.simulate(v, dt, params=same, ambient_pressure=690e3).displacement.max()
     assert hi_c == pytest.approx(lo_c, rel=1e-9)  # no air law + tracking bias: no effect
+
+
+# ------------------------------------------------------------------ choices at dispatch sites
+def _corrupt(section, field, value):
+    """A copy of ``section`` whose ``field`` is ``value``, bypassing validation."""
+    import copy
+
+    out = copy.copy(section)
+    object.__setattr__(out, field, value)
+    return out
+
+
+def test_numpy_dispatch_refuses_an_unknown_choice():
+    """Each site that reads a choice raises for a value outside its table (no ``else:``)."""
+    from piezohyd_gym.physics import choices as ch
+    from piezohyd_gym.physics.model import Plant
+
+    p = pg.load_params()
+    d = _corrupt(p.diaphragm, "kinematics", "hinged")
+    for fn in (dia.pressure, dia.dpressure, dia.volume, dia.area, dia.darea, dia.stretch):
+        with pytest.raises(ValueError, match=r"^\[diaphragm\] kinematics must be one of \('free_sphere', 'clamped_cavity'\), got 'hinged'$"):
+            fn(np.zeros(2), d)
+    f = _corrupt(p.fluid, "bulk_modulus_model", "polytropic")
+    with pytest.raises(ValueError, match=r"^\[fluid\] bulk_modulus_model must be one of \('constant', 'entrained_air'\)"):
+        fl.bulk_modulus(np.zeros(2), f)
+    import copy
+
+    bad = copy.copy(p)
+    object.__setattr__(bad, "stack", _corrupt(p.stack, "model", "electrostrictive"))
+    with pytest.raises(ValueError, match=r"^\[stack\] model must be one of \('linear', 'ferroelectric'\)"):
+        Plant(bad)
+    plant = Plant(p)
+    plant.params = copy.copy(p)
+    object.__setattr__(plant.params, "operating", _corrupt(p.operating, "bias_mode", "gauge"))
+    with pytest.raises(ValueError, match=r"^\[operating\] bias_mode must be one of \('tracks_ambient', 'absolute'\)"):
+        plant.operating_point(0.0, n=1)
+    with pytest.raises(NotImplementedError, match="dispatch site implements"):
+        ch.KINEMATICS.pick("free_sphere", free_sphere=1)  # a site that forgot a value

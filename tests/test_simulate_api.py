@@ -9,6 +9,7 @@ import pytest
 
 import piezohyd_gym as pg
 from piezohyd_gym.studies.calibration import load_table2, peak_response
+from piezohyd_gym.physics.choices import PARAM_CHOICES
 from piezohyd_gym.physics.params import ActuatorParams, FluidParams, StackParams
 
 
@@ -80,7 +81,7 @@ def test_bad_voltage_is_refused(voltage, match):
         ({"dt": -1.0}, "dt must be a positive finite number of seconds"),
         ({"dt": float("nan")}, "dt must be a positive finite number of seconds"),
         ({"dt": 1e-5, "substeps": 0}, "substeps must be an integer >= 1"),
-        ({"dt": 1e-5, "method": "rk4"}, "unknown integrator 'rk4'"),
+        ({"dt": 1e-5, "method": "rk4"}, r"method must be one of \('trbdf2', .*\), got 'rk4'"),
         ({"dt": 1e-5, "ambient_pressure": np.zeros(3)}, r"ambient_pressure must be a scalar or have shape \(1,\)"),
         ({"dt": 1e-5, "ambient_pressure": float("nan")}, "ambient_pressure must be finite"),
         ({"dt": 1e-5, "params": "nonexistent"}, "unknown parameter set 'nonexistent'"),
@@ -97,13 +98,23 @@ def test_bad_arguments_are_refused(kwargs, match):
         (lambda: FluidParams(chamber1_volume_m3=-1e-6), r"FluidParams.chamber1_volume_m3 must be > 0, got -1e-06"),
         (lambda: FluidParams(chamber2_volume_m3=0.0), r"FluidParams.chamber2_volume_m3 must be > 0"),
         (lambda: StackParams(mass_kg=float("nan")), r"StackParams.mass_kg must be finite"),
-        (lambda: StackParams(model="quadratic"), r"StackParams.model must be one of \('linear', 'ferroelectric'\)"),
+        (lambda: StackParams(model="quadratic"), r"\[stack\] model must be one of \('linear', 'ferroelectric'\), got 'quadratic'"),
         (lambda: FluidParams(air_compliance_fraction=1.5), r"air_compliance_fraction must be in \[0, 1\]"),
     ],
 )
 def test_impossible_parameters_are_refused(build, match):
     with pytest.raises(ValueError, match=match):
         build()
+
+
+@pytest.mark.parametrize("choice", PARAM_CHOICES, ids=lambda c: c.key)
+def test_unknown_choice_is_refused_with_the_allowed_values(choice):
+    klass = type(getattr(ActuatorParams(), choice.section))
+    with pytest.raises(ValueError) as err:
+        klass(**{choice.field: "bogus"})
+    assert str(err.value) == f"[{choice.section}] {choice.field} must be one of {choice.values}, got 'bogus'"
+    for value in choice.values:  # and every value of the table is accepted
+        assert getattr(klass(**{choice.field: value}), choice.field) == value
 
 
 def test_unknown_config_key_is_refused(tmp_path):

@@ -34,7 +34,7 @@ import numpy as np
 from ..checks import require_finite
 from ..physics import diaphragm as dia
 from ..physics.core import CoreState, advance, initial_state
-from ..physics.integrators import METHODS
+from ..physics.choices import KINEMATICS, METHOD
 from ..physics.model import P1, P2, X2, get_plant
 from ..physics.params import ActuatorParams, load_params
 from . import targets as tg
@@ -175,8 +175,7 @@ class EnvConfig:
         s(self, "params", params)
         s(self, "dt", _num("dt", self.dt, positive=True))
         s(self, "substeps", _int("substeps", self.substeps, 1))
-        if self.method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        METHOD.check(self.method)
         s(self, "max_episode_steps", _int("max_episode_steps", self.max_episode_steps, 1))
         s(self, "max_voltage_step_v", _num("max_voltage_step_v", self.max_voltage_step_v, positive=True))
         s(self, "min_voltage_v", _num("min_voltage_v", self.min_voltage_v))
@@ -397,8 +396,14 @@ def check_limits(cfg: EnvConfig, plant, x: np.ndarray, x2_limit_m: float | None 
         x2_limit_m = stretch_limit_displacement(cfg.max_stretch, pr.diaphragm)
     x2 = x[:, X2]
     p1, p2 = x[:, P1], x[:, P2]
+    kin = pr.diaphragm.kinematics
+    if kin == "clamped_cavity":
+        reach = np.abs(x2)  # the cavity law is even in x2
+    elif kin == "free_sphere":
+        reach = x2
+    else:
+        raise KINEMATICS.error(kin)
     with np.errstate(invalid="ignore"):
-        reach = np.abs(x2) if pr.diaphragm.kinematics == "clamped_cavity" else x2
         p_lo = np.minimum(p1, p2)
         p_hi = np.maximum(p1, p2)
         return {

@@ -9,7 +9,7 @@ import numpy as np
 from gymnasium import spaces
 
 from .functional import EnvConfig, PiezoBatch, observation_names
-from .render import RENDER_FPS, RENDER_HISTORY, Renderer
+from .render import RENDER_FPS, RENDER_HISTORY, RENDER_MODES, Renderer
 
 __all__ = ["PiezoHydraulicEnv"]
 
@@ -160,7 +160,7 @@ class PiezoHydraulicEnv(gym.Env):
     * v0: initial version.
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": RENDER_FPS}
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": RENDER_FPS}
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any):
         self.config = EnvConfig.from_kwargs(kwargs)

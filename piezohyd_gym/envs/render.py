@@ -21,6 +21,8 @@ __all__ = ["Renderer", "draw_frame", "RENDER_HISTORY", "RENDER_FPS"]
 
 RENDER_HISTORY = 250  # steps of trace kept for the frame (5 ms at the default dt)
 RENDER_FPS = 30
+#: the render modes of both environments (their ``metadata["render_modes"]``)
+RENDER_MODES = ("human", "rgb_array")
 _FIGSIZE = (10.0, 6.0)  # [in]
 _DPI = 100
 
@@ -85,8 +87,8 @@ class Renderer:
     """Draws frames for one render mode (``"rgb_array"`` or ``"human"``)."""
 
     def __init__(self, render_mode: str, fps: int = RENDER_FPS):
-        if render_mode not in ("rgb_array", "human"):
-            raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}")
+        if render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode must be None or one of {list(RENDER_MODES)}, got {render_mode!r}")
         self.render_mode = render_mode
         self.fps = fps
         self._fig = None

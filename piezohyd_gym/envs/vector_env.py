@@ -12,7 +12,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .functional import EnvConfig, PiezoBatch, observation_names
-from .render import RENDER_FPS, RENDER_HISTORY, Renderer
+from .render import RENDER_FPS, RENDER_HISTORY, RENDER_MODES, Renderer
 
 __all__ = ["PiezoHydraulicVectorEnv"]
 
@@ -101,7 +101,7 @@ class PiezoHydraulicVectorEnv(VectorEnv):
     """
 
     metadata = {
-        "render_modes": ["human", "rgb_array"],
+        "render_modes": list(RENDER_MODES),
         "render_fps": RENDER_FPS,
         "autoreset_mode": AutoresetMode.SAME_STEP,
     }

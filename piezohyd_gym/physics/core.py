@@ -27,17 +27,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .integrators import METHODS, step
+from .choices import BACKEND as _BACKEND_CHOICE
+from .choices import METHOD
+from .integrators import step
 from .model import OperatingPoint, Plant
 from .stack import field_from_voltage, linear_force
 
 __all__ = ["CoreState", "initial_state", "advance", "stack_force", "BACKEND", "BACKENDS", "resolve_backend"]
 
-BACKENDS = ("auto", "numpy", "numba")
+#: the backend names, from the one table :data:`piezohyd_gym.physics.choices.BACKEND`
+BACKENDS = _BACKEND_CHOICE.values
 #: module default backend; "auto" = numba when importable, else numpy
-BACKEND = os.environ.get("PIEZOHYD_BACKEND", "auto").strip().lower() or "auto"
-if BACKEND not in BACKENDS:
-    raise ValueError(f"PIEZOHYD_BACKEND must be one of {BACKENDS}, got {BACKEND!r}")
+BACKEND = _BACKEND_CHOICE.check(
+    os.environ.get("PIEZOHYD_BACKEND", "auto").strip().lower() or "auto", key="PIEZOHYD_BACKEND"
+)
 try:
     _HAVE_NUMBA = importlib.util.find_spec("numba") is not None
 except (ImportError, ValueError):  # pragma: no cover - broken installation
@@ -80,7 +83,7 @@ def resolve_backend(backend: str | None = None) -> str:
         return b
     if b == "numpy":
         return b
-    raise ValueError(f"unknown backend {b!r}; choose one of {BACKENDS}")
+    raise _BACKEND_CHOICE.error(b)
 
 
 def _fast_module(strict: bool):
@@ -147,8 +150,7 @@ def advance(
     advanced one by one, and a row whose own solve fails gets a NaN state (its stack
     force and hysterons are still updated), for the caller's finiteness check to report.
     """
-    if method not in METHODS:
-        raise ValueError(f"unknown integrator {method!r}; choose one of {METHODS}")
+    METHOD.check(method)
     try:
         with np.errstate(all="ignore"):
             return _advance(plant, op, state, voltage_v, dt, substeps, method, backend)

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .choices import KINEMATICS
 from .params import DiaphragmParams
 
 __all__ = [
@@ -140,43 +141,56 @@ def _cc_darea(x, p):
 
 
 # ------------------------------------------------------------------------------ dispatch
+# one implementation per value of choices.KINEMATICS (pick refuses a missing or unknown one)
+def _fs_stretch(x, p):
+    return 1.0 + x / p.radius_m
+
+
+def _cc_stretch(x, p):
+    return _cc_parts(x, p)[1]
+
+
+def _fs_volume(x, p):
+    return p.area_m2 * x
+
+
+def _fs_area(x, p):
+    return np.full_like(x, p.area_m2)
+
+
+def _fs_darea(x, p):
+    return np.zeros_like(x)
+
+
+def _law(p: DiaphragmParams, **impl):
+    return KINEMATICS.pick(p.kinematics, **impl)
+
+
 def stretch(x, p: DiaphragmParams) -> np.ndarray:
     """Membrane stretch at displacement ``x`` [-]."""
-    x = np.asarray(x, dtype=float)
-    if p.kinematics == "free_sphere":
-        return 1.0 + x / p.radius_m
-    return _cc_parts(x, p)[1]
+    return _law(p, free_sphere=_fs_stretch, clamped_cavity=_cc_stretch)(np.asarray(x, dtype=float), p)
 
 
 def pressure(x, p: DiaphragmParams) -> np.ndarray:
     """Static pressure difference holding the membrane at displacement ``x`` [Pa]."""
-    x = np.asarray(x, dtype=float)
-    return _fs_pressure(x, p) if p.kinematics == "free_sphere" else _cc_pressure(x, p)
+    return _law(p, free_sphere=_fs_pressure, clamped_cavity=_cc_pressure)(np.asarray(x, dtype=float), p)
 
 
 def dpressure(x, p: DiaphragmParams) -> np.ndarray:
     """``d pressure / dx`` [Pa/m]."""
-    x = np.asarray(x, dtype=float)
-    return _fs_dpressure(x, p) if p.kinematics == "free_sphere" else _cc_dpressure(x, p)
+    return _law(p, free_sphere=_fs_dpressure, clamped_cavity=_cc_dpressure)(np.asarray(x, dtype=float), p)
 
 
 def volume(x, p: DiaphragmParams) -> np.ndarray:
     """Volume swept from the unstretched state [m^3] (paper eq. 15: ``A_r x`` for the sphere)."""
-    x = np.asarray(x, dtype=float)
-    return p.area_m2 * x if p.kinematics == "free_sphere" else _cc_volume(x, p)
+    return _law(p, free_sphere=_fs_volume, clamped_cavity=_cc_volume)(np.asarray(x, dtype=float), p)
 
 
 def area(x, p: DiaphragmParams) -> np.ndarray:
     """Effective area ``dV/dx`` [m^2]."""
-    x = np.asarray(x, dtype=float)
-    if p.kinematics == "free_sphere":
-        return np.full_like(x, p.area_m2)
-    return _cc_area(x, p)
+    return _law(p, free_sphere=_fs_area, clamped_cavity=_cc_area)(np.asarray(x, dtype=float), p)
 
 
 def darea(x, p: DiaphragmParams) -> np.ndarray:
     """``d area / dx`` [m]."""
-    x = np.asarray(x, dtype=float)
-    if p.kinematics == "free_sphere":
-        return np.zeros_like(x)
-    return _cc_darea(x, p)
+    return _law(p, free_sphere=_fs_darea, clamped_cavity=_cc_darea)(np.asarray(x, dtype=float), p)

@@ -25,6 +25,9 @@ A singular matrix (an exactly zero pivot, as LAPACK's ``getrf`` reports it) make
 
 Plant constants are packed once per :class:`~piezohyd_gym.physics.model.Plant` into a few
 float64 arrays (:func:`pack`, cached on the plant object; the parameters are not touched).
+The model choices become integer codes taken from the tables of
+:mod:`~piezohyd_gym.physics.choices` (``STACK_*``, ``KIN_*``, ``M_*`` below); an unknown
+value raises ``ValueError`` there, never falls through to a default branch.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import get_num_threads, njit, prange
 
+from . import choices as ch
 from . import fluid as fl
 from .diaphragm import MIN_STRETCH
 from .integrators import GAMMA as _GAMMA_PY
@@ -51,7 +55,30 @@ __all__ = ["pack", "Packed", "advance_arrays", "warmup", "METHOD_CODES", "PARALL
 #: makes the threaded driver *slower* in an env loop even where it wins back-to-back.
 PARALLEL_MIN_N = int(os.environ.get("PIEZOHYD_PARALLEL_MIN_N", "1024"))
 
-METHOD_CODES = {"trbdf2": 0, "ros2": 1, "crank_nicolson": 2, "backward_euler": 3}
+# ------------------------------------------------------------------- choice codes
+# The integer codes the kernels branch on come from the tables of choices.py (a value's
+# position); numba freezes these globals at compile time.  The kernels below implement
+# exactly these values: a table with another value makes this import fail, rather than
+# letting the kernels send the new value down some other value's branch.
+_IMPLEMENTED = {
+    ch.STACK_MODEL: ("linear", "ferroelectric"),
+    ch.KINEMATICS: ("free_sphere", "clamped_cavity"),
+    ch.BULK_MODULUS_MODEL: ("constant", "entrained_air"),  # through the packed (a, b) of fluid._coeffs
+    ch.METHOD: ("trbdf2", "ros2", "crank_nicolson", "backward_euler"),
+}
+for _c, _impl in _IMPLEMENTED.items():
+    if set(_c.values) != set(_impl):
+        raise ImportError(f"fast.py implements {_c.key} = {_impl}, the table of choices has {_c.values}")
+STACK_LINEAR = ch.STACK_MODEL.code("linear")
+STACK_FERRO = ch.STACK_MODEL.code("ferroelectric")
+KIN_FREE_SPHERE = ch.KINEMATICS.code("free_sphere")
+KIN_CLAMPED_CAVITY = ch.KINEMATICS.code("clamped_cavity")
+M_TRBDF2 = ch.METHOD.code("trbdf2")
+M_ROS2 = ch.METHOD.code("ros2")
+M_CRANK_NICOLSON = ch.METHOD.code("crank_nicolson")
+M_BACKWARD_EULER = ch.METHOD.code("backward_euler")
+#: integrator name -> kernel code (from :data:`piezohyd_gym.physics.choices.METHOD`)
+METHOD_CODES = {m: ch.METHOD.code(m) for m in ch.METHOD.values}
 
 # ---------------------------------------------------------------- packed constant layout
 (
@@ -83,17 +110,24 @@ class Packed(NamedTuple):
     weight: np.ndarray  # (M,)
     scale: np.ndarray  # (6,) STATE_SCALE
     ratio: np.ndarray  # (6, 6) s_j / s_i
-    kinematics: int  # 0 free sphere, 1 clamped cavity
-    ferro: int  # 0 linear stack, 1 HEM
+    kinematics: int  # choices.KINEMATICS code: KIN_FREE_SPHERE or KIN_CLAMPED_CAVITY
+    ferro: int  # choices.STACK_MODEL code: STACK_LINEAR or STACK_FERRO (HEM)
 
 
 def pack(plant: Plant) -> Packed:
-    """Pack (once; cached on ``plant``) the constants of a plant for the kernels."""
+    """Pack (once; cached on ``plant``) the constants of a plant for the kernels.
+
+    The choices become their codes (:meth:`~piezohyd_gym.physics.choices.Choice.code`): a
+    value outside the tables raises ``ValueError`` naming the key and the allowed values."""
     pk = plant.__dict__.get("_fast_packed")
     if pk is not None:
         return pk
     p = plant.params
     f, d, s, hy = p.fluid, p.diaphragm, p.stack, p.hysteresis
+    kin = ch.KINEMATICS.code(d.kinematics)
+    ferro = ch.STACK_MODEL.code(s.model)
+    if (ferro == STACK_FERRO) != (plant.hem is not None):
+        raise ValueError(f"plant has {'a' if plant.hem is not None else 'no'} HEM grid but [stack] model is {s.model!r}")
     c = np.zeros(N_CONST)
     c[C_MP], c[C_CP], c[C_KP], c[C_API] = plant.m_p, plant.c_p, plant.k_p, plant.a_pi
     c[C_RHO], c[C_V1], c[C_V20], c[C_RF] = plant.rho, plant.v1, plant.v20, plant.r_f
@@ -110,7 +144,7 @@ def pack(plant: Plant) -> Packed:
     c[C_TWOH] = 2.0 * d.thickness_m
     c[C_LAYER] = s.layer_thickness_m
     c[C_FPV] = s.force_per_volt
-    if plant.hem is not None:
+    if ferro == STACK_FERRO:
         c[C_BDEN] = np.sqrt(2.0) * hy.interaction_spread_v_per_m
         c[C_INVETA] = hy.inv_eta_f_per_m
         c[C_PR] = hy.remanent_polarization_c_per_m2
@@ -135,8 +169,8 @@ def pack(plant: Plant) -> Packed:
         weight=w,
         scale=sc,
         ratio=np.ascontiguousarray(sc[None, :] / sc[:, None]),
-        kinematics=0 if d.kinematics == "free_sphere" else 1,
-        ferro=0 if plant.hem is None else 1,
+        kinematics=kin,
+        ferro=ferro,
     )
     plant.__dict__["_fast_packed"] = pk  # a cache, not a change of the plant's constants
     return pk
@@ -167,7 +201,7 @@ def _ogden(og, lam, want_d):
 @njit(cache=True, inline="always")
 def _diaphragm(c, og, kin, x, want_d):
     """pressure, volume, area and (if want_d) dpressure, darea at displacement x."""
-    if kin == 0:  # free sphere
+    if kin == KIN_FREE_SPHERE:
         R = c[C_R]
         lam = max(1.0 + x / R, MIN_STRETCH_)
         g, dg = _ogden(og, lam, want_d)
@@ -179,7 +213,7 @@ def _diaphragm(c, og, kin, x, want_d):
             dlam = 1.0 / R if 1.0 + x / R > MIN_STRETCH_ else 0.0
             dpel = c[C_KFS] * (dg / lam - g / (lam * lam)) * dlam
         return pel, vol, area, dpel, 0.0
-    # clamped membrane + cylindrical cavity
+    # KIN_CLAMPED_CAVITY (pack admits no other code): clamped membrane + cylindrical cavity
     R = c[C_R]
     h = abs(x)
     u = min(h / R, 1.0)
@@ -360,7 +394,7 @@ def _step(c, og, kin, scale, ratio, method, x, fa, fb, h, amb, rest, out, w6, J,
     y = w6[2]
     yg = w6[3]
     r = w6[4]
-    if method == 0:  # TR-BDF2
+    if method == M_TRBDF2:
         fg_force = fa + TRG * (fb - fa)
         _rhs(c, og, kin, x, fa, amb, rest, f0, J, True)
         if not _factor(J, TRD * h, ratio, W, piv):
@@ -384,7 +418,7 @@ def _step(c, og, kin, scale, ratio, method, x, fa, fb, h, amb, rest, out, w6, J,
         for i in range(6):
             out[i] = y[i] - r[i]
         return True
-    if method == 1:  # ROS2
+    if method == M_ROS2:
         _rhs(c, og, kin, x, fa, amb, rest, f0, J, True)
         gh = ROSG * h
         if not _factor(J, gh, ratio, W, piv):
@@ -404,11 +438,11 @@ def _step(c, og, kin, scale, ratio, method, x, fa, fb, h, amb, rest, out, w6, J,
         for i in range(6):
             out[i] = x[i] + h * (1.5 * k1[i] + 0.5 * r[i])
         return True
-    if method == 2:  # Crank-Nicolson (linearly implicit trapezoidal, paper eq. 21)
+    if method == M_CRANK_NICOLSON:  # linearly implicit trapezoidal, paper eq. 21
         _rhs(c, og, kin, x, 0.5 * (fa + fb), amb, rest, f0, J, True)
         if not _factor(J, 0.5 * h, ratio, W, piv):
             return False
-    else:  # linearly implicit backward Euler
+    else:  # M_BACKWARD_EULER (advance_arrays admits no other code): linearly implicit Euler
         _rhs(c, og, kin, x, fb, amb, rest, f0, J, True)
         if not _factor(J, h, ratio, W, piv):
             return False
@@ -437,7 +471,7 @@ def _advance_range(lo, hi, c, og, ec, wt, scale, ratio, kin, ferro, method,
     hs = dt / substeps
     for n in range(lo, hi):
         # 1. stack force at the new sample
-        if ferro == 1:
+        if ferro == STACK_FERRO:
             e = volt[n] / c[C_LAYER]
             acc = 0.0
             for k in range(M):
@@ -453,7 +487,7 @@ def _advance_range(lo, hi, c, og, ec, wt, scale, ratio, kin, ferro, method,
                 acc += wt[k] if q < -6.0 else 0.5 * math.erfc(q) * wt[k]
             pol = e * c[C_INVETA] + c[C_PR] * (2.0 * acc - 1.0)
             f_new = c[C_A1] * (pol - c[C_P0])
-        else:
+        else:  # STACK_LINEAR
             f_new = c[C_FPV] * volt[n]
         f_out[n] = f_new
         # 2. substeps with the force linear over the sample
@@ -517,6 +551,7 @@ def advance_arrays(
 
     ``parallel=None`` picks the threaded driver for ``N >= PARALLEL_MIN_N``."""
     pk = pack(plant)
+    method_code = ch.METHOD.code(method)  # ValueError naming the allowed methods
     f64 = np.float64
     x = np.ascontiguousarray(x, dtype=f64)
     n = x.shape[0]
@@ -526,7 +561,8 @@ def advance_arrays(
             f"fast.advance_arrays: shapes x {x.shape}, force/voltage/ambient/rest "
             f"{[a.shape for a in vecs]} do not match N = {n}"
         )
-    if pk.ferro:
+    ferro = pk.ferro == STACK_FERRO
+    if ferro:
         h_in = np.ascontiguousarray(hysterons, dtype=f64)
         if h_in.shape != (n, pk.coercive.shape[0]):
             raise ValueError(f"hysteron state must have shape {(n, pk.coercive.shape[0])}, got {h_in.shape}")
@@ -537,7 +573,7 @@ def advance_arrays(
     f_out = np.empty(n)
     args = (
         pk.c, pk.ogden, pk.coercive, pk.weight, pk.scale, pk.ratio, pk.kinematics, pk.ferro,
-        METHOD_CODES[method], x, h_in, vecs[0], vecs[1], vecs[2], vecs[3],
+        method_code, x, h_in, vecs[0], vecs[1], vecs[2], vecs[3],
         float(dt), int(substeps), x_out, h_out, f_out,
     )
     if parallel is None:
@@ -549,7 +585,7 @@ def advance_arrays(
         bad = _advance_serial(*args)
     if bad:
         raise np.linalg.LinAlgError("Singular matrix")
-    return x_out, (h_out if pk.ferro else None), f_out
+    return x_out, (h_out if ferro else None), f_out
 
 
 def warmup() -> float:

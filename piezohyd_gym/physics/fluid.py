@@ -4,7 +4,7 @@ Pressures are in the model datum (the paper's: 0 Pa is the lab condition of Tabl
 ``FluidParams.atmospheric_pressure_pa`` converts to absolute pressure where physics needs
 it (the entrained-air compressibility).
 
-Bulk modulus, ``bulk_modulus_model``:
+Bulk modulus, ``bulk_modulus_model`` (:data:`~piezohyd_gym.physics.choices.BULK_MODULUS_MODEL`):
 
 * ``"constant"``: ``beta = bulk_modulus_pa`` (the paper).
 * ``"entrained_air"`` (default): the paper's 70 MPa (against 1150 MPa for pure oil) stands
@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .choices import BULK_MODULUS_MODEL
 from .params import FluidParams
 
 __all__ = [
@@ -40,9 +41,16 @@ MIN_ABS_PRESSURE_PA = 10e3  # [Pa] floor of the absolute pressure in the air law
 
 
 def _coeffs(f: FluidParams) -> tuple[float, float]:
+    """``(a, b)`` of ``1/beta = a + b (P_ref/P_abs)^2`` for the chosen law (also packed by fast.py)."""
+    return BULK_MODULUS_MODEL.pick(f.bulk_modulus_model, constant=_coeffs_constant, entrained_air=_coeffs_air)(f)
+
+
+def _coeffs_constant(f: FluidParams) -> tuple[float, float]:
+    return 1.0 / f.bulk_modulus_pa, 0.0
+
+
+def _coeffs_air(f: FluidParams) -> tuple[float, float]:
     excess = 1.0 / f.bulk_modulus_pa - 1.0 / f.oil_bulk_modulus_pa
-    if f.bulk_modulus_model == "constant":
-        return 1.0 / f.bulk_modulus_pa, 0.0
     frac = f.air_compliance_fraction
     return 1.0 / f.oil_bulk_modulus_pa + (1.0 - frac) * excess, frac * excess
 

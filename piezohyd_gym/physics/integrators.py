@@ -27,11 +27,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from .choices import METHOD
 from .model import NX, V1, OperatingPoint, Plant, rhs, rhs_jac
 
 __all__ = ["METHODS", "step", "STATE_SCALE"]
 
-METHODS = ("trbdf2", "ros2", "crank_nicolson", "backward_euler")
+#: the integrator names, from the one table :data:`piezohyd_gym.physics.choices.METHOD`
+METHODS = METHOD.values
 TRBDF2_GAMMA = 2.0 - np.sqrt(2.0)
 GAMMA = 1.0 + 1.0 / np.sqrt(2.0)
 #: typical magnitudes of the states, used to scale the linear solves
@@ -95,4 +97,4 @@ def step(
     if method == "backward_euler":
         f0, J = rhs_jac(plant, op, x, force1)
         return x + h * _solver(J, h)(f0)
-    raise ValueError(f"unknown integrator {method!r}; choose one of {METHODS}")
+    raise METHOD.error(method)

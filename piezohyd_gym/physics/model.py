@@ -35,6 +35,7 @@ import numpy as np
 
 from . import diaphragm as dia
 from . import fluid as fl
+from .choices import BIAS_MODE, STACK_MODEL
 from .params import ActuatorParams, load_params
 from .stack import HEMGrid, hem_grid
 
@@ -73,9 +74,9 @@ class Plant:
         self.r_f = fl.nozzle_resistance(f, s.piston_area_m2)
         self.m_r = d.mass_kg
         self.c_r = d.damping_n_s_per_m
-        self.hem: HEMGrid | None = (
-            hem_grid(params.hysteresis) if s.model == "ferroelectric" else None
-        )
+        self.hem: HEMGrid | None = STACK_MODEL.pick(
+            s.model, linear=lambda: None, ferroelectric=lambda: hem_grid(params.hysteresis)
+        )()
         self.hem_p0 = self.hem.rest_polarization() if self.hem is not None else 0.0
         # monotone branch of the elastic law from 0 up to its first maximum, for rest solves
         R = d.radius_m
@@ -130,7 +131,11 @@ class Plant:
         if not np.all(np.isfinite(amb)):
             raise ValueError("ambient_pressure must be finite, got NaN or infinity")
         op = self.params.operating
-        rest = amb + op.bias_pressure_pa if op.bias_mode == "tracks_ambient" else np.full_like(amb, op.bias_pressure_pa)
+        rest = BIAS_MODE.pick(
+            op.bias_mode,
+            tracks_ambient=lambda: amb + op.bias_pressure_pa,
+            absolute=lambda: np.full_like(amb, op.bias_pressure_pa),
+        )()
         x2r = self.diaphragm_rest(rest - amb)
         return OperatingPoint(ambient_pa=amb, rest_pa=rest, x2_rest_m=x2r)
 

@@ -25,6 +25,9 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from . import choices as ch
+from .choices import Choice
+
 __all__ = [
     "StackParams",
     "HysteresisParams",
@@ -73,12 +76,9 @@ def _check_nonneg(obj: Any, *names: str) -> None:
             raise ValueError(f"{type(obj).__name__}.{n} must be >= 0, got {v!r}")
 
 
-def _check_choice(obj: Any, name: str, choices: tuple[str, ...]) -> None:
-    v = getattr(obj, name)
-    if v not in choices:
-        raise ValueError(
-            f"{type(obj).__name__}.{name} must be one of {choices}, got {v!r}"
-        )
+def _check_choice(obj: Any, choice: Choice) -> None:
+    """``[section] field must be one of (...)`` unless the field's value is in its table."""
+    choice.check(getattr(obj, choice.field))
 
 
 @dataclass(frozen=True)
@@ -96,7 +96,7 @@ class StackParams:
 
     def __post_init__(self) -> None:
         _check_finite(self)
-        _check_choice(self, "model", ("linear", "ferroelectric"))
+        _check_choice(self, ch.STACK_MODEL)
         _check_positive(
             self,
             "length_m",
@@ -172,7 +172,7 @@ class FluidParams:
 
     def __post_init__(self) -> None:
         _check_finite(self)
-        _check_choice(self, "bulk_modulus_model", ("constant", "entrained_air"))
+        _check_choice(self, ch.BULK_MODULUS_MODEL)
         _check_positive(
             self,
             "density_kg_per_m3",
@@ -224,7 +224,7 @@ class DiaphragmParams:
         object.__setattr__(self, "ogden_mu_pa", tuple(float(v) for v in self.ogden_mu_pa))
         object.__setattr__(self, "ogden_alpha", tuple(float(v) for v in self.ogden_alpha))
         _check_finite(self)
-        _check_choice(self, "kinematics", ("free_sphere", "clamped_cavity"))
+        _check_choice(self, ch.KINEMATICS)
         _check_positive(self, "radius_m", "thickness_m", "density_kg_per_m3")
         _check_nonneg(self, "damping_n_s_per_m", "added_mass_kg")
         if len(self.ogden_mu_pa) != len(self.ogden_alpha) or not self.ogden_mu_pa:
@@ -271,7 +271,7 @@ class OperatingParams:
 
     def __post_init__(self) -> None:
         _check_finite(self)
-        _check_choice(self, "bias_mode", ("tracks_ambient", "absolute"))
+        _check_choice(self, ch.BIAS_MODE)
 
 
 @dataclass(frozen=True)

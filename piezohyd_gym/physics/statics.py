@@ -15,6 +15,7 @@ import numpy as np
 
 from . import diaphragm as dia
 from . import fluid as fl
+from .choices import STACK_MODEL
 from .model import get_plant
 from .params import ActuatorParams
 from .stack import field_from_voltage, hem_grid
@@ -61,8 +62,11 @@ def loop_width(params: ActuatorParams, v_max: float = 1000.0) -> float:
 
 def peak_force(params: ActuatorParams, voltages: np.ndarray) -> np.ndarray:
     """Stack blocked force [N] at the peak of a 0 -> V ramp from the poled rest state."""
-    if params.stack.model == "linear":
+    model = params.stack.model
+    if model == "linear":
         return params.stack.force_per_volt * np.asarray(voltages, float)
+    if model != "ferroelectric":
+        raise STACK_MODEL.error(model)
     h = params.hysteresis
     e, dfrac = _ascending_dpol(params, np.asarray(voltages, float))
     return h.force_coeff_n_m2_per_c * (e * h.inv_eta_f_per_m + 2.0 * h.remanent_polarization_c_per_m2 * dfrac)

@@ -1,0 +1,183 @@
+"""The allowed values of every string-valued model choice, defined once.
+
+Each :class:`Choice` is the single table of one switch: its allowed values in a fixed
+order, what each value means, and where it is set.  Everything else reads these tables:
+
+* parameter validation (:mod:`~piezohyd_gym.physics.params`): an unknown value raises
+  ``ValueError("[diaphragm] kinematics must be one of ('free_sphere', 'clamped_cavity'),
+  got 'hinged'")``;
+* the NumPy dispatch sites (:meth:`Choice.pick` insists on one implementation per value);
+* the numba packing (:mod:`~piezohyd_gym.physics.fast`): the integer code of a value is
+  its position in the table (:meth:`Choice.code`), an unknown value raises;
+* the tests, which run every combination of the tables (``tests/test_fast.py``).
+
+Switches of a parameter set (a TOML key ``[section] field``):
+
+==============================  ===========================================================
+``[stack] model``               :data:`STACK_MODEL`
+``[fluid] bulk_modulus_model``  :data:`BULK_MODULUS_MODEL`
+``[diaphragm] kinematics``      :data:`KINEMATICS`
+``[operating] bias_mode``       :data:`BIAS_MODE`
+==============================  ===========================================================
+
+Switches of a run (arguments, not parameters): :data:`METHOD` (``method=`` of
+:func:`~piezohyd_gym.simulate`, :func:`~piezohyd_gym.physics.core.advance`, the env) and
+:data:`BACKEND` (``backend=`` / ``PIEZOHYD_BACKEND``).
+
+Not a string switch: the HEM's relay or kinetic form is chosen by the number
+``[hysteresis] kinetic_time_s`` (0 = rate-independent relay, > 0 = kinetic relaxation with
+that time constant); the tests cover both forms.
+
+Adding a value: append it to its table (never reorder: the compiled kernels of ``fast.py``
+are cached by numba, which does not notice a change of this file, and they compare codes
+that were frozen at compile time -- the all-combinations test would catch the mismatch),
+then implement it at every :meth:`Choice.pick` site and in ``fast.py``, whose import
+refuses a table it does not implement.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+__all__ = [
+    "Choice",
+    "STACK_MODEL",
+    "BULK_MODULUS_MODEL",
+    "KINEMATICS",
+    "BIAS_MODE",
+    "METHOD",
+    "BACKEND",
+    "PARAM_CHOICES",
+    "RUN_CHOICES",
+]
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True, eq=False)
+class Choice:
+    """One switch: allowed values (in code order) with their meaning, and its key.
+
+    ``section`` is the parameter-file section (``None`` for a run argument) and ``field``
+    the key; :attr:`key` is how messages name it (``"[stack] model"``, ``"method"``).
+    """
+
+    section: str | None
+    field: str
+    options: tuple[tuple[str, str], ...]  # (value, meaning), in code order
+
+    @property
+    def values(self) -> tuple[str, ...]:
+        return tuple(v for v, _ in self.options)
+
+    @property
+    def meanings(self) -> dict[str, str]:
+        return dict(self.options)
+
+    @property
+    def key(self) -> str:
+        return self.field if self.section is None else f"[{self.section}] {self.field}"
+
+    def error(self, value: Any, key: str | None = None) -> Exception:
+        """The exception for a value the caller cannot handle.
+
+        An unknown value gives ``ValueError`` listing the allowed ones; a value of the table
+        that the caller has no branch for is a programming error (``NotImplementedError``).
+        """
+        if isinstance(value, str) and value in self.values:
+            return NotImplementedError(f"{key or self.key} = {value!r} is in the table of choices but not implemented here")
+        return ValueError(f"{key or self.key} must be one of {self.values}, got {value!r}")
+
+    def check(self, value: Any, key: str | None = None) -> str:
+        """``value`` if it is one of :attr:`values`, else ``ValueError`` naming the key."""
+        if isinstance(value, str) and value in self.values:
+            return value
+        raise self.error(value, key)
+
+    def code(self, value: Any) -> int:
+        """Integer code of ``value`` (its position in the table) for the compiled kernels."""
+        return self.values.index(self.check(value))
+
+    def pick(self, value: Any, **impl: T) -> T:
+        """``impl[value]``; ``impl`` must name every value of the table, exactly.
+
+        A dispatch site written with ``pick`` cannot silently send a new value of the table
+        to another value's code path (there is no ``else:``).
+        """
+        if set(impl) != set(self.values):
+            raise NotImplementedError(
+                f"{self.key}: dispatch site implements {sorted(impl)}, the table has {sorted(self.values)}"
+            )
+        return impl[self.check(value)]
+
+
+STACK_MODEL = Choice(
+    "stack",
+    "model",
+    (
+        ("linear", "linear piezoelectric stack, blocked force c V with c = n d33 k_p (paper eqs. 1, 4)"),
+        ("ferroelectric", "homogenized energy model (relay hysterons), force a1 (P~(E) - P~_0) (paper eq. 5)"),
+    ),
+)
+
+BULK_MODULUS_MODEL = Choice(
+    "fluid",
+    "bulk_modulus_model",
+    (
+        ("constant", "beta = bulk_modulus_pa at every pressure (the paper)"),
+        (
+            "entrained_air",
+            "a fraction air_compliance_fraction of the excess compliance over pure oil is free air, "
+            "compressed isothermally: beta rises with the absolute pressure (see fluid.py)",
+        ),
+    ),
+)
+
+KINEMATICS = Choice(
+    "diaphragm",
+    "kinematics",
+    (
+        ("free_sphere", "the paper's thin free sphere: stretch 1 + x2/R, volume A_r x2; snaps through near stretch 1.4"),
+        (
+            "clamped_cavity",
+            "membrane clamped on radius R: spherical cap up to a hemisphere, then a hemispherical cap "
+            "on a cylindrical skirt up the cavity (see diaphragm.py)",
+        ),
+    ),
+)
+
+BIAS_MODE = Choice(
+    "operating",
+    "bias_mode",
+    (
+        ("tracks_ambient", "internal rest pressure P0 + bias_pressure_pa: the accumulator is referenced to the supply"),
+        ("absolute", "internal rest pressure bias_pressure_pa whatever P0 is: the rest load changes with P0"),
+    ),
+)
+
+METHOD = Choice(
+    None,
+    "method",
+    (
+        ("trbdf2", "TR-BDF2, gamma = 2 - sqrt 2: second order, L-stable (default)"),
+        ("ros2", "two-stage Rosenbrock ROS2 (Verwer et al. 1999): second order, L-stable"),
+        ("crank_nicolson", "the paper's eq. 21, linearly implicit trapezoidal: second order, A-stable"),
+        ("backward_euler", "linearly implicit Euler: first order, L-stable"),
+    ),
+)
+
+BACKEND = Choice(
+    None,
+    "backend",
+    (
+        ("auto", "numba when it imports, else NumPy (with one RuntimeWarning)"),
+        ("numpy", "the NumPy reference path"),
+        ("numba", "the compiled path of fast.py (an error if numba is missing)"),
+    ),
+)
+
+#: the switches of a parameter set, in section order
+PARAM_CHOICES: tuple[Choice, ...] = (STACK_MODEL, BULK_MODULUS_MODEL, KINEMATICS, BIAS_MODE)
+#: the switches of a run
+RUN_CHOICES: tuple[Choice, ...] = (METHOD, BACKEND)
