@@ -95,11 +95,11 @@ def test_bad_arguments_are_refused(kwargs, match):
 @pytest.mark.parametrize(
     "build, match",
     [
-        (lambda: FluidParams(chamber1_volume_m3=-1e-6), r"FluidParams.chamber1_volume_m3 must be > 0, got -1e-06"),
-        (lambda: FluidParams(chamber2_volume_m3=0.0), r"FluidParams.chamber2_volume_m3 must be > 0"),
-        (lambda: StackParams(mass_kg=float("nan")), r"StackParams.mass_kg must be finite"),
+        (lambda: FluidParams(chamber1_volume_m3=-1e-6), r"^\[fluid\] chamber1_volume_m3 must be > 0, got -1e-06$"),
+        (lambda: FluidParams(chamber2_volume_m3=0.0), r"^\[fluid\] chamber2_volume_m3 must be > 0, got 0.0$"),
+        (lambda: StackParams(mass_kg=float("nan")), r"^\[stack\] mass_kg must be finite, got nan$"),
         (lambda: StackParams(model="quadratic"), r"\[stack\] model must be one of \('linear', 'ferroelectric'\), got 'quadratic'"),
-        (lambda: FluidParams(air_compliance_fraction=1.5), r"air_compliance_fraction must be in \[0, 1\]"),
+        (lambda: FluidParams(air_compliance_fraction=1.5), r"^\[fluid\] air_compliance_fraction must be in \[0, 1\], got 1.5$"),
     ],
 )
 def test_impossible_parameters_are_refused(build, match):
@@ -121,16 +121,16 @@ def test_unknown_config_key_is_refused(tmp_path):
     good = (pg.load_params().to_dict())
     bad = dict(good)
     bad["fluid"] = dict(good["fluid"], chamber_volume_m3=1e-6)
-    with pytest.raises(ValueError, match=r"unknown config key fluid.'chamber_volume_m3'"):
+    with pytest.raises(ValueError, match=r"^unknown key \[fluid\] chamber_volume_m3 in <dict>; the keys of \[fluid\] are"):
         ActuatorParams.from_dict(bad)
     path = tmp_path / "bad.toml"
     path.write_text('name = "x"\n[pump]\nrate = 1.0\n')
-    with pytest.raises(ValueError, match=r"unknown config key 'pump' in .*bad.toml"):
+    with pytest.raises(ValueError, match=r"^unknown section \[pump\] in .*bad.toml; the sections are"):
         pg.load_params(path)
-    path.write_text('[fluid]\nchamber1_volume_m3 = "big"\n')
-    with pytest.raises(ValueError, match=r"FluidParams.chamber1_volume_m3 in .* must be a number"):
+    path.write_text('extends = "calibrated"\n[fluid]\nchamber1_volume_m3 = "big"\n')
+    with pytest.raises(ValueError, match=r"^\[fluid\] chamber1_volume_m3 must be a number, got 'big' in .*bad.toml$"):
         pg.load_params(path)
-    with pytest.raises(ValueError, match=r"unknown key 'volume' in section \[fluid\]"):
+    with pytest.raises(ValueError, match=r"^unknown key \[fluid\] volume; the keys of \[fluid\] are"):
         pg.load_params().replace(fluid={"volume": 1.0})
 
 

@@ -91,6 +91,10 @@ def nozzle_resistance(f: FluidParams, piston_area_m2: float) -> float:
     """
     a_o = np.pi * (0.5 * f.orifice_diameter_m) ** 2
     k = (1.0 + f.loss_coefficient) / a_o**2 - 1.0 / piston_area_m2**2
-    if k <= 0:
-        raise ValueError("FluidParams: orifice must be smaller than the piston for a positive loss")
+    if not k > 0:
+        raise ValueError(
+            f"[fluid] orifice_diameter_m = {f.orifice_diameter_m!r} gives no positive nozzle loss against "
+            f"the piston ([stack] piston_area_m2 = {piston_area_m2!r}): the orifice area must be below "
+            "sqrt(1 + loss_coefficient) times the piston area"
+        )
     return float(f.nominal_flow_m3_per_s * k)

@@ -1,29 +1,48 @@
 """Parameters of the piezohydraulic actuator model, as frozen dataclasses.
 
 Every quantity is SI; the field name or its comment gives the unit.  A parameter set is
-read from a TOML file in ``configs/`` by :func:`load_params` and validated on
-construction: an unknown key, a missing section, a non-finite number or an impossible
-value (negative volume, zero mass, ...) raises ``ValueError`` naming the offending field.
-
-The sections mirror the physical sub-systems (see ``docs`` in the README and
-``shared/docs/model-notes.md``):
+read from a TOML file in ``configs/`` by :func:`load_params`; the sections mirror the
+physical sub-systems (see ``shared/docs/model-notes.md``):
 
 * ``stack``      -- PZT stack and piston (linear piezoelectric or ferroelectric HEM),
 * ``hysteresis`` -- the homogenized energy model (HEM) of the stack,
 * ``fluid``      -- two lumped oil chambers, nozzle resistance, bulk modulus law,
 * ``diaphragm``  -- Ogden rubber diaphragm and its kinematics,
 * ``operating``  -- bias pressure and how it follows the ambient pressure.
+
+Validation.  Every field carries its check (``metadata["spec"]``, next to its default):
+type, finiteness and range; the string switches take their allowed values from
+:mod:`~piezohyd_gym.physics.choices`.  A bad value raises ``ValueError`` naming the key
+with its section, e.g. ``[fluid] chamber1_volume_m3 must be > 0, got -1e-06`` (followed by
+``in <file>`` when it came from a file).  Upper bounds marked "sanity bound" are orders of
+magnitude beyond any actuator this model describes; they catch typos and unit slips (and
+keep the numerics finite), they do not restrict designs.
+
+Parameter files are complete or say what they inherit:
+
+* a missing section or key is an error naming it (``[fluid] chamber1_volume_m3 missing in
+  my.toml``) -- there is no silent fallback to the (uncalibrated) dataclass defaults;
+* ``extends = "calibrated"`` (a shipped set name, or a ``.toml`` path relative to the file)
+  inherits every value the file does not set; ``name`` is never inherited (default
+  ``"custom"``);
+* an unknown section or key is an error naming it;
+* a file's set must have a rest state at ambient pressure 0 Pa (the bias below the
+  membrane's instability pressure, see :meth:`~piezohyd_gym.physics.model.Plant.diaphragm_rest`).
+  :meth:`ActuatorParams.replace` does not check this (the plant reports it when it is used).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
+import os
 import tomllib
-from importlib import resources
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
+from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from . import choices as ch
 from .choices import Choice
@@ -55,58 +74,127 @@ def _shipped_sets() -> dict[str, Any]:
     }
 
 
-def _check_finite(obj: Any) -> None:
+# ============================================================================ field specs
+@dataclass(frozen=True)
+class _Spec:
+    """How one field is checked: ``kind`` and its range ``lo``/``hi``."""
+
+    kind: str  # "number" | "fraction" | "integer" | "numbers" | "choice"
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False  # lo itself excluded ("> lo")
+    choice: Choice | None = None
+    max_len: int = 0  # "numbers": at most this many entries
+
+
+def _positive(default: float, hi: float) -> Any:
+    """A number in ``(0, hi]`` (``hi`` a sanity bound)."""
+    return field(default=default, metadata={"spec": _Spec("number", 0.0, hi, lo_open=True)})
+
+
+def _nonneg(default: float, hi: float) -> Any:
+    """A number in ``[0, hi]`` (``hi`` a sanity bound)."""
+    return field(default=default, metadata={"spec": _Spec("number", 0.0, hi)})
+
+
+def _number(default: float, lo: float, hi: float) -> Any:
+    """A number in ``[lo, hi]`` (sanity bounds)."""
+    return field(default=default, metadata={"spec": _Spec("number", lo, hi)})
+
+
+def _fraction(default: float) -> Any:
+    return field(default=default, metadata={"spec": _Spec("fraction", 0.0, 1.0)})
+
+
+def _integer(default: int, lo: int, hi: int) -> Any:
+    return field(default=default, metadata={"spec": _Spec("integer", lo, hi)})
+
+
+def _numbers(default: tuple[float, ...], bound: float, max_len: int) -> Any:
+    """A non-empty list of numbers, each in ``[-bound, bound]`` (a sanity bound)."""
+    return field(default=default, metadata={"spec": _Spec("numbers", -bound, bound, max_len=max_len)})
+
+
+def _choice(c: Choice, default: str) -> Any:
+    return field(default=default, metadata={"spec": _Spec("choice", choice=c)})
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, numbers.Real) and not isinstance(v, bool)
+
+
+def _bounds(key: str, v: float, s: _Spec) -> None:
+    if s.kind == "fraction":
+        if not s.lo <= v <= s.hi:
+            raise ValueError(f"{key} must be in [{s.lo:g}, {s.hi:g}], got {v!r}")
+        return
+    if s.lo is not None:
+        if s.lo_open and not v > s.lo:
+            raise ValueError(f"{key} must be > {s.lo:g}, got {v!r}")
+        if not s.lo_open and not v >= s.lo:
+            raise ValueError(f"{key} must be >= {s.lo:g}, got {v!r}")
+    if s.hi is not None and not v <= s.hi:
+        raise ValueError(f"{key} must be <= {s.hi:g} (sanity bound), got {v!r}")
+
+
+def _check_field(section: str, name: str, s: _Spec, v: Any) -> Any:
+    """The checked (and normalised: float, int, tuple of floats) value of one field."""
+    key = f"[{section}] {name}"
+    if s.kind == "choice":
+        return s.choice.check(v, key)
+    if s.kind == "integer":
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral):
+            raise ValueError(f"{key} must be an integer, got {v!r}")
+        v = int(v)
+        _bounds(key, v, s)
+        return v
+    if s.kind in ("number", "fraction"):
+        if not _is_number(v):
+            raise ValueError(f"{key} must be a number, got {v!r}")
+        v = float(v)
+        if not math.isfinite(v):
+            raise ValueError(f"{key} must be finite, got {v!r}")
+        _bounds(key, v, s)
+        return v
+    if s.kind == "numbers":
+        seq = v.tolist() if hasattr(v, "tolist") and getattr(v, "ndim", None) == 1 else v
+        if not isinstance(seq, (list, tuple)) or not all(_is_number(x) for x in seq):
+            raise ValueError(f"{key} must be a list of numbers, got {v!r}")
+        out = tuple(float(x) for x in seq)
+        if not 1 <= len(out) <= s.max_len:
+            raise ValueError(f"{key} must have 1 to {s.max_len} entries, got {len(out)}")
+        if not all(math.isfinite(x) for x in out):
+            raise ValueError(f"{key} must hold finite numbers, got {list(out)!r}")
+        if not all(s.lo <= x <= s.hi for x in out):
+            raise ValueError(f"{key} entries must be in [{s.lo:g}, {s.hi:g}] (sanity bound), got {list(out)!r}")
+        return out
+    raise AssertionError(f"unknown spec kind {s.kind!r}")  # pragma: no cover
+
+
+def _validate(obj: Any) -> None:
+    """Check and normalise every field of a section dataclass (in place: frozen setattr)."""
     for f in fields(obj):
-        v = getattr(obj, f.name)
-        if isinstance(v, float) and not math.isfinite(v):
-            raise ValueError(f"{type(obj).__name__}.{f.name} must be finite, got {v!r}")
+        object.__setattr__(obj, f.name, _check_field(obj.SECTION, f.name, f.metadata["spec"], getattr(obj, f.name)))
 
 
-def _check_positive(obj: Any, *names: str) -> None:
-    for n in names:
-        v = getattr(obj, n)
-        if not v > 0:
-            raise ValueError(f"{type(obj).__name__}.{n} must be > 0, got {v!r}")
-
-
-def _check_nonneg(obj: Any, *names: str) -> None:
-    for n in names:
-        v = getattr(obj, n)
-        if not v >= 0:
-            raise ValueError(f"{type(obj).__name__}.{n} must be >= 0, got {v!r}")
-
-
-def _check_choice(obj: Any, choice: Choice) -> None:
-    """``[section] field must be one of (...)`` unless the field's value is in its table."""
-    choice.check(getattr(obj, choice.field))
-
-
+# =============================================================================== sections
 @dataclass(frozen=True)
 class StackParams:
     """PZT stack and piston (paper eqs. 1-5, Table 3)."""
 
-    model: str = "ferroelectric"  # "linear" | "ferroelectric"
-    length_m: float = 22e-3  # [m] stack length L
-    n_layers: int = 44  # [-] inferred: 0.5 mm layers, 1000 V -> 2 MV/m
-    stiffness_n_per_m: float = 1.026e9  # [N/m] k_p
-    damping_n_s_per_m: float = 1.026e5  # [N s/m] c_p
-    mass_kg: float = 58e-3  # [kg] m_p
-    d33_m_per_v: float = 525e-12  # [m/V] effective d33
-    piston_area_m2: float = math.pi * 22.2e-3**2  # [m^2] A_pi (44.4 mm piston)
+    SECTION: ClassVar[str] = "stack"
+
+    model: str = _choice(ch.STACK_MODEL, "ferroelectric")  # "linear" | "ferroelectric"
+    length_m: float = _positive(22e-3, 1.0)  # [m] stack length L
+    n_layers: int = _integer(44, 1, 100_000)  # [-] inferred: 0.5 mm layers, 1000 V -> 2 MV/m
+    stiffness_n_per_m: float = _positive(1.026e9, 1e13)  # [N/m] k_p
+    damping_n_s_per_m: float = _nonneg(1.026e5, 1e10)  # [N s/m] c_p
+    mass_kg: float = _positive(58e-3, 1e3)  # [kg] m_p
+    d33_m_per_v: float = _positive(525e-12, 1e-6)  # [m/V] effective d33
+    piston_area_m2: float = _positive(math.pi * 22.2e-3**2, 1.0)  # [m^2] A_pi (44.4 mm piston)
 
     def __post_init__(self) -> None:
-        _check_finite(self)
-        _check_choice(self, ch.STACK_MODEL)
-        _check_positive(
-            self,
-            "length_m",
-            "n_layers",
-            "stiffness_n_per_m",
-            "mass_kg",
-            "d33_m_per_v",
-            "piston_area_m2",
-        )
-        _check_nonneg(self, "damping_n_s_per_m")
+        _validate(self)
 
     @property
     def layer_thickness_m(self) -> float:  # [m]
@@ -129,70 +217,47 @@ class HysteresisParams:
     average, so the force is zero at the poled rest state.
     """
 
-    coercive_field_v_per_m: float = 1.0e6  # [V/m] median E_c (Table 4)
-    interaction_spread_v_per_m: float = 0.8e6  # [V/m] b (Table 4)
-    lognormal_spread: float = 0.5  # [-] c (Table 4 prints 5e5; read as 0.5)
-    inv_eta_f_per_m: float = 1.6e-8  # [F/m] reversible susceptibility 1/eta
-    remanent_polarization_c_per_m2: float = 0.3  # [C/m^2] P_R
-    force_coeff_n_m2_per_c: float = 6.2e4  # [N m^2/C] a1 (Table 4; calibrated)
-    n_coercive: int = 32  # [-] Gauss-Legendre points in E_c (E_I is integrated exactly)
-    kinetic_time_s: float = 0.0  # [s] 0 -> rate-independent relay; >0 -> kinetic relaxation
+    SECTION: ClassVar[str] = "hysteresis"
+
+    coercive_field_v_per_m: float = _positive(1.0e6, 1e9)  # [V/m] median E_c (Table 4)
+    interaction_spread_v_per_m: float = _positive(0.8e6, 1e9)  # [V/m] b (Table 4)
+    lognormal_spread: float = _positive(0.5, 5.0)  # [-] c (Table 4 prints 5e5; read as 0.5)
+    inv_eta_f_per_m: float = _nonneg(1.6e-8, 1e-3)  # [F/m] reversible susceptibility 1/eta
+    remanent_polarization_c_per_m2: float = _positive(0.3, 10.0)  # [C/m^2] P_R
+    force_coeff_n_m2_per_c: float = _positive(6.2e4, 1e10)  # [N m^2/C] a1 (Table 4; calibrated)
+    # [-] Gauss-Legendre points in E_c (E_I is integrated exactly); the bound keeps the grid cheap
+    n_coercive: int = _integer(32, 1, 1024)
+    kinetic_time_s: float = _nonneg(0.0, 1e3)  # [s] 0 -> rate-independent relay; >0 -> kinetic relaxation
 
     def __post_init__(self) -> None:
-        _check_finite(self)
-        _check_positive(
-            self,
-            "coercive_field_v_per_m",
-            "interaction_spread_v_per_m",
-            "lognormal_spread",
-            "remanent_polarization_c_per_m2",
-            "force_coeff_n_m2_per_c",
-            "n_coercive",
-        )
-        _check_nonneg(self, "inv_eta_f_per_m", "kinetic_time_s")
+        _validate(self)
 
 
 @dataclass(frozen=True)
 class FluidParams:
     """Two lumped oil elements joined by the nozzle resistance (paper eqs. 8-15)."""
 
-    density_kg_per_m3: float = 760.0  # [kg/m^3] DC200 0.65 cSt
-    viscosity_pa_s: float = 4.94e-4  # [Pa s]
-    chamber1_volume_m3: float = 3.0e-6  # [m^3] V1, cylinder head (not in paper: calibrated)
-    chamber2_volume_m3: float = 1.0e-6  # [m^3] V20, element at the diaphragm (calibrated)
-    bulk_modulus_pa: float = 70e6  # [Pa] beta_eff at the reference absolute pressure
-    oil_bulk_modulus_pa: float = 1150e6  # [Pa] published pure-oil value
-    bulk_modulus_model: str = "entrained_air"  # "constant" | "entrained_air"
-    air_compliance_fraction: float = 0.5  # [-] share of the excess compliance that is free air
-    reference_abs_pressure_pa: float = 507e3  # [Pa] absolute pressure where beta = bulk_modulus_pa
-    atmospheric_pressure_pa: float = 101.325e3  # [Pa] offset of the model datum to absolute
-    orifice_diameter_m: float = 2.1e-3  # [m] A_o in the nozzle loss
-    loss_coefficient: float = 0.5  # [-] K_L, sharp corner
-    nominal_flow_m3_per_s: float = 2.0e-5  # [m^3/s] flow at which R_f is frozen
+    SECTION: ClassVar[str] = "fluid"
+
+    density_kg_per_m3: float = _positive(760.0, 1e5)  # [kg/m^3] DC200 0.65 cSt
+    viscosity_pa_s: float = _nonneg(4.94e-4, 1e6)  # [Pa s]
+    chamber1_volume_m3: float = _positive(3.0e-6, 1.0)  # [m^3] V1, cylinder head (not in paper: calibrated)
+    chamber2_volume_m3: float = _positive(1.0e-6, 1.0)  # [m^3] V20, element at the diaphragm (calibrated)
+    bulk_modulus_pa: float = _positive(70e6, 1e15)  # [Pa] beta_eff at the reference absolute pressure
+    oil_bulk_modulus_pa: float = _positive(1150e6, 1e15)  # [Pa] published pure-oil value
+    bulk_modulus_model: str = _choice(ch.BULK_MODULUS_MODEL, "entrained_air")  # "constant" | "entrained_air"
+    air_compliance_fraction: float = _fraction(0.5)  # [-] share of the excess compliance that is free air
+    reference_abs_pressure_pa: float = _positive(507e3, 1e9)  # [Pa] absolute pressure where beta = bulk_modulus_pa
+    atmospheric_pressure_pa: float = _nonneg(101.325e3, 1e8)  # [Pa] offset of the model datum to absolute
+    orifice_diameter_m: float = _positive(2.1e-3, 1.0)  # [m] A_o in the nozzle loss
+    loss_coefficient: float = _nonneg(0.5, 1e3)  # [-] K_L, sharp corner
+    nominal_flow_m3_per_s: float = _positive(2.0e-5, 1e3)  # [m^3/s] flow at which R_f is frozen
 
     def __post_init__(self) -> None:
-        _check_finite(self)
-        _check_choice(self, ch.BULK_MODULUS_MODEL)
-        _check_positive(
-            self,
-            "density_kg_per_m3",
-            "chamber1_volume_m3",
-            "chamber2_volume_m3",
-            "bulk_modulus_pa",
-            "oil_bulk_modulus_pa",
-            "reference_abs_pressure_pa",
-            "orifice_diameter_m",
-            "nominal_flow_m3_per_s",
-        )
-        _check_nonneg(self, "viscosity_pa_s", "loss_coefficient", "atmospheric_pressure_pa")
-        if not 0.0 <= self.air_compliance_fraction <= 1.0:
-            raise ValueError(
-                "FluidParams.air_compliance_fraction must be in [0, 1], "
-                f"got {self.air_compliance_fraction!r}"
-            )
+        _validate(self)
         if self.bulk_modulus_pa > self.oil_bulk_modulus_pa:
             raise ValueError(
-                "FluidParams.bulk_modulus_pa must not exceed oil_bulk_modulus_pa "
+                "[fluid] bulk_modulus_pa must not exceed [fluid] oil_bulk_modulus_pa "
                 f"({self.bulk_modulus_pa!r} > {self.oil_bulk_modulus_pa!r})"
             )
 
@@ -201,7 +266,7 @@ class FluidParams:
 class DiaphragmParams:
     """Ogden rubber diaphragm (paper eqs. 16-18, Table 5).
 
-    ``kinematics``:
+    ``kinematics`` (:data:`~piezohyd_gym.physics.choices.KINEMATICS`):
 
     * ``"free_sphere"`` -- the paper's form: a thin sphere of radius R, stretch
       ``lambda = 1 + x2/R``, volume change ``A_r x2``.  Snaps through near lambda 1.4.
@@ -211,35 +276,29 @@ class DiaphragmParams:
       (the paper's own suspicion for its misfit at low voltage).
     """
 
-    kinematics: str = "clamped_cavity"  # "free_sphere" | "clamped_cavity"
-    radius_m: float = 1.25e-3  # [m] R
-    thickness_m: float = 0.8e-3  # [m] H
-    density_kg_per_m3: float = 1346.0  # [kg/m^3]
-    damping_n_s_per_m: float = 1e-4  # [N s/m] c_r (Kelvin-Voigt)
-    added_mass_kg: float = 0.0  # [kg] e.g. the 1 g probe pin of the experiments
-    ogden_mu_pa: tuple[float, ...] = (1680e3, 239e3, -0.239e3)  # [Pa] mu_p
-    ogden_alpha: tuple[float, ...] = (0.30, 2.00, -5.55)  # [-] alpha_p
+    SECTION: ClassVar[str] = "diaphragm"
+
+    kinematics: str = _choice(ch.KINEMATICS, "clamped_cavity")  # "free_sphere" | "clamped_cavity"
+    radius_m: float = _positive(1.25e-3, 1.0)  # [m] R
+    thickness_m: float = _positive(0.8e-3, 1.0)  # [m] H
+    density_kg_per_m3: float = _positive(1346.0, 1e5)  # [kg/m^3]
+    damping_n_s_per_m: float = _nonneg(1e-4, 1e6)  # [N s/m] c_r (Kelvin-Voigt)
+    added_mass_kg: float = _nonneg(0.0, 1e3)  # [kg] e.g. the 1 g probe pin of the experiments
+    ogden_mu_pa: tuple[float, ...] = _numbers((1680e3, 239e3, -0.239e3), 1e10, 16)  # [Pa] mu_p
+    ogden_alpha: tuple[float, ...] = _numbers((0.30, 2.00, -5.55), 50.0, 16)  # [-] alpha_p
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "ogden_mu_pa", tuple(float(v) for v in self.ogden_mu_pa))
-        object.__setattr__(self, "ogden_alpha", tuple(float(v) for v in self.ogden_alpha))
-        _check_finite(self)
-        _check_choice(self, ch.KINEMATICS)
-        _check_positive(self, "radius_m", "thickness_m", "density_kg_per_m3")
-        _check_nonneg(self, "damping_n_s_per_m", "added_mass_kg")
-        if len(self.ogden_mu_pa) != len(self.ogden_alpha) or not self.ogden_mu_pa:
+        _validate(self)
+        if len(self.ogden_mu_pa) != len(self.ogden_alpha):
             raise ValueError(
-                "DiaphragmParams.ogden_mu_pa and ogden_alpha must have the same non-zero "
-                f"length, got {len(self.ogden_mu_pa)} and {len(self.ogden_alpha)}"
+                "[diaphragm] ogden_mu_pa and ogden_alpha must have the same length, "
+                f"got {len(self.ogden_mu_pa)} and {len(self.ogden_alpha)}"
             )
-        for name in ("ogden_mu_pa", "ogden_alpha"):
-            if not all(math.isfinite(v) for v in getattr(self, name)):
-                raise ValueError(f"DiaphragmParams.{name} must be finite")
         shear = 0.5 * sum(m * a for m, a in zip(self.ogden_mu_pa, self.ogden_alpha))
         if not shear > 0:
             raise ValueError(
-                "DiaphragmParams: Ogden initial shear modulus sum(mu*alpha)/2 must be > 0, "
-                f"got {shear!r}"
+                "[diaphragm] ogden_mu_pa, ogden_alpha: the initial shear modulus sum(mu*alpha)/2 "
+                f"must be > 0, got {shear!r}"
             )
 
     @property
@@ -255,7 +314,7 @@ class DiaphragmParams:
 class OperatingParams:
     """Bias pressure and its response to the ambient pressure P0.
 
-    ``bias_mode``:
+    ``bias_mode`` (:data:`~piezohyd_gym.physics.choices.BIAS_MODE`):
 
     * ``"tracks_ambient"`` (default) -- the accumulator is referenced to the microjet
       supply, so the internal rest pressure is ``P0 + bias_pressure_pa``: the diaphragm's
@@ -266,12 +325,33 @@ class OperatingParams:
       whatever P0 is: the rest load ``bias - P0`` changes with P0 (large effect).
     """
 
-    bias_pressure_pa: float = 406e3  # [Pa]
-    bias_mode: str = "tracks_ambient"  # "tracks_ambient" | "absolute"
+    SECTION: ClassVar[str] = "operating"
+
+    bias_pressure_pa: float = _number(406e3, -1e8, 1e8)  # [Pa]
+    bias_mode: str = _choice(ch.BIAS_MODE, "tracks_ambient")  # "tracks_ambient" | "absolute"
 
     def __post_init__(self) -> None:
-        _check_finite(self)
-        _check_choice(self, ch.BIAS_MODE)
+        _validate(self)
+
+
+_SECTIONS: dict[str, type] = {
+    k.SECTION: k for k in (StackParams, HysteresisParams, FluidParams, DiaphragmParams, OperatingParams)
+}
+
+# every field has a check; a choice field is the one its table names
+for _klass in _SECTIONS.values():
+    for _f in fields(_klass):
+        _s = _f.metadata.get("spec")
+        assert _s is not None, f"{_klass.__name__}.{_f.name} has no spec"
+        if _s.kind == "choice":
+            assert (_s.choice.section, _s.choice.field) == (_klass.SECTION, _f.name), (_klass, _f.name)
+assert {(c.section, c.field) for c in ch.PARAM_CHOICES} == {
+    (k.SECTION, f.name) for k in _SECTIONS.values() for f in fields(k) if f.metadata["spec"].kind == "choice"
+}, "choices.PARAM_CHOICES and the choice fields of the parameter sections differ"
+
+
+def _keys(section: str) -> list[str]:
+    return [f.name for f in fields(_SECTIONS[section])]
 
 
 @dataclass(frozen=True)
@@ -285,19 +365,29 @@ class ActuatorParams:
     diaphragm: DiaphragmParams = field(default_factory=DiaphragmParams)
     operating: OperatingParams = field(default_factory=OperatingParams)
 
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str):
+            raise ValueError(f"name must be a string, got {self.name!r}")
+        for sec, klass in _SECTIONS.items():
+            v = getattr(self, sec)
+            if not isinstance(v, klass):
+                raise TypeError(f"section {sec} must be a {klass.__name__}, got {v!r}")
+        from .fluid import nozzle_resistance  # fluid imports this module
+
+        nozzle_resistance(self.fluid, self.stack.piston_area_m2)  # raises naming both keys
+
     def replace(self, **sections: dict[str, Any] | Any) -> "ActuatorParams":
         """Copy with some fields replaced: ``p.replace(fluid={"chamber1_volume_m3": 2e-6})``."""
         kw: dict[str, Any] = {}
         for sec, val in sections.items():
             if sec not in _SECTIONS and sec != "name":
-                raise ValueError(f"unknown parameter section {sec!r}")
+                raise ValueError(f"unknown parameter section {sec!r}; the sections are {list(_SECTIONS)}")
             if isinstance(val, dict):
-                cur = getattr(self, sec)
-                known = {f.name for f in fields(cur)}
+                known = _keys(sec)
                 for k in val:
                     if k not in known:
-                        raise ValueError(f"unknown key {k!r} in section [{sec}]")
-                kw[sec] = dataclasses.replace(cur, **val)
+                        raise ValueError(f"unknown key [{sec}] {k}; the keys of [{sec}] are {known}")
+                kw[sec] = dataclasses.replace(getattr(self, sec), **val)
             else:
                 kw[sec] = val
         return dataclasses.replace(self, **kw)
@@ -309,60 +399,145 @@ class ActuatorParams:
         return out
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any], *, source: str = "<dict>") -> "ActuatorParams":
-        data = dict(data)
-        name = data.pop("name", "custom")
-        kw: dict[str, Any] = {}
-        for sec, val in data.items():
-            if sec not in _SECTIONS:
-                raise ValueError(
-                    f"unknown config key {sec!r} in {source}; expected sections "
-                    f"{sorted(_SECTIONS)}"
-                )
-            if not isinstance(val, dict):
-                raise ValueError(f"config key {sec!r} in {source} must be a table")
-            klass = _SECTIONS[sec]
-            known = {f.name: f for f in fields(klass)}
-            args: dict[str, Any] = {}
-            for k, v in val.items():
-                if k not in known:
-                    raise ValueError(
-                        f"unknown config key {sec}.{k!r} in {source}; known keys: "
-                        f"{sorted(known)}"
-                    )
-                args[k] = _coerce(klass, k, known[k], v, source)
-            kw[sec] = klass(**args)
-        return cls(name=str(name), **kw)
+    def from_dict(
+        cls, data: Mapping[str, Any], *, source: str = "<dict>", base: "ActuatorParams | None" = None
+    ) -> "ActuatorParams":
+        """Build and check a set from ``{"name": ..., "<section>": {key: value}}``.
+
+        Every section and key must be there, unless ``base`` is given or ``data`` has
+        ``"extends"`` (a shipped set name, or a ``.toml`` path relative to the working
+        directory; :func:`load_params` resolves a file's relative to the file): then the
+        values ``data`` does not set are the base's.  Errors name the key and ``source``.
+        """
+        return _build(data, source, Path.cwd(), (source,), base)
 
 
-_SECTIONS: dict[str, type] = {
-    "stack": StackParams,
-    "hysteresis": HysteresisParams,
-    "fluid": FluidParams,
-    "diaphragm": DiaphragmParams,
-    "operating": OperatingParams,
-}
+# ============================================================================== loading
+_HINT = (
+    "a parameter file sets every key of every section, or declares "
+    'extends = "calibrated" (a shipped set name, or a .toml path relative to the file) '
+    "to inherit the values it does not set"
+)
+
+_REST_KEYS = (
+    "[operating] bias_pressure_pa, bias_mode and the membrane law "
+    "([diaphragm] kinematics, radius_m, thickness_m, ogden_mu_pa, ogden_alpha)"
+)
 
 
-def _coerce(klass: type, key: str, f: dataclasses.Field, v: Any, source: str) -> Any:
-    default = f.default if f.default is not dataclasses.MISSING else None
-    if isinstance(default, bool) or isinstance(default, str):
-        if not isinstance(v, type(default)):
-            raise ValueError(f"{klass.__name__}.{key} in {source} must be a string, got {v!r}")
-        return v
-    if isinstance(default, int):
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise ValueError(f"{klass.__name__}.{key} in {source} must be an integer, got {v!r}")
-        return v
-    if isinstance(default, float):
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise ValueError(f"{klass.__name__}.{key} in {source} must be a number, got {v!r}")
-        return float(v)
-    if isinstance(default, tuple) or f.default_factory is not dataclasses.MISSING:
-        if not isinstance(v, (list, tuple)):
-            raise ValueError(f"{klass.__name__}.{key} in {source} must be a list, got {v!r}")
-        return tuple(float(x) for x in v)
-    return v
+def _params_type_error(x: Any) -> TypeError:
+    return TypeError(
+        "params must be None (the calibrated set), the name of a shipped set "
+        f"({', '.join(repr(n) for n in available_params())}), a path to a .toml file or an "
+        f"ActuatorParams; got {x!r} ({type(x).__name__})"
+    )
+
+
+def _build(
+    data: Any, source: str, base_dir: Path, chain: tuple[str, ...], base: ActuatorParams | None = None
+) -> ActuatorParams:
+    """Check the structure of ``data``, merge it over its base, build and check the set."""
+    if not isinstance(data, Mapping):
+        raise TypeError(f"a parameter set must be a mapping of sections, got {type(data).__name__} ({source})")
+    data = dict(data)
+    name = data.pop("name", "custom")
+    if not isinstance(name, str):
+        raise ValueError(f"name must be a string, got {name!r} in {source}")
+    if "extends" in data:
+        ext = data.pop("extends")
+        if base is not None:
+            raise ValueError(f"{source} has extends = {ext!r} and a base set was given too")
+        base = _load_extends(ext, source, base_dir, chain)
+    for sec, val in data.items():
+        if sec not in _SECTIONS:
+            if isinstance(val, Mapping):
+                raise ValueError(f"unknown section [{sec}] in {source}; the sections are {list(_SECTIONS)}")
+            raise ValueError(
+                f"unknown top-level key {sec!r} in {source}; a parameter file has name, extends "
+                f"and the sections {list(_SECTIONS)}"
+            )
+        if not isinstance(val, Mapping):
+            raise ValueError(f"[{sec}] must be a table (a TOML section), got {val!r} in {source}")
+        known = _keys(sec)
+        for k in val:
+            if k not in known:
+                raise ValueError(f"unknown key [{sec}] {k} in {source}; the keys of [{sec}] are {known}")
+    if base is None:
+        missing: list[str] = []
+        for sec in _SECTIONS:
+            if sec not in data:
+                missing.append(f"section [{sec}]")
+            else:
+                missing += [f"[{sec}] {k}" for k in _keys(sec) if k not in data[sec]]
+        if missing:
+            raise ValueError(f"{', '.join(missing)} missing in {source}; {_HINT}")
+    kw: dict[str, Any] = {}
+    try:
+        for sec, klass in _SECTIONS.items():
+            vals = dataclasses.asdict(getattr(base, sec)) if base is not None else {}
+            vals.update(data.get(sec, {}))
+            kw[sec] = klass(**vals)
+        params = ActuatorParams(name=name, **kw)
+    except (ValueError, TypeError) as exc:
+        raise type(exc)(f"{exc} in {source}") from None
+    _check_rest_state(params, source)
+    return params
+
+
+def _check_rest_state(params: ActuatorParams, source: str) -> None:
+    """The set must have a rest state at ambient 0 Pa (builds, and caches, its plant)."""
+    from .model import get_plant  # model imports this module
+
+    try:
+        get_plant(params).operating_point(0.0, n=1)
+    except ValueError as exc:
+        op = params.operating
+        raise ValueError(
+            f"[operating] bias_pressure_pa = {op.bias_pressure_pa!r} ({op.bias_mode}) leaves no rest "
+            f"state at ambient pressure 0 Pa in {source}: {exc}; the rest state is set by {_REST_KEYS}"
+        ) from None
+
+
+def _locate(ref: str | os.PathLike, base_dir: Path | None) -> tuple[str, bytes, Path, str]:
+    """``(source, TOML bytes, folder for relative extends, identity)`` of a set name or path."""
+    s = os.fspath(ref)
+    if Path(s).suffix == ".toml":
+        p = Path(s)
+        if base_dir is not None and not p.is_absolute():
+            p = base_dir / p
+        if not p.is_file():
+            raise ValueError(f"parameter file {str(p)!r} does not exist")
+        return str(p), p.read_bytes(), p.parent, str(p.resolve())
+    shipped = _shipped_sets()
+    if s in shipped:
+        label = f"<{CONFIG_PACKAGE}>/actuator_{s}.toml"
+        return label, shipped[s].read_bytes(), Path(str(resources.files(CONFIG_PACKAGE))), label
+    raise ValueError(
+        f"unknown parameter set {s!r}: not a .toml file and not one of {available_params()}"
+    )
+
+
+def _parse(source: str, raw: bytes) -> dict[str, Any]:
+    try:
+        return tomllib.loads(raw.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"cannot parse parameter file {source}: {exc}") from exc
+
+
+def _load_extends(ext: Any, source: str, base_dir: Path, chain: tuple[str, ...]) -> ActuatorParams:
+    if not isinstance(ext, str) or not ext:
+        raise ValueError(
+            "extends must be a shipped set name "
+            f"({', '.join(repr(n) for n in available_params())}) or a .toml path relative to the "
+            f"file, got {ext!r} in {source}"
+        )
+    try:
+        src, raw, folder, ident = _locate(ext, base_dir)
+    except ValueError as exc:
+        raise ValueError(f"extends = {ext!r} in {source}: {exc}") from None
+    if ident in chain:
+        raise ValueError(f"extends cycle: {' -> '.join(chain + (ident,))}")
+    return _build(_parse(src, raw), src, folder, chain + (ident,))
 
 
 def available_params() -> list[str]:
@@ -370,36 +545,22 @@ def available_params() -> list[str]:
     return sorted(_shipped_sets())
 
 
-def _read(name_or_path: str | Path) -> tuple[str, bytes]:
-    """``(source, TOML bytes)`` of a set name or a ``.toml`` path."""
-    p = Path(name_or_path)
-    if p.suffix == ".toml":
-        if not p.is_file():
-            raise ValueError(f"parameter file {str(p)!r} does not exist")
-        return str(p), p.read_bytes()
-    shipped = _shipped_sets()
-    if str(name_or_path) in shipped:
-        return f"<{CONFIG_PACKAGE}>/actuator_{name_or_path}.toml", shipped[str(name_or_path)].read_bytes()
-    raise ValueError(
-        f"unknown parameter set {str(name_or_path)!r}: not a .toml file and not one of "
-        f"{available_params()}"
-    )
-
-
-def load_params(name_or_path: str | Path | None = None) -> ActuatorParams:
+def load_params(name_or_path: str | os.PathLike | ActuatorParams | None = None) -> ActuatorParams:
     """Load a parameter set by name (``"calibrated"``, ``"paper"``, ...) or TOML path.
 
-    ``None`` gives the default set, the calibrated one.  The named sets are package data
-    (``configs/actuator_<name>.toml`` in the project), read with :mod:`importlib.resources`.
+    ``None`` gives the default set, the calibrated one; an :class:`ActuatorParams` is
+    returned as it is.  The named sets are package data (``configs/actuator_<name>.toml``
+    in the project), read with :mod:`importlib.resources`.  Anything else raises
+    ``TypeError`` saying what ``params`` may be.
     """
     if isinstance(name_or_path, ActuatorParams):
         return name_or_path
-    source, raw = _read("calibrated" if name_or_path is None else name_or_path)
-    try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"cannot parse parameter file {source}: {exc}") from exc
-    return ActuatorParams.from_dict(data, source=source)
+    if name_or_path is None:
+        name_or_path = "calibrated"
+    if not isinstance(name_or_path, (str, os.PathLike)):
+        raise _params_type_error(name_or_path)
+    source, raw, folder, ident = _locate(name_or_path, None)
+    return _build(_parse(source, raw), source, folder, (ident,))
 
 
 def _toml_value(v: Any) -> str:
