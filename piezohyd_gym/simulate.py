@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,6 +50,19 @@ def _check_voltage(voltage) -> np.ndarray:
     return v
 
 
+def _check_dt(dt) -> float:
+    """``dt`` as a float: any real scalar (Python or NumPy, e.g. ``np.float32``), not a bool."""
+    if isinstance(dt, bool) or not isinstance(dt, numbers.Real):
+        raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
+    try:
+        f = float(dt)
+    except OverflowError:  # an int beyond float range
+        f = math.inf
+    if not (math.isfinite(f) and f > 0):
+        raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
+    return f
+
+
 def simulate(
     voltage,
     dt: float,
@@ -66,21 +81,22 @@ def simulate(
         the first sample every actuator is at rest at 0 V (the first sample is reached by
         a ramp over one ``dt``).
     dt : float
-        Sample interval [s].
+        Sample interval [s]; any real scalar (NumPy scalars included).
     params : ActuatorParams, name or path, optional
-        Parameter set; default the calibrated one (:func:`load_params`).
+        Parameter set; default the calibrated one (:func:`load_params`).  Anything else
+        raises ``TypeError`` saying what it may be.
     ambient_pressure : float or array (N,)
         Pressure on the diaphragm's outer face [Pa] (model datum, 0 = Table 2 condition).
     method : {"trbdf2", "ros2", "crank_nicolson", "backward_euler"}
         Integrator (see :mod:`piezohyd_gym.physics.integrators`).
     substeps : int
-        Integrator steps per sample.
+        Integrator steps per sample (a Python or NumPy integer).
     """
     v = _check_voltage(voltage)
-    if not (isinstance(dt, (int, float)) and np.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
-    if not (isinstance(substeps, (int, np.integer)) and substeps >= 1):
+    dt = _check_dt(dt)
+    if isinstance(substeps, bool) or not isinstance(substeps, numbers.Integral) or not substeps >= 1:
         raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+    substeps = int(substeps)
     METHOD.check(method)
     plant = get_plant(params)
     batched = v.ndim == 2

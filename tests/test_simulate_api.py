@@ -144,3 +144,29 @@ def test_params_are_frozen():
     p = pg.load_params()
     with pytest.raises(dataclasses.FrozenInstanceError):
         p.fluid.chamber1_volume_m3 = 1.0  # type: ignore[misc]
+
+
+@pytest.mark.parametrize("dt", [np.float32(2e-5), np.float64(2e-5), np.float16(2e-5), 2e-5])
+@pytest.mark.parametrize("substeps", [np.int64(2), np.int32(2), np.uint8(2), 2])
+def test_numpy_scalars_are_accepted_for_dt_and_substeps(dt, substeps):
+    r = pg.simulate(np.linspace(0.0, 300.0, 5), dt, substeps=substeps)
+    ref = pg.simulate(np.linspace(0.0, 300.0, 5), float(dt), substeps=2)
+    np.testing.assert_array_equal(r.displacement, ref.displacement)
+    assert r.t.dtype == np.float64 and r.t[1] == float(dt)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"dt": True}, r"^dt must be a positive finite number of seconds, got True$"),
+        ({"dt": np.float32("nan")}, r"^dt must be a positive finite number of seconds, got np.float32\(nan\)$"),
+        ({"dt": 10**400}, r"^dt must be a positive finite number of seconds"),
+        ({"dt": "2e-5"}, r"^dt must be a positive finite number of seconds, got '2e-5'$"),
+        ({"dt": 2e-5, "substeps": True}, r"^substeps must be an integer >= 1, got True$"),
+        ({"dt": 2e-5, "substeps": np.float64(2.0)}, r"^substeps must be an integer >= 1, got np.float64\(2.0\)$"),
+        ({"dt": 2e-5, "substeps": np.int64(0)}, r"^substeps must be an integer >= 1, got np.int64\(0\)$"),
+    ],
+)
+def test_bad_dt_and_substeps_are_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        pg.simulate(np.zeros(3), **kwargs)
