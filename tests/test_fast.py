@@ -198,11 +198,15 @@ def test_outputs_are_fresh_arrays_and_inputs_untouched():
     assert s1.x.shape == (3, 6) and s1.hysterons.shape == h0.shape and s1.force_n.shape == (3,)
 
 
-def test_large_batch_parallel_driver_matches_serial():
+def test_parallel_driver_matches_serial():
+    """The threaded driver, forced with ``parallel=True`` on a small batch (independent of
+    ``PIEZOHYD_PARALLEL_MIN_N``, which the README suggests raising on loaded machines),
+    gives bit-identical results to the serial one.  n is not a multiple of the chunk count
+    so the chunks have unequal sizes."""
     from piezohyd_gym.physics import fast
 
     plant = Plant(load_params())
-    n = fast.PARALLEL_MIN_N + 37
+    n = 4 * fast.get_num_threads() + 37
     op = plant.operating_point(np.linspace(0.0, 690e3, n), n=n)
     s = initial_state(plant, op)
     rng = np.random.default_rng(0)
