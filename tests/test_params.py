@@ -2,14 +2,22 @@
 
 from __future__ import annotations
 
+import copy
 import math
 import re
+import string
+import tempfile
+import tomllib
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import piezohyd_gym as pg
+from piezohyd_gym.physics import choices as ch
 from piezohyd_gym.physics.params import ActuatorParams, available_params, load_params
 
 SHIPPED = ("calibrated", "paper", "paper_refit", "uncalibrated")
@@ -56,9 +64,6 @@ def test_shipped_set_is_complete_and_round_trips(name, tmp_path):
     assert name in available_params()
     p = load_params(name)
     # every key is in the file itself: no value comes from the dataclass defaults
-    import tomllib
-    from importlib import resources
-
     raw = tomllib.loads(resources.files("piezohyd_gym.configs").joinpath(f"actuator_{name}.toml").read_text())
     assert "extends" not in raw
     assert {k: set(v) for k, v in raw.items() if isinstance(v, dict)} == {
@@ -259,3 +264,118 @@ def test_params_of_a_wrong_type_say_what_params_may_be(bad):
 def test_params_may_be_a_path_object_or_a_string_path(tmp_path):
     path = write_toml(tmp_path / "x.toml", {"extends": "paper"})
     assert load_params(path) == load_params(str(path)) == load_params("paper").replace(name="custom")
+
+
+# ============================================================== property: random bad files
+# Valid shipped sets, perturbed (keys and sections dropped, unknown keys added, values
+# replaced by wrong types, NaN, infinities, negatives, zeros, huge values, unknown choice
+# strings, or halved/doubled; list entries likewise; each key at most once), written to
+# TOML.  Property: load_params either refuses the file with a ValueError/TypeError naming
+# one of the perturbed keys with its section (or the missing one), or returns a set that
+# simulates a short drive to finite values.
+_BASES = {n: load_params(n).to_dict() for n in SHIPPED}
+_SECTIONS = [s for s, v in _BASES["calibrated"].items() if isinstance(v, dict)]
+_KEYS = [(s, k) for s in _SECTIONS for k in _BASES["calibrated"][s]]
+_CHOICE_VALUES = {(c.section, c.field): c.values for c in ch.PARAM_CHOICES}
+_WORD = st.text(alphabet=string.ascii_letters + string.digits + "_ -.", min_size=0, max_size=10)
+_HUGE = st.sampled_from([1e30, 1e300, -1e300, 1.7e308])
+_NONFINITE = st.sampled_from([math.nan, math.inf, -math.inf])
+_WRONG_TYPE = st.one_of(
+    _WORD, st.booleans(), st.lists(_WORD, min_size=1, max_size=3),
+    st.dictionaries(st.sampled_from(["a", "b"]), st.integers(0, 3), min_size=1, max_size=2),
+)
+_DRIVE = np.linspace(0.0, 800.0, 25)  # [V] 0.5 ms ramp at dt = 2e-5 s
+
+
+def _bad_number(draw, v):
+    """A replacement for the number ``v``: the kind of value a broken file holds."""
+    kind = draw(st.sampled_from(["wrong_type", "nonfinite", "negative", "zero", "huge"] + ["scaled"] * 3))
+    if kind == "wrong_type":
+        return draw(_WRONG_TYPE)
+    if kind == "nonfinite":
+        return draw(_NONFINITE)
+    if kind == "negative":
+        return -abs(v) if v else -1
+    if kind == "zero":
+        return type(v)(0)
+    if kind == "huge":
+        return draw(st.sampled_from([10**6, 2**62, -(2**62)])) if isinstance(v, int) else draw(_HUGE)
+    # a plausible edit (half or double, one more or less): mostly still a valid set.  (Not
+    # larger: an in-range but extreme value, e.g. 100x the stack's permittivity, can make the
+    # short drive blow up, which no per-key range can rule out.)
+    return v * draw(st.sampled_from([0.5, 2.0])) if isinstance(v, float) else v + draw(st.sampled_from([-1, 1]))
+
+
+@st.composite
+def broken_files(draw):
+    """``(data, touched)``: a perturbed shipped set and the (section, key) it touched."""
+    data = copy.deepcopy(_BASES[draw(st.sampled_from(SHIPPED))])
+    touched: list[tuple[str, str | None]] = []
+    for _ in range(draw(st.integers(1, 3))):
+        op = draw(st.sampled_from(["value"] * 12 + ["drop_key", "drop_section", "extra_key", "name"]))
+        sec, key = draw(st.sampled_from(_KEYS))
+        if sec not in data or (sec, key) in touched:
+            continue  # its section was dropped already, or the key perturbed (once per key)
+        if op == "drop_section":
+            del data[sec]
+            touched.append((sec, None))
+            continue
+        if op == "name":
+            data["name"] = draw(st.one_of(st.integers(), st.booleans(), st.lists(st.integers(), max_size=2)))
+            touched.append(("", "name"))
+            continue
+        if op == "extra_key":
+            extra = draw(st.text(alphabet=string.ascii_lowercase + "_", min_size=1, max_size=12))
+            if extra in data[sec]:
+                continue
+            data[sec][extra] = draw(st.one_of(st.floats(allow_nan=False), _WORD))
+            touched.append((sec, extra))
+            continue
+        touched.append((sec, key))
+        if op == "drop_key":
+            del data[sec][key]
+            continue
+        v = data[sec][key]
+        if (sec, key) in _CHOICE_VALUES:
+            values = _CHOICE_VALUES[(sec, key)]
+            data[sec][key] = draw(st.one_of(_WORD.filter(lambda s: s not in values), st.integers(), st.booleans()))
+        elif isinstance(v, (list, tuple)):
+            v = list(v)
+            how = draw(st.sampled_from(["entry", "drop_entry", "whole"]))
+            if how == "whole":
+                v = draw(st.one_of(_WRONG_TYPE, st.floats(), st.just([])))
+            elif how == "drop_entry":
+                del v[draw(st.integers(0, len(v) - 1))]
+            else:
+                i = draw(st.integers(0, len(v) - 1))
+                v[i] = _bad_number(draw, v[i])
+            data[sec][key] = v
+        else:
+            data[sec][key] = _bad_number(draw, v)
+    return data, touched
+
+
+def _names(msg: str, sec: str, key: str | None) -> bool:
+    if key is None:
+        return f"section [{sec}] missing" in msg
+    if sec == "":
+        return msg.startswith(f"{key} must be")
+    return f"[{sec}]" in msg and re.search(rf"(?<![\w]){re.escape(key)}(?![\w])", msg) is not None
+
+
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(broken_files())
+def test_random_broken_files_are_refused_by_name_or_simulate(case):
+    data, touched = case
+    with tempfile.TemporaryDirectory() as tmp:
+        path = write_toml(Path(tmp) / "broken.toml", data)
+        try:
+            p = load_params(path)
+        except (ValueError, TypeError) as exc:
+            msg = str(exc)
+            assert any(_names(msg, s, k) for s, k in touched), (msg, touched)
+            assert str(path) in msg, msg
+            return
+    r = pg.simulate(_DRIVE, 2e-5, params=p)
+    for a in (r.displacement, r.pressure1, r.pressure2, r.piston_displacement, r.stack_force):
+        assert np.all(np.isfinite(a))
