@@ -67,9 +67,17 @@ class Choice:
     field: str
     options: tuple[tuple[str, str], ...]  # (value, meaning), in code order
 
+    def __post_init__(self) -> None:
+        # precomputed: check() and code() run on every env step
+        values = tuple(v for v, _ in self.options)
+        if len(set(values)) != len(values):
+            raise ValueError(f"{self.key}: duplicate values in {values}")
+        object.__setattr__(self, "_values", values)
+        object.__setattr__(self, "_codes", {v: i for i, v in enumerate(values)})
+
     @property
     def values(self) -> tuple[str, ...]:
-        return tuple(v for v, _ in self.options)
+        return self._values
 
     @property
     def meanings(self) -> dict[str, str]:
@@ -91,13 +99,17 @@ class Choice:
 
     def check(self, value: Any, key: str | None = None) -> str:
         """``value`` if it is one of :attr:`values`, else ``ValueError`` naming the key."""
-        if isinstance(value, str) and value in self.values:
+        if isinstance(value, str) and value in self._codes:
             return value
         raise self.error(value, key)
 
     def code(self, value: Any) -> int:
         """Integer code of ``value`` (its position in the table) for the compiled kernels."""
-        return self.values.index(self.check(value))
+        if isinstance(value, str):
+            c = self._codes.get(value)
+            if c is not None:
+                return c
+        raise self.error(value)
 
     def pick(self, value: Any, **impl: T) -> T:
         """``impl[value]``; ``impl`` must name every value of the table, exactly.
