@@ -9,6 +9,7 @@ import pytest
 
 import piezohyd_gym as pg
 from piezohyd_gym.studies.calibration import load_table2, peak_response
+from piezohyd_gym.physics.choices import PARAM_CHOICES
 from piezohyd_gym.physics.params import ActuatorParams, FluidParams, StackParams
 
 
@@ -80,7 +81,7 @@ def test_bad_voltage_is_refused(voltage, match):
         ({"dt": -1.0}, "dt must be a positive finite number of seconds"),
         ({"dt": float("nan")}, "dt must be a positive finite number of seconds"),
         ({"dt": 1e-5, "substeps": 0}, "substeps must be an integer >= 1"),
-        ({"dt": 1e-5, "method": "rk4"}, "unknown integrator 'rk4'"),
+        ({"dt": 1e-5, "method": "rk4"}, r"method must be one of \('trbdf2', .*\), got 'rk4'"),
         ({"dt": 1e-5, "ambient_pressure": np.zeros(3)}, r"ambient_pressure must be a scalar or have shape \(1,\)"),
         ({"dt": 1e-5, "ambient_pressure": float("nan")}, "ambient_pressure must be finite"),
         ({"dt": 1e-5, "params": "nonexistent"}, "unknown parameter set 'nonexistent'"),
@@ -94,11 +95,11 @@ def test_bad_arguments_are_refused(kwargs, match):
 @pytest.mark.parametrize(
     "build, match",
     [
-        (lambda: FluidParams(chamber1_volume_m3=-1e-6), r"FluidParams.chamber1_volume_m3 must be > 0, got -1e-06"),
-        (lambda: FluidParams(chamber2_volume_m3=0.0), r"FluidParams.chamber2_volume_m3 must be > 0"),
-        (lambda: StackParams(mass_kg=float("nan")), r"StackParams.mass_kg must be finite"),
-        (lambda: StackParams(model="quadratic"), r"StackParams.model must be one of \('linear', 'ferroelectric'\)"),
-        (lambda: FluidParams(air_compliance_fraction=1.5), r"air_compliance_fraction must be in \[0, 1\]"),
+        (lambda: FluidParams(chamber1_volume_m3=-1e-6), r"^\[fluid\] chamber1_volume_m3 must be > 0, got -1e-06$"),
+        (lambda: FluidParams(chamber2_volume_m3=0.0), r"^\[fluid\] chamber2_volume_m3 must be > 0, got 0.0$"),
+        (lambda: StackParams(mass_kg=float("nan")), r"^\[stack\] mass_kg must be finite, got nan$"),
+        (lambda: StackParams(model="quadratic"), r"\[stack\] model must be one of \('linear', 'ferroelectric'\), got 'quadratic'"),
+        (lambda: FluidParams(air_compliance_fraction=1.5), r"^\[fluid\] air_compliance_fraction must be in \[0, 1\], got 1.5$"),
     ],
 )
 def test_impossible_parameters_are_refused(build, match):
@@ -106,20 +107,30 @@ def test_impossible_parameters_are_refused(build, match):
         build()
 
 
+@pytest.mark.parametrize("choice", PARAM_CHOICES, ids=lambda c: c.key)
+def test_unknown_choice_is_refused_with_the_allowed_values(choice):
+    klass = type(getattr(ActuatorParams(), choice.section))
+    with pytest.raises(ValueError) as err:
+        klass(**{choice.field: "bogus"})
+    assert str(err.value) == f"[{choice.section}] {choice.field} must be one of {choice.values}, got 'bogus'"
+    for value in choice.values:  # and every value of the table is accepted
+        assert getattr(klass(**{choice.field: value}), choice.field) == value
+
+
 def test_unknown_config_key_is_refused(tmp_path):
     good = (pg.load_params().to_dict())
     bad = dict(good)
     bad["fluid"] = dict(good["fluid"], chamber_volume_m3=1e-6)
-    with pytest.raises(ValueError, match=r"unknown config key fluid.'chamber_volume_m3'"):
+    with pytest.raises(ValueError, match=r"^unknown key \[fluid\] chamber_volume_m3 in <dict>; the keys of \[fluid\] are"):
         ActuatorParams.from_dict(bad)
     path = tmp_path / "bad.toml"
     path.write_text('name = "x"\n[pump]\nrate = 1.0\n')
-    with pytest.raises(ValueError, match=r"unknown config key 'pump' in .*bad.toml"):
+    with pytest.raises(ValueError, match=r"^unknown section \[pump\] in .*bad.toml; the sections are"):
         pg.load_params(path)
-    path.write_text('[fluid]\nchamber1_volume_m3 = "big"\n')
-    with pytest.raises(ValueError, match=r"FluidParams.chamber1_volume_m3 in .* must be a number"):
+    path.write_text('extends = "calibrated"\n[fluid]\nchamber1_volume_m3 = "big"\n')
+    with pytest.raises(ValueError, match=r"^\[fluid\] chamber1_volume_m3 must be a number, got 'big' in .*bad.toml$"):
         pg.load_params(path)
-    with pytest.raises(ValueError, match=r"unknown key 'volume' in section \[fluid\]"):
+    with pytest.raises(ValueError, match=r"^unknown key \[fluid\] volume; the keys of \[fluid\] are"):
         pg.load_params().replace(fluid={"volume": 1.0})
 
 
@@ -133,3 +144,29 @@ def test_params_are_frozen():
     p = pg.load_params()
     with pytest.raises(dataclasses.FrozenInstanceError):
         p.fluid.chamber1_volume_m3 = 1.0  # type: ignore[misc]
+
+
+@pytest.mark.parametrize("dt", [np.float32(2e-5), np.float64(2e-5), np.float16(2e-5), 2e-5])
+@pytest.mark.parametrize("substeps", [np.int64(2), np.int32(2), np.uint8(2), 2])
+def test_numpy_scalars_are_accepted_for_dt_and_substeps(dt, substeps):
+    r = pg.simulate(np.linspace(0.0, 300.0, 5), dt, substeps=substeps)
+    ref = pg.simulate(np.linspace(0.0, 300.0, 5), float(dt), substeps=2)
+    np.testing.assert_array_equal(r.displacement, ref.displacement)
+    assert r.t.dtype == np.float64 and r.t[1] == float(dt)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"dt": True}, r"^dt must be a positive finite number of seconds, got True$"),
+        ({"dt": np.float32("nan")}, r"^dt must be a positive finite number of seconds, got np.float32\(nan\)$"),
+        ({"dt": 10**400}, r"^dt must be a positive finite number of seconds"),
+        ({"dt": "2e-5"}, r"^dt must be a positive finite number of seconds, got '2e-5'$"),
+        ({"dt": 2e-5, "substeps": True}, r"^substeps must be an integer >= 1, got True$"),
+        ({"dt": 2e-5, "substeps": np.float64(2.0)}, r"^substeps must be an integer >= 1, got np.float64\(2.0\)$"),
+        ({"dt": 2e-5, "substeps": np.int64(0)}, r"^substeps must be an integer >= 1, got np.int64\(0\)$"),
+    ],
+)
+def test_bad_dt_and_substeps_are_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        pg.simulate(np.zeros(3), **kwargs)
