@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from piezohyd_gym.envs.functional import EnvConfig, observation_names
+from piezohyd_gym.envs.config import EnvConfig, observation_names
 
 __all__ = ["ACTION_MODES", "absolute_to_increment", "AbsoluteVoltageVecEnv"]
 

@@ -123,7 +123,7 @@ def default_controllers(
     ``models_dir=None``: the shipped models (package data; ``results/models`` in the project).
     A ``models_dir`` that does not exist raises; ``sb3=False`` loads no model.
     """
-    from piezohyd_gym.envs.functional import EnvConfig, observation_bounds
+    from piezohyd_gym.envs.config import EnvConfig, observation_bounds
     from piezohyd_gym.package_data import shipped_models_dir
 
     cfg = EnvConfig.from_kwargs(dict(env_kwargs or {}))

@@ -125,7 +125,7 @@ class EvalCheckpointCallback(BaseCallback):
         mode = self.run_info.get("action_mode", "increment")
         cfg = None
         if mode == "absolute":
-            from piezohyd_gym.envs.functional import EnvConfig
+            from piezohyd_gym.envs.config import EnvConfig
 
             cfg = EnvConfig.from_kwargs(dict(self.env_kwargs))
         policy = NormalizedPolicy(self.model, self._vecnormalize(), action_mode=mode, env_config=cfg)

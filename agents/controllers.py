@@ -42,7 +42,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from piezohyd_gym.envs.functional import DISPLACEMENT_SCALE_M, EnvConfig, observation_names
+from piezohyd_gym.envs.config import DISPLACEMENT_SCALE_M, EnvConfig, observation_names
 from piezohyd_gym.physics.params import ActuatorParams
 
 __all__ = [

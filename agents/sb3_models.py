@@ -104,7 +104,7 @@ def load_sb3_controller(path: str | Path, algo: str | None = None, device: str =
     mode = meta.get("action_mode", "increment")
     cfg = None
     if mode == "absolute":
-        from piezohyd_gym.envs.functional import EnvConfig
+        from piezohyd_gym.envs.config import EnvConfig
 
         cfg = EnvConfig.from_kwargs(dict(meta.get("env_kwargs") or {}))
     return NormalizedPolicy(model, vn, action_mode=mode, env_config=cfg)

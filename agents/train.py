@@ -133,7 +133,7 @@ def _make_train_env(n_envs: int, env_kwargs: dict, seed: int, action_mode: str =
     venv = SB3VecEnvAdapter(gym.make_vec("PiezoHydraulic-v0", num_envs=n_envs, **env_kwargs))
     venv.seed(seed)
     if action_mode == "absolute":
-        from piezohyd_gym.envs.functional import EnvConfig
+        from piezohyd_gym.envs.config import EnvConfig
 
         from .action_modes import AbsoluteVoltageVecEnv
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from piezohyd_gym.envs.functional import EnvConfig
+from piezohyd_gym.envs.config import EnvConfig
 
 from .controllers import NOMINAL_AMBIENT_PA, FeedforwardPI, LinearFeedforward
 from .rollout import rollout

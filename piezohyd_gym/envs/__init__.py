@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from .functional import DEFAULT_DT, DEFAULT_MAX_EPISODE_STEPS, DEFAULT_SUBSTEPS, EnvConfig
+from .config import DEFAULT_DT, DEFAULT_MAX_EPISODE_STEPS, DEFAULT_SUBSTEPS, EnvConfig
 from .piezo_env import PiezoHydraulicEnv
 from .vector_env import PiezoHydraulicVectorEnv
 

@@ -1,46 +1,80 @@
-"""The batched environment logic shared by the scalar and the vector environment.
+"""The functional core of the piezohydraulic environments, batched over ``N`` actuators.
 
-Everything the environments compute lives here, batched over ``N`` actuators; the
-scalar :class:`~piezohyd_gym.envs.piezo_env.PiezoHydraulicEnv` is this with ``N = 1``
-and the vector :class:`~piezohyd_gym.envs.vector_env.PiezoHydraulicVectorEnv` is this with
-``N = num_envs``, so the two cannot drift apart.
+Everything the environments compute is here, as pure functions over an explicit episode
+state in the sense of Gymnasium's :class:`gymnasium.experimental.functional.FuncEnv`:
 
-* :class:`EnvConfig` -- the frozen, validated configuration (every keyword argument of
-  the environments except ``render_mode``); :meth:`EnvConfig.from_kwargs` refuses an
-  unknown keyword by name (``TypeError``), a bad value raises ``ValueError``.
-* pure functions over batches: :func:`validate_actions`, :func:`action_to_voltage`,
-  :func:`tracking_reward`, :func:`check_limits`, :func:`build_observation`;
-* :class:`PiezoBatch` -- the mutable episode state of ``N`` actuators (core state,
-  operating points, targets, voltage history, step counters) with ``reset`` (of any
-  subset, each row drawing from its own generator) and ``step``.  The physics is always
-  :func:`piezohyd_gym.physics.core.advance`, one call for all rows.
+* :class:`EnvParams` -- the constants: the :class:`~.config.EnvConfig`, the batch size
+  ``N`` and what is derived from them once (the plant, observation bounds, gather
+  indices); :func:`make_params`.
+* :class:`EnvState` -- the episode state of ``N`` actuators, a ``NamedTuple`` of arrays
+  with a leading batch axis: core physics state, operating point, target sequences,
+  step counters, voltage history, the clipping flags of the step that led to it, and
+  read-outs (displacement, opening, target, limit flags) computed once when the state
+  is made.  Treat its arrays as read-only: the functions never modify a state, they
+  return a new one (sharing the arrays that did not change).
+* the functions: :func:`initial` (``rng, params``), :func:`transition` (``state, action,
+  rng, params``), :func:`observation`, :func:`reward` (``state, action, next_state, rng,
+  params``), :func:`terminal`, plus :func:`truncated` (the episode's own time limit),
+  :func:`reset_rows` (a new episode in a subset of the rows: the vector env's autoreset
+  and ``reset_mask``), :func:`state_info` / :func:`transition_info` (the ``info``
+  arrays), :func:`observe` (observation and its clipping flags in one pass) and
+  :func:`reset_options` (the validated ``reset`` options).
+* :class:`PiezoHydraulicFunctional` -- the same functions bound as a ``FuncEnv``.
+
+``rng``: a :class:`numpy.random.Generator` for ``N = 1``, or a sequence of ``N``
+generators, one per row; row ``i`` draws only from its own generator (first the ambient
+pressure, then the pulse train), so a batch reproduces ``N`` scalar envs seeded alike.
+The dynamics are deterministic: ``transition``, ``observation``, ``reward`` and
+``terminal`` ignore ``rng``.
+
+The scalar :class:`~piezohyd_gym.envs.piezo_env.PiezoHydraulicEnv` (``N = 1``) and the
+vector :class:`~piezohyd_gym.envs.vector_env.PiezoHydraulicVectorEnv` (``N = num_envs``)
+are thin shells that hold an ``EnvState`` and the generators and call these functions:
+one code path.  The physics is :func:`piezohyd_gym.physics.core.advance`, one call for
+all rows.
 
 Time convention: the target sequence of an episode is sampled at ``t_k = k dt``; sample
-``k`` is the target at step ``k`` (sample 0 at reset).  ``step`` applies the action at
-``t_k`` and advances to ``t_{k+1}``; the reward compares the opening at ``t_{k+1}`` with
-target sample ``k + 1``, which the previous observation showed as its first preview
+``k`` is the target at step ``k`` (sample 0 at reset).  ``transition`` applies the action
+at ``t_k`` and advances to ``t_{k+1}``; the reward compares the opening at ``t_{k+1}``
+with target sample ``k + 1``, which the previous observation showed as its first preview
 sample.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, fields
-from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, NamedTuple, Sequence
 
 import numpy as np
+from gymnasium import spaces
+from gymnasium.experimental.functional import FuncEnv
 
 from ..checks import require_finite
 from ..physics import diaphragm as dia
 from ..physics.core import CoreState, advance, initial_state
-from ..physics.integrators import METHODS
-from ..physics.model import P1, P2, X2, get_plant
-from ..physics.params import ActuatorParams, load_params
+from ..physics.model import P1, P2, X2, OperatingPoint, Plant, get_plant
 from . import targets as tg
-from .valve import DEFAULT_JET_DIAMETER_M, DEFAULT_SEAT_GAP_M, valve_opening
+from .config import (  # noqa: F401  (re-exported: the names used to live here)
+    AMBIENT_SCALE_PA,
+    DEFAULT_DT,
+    DEFAULT_MAX_EPISODE_STEPS,
+    DEFAULT_METHOD,
+    DEFAULT_SUBSTEPS,
+    DISPLACEMENT_SCALE_M,
+    INFO_KEYS,
+    PHYSICAL_OBS_BOUND,
+    PRESSURE_SCALE_PA,
+    RESET_OPTIONS,
+    VIOLATIONS,
+    EnvConfig,
+    _num,
+    check_ambient,
+    observation_bounds,
+    observation_names,
+)
+from .valve import valve_opening
 
 __all__ = [
+    # re-exported from .config
     "DEFAULT_DT",
     "DEFAULT_SUBSTEPS",
     "DEFAULT_MAX_EPISODE_STEPS",
@@ -54,252 +88,33 @@ __all__ = [
     "EnvConfig",
     "observation_names",
     "observation_bounds",
+    # pure pieces
     "validate_actions",
     "action_to_voltage",
     "tracking_reward",
     "check_limits",
     "stretch_limit_displacement",
     "build_observation",
-    "PiezoBatch",
+    # the functional env
+    "EnvParams",
+    "EnvState",
+    "ResetOptions",
+    "make_params",
+    "reset_options",
+    "blank_state",
+    "initial",
+    "reset_rows",
+    "transition",
+    "observe",
+    "observation",
+    "reward",
+    "terminal",
+    "truncated",
+    "state_info",
+    "transition_info",
+    "snapshot",
+    "PiezoHydraulicFunctional",
 ]
-
-DEFAULT_DT = 2e-5  # [s] control step (50 kHz)
-DEFAULT_SUBSTEPS = 2  # integrator steps per control step
-DEFAULT_MAX_EPISODE_STEPS = 1000  # steps (20 ms at the default dt)
-DEFAULT_METHOD = "trbdf2"  # integrator (L-stable, 0.5 % rel. RMS error at this step: results/accuracy.md)
-
-DISPLACEMENT_SCALE_M = 1e-3  # [m] observation scale of the diaphragm displacement
-PRESSURE_SCALE_PA = 1e6  # [Pa] observation scale of the chamber pressures (from rest)
-AMBIENT_SCALE_PA = 690e3  # [Pa] observation scale of the ambient pressure
-PHYSICAL_OBS_BOUND = 10.0  # bound of the scaled physical observation entries
-
-#: names of the physical-limit violations, in the order they are checked
-VIOLATIONS = ("over_stretch", "cavitation", "over_pressure", "non_finite")
-
-#: keys of the ``info`` dict of ``reset`` and ``step`` (the same in both)
-INFO_KEYS = (
-    "tracking_error",
-    "voltage",
-    "opening",
-    "target",
-    "displacement",
-    "ambient_pressure",
-    "action_clipped",
-    "voltage_clipped",
-    "slew_limited",
-    "obs_clipped",
-    "violations",
-)
-_FLOAT_INFO = ("tracking_error", "voltage", "opening", "target", "displacement", "ambient_pressure")
-_BOOL_INFO = ("action_clipped", "voltage_clipped", "slew_limited", "obs_clipped")
-
-_RESET_OPTIONS = ("ambient_pressure", "target")
-
-
-# ----------------------------------------------------------------------------- config
-def _num(name: str, v: Any, *, positive: bool = False, nonneg: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a number, got {v!r}")
-    v = float(v)
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {v!r}")
-    if positive and not v > 0:
-        raise ValueError(f"{name} must be > 0, got {v!r}")
-    if nonneg and not v >= 0:
-        raise ValueError(f"{name} must be >= 0, got {v!r}")
-    return v
-
-
-def _int(name: str, v: Any, minimum: int) -> int:
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
-        raise ValueError(f"{name} must be an integer, got {v!r}")
-    if v < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {v!r}")
-    return int(v)
-
-
-@dataclass(frozen=True)
-class EnvConfig:
-    """Configuration of the piezohydraulic environments (all SI units).
-
-    Every field is a keyword argument of ``gymnasium.make("PiezoHydraulic-v0", ...)``
-    and ``gymnasium.make_vec(...)``; see :class:`~piezohyd_gym.envs.piezo_env.PiezoHydraulicEnv`
-    for their meaning.  ``params`` may be given as ``None`` (the calibrated set), a name,
-    a TOML path or an :class:`ActuatorParams`; it is stored resolved.
-    """
-
-    params: ActuatorParams | str | Path | None = None
-    dt: float = DEFAULT_DT
-    substeps: int = DEFAULT_SUBSTEPS
-    method: str = DEFAULT_METHOD
-    max_episode_steps: int = DEFAULT_MAX_EPISODE_STEPS
-    # action -> voltage
-    max_voltage_step_v: float = 100.0
-    min_voltage_v: float = 0.0
-    max_voltage_v: float = 1000.0
-    supply_current_a: float = 7.0
-    stack_capacitance_f: float = 1.0e-6
-    # reward
-    effort_weight: float = 0.01
-    # ambient
-    ambient_pressure: float | Callable[[np.random.Generator], float] | None = None
-    ambient_range: tuple[float, float] = (0.0, 690e3)
-    observe_ambient: bool = False
-    # observation
-    n_past_voltages: int = 4
-    n_preview: int = 8
-    preview_stride: int = 2
-    # valve
-    jet_diameter_m: float = DEFAULT_JET_DIAMETER_M
-    seat_gap_m: float = DEFAULT_SEAT_GAP_M
-    # targets
-    target_frequency_range: tuple[float, float] = (100.0, 1000.0)
-    target_duty_range: tuple[float, float] = (0.2, 0.8)
-    target_low_range: tuple[float, float] = (0.0, 0.4)
-    target_high_range: tuple[float, float] = (0.6, 1.0)
-    target_edge_range: tuple[float, float] = (0.02, 0.2)
-    # termination
-    max_stretch: float = 3.0
-    min_abs_pressure_pa: float = 20e3
-    max_pressure_pa: float = 5e6
-
-    def __post_init__(self) -> None:
-        s = object.__setattr__
-        try:
-            params = load_params(self.params)
-        except TypeError:
-            raise ValueError(
-                f"params must be None, a parameter-set name, a .toml path or an ActuatorParams, "
-                f"got {self.params!r}"
-            ) from None
-        s(self, "params", params)
-        s(self, "dt", _num("dt", self.dt, positive=True))
-        s(self, "substeps", _int("substeps", self.substeps, 1))
-        if self.method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
-        s(self, "max_episode_steps", _int("max_episode_steps", self.max_episode_steps, 1))
-        s(self, "max_voltage_step_v", _num("max_voltage_step_v", self.max_voltage_step_v, positive=True))
-        s(self, "min_voltage_v", _num("min_voltage_v", self.min_voltage_v))
-        s(self, "max_voltage_v", _num("max_voltage_v", self.max_voltage_v))
-        if not self.min_voltage_v <= 0.0 < self.max_voltage_v:
-            raise ValueError(
-                "the voltage range must contain the rest voltage 0 V: need min_voltage_v <= 0 < "
-                f"max_voltage_v, got [{self.min_voltage_v!r}, {self.max_voltage_v!r}]"
-            )
-        s(self, "supply_current_a", _num("supply_current_a", self.supply_current_a, positive=True))
-        s(self, "stack_capacitance_f", _num("stack_capacitance_f", self.stack_capacitance_f, positive=True))
-        s(self, "effort_weight", _num("effort_weight", self.effort_weight, nonneg=True))
-        p_vac = -params.fluid.atmospheric_pressure_pa  # model datum of vacuum
-        amb = self.ambient_pressure
-        if amb is not None and not callable(amb):
-            amb = _num("ambient_pressure", amb)
-            if amb < p_vac:
-                raise ValueError(f"ambient_pressure must be >= {p_vac} Pa (vacuum), got {amb!r}")
-            s(self, "ambient_pressure", amb)
-        try:
-            lo, hi = (float(v) for v in self.ambient_range)
-        except (TypeError, ValueError):
-            raise ValueError(f"ambient_range must be a pair (low, high), got {self.ambient_range!r}") from None
-        if not (math.isfinite(lo) and math.isfinite(hi) and p_vac <= lo <= hi):
-            raise ValueError(
-                f"ambient_range must be finite with {p_vac} <= low <= high, got {self.ambient_range!r}"
-            )
-        s(self, "ambient_range", (lo, hi))
-        if not isinstance(self.observe_ambient, (bool, np.bool_)):
-            raise ValueError(f"observe_ambient must be a bool, got {self.observe_ambient!r}")
-        s(self, "observe_ambient", bool(self.observe_ambient))
-        s(self, "n_past_voltages", _int("n_past_voltages", self.n_past_voltages, 1))
-        s(self, "n_preview", _int("n_preview", self.n_preview, 0))
-        s(self, "preview_stride", _int("preview_stride", self.preview_stride, 1))
-        s(self, "jet_diameter_m", _num("jet_diameter_m", self.jet_diameter_m, positive=True))
-        s(self, "seat_gap_m", _num("seat_gap_m", self.seat_gap_m, positive=True))
-        tc = self.target_config  # validates the ranges
-        for name in ("frequency_range_hz", "duty_range", "low_range", "high_range", "edge_range"):
-            key = "target_" + name.removesuffix("_hz")
-            s(self, key, getattr(tc, name))
-        if self.target_frequency_range[1] > 0.5 / self.dt:
-            raise ValueError(
-                f"target_frequency_range {self.target_frequency_range!r} exceeds the Nyquist "
-                f"frequency {0.5 / self.dt:.6g} Hz of dt = {self.dt!r} s"
-            )
-        s(self, "max_stretch", _num("max_stretch", self.max_stretch))
-        if not self.max_stretch > 1.0:
-            raise ValueError(f"max_stretch must be > 1, got {self.max_stretch!r}")
-        s(self, "min_abs_pressure_pa", _num("min_abs_pressure_pa", self.min_abs_pressure_pa, nonneg=True))
-        s(self, "max_pressure_pa", _num("max_pressure_pa", self.max_pressure_pa, positive=True))
-
-    # ---------------------------------------------------------------------------------
-    @classmethod
-    def field_names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in fields(cls))
-
-    @classmethod
-    def from_kwargs(cls, kwargs: dict[str, Any], owner: str = "PiezoHydraulic-v0") -> "EnvConfig":
-        """Build from keyword arguments; an unknown keyword raises ``TypeError`` naming it."""
-        known = cls.field_names()
-        unknown = [k for k in kwargs if k not in known]
-        if unknown:
-            names = ", ".join(repr(k) for k in unknown)
-            plural = "s" if len(unknown) > 1 else ""
-            raise TypeError(
-                f"{owner} got unknown keyword argument{plural} {names}; valid keyword arguments "
-                f"are: render_mode, {', '.join(known)}"
-            )
-        return cls(**kwargs)
-
-    @property
-    def target_config(self) -> tg.TargetConfig:
-        return tg.TargetConfig(
-            frequency_range_hz=self.target_frequency_range,
-            duty_range=self.target_duty_range,
-            low_range=self.target_low_range,
-            high_range=self.target_high_range,
-            edge_range=self.target_edge_range,
-        )
-
-    @property
-    def slew_limit_v(self) -> float:
-        """Largest voltage change per step [V]: ``supply_current_a * dt / stack_capacitance_f``."""
-        return self.supply_current_a * self.dt / self.stack_capacitance_f
-
-    @property
-    def voltage_scale_v(self) -> float:
-        """Observation scale of the voltages [V] (``max_voltage_v`` unless |min| is larger)."""
-        return max(abs(self.min_voltage_v), abs(self.max_voltage_v))
-
-    @property
-    def preview_horizon(self) -> int:
-        """Steps ahead of the last preview sample (0 without preview)."""
-        return 0 if self.n_preview == 0 else 1 + self.preview_stride * (self.n_preview - 1)
-
-    @property
-    def n_target_samples(self) -> int:
-        """Length of an episode's target sequence: every step plus the preview horizon."""
-        return self.max_episode_steps + 1 + max(self.preview_horizon, 1)
-
-
-def observation_names(cfg: EnvConfig) -> list[str]:
-    """Names of the observation entries, in order."""
-    n = cfg.n_past_voltages
-    names = ["displacement", "opening", "pressure1", "pressure2"]
-    names += [f"voltage[t-{n - 1 - j}]" if j < n - 1 else "voltage[t]" for j in range(n)]
-    names += ["target"]
-    names += [f"preview[t+{1 + cfg.preview_stride * j}]" for j in range(cfg.n_preview)]
-    if cfg.observe_ambient:
-        names += ["ambient_pressure"]
-    return names
-
-
-def observation_bounds(cfg: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
-    """``(low, high)`` float32 bounds of the observation vector."""
-    b = PHYSICAL_OBS_BOUND
-    vs = cfg.voltage_scale_v
-    low = [-b, 0.0, -b, -b] + [cfg.min_voltage_v / vs] * cfg.n_past_voltages + [0.0] * (1 + cfg.n_preview)
-    high = [b, 1.0, b, b] + [cfg.max_voltage_v / vs] * cfg.n_past_voltages + [1.0] * (1 + cfg.n_preview)
-    if cfg.observe_ambient:
-        low.append(-b)
-        high.append(b)
-    return np.asarray(low, np.float32), np.asarray(high, np.float32)
 
 
 # ------------------------------------------------------------------------ pure pieces
@@ -358,8 +173,8 @@ def tracking_reward(
     err = opening - target
     eff = dv_applied / cfg.max_voltage_step_v
     r = -(err * err) - cfg.effort_weight * (eff * eff)
-    lo = -(1.0 + cfg.effort_weight)
-    return np.where(r >= lo, np.minimum(r, 0.0), lo)  # NaN compares False: the lower bound
+    # min(r, 0), then max with the lower bound; fmax also turns NaN into the lower bound
+    return np.fmax(np.minimum(r, 0.0), -(1.0 + cfg.effort_weight))
 
 
 def stretch_limit_displacement(max_stretch: float, diaphragm) -> float:
@@ -397,16 +212,14 @@ def check_limits(cfg: EnvConfig, plant, x: np.ndarray, x2_limit_m: float | None 
         x2_limit_m = stretch_limit_displacement(cfg.max_stretch, pr.diaphragm)
     x2 = x[:, X2]
     p1, p2 = x[:, P1], x[:, P2]
-    with np.errstate(invalid="ignore"):
-        reach = np.abs(x2) if pr.diaphragm.kinematics == "clamped_cavity" else x2
-        p_lo = np.minimum(p1, p2)
-        p_hi = np.maximum(p1, p2)
-        return {
-            "over_stretch": reach > x2_limit_m,
-            "cavitation": p_lo + pr.fluid.atmospheric_pressure_pa < cfg.min_abs_pressure_pa,
-            "over_pressure": p_hi > cfg.max_pressure_pa,
-            "non_finite": ~np.isfinite(x).all(axis=1),
-        }
+    # no np.errstate needed (it costs more than the checks): comparisons with NaN do not warn
+    reach = np.abs(x2) if pr.diaphragm.kinematics == "clamped_cavity" else x2
+    return {
+        "over_stretch": reach > x2_limit_m,
+        "cavitation": np.minimum(p1, p2) + pr.fluid.atmospheric_pressure_pa < cfg.min_abs_pressure_pa,
+        "over_pressure": np.maximum(p1, p2) > cfg.max_pressure_pa,
+        "non_finite": ~np.isfinite(x).all(axis=1),
+    }
 
 
 def build_observation(
@@ -453,267 +266,503 @@ def build_observation(
     return clipped
 
 
-# ------------------------------------------------------------------------ batch state
-class PiezoBatch:
-    """Episode state and dynamics of ``n`` actuators (the shared core of both envs).
+# ------------------------------------------------------------------- params and state
+class EnvParams(NamedTuple):
+    """The constants of a batch of ``n`` envs (the ``params`` of the functional API)."""
 
-    Not itself a Gymnasium object: the shells own the random generators (one per row)
-    and pass them in.  Observations are written into one reused buffer ``obs``; callers
-    copy what they hand out.
+    config: EnvConfig
+    n: int
+    plant: Plant  # derived constants of config.params (cached per parameter set)
+    x2_limit_m: float  # displacement of the stretch limit (from the unstretched membrane)
+    low: np.ndarray  # (d,) float32 observation bounds
+    high: np.ndarray
+    row_start: np.ndarray  # (n,) flat index of each row's target sample 0 in EnvState.targets
+    preview_flat: np.ndarray  # (n, n_preview) flat indices of the preview samples at step 0
 
-    ``history > 0`` keeps the last ``history`` samples of opening, target and voltage
-    per row (for rendering).
+
+def make_params(config: EnvConfig | None = None, n: int = 1) -> EnvParams:
+    """The :class:`EnvParams` of ``n`` envs with ``config`` (default: ``EnvConfig()``)."""
+    if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"the number of actuators must be an integer >= 1, got {n!r}")
+    n = int(n)
+    cfg = EnvConfig() if config is None else config
+    low, high = observation_bounds(cfg)
+    row_start = np.arange(n) * cfg.n_target_samples
+    offsets = 1 + cfg.preview_stride * np.arange(cfg.n_preview)
+    return EnvParams(
+        config=cfg,
+        n=n,
+        plant=get_plant(cfg.params),
+        x2_limit_m=stretch_limit_displacement(cfg.max_stretch, cfg.params.diaphragm),
+        low=low,
+        high=high,
+        row_start=row_start,
+        preview_flat=row_start[:, None] + offsets,
+    )
+
+
+class EnvState(NamedTuple):
+    """Episode state of ``N`` actuators; every array has the leading batch axis ``N``.
+
+    The first five fields are the state proper; the clipping flags record what the
+    transition into this state did (all False after a reset); the read-outs are functions
+    of the fields above them, computed once when the state is made (by :func:`initial`,
+    :func:`reset_rows` or :func:`transition`, the only ways to make one).
     """
 
-    def __init__(self, cfg: EnvConfig, n: int, history: int = 0):
-        if n < 1:
-            raise ValueError(f"the number of actuators must be >= 1, got {n}")
-        self.cfg = cfg
-        self.n = n
-        self.plant = get_plant(cfg.params)
-        self.x2_limit_m = stretch_limit_displacement(cfg.max_stretch, cfg.params.diaphragm)
-        self.low, self.high = observation_bounds(cfg)
-        self.obs = np.zeros((n, self.low.size), np.float32)
-        self._rows = np.arange(n)
-        self._preview_offsets = 1 + cfg.preview_stride * np.arange(cfg.n_preview)
-        # flat indices into self.targets (n, T): row starts, and the preview offsets
-        self._row_start = self._rows * cfg.n_target_samples
-        self._preview_flat = self._row_start[:, None] + self._preview_offsets
-        self.targets = np.zeros((n, cfg.n_target_samples))
-        self.trains: list[tg.PulseTrain | None] = [None] * n
-        self.steps = np.zeros(n, np.int64)
-        self.vhist = np.zeros((n, cfg.n_past_voltages))
-        self.ambient = np.zeros(n)
-        self.op = self.plant.operating_point(self.ambient, n=n)
-        self.core = initial_state(self.plant, self.op)
-        self.started = np.zeros(n, bool)  # reset at least once
-        self.ended = np.zeros(n, bool)  # terminated or truncated, not reset since
-        self.history = int(history)
-        if self.history:
-            self.hist_opening = np.full((n, self.history), np.nan)
-            self.hist_target = np.full((n, self.history), np.nan)
-            self.hist_voltage = np.full((n, self.history), np.nan)
+    core: CoreState  # ODE state x (N, 6), hysterons (N, M) or None, voltage_v (N,) [V], force_n (N,) [N]
+    op: OperatingPoint  # ambient_pa, rest_pa, x2_rest_m, each (N,)
+    targets: np.ndarray  # (N, T) float64: the episode's target openings, sample k at step k
+    steps: np.ndarray  # (N,) int64: steps since the reset
+    vhist: np.ndarray  # (N, n_past_voltages) [V]: the last applied voltages, oldest first
+    # -- what the transition into this state did
+    action_clipped: np.ndarray  # (N,) bool: |action| > 1
+    voltage_clipped: np.ndarray  # (N,) bool: the voltage range was hit
+    slew_limited: np.ndarray  # (N,) bool: the amplifier's current limit was hit
+    # -- read-outs
+    displacement: np.ndarray  # (N,) [m] diaphragm apex from its rest position
+    opening: np.ndarray  # (N,) jet opening in [0, 1] (NaN for a non-finite state)
+    target: np.ndarray  # (N,) current target opening (sample ``steps``)
+    limits: tuple[np.ndarray, ...]  # (N,) bool per name in VIOLATIONS
+    violated: np.ndarray  # (N,) bool: any limit violated (= terminal)
 
-    # ---------------------------------------------------------------------- helpers
-    def _draw_ambient(self, rng: np.random.Generator) -> float:
-        amb = self.cfg.ambient_pressure
-        if amb is None:
-            return float(rng.uniform(*self.cfg.ambient_range))
-        if callable(amb):
-            v = amb(rng)
-            try:
-                return _num("ambient_pressure (drawn by the callable)", v)
-            except ValueError as exc:
-                raise ValueError(str(exc)) from None
-        return float(amb)
+    @property
+    def n(self) -> int:
+        return int(self.steps.shape[0])
 
-    def _option_rows(self, value: Any, name: str, idx: np.ndarray) -> list[Any]:
-        """Per-row values of a reset option: a scalar/1-D value for all, or one per row."""
-        if name == "ambient_pressure":
-            try:
-                a = np.asarray(value, dtype=float)
-            except (TypeError, ValueError):
-                a = None
-            if a is None or a.ndim > 1 or (a.ndim == 1 and a.shape[0] != self.n):
-                raise ValueError(
-                    "options['ambient_pressure'] must be a number"
-                    + (f" or an array of shape ({self.n},)" if self.n > 1 else "")
-                    + f", got {value!r}"
-                )
-            a = np.broadcast_to(a, (self.n,))
-            out = []
-            for i in idx:
-                v = _num("options['ambient_pressure']", float(a[i]))
-                p_vac = -self.cfg.params.fluid.atmospheric_pressure_pa
-                if v < p_vac:
-                    raise ValueError(f"options['ambient_pressure'] must be >= {p_vac} Pa (vacuum), got {v!r}")
-                out.append(v)
-            return out
-        # target
+    @property
+    def voltage(self) -> np.ndarray:
+        """(N,) [V] the applied voltage."""
+        return self.core.voltage_v
+
+    @property
+    def ambient(self) -> np.ndarray:
+        """(N,) [Pa] the ambient pressure of each row's episode."""
+        return self.op.ambient_pa
+
+    def limit_flags(self) -> dict[str, np.ndarray]:
+        """``{name: (N,) bool}`` of the physical-limit violations, in :data:`VIOLATIONS` order."""
+        return dict(zip(VIOLATIONS, self.limits))
+
+
+def _make_state(
+    params: EnvParams,
+    core: CoreState,
+    op: OperatingPoint,
+    targets: np.ndarray,
+    steps: np.ndarray,
+    vhist: np.ndarray,
+    action_clipped: np.ndarray,
+    voltage_clipped: np.ndarray,
+    slew_limited: np.ndarray,
+) -> EnvState:
+    """An :class:`EnvState` with its read-outs computed (the only constructor used)."""
+    cfg = params.config
+    x = core.x
+    disp = x[:, X2] - op.x2_rest_m
+    opening = valve_opening(disp, cfg.jet_diameter_m, cfg.seat_gap_m)
+    target = targets.reshape(-1)[params.row_start + steps]  # reshape: a view (C-contiguous)
+    flags = check_limits(cfg, params.plant, x, params.x2_limit_m)
+    over_stretch, cavitation, over_pressure, non_finite = flags.values()
+    violated = over_stretch | cavitation | over_pressure | non_finite
+    return EnvState(
+        core, op, targets, steps, vhist, action_clipped, voltage_clipped, slew_limited,
+        disp, opening, target, (over_stretch, cavitation, over_pressure, non_finite), violated,
+    )
+
+
+def _generators(rng: Any, n: int) -> Sequence[np.random.Generator]:
+    if isinstance(rng, np.random.Generator):
+        if n != 1:
+            raise ValueError(f"rng must be a sequence of {n} generators (one per row), got one Generator")
+        return (rng,)
+    rngs = tuple(rng)
+    if len(rngs) != n:
+        raise ValueError(f"rng must hold {n} generators (one per row), got {len(rngs)}")
+    return rngs
+
+
+def _rows(mask: Any, n: int) -> np.ndarray:
+    if mask is None:
+        return np.arange(n)
+    m = np.asarray(mask)
+    if m.dtype != np.bool_ or m.shape != (n,):
+        raise ValueError(f"mask must be a bool array of shape ({n},), got {m.dtype} of shape {m.shape}")
+    return np.flatnonzero(m)
+
+
+# -------------------------------------------------------------------- reset options
+class ResetOptions(NamedTuple):
+    """Validated ``reset`` options: per-row values (``None``: not given)."""
+
+    ambient: np.ndarray | None  # (N,) [Pa]; NaN in the rows not reset
+    target: tuple[np.ndarray | None, ...] | None  # N sequences of length T; None in the rows not reset
+
+
+def reset_options(options: Any, params: EnvParams, mask: Any = None) -> ResetOptions:
+    """Validate the ``options`` of a reset of the rows ``mask`` (all if ``None``).
+
+    ``"ambient_pressure"``: a number, or (``N > 1``) an array ``(N,)``, checked like the
+    keyword (finite, not below vacuum); ``"target"``: a 1-D sequence of openings in
+    [0, 1] for every row, or (``N > 1``) an array ``(N, T')``, one per row (held at its
+    last value when shorter than the episode plus the preview horizon, cut when longer).
+    A value ``None`` is the same as leaving the option out.  Only the rows reset are
+    checked.  Pure: raises ``ValueError`` and changes nothing, so the shells call it
+    before seeding.
+    """
+    if isinstance(options, ResetOptions):
+        return options
+    if options is None:
+        options = {}
+    if not isinstance(options, dict):
+        raise ValueError(f"options must be a dict or None, got {options!r}")
+    for k in options:
+        if k not in RESET_OPTIONS:
+            raise ValueError(f"unknown reset option {k!r}; valid options are {RESET_OPTIONS}")
+    n, cfg = params.n, params.config
+    idx = _rows(mask, n)
+    ambient = target = None
+    value = options.get("ambient_pressure")
+    if value is not None:
         try:
-            arr = np.asarray(value, dtype=float)
+            a = np.asarray(value, dtype=float) if not isinstance(value, (str, bytes)) else None
+        except (TypeError, ValueError):
+            a = None
+        if a is None or a.ndim > 1 or (a.ndim == 1 and a.shape[0] != n):
+            raise ValueError(
+                "options['ambient_pressure'] must be a number"
+                + (f" or an array of shape ({n},)" if n > 1 else "")
+                + f", got {value!r}"
+            )
+        src = np.broadcast_to(value if a.ndim == 0 else np.asarray(value, dtype=object), (n,))
+        atm = cfg.params.fluid.atmospheric_pressure_pa
+        ambient = np.full(n, np.nan)
+        for i in idx:
+            v = src[i]
+            ambient[i] = check_ambient("options['ambient_pressure']", v.item() if isinstance(v, np.ndarray) else v, atm)
+    value = options.get("target")
+    if value is not None:
+        T = cfg.n_target_samples
+        try:
+            arr = np.asarray(value, dtype=float) if not isinstance(value, (str, bytes)) else None
         except (TypeError, ValueError):
             arr = None
         if arr is None:
             raise ValueError(f"options['target'] must be an array of openings, got {value!r}")
-        if arr.ndim == 2 and self.n > 1:
-            if arr.shape[0] != self.n:
-                raise ValueError(
-                    f"options['target'] of shape {arr.shape} must have one row per env ({self.n})"
-                )
-            return [tg.prepare_user_target(arr[i], self.cfg.n_target_samples) for i in idx]
-        try:
-            t = tg.prepare_user_target(arr, self.cfg.n_target_samples)
-        except ValueError as exc:
-            raise ValueError(f"options['target']: {exc}") from None
-        return [t] * len(idx)
+        rows: list[np.ndarray | None] = [None] * n
+        if arr.ndim == 2 and n > 1:
+            if arr.shape[0] != n:
+                raise ValueError(f"options['target'] of shape {arr.shape} must have one row per env ({n})")
+            for i in idx:
+                try:
+                    rows[i] = tg.prepare_user_target(arr[i], T)
+                except ValueError as exc:
+                    raise ValueError(f"options['target'][{i}]: {exc}") from None
+        else:
+            try:
+                t = tg.prepare_user_target(arr, T)
+            except ValueError as exc:
+                raise ValueError(f"options['target']: {exc}") from None
+            for i in idx:
+                rows[i] = t
+        target = tuple(rows)
+    return ResetOptions(ambient, target)
 
-    # ------------------------------------------------------------------------ reset
-    def reset(
-        self,
-        rngs: Sequence[np.random.Generator],
-        mask: np.ndarray | None = None,
-        options: dict[str, Any] | None = None,
-    ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """Start new episodes in the rows ``mask`` (all if ``None``).
 
-        Row ``i`` draws from ``rngs[i]``: first the ambient pressure (unless fixed by the
-        config or ``options["ambient_pressure"]``), then the pulse train (unless
-        ``options["target"]`` is given).  Returns the observation buffer and the info
-        arrays of all rows (meaningful for the reset rows).
-        """
-        cfg = self.cfg
-        options = dict(options or {})
-        for k in options:
-            if k not in _RESET_OPTIONS:
-                raise ValueError(f"unknown reset option {k!r}; valid options are {_RESET_OPTIONS}")
-        mask = np.ones(self.n, bool) if mask is None else np.asarray(mask, bool)
-        idx = np.flatnonzero(mask)
-        amb_opt = (
-            self._option_rows(options["ambient_pressure"], "ambient_pressure", idx)
-            if options.get("ambient_pressure") is not None
-            else None
-        )
-        tgt_opt = (
-            self._option_rows(options["target"], "target", idx)
-            if options.get("target") is not None
-            else None
-        )
-        ambient = self.ambient.copy()
-        new_targets = []
-        for j, i in enumerate(idx):
-            rng = rngs[i]
-            ambient[i] = amb_opt[j] if amb_opt is not None else self._draw_ambient(rng)
-            if tgt_opt is not None:
-                new_targets.append((tgt_opt[j], None))
-            else:
-                new_targets.append(tg.generate_targets(rng, cfg.n_target_samples, cfg.dt, cfg.target_config))
-        op = self.plant.operating_point(ambient, n=self.n)  # may raise for an impossible P0
-        rest = initial_state(self.plant, op)
-        x = self.core.x.copy()
+def draw_ambient(cfg: EnvConfig, rng: np.random.Generator) -> float:
+    """The ambient pressure of a new episode [Pa]: fixed, from the callable, or uniform."""
+    amb = cfg.ambient_pressure
+    if amb is None:
+        return float(rng.uniform(*cfg.ambient_range))
+    if callable(amb):
+        return _num("ambient_pressure (drawn by the callable)", amb(rng))
+    return float(amb)
+
+
+# ------------------------------------------------------------------ the functional env
+def blank_state(params: EnvParams) -> EnvState:
+    """Every row at rest at 0 V and ambient 0 Pa with zero targets (a placeholder, never stepped).
+
+    The starting point of :func:`initial`; a vector env keeps such rows until their
+    first reset.
+    """
+    n, cfg = params.n, params.config
+    op = params.plant.operating_point(np.zeros(n), n=n)
+    false = np.zeros(n, bool)
+    return _make_state(
+        params,
+        initial_state(params.plant, op),
+        op,
+        np.zeros((n, cfg.n_target_samples)),
+        np.zeros(n, np.int64),
+        np.zeros((n, cfg.n_past_voltages)),
+        false,
+        false,
+        false,
+    )
+
+
+def reset_rows(
+    state: EnvState,
+    mask: Any,
+    rng: Any,
+    params: EnvParams,
+    options: dict[str, Any] | ResetOptions | None = None,
+) -> EnvState:
+    """``state`` with new episodes in the rows ``mask`` (bool (N,); all rows if ``None``).
+
+    Row ``i`` draws from ``rng[i]``: first the ambient pressure (unless fixed by the
+    config or ``options["ambient_pressure"]``), then the pulse train (unless
+    ``options["target"]`` is given).  The other rows are kept as they are.  Raises
+    ``ValueError`` for a bad option or a bad drawn ambient pressure, before anything is
+    built (the generators of the rows drawn so far have advanced).
+    """
+    n, cfg, plant = params.n, params.config, params.plant
+    idx = _rows(mask, n)
+    opts = reset_options(options, params, mask)
+    rngs = _generators(rng, n)
+    T = cfg.n_target_samples
+    tc = cfg.target_config
+    ambient = state.op.ambient_pa.copy()
+    new_targets = []
+    for i in idx:
+        g = rngs[i]
+        ambient[i] = opts.ambient[i] if opts.ambient is not None else draw_ambient(cfg, g)
+        new_targets.append(opts.target[i] if opts.target is not None else tg.generate_targets(g, T, cfg.dt, tc)[0])
+    op = plant.operating_point(ambient, n=n)  # may raise for an impossible P0
+    rest = initial_state(plant, op)
+    if idx.size == n:  # every row: nothing of the old state is kept
+        core = rest
+        targets = np.array(new_targets, dtype=float).reshape(n, T)
+        steps = np.zeros(n, np.int64)
+        vhist = np.zeros((n, cfg.n_past_voltages))
+        a_clip = np.zeros(n, bool)
+        v_clip = np.zeros(n, bool)
+        slew = np.zeros(n, bool)
+    else:
+        old = state.core
+        x = old.x.copy()
         x[idx] = rest.x[idx]
-        hyst = self.core.hysterons
+        hyst = old.hysterons
         if hyst is not None:
             hyst = hyst.copy()
             hyst[idx] = rest.hysterons[idx]
-        volt = self.core.voltage_v.copy()
+        volt = old.voltage_v.copy()
         volt[idx] = 0.0
-        force = self.core.force_n.copy()
+        force = old.force_n.copy()
         force[idx] = 0.0
-        self.core = CoreState(x=x, hysterons=hyst, voltage_v=volt, force_n=force)
-        self.op = op
-        self.ambient = ambient
-        for j, i in enumerate(idx):
-            self.targets[i] = new_targets[j][0]
-            self.trains[i] = new_targets[j][1]
-        self.steps[idx] = 0
-        self.vhist[idx] = 0.0
-        self.started[idx] = True
-        self.ended[idx] = False
-        if self.history:
-            for h in (self.hist_opening, self.hist_target, self.hist_voltage):
-                h[idx] = np.nan
-        zeros = np.zeros(self.n, bool)
-        info = self._observe(np.zeros(self.n), zeros, zeros, zeros, {})
-        return self.obs, info
+        core = CoreState(x=x, hysterons=hyst, voltage_v=volt, force_n=force)
+        targets = state.targets.copy()
+        if idx.size:
+            targets[idx] = new_targets
+        steps = state.steps.copy()
+        steps[idx] = 0
+        vhist = state.vhist.copy()
+        vhist[idx] = 0.0
+        a_clip = state.action_clipped.copy()
+        a_clip[idx] = False
+        v_clip = state.voltage_clipped.copy()
+        v_clip[idx] = False
+        slew = state.slew_limited.copy()
+        slew[idx] = False
+    return _make_state(params, core, op, targets, steps, vhist, a_clip, v_clip, slew)
 
-    # ------------------------------------------------------------------------- step
-    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
-        """Apply actions (n, 1) to all rows: ``(obs, reward, terminated, truncated, info)``."""
-        if not self.started.all():
-            raise RuntimeError("reset() must be called before step()")
-        if self.ended.any():
-            raise RuntimeError(
-                "step() called after the episode ended (terminated or truncated); call reset() first"
-            )
-        cfg = self.cfg
-        a = validate_actions(actions, self.n)
-        v_new, dv, a_clip, v_clip, slew = action_to_voltage(cfg, self.core.voltage_v, a)
-        self.core = advance(self.plant, self.op, self.core, v_new, cfg.dt, cfg.substeps, cfg.method)
-        self.steps += 1
-        vh = self.vhist
-        vh[:, :-1] = vh[:, 1:]
-        vh[:, -1] = v_new
-        flags = check_limits(cfg, self.plant, self.core.x, self.x2_limit_m)
-        info = self._observe(dv, a_clip, v_clip, slew, flags)
-        terminated = np.zeros(self.n, bool)
-        for f in flags.values():
-            terminated |= f
-        truncated = (self.steps >= cfg.max_episode_steps) & ~terminated
-        reward = tracking_reward(cfg, info["opening"], info["target"], dv)
-        self.ended = terminated | truncated
-        if self.history:
-            for h, v in ((self.hist_opening, info["opening"]), (self.hist_target, info["target"]), (self.hist_voltage, v_new)):
-                h[:, :-1] = h[:, 1:]
-                h[:, -1] = v
-        return self.obs, reward, terminated, truncated, info
 
-    # -------------------------------------------------------------------- observe
-    def _observe(self, dv, a_clip, v_clip, slew, flags: dict[str, np.ndarray]) -> dict[str, Any]:
-        cfg = self.cfg
-        x = self.core.x
-        disp = x[:, X2] - self.op.x2_rest_m
-        opening = valve_opening(disp, cfg.jet_diameter_m, cfg.seat_gap_m)
-        steps = self.steps
-        flat = self.targets.reshape(-1)  # a view: targets is C-contiguous (n, T)
-        target_now = flat[self._row_start + steps]
-        preview = flat[self._preview_flat + steps[:, None]]
-        obs_clipped = build_observation(
-            cfg,
-            disp,
-            opening,
-            x[:, P1] - self.op.rest_pa,
-            x[:, P2] - self.op.rest_pa,
-            self.vhist,
-            target_now,
-            preview,
-            self.ambient,
-            self.low,
-            self.high,
-            self.obs,
-        )
-        violations = np.empty(self.n, dtype=object)
-        violations.fill(())  # one shared immutable empty tuple: no per-row Python work
-        if flags:
-            any_flag = np.logical_or.reduce([flags[name] for name in VIOLATIONS])
-            for i in np.flatnonzero(any_flag):
-                violations[i] = tuple(name for name in VIOLATIONS if flags[name][i])
-        return {
-            "tracking_error": opening - target_now,
-            "voltage": self.core.voltage_v.copy(),
-            "opening": opening,
-            "target": target_now,
-            "displacement": disp,
-            "ambient_pressure": self.ambient.copy(),
-            "action_clipped": np.asarray(a_clip, bool),
-            "voltage_clipped": np.asarray(v_clip, bool),
-            "slew_limited": np.asarray(slew, bool),
-            "obs_clipped": obs_clipped,
-            "violations": violations,
-        }
+def initial(rng: Any, params: EnvParams, options: dict[str, Any] | ResetOptions | None = None) -> EnvState:
+    """A new episode in every row (``FuncEnv.initial``; ``options`` as for ``reset``)."""
+    return reset_rows(blank_state(params), None, rng, params, options)
 
-    # --------------------------------------------------------------------- render
-    def snapshot(self, i: int) -> dict[str, Any]:
-        """State of row ``i`` for the renderer."""
-        x = self.core.x[i]
-        disp = float(x[X2] - self.op.x2_rest_m[i])
-        out = {
-            "step": int(self.steps[i]),
-            "dt": self.cfg.dt,
-            "displacement": disp,
-            "opening": float(valve_opening(disp, self.cfg.jet_diameter_m, self.cfg.seat_gap_m)),
-            "target": float(self.targets[i, self.steps[i]]),
-            "voltage": float(self.core.voltage_v[i]),
-            "max_voltage": self.cfg.max_voltage_v,
-            "pressure1": float(x[P1] - self.op.rest_pa[i]),
-            "pressure2": float(x[P2] - self.op.rest_pa[i]),
-            "ambient_pressure": float(self.ambient[i]),
-            "seat_gap_m": self.cfg.seat_gap_m,
-            "diaphragm_radius_m": self.cfg.params.diaphragm.radius_m,
-            "jet_diameter_m": self.cfg.jet_diameter_m,
-        }
-        if self.history:
-            out["hist_opening"] = self.hist_opening[i].copy()
-            out["hist_target"] = self.hist_target[i].copy()
-            out["hist_voltage"] = self.hist_voltage[i].copy()
-        return out
+
+def transition(state: EnvState, action: Any, rng: Any, params: EnvParams) -> EnvState:
+    """Apply ``action`` ((N, 1) or (N,); a scalar for N = 1) to every row: the next state.
+
+    ``action`` is validated (:func:`validate_actions`: ``ValueError`` for a non-numeric,
+    non-finite or wrongly shaped one) and mapped to the voltage
+    (:func:`action_to_voltage`); the physics advances one control step.  ``rng`` is
+    unused (deterministic dynamics).  Rows whose episode has ended are stepped like the
+    others: ending episodes is the caller's business (:func:`terminal`,
+    :func:`truncated`, :func:`reset_rows`).
+    """
+    cfg = params.config
+    a = validate_actions(action, params.n)
+    v, _, a_clip, v_clip, slew = action_to_voltage(cfg, state.core.voltage_v, a)
+    core = advance(params.plant, state.op, state.core, v, cfg.dt, cfg.substeps, cfg.method)
+    old = state.vhist
+    vhist = np.empty_like(old)
+    vhist[:, :-1] = old[:, 1:]
+    vhist[:, -1] = v
+    return _make_state(params, core, state.op, state.targets, state.steps + 1, vhist, a_clip, v_clip, slew)
+
+
+def observe(state: EnvState, params: EnvParams) -> tuple[np.ndarray, np.ndarray]:
+    """``(observation (N, d) float32, obs_clipped (N,) bool)``: a new array, clipped into the bounds."""
+    x, op = state.core.x, state.op
+    out = np.empty((params.n, params.low.size), np.float32)
+    preview = state.targets.reshape(-1)[params.preview_flat + state.steps[:, None]]
+    clipped = build_observation(
+        params.config,
+        state.displacement,
+        state.opening,
+        x[:, P1] - op.rest_pa,
+        x[:, P2] - op.rest_pa,
+        state.vhist,
+        state.target,
+        preview,
+        op.ambient_pa,
+        params.low,
+        params.high,
+        out,
+    )
+    return out, clipped
+
+
+def observation(state: EnvState, rng: Any, params: EnvParams) -> np.ndarray:
+    """The observations (N, d) float32 (``FuncEnv.observation``; layout: :func:`observation_names`)."""
+    return observe(state, params)[0]
+
+
+def reward(state: EnvState, action: Any, next_state: EnvState, rng: Any, params: EnvParams) -> np.ndarray:
+    """Rewards (N,) of the transition ``state -> next_state`` (:func:`tracking_reward`).
+
+    The effort term uses the voltage change actually applied, ``next_state.voltage -
+    state.voltage`` (``action`` itself is not needed).
+    """
+    dv = next_state.core.voltage_v - state.core.voltage_v
+    return tracking_reward(params.config, next_state.opening, next_state.target, dv)
+
+
+def terminal(state: EnvState, rng: Any, params: EnvParams) -> np.ndarray:
+    """Terminated (N,) bool: a physical limit is violated (``FuncEnv.terminal``)."""
+    return state.violated
+
+
+def truncated(state: EnvState, params: EnvParams, terminated: np.ndarray | None = None) -> np.ndarray:
+    """Truncated (N,) bool: ``max_episode_steps`` reached and not terminated."""
+    if terminated is None:
+        terminated = state.violated
+    return (state.steps >= params.config.max_episode_steps) & ~terminated
+
+
+def _info(state: EnvState, obs_clipped: np.ndarray, with_violations: bool) -> dict[str, np.ndarray]:
+    n = state.steps.shape[0]
+    violations = np.empty(n, dtype=object)
+    violations.fill(())  # one shared immutable empty tuple: no per-row Python work
+    if with_violations and state.violated.any():
+        for i in np.flatnonzero(state.violated):
+            violations[i] = tuple(name for name, f in zip(VIOLATIONS, state.limits) if f[i])
+    return {
+        "tracking_error": state.opening - state.target,
+        "voltage": state.core.voltage_v.copy(),
+        "opening": state.opening.copy(),
+        "target": state.target.copy(),
+        "displacement": state.displacement.copy(),
+        "ambient_pressure": state.op.ambient_pa.copy(),
+        "action_clipped": state.action_clipped.copy(),
+        "voltage_clipped": state.voltage_clipped.copy(),
+        "slew_limited": state.slew_limited.copy(),
+        "obs_clipped": obs_clipped,
+        "violations": violations,
+    }
+
+
+def state_info(state: EnvState, params: EnvParams, obs_clipped: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """The ``info`` arrays of a reset into ``state`` (keys :data:`INFO_KEYS`; new arrays).
+
+    The clipping flags are False and ``violations`` is ``()`` in every row (limits are
+    reported by steps).  ``obs_clipped``: from :func:`observe`, computed if not given.
+    """
+    if obs_clipped is None:
+        obs_clipped = observe(state, params)[1]
+    return _info(state, obs_clipped, with_violations=False)
+
+
+def transition_info(
+    state: EnvState,
+    action: Any,
+    next_state: EnvState,
+    params: EnvParams,
+    obs_clipped: np.ndarray | None = None,
+) -> dict[str, np.ndarray]:
+    """The ``info`` arrays of the step ``state -> next_state`` (keys :data:`INFO_KEYS`; new arrays).
+
+    ``violations``: an object array of per-row tuples of the violated limits' names
+    (``()`` when none).
+    """
+    if obs_clipped is None:
+        obs_clipped = observe(next_state, params)[1]
+    return _info(next_state, obs_clipped, with_violations=True)
+
+
+def snapshot(state: EnvState, params: EnvParams, i: int) -> dict[str, Any]:
+    """Row ``i`` of ``state`` for the renderer (:func:`piezohyd_gym.envs.render.draw_frame`)."""
+    cfg = params.config
+    x = state.core.x[i]
+    rest = state.op.rest_pa[i]
+    return {
+        "step": int(state.steps[i]),
+        "dt": cfg.dt,
+        "displacement": float(state.displacement[i]),
+        "opening": float(state.opening[i]),
+        "target": float(state.target[i]),
+        "voltage": float(state.core.voltage_v[i]),
+        "max_voltage": cfg.max_voltage_v,
+        "pressure1": float(x[P1] - rest),
+        "pressure2": float(x[P2] - rest),
+        "ambient_pressure": float(state.op.ambient_pa[i]),
+        "seat_gap_m": cfg.seat_gap_m,
+        "diaphragm_radius_m": cfg.params.diaphragm.radius_m,
+        "jet_diameter_m": cfg.jet_diameter_m,
+    }
+
+
+# ----------------------------------------------------------------------- as a FuncEnv
+class PiezoHydraulicFunctional(
+    FuncEnv[EnvState, np.ndarray, np.ndarray, np.ndarray, np.ndarray, None, EnvParams]
+):
+    """The functions of this module bound as a Gymnasium ``FuncEnv`` over ``num_envs`` rows.
+
+    ``PiezoHydraulicFunctional(num_envs=1, **kwargs)`` takes the keyword arguments of
+    ``PiezoHydraulic-v0``; ``params`` defaults to ``self.default_params``.  Everything is
+    batched: states, observations ``(num_envs, d)``, actions ``(num_envs, 1)``, rewards
+    and terminals ``(num_envs,)``; ``rng`` is one generator (``num_envs = 1``) or a
+    sequence of ``num_envs``.  The spaces are those of one env
+    (``single_observation_space``, ``single_action_space``).  No rendering.
+    """
+
+    def __init__(self, num_envs: int = 1, **kwargs: Any):
+        self.config = EnvConfig.from_kwargs(kwargs)
+        self.num_envs = num_envs
+        super().__init__()  # sets default_params from get_default_params()
+        p = self.default_params
+        self.single_observation_space = spaces.Box(p.low, p.high, dtype=np.float32)
+        self.single_action_space = spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
+        self.observation_space = self.single_observation_space
+        self.action_space = self.single_action_space
+
+    def get_default_params(self, **kwargs: Any) -> EnvParams:
+        return make_params(self.config, self.num_envs)
+
+    def initial(self, rng: Any, params: EnvParams | None = None) -> EnvState:
+        return initial(rng, params or self.default_params)
+
+    def transition(self, state: EnvState, action: Any, rng: Any = None, params: EnvParams | None = None) -> EnvState:
+        return transition(state, action, rng, params or self.default_params)
+
+    def observation(self, state: EnvState, rng: Any = None, params: EnvParams | None = None) -> np.ndarray:
+        return observation(state, rng, params or self.default_params)
+
+    def reward(
+        self, state: EnvState, action: Any, next_state: EnvState, rng: Any = None, params: EnvParams | None = None
+    ) -> np.ndarray:
+        return reward(state, action, next_state, rng, params or self.default_params)
+
+    def terminal(self, state: EnvState, rng: Any = None, params: EnvParams | None = None) -> np.ndarray:
+        return terminal(state, rng, params or self.default_params)
+
+    def state_info(self, state: EnvState, params: EnvParams | None = None) -> dict:
+        return state_info(state, params or self.default_params)
+
+    def transition_info(
+        self, state: EnvState, action: Any, next_state: EnvState, params: EnvParams | None = None
+    ) -> dict:
+        return transition_info(state, action, next_state, params or self.default_params)

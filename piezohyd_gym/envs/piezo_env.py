@@ -8,23 +8,24 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .functional import EnvConfig, PiezoBatch, observation_names
-from .render import RENDER_FPS, RENDER_HISTORY, Renderer
+from . import functional as F
+from .config import EnvConfig, observation_names
+from .render import RENDER_FPS, RENDER_HISTORY, Renderer, TraceHistory
 
 __all__ = ["PiezoHydraulicEnv"]
 
 
-def _scalar_info(info: dict[str, np.ndarray], i: int = 0) -> dict[str, Any]:
-    """Row ``i`` of the batched info as Python scalars (floats, bools, tuple of names)."""
+def _scalar_info(info: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The batched info of one env (N = 1) as Python scalars (floats, bools, tuple of names)."""
     out: dict[str, Any] = {}
     for k, v in info.items():
-        x = v[i]
-        if v.dtype == object:
-            out[k] = tuple(x)
-        elif v.dtype == bool:
-            out[k] = bool(x)
+        kind = v.dtype.kind
+        if kind == "O":
+            out[k] = tuple(v[0])
+        elif kind == "b":
+            out[k] = bool(v[0])
         else:
-            out[k] = float(x)
+            out[k] = float(v[0])
     return out
 
 
@@ -169,36 +170,66 @@ class PiezoHydraulicEnv(gym.Env):
                 f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
             )
         self.render_mode = render_mode
-        self._batch = PiezoBatch(self.config, 1, history=RENDER_HISTORY if render_mode else 0)
-        low, high = self._batch.low, self._batch.high
-        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self._params = F.make_params(self.config, 1)
+        self._state: F.EnvState | None = None  # None until the first successful reset
+        self._ended = False  # terminated or truncated, not reset since
+        self.observation_space = spaces.Box(self._params.low, self._params.high, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
         self.observation_names = observation_names(self.config)
         self._renderer = Renderer(render_mode) if render_mode else None
+        self._history = TraceHistory(1, RENDER_HISTORY) if render_mode else None
 
     @property
     def plant(self):
         """The :class:`~piezohyd_gym.physics.model.Plant` simulated."""
-        return self._batch.plant
+        return self._params.plant
 
     @property
-    def batch(self) -> PiezoBatch:
-        """The shared batched core (N = 1) holding the episode state."""
-        return self._batch
+    def params(self) -> F.EnvParams:
+        """The constants of the functional core (:class:`~piezohyd_gym.envs.functional.EnvParams`, N = 1)."""
+        return self._params
+
+    @property
+    def state(self) -> F.EnvState | None:
+        """The episode state (:class:`~piezohyd_gym.envs.functional.EnvState`, N = 1; read-only), or ``None`` before the first reset."""
+        return self._state
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Start an episode; ``options``: ``"ambient_pressure"`` [Pa], ``"target"`` (1-D)."""
         super().reset(seed=seed)
-        obs, info = self._batch.reset([self.np_random], None, options)
+        p = self._params
+        state = F.initial(self.np_random, p, options)
+        self._state = state
+        self._ended = False
+        obs, clipped = F.observe(state, p)
+        info = F.state_info(state, p, clipped)
+        if self._history is not None:
+            self._history.clear()
         if self.render_mode == "human":
             self.render()
-        return obs[0].copy(), _scalar_info(info)
+        return obs[0], _scalar_info(info)
 
     def step(self, action):
-        obs, reward, terminated, truncated, info = self._batch.step(action)
+        state = self._state
+        if state is None:
+            raise RuntimeError("reset() must be called before step()")
+        if self._ended:
+            raise RuntimeError("step() called after the episode ended (terminated or truncated); call reset() first")
+        p = self._params
+        nxt = F.transition(state, action, None, p)
+        obs, clipped = F.observe(nxt, p)
+        reward = F.reward(state, action, nxt, None, p)
+        terminated = F.terminal(nxt, None, p)
+        truncated = F.truncated(nxt, p, terminated)
+        info = F.transition_info(state, action, nxt, p, clipped)
+        self._state = nxt
+        term, trunc = bool(terminated[0]), bool(truncated[0])
+        self._ended = term or trunc
+        if self._history is not None:
+            self._history.push(nxt.opening, nxt.target, nxt.core.voltage_v)
         if self.render_mode == "human":
             self.render()
-        return obs[0].copy(), float(reward[0]), bool(terminated[0]), bool(truncated[0]), _scalar_info(info)
+        return obs[0], float(reward[0]), term, trunc, _scalar_info(info)
 
     def render(self):
         if self._renderer is None:
@@ -207,7 +238,8 @@ class PiezoHydraulicEnv(gym.Env):
                 'You can specify the render_mode at initialization, e.g. gymnasium.make("PiezoHydraulic-v0", render_mode="rgb_array")'
             )
             return None
-        return self._renderer.render(self._batch.snapshot(0))
+        state = self._state if self._state is not None else F.blank_state(self._params)
+        return self._renderer.render({**F.snapshot(state, self._params, 0), **self._history.row(0)})
 
     def close(self):
         if self._renderer is not None:

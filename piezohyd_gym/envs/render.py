@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Renderer", "draw_frame", "RENDER_HISTORY", "RENDER_FPS"]
+__all__ = ["Renderer", "TraceHistory", "draw_frame", "RENDER_HISTORY", "RENDER_FPS"]
 
 RENDER_HISTORY = 250  # steps of trace kept for the frame (5 ms at the default dt)
 RENDER_FPS = 30
@@ -26,7 +26,8 @@ _DPI = 100
 
 
 def draw_frame(fig, snap: dict[str, Any]) -> None:
-    """Draw the state ``snap`` (see ``PiezoBatch.snapshot``) into the matplotlib figure."""
+    """Draw the state ``snap`` (see :func:`piezohyd_gym.envs.functional.snapshot`, with the
+    traces of :meth:`TraceHistory.row`) into the matplotlib figure."""
     fig.clear()
     gs = fig.add_gridspec(2, 2, width_ratios=(1.0, 1.6), hspace=0.35, wspace=0.25)
     ax = fig.add_subplot(gs[:, 0])
@@ -79,6 +80,38 @@ def draw_frame(fig, snap: dict[str, Any]) -> None:
     a2.set_ylim(-0.02 * snap["max_voltage"], 1.05 * snap["max_voltage"])
     a2.set_ylabel("voltage [V]")
     a2.set_xlabel("t [ms]")
+
+
+class TraceHistory:
+    """The last ``length`` samples of opening, target and voltage of ``n`` envs (render state).
+
+    Kept by the env shells only when they render; NaN where no sample is yet.
+    """
+
+    def __init__(self, n: int, length: int = RENDER_HISTORY):
+        self.opening = np.full((n, length), np.nan)
+        self.target = np.full((n, length), np.nan)
+        self.voltage = np.full((n, length), np.nan)
+
+    def clear(self, mask: np.ndarray | None = None) -> None:
+        """Forget the traces of the rows ``mask`` (all if ``None``): a new episode."""
+        rows = slice(None) if mask is None else mask
+        for h in (self.opening, self.target, self.voltage):
+            h[rows] = np.nan
+
+    def push(self, opening: np.ndarray, target: np.ndarray, voltage: np.ndarray) -> None:
+        """Append one sample (n,) of each trace."""
+        for h, v in ((self.opening, opening), (self.target, target), (self.voltage, voltage)):
+            h[:, :-1] = h[:, 1:]
+            h[:, -1] = v
+
+    def row(self, i: int) -> dict[str, np.ndarray]:
+        """The traces of row ``i`` (copies), keys ``hist_opening``, ``hist_target``, ``hist_voltage``."""
+        return {
+            "hist_opening": self.opening[i].copy(),
+            "hist_target": self.target[i].copy(),
+            "hist_voltage": self.voltage[i].copy(),
+        }
 
 
 class Renderer:

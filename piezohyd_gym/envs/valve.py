@@ -59,7 +59,8 @@ def valve_opening(
     area ``pi d_jet g`` over the orifice area ``pi d_jet^2 / 4``.  NaN propagates.
     """
     g = valve_gap(displacement_m, seat_gap_m)
-    return np.clip(g * (4.0 / jet_diameter_m), 0.0, 1.0)
+    # np.minimum/np.maximum: np.clip's result (NaN too) with less call overhead (per env step)
+    return np.minimum(np.maximum(g * (4.0 / jet_diameter_m), 0.0), 1.0)
 
 
 def closing_range(

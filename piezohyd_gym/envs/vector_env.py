@@ -11,8 +11,9 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .functional import EnvConfig, PiezoBatch, observation_names
-from .render import RENDER_FPS, RENDER_HISTORY, Renderer
+from . import functional as F
+from .config import EnvConfig, observation_names
+from .render import RENDER_FPS, RENDER_HISTORY, Renderer, TraceHistory
 
 __all__ = ["PiezoHydraulicVectorEnv"]
 
@@ -42,8 +43,9 @@ class PiezoHydraulicVectorEnv(VectorEnv):
 
     Everything (spaces, dynamics, valve, targets, reward, limits, keyword arguments) is
     that of :class:`~piezohyd_gym.envs.piezo_env.PiezoHydraulicEnv` -- see its
-    docstring for the tables.  Both shells run the same
-    :class:`~piezohyd_gym.envs.functional.PiezoBatch`, here with ``N = num_envs``, so one
+    docstring for the tables.  Both shells hold an
+    :class:`~piezohyd_gym.envs.functional.EnvState` and call the same functions of
+    :mod:`piezohyd_gym.envs.functional`, here with ``N = num_envs``, so one
     :func:`~piezohyd_gym.physics.core.advance` call steps every actuator.
     ``gymnasium.make_vec("PiezoHydraulic-v0", num_envs=N, **kwargs)`` returns this class.
 
@@ -116,8 +118,10 @@ class PiezoHydraulicVectorEnv(VectorEnv):
             )
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
-        self._batch = PiezoBatch(self.config, self.num_envs, history=RENDER_HISTORY if render_mode else 0)
-        self.single_observation_space = spaces.Box(self._batch.low, self._batch.high, dtype=np.float32)
+        self._params = F.make_params(self.config, self.num_envs)
+        self._state: F.EnvState | None = None  # None until the first successful reset
+        self._started = np.zeros(self.num_envs, bool)  # sub-envs reset at least once
+        self.single_observation_space = spaces.Box(self._params.low, self._params.high, dtype=np.float32)
         self.single_action_space = spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -125,6 +129,7 @@ class PiezoHydraulicVectorEnv(VectorEnv):
         self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
         self._seeds: list[int | None] = [None] * self.num_envs
         self._renderers: list[Renderer] | None = None
+        self._history = TraceHistory(self.num_envs, RENDER_HISTORY) if render_mode else None
 
     # ----------------------------------------------------------------- generators
     @property
@@ -150,14 +155,21 @@ class PiezoHydraulicVectorEnv(VectorEnv):
 
     @property
     def plant(self):
-        return self._batch.plant
+        return self._params.plant
 
     @property
-    def batch(self) -> PiezoBatch:
-        return self._batch
+    def params(self) -> F.EnvParams:
+        """The constants of the functional core (:class:`~piezohyd_gym.envs.functional.EnvParams`)."""
+        return self._params
+
+    @property
+    def state(self) -> F.EnvState | None:
+        """The batched episode state (:class:`~piezohyd_gym.envs.functional.EnvState`; read-only), or ``None`` before the first reset."""
+        return self._state
 
     # ---------------------------------------------------------------------- reset
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
+        """Reset all sub-envs, or those of ``options["reset_mask"]``."""
         n = self.num_envs
         if seed is None:
             seeds: list[int | None] = [None] * n
@@ -187,24 +199,42 @@ class PiezoHydraulicVectorEnv(VectorEnv):
         for i in np.flatnonzero(mask):
             if seeds[i] is not None or self._rngs[i] is None:
                 self._rngs[i], self._seeds[i] = seeding.np_random(seeds[i])
-        obs, info = self._batch.reset(self._rngs, mask, options)
+        p = self._params
+        state = self._state if self._state is not None else F.blank_state(p)
+        state = F.reset_rows(state, mask, self._rngs, p, options)
+        self._state = state
+        self._started |= mask
+        obs, clipped = F.observe(state, p)
+        info = F.state_info(state, p, clipped)
+        if self._history is not None:
+            self._history.clear(mask)
         if self.render_mode == "human":
             self.render()
-        return obs.copy(), _masked(info, mask)
+        return obs, _masked(info, mask)
 
     # ----------------------------------------------------------------------- step
     def step(self, actions):
-        obs, reward, terminated, truncated, info = self._batch.step(actions)
+        state = self._state
+        if state is None or not self._started.all():
+            raise RuntimeError("reset() must be called before step()")
+        p = self._params
+        nxt = F.transition(state, actions, None, p)
+        obs, clipped = F.observe(nxt, p)
+        reward = F.reward(state, actions, nxt, None, p)
+        terminated = F.terminal(nxt, None, p)
+        truncated = F.truncated(nxt, p, terminated)
+        info = F.transition_info(state, actions, nxt, p, clipped)
+        if self._history is not None:
+            self._history.push(nxt.opening, nxt.target, nxt.core.voltage_v)
         done = terminated | truncated
-        reward = reward.copy()
-        terminated = terminated.copy()
-        truncated = truncated.copy()
         if done.any():
             final_obs = np.full(self.num_envs, None, dtype=object)
             for i in np.flatnonzero(done):
                 final_obs[i] = obs[i].copy()
             final_info = _masked(info, done, copy=True)
-            obs, rinfo = self._batch.reset(self._rngs, done, None)
+            nxt = F.reset_rows(nxt, done, self._rngs, p)
+            obs, clipped = F.observe(nxt, p)
+            rinfo = F.state_info(nxt, p, clipped)
             for k, v in rinfo.items():
                 info[k][done] = v[done]
             out_info = _masked(info, np.ones(self.num_envs, bool))
@@ -212,11 +242,14 @@ class PiezoHydraulicVectorEnv(VectorEnv):
             out_info["_final_obs"] = done.copy()
             out_info["final_info"] = final_info
             out_info["_final_info"] = done.copy()
+            if self._history is not None:
+                self._history.clear(done)
         else:
             out_info = _masked(info, np.ones(self.num_envs, bool))
+        self._state = nxt
         if self.render_mode == "human":
             self.render()
-        return obs.copy(), reward, terminated, truncated, out_info
+        return obs, reward, terminated.copy(), truncated, out_info
 
     # --------------------------------------------------------------------- render
     def render(self):
@@ -226,9 +259,14 @@ class PiezoHydraulicVectorEnv(VectorEnv):
         if self._renderers is None:
             k = 1 if self.render_mode == "human" else self.num_envs
             self._renderers = [Renderer(self.render_mode) for _ in range(k)]
+        state = self._state if self._state is not None else F.blank_state(self._params)
+
+        def snap(i: int) -> dict[str, Any]:
+            return {**F.snapshot(state, self._params, i), **self._history.row(i)}
+
         if self.render_mode == "human":
-            return self._renderers[0].render(self._batch.snapshot(0))
-        return tuple(r.render(self._batch.snapshot(i)) for i, r in enumerate(self._renderers))
+            return self._renderers[0].render(snap(0))
+        return tuple(r.render(snap(i)) for i, r in enumerate(self._renderers))
 
     def close_extras(self, **kwargs: Any) -> None:
         if self._renderers is not None:

@@ -33,7 +33,7 @@ from ..physics.model import get_plant
 
 __all__ = ["reference_run", "integrator_run", "case_voltage", "accuracy_study", "ENV_DT"]
 
-ENV_DT = 2e-5  # [s] control step of the environment (see envs.functional.DEFAULT_DT)
+ENV_DT = 2e-5  # [s] control step of the environment (see envs.config.DEFAULT_DT)
 ORDER_FLOOR = 1e-6  # errors below this are at the reference's floor: left out of the order fit
 
 

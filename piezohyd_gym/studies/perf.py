@@ -114,7 +114,7 @@ def _first_call_times(quick: bool) -> dict[str, float | None]:
 
 
 def _core_times(ns: list[int], repeats: int) -> dict[str, Any]:
-    from ..envs.functional import DEFAULT_METHOD, DEFAULT_SUBSTEPS
+    from ..envs.config import DEFAULT_METHOD, DEFAULT_SUBSTEPS
     from ..envs import DEFAULT_DT
     from ..physics.core import advance, initial_state
     from ..physics.model import get_plant
@@ -235,7 +235,7 @@ def _env_numbers(ns: list[int], quick: bool) -> dict[str, Any]:
 
 def _accuracy() -> dict[str, Any]:
     from .accuracy import case_voltage, integrator_run, reference_run, rel_rms
-    from ..envs.functional import DEFAULT_METHOD, DEFAULT_SUBSTEPS
+    from ..envs.config import DEFAULT_METHOD, DEFAULT_SUBSTEPS
 
     v, dt = case_voltage("pulse_500hz", quick=True)
     t0 = time.perf_counter()

@@ -1,0 +1,379 @@
+"""Configuration of the piezohydraulic environments: :class:`EnvConfig` and its constants.
+
+* :class:`EnvConfig` -- the frozen, validated configuration (every keyword argument of
+  the environments except ``render_mode``); :meth:`EnvConfig.from_kwargs` refuses an
+  unknown keyword by name (``TypeError``), a bad value raises ``ValueError`` naming the
+  keyword.
+* The **keyword documentation lives here, once**: each field carries its unit and meaning
+  in its ``metadata`` (``{"unit": ..., "doc": ...}``); :func:`keyword_docs` collects them
+  (plus ``render_mode``, an argument of the env shells) and :func:`keyword_table` writes
+  the Markdown table that the env docstring and the README carry (``tests/
+  test_env_docs.py`` checks both against this source; ``python -m
+  piezohyd_gym.envs.config`` prints the table).
+* :func:`observation_names`, :func:`observation_bounds` -- the observation layout.
+* :func:`check_ambient` -- the one check of an ambient pressure (fixed, drawn by a
+  callable, or a reset option): finite and not below vacuum.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import MISSING, dataclass, field, fields
+from pathlib import Path
+from typing import Any, Callable, NamedTuple
+
+import numpy as np
+
+from ..physics.integrators import METHODS
+from ..physics.params import ActuatorParams, load_params
+from . import targets as tg
+from .valve import DEFAULT_JET_DIAMETER_M, DEFAULT_SEAT_GAP_M
+
+__all__ = [
+    "DEFAULT_DT",
+    "DEFAULT_SUBSTEPS",
+    "DEFAULT_MAX_EPISODE_STEPS",
+    "DEFAULT_METHOD",
+    "DISPLACEMENT_SCALE_M",
+    "PRESSURE_SCALE_PA",
+    "AMBIENT_SCALE_PA",
+    "PHYSICAL_OBS_BOUND",
+    "VIOLATIONS",
+    "INFO_KEYS",
+    "RESET_OPTIONS",
+    "EnvConfig",
+    "KeywordDoc",
+    "keyword_docs",
+    "keyword_table",
+    "check_ambient",
+    "observation_names",
+    "observation_bounds",
+]
+
+DEFAULT_DT = 2e-5  # [s] control step (50 kHz)
+DEFAULT_SUBSTEPS = 2  # integrator steps per control step
+DEFAULT_MAX_EPISODE_STEPS = 1000  # steps (20 ms at the default dt)
+DEFAULT_METHOD = "trbdf2"  # integrator (L-stable, 0.5 % rel. RMS error at this step: results/accuracy.md)
+
+DISPLACEMENT_SCALE_M = 1e-3  # [m] observation scale of the diaphragm displacement
+PRESSURE_SCALE_PA = 1e6  # [Pa] observation scale of the chamber pressures (from rest)
+AMBIENT_SCALE_PA = 690e3  # [Pa] observation scale of the ambient pressure
+PHYSICAL_OBS_BOUND = 10.0  # bound of the scaled physical observation entries
+
+#: names of the physical-limit violations, in the order they are checked
+VIOLATIONS = ("over_stretch", "cavitation", "over_pressure", "non_finite")
+
+#: keys of the ``info`` dict of ``reset`` and ``step`` (the same in both)
+INFO_KEYS = (
+    "tracking_error",
+    "voltage",
+    "opening",
+    "target",
+    "displacement",
+    "ambient_pressure",
+    "action_clipped",
+    "voltage_clipped",
+    "slew_limited",
+    "obs_clipped",
+    "violations",
+)
+
+#: the ``options`` of ``reset`` (the vector env adds ``"reset_mask"``)
+RESET_OPTIONS = ("ambient_pressure", "target")
+
+
+# ----------------------------------------------------------------------------- checks
+def _num(name: str, v: Any, *, positive: bool = False, nonneg: bool = False) -> float:
+    """``v`` as a finite float; ``ValueError`` naming ``name`` otherwise (bool refused)."""
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a number, got {v!r}")
+    v = float(v)
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {v!r}")
+    if positive and not v > 0:
+        raise ValueError(f"{name} must be > 0, got {v!r}")
+    if nonneg and not v >= 0:
+        raise ValueError(f"{name} must be >= 0, got {v!r}")
+    return v
+
+
+def _int(name: str, v: Any, minimum: int) -> int:
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
+        raise ValueError(f"{name} must be an integer, got {v!r}")
+    if v < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {v!r}")
+    return int(v)
+
+
+def check_ambient(name: str, value: Any, atmospheric_pa: float) -> float:
+    """An ambient pressure [Pa, model datum] as a float: finite and ``>= -atmospheric_pa``.
+
+    The one check of every ambient pressure: the ``ambient_pressure`` keyword, a value
+    drawn by its callable, and ``reset(options={"ambient_pressure": ...})``.
+    """
+    v = _num(name, value)
+    p_vac = -atmospheric_pa  # model datum of vacuum
+    if v < p_vac:
+        raise ValueError(f"{name} must be >= {p_vac} Pa (vacuum), got {v!r}")
+    return v
+
+
+# ----------------------------------------------------------------------------- config
+def _kw(default: Any, unit: str, doc: str) -> Any:
+    """A config field with its documentation (the single source of the keyword tables)."""
+    return field(default=default, metadata={"unit": unit, "doc": doc})
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Configuration of the piezohydraulic environments (all SI units).
+
+    Every field is a keyword argument of ``gymnasium.make("PiezoHydraulic-v0", ...)``
+    and ``gymnasium.make_vec(...)``; its unit and meaning are in the field's
+    ``metadata`` (see :func:`keyword_docs`, :func:`keyword_table`).  ``params`` may be
+    given as ``None`` (the calibrated set), a name, a TOML path or an
+    :class:`ActuatorParams`; it is stored resolved.
+    """
+
+    params: ActuatorParams | str | Path | None = _kw(
+        None, "-",
+        "actuator parameters: `None` (the calibrated set), a set name (`\"paper\"`, ...), "
+        "a `.toml` path or an `ActuatorParams`",
+    )
+    dt: float = _kw(DEFAULT_DT, "s", "control step")
+    substeps: int = _kw(DEFAULT_SUBSTEPS, "-", "integrator steps per control step")
+    method: str = _kw(
+        DEFAULT_METHOD, "-",
+        "integrator: `\"trbdf2\"` (L-stable), `\"ros2\"`, `\"crank_nicolson\"` or `\"backward_euler\"`",
+    )
+    max_episode_steps: int = _kw(
+        DEFAULT_MAX_EPISODE_STEPS, "steps",
+        "episode length: truncation after this many steps (`gymnasium.make` consumes it, see Episode End)",
+    )
+    # action -> voltage
+    max_voltage_step_v: float = _kw(100.0, "V", "voltage increment of the action 1")
+    min_voltage_v: float = _kw(0.0, "V", "lowest amplifier voltage (<= 0)")
+    max_voltage_v: float = _kw(1000.0, "V", "highest amplifier voltage (> 0); the observation scale of the voltages")
+    supply_current_a: float = _kw(
+        7.0, "A", "amplifier current limit: slew limit `supply_current_a dt / stack_capacitance_f` per step"
+    )
+    stack_capacitance_f: float = _kw(1.0e-6, "F", "stack capacitance (of the slew limit)")
+    # reward
+    effort_weight: float = _kw(0.01, "-", "weight of the effort penalty `(dV / max_voltage_step_v)^2` in the reward")
+    # ambient
+    ambient_pressure: float | Callable[[np.random.Generator], float] | None = _kw(
+        None, "Pa",
+        "`None`: drawn per episode from `ambient_range`; a fixed value (model datum, 0 = lab, "
+        ">= -101325 = vacuum); or a callable `f(np_random) -> P0`",
+    )
+    ambient_range: tuple[float, float] = _kw((0.0, 690e3), "Pa", "uniform range of the random ambient pressure")
+    observe_ambient: bool = _kw(False, "-", "append the ambient pressure to the observation")
+    # observation
+    n_past_voltages: int = _kw(4, "-", "applied voltages in the observation, oldest first (the current one last)")
+    n_preview: int = _kw(8, "-", "future target samples in the observation")
+    preview_stride: int = _kw(2, "steps", "spacing of the preview samples (at t+1, t+1+stride, ...)")
+    # valve
+    jet_diameter_m: float = _kw(DEFAULT_JET_DIAMETER_M, "m", "jet orifice diameter")
+    seat_gap_m: float = _kw(DEFAULT_SEAT_GAP_M, "m", "gap between diaphragm apex and valve seat at rest")
+    # targets
+    target_frequency_range: tuple[float, float] = _kw(
+        (100.0, 1000.0), "Hz", "range of the pulse frequency (at most the Nyquist frequency `0.5 / dt`)"
+    )
+    target_duty_range: tuple[float, float] = _kw((0.2, 0.8), "-", "range of the duty cycle (fraction of the period)")
+    target_low_range: tuple[float, float] = _kw((0.0, 0.4), "-", "range of the low opening level")
+    target_high_range: tuple[float, float] = _kw((0.6, 1.0), "-", "range of the high opening level")
+    target_edge_range: tuple[float, float] = _kw(
+        (0.02, 0.2), "-", "range of the raised-cosine edge time (fraction of the period)"
+    )
+    # termination
+    max_stretch: float = _kw(3.0, "-", "membrane stretch limit (> 1), else `over_stretch`")
+    min_abs_pressure_pa: float = _kw(20e3, "Pa", "lowest absolute chamber pressure, else `cavitation`")
+    max_pressure_pa: float = _kw(5e6, "Pa", "highest model chamber pressure, else `over_pressure`")
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        try:
+            params = load_params(self.params)
+        except TypeError:
+            raise ValueError(
+                f"params must be None, a parameter-set name, a .toml path or an ActuatorParams, "
+                f"got {self.params!r}"
+            ) from None
+        s(self, "params", params)
+        s(self, "dt", _num("dt", self.dt, positive=True))
+        s(self, "substeps", _int("substeps", self.substeps, 1))
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        s(self, "max_episode_steps", _int("max_episode_steps", self.max_episode_steps, 1))
+        s(self, "max_voltage_step_v", _num("max_voltage_step_v", self.max_voltage_step_v, positive=True))
+        s(self, "min_voltage_v", _num("min_voltage_v", self.min_voltage_v))
+        s(self, "max_voltage_v", _num("max_voltage_v", self.max_voltage_v))
+        if not self.min_voltage_v <= 0.0 < self.max_voltage_v:
+            raise ValueError(
+                "the voltage range must contain the rest voltage 0 V: need min_voltage_v <= 0 < "
+                f"max_voltage_v, got [{self.min_voltage_v!r}, {self.max_voltage_v!r}]"
+            )
+        s(self, "supply_current_a", _num("supply_current_a", self.supply_current_a, positive=True))
+        s(self, "stack_capacitance_f", _num("stack_capacitance_f", self.stack_capacitance_f, positive=True))
+        s(self, "effort_weight", _num("effort_weight", self.effort_weight, nonneg=True))
+        atm = params.fluid.atmospheric_pressure_pa
+        amb = self.ambient_pressure
+        if amb is not None and not callable(amb):
+            s(self, "ambient_pressure", check_ambient("ambient_pressure", amb, atm))
+        try:
+            lo, hi = (float(v) for v in self.ambient_range)
+        except (TypeError, ValueError):
+            raise ValueError(f"ambient_range must be a pair (low, high), got {self.ambient_range!r}") from None
+        if not (math.isfinite(lo) and math.isfinite(hi) and -atm <= lo <= hi):
+            raise ValueError(f"ambient_range must be finite with {-atm} <= low <= high, got {self.ambient_range!r}")
+        s(self, "ambient_range", (lo, hi))
+        if not isinstance(self.observe_ambient, (bool, np.bool_)):
+            raise ValueError(f"observe_ambient must be a bool, got {self.observe_ambient!r}")
+        s(self, "observe_ambient", bool(self.observe_ambient))
+        s(self, "n_past_voltages", _int("n_past_voltages", self.n_past_voltages, 1))
+        s(self, "n_preview", _int("n_preview", self.n_preview, 0))
+        s(self, "preview_stride", _int("preview_stride", self.preview_stride, 1))
+        s(self, "jet_diameter_m", _num("jet_diameter_m", self.jet_diameter_m, positive=True))
+        s(self, "seat_gap_m", _num("seat_gap_m", self.seat_gap_m, positive=True))
+        tc = self.target_config  # validates the ranges
+        for name in ("frequency_range_hz", "duty_range", "low_range", "high_range", "edge_range"):
+            key = "target_" + name.removesuffix("_hz")
+            s(self, key, getattr(tc, name))
+        if self.target_frequency_range[1] > 0.5 / self.dt:
+            raise ValueError(
+                f"target_frequency_range {self.target_frequency_range!r} exceeds the Nyquist "
+                f"frequency {0.5 / self.dt:.6g} Hz of dt = {self.dt!r} s"
+            )
+        s(self, "max_stretch", _num("max_stretch", self.max_stretch))
+        if not self.max_stretch > 1.0:
+            raise ValueError(f"max_stretch must be > 1, got {self.max_stretch!r}")
+        s(self, "min_abs_pressure_pa", _num("min_abs_pressure_pa", self.min_abs_pressure_pa, nonneg=True))
+        s(self, "max_pressure_pa", _num("max_pressure_pa", self.max_pressure_pa, positive=True))
+
+    # ---------------------------------------------------------------------------------
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+    @classmethod
+    def from_kwargs(cls, kwargs: dict[str, Any], owner: str = "PiezoHydraulic-v0") -> "EnvConfig":
+        """Build from keyword arguments; an unknown keyword raises ``TypeError`` naming it."""
+        known = cls.field_names()
+        unknown = [k for k in kwargs if k not in known]
+        if unknown:
+            names = ", ".join(repr(k) for k in unknown)
+            plural = "s" if len(unknown) > 1 else ""
+            raise TypeError(
+                f"{owner} got unknown keyword argument{plural} {names}; valid keyword arguments "
+                f"are: render_mode, {', '.join(known)}"
+            )
+        return cls(**kwargs)
+
+    @property
+    def target_config(self) -> tg.TargetConfig:
+        return tg.TargetConfig(
+            frequency_range_hz=self.target_frequency_range,
+            duty_range=self.target_duty_range,
+            low_range=self.target_low_range,
+            high_range=self.target_high_range,
+            edge_range=self.target_edge_range,
+        )
+
+    @property
+    def slew_limit_v(self) -> float:
+        """Largest voltage change per step [V]: ``supply_current_a * dt / stack_capacitance_f``."""
+        return self.supply_current_a * self.dt / self.stack_capacitance_f
+
+    @property
+    def voltage_scale_v(self) -> float:
+        """Observation scale of the voltages [V] (``max_voltage_v`` unless |min| is larger)."""
+        return max(abs(self.min_voltage_v), abs(self.max_voltage_v))
+
+    @property
+    def preview_horizon(self) -> int:
+        """Steps ahead of the last preview sample (0 without preview)."""
+        return 0 if self.n_preview == 0 else 1 + self.preview_stride * (self.n_preview - 1)
+
+    @property
+    def n_target_samples(self) -> int:
+        """Length of an episode's target sequence: every step plus the preview horizon."""
+        return self.max_episode_steps + 1 + max(self.preview_horizon, 1)
+
+
+# ---------------------------------------------------------------- keyword documentation
+class KeywordDoc(NamedTuple):
+    """One keyword argument of the environments: name, default, unit, meaning."""
+
+    name: str
+    default: Any
+    unit: str
+    doc: str
+
+
+#: keywords of the env shells that are not config fields
+_SHELL_KEYWORDS = (
+    KeywordDoc(
+        "render_mode", None, "-",
+        "`None`, `\"rgb_array\"` (a frame of the actuator and the recent opening/target/voltage "
+        "traces) or `\"human\"` (the same in a window)",
+    ),
+)
+
+
+def keyword_docs() -> tuple[KeywordDoc, ...]:
+    """Every keyword argument of ``gymnasium.make("PiezoHydraulic-v0", ...)``, in order.
+
+    The config fields (from their ``metadata``), then ``render_mode``.  ``make_vec`` takes
+    the same plus ``num_envs``.
+    """
+    out = []
+    for f in fields(EnvConfig):
+        default = f.default if f.default is not MISSING else f.default_factory()  # type: ignore[misc]
+        out.append(KeywordDoc(f.name, default, f.metadata["unit"], f.metadata["doc"]))
+    return tuple(out) + _SHELL_KEYWORDS
+
+
+def format_default(value: Any) -> str:
+    """The default as a Python literal (``ast.literal_eval`` gives it back)."""
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, tuple):
+        return "(" + ", ".join(format_default(v) for v in value) + ")"
+    return repr(value)
+
+
+def keyword_table() -> str:
+    """The Markdown table of :func:`keyword_docs` (the docstring and README carry it)."""
+    rows = ["| keyword | default | unit | meaning |", "|---|---|---|---|"]
+    for k in keyword_docs():
+        rows.append(f"| `{k.name}` | `{format_default(k.default)}` | {k.unit} | {k.doc} |")
+    return "\n".join(rows)
+
+
+# ------------------------------------------------------------------------ observation
+def observation_names(cfg: EnvConfig) -> list[str]:
+    """Names of the observation entries, in order."""
+    n = cfg.n_past_voltages
+    names = ["displacement", "opening", "pressure1", "pressure2"]
+    names += [f"voltage[t-{n - 1 - j}]" if j < n - 1 else "voltage[t]" for j in range(n)]
+    names += ["target"]
+    names += [f"preview[t+{1 + cfg.preview_stride * j}]" for j in range(cfg.n_preview)]
+    if cfg.observe_ambient:
+        names += ["ambient_pressure"]
+    return names
+
+
+def observation_bounds(cfg: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
+    """``(low, high)`` float32 bounds of the observation vector."""
+    b = PHYSICAL_OBS_BOUND
+    vs = cfg.voltage_scale_v
+    low = [-b, 0.0, -b, -b] + [cfg.min_voltage_v / vs] * cfg.n_past_voltages + [0.0] * (1 + cfg.n_preview)
+    high = [b, 1.0, b, b] + [cfg.max_voltage_v / vs] * cfg.n_past_voltages + [1.0] * (1 + cfg.n_preview)
+    if cfg.observe_ambient:
+        low.append(-b)
+        high.append(b)
+    return np.asarray(low, np.float32), np.asarray(high, np.float32)
+
+
+if __name__ == "__main__":  # pragma: no cover - prints the table for the docstring / README
+    print(keyword_table())
