@@ -8,8 +8,8 @@
   in its ``metadata`` (``{"unit": ..., "doc": ...}``); :func:`keyword_docs` collects them
   (plus ``render_mode``, an argument of the env shells) and :func:`keyword_table` writes
   the Markdown table that the env docstring and the README carry (``tests/
-  test_env_docs.py`` checks both against this source; ``python -m
-  piezohyd_gym.envs.config`` prints the table).
+  test_env_docs.py`` checks both against this source; print the table with
+  ``python -c "from piezohyd_gym.envs.config import keyword_table; print(keyword_table())"``).
 * :func:`observation_names`, :func:`observation_bounds` -- the observation layout.
 * :func:`check_ambient` -- the one check of an ambient pressure (fixed, drawn by a
   callable, or a reset option): finite and not below vacuum.
@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import MISSING, dataclass, field, fields
+from decimal import Decimal
 from pathlib import Path
 from typing import Any, Callable, NamedTuple
 
@@ -45,6 +46,7 @@ __all__ = [
     "KeywordDoc",
     "keyword_docs",
     "keyword_table",
+    "format_default",
     "check_ambient",
     "observation_names",
     "observation_bounds",
@@ -334,9 +336,20 @@ def keyword_docs() -> tuple[KeywordDoc, ...]:
 
 
 def format_default(value: Any) -> str:
-    """The default as a Python literal (``ast.literal_eval`` gives it back)."""
-    if isinstance(value, float):
-        return repr(value)
+    """A default as a Python literal for the tables (``ast.literal_eval`` gives it back exactly).
+
+    Floats below 1e-3 or from 1e4 on in exponent form with an integer mantissa (``2e-5``,
+    ``690e3``: a power of 1000 for the large ones), strings in double quotes.
+    """
+    if isinstance(value, float) and value != 0.0 and not 1e-3 <= abs(value) < 1e4:
+        sign, digits, exp = Decimal(repr(value)).normalize().as_tuple()
+        mant = int("".join(map(str, digits)))
+        if abs(value) >= 1e4:
+            while exp % 3:
+                mant, exp = mant * 10, exp - 1
+        return f"{'-' if sign else ''}{mant}e{exp}"
+    if isinstance(value, str):
+        return '"' + value + '"'
     if isinstance(value, tuple):
         return "(" + ", ".join(format_default(v) for v in value) + ")"
     return repr(value)
@@ -373,7 +386,3 @@ def observation_bounds(cfg: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
         low.append(-b)
         high.append(b)
     return np.asarray(low, np.float32), np.asarray(high, np.float32)
-
-
-if __name__ == "__main__":  # pragma: no cover - prints the table for the docstring / README
-    print(keyword_table())

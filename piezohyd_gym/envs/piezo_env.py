@@ -41,8 +41,14 @@ class PiezoHydraulicEnv(gym.Env):
     default).  The physics is :func:`piezohyd_gym.physics.core.advance` (stiff ODE of
     piston, two oil chambers and the Ogden diaphragm, integrated with ``substeps``
     L-stable TR-BDF2 steps per control step); the env adds the valve, targets, amplifier
-    limits, reward and episode logic (:mod:`piezohyd_gym.envs.functional`, shared with
-    the native vector env).
+    limits, reward and episode logic.
+
+    This class is a thin shell: it holds the episode state
+    (:class:`~piezohyd_gym.envs.functional.EnvState`, batch size 1; ``env.state``) and its
+    generator, and calls the pure functions of :mod:`piezohyd_gym.envs.functional`
+    (``initial``, ``transition``, ``observation``, ``reward``, ``terminal``, as in
+    Gymnasium's ``FuncEnv``), the same functions the native vector env calls with
+    ``N = num_envs``.
 
     The **valve** (:mod:`piezohyd_gym.envs.valve`) is normally open:
     ``opening = clip(4 (seat_gap_m - displacement) / jet_diameter_m, 0, 1)`` with the
@@ -68,8 +74,8 @@ class PiezoHydraulicEnv(gym.Env):
     -slew, slew), min_voltage_v, max_voltage_v)``, with the amplifier's current limit
     ``slew = supply_current_a dt / stack_capacitance_f`` (7 A, 1 uF: 140 V per 20 us).
     ``info["action_clipped"]`` (``|a| > 1``), ``info["slew_limited"]`` and
-    ``info["voltage_clipped"]`` report each clipping.  An action with NaN, infinity or
-    a shape other than ``(1,)`` (a scalar is accepted) raises ``ValueError``.
+    ``info["voltage_clipped"]`` report each clipping.  See *Invalid input* for what is
+    refused.
 
     ## Observation Space
 
@@ -95,21 +101,25 @@ class PiezoHydraulicEnv(gym.Env):
     ``r = -(opening - target)^2 - effort_weight * (dV / max_voltage_step_v)^2``, with the
     opening after the step, the target sample of that step and ``dV`` the voltage change
     actually applied; bounded in ``[-(1 + effort_weight), 0]`` (a non-finite state gets
-    the lower bound).  ``info`` has ``tracking_error`` (opening - target), ``voltage``
-    [V], ``opening``, ``target``, ``displacement`` [m] and ``ambient_pressure`` [Pa].
+    the lower bound).
 
     ## Starting State
 
     At rest at 0 V: poled stack, equilibrium pressures (``P_rest = P0 + bias``), the
     diaphragm at its rest displacement (observed displacement 0, opening 1).  P0 is
     drawn uniformly from ``ambient_range`` (default 0-690 kPa) with the env's
-    ``np_random`` unless fixed by ``ambient_pressure`` or ``reset(options=
-    {"ambient_pressure": P0})``.  The target sequence is drawn for the whole episode
+    ``np_random`` unless fixed by ``ambient_pressure`` (a value, or a callable
+    ``f(np_random) -> P0``).  The target sequence is drawn for the whole episode
     (:mod:`piezohyd_gym.envs.targets`): frequency ~ U(100, 1000) Hz, duty ~ U(0.2, 0.8),
     low ~ U(0, 0.4), high ~ U(0.6, 1), raised-cosine edges of U(0.02, 0.2) periods,
-    random phase; or given by ``reset(options={"target": seq})``: a 1-D sequence of
-    openings in [0, 1], sample ``k`` for step ``k``, held at its last value when shorter
-    than the episode plus the preview horizon.  The same seed gives the same episode.
+    random phase.  The same seed gives the same episode; ``reset()`` without a seed
+    continues the generator.
+
+    Reset options (``reset(options={...})``; ``None`` values are ignored):
+
+    * ``"ambient_pressure"``: P0 [Pa] for this episode, checked like the keyword;
+    * ``"target"``: a 1-D sequence of openings in [0, 1], sample ``k`` for step ``k``,
+      held at its last value when shorter than the episode plus the preview horizon.
 
     ## Episode End
 
@@ -128,33 +138,68 @@ class PiezoHydraulicEnv(gym.Env):
 
     ``step`` after the end of an episode without ``reset`` raises ``RuntimeError``.
 
+    ## Information
+
+    ``reset`` and ``step`` return the same keys (Python floats and bools):
+
+    | key                | meaning                                                        |
+    |--------------------|----------------------------------------------------------------|
+    | ``tracking_error`` | ``opening - target``                                           |
+    | ``voltage``        | applied stack voltage [V]                                      |
+    | ``opening``        | jet opening after the step                                     |
+    | ``target``         | target opening of that step                                    |
+    | ``displacement``   | diaphragm displacement from rest [m]                           |
+    | ``ambient_pressure`` | P0 of the episode [Pa]                                       |
+    | ``action_clipped``, ``voltage_clipped``, ``slew_limited`` | the clippings of the action map (False at reset) |
+    | ``obs_clipped``    | the observation was clipped into its bounds                    |
+    | ``violations``     | tuple of the violated limits' names (``()`` at reset)          |
+
+    ## Invalid input
+
+    An action with NaN, infinity or a shape other than ``(1,)`` (a scalar is accepted)
+    raises ``ValueError``.  An unknown keyword raises ``TypeError`` naming it; a bad
+    value ``ValueError``.
+
     ## Arguments
 
     ```python
-    gymnasium.make("PiezoHydraulic-v0", render_mode=None, params=None, dt=2e-5,
-                   substeps=2, method="trbdf2", max_episode_steps=1000,
-                   max_voltage_step_v=100.0, min_voltage_v=0.0, max_voltage_v=1000.0,
-                   supply_current_a=7.0, stack_capacitance_f=1e-6, effort_weight=0.01,
-                   ambient_pressure=None, ambient_range=(0.0, 690e3), observe_ambient=False,
-                   n_past_voltages=4, n_preview=8, preview_stride=2,
-                   jet_diameter_m=400e-6, seat_gap_m=1e-3,
-                   target_frequency_range=(100.0, 1000.0), target_duty_range=(0.2, 0.8),
-                   target_low_range=(0.0, 0.4), target_high_range=(0.6, 1.0),
-                   target_edge_range=(0.02, 0.2),
-                   max_stretch=3.0, min_abs_pressure_pa=20e3, max_pressure_pa=5e6)
+    gymnasium.make("PiezoHydraulic-v0", render_mode=None, **kwargs)
     ```
 
-    * ``params``: actuator parameters, ``None`` (the calibrated set), a name, a TOML
-      path or an :class:`~piezohyd_gym.physics.params.ActuatorParams`.
-    * ``dt``, ``substeps``, ``method``: control step [s], integrator steps per control
-      step, integrator (``"trbdf2"`` (L-stable, default), ``"ros2"``, ``"crank_nicolson"``, ``"backward_euler"``).
-    * ``ambient_pressure``: ``None`` (random per episode from ``ambient_range``), a
-      fixed value [Pa, model datum, 0 = lab], or a callable ``f(np_random) -> P0`` for
-      any other distribution.
-    * ``observe_ambient``: append P0 to the observation (default ``False``).
-    * everything else as described above.
+    The keyword arguments (their single source is the metadata of
+    :class:`~piezohyd_gym.envs.config.EnvConfig`; this table is
+    :func:`~piezohyd_gym.envs.config.keyword_table`, checked by a test):
 
-    An unknown keyword raises ``TypeError`` naming it; a bad value ``ValueError``.
+    | keyword | default | unit | meaning |
+    |---|---|---|---|
+    | `params` | `None` | - | actuator parameters: `None` (the calibrated set), a set name (`"paper"`, ...), a `.toml` path or an `ActuatorParams` |
+    | `dt` | `2e-5` | s | control step |
+    | `substeps` | `2` | - | integrator steps per control step |
+    | `method` | `"trbdf2"` | - | integrator: `"trbdf2"` (L-stable), `"ros2"`, `"crank_nicolson"` or `"backward_euler"` |
+    | `max_episode_steps` | `1000` | steps | episode length: truncation after this many steps (`gymnasium.make` consumes it, see Episode End) |
+    | `max_voltage_step_v` | `100.0` | V | voltage increment of the action 1 |
+    | `min_voltage_v` | `0.0` | V | lowest amplifier voltage (<= 0) |
+    | `max_voltage_v` | `1000.0` | V | highest amplifier voltage (> 0); the observation scale of the voltages |
+    | `supply_current_a` | `7.0` | A | amplifier current limit: slew limit `supply_current_a dt / stack_capacitance_f` per step |
+    | `stack_capacitance_f` | `1e-6` | F | stack capacitance (of the slew limit) |
+    | `effort_weight` | `0.01` | - | weight of the effort penalty `(dV / max_voltage_step_v)^2` in the reward |
+    | `ambient_pressure` | `None` | Pa | `None`: drawn per episode from `ambient_range`; a fixed value (model datum, 0 = lab, >= -101325 = vacuum); or a callable `f(np_random) -> P0` |
+    | `ambient_range` | `(0.0, 690e3)` | Pa | uniform range of the random ambient pressure |
+    | `observe_ambient` | `False` | - | append the ambient pressure to the observation |
+    | `n_past_voltages` | `4` | - | applied voltages in the observation, oldest first (the current one last) |
+    | `n_preview` | `8` | - | future target samples in the observation |
+    | `preview_stride` | `2` | steps | spacing of the preview samples (at t+1, t+1+stride, ...) |
+    | `jet_diameter_m` | `4e-4` | m | jet orifice diameter |
+    | `seat_gap_m` | `0.001` | m | gap between diaphragm apex and valve seat at rest |
+    | `target_frequency_range` | `(100.0, 1000.0)` | Hz | range of the pulse frequency (at most the Nyquist frequency `0.5 / dt`) |
+    | `target_duty_range` | `(0.2, 0.8)` | - | range of the duty cycle (fraction of the period) |
+    | `target_low_range` | `(0.0, 0.4)` | - | range of the low opening level |
+    | `target_high_range` | `(0.6, 1.0)` | - | range of the high opening level |
+    | `target_edge_range` | `(0.02, 0.2)` | - | range of the raised-cosine edge time (fraction of the period) |
+    | `max_stretch` | `3.0` | - | membrane stretch limit (> 1), else `over_stretch` |
+    | `min_abs_pressure_pa` | `20e3` | Pa | lowest absolute chamber pressure, else `cavitation` |
+    | `max_pressure_pa` | `5e6` | Pa | highest model chamber pressure, else `over_pressure` |
+    | `render_mode` | `None` | - | `None`, `"rgb_array"` (a frame of the actuator and the recent opening/target/voltage traces) or `"human"` (the same in a window) |
 
     ## Version History
 
