@@ -118,15 +118,39 @@ __all__ = [
 
 
 # ------------------------------------------------------------------------ pure pieces
+def _describe(x: Any, a: np.ndarray | None) -> str:
+    """What a refused action is, for the error message (its type, and dtype if converted)."""
+    if x is None:
+        return "None"
+    if isinstance(x, np.ndarray):
+        return f"an array of dtype {x.dtype}"
+    t = type(x)
+    name = t.__name__ if t.__module__ == "builtins" else f"{t.__module__}.{t.__name__}"
+    r = repr(x)
+    if len(r) > 60:
+        r = r[:57] + "..."
+    if a is not None and a.ndim > 0:
+        return f"a {name} of dtype {a.dtype}: {r}"
+    return f"{name} {r}"
+
+
 def validate_actions(actions: Any, n: int) -> np.ndarray:
     """Actions as a float64 array (n,); accepts shape (n, 1) or (n,) (and () for n = 1).
 
-    Raises ``ValueError`` for a wrong shape, a non-numeric dtype, NaN or infinity.
+    Raises ``ValueError`` for a non-numeric action (``None``, a string, a bool, a complex
+    number, or arrays of those: the message names the type), a wrong shape, NaN or
+    infinity.  Real floats and integers (Python, NumPy, or array-likes) are accepted.
     """
-    try:
-        a = np.asarray(actions, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"action must be numeric, got {actions!r}") from None
+    if isinstance(actions, np.ndarray):
+        a = actions
+    else:
+        try:
+            a = np.asarray(actions)
+        except (TypeError, ValueError):  # ragged nesting and the like
+            raise ValueError(f"action must be numeric (real numbers), got {_describe(actions, None)}") from None
+    if a.dtype.kind not in "fiu":  # bool, complex, str, bytes, object (None), datetime: refused
+        raise ValueError(f"action must be numeric (real numbers), got {_describe(actions, a)}")
+    a = np.asarray(a, dtype=float)
     if a.shape == (n, 1):
         a = a[:, 0]
     elif a.shape == (n,) or (n == 1 and a.shape in ((), (1, 1))):
@@ -475,7 +499,9 @@ def draw_ambient(cfg: EnvConfig, rng: np.random.Generator) -> float:
     if amb is None:
         return float(rng.uniform(*cfg.ambient_range))
     if callable(amb):
-        return _num("ambient_pressure (drawn by the callable)", amb(rng))
+        return check_ambient(
+            "ambient_pressure (drawn by the callable)", amb(rng), cfg.params.fluid.atmospheric_pressure_pa
+        )
     return float(amb)
 
 

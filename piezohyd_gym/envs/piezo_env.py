@@ -7,6 +7,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.utils import seeding
 
 from . import functional as F
 from .config import EnvConfig, observation_names
@@ -74,8 +75,9 @@ class PiezoHydraulicEnv(gym.Env):
     -slew, slew), min_voltage_v, max_voltage_v)``, with the amplifier's current limit
     ``slew = supply_current_a dt / stack_capacitance_f`` (7 A, 1 uF: 140 V per 20 us).
     ``info["action_clipped"]`` (``|a| > 1``), ``info["slew_limited"]`` and
-    ``info["voltage_clipped"]`` report each clipping.  See *Invalid input* for what is
-    refused.
+    ``info["voltage_clipped"]`` report each clipping.  Actions are real numbers: an
+    array of shape ``(1,)`` (or a scalar, or shape ``(1, 1)``) of floats or integers; see
+    *Invalid input* for what is refused.
 
     ## Observation Space
 
@@ -156,9 +158,23 @@ class PiezoHydraulicEnv(gym.Env):
 
     ## Invalid input
 
-    An action with NaN, infinity or a shape other than ``(1,)`` (a scalar is accepted)
-    raises ``ValueError``.  An unknown keyword raises ``TypeError`` naming it; a bad
-    value ``ValueError``.
+    * An action that is not real-numeric raises ``ValueError`` naming its type:
+      ``None``, a string (also ``"0.5"``), a bool (``True``, ``np.bool_``, bool arrays),
+      a complex number; so do NaN, infinity and a wrong shape.  A refused action changes
+      nothing: the episode continues with the next valid one.
+    * An unknown keyword raises ``TypeError`` naming it; a bad keyword value
+      ``ValueError`` naming the keyword.  A value drawn by an ``ambient_pressure``
+      callable is checked like a fixed one (finite, not below vacuum) at each reset.
+    * ``reset`` checks its options before it touches anything: a reset that raises (an
+      unknown option, a bad option value, a bad value of the ``ambient_pressure``
+      callable) leaves the env as it was -- the previous episode, if there was one, can
+      be stepped on, and ``np_random`` is neither reseeded nor advanced; before the first
+      successful reset, ``step`` raises ``RuntimeError("reset() must be called before
+      step()")``.  (Under ``gymnasium.make``, Gymnasium 1.x's ``PassiveEnvChecker``
+      marks its one-time reset check as done even when that first reset raised, and
+      its first ``step`` check then fails with a ``TypeError`` of its own after a later
+      successful reset; pass ``disable_env_checker=True`` or make a new env if the
+      *first* reset of an env may fail.)
 
     ## Arguments
 
@@ -240,10 +256,27 @@ class PiezoHydraulicEnv(gym.Env):
         return self._state
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        """Start an episode; ``options``: ``"ambient_pressure"`` [Pa], ``"target"`` (1-D)."""
-        super().reset(seed=seed)
+        """Start an episode; ``options``: ``"ambient_pressure"`` [Pa], ``"target"`` (1-D).
+
+        A reset that raises (a bad option, a bad value of the ``ambient_pressure``
+        callable) changes nothing: not the episode, not ``np_random``.
+        """
         p = self._params
-        state = F.initial(self.np_random, p, options)
+        opts = F.reset_options(options, p)  # validated before anything is touched
+        if seed is not None:
+            rng, rng_seed = seeding.np_random(seed)
+            saved = None
+        else:
+            rng = self.np_random
+            saved = rng.bit_generator.state
+        try:
+            state = F.initial(rng, p, opts)
+        except BaseException:
+            if saved is not None:  # undo the draws
+                rng.bit_generator.state = saved
+            raise
+        if seed is not None:
+            self._np_random, self._np_random_seed = rng, rng_seed
         self._state = state
         self._ended = False
         obs, clipped = F.observe(state, p)

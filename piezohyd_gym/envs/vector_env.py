@@ -91,6 +91,14 @@ class PiezoHydraulicVectorEnv(VectorEnv):
     ``_key`` masks); the other info entries of that sub-env are those of its reset.
     Every info entry ``key`` comes with a bool mask ``_key``.
 
+    ## Invalid input
+
+    As in the scalar env (see its docstring): a non-numeric, non-finite or wrongly shaped
+    action raises ``ValueError`` and changes nothing; a reset that raises (a bad seed
+    list, option, ``reset_mask`` or drawn ambient pressure) leaves the episodes and the
+    generators as they were; a step whose autoreset raises (an ``ambient_pressure``
+    callable giving a bad value) is undone the same way.
+
     ## Arguments
 
     ``num_envs`` (int >= 1), ``render_mode`` (``None``, ``"rgb_array"``: ``render()``
@@ -169,7 +177,11 @@ class PiezoHydraulicVectorEnv(VectorEnv):
 
     # ---------------------------------------------------------------------- reset
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
-        """Reset all sub-envs, or those of ``options["reset_mask"]``."""
+        """Reset all sub-envs, or those of ``options["reset_mask"]``.
+
+        A reset that raises (a bad seed list, option or drawn ambient pressure) changes
+        nothing: not the episodes, not the generators.
+        """
         n = self.num_envs
         if seed is None:
             seeds: list[int | None] = [None] * n
@@ -196,12 +208,24 @@ class PiezoHydraulicVectorEnv(VectorEnv):
                 )
         else:
             mask = np.ones(n, bool)
-        for i in np.flatnonzero(mask):
-            if seeds[i] is not None or self._rngs[i] is None:
-                self._rngs[i], self._seeds[i] = seeding.np_random(seeds[i])
         p = self._params
+        opts = F.reset_options(options, p, mask)  # validated before anything is touched
+        rngs = list(self._rngs)
+        seeds_now = list(self._seeds)
+        saved = {}
+        for i in np.flatnonzero(mask):
+            if seeds[i] is not None or rngs[i] is None:
+                rngs[i], seeds_now[i] = seeding.np_random(seeds[i])
+            else:
+                saved[i] = rngs[i].bit_generator.state
         state = self._state if self._state is not None else F.blank_state(p)
-        state = F.reset_rows(state, mask, self._rngs, p, options)
+        try:
+            state = F.reset_rows(state, mask, rngs, p, opts)
+        except BaseException:
+            for i, st in saved.items():  # undo the draws of the kept generators
+                rngs[i].bit_generator.state = st
+            raise
+        self._rngs, self._seeds = rngs, seeds_now
         self._state = state
         self._started |= mask
         obs, clipped = F.observe(state, p)
@@ -224,15 +248,20 @@ class PiezoHydraulicVectorEnv(VectorEnv):
         terminated = F.terminal(nxt, None, p)
         truncated = F.truncated(nxt, p, terminated)
         info = F.transition_info(state, actions, nxt, p, clipped)
-        if self._history is not None:
-            self._history.push(nxt.opening, nxt.target, nxt.core.voltage_v)
+        stepped = nxt
         done = terminated | truncated
         if done.any():
             final_obs = np.full(self.num_envs, None, dtype=object)
             for i in np.flatnonzero(done):
                 final_obs[i] = obs[i].copy()
             final_info = _masked(info, done, copy=True)
-            nxt = F.reset_rows(nxt, done, self._rngs, p)
+            saved = {i: self._rngs[i].bit_generator.state for i in np.flatnonzero(done)}
+            try:
+                nxt = F.reset_rows(nxt, done, self._rngs, p)
+            except BaseException:  # e.g. a bad value of the ambient callable: the step did not happen
+                for i, st in saved.items():
+                    self._rngs[i].bit_generator.state = st
+                raise
             obs, clipped = F.observe(nxt, p)
             rinfo = F.state_info(nxt, p, clipped)
             for k, v in rinfo.items():
@@ -242,10 +271,12 @@ class PiezoHydraulicVectorEnv(VectorEnv):
             out_info["_final_obs"] = done.copy()
             out_info["final_info"] = final_info
             out_info["_final_info"] = done.copy()
-            if self._history is not None:
-                self._history.clear(done)
         else:
             out_info = _masked(info, np.ones(self.num_envs, bool))
+        if self._history is not None:
+            self._history.push(stepped.opening, stepped.target, stepped.core.voltage_v)
+            if done.any():
+                self._history.clear(done)
         self._state = nxt
         if self.render_mode == "human":
             self.render()
