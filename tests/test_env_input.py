@@ -206,3 +206,24 @@ def test_failed_first_reset_then_good_reset_under_the_passive_checker():
         env.reset(seed=0, options={"target": [2.0]})
     env.reset(seed=0)
     env.step(A)
+
+
+# --------------------------------------------------------------------------- keywords
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"params": ""}, r"^params: unknown parameter set ''"),
+        ({"params": "x.toml"}, r"^params: parameter file 'x.toml' does not exist"),
+        ({"method": np.array([1.0, 2.0])}, r"^method must be one of"),
+        ({"ambient_range": ("0", "1e5")}, r"^ambient_range must be a pair \(low, high\) of finite numbers"),
+        ({"ambient_range": (0.0, True)}, r"^ambient_range must be a pair \(low, high\) of finite numbers"),
+        ({"ambient_range": 5.0}, r"^ambient_range must be a pair \(low, high\) of numbers, got 5.0"),
+        ({"target_duty_range": ("0.2", "0.8")}, r"^target_duty_range must be a pair \(low, high\) of finite numbers"),
+        ({"target_edge_range": (0.1, 0.2, 0.3)}, r"^target_edge_range must be a pair \(low, high\) of numbers"),
+    ],
+)
+def test_keyword_junk_refused_naming_the_keyword(kwargs, match):
+    """Found by tests/test_env_property.py: messages that did not name the keyword, and
+    strings/bools that were silently converted to numbers."""
+    with pytest.raises(ValueError, match=match):
+        gym.make("PiezoHydraulic-v0", **kwargs)

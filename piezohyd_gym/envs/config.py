@@ -107,6 +107,18 @@ def _int(name: str, v: Any, minimum: int) -> int:
     return int(v)
 
 
+def _pair(name: str, v: Any) -> tuple[float, float]:
+    """A pair ``(low, high)`` of finite numbers (a tuple, list or 1-D array of two)."""
+    ok = isinstance(v, (tuple, list)) or (isinstance(v, np.ndarray) and v.ndim == 1)
+    if not ok or len(v) != 2:
+        raise ValueError(f"{name} must be a pair (low, high) of numbers, got {v!r}")
+    try:
+        lo, hi = (_num(name, x) for x in v)
+    except ValueError:
+        raise ValueError(f"{name} must be a pair (low, high) of finite numbers, got {v!r}") from None
+    return lo, hi
+
+
 def check_ambient(name: str, value: Any, atmospheric_pa: float) -> float:
     """An ambient pressure [Pa, model datum] as a float: finite and ``>= -atmospheric_pa``.
 
@@ -201,10 +213,12 @@ class EnvConfig:
                 f"params must be None, a parameter-set name, a .toml path or an ActuatorParams, "
                 f"got {self.params!r}"
             ) from None
+        except ValueError as exc:  # unknown set, missing or bad file: say which keyword
+            raise ValueError(f"params: {exc}") from None
         s(self, "params", params)
         s(self, "dt", _num("dt", self.dt, positive=True))
         s(self, "substeps", _int("substeps", self.substeps, 1))
-        if self.method not in METHODS:
+        if not isinstance(self.method, str) or self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
         s(self, "max_episode_steps", _int("max_episode_steps", self.max_episode_steps, 1))
         s(self, "max_voltage_step_v", _num("max_voltage_step_v", self.max_voltage_step_v, positive=True))
@@ -222,11 +236,8 @@ class EnvConfig:
         amb = self.ambient_pressure
         if amb is not None and not callable(amb):
             s(self, "ambient_pressure", check_ambient("ambient_pressure", amb, atm))
-        try:
-            lo, hi = (float(v) for v in self.ambient_range)
-        except (TypeError, ValueError):
-            raise ValueError(f"ambient_range must be a pair (low, high), got {self.ambient_range!r}") from None
-        if not (math.isfinite(lo) and math.isfinite(hi) and -atm <= lo <= hi):
+        lo, hi = _pair("ambient_range", self.ambient_range)
+        if not -atm <= lo <= hi:
             raise ValueError(f"ambient_range must be finite with {-atm} <= low <= high, got {self.ambient_range!r}")
         s(self, "ambient_range", (lo, hi))
         if not isinstance(self.observe_ambient, (bool, np.bool_)):
@@ -237,6 +248,9 @@ class EnvConfig:
         s(self, "preview_stride", _int("preview_stride", self.preview_stride, 1))
         s(self, "jet_diameter_m", _num("jet_diameter_m", self.jet_diameter_m, positive=True))
         s(self, "seat_gap_m", _num("seat_gap_m", self.seat_gap_m, positive=True))
+        for key in ("target_frequency_range", "target_duty_range", "target_low_range", "target_high_range",
+                    "target_edge_range"):
+            s(self, key, _pair(key, getattr(self, key)))  # numbers (not strings, bools, ...)
         tc = self.target_config  # validates the ranges
         for name in ("frequency_range_hz", "duty_range", "low_range", "high_range", "edge_range"):
             key = "target_" + name.removesuffix("_hz")
