@@ -47,6 +47,7 @@ from typing import Any, NamedTuple, Sequence
 import numpy as np
 from gymnasium import spaces
 from gymnasium.experimental.functional import FuncEnv
+from gymnasium.vector.utils import batch_space
 
 from ..checks import require_finite
 from ..physics import diaphragm as dia
@@ -66,7 +67,6 @@ from .config import (  # noqa: F401  (re-exported: the names used to live here)
     RESET_OPTIONS,
     VIOLATIONS,
     EnvConfig,
-    _num,
     check_ambient,
     observation_bounds,
     observation_names,
@@ -751,8 +751,9 @@ class PiezoHydraulicFunctional(
     ``PiezoHydraulic-v0``; ``params`` defaults to ``self.default_params``.  Everything is
     batched: states, observations ``(num_envs, d)``, actions ``(num_envs, 1)``, rewards
     and terminals ``(num_envs,)``; ``rng`` is one generator (``num_envs = 1``) or a
-    sequence of ``num_envs``.  The spaces are those of one env
-    (``single_observation_space``, ``single_action_space``).  No rendering.
+    sequence of ``num_envs``.  ``observation_space``/``action_space`` are batched like
+    the arrays (``single_observation_space``, ``single_action_space``: one env's).  No
+    rendering.
     """
 
     def __init__(self, num_envs: int = 1, **kwargs: Any):
@@ -762,8 +763,8 @@ class PiezoHydraulicFunctional(
         p = self.default_params
         self.single_observation_space = spaces.Box(p.low, p.high, dtype=np.float32)
         self.single_action_space = spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
-        self.observation_space = self.single_observation_space
-        self.action_space = self.single_action_space
+        self.observation_space = batch_space(self.single_observation_space, p.n)
+        self.action_space = batch_space(self.single_action_space, p.n)
 
     def get_default_params(self, **kwargs: Any) -> EnvParams:
         return make_params(self.config, self.num_envs)
