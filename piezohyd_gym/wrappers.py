@@ -63,10 +63,18 @@ def absolute_voltage_to_increment(actions: Any, voltage_v: np.ndarray, cfg: EnvC
     return np.clip((v_cmd - v_prev) / cfg.max_voltage_step_v, -1.0, 1.0).astype(np.float32)[:, None]
 
 
+def _applied_voltage(base: Any) -> np.ndarray:
+    """(N,) [V] the env's applied voltage: its own state (``EnvState.voltage``), 0 V before a reset."""
+    state = base.state
+    if state is None:
+        return np.zeros(getattr(base, "num_envs", 1))
+    return state.voltage
+
+
 def _piezo_core(env: Any, wrapper: str):
     """The unwrapped ``PiezoHydraulic-v0`` (scalar or vector) under ``env``."""
     base = env.unwrapped
-    if not hasattr(base, "batch") or not hasattr(base, "config"):
+    if not hasattr(base, "state") or not hasattr(base, "config"):
         raise TypeError(f"{wrapper} wraps PiezoHydraulic-v0 (scalar or native vector env), got {type(base).__name__}")
     return base
 
@@ -84,7 +92,7 @@ class AbsoluteVoltage(gym.ActionWrapper):
 
     def action(self, action: Any) -> np.ndarray:
         base = self._base
-        return absolute_voltage_to_increment(action, base.batch.core.voltage_v, base.config)[0]
+        return absolute_voltage_to_increment(action, _applied_voltage(base), base.config)[0]
 
 
 class AbsoluteVoltageVector(VectorActionWrapper):
@@ -101,7 +109,7 @@ class AbsoluteVoltageVector(VectorActionWrapper):
 
     def actions(self, actions: Any) -> np.ndarray:
         base = self._base
-        return absolute_voltage_to_increment(actions, base.batch.core.voltage_v, base.config)
+        return absolute_voltage_to_increment(actions, _applied_voltage(base), base.config)
 
 
 #: the form of the wrapper for the native vector env (read by ``piezohyd train``)

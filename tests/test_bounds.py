@@ -103,3 +103,12 @@ def test_each_state_bound_trips_on_its_own(name):
     v = state_violations(plant, op, bad)
     assert v[name].tolist() == [False, True]
     assert [k for k in STATE_BOUND_NAMES if v[k].any()] == [name]
+
+
+def test_a_rest_pressure_below_vacuum_is_refused_at_load(tmp_path):
+    """Found by the Hypothesis test of parameter files: a bias of -406 kPa put the rest state below vacuum."""
+    p = tmp_path / "neg_bias.toml"
+    p.write_text('extends = "calibrated"\n[operating]\nbias_pressure_pa = -406e3\n')
+    with pytest.raises(ValueError, match=r"\[operating\] bias_pressure_pa = -406000.0 \(tracks_ambient\) leaves no rest "
+                       r"state .*internal rest pressure -406000 Pa .* is at or below vacuum \(-101325 Pa\)"):
+        pg.load_params(p)

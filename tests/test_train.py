@@ -279,7 +279,7 @@ def test_env_kwarg_errors_name_the_keyword():
         "min_voltage_v <= 0 < max_voltage_v, got [0.0, -3.0]"
     )
     assert msg({}, {"params": "nope"}) == (
-        "--env-kwarg params='nope': unknown parameter set 'nope': not a .toml file and not one of "
+        "--env-kwarg params='nope': params: unknown parameter set 'nope': not a .toml file and not one of "
         "['calibrated', 'paper', 'paper_refit', 'uncalibrated']"
     )
     assert msg({"method": "rk4"}, {"ambient_pressure": 1e5}) == (

@@ -136,6 +136,12 @@ class Plant:
             tracks_ambient=lambda: amb + op.bias_pressure_pa,
             absolute=lambda: np.full_like(amb, op.bias_pressure_pa),
         )()
+        p_vac = -self.params.fluid.atmospheric_pressure_pa
+        if not np.all(rest > p_vac):
+            raise ValueError(
+                f"the internal rest pressure {float(np.min(rest)):.6g} Pa (bias_pressure_pa "
+                f"{op.bias_pressure_pa:.6g} Pa, {op.bias_mode}) is at or below vacuum ({p_vac:.6g} Pa)"
+            )
         x2r = self.diaphragm_rest(rest - amb)
         return OperatingPoint(ambient_pa=amb, rest_pa=rest, x2_rest_m=x2r)
 
