@@ -68,6 +68,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from piezohyd_gym.envs.config import VIOLATIONS as VIOLATION_NAMES
+
 from .atomic import atomic_dir, atomic_savefig, atomic_write_text
 from .rollout import Rollout, make_eval_env, rollout
 from .stats import iqm, probability_of_improvement, stratified_bootstrap_ci, window_rmse
@@ -92,7 +94,6 @@ AMBIENT_BINS_PA = (0.0, 230e3, 460e3, 690e3)
 #: unknown; the headline metric is the RMSE after it (the settled window)
 SETTLE_TIME_S = 2e-3
 SETTLE_STEPS = 100  # SETTLE_TIME_S at the default dt of 20 us
-VIOLATION_NAMES = ("over_stretch", "cavitation", "over_pressure", "non_finite")
 _SEED_RE = re.compile(r"^(?P<group>.+)_s(?P<seed>\d+)$")
 
 

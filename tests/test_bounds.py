@@ -112,3 +112,37 @@ def test_a_rest_pressure_below_vacuum_is_refused_at_load(tmp_path):
     with pytest.raises(ValueError, match=r"\[operating\] bias_pressure_pa = -406000.0 \(tracks_ambient\) leaves no rest "
                        r"state .*internal rest pressure -406000 Pa .* is at or below vacuum \(-101325 Pa\)"):
         pg.load_params(p)
+
+
+def test_the_env_terminates_a_diverging_integration_by_name():
+    """The paper's printed constants at h = 20 us: the env ends the episode, naming the limit."""
+    import gymnasium as gym
+
+    env = gym.make("PiezoHydraulic-v0", params=_paper_printed_constants(), substeps=1, ambient_pressure=0.0,
+                   max_voltage_step_v=140.0)
+    env.reset(seed=0)
+    for k in range(1000):
+        obs, r, term, trunc, info = env.step(np.ones(1, np.float32))
+        assert env.observation_space.contains(obs) and np.isfinite(r)
+        if term or trunc:
+            break
+    assert term and info["violations"], (k, info)
+    assert set(info["violations"]) <= {"over_stretch", "cavitation", "over_pressure", "piston_travel", "non_finite"}
+    x = env.unwrapped.state.core.x
+    assert np.abs(x[:, 4]).max() < 1.0  # stopped long before 1e92 m
+
+
+def test_piston_travel_and_hysteron_limits_of_the_env():
+    from piezohyd_gym.envs.config import EnvConfig
+    from piezohyd_gym.envs.functional import check_limits
+
+    cfg = EnvConfig()
+    plant = get_plant(cfg.params)
+    op = plant.operating_point(np.zeros(3), n=3)
+    x = plant.rest_state(op)
+    x[1, 0] = 0.5e-3  # 0.5 mm piston travel on a 22 mm stack: beyond 1 %
+    h = plant.hem.poled_state(3)
+    h[2, 0] = np.nan
+    flags = check_limits(cfg, plant, x, hysterons=h)
+    assert flags["piston_travel"].tolist() == [False, True, False]
+    assert flags["non_finite"].tolist() == [False, False, True]

@@ -63,7 +63,7 @@ AMBIENT_SCALE_PA = 690e3  # [Pa] observation scale of the ambient pressure
 PHYSICAL_OBS_BOUND = 10.0  # bound of the scaled physical observation entries
 
 #: names of the physical-limit violations, in the order they are checked
-VIOLATIONS = ("over_stretch", "cavitation", "over_pressure", "non_finite")
+VIOLATIONS = ("over_stretch", "cavitation", "over_pressure", "piston_travel", "non_finite")
 
 #: keys of the ``info`` dict of ``reset`` and ``step`` (the same in both)
 INFO_KEYS = (

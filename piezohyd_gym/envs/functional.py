@@ -52,7 +52,8 @@ from gymnasium.vector.utils import batch_space
 from ..checks import require_finite
 from ..physics import diaphragm as dia
 from ..physics.core import CoreState, advance, initial_state
-from ..physics.model import P1, P2, X2, OperatingPoint, Plant, get_plant
+from ..physics.bounds import STATE_BOUNDS, displacement_at_stretch
+from ..physics.model import P1, P2, X1, X2, OperatingPoint, Plant, get_plant
 from . import targets as tg
 from .config import (  # noqa: F401  (re-exported: the names used to live here)
     AMBIENT_SCALE_PA,
@@ -202,25 +203,13 @@ def tracking_reward(
 
 
 def stretch_limit_displacement(max_stretch: float, diaphragm) -> float:
-    """Displacement [m] from the unstretched membrane at which the stretch reaches ``max_stretch``.
-
-    The stretch grows monotonically with the displacement (with ``|x2|`` for the
-    clamped-cavity kinematics), so the over-stretch check is a comparison with this value
-    (found once by bisection) instead of evaluating the kinematics every step.
-    """
-    lo, hi = 0.0, diaphragm.radius_m
-    while float(dia.stretch(np.array(hi), diaphragm)) < max_stretch:
-        hi *= 2.0
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        if float(dia.stretch(np.array(mid), diaphragm)) < max_stretch:
-            lo = mid
-        else:
-            hi = mid
-    return hi
+    """Displacement [m] from the unstretched membrane at which the stretch reaches ``max_stretch``
+    (:func:`piezohyd_gym.physics.bounds.displacement_at_stretch`)."""
+    return displacement_at_stretch(max_stretch, diaphragm)
 
 
-def check_limits(cfg: EnvConfig, plant, x: np.ndarray, x2_limit_m: float | None = None) -> dict[str, np.ndarray]:
+def check_limits(cfg: EnvConfig, plant, x: np.ndarray, x2_limit_m: float | None = None,
+                 hysterons: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Physical-limit violations of states ``x`` (n, 6), one bool array (n,) per name.
 
     * ``over_stretch``  -- membrane stretch > ``max_stretch`` (``x2_limit_m``: the
@@ -229,7 +218,15 @@ def check_limits(cfg: EnvConfig, plant, x: np.ndarray, x2_limit_m: float | None 
     * ``cavitation``    -- absolute pressure (``P + atmospheric_pressure_pa``) of either
       chamber < ``min_abs_pressure_pa``;
     * ``over_pressure`` -- model pressure of either chamber > ``max_pressure_pa``;
-    * ``non_finite``    -- any state entry NaN or infinite.
+    * ``piston_travel`` -- piston travel ``|x1|`` beyond the model's validity bound (1 % of the
+      stack length, :data:`piezohyd_gym.physics.bounds.STATE_BOUNDS`; the stack's own stroke
+      is ~0.1 %): only a diverging integration gets there;
+    * ``non_finite``    -- any state entry (or hysteron threshold) NaN or infinite.
+
+    The env's limits are tighter than the model's validity bounds
+    (:mod:`piezohyd_gym.physics.bounds`: stretch 8, absolute pressure 0-100 MPa), so a
+    diverging integration ends the episode with one of these names before its state
+    leaves them.
     """
     pr = plant.params
     if x2_limit_m is None:
@@ -242,7 +239,9 @@ def check_limits(cfg: EnvConfig, plant, x: np.ndarray, x2_limit_m: float | None 
         "over_stretch": reach > x2_limit_m,
         "cavitation": np.minimum(p1, p2) + pr.fluid.atmospheric_pressure_pa < cfg.min_abs_pressure_pa,
         "over_pressure": np.maximum(p1, p2) > cfg.max_pressure_pa,
-        "non_finite": ~np.isfinite(x).all(axis=1),
+        "piston_travel": np.abs(x[:, X1]) > STATE_BOUNDS.max_piston_strain * pr.stack.length_m,
+        "non_finite": ~np.isfinite(x).all(axis=1)
+        | (False if hysterons is None else ~np.isfinite(hysterons).all(axis=1)),
     }
 
 
@@ -386,12 +385,11 @@ def _make_state(
     disp = x[:, X2] - op.x2_rest_m
     opening = valve_opening(disp, cfg.jet_diameter_m, cfg.seat_gap_m)
     target = targets.reshape(-1)[params.row_start + steps]  # reshape: a view (C-contiguous)
-    flags = check_limits(cfg, params.plant, x, params.x2_limit_m)
-    over_stretch, cavitation, over_pressure, non_finite = flags.values()
-    violated = over_stretch | cavitation | over_pressure | non_finite
+    flags = tuple(check_limits(cfg, params.plant, x, params.x2_limit_m, core.hysterons).values())
+    violated = np.logical_or.reduce(flags)
     return EnvState(
         core, op, targets, steps, vhist, action_clipped, voltage_clipped, slew_limited,
-        disp, opening, target, (over_stretch, cavitation, over_pressure, non_finite), violated,
+        disp, opening, target, flags, violated,
     )
 
 

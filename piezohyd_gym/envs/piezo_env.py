@@ -129,7 +129,9 @@ class PiezoHydraulicEnv(gym.Env):
       (a tuple, empty when none): ``"over_stretch"`` (membrane stretch >
       ``max_stretch``), ``"cavitation"`` (absolute pressure of a chamber <
       ``min_abs_pressure_pa``), ``"over_pressure"`` (model pressure >
-      ``max_pressure_pa``), ``"non_finite"`` (the integration diverged).
+      ``max_pressure_pa``), ``"piston_travel"`` (piston travel beyond 1 % of the stack
+      length, the model's validity bound) and ``"non_finite"``: the last two mean the
+      integration diverged (reduce ``dt`` or raise ``substeps``).
     * Truncation after ``max_episode_steps`` steps (default 1000 = 20 ms), by the env
       itself (the registered spec has the same default, so ``gymnasium.make`` adds a
       ``TimeLimit(1000)`` that coincides).  Note: ``gymnasium.make(id,

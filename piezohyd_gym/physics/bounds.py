@@ -60,6 +60,7 @@ __all__ = [
     "input_range_violation",
     "state_violations",
     "describe_violation",
+    "displacement_at_stretch",
     "STATE_BOUND_NAMES",
 ]
 
@@ -113,30 +114,29 @@ def input_range_violation(params: ActuatorParams, voltage_v: np.ndarray, ambient
     return None
 
 
-def _stretch_limit_m(plant: Plant, max_stretch: float) -> float:
-    """Displacement from the unstretched membrane [m] at which the stretch reaches ``max_stretch``."""
-    d = plant.params.diaphragm
-    lo, hi = 0.0, d.radius_m
-    while float(dia.stretch(np.array(hi), d)) < max_stretch:
-        hi *= 2.0
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        if float(dia.stretch(np.array(mid), d)) < max_stretch:
-            lo = mid
-        else:
-            hi = mid
-    return hi
+def displacement_at_stretch(max_stretch: float, diaphragm) -> float:
+    """Displacement [m] from the unstretched membrane at which the stretch reaches ``max_stretch``.
 
-
-_LIMIT_CACHE: dict[tuple[ActuatorParams, float], float] = {}
-
-
-def stretch_limit_m(plant: Plant, max_stretch: float) -> float:
-    """Cached :func:`_stretch_limit_m` (the stretch grows monotonically with ``|x2|``)."""
-    key = (plant.params, float(max_stretch))
+    The stretch grows monotonically with the displacement (with ``|x2|`` for the
+    clamped-cavity kinematics), so a stretch bound is a comparison with this value (found
+    once by bisection, cached) instead of evaluating the kinematics every step.
+    """
+    key = (diaphragm, float(max_stretch))
     if key not in _LIMIT_CACHE:
-        _LIMIT_CACHE[key] = _stretch_limit_m(plant, max_stretch)
+        lo, hi = 0.0, diaphragm.radius_m
+        while float(dia.stretch(np.array(hi), diaphragm)) < max_stretch:
+            hi *= 2.0
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            if float(dia.stretch(np.array(mid), diaphragm)) < max_stretch:
+                lo = mid
+            else:
+                hi = mid
+        _LIMIT_CACHE[key] = hi
     return _LIMIT_CACHE[key]
+
+
+_LIMIT_CACHE: dict[tuple, float] = {}
 
 
 def state_violations(
@@ -149,7 +149,7 @@ def state_violations(
     """Per-row violations of the state bounds: ``{name: bool array (N,)}`` (:data:`STATE_BOUND_NAMES`)."""
     p = plant.params
     atm = p.fluid.atmospheric_pressure_pa
-    x2_lim = stretch_limit_m(plant, bounds.max_stretch)
+    x2_lim = displacement_at_stretch(bounds.max_stretch, p.diaphragm)
     with np.errstate(invalid="ignore"):
         reach = np.abs(x[:, X2]) if p.diaphragm.kinematics == "clamped_cavity" else x[:, X2]
         p_abs_lo = np.minimum(x[:, P1], x[:, P2]) + atm
