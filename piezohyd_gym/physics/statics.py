@@ -19,7 +19,7 @@ from .model import get_plant
 from .params import ActuatorParams
 from .stack import field_from_voltage, hem_grid
 
-__all__ = ["stack_loop", "loop_width", "peak_force", "quasi_static_peaks"]
+__all__ = ["stack_loop", "loop_width", "peak_force", "rest_point", "quasi_static_peaks"]
 
 
 def _ascending_dpol(params: ActuatorParams, voltages: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -69,6 +69,38 @@ def peak_force(params: ActuatorParams, voltages: np.ndarray) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------- hydraulics
+def rest_point(params: ActuatorParams, ambient_pa: float = 0.0) -> tuple[float, float]:
+    """(diaphragm rest displacement [m], internal rest pressure [Pa]) at ambient ``ambient_pa``.
+
+    The same root as :meth:`Plant.operating_point <piezohyd_gym.physics.model.Plant.operating_point>`
+    (same branch, same Newton polish) without building the plant: the calibration calls this
+    thousands of times with new parameters, and the plant's HEM grid is not needed here.
+    """
+    op, d = params.operating, params.diaphragm
+    amb = float(ambient_pa)
+    rest = amb + op.bias_pressure_pa if op.bias_mode == "tracks_ambient" else op.bias_pressure_pa
+    net = rest - amb
+    if not net >= 0.0:  # inward rest load: the plant's negative branch
+        o = get_plant(params).operating_point(amb, n=1)
+        return float(o.x2_rest_m[0]), float(o.rest_pa[0])
+    xs = np.linspace(0.0, 6.0 * d.radius_m, 6001)  # the plant's grid: bit-identical roots
+    ps = dia.pressure(xs, d)
+    dp = np.diff(ps)
+    stop = int(np.argmax(dp <= 0)) if np.any(dp <= 0) else len(dp)
+    if stop < len(dp) and net >= ps[stop]:
+        get_plant(params).operating_point(amb, n=1)  # raises the plant's ValueError (no stable rest)
+    x = np.interp(np.array([net]), ps[: stop + 1], xs[: stop + 1])
+    for _ in range(30):  # Newton polish on the monotone branch, as the plant does
+        g = dia.pressure(x, d) - net
+        dg = dia.dpressure(x, d)
+        step = np.where(np.abs(dg) > 0, g / np.where(dg == 0, 1.0, dg), 0.0)
+        x = x - step
+        if np.all(np.abs(step) < 1e-15):
+            break
+    x = float(x[0])
+    return x, rest
+
+
 def quasi_static_peaks(params: ActuatorParams, forces_n: np.ndarray, ambient_pa: float = 0.0) -> np.ndarray:
     """Quasi-static diaphragm displacement from rest [m] under stack forces ``forces_n``.
 
@@ -76,11 +108,8 @@ def quasi_static_peaks(params: ActuatorParams, forces_n: np.ndarray, ambient_pa:
     folds (snap-through of the free sphere) the displacement jumps to the next branch, as
     the dynamic response does.
     """
-    plant = get_plant(params)
-    op = plant.operating_point(ambient_pa, n=1)
     d, f = params.diaphragm, params.fluid
-    x2r = float(op.x2_rest_m[0])
-    p_rest = float(op.rest_pa[0])
+    x2r, p_rest = rest_point(params, ambient_pa)
     vol = f.chamber1_volume_m3 + f.chamber2_volume_m3
     A, k = params.stack.piston_area_m2, params.stack.stiffness_n_per_m
     grid = x2r + np.linspace(0.0, 8.0 * d.radius_m, 8001)

@@ -54,6 +54,11 @@ class Table2:
     def amplification(self) -> np.ndarray:
         return self.diaphragm_m / self.pzt_free_m
 
+    def subset(self, idx) -> "Table2":
+        """The rows ``idx`` (e.g. three of the four voltages, for leave-one-out)."""
+        idx = np.asarray(idx, int)
+        return Table2(self.voltage_v[idx], self.pzt_free_m[idx], self.diaphragm_m[idx])
+
 
 def load_table2(path: str | Path | None = None) -> Table2:
     """Read Table 2 (``voltage_V, pzt_free_um, diaphragm_um`` columns; ``#`` comments)."""
@@ -102,6 +107,14 @@ def fit_stack(params: ActuatorParams, table: Table2, loop_target: float = 0.12) 
     return with_q(best.x)
 
 
+#: the hydraulic parameters of the fit, in its log coordinates ``q = ln(value)``; the Ogden
+#: scales multiply the base set's moduli (the paper's Table 5 in ``piezohyd calibrate``)
+HYDRAULIC_PARAMETERS = ("oil_volume_m3", "ogden_scale_mu12", "ogden_scale_mu3")
+_Q_LO = np.log([2e-7, 0.05, 1e-3])
+_Q_HI = np.log([1e-4, 20.0, 1e3])
+_Q_STARTS = (np.log([1e-6, 3e-6, 1e-5]), np.log([0.5, 1.0, 2.0]), np.log([0.3, 1.0, 3.0]))
+
+
 def _with_hydraulics(base: ActuatorParams, q: np.ndarray, chamber2_fraction: float, free: str) -> ActuatorParams:
     vol = float(np.exp(q[0]))
     mu = np.array(base.diaphragm.ogden_mu_pa)
@@ -114,8 +127,83 @@ def _with_hydraulics(base: ActuatorParams, q: np.ndarray, chamber2_fraction: flo
     return base.replace(**upd)
 
 
+@dataclass(frozen=True)
+class HydraulicFit:
+    """Result of :func:`fit_hydraulics`: the set, its full ``q`` and the quasi-static residuals."""
+
+    params: ActuatorParams
+    q: np.ndarray  # [ln m^3, ln -, ln -] all three coordinates, the fixed ones included
+    free: tuple[int, ...]
+    residuals: np.ndarray  # [-] quasi-static relative errors on the fitted rows
+
+    @property
+    def worst(self) -> float:
+        return float(np.max(np.abs(self.residuals)))
+
+    @property
+    def values(self) -> dict[str, float]:
+        return dict(zip(HYDRAULIC_PARAMETERS, (float(v) for v in np.exp(self.q))))
+
+
+def hydraulic_residuals(base: ActuatorParams, q: np.ndarray, table: Table2, chamber2_fraction: float = 0.25,
+                        forces: np.ndarray | None = None) -> np.ndarray:
+    """Quasi-static relative errors of the diaphragm peaks of ``table`` at hydraulics ``q`` (3,).
+
+    A set without a stable rest state, or a peak past the model's range, scores 10 (1000 %).
+    """
+    forces = peak_force(base, table.voltage_v) if forces is None else forces
+    try:
+        p = _with_hydraulics(base, np.asarray(q, float), chamber2_fraction, "ogden")
+        pk = quasi_static_peaks(p, forces)
+    except ValueError:
+        return np.full(len(forces), 10.0)
+    r = pk / table.diaphragm_m - 1.0
+    return np.where(np.isfinite(r), r, 10.0)
+
+
+def fit_hydraulics(base: ActuatorParams, table: Table2, free: tuple[int, ...] = (0, 1, 2),
+                   fixed_q: np.ndarray | None = None, chamber2_fraction: float = 0.25,
+                   starts: list[np.ndarray] | None = None) -> HydraulicFit:
+    """Minimax fit of the free hydraulic coordinates (indices into :data:`HYDRAULIC_PARAMETERS`).
+
+    Multi-start bounded least squares (the starts: a grid over each free coordinate, or
+    ``starts``), then a bounded Nelder-Mead polish of the worst error.  The coordinates not
+    in ``free`` stay at ``fixed_q`` (default ``ln(4 mL), 0, 0``: the paper's Ogden moduli).
+    """
+    free = tuple(int(i) for i in free)
+    q_full = np.array(np.log([4e-6, 1.0, 1.0]) if fixed_q is None else fixed_q, float)
+    forces = peak_force(base, table.voltage_v)
+
+    def full(qf):
+        q = q_full.copy()
+        q[list(free)] = qf
+        return q
+
+    def resid(qf):
+        return hydraulic_residuals(base, full(qf), table, chamber2_fraction, forces)
+
+    lo, hi = _Q_LO[list(free)], _Q_HI[list(free)]
+    if starts is None:
+        starts = [np.array(q0, float) for q0 in itertools.product(*(_Q_STARTS[i] for i in free))]
+    best = None
+    for q0 in starts:
+        sol = least_squares(resid, np.clip(np.array(q0, float), lo + 1e-9, hi - 1e-9), bounds=(lo, hi),
+                            x_scale="jac", max_nfev=300)
+        worst = float(np.max(np.abs(sol.fun)))
+        if best is None or worst < best[0]:
+            best = (worst, sol.x)
+    # minimax polish on the worst error, inside the same bounds
+    polish = minimize(lambda qf: float(np.max(np.abs(resid(qf)))), best[1], method="Nelder-Mead",
+                      bounds=list(zip(lo, hi)), options={"xatol": 1e-6, "fatol": 1e-7, "maxiter": 2000})
+    qf = polish.x if polish.fun < best[0] else best[1]
+    q = full(qf)
+    return HydraulicFit(_with_hydraulics(base, q, chamber2_fraction, "ogden"), q, free, resid(qf))
+
+
 def _fit_hydraulics(base: ActuatorParams, table: Table2, free: str, chamber2_fraction: float):
     """Fit the hydraulics; ``free="ogden"``: volume + Ogden scales, ``"bias"``: volume + bias."""
+    if free == "ogden":
+        return fit_hydraulics(base, table, (0, 1, 2), chamber2_fraction=chamber2_fraction).params
     forces = peak_force(base, table.voltage_v)
 
     def resid(q):
@@ -127,32 +215,17 @@ def _fit_hydraulics(base: ActuatorParams, table: Table2, free: str, chamber2_fra
         r = pk / table.diaphragm_m - 1.0
         return np.where(np.isfinite(r), r, 10.0)
 
-    if free == "bias":
-        # the paper's free sphere snaps: the objective is piecewise flat, so search a grid
-        from ..physics.model import Plant
+    # the paper's free sphere snaps: the objective is piecewise flat, so search a grid
+    from ..physics.model import Plant
 
-        p_max = 0.98 * Plant(base).instability_pa
-        best = None
-        for lv in np.log(np.geomspace(0.5e-6, 50e-6, 41)):
-            for pb in np.linspace(50e3, p_max, 41):
-                worst = float(np.max(np.abs(resid(np.array([lv, pb])))))
-                if best is None or worst < best[0]:
-                    best = (worst, np.array([lv, pb]))
-        return _with_hydraulics(base, best[1], chamber2_fraction, free)
-
+    p_max = 0.98 * Plant(base).instability_pa
     best = None
-    starts = itertools.product(np.log([1e-6, 3e-6, 1e-5]), np.log([0.5, 1.0, 2.0]), np.log([0.3, 1.0, 3.0]))
-    bounds = ([np.log(2e-7), np.log(0.05), np.log(1e-3)], [np.log(1e-4), np.log(20.0), np.log(1e3)])
-    for q0 in starts:
-        sol = least_squares(resid, np.array(q0, float), bounds=bounds, x_scale="jac", max_nfev=300)
-        worst = float(np.max(np.abs(sol.fun)))
-        if best is None or worst < best[0]:
-            best = (worst, sol.x)
-    # minimax polish on the worst error
-    polish = minimize(lambda q: float(np.max(np.abs(resid(q)))), best[1], method="Nelder-Mead",
-                      options={"xatol": 1e-6, "fatol": 1e-7, "maxiter": 2000})
-    q = polish.x if polish.fun < best[0] else best[1]
-    return _with_hydraulics(base, q, chamber2_fraction, free)
+    for lv in np.log(np.geomspace(0.5e-6, 50e-6, 41)):
+        for pb in np.linspace(50e3, p_max, 41):
+            worst = float(np.max(np.abs(resid(np.array([lv, pb])))))
+            if best is None or worst < best[0]:
+                best = (worst, np.array([lv, pb]))
+    return _with_hydraulics(base, best[1], chamber2_fraction, free)
 
 
 # ---------------------------------------------------------------------------- dynamic
