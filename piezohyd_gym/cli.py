@@ -48,10 +48,14 @@ def _require_rl(command: str) -> int | None:
 
 
 def _cmd_calibrate(a: argparse.Namespace) -> int:
-    from .studies.calibration import calibrate
+    from .studies.calibration import calibrate, calibration_check
 
     t0 = time.perf_counter()
     results = _results(a)
+    if a.check:
+        calibration_check(results, loop_target=a.loop_target, chamber2_fraction=a.chamber2_fraction)
+        print(f"wrote {results}/calibration_check.(json|md) in {time.perf_counter() - t0:.1f} s")
+        return 0
     out_config = a.out or results / "calibration" / "actuator_calibrated.toml"
     out = calibrate(out_config=out_config, results_dir=results, loop_target=a.loop_target,
                     chamber2_fraction=a.chamber2_fraction)
@@ -136,6 +140,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--loop-target", type=float, default=0.12,
                    help="assumed stack minor-loop width, fraction of the 1000 V stroke (default 0.12)")
     c.add_argument("--chamber2-fraction", type=float, default=0.25, help="V20 / (V1 + V20) (default 0.25)")
+    c.add_argument("--check", action="store_true",
+                   help="instead of fitting, check the fit is falsifiable: leave-one-out, fake tables, "
+                   "identifiability; writes <results>/calibration_check.(json|md) (a few minutes)")
     c.set_defaults(func=_cmd_calibrate)
 
     r = sub.add_parser("reproduce", help="regenerate the paper's table and figures into ./results")

@@ -25,8 +25,10 @@ numbers -- not the quasi-static ones -- go into the table.
 from __future__ import annotations
 
 import csv
+import json
 import dataclasses
 import itertools
+import time
 from importlib import resources
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,7 +40,8 @@ from ..physics.params import ActuatorParams, load_params, save_params
 from ..physics.statics import loop_width, peak_force, quasi_static_peaks
 from ..simulate import simulate
 
-__all__ = ["Table2", "load_table2", "fit_stack", "quasi_static_peaks", "calibrate", "peak_response"]
+__all__ = ["Table2", "load_table2", "fit_stack", "quasi_static_peaks", "calibrate", "peak_response",
+           "fit_hydraulics", "fake_tables", "leave_one_out", "calibration_check"]
 
 #: the package's copy of the paper's Table 2 (``shared/data/paper_table2.csv`` in the project)
 TABLE2_RESOURCE = "data/paper_table2.csv"
@@ -256,8 +259,8 @@ def calibrate(out_config: Path | None = None, results_dir: Path | None = None, t
     cal = _fit_hydraulics(stacked, table, "ogden", chamber2_fraction)
     cal = dataclasses.replace(cal, name="calibrated")
     say("stage 2': the paper's form (free sphere, constant beta), volume and bias free")
-    paper0 = load_params("paper")
-    paper_st = paper0.replace(hysteresis=dataclasses.asdict(stacked.hysteresis))
+    paper0 = load_params("paper")  # the paper's form; its stack is the linear one, replaced by the fitted HEM
+    paper_st = paper0.replace(stack={"model": "ferroelectric"}, hysteresis=dataclasses.asdict(stacked.hysteresis))
     paper = dataclasses.replace(_fit_hydraulics(paper_st, table, "bias", chamber2_fraction), name="paper_refit")
 
     results_dir = Path(results_dir) if results_dir else Path("results")
@@ -357,3 +360,358 @@ def _write_table(rows, results_dir: Path, cal: ActuatorParams, paper: ActuatorPa
     tmp = results_dir / "table2_comparison.md.tmp"
     tmp.write_text("\n".join(lines) + "\n")
     tmp.replace(results_dir / "table2_comparison.md")
+
+
+# ---------------------------------------------------------------- falsifiability check
+#: the calibration's goal: every peak within 5 % of the table
+CRITERION = 0.05
+
+#: fit variants of the check: which hydraulic coordinates are free (the rest at the paper's Table 5)
+FIT_VARIANTS: dict[str, dict] = {
+    "3 free (calibrate)": {"free": (0, 1, 2),
+                           "what": "oil volume, common scale of mu1/mu2, scale of mu3 (what `piezohyd calibrate` fits)"},
+    "2 free (paper mu3)": {"free": (0, 1),
+                           "what": "oil volume and the mu1/mu2 scale; mu3 held at the paper's -0.239 kPa"},
+    "1 free (paper moduli)": {"free": (0,),
+                              "what": "oil volume only; the paper's three Ogden moduli"},
+}
+
+
+def fake_tables(table: Table2) -> dict[str, Table2]:
+    """Table 2 and four tables it is *not*: the free strokes kept, the diaphragm peaks changed."""
+    v, free, dia_m = table.voltage_v, table.pzt_free_m, table.diaphragm_m
+    ramp = 100.0 + (50.0 - 100.0) * (v - v.min()) / (v.max() - v.min())
+    return {
+        "Table 2": table,
+        "+30 % shift": Table2(v, free, 1.3 * dia_m),
+        "-30 % shift": Table2(v, free, 0.7 * dia_m),
+        "amplification 100 -> 50": Table2(v, free, free * ramp),
+        "flat amplification": Table2(v, free, free * float(np.mean(table.amplification))),
+    }
+
+
+def predict_peaks(params: ActuatorParams, voltages, predict: str = "dynamic", dt: float = 1e-4) -> np.ndarray:
+    """Diaphragm peaks [m] of 1 Hz sinusoids 0 -> V: ``"dynamic"`` (simulated, as Table 2) or ``"quasi_static"``."""
+    v = np.atleast_1d(np.asarray(voltages, float))
+    if predict == "dynamic":
+        return peak_response(params, v, dt=dt)["diaphragm"]
+    if predict == "quasi_static":
+        return quasi_static_peaks(params, peak_force(params, v))
+    raise ValueError(f"predict must be 'dynamic' or 'quasi_static', got {predict!r}")
+
+
+def leave_one_out(stacked: ActuatorParams, table: Table2, free=(0, 1, 2), *, predict: str = "dynamic",
+                  dt: float = 1e-4, chamber2_fraction: float = 0.25, restack=None) -> dict:
+    """Fit on all voltages but one, predict the one left out; for each voltage in turn.
+
+    ``restack(sub_table) -> ActuatorParams`` refits the stack on the three voltages too
+    (otherwise the stack of ``stacked``, fitted to all four free strokes, is kept).
+    """
+    errors, folds = [], []
+    n = len(table.voltage_v)
+    for i in range(n):
+        sub = table.subset([j for j in range(n) if j != i])
+        base = restack(sub) if restack is not None else stacked
+        fit = fit_hydraulics(base, sub, free, chamber2_fraction=chamber2_fraction)
+        pred = float(predict_peaks(fit.params, [table.voltage_v[i]], predict, dt)[0])
+        err = pred / table.diaphragm_m[i] - 1.0
+        errors.append(err)
+        fold = {"left_out_V": float(table.voltage_v[i]), "predicted_um": pred * 1e6, "error_pct": 100.0 * err,
+                "fit_worst_pct": 100.0 * fit.worst, **_values_out(fit.values)}
+        if restack is not None:
+            fr = float(peak_force(base, table.voltage_v[i:i + 1])[0] / base.stack.stiffness_n_per_m)
+            fold["stack_free_um"] = fr * 1e6
+            fold["stack_free_error_pct"] = 100.0 * (fr / table.pzt_free_m[i] - 1.0)
+        folds.append(fold)
+    e = np.array(errors)
+    return {"errors_pct": list(100.0 * e), "worst_pct": float(100.0 * np.max(np.abs(e))),
+            "passes": bool(np.max(np.abs(e)) <= CRITERION), "folds": folds}
+
+
+def _values_out(values: dict[str, float]) -> dict[str, float]:
+    return {"oil_volume_ml": values["oil_volume_m3"] * 1e6, "ogden_scale_mu12": values["ogden_scale_mu12"],
+            "ogden_scale_mu3": values["ogden_scale_mu3"]}
+
+
+def jacobian_analysis(base: ActuatorParams, q: np.ndarray, table: Table2, chamber2_fraction: float = 0.25,
+                      h: float = 3e-3) -> dict:
+    """Jacobian of the quasi-static residuals in ``ln(V, s12, s3)`` at ``q``, its SVD; and with the bias.
+
+    The residuals interpolate on a grid (``quasi_static_peaks``), so the smallest singular
+    value carries a ~20 % numerical uncertainty (central differences, step ``h``); its
+    direction is robust.
+    """
+    forces = peak_force(base, table.voltage_v)
+    q = np.asarray(q, float)
+
+    def r3(qq):
+        return hydraulic_residuals(base, qq, table, chamber2_fraction, forces)
+
+    def r4(qq):
+        b = base.replace(operating={"bias_pressure_pa": float(np.exp(qq[3]))})
+        return hydraulic_residuals(b, qq[:3], table, chamber2_fraction, forces)
+
+    out = {}
+    for key, fun, q0, names in (("hydraulics", r3, q, HYDRAULIC_PARAMETERS),
+                                ("with_bias", r4, np.r_[q, np.log(base.operating.bias_pressure_pa)],
+                                 HYDRAULIC_PARAMETERS + ("bias_pressure_pa",))):
+        J = np.column_stack([(fun(q0 + h * e) - fun(q0 - h * e)) / (2 * h) for e in np.eye(len(q0))])
+        _, S, Vt = np.linalg.svd(J, full_matrices=False)
+        out[key] = {"parameters": list(names), "jacobian": J.tolist(), "singular_values": S.tolist(),
+                    "condition_number": float(S[0] / S[-1]), "right_singular_vectors": Vt.tolist(),
+                    # how far along the weakest direction (in ln units) the residuals move by 5 %
+                    "weakest_step_for_5pct": float(CRITERION / S[-1])}
+    # leave-one-out error gain: a misfit e at the three fitted voltages moves the prediction at the
+    # fourth by up to gain * |e| (linearised: J_i pinv(J_rest)), for each subset of free coordinates
+    J = np.array(out["hydraulics"]["jacobian"])
+    n = J.shape[0]
+    out["loo_gain"] = {}
+    for vn, v in FIT_VARIANTS.items():
+        Jc = J[:, list(v["free"])]
+        out["loo_gain"][vn] = [float(np.linalg.norm(Jc[i] @ np.linalg.pinv(Jc[[j for j in range(n) if j != i]])))
+                               for i in range(n)]
+    return out
+
+
+def profile(base: ActuatorParams, table: Table2, fit: HydraulicFit, k: int, chamber2_fraction: float = 0.25,
+            step: float = 0.1, max_steps: int = 60, stop_at: float = 3 * CRITERION) -> dict:
+    """Profile of coordinate ``k``: hold it on a grid (steps of ``step`` in ln), refit the other
+    free ones (warm-started along the path), record the worst error; the interval is where it
+    stays within :data:`CRITERION` (``open`` when that reaches the fit's bounds)."""
+    others = tuple(i for i in fit.free if i != k)
+    pts = [(float(fit.q[k]), fit.worst)]
+    hit_bound = {-1: False, 1: False}
+    for sgn in (-1, 1):
+        q = fit.q.copy()
+        for n in range(1, max_steps + 1):
+            qk = fit.q[k] + sgn * n * step
+            if not _Q_LO[k] <= qk <= _Q_HI[k]:
+                hit_bound[sgn] = True
+                break
+            q[k] = qk
+            if others:
+                f = fit_hydraulics(base, table, others, fixed_q=q, chamber2_fraction=chamber2_fraction,
+                                   starts=[q[list(others)]])
+                q, worst = f.q.copy(), f.worst
+            else:
+                worst = float(np.max(np.abs(hydraulic_residuals(base, q, table, chamber2_fraction))))
+            pts.append((float(qk), worst))
+            if worst > stop_at:
+                break
+    pts.sort()
+    x = np.array([p[0] for p in pts])
+    w = np.array([p[1] for p in pts])
+    ok = w <= CRITERION
+    scale = 1e6 if k == 0 else 1.0
+    out = {"parameter": HYDRAULIC_PARAMETERS[k], "unit": "mL" if k == 0 else "-",
+           "optimum": float(np.exp(fit.q[k]) * scale), "interval": [None, None], "open": [False, False],
+           "contiguous": True, "grid": [float(np.exp(v) * scale) for v in x], "worst_pct": [float(100.0 * v) for v in w]}
+    if ok.any():
+        i_lo, i_hi = int(np.argmax(ok)), int(len(ok) - 1 - np.argmax(ok[::-1]))
+
+        def cross(i, j):  # interpolate the crossing of the criterion between a passing i and a failing j
+            return x[i] + (x[j] - x[i]) * (CRITERION - w[i]) / (w[j] - w[i])
+
+        lo = cross(i_lo, i_lo - 1) if i_lo > 0 else x[i_lo]
+        hi = cross(i_hi, i_hi + 1) if i_hi < len(x) - 1 else x[i_hi]
+        out["interval"] = [float(np.exp(lo) * scale), float(np.exp(hi) * scale)]
+        # open: the passing set reaches the end of the walk at a bound of the fit
+        out["open"] = [bool(i_lo == 0 and hit_bound[-1]), bool(i_hi == len(x) - 1 and hit_bound[1])]
+        out["contiguous"] = bool(ok[i_lo:i_hi + 1].all())
+    return out
+
+
+def peak_sensitivities(params: ActuatorParams, table: Table2) -> dict:
+    """Quasi-static sensitivity of each peak to what Table 2 does not pin: the bias (tuned per
+    amplitude in the experiments) and the 1 um rounding of the free strokes."""
+    F = peak_force(params, table.voltage_v)
+    pk = quasi_static_peaks(params, F)
+    out = {"voltage_V": [float(v) for v in table.voltage_v]}
+    for db in (-10e3, 10e3):
+        p = params.replace(operating={"bias_pressure_pa": params.operating.bias_pressure_pa + db})
+        out[f"bias_{db / 1e3:+.0f}kPa_pct"] = list(100.0 * (quasi_static_peaks(p, F) / pk - 1.0))
+    k = params.stack.stiffness_n_per_m
+    for du in (-0.5e-6, 0.5e-6):
+        Fr = (F / k + du) * k
+        out[f"free_stroke_{du * 1e6:+.1f}um_pct"] = list(100.0 * (quasi_static_peaks(params, Fr) / pk - 1.0))
+    return out
+
+
+def calibration_check(results_dir: Path | None = None, *, tables: tuple[str, ...] | None = None,
+                      variants: tuple[str, ...] | None = None, predict: str = "dynamic", dt: float = 1e-4,
+                      jacobian: bool = True, profiles: bool = True, stack_loo: bool = True,
+                      loop_target: float = 0.12, chamber2_fraction: float = 0.25, table_path=None,
+                      command: str = "piezohyd calibrate --check", verbose: bool = True) -> dict:
+    """Is the calibration falsifiable?  Writes ``calibration_check.(json|md)`` into ``results_dir``.
+
+    For each fit variant (:data:`FIT_VARIANTS`) and each table (Table 2 and the fakes of
+    :func:`fake_tables`): the full fit, checked by the dynamic 1 Hz simulation, and the
+    leave-one-out predictions; on Table 2 also the leave-one-out with the stack refit on
+    the three voltages, the Jacobian of the residuals (3-free fit), and profile intervals.
+    """
+    t_start = time.perf_counter()
+    say = print if verbose else (lambda *a, **k: None)
+    results_dir = Path(results_dir) if results_dir else Path("results")
+    real = load_table2(table_path)
+    all_tables = fake_tables(real)
+    tables = tuple(all_tables) if tables is None else tuple(tables)
+    variants = tuple(FIT_VARIANTS) if variants is None else tuple(variants)
+    unc = load_params("uncalibrated")
+    stacked = fit_stack(unc, real, loop_target)
+    out: dict = {"command": command, "criterion_pct": 100.0 * CRITERION,
+                 "predict": predict + (f" 1 Hz simulation, dt = {dt:g} s" if predict == "dynamic" else ""),
+                 "loop_target": loop_target, "chamber2_fraction": chamber2_fraction,
+                 "variants": {k: {"free": [HYDRAULIC_PARAMETERS[i] for i in FIT_VARIANTS[k]["free"]],
+                                  "what": FIT_VARIANTS[k]["what"]} for k in variants},
+                 "tables": {t: {"voltage_V": list(all_tables[t].voltage_v), "diaphragm_um": list(all_tables[t].diaphragm_m * 1e6),
+                                "amplification": list(all_tables[t].amplification)} for t in tables},
+                 "fits": {}}
+    fits: dict = {}
+    for vn in variants:
+        free = FIT_VARIANTS[vn]["free"]
+        out["fits"][vn] = {}
+        for tn in tables:
+            tb = all_tables[tn]
+            say(f"[{vn}] {tn}: full fit and leave-one-out")
+            fit = fit_hydraulics(stacked, tb, free, chamber2_fraction=chamber2_fraction)
+            fits[(vn, tn)] = fit
+            pk = predict_peaks(fit.params, tb.voltage_v, predict, dt)
+            err = pk / tb.diaphragm_m - 1.0
+            loo = leave_one_out(stacked, tb, free, predict=predict, dt=dt, chamber2_fraction=chamber2_fraction)
+            out["fits"][vn][tn] = {
+                **_values_out(fit.values), "fit_errors_pct": list(100.0 * err),
+                "worst_pct": float(100.0 * np.max(np.abs(err))), "passes": bool(np.max(np.abs(err)) <= CRITERION),
+                "model_amplification": list(pk / (peak_force(fit.params, tb.voltage_v) / fit.params.stack.stiffness_n_per_m)),
+                "loo": loo}
+            say(f"    fit {_pct(err)}; LOO {_pct(np.array(loo['errors_pct']) / 100)}")
+    if stack_loo and "Table 2" in tables:
+        out["loo_stack_refit"] = {}
+        for vn in variants:
+            say(f"[{vn}] Table 2: leave-one-out with the stack refit on three voltages too")
+            out["loo_stack_refit"][vn] = leave_one_out(
+                stacked, real, FIT_VARIANTS[vn]["free"], predict=predict, dt=dt, chamber2_fraction=chamber2_fraction,
+                restack=lambda sub: fit_stack(unc, sub, loop_target))
+    if "Table 2" in tables:
+        ref = fits.get(("3 free (calibrate)", "Table 2"), fits.get((variants[0], "Table 2")))
+        out["sensitivity"] = peak_sensitivities(ref.params, real)
+        if jacobian and ref is not None and len(ref.free) == 3:
+            say("Jacobian of the residuals at the 3-free optimum")
+            out["jacobian"] = jacobian_analysis(stacked, ref.q, real, chamber2_fraction)
+    if profiles:
+        out["profiles"] = {}
+        for vn in variants:
+            free = FIT_VARIANTS[vn]["free"]
+            if len(free) < 2:
+                continue  # one free coordinate: its profile is the fit itself
+            for tn in tables:
+                # every free coordinate on Table 2; the volume on the fakes where the volume is identifiable
+                ks = free if tn == "Table 2" else ((0,) if len(free) == 2 else ())
+                for k in ks:
+                    say(f"[{vn}] {tn}: profile of {HYDRAULIC_PARAMETERS[k]}")
+                    out["profiles"].setdefault(vn, {}).setdefault(tn, {})[HYDRAULIC_PARAMETERS[k]] = profile(
+                        stacked, all_tables[tn], fits[(vn, tn)], k, chamber2_fraction)
+    out["runtime_s"] = time.perf_counter() - t_start
+    results_dir.mkdir(parents=True, exist_ok=True)
+    tmp = results_dir / "calibration_check.json.tmp"
+    tmp.write_text(json.dumps(out, indent=2, default=float))
+    tmp.replace(results_dir / "calibration_check.json")
+    tmp = results_dir / "calibration_check.md.tmp"
+    tmp.write_text(_check_md(out))
+    tmp.replace(results_dir / "calibration_check.md")
+    say(f"wrote {results_dir}/calibration_check.(json|md)")
+    return out
+
+
+def _pct(e) -> str:
+    return "[" + ", ".join(f"{100 * v:+.1f}" for v in np.asarray(e, float)) + "] %"
+
+
+def _check_md(out: dict) -> str:
+    crit = out["criterion_pct"]
+    ok = lambda b: "pass" if b else "**fail**"  # noqa: E731
+    L = ["# Calibration check: is the fit to Table 2 falsifiable?", "",
+         f"Regenerate: `{out['command']}`. Criterion: every peak within {crit:.0f} %. Predictions: {out['predict']}; "
+         "fits are quasi-static minimax fits (as `piezohyd calibrate`) on the stack fitted to Table 2's free strokes "
+         f"and an imposed {100 * out['loop_target']:.0f} % loop. Ogden scales are relative to the paper's Table 5 moduli "
+         "(1680, 239, -0.239 kPa).", "", "Fit variants:", ""]
+    L += [f"- **{k}**: {v['what']}" for k, v in out["variants"].items()]
+    L += ["", "Tables (diaphragm peaks at 400 / 600 / 800 / 1000 V; free strokes kept at Table 2's):", ""]
+    for tn, t in out["tables"].items():
+        L.append(f"- {tn}: {' / '.join(f'{v:.0f}' for v in t['diaphragm_um'])} um, amplification "
+                 f"{' / '.join(f'{a:.1f}' for a in t['amplification'])}")
+    L += ["", "## Full fit and leave-one-out (LOO)", "",
+          "LOO: fit on three voltages, predict the fourth. Errors in %, at 400 / 600 / 800 / 1000 V.", "",
+          "| variant | table | full-fit errors | worst | LOO errors | LOO worst | V [mL] | s12 | s3 |",
+          "|---|---|---|---|---|---|---|---|---|"]
+    for vn, per in out["fits"].items():
+        for tn, f in per.items():
+            L.append(f"| {vn} | {tn} | {' / '.join(f'{e:+.1f}' for e in f['fit_errors_pct'])} | "
+                     f"{f['worst_pct']:.1f} ({ok(f['passes'])}) | {' / '.join(f'{e:+.1f}' for e in f['loo']['errors_pct'])} | "
+                     f"{f['loo']['worst_pct']:.1f} ({ok(f['loo']['passes'])}) | {f['oil_volume_ml']:.3g} | "
+                     f"{f['ogden_scale_mu12']:.3g} | {f['ogden_scale_mu3']:.3g} |")
+    L += ["", "Parameters of each LOO fold (left-out voltage: V [mL], s12, s3):", ""]
+    for vn, per in out["fits"].items():
+        for tn, f in per.items():
+            L.append(f"- {vn}, {tn}: " + "; ".join(
+                f"{fd['left_out_V']:.0f} V: {fd['oil_volume_ml']:.3g}, {fd['ogden_scale_mu12']:.3g}, {fd['ogden_scale_mu3']:.3g}"
+                for fd in f["loo"]["folds"]))
+    if "loo_stack_refit" in out:
+        L += ["", "## LOO with the stack refit on the three voltages too (Table 2)", "",
+              "| variant | stack free-stroke prediction errors [%] | diaphragm LOO errors [%] | worst |", "|---|---|---|---|"]
+        for vn, lo in out["loo_stack_refit"].items():
+            sf = " / ".join(f"{fd['stack_free_error_pct']:+.1f}" for fd in lo["folds"])
+            L.append(f"| {vn} | {sf} | {' / '.join(f'{e:+.1f}' for e in lo['errors_pct'])} | "
+                     f"{lo['worst_pct']:.1f} ({ok(lo['passes'])}) |")
+    if "sensitivity" in out:
+        s = out["sensitivity"]
+        L += ["", "## What Table 2 does not pin (quasi-static change of each peak, at the 3-free fit of Table 2)", "",
+              "| change | " + " | ".join(f"{v:.0f} V" for v in s["voltage_V"]) + " |",
+              "|---|" + "---|" * len(s["voltage_V"])]
+        for k, vals in s.items():
+            if k == "voltage_V":
+                continue
+            L.append(f"| {k.replace('_pct', '').replace('_', ' ')} | " + " | ".join(f"{v:+.1f} %" for v in vals) + " |")
+    if "jacobian" in out:
+        L += ["", "## Identifiability: Jacobian of the residuals at the 3-free optimum (Table 2)", "",
+              "d(relative error)/d(ln parameter), rows 400 / 600 / 800 / 1000 V (central differences; the "
+              "smallest singular value is uncertain by ~20 %, its direction is not)."]
+        for key, j in out["jacobian"].items():
+            if key == "loo_gain":
+                continue
+            names = j["parameters"]
+            L += ["", f"**{key}** ({', '.join(names)}): singular values "
+                  f"{', '.join(f'{v:.3g}' for v in j['singular_values'])}, condition number {j['condition_number']:.3g}", "",
+                  "| | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+            L += [f"| {v:.0f} V | " + " | ".join(f"{x:+.3f}" for x in row) + " |"
+                  for v, row in zip(out["tables"]["Table 2"]["voltage_V"], j["jacobian"])]
+            L += ["", "right singular vectors (rows, strongest first):", ""]
+            L += [f"- sigma = {s_:.3g}: " + ", ".join(f"{x:+.3f} ln {n}" for x, n in zip(vec, names))
+                  for s_, vec in zip(j["singular_values"], j["right_singular_vectors"])]
+            L.append(f"- moving {j['weakest_step_for_5pct']:.3g} (ln units) along the weakest direction changes the "
+                     f"residuals by {crit:.0f} % (linearised)")
+        if "loo_gain" in out["jacobian"]:
+            L += ["", "Leave-one-out error gain (linearised): a misfit e at the three fitted voltages moves the "
+                  "prediction at the left-out one by up to gain x |e|:", "",
+                  "| variant | " + " | ".join(f"{v:.0f} V left out" for v in out["tables"]["Table 2"]["voltage_V"]) + " |",
+                  "|---|" + "---|" * len(out["tables"]["Table 2"]["voltage_V"])]
+            L += [f"| {vn} | " + " | ".join(f"{g:.2f}" for g in gs) + " |" for vn, gs in out["jacobian"]["loo_gain"].items()]
+    if "profiles" in out:
+        L += ["", "## Profile intervals", "",
+              f"Each parameter held on a grid (steps of 10 %), the other free ones refit (warm-started along the path); the "
+              f"interval is the range of held values whose worst error stays within {crit:.0f} % ((bound): it reaches the fit's "
+              "bounds, V 0.2-100 mL, scales 0.05-20 and 1e-3-1e3).", "",
+              "| variant | table | parameter | optimum | interval |", "|---|---|---|---|---|"]
+        for vn, per in out["profiles"].items():
+            for tn, pp in per.items():
+                for pn, pr in pp.items():
+                    lo, hi = pr["interval"]
+                    unit = "" if pr["unit"] == "-" else " " + pr["unit"]
+                    if lo is None:
+                        iv = f"none (the optimum misses {crit:.0f} %)"
+                    else:
+                        iv = (f"{'(bound) ' if pr['open'][0] else ''}{lo:.3g} to {hi:.3g}{' (bound)' if pr['open'][1] else ''}"
+                              f"{unit}{'' if pr['contiguous'] else ', with gaps'}")
+                    L.append(f"| {vn} | {tn} | {pn} | {pr['optimum']:.3g} | {iv} |")
+    if "runtime_s" in out:
+        L += ["", f"Runtime {out['runtime_s']:.0f} s."]
+    return "\n".join(L) + "\n"

@@ -1,0 +1,129 @@
+"""The falsifiability check of the calibration (``piezohyd calibrate --check``), on fast paths.
+
+The full check (dynamic predictions, every fake table and variant, profiles) takes minutes;
+here the leave-one-out runs on quasi-static predictions with the one-parameter variant, the
+fake-table failure with the two-parameter one, and the profile logic on an analytic residual.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import piezohyd_gym as pg
+from piezohyd_gym.cli import build_parser
+from piezohyd_gym.physics.statics import peak_force
+from piezohyd_gym.studies import calibration as cal
+from piezohyd_gym.studies.calibration import (
+    CRITERION,
+    calibration_check,
+    fake_tables,
+    fit_hydraulics,
+    jacobian_analysis,
+    load_table2,
+    predict_peaks,
+)
+
+
+@pytest.fixture(scope="module")
+def table():
+    return load_table2()
+
+
+@pytest.fixture(scope="module")
+def stacked(table):
+    """The calibration's stage-1 set: the paper's values with the HEM stack fitted to Table 2."""
+    return cal.fit_stack(pg.load_params("uncalibrated"), table)
+
+
+def test_paper_set_is_the_linear_stack_of_the_paper():
+    p = pg.load_params("paper")
+    assert p.stack.model == "linear"
+    free = peak_force(p, np.array([1000.0]))[0] / p.stack.stiffness_n_per_m
+    assert free == pytest.approx(23e-6, rel=0.05)
+    assert free == pytest.approx(p.stack.n_layers * p.stack.d33_m_per_v * 1000.0)  # n d33 V, eq. 4
+
+
+def test_fake_tables_keep_the_free_strokes(table):
+    fakes = fake_tables(table)
+    assert set(fakes) == {"Table 2", "+30 % shift", "-30 % shift", "amplification 100 -> 50", "flat amplification"}
+    for t in fakes.values():
+        np.testing.assert_array_equal(t.pzt_free_m, table.pzt_free_m)
+    np.testing.assert_allclose(fakes["amplification 100 -> 50"].amplification[[0, -1]], [100.0, 50.0])
+    assert np.ptp(fakes["flat amplification"].amplification) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_leave_one_out_runs_and_its_numbers_are_written(tmp_path):
+    out = calibration_check(tmp_path, tables=("Table 2",), variants=("1 free (paper moduli)",),
+                            predict="quasi_static", jacobian=False, profiles=False, stack_loo=False, verbose=False)
+    loo = out["fits"]["1 free (paper moduli)"]["Table 2"]["loo"]
+    assert [f["left_out_V"] for f in loo["folds"]] == [400.0, 600.0, 800.0, 1000.0]
+    errs = np.array(loo["errors_pct"])
+    assert errs.shape == (4,) and np.all(np.isfinite(errs))
+    assert loo["worst_pct"] == pytest.approx(np.max(np.abs(errs)))
+    on_disk = json.loads((tmp_path / "calibration_check.json").read_text())
+    assert on_disk["fits"]["1 free (paper moduli)"]["Table 2"]["loo"]["errors_pct"] == pytest.approx(list(errs))
+    md = (tmp_path / "calibration_check.md").read_text()
+    assert " / ".join(f"{e:+.1f}" for e in errs) in md
+    assert "Regenerate: `piezohyd calibrate --check`" in md
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_a_fake_table_fails_where_table2_passes(stacked, table):
+    """Two free coordinates (volume, mu1/mu2 scale) fit Table 2 but not a flat amplification."""
+    real = fit_hydraulics(stacked, table, free=(0, 1))
+    flat = fit_hydraulics(stacked, fake_tables(table)["flat amplification"], free=(0, 1))
+    assert real.worst < 0.02
+    assert flat.worst > 2 * CRITERION
+
+
+def test_dynamic_prediction_agrees_with_the_quasi_static_one(table):
+    p = pg.load_params("calibrated")
+    qs = predict_peaks(p, table.voltage_v, "quasi_static")
+    dyn = predict_peaks(p, table.voltage_v, "dynamic", dt=1e-3)
+    np.testing.assert_allclose(dyn, qs, rtol=5e-3)
+    with pytest.raises(ValueError, match="predict must be"):
+        predict_peaks(p, table.voltage_v, "static")
+
+
+def test_jacobian_finds_the_volume_mu3_trade_off(stacked, table):
+    p = pg.load_params("calibrated")
+    mu0 = np.array(stacked.diaphragm.ogden_mu_pa)
+    vol = p.fluid.chamber1_volume_m3 + p.fluid.chamber2_volume_m3
+    q = np.log([vol, p.diaphragm.ogden_mu_pa[0] / mu0[0], p.diaphragm.ogden_mu_pa[2] / mu0[2]])
+    j = jacobian_analysis(stacked, q, table)
+    h = j["hydraulics"]
+    assert h["condition_number"] > 300  # one combination is (nearly) unidentifiable
+    weak = np.array(h["right_singular_vectors"][-1])
+    weak *= np.sign(weak[0])
+    assert weak[0] > 0.4 and weak[2] < -0.7 and abs(weak[1]) < 0.3  # more oil <-> softer mu3
+    # 400 V is the only point that measures the small-stretch stiffness (mu1, mu2)
+    J = np.array(h["jacobian"])
+    assert abs(J[0, 1]) > 4 * np.max(np.abs(J[1:, 1]))
+    assert j["loo_gain"]["2 free (paper mu3)"][0] > 3 * max(j["loo_gain"]["2 free (paper mu3)"][1:])
+
+
+def test_profile_interval_on_an_analytic_residual(monkeypatch, stacked, table):
+    """worst = |q0 - c0| / 2 once q1 is refit: the 5 % interval is c0 -+ 0.1 in ln units."""
+    c = np.log([4e-6, 0.9, 1.0])
+
+    def resid(base, q, tb, chamber2_fraction=0.25, forces=None):
+        d0, d1 = q[0] - c[0], q[1] - c[1]
+        return 0.5 * np.array([d0 + d1, d0 - d1, 0.0, 0.0])
+
+    monkeypatch.setattr(cal, "hydraulic_residuals", resid)
+    fit = fit_hydraulics(stacked, table, free=(0, 1))
+    assert fit.worst < 1e-4
+    pr = cal.profile(stacked, table, fit, 0, step=0.02)
+    lo, hi = pr["interval"]
+    assert lo == pytest.approx(4e-6 * 1e6 * np.exp(-0.1), rel=2e-3)
+    assert hi == pytest.approx(4e-6 * 1e6 * np.exp(0.1), rel=2e-3)
+    assert pr["contiguous"] and pr["open"] == [False, False]
+
+
+def test_cli_has_the_check_option():
+    a = build_parser().parse_args(["calibrate", "--check"])
+    assert a.check is True
+    assert build_parser().parse_args(["calibrate"]).check is False
