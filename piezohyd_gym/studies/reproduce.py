@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..physics.statics import stack_loop
+from ..physics.statics import quasi_static_peaks, stack_loop
 from .calibration import load_table2, peak_response, table2_comparison
 from ..physics import diaphragm as dia
 from ..physics.core import advance, initial_state
@@ -163,20 +163,87 @@ def _fig_diaphragm(results: Path, out: dict, dt: float) -> None:
     _finish(fig, ax, results / "fig_diaphragm_vs_voltage.png", "voltage [V]", "diaphragm displacement [um]", "Figs. 5/10: 1 Hz sinusoids 0 to V, calibrated model")
 
 
+#: free-air shares of the excess compliance scanned by the ambient study (the shipped sets use 0.5)
+AIR_FRACTIONS = (0.0, 0.1, 0.25, 0.5)
+#: ambient pressures of the paper's Fig. 11 and the typical microjet supply [Pa]
+AMBIENTS_PA = (0.0, 207e3, 690e3)
+
+
+def free_air_fraction(fluid, p_abs_pa: float | None = None) -> float:
+    """Free-air volume fraction of the oil [-] that ``fluid.air_compliance_fraction`` stands for.
+
+    The entrained-air law gives the air a compliance ``f (1/beta_ref - 1/beta_oil) (P_ref/P)^2``;
+    isothermal air of volume fraction ``phi(P) = phi_ref P_ref / P`` has compliance ``phi / P``,
+    so ``phi(P) = f (1/beta_ref - 1/beta_oil) P_ref^2 / P`` (``P`` absolute; default ``P_ref``).
+    """
+    excess = 1.0 / fluid.bulk_modulus_pa - 1.0 / fluid.oil_bulk_modulus_pa
+    p_ref = fluid.reference_abs_pressure_pa
+    p = p_ref if p_abs_pa is None else float(p_abs_pa)
+    if fluid.bulk_modulus_model == "constant":
+        return 0.0
+    return float(fluid.air_compliance_fraction * excess * p_ref * p_ref / p)
+
+
+def ambient_study(params, volts, dt: float, fractions=AIR_FRACTIONS, ambients=AMBIENTS_PA) -> dict:
+    """Peaks and amplification of 1 Hz sinusoids at each ambient pressure, for each free-air share.
+
+    One batched dynamic run per share (every voltage at every ambient); the bias tracks the
+    ambient (``operating.bias_mode``), so with a constant bulk modulus the ambient has no effect.
+    """
+    volts = np.asarray(volts, float)
+    tb = load_table2()
+    out = {}
+    for f in fractions:
+        p = params.replace(fluid={"air_compliance_fraction": float(f)})
+        vv = np.tile(volts, len(ambients))
+        amb = np.repeat(np.asarray(ambients, float), len(volts))
+        pr = peak_response(p, vv, dt=dt, ambient_pa=amb)
+        peak = pr["diaphragm"].reshape(len(ambients), len(volts))
+        ampl = (pr["diaphragm"] / pr["free"]).reshape(len(ambients), len(volts))
+        rows = {}
+        for j, a in enumerate(ambients):
+            rows[f"{a / 1e3:.0f}kPa"] = {
+                "peak_um": list(peak[j] * 1e6), "amplification": list(ampl[j]),
+                "peak_change_pct": list(100.0 * (peak[j] / peak[0] - 1.0)),
+                "free_air_at_rest_pct": 100.0 * free_air_fraction(p.fluid, a + p.operating.bias_pressure_pa
+                                                                   + p.fluid.atmospheric_pressure_pa)}
+        err = None
+        if len(volts) == len(tb.voltage_v) and np.allclose(volts, tb.voltage_v) and ambients[0] == 0.0:
+            err = list(100.0 * (peak[0] / tb.diaphragm_m - 1.0))
+        out[f"{f:g}"] = {"air_compliance_fraction": float(f),
+                         "free_air_at_reference_pct": 100.0 * free_air_fraction(p.fluid),
+                         "free_air_at_1atm_pct": 100.0 * free_air_fraction(p.fluid, p.fluid.atmospheric_pressure_pa),
+                         "table2_error_pct": err, "ambient": rows}
+    return {"voltage_V": list(volts), "ambient_kPa": [a / 1e3 for a in ambients], "fractions": out}
+
+
 def _fig_ambient(results: Path, out: dict, dt: float) -> None:
     plt = _plt()
     cal = load_params("calibrated")
-    fig, ax = plt.subplots(figsize=(6.4, 4.6))
+    fig, ax = plt.subplots(1, 2, figsize=(11.5, 4.4))
     out["ambient"] = {}
     for amb, ls in ((0.0, "-"), (207e3, "--"), (690e3, ":")):
         r = _one_hz(cal, [600.0, 1000.0], dt, ambient=amb)
         for i, c in enumerate(("tab:blue", "tab:red")):
-            ax.plot(r.voltage[i], r.displacement[i] * 1e6, ls, color=c,
-                    label=f"{r.voltage[i].max():.0f} V, P0 = {amb / 1e3:.0f} kPa")
+            ax[0].plot(r.voltage[i], r.displacement[i] * 1e6, ls, color=c,
+                       label=f"{r.voltage[i].max():.0f} V, P0 = {amb / 1e3:.0f} kPa")
         out["ambient"][f"{amb / 1e3:.0f}kPa"] = {
             "peak_600V_um": float(r.displacement[0].max() * 1e6), "peak_1000V_um": float(r.displacement[1].max() * 1e6),
             "amplification_1000V": float(r.displacement[1].max() / (r.stack_force[1].max() / cal.stack.stiffness_n_per_m))}
-    _finish(fig, ax, results / "fig_ambient.png", "voltage [V]", "diaphragm displacement [um]", "Fig. 11: ambient pressure on the diaphragm (bias tracks ambient)")
+    ax[0].set_xlabel("voltage [V]")
+    ax[0].set_ylabel("diaphragm displacement [um]")
+    ax[0].set_title(f"Fig. 11: ambient pressure (calibrated set, air share {cal.fluid.air_compliance_fraction:g})")
+    ax[0].legend(fontsize=7)
+    study = ambient_study(cal, load_table2().voltage_v, dt)
+    out["ambient_table"] = study
+    v = np.array(study["voltage_V"])
+    for (k, d), col in zip(study["fractions"].items(), ("k", "tab:green", "tab:orange", "tab:red")):
+        for amb, ls in (("207kPa", "--"), ("690kPa", "-")):
+            ax[1].plot(v, d["ambient"][amb]["peak_change_pct"], ls, marker="o", color=col, ms=4,
+                       label=f"air share {k} ({d['free_air_at_reference_pct']:.2f} % free air at 507 kPa abs), P0 = {amb[:-3]} kPa")
+    ax[1].axhline(0.0, color="grey", lw=0.8)
+    _finish(fig, ax[1], results / "fig_ambient.png", "voltage [V]", "peak change against P0 = 0 [%]",
+            "Ambient effect: all of it is the oil's free air")
 
 
 def _operating_state(params, volts: float, ambient: float = 0.0, dt: float = 2e-5, t_ramp: float = 0.02, t_hold: float = 0.03):
@@ -196,26 +263,163 @@ def _dforce_dvolt(params, st, plant, dv: float = 1.0) -> float:
     return float((f1[0] - st.force_n[0]) / dv)
 
 
+def _equilibrium(params, volts: float, ambient: float = 0.0):
+    """Exact equilibrium of the linear-stack actuator at a held voltage: plant, operating point, state, force."""
+    plant = get_plant(params)
+    op = plant.operating_point(ambient, n=1)
+    F = params.stack.force_per_volt * float(volts)
+    x2 = float(op.x2_rest_m[0]) + float(quasi_static_peaks(params, np.array([F]), ambient)[0])
+    p = ambient + float(dia.pressure(np.array(x2), params.diaphragm))
+    x1 = (F - (p - float(op.rest_pa[0])) * plant.a_pi) / plant.k_p
+    return plant, op, np.array([[x1, 0.0, p, p, x2, 0.0]]), np.array([F])
+
+
 def frequency_response(params, volts: float, freqs_hz: np.ndarray, ambient: float = 0.0):
-    """Linearised transfer function voltage -> diaphragm displacement at a DC operating point."""
-    plant, op, st = _operating_state(params, volts, ambient)
-    _, J = rhs_jac(plant, op, st.x, st.force_n)
-    b = np.zeros(6)
-    b[V1] = _dforce_dvolt(params, st, plant) / plant.m_p
+    """Linearised transfer function voltage -> diaphragm displacement at a DC operating point.
+
+    Linear stack: at the exact static equilibrium (quasi-static volume balance).  HEM stack:
+    at the state reached by a 20 ms ramp and a 30 ms hold, with the local force slope.
+    """
+    if params.stack.model == "linear":
+        plant, op, x, F = _equilibrium(params, volts, ambient)
+        _, J = rhs_jac(plant, op, x, F)
+        b = np.zeros(6)
+        b[V1] = params.stack.force_per_volt / plant.m_p
+    else:
+        plant, op, st = _operating_state(params, volts, ambient)
+        _, J = rhs_jac(plant, op, st.x, st.force_n)
+        b = np.zeros(6)
+        b[V1] = _dforce_dvolt(params, st, plant) / plant.m_p
     H = np.array([np.linalg.solve(2j * np.pi * f * np.eye(6) - J[0], b)[X2] for f in freqs_hz])
     return H
 
 
-def _bandwidth(freqs, H) -> float:
-    mag = np.abs(H) / np.abs(H[0])
-    below = np.nonzero(mag < 1 / np.sqrt(2))[0]
+def _crossing(freqs, mag, level, i0: int, i1: int) -> float | None:
+    """First frequency in ``freqs[i0:i1]`` where ``mag`` falls below ``level`` (log interpolation)."""
+    below = np.nonzero(mag[i0:i1] < level)[0]
     if below.size == 0:
-        return float("nan")
-    i = below[0]
-    # log interpolation between i-1 and i
+        return None
+    i = i0 + int(below[0])
+    if i == 0:
+        return float(freqs[0])
     f0, f1, m0, m1 = freqs[i - 1], freqs[i], mag[i - 1], mag[i]
-    a = (np.log(1 / np.sqrt(2)) - np.log(m0)) / (np.log(m1) - np.log(m0))
+    a = (np.log(level) - np.log(m0)) / (np.log(m1) - np.log(m0))
     return float(np.exp(np.log(f0) + a * (np.log(f1) - np.log(f0))))
+
+
+def _bandwidth(freqs, H) -> float:
+    """First -3 dB crossing of ``|H|`` against its lowest-frequency value, anywhere (nan if none)."""
+    mag = np.abs(H) / np.abs(H[0])
+    f = _crossing(freqs, mag, 1 / np.sqrt(2), 0, len(freqs))
+    return float("nan") if f is None else f
+
+
+def response_metrics(freqs, H, h_dc) -> dict:
+    """Resonances (local gain maxima above DC), the first one's peak over DC [dB], and the
+    -3 dB points below the first resonance and above the last one."""
+    mag = np.abs(H) / abs(h_dc)
+    interior = np.nonzero((mag[1:-1] > mag[:-2]) & (mag[1:-1] >= mag[2:]) & (mag[1:-1] > 1.0))[0] + 1
+    if interior.size == 0:
+        interior = np.array([int(np.argmax(mag))])
+    peaks = []
+    for i in interior:
+        f_res = float(freqs[i])
+        if 0 < i < len(freqs) - 1:  # parabola through the three points around the maximum, in log-log
+            x, y = np.log(freqs[i - 1:i + 2]), np.log(mag[i - 1:i + 2])
+            c = np.polyfit(x - x[1], y, 2)
+            if c[0] < 0:
+                f_res = float(np.exp(x[1] - c[1] / (2 * c[0])))
+        peaks.append({"hz": f_res, "db": float(20 * np.log10(mag[i]))})
+    i0, i1 = int(interior[0]), int(interior[-1])
+    level = 1 / np.sqrt(2)
+    return {"resonance_hz": peaks[0]["hz"], "peak_db": peaks[0]["db"], "resonances": peaks,
+            "minus3db_below_resonance_hz": _crossing(freqs, mag, level, 0, i0),
+            "min_gain_below_resonance_db": float(20 * np.log10(mag[: i0 + 1].min())),
+            "minus3db_above_resonance_hz": _crossing(freqs, mag, level, i1, len(freqs)),
+            "gain_100hz_db": float(20 * np.log10(np.interp(np.log(100.0), np.log(freqs), mag))),
+            "gain_1khz_db": float(20 * np.log10(np.interp(np.log(1000.0), np.log(freqs), mag))),
+            "dc_gain_um_per_v": float(abs(h_dc) * 1e6)}
+
+
+#: "DC" of the small-signal responses [Hz]: the linearisation has a zero eigenvalue (the oil's
+#: mass is conserved), so the static gain is the limit of a slow sine, not a solve at 0 Hz
+DC_HZ = 1e-2
+
+#: the probe pin of the paper's experiments ("a light-weight pin (1 g)" on the diaphragm)
+PROBE_PIN_KG = 1e-3
+
+
+def bandwidth_study(freqs=None, sets=("calibrated", "paper"), masses=(0.0, PROBE_PIN_KG),
+                    operating_v=(0.0, 500.0)) -> list[dict]:
+    """Small-signal response voltage -> diaphragm of each set, probe mass and operating point.
+
+    The stack is taken linear for the linearisation (the HEM only changes the DC gain).
+    """
+    freqs = np.geomspace(1.0, 2e4, 2000) if freqs is None else np.asarray(freqs, float)
+    rows = []
+    for name in sets:
+        for m in masses:
+            p = load_params(name).replace(stack={"model": "linear"}, diaphragm={"added_mass_kg": float(m)})
+            for v0 in operating_v:
+                H = frequency_response(p, v0, np.r_[DC_HZ, freqs])
+                rows.append({"set": name, "added_mass_g": m * 1e3, "operating_V": v0,
+                             "stack_pole_hz": p.stack.stiffness_n_per_m / (2 * np.pi * p.stack.damping_n_s_per_m),
+                             **response_metrics(freqs, H[1:], H[0])})
+    return rows
+
+
+def nozzle_inertance_estimate(params, lengths_m=(2e-3, 4e-3, 7e-3), masses=(0.0, PROBE_PIN_KG), freqs=None) -> dict:
+    """Where the inertance of the oil in the nozzle would put the resonance (not in the plant).
+
+    Lumped, linear about the rest state, in volume coordinates: the stack drives the piston
+    volume ``X_p = A_pi c V / (k_p + j w c_p - w^2 m_p)`` (the oil barely loads the stiff
+    stack); ``C1 P1' = X_p' - Q_n``; nozzle ``I_n Q_n' = P1 - P2 - R_v Q_n`` (``I_n = 0``: the
+    plant as it is); ``C2 P2' = Q_n - Q_d``; diaphragm ``M_d Q_d' = P2 - K_d X_d - B_d Q_d``,
+    with ``C_i = V_i / beta``, ``R_v = rho R_f``, ``M_d = m_r / A^2``, ``K_d = P_el'(x2) / A``,
+    ``B_d = c_r / A^2`` and ``A`` the effective area at rest.  ``I_n = rho L_eff / A_o`` for an
+    effective length ``L_eff`` of the 2.1 mm orifice (its length plus end corrections: the
+    paper gives no nozzle length), plus ``rho L_c / (pi a_pi a_o)`` for a 10 mm converging cone.
+    The ``I_n = 0`` row is checked against the full linearisation (:func:`bandwidth_study`).
+    """
+    from ..physics import fluid as fl
+
+    freqs = np.geomspace(10.0, 2e4, 3000) if freqs is None else np.asarray(freqs, float)
+    f, s, d = params.fluid, params.stack, params.diaphragm
+    plant = get_plant(params)
+    op = plant.operating_point(0.0, n=1)
+    x2r, p_rest = float(op.x2_rest_m[0]), float(op.rest_pa[0])
+    beta = float(fl.bulk_modulus(np.array(p_rest), f))
+    C1, C2 = f.chamber1_volume_m3 / beta, (f.chamber2_volume_m3 + float(dia.volume(x2r, d))) / beta
+    R_v = f.density_kg_per_m3 * plant.r_f
+    a_o = np.pi * (0.5 * f.orifice_diameter_m) ** 2
+    A = float(dia.area(x2r, d))
+    K_d = float(dia.dpressure(x2r, d)) / A
+    cone = f.density_kg_per_m3 * 10e-3 / (np.pi * np.sqrt(s.piston_area_m2 / np.pi) * 0.5 * f.orifice_diameter_m)
+    out = {"C1_m3_per_pa": C1, "C2_m3_per_pa": C2, "diaphragm_compliance_m3_per_pa": 1.0 / K_d,
+           "R_v_pa_s_per_m3": R_v, "effective_area_m2": A, "rows": []}
+    w = 2 * np.pi * freqs
+    stack = s.piston_area_m2 * s.force_per_volt / (s.stiffness_n_per_m + 1j * w * s.damping_n_s_per_m - w**2 * s.mass_kg)
+    for m in masses:
+        M_d = (d.mass_kg + (m - d.added_mass_kg)) / A**2
+        B_d = d.damping_n_s_per_m / A**2
+        for L in (0.0, *lengths_m):
+            I_n = 0.0 if L == 0.0 else f.density_kg_per_m3 * L / a_o + cone
+            jw = 1j * w
+            # impedances: nozzle branch Z_n, diaphragm branch Z_d (pressure / volume flow)
+            Z_n = R_v + jw * I_n
+            Z_d = jw * M_d + B_d + K_d / jw
+            Y2 = jw * C2 + 1.0 / Z_d  # node 2 admittance
+            Z_2 = Z_n + 1.0 / Y2  # seen from node 1 through the nozzle
+            # piston flow Q_p = jw X_p splits into C1 and the nozzle path
+            Q_n = (jw * stack) * (1.0 / Z_2) / (jw * C1 + 1.0 / Z_2)
+            P2 = Q_n / Y2
+            X_d = P2 / Z_d / jw
+            H = X_d / A  # [m/V] diaphragm displacement
+            h_dc = s.piston_area_m2 * s.force_per_volt / s.stiffness_n_per_m / A * (1.0 / K_d) / (1.0 / K_d + C1 + C2)
+            row = {"added_mass_g": m * 1e3, "orifice_length_mm": L * 1e3, "inertance_kg_per_m4": I_n,
+                   "diaphragm_inertance_kg_per_m4": M_d, **response_metrics(freqs, H, h_dc)}
+            out["rows"].append(row)
+    return out
 
 
 def _sim_gain(params, v0: float, amp: float, f: float) -> float:
@@ -237,25 +441,43 @@ def _fig_frequency(results: Path, out: dict, quick: bool) -> None:
     plt = _plt()
     cal = load_params("calibrated")
     lin = cal.replace(stack={"model": "linear"})
-    freqs = np.geomspace(1.0, 2e4, 400)
-    fig, ax = plt.subplots(2, 1, figsize=(6.6, 6), sharex=True)
+    freqs = np.geomspace(1.0, 2e4, 400 if quick else 2000)
+    fig, ax = plt.subplots(2, 1, figsize=(7.2, 7), sharex=True)
     out["frequency_response"] = {}
-    for v0, col in ((0.0, "tab:blue"), (500.0, "tab:red")):
+    for v0 in (0.0, 500.0):
         H = frequency_response(lin, v0, freqs)
-        bw = _bandwidth(freqs, H)
         pk = freqs[np.argmax(np.abs(H))]
-        out["frequency_response"][f"{v0:.0f}V"] = {"bandwidth_hz": bw, "dc_gain_um_per_v": float(np.abs(H[0]) * 1e6),
+        out["frequency_response"][f"{v0:.0f}V"] = {"bandwidth_hz": _bandwidth(freqs, H), "dc_gain_um_per_v": float(np.abs(H[0]) * 1e6),
                                                    "peak_frequency_hz": float(pk)}
-        ax[0].loglog(freqs, np.abs(H) * 1e6, "-", color=col, label=f"linearised at {v0:.0f} V: -3 dB at {bw:.0f} Hz")
-        ax[1].semilogx(freqs, np.degrees(np.unwrap(np.angle(H))), "-", color=col)
-        ax[0].axvline(bw, color=col, ls=":", lw=1)
+    rows = bandwidth_study(freqs)
+    out["bandwidth"] = rows
+    styles = {("calibrated", 0.0): ("tab:red", "-"), ("calibrated", 1.0): ("tab:red", ":"),
+              ("paper", 0.0): ("tab:blue", "-"), ("paper", 1.0): ("tab:blue", ":")}
+    for name in ("calibrated", "paper"):
+        for m in (0.0, PROBE_PIN_KG):
+            p = load_params(name).replace(stack={"model": "linear"}, diaphragm={"added_mass_kg": m})
+            H = frequency_response(p, 0.0, np.r_[DC_HZ, freqs])
+            col, ls = styles[(name, m * 1e3)]
+            r = next(r for r in rows if r["set"] == name and r["added_mass_g"] == m * 1e3 and r["operating_V"] == 0.0)
+            ax[0].loglog(freqs, np.abs(H[1:]) / abs(H[0]), ls, color=col,
+                         label=f"{name}, probe {m * 1e3:.0f} g: resonance {r['resonance_hz']:.0f} Hz, {r['peak_db']:+.1f} dB")
+            ax[1].semilogx(freqs, np.degrees(np.unwrap(np.angle(H[1:]))), ls, color=col)
+    ax[0].axhline(1 / np.sqrt(2), color="grey", ls="--", lw=0.8, label="-3 dB")
+    ax[0].axvline(2000.0, color="k", ls="-.", lw=0.8, label="paper: bandwidth about 2 kHz")
+    ax[0].axvline(cal.stack.stiffness_n_per_m / (2 * np.pi * cal.stack.damping_n_s_per_m), color="grey", ls=":", lw=0.8,
+                  label="stack pole k_p / c_p")
+    ax[0].axvspan(100.0, 1000.0, color="tab:green", alpha=0.08, label="pulse band 100-1000 Hz")
     check = [50.0, 500.0, 2000.0] if quick else [20.0, 100.0, 300.0, 1000.0, 2000.0, 4000.0]
     sims = [_sim_gain(lin, 500.0, 10.0, f) for f in check]
     out["frequency_response"]["simulated_check_500V"] = {f"{f:.0f}Hz_um_per_v": g * 1e6 for f, g in zip(check, sims)}
-    ax[0].plot(check, np.array(sims) * 1e6, "ko", label="simulated 10 V sine at 500 V (nonlinear model)")
-    ax[0].set_ylabel("|x2 / V| [um/V]")
-    ax[0].legend(fontsize=7)
-    ax[0].set_title("Small-signal response, linear stack, calibrated set, P0 = 0")
+    H5 = frequency_response(lin, 500.0, np.r_[DC_HZ, check])
+    ax[0].plot(check, np.array(sims) / abs(H5[0]), "ko", ms=4, label="simulated 10 V sine at 500 V (calibrated, nonlinear)")
+    out["nozzle_inertance"] = {name: nozzle_inertance_estimate(load_params(name).replace(stack={"model": "linear"}))
+                               for name in ("calibrated", "paper")}
+    ax[0].set_ylabel("|x2 / V| over DC [-]")
+    ax[0].set_ylim(1e-3, 300)
+    ax[0].legend(fontsize=6.5, loc="lower left")
+    ax[0].set_title("Small-signal response at rest (linear stack, P0 = 0)")
     ax[1].set_ylabel("phase [deg]")
     ax[1].set_xlabel("frequency [Hz]")
     for a in ax:
@@ -310,13 +532,67 @@ def _write_md(results: Path, out: dict) -> None:
         "## Ambient pressure (Fig. 11)", "",
         "| P0 | peak at 600 V [um] | peak at 1000 V [um] | amplification at 1000 V |", "|---|---|---|---|",
         *[f"| {k} | {v['peak_600V_um']:.0f} | {v['peak_1000V_um']:.0f} | {v['amplification_1000V']:.1f} |" for k, v in am.items()], "",
+        *_ambient_md(out["ambient_table"]), "",
         "![ambient](fig_ambient.png)", "",
-        "## Small-signal frequency response", "",
-        *[f"- linearised at {k}: -3 dB bandwidth {v['bandwidth_hz']:.0f} Hz, DC gain {v['dc_gain_um_per_v']:.2f} um/V, "
-          f"peak at {v['peak_frequency_hz']:.0f} Hz" for k, v in fr.items() if "bandwidth_hz" in v],
+        *_bandwidth_md(out), "",
         "- simulated check at 500 V (um/V): " + ", ".join(f"{k}: {v:.2f}" for k, v in fr["simulated_check_500V"].items()),
         "", "![frequency response](fig_frequency_response.png)",
     ]
     tmp = results / "reproduce.md.tmp"
     tmp.write_text("\n".join(lines) + "\n")
     tmp.replace(results / "reproduce.md")
+
+
+def _ambient_md(study: dict) -> list[str]:
+    """The ambient table: peak and amplification at every voltage, P0 and free-air share."""
+    volts = study["voltage_V"]
+    L = ["Dynamic 1 Hz runs, bias tracking the ambient. Peak [um] / amplification, and the change of the peak "
+         "against P0 = 0, at each free-air share `fluid.air_compliance_fraction` (the calibrated set ships 0.5); "
+         "free air in % of the oil volume at the reference 507 kPa absolute (406 kPa bias at P0 = 0):", "",
+         "| air share (free air) | P0 [kPa] | " + " | ".join(f"{v:.0f} V" for v in volts) + " |",
+         "|---|---|" + "---|" * len(volts)]
+    for k, d in study["fractions"].items():
+        for amb, r in d["ambient"].items():
+            cells = [f"{pk:.0f} / {a:.1f}" + ("" if amb == "0kPa" else f" ({c:+.1f} %)")
+                     for pk, a, c in zip(r["peak_um"], r["amplification"], r["peak_change_pct"])]
+            L.append(f"| {k} ({d['free_air_at_reference_pct']:.2f} %) | {amb[:-3]} | " + " | ".join(cells) + " |")
+    L += ["", "Table 2 error at P0 = 0 of the calibrated set with only the air share changed (no refit):", ""]
+    for k, d in study["fractions"].items():
+        if d["table2_error_pct"] is not None:
+            L.append(f"- air share {k}: " + " / ".join(f"{e:+.1f}" for e in d["table2_error_pct"]) + " %")
+    return L
+
+
+def _bandwidth_md(out: dict) -> list[str]:
+    def hz(v):
+        return "-" if v is None else f"{v:.0f}"
+
+    L = ["## Small-signal frequency response and bandwidth", "",
+         "Linearised voltage -> diaphragm response (linear stack; the HEM only scales the DC gain), at rest and "
+         "at 500 V held, P0 = 0. The paper: \"a bandwidth of approximately 2 kHz\". -3 dB below: the first "
+         "frequency under the resonance where the gain is 3 dB below DC ('-' : it never is). The stack's own pole "
+         "k_p / (2 pi c_p) is at 1.59 kHz in every set.", "",
+         "| set | probe mass | at | resonance [Hz] | peak over DC [dB] | -3 dB below [Hz] | lowest gain below [dB] | "
+         "-3 dB above [Hz] | gain at 1 kHz [dB] |",
+         "|---|---|---|---|---|---|---|---|---|"]
+    for r in out["bandwidth"]:
+        L.append(f"| {r['set']} | {r['added_mass_g']:.0f} g | {r['operating_V']:.0f} V | {r['resonance_hz']:.0f} | "
+                 f"{r['peak_db']:+.1f} | {hz(r['minus3db_below_resonance_hz'])} | {r['min_gain_below_resonance_db']:+.1f} | "
+                 f"{hz(r['minus3db_above_resonance_hz'])} | {r['gain_1khz_db']:+.1f} |")
+    L += ["", "Nozzle-oil inertance (not in the plant; lumped linear estimate at rest, "
+          "`nozzle_inertance_estimate`): orifice length 0 is the plant as it is (checks the estimate against the "
+          "table above); the paper gives no nozzle length, so 2-7 mm of effective 2.1 mm orifice (its length plus "
+          "end corrections) plus a 10 mm converging cone are scanned.", "",
+          "| set | probe mass | orifice length [mm] | inertance [kg/m^4] | resonances [Hz (dB over DC)] | "
+          "-3 dB below the first [Hz] | gain at 1 kHz [dB] |",
+          "|---|---|---|---|---|---|---|"]
+    for name, est in out["nozzle_inertance"].items():
+        for r in est["rows"]:
+            res = ", ".join(f"{p['hz']:.0f} ({p['db']:+.1f})" for p in r["resonances"])
+            L.append(f"| {name} | {r['added_mass_g']:.0f} g | {r['orifice_length_mm']:.0f} | {r['inertance_kg_per_m4']:.3g} | "
+                     f"{res} | {hz(r['minus3db_below_resonance_hz'])} | {r['gain_1khz_db']:+.1f} |")
+    L += ["", "Diaphragm inertance m_r / A_eff^2 at rest, for comparison: " + ", ".join(
+        f"{name} {est['rows'][0]['diaphragm_inertance_kg_per_m4']:.3g} kg/m^4 (with the 1 g pin "
+        f"{next(r for r in est['rows'] if r['added_mass_g'] > 0)['diaphragm_inertance_kg_per_m4']:.3g})"
+        for name, est in out["nozzle_inertance"].items())]
+    return L
