@@ -537,9 +537,32 @@ def peak_sensitivities(params: ActuatorParams, table: Table2) -> dict:
     return out
 
 
+def air_share_refits(stacked: ActuatorParams, table: Table2, fractions=(0.0, 0.1, 0.25, 0.5), *,
+                     free=(0, 1, 2), ambient_pa: float = 690e3, dt: float = 1e-4,
+                     chamber2_fraction: float = 0.25) -> list[dict]:
+    """Refit the hydraulics at each free-air share; Table 2 error and ambient effect of each refit.
+
+    Table 2 (P0 = 0) cannot tell the share: the oil volume absorbs it.  The ambient effect
+    (peak at ``ambient_pa`` against P0 = 0, dynamic 1 Hz runs) is what it changes.
+    """
+    rows = []
+    for f in fractions:
+        base = stacked.replace(fluid={"air_compliance_fraction": float(f)})
+        fit = fit_hydraulics(base, table, free, chamber2_fraction=chamber2_fraction)
+        v = table.voltage_v
+        pr = peak_response(fit.params, np.r_[v, v], dt=dt, ambient_pa=np.r_[np.zeros(len(v)), np.full(len(v), ambient_pa)])
+        p0, p1 = pr["diaphragm"][: len(v)], pr["diaphragm"][len(v):]
+        rows.append({"air_compliance_fraction": float(f), **_values_out(fit.values),
+                     "table2_errors_pct": list(100.0 * (p0 / table.diaphragm_m - 1.0)),
+                     "ambient_kPa": ambient_pa / 1e3, "ambient_peak_change_pct": list(100.0 * (p1 / p0 - 1.0)),
+                     "amplification_0kPa": list(p0 / pr["free"][: len(v)]),
+                     "amplification_ambient": list(p1 / pr["free"][len(v):])})
+    return rows
+
+
 def calibration_check(results_dir: Path | None = None, *, tables: tuple[str, ...] | None = None,
                       variants: tuple[str, ...] | None = None, predict: str = "dynamic", dt: float = 1e-4,
-                      jacobian: bool = True, profiles: bool = True, stack_loo: bool = True,
+                      jacobian: bool = True, profiles: bool = True, stack_loo: bool = True, air_shares: bool = True,
                       loop_target: float = 0.12, chamber2_fraction: float = 0.25, table_path=None,
                       command: str = "piezohyd calibrate --check", verbose: bool = True) -> dict:
     """Is the calibration falsifiable?  Writes ``calibration_check.(json|md)`` into ``results_dir``.
@@ -597,6 +620,9 @@ def calibration_check(results_dir: Path | None = None, *, tables: tuple[str, ...
         if jacobian and ref is not None and len(ref.free) == 3:
             say("Jacobian of the residuals at the 3-free optimum")
             out["jacobian"] = jacobian_analysis(stacked, ref.q, real, chamber2_fraction)
+    if air_shares and "Table 2" in tables:
+        say("air share: refit at each free-air share, ambient effect at 690 kPa")
+        out["air_share_refits"] = air_share_refits(stacked, real, dt=dt, chamber2_fraction=chamber2_fraction)
     if profiles:
         out["profiles"] = {}
         for vn in variants:
@@ -695,6 +721,19 @@ def _check_md(out: dict) -> str:
                   "| variant | " + " | ".join(f"{v:.0f} V left out" for v in out["tables"]["Table 2"]["voltage_V"]) + " |",
                   "|---|" + "---|" * len(out["tables"]["Table 2"]["voltage_V"])]
             L += [f"| {vn} | " + " | ".join(f"{g:.2f}" for g in gs) + " |" for vn, gs in out["jacobian"]["loo_gain"].items()]
+    if "air_share_refits" in out:
+        rs = out["air_share_refits"]
+        L += ["", "## Free-air share of the oil: refit at each share (3 free, as `piezohyd calibrate`)", "",
+              "Table 2 is at P0 = 0, where the entrained-air law has beta = 70 MPa at the 406 kPa bias whatever the share: "
+              f"the share only bends beta(P) over the stroke, and the refit absorbs it. Its effect is the ambient one "
+              f"(peak change at P0 = {rs[0]['ambient_kPa']:.0f} kPa against 0, dynamic runs):", "",
+              "| air share | V [mL] | s12 | s3 | Table 2 errors [%] | peak change at 690 kPa [%] | amplification 0 / 690 kPa at 1000 V |",
+              "|---|---|---|---|---|---|---|"]
+        for r in rs:
+            L.append(f"| {r['air_compliance_fraction']:g} | {r['oil_volume_ml']:.3g} | {r['ogden_scale_mu12']:.3g} | "
+                     f"{r['ogden_scale_mu3']:.3g} | {' / '.join(f'{e:+.1f}' for e in r['table2_errors_pct'])} | "
+                     f"{' / '.join(f'{e:+.1f}' for e in r['ambient_peak_change_pct'])} | "
+                     f"{r['amplification_0kPa'][-1]:.1f} / {r['amplification_ambient'][-1]:.1f} |")
     if "profiles" in out:
         L += ["", "## Profile intervals", "",
               f"Each parameter held on a grid (steps of 10 %), the other free ones refit (warm-started along the path); the "

@@ -368,6 +368,52 @@ def bandwidth_study(freqs=None, sets=("calibrated", "paper"), masses=(0.0, PROBE
     return rows
 
 
+def _lumped_parts(params) -> dict:
+    """Compliances, resistance and areas of the lumped nozzle estimate, at the rest state (P0 = 0)."""
+    from ..physics import fluid as fl
+
+    f, s, d = params.fluid, params.stack, params.diaphragm
+    plant = get_plant(params)
+    op = plant.operating_point(0.0, n=1)
+    x2r, p_rest = float(op.x2_rest_m[0]), float(op.rest_pa[0])
+    beta = float(fl.bulk_modulus(np.array(p_rest), f))
+    A = float(dia.area(x2r, d))
+    return {"C1_m3_per_pa": f.chamber1_volume_m3 / beta,
+            "C2_m3_per_pa": (f.chamber2_volume_m3 + float(dia.volume(x2r, d))) / beta,
+            "diaphragm_compliance_m3_per_pa": A / float(dia.dpressure(x2r, d)),
+            "R_v_pa_s_per_m3": f.density_kg_per_m3 * plant.r_f, "effective_area_m2": A,
+            "orifice_area_m2": np.pi * (0.5 * f.orifice_diameter_m) ** 2,
+            # a 10 mm cone from the piston face down to the orifice: rho L / (pi a_pi a_o)
+            "cone_inertance_kg_per_m4": f.density_kg_per_m3 * 10e-3
+            / (np.pi * np.sqrt(s.piston_area_m2 / np.pi) * 0.5 * f.orifice_diameter_m)}
+
+
+def lumped_response(params, freqs, orifice_length_m: float = 0.0, probe_mass_kg: float = 0.0):
+    """(H [m/V], its static value, nozzle inertance, diaphragm inertance) of the lumped estimate.
+
+    ``probe_mass_kg`` replaces the set's ``added_mass_kg`` on the diaphragm.
+    """
+    s, d, fl_ = params.stack, params.diaphragm, params.fluid
+    k = _lumped_parts(params)
+    A, C1, C2 = k["effective_area_m2"], k["C1_m3_per_pa"], k["C2_m3_per_pa"]
+    K_d = 1.0 / k["diaphragm_compliance_m3_per_pa"]
+    I_n = 0.0 if orifice_length_m == 0.0 else (fl_.density_kg_per_m3 * orifice_length_m / k["orifice_area_m2"]
+                                               + k["cone_inertance_kg_per_m4"])
+    M_d = (d.mass_kg - d.added_mass_kg + probe_mass_kg) / A**2
+    B_d = d.damping_n_s_per_m / A**2
+    jw = 2j * np.pi * np.asarray(freqs, float)
+    # the stack moves the piston volume X_p (the oil barely loads the stiff stack)
+    X_p = s.piston_area_m2 * s.force_per_volt / (s.stiffness_n_per_m + jw * s.damping_n_s_per_m + jw**2 * s.mass_kg)
+    Z_n = k["R_v_pa_s_per_m3"] + jw * I_n  # nozzle: pressure / volume flow
+    Z_d = jw * M_d + B_d + K_d / jw  # diaphragm branch
+    Y2 = jw * C2 + 1.0 / Z_d  # node at the diaphragm
+    Z_2 = Z_n + 1.0 / Y2  # seen from the cylinder head through the nozzle
+    Q_n = (jw * X_p) * (1.0 / Z_2) / (jw * C1 + 1.0 / Z_2)  # piston flow split between C1 and the nozzle
+    H = (Q_n / Y2) / Z_d / jw / A
+    h_dc = s.piston_area_m2 * s.force_per_volt / s.stiffness_n_per_m / A * (1.0 / K_d) / (1.0 / K_d + C1 + C2)
+    return H, h_dc, I_n, M_d
+
+
 def nozzle_inertance_estimate(params, lengths_m=(2e-3, 4e-3, 7e-3), masses=(0.0, PROBE_PIN_KG), freqs=None) -> dict:
     """Where the inertance of the oil in the nozzle would put the resonance (not in the plant).
 
@@ -381,44 +427,14 @@ def nozzle_inertance_estimate(params, lengths_m=(2e-3, 4e-3, 7e-3), masses=(0.0,
     paper gives no nozzle length), plus ``rho L_c / (pi a_pi a_o)`` for a 10 mm converging cone.
     The ``I_n = 0`` row is checked against the full linearisation (:func:`bandwidth_study`).
     """
-    from ..physics import fluid as fl
-
     freqs = np.geomspace(10.0, 2e4, 3000) if freqs is None else np.asarray(freqs, float)
-    f, s, d = params.fluid, params.stack, params.diaphragm
-    plant = get_plant(params)
-    op = plant.operating_point(0.0, n=1)
-    x2r, p_rest = float(op.x2_rest_m[0]), float(op.rest_pa[0])
-    beta = float(fl.bulk_modulus(np.array(p_rest), f))
-    C1, C2 = f.chamber1_volume_m3 / beta, (f.chamber2_volume_m3 + float(dia.volume(x2r, d))) / beta
-    R_v = f.density_kg_per_m3 * plant.r_f
-    a_o = np.pi * (0.5 * f.orifice_diameter_m) ** 2
-    A = float(dia.area(x2r, d))
-    K_d = float(dia.dpressure(x2r, d)) / A
-    cone = f.density_kg_per_m3 * 10e-3 / (np.pi * np.sqrt(s.piston_area_m2 / np.pi) * 0.5 * f.orifice_diameter_m)
-    out = {"C1_m3_per_pa": C1, "C2_m3_per_pa": C2, "diaphragm_compliance_m3_per_pa": 1.0 / K_d,
-           "R_v_pa_s_per_m3": R_v, "effective_area_m2": A, "rows": []}
-    w = 2 * np.pi * freqs
-    stack = s.piston_area_m2 * s.force_per_volt / (s.stiffness_n_per_m + 1j * w * s.damping_n_s_per_m - w**2 * s.mass_kg)
+    out = {k: float(v) for k, v in _lumped_parts(params).items()}
+    out["rows"] = []
     for m in masses:
-        M_d = (d.mass_kg + (m - d.added_mass_kg)) / A**2
-        B_d = d.damping_n_s_per_m / A**2
         for L in (0.0, *lengths_m):
-            I_n = 0.0 if L == 0.0 else f.density_kg_per_m3 * L / a_o + cone
-            jw = 1j * w
-            # impedances: nozzle branch Z_n, diaphragm branch Z_d (pressure / volume flow)
-            Z_n = R_v + jw * I_n
-            Z_d = jw * M_d + B_d + K_d / jw
-            Y2 = jw * C2 + 1.0 / Z_d  # node 2 admittance
-            Z_2 = Z_n + 1.0 / Y2  # seen from node 1 through the nozzle
-            # piston flow Q_p = jw X_p splits into C1 and the nozzle path
-            Q_n = (jw * stack) * (1.0 / Z_2) / (jw * C1 + 1.0 / Z_2)
-            P2 = Q_n / Y2
-            X_d = P2 / Z_d / jw
-            H = X_d / A  # [m/V] diaphragm displacement
-            h_dc = s.piston_area_m2 * s.force_per_volt / s.stiffness_n_per_m / A * (1.0 / K_d) / (1.0 / K_d + C1 + C2)
-            row = {"added_mass_g": m * 1e3, "orifice_length_mm": L * 1e3, "inertance_kg_per_m4": I_n,
-                   "diaphragm_inertance_kg_per_m4": M_d, **response_metrics(freqs, H, h_dc)}
-            out["rows"].append(row)
+            H, h_dc, I_n, M_d = lumped_response(params, freqs, L, m)
+            out["rows"].append({"added_mass_g": m * 1e3, "orifice_length_mm": L * 1e3, "inertance_kg_per_m4": float(I_n),
+                                "diaphragm_inertance_kg_per_m4": float(M_d), **response_metrics(freqs, H, h_dc)})
     return out
 
 
@@ -462,6 +478,9 @@ def _fig_frequency(results: Path, out: dict, quick: bool) -> None:
             ax[0].loglog(freqs, np.abs(H[1:]) / abs(H[0]), ls, color=col,
                          label=f"{name}, probe {m * 1e3:.0f} g: resonance {r['resonance_hz']:.0f} Hz, {r['peak_db']:+.1f} dB")
             ax[1].semilogx(freqs, np.degrees(np.unwrap(np.angle(H[1:]))), ls, color=col)
+    H, h_dc, _, _ = lumped_response(lin, freqs, 4e-3)
+    ax[0].loglog(freqs, np.abs(H) / h_dc, "--", color="tab:purple", lw=1,
+                 label="calibrated + oil of a 4 mm orifice (lumped estimate, not in the plant)")
     ax[0].axhline(1 / np.sqrt(2), color="grey", ls="--", lw=0.8, label="-3 dB")
     ax[0].axvline(2000.0, color="k", ls="-.", lw=0.8, label="paper: bandwidth about 2 kHz")
     ax[0].axvline(cal.stack.stiffness_n_per_m / (2 * np.pi * cal.stack.damping_n_s_per_m), color="grey", ls=":", lw=0.8,
