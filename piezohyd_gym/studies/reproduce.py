@@ -489,12 +489,13 @@ def _fig_frequency(results: Path, out: dict, quick: bool) -> None:
     check = [50.0, 500.0, 2000.0] if quick else [20.0, 100.0, 300.0, 1000.0, 2000.0, 4000.0]
     sims = [_sim_gain(lin, 500.0, 10.0, f) for f in check]
     out["frequency_response"]["simulated_check_500V"] = {f"{f:.0f}Hz_um_per_v": g * 1e6 for f, g in zip(check, sims)}
-    H5 = frequency_response(lin, 500.0, np.r_[DC_HZ, check])
-    ax[0].plot(check, np.array(sims) / abs(H5[0]), "ko", ms=4, label="simulated 10 V sine at 500 V (calibrated, nonlinear)")
+    H5 = frequency_response(lin, 500.0, np.r_[DC_HZ, freqs])
+    ax[0].loglog(freqs, np.abs(H5[1:]) / abs(H5[0]), "-", color="grey", lw=0.8, label="calibrated, linearised at 500 V")
+    ax[0].plot(check, np.array(sims) / abs(H5[0]), "ko", ms=4, label="simulated 10 V sine around 500 V (nonlinear model)")
     out["nozzle_inertance"] = {name: nozzle_inertance_estimate(load_params(name).replace(stack={"model": "linear"}))
                                for name in ("calibrated", "paper")}
     ax[0].set_ylabel("|x2 / V| over DC [-]")
-    ax[0].set_ylim(1e-3, 300)
+    ax[0].set_ylim(1e-6, 300)  # room for the legend under the curves
     ax[0].legend(fontsize=6.5, loc="lower left")
     ax[0].set_title("Small-signal response at rest (linear stack, P0 = 0)")
     ax[1].set_ylabel("phase [deg]")
