@@ -98,7 +98,10 @@ def fit_stack(params: ActuatorParams, table: Table2, loop_target: float = 0.12) 
                                           "coercive_field_v_per_m": float(ec), "interaction_spread_v_per_m": float(b)})
 
     def resid(q):
-        p = with_q(q)
+        try:
+            p = with_q(q)
+        except ValueError:  # outside the parameters' validated ranges: a rejected step
+            return np.full(len(table.voltage_v) + 1, 1e3)
         pk = peak_force(p, table.voltage_v) / p.stack.stiffness_n_per_m
         return np.r_[pk / table.pzt_free_m - 1.0, loop_width(p) - loop_target]
 
