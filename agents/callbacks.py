@@ -29,7 +29,7 @@ import json
 import shutil
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
@@ -93,6 +93,10 @@ class EvalCheckpointCallback(BaseCallback):
     sub-envs, like ``num_timesteps``): act at the first rollout start past each multiple
     (so runs of different seeds evaluate at the same steps); 0 disables.  ``elapsed_s`` is the training wall
     time of earlier (resumed) sessions, so ``wall_time_s`` counts the whole run.
+    ``on_eval(row, rollout)``, if given, is called after each evaluation with its curve row
+    and its :class:`~piezohyd_gym.agents.rollout.Rollout` (the hyperparameter search reports
+    the settled RMSE from it; an exception it raises, e.g. ``optuna.TrialPruned``, ends the
+    training there).
     """
 
     def __init__(
@@ -107,6 +111,7 @@ class EvalCheckpointCallback(BaseCallback):
         run_info: dict | None = None,
         elapsed_s: float = 0.0,
         verbose: int = 0,
+        on_eval: Callable[[dict[str, float], Any], None] | None = None,
     ):
         super().__init__(verbose)
         self.log_dir = Path(log_dir)
@@ -117,6 +122,7 @@ class EvalCheckpointCallback(BaseCallback):
         self.env_kwargs = dict(env_kwargs or {})
         self.run_info = dict(run_info or {})
         self.elapsed_s = float(elapsed_s)
+        self.on_eval = on_eval
         self.curve_path = self.log_dir / "learning_curve.csv"
         self.rows = read_curve(self.curve_path)
         self._eval_env = None
@@ -157,6 +163,8 @@ class EvalCheckpointCallback(BaseCallback):
                 f"eval @ {self.num_timesteps}: return {row['mean_reward']:.2f} +- {row['std_reward']:.2f}, "
                 f"rmse {row['rmse']:.4f}, violations {int(row['violations'])}"
             )
+        if self.on_eval is not None:
+            self.on_eval(row, ro)
         return row
 
     def checkpoint(self) -> Path:

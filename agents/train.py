@@ -41,7 +41,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 __all__ = [
     "TrainArgs",
@@ -215,8 +215,13 @@ def _save_model_outputs(model, a: TrainArgs, meta: dict, curve: list[dict]) -> N
     write_curve(a.curve_out, curve)
 
 
-def train(args: TrainArgs, extra_callbacks: Sequence[Any] = ()) -> TrainResult:
-    """Run (or resume) one training; see the module docstring."""
+def train(args: TrainArgs, extra_callbacks: Sequence[Any] = (), on_eval: Callable | None = None) -> TrainResult:
+    """Run (or resume) one training; see the module docstring.
+
+    ``on_eval(row, rollout)`` is called after each periodic evaluation (see
+    :class:`~piezohyd_gym.agents.callbacks.EvalCheckpointCallback`); ``piezohyd tune``
+    reports its trials' intermediate values through it.
+    """
     a = args.resolved()
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecNormalize
@@ -306,6 +311,7 @@ def train(args: TrainArgs, extra_callbacks: Sequence[Any] = ()) -> TrainResult:
         run_info=run_info,
         elapsed_s=elapsed,
         verbose=a.verbose,
+        on_eval=on_eval,
     )
     remaining = total - int(model.num_timesteps)
     progress = a.progress_bar and _progress_available()
