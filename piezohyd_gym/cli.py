@@ -4,11 +4,14 @@
     piezohyd calibrate   fit the open parameters to Table 2 (results/calibration/, table2_comparison.*)
     piezohyd accuracy    integrator accuracy against a tight Radau reference (results/accuracy.*)
     piezohyd perf        speed vs Gymnasium's own environments, accuracy at the default step (results/perf.*)
-    piezohyd train       train PPO / SAC / TD3 (shipped configs/<algo>.yml), resumable (results/models/)
+    piezohyd train       train PPO / SAC / TD3 (shipped configs/<algo>.yml), resumable (results/models/);
+                         --seeds 0-9 trains several seeds as the trials of an Optuna study
+    piezohyd tune        Optuna hyperparameter search (configs/<algo>_search.yml), resumable, shareable
+                         across machines (results/tuning/)
     piezohyd benchmark   every controller on the same held-out episodes (results/benchmark/)
 
 Every command writes under ./results of the current folder (--results DIR to change it);
---quick runs write under ./results/quick.  train and benchmark need the [rl] extra.
+--quick runs write under ./results/quick.  train, tune and benchmark need the [rl] extra.
 Each subcommand has --help.
 """
 
@@ -24,6 +27,8 @@ from .package_data import default_results_dir
 
 #: modules of the [rl] extra that train / benchmark import
 RL_MODULES = ("stable_baselines3", "torch", "yaml")
+#: and the ones tune / train --seeds import
+TUNE_MODULES = ("optuna",)
 RL_INSTALL = 'pip install "piezohyd-gym[rl]"'
 
 
@@ -37,9 +42,9 @@ def missing_rl_modules() -> list[str]:
     return [m for m in RL_MODULES if importlib.util.find_spec(m) is None]
 
 
-def _require_rl(command: str) -> int | None:
+def _require_rl(command: str, extra: tuple[str, ...] = ()) -> int | None:
     """Exit code 2 with a one-line message when the [rl] extra is missing, else ``None``."""
-    missing = missing_rl_modules()
+    missing = missing_rl_modules() + [m for m in extra if importlib.util.find_spec(m) is None]
     if missing:
         print(f"piezohyd {command} needs the [rl] extra (missing: {', '.join(missing)}): {RL_INSTALL}",
               file=sys.stderr)
@@ -84,13 +89,35 @@ def _cmd_perf(a: argparse.Namespace) -> int:
     return 0
 
 
+#: train options that only mean something with --seeds, and their defaults
+_SEEDS_ONLY = {"study_name": None, "storage": None, "jobs": 1, "heartbeat": 30, "max_retry": 3}
+
+
 def _cmd_train(a: argparse.Namespace) -> int:
-    code = _require_rl("train")
+    if a.seeds is None:
+        given = [k for k, v in _SEEDS_ONLY.items() if getattr(a, k) != v]
+        if given:
+            print(f"piezohyd train: error: --{given[0].replace('_', '-')} needs --seeds", file=sys.stderr)
+            return 2
+    code = _require_rl("train", TUNE_MODULES if a.seeds is not None else ())
     if code is not None:
         return code
+    if a.seeds is not None:
+        from .agents.hpo import run_seeds_from_namespace
+
+        return run_seeds_from_namespace(a)
     from .agents.train import run_from_namespace
 
     return run_from_namespace(a)
+
+
+def _cmd_tune(a: argparse.Namespace) -> int:
+    code = _require_rl("tune", TUNE_MODULES)
+    if code is not None:
+        return code
+    from .agents.hpo import run_tune_from_namespace
+
+    return run_tune_from_namespace(a)
 
 
 def _cmd_benchmark(a: argparse.Namespace) -> int:
@@ -104,17 +131,31 @@ def _cmd_benchmark(a: argparse.Namespace) -> int:
 
 
 def _add_rl_commands(sub) -> None:
-    # agents.train / agents.benchmark import torch and SB3 only inside their functions
+    # agents.train / agents.hpo / agents.benchmark import torch, SB3 and Optuna only inside their functions
     from .agents.benchmark import add_benchmark_arguments
+    from .agents.hpo import add_seeds_arguments, add_tune_arguments
     from .agents.train import add_train_arguments
 
     t = sub.add_parser("train", help="train PPO / SAC / TD3 on PiezoHydraulic-v0 (resumes an interrupted run)",
                        description="Train an SB3 agent; hyperparameters from the shipped configs/<algo>.yml "
                        "(rl-baselines3-zoo style) or --config. Logs, TensorBoard and checkpoints in "
                        "./runs/<algo>_s<seed>; the model goes to ./results/models/<algo>_s<seed>.zip. Rerun the "
-                       f"same command to resume. Needs the [rl] extra: {RL_INSTALL}")
+                       f"same command to resume. With --seeds, several seeds run as the trials of an Optuna study "
+                       f"(--jobs local workers; the same command on other machines with a shared --storage adds "
+                       f"workers). Needs the [rl] extra: {RL_INSTALL}")
     add_train_arguments(t)
+    add_seeds_arguments(t)
     t.set_defaults(func=_cmd_train)
+
+    u = sub.add_parser("tune", help="Optuna hyperparameter search for PPO / SAC / TD3 (resumable, multi-worker)",
+                       description="Optuna study over the hyperparameters of configs/<algo>_search.yml: each trial "
+                       "trains through piezohyd train's engine and is scored by the settled RMSE on the training-time "
+                       "evaluation episodes (reported during training, so the pruner stops bad trials). Storage: "
+                       "./results/tuning/<algo>.db (SQLite) or any SQLAlchemy URL; rerun the command, or run it on "
+                       "more machines, to continue or add workers. Writes results/tuning/<study>.csv, _best.yml "
+                       f"(for train --config) and .png. Needs the [rl] extra: {RL_INSTALL}")
+    add_tune_arguments(u)
+    u.set_defaults(func=_cmd_tune)
 
     b = sub.add_parser("benchmark", help="benchmark the shipped models and the classical controllers",
                        description="Evaluate every controller (the shipped SB3 models or --models DIR, and the "
