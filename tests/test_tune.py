@@ -1,0 +1,310 @@
+"""Hyperparameter search and multi-seed training as Optuna studies (agents/hpo.py).
+
+Tiny budgets throughout: 2 sub-envs, 150-step episodes (50 settled steps after the 2 ms
+start-up window), 256-2048 training steps, an 8-unit network.  The worker processes are
+real processes on one SQLite file (``--jobs 2``, and a worker process killed with SIGKILL).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("stable_baselines3")
+optuna = pytest.importorskip("optuna")
+
+from optuna.trial import TrialState  # noqa: E402
+
+from piezohyd_gym.agents import hpo  # noqa: E402
+from piezohyd_gym.agents.hpo import SeedsSpec, TuneSpec, load_search_space, parse_seeds  # noqa: E402
+from piezohyd_gym.agents.train import TrainArgs, train  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+
+BASE = """\
+PiezoHydraulic-v0:
+  n_timesteps: 100000
+  policy: 'MlpPolicy'
+  n_envs: 2
+  normalize: "dict(norm_obs=True, norm_reward=True, gamma=0.98)"
+  env_kwargs: {max_episode_steps: 150}
+  env_wrapper: piezohyd_gym.wrappers.AbsoluteVoltage
+  n_steps: 32
+  batch_size: 64
+  n_epochs: 1
+  gamma: 0.98
+  policy_kwargs: "dict(net_arch=[8])"
+"""
+
+SEARCH = """\
+base: base.yml
+n_timesteps: 256
+fixed: {gae_lambda: 0.9}
+search:
+  learning_rate: {type: float, low: 1e-5, high: 1.0e-3, log: true}   # 1e-5: a string to YAML 1.1, read as a number
+  n_epochs: {type: int, low: 1, high: 3}
+  clip_range: {type: categorical, choices: [0.1, 0.2]}
+"""
+
+
+@pytest.fixture
+def space_dir(tmp_path: Path) -> Path:
+    (tmp_path / "base.yml").write_text(BASE, encoding="utf-8")
+    (tmp_path / "search.yml").write_text(SEARCH, encoding="utf-8")
+    return tmp_path
+
+
+def _spec(d: Path, **kw) -> TuneSpec:
+    base = dict(algo="ppo", n_trials=2, search=d / "search.yml", storage=f"sqlite:///{d / 'study.db'}",
+                study_name="s", n_evaluations=2, n_eval_episodes=2, heartbeat=1, results=d / "results",
+                runs=d / "runs", n_startup_trials=1)
+    base.update(kw)
+    return TuneSpec(**base)
+
+
+def _study(d: Path, name: str = "s"):
+    return optuna.load_study(study_name=name, storage=f"sqlite:///{d / 'study.db'}")
+
+
+def _cli_tune(d: Path, n: int, *extra: str) -> list[str]:
+    return ["tune", "--algo", "ppo", "--n-trials", str(n), "--search", str(d / "search.yml"),
+            "--storage", f"sqlite:///{d / 'study.db'}", "--study-name", "s", "--n-evaluations", "2",
+            "--n-eval-episodes", "2", "--heartbeat", "1", "--results", str(d / "results"), "--runs", str(d / "runs"),
+            *extra]
+
+
+def _done(study) -> list:
+    return [t for t in study.get_trials() if t.state in (TrialState.COMPLETE, TrialState.PRUNED)]
+
+
+# ------------------------------------------------------------------------ search space
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
+def test_shipped_search_spaces_load(algo):
+    space = load_search_space(REPO / "configs" / f"{algo}_search.yml", algo)
+    assert space.base.name == f"{algo}.yml" and space.n_timesteps > 0 and space.search
+    assert space.search["learning_rate"] == {"type": "float", "low": space.search["learning_rate"]["low"],
+                                             "high": space.search["learning_rate"]["high"], "log": True, "step": None}
+
+
+def test_search_space_errors_name_the_key(space_dir):
+    space = load_search_space(space_dir / "search.yml", "ppo")
+    assert space.search["learning_rate"]["low"] == 1e-5 and space.fixed == {"gae_lambda": 0.9}
+    bad = {
+        "  learning_rat: {type: float, low: 0.1, high: 0.2}\n": "learning_rat",
+        "  gamma: {type: float, low: 0.99, high: 0.9}\n": "gamma: need low < high",
+        "  ent_coef: {type: float, low: 0.0, high: 0.1, log: true}\n": "ent_coef: a log scale",
+        "  vf_coef: {type: uniform, low: 0.1, high: 0.2}\n": "vf_coef: type must be",
+        "  policy_kwargs: {type: categorical, choices: ['dict(net_arch=[8])', 'os.system(1)']}\n": "policy_kwargs",
+    }
+    for line, msg in bad.items():
+        (space_dir / "bad.yml").write_text(SEARCH.replace("search:\n", "search:\n" + line), encoding="utf-8")
+        with pytest.raises(ValueError, match=msg.replace("[", r"\[")):
+            load_search_space(space_dir / "bad.yml", "ppo")
+
+
+def test_parse_seeds():
+    assert parse_seeds("0-3") == [0, 1, 2, 3]
+    assert parse_seeds("5, 0-2,2") == [0, 1, 2, 5]
+    for bad in ("3-1", "a", "1-", ""):
+        with pytest.raises(Exception):
+            parse_seeds(bad)
+
+
+# ----------------------------------------------------------------- claiming (no races)
+def test_claim_rules_earlier_trials_win(tmp_path):
+    """The checks that keep a race between workers from training a trial or a seed twice."""
+    study = optuna.create_study(storage=f"sqlite:///{tmp_path / 'c.db'}", study_name="c")
+    # seeds: two live trials with seed 1 -> only the earlier trains; a COMPLETE seed is never retrained
+    for s in (1, 1, 2):
+        study.enqueue_trial({"seed": s})
+    t0, t1, t2 = (study.ask() for _ in range(3))
+    for t in (t0, t1, t2):
+        t.suggest_categorical("seed", [0, 1, 2])
+    assert hpo._claim(study, t0.number, seeds=[0, 1, 2], seed=1) is None
+    assert "held by trial 0" in hpo._claim(study, t1.number, seeds=[0, 1, 2], seed=1)
+    study.tell(t2, 0.5)
+    late = study.ask({"seed": optuna.distributions.CategoricalDistribution([0, 1, 2])})
+    assert "held by trial 2 (COMPLETE)" in hpo._claim(study, late.number, seeds=[0, 1, 2], seed=2)
+    # search: with a target of 3, the 4th live-or-done trial does not train; a FAIL frees its slot
+    assert hpo._claim(study, late.number, n_target=3, done_states=(TrialState.COMPLETE,)) is not None
+    study.tell(t1, state=TrialState.FAIL)
+    assert hpo._claim(study, late.number, n_target=3, done_states=(TrialState.COMPLETE,)) is None
+
+
+# --------------------------------------------------------------------------- search
+def test_two_workers_finish_n_trials_and_the_best_config_trains(space_dir):
+    from piezohyd_gym.cli import main
+
+    assert main(_cli_tune(space_dir, 4, "--jobs", "2")) == 0
+    study = _study(space_dir)
+    done = _done(study)
+    assert len(done) == 4, [(t.number, t.state) for t in study.get_trials()]
+    # every trial that trained is counted once, in its own run folder, trained once
+    trained = [t for t in study.get_trials() if "skipped" not in t.user_attrs]
+    assert {t.state for t in trained} <= {TrialState.COMPLETE, TrialState.PRUNED}
+    dirs = [t.user_attrs["run_dir"] for t in done]
+    assert len(set(dirs)) == 4
+    for t in done:
+        if t.state == TrialState.COMPLETE:
+            meta = json.loads(next(Path(t.user_attrs["run_dir"]).glob("ppo_trial_*.json")).read_text())
+            assert meta["resumed_from"] is None and meta["num_timesteps"] >= 256
+            assert meta["hyperparams"]["gae_lambda"] == 0.9  # fixed
+            assert meta["hyperparams"]["learning_rate"] == t.params["learning_rate"]
+        assert max(t.intermediate_values) < 256  # intermediate reports before the end; the final is the value
+    assert study.user_attrs["eval_seed"] == 1_000_000  # the training-time episodes, not the benchmark's 10000+
+    out = space_dir / "results" / "tuning"
+    rows = (out / "s.csv").read_text().splitlines()
+    assert rows[0].startswith("number,state,value") and len(rows) == 1 + len(study.get_trials())
+    assert (out / "s.png").stat().st_size > 0
+
+    # the best config round-trips into train
+    best = study.best_trial
+    a = TrainArgs(algo="ppo", config=out / "s_best.yml", total_timesteps=128, eval_freq=0, log_dir=space_dir / "rt",
+                  model_out=space_dir / "rt" / "ppo_rt.zip", curve_out=space_dir / "rt" / "c.csv", progress_bar=False)
+    res = train(a)
+    meta = json.loads(a.model_out.with_suffix(".json").read_text())
+    assert res.num_timesteps >= 128
+    for k, v in best.params.items():
+        assert meta["hyperparams"][k] == v
+    assert meta["hyperparams"]["n_timesteps"] == 100000  # the base's full budget, not the trials'
+    assert res.model.learning_rate == best.params["learning_rate"]
+
+
+class _AlwaysPrune(optuna.pruners.BasePruner):
+    def prune(self, study, trial) -> bool:
+        return True
+
+
+def test_a_pruned_trial_stops_early(space_dir):
+    out = hpo.tune(_spec(space_dir, n_trials=1, total_timesteps=1024, n_evaluations=4), pruner=_AlwaysPrune())
+    (t,) = _study(space_dir).get_trials()
+    assert t.state == TrialState.PRUNED and list(t.intermediate_values) == [256]
+    from piezohyd_gym.agents.callbacks import read_curve
+
+    curve = read_curve(Path(t.user_attrs["run_dir"]) / "learning_curve.csv")
+    assert [r["timesteps"] for r in curve] == [0, 256]  # stopped at its first report, far from 1024
+    assert "best" not in out["files"] and out["best"] is None
+    assert "at least 2 complete trials" in out["importances_note"]
+
+
+def test_killed_worker_leaves_the_study_consistent_and_a_rerun_resumes_it(space_dir):
+    spec = _spec(space_dir, total_timesteps=2048, n_evaluations=4)
+    proc = hpo.mp_context().Process(target=hpo.tune_worker, args=(spec,))  # a worker process, as --jobs starts
+    proc.start()
+    ptr = space_dir / "runs" / "trial_0000" / "checkpoints" / "latest.json"
+    try:
+        deadline = time.monotonic() + 60
+        while not ptr.exists() and proc.is_alive() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert ptr.exists(), "the worker wrote no checkpoint"
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.join()
+    assert proc.exitcode == -signal.SIGKILL
+    study = _study(space_dir)
+    (t0,) = study.get_trials()
+    assert t0.state == TrialState.RUNNING and _done(study) == []  # nothing half-counted
+    ckpt = json.loads(ptr.read_text())["num_timesteps"]
+    assert 0 < ckpt < 2048
+
+    hpo.tune(spec)  # the same command again
+    study = _study(space_dir)
+    trials = study.get_trials()
+    assert len(_done(study)) == 2 and trials[0].state == TrialState.FAIL
+    (retry,) = [t for t in trials if t.system_attrs.get("failed_trial") == 0]
+    assert retry.state == TrialState.COMPLETE and retry.params == t0.params
+    assert retry.user_attrs["resumed_from"] == ckpt and retry.user_attrs["run_dir"] == t0.user_attrs["run_dir"]
+    steps = sorted(retry.intermediate_values)
+    assert steps[0] == 512 and steps == sorted(set(steps))  # the killed part's reports, replayed, then the rest
+    meta = json.loads(next((space_dir / "runs" / "trial_0000").glob("ppo_trial_*.json")).read_text())
+    assert meta["resumed_from"] >= ckpt and meta["num_timesteps"] >= 2048
+
+
+# -------------------------------------------------------------------------- seeds
+def _seeds_argv(d: Path, seeds: str, *extra: str) -> list[str]:
+    return ["train", "--algo", "ppo", "--config", str(d / "base.yml"), "--seeds", seeds, "--total-timesteps", "256",
+            "--eval-freq", "128", "--n-eval-episodes", "2", "--checkpoint-freq", "128", "--no-progress-bar",
+            "--results", str(d / "results"), "--storage", f"sqlite:///{d / 'seeds.db'}", "--study-name", "seeds",
+            "--heartbeat", "1", *extra]
+
+
+def test_seeds_are_claimed_exclusively_by_two_workers(space_dir, monkeypatch):
+    from piezohyd_gym.cli import main
+
+    monkeypatch.chdir(space_dir)  # runs/ppo_s<seed> of the current folder
+    assert main(_seeds_argv(space_dir, "0-3", "--jobs", "2")) == 0
+    study = optuna.load_study(study_name="seeds", storage=f"sqlite:///{space_dir / 'seeds.db'}")
+    trained = [t for t in study.get_trials() if "skipped" not in t.user_attrs]
+    assert sorted(t.params["seed"] for t in trained) == [0, 1, 2, 3]  # each seed trained by exactly one trial
+    assert all(t.state == TrialState.COMPLETE for t in trained)
+    for s in range(4):
+        meta = json.loads((space_dir / "results" / "models" / f"ppo_s{s}.json").read_text())
+        assert meta["seed"] == s and meta["resumed_from"] is None and meta["num_timesteps"] >= 256
+        assert (space_dir / "runs" / f"ppo_s{s}" / "checkpoints" / "latest.json").exists()
+    n = len(study.get_trials())
+    assert main(_seeds_argv(space_dir, "0-3")) == 0  # done: nothing is trained again
+    assert len(study.get_trials()) == n
+
+
+class _Stop(Exception):
+    pass
+
+
+@pytest.mark.filterwarnings("ignore:Heartbeat of storage is supposed to be used with Study.optimize")
+def test_a_dead_workers_seed_is_reclaimed_and_resumes_from_its_checkpoint(space_dir, monkeypatch):
+    """A seed whose worker died (heartbeat stopped) is queued again and resumes in its own run folder."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class StopAt(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= 200:
+                raise _Stop
+            return True
+
+    monkeypatch.chdir(space_dir)
+    spec = SeedsSpec(train=TrainArgs(algo="ppo", config=space_dir / "base.yml", total_timesteps=256, eval_freq=128,
+                                     n_eval_episodes=2, checkpoint_freq=128, progress_bar=False,
+                                     results=space_dir / "results"),
+                     seeds=[0, 1], storage=f"sqlite:///{space_dir / 'seeds.db'}", study_name="seeds", heartbeat=1)
+    spec = spec.resolved()
+    study, storage = hpo._open_seeds_study(spec)
+    # a worker claimed seed 1, beat once, trained to a checkpoint at 128 steps and died at 200
+    t = study.ask()
+    assert t.suggest_categorical("seed", [0, 1]) in (0, 1)
+    dead_seed = t.params["seed"]
+    storage.record_heartbeat(t._trial_id)
+    with pytest.raises(_Stop):
+        train(TrainArgs(**{**spec.train.__dict__, "seed": dead_seed}), extra_callbacks=[StopAt()])
+    time.sleep(2.5)  # past the grace period
+
+    rows = hpo.train_seeds(spec)
+    by_seed = {r["seed"]: r for r in rows}
+    assert by_seed[dead_seed]["resumed_from"] == 128 and by_seed[dead_seed]["num_timesteps"] >= 256
+    assert by_seed[1 - dead_seed]["resumed_from"] is None
+    trials = study.get_trials()
+    assert trials[0].state == TrialState.FAIL
+    assert [t.system_attrs.get("failed_trial") for t in trials if t.params.get("seed") == dead_seed][1:] == [0]
+
+
+# ---------------------------------------------------------------------------- CLI
+def test_tune_without_optuna_says_so_and_seed_options_need_seeds(tmp_path, capsys):
+    import subprocess
+
+    code = "import sys; sys.modules['optuna'] = None\nfrom piezohyd_gym.cli import main\nsys.exit(main(sys.argv[1:]))\n"
+    r = subprocess.run([sys.executable, "-c", code, "tune", "--n-trials", "1"], cwd=tmp_path, capture_output=True,
+                       text=True, env={**os.environ, "PYTHONWARNINGS": "ignore"})
+    assert r.returncode == 2 and r.stderr.strip() == (
+        'piezohyd tune needs the [rl] extra (missing: optuna): pip install "piezohyd-gym[rl]"')
+    from piezohyd_gym.cli import main
+
+    assert main(["train", "--jobs", "2"]) == 2
+    assert capsys.readouterr().err == "piezohyd train: error: --jobs needs --seeds\n"
+    assert main(["train", "--seeds", "0-1", "--log-dir", str(tmp_path / "x")]) == 2
+    assert "--log-dir names one run" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
