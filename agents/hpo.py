@@ -76,6 +76,7 @@ from typing import Any, Callable, Sequence
 __all__ = [
     "SearchSpace",
     "Skipped",
+    "StorageError",
     "TuneSpec",
     "SeedsSpec",
     "load_search_space",
@@ -95,6 +96,10 @@ PRUNERS = ("median", "halving", "none")
 #: search-space keys that make no sense to search (the budget is the file's n_timesteps)
 _NOT_SEARCHABLE = ("n_timesteps",)
 _DIST_KEYS = {"float": {"low", "high", "log", "step"}, "int": {"low", "high", "log", "step"}, "categorical": {"choices"}}
+
+
+class StorageError(ValueError):
+    """A storage URL that cannot be opened (e.g. its database driver is missing)."""
 
 
 class Skipped(Exception):
@@ -292,15 +297,28 @@ def make_storage(url: str, heartbeat_s: int = 30, grace_s: int | None = None, ma
         engine_kwargs = {"connect_args": {"timeout": 60}}
     if int(heartbeat_s) < 1:
         raise ValueError(f"--heartbeat must be >= 1 s, got {heartbeat_s!r}")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-        return RDBStorage(
-            url,
-            engine_kwargs=engine_kwargs,
-            heartbeat_interval=int(heartbeat_s),
-            grace_period=int(grace_s) if grace_s else 2 * int(heartbeat_s),
-            heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=max_retry),
-        )
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            return RDBStorage(
+                url,
+                engine_kwargs=engine_kwargs,
+                heartbeat_interval=int(heartbeat_s),
+                grace_period=int(grace_s) if grace_s else 2 * int(heartbeat_s),
+                heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=max_retry),
+            )
+    except ImportError as exc:
+        cause = exc.__cause__ or exc
+        raise StorageError(
+            f"--storage {_redact(url)}: its database driver is not installed ({cause}); for PostgreSQL: "
+            "pip install psycopg2-binary and write postgresql+psycopg2://user:pw@host:5432/db (SQLAlchemy 2.1 "
+            "reads a bare postgresql:// as psycopg 3: pip install 'psycopg[binary]')"
+        ) from None
+
+
+def _redact(url: str) -> str:
+    """``url`` without its password."""
+    return re.sub(r"(://[^:/@]+):[^@]*@", r"\1:***@", url)
 
 
 def _check_study_attrs(study: Any, attrs: dict[str, Any]) -> None:
@@ -1178,7 +1196,8 @@ def add_tune_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--study-name", default=None, help="study name (default: the algo); the same on every worker")
     p.add_argument("--storage", default=None,
                    help="Optuna storage URL (default sqlite:///<results>/tuning/<algo>.db); e.g. "
-                   "postgresql://user:pw@host:5432/optuna (needs psycopg2-binary) to share the study across machines")
+                   "postgresql+psycopg2://user:pw@host:5432/optuna (pip install psycopg2-binary) to share the study "
+                   "across machines")
     p.add_argument("--search", type=Path, default=None, help="search-space YAML (default: the shipped configs/<algo>_search.yml)")
     p.add_argument("--config", type=Path, default=None, help="base config replacing the search file's base")
     p.add_argument("--total-timesteps", type=lambda s: int(float(s)), default=None,
@@ -1210,6 +1229,13 @@ def _add_worker_arguments(p: argparse.ArgumentParser, heartbeat: int, max_retry:
                    "that is taken to be dead, marked FAIL and queued again")
     p.add_argument("--max-retry", type=int, default=max_retry,
                    help=f"times a dead worker's trial is queued again (default {max_retry})")
+
+
+def seeds_option_defaults() -> dict[str, Any]:
+    """The ``train`` options that only mean something with ``--seeds``, and their defaults."""
+    d = SeedsSpec(train=None)
+    return {"study_name": d.study_name, "storage": d.storage, "jobs": d.jobs, "heartbeat": d.heartbeat,
+            "max_retry": d.max_retry}
 
 
 def add_seeds_arguments(p: argparse.ArgumentParser) -> None:

@@ -89,13 +89,11 @@ def _cmd_perf(a: argparse.Namespace) -> int:
     return 0
 
 
-#: train options that only mean something with --seeds, and their defaults
-_SEEDS_ONLY = {"study_name": None, "storage": None, "jobs": 1, "heartbeat": 30, "max_retry": 3}
-
-
 def _cmd_train(a: argparse.Namespace) -> int:
     if a.seeds is None:
-        given = [k for k, v in _SEEDS_ONLY.items() if getattr(a, k) != v]
+        from .agents.hpo import seeds_option_defaults
+
+        given = [k for k, v in seeds_option_defaults().items() if getattr(a, k) != v]
         if given:
             print(f"piezohyd train: error: --{given[0].replace('_', '-')} needs --seeds", file=sys.stderr)
             return 2

@@ -307,4 +307,9 @@ def test_tune_without_optuna_says_so_and_seed_options_need_seeds(tmp_path, capsy
     assert capsys.readouterr().err == "piezohyd train: error: --jobs needs --seeds\n"
     assert main(["train", "--seeds", "0-1", "--log-dir", str(tmp_path / "x")]) == 2
     assert "--log-dir names one run" in capsys.readouterr().err
+    assert main(["tune", "--n-trials", "1", "--storage", "postgresql+pg8000://u:secret@127.0.0.1:1/x",
+                 "--results", str(tmp_path / "r"), "--runs", str(tmp_path / "runs")]) == 2
+    err = capsys.readouterr().err
+    assert "database driver is not installed (No module named 'pg8000')" in err and "psycopg2-binary" in err
+    assert "secret" not in err
     assert list(tmp_path.iterdir()) == []
