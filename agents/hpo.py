@@ -899,7 +899,8 @@ def _importances(study: Any) -> tuple[dict[str, float] | None, str]:
         return None, f"parameter importances failed with {n} complete trials: {type(exc).__name__}: {exc}"
     if not imp or not all(math.isfinite(v) for v in imp.values()):
         return None, f"parameter importances undefined with {n} complete trials"
-    return dict(imp), f"parameter importances from {n} complete trials (PED-ANOVA, Optuna's default)"
+    few = " - few trials: indicative only" if n < 10 else ""
+    return dict(imp), f"parameter importances from {n} complete trials (PED-ANOVA, Optuna's default){few}"
 
 
 def _plot(study: Any, imp: dict[str, float] | None, imp_note: str, path: Path) -> None:
@@ -926,6 +927,9 @@ def _plot(study: Any, imp: dict[str, float] | None, imp_note: str, path: Path) -
     if pruned:
         ax1.plot([t.number for t in pruned], [t.intermediate_values[max(t.intermediate_values)] for t in pruned],
                  "x", color="0.5", label="pruned (last report)")
+    from matplotlib.ticker import MaxNLocator
+
+    ax1.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax1.set_xlabel("trial")
     ax1.set_ylabel("settled RMSE (evaluation episodes)")
     ax1.set_title(f"optimization history: {study.study_name}")
@@ -967,14 +971,22 @@ def write_report(study: Any, space: SearchSpace, out_dir: Path, name: str) -> di
     if study.get_trials(deepcopy=False, states=(S.COMPLETE,)):
         best = study.best_trial
         files["best"] = out_dir / f"{name}_best.yml"
+        mapping = space.mapping(dict(best.params))
+        # what the trials ran with beyond the file: the study's --env-kwarg and --n-envs (as recorded)
+        env_over = study.user_attrs.get("env_kwargs") or {}
+        if env_over:
+            mapping["env_kwargs"] = {**(mapping.get("env_kwargs") or {}), **env_over}
+        if study.user_attrs.get("n_envs") is not None:
+            mapping["n_envs"] = int(study.user_attrs["n_envs"])
         header = (
             f"Best trial of the Optuna study {name!r} (piezohyd tune --algo {space.algo}): trial {best.number},\n"
             f"settled RMSE {best.value:.5g} on the training-time evaluation episodes after "
             f"{study.user_attrs.get('trial_timesteps', '?')} steps.\n"
-            f"Base config {space.base}; n_timesteps is the base's (the full run).\n"
+            f"Base config {space.base} with the trial's values (and the study's --env-kwarg / --n-envs);\n"
+            "n_timesteps is the base's (the full run).\n"
             f"Train it: piezohyd train --algo {space.algo} --config {files['best']} --seed 0"
         )
-        atomic_write_text(files["best"], _config_yaml(space.mapping(dict(best.params)), header))
+        atomic_write_text(files["best"], _config_yaml(mapping, header))
     imp, note = _importances(study)
     _plot(study, imp, note, files["plot"])
     counts = {s.name: 0 for s in (S.COMPLETE, S.PRUNED, S.FAIL, S.RUNNING, S.WAITING)}

@@ -141,7 +141,7 @@ def test_claim_rules_earlier_trials_win(tmp_path):
 def test_two_workers_finish_n_trials_and_the_best_config_trains(space_dir):
     from piezohyd_gym.cli import main
 
-    assert main(_cli_tune(space_dir, 4, "--jobs", "2")) == 0
+    assert main(_cli_tune(space_dir, 4, "--jobs", "2", "--env-kwarg", "max_episode_steps=160")) == 0
     study = _study(space_dir)
     done = _done(study)
     assert len(done) == 4, [(t.number, t.state) for t in study.get_trials()]
@@ -173,6 +173,7 @@ def test_two_workers_finish_n_trials_and_the_best_config_trains(space_dir):
     for k, v in best.params.items():
         assert meta["hyperparams"][k] == v
     assert meta["hyperparams"]["n_timesteps"] == 100000  # the base's full budget, not the trials'
+    assert meta["env_kwargs"]["max_episode_steps"] == 160  # the study's --env-kwarg, as the trials ran
     assert res.model.learning_rate == best.params["learning_rate"]
 
 
