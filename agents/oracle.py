@@ -1,0 +1,459 @@
+"""An **oracle**: model-predictive control with the true plant -- the upper reference of the benchmark.
+
+**What it sees that no deployed controller sees.**  :class:`OracleMPC` is built on the
+env itself (the native vector env of ``PiezoHydraulic-v0``, or anything exposing its
+:class:`~piezohyd_gym.envs.functional.PiezoBatch` as ``.unwrapped.batch``) and reads, at
+every step, the *true* state of every actuator (ODE state and HEM hysterons), the
+episode's ambient pressure and the whole target sequence -- not only the observation's
+15-step preview.  It plans with the simulator itself: the batched core
+:func:`piezohyd_gym.physics.core.advance` with the env's parameters, integrator and step,
+so its model is exact.  What it answers is "how far from the achievable is each
+controller": its row bounds what any controller could reach on these episodes with a
+``horizon``-step look-ahead.
+
+**Method.**  Receding-horizon least squares on the voltage increments ``a_0 .. a_{H-1}``
+(the env's actions, in [-1, 1]) of every env at once: minimise ``sum_k (opening_{t+k} -
+target_{t+k})^2 + rho sum_k a_k^2`` over the horizon by projected Gauss-Newton -- the
+Jacobian of the openings by forward finite differences, one perturbed rollout per action
+(``N (H + 1)`` simulated actuators per iteration, one batched core call per step), the
+valve's clipping handled by taking the derivative of the unclipped opening, a damped
+normal-equation step clipped to the action box, and a per-env line search over step sizes
+(including 0, so the planned cost never increases) in which a plan that would violate a
+physical limit of the env (cavitation, over-pressure, over-stretch) is refused.  The plan
+is warm-started from the previous step's, shifted by one.  Deterministic: no sampling,
+nothing random (the same episodes give the same actions).
+
+**Cost and the cache.**  A plan costs ``iterations x (H + 1) x H`` actuator-steps of the
+core per env and control step (~1 ms per env-step on one core at the defaults); 100
+episodes x 1000 steps take minutes.  So the benchmark does not run it: ``python -m
+piezohyd_gym.agents.oracle`` runs it once on the benchmark's episodes and stores its
+actions (``results/oracle/oracle_s<seed>_n<n>_t<steps>.npz``) with its metrics
+(``.json``); :class:`CachedOracle` replays them through the ordinary ``predict``
+protocol -- the env is deterministic, so replaying the actions on the same episodes
+reproduces the oracle's rollout exactly, and the replay checks that (it compares the
+observed displacement with the stored one at every step and refuses to go on if they
+differ).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+import time
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+__all__ = [
+    "OracleMPC",
+    "CachedOracle",
+    "OracleCacheMismatch",
+    "run_oracle",
+    "config_fingerprint",
+    "cache_path",
+    "find_cache",
+    "main",
+]
+
+DEFAULT_DIR = Path("results") / "oracle"
+
+
+class OracleCacheMismatch(RuntimeError):
+    """The episodes a :class:`CachedOracle` is asked to act on are not the cached ones."""
+
+
+# ------------------------------------------------------------------------- env access
+def _batch_of(env):
+    """The :class:`PiezoBatch` behind ``env`` (the one place the oracle reaches into the env)."""
+    u = getattr(env, "unwrapped", env)
+    b = getattr(u, "batch", None)
+    if b is None:
+        raise TypeError(
+            f"the oracle needs the native vector env of PiezoHydraulic-v0 (gymnasium.make_vec(..., "
+            f"vectorization_mode=None)), whose .unwrapped.batch holds the true state; got {type(u).__name__}"
+        )
+    return b
+
+
+def _tile_op(op, reps: int):
+    from piezohyd_gym.physics.model import OperatingPoint
+
+    return OperatingPoint(ambient_pa=np.repeat(op.ambient_pa, reps), rest_pa=np.repeat(op.rest_pa, reps),
+                          x2_rest_m=np.repeat(op.x2_rest_m, reps))
+
+
+def _tile_core(core, reps: int):
+    from piezohyd_gym.physics.core import CoreState
+
+    return CoreState(
+        x=np.repeat(core.x, reps, axis=0),
+        hysterons=None if core.hysterons is None else np.repeat(core.hysterons, reps, axis=0),
+        voltage_v=np.repeat(core.voltage_v, reps),
+        force_n=np.repeat(core.force_n, reps),
+    )
+
+
+# ---------------------------------------------------------------------------- oracle
+class OracleMPC:
+    """**Oracle** model-predictive controller (see the module docstring): it reads the true
+    plant state, the ambient pressure and the full target sequence from ``env``.
+
+    Arguments: ``env`` (the native vector env it acts on: the same object the rollout
+    steps), ``horizon`` (steps planned ahead, default 20: 1.6 periods of the hydraulics'
+    ringing mode), ``iterations`` (Gauss-Newton iterations per step, default 2; 6 at an
+    episode's first step), ``effort`` (``rho``, default 1e-4: a tie-breaker, well below the
+    env's own effort weight), ``fd_step`` (finite-difference step of an action, default
+    1e-3, i.e. 0.1 V), ``damping`` (the middle one of the Levenberg-Marquardt dampings
+    tried at each iteration, ``damping x (1e-2, 1, 1e2)`` and a half step, default 1e-2), ``excess``
+    (weight of the distance of the unclipped opening beyond the valve's band, default 1e-2:
+    where the valve is saturated the opening error is flat, and this term is what points the
+    plan back into the band -- from rest, fully open, the jet is 10 band-widths away).
+
+    Its ``predict`` ignores the observation except for its shape; ``stats`` holds the wall
+    time spent planning.
+    """
+
+    name = "oracle_mpc"
+    label = "ORACLE: sees the true state, the ambient pressure and the whole target sequence"
+
+    def __init__(self, env, horizon: int = 20, iterations: int = 3, first_iterations: int = 6, effort: float = 1e-4,
+                 fd_step: float = 1e-3, damping: float = 1e-2, excess: float = 0.1, backend: str | None = None):
+        from piezohyd_gym.envs.functional import check_limits
+        from piezohyd_gym.envs.valve import valve_opening
+
+        self.env = env
+        self.batch = _batch_of(env)
+        self.config = self.batch.cfg
+        self.plant = self.batch.plant
+        self.horizon = int(horizon)
+        self.iterations = int(iterations)
+        self.first_iterations = int(first_iterations)
+        self.effort = float(effort)
+        self.fd_step = float(fd_step)
+        self.damping = float(damping)
+        self.excess = float(excess)
+        self.backend = backend
+        self._valve_opening = valve_opening
+        self._check_limits = check_limits
+        self.plan_s = 0.0
+        self.calls = 0
+
+    # -- simulation of candidate plans ------------------------------------------------
+    def _simulate(self, core, op, v0: np.ndarray, actions: np.ndarray, limits: bool = False):
+        """Openings (M, H), unclipped openings (M, H) and (if ``limits``) a violation flag (M,)
+        of plans ``actions`` (M, H) from states ``core`` (M rows) at voltages ``v0``."""
+        from piezohyd_gym.envs.functional import action_to_voltage
+        from piezohyd_gym.physics.core import advance
+        from piezohyd_gym.physics.model import X2
+
+        c = self.config
+        M, H = actions.shape
+        lin = np.empty((M, H))
+        bad = np.zeros(M, bool)
+        v = v0
+        st = core
+        for k in range(H):
+            v = action_to_voltage(c, v, actions[:, k])[0]
+            st = advance(self.plant, op, st, v, c.dt, c.substeps, c.method, backend=self.backend)
+            disp = st.x[:, X2] - op.x2_rest_m
+            lin[:, k] = 4.0 * (c.seat_gap_m - disp) / c.jet_diameter_m
+            if limits:
+                flags = self._check_limits(c, self.plant, st.x, self.batch.x2_limit_m)
+                for f in flags.values():
+                    bad |= f
+        lin = np.where(np.isfinite(lin), lin, 0.0)
+        return np.clip(lin, 0.0, 1.0), lin, bad
+
+    def _targets(self) -> tuple[np.ndarray, np.ndarray]:
+        """Targets ``t+1 .. t+H`` of every env (n, H) and the weights (0 past the episode's end)."""
+        b, c = self.batch, self.config
+        k = b.steps[:, None] + 1 + np.arange(self.horizon)[None, :]
+        w = (k <= c.max_episode_steps).astype(float)
+        k = np.minimum(k, b.targets.shape[1] - 1)
+        return np.take_along_axis(b.targets, k, axis=1), w
+
+    # -- the plan ----------------------------------------------------------------------
+    def plan(self, init: np.ndarray, iterations: np.ndarray) -> np.ndarray:
+        """Improve the plans ``init`` (n, H) by ``iterations`` (n,) Gauss-Newton steps each."""
+        b = self.batch
+        n, H = init.shape
+        tgt, w = self._targets()
+        sw = np.sqrt(w)
+        a = np.clip(init, -1.0, 1.0)
+        v0 = b.core.voltage_v
+        reps = H + 1
+        core_j = _tile_core(b.core, reps)
+        op_j = _tile_op(b.op, reps)
+        v0_j = np.repeat(v0, reps)
+        trials = [(self.damping * m, f) for m, f in ((1e-2, 1.0), (1.0, 1.0), (1e2, 1.0), (1.0, 0.5))]
+        nt = len(trials)
+        core_l = _tile_core(b.core, nt)
+        op_l = _tile_op(b.op, nt)
+        v0_l = np.repeat(v0, nt)
+        rho = self.effort
+        sx = np.sqrt(self.excess)
+        eye = np.eye(H)
+        for it in range(int(iterations.max(initial=0))):
+            live = iterations > it
+            # nominal and perturbed rollouts in one batch: row i*(H+1) is env i's plan, then +fd on action j
+            # forward differences, backward where the action sits at its bound (+fd would be clipped away)
+            fd = np.where(a > 1.0 - self.fd_step, -self.fd_step, self.fd_step)  # (n, H)
+            cand = np.repeat(a, reps, axis=0).reshape(n, reps, H)
+            cand[:, 1:, :] += fd[:, :, None] * eye[None]
+            op_, lin, _ = self._simulate(core_j, op_j, v0_j, cand.reshape(n * reps, H))
+            op_ = op_.reshape(n, reps, H)
+            lin = lin.reshape(n, reps, H)
+            lin0 = lin[:, 0]
+            inside = (lin0 > 0.0) & (lin0 < 1.0)
+            dlin = np.transpose((lin[:, 1:] - lin[:, :1]) / fd[:, :, None], (0, 2, 1))  # (n, H_out, H_in)
+            # two residuals per step: the error of the (clipped) opening, and -- weighted by
+            # sqrt(excess) -- how far the unclipped opening lies beyond the valve's band,
+            # each with its exact derivative (the first is flat outside the band, the second inside)
+            r = np.concatenate([sw * (op_[:, 0] - tgt), sw * sx * (lin0 - op_[:, 0])], axis=1)
+            J = np.concatenate([(sw * inside)[:, :, None] * dlin, (sw * sx * ~inside)[:, :, None] * dlin], axis=1)
+            JtJ = np.einsum("nki,nkj->nij", J, J) + rho * eye
+            g = np.einsum("nki,nk->ni", J, r) + rho * a
+            # Levenberg-Marquardt steps for several dampings (and a half step), tried at once
+            mus = np.array([m for m, _ in trials])
+            steps = -np.linalg.solve(JtJ[:, None] + mus[None, :, None, None] * eye, np.broadcast_to(
+                g[:, None, :, None], (n, len(trials), H, 1)))[..., 0]
+            cost0 = (r**2).sum(axis=1) + rho * (a**2).sum(axis=1)
+            trial = np.clip(a[:, None, :] + np.array([f for _, f in trials])[None, :, None] * steps, -1.0, 1.0)
+            o_t, l_t, bad = self._simulate(core_l, op_l, v0_l, trial.reshape(n * nt, H), limits=True)
+            o_t = o_t.reshape(n, nt, H)
+            l_t = l_t.reshape(n, nt, H)
+            cost = (((sw[:, None, :] * (o_t - tgt[:, None, :])) ** 2).sum(axis=2)
+                    + (((sw * sx)[:, None, :] * (l_t - o_t)) ** 2).sum(axis=2) + rho * (trial**2).sum(axis=2))
+            cost = np.where(bad.reshape(n, nt), np.inf, cost)
+            best = np.argmin(cost, axis=1)
+            better = (cost[np.arange(n), best] < cost0) & live
+            a = np.where(better[:, None], trial[np.arange(n), best], a)
+        return a
+
+    def _static_plan(self) -> np.ndarray:
+        """A first guess (n, H): ramp at the full increment to the quasi-static voltage of the
+        next target at the true ambient (through the true hysteron state), then hold."""
+        from .controllers import HysteresisModel, InverseFeedforwardDOB, StaticMap, _ObservationReader
+
+        b, c = self.batch, self.config
+        if not hasattr(self, "_static"):
+            self._static = StaticMap.from_params(c.params, InverseFeedforwardDOB.AMBIENT_GRID_PA)
+            self._hyst = HysteresisModel(c.params)
+            self._reader = _ObservationReader(c)
+        tgt, _ = self._targets()
+        x = self._reader.desired_displacement(tgt[:, min(10, self.horizon - 1)])
+        f = self._static.force_for(x, b.op.ambient_pa)
+        v_star = self._hyst.inverse(f, b.core.hysterons, np.full(b.n, c.min_voltage_v), np.full(b.n, c.max_voltage_v))
+        a = np.zeros((b.n, self.horizon))
+        v = b.core.voltage_v.copy()
+        for k in range(self.horizon):
+            a[:, k] = np.clip((v_star - v) / c.max_voltage_step_v, -1.0, 1.0)
+            v = v + a[:, k] * c.max_voltage_step_v
+        return a
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        """The first action of each env's plan; ``state`` is the plans (n, H), shifted each step."""
+        obs = np.asarray(observation)
+        single = obs.ndim == 1
+        n = self.batch.n
+        if (1 if single else obs.shape[0]) != n:
+            raise ValueError(f"the oracle acts on its env's {n} sub-envs, got a batch of {1 if single else obs.shape[0]}")
+        start = np.zeros(n, bool) if episode_start is None else np.broadcast_to(np.asarray(episode_start, bool), (n,))
+        t0 = time.perf_counter()
+        H = self.horizon
+        if not isinstance(state, np.ndarray) or state.shape != (n, H):
+            init = np.zeros((n, H))
+            start = np.ones(n, bool)
+        else:
+            init = np.concatenate([state[:, 1:], state[:, -1:]], axis=1)
+        if start.any():
+            init[start] = self._static_plan()[start]
+        iters = np.where(start, max(self.first_iterations, self.iterations), self.iterations)
+        a = self.plan(init, iters)
+        self.plan_s += time.perf_counter() - t0
+        self.calls += 1
+        act = a[:, :1].astype(np.float32)
+        return (act[0] if single else act), a
+
+
+# ----------------------------------------------------------------------------- cache
+def config_fingerprint(config) -> str:
+    """A short hash of an :class:`EnvConfig` (every field; the parameter set by value)."""
+    parts = []
+    for f in fields(config):
+        v = getattr(config, f.name)
+        parts.append(f"{f.name}={v!r}")
+    return hashlib.sha256("|".join(parts).encode()).hexdigest()[:16]
+
+
+def cache_path(directory: Path | str, seed: int, n: int, steps: int) -> Path:
+    return Path(directory) / f"oracle_s{seed}_n{n}_t{steps}.npz"
+
+
+def find_cache(config, directory: Path | str = DEFAULT_DIR) -> list[Path]:
+    """Cache files in ``directory`` made for ``config`` (same fingerprint), any episodes."""
+    d = Path(directory)
+    if not d.is_dir():
+        return []
+    fp = config_fingerprint(config)
+    out = []
+    for p in sorted(d.glob("oracle_s*_n*_t*.npz")):
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                if str(z["fingerprint"]) == fp:
+                    out.append(p)
+        except (OSError, KeyError, ValueError):
+            continue
+    return out
+
+
+class CachedOracle:
+    """Replays a stored oracle run (``python -m piezohyd_gym.agents.oracle``) through ``predict``.
+
+    It acts only on the cached episodes: at the first step it checks the batch size and
+    that each observation equals the stored first observation (target and preview identify
+    the episode); at every later step it checks the observed displacement against the
+    stored one (tolerance 1e-9 of the 1 mm scale).  Anything else raises
+    :class:`OracleCacheMismatch` naming the command that makes a cache for those episodes.
+    """
+
+    name = "oracle_mpc"
+    label = OracleMPC.label
+
+    def __init__(self, path: Path | str):
+        self.path = Path(path)
+        with np.load(self.path, allow_pickle=False) as z:
+            self.actions = z["actions"]  # (T, N)
+            self.displacement = z["displacement"]  # (T, N) observed (scaled) displacement before each action
+            self.first_obs = z["first_obs"]  # (N, d)
+            self.seed = int(z["seed"])
+            self.fingerprint = str(z["fingerprint"])
+            self.meta = json.loads(str(z["meta"]))
+        self.n = self.actions.shape[1]
+
+    def _mismatch(self, why: str) -> OracleCacheMismatch:
+        return OracleCacheMismatch(
+            f"{why}: the oracle cache {self.path} holds episodes seed {self.seed}..{self.seed + self.n - 1} "
+            f"({self.n} episodes of {self.actions.shape[0]} steps); make one for these episodes with "
+            f"`python -m piezohyd_gym.agents.oracle --seed SEED --episodes N` (minutes), or leave the oracle out "
+            f"(PIEZOHYD_ORACLE=0)"
+        )
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        obs = np.atleast_2d(np.asarray(observation, np.float32))
+        if obs.shape[0] != self.n:
+            raise self._mismatch(f"a batch of {obs.shape[0]} episodes")
+        t = 0 if state is None else int(state)
+        if t == 0:
+            if not np.array_equal(obs, self.first_obs):
+                raise self._mismatch("other episodes (the first observations differ)")
+        elif t >= self.actions.shape[0]:
+            raise self._mismatch(f"step {t} beyond the cached {self.actions.shape[0]}")
+        elif not np.allclose(obs[:, 0], self.displacement[t], rtol=0.0, atol=1e-6):
+            raise self._mismatch(f"the trajectory left the cached one at step {t}")
+        return self.actions[t][:, None].astype(np.float32), t + 1
+
+
+# ------------------------------------------------------------------------ run + CLI
+@dataclass
+class OracleRun:
+    rollout: Any
+    actions: np.ndarray
+    metrics: dict[str, Any]
+    plan_ms_per_step: float
+    wall_s: float
+    path: Path | None
+
+
+class _Recorder:
+    """Wraps the oracle to record its actions and the displacement each one was computed from."""
+
+    def __init__(self, oracle: OracleMPC, steps: int):
+        self.oracle = oracle
+        n = oracle.batch.n
+        self.actions = np.zeros((steps, n), np.float32)
+        self.displacement = np.zeros((steps, n), np.float32)
+        self.first_obs = None
+        self.t = 0
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        obs = np.asarray(observation, np.float32)
+        if self.t == 0:
+            self.first_obs = obs.copy()
+        a, state = self.oracle.predict(observation, state, episode_start, deterministic)
+        if self.t < self.actions.shape[0]:
+            self.actions[self.t] = a[:, 0]
+            self.displacement[self.t] = obs[:, 0]
+        self.t += 1
+        return a, state
+
+
+def run_oracle(n_episodes: int, seed: int, env_kwargs: dict[str, Any] | None = None, out_dir: Path | str | None = DEFAULT_DIR,
+               verbose: bool = False, **oracle_kw) -> OracleRun:
+    """Run :class:`OracleMPC` on the benchmark's episodes (:func:`~piezohyd_gym.agents.rollout.rollout`
+    with the same seeds and stratified ambient pressures) and store the cache in ``out_dir``."""
+    from .benchmark import SETTLE_TIME_S, controller_metrics
+    from .rollout import make_eval_env, rollout
+
+    env = make_eval_env(n_episodes, env_kwargs)
+    cfg = env.unwrapped.config
+    oracle = OracleMPC(env, **oracle_kw)
+    rec = _Recorder(oracle, cfg.max_episode_steps)
+    t0 = time.perf_counter()
+    ro = rollout(rec, n_episodes, seed, env=env)
+    wall = time.perf_counter() - t0
+    env.close()
+    m = controller_metrics(ro, settle_steps=int(round(SETTLE_TIME_S / cfg.dt)))
+    ms = 1e3 * oracle.plan_s / max(oracle.calls, 1)
+    m["predict_ms_per_step"] = ms
+    settings = {"horizon": oracle.horizon, "iterations": oracle.iterations, "first_iterations": oracle.first_iterations,
+                "effort": oracle.effort, "fd_step": oracle.fd_step, "damping": oracle.damping, "excess": oracle.excess}
+    meta = {"seed": int(seed), "n_episodes": int(n_episodes), "steps": cfg.max_episode_steps,
+            "env_kwargs": {k: repr(v) for k, v in (env_kwargs or {}).items()}, "settings": settings,
+            "wall_s": wall, "plan_ms_per_step": ms, "plan_ms_per_env_step": ms / n_episodes,
+            "metrics": {k: (float(v) if isinstance(v, (float, np.floating)) else int(v) if isinstance(v, (int, np.integer)) else v)
+                        for k, v in m.items()}}
+    path = None
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        path = cache_path(out, seed, n_episodes, cfg.max_episode_steps)
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez_compressed(tmp, actions=rec.actions, displacement=rec.displacement, first_obs=rec.first_obs,
+                            seed=np.int64(seed), fingerprint=np.str_(config_fingerprint(cfg)), meta=np.str_(json.dumps(meta)))
+        tmp.replace(path)
+        path.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
+    if verbose:
+        print(f"oracle: {n_episodes} episodes x {cfg.max_episode_steps} steps in {wall:.1f} s "
+              f"({ms:.1f} ms per batched step, {ms / n_episodes:.2f} ms per env-step); settled RMSE "
+              f"{m['rmse_settled']:.4f}, start-up {m['rmse_startup']:.4f}, whole {m['rmse']:.4f}"
+              + (f" -> {path}" if path else ""), flush=True)
+    return OracleRun(rollout=ro, actions=rec.actions, metrics=m, plan_ms_per_step=ms, wall_s=wall, path=path)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from .benchmark import DEFAULT_EPISODES, DEFAULT_SEED
+
+    p = argparse.ArgumentParser(
+        prog="python -m piezohyd_gym.agents.oracle",
+        description="Run the oracle MPC (true plant, true ambient, full target preview) on the benchmark's "
+        "episodes and store its actions and metrics for the benchmark (results/oracle/).",
+    )
+    p.add_argument("--episodes", type=int, default=DEFAULT_EPISODES, help=f"episodes (default {DEFAULT_EPISODES})")
+    p.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"base seed of the episodes (default {DEFAULT_SEED})")
+    p.add_argument("--steps", type=int, default=None, help="max_episode_steps (default: the env's, 1000)")
+    p.add_argument("--out", type=Path, default=DEFAULT_DIR, help=f"folder of the cache (default {DEFAULT_DIR})")
+    p.add_argument("--horizon", type=int, default=20, help="planning horizon [steps] (default 20)")
+    p.add_argument("--iterations", type=int, default=2, help="Gauss-Newton iterations per step (default 2)")
+    a = p.parse_args(argv)
+    env_kwargs = {} if a.steps is None else {"max_episode_steps": a.steps}
+    run_oracle(a.episodes, a.seed, env_kwargs, a.out, verbose=True, horizon=a.horizon, iterations=a.iterations)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
