@@ -11,7 +11,26 @@ for memoryless ones), handed back on the next call; ``episode_start`` (bool, per
 tells it to forget that env's memory.  Trained SB3 models satisfy it as they are, so the
 benchmark runs agents, these baselines and a user's controller alike.
 
-**Design model.**  Both baselines are derived from the *linear* model of the actuator:
+**The rows of the benchmark**, weakest first (``classical_controllers`` of
+:mod:`piezohyd_gym.agents.benchmark`; gains from ``configs/classical.toml``, tuned on
+training seeds only by ``python -m piezohyd_gym.agents.tuning``):
+
+* :class:`ZeroAction` -- holds 0 V: the valve stays fully open (calibrates the reader);
+* :class:`ConstantVoltage` -- the best constant voltage for the nominal ambient (207 kPa);
+* :class:`LinearFeedforward`, :class:`FeedforwardPI` -- the linear design below;
+* :class:`InverseFeedforwardPI` -- the field's standard: invert the calibrated nonlinear
+  quasi-static map -- the HEM stack with its minor-loop memory (:class:`HysteresisModel`,
+  an internal copy of the hysteron state driven by the applied voltage the observation
+  reports) and the hydraulics' static displacement(force) map (:class:`StaticMap`) --
+  instead of a linear gain, with a dynamic inverse over the preview
+  (:class:`PreviewInverse`, or a time advance and an optional :class:`InputShaper`) and
+  PI feedback on the displacement added before the inversion;
+* :class:`InverseFeedforwardDOB` -- the same feedforward with a disturbance observer: an
+  internal copy of the calibrated model at 207 kPa runs beside the plant, and the slowly
+  varying residual is read as the ambient pressure that explains it.
+
+**Linear design model.**  :class:`LinearFeedforward` and :class:`FeedforwardPI` are derived
+from the *linear* model of the actuator:
 the calibrated parameter set with the linear piezoelectric stack, linearised at the
 nominal ambient pressure (207 kPa, the paper's typical microjet supply) about the
 operating point in the middle of the valve's working band (displacement
@@ -30,8 +49,12 @@ delay ``T`` of the linearised voltage-to-displacement transfer function
 * :class:`FeedforwardPI` -- the same feedforward plus PI feedback on the measured
   diaphragm displacement against the displacement the current target asks for, with
   anti-windup (the integrator stops when the voltage saturates).  Gains: proportional
-  ``kp_loop / K`` and integral ``2 pi f_i kp_loop / K``; defaults tuned at the nominal
-  plant by :func:`piezohyd_gym.agents.tuning.tune_pi` (``python -m piezohyd_gym.agents.tuning``).
+  ``kp_loop / K`` and integral ``2 pi f_i kp_loop / K``; the constructor's defaults are
+  the old nominal-plant grid's (:func:`piezohyd_gym.agents.tuning.tune_pi`),
+  :meth:`FeedforwardPI.from_env_config` reads the gains tuned over the randomized ambient.
+
+The oracle -- model-predictive control with the true plant, state, ambient and targets,
+the upper reference -- is :mod:`piezohyd_gym.agents.oracle`, not a deployable controller.
 """
 
 from __future__ import annotations
@@ -51,6 +74,18 @@ __all__ = [
     "FeedforwardDesign",
     "LinearFeedforward",
     "FeedforwardPI",
+    "ZeroAction",
+    "ConstantVoltage",
+    "InverseFeedforwardPI",
+    "InverseFeedforwardDOB",
+    "HysteresisModel",
+    "StaticMap",
+    "PreviewInverse",
+    "InputShaper",
+    "dominant_mode",
+    "step_response",
+    "load_gains",
+    "GAINS_FILE",
     "NOMINAL_AMBIENT_PA",
 ]
 
