@@ -98,14 +98,37 @@ _SEED_RE = re.compile(r"^(?P<group>.+)_s(?P<seed>\d+)$")
 
 # ------------------------------------------------------------------ controllers
 def classical_controllers(env_config: Any) -> dict[str, Any]:
-    """The classical controllers of :mod:`piezohyd_gym.agents.controllers`, built for ``env_config``."""
+    """The classical controllers of :mod:`piezohyd_gym.agents.controllers`, built for ``env_config``,
+    and the oracle's stored run where there is one for this config.
+
+    The references first (``zero_action``: hold 0 V; ``constant_voltage``: the best constant
+    voltage for 207 kPa), then the linear feedforward, feedforward + PI, the
+    inverse-hysteresis feedforward + PI and the feedforward + disturbance observer, each
+    with the gains of ``configs/classical.toml`` (``python -m piezohyd_gym.agents.tuning``,
+    training seeds only).  ``oracle_mpc``: the cached oracle
+    (:class:`piezohyd_gym.agents.oracle.CachedOracle`, an upper reference that sees the true
+    state, ambient and targets; its kind reads ``user``, so it is never "the best
+    classical controller") when ``./results/oracle/`` holds a cache made for this env
+    config (``python -m piezohyd_gym.agents.oracle``); it replays only the episodes it
+    was made for and raises on others.  ``PIEZOHYD_ORACLE=0`` leaves it out.
+    """
+    import os
+
     from . import controllers as ctl
 
     out: dict[str, Any] = {}
-    for cls, default in ((ctl.LinearFeedforward, "feedforward"), (ctl.FeedforwardPI, "feedforward_pi")):
+    for cls, default in ((ctl.ZeroAction, "zero_action"), (ctl.ConstantVoltage, "constant_voltage"),
+                         (ctl.LinearFeedforward, "feedforward"), (ctl.FeedforwardPI, "feedforward_pi"),
+                         (ctl.InverseFeedforwardPI, "inverse_ff_pi"), (ctl.InverseFeedforwardDOB, "inverse_ff_dob")):
         c = cls.from_env_config(env_config)
         name = getattr(c, "name", None)
         out[name if isinstance(name, str) and name else default] = c
+    if os.environ.get("PIEZOHYD_ORACLE", "1").strip() not in ("0", "false", "no", "off"):
+        from .oracle import CachedOracle, find_cache
+
+        caches = find_cache(env_config)
+        if caches:
+            out["oracle_mpc"] = CachedOracle(caches)
     return out
 
 

@@ -1,4 +1,25 @@
-"""Tuning of the classical controllers' gains (``python -m piezohyd_gym.agents.tuning``).
+"""Tuning of the classical controllers' gains: ``python -m piezohyd_gym.agents.tuning``.
+
+Every gain is chosen on **training episodes only** -- episode seeds ``seed .. seed + n - 1``
+(default 0-63), far from the benchmark's 10 000+ and its hidden set -- over the whole
+randomized ambient range (stratified on 0-690 kPa, as the benchmark draws it), except the
+``constant_voltage`` row, which by definition is the best constant voltage for the nominal
+ambient (207 kPa) on the same seeds.  The objective is the benchmark's headline, the
+settled RMSE (after the first 2 ms), plus 1 per violated episode fraction (an episode
+ended by a physical limit must not look good by being short).
+
+* ``constant_voltage``: a grid over the voltage (10 V, then 1 V around the best);
+* ``feedforward_pi``, ``inverse_ff_pi``, ``inverse_ff_dob``: Optuna's TPE sampler (seeded:
+  the study is repeatable), the constructor defaults enqueued as the first trial, so the
+  result is never worse than them on the tuning episodes.
+
+The result goes to ``configs/classical.toml`` (package data; TOML so that the core install,
+without PyYAML, reads it), with the command, the episodes, the objective values and the
+wall time; :meth:`from_env_config` of each controller reads it.  Optuna is needed only
+here (the ``[rl]`` extra).  Rerun after any change of the plant (e.g. a valve seat)::
+
+    python -m piezohyd_gym.agents.tuning                      # all four, 60 trials each
+    python -m piezohyd_gym.agents.tuning --trials 2 --episodes 4 --steps 200 --out /tmp/g.toml   # a smoke run
 
 Kept out of :mod:`~piezohyd_gym.agents.controllers` so that the controllers do not import
 the rollout machinery (which imports the controller protocol): no import circle.
@@ -6,21 +27,250 @@ the rollout machinery (which imports the controller protocol): no import circle.
 
 from __future__ import annotations
 
+import argparse
+import datetime as _dt
+import json
+import math
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
 import numpy as np
 
 from piezohyd_gym.envs.functional import EnvConfig
 
+from . import controllers as ctl
 from .controllers import NOMINAL_AMBIENT_PA, FeedforwardPI, LinearFeedforward
-from .rollout import rollout
+from .rollout import make_eval_env, rollout
+from .stats import window_rmse
 
-__all__ = ["tune_pi"]
+__all__ = ["tune_pi", "objective_value", "tune_constant_voltage", "tune_controller", "SEARCH_SPACES", "write_gains",
+           "run_tuning", "main"]
+
+SETTLE_TIME_S = 2e-3  # the benchmark's start-up window (agents.benchmark.SETTLE_TIME_S)
+TUNABLE = ("constant_voltage", "feedforward_pi", "inverse_ff_pi", "inverse_ff_dob")
+_REPO = Path(__file__).resolve().parent.parent
+#: the committed gains file of a source checkout; elsewhere (an installed wheel) ./classical.toml,
+#: never the installed package
+DEFAULT_OUT = (_REPO / "configs" / ctl.GAINS_FILE) if (_REPO / "pyproject.toml").is_file() else Path(ctl.GAINS_FILE)
 
 
+def objective_value(ro, dt: float) -> dict[str, float]:
+    """Settled / start-up / whole RMSE of a rollout, its violation rate and the objective."""
+    settle = int(round(SETTLE_TIME_S / dt))
+    _, settled = window_rmse(ro.error, ro.active, settle)
+    _, startup = window_rmse(ro.error, ro.active, 0, settle)
+    viol = float(ro.terminated.mean())
+    return {"rmse_settled": settled, "rmse_startup": startup, "rmse": ro.rmse(), "violation_rate": viol,
+            "objective": (settled if math.isfinite(settled) else 1.0) + viol}
+
+
+# ------------------------------------------------------------------- search spaces
+def _space_ff_pi(trial) -> dict[str, Any]:
+    return {
+        "kp_loop": trial.suggest_float("kp_loop", 0.01, 2.0, log=True),
+        "f_integral_hz": trial.suggest_float("f_integral_hz", 20.0, 2e4, log=True),
+        "advance_steps": trial.suggest_float("advance_steps", 0.0, 14.0),
+        "margin_m": trial.suggest_float("margin_m", 0.0, 60e-6),
+    }
+
+
+def _space_inv_common(trial, p: dict[str, Any]) -> dict[str, Any]:
+    p["margin_m"] = trial.suggest_float("margin_m", 0.0, 60e-6)
+    p["feedforward"] = trial.suggest_categorical("feedforward", ["fir", "advance"])
+    if p["feedforward"] == "fir":
+        p["fir_reg"] = trial.suggest_float("fir_reg", 1e-3, 1.0, log=True)
+    else:
+        p["advance_steps"] = trial.suggest_float("advance_steps", 0.0, 14.0)
+        p["shaper"] = trial.suggest_categorical("shaper", ["none", "zv", "zvd"])
+    return p
+
+
+def _space_inv_pi(trial) -> dict[str, Any]:
+    p = {"kp": trial.suggest_float("kp", 0.01, 2.0, log=True),
+         "f_integral_hz": trial.suggest_float("f_integral_hz", 20.0, 2e4, log=True)}
+    return _space_inv_common(trial, p)
+
+
+def _space_dob(trial) -> dict[str, Any]:
+    p = {"f_observer_hz": trial.suggest_float("f_observer_hz", 10.0, 5000.0, log=True),
+         "kp": trial.suggest_float("kp", 0.0, 0.5),
+         "ambient_map": trial.suggest_categorical("ambient_map", [True, False])}
+    return _space_inv_common(trial, p)
+
+
+#: per controller: (class, Optuna search space, the first trial = the constructor defaults)
+SEARCH_SPACES: dict[str, tuple[type, Callable, dict[str, Any]]] = {
+    "feedforward_pi": (FeedforwardPI, _space_ff_pi,
+                       {"kp_loop": 0.2, "f_integral_hz": 4000.0, "advance_steps": 5.9, "margin_m": 20e-6}),
+    "inverse_ff_pi": (ctl.InverseFeedforwardPI, _space_inv_pi,
+                      {"kp": 0.2, "f_integral_hz": 3000.0, "margin_m": 20e-6, "feedforward": "fir", "fir_reg": 1e-2}),
+    "inverse_ff_dob": (ctl.InverseFeedforwardDOB, _space_dob,
+                       {"f_observer_hz": 200.0, "kp": 0.0, "ambient_map": True, "margin_m": 20e-6,
+                        "feedforward": "fir", "fir_reg": 1e-2}),
+}
+
+
+# ------------------------------------------------------------------------- tuners
+def tune_constant_voltage(env, n: int, seed: int, coarse: float = 10.0, lo: float = 300.0, hi: float = 650.0,
+                          verbose: bool = False) -> tuple[dict[str, Any], dict[str, float]]:
+    """Best constant voltage at 207 kPa (``env`` fixes the ambient): 10 V grid, then 1 V around the best."""
+    cfg = env.unwrapped.config
+    amb = np.full(n, NOMINAL_AMBIENT_PA)
+
+    def score(v):
+        return objective_value(rollout(ctl.ConstantVoltage(cfg, v), n, seed, env=env, ambient=amb), cfg.dt)
+
+    table = {}
+    for v in np.arange(lo, hi + 1e-9, coarse):
+        table[float(v)] = score(float(v))
+    best = min(table, key=lambda v: table[v]["objective"])
+    for v in np.arange(best - coarse + 1.0, best + coarse, 1.0):
+        if float(v) not in table:
+            table[float(v)] = score(float(v))
+    best = min(table, key=lambda v: table[v]["objective"])
+    if verbose:
+        print(f"  constant_voltage: {len(table)} voltages, best {best:.0f} V "
+              f"(settled RMSE {table[best]['rmse_settled']:.4f} at 207 kPa)", flush=True)
+    return {"voltage_v": best}, table[best]
+
+
+def tune_controller(name: str, env, n: int, seed: int, trials: int, sampler_seed: int = 0, timeout_s: float | None = None,
+                    verbose: bool = False) -> tuple[dict[str, Any], dict[str, float], Any]:
+    """Optuna study of ``name`` (see :data:`SEARCH_SPACES`) on the episodes of ``env``; (best gains, scores, study)."""
+    try:
+        import optuna
+    except ImportError as exc:  # pragma: no cover - the [rl] extra
+        raise ImportError("tuning needs Optuna: pip install optuna (the [rl] extra of piezohyd-gym)") from exc
+
+    cls, space, first = SEARCH_SPACES[name]
+    cfg = env.unwrapped.config
+    scores: dict[int, dict[str, float]] = {}
+    params_of: dict[int, dict[str, Any]] = {}
+
+    def objective(trial):
+        p = space(trial)
+        ro = rollout(cls(cfg, **p), n, seed, env=env)
+        s = objective_value(ro, cfg.dt)
+        scores[trial.number] = s
+        params_of[trial.number] = p
+        for k, v in s.items():
+            trial.set_user_attr(k, v)
+        return s["objective"]
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = optuna.create_study(direction="minimize", sampler=optuna.samplers.TPESampler(seed=sampler_seed),
+                                study_name=f"piezohyd-{name}")
+    study.enqueue_trial(first)
+    t0 = time.perf_counter()
+    study.optimize(objective, n_trials=int(trials), timeout=timeout_s)
+    best = study.best_trial.number
+    if verbose:
+        s = scores[best]
+        print(f"  {name}: {len(study.trials)} trials in {time.perf_counter() - t0:.0f} s, best #{best}: settled RMSE "
+              f"{s['rmse_settled']:.4f} (trial 0, the defaults: {scores[0]['rmse_settled']:.4f}) {params_of[best]}",
+              flush=True)
+    return params_of[best], scores[best], study
+
+
+# -------------------------------------------------------------------------- output
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool) or isinstance(v, np.bool_):
+        return "true" if v else "false"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        v = float(v)
+        return repr(v) if math.isfinite(v) else ("nan" if math.isnan(v) else ("inf" if v > 0 else "-inf"))
+    return json.dumps(str(v))
+
+
+def write_gains(path: Path | str, sections: Mapping[str, Mapping[str, Any]], meta: Mapping[str, Any]) -> Path:
+    """Write the gains file (TOML): a ``[meta]`` table then one table per controller, atomically."""
+    from .atomic import atomic_write_text
+
+    lines = [
+        "# Tuned gains of the classical controllers (piezohyd_gym.agents.controllers), read by their",
+        "# from_env_config. Written by `python -m piezohyd_gym.agents.tuning`: do not edit by hand, rerun",
+        "# the command (see [meta]) after any change of the plant. Keys other than constructor arguments",
+        "# (tuning_*) are the scores on the tuning episodes, for the record.",
+        "",
+        "[meta]",
+    ]
+    lines += [f"{k} = {_toml_value(v)}" for k, v in meta.items()]
+    for name, sec in sections.items():
+        lines += ["", f"[{name}]"] + [f"{k} = {_toml_value(v)}" for k, v in sec.items()]
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, "\n".join(lines) + "\n")
+    return path
+
+
+def run_tuning(controllers: Sequence[str] = TUNABLE, trials: int = 60, n_episodes: int = 64, seed: int = 0,
+               steps: int | None = None, out: Path | str = DEFAULT_OUT, sampler_seed: int = 0,
+               timeout_s: float | None = None, command: str | None = None, verbose: bool = True) -> dict[str, Any]:
+    """Tune ``controllers`` and write ``out``; sections of controllers not tuned now are kept from ``out``."""
+    if seed + n_episodes > 10_000:
+        raise ValueError(f"tuning episodes must have seeds below 10 000 (the benchmark's start); got "
+                         f"{seed}..{seed + n_episodes - 1}")
+    unknown = [c for c in controllers if c not in TUNABLE]
+    if unknown:
+        raise ValueError(f"unknown controllers {unknown}; choose from {list(TUNABLE)}")
+    env_kwargs = {} if steps is None else {"max_episode_steps": int(steps)}
+    out = Path(out)
+    old = ctl.load_gains(out) if out.is_file() else {}
+    sections: dict[str, dict[str, Any]] = {}
+    walls: dict[str, float] = {}
+    t_all = time.perf_counter()
+    for name in TUNABLE:
+        if name not in controllers:
+            if name in old:
+                sections[name] = dict(old[name])
+            continue
+        t0 = time.perf_counter()
+        if name == "constant_voltage":
+            env = make_eval_env(n_episodes, {**env_kwargs, "ambient_pressure": NOMINAL_AMBIENT_PA})
+            gains, score = tune_constant_voltage(env, n_episodes, seed, verbose=verbose)
+        else:
+            env = make_eval_env(n_episodes, env_kwargs)
+            gains, score, _ = tune_controller(name, env, n_episodes, seed, trials, sampler_seed, timeout_s, verbose)
+        env.close()
+        walls[name] = time.perf_counter() - t0
+        sections[name] = {**gains, **{f"tuning_{k}": v for k, v in score.items()}, "tuning_wall_s": walls[name]}
+    try:
+        import optuna
+
+        optuna_version = optuna.__version__
+    except ImportError:  # pragma: no cover
+        optuna_version = "not installed"
+    cfg = EnvConfig.from_kwargs(env_kwargs)
+    meta = {
+        "command": command or "python -m piezohyd_gym.agents.tuning",
+        "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        "episodes": f"seeds {seed}-{seed + n_episodes - 1}, ambient stratified on "
+                    f"{cfg.ambient_range[0] / 1e3:.0f}-{cfg.ambient_range[1] / 1e3:.0f} kPa (constant_voltage: 207 kPa)",
+        "steps": cfg.max_episode_steps,
+        "objective": "settled RMSE (after the first 2 ms) + violation rate",
+        "trials": int(trials),
+        "sampler": f"optuna TPESampler(seed={sampler_seed}), defaults enqueued first",
+        "optuna": optuna_version,
+        "params": cfg.params.name if hasattr(cfg.params, "name") else "calibrated",
+        "wall_s": round(time.perf_counter() - t_all, 1),
+    }
+    path = write_gains(out, sections, meta)
+    if verbose:
+        print(f"wrote {path} in {meta['wall_s']:.0f} s", flush=True)
+    return {"path": path, "sections": sections, "meta": meta, "wall_s": walls}
+
+
+# -------------------------------------------------------------------------- legacy
 def tune_pi(kp_grid=(0.1, 0.2, 0.4, 0.6), fi_grid=(1000.0, 2000.0, 4000.0), n_episodes: int = 8, steps: int = 500,
             seed: int = 0):
-    """Grid-search the PI gains on the nominal plant (207 kPa); returns ({(kp, f_i): rmse}, best).
+    """The old grid of the PI gains on the nominal plant (207 kPa) only; returns ({(kp, f_i): rmse}, best).
 
-    Tuning episodes use seeds ``seed..seed+n-1``, disjoint from the benchmark's (10 000+).
+    Superseded by :func:`run_tuning` (the randomized ambient, the settled RMSE); kept for the record.
     """
     env_kwargs = {"ambient_pressure": NOMINAL_AMBIENT_PA, "max_episode_steps": steps}
     cfg = EnvConfig.from_kwargs(env_kwargs)
@@ -34,15 +284,30 @@ def tune_pi(kp_grid=(0.1, 0.2, 0.4, 0.6), fi_grid=(1000.0, 2000.0, 4000.0), n_ep
     return out, best
 
 
-def main() -> None:
-    """Print the feedforward design and the PI tuning grid."""
-    cfg = EnvConfig()
-    print(LinearFeedforward(cfg).design)
-    table, best = tune_pi()
-    for k, v in sorted(table.items()):
-        print(f"kp_loop={k[0]:.2f} f_i={k[1]:5.0f} Hz  rmse={v:.4f}")
-    print("best", best)
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        prog="python -m piezohyd_gym.agents.tuning",
+        description="Tune the classical controllers on training episodes (seeds < 10 000) over the randomized "
+        "ambient pressure and write their gains to configs/classical.toml (read by from_env_config).",
+        epilog=__doc__.split("::")[0].split("\n\n", 1)[1] if __doc__ else None,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--controllers", nargs="+", default=list(TUNABLE), choices=TUNABLE,
+                   help="which to tune (default: all); the others keep their section of --out")
+    p.add_argument("--trials", type=int, default=60, help="Optuna trials per controller (default 60)")
+    p.add_argument("--episodes", type=int, default=64, help="training episodes per trial (default 64)")
+    p.add_argument("--seed", type=int, default=0, help="first episode seed (default 0; seed + episodes <= 10 000)")
+    p.add_argument("--steps", type=int, default=None, help="episode length (default: the env's, 1000)")
+    p.add_argument("--sampler-seed", type=int, default=0, help="seed of the TPE sampler (default 0)")
+    p.add_argument("--timeout", type=float, default=None, help="wall-time limit per study [s]")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"gains file (default {DEFAULT_OUT})")
+    a = p.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    cmd = "python -m piezohyd_gym.agents.tuning" + ("" if not argv else " " + " ".join(shlex.quote(x) for x in argv))
+    print(f"tuning {', '.join(a.controllers)} on seeds {a.seed}-{a.seed + a.episodes - 1} ...", flush=True)
+    run_tuning(a.controllers, a.trials, a.episodes, a.seed, a.steps, a.out, a.sampler_seed, a.timeout, cmd)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
