@@ -13,19 +13,22 @@ controller": its row bounds what any controller could reach on these episodes wi
 
 **Method.**  Receding-horizon least squares on the voltage increments ``a_0 .. a_{H-1}``
 (the env's actions, in [-1, 1]) of every env at once: minimise ``sum_k (opening_{t+k} -
-target_{t+k})^2 + rho sum_k a_k^2`` over the horizon by projected Gauss-Newton -- the
-Jacobian of the openings by forward finite differences, one perturbed rollout per action
-(``N (H + 1)`` simulated actuators per iteration, one batched core call per step), the
-valve's clipping handled by taking the derivative of the unclipped opening, a damped
-normal-equation step clipped to the action box, and a per-env line search over step sizes
-(including 0, so the planned cost never increases) in which a plan that would violate a
-physical limit of the env (cavitation, over-pressure, over-stretch) is refused.  The plan
-is warm-started from the previous step's, shifted by one.  Deterministic: no sampling,
-nothing random (the same episodes give the same actions).
+target_{t+k})^2 + excess sum_k (beyond_k)^2 + rho sum_k a_k^2`` over the horizon, where
+``beyond_k`` is how far the *unclipped* opening lies outside the valve's band (where the
+valve is saturated the opening error is flat; this term points the plan back -- from rest
+the jet is fully open, ten band-widths away).  Projected Gauss-Newton: the Jacobian of the
+openings by forward finite differences, computed causally (the rollout perturbed in
+action ``j`` starts at step ``j`` from the nominal state: ``n (H + 1) H / 2`` simulated
+actuator-steps, one batched core call per step), Levenberg-Marquardt steps for several
+dampings tried at once and clipped to the action box, and a per-env acceptance that
+never increases the planned cost and refuses a plan that would violate a physical limit
+of the env (cavitation, over-pressure, over-stretch).  The plan is warm-started from the
+previous step's, shifted by one; an episode's first plan from a ramp to the quasi-static
+voltage of the target at the true ambient.  Deterministic: nothing is sampled.
 
-**Cost and the cache.**  A plan costs ``iterations x (H + 1) x H`` actuator-steps of the
-core per env and control step (~1 ms per env-step on one core at the defaults); 100
-episodes x 1000 steps take minutes.  So the benchmark does not run it: ``python -m
+**Cost and the cache.**  A plan costs about ``iterations x (H^2 / 2 + 5 H)`` actuator-steps
+of the core per env and control step (~700 at the defaults, a few ms per env-step); 100
+episodes x 1000 steps take minutes (see ``results/oracle/*.json`` for the measured time).  So the benchmark does not run it: ``python -m
 piezohyd_gym.agents.oracle`` runs it once on the benchmark's episodes and stores its
 actions (``results/oracle/oracle_s<seed>_n<n>_t<steps>.npz``) with its metrics
 (``.json``); :class:`CachedOracle` replays them through the ordinary ``predict``
@@ -109,9 +112,8 @@ class OracleMPC:
     env's own effort weight), ``fd_step`` (finite-difference step of an action, default
     1e-3, i.e. 0.1 V), ``damping`` (the middle one of the Levenberg-Marquardt dampings
     tried at each iteration, ``damping x (1e-2, 1, 1e2)`` and a half step, default 1e-2), ``excess``
-    (weight of the distance of the unclipped opening beyond the valve's band, default 1e-2:
-    where the valve is saturated the opening error is flat, and this term is what points the
-    plan back into the band -- from rest, fully open, the jet is 10 band-widths away).
+    (weight of the distance of the unclipped opening beyond the valve's band, default 0.1).
+    Horizon, iterations and the weights were chosen on training seeds (5000-5007).
 
     Its ``predict`` ignores the observation except for its shape; ``stats`` holds the wall
     time spent planning.
@@ -168,6 +170,43 @@ class OracleMPC:
         lin = np.where(np.isfinite(lin), lin, 0.0)
         return np.clip(lin, 0.0, 1.0), lin, bad
 
+    def _jacobian(self, core, op_tiled, v0: np.ndarray, a: np.ndarray, fd: np.ndarray):
+        """Unclipped openings of the plans ``a`` (n, H) and their finite-difference Jacobian
+        (n, H_out, H_in), causally: the rollout perturbed in action ``j`` starts at step ``j``
+        from the nominal state, so step ``k`` simulates ``n (k + 2)`` rows, not ``n (H + 1)``.
+        ``op_tiled``: the operating points tiled ``H + 1`` times, copy-major."""
+        from piezohyd_gym.envs.functional import action_to_voltage
+        from piezohyd_gym.physics.core import CoreState, advance
+        from piezohyd_gym.physics.model import X2
+
+        c = self.config
+        n, H = a.shape
+        lin = np.zeros((H + 1, n, H))  # [0]: nominal, [1 + j]: action j perturbed
+        x, h, f, v = core.x, core.hysterons, core.force_n, v0
+        for k in range(H):
+            # the rollout perturbed at k joins, as a copy of the nominal rows (rows [0:n])
+            x = np.concatenate([x, x[:n]])
+            h = None if h is None else np.concatenate([h, h[:n]])
+            f = np.concatenate([f, f[:n]])
+            v = np.concatenate([v, v[:n]])
+            m = (k + 2) * n
+            act = np.tile(a[:, k], k + 2)
+            act[(k + 1) * n:] += fd[:, k]
+            v = action_to_voltage(c, v, act)[0]
+            op = type(op_tiled)(op_tiled.ambient_pa[:m], op_tiled.rest_pa[:m], op_tiled.x2_rest_m[:m])
+            st = advance(self.plant, op, CoreState(x=x, hysterons=h, voltage_v=v, force_n=f), v, c.dt, c.substeps,
+                         c.method, backend=self.backend)
+            x, h, f = st.x, st.hysterons, st.force_n
+            o = 4.0 * (c.seat_gap_m - (x[:, X2] - op.x2_rest_m)) / c.jet_diameter_m
+            o = np.where(np.isfinite(o), o, 0.0).reshape(k + 2, n)
+            lin[0, :, k] = o[0]
+            lin[1 : k + 2, :, k] = o[1:]
+        # before its perturbation a rollout is the nominal one
+        for j in range(1, H):
+            lin[1 + j, :, :j] = lin[0, :, :j]
+        dlin = np.transpose((lin[1:] - lin[:1]) / np.transpose(fd)[:, :, None], (1, 2, 0))  # (n, H_out, H_in)
+        return lin[0], dlin
+
     def _targets(self) -> tuple[np.ndarray, np.ndarray]:
         """Targets ``t+1 .. t+H`` of every env (n, H) and the weights (0 past the episode's end)."""
         b, c = self.batch, self.config
@@ -185,10 +224,9 @@ class OracleMPC:
         sw = np.sqrt(w)
         a = np.clip(init, -1.0, 1.0)
         v0 = b.core.voltage_v
-        reps = H + 1
-        core_j = _tile_core(b.core, reps)
-        op_j = _tile_op(b.op, reps)
-        v0_j = np.repeat(v0, reps)
+        from piezohyd_gym.physics.model import OperatingPoint
+
+        op_j = OperatingPoint(np.tile(b.op.ambient_pa, H + 1), np.tile(b.op.rest_pa, H + 1), np.tile(b.op.x2_rest_m, H + 1))
         trials = [(self.damping * m, f) for m, f in ((1e-2, 1.0), (1.0, 1.0), (1e2, 1.0), (1.0, 0.5))]
         nt = len(trials)
         core_l = _tile_core(b.core, nt)
@@ -199,21 +237,15 @@ class OracleMPC:
         eye = np.eye(H)
         for it in range(int(iterations.max(initial=0))):
             live = iterations > it
-            # nominal and perturbed rollouts in one batch: row i*(H+1) is env i's plan, then +fd on action j
             # forward differences, backward where the action sits at its bound (+fd would be clipped away)
             fd = np.where(a > 1.0 - self.fd_step, -self.fd_step, self.fd_step)  # (n, H)
-            cand = np.repeat(a, reps, axis=0).reshape(n, reps, H)
-            cand[:, 1:, :] += fd[:, :, None] * eye[None]
-            op_, lin, _ = self._simulate(core_j, op_j, v0_j, cand.reshape(n * reps, H))
-            op_ = op_.reshape(n, reps, H)
-            lin = lin.reshape(n, reps, H)
-            lin0 = lin[:, 0]
+            lin0, dlin = self._jacobian(b.core, op_j, v0, a, fd)
+            op0 = np.clip(lin0, 0.0, 1.0)
             inside = (lin0 > 0.0) & (lin0 < 1.0)
-            dlin = np.transpose((lin[:, 1:] - lin[:, :1]) / fd[:, :, None], (0, 2, 1))  # (n, H_out, H_in)
             # two residuals per step: the error of the (clipped) opening, and -- weighted by
             # sqrt(excess) -- how far the unclipped opening lies beyond the valve's band,
             # each with its exact derivative (the first is flat outside the band, the second inside)
-            r = np.concatenate([sw * (op_[:, 0] - tgt), sw * sx * (lin0 - op_[:, 0])], axis=1)
+            r = np.concatenate([sw * (op0 - tgt), sw * sx * (lin0 - op0)], axis=1)
             J = np.concatenate([(sw * inside)[:, :, None] * dlin, (sw * sx * ~inside)[:, :, None] * dlin], axis=1)
             JtJ = np.einsum("nki,nkj->nij", J, J) + rho * eye
             g = np.einsum("nki,nk->ni", J, r) + rho * a
@@ -311,51 +343,71 @@ def find_cache(config, directory: Path | str = DEFAULT_DIR) -> list[Path]:
     return out
 
 
-class CachedOracle:
-    """Replays a stored oracle run (``python -m piezohyd_gym.agents.oracle``) through ``predict``.
+@dataclass(frozen=True)
+class _Cache:
+    path: Path
+    actions: np.ndarray  # (T, N) the oracle's actions
+    displacement: np.ndarray  # (T, N) the observed (scaled) displacement each action was computed from
+    first_obs: np.ndarray  # (N, d) the first observations (target and preview identify the episodes)
+    seed: int
+    fingerprint: str
+    meta: dict
 
-    It acts only on the cached episodes: at the first step it checks the batch size and
-    that each observation equals the stored first observation (target and preview identify
-    the episode); at every later step it checks the observed displacement against the
-    stored one (tolerance 1e-9 of the 1 mm scale).  Anything else raises
-    :class:`OracleCacheMismatch` naming the command that makes a cache for those episodes.
+    @classmethod
+    def load(cls, path: Path | str) -> "_Cache":
+        with np.load(path, allow_pickle=False) as z:
+            return cls(Path(path), z["actions"], z["displacement"], z["first_obs"], int(z["seed"]), str(z["fingerprint"]),
+                       json.loads(str(z["meta"])))
+
+    def describe(self) -> str:
+        n = self.actions.shape[1]
+        return f"{self.path.name} (seeds {self.seed}-{self.seed + n - 1}, {self.actions.shape[0]} steps)"
+
+
+class CachedOracle:
+    """Replays stored oracle runs (``python -m piezohyd_gym.agents.oracle``) through ``predict``.
+
+    ``paths``: one cache file or several (e.g. every one :func:`find_cache` finds).  At an
+    episode batch's first step it picks the cache whose stored first observations equal the
+    batch's (target and preview identify each episode; the batch size must match); at every
+    later step it checks the observed displacement against the stored one.  Episodes that
+    no cache holds raise :class:`OracleCacheMismatch`, naming the command that makes one.
     """
 
     name = "oracle_mpc"
     label = OracleMPC.label
 
-    def __init__(self, path: Path | str):
-        self.path = Path(path)
-        with np.load(self.path, allow_pickle=False) as z:
-            self.actions = z["actions"]  # (T, N)
-            self.displacement = z["displacement"]  # (T, N) observed (scaled) displacement before each action
-            self.first_obs = z["first_obs"]  # (N, d)
-            self.seed = int(z["seed"])
-            self.fingerprint = str(z["fingerprint"])
-            self.meta = json.loads(str(z["meta"]))
-        self.n = self.actions.shape[1]
+    def __init__(self, paths: Path | str | Sequence[Path | str]):
+        if isinstance(paths, (str, Path)):
+            paths = [paths]
+        self.caches = [_Cache.load(p) for p in paths]
+        if not self.caches:
+            raise ValueError("CachedOracle needs at least one cache file")
 
     def _mismatch(self, why: str) -> OracleCacheMismatch:
+        held = "; ".join(c.describe() for c in self.caches)
         return OracleCacheMismatch(
-            f"{why}: the oracle cache {self.path} holds episodes seed {self.seed}..{self.seed + self.n - 1} "
-            f"({self.n} episodes of {self.actions.shape[0]} steps); make one for these episodes with "
-            f"`python -m piezohyd_gym.agents.oracle --seed SEED --episodes N` (minutes), or leave the oracle out "
-            f"(PIEZOHYD_ORACLE=0)"
+            f"{why}: the oracle caches hold {held}; make one for these episodes with "
+            f"`python -m piezohyd_gym.agents.oracle --seed SEED --episodes N` (minutes), or leave the oracle "
+            f"out of the benchmark with PIEZOHYD_ORACLE=0"
         )
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         obs = np.atleast_2d(np.asarray(observation, np.float32))
-        if obs.shape[0] != self.n:
-            raise self._mismatch(f"a batch of {obs.shape[0]} episodes")
-        t = 0 if state is None else int(state)
-        if t == 0:
-            if not np.array_equal(obs, self.first_obs):
-                raise self._mismatch("other episodes (the first observations differ)")
-        elif t >= self.actions.shape[0]:
-            raise self._mismatch(f"step {t} beyond the cached {self.actions.shape[0]}")
-        elif not np.allclose(obs[:, 0], self.displacement[t], rtol=0.0, atol=1e-6):
+        if state is None:
+            for i, c in enumerate(self.caches):
+                if c.first_obs.shape == obs.shape and np.array_equal(obs, c.first_obs):
+                    state = (i, 0)
+                    break
+            else:
+                raise self._mismatch(f"episodes not in the cache (a batch of {obs.shape[0]}, first observations differ)")
+        i, t = state
+        c = self.caches[i]
+        if t >= c.actions.shape[0]:
+            raise self._mismatch(f"step {t} beyond the cached {c.actions.shape[0]}")
+        if t and not np.allclose(obs[:, 0], c.displacement[t], rtol=0.0, atol=1e-6):
             raise self._mismatch(f"the trajectory left the cached one at step {t}")
-        return self.actions[t][:, None].astype(np.float32), t + 1
+        return c.actions[t][:, None].astype(np.float32), (i, t + 1)
 
 
 # ------------------------------------------------------------------------ run + CLI

@@ -1,0 +1,44 @@
+"""The oracle MPC (true plant, ambient and targets) and its replayable cache."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import piezohyd_gym  # noqa: F401
+from piezohyd_gym.agents.controllers import FeedforwardPI
+from piezohyd_gym.agents.oracle import CachedOracle, OracleCacheMismatch, OracleMPC, find_cache, run_oracle
+from piezohyd_gym.agents.rollout import make_eval_env, rollout
+from piezohyd_gym.agents.stats import window_rmse
+
+
+def test_oracle_beats_feedforward_pi_on_a_short_episode():
+    """Two episodes of 150 steps (3 ms): the oracle's whole and settled RMSE are below the tuned FF+PI's."""
+    env = make_eval_env(2, {"max_episode_steps": 150})
+    ro_pi = rollout(FeedforwardPI.from_env_config(env.unwrapped.config), 2, 5000, env=env)
+    oracle = OracleMPC(env, horizon=15, iterations=2)
+    ro_or = rollout(oracle, 2, 5000, env=env)
+    assert ro_or.rmse() < 0.8 * ro_pi.rmse()
+    assert window_rmse(ro_or.error, ro_or.active, 100)[1] < window_rmse(ro_pi.error, ro_pi.active, 100)[1]
+    assert oracle.calls == 150 and oracle.plan_s > 0
+
+
+def test_oracle_needs_the_native_vector_env():
+    import gymnasium as gym
+
+    with pytest.raises(TypeError, match="native vector env"):
+        OracleMPC(gym.make("CartPole-v1"))
+
+
+def test_cached_oracle_replays_the_run_exactly_and_refuses_other_episodes(tmp_path):
+    kw = {"max_episode_steps": 40}
+    run = run_oracle(2, 5000, kw, out_dir=tmp_path, horizon=8, iterations=1, first_iterations=2)
+    assert run.path.is_file() and run.path.with_suffix(".json").is_file()
+    env = make_eval_env(2, kw)
+    assert find_cache(env.unwrapped.config, tmp_path) == [run.path]
+    assert find_cache(make_eval_env(2, {"max_episode_steps": 41}).unwrapped.config, tmp_path) == []
+    replay = CachedOracle(find_cache(env.unwrapped.config, tmp_path))
+    ro = rollout(replay, 2, 5000, env=env)
+    np.testing.assert_array_equal(ro.error, run.rollout.error)  # deterministic: the same rollout, bit for bit
+    with pytest.raises(OracleCacheMismatch, match="python -m piezohyd_gym.agents.oracle"):
+        rollout(replay, 2, 5002, env=env)
