@@ -844,6 +844,7 @@ class _DOBState:
     d_hat: np.ndarray  # [m] estimated output disturbance
     force_hist: np.ndarray  # [N] feedforward forces, newest first (the shaper's memory)
     ref: _RefMemory | None = None  # the preview inverse's memory
+    integral: np.ndarray | None = None  # [m s] of the tracking error (f_integral_hz > 0)
 
 
 class InverseFeedforwardDOB(_InverseFeedforward):
@@ -864,18 +865,21 @@ class InverseFeedforwardDOB(_InverseFeedforward):
     part of ``d`` the grid cannot explain stays an output offset (integral action kept).
     ``ambient_map=False``: the classic output-disturbance observer, ``x_cmd = x_ff - d``
     inverted at the design ambient.  The feedforward force is input-shaped as in
-    :class:`InverseFeedforwardPI`; ``kp``: optional proportional feedback on
-    ``x*(target_t) - x_measured`` on top (unshaped).
+    :class:`InverseFeedforwardPI`.  On top (unshaped, off by default): feedback on the
+    tracking error ``e = x*(target_t) - x_measured``, ``kp e + 2 pi f_integral_hz int e dt``
+    (the integral with :class:`InverseFeedforwardPI`'s anti-windup).  The observer sees
+    only what the model cannot explain (the ambient); the tracking error also holds the
+    feedforward's own dynamic error, which only feedback on it can correct.
     """
 
     name = "inverse_ff_dob"
-    _PARAMS = ("advance_steps", "f_observer_hz", "kp", "margin_m", "ambient_map", "shaper", "shaper_scale",
-               "feedforward", "fir_reg", "fir_past")
+    _PARAMS = ("advance_steps", "f_observer_hz", "kp", "f_integral_hz", "margin_m", "ambient_map", "shaper",
+               "shaper_scale", "feedforward", "fir_reg", "fir_past")
     #: ambient grid of the map [Pa]: 0-690 kPa widened by 80 kPa each side, 30 kPa apart
     AMBIENT_GRID_PA = tuple(float(a) for a in np.arange(-80e3, 770e3 + 1, 30e3))
 
     def __init__(self, config: EnvConfig, advance_steps: float = 5.0, f_observer_hz: float = 200.0, kp: float = 0.0,
-                 margin_m: float = 20e-6, ambient_map: bool = True, shaper: str = "none", shaper_scale: float = 1.0,
+                 f_integral_hz: float = 0.0, margin_m: float = 20e-6, ambient_map: bool = True, shaper: str = "none", shaper_scale: float = 1.0,
                  feedforward: str = "fir", fir_reg: float = 1e-2, fir_past: int = 16,
                  design_ambient_pa: float = NOMINAL_AMBIENT_PA):
         from piezohyd_gym.physics.model import get_plant
@@ -887,6 +891,7 @@ class InverseFeedforwardDOB(_InverseFeedforward):
                          fir_past=fir_past)
         self.f_observer_hz = float(f_observer_hz)
         self.kp = float(kp)
+        self.f_integral_hz = float(f_integral_hz)
         self.plant = get_plant(config.params)
         self._alpha = 1.0 - np.exp(-2 * np.pi * self.f_observer_hz * config.dt)
         self._rest_cache: dict[int, Any] = {}
@@ -943,12 +948,29 @@ class InverseFeedforwardDOB(_InverseFeedforward):
             amb, offset = self.design_ambient_pa, d_hat
         f_ff = self.static.force_for(x_ff - offset, amb)
         f_sh, hist = self.shape(f_ff, _reset_rows(st.force_hist, start, 0.0))
-        force = f_sh
-        if self.kp:
-            e = self.desired_displacement(self.target_at(obs, 0.0)) - x_meas
-            force = force + self.static.force_for(x_ff - offset + self.kp * e, amb) - f_ff
-        v = self.voltage_for(force, model.hysterons, v_prev)
-        return self._to_action(v, obs, single), _DOBState(model, d_hat, hist, ref)
+        integ = np.zeros(n) if st.integral is None else np.where(start, 0.0, st.integral)
+        if not (self.kp or self.f_integral_hz):
+            v = self.voltage_for(f_sh, model.hysterons, v_prev)
+            return self._to_action(v, obs, single), _DOBState(model, d_hat, hist, ref, integ)
+        target_now = self.target_at(obs, 0.0)
+        e = self.desired_displacement(target_now) - x_meas
+        ki = 2 * np.pi * self.f_integral_hz
+
+        def force(ig):
+            return f_sh + self.static.force_for(x_ff - offset + self.kp * e + ki * ig, amb) - f_ff
+
+        integ_try = integ + e * c.dt
+        v = self.voltage_for(force(integ_try), model.hysterons, v_prev)
+        if ki:  # conditional integration, as in InverseFeedforwardPI
+            step_cap = min(c.max_voltage_step_v, c.slew_limit_v)
+            hold = ((np.abs(v - v_prev) > step_cap) | (v >= c.max_voltage_v) | (v <= c.min_voltage_v)
+                    | (target_now <= 0.0) | (target_now >= 1.0))
+            integ = np.where(hold, integ, integ_try)
+            if hold.any():
+                i = np.flatnonzero(hold)
+                v = v.copy()
+                v[i] = self.voltage_for(force(integ)[i], None if model.hysterons is None else model.hysterons[i], v_prev[i])
+        return self._to_action(v, obs, single), _DOBState(model, d_hat, hist, ref, integ)
 
     def ambient_estimate(self, state: _DOBState) -> np.ndarray:
         """The ambient pressure [Pa] the observer's present estimate stands for (``ambient_map`` only)."""

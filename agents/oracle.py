@@ -499,11 +499,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"base seed of the episodes (default {DEFAULT_SEED})")
     p.add_argument("--steps", type=int, default=None, help="max_episode_steps (default: the env's, 1000)")
     p.add_argument("--out", type=Path, default=DEFAULT_DIR, help=f"folder of the cache (default {DEFAULT_DIR})")
-    p.add_argument("--horizon", type=int, default=20, help="planning horizon [steps] (default 20)")
-    p.add_argument("--iterations", type=int, default=2, help="Gauss-Newton iterations per step (default 2)")
+    p.add_argument("--horizon", type=int, default=None, help="planning horizon [steps] (default: OracleMPC's, 20)")
+    p.add_argument("--iterations", type=int, default=None,
+                   help="Gauss-Newton iterations per step (default: OracleMPC's, 3)")
     a = p.parse_args(argv)
     env_kwargs = {} if a.steps is None else {"max_episode_steps": a.steps}
-    run_oracle(a.episodes, a.seed, env_kwargs, a.out, verbose=True, horizon=a.horizon, iterations=a.iterations)
+    kw = {k: v for k, v in (("horizon", a.horizon), ("iterations", a.iterations)) if v is not None}
+    run_oracle(a.episodes, a.seed, env_kwargs, a.out, verbose=True, **kw)
     return 0
 
 

@@ -95,6 +95,9 @@ def _space_inv_pi(trial) -> dict[str, Any]:
 
 
 def _space_dob(trial) -> dict[str, Any]:
+    # no integral of the tracking error here: given one (f_integral_hz in 0-2 kHz), the study
+    # turned the observer off (10 Hz) and became inverse_ff_pi (0.0204 vs 0.0200 on the tuning
+    # episodes) -- this row stays the observer's
     p = {"f_observer_hz": trial.suggest_float("f_observer_hz", 10.0, 5000.0, log=True),
          "kp": trial.suggest_float("kp", 0.0, 0.5),
          "ambient_map": trial.suggest_categorical("ambient_map", [True, False])}
@@ -108,7 +111,7 @@ SEARCH_SPACES: dict[str, tuple[type, Callable, dict[str, Any]]] = {
     "inverse_ff_pi": (ctl.InverseFeedforwardPI, _space_inv_pi,
                       {"kp": 0.2, "f_integral_hz": 3000.0, "margin_m": 20e-6, "feedforward": "fir", "fir_reg": 1e-2}),
     "inverse_ff_dob": (ctl.InverseFeedforwardDOB, _space_dob,
-                       {"f_observer_hz": 200.0, "kp": 0.0, "ambient_map": True, "margin_m": 20e-6,
+                       {"f_observer_hz": 200.0, "kp": 0.0, "f_integral_hz": 0.0, "ambient_map": True, "margin_m": 20e-6,
                         "feedforward": "fir", "fir_reg": 1e-2}),
 }
 
@@ -194,8 +197,8 @@ def write_gains(path: Path | str, sections: Mapping[str, Mapping[str, Any]], met
     lines = [
         "# Tuned gains of the classical controllers (piezohyd_gym.agents.controllers), read by their",
         "# from_env_config. Written by `python -m piezohyd_gym.agents.tuning`: do not edit by hand, rerun",
-        "# the command (see [meta]) after any change of the plant. Keys other than constructor arguments",
-        "# (tuning_*) are the scores on the tuning episodes, for the record.",
+        "# the command after any change of the plant. [meta] describes the last run; a section not tuned",
+        "# in it keeps its own tuning_* record (scores on the tuning episodes, wall time, command).",
         "",
         "[meta]",
     ]
@@ -238,7 +241,10 @@ def run_tuning(controllers: Sequence[str] = TUNABLE, trials: int = 60, n_episode
             gains, score, _ = tune_controller(name, env, n_episodes, seed, trials, sampler_seed, timeout_s, verbose)
         env.close()
         walls[name] = time.perf_counter() - t0
-        sections[name] = {**gains, **{f"tuning_{k}": v for k, v in score.items()}, "tuning_wall_s": walls[name]}
+        sections[name] = {**gains, **{f"tuning_{k}": v for k, v in score.items()}, "tuning_wall_s": round(walls[name], 1),
+                          "tuning_trials": 0 if name == "constant_voltage" else int(trials),
+                          "tuning_episodes": f"seeds {seed}-{seed + n_episodes - 1}",
+                          "tuning_command": command or "python -m piezohyd_gym.agents.tuning"}
     try:
         import optuna
 
