@@ -27,8 +27,10 @@ previous step's, shifted by one; an episode's first plan from a ramp to the quas
 voltage of the target at the true ambient.  Deterministic: nothing is sampled.
 
 **Cost and the cache.**  A plan costs about ``iterations x (H^2 / 2 + 5 H)`` actuator-steps
-of the core per env and control step (~700 at the defaults, a few ms per env-step); 100
-episodes x 1000 steps take minutes (see ``results/oracle/*.json`` for the measured time).  So the benchmark does not run it: ``python -m
+of the core per env and control step (~900 at the defaults): 2.1 ms per env-step on an idle
+2-core machine (batches of 100 envs), so 100 episodes x 1000 steps take ~3.5 min there
+(10 min measured while a tuning run shared the cores; ``results/oracle/*.json`` hold each
+run's time).  So the benchmark does not run it: ``python -m
 piezohyd_gym.agents.oracle`` runs it once on the benchmark's episodes and stores its
 actions (``results/oracle/oracle_s<seed>_n<n>_t<steps>.npz``) with its metrics
 (``.json``); :class:`CachedOracle` replays them through the ordinary ``predict``
@@ -143,6 +145,11 @@ class OracleMPC:
         self._check_limits = check_limits
         self.plan_s = 0.0
         self.calls = 0
+
+    @property
+    def ms_per_step(self) -> float:
+        """Wall time of planning per batched ``predict`` call so far [ms] (all envs together)."""
+        return 1e3 * self.plan_s / max(self.calls, 1)
 
     # -- simulation of candidate plans ------------------------------------------------
     def _simulate(self, core, op, v0: np.ndarray, actions: np.ndarray, limits: bool = False):
@@ -460,7 +467,7 @@ def run_oracle(n_episodes: int, seed: int, env_kwargs: dict[str, Any] | None = N
     wall = time.perf_counter() - t0
     env.close()
     m = controller_metrics(ro, settle_steps=int(round(SETTLE_TIME_S / cfg.dt)))
-    ms = 1e3 * oracle.plan_s / max(oracle.calls, 1)
+    ms = oracle.ms_per_step
     m["predict_ms_per_step"] = ms
     settings = {"horizon": oracle.horizon, "iterations": oracle.iterations, "first_iterations": oracle.first_iterations,
                 "effort": oracle.effort, "fd_step": oracle.fd_step, "damping": oracle.damping, "excess": oracle.excess}

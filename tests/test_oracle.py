@@ -37,6 +37,8 @@ def test_cached_oracle_replays_the_run_exactly_and_refuses_other_episodes(tmp_pa
     env = make_eval_env(2, kw)
     assert find_cache(env.unwrapped.config, tmp_path) == [run.path]
     assert find_cache(make_eval_env(2, {"max_episode_steps": 41}).unwrapped.config, tmp_path) == []
+    again = run_oracle(2, 5000, kw, out_dir=None, horizon=8, iterations=1, first_iterations=2)
+    np.testing.assert_array_equal(again.actions, run.actions)  # the oracle itself is deterministic
     replay = CachedOracle(find_cache(env.unwrapped.config, tmp_path))
     ro = rollout(replay, 2, 5000, env=env)
     np.testing.assert_array_equal(ro.error, run.rollout.error)  # deterministic: the same rollout, bit for bit
