@@ -771,10 +771,12 @@ class _PIState:
 class InverseFeedforwardPI(_InverseFeedforward):
     """Inverse-hysteresis feedforward plus PI feedback on the displacement.
 
-    Feedforward: the target ``1 + advance_steps`` ahead -> inverse valve law -> inverse
-    quasi-static hydraulics at the design ambient (207 kPa) -> input shaper -> inverse of
-    the stack's HEM minor loop, tracked by an internal copy of the hysteron state driven by
-    the applied voltage.  Feedback: ``e = x*(target_t) - x_measured``, ``x_fb = kp e +
+    Feedforward: the wanted displacements (inverse valve law of the targets) -> dynamic
+    inverse (``feedforward="fir"``, default: the :class:`PreviewInverse` over the dense
+    preview, regularisation ``fir_reg``; ``"advance"``: the target ``1 + advance_steps``
+    ahead, optionally through an :class:`InputShaper`) -> inverse quasi-static hydraulics at
+    the design ambient (207 kPa) -> inverse of the stack's HEM minor loop, tracked by an
+    internal copy of the hysteron state driven by the applied voltage.  Feedback: ``e = x*(target_t) - x_measured``, ``x_fb = kp e +
     2 pi f_i kp int e dt``, added in the displacement domain *before* the static inversion
     (as the force ``F(x_ff + x_fb) - F(x_ff)``), so the loop gain is ``kp`` across the band
     whatever the local slope.  The integral holds while the command saturates (range or

@@ -127,7 +127,6 @@ class OracleMPC:
     def __init__(self, env, horizon: int = 20, iterations: int = 3, first_iterations: int = 6, effort: float = 1e-4,
                  fd_step: float = 1e-3, damping: float = 1e-2, excess: float = 0.1, backend: str | None = None):
         from piezohyd_gym.envs.functional import check_limits
-        from piezohyd_gym.envs.valve import valve_opening
 
         self.env = env
         self.batch = _batch_of(env)
@@ -141,7 +140,6 @@ class OracleMPC:
         self.damping = float(damping)
         self.excess = float(excess)
         self.backend = backend
-        self._valve_opening = valve_opening
         self._check_limits = check_limits
         self.plan_s = 0.0
         self.calls = 0

@@ -42,7 +42,7 @@ import numpy as np
 from piezohyd_gym.envs.functional import EnvConfig
 
 from . import controllers as ctl
-from .controllers import NOMINAL_AMBIENT_PA, FeedforwardPI, LinearFeedforward
+from .controllers import NOMINAL_AMBIENT_PA, FeedforwardPI
 from .rollout import make_eval_env, rollout
 from .stats import window_rmse
 
