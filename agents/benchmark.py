@@ -61,6 +61,7 @@ import re
 import shlex
 import sys
 import time
+import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -108,10 +109,11 @@ def classical_controllers(env_config: Any) -> dict[str, Any]:
     with the gains of ``configs/classical.toml`` (``python -m piezohyd_gym.agents.tuning``,
     training seeds only).  ``oracle_mpc``: the cached oracle
     (:class:`piezohyd_gym.agents.oracle.CachedOracle`, an upper reference that sees the true
-    state, ambient and targets; its kind reads ``user``, so it is never "the best
-    classical controller") when ``./results/oracle/`` holds a cache made for this env
+    state, ambient and targets; its kind is ``oracle``, never "the best classical
+    controller") when ``./results/oracle/`` holds a cache made for this env
     config (``python -m piezohyd_gym.agents.oracle``); it replays only the episodes it
-    was made for and raises on others.  ``PIEZOHYD_ORACLE=0`` leaves it out.
+    was made for; on other episodes (``--seed``, ``--episodes``) the benchmark leaves its row
+    out with a warning.  ``PIEZOHYD_ORACLE=0`` leaves it out always.
     """
     import os
 
@@ -186,6 +188,8 @@ def _kind(ctrl: Any) -> str:
         return "sb3"
     if mod == "piezohyd_gym.agents.controllers":
         return "classical"
+    if mod == "piezohyd_gym.agents.oracle":
+        return "oracle"  # sees the true state, ambient and targets: an upper reference, never "classical"
     return "user"
 
 
@@ -487,9 +491,16 @@ def run_benchmark(
     settle = int(round(SETTLE_TIME_S / cfg.dt))
     rollouts: dict[str, Rollout] = {}
     rows: list[dict[str, Any]] = []
+    from .oracle import OracleCacheMismatch
+
     for name, ctrl in controllers.items():
-        with torch_single_thread():
-            ro = rollout(ctrl, n, seed, env=env)
+        try:
+            with torch_single_thread():
+                ro = rollout(ctrl, n, seed, env=env)
+        except OracleCacheMismatch as exc:  # a stored oracle run made for other episodes
+            warnings.warn(f"{name} left out: {exc}", stacklevel=2)
+            print(f"  {name:24s} left out: no stored run for these episodes", flush=True)
+            continue
         rollouts[name] = ro
         row = {"controller": name, "kind": _kind(ctrl), **controller_metrics(ro, settle_steps=settle)}
         rows.append(row)

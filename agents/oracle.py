@@ -2,7 +2,7 @@
 
 **What it sees that no deployed controller sees.**  :class:`OracleMPC` is built on the
 env itself (the native vector env of ``PiezoHydraulic-v0``, or anything exposing its
-:class:`~piezohyd_gym.envs.functional.PiezoBatch` as ``.unwrapped.batch``) and reads, at
+:class:`~piezohyd_gym.envs.functional.EnvState` as ``.unwrapped.state``) and reads, at
 every step, the *true* state of every actuator (ODE state and HEM hysterons), the
 episode's ambient pressure and the whole target sequence -- not only the observation's
 15-step preview.  It plans with the simulator itself: the batched core
@@ -72,16 +72,50 @@ class OracleCacheMismatch(RuntimeError):
 
 
 # ------------------------------------------------------------------------- env access
-def _batch_of(env):
-    """The :class:`PiezoBatch` behind ``env`` (the one place the oracle reaches into the env)."""
+class _EnvView:
+    """A live read-only view of the true state of a native ``PiezoHydraulic-v0`` vector env
+    (its ``EnvParams`` and current ``EnvState``): the one place the oracle reaches into the env."""
+
+    def __init__(self, env):
+        self._env = env
+        p = env.params
+        self.cfg = p.config
+        self.plant = p.plant
+        self.x2_limit_m = p.x2_limit_m
+        self.n = p.n
+
+    def _state(self):
+        st = self._env.state
+        if st is None:
+            raise RuntimeError("the oracle's env has not been reset")
+        return st
+
+    @property
+    def core(self):
+        return self._state().core
+
+    @property
+    def op(self):
+        return self._state().op
+
+    @property
+    def steps(self):
+        return self._state().steps
+
+    @property
+    def targets(self):
+        return self._state().targets
+
+
+def _batch_of(env) -> _EnvView:
+    """The true state behind ``env`` (the native vector env's ``params`` and ``state``)."""
     u = getattr(env, "unwrapped", env)
-    b = getattr(u, "batch", None)
-    if b is None:
+    if not (hasattr(u, "params") and hasattr(u, "state") and hasattr(u, "num_envs")):
         raise TypeError(
             f"the oracle needs the native vector env of PiezoHydraulic-v0 (gymnasium.make_vec(..., "
-            f"vectorization_mode=None)), whose .unwrapped.batch holds the true state; got {type(u).__name__}"
+            f"vectorization_mode=None)), whose .unwrapped.state holds the true state; got {type(u).__name__}"
         )
-    return b
+    return _EnvView(u)
 
 
 def _tile_op(op, reps: int):

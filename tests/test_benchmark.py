@@ -266,3 +266,17 @@ def test_settled_metrics_and_seed_statistics_in_the_tables(tmp_path):
     assert "## Statistics over training seeds" in md and "| hold | 2 |" in md and "feedforward_pi's" in md
     eps = _read_csv(tmp_path / "benchmark" / "benchmark_episodes.csv")
     assert "rmse_settled" in eps[0]
+
+
+def test_a_stored_oracle_run_for_other_episodes_is_left_out_with_a_warning(tmp_path):
+    """``piezohyd benchmark --seed X`` from the project root: the shipped oracle cache does not cover X."""
+    from piezohyd_gym.agents.oracle import CachedOracle, find_cache
+    from piezohyd_gym.envs.config import EnvConfig
+
+    caches = find_cache(EnvConfig(), Path(__file__).resolve().parents[1] / "results" / "oracle")
+    if not caches:
+        pytest.skip("no stored oracle run in results/oracle")
+    ctrls = {"oracle_mpc": CachedOracle(caches), "hold_0V": ConstantVoltage(0.0)}
+    with pytest.warns(UserWarning, match="oracle_mpc left out"):
+        res = run_benchmark(ctrls, out_dir=tmp_path, n_episodes=2, seed=123, env_kwargs={"max_episode_steps": 50})
+    assert [r["controller"] for r in res.rows] == ["hold_0V"]
