@@ -660,7 +660,7 @@ def _markdown(rows, rollouts, cfg, *, n, seed, quick, env_kwargs, command, picks
         "",
         _md_table(rows, main_cols),
         "",
-        "## RMSE by ambient-pressure bin",
+        "## RMSE (whole episode) by ambient-pressure bin",
         "",
         _md_table(rows, bin_cols),
         "",
