@@ -19,6 +19,7 @@ Metrics per controller (``results/benchmark/benchmark.csv``, one row each):
   the steps after the first :data:`SETTLE_TIME_S` (2 ms) of every episode (each starts at
   rest at 0 V, valve fully open, ambient unknown); ``rmse_startup`` over the window before;
   ``cvar10_settled_rmse`` -- the mean per-episode settled RMSE of the worst 10 % episodes;
+  ``iqm_settled_rmse`` -- the interquartile mean of the per-episode settled RMSE;
 * ``rmse`` -- RMS of ``opening - target`` over all steps of all episodes; ``mae`` its mean
   absolute value; ``max_abs_error``;
 * ``worst10_rmse`` -- mean of the per-episode RMSE over the worst 10 % of episodes;
@@ -221,6 +222,7 @@ def controller_metrics(ro: Rollout, bins: Sequence[float] = AMBIENT_BINS_PA,
         "rmse_settled": rmse_settled,
         "rmse_startup": rmse_startup,
         "cvar10_settled_rmse": _cvar10(ep_settled),
+        "iqm_settled_rmse": iqm(ep_settled[np.isfinite(ep_settled)]) if np.isfinite(ep_settled).any() else float("nan"),
         "rmse": float(np.sqrt(np.mean(err**2))),
         "mae": float(np.mean(np.abs(err))),
         "worst10_rmse": _cvar10(ep_rmse),
@@ -622,7 +624,7 @@ def _markdown(rows, rollouts, cfg, *, n, seed, quick, env_kwargs, command, picks
     main_cols = [
         ("controller", "controller"), ("kind", "kind"), ("rmse_settled", "settled RMSE"),
         ("rmse_startup", "start-up RMSE"), ("rmse", "RMSE (whole)"),
-        ("cvar10_settled_rmse", "worst 10 % settled"), ("mae", "MAE"),
+        ("cvar10_settled_rmse", "worst 10 % settled"), ("iqm_settled_rmse", "IQM episode settled"), ("mae", "MAE"),
         ("worst10_rmse", "worst 10 % RMSE"), ("max_abs_error", "max abs err"),
         ("violations", "violations"), ("effort_mean_abs_dv_v", "mean abs dV [V]"),
         ("rms_voltage_v", "RMS voltage [V]"), ("mean_return", "mean return"),
@@ -655,7 +657,7 @@ def _markdown(rows, rollouts, cfg, *, n, seed, quick, env_kwargs, command, picks
         f"{SETTLE_TIME_S * 1e3:g} ms ({settle} steps) of every episode; **start-up RMSE**: over those first steps "
         "(every episode starts at rest at 0 V, valve fully open, ambient unknown); RMSE (whole) / MAE / max: over "
         "all steps; worst 10 % settled / worst 10 % RMSE: mean of the per-episode (settled / whole) RMSE over the "
-        "worst 10 % of episodes (CVaR); violations: episodes ended by a physical limit; effort: mean |dV| per "
+        "worst 10 % of episodes (CVaR); IQM episode settled: interquartile mean of the per-episode settled RMSE; violations: episodes ended by a physical limit; effort: mean |dV| per "
         "step and RMS voltage.",
         "",
         _md_table(rows, main_cols),
