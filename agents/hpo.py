@@ -533,7 +533,7 @@ def _spawn(target: Callable, spec: Any, jobs: int) -> None:
 def _settle_steps(env_kwargs: dict) -> int:
     from piezohyd_gym.envs.functional import EnvConfig
 
-    from .benchmark import SETTLE_TIME_S
+    from .metrics import SETTLE_TIME_S
 
     cfg = EnvConfig.from_kwargs(dict(env_kwargs))
     settle = int(round(SETTLE_TIME_S / cfg.dt))

@@ -68,6 +68,19 @@ class _DictExprError(ValueError):
     pass
 
 
+
+ALGOS = ("ppo", "sac", "td3")
+
+
+def algo_class(algo: str):
+    """The SB3 class of ``algo`` (``"ppo"``, ``"sac"`` or ``"td3"``)."""
+    import stable_baselines3 as sb3
+
+    key = algo.lower()
+    if key not in ALGOS:
+        raise ValueError(f"unknown algo {algo!r}; expected one of {ALGOS}")
+    return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[key]
+
 def _eval_node(node: ast.AST, where: str) -> Any:
     if isinstance(node, ast.Constant):
         return node.value
@@ -248,7 +261,6 @@ class AlgoConfig:
 
 
 def _algo_kwargs(algo: str) -> set[str]:
-    from .sb3_models import algo_class
 
     sig = inspect.signature(algo_class(algo).__init__)
     return {p for p in sig.parameters if p not in _RESERVED}

@@ -487,7 +487,7 @@ def run_oracle(n_episodes: int, seed: int, env_kwargs: dict[str, Any] | None = N
                verbose: bool = False, **oracle_kw) -> OracleRun:
     """Run :class:`OracleMPC` on the benchmark's episodes (:func:`~piezohyd_gym.agents.rollout.rollout`
     with the same seeds and stratified ambient pressures) and store the cache in ``out_dir``."""
-    from .benchmark import SETTLE_TIME_S, controller_metrics
+    from .metrics import SETTLE_TIME_S, controller_metrics
     from .rollout import make_eval_env, rollout
 
     env = make_eval_env(n_episodes, env_kwargs)
@@ -527,7 +527,7 @@ def run_oracle(n_episodes: int, seed: int, env_kwargs: dict[str, Any] | None = N
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from .benchmark import DEFAULT_EPISODES, DEFAULT_SEED
+    from .metrics import DEFAULT_EPISODES, DEFAULT_SEED
 
     p = argparse.ArgumentParser(
         prog="python -m piezohyd_gym.agents.oracle",

@@ -22,20 +22,9 @@ from typing import Any
 
 import numpy as np
 
+from .hyperparams import ALGOS, algo_class  # re-exported: the SB3 class of each algorithm
+
 __all__ = ["ALGOS", "algo_class", "algo_from_name", "vecnormalize_path", "NormalizedPolicy", "load_sb3_controller"]
-
-ALGOS = ("ppo", "sac", "td3")
-
-
-def algo_class(algo: str):
-    """The SB3 class of ``algo`` (``"ppo"``, ``"sac"`` or ``"td3"``)."""
-    import stable_baselines3 as sb3
-
-    key = algo.lower()
-    if key not in ALGOS:
-        raise ValueError(f"unknown algo {algo!r}; expected one of {ALGOS}")
-    return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[key]
-
 
 def algo_from_name(path: str | Path) -> str:
     """The algorithm of a model file from its name prefix (``ppo_``, ``sac_``, ``td3_``)."""

@@ -43,13 +43,13 @@ from piezohyd_gym.envs.config import EnvConfig
 
 from . import controllers as ctl
 from .controllers import NOMINAL_AMBIENT_PA, FeedforwardPI
+from .metrics import SETTLE_TIME_S
 from .rollout import make_eval_env, rollout
 from .stats import window_rmse
 
 __all__ = ["tune_pi", "objective_value", "tune_constant_voltage", "tune_controller", "SEARCH_SPACES", "write_gains",
            "run_tuning", "main"]
 
-SETTLE_TIME_S = 2e-3  # the benchmark's start-up window (agents.benchmark.SETTLE_TIME_S)
 TUNABLE = ("constant_voltage", "feedforward_pi", "inverse_ff_pi", "inverse_ff_dob")
 _REPO = Path(__file__).resolve().parent.parent
 #: the committed gains file of a source checkout; elsewhere (an installed wheel) ./classical.toml,

@@ -1,6 +1,7 @@
 """piezohyd-gym: a piezohydraulic microjet actuator simulator and control benchmark."""
 
-from .physics.params import ActuatorParams, available_params, load_params, save_params
+from .physics.model import load_params
+from .physics.params import ActuatorParams, available_params, save_params
 from .simulate import SimulationResult, simulate
 from .envs import register_envs as _register_envs
 

@@ -18,7 +18,7 @@ from piezohyd_gym.physics import core  # noqa: E402
 from piezohyd_gym.physics.core import CoreState, advance, initial_state  # noqa: E402
 from piezohyd_gym.physics.integrators import STATE_SCALE  # noqa: E402
 from piezohyd_gym.physics.model import Plant  # noqa: E402
-from piezohyd_gym.physics.params import load_params  # noqa: E402
+from piezohyd_gym.physics.model import load_params  # noqa: E402
 
 DT = 2e-5  # [s] the environment's control step
 AMBIENT = np.array([0.0, 300e3, 690e3])  # [Pa]

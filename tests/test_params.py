@@ -18,7 +18,8 @@ from hypothesis import strategies as st
 
 import piezohyd_gym as pg
 from piezohyd_gym.physics import choices as ch
-from piezohyd_gym.physics.params import ActuatorParams, available_params, load_params
+from piezohyd_gym.physics.model import load_params
+from piezohyd_gym.physics.params import ActuatorParams, available_params
 
 SHIPPED = ("calibrated", "paper", "paper_refit", "uncalibrated")
 HINT = (

@@ -26,7 +26,8 @@ from typing import Any, Callable, NamedTuple
 import numpy as np
 
 from ..physics.integrators import METHODS
-from ..physics.params import ActuatorParams, load_params
+from ..physics.model import load_params
+from ..physics.params import ActuatorParams
 from . import targets as tg
 from .valve import DEFAULT_JET_DIAMETER_M, DEFAULT_SEAT_GAP_M
 

@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from .choices import BULK_MODULUS_MODEL
-from .params import FluidParams
+from .params import FluidParams, nozzle_loss_factor
 
 __all__ = [
     "MIN_ABS_PRESSURE_PA",
@@ -89,12 +89,4 @@ def nozzle_resistance(f: FluidParams, piston_area_m2: float) -> float:
     orifice area; with mass flow ``m' = rho Q``, ``R_f = d(dP)/dm' = Q_nom [(1+K_L)/A_o^2 - 1/A_pi^2]``
     frozen at the nominal flow ``Q_nom`` (the paper found the flow dependence negligible).
     """
-    a_o = np.pi * (0.5 * f.orifice_diameter_m) ** 2
-    k = (1.0 + f.loss_coefficient) / a_o**2 - 1.0 / piston_area_m2**2
-    if not k > 0:
-        raise ValueError(
-            f"[fluid] orifice_diameter_m = {f.orifice_diameter_m!r} gives no positive nozzle loss against "
-            f"the piston ([stack] piston_area_m2 = {piston_area_m2!r}): the orifice area must be below "
-            "sqrt(1 + loss_coefficient) times the piston area"
-        )
-    return float(f.nominal_flow_m3_per_s * k)
+    return float(f.nominal_flow_m3_per_s * nozzle_loss_factor(f, piston_area_m2))

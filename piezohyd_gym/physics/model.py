@@ -36,10 +36,10 @@ import numpy as np
 from . import diaphragm as dia
 from . import fluid as fl
 from .choices import BIAS_MODE, STACK_MODEL
-from .params import ActuatorParams, load_params
+from .params import ActuatorParams, read_params_and_source
 from .stack import HEMGrid, hem_grid
 
-__all__ = ["Plant", "get_plant", "OperatingPoint", "X1", "V1", "P1", "P2", "X2", "V2", "NX", "rhs", "rhs_jac"]
+__all__ = ["Plant", "get_plant", "load_params", "OperatingPoint", "X1", "V1", "P1", "P2", "X2", "V2", "NX", "rhs", "rhs_jac"]
 
 X1, V1, P1, P2, X2, V2 = range(6)
 NX = 6
@@ -152,6 +152,37 @@ class Plant:
         x[:, P2] = op.rest_pa
         x[:, X2] = op.x2_rest_m
         return x
+
+
+_REST_KEYS = (
+    "[operating] bias_pressure_pa, bias_mode and the membrane law "
+    "([diaphragm] kinematics, radius_m, thickness_m, ogden_mu_pa, ogden_alpha)"
+)
+
+
+def load_params(name_or_path=None) -> ActuatorParams:
+    """Load a parameter set by name (``"calibrated"``, ``"paper"``, ...) or TOML path.
+
+    ``None`` gives the default set, the calibrated one; an :class:`ActuatorParams` is
+    returned as it is.  The named sets are package data (``configs/actuator_<name>.toml``
+    in the project), read with :mod:`importlib.resources`.  Every key is checked
+    (:func:`piezohyd_gym.physics.params.read_params_and_source`), and then the set must have
+    a rest state at ambient 0 Pa (this is why the loader lives beside the plant: the
+    parameter module imports nothing of the physics).  Anything else raises ``TypeError``
+    saying what ``params`` may be.
+    """
+    if isinstance(name_or_path, ActuatorParams):
+        return name_or_path
+    params, source = read_params_and_source(name_or_path)
+    try:
+        get_plant(params).operating_point(0.0, n=1)
+    except ValueError as exc:
+        op = params.operating
+        raise ValueError(
+            f"[operating] bias_pressure_pa = {op.bias_pressure_pa!r} ({op.bias_mode}) leaves no rest "
+            f"state at ambient pressure 0 Pa in {source}: {exc}; the rest state is set by {_REST_KEYS}"
+        ) from None
+    return params
 
 
 @lru_cache(maxsize=16)

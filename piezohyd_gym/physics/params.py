@@ -1,7 +1,7 @@
 """Parameters of the piezohydraulic actuator model, as frozen dataclasses.
 
 Every quantity is SI; the field name or its comment gives the unit.  A parameter set is
-read from a TOML file in ``configs/`` by :func:`load_params`; the sections mirror the
+read from a TOML file in ``configs/`` by :func:`piezohyd_gym.load_params` (:func:`piezohyd_gym.physics.model.load_params`); the sections mirror the
 physical sub-systems (see ``shared/docs/model-notes.md``):
 
 * ``stack``      -- PZT stack and piston (linear piezoelectric or ferroelectric HEM),
@@ -54,7 +54,7 @@ __all__ = [
     "DiaphragmParams",
     "OperatingParams",
     "ActuatorParams",
-    "load_params",
+    "read_params_and_source",
     "save_params",
     "available_params",
     "CONFIG_PACKAGE",
@@ -350,6 +350,24 @@ assert {(c.section, c.field) for c in ch.PARAM_CHOICES} == {
 }, "choices.PARAM_CHOICES and the choice fields of the parameter sections differ"
 
 
+def nozzle_loss_factor(f: "FluidParams", piston_area_m2: float) -> float:
+    """The geometric factor ``(1 + K_L)/A_o^2 - 1/A_pi^2`` [1/m^4] of the nozzle's Bernoulli loss.
+
+    Defined here, beside the parameters it checks, and used by
+    :func:`piezohyd_gym.physics.fluid.nozzle_resistance` (``R_f = Q_nom`` times this factor).
+    It must be positive: the orifice must be smaller than the piston.
+    """
+    a_o = math.pi * (0.5 * f.orifice_diameter_m) ** 2
+    k = (1.0 + f.loss_coefficient) / a_o**2 - 1.0 / piston_area_m2**2
+    if not k > 0:
+        raise ValueError(
+            f"[fluid] orifice_diameter_m = {f.orifice_diameter_m!r} gives no positive nozzle loss against "
+            f"the piston ([stack] piston_area_m2 = {piston_area_m2!r}): the orifice area must be below "
+            "sqrt(1 + loss_coefficient) times the piston area"
+        )
+    return k
+
+
 def _keys(section: str) -> list[str]:
     return [f.name for f in fields(_SECTIONS[section])]
 
@@ -372,9 +390,7 @@ class ActuatorParams:
             v = getattr(self, sec)
             if not isinstance(v, klass):
                 raise TypeError(f"section {sec} must be a {klass.__name__}, got {v!r}")
-        from .fluid import nozzle_resistance  # fluid imports this module
-
-        nozzle_resistance(self.fluid, self.stack.piston_area_m2)  # raises naming both keys
+        nozzle_loss_factor(self.fluid, self.stack.piston_area_m2)  # raises naming both keys
 
     def replace(self, **sections: dict[str, Any] | Any) -> "ActuatorParams":
         """Copy with some fields replaced: ``p.replace(fluid={"chamber1_volume_m3": 2e-6})``."""
@@ -406,7 +422,7 @@ class ActuatorParams:
 
         Every section and key must be there, unless ``base`` is given or ``data`` has
         ``"extends"`` (a shipped set name, or a ``.toml`` path relative to the working
-        directory; :func:`load_params` resolves a file's relative to the file): then the
+        directory; :func:`piezohyd_gym.load_params` resolves a file's relative to the file): then the
         values ``data`` does not set are the base's.  Errors name the key and ``source``.
         """
         return _build(data, source, Path.cwd(), (source,), base)
@@ -418,12 +434,6 @@ _HINT = (
     'extends = "calibrated" (a shipped set name, or a .toml path relative to the file) '
     "to inherit the values it does not set"
 )
-
-_REST_KEYS = (
-    "[operating] bias_pressure_pa, bias_mode and the membrane law "
-    "([diaphragm] kinematics, radius_m, thickness_m, ogden_mu_pa, ogden_alpha)"
-)
-
 
 def _params_type_error(x: Any) -> TypeError:
     return TypeError(
@@ -480,22 +490,7 @@ def _build(
         params = ActuatorParams(name=name, **kw)
     except (ValueError, TypeError) as exc:
         raise type(exc)(f"{exc} in {source}") from None
-    _check_rest_state(params, source)
     return params
-
-
-def _check_rest_state(params: ActuatorParams, source: str) -> None:
-    """The set must have a rest state at ambient 0 Pa (builds, and caches, its plant)."""
-    from .model import get_plant  # model imports this module
-
-    try:
-        get_plant(params).operating_point(0.0, n=1)
-    except ValueError as exc:
-        op = params.operating
-        raise ValueError(
-            f"[operating] bias_pressure_pa = {op.bias_pressure_pa!r} ({op.bias_mode}) leaves no rest "
-            f"state at ambient pressure 0 Pa in {source}: {exc}; the rest state is set by {_REST_KEYS}"
-        ) from None
 
 
 def _locate(ref: str | os.PathLike, base_dir: Path | None) -> tuple[str, bytes, Path, str]:
@@ -545,22 +540,23 @@ def available_params() -> list[str]:
     return sorted(_shipped_sets())
 
 
-def load_params(name_or_path: str | os.PathLike | ActuatorParams | None = None) -> ActuatorParams:
-    """Load a parameter set by name (``"calibrated"``, ``"paper"``, ...) or TOML path.
+def read_params_and_source(
+    name_or_path: str | os.PathLike | ActuatorParams | None = None,
+) -> tuple[ActuatorParams, str]:
+    """Read a parameter set by name or TOML path, with every per-key check; ``(set, source)``.
 
-    ``None`` gives the default set, the calibrated one; an :class:`ActuatorParams` is
-    returned as it is.  The named sets are package data (``configs/actuator_<name>.toml``
-    in the project), read with :mod:`importlib.resources`.  Anything else raises
-    ``TypeError`` saying what ``params`` may be.
+    The checks that need the physics (a rest state at ambient 0 Pa) are made by
+    :func:`piezohyd_gym.physics.model.load_params` (``piezohyd_gym.load_params``), which is
+    what to call; this module imports nothing of the physics.
     """
     if isinstance(name_or_path, ActuatorParams):
-        return name_or_path
+        return name_or_path, "<ActuatorParams>"
     if name_or_path is None:
         name_or_path = "calibrated"
     if not isinstance(name_or_path, (str, os.PathLike)):
         raise _params_type_error(name_or_path)
     source, raw, folder, ident = _locate(name_or_path, None)
-    return _build(_parse(source, raw), source, folder, (ident,))
+    return _build(_parse(source, raw), source, folder, (ident,)), source
 
 
 def _toml_value(v: Any) -> str:

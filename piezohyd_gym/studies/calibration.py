@@ -36,7 +36,8 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares, minimize
 
-from ..physics.params import ActuatorParams, load_params, save_params
+from ..physics.model import load_params
+from ..physics.params import ActuatorParams, save_params
 from ..physics.statics import loop_width, peak_force, quasi_static_peaks
 from ..simulate import simulate
 

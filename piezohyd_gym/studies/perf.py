@@ -198,7 +198,7 @@ def _vector_rate(env_id: str, n: int, steps: int, repeats: int, **kwargs) -> flo
 
 
 def _env_numbers(ns: list[int], quick: bool) -> dict[str, Any]:
-    from ..physics.params import load_params
+    from ..physics.model import load_params
 
     linear = load_params().replace(stack={"model": "linear"})
     rep = 3 if quick else 7

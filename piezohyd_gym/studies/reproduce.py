@@ -25,7 +25,7 @@ from .calibration import load_table2, peak_response, table2_comparison
 from ..physics import diaphragm as dia
 from ..physics.core import advance, initial_state
 from ..physics.model import V1, X2, rhs_jac
-from ..physics.params import load_params
+from ..physics.model import load_params
 from ..physics.model import get_plant
 from ..simulate import simulate
 
