@@ -41,6 +41,8 @@ __all__ = [
     "area",
     "darea",
     "stretch",
+    "rest_branch",
+    "polish_rest",
     "MIN_STRETCH",
 ]
 
@@ -194,3 +196,30 @@ def area(x, p: DiaphragmParams) -> np.ndarray:
 def darea(x, p: DiaphragmParams) -> np.ndarray:
     """``d area / dx`` [m]."""
     return _law(p, free_sphere=_fs_darea, clamped_cavity=_cc_darea)(np.asarray(x, dtype=float), p)
+
+
+def rest_branch(p: DiaphragmParams) -> tuple[np.ndarray, np.ndarray, float]:
+    """The monotone branch of the elastic law from 0 up to its first maximum, for rest solves.
+
+    Returns ``(x [m], P_el(x) [Pa], instability pressure [Pa])`` on a grid of 6001 points
+    over ``0 .. 6 R`` (``inf`` if the law has no maximum there).
+    """
+    xs = np.linspace(0.0, 6.0 * p.radius_m, 6001)
+    ps = pressure(xs, p)
+    dp = np.diff(ps)
+    stop = int(np.argmax(dp <= 0)) if np.any(dp <= 0) else len(dp)
+    instability = float(ps[stop]) if stop < len(dp) else np.inf
+    return xs[: stop + 1], ps[: stop + 1], instability
+
+
+def polish_rest(x: np.ndarray, net_pa: np.ndarray, p: DiaphragmParams) -> np.ndarray:
+    """Newton polish of the rest displacement ``P_el(x) = net_pa`` from ``x`` on a monotone branch."""
+    x = np.asarray(x, float)
+    for _ in range(30):
+        g = pressure(x, p) - net_pa
+        dg = dpressure(x, p)
+        step = np.where(np.abs(dg) > 0, g / np.where(dg == 0, 1.0, dg), 0.0)
+        x = x - step
+        if np.all(np.abs(step) < 1e-15):
+            break
+    return x

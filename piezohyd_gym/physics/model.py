@@ -58,6 +58,16 @@ class OperatingPoint:
         return int(self.ambient_pa.shape[0])
 
 
+def rest_pressure(op, ambient_pa: np.ndarray) -> np.ndarray:
+    """Internal rest (bias) pressure [Pa] at ambient pressures ``ambient_pa`` (``OperatingParams`` ``op``)."""
+    amb = np.asarray(ambient_pa, float)
+    return BIAS_MODE.pick(
+        op.bias_mode,
+        tracks_ambient=lambda: amb + op.bias_pressure_pa,
+        absolute=lambda: np.full_like(amb, op.bias_pressure_pa),
+    )()
+
+
 class Plant:
     """Derived constants of one parameter set (immutable after construction)."""
 
@@ -80,13 +90,7 @@ class Plant:
         self.hem_p0 = self.hem.rest_polarization() if self.hem is not None else 0.0
         # monotone branch of the elastic law from 0 up to its first maximum, for rest solves
         R = d.radius_m
-        xs = np.linspace(0.0, 6.0 * R, 6001)
-        ps = dia.pressure(xs, d)
-        dp = np.diff(ps)
-        stop = int(np.argmax(dp <= 0)) if np.any(dp <= 0) else len(dp)
-        self._branch_x = xs[: stop + 1]
-        self._branch_p = ps[: stop + 1]
-        self.instability_pa = float(ps[stop]) if stop < len(dp) else np.inf
+        self._branch_x, self._branch_p, self.instability_pa = dia.rest_branch(d)
         xn = np.linspace(0.0, -0.75 * R, 3001)
         self._neg_x = xn[::-1]
         self._neg_p = dia.pressure(xn, d)[::-1]
@@ -111,15 +115,7 @@ class Plant:
             np.interp(net, self._branch_p, self._branch_x),
             np.interp(net, self._neg_p, self._neg_x),
         )
-        d = self.params.diaphragm
-        for _ in range(30):  # Newton polish on the monotone branch
-            g = dia.pressure(x, d) - net
-            dg = dia.dpressure(x, d)
-            step = np.where(np.abs(dg) > 0, g / np.where(dg == 0, 1.0, dg), 0.0)
-            x = x - step
-            if np.all(np.abs(step) < 1e-15):
-                break
-        return x
+        return dia.polish_rest(x, net, self.params.diaphragm)
 
     def operating_point(self, ambient_pa: np.ndarray | float, n: int | None = None) -> OperatingPoint:
         """Rest conditions for ambient pressures ``ambient_pa`` (scalar broadcast to ``n``)."""
@@ -131,11 +127,7 @@ class Plant:
         if not np.all(np.isfinite(amb)):
             raise ValueError("ambient_pressure must be finite, got NaN or infinity")
         op = self.params.operating
-        rest = BIAS_MODE.pick(
-            op.bias_mode,
-            tracks_ambient=lambda: amb + op.bias_pressure_pa,
-            absolute=lambda: np.full_like(amb, op.bias_pressure_pa),
-        )()
+        rest = rest_pressure(op, amb)
         p_vac = -self.params.fluid.atmospheric_pressure_pa
         if not np.all(rest > p_vac):
             raise ValueError(

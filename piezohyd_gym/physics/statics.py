@@ -16,7 +16,7 @@ import numpy as np
 from . import diaphragm as dia
 from . import fluid as fl
 from .choices import STACK_MODEL
-from .model import get_plant
+from .model import get_plant, rest_pressure
 from .params import ActuatorParams
 from .stack import field_from_voltage, hem_grid
 
@@ -80,29 +80,18 @@ def rest_point(params: ActuatorParams, ambient_pa: float = 0.0) -> tuple[float, 
     (same branch, same Newton polish) without building the plant: the calibration calls this
     thousands of times with new parameters, and the plant's HEM grid is not needed here.
     """
-    op, d = params.operating, params.diaphragm
+    d = params.diaphragm
     amb = float(ambient_pa)
-    rest = amb + op.bias_pressure_pa if op.bias_mode == "tracks_ambient" else op.bias_pressure_pa
+    rest = float(rest_pressure(params.operating, amb))
     net = rest - amb
     if not net >= 0.0:  # inward rest load: the plant's negative branch
         o = get_plant(params).operating_point(amb, n=1)
         return float(o.x2_rest_m[0]), float(o.rest_pa[0])
-    xs = np.linspace(0.0, 6.0 * d.radius_m, 6001)  # the plant's grid: bit-identical roots
-    ps = dia.pressure(xs, d)
-    dp = np.diff(ps)
-    stop = int(np.argmax(dp <= 0)) if np.any(dp <= 0) else len(dp)
-    if stop < len(dp) and net >= ps[stop]:
+    xs, ps, instability = dia.rest_branch(d)  # the plant's branch and polish: bit-identical roots
+    if net >= instability:
         get_plant(params).operating_point(amb, n=1)  # raises the plant's ValueError (no stable rest)
-    x = np.interp(np.array([net]), ps[: stop + 1], xs[: stop + 1])
-    for _ in range(30):  # Newton polish on the monotone branch, as the plant does
-        g = dia.pressure(x, d) - net
-        dg = dia.dpressure(x, d)
-        step = np.where(np.abs(dg) > 0, g / np.where(dg == 0, 1.0, dg), 0.0)
-        x = x - step
-        if np.all(np.abs(step) < 1e-15):
-            break
-    x = float(x[0])
-    return x, rest
+    x = dia.polish_rest(np.interp(np.array([net]), ps, xs), net, d)
+    return float(x[0]), rest
 
 
 def quasi_static_peaks(params: ActuatorParams, forces_n: np.ndarray, ambient_pa: float = 0.0) -> np.ndarray:
