@@ -106,6 +106,7 @@ __all__ = [
     "initial",
     "reset_rows",
     "transition",
+    "step",
     "observe",
     "observation",
     "reward",
@@ -715,6 +716,18 @@ def transition_info(
     if obs_clipped is None:
         obs_clipped = observe(next_state, params)[1]
     return _info(next_state, obs_clipped, with_violations=True)
+
+
+def step(state: EnvState, action: Any, params: EnvParams):
+    """One step of ``n`` envs, as both shells take it: ``(next_state, obs, reward, terminated,
+    truncated, info)`` (``obs`` a new float32 array (n, d), the rest as :func:`reward`,
+    :func:`terminal`, :func:`truncated` and :func:`transition_info` give them)."""
+    nxt = transition(state, action, None, params)
+    obs, clipped = observe(nxt, params)
+    rew = reward(state, action, nxt, None, params)
+    term = terminal(nxt, None, params)
+    trunc = truncated(nxt, params, term)
+    return nxt, obs, rew, term, trunc, transition_info(state, action, nxt, params, clipped)
 
 
 def snapshot(state: EnvState, params: EnvParams, i: int) -> dict[str, Any]:

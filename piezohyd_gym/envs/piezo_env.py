@@ -296,12 +296,7 @@ class PiezoHydraulicEnv(gym.Env):
         if self._ended:
             raise RuntimeError("step() called after the episode ended (terminated or truncated); call reset() first")
         p = self._params
-        nxt = F.transition(state, action, None, p)
-        obs, clipped = F.observe(nxt, p)
-        reward = F.reward(state, action, nxt, None, p)
-        terminated = F.terminal(nxt, None, p)
-        truncated = F.truncated(nxt, p, terminated)
-        info = F.transition_info(state, action, nxt, p, clipped)
+        nxt, obs, reward, terminated, truncated, info = F.step(state, action, p)
         self._state = nxt
         term, trunc = bool(terminated[0]), bool(truncated[0])
         self._ended = term or trunc

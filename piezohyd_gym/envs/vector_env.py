@@ -242,12 +242,7 @@ class PiezoHydraulicVectorEnv(VectorEnv):
         if state is None or not self._started.all():
             raise RuntimeError("reset() must be called before step()")
         p = self._params
-        nxt = F.transition(state, actions, None, p)
-        obs, clipped = F.observe(nxt, p)
-        reward = F.reward(state, actions, nxt, None, p)
-        terminated = F.terminal(nxt, None, p)
-        truncated = F.truncated(nxt, p, terminated)
-        info = F.transition_info(state, actions, nxt, p, clipped)
+        nxt, obs, reward, terminated, truncated, info = F.step(state, actions, p)
         stepped = nxt
         done = terminated | truncated
         if done.any():
