@@ -11,8 +11,10 @@ import numpy as np
 from .checks import require_finite
 from .physics.bounds import (
     STATE_BOUND_NAMES,
+    STATE_BOUNDS,
     SimulationDiverged,
     describe_violation,
+    displacement_at_stretch,
     input_range_violation,
     state_violations,
 )
@@ -157,9 +159,10 @@ def simulate(
     xs = np.empty((T, n, 6))
     forces = np.empty((T, n))
     pol = np.empty((T, n)) if plant.hem is not None else None
+    x2_lim = displacement_at_stretch(STATE_BOUNDS.max_stretch, plant.params.diaphragm)
     for k in range(T):
         state = advance(plant, op, state, vb[:, k], float(dt), substeps, method)
-        bad = state_violations(plant, op, state.x, state.hysterons)
+        bad = state_violations(plant, op, state.x, state.hysterons, x2_limit_m=x2_lim)
         if any(b.any() for b in bad.values()):
             _diverged(bad, k, float(dt), substeps, method)
         xs[k] = state.x

@@ -274,8 +274,7 @@ def test_a_stored_oracle_run_for_other_episodes_is_left_out_with_a_warning(tmp_p
     from piezohyd_gym.envs.config import EnvConfig
 
     caches = find_cache(EnvConfig(), Path(__file__).resolve().parents[1] / "results" / "oracle")
-    if not caches:
-        pytest.skip("no stored oracle run in results/oracle")
+    assert caches, "the project ships a stored oracle run in results/oracle"
     ctrls = {"oracle_mpc": CachedOracle(caches), "hold_0V": ConstantVoltage(0.0)}
     with pytest.warns(UserWarning, match="oracle_mpc left out"):
         res = run_benchmark(ctrls, out_dir=tmp_path, n_episodes=2, seed=123, env_kwargs={"max_episode_steps": 50})

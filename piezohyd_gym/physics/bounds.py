@@ -145,11 +145,16 @@ def state_violations(
     x: np.ndarray,
     hysterons: np.ndarray | None = None,
     bounds: StateBounds = STATE_BOUNDS,
+    x2_limit_m: float | None = None,
 ) -> dict[str, np.ndarray]:
-    """Per-row violations of the state bounds: ``{name: bool array (N,)}`` (:data:`STATE_BOUND_NAMES`)."""
+    """Per-row violations of the state bounds: ``{name: bool array (N,)}`` (:data:`STATE_BOUND_NAMES`).
+
+    ``x2_limit_m``: :func:`displacement_at_stretch` of ``bounds.max_stretch``, if the caller
+    has it (a loop over samples computes it once).
+    """
     p = plant.params
     atm = p.fluid.atmospheric_pressure_pa
-    x2_lim = displacement_at_stretch(bounds.max_stretch, p.diaphragm)
+    x2_lim = displacement_at_stretch(bounds.max_stretch, p.diaphragm) if x2_limit_m is None else x2_limit_m
     with np.errstate(invalid="ignore"):
         reach = np.abs(x[:, X2]) if p.diaphragm.kinematics == "clamped_cavity" else x[:, X2]
         p_abs_lo = np.minimum(x[:, P1], x[:, P2]) + atm
