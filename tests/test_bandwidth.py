@@ -81,7 +81,9 @@ def test_nozzle_estimate_reproduces_the_plant_and_adds_a_lower_mode(rows):
 
 def test_free_air_fraction_of_the_shipped_share():
     f = pg.load_params("calibrated").fluid
-    assert free_air_fraction(f) == pytest.approx(3.40e-3, rel=0.01)  # 0.34 % at 507 kPa absolute
+    assert f.air_compliance_fraction == 0.1  # the argued default (README: "Ambient pressure")
+    # phi = f (1/70 MPa - 1/1150 MPa) * 507 kPa = 0.1 * 1.3416e-8 * 5.07e5: 0.068 % at 507 kPa absolute
+    assert free_air_fraction(f) == pytest.approx(6.80e-4, rel=0.01)
     assert free_air_fraction(f, f.reference_abs_pressure_pa / 2) == pytest.approx(2 * free_air_fraction(f))
     assert free_air_fraction(f.__class__(bulk_modulus_model="constant")) == 0.0
 

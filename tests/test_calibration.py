@@ -103,7 +103,7 @@ def test_jacobian_finds_the_volume_mu3_trade_off(stacked, table):
     # 400 V is the only point that measures the small-stretch stiffness (mu1, mu2)
     J = np.array(h["jacobian"])
     assert abs(J[0, 1]) > 4 * np.max(np.abs(J[1:, 1]))
-    assert j["loo_gain"]["2 free (paper mu3)"][0] > 3 * max(j["loo_gain"]["2 free (paper mu3)"][1:])
+    assert j["loo_gain"]["2 free (calibrate)"][0] > 3 * max(j["loo_gain"]["2 free (calibrate)"][1:])
 
 
 def test_profile_interval_on_an_analytic_residual(monkeypatch, stacked, table):

@@ -61,12 +61,13 @@ def test_tuned_controller_tracks_a_100hz_pulse_train_on_the_nominal_plant(name):
 
 
 def test_observer_removes_the_offset_of_an_off_nominal_ambient():
-    """Constant 0.5 at 650 kPa: the linear feedforward (designed at 207 kPa) is off by most of the
-    band; the disturbance observer settles on it (settled RMSE < 0.01, measured 0.0005)."""
+    """Constant 0.5 at 650 kPa: the linear feedforward (designed at 207 kPa) is off (measured 0.078
+    of opening with the free-air share 0.1; 0.2+ with 0.5); the disturbance observer settles on it
+    (settled RMSE < 0.01, measured 0.0005)."""
     target = np.full(1200, 0.5)
     e_ff, _ = _track(ctl.LinearFeedforward, target, steps=400, ambient=650e3)
     e_dob, _ = _track(ctl.InverseFeedforwardDOB.from_env_config, target, steps=400, ambient=650e3)
-    assert _settled(e_ff) > 0.2
+    assert _settled(e_ff) > 0.05
     assert _settled(e_dob, 200) < 0.01
 
 

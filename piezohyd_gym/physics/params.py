@@ -246,7 +246,7 @@ class FluidParams:
     bulk_modulus_pa: float = _positive(70e6, 1e15)  # [Pa] beta_eff at the reference absolute pressure
     oil_bulk_modulus_pa: float = _positive(1150e6, 1e15)  # [Pa] published pure-oil value
     bulk_modulus_model: str = _choice(ch.BULK_MODULUS_MODEL, "entrained_air")  # "constant" | "entrained_air"
-    air_compliance_fraction: float = _fraction(0.5)  # [-] share of the excess compliance that is free air
+    air_compliance_fraction: float = _fraction(0.1)  # [-] share of the excess compliance that is free air (README: the argued default)
     reference_abs_pressure_pa: float = _positive(507e3, 1e9)  # [Pa] absolute pressure where beta = bulk_modulus_pa
     atmospheric_pressure_pa: float = _nonneg(101.325e3, 1e8)  # [Pa] offset of the model datum to absolute
     orifice_diameter_m: float = _positive(2.1e-3, 1.0)  # [m] A_o in the nozzle loss

@@ -210,7 +210,7 @@ def fit_hydraulics(base: ActuatorParams, table: Table2, free: tuple[int, ...] = 
 def _fit_hydraulics(base: ActuatorParams, table: Table2, free: str, chamber2_fraction: float):
     """Fit the hydraulics; ``free="ogden"``: volume + Ogden scales, ``"bias"``: volume + bias."""
     if free == "ogden":
-        return fit_hydraulics(base, table, (0, 1, 2), chamber2_fraction=chamber2_fraction).params
+        return fit_hydraulics(base, table, CALIBRATE_FREE, chamber2_fraction=chamber2_fraction).params
     forces = peak_force(base, table.voltage_v)
 
     def resid(q):
@@ -259,7 +259,7 @@ def calibrate(out_config: Path | None = None, results_dir: Path | None = None, t
     say(f"  a1 = {hy.force_coeff_n_m2_per_c:.4g} N m^2/C, 1/eta = {hy.inv_eta_f_per_m:.4g} F/m, "
         f"E_c = {hy.coercive_field_v_per_m:.4g} V/m, b = {hy.interaction_spread_v_per_m:.4g} V/m, "
         f"loop width {100 * loop_width(stacked):.1f} %")
-    say("stage 2: hydraulics (oil volume, Ogden scales) at bias 406 kPa, clamped-cavity diaphragm")
+    say("stage 2: hydraulics (oil volume, mu1/mu2 scale; mu3 the paper's) at bias 406 kPa, clamped-cavity diaphragm")
     cal = _fit_hydraulics(stacked, table, "ogden", chamber2_fraction)
     cal = dataclasses.replace(cal, name="calibrated")
     say("stage 2': the paper's form (free sphere, constant beta), volume and bias free")
@@ -370,12 +370,20 @@ def _write_table(rows, results_dir: Path, cal: ActuatorParams, paper: ActuatorPa
 #: the calibration's goal: every peak within 5 % of the table
 CRITERION = 0.05
 
+#: the hydraulic coordinates `piezohyd calibrate` fits: oil volume and the mu1/mu2 scale, mu3 held at
+#: the paper's value.  Freeing mu3 too fits Table 2 no better (1.2 % either way) but leaves one
+#: direction unidentified (more oil <-> softer mu3, Jacobian condition number 3.6e3 against 2.9):
+#: the check (`calibrate --check`) shows it.
+CALIBRATE_FREE = (0, 1)
+
 #: fit variants of the check: which hydraulic coordinates are free (the rest at the paper's Table 5)
 FIT_VARIANTS: dict[str, dict] = {
-    "3 free (calibrate)": {"free": (0, 1, 2),
-                           "what": "oil volume, common scale of mu1/mu2, scale of mu3 (what `piezohyd calibrate` fits)"},
-    "2 free (paper mu3)": {"free": (0, 1),
-                           "what": "oil volume and the mu1/mu2 scale; mu3 held at the paper's -0.239 kPa"},
+    "3 free": {"free": (0, 1, 2),
+               "what": "oil volume, common scale of mu1/mu2, scale of mu3 (the first calibration; degenerate: "
+                       "more oil and a softer mu3 trade off, condition number ~4e3)"},
+    "2 free (calibrate)": {"free": CALIBRATE_FREE,
+                           "what": "oil volume and the mu1/mu2 scale; mu3 held at the paper's -0.239 kPa "
+                                   "(what `piezohyd calibrate` fits)"},
     "1 free (paper moduli)": {"free": (0,),
                               "what": "oil volume only; the paper's three Ogden moduli"},
 }
@@ -542,7 +550,7 @@ def peak_sensitivities(params: ActuatorParams, table: Table2) -> dict:
 
 
 def air_share_refits(stacked: ActuatorParams, table: Table2, fractions=(0.0, 0.1, 0.25, 0.5), *,
-                     free=(0, 1, 2), ambient_pa: float = 690e3, dt: float = 1e-4,
+                     free=CALIBRATE_FREE, ambient_pa: float = 690e3, dt: float = 1e-4,
                      chamber2_fraction: float = 0.25) -> list[dict]:
     """Refit the hydraulics at each free-air share; Table 2 error and ambient effect of each refit.
 
@@ -619,7 +627,7 @@ def calibration_check(results_dir: Path | None = None, *, tables: tuple[str, ...
                 stacked, real, FIT_VARIANTS[vn]["free"], predict=predict, dt=dt, chamber2_fraction=chamber2_fraction,
                 restack=lambda sub: fit_stack(unc, sub, loop_target))
     if "Table 2" in tables:
-        ref = fits.get(("3 free (calibrate)", "Table 2"), fits.get((variants[0], "Table 2")))
+        ref = fits.get(("3 free", "Table 2"), fits.get((variants[0], "Table 2")))
         out["sensitivity"] = peak_sensitivities(ref.params, real)
         if jacobian and ref is not None and len(ref.free) == 3:
             say("Jacobian of the residuals at the 3-free optimum")
@@ -727,7 +735,7 @@ def _check_md(out: dict) -> str:
             L += [f"| {vn} | " + " | ".join(f"{g:.2f}" for g in gs) + " |" for vn, gs in out["jacobian"]["loo_gain"].items()]
     if "air_share_refits" in out:
         rs = out["air_share_refits"]
-        L += ["", "## Free-air share of the oil: refit at each share (3 free, as `piezohyd calibrate`)", "",
+        L += ["", "## Free-air share of the oil: refit at each share (2 free, as `piezohyd calibrate`)", "",
               "Table 2 is at P0 = 0, where the entrained-air law has beta = 70 MPa at the 406 kPa bias whatever the share: "
               f"the share only bends beta(P) over the stroke, and the refit absorbs it. Its effect is the ambient one "
               f"(peak change at P0 = {rs[0]['ambient_kPa']:.0f} kPa against 0, dynamic runs):", "",

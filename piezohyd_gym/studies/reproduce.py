@@ -567,7 +567,8 @@ def _ambient_md(study: dict) -> list[str]:
     """The ambient table: peak and amplification at every voltage, P0 and free-air share."""
     volts = study["voltage_V"]
     L = ["Dynamic 1 Hz runs, bias tracking the ambient. Peak [um] / amplification, and the change of the peak "
-         "against P0 = 0, at each free-air share `fluid.air_compliance_fraction` (the calibrated set ships 0.5); "
+         "against P0 = 0, at each free-air share `fluid.air_compliance_fraction` (the calibrated set ships "
+         f"{load_params('calibrated').fluid.air_compliance_fraction:g}); "
          "free air in % of the oil volume at the reference 507 kPa absolute (406 kPa bias at P0 = 0):", "",
          "| air share (free air) | P0 [kPa] | " + " | ".join(f"{v:.0f} V" for v in volts) + " |",
          "|---|---|" + "---|" * len(volts)]
