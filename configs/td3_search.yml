@@ -1,15 +1,19 @@
 # Optuna search space for TD3 on PiezoHydraulic-v0, read by `piezohyd tune --algo td3`; the
 # format is explained in configs/ppo_search.yml.
 base: td3.yml
-n_timesteps: 50000    # ~2 min per trial on 2 CPU cores (TD3 ~390 steps/s; the full run is 6e5)
+n_timesteps: 150000   # ~2-5 min per trial on one busy core (the full run is 6e5); 5e4 could not tell a
+                      # learner from the 0.26 bang-bang plateau every trial of a first try sat on
 fixed: {}
 search:
+  normalize:           # VecNormalize: PPO's config normalizes, the off-policy ones did not
+    type: categorical
+    choices: [false, "dict(norm_obs=True, norm_reward=False)", "dict(norm_obs=True, norm_reward=True, gamma=0.98)"]
   learning_rate: {type: float, low: 1.0e-5, high: 3.0e-3, log: true}
   batch_size: {type: categorical, choices: [128, 256, 512]}
   gamma: {type: categorical, choices: [0.95, 0.98, 0.99]}
   tau: {type: categorical, choices: [0.001, 0.005, 0.01, 0.02]}
   learning_starts: {type: categorical, choices: [1000, 5000, 10000]}
-  gradient_steps: {type: categorical, choices: [1, 2, 4]}
+  gradient_steps: {type: categorical, choices: [1, 2]}
   noise_std: {type: float, low: 0.05, high: 0.5, log: true}   # with the base's noise_type: normal
   policy_kwargs:
     type: categorical
