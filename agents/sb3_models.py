@@ -59,6 +59,8 @@ class NormalizedPolicy:
         self.vecnormalize = vecnormalize
         self.env_wrapper = env_wrapper_spec(env_wrapper)
         self._wrap = vector_env_wrapper(self.env_wrapper)
+        self.metadata: dict[str, Any] = {}  # the model's .json (load_sb3_controller fills it)
+        self.path: Path | None = None
 
     def wrap_vector_env(self, env: Any) -> Any:
         """The native vector env as this model acts on it (wrapped by its ``env_wrapper``)."""
@@ -96,4 +98,6 @@ def load_sb3_controller(path: str | Path, algo: str | None = None, device: str =
     meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
     from .action_modes import env_wrapper_from_metadata
 
-    return NormalizedPolicy(model, vn, env_wrapper=env_wrapper_from_metadata(meta, str(meta_path)))
+    ctrl = NormalizedPolicy(model, vn, env_wrapper=env_wrapper_from_metadata(meta, str(meta_path)))
+    ctrl.metadata, ctrl.path = meta, path
+    return ctrl

@@ -23,7 +23,9 @@ work, are dropped) and so is its ``wall_time_s`` (from the checkpoint's recorded
 time).  Without a checkpoint (a run killed before its first one) it starts from scratch
 with a fresh curve.  At the end the model goes to ``model_out`` (default
 ``results/models/<algo>_s<seed>.zip``), its VecNormalize statistics (if ``normalize``)
-to ``<model>_vecnormalize.pkl``, a ``<model>.json`` with the run's metadata, and the
+to ``<model>_vecnormalize.pkl``, a ``<model>.json`` with the run's metadata (config,
+budget, wall time, and :func:`piezohyd_gym.agents.provenance.training_record`: the resolved
+env config and its fingerprint, the machine, torch threads, package version and commit), and the
 learning curve to ``results/learning_curves/<algo>_s<seed>.csv``; all atomically.
 
 Heavy imports (torch, SB3) happen inside the functions, so importing this module (the
@@ -228,6 +230,7 @@ def train(args: TrainArgs, extra_callbacks: Sequence[Any] = (), on_eval: Callabl
 
     from .callbacks import EvalCheckpointCallback, latest_checkpoint, read_curve, write_curve, write_evaluations
     from .hyperparams import load_algo_config
+    from .provenance import training_record
     from .sb3_models import algo_class
 
     cfg = load_algo_config(a.config, a.algo)
@@ -335,6 +338,9 @@ def train(args: TrainArgs, extra_callbacks: Sequence[Any] = (), on_eval: Callabl
         resumed_from=resumed_from,
         final_eval=curve[-1] if curve else None,
         sb3_version=_sb3_version(),
+        # the resolved env config (checked against the current env by the benchmark and
+        # tests/test_shipped_models.py), the machine, torch threads and the code version
+        **training_record(env_kwargs),
     )
     _save_model_outputs(model, a, meta, curve)
     env.close()

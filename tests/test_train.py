@@ -119,6 +119,14 @@ def test_smoke_training_saves_reloads_and_predicts(tmp_path):
     assert a.model_out.exists() and vecnormalize_path(a.model_out).exists()
     meta = json.loads(a.model_out.with_suffix(".json").read_text())
     assert meta["algo"] == "ppo" and meta["num_timesteps"] == res.num_timesteps
+    # provenance: the resolved env config matches what the current code builds, and the run's machine/code
+    from piezohyd_gym.agents.provenance import env_config_mismatch
+    from piezohyd_gym.envs.config import EnvConfig
+
+    assert set(meta["env_config"]) == set(EnvConfig.field_names())
+    assert env_config_mismatch(meta) == []
+    assert meta["machine"]["cores"] >= 1 and meta["machine"]["cpu"] and meta["torch_threads"] == 1
+    assert meta["package_version"] and "git_commit" in meta
     curve = read_curve(tmp_path / "run" / "learning_curve.csv")
     assert [r["timesteps"] for r in curve][0] == 0 and curve[-1]["timesteps"] == res.num_timesteps
     assert np.isfinite([r["rmse"] for r in curve]).all()
