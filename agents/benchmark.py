@@ -63,7 +63,6 @@ import shlex
 import sys
 import time
 import warnings
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -80,7 +79,7 @@ from .metrics import (
     VIOLATION_NAMES,
     controller_metrics,
 )
-from .rollout import Rollout, make_eval_env, rollout
+from .rollout import Rollout, make_eval_env, rollout, torch_single_thread
 from .stats import iqm, probability_of_improvement, stratified_bootstrap_ci, window_rmse
 
 __all__ = [
@@ -150,7 +149,28 @@ def sb3_controllers(models_dir: Path, expected_obs_shape: tuple[int, ...] | None
                 f"{tuple(expected_obs_shape)} (trained with other env_kwargs?)"
             )
         out[path.stem] = ctrl
+        warn_env_mismatch(path.stem, getattr(ctrl, "metadata", {}), path.with_suffix(".json").name)
     return out
+
+
+class ModelEnvWarning(UserWarning):
+    """A model trained on another env config than the current code builds (or not known)."""
+
+
+def warn_env_mismatch(name: str, meta: Mapping[str, Any], source: str = "its .json") -> list[str] | None:
+    """Warn, in one line naming the model, when its stored env config differs from the
+    current env's (:func:`piezohyd_gym.agents.provenance.env_config_mismatch`) or when it
+    has no record to check; returns the differences (``None``: no record)."""
+    from .provenance import env_config_mismatch
+
+    diff = env_config_mismatch(meta)
+    if diff is None:
+        warnings.warn(f"{name}: model predates the env-config record ({source} has no env_config): "
+                      "cannot check it was trained on the current env; retrain", ModelEnvWarning, stacklevel=3)
+    elif diff:
+        warnings.warn(f"{name}: trained on another env config than the current env ({'; '.join(diff)}); retrain",
+                      ModelEnvWarning, stacklevel=3)
+    return diff
 
 
 def default_controllers(
@@ -202,6 +222,8 @@ class BenchmarkResult:
     rollouts: dict[str, Rollout]
     files: dict[str, Path]
     wall_s: float
+    generalization: Any = None  # a generalization.GeneralizationResult when run
+    training: list[dict[str, Any]] | None = None  # training_budget() of the SB3 models
 
 
 def _csv_text(rows: list[dict[str, Any]], columns: Sequence[str]) -> str:
@@ -370,28 +392,6 @@ def plot_learning_curves(curves_dir: Path, path: Path, references: Mapping[str, 
 
 
 # ------------------------------------------------------------------------- main
-@contextmanager
-def torch_single_thread():
-    """Run torch on one intra-op thread (restored afterwards), if torch is loaded.
-
-    A matrix product's summation order depends on how many threads share it, so the SB3
-    rows of the benchmark would differ in the last digits between machines with another
-    core count; with one thread they are bit-identical wherever the CPU's floating-point
-    kernels are the same (a CPU with other SIMD kernels may still differ in the last
-    digits).  The policies are small MLPs: one thread is also the fastest.
-    """
-    torch = sys.modules.get("torch")
-    if torch is None:
-        yield
-        return
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(n)
-
-
 def _default_curves(models_dir: Path | None) -> Path:
     """Learning curves that go with ``models_dir``: the shipped ones, or ``<models>/../learning_curves``."""
     from piezohyd_gym.package_data import shipped_curves_dir
@@ -409,6 +409,7 @@ def run_benchmark(
     curves_dir: Path | None = None,
     command: str | None = None,
     verbose: bool = False,
+    generalization: bool | Sequence[Any] = False,
 ) -> BenchmarkResult:
     """Evaluate ``controllers`` (``{name: obj with predict}``; default :func:`default_controllers`).
 
@@ -416,6 +417,10 @@ def run_benchmark(
     ``env_kwargs["max_episode_steps"]`` say otherwise).  The files go into
     ``out_dir/benchmark/`` (:data:`BENCHMARK_FILES`), replacing the previous set as one
     set; ``curves_dir`` (default: the shipped learning curves) feeds the learning-curve plot.
+    ``generalization``: also run every controller on the conditions outside the training
+    distribution (``True``: :data:`piezohyd_gym.agents.generalization.CONDITIONS`, or a
+    sequence of :class:`~piezohyd_gym.agents.generalization.Condition`), into
+    ``generalization.csv`` and a table of ``benchmark.md``.
     Returns the rows (sorted by ``rmse``), the rollouts and the files written.
     """
     t0 = time.perf_counter()
@@ -455,12 +460,22 @@ def run_benchmark(
     env.close()
     rows.sort(key=lambda r: (r["rmse_settled"] if np.isfinite(r["rmse_settled"]) else np.inf))
 
+    gen = None
+    if generalization:
+        from .generalization import CONDITIONS, run_generalization
+
+        conds = CONDITIONS if generalization is True else list(generalization)
+        gen = run_generalization(controllers, conds, quick=quick, base_env_kwargs=env_kwargs, verbose=verbose)
+        if verbose:
+            print(f"  generalization: {len(gen.conditions)} conditions in {gen.wall_s:.1f} s", flush=True)
+    training = training_budget(controllers)
     files = _write_outputs(
-        rows, rollouts, cfg, out_dir, n=n, seed=seed, quick=quick, env_kwargs=env_kwargs,
+        rows, rollouts, cfg, out_dir, n=n, seed=seed, quick=quick, env_kwargs=env_kwargs, gen=gen, training=training,
         curves_dir=Path(curves_dir) if curves_dir else _default_curves(None),
         command=command or ("piezohyd benchmark" + (" --quick" if quick else "")),
     )
-    return BenchmarkResult(rows=rows, rollouts=rollouts, files=files, wall_s=time.perf_counter() - t0)
+    return BenchmarkResult(rows=rows, rollouts=rollouts, files=files, wall_s=time.perf_counter() - t0,
+                           generalization=gen, training=training)
 
 
 #: the benchmark's set of files, replaced as one set in ``<results>/benchmark/``
@@ -472,12 +487,16 @@ BENCHMARK_FILES = {
     "ambient": "benchmark_error_vs_ambient.png",
     "curves": "learning_curves.png",
 }
+#: written into the same set when the generalization conditions run
+GENERALIZATION_FILE = "generalization.csv"
 
 
-def _write_outputs(rows, rollouts, cfg, out_dir: Path, *, n, seed, quick, env_kwargs, curves_dir, command) -> dict[str, Path]:
+def _write_outputs(rows, rollouts, cfg, out_dir: Path, *, n, seed, quick, env_kwargs, curves_dir, command,
+                   gen=None, training=()) -> dict[str, Path]:
     """Write the set into ``out_dir/benchmark/``: all of it or (on any error) none of it."""
     final = out_dir / "benchmark"
-    files = {k: final / v for k, v in BENCHMARK_FILES.items()}
+    names = dict(BENCHMARK_FILES, **({"generalization": GENERALIZATION_FILE} if gen is not None else {}))
+    files = {k: final / v for k, v in names.items()}
     columns = ["controller", "kind"] + [k for k in rows[0] if k not in ("controller", "kind")]
     # per-episode table
     ep_rows = []
@@ -494,7 +513,7 @@ def _write_outputs(rows, rollouts, cfg, out_dir: Path, *, n, seed, quick, env_kw
             })
     reps = _representatives(rows)
     with atomic_dir(final) as tmp:
-        at = {k: tmp / v for k, v in BENCHMARK_FILES.items()}
+        at = {k: tmp / v for k, v in names.items()}
         picks = plot_traces(rollouts, reps, cfg.dt, at["traces"])
         plot_error_vs_ambient(rollouts, rows, at["ambient"])
         refs = {} if quick else {r["controller"]: r["rmse"] for r in rows if r["kind"] == "classical"}
@@ -502,7 +521,12 @@ def _write_outputs(rows, rollouts, cfg, out_dir: Path, *, n, seed, quick, env_kw
         atomic_write_text(at["episodes"], _csv_text(ep_rows, list(ep_rows[0])))
         atomic_write_text(at["md"], _markdown(rows, rollouts, cfg, n=n, seed=seed, quick=quick, env_kwargs=env_kwargs,
                                               command=command, picks=picks, reps=reps, n_curves=n_curves, files=files,
-                                              out_dir=final))
+                                              out_dir=final, gen=gen, training=training))
+        if gen is not None:
+            from .generalization import CSV_COLUMNS, csv_rows
+
+            g_rows = csv_rows(gen, rows, reference_seed=seed, reference_steps=cfg.max_episode_steps)
+            atomic_write_text(at["generalization"], _csv_text(g_rows, CSV_COLUMNS))
         atomic_write_text(at["csv"], _csv_text(rows, columns))
     return files
 
@@ -534,6 +558,79 @@ def seed_statistics(rows, rollouts, settle_steps: int) -> list[dict[str, Any]]:
     return out
 
 
+def training_budget(controllers: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """Per SB3 model, from its ``.json`` (written by ``piezohyd train``): algorithm, seed,
+    training steps, wall time, steps/s, sub-envs, machine, torch threads, code version and
+    whether its env config matches the current env.  ``None`` where the json lacks a field
+    (models trained before it was recorded)."""
+    from .provenance import env_config_mismatch
+
+    out = []
+    for name, ctrl in controllers.items():
+        if _kind(ctrl) != "sb3":
+            continue
+        meta = getattr(ctrl, "metadata", None) or {}
+        m = _SEED_RE.match(name)
+        steps, wall = meta.get("num_timesteps"), meta.get("wall_time_s")
+        mach = meta.get("machine")
+        machine = (f"{mach.get('cpu')}, {mach.get('cores')} cores ({mach.get('usable_cores')} usable), "
+                   f"{mach.get('platform')}") if isinstance(mach, dict) else None
+        commit = meta.get("git_commit")
+        code = None
+        if meta.get("package_version") or commit:
+            code = f"{meta.get('package_version') or '?'}" + (f" @ {commit[:10]}" if commit else "") + (
+                " (dirty)" if meta.get("git_dirty") else "")
+        diff = env_config_mismatch(meta)
+        out.append({
+            "model": name,
+            "algorithm": meta.get("algo") or (m.group("group") if m else None),
+            "seed": meta.get("seed", int(m.group("seed")) if m else None),
+            "steps": steps,
+            "wall_time_s": wall,
+            "steps_per_s": steps / wall if steps and wall else None,
+            "resumed_from": meta.get("resumed_from"),
+            "n_envs": meta.get("n_envs"),
+            "machine": machine,
+            "torch_threads": meta.get("torch_threads"),
+            "code": code,
+            "env_check": ("not recorded" if diff is None else "matches the current env" if not diff
+                          else "differs: " + ", ".join(d.split(":", 1)[0] for d in diff)),
+        })
+    return out
+
+
+def training_markdown(training: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The "Training budget" section of ``benchmark.md`` (nothing without SB3 models)."""
+    if not training:
+        return []
+
+    def cell(v: Any, fmt: str = "{}") -> str:
+        return "not recorded" if v is None else fmt.format(v)
+
+    lines = [
+        "## Training budget",
+        "",
+        "From each model's `.json` (`piezohyd train`): environment steps, wall time of the training (summed over "
+        "resumed sessions), steps per second, the machine and torch threads of the run, the code version, and "
+        "whether the env config it recorded is the one the current code builds from its config's `env_kwargs` "
+        "(`piezohyd_gym.agents.provenance`; \"not recorded\": the model predates the record, retrain to check).",
+        "",
+        "| model | algorithm | seed | training steps | sub-envs | wall time | steps/s | machine | torch threads | code "
+        "| env config |",
+        "|---|---|---:|---:|---:|---:|---:|---|---:|---|---|",
+    ]
+    for t in training:
+        wall = t["wall_time_s"]
+        wall_txt = "not recorded" if wall is None else (f"{wall:.0f} s" if wall < 600 else f"{wall / 60:.1f} min")
+        if t.get("resumed_from") is not None and wall is not None:
+            wall_txt += f" (resumed at {t['resumed_from']})"
+        lines.append(
+            f"| {t['model']} | {cell(t['algorithm'])} | {cell(t['seed'])} | {cell(t['steps'], '{:,}')} | "
+            f"{cell(t['n_envs'])} | {wall_txt} | {cell(t['steps_per_s'], '{:,.0f}')} | {cell(t['machine'])} | "
+            f"{cell(t['torch_threads'])} | {cell(t['code'])} | {t['env_check']} |")
+    return lines + [""]
+
+
 def _seed_statistics(rows, rollouts, settle) -> list[str]:
     stats = seed_statistics(rows, rollouts, settle)
     if not stats:
@@ -557,7 +654,8 @@ def _seed_statistics(rows, rollouts, settle) -> list[str]:
     return lines + [""]
 
 
-def _markdown(rows, rollouts, cfg, *, n, seed, quick, env_kwargs, command, picks, reps, n_curves, files, out_dir) -> str:
+def _markdown(rows, rollouts, cfg, *, n, seed, quick, env_kwargs, command, picks, reps, n_curves, files, out_dir,
+              gen=None, training=()) -> str:
     bins = [k for k in rows[0] if k.startswith("rmse_") and k.endswith("kPa")]
     amb = next(iter(rollouts.values())).ambient
     counts = []
@@ -611,6 +709,13 @@ def _markdown(rows, rollouts, cfg, *, n, seed, quick, env_kwargs, command, picks
         "",
     ]
     lines += _seed_statistics(rows, rollouts, settle)
+    if gen is not None:
+        from .generalization import markdown as generalization_markdown
+
+        lines += generalization_markdown(gen, [r["controller"] for r in rows] + [
+            c for c in dict.fromkeys(g["controller"] for g in gen.rows) if c not in rollouts],
+            {r["controller"]: r["rmse_settled"] for r in rows}, f"in distribution ({n} ep.)")
+    lines += training_markdown(training)
     if viol_rows:
         lines += ["## Limit violations by name", "",
                   _md_table(viol_rows, [("controller", "controller")] + [(f"viol_{v}", v) for v in VIOLATION_NAMES]), ""]
@@ -655,6 +760,10 @@ def add_benchmark_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-classical", dest="classical", action="store_false", help="skip the classical controllers")
     p.add_argument("--curves", type=Path, default=None,
                    help="learning-curve CSVs (default: those of the models, <models>/../learning_curves)")
+    p.add_argument("--generalization", action=argparse.BooleanOptionalAction, default=None,
+                   help="also run every controller on the conditions outside the training distribution "
+                   "(piezohyd_gym.agents.generalization.CONDITIONS, ~1 min; generalization.csv and a table in "
+                   "benchmark.md); default on, off with --quick")
     p.add_argument("--retrain", action="store_true",
                    help="first train every --algos x --seeds from scratch into <results>/models (long)")
     p.add_argument("--algos", nargs="+", default=None,
@@ -690,6 +799,8 @@ def _command(a: argparse.Namespace) -> str:
         parts.append(f"--curves {path(a.curves)}")
     if not a.classical:
         parts.append("--no-classical")
+    if a.generalization is not None and a.generalization == a.quick:  # not the default
+        parts.append("--generalization" if a.generalization else "--no-generalization")
     return " ".join(parts)
 
 
@@ -715,11 +826,20 @@ def run_from_namespace(a: argparse.Namespace, argv: Sequence[str] | None = None)
                 print(f"  {res.num_timesteps} steps in {res.wall_s:.0f} s", flush=True)
     curves = a.curves or _default_curves(models)
     env_kwargs = {"max_episode_steps": QUICK_STEPS} if a.quick else {}
-    ctrls = default_controllers(env_kwargs, models, classical=a.classical, sb3=a.sb3)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ModelEnvWarning)
+        ctrls = default_controllers(env_kwargs, models, classical=a.classical, sb3=a.sb3)
+    for w in caught:  # one line each, naming the model
+        if issubclass(w.category, ModelEnvWarning):
+            print(f"warning: {w.message}", file=sys.stderr, flush=True)
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    generalization = (not a.quick) if a.generalization is None else a.generalization
     command = _command(a)
     print(f"benchmarking {len(ctrls)} controllers: {', '.join(ctrls)}", flush=True)
     res = run_benchmark(ctrls, n_episodes=a.episodes, seed=a.seed, out_dir=results, quick=a.quick,
-                        env_kwargs=env_kwargs, curves_dir=curves, command=command, verbose=True)
+                        env_kwargs=env_kwargs, curves_dir=curves, command=command, verbose=True,
+                        generalization=generalization)
     print(f"wrote {results / 'benchmark'}/ ({', '.join(p.name for p in res.files.values())}) in {res.wall_s:.1f} s")
     return 0
 

@@ -23,7 +23,9 @@ the absolute-voltage commands of :mod:`piezohyd_gym.wrappers`) says so with a me
 
 from __future__ import annotations
 
+import sys
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, Mapping
 
@@ -35,6 +37,7 @@ __all__ = [
     "stratified_ambient",
     "make_eval_env",
     "rollout",
+    "torch_single_thread",
 ]
 
 #: default range of the held-out ambient pressures [Pa]
@@ -129,6 +132,7 @@ def rollout(
     ambient: np.ndarray | None = None,
     env: Any = None,
     deterministic: bool = True,
+    reset_options: Mapping[str, Any] | None = None,
 ) -> Rollout:
     """Run ``n_episodes`` held-out episodes of ``controller`` in one batch.
 
@@ -136,7 +140,8 @@ def rollout(
     ``ambient[i]`` (default ``stratified_ambient(n_episodes, seed)`` over the env's
     ``ambient_range``, unless the env fixes ``ambient_pressure``).  ``env``: an
     existing native vector env with ``num_envs == n_episodes`` to reuse (its config
-    wins over ``env_kwargs``).
+    wins over ``env_kwargs``).  ``reset_options``: further options of the first reset
+    (e.g. ``{"target": array (N, T')}``, user targets; see the env's reset options).
     """
     n = int(n_episodes)
     if n < 1:
@@ -164,7 +169,10 @@ def rollout(
     violations: list[list[str]] = [[] for _ in range(n)]
 
     t0 = time.perf_counter()
-    options = None if ambient is None else {"ambient_pressure": ambient}
+    options = dict(reset_options or {})
+    if ambient is not None:
+        options["ambient_pressure"] = ambient
+    options = options or None
     obs, info0 = env.reset(seed=int(seed), options=options)
     ambient = np.array(info0["ambient_pressure"], float)
     v_prev = np.zeros(n)
@@ -225,3 +233,25 @@ def rollout(
         predict_s=predict_s,
         wall_s=wall,
     )
+
+
+@contextmanager
+def torch_single_thread():
+    """Run torch on one intra-op thread (restored afterwards), if torch is loaded.
+
+    A matrix product's summation order depends on how many threads share it, so the SB3
+    rows of the benchmark would differ in the last digits between machines with another
+    core count; with one thread they are bit-identical wherever the CPU's floating-point
+    kernels are the same (a CPU with other SIMD kernels may still differ in the last
+    digits).  The policies are small MLPs: one thread is also the fastest.
+    """
+    torch = sys.modules.get("torch")
+    if torch is None:
+        yield
+        return
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(n)

@@ -279,3 +279,40 @@ def test_a_stored_oracle_run_for_other_episodes_is_left_out_with_a_warning(tmp_p
     with pytest.warns(UserWarning, match="oracle_mpc left out"):
         res = run_benchmark(ctrls, out_dir=tmp_path, n_episodes=2, seed=123, env_kwargs={"max_episode_steps": 50})
     assert [r["controller"] for r in res.rows] == ["hold_0V"]
+
+
+def test_seed_statistics_group_any_number_of_seeds_and_warn_per_model(tmp_path, capsys):
+    """5 PPO and 3 SAC seeds (copies of the shipped models under other seed names): one group
+    per algorithm with every seed's score; one warning line per model whose env record is
+    missing or differs; the training-budget table lists every model."""
+    pytest.importorskip("stable_baselines3")
+    import json
+    import shutil
+
+    from piezohyd_gym.agents.provenance import training_record
+    from piezohyd_gym.package_data import shipped_models_dir
+
+    src, models = shipped_models_dir(), tmp_path / "models"
+    models.mkdir()
+    for algo, seeds in (("ppo", range(5)), ("sac", (0, 4, 11))):
+        for s in seeds:
+            for f in src.glob(f"{algo}_s0*"):
+                shutil.copy(f, models / f.name.replace(f"{algo}_s0", f"{algo}_s{s}"))
+    meta = json.loads((models / "ppo_s3.json").read_text())
+    meta.update(training_record({}))
+    meta["env_config"]["dt"] = 1e-5  # as if trained on an env with another step
+    (models / "ppo_s3.json").write_text(json.dumps(meta))
+    assert main(["--quick", "--models", str(models), "--no-classical", "--episodes", "3",
+                 "--results", str(tmp_path / "res")]) == 0
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("warning: ")]
+    assert len(err) == 8 and sum("ppo_s3: trained on another env config" in ln and "dt: model 1e-05" in ln
+                                 for ln in err) == 1
+    assert sum("predates the env-config record" in ln for ln in err) == 7
+    md = (tmp_path / "res" / "benchmark" / "benchmark.md").read_text()
+    by = {r["controller"]: r for r in _read_csv(tmp_path / "res" / "benchmark" / "benchmark.csv")}
+    ppo = next(ln for ln in md.splitlines() if ln.startswith("| ppo | 5 |"))
+    assert all(f"s{s}: {float(by[f'ppo_s{s}']['rmse_settled']):.4f}" in ppo for s in range(5))
+    sac = next(ln for ln in md.splitlines() if ln.startswith("| sac | 3 |"))
+    assert "s0: " in sac and "s4: " in sac and sac.index("s4: ") < sac.index("s11: ")  # by seed number
+    budget = md[md.index("## Training budget"):]
+    assert all(f"| {n} |" in budget for n in by) and "differs: dt" in budget
