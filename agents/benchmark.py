@@ -40,7 +40,14 @@ folder that then replaces the old one: an interrupted run leaves the old set or 
 one): ``benchmark.csv``, ``benchmark_episodes.csv`` (per-episode RMSE, ambient,
 violations), ``benchmark.md`` (tables, the command, the plots), ``benchmark_traces.png``,
 ``benchmark_error_vs_ambient.png`` and ``learning_curves.png`` (from the models'
-``learning_curves/<algo>_s<seed>.csv``, written by ``piezohyd train``).
+``learning_curves/<algo>_s<seed>.csv``, written by ``piezohyd train``); with
+``generalization`` (the CLI's default, not with ``--quick``) also ``generalization.csv``:
+every controller on the conditions outside the training distribution of
+:mod:`piezohyd_gym.agents.generalization`, tabled in ``benchmark.md`` beside the
+in-distribution settled RMSE.  ``benchmark.md`` also has the training budget of each SB3
+model (:func:`training_budget`, from its ``.json``); a model whose recorded env config
+differs from the current env's, or that has none, gets one warning naming it
+(:func:`warn_env_mismatch`).
 
 A controller is any object with SB3's ``predict`` (:class:`piezohyd_gym.agents.controllers.Controller`);
 :func:`run_benchmark` takes a ``{name: controller}`` dict, so your own controller runs

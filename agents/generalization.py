@@ -207,8 +207,8 @@ def run_generalization(
                     with torch_single_thread():
                         ro = rollout(ctrl, n, cond.seed, env=env, reset_options=options)
                 except OracleCacheMismatch:
-                    row.update(status="n/a", note="the oracle replays stored runs and none holds these episodes "
-                               "(`python -m piezohyd_gym.agents.oracle` stores one, minutes per condition)")
+                    row.update(status="n/a", note="the oracle replays stored runs, made for the benchmark's episodes only "
+                               "(live it costs ~2 ms per env-step: `agents.oracle.OracleMPC`)")
                 else:
                     m = controller_metrics(ro, settle_steps=settle)
                     row.update({k: m[k] for k in METRICS})
