@@ -10,24 +10,12 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 
 from . import functional as F
+from .fused import make_stepper
+from .fused import scalar_info as _scalar_info
 from .config import EnvConfig, observation_names
 from .render import RENDER_FPS, RENDER_HISTORY, RENDER_MODES, Renderer, TraceHistory
 
 __all__ = ["PiezoHydraulicEnv"]
-
-
-def _scalar_info(info: dict[str, np.ndarray]) -> dict[str, Any]:
-    """The batched info of one env (N = 1) as Python scalars (floats, bools, tuple of names)."""
-    out: dict[str, Any] = {}
-    for k, v in info.items():
-        kind = v.dtype.kind
-        if kind == "O":
-            out[k] = tuple(v[0])
-        elif kind == "b":
-            out[k] = bool(v[0])
-        else:
-            out[k] = float(v[0])
-    return out
 
 
 class PiezoHydraulicEnv(gym.Env):
@@ -234,7 +222,9 @@ class PiezoHydraulicEnv(gym.Env):
             )
         self.render_mode = render_mode
         self._params = F.make_params(self.config, 1)
-        self._state: F.EnvState | None = None  # None until the first successful reset
+        # the episode state and how it is stepped: the fused kernel (numba backend, no
+        # rendering) or the functional reference path (envs/fused.py)
+        self._stepper = make_stepper(self._params, fused=render_mode is None)
         self._ended = False  # terminated or truncated, not reset since
         self.observation_space = spaces.Box(self._params.low, self._params.high, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
@@ -255,7 +245,7 @@ class PiezoHydraulicEnv(gym.Env):
     @property
     def state(self) -> F.EnvState | None:
         """The episode state (:class:`~piezohyd_gym.envs.functional.EnvState`, N = 1; read-only), or ``None`` before the first reset."""
-        return self._state
+        return self._stepper.state
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Start an episode; ``options``: ``"ambient_pressure"`` [Pa], ``"target"`` (1-D).
@@ -279,7 +269,8 @@ class PiezoHydraulicEnv(gym.Env):
             raise
         if seed is not None:
             self._np_random, self._np_random_seed = rng, rng_seed
-        self._state = state
+        self._stepper = make_stepper(p, fused=self.render_mode is None, current=self._stepper)
+        self._stepper.load(state)
         self._ended = False
         obs, clipped = F.observe(state, p)
         info = F.state_info(state, p, clipped)
@@ -290,21 +281,17 @@ class PiezoHydraulicEnv(gym.Env):
         return obs[0], _scalar_info(info)
 
     def step(self, action):
-        state = self._state
-        if state is None:
+        if not self._stepper.ready:
             raise RuntimeError("reset() must be called before step()")
         if self._ended:
             raise RuntimeError("step() called after the episode ended (terminated or truncated); call reset() first")
-        p = self._params
-        nxt, obs, reward, terminated, truncated, info = F.step(state, action, p)
-        self._state = nxt
-        term, trunc = bool(terminated[0]), bool(truncated[0])
+        obs, reward, term, trunc, info = self._stepper.step1(action)
         self._ended = term or trunc
         if self._history is not None:
-            self._history.push(nxt.opening, nxt.target, nxt.core.voltage_v)
+            self._history.push(*self._stepper.readouts())
         if self.render_mode == "human":
             self.render()
-        return obs[0], float(reward[0]), term, trunc, _scalar_info(info)
+        return obs, reward, term, trunc, info
 
     def render(self):
         if self._renderer is None:
@@ -313,7 +300,9 @@ class PiezoHydraulicEnv(gym.Env):
                 'You can specify the render_mode at initialization, e.g. gymnasium.make("PiezoHydraulic-v0", render_mode="rgb_array")'
             )
             return None
-        state = self._state if self._state is not None else F.blank_state(self._params)
+        state = self._stepper.state
+        if state is None:
+            state = F.blank_state(self._params)
         return self._renderer.render({**F.snapshot(state, self._params, 0), **self._history.row(0)})
 
     def close(self):

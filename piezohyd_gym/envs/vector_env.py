@@ -12,6 +12,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from . import functional as F
+from .fused import make_stepper
 from .config import EnvConfig, observation_names
 from .render import RENDER_FPS, RENDER_HISTORY, RENDER_MODES, Renderer, TraceHistory
 
@@ -127,7 +128,9 @@ class PiezoHydraulicVectorEnv(VectorEnv):
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
         self._params = F.make_params(self.config, self.num_envs)
-        self._state: F.EnvState | None = None  # None until the first successful reset
+        # the episode state and how it is stepped: the fused kernel (numba backend, no
+        # rendering) or the functional reference path (envs/fused.py)
+        self._stepper = make_stepper(self._params, fused=render_mode is None)
         self._started = np.zeros(self.num_envs, bool)  # sub-envs reset at least once
         self.single_observation_space = spaces.Box(self._params.low, self._params.high, dtype=np.float32)
         self.single_action_space = spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
@@ -173,7 +176,7 @@ class PiezoHydraulicVectorEnv(VectorEnv):
     @property
     def state(self) -> F.EnvState | None:
         """The batched episode state (:class:`~piezohyd_gym.envs.functional.EnvState`; read-only), or ``None`` before the first reset."""
-        return self._state
+        return self._stepper.state
 
     # ---------------------------------------------------------------------- reset
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
@@ -218,7 +221,7 @@ class PiezoHydraulicVectorEnv(VectorEnv):
                 rngs[i], seeds_now[i] = seeding.np_random(seeds[i])
             else:
                 saved[i] = rngs[i].bit_generator.state
-        state = self._state if self._state is not None else F.blank_state(p)
+        state = self._stepper.state if self._stepper.ready else F.blank_state(p)
         try:
             state = F.reset_rows(state, mask, rngs, p, opts)
         except BaseException:
@@ -226,7 +229,8 @@ class PiezoHydraulicVectorEnv(VectorEnv):
                 rngs[i].bit_generator.state = st
             raise
         self._rngs, self._seeds = rngs, seeds_now
-        self._state = state
+        self._stepper = make_stepper(p, fused=self.render_mode is None, current=self._stepper)
+        self._stepper.load(state)
         self._started |= mask
         obs, clipped = F.observe(state, p)
         info = F.state_info(state, p, clipped)
@@ -238,12 +242,12 @@ class PiezoHydraulicVectorEnv(VectorEnv):
 
     # ----------------------------------------------------------------------- step
     def step(self, actions):
-        state = self._state
-        if state is None or not self._started.all():
+        if not self._stepper.ready or not self._started.all():
             raise RuntimeError("reset() must be called before step()")
         p = self._params
-        nxt, obs, reward, terminated, truncated, info = F.step(state, actions, p)
-        stepped = nxt
+        obs, reward, terminated, truncated, info = self._stepper.step(actions)
+        if self._history is not None:
+            readouts = self._stepper.readouts()
         done = terminated | truncated
         if done.any():
             final_obs = np.full(self.num_envs, None, dtype=object)
@@ -252,11 +256,13 @@ class PiezoHydraulicVectorEnv(VectorEnv):
             final_info = _masked(info, done, copy=True)
             saved = {i: self._rngs[i].bit_generator.state for i in np.flatnonzero(done)}
             try:
-                nxt = F.reset_rows(nxt, done, self._rngs, p)
+                nxt = F.reset_rows(self._stepper.state, done, self._rngs, p)
             except BaseException:  # e.g. a bad value of the ambient callable: the step did not happen
                 for i, st in saved.items():
                     self._rngs[i].bit_generator.state = st
+                self._stepper.undo()
                 raise
+            self._stepper.load(nxt)
             obs, clipped = F.observe(nxt, p)
             rinfo = F.state_info(nxt, p, clipped)
             for k, v in rinfo.items():
@@ -269,10 +275,9 @@ class PiezoHydraulicVectorEnv(VectorEnv):
         else:
             out_info = _masked(info, np.ones(self.num_envs, bool))
         if self._history is not None:
-            self._history.push(stepped.opening, stepped.target, stepped.core.voltage_v)
+            self._history.push(*readouts)
             if done.any():
                 self._history.clear(done)
-        self._state = nxt
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated.copy(), truncated, out_info
@@ -285,7 +290,7 @@ class PiezoHydraulicVectorEnv(VectorEnv):
         if self._renderers is None:
             k = 1 if self.render_mode == "human" else self.num_envs
             self._renderers = [Renderer(self.render_mode) for _ in range(k)]
-        state = self._state if self._state is not None else F.blank_state(self._params)
+        state = self._stepper.state if self._stepper.ready else F.blank_state(self._params)
 
         def snap(i: int) -> dict[str, Any]:
             return {**F.snapshot(state, self._params, i), **self._history.row(i)}

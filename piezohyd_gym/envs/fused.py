@@ -1,0 +1,350 @@
+"""The fused env step: one compiled call per step of the scalar and the vector env.
+
+:func:`piezohyd_gym.envs.functional.step` is the reference: a dozen NumPy calls on arrays
+of ``N`` rows (voltage map, core :func:`~piezohyd_gym.physics.core.advance`, read-outs,
+limit checks, observation, reward, info), each with its Python and NumPy call overhead,
+which at ``N = 1`` costs several times the physics itself.  Here the same step is one
+numba kernel (:func:`_env_chunk`) over mutable row buffers held by a
+:class:`FusedStepper`:
+
+    validated action -> voltage (clip, slew; the three clipping flags)
+    -> physics (``fast._advance_range``: the HEM/linear stack force and the integrator
+       substeps, the very kernels of the numba core)
+    -> read-outs (displacement, valve opening, target) -> limit checks
+    -> observation (scaled, clipped into the bounds, NaN/inf -> 0) -> reward.
+
+Each formula restates the NumPy function of :mod:`~piezohyd_gym.envs.functional` it
+names, operation by operation (the same float64 operations in the same order; the
+float32 cast of the observation where NumPy casts; ``np.minimum``/``np.maximum``'s NaN
+propagation spelled out), so the fused step gives *the same bits* as the functional step
+on the numba backend: ``tests/test_fused.py`` pins observations, rewards, flags and info
+over long random rollouts with resets (both stack models, both envs).  A row whose
+linear solve is singular gets a NaN state, as :func:`~piezohyd_gym.physics.core.advance`
+gives it.
+
+Everything outside the step stays on the functional path: action validation (Python,
+before the kernel: the same ``ValueError`` messages), resets and autoresets
+(:func:`~piezohyd_gym.envs.functional.reset_rows`, then :meth:`FusedStepper.load`), and
+``env.state`` (an :class:`~piezohyd_gym.envs.functional.EnvState` materialised from the
+buffers by the functional constructor, on demand).  :func:`make_stepper` picks the fused
+stepper when the backend resolves to numba and falls back to :class:`FunctionalStepper`
+(the reference path) otherwise or when asked (rendering).
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+
+from ..physics import core as _core
+from ..physics.core import CoreState
+from . import functional as F
+from .config import AMBIENT_SCALE_PA, DISPLACEMENT_SCALE_M, PRESSURE_SCALE_PA, VIOLATIONS
+
+__all__ = ["FunctionalStepper", "FusedStepper", "make_stepper", "fused_supported", "scalar_info"]
+
+#: use the fused step where it is supported (env ``PIEZOHYD_FUSED=0``: always the functional path)
+FUSED = os.environ.get("PIEZOHYD_FUSED", "1").strip() != "0"
+
+#: float read-outs of a step, rows of FusedStepper's (len, N) output (info keys)
+FLOAT_KEYS = ("tracking_error", "voltage", "opening", "target", "displacement")
+#: bool outputs, rows of the (len, N) flag output: three clippings, obs clipping, limits, ends
+BOOL_KEYS = ("action_clipped", "voltage_clipped", "slew_limited", "obs_clipped") + VIOLATIONS + (
+    "terminated", "truncated")
+_B_OBS = 3
+_B_LIM = 4
+_B_TERM = _B_LIM + len(VIOLATIONS)
+_B_TRUNC = _B_TERM + 1
+
+# env constant vector layout (float64) and integer layout
+(E_DVMAX, E_SLEW, E_VMIN, E_VMAX, E_GAP, E_K4J, E_X2LIM, E_ATM, E_MINABS, E_MAXP, E_X1LIM,
+ E_EFFORT, E_INVVS, N_E) = range(14)
+(I_NV, I_NPV, I_STRIDE, I_MAXSTEPS, I_OBSAMB, I_CLAMPED, I_T, N_I) = range(8)
+
+INV_DS = 1.0 / DISPLACEMENT_SCALE_M
+INV_PS = 1.0 / PRESSURE_SCALE_PA
+INV_AS = 1.0 / AMBIENT_SCALE_PA
+
+
+def scalar_info(info: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The batched info of one env (N = 1) as Python scalars (floats, bools, tuple of names)."""
+    out: dict[str, Any] = {}
+    for k, v in info.items():
+        kind = v.dtype.kind
+        if kind == "O":
+            out[k] = tuple(v[0])
+        elif kind == "b":
+            out[k] = bool(v[0])
+        else:
+            out[k] = float(v[0])
+    return out
+
+
+# =============================================================== the reference stepper
+class FunctionalStepper:
+    """The episode state held as an :class:`~.functional.EnvState`, stepped by :func:`~.functional.step`."""
+
+    fused = False
+
+    def __init__(self, params: F.EnvParams):
+        self.params = params
+        self.state: F.EnvState | None = None
+        self._prev: F.EnvState | None = None
+
+    @property
+    def ready(self) -> bool:
+        """Loaded at least once."""
+        return self.state is not None
+
+    def load(self, state: F.EnvState) -> None:
+        self.state = state
+        self._prev = None
+
+    def undo(self) -> None:
+        """Go back to the state before the last step."""
+        if self._prev is None:
+            raise RuntimeError("nothing to undo")
+        self.state, self._prev = self._prev, None
+
+    def step(self, action: Any):
+        """``(obs, reward, terminated, truncated, info)``, batched (as :func:`~.functional.step`)."""
+        nxt, obs, rew, term, trunc, info = F.step(self.state, action, self.params)
+        self._prev, self.state = self.state, nxt
+        return obs, rew, term, trunc, info
+
+    def step1(self, action: Any):
+        """One env (N = 1): ``(obs (d,), reward float, terminated bool, truncated bool, info scalars)``."""
+        obs, rew, term, trunc, info = self.step(action)
+        return obs[0], float(rew[0]), bool(term[0]), bool(trunc[0]), scalar_info(info)
+
+    def readouts(self):
+        """``(opening, target, voltage)`` (N,) of the current state (for the render history)."""
+        s = self.state
+        return s.opening, s.target, s.core.voltage_v
+
+
+# ======================================================================== the kernel
+_K = None  # piezohyd_gym.envs.fused_kernels, imported on first use
+_fast = None  # piezohyd_gym.physics.fast
+
+
+def _kernels():
+    """Import (compile, or load from numba's cache) the kernels."""
+    global _K, _fast
+    if _K is None:
+        from ..physics import fast
+        from . import fused_kernels
+
+        _K, _fast = fused_kernels, fast
+    return _K
+
+
+def fused_supported(params: F.EnvParams) -> str | None:
+    """``None`` if the fused step can run ``params`` on this installation, else why not."""
+    if _core.resolve_backend() != "numba":
+        return "the physics backend is numpy"
+    try:
+        _kernels()
+    except ImportError as exc:  # pragma: no cover - broken numba
+        return f"numba failed to import ({exc})"
+    return None
+
+
+# ===================================================================== the fast stepper
+class FusedStepper:
+    """Row buffers of ``params.n`` envs and the fused kernel that steps them in place.
+
+    ``load(state)`` copies an :class:`~.functional.EnvState` in; ``state`` materialises one
+    (fresh arrays, read-outs by the functional constructor; cached until the next step)."""
+
+    fused = True
+
+    def __init__(self, params: F.EnvParams):
+        _kernels()
+        self.params = params
+        cfg, plant, n = params.config, params.plant, params.n
+        pk = _fast.pack(plant)
+        self._method = _fast.METHOD_CODES[cfg.method]
+        self._pk = pk
+        e = np.zeros(N_E)
+        e[E_DVMAX] = cfg.max_voltage_step_v
+        e[E_SLEW] = cfg.slew_limit_v
+        e[E_VMIN] = cfg.min_voltage_v
+        e[E_VMAX] = cfg.max_voltage_v
+        e[E_GAP] = cfg.seat_gap_m
+        e[E_K4J] = 4.0 / cfg.jet_diameter_m  # valve.valve_opening's factor
+        e[E_X2LIM] = params.x2_limit_m
+        pr = plant.params
+        e[E_ATM] = pr.fluid.atmospheric_pressure_pa
+        e[E_MINABS] = cfg.min_abs_pressure_pa
+        e[E_MAXP] = cfg.max_pressure_pa
+        from ..physics.bounds import STATE_BOUNDS
+
+        e[E_X1LIM] = STATE_BOUNDS.max_piston_strain * pr.stack.length_m
+        e[E_EFFORT] = cfg.effort_weight
+        e[E_INVVS] = 1.0 / cfg.voltage_scale_v
+        ie = np.zeros(N_I, np.int64)
+        ie[I_NV] = cfg.n_past_voltages
+        ie[I_NPV] = cfg.n_preview
+        ie[I_STRIDE] = cfg.preview_stride
+        ie[I_MAXSTEPS] = cfg.max_episode_steps
+        ie[I_OBSAMB] = int(bool(cfg.observe_ambient))
+        ie[I_CLAMPED] = int(pr.diaphragm.kinematics == "clamped_cavity")
+        ie[I_T] = cfg.n_target_samples
+        self._e, self._ie = e, ie
+        m = pk.coercive.shape[0]
+        self._m = m
+        T = cfg.n_target_samples
+
+        def rows():  # one set of the state buffers: x, hysterons, force, voltage, steps, vhist
+            return (np.zeros((n, 6)), np.zeros((n, m)), np.zeros(n), np.zeros(n),
+                    np.zeros(n, np.int64), np.zeros((n, cfg.n_past_voltages)))
+
+        self._cur, self._nxt = rows(), rows()  # a step reads _cur, writes _nxt, then swaps
+        self._op3 = np.zeros((3, n))  # ambient, rest pressure, x2 at rest (per episode)
+        self._targets = np.zeros((n, T))
+        self._op = None
+        self._flags = np.zeros((len(BOOL_KEYS), n), bool)  # of the last step (clippings at load: False)
+        self._prev = None  # what undo() restores
+        self._state: F.EnvState | None = None
+        self.ready = False  # loaded at least once
+
+    # ------------------------------------------------------------------ state in/out
+    def load(self, state: F.EnvState) -> None:
+        """Copy ``state`` into the row buffers (after a reset)."""
+        cs = state.core
+        x, h, f, v, st, vh = self._cur
+        x[...] = cs.x
+        if self._m:
+            h[...] = cs.hysterons
+        f[...] = cs.force_n
+        v[...] = cs.voltage_v
+        st[...] = state.steps
+        vh[...] = state.vhist
+        op = state.op
+        self._op3[0] = op.ambient_pa
+        self._op3[1] = op.rest_pa
+        self._op3[2] = op.x2_rest_m
+        self._op = op
+        self._targets[...] = state.targets
+        fl = np.zeros_like(self._flags)
+        fl[0] = state.action_clipped
+        fl[1] = state.voltage_clipped
+        fl[2] = state.slew_limited
+        self._flags = fl
+        self._state = state
+        self._prev = None
+        self.ready = True
+
+    @property
+    def state(self) -> F.EnvState | None:
+        """The episode state as an :class:`~.functional.EnvState` (new arrays; ``None`` before a load)."""
+        if self._state is None and self.ready:
+            x, h, f, v, st, vh = self._cur
+            core = CoreState(x=x.copy(), hysterons=h.copy() if self._m else None,
+                             voltage_v=v.copy(), force_n=f.copy())
+            fl = self._flags
+            self._state = F._make_state(
+                self.params, core, self._op, self._targets.copy(), st.copy(), vh.copy(),
+                fl[0].copy(), fl[1].copy(), fl[2].copy(),
+            )
+        return self._state
+
+    @state.setter
+    def state(self, value: F.EnvState) -> None:
+        self.load(value)
+
+    def undo(self) -> None:
+        """Go back to the state before the last step (the vector env: a failed autoreset)."""
+        if self._prev is None:
+            raise RuntimeError("nothing to undo")
+        self._cur, self._nxt = self._nxt, self._cur
+        self._flags, self._state = self._prev
+        self._prev = None
+
+    # ------------------------------------------------------------------------- step
+    def _run(self, action: np.ndarray):
+        p = self.params
+        n = p.n
+        pk = self._pk
+        obs = np.empty((n, p.low.size), np.float32)
+        rew = np.empty(n)
+        rv = np.empty((len(FLOAT_KEYS), n))
+        fl = np.empty((len(BOOL_KEYS), n), bool)
+        cur, nxt = self._cur, self._nxt
+        args = (pk.c, pk.ogden, pk.coercive, pk.weight, pk.scale, pk.ratio, pk.kinematics, pk.ferro,
+                self._method, p.config.dt, p.config.substeps, self._e, self._ie, p.low, p.high,
+                *cur, self._op3, self._targets, *nxt, action, obs, rew, rv, fl)
+        if n >= _fast.PARALLEL_MIN_N and n > 1:
+            from numba import get_num_threads
+
+            err = _K.env_parallel(min(n, 4 * get_num_threads()), *args)
+        else:
+            err = _K.env_serial(*args)
+        if err:  # nothing committed
+            raise IndexError("the target sequence ended: step beyond the episode's target samples")
+        self._prev = (self._flags, self._state)
+        self._cur, self._nxt = nxt, cur
+        self._flags = fl[:3].copy()  # the clippings, for `state` (the caller gets fl's rows)
+        self._state = None
+        return obs, rew, rv, fl
+
+    def step(self, action: Any):
+        """``(obs, reward, terminated, truncated, info)``, batched (as :func:`~.functional.step`)."""
+        n = self.params.n
+        a = np.ascontiguousarray(F.validate_actions(action, n))
+        obs, rew, rv, fl = self._run(a)
+        info = dict(zip(FLOAT_KEYS, rv))
+        info["ambient_pressure"] = self._op3[0].copy()
+        for k in range(4):
+            info[BOOL_KEYS[k]] = fl[k]
+        violations = np.empty(n, dtype=object)
+        violations.fill(())
+        term = fl[_B_TERM]
+        if term.any():
+            lim = fl[_B_LIM:_B_TERM]
+            for i in np.flatnonzero(term):
+                violations[i] = tuple(name for name, f in zip(VIOLATIONS, lim[:, i]) if f)
+        info["violations"] = violations
+        return obs, rew, term, fl[_B_TRUNC], {k: info[k] for k in F.INFO_KEYS}
+
+    def step1(self, action: Any):
+        """One env (N = 1): ``(obs (d,), reward float, terminated bool, truncated bool, info scalars)``."""
+        a = np.ascontiguousarray(F.validate_actions(action, 1))
+        obs, rew, rv, fl = self._run(a)
+        flags = fl[:, 0].tolist()
+        vals = rv[:, 0].tolist()
+        term = flags[_B_TERM]
+        viol = tuple(name for name, f in zip(VIOLATIONS, flags[_B_LIM:_B_TERM]) if f) if term else ()
+        info = {
+            "tracking_error": vals[0],
+            "voltage": vals[1],
+            "opening": vals[2],
+            "target": vals[3],
+            "displacement": vals[4],
+            "ambient_pressure": float(self._op3[0, 0]),
+            "action_clipped": flags[0],
+            "voltage_clipped": flags[1],
+            "slew_limited": flags[2],
+            "obs_clipped": flags[3],
+            "violations": viol,
+        }
+        return obs[0], float(rew[0]), term, flags[_B_TRUNC], info
+
+    def readouts(self):
+        """``(opening, target, voltage)`` (N,) of the current state (for the render history)."""
+        s = self.state
+        return s.opening, s.target, s.core.voltage_v
+
+
+def make_stepper(params: F.EnvParams, fused: bool = True, current=None):
+    """The stepper an env uses: a :class:`FusedStepper` when ``fused`` and
+    :func:`fused_supported` (the backend resolves to numba), else a
+    :class:`FunctionalStepper`.  ``current`` is returned when it is already of that kind
+    (the shells ask again at every reset, so that a change of the backend takes effect)."""
+    want = fused and FUSED and fused_supported(params) is None
+    if current is not None and current.fused == want:
+        return current
+    return FusedStepper(params) if want else FunctionalStepper(params)

@@ -1,0 +1,188 @@
+"""The njit kernels of :mod:`piezohyd_gym.envs.fused` (imported on first use: numba start-up).
+
+:func:`env_chunk` is :func:`piezohyd_gym.envs.functional.step` for rows ``lo..hi-1``, in
+place on the row buffers of a :class:`~piezohyd_gym.envs.fused.FusedStepper`; the
+physics is the numba core's own :func:`~piezohyd_gym.physics.fast._advance_range`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from ..physics.fast import _advance_range
+from ..physics.model import P1, P2, X1, X2
+from .fused import (  # the layout constants (fused.py imports this module lazily)
+    _B_LIM, _B_OBS, _B_TERM, _B_TRUNC,
+    E_ATM, E_DVMAX, E_EFFORT, E_GAP, E_INVVS, E_K4J, E_MAXP, E_MINABS, E_SLEW, E_VMAX, E_VMIN,
+    E_X1LIM, E_X2LIM,
+    I_CLAMPED, I_NPV, I_NV, I_OBSAMB, I_STRIDE, I_T, I_MAXSTEPS,
+    INV_AS, INV_DS, INV_PS,
+)
+
+
+
+@njit(cache=True, inline="always")
+def _nanmin(a, b):  # np.minimum: NaN if either is NaN
+    if a != a or b != b:
+        return math.nan
+    return a if a < b else b
+
+
+@njit(cache=True, inline="always")
+def _nanmax(a, b):  # np.maximum: NaN if either is NaN
+    if a != a or b != b:
+        return math.nan
+    return a if a > b else b
+
+
+@njit(cache=True)
+def env_chunk(lo, hi, c, og, ecf, wt, scale, ratio, kin, ferro, method, dt, substeps,
+              e, ie, low, high,
+              x, h, f, volt, steps, vhist, op3, targets,
+              xo, ho, fo, vo, so, vho, action, obs, rew, rv, fl):
+    """functional.step for rows lo..hi-1: the state (x, h, f, volt, steps, vhist) -> the
+    next state (xo, ho, fo, vo, so, vho); op3 (3, N): ambient, rest pressure, x2 at rest.
+
+    Outputs obs (N, d) float32, rew (N,), rv (len(FLOAT_KEYS), N), fl (len(BOOL_KEYS), N).
+    Returns 0, or 1 if a target index ran past the target array (the caller raises)."""
+    amb = op3[0]
+    rest = op3[1]
+    x2r = op3[2]
+    nv = ie[I_NV]
+    npv = ie[I_NPV]
+    stride = ie[I_STRIDE]
+    T = ie[I_T]
+    ntot = targets.shape[0] * T
+    d = obs.shape[1]
+    M = ho.shape[1]
+    # 1. functional.action_to_voltage
+    for i in range(lo, hi):
+        act = action[i]
+        a = min(max(act, -1.0), 1.0)
+        fl[0, i] = a != act
+        dv_cmd = a * e[E_DVMAX]
+        dv = min(max(dv_cmd, -e[E_SLEW]), e[E_SLEW])
+        fl[2, i] = dv != dv_cmd
+        v_want = volt[i] + dv
+        v = min(max(v_want, e[E_VMIN]), e[E_VMAX])
+        fl[1, i] = v != v_want
+        vo[i] = v
+    # 2. core.advance: the numba core's own driver; a row whose solve is singular gets a
+    #    NaN state (its force and hysterons updated), as core.advance's row-by-row retry
+    bad = _advance_range(lo, hi, c, og, ecf, wt, scale, ratio, kin, ferro, method,
+                         x, h, f, vo, amb, rest, dt, substeps, xo, ho, fo)
+    if bad:
+        for i in range(lo, hi):
+            if _advance_range(i, i + 1, c, og, ecf, wt, scale, ratio, kin, ferro, method,
+                              x, h, f, vo, amb, rest, dt, substeps, xo, ho, fo):
+                for j in range(6):
+                    xo[i, j] = math.nan
+    err = 0
+    for i in range(lo, hi):
+        # functional.transition: voltage history and step counter
+        for j in range(nv - 1):
+            vho[i, j] = vhist[i, j + 1]
+        vho[i, nv - 1] = vo[i]
+        st = steps[i] + 1
+        so[i] = st
+        # 3. functional._make_state: read-outs (valve.valve_opening) and check_limits
+        x2 = xo[i, X2]
+        disp = x2 - x2r[i]
+        q = (e[E_GAP] - disp) * e[E_K4J]
+        opening = q if q != q else min(max(q, 0.0), 1.0)
+        k0 = i * T + st  # the flat index of functional._make_state
+        if k0 >= ntot:
+            err = 1
+            k0 = ntot - 1
+        tgt = targets[k0 // T, k0 % T]
+        p1 = xo[i, P1]
+        p2 = xo[i, P2]
+        reach = abs(x2) if ie[I_CLAMPED] else x2
+        l0 = reach > e[E_X2LIM]
+        l1 = _nanmin(p1, p2) + e[E_ATM] < e[E_MINABS]
+        l2 = _nanmax(p1, p2) > e[E_MAXP]
+        l3 = abs(xo[i, X1]) > e[E_X1LIM]
+        finite = True
+        for j in range(6):
+            if not math.isfinite(xo[i, j]):
+                finite = False
+        for k in range(M):
+            if not math.isfinite(ho[i, k]):
+                finite = False
+        l4 = not finite
+        fl[_B_LIM, i] = l0
+        fl[_B_LIM + 1, i] = l1
+        fl[_B_LIM + 2, i] = l2
+        fl[_B_LIM + 3, i] = l3
+        fl[_B_LIM + 4, i] = l4
+        term = l0 or l1 or l2 or l3 or l4
+        fl[_B_TERM, i] = term
+        fl[_B_TRUNC, i] = (st >= ie[I_MAXSTEPS]) and not term
+        # 4. functional.build_observation (float64 products, cast to float32 on store)
+        r_i = rest[i]
+        obs[i, 0] = disp * INV_DS
+        obs[i, 1] = opening
+        obs[i, 2] = (p1 - r_i) * INV_PS
+        obs[i, 3] = (p2 - r_i) * INV_PS
+        for j in range(nv):
+            obs[i, 4 + j] = vho[i, j] * e[E_INVVS]
+        obs[i, 4 + nv] = tgt
+        for j in range(npv):
+            kk = k0 + 1 + stride * j
+            if kk >= ntot:
+                err = 1
+                kk = ntot - 1
+            obs[i, 5 + nv + j] = targets[kk // T, kk % T]
+        if ie[I_OBSAMB]:
+            obs[i, 5 + nv + npv] = amb[i] * INV_AS
+        clipped = False
+        for j in range(d):
+            o = obs[i, j]
+            if not (o >= low[j] and o <= high[j]):  # outside, or NaN
+                clipped = True
+                if not math.isfinite(o):
+                    o = np.float32(0.0)
+                obs[i, j] = min(max(o, low[j]), high[j])
+        fl[_B_OBS, i] = clipped
+        # 5. functional.tracking_reward (np.fmax(np.minimum(r, 0), lb): NaN -> lb)
+        te = opening - tgt
+        eff = (vo[i] - volt[i]) / e[E_DVMAX]
+        r = -(te * te) - e[E_EFFORT] * (eff * eff)
+        lb = -(1.0 + e[E_EFFORT])
+        r0 = min(r, 0.0)
+        rew[i] = lb if (r != r or r0 < lb) else r0
+        rv[0, i] = te
+        rv[1, i] = vo[i]
+        rv[2, i] = opening
+        rv[3, i] = tgt
+        rv[4, i] = disp
+    return err
+
+
+@njit(cache=True)
+def env_serial(c, og, ecf, wt, scale, ratio, kin, ferro, method, dt, substeps, e, ie, low, high,
+               x, h, f, volt, steps, vhist, op3, targets, xo, ho, fo, vo, so, vho, action,
+               obs, rew, rv, fl):
+    """:func:`env_chunk` over all rows (arguments as there, without lo, hi)."""
+    return env_chunk(0, x.shape[0], c, og, ecf, wt, scale, ratio, kin, ferro, method, dt, substeps,
+                     e, ie, low, high, x, h, f, volt, steps, vhist, op3, targets,
+                     xo, ho, fo, vo, so, vho, action, obs, rew, rv, fl)
+
+
+@njit(cache=True, parallel=True)
+def env_parallel(nchunks, c, og, ecf, wt, scale, ratio, kin, ferro, method, dt, substeps, e, ie,
+                 low, high, x, h, f, volt, steps, vhist, op3, targets, xo, ho, fo, vo, so, vho,
+                 action, obs, rew, rv, fl):
+    """:func:`env_chunk` over ``nchunks`` contiguous chunks of rows on numba's threads."""
+    n = x.shape[0]
+    err = np.zeros(nchunks, np.int64)
+    for j in prange(nchunks):
+        lo = (n * j) // nchunks
+        hi = (n * (j + 1)) // nchunks
+        err[j] = env_chunk(lo, hi, c, og, ecf, wt, scale, ratio, kin, ferro, method, dt, substeps,
+                           e, ie, low, high, x, h, f, volt, steps, vhist, op3, targets,
+                           xo, ho, fo, vo, so, vho, action, obs, rew, rv, fl)
+    return err.max()
