@@ -290,4 +290,5 @@ def test_zero_pivot_is_reported_as_singular():
     assert not fast._factor(np.eye(6), 1.0, np.ones((6, 6)), W, piv)
     J = np.diag([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
     assert fast._factor(J, 0.1, np.ones((6, 6)), W, piv)
-    np.testing.assert_allclose(np.diag(W), 1.0 - 0.1 * np.diag(J))
+    # the diagonal holds the reciprocal pivots (what _solve multiplies by)
+    np.testing.assert_allclose(np.diag(W), 1.0 / (1.0 - 0.1 * np.diag(J)))
