@@ -119,10 +119,7 @@ def _batch_of(env) -> _EnvView:
 
 
 def _tile_op(op, reps: int):
-    from piezohyd_gym.physics.model import OperatingPoint
-
-    return OperatingPoint(ambient_pa=np.repeat(op.ambient_pa, reps), rest_pa=np.repeat(op.rest_pa, reps),
-                          x2_rest_m=np.repeat(op.x2_rest_m, reps))
+    return op.repeat(reps)
 
 
 def _tile_core(core, reps: int):
@@ -263,9 +260,7 @@ class OracleMPC:
         sw = np.sqrt(w)
         a = np.clip(init, -1.0, 1.0)
         v0 = b.core.voltage_v
-        from piezohyd_gym.physics.model import OperatingPoint
-
-        op_j = OperatingPoint(np.tile(b.op.ambient_pa, H + 1), np.tile(b.op.rest_pa, H + 1), np.tile(b.op.x2_rest_m, H + 1))
+        op_j = b.op.repeat(H + 1, tile=True)
         trials = [(self.damping * m, f) for m, f in ((1e-2, 1.0), (1.0, 1.0), (1e2, 1.0), (1.0, 0.5))]
         nt = len(trials)
         core_l = _tile_core(b.core, nt)

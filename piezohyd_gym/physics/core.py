@@ -111,21 +111,28 @@ class CoreState:
 
 
 def stack_force(
-    plant: Plant, voltage_v: np.ndarray, hysterons: np.ndarray | None, dt: float
+    plant: Plant, voltage_v: np.ndarray, hysterons: np.ndarray | None, dt: float,
+    op: OperatingPoint | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None]:
-    """Stack force at ``voltage_v`` and the updated hysteron state."""
+    """Stack force at ``voltage_v`` and the updated hysteron state.
+
+    With ``op`` the HEM uses each row's coercive fields (``op.variation.coercive_field_scale``)
+    and poled rest polarization; without it, the nominal device."""
     stack = plant.params.stack
     if plant.hem is None:
         return linear_force(voltage_v, stack), None
     e = field_from_voltage(voltage_v, stack)
-    h_new = plant.hem.update(e, hysterons, dt)
-    return plant.hem.force(e, h_new, plant.hem_p0), h_new
+    if op is None:
+        h_new = plant.hem.update(e, hysterons, dt)
+        return plant.hem.force(e, h_new, plant.hem_p0), h_new
+    h_new = plant.hem.update(e, hysterons, dt, op.variation.coercive_field_scale)
+    return plant.hem.force(e, h_new, plant.stack_rest_polarization(op)), h_new
 
 
 def initial_state(plant: Plant, op: OperatingPoint) -> CoreState:
     """All N actuators at rest: zero voltage, poled stack, equilibrium pressures."""
     n = op.n
-    hyst = plant.hem.poled_state(n) if plant.hem is not None else None
+    hyst = plant.hem.poled_state(n, op.variation.coercive_field_scale) if plant.hem is not None else None
     return CoreState(
         x=plant.rest_state(op), hysterons=hyst, voltage_v=np.zeros(n), force_n=np.zeros(n)
     )
@@ -166,14 +173,14 @@ def advance(
             voltage_v=state.voltage_v[r],
             force_n=state.force_n[r],
         )
-        op_i = OperatingPoint(op.ambient_pa[r], op.rest_pa[r], op.x2_rest_m[r])
+        op_i = op.take(r)
         try:
             with np.errstate(all="ignore"):
                 x[i] = _advance(plant, op_i, sub, v[r], dt, substeps, method, backend).x[0]
         except np.linalg.LinAlgError:
             x[i] = np.nan
     # the stack force and the hysterons do not depend on the ODE state: batched
-    f_new, h_new = stack_force(plant, v, state.hysterons, dt)
+    f_new, h_new = stack_force(plant, v, state.hysterons, dt, op)
     return CoreState(x=x, hysterons=h_new, voltage_v=np.array(v), force_n=f_new)
 
 
@@ -185,11 +192,11 @@ def _advance(plant, op, state, voltage_v, dt, substeps, method, backend) -> Core
         if fast is not None and v.ndim == 1 and x0.ndim == 2 and v.shape[0] == x0.shape[0]:
             x, h_new, f_new = fast.advance_arrays(
                 plant, x0, state.hysterons, state.force_n, v, op.ambient_pa, op.rest_pa,
-                dt, substeps, method,
+                dt, substeps, method, op=op,
             )
             return CoreState(x=x, hysterons=h_new, voltage_v=v, force_n=f_new)
         # other shapes (broadcast voltages): the reference path
-    f_new, h_new = stack_force(plant, voltage_v, state.hysterons, dt)
+    f_new, h_new = stack_force(plant, voltage_v, state.hysterons, dt, op)
     x = state.x
     h = dt / substeps
     f0 = state.force_n

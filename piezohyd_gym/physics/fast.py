@@ -47,7 +47,7 @@ from .integrators import STATE_SCALE as _SCALE_PY
 from .integrators import TRBDF2_GAMMA as _TRG_PY
 from .model import Plant
 
-__all__ = ["pack", "Packed", "advance_arrays", "warmup", "METHOD_CODES", "PARALLEL_MIN_N"]
+__all__ = ["pack", "Packed", "row_constants", "seat_constants", "advance_arrays", "warmup", "METHOD_CODES", "PARALLEL_MIN_N"]
 
 #: batches at least this large use the multi-threaded driver (env ``PIEZOHYD_PARALLEL_MIN_N``).
 #: High by default: on a small or shared machine the worker threads compete with the
@@ -86,8 +86,16 @@ METHOD_CODES = {m: ch.METHOD.code(m) for m in ch.METHOD.values}
     C_BA, C_BB, C_ATM, C_PREF, C_PMIN,
     C_R, C_H, C_AREA, C_KFS, C_R2, C_KVOL, C_KPIR2, C_HALFPI, C_TWOH,
     C_LAYER, C_FPV, C_BDEN, C_INVETA, C_PR, C_A1, C_P0, C_TAU,
+    C_MUS, C_ECS, C_GAP, C_XR,
+    C_SEAT, C_SK, C_SC, C_SRAMP, C_SK4, C_SAREA, C_SPEXIT,
     N_CONST,
-) = range(33)
+) = range(44)
+
+#: the entries of the constant vector that are per actuator (the row array's columns, in
+#: this order): the variation of :mod:`~piezohyd_gym.physics.variation` as it enters the
+#: equations, the HEM's poled rest polarization and the seat's rest gap and rest position
+ROW_CONSTS = (C_BA, C_BB, C_V1, C_V20, C_MUS, C_CP, C_CR, C_ECS, C_P0, C_GAP, C_XR)
+N_ROW = len(ROW_CONSTS)
 
 # numba freezes these module globals as compile-time constants
 TRG = float(_TRG_PY)  # TR-BDF2 gamma = 2 - sqrt 2
@@ -144,6 +152,7 @@ def pack(plant: Plant) -> Packed:
     c[C_TWOH] = 2.0 * d.thickness_m
     c[C_LAYER] = s.layer_thickness_m
     c[C_FPV] = s.force_per_volt
+    c[C_MUS] = 1.0
     if ferro == STACK_FERRO:
         c[C_BDEN] = np.sqrt(2.0) * hy.interaction_spread_v_per_m
         c[C_INVETA] = hy.inv_eta_f_per_m
@@ -151,6 +160,7 @@ def pack(plant: Plant) -> Packed:
         c[C_A1] = hy.force_coeff_n_m2_per_c
         c[C_P0] = plant.hem_p0
         c[C_TAU] = hy.kinetic_time_s
+        c[C_ECS] = 1.0
         ec = np.ascontiguousarray(plant.hem.coercive, dtype=np.float64)
         w = np.ascontiguousarray(plant.hem.weight, dtype=np.float64)
     else:
@@ -174,6 +184,44 @@ def pack(plant: Plant) -> Packed:
     )
     plant.__dict__["_fast_packed"] = pk  # a cache, not a change of the plant's constants
     return pk
+
+
+def row_constants(plant: Plant, op) -> np.ndarray:
+    """The per-actuator constants (N, :data:`N_ROW`) of ``op`` (columns :data:`ROW_CONSTS`),
+    computed as :func:`~piezohyd_gym.physics.model.rhs_jac` computes them; cached on ``op``."""
+    from .model import derived
+
+    def compute():
+        pk = pack(plant)
+        var = op.variation
+        f = plant.params.fluid
+        a, b = fl._coeffs(f, var.air_compliance_fraction)
+        r = np.empty((op.n, N_ROW))
+        cols = {
+            C_BA: a, C_BB: b,
+            C_V1: plant.v1 * var.oil_volume_scale, C_V20: plant.v20 * var.oil_volume_scale,
+            C_MUS: var.ogden_modulus_scale,
+            C_CP: plant.c_p * var.damping_scale, C_CR: plant.c_r * var.damping_scale,
+            C_ECS: var.coercive_field_scale if plant.hem is not None else 1.0,
+            C_P0: plant.stack_rest_polarization(op) if plant.hem is not None else pk.c[C_P0],
+            C_GAP: var.seat_gap_m, C_XR: op.x2_rest_m,
+        }
+        for j, k in enumerate(ROW_CONSTS):
+            r[:, j] = cols[k]
+        return r
+
+    return derived(op, plant, "fast_rows", compute)
+
+
+def seat_constants(seat) -> np.ndarray:
+    """The seat entries of the constant vector (C_SEAT .. C_SPEXIT); all zero without a seat."""
+    from .seat import seat_area
+
+    out = np.zeros(C_SPEXIT - C_SEAT + 1)
+    if seat is not None:
+        out[:] = (1.0, seat.stiffness_n_per_m, seat.damping_n_s_per_m, seat.damping_ramp_m,
+                  4.0 / seat.jet_diameter_m, seat_area(seat), seat.exit_pressure_pa)
+    return out
 
 
 # ===================================================================== scalar physics
@@ -280,6 +328,8 @@ def _rhs(c, og, kin, x, force, amb, rest, f, J, jac):
     beta1, db1 = _bulk(c, p1, jac)
     beta2, db2 = _bulk(c, p2, jac)
     pel, vd, aeff, dpel, dA = _diaphragm(c, og, kin, x2, jac)
+    pel = c[C_MUS] * pel  # P_el is linear in the Ogden moduli
+    dpel = c[C_MUS] * dpel
     vol2 = c[C_V20] + vd
     q_n = (p1 - p2) / c[C_RF]
     in1 = rho * c[C_API] * v1 - q_n
@@ -292,6 +342,29 @@ def _rhs(c, og, kin, x, force, amb, rest, f, J, jac):
     f[3] = beta2 * in2 / (rho * vol2)
     f[4] = v2
     f[5] = (aeff * net - c[C_CR] * v2) / c[C_MR]
+    seat_dx2 = 0.0
+    seat_dv2 = 0.0
+    if c[C_SEAT] != 0.0:  # seat.seat_terms, operation by operation
+        gap = c[C_GAP] - (x2 - c[C_XR])
+        o = c[C_SK4] * max(gap, 0.0)
+        den = 1.0 + o * o
+        load = (amb - c[C_SPEXIT]) * c[C_SAREA]
+        fs = load / den
+        dfs_dg = -2.0 * load * o * c[C_SK4] / (den * den) if gap > 0.0 else 0.0
+        delta = -gap
+        fc = 0.0
+        dfc_dd = 0.0
+        dfc_dv = 0.0
+        if delta > 0.0:
+            w = min(delta / c[C_SRAMP], 1.0)
+            raw = c[C_SK] * delta + c[C_SC] * w * v2
+            if raw > 0.0:
+                fc = raw
+                dfc_dd = c[C_SK] + (c[C_SC] * v2 / c[C_SRAMP] if delta < c[C_SRAMP] else 0.0)
+                dfc_dv = c[C_SC] * w
+        f[5] += (fs - fc) / c[C_MR]
+        seat_dx2 = -dfs_dg - dfc_dd
+        seat_dv2 = -dfc_dv
     if not jac:
         return
     for i in range(6):
@@ -317,6 +390,9 @@ def _rhs(c, og, kin, x, force, amb, rest, f, J, jac):
     J[5, 3] = aeff / c[C_MR]
     J[5, 4] = (dA * net - aeff * dpel) / c[C_MR]
     J[5, 5] = -c[C_CR] / c[C_MR]
+    if c[C_SEAT] != 0.0:
+        J[5, 4] += seat_dx2 / c[C_MR]
+        J[5, 5] += seat_dv2 / c[C_MR]
 
 
 # ================================================================= scaled pivoted LU
@@ -453,10 +529,14 @@ def _step(c, og, kin, scale, ratio, method, x, fa, fb, h, amb, rest, out, w6, J,
 
 
 @njit(cache=True)
-def _advance_range(lo, hi, c, og, ec, wt, scale, ratio, kin, ferro, method,
+def _advance_range(lo, hi, c0, rows, og, ec, wt, scale, ratio, kin, ferro, method,
                    x_in, h_in, f_in, volt, amb, rest, dt, substeps,
                    x_out, h_out, f_out):
-    """core.advance for actuators lo..hi-1.  Returns the number of singular solves."""
+    """core.advance for actuators lo..hi-1.  Returns the number of singular solves.
+
+    ``c0`` the plant's constants, ``rows`` (N, N_ROW) the per-actuator ones (ROW_CONSTS):
+    each actuator runs on a copy of ``c0`` with its row filled in."""
+    c = c0.copy()
     ws = np.empty((19, 6))  # one allocation: xa, xb, 5 work vectors, J, W
     xa = ws[0]
     xb = ws[1]
@@ -470,14 +550,18 @@ def _advance_range(lo, hi, c, og, ec, wt, scale, ratio, kin, ferro, method,
     bad = 0
     hs = dt / substeps
     for n in range(lo, hi):
+        for j in range(N_ROW):
+            c[ROW_CONSTS[j]] = rows[n, j]
         # 1. stack force at the new sample
         if ferro == STACK_FERRO:
             e = volt[n] / c[C_LAYER]
+            ecs = c[C_ECS]
             acc = 0.0
             for k in range(M):
                 s_old = h_in[n, k]
-                t = min(s_old, ec[k] - e)  # switch-up of E_I >= E_c - E
-                t = max(t, -ec[k] - e)  # switch-down of E_I <= -E_c - E
+                eck = ecs * ec[k]  # this actuator's coercive node (stack.HEMGrid.nodes)
+                t = min(s_old, eck - e)  # switch-up of E_I >= E_c - E
+                t = max(t, -eck - e)  # switch-down of E_I <= -E_c - E
                 if tau > 0.0:
                     t = t + (s_old - t) * decay
                 h_out[n, k] = t
@@ -510,21 +594,21 @@ def _advance_range(lo, hi, c, og, ec, wt, scale, ratio, kin, ferro, method,
 
 
 @njit(cache=True)
-def _advance_serial(c, og, ec, wt, scale, ratio, kin, ferro, method,
+def _advance_serial(c, rows, og, ec, wt, scale, ratio, kin, ferro, method,
                     x_in, h_in, f_in, volt, amb, rest, dt, substeps, x_out, h_out, f_out):
-    return _advance_range(0, x_in.shape[0], c, og, ec, wt, scale, ratio, kin, ferro, method,
+    return _advance_range(0, x_in.shape[0], c, rows, og, ec, wt, scale, ratio, kin, ferro, method,
                           x_in, h_in, f_in, volt, amb, rest, dt, substeps, x_out, h_out, f_out)
 
 
 @njit(cache=True, parallel=True)
-def _advance_parallel(nchunks, c, og, ec, wt, scale, ratio, kin, ferro, method,
+def _advance_parallel(nchunks, c, rows, og, ec, wt, scale, ratio, kin, ferro, method,
                       x_in, h_in, f_in, volt, amb, rest, dt, substeps, x_out, h_out, f_out):
     n = x_in.shape[0]
     bad = np.zeros(nchunks, np.int64)
     for j in prange(nchunks):
         lo = (n * j) // nchunks
         hi = (n * (j + 1)) // nchunks
-        bad[j] = _advance_range(lo, hi, c, og, ec, wt, scale, ratio, kin, ferro, method,
+        bad[j] = _advance_range(lo, hi, c, rows, og, ec, wt, scale, ratio, kin, ferro, method,
                                 x_in, h_in, f_in, volt, amb, rest, dt, substeps,
                                 x_out, h_out, f_out)
     return bad.sum()
@@ -546,9 +630,12 @@ def advance_arrays(
     substeps: int,
     method: str,
     parallel: bool | None = None,
+    op=None,
 ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
     """New ``(x, hysterons, force)`` after one sample; fresh output arrays.
 
+    ``op`` (:class:`~piezohyd_gym.physics.model.OperatingPoint`) supplies the per-row
+    device variation and the seat; ``None`` = the nominal device without a seat.
     ``parallel=None`` picks the threaded driver for ``N >= PARALLEL_MIN_N``."""
     pk = pack(plant)
     method_code = ch.METHOD.code(method)  # ValueError naming the allowed methods
@@ -569,10 +656,21 @@ def advance_arrays(
         h_out = np.empty_like(h_in)
     else:
         h_in = h_out = _EMPTY2
+    if op is None:
+        rows = np.ascontiguousarray(np.broadcast_to(pk.c[list(ROW_CONSTS)], (n, N_ROW)))
+        c = pk.c
+    else:
+        if op.n != n:
+            raise ValueError(f"fast.advance_arrays: the operating point has {op.n} rows, x has {n}")
+        rows = row_constants(plant, op)
+        c = pk.c
+        if op.seat is not None:
+            c = pk.c.copy()
+            c[C_SEAT:C_SPEXIT + 1] = seat_constants(op.seat)
     x_out = np.empty((n, 6))
     f_out = np.empty(n)
     args = (
-        pk.c, pk.ogden, pk.coercive, pk.weight, pk.scale, pk.ratio, pk.kinematics, pk.ferro,
+        c, rows, pk.ogden, pk.coercive, pk.weight, pk.scale, pk.ratio, pk.kinematics, pk.ferro,
         method_code, x, h_in, vecs[0], vecs[1], vecs[2], vecs[3],
         float(dt), int(substeps), x_out, h_out, f_out,
     )

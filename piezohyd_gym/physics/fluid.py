@@ -40,32 +40,37 @@ __all__ = [
 MIN_ABS_PRESSURE_PA = 10e3  # [Pa] floor of the absolute pressure in the air law
 
 
-def _coeffs(f: FluidParams) -> tuple[float, float]:
-    """``(a, b)`` of ``1/beta = a + b (P_ref/P_abs)^2`` for the chosen law (also packed by fast.py)."""
-    return BULK_MODULUS_MODEL.pick(f.bulk_modulus_model, constant=_coeffs_constant, entrained_air=_coeffs_air)(f)
+def _coeffs(f: FluidParams, air_fraction=None):
+    """``(a, b)`` of ``1/beta = a + b (P_ref/P_abs)^2`` for the chosen law (also packed by fast.py).
+
+    ``air_fraction`` (scalar or per-row array) replaces ``f.air_compliance_fraction``
+    (the per-actuator variation); the constant law ignores it."""
+    return BULK_MODULUS_MODEL.pick(f.bulk_modulus_model, constant=_coeffs_constant, entrained_air=_coeffs_air)(
+        f, air_fraction
+    )
 
 
-def _coeffs_constant(f: FluidParams) -> tuple[float, float]:
+def _coeffs_constant(f: FluidParams, air_fraction=None):
     return 1.0 / f.bulk_modulus_pa, 0.0
 
 
-def _coeffs_air(f: FluidParams) -> tuple[float, float]:
+def _coeffs_air(f: FluidParams, air_fraction=None):
     excess = 1.0 / f.bulk_modulus_pa - 1.0 / f.oil_bulk_modulus_pa
-    frac = f.air_compliance_fraction
+    frac = f.air_compliance_fraction if air_fraction is None else air_fraction
     return 1.0 / f.oil_bulk_modulus_pa + (1.0 - frac) * excess, frac * excess
 
 
-def bulk_modulus(pressure_pa: np.ndarray, f: FluidParams) -> np.ndarray:
-    """Effective bulk modulus at model pressure ``pressure_pa`` [Pa]."""
-    a, b = _coeffs(f)
+def bulk_modulus(pressure_pa: np.ndarray, f: FluidParams, air_fraction=None) -> np.ndarray:
+    """Effective bulk modulus at model pressure ``pressure_pa`` [Pa] (``air_fraction``: see :func:`_coeffs`)."""
+    a, b = _coeffs(f, air_fraction)
     p_abs = np.maximum(np.asarray(pressure_pa, float) + f.atmospheric_pressure_pa, MIN_ABS_PRESSURE_PA)
     r = f.reference_abs_pressure_pa / p_abs
     return 1.0 / (a + b * r * r)
 
 
-def dbulk_modulus(pressure_pa: np.ndarray, f: FluidParams) -> np.ndarray:
+def dbulk_modulus(pressure_pa: np.ndarray, f: FluidParams, air_fraction=None) -> np.ndarray:
     """``d beta / dP`` [-]."""
-    a, b = _coeffs(f)
+    a, b = _coeffs(f, air_fraction)
     p_raw = np.asarray(pressure_pa, float) + f.atmospheric_pressure_pa
     p_abs = np.maximum(p_raw, MIN_ABS_PRESSURE_PA)
     r = f.reference_abs_pressure_pa / p_abs

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -38,6 +39,9 @@ from . import fluid as fl
 from .choices import BIAS_MODE, STACK_MODEL
 from .params import ActuatorParams, read_params_and_source
 from .stack import HEMGrid, hem_grid
+from . import seat as seat_mod
+from .seat import SeatParams
+from .variation import DEFAULT_SEAT_GAP_M, Variation, make_variation
 
 __all__ = ["Plant", "get_plant", "load_params", "OperatingPoint", "X1", "V1", "P1", "P2", "X2", "V2", "NX", "rhs", "rhs_jac"]
 
@@ -47,15 +51,42 @@ NX = 6
 
 @dataclass(frozen=True)
 class OperatingPoint:
-    """Per-actuator conditions, arrays of shape (N,)."""
+    """Per-actuator conditions, arrays of shape (N,), and the device variation of each row.
+
+    Build it with :meth:`Plant.operating_point` (which solves the rest state of the varied
+    device); :meth:`take` and :meth:`repeat` select or tile rows.  ``variation`` holds the
+    per-row values of :mod:`~piezohyd_gym.physics.variation` (always filled: the plant's
+    nominal values where nothing varies).
+    """
 
     ambient_pa: np.ndarray  # [Pa] P0 on the diaphragm's outer face
     rest_pa: np.ndarray  # [Pa] internal rest pressure P_rest
-    x2_rest_m: np.ndarray  # [m] diaphragm rest displacement (P_el(x2_rest) = P_rest - P0)
+    x2_rest_m: np.ndarray  # [m] diaphragm rest displacement (equilibrium of the varied device)
+    variation: Variation  # per-row device parameters (N rows)
+    seat: Any = None  # piezohyd_gym.physics.seat.SeatParams, or None: no valve seat
+
+    def __post_init__(self):
+        n = self.n
+        for name in ("rest_pa", "x2_rest_m"):
+            if np.shape(getattr(self, name)) != (n,):
+                raise ValueError(f"OperatingPoint.{name} must have shape ({n},), got {np.shape(getattr(self, name))}")
+        if not isinstance(self.variation, Variation) or self.variation.n != n:
+            raise ValueError(f"OperatingPoint.variation must be a Variation of {n} rows, got {self.variation!r}")
 
     @property
     def n(self) -> int:
         return int(self.ambient_pa.shape[0])
+
+    def take(self, rows) -> "OperatingPoint":
+        """The operating point of rows ``rows`` (index array, slice or mask)."""
+        pick = lambda a: np.atleast_1d(a[rows])  # noqa: E731
+        return OperatingPoint(pick(self.ambient_pa), pick(self.rest_pa), pick(self.x2_rest_m),
+                              self.variation.take(rows), self.seat)
+
+    def repeat(self, reps: int, tile: bool = False) -> "OperatingPoint":
+        """Every row repeated ``reps`` times in place (``np.repeat``), or the block tiled (``tile``)."""
+        idx = np.arange(self.n)
+        return self.take(np.tile(idx, reps) if tile else np.repeat(idx, reps))
 
 
 def rest_pressure(op, ambient_pa: np.ndarray) -> np.ndarray:
@@ -96,19 +127,68 @@ class Plant:
         self._neg_p = dia.pressure(xn, d)[::-1]
 
     # ------------------------------------------------------------------ operating point
-    def diaphragm_rest(self, net_pa: np.ndarray) -> np.ndarray:
-        """Diaphragm displacement [m] at which the membrane holds the net pressure ``net_pa``."""
+    def nominal_variation(self, n: int, seat=None) -> Variation:
+        """The :class:`Variation` of ``n`` rows equal to this parameter set.
+
+        ``seat_gap_m`` is the seat's gap (``seat.gap_m``), or the valve's default
+        :data:`~piezohyd_gym.physics.variation.DEFAULT_SEAT_GAP_M` without a seat."""
+        return make_variation(int(n), self.nominal_values(seat))
+
+    def nominal_values(self, seat=None) -> dict[str, float]:
+        """The nominal value of every parameter of :data:`~piezohyd_gym.physics.variation.VARIED`."""
+        return {
+            "air_compliance_fraction": float(self.params.fluid.air_compliance_fraction),
+            "oil_volume_scale": 1.0,
+            "ogden_modulus_scale": 1.0,
+            "coercive_field_scale": 1.0,
+            "damping_scale": 1.0,
+            "seat_gap_m": float(seat.gap_m) if seat is not None else DEFAULT_SEAT_GAP_M,
+        }
+
+    def diaphragm_rest(
+        self,
+        net_pa: np.ndarray,
+        modulus_scale: np.ndarray | float = 1.0,
+        extra_force_n: np.ndarray | float = 0.0,
+    ) -> np.ndarray:
+        """Diaphragm displacement [m] at which the membrane holds the net pressure ``net_pa``.
+
+        ``modulus_scale`` multiplies the Ogden moduli (the elastic pressure is linear in
+        them, so the solve is the nominal one at ``net / scale``); ``extra_force_n`` [N] is
+        a constant force on the diaphragm towards +x2 (the seat's supply-pressure force at
+        the rest gap), held by the membrane as the pressure ``extra / A_eff(x)``."""
         net = np.asarray(net_pa, float)
+        scale = np.broadcast_to(np.asarray(modulus_scale, float), net.shape)
+        extra = np.broadcast_to(np.asarray(extra_force_n, float), net.shape)
+        varied = bool(np.any(scale != 1.0))
+        x = self._rest_solve(net / scale, varied)
+        if np.any(extra != 0.0):  # A_eff(x) changes slowly: a few fixed-point passes
+            pd = self.params.diaphragm
+            for _ in range(50):
+                x_old = x
+                x = self._rest_solve((net + extra / dia.area(x, pd)) / scale, varied)
+                if np.all(np.abs(x - x_old) <= 1e-15 + 1e-13 * np.abs(x)):
+                    break
+        return x
+
+    def _rest_solve(self, target_pa: np.ndarray, varied: bool) -> np.ndarray:
+        """Solve ``P_el(x) = target_pa`` (nominal moduli) on the stable branch."""
+        net = target_pa
+        hint = (
+            " (the net pressure is divided by ogden_modulus_scale: raise ogden_modulus_scale "
+            "of these rows or lower the bias)" if varied else " (lower bias_pressure_pa)"
+        )
         if np.any(net >= self.instability_pa):
             raise ValueError(
                 f"net rest pressure on the diaphragm {float(np.max(net)):.4g} Pa is at or above "
                 f"the instability pressure {self.instability_pa:.4g} Pa of the membrane: no "
-                "stable rest state (lower bias_pressure_pa)"
+                f"stable rest state{hint}"
             )
         if np.any(net <= self._neg_p[0]):
             raise ValueError(
                 f"net rest pressure on the diaphragm {float(np.min(net)):.4g} Pa pushes the "
-                "membrane inward beyond the model's range (check bias_mode and ambient pressure)"
+                "membrane inward beyond the model's range (check bias_mode and ambient pressure"
+                + (", ogden_modulus_scale)" if varied else ")")
             )
         x = np.where(
             net >= 0,
@@ -117,8 +197,23 @@ class Plant:
         )
         return dia.polish_rest(x, net, self.params.diaphragm)
 
-    def operating_point(self, ambient_pa: np.ndarray | float, n: int | None = None) -> OperatingPoint:
-        """Rest conditions for ambient pressures ``ambient_pa`` (scalar broadcast to ``n``)."""
+    def operating_point(
+        self,
+        ambient_pa: np.ndarray | float,
+        n: int | None = None,
+        variation: Variation | Mapping[str, Any] | None = None,
+        seat=None,
+    ) -> OperatingPoint:
+        """Rest conditions for ambient pressures ``ambient_pa`` (scalar broadcast to ``n``).
+
+        ``variation``: the per-row device (:class:`Variation` of N rows, or a mapping
+        parameter name -> scalar or (N,) array over the nominal values, see
+        :func:`~piezohyd_gym.physics.variation.make_variation`); ``None`` = nominal.
+        ``seat``: :class:`~piezohyd_gym.physics.seat.SeatParams` or ``None`` (no seat; the
+        gap of each row is ``variation.seat_gap_m``).  The rest state is that of the varied
+        device (and, with a seat, includes the supply-pressure force at the rest gap).
+        Raises ``ValueError`` naming the bad input, or the parameter (e.g.
+        ``ogden_modulus_scale``) for which a row has no stable rest state."""
         amb = np.atleast_1d(np.asarray(ambient_pa, float))
         if n is not None and amb.shape[0] == 1:
             amb = np.full(n, amb[0])
@@ -126,6 +221,19 @@ class Plant:
             raise ValueError(f"ambient_pressure must be a scalar or shape ({n},), got shape {amb.shape}")
         if not np.all(np.isfinite(amb)):
             raise ValueError("ambient_pressure must be finite, got NaN or infinity")
+        n = amb.shape[0]
+        if seat is not None and not isinstance(seat, SeatParams):
+            raise ValueError(f"seat must be a SeatParams or None, got {type(seat).__name__}")
+        if variation is None:
+            var = self.nominal_variation(n, seat)
+        elif isinstance(variation, Variation):
+            if variation.n != n:
+                raise ValueError(f"variation has {variation.n} rows, the operating point {n}")
+            var = variation
+        elif isinstance(variation, Mapping):
+            var = make_variation(n, self.nominal_values(seat), variation)
+        else:
+            raise ValueError(f"variation must be a Variation, a mapping name -> value or None, got {type(variation).__name__}")
         op = self.params.operating
         rest = rest_pressure(op, amb)
         p_vac = -self.params.fluid.atmospheric_pressure_pa
@@ -134,8 +242,26 @@ class Plant:
                 f"the internal rest pressure {float(np.min(rest)):.6g} Pa (bias_pressure_pa "
                 f"{op.bias_pressure_pa:.6g} Pa, {op.bias_mode}) is at or below vacuum ({p_vac:.6g} Pa)"
             )
-        x2r = self.diaphragm_rest(rest - amb)
-        return OperatingPoint(ambient_pa=amb, rest_pa=rest, x2_rest_m=x2r)
+        extra = 0.0 if seat is None else seat_mod.rest_force(seat, amb, var.seat_gap_m)
+        x2r = self.diaphragm_rest(rest - amb, var.ogden_modulus_scale, extra)
+        return OperatingPoint(ambient_pa=amb, rest_pa=rest, x2_rest_m=x2r, variation=var, seat=seat)
+
+    def stack_rest_polarization(self, op: OperatingPoint) -> np.ndarray:
+        """HEM polarization [C/m^2] of each row's poled rest state (coercive fields scaled
+        by ``op.variation.coercive_field_scale``), shape (N,); cached on ``op``.
+
+        Rows at scale 1 get exactly :attr:`hem_p0`."""
+        if self.hem is None:
+            return np.zeros(op.n)
+
+        def compute():
+            sc = op.variation.coercive_field_scale
+            if np.all(sc == 1.0):
+                return np.full(op.n, self.hem_p0)
+            p0 = self.hem.polarization(np.zeros(op.n), self.hem.poled_state(op.n, sc))
+            return np.where(sc == 1.0, self.hem_p0, p0)
+
+        return derived(op, self, "hem_p0", compute)
 
     def rest_state(self, op: OperatingPoint) -> np.ndarray:
         """Equilibrium state at zero voltage, shape (N, 6)."""
@@ -144,6 +270,17 @@ class Plant:
         x[:, P2] = op.rest_pa
         x[:, X2] = op.x2_rest_m
         return x
+
+
+def derived(op: OperatingPoint, plant: "Plant", key: str, compute):
+    """A quantity derived from ``op`` and ``plant``, computed once and cached on ``op``
+    (a cache only: the operating point's fields do not change)."""
+    cache = op.__dict__.setdefault("_derived", {})
+    hit = cache.get(key)
+    if hit is None or hit[0] is not plant:
+        hit = (plant, compute())
+        cache[key] = hit
+    return hit[1]
 
 
 _REST_KEYS = (
@@ -204,12 +341,19 @@ def rhs_jac(
     """
     pf = plant.params.fluid
     pd = plant.params.diaphragm
+    var = op.variation
+    c_p = plant.c_p * var.damping_scale  # [N s/m] per row
+    c_r = plant.c_r * var.damping_scale
+    v1_m3 = plant.v1 * var.oil_volume_scale
+    v20_m3 = plant.v20 * var.oil_volume_scale
+    mus = var.ogden_modulus_scale  # P_el is linear in the Ogden moduli
+    air = var.air_compliance_fraction
     x1, v1, p1, p2, x2, v2 = (x[:, i] for i in range(NX))
-    beta1 = fl.bulk_modulus(p1, pf)
-    beta2 = fl.bulk_modulus(p2, pf)
-    vol2 = plant.v20 + dia.volume(x2, pd)
+    beta1 = fl.bulk_modulus(p1, pf, air)
+    beta2 = fl.bulk_modulus(p2, pf, air)
+    vol2 = v20_m3 + dia.volume(x2, pd)
     aeff = dia.area(x2, pd)
-    pel = dia.pressure(x2, pd)
+    pel = mus * dia.pressure(x2, pd)
     q_n = (p1 - p2) / plant.r_f  # [kg/s] nozzle mass flow
     in1 = plant.rho * plant.a_pi * v1 - q_n
     in2 = q_n - plant.rho * aeff * v2
@@ -217,11 +361,16 @@ def rhs_jac(
 
     f = np.empty_like(x)
     f[:, X1] = v1
-    f[:, V1] = (force_n - plant.c_p * v1 - plant.k_p * x1 - (p1 - op.rest_pa) * plant.a_pi) / plant.m_p
-    f[:, P1] = beta1 * in1 / (plant.rho * plant.v1)
+    f[:, V1] = (force_n - c_p * v1 - plant.k_p * x1 - (p1 - op.rest_pa) * plant.a_pi) / plant.m_p
+    f[:, P1] = beta1 * in1 / (plant.rho * v1_m3)
     f[:, P2] = beta2 * in2 / (plant.rho * vol2)
     f[:, X2] = v2
-    f[:, V2] = (aeff * net - plant.c_r * v2) / plant.m_r
+    f[:, V2] = (aeff * net - c_r * v2) / plant.m_r
+    if op.seat is not None:
+        _, _, _, seat_dx2, seat_dv2 = terms = seat_mod.seat_terms(
+            op.seat, op.ambient_pa, var.seat_gap_m, op.x2_rest_m, x2, v2
+        )
+        f[:, V2] += (terms[2] - terms[1]) / plant.m_r
     if not jacobian:
         return f, None
 
@@ -229,20 +378,23 @@ def rhs_jac(
     J = np.zeros((n, NX, NX))
     J[:, X1, V1] = 1.0
     J[:, V1, X1] = -plant.k_p / plant.m_p
-    J[:, V1, V1] = -plant.c_p / plant.m_p
+    J[:, V1, V1] = -c_p / plant.m_p
     J[:, V1, P1] = -plant.a_pi / plant.m_p
-    g1 = beta1 / (plant.rho * plant.v1)
+    g1 = beta1 / (plant.rho * v1_m3)
     J[:, P1, V1] = g1 * plant.rho * plant.a_pi
-    J[:, P1, P1] = -g1 / plant.r_f + fl.dbulk_modulus(p1, pf) * in1 / (plant.rho * plant.v1)
+    J[:, P1, P1] = -g1 / plant.r_f + fl.dbulk_modulus(p1, pf, air) * in1 / (plant.rho * v1_m3)
     J[:, P1, P2] = g1 / plant.r_f
     g2 = beta2 / (plant.rho * vol2)
     J[:, P2, P1] = g2 / plant.r_f
-    J[:, P2, P2] = -g2 / plant.r_f + fl.dbulk_modulus(p2, pf) * in2 / (plant.rho * vol2)
+    J[:, P2, P2] = -g2 / plant.r_f + fl.dbulk_modulus(p2, pf, air) * in2 / (plant.rho * vol2)
     dA = dia.darea(x2, pd)
     J[:, P2, X2] = -g2 * in2 * aeff / vol2 - g2 * plant.rho * dA * v2
     J[:, P2, V2] = -g2 * plant.rho * aeff
     J[:, X2, V2] = 1.0
     J[:, V2, P2] = aeff / plant.m_r
-    J[:, V2, X2] = (dA * net - aeff * dia.dpressure(x2, pd)) / plant.m_r
-    J[:, V2, V2] = -plant.c_r / plant.m_r
+    J[:, V2, X2] = (dA * net - aeff * (mus * dia.dpressure(x2, pd))) / plant.m_r
+    J[:, V2, V2] = -c_r / plant.m_r
+    if op.seat is not None:
+        J[:, V2, X2] += seat_dx2 / plant.m_r
+        J[:, V2, V2] += seat_dv2 / plant.m_r
     return f, J

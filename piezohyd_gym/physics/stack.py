@@ -65,19 +65,30 @@ class HEMGrid:
         return int(self.weight.size)
 
     # -- states ---------------------------------------------------------------------
-    def poled_state(self, n: int) -> np.ndarray:
-        """Thresholds after poling with a large positive field, then removing it: ``s = -E_c``."""
-        return np.tile(-self.coercive, (n, 1))
+    def nodes(self, coercive_scale=None) -> np.ndarray:
+        """Coercive nodes [V/m]: ``(M,)``, or ``(N, M)`` scaled per row by ``coercive_scale`` (N,)."""
+        if coercive_scale is None:
+            return self.coercive
+        return np.asarray(coercive_scale, float)[:, None] * self.coercive[None, :]
 
-    def relay_target(self, field_v_per_m: np.ndarray, state: np.ndarray) -> np.ndarray:
-        """Relay update of the thresholds for the field moving to ``field_v_per_m``."""
+    def poled_state(self, n: int, coercive_scale=None) -> np.ndarray:
+        """Thresholds after poling with a large positive field, then removing it: ``s = -E_c``
+        (per row ``-scale E_c`` with ``coercive_scale`` (n,))."""
+        if coercive_scale is None:
+            return np.tile(-self.coercive, (n, 1))
+        return -self.nodes(np.broadcast_to(np.asarray(coercive_scale, float), (n,)))
+
+    def relay_target(self, field_v_per_m: np.ndarray, state: np.ndarray, coercive_scale=None) -> np.ndarray:
+        """Relay update of the thresholds for the field moving to ``field_v_per_m``
+        (coercive fields scaled per row by ``coercive_scale`` (N,), if given)."""
         e = np.asarray(field_v_per_m, float)[:, None]
-        s = np.minimum(state, self.coercive - e)  # switch-up of E_I >= E_c - E
-        return np.maximum(s, -self.coercive - e)  # switch-down of E_I <= -E_c - E
+        ec = self.nodes(coercive_scale)
+        s = np.minimum(state, ec - e)  # switch-up of E_I >= E_c - E
+        return np.maximum(s, -ec - e)  # switch-down of E_I <= -E_c - E
 
-    def update(self, field_v_per_m: np.ndarray, state: np.ndarray, dt: float) -> np.ndarray:
+    def update(self, field_v_per_m: np.ndarray, state: np.ndarray, dt: float, coercive_scale=None) -> np.ndarray:
         """New thresholds after the field moved (monotonically) to ``field_v_per_m``."""
-        target = self.relay_target(field_v_per_m, state)
+        target = self.relay_target(field_v_per_m, state, coercive_scale)
         tau = self.params.kinetic_time_s
         if tau <= 0.0:
             return target
@@ -95,8 +106,8 @@ class HEMGrid:
             2.0 * self.up_fraction(state) - 1.0
         )
 
-    def force(self, field_v_per_m: np.ndarray, state: np.ndarray, p0: float) -> np.ndarray:
-        """Blocked force a1 (P~ - P~_0) [N]."""
+    def force(self, field_v_per_m: np.ndarray, state: np.ndarray, p0) -> np.ndarray:
+        """Blocked force a1 (P~ - P~_0) [N] (``p0`` [C/m^2] a scalar or per row (N,))."""
         return self.params.force_coeff_n_m2_per_c * (self.polarization(field_v_per_m, state) - p0)
 
     def rest_polarization(self) -> float:

@@ -38,7 +38,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
-__all__ = ["VariedParameter", "VARIED", "Variation", "make_variation", "check_value"]
+__all__ = ["VariedParameter", "VARIED", "Variation", "make_variation", "check_value", "DEFAULT_SEAT_GAP_M"]
+
+#: [m] the valve's apex-to-seat gap at rest when no seat says otherwise
+DEFAULT_SEAT_GAP_M = 1.0e-3
 
 
 @dataclass(frozen=True)

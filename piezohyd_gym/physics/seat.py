@@ -1,0 +1,150 @@
+"""Valve seat: contact of the diaphragm apex with the seat ring, and the supply pressure on
+the seat area (the physics of the microjet valve; model-notes section 7).
+
+Geometry.  The diaphragm's outer face sits in the supply plenum at the ambient pressure
+``P0``; the seat is a ring of inner diameter ``d = jet_diameter_m`` in front of the apex,
+at the gap ``seat_gap_m`` from the apex *at rest* (per row:
+:attr:`~piezohyd_gym.physics.variation.Variation.seat_gap_m`).  With the apex
+displacement from rest ``u = x2 - x2_rest`` the gap is ``g = seat_gap - u``; the jet
+orifice inside the ring leads to the exit at ``exit_pressure_pa`` (the lab datum, 0 Pa).
+
+Supply pressure on the seat area.  Inside the ring the pressure ``p_in`` is set by two
+orifices in series, the curtain between apex and seat (area ``pi d g``) and the jet
+orifice (``pi d^2 / 4``), incompressible and with equal discharge coefficients, so that
+the flows match when ``(P0 - p_in) (pi d g)^2 = (p_in - p_exit) (pi d^2/4)^2``::
+
+    o = 4 max(g, 0) / d,   p_in = p_exit + (P0 - p_exit) o^2 / (1 + o^2)
+
+The outer-face term of the diaphragm equation already holds ``P0`` everywhere; the seat
+area sees ``p_in`` instead, so the extra force on the diaphragm towards the seat (+x2) is::
+
+    F_s = (P0 - p_exit) A_seat / (1 + o^2),   A_seat = pi d^2 / 4
+
+the full supply pressure on the seat area when closed (``g <= 0``), continuous and C1 in
+``g`` (``dF_s/dg = 0`` at ``g = 0``), and ``~ 1/o^2`` when wide open.
+
+Contact.  Penetration ``delta = -g = u - seat_gap``.  A Kelvin-Voigt law whose damping
+blends in linearly over the first ``damping_ramp_m`` of penetration, clipped at zero::
+
+    F_c = max(0, k delta + c min(delta / delta_b, 1) v2)   for delta > 0, else 0
+
+on the diaphragm against +x2.  The force is continuous in the state (zero at first touch
+whatever the velocity: no force jump, unlike a plain Kelvin-Voigt law) and never adhesive
+(the clip: a fast-separating apex is let go, not pulled back) -- the properties of the
+Hunt-Crossley law, with a damping that reaches its full value after a small penetration
+instead of growing with it.
+
+Constants (defaults of :class:`SeatParams`) and why:
+
+* ``stiffness_n_per_m = 2e7``: the largest seat load the environment reaches is the
+  closed-valve force at 1000 V, ``A_eff (P2 - P0 - P_el) + F_s``, about 22 N at
+  P0 = 0 (P2 about 4.8 MPa on the 4.9e-6 m^2 membrane; ``tests/test_seat.py`` measures
+  it); 2e7 N/m keeps the penetration at about 1.1 um (under the 2 um budget, small
+  against the 1 mm gap and the ~100 um valve stroke that matters) while the contact mode
+  ``sqrt(k / m_r)`` (about 1.9e6 rad/s with ``m_r = 5.3e-6 kg``) stays one that the
+  L-stable integrators damp at the env's 5 us substep instead of ringing.
+* ``damping_n_s_per_m = 20``: near critical, ``2 sqrt(k m_r) = 20.6 N s/m``, so an impact
+  does not bounce (restitution ~0) and a held closed seat settles within microseconds.
+* ``damping_ramp_m = 0.25e-6``: a quarter of a micrometre, small against the loaded
+  penetration (so the contact is near-critically damped where it matters) yet large
+  enough that the blend's Jacobian ``c v2 / delta_b`` stays of the order of ``k``.
+
+All force routines return the force and its exact derivatives by ``x2`` and ``v2`` (for
+the Jacobian of :func:`~piezohyd_gym.physics.model.rhs_jac`; the numba twin in
+:mod:`~piezohyd_gym.physics.fast` follows them operation by operation).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from .variation import DEFAULT_SEAT_GAP_M
+
+__all__ = ["SeatParams", "seat_area", "supply_force", "contact_force", "rest_force", "seat_terms"]
+
+
+@dataclass(frozen=True)
+class SeatParams:
+    """The valve seat in front of the diaphragm apex (SI units; checked, errors name the field)."""
+
+    gap_m: float = DEFAULT_SEAT_GAP_M  # [m] apex-to-seat gap at rest (nominal; per row in Variation)
+    jet_diameter_m: float = 400e-6  # [m] d: inner diameter of the seat ring = jet orifice
+    stiffness_n_per_m: float = 2.0e7  # [N/m] k: contact stiffness
+    damping_n_s_per_m: float = 20.0  # [N s/m] c: contact damping (near critical for m_r)
+    damping_ramp_m: float = 0.25e-6  # [m] delta_b: penetration over which c blends in
+    exit_pressure_pa: float = 0.0  # [Pa] pressure beyond the jet orifice (model datum)
+
+    def __post_init__(self):
+        positive = {"gap_m", "jet_diameter_m", "stiffness_n_per_m", "damping_ramp_m"}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
+                raise ValueError(f"SeatParams.{f.name} must be a number, got {v!r}")
+            v = float(v)
+            if not math.isfinite(v):
+                raise ValueError(f"SeatParams.{f.name} must be finite, got {v!r}")
+            if f.name in positive and not v > 0.0:
+                raise ValueError(f"SeatParams.{f.name} must be > 0, got {v!r}")
+            if f.name == "damping_n_s_per_m" and v < 0.0:
+                raise ValueError(f"SeatParams.{f.name} must be >= 0, got {v!r}")
+            object.__setattr__(self, f.name, v)
+        if self.gap_m > 5e-3:
+            raise ValueError(f"SeatParams.gap_m must be <= 0.005 m (the range of seat_gap_m), got {self.gap_m!r}")
+
+    @property
+    def area_m2(self) -> float:
+        """[m^2] seat (jet orifice) area ``pi d^2 / 4``."""
+        return seat_area(self)
+
+
+def seat_area(seat: SeatParams) -> float:
+    """[m^2] ``A_seat = pi d^2 / 4``."""
+    return 0.25 * np.pi * seat.jet_diameter_m**2
+
+
+def supply_force(seat: SeatParams, ambient_pa, gap_m):
+    """Supply-pressure force [N] towards the seat and its derivative by the gap [N/m]."""
+    g = np.asarray(gap_m, float)
+    k = 4.0 / seat.jet_diameter_m
+    o = k * np.maximum(g, 0.0)
+    den = 1.0 + o * o
+    load = (np.asarray(ambient_pa, float) - seat.exit_pressure_pa) * seat_area(seat)
+    force = load / den
+    dforce_dgap = np.where(g > 0.0, -2.0 * load * o * k / (den * den), 0.0)
+    return force, dforce_dgap
+
+
+def rest_force(seat: SeatParams, ambient_pa, gap_m) -> np.ndarray:
+    """Supply-pressure force [N] at the rest gap (held by the membrane at rest)."""
+    return supply_force(seat, ambient_pa, gap_m)[0]
+
+
+def contact_force(seat: SeatParams, gap_m, v2_m_per_s):
+    """Contact force [N] (against +x2, >= 0) and its derivatives by penetration and by v2."""
+    delta = -np.asarray(gap_m, float)
+    v2 = np.asarray(v2_m_per_s, float)
+    pen = delta > 0.0
+    ramp = pen & (delta < seat.damping_ramp_m)
+    w = np.where(pen, np.minimum(delta / seat.damping_ramp_m, 1.0), 0.0)
+    k, c = seat.stiffness_n_per_m, seat.damping_n_s_per_m
+    raw = k * delta + c * w * v2
+    on = pen & (raw > 0.0)
+    force = np.where(on, raw, 0.0)
+    d_delta = np.where(on, k + np.where(ramp, c * v2 / seat.damping_ramp_m, 0.0), 0.0)
+    d_v2 = np.where(on, c * w, 0.0)
+    return force, d_delta, d_v2
+
+
+def seat_terms(seat: SeatParams, ambient_pa, gap_rest_m, x2_rest_m, x2_m, v2_m_per_s):
+    """Everything the diaphragm equation needs from the seat, arrays of the rows' shape.
+
+    Returns ``(gap [m], contact [N], supply [N], dF/dx2 [N/m], dF/dv2 [N s/m])`` where
+    ``F = supply - contact`` is the seat's net force on the diaphragm towards +x2."""
+    gap = np.asarray(gap_rest_m, float) - (np.asarray(x2_m, float) - np.asarray(x2_rest_m, float))
+    fs, dfs_dg = supply_force(seat, ambient_pa, gap)
+    fc, dfc_dd, dfc_dv = contact_force(seat, gap, v2_m_per_s)
+    # dgap/dx2 = -1, d delta/dx2 = +1
+    return gap, fc, fs, -dfs_dg - dfc_dd, -dfc_dv
