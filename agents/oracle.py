@@ -229,7 +229,7 @@ class OracleMPC:
             act = np.tile(a[:, k], k + 2)
             act[(k + 1) * n:] += fd[:, k]
             v = action_to_voltage(c, v, act)[0]
-            op = type(op_tiled)(op_tiled.ambient_pa[:m], op_tiled.rest_pa[:m], op_tiled.x2_rest_m[:m])
+            op = op_tiled.take(slice(0, m))
             st = advance(self.plant, op, CoreState(x=x, hysterons=h, voltage_v=v, force_n=f), v, c.dt, c.substeps,
                          c.method, backend=self.backend)
             x, h, f = st.x, st.hysterons, st.force_n

@@ -20,7 +20,8 @@ from .physics.bounds import (
 )
 from .physics.core import advance, initial_state
 from .physics.choices import METHOD
-from .physics.model import P1, P2, X1, X2, get_plant
+from .physics.model import P1, P2, V2, X1, X2, get_plant
+from .physics.seat import SeatParams, contact_force
 from .physics.params import ActuatorParams
 from .physics.stack import field_from_voltage
 
@@ -33,7 +34,8 @@ class SimulationResult:
 
     ``displacement`` is the diaphragm displacement from its biased rest position (what the
     paper's probe measured); ``diaphragm_position`` is measured from the unstretched
-    membrane.  ``polarization`` is ``None`` for the linear stack.
+    membrane.  ``polarization`` is ``None`` for the linear stack.  ``seat_gap_m`` and
+    ``contact_force_n`` are filled only when the run had a valve seat (``seat=``).
     """
 
     t: np.ndarray  # [s] sample times, shape (T,)
@@ -47,6 +49,8 @@ class SimulationResult:
     polarization: np.ndarray | None  # [C/m^2] homogenized polarization
     ambient_pressure: np.ndarray  # [Pa] per actuator, shape (N,) or ()
     params: ActuatorParams
+    seat_gap_m: np.ndarray | None = None  # [m] apex-to-seat gap (negative: penetration); only with a seat
+    contact_force_n: np.ndarray | None = None  # [N] seat contact force on the diaphragm; only with a seat
 
 
 def _diverged(bad: dict[str, np.ndarray], k: int, dt: float, substeps: int, method: str) -> None:
@@ -94,6 +98,8 @@ def simulate(
     method: str = "trbdf2",
     substeps: int = 1,
     allow_out_of_range: bool = False,
+    seat: SeatParams | bool | None = None,
+    variation=None,
 ) -> SimulationResult:
     """Simulate actuators driven by sampled voltages.
 
@@ -118,6 +124,13 @@ def simulate(
         Run inputs outside the documented range (stack voltage beyond its rated field,
         ambient pressure outside [0, 2 MPa]; :mod:`piezohyd_gym.physics.bounds`) instead
         of refusing them.  An ambient pressure below vacuum is refused always.
+    seat : SeatParams, True or None
+        Valve seat in front of the diaphragm (:mod:`piezohyd_gym.physics.seat`): contact
+        and supply pressure on the seat area; ``True`` = default :class:`SeatParams`;
+        ``None`` (default) = no seat (the Table 2 probe set-up).
+    variation : Variation, mapping or None
+        Per-actuator device variation (:mod:`piezohyd_gym.physics.variation`), passed to
+        :meth:`~piezohyd_gym.physics.model.Plant.operating_point`; ``None`` = nominal.
 
     Raises
     ------
@@ -153,7 +166,11 @@ def simulate(
         msg = input_range_violation(plant.params, vb, amb)
         if msg is not None:
             raise ValueError(msg + "; pass allow_out_of_range=True to simulate it anyway")
-    op = plant.operating_point(amb, n=n)
+    if seat is True:
+        seat = SeatParams()
+    elif seat is False:
+        seat = None
+    op = plant.operating_point(amb, n=n, variation=variation, seat=seat)
 
     state = initial_state(plant, op)
     xs = np.empty((T, n, 6))
@@ -188,4 +205,14 @@ def simulate(
         polarization=None if pol is None else out(pol),
         ambient_pressure=op.ambient_pa if batched else op.ambient_pa[0],
         params=plant.params,
+        **_seat_outputs(op, xs, out),
     )
+
+
+def _seat_outputs(op, xs: np.ndarray, out) -> dict:
+    """``seat_gap_m`` and ``contact_force_n`` of a run with a seat (empty without one)."""
+    if op.seat is None:
+        return {}
+    gap = op.variation.seat_gap_m[None, :] - (xs[..., X2] - op.x2_rest_m[None, :])
+    force = contact_force(op.seat, gap, xs[..., V2])[0]
+    return {"seat_gap_m": out(gap), "contact_force_n": out(force)}

@@ -30,7 +30,7 @@ import numpy as np
 from .choices import BACKEND as _BACKEND_CHOICE
 from .choices import METHOD
 from .integrators import step
-from .model import OperatingPoint, Plant
+from .model import V2, X2, OperatingPoint, Plant
 from .stack import field_from_voltage, linear_force
 
 __all__ = ["CoreState", "initial_state", "advance", "stack_force", "BACKEND", "BACKENDS", "resolve_backend"]
@@ -129,6 +129,18 @@ def stack_force(
     return plant.hem.force(e, h_new, plant.stack_rest_polarization(op)), h_new
 
 
+def near_seat(op: OperatingPoint, x: np.ndarray, h: float) -> np.ndarray | None:
+    """Rows whose apex is, or at its present speed within two steps ``h`` could get, within
+    ``op.seat.jacobian_band_m`` of the seat (``None``: no seat).
+
+    Their substep is taken as ``op.seat.contact_refinement`` finer steps: the contact is
+    too stiff and too abrupt for one linearly implicit step of the env's size."""
+    if op.seat is None:
+        return None
+    gap = op.variation.seat_gap_m - (x[:, X2] - op.x2_rest_m)
+    return gap - 2.0 * h * np.maximum(x[:, V2], 0.0) < op.seat.jacobian_band_m
+
+
 def initial_state(plant: Plant, op: OperatingPoint) -> CoreState:
     """All N actuators at rest: zero voltage, poled stack, equilibrium pressures."""
     n = op.n
@@ -201,7 +213,21 @@ def _advance(plant, op, state, voltage_v, dt, substeps, method, backend) -> Core
     h = dt / substeps
     f0 = state.force_n
     for k in range(substeps):
-        fa = f0 + (f_new - f0) * (k / substeps)
-        fb = f0 + (f_new - f0) * ((k + 1) / substeps)
-        x = step(plant, op, x, fa, fb, h, method)
+        fa = np.broadcast_to(f0 + (f_new - f0) * (k / substeps), (x.shape[0],))
+        fb = np.broadcast_to(f0 + (f_new - f0) * ((k + 1) / substeps), (x.shape[0],))
+        near = near_seat(op, x, h)
+        if near is None or not near.any():
+            x = step(plant, op, x, fa, fb, h, method)
+            continue
+        # rows at the seat: contact_refinement finer steps (the force still linear in time)
+        x_new = np.empty_like(x)
+        far = ~near
+        if far.any():
+            x_new[far] = step(plant, op.take(far), x[far], fa[far], fb[far], h, method)
+        r = op.seat.contact_refinement
+        op_n, xn, fan, fbn = op.take(near), x[near], fa[near], fb[near]
+        for j in range(r):
+            xn = step(plant, op_n, xn, fan + (fbn - fan) * (j / r), fan + (fbn - fan) * ((j + 1) / r), h / r, method)
+        x_new[near] = xn
+        x = x_new
     return CoreState(x=x, hysterons=h_new, voltage_v=np.asarray(voltage_v, float), force_n=f_new)

@@ -87,9 +87,9 @@ METHOD_CODES = {m: ch.METHOD.code(m) for m in ch.METHOD.values}
     C_R, C_H, C_AREA, C_KFS, C_R2, C_KVOL, C_KPIR2, C_HALFPI, C_TWOH,
     C_LAYER, C_FPV, C_BDEN, C_INVETA, C_PR, C_A1, C_P0, C_TAU,
     C_MUS, C_ECS, C_GAP, C_XR,
-    C_SEAT, C_SK, C_SC, C_SRAMP, C_SK4, C_SAREA, C_SPEXIT,
+    C_SEAT, C_SK, C_SC, C_SRAMP, C_SK4, C_SAREA, C_SPEXIT, C_SBAND, C_SREF,
     N_CONST,
-) = range(44)
+) = range(46)
 
 #: the entries of the constant vector that are per actuator (the row array's columns, in
 #: this order): the variation of :mod:`~piezohyd_gym.physics.variation` as it enters the
@@ -217,10 +217,11 @@ def seat_constants(seat) -> np.ndarray:
     """The seat entries of the constant vector (C_SEAT .. C_SPEXIT); all zero without a seat."""
     from .seat import seat_area
 
-    out = np.zeros(C_SPEXIT - C_SEAT + 1)
+    out = np.zeros(C_SREF - C_SEAT + 1)
     if seat is not None:
         out[:] = (1.0, seat.stiffness_n_per_m, seat.damping_n_s_per_m, seat.damping_ramp_m,
-                  4.0 / seat.jet_diameter_m, seat_area(seat), seat.exit_pressure_pa)
+                  4.0 / seat.jet_diameter_m, seat_area(seat), seat.exit_pressure_pa, seat.jacobian_band_m,
+                  float(seat.contact_refinement))
     return out
 
 
@@ -362,6 +363,9 @@ def _rhs(c, og, kin, x, force, amb, rest, f, J, jac):
                 fc = raw
                 dfc_dd = c[C_SK] + (c[C_SC] * v2 / c[C_SRAMP] if delta < c[C_SRAMP] else 0.0)
                 dfc_dv = c[C_SC] * w
+        if gap < c[C_SBAND] and not fc > 0.0:  # look-ahead Jacobian (seat.seat_terms)
+            dfc_dd = c[C_SK]
+            dfc_dv = c[C_SC]
         f[5] += (fs - fc) / c[C_MR]
         seat_dx2 = -dfs_dg - dfc_dd
         seat_dv2 = -dfc_dv
@@ -583,6 +587,18 @@ def _advance_range(lo, hi, c0, rows, og, ec, wt, scale, ratio, kin, ferro, metho
         for k in range(substeps):
             fa = f0 + (f_new - f0) * (k / substeps)
             fb = f0 + (f_new - f0) * ((k + 1) / substeps)
+            if c[C_SEAT] != 0.0 and (c[C_GAP] - (xa[4] - c[C_XR])) - 2.0 * hs * max(xa[5], 0.0) < c[C_SBAND]:
+                # at the seat: core.near_seat's finer steps
+                nr = int(c[C_SREF])
+                for j in range(nr):
+                    faj = fa + (fb - fa) * (j / nr)
+                    fbj = fa + (fb - fa) * ((j + 1) / nr)
+                    if not _step(c, og, kin, scale, ratio, method, xa, faj, fbj, hs / nr, a_n, r_n,
+                                 xb, w6, J, W, piv):
+                        bad += 1
+                    for i in range(6):
+                        xa[i] = xb[i]
+                continue
             if not _step(c, og, kin, scale, ratio, method, xa, fa, fb, hs, a_n, r_n,
                          xb, w6, J, W, piv):
                 bad += 1
@@ -666,7 +682,7 @@ def advance_arrays(
         c = pk.c
         if op.seat is not None:
             c = pk.c.copy()
-            c[C_SEAT:C_SPEXIT + 1] = seat_constants(op.seat)
+            c[C_SEAT:C_SREF + 1] = seat_constants(op.seat)
     x_out = np.empty((n, 6))
     f_out = np.empty(n)
     args = (

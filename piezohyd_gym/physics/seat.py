@@ -36,18 +36,27 @@ instead of growing with it.
 
 Constants (defaults of :class:`SeatParams`) and why:
 
-* ``stiffness_n_per_m = 2e7``: the largest seat load the environment reaches is the
-  closed-valve force at 1000 V, ``A_eff (P2 - P0 - P_el) + F_s``, about 22 N at
-  P0 = 0 (P2 about 4.8 MPa on the 4.9e-6 m^2 membrane; ``tests/test_seat.py`` measures
-  it); 2e7 N/m keeps the penetration at about 1.1 um (under the 2 um budget, small
-  against the 1 mm gap and the ~100 um valve stroke that matters) while the contact mode
-  ``sqrt(k / m_r)`` (about 1.9e6 rad/s with ``m_r = 5.3e-6 kg``) stays one that the
-  L-stable integrators damp at the env's 5 us substep instead of ringing.
-* ``damping_n_s_per_m = 20``: near critical, ``2 sqrt(k m_r) = 20.6 N s/m``, so an impact
-  does not bounce (restitution ~0) and a held closed seat settles within microseconds.
-* ``damping_ramp_m = 0.25e-6``: a quarter of a micrometre, small against the loaded
-  penetration (so the contact is near-critically damped where it matters) yet large
-  enough that the blend's Jacobian ``c v2 / delta_b`` stays of the order of ``k``.
+* ``stiffness_n_per_m = 2e6``: the largest quasi-static seat load the environment
+  reaches (1000 V ramps, P0 = 0 .. 690 kPa, both stack models; P2 up to ~2 MPa with the
+  seat closed) is about 3 N (``tests/test_seat.py`` measures it); 2e6 N/m holds it with
+  at most ~1.5 um of penetration (within the 2 um budget, small against the 1 mm gap),
+  while the contact mode ``sqrt(k / m_r)`` (6.1e5 rad/s with ``m_r = 5.3e-6 kg``) stays
+  one that the refined steps below resolve.  An impact is different: a 1000 V *step*
+  throws the apex at ~15 m/s, and its kinetic energy overshoots by up to ~10 um before
+  the damping takes it out (keeping that under 2 um would need k ~ 3e8 N/m).
+* ``damping_n_s_per_m = 6.5``: critical, ``2 sqrt(k m_r) = 6.5 N s/m``, so an impact does
+  not bounce back off the seat far and a held closed seat settles within ~10 us.
+* ``damping_ramp_m = 0.5e-6``: a third of the loaded penetration, so the contact is
+  near-critically damped where it carries load, yet the blend's Jacobian ``c v2 / delta_b``
+  stays of the order of ``k`` at ~1 m/s.
+
+Numerics: the integrators are linearly implicit with the Jacobian of the step's start;
+an apex that reaches the seat within one env substep (10 us) would meet the contact
+stiffness explicitly and blow up.  Two measures, in both backends: a row whose apex is
+within ``jacobian_band_m`` (50 um) of the seat, or could get there at its present speed
+within two substeps, takes its substep as ``contact_refinement`` (16) finer steps
+(:func:`piezohyd_gym.physics.core.near_seat`); and within the band the Jacobian carries
+the contact stiffness and damping before the contact begins (see :func:`seat_terms`).
 
 All force routines return the force and its exact derivatives by ``x2`` and ``v2`` (for
 the Jacobian of :func:`~piezohyd_gym.physics.model.rhs_jac`; the numba twin in
@@ -72,14 +81,22 @@ class SeatParams:
 
     gap_m: float = DEFAULT_SEAT_GAP_M  # [m] apex-to-seat gap at rest (nominal; per row in Variation)
     jet_diameter_m: float = 400e-6  # [m] d: inner diameter of the seat ring = jet orifice
-    stiffness_n_per_m: float = 2.0e7  # [N/m] k: contact stiffness
-    damping_n_s_per_m: float = 20.0  # [N s/m] c: contact damping (near critical for m_r)
-    damping_ramp_m: float = 0.25e-6  # [m] delta_b: penetration over which c blends in
+    stiffness_n_per_m: float = 2.0e6  # [N/m] k: contact stiffness
+    damping_n_s_per_m: float = 6.5  # [N s/m] c: contact damping (near critical for m_r)
+    damping_ramp_m: float = 0.5e-6  # [m] delta_b: penetration over which c blends in
     exit_pressure_pa: float = 0.0  # [Pa] pressure beyond the jet orifice (model datum)
+    jacobian_band_m: float = 50e-6  # [m] gap below which the Jacobian carries the contact (look-ahead)
+    contact_refinement: int = 16  # integrator steps per substep for a row starting within the band
 
     def __post_init__(self):
-        positive = {"gap_m", "jet_diameter_m", "stiffness_n_per_m", "damping_ramp_m"}
+        positive = {"gap_m", "jet_diameter_m", "stiffness_n_per_m", "damping_ramp_m", "jacobian_band_m"}
+        r = self.contact_refinement
+        if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or not 1 <= r <= 1024:
+            raise ValueError(f"SeatParams.contact_refinement must be an integer in [1, 1024], got {r!r}")
+        object.__setattr__(self, "contact_refinement", int(r))
         for f in fields(self):
+            if f.name == "contact_refinement":
+                continue
             v = getattr(self, f.name)
             if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
                 raise ValueError(f"SeatParams.{f.name} must be a number, got {v!r}")
@@ -142,9 +159,20 @@ def seat_terms(seat: SeatParams, ambient_pa, gap_rest_m, x2_rest_m, x2_m, v2_m_p
     """Everything the diaphragm equation needs from the seat, arrays of the rows' shape.
 
     Returns ``(gap [m], contact [N], supply [N], dF/dx2 [N/m], dF/dv2 [N s/m])`` where
-    ``F = supply - contact`` is the seat's net force on the diaphragm towards +x2."""
+    ``F = supply - contact`` is the seat's net force on the diaphragm towards +x2.
+
+    The derivatives are exact in contact; out of contact but within
+    ``jacobian_band_m`` of the seat they carry the full contact stiffness and damping
+    (a look-ahead Jacobian): the integrators are linearly implicit with the Jacobian of the
+    step's start, and an apex that reaches the seat within a step (5 um per 5 us substep
+    at 1 m/s, against ~1 um of loaded penetration) would otherwise meet the contact
+    stiffness explicitly (``h sqrt(k/m_r) ~ 10``) and blow up.  Only the Jacobian is
+    affected (ROS2 is a W-method: its order holds; the accuracy study measures TR-BDF2)."""
     gap = np.asarray(gap_rest_m, float) - (np.asarray(x2_m, float) - np.asarray(x2_rest_m, float))
     fs, dfs_dg = supply_force(seat, ambient_pa, gap)
     fc, dfc_dd, dfc_dv = contact_force(seat, gap, v2_m_per_s)
+    near = (gap < seat.jacobian_band_m) & ~(fc > 0.0)
+    dfc_dd = np.where(near, seat.stiffness_n_per_m, dfc_dd)
+    dfc_dv = np.where(near, seat.damping_n_s_per_m, dfc_dv)
     # dgap/dx2 = -1, d delta/dx2 = +1
     return gap, fc, fs, -dfs_dg - dfc_dd, -dfc_dv

@@ -1,0 +1,136 @@
+"""Valve seat (physics/seat.py): contact, supply pressure on the seat area, both backends."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import piezohyd_gym as pg
+from piezohyd_gym.physics import seat as st
+from piezohyd_gym.physics.core import advance, initial_state
+from piezohyd_gym.physics.integrators import STATE_SCALE
+from piezohyd_gym.physics.model import V2, X2, Plant, load_params, rhs_jac
+
+DT = 2e-5  # [s] env step
+SUB = 2  # env substeps
+T = 600
+RAMP = np.clip(np.arange(T) * DT / 5e-3, 0.0, 1.0) * 1000.0  # [V] to 1000 V in 5 ms, hold
+
+
+@pytest.mark.parametrize("stack", ["ferroelectric", "linear"])
+@pytest.mark.parametrize("ambient", [0.0, 690e3])
+def test_ramp_to_1000v_seats_with_small_penetration_and_settles(stack, ambient):
+    p = load_params().replace(stack={"model": stack})
+    r = pg.simulate(RAMP, DT, params=p, ambient_pressure=ambient, substeps=SUB, seat=True)
+    assert r.contact_force_n.max() > 0.5  # it did seat, carrying load
+    assert -r.seat_gap_m.min() < 2.0e-6  # the stated penetration budget
+    hold = slice(400, None)  # 3 ms after reaching 1000 V
+    on = r.contact_force_n[hold] > 0
+    assert on.all()  # no chatter: the contact flag does not toggle in the hold
+    v2 = np.gradient(r.diaphragm_position[hold], DT)
+    assert np.abs(v2[-50:]).max() < 1e-4  # the apex is at rest on the seat
+    assert np.ptp(r.contact_force_n[-50:]) < 1e-3 * r.contact_force_n[-1]
+
+
+def test_closed_seat_force_balance():
+    """Held closed: contact force = A_eff (P2 - P0 - P_el) + (P0 - p_exit) A_seat."""
+    p = load_params()
+    seat = st.SeatParams(exit_pressure_pa=20e3)
+    amb = 690e3
+    r = pg.simulate(RAMP, DT, params=p, ambient_pressure=amb, substeps=SUB, seat=seat)
+    plant = Plant(p)
+    x2 = r.diaphragm_position[-1]
+    d = p.diaphragm
+    from piezohyd_gym.physics import diaphragm as dia
+
+    elastic = float(dia.area(x2, d) * (r.pressure2[-1] - amb - dia.pressure(x2, d)))
+    supply = (amb - 20e3) * np.pi * seat.jet_diameter_m**2 / 4
+    assert r.seat_gap_m[-1] < 0
+    assert r.contact_force_n[-1] == pytest.approx(elastic + supply, rel=1e-6)
+    assert supply == pytest.approx(st.supply_force(seat, amb, -1e-7)[0], rel=1e-15)
+    assert plant.m_r > 0
+
+
+def test_supply_force_law_is_continuous_and_c1_at_closing():
+    seat = st.SeatParams()
+    g = np.array([-1e-9, 0.0, 1e-12, 1e-9])
+    f, df = st.supply_force(seat, 500e3, g)
+    full = 500e3 * seat.area_m2
+    np.testing.assert_allclose(f, full, rtol=1e-10)
+    assert np.all(np.abs(df) < 1e-3 * full / 1e-6)
+    # open wide: 1/(1 + o^2) with o = 4 g / d
+    assert st.supply_force(seat, 500e3, 1e-3)[0] == pytest.approx(full / (1 + 100.0))
+
+
+def test_contact_force_is_continuous_and_never_adhesive():
+    seat = st.SeatParams()
+    f0, _, _ = st.contact_force(seat, np.array([1e-12, 0.0, -1e-15]), np.array([5.0, 5.0, 5.0]))
+    assert f0[0] == 0.0 and f0[1] == 0.0 and f0[2] < 1e-6
+    f, _, _ = st.contact_force(seat, -1e-6, -100.0)  # fast separation: let go, not pulled
+    assert f == 0.0
+
+
+def test_seat_jacobian_matches_finite_differences():
+    p = load_params()
+    plant = Plant(p)
+    seat = st.SeatParams()
+    op = plant.operating_point(np.array([0.0, 690e3, 300e3]), n=3, seat=seat)
+    x = plant.rest_state(op)
+    # rows: in contact (deep), in contact within the damping ramp, open near closing
+    x[:, X2] = op.x2_rest_m + op.variation.seat_gap_m + np.array([1e-6, 0.2e-6, -60e-6])
+    x[:, V2] = np.array([0.3, 0.2, 0.1])
+    f, J = rhs_jac(plant, op, x, np.zeros(3))
+    for j in (X2, V2):
+        e = 1e-11 if j == X2 else 1e-6  # [m], [m/s]: f is linear in v2 at a fixed x2
+        xp, xm = x.copy(), x.copy()
+        xp[:, j] += e
+        xm[:, j] -= e
+        fd = (rhs_jac(plant, op, xp, np.zeros(3), False)[0] - rhs_jac(plant, op, xm, np.zeros(3), False)[0]) / (2 * e)
+        np.testing.assert_allclose(J[:, V2, j], fd[:, V2], rtol=1e-5)
+
+
+def test_no_seat_is_the_old_dynamics_exactly():
+    r0 = pg.simulate(RAMP[:200], DT, substeps=SUB)
+    r1 = pg.simulate(RAMP[:200], DT, substeps=SUB, seat=None)
+    np.testing.assert_array_equal(r0.diaphragm_position, r1.diaphragm_position)
+    assert r1.seat_gap_m is None and r1.contact_force_n is None
+
+
+def test_rest_state_with_a_seat_is_an_equilibrium():
+    plant = Plant(load_params())
+    op = plant.operating_point(np.array([0.0, 690e3]), n=2, seat=st.SeatParams(gap_m=0.2e-3))
+    f, _ = rhs_jac(plant, op, plant.rest_state(op), np.zeros(2))
+    assert np.abs(f[:, V2]).max() < 1e-6
+    assert op.x2_rest_m[1] != plant.operating_point(690e3, n=1).x2_rest_m[0]  # the supply force moved it
+
+
+@pytest.mark.parametrize("stack", ["ferroelectric", "linear"])
+def test_numba_matches_numpy_through_contact_episodes(stack):
+    pytest.importorskip("numba")
+    p = load_params().replace(stack={"model": stack})
+    plant = Plant(p)
+    op = plant.operating_point(np.array([0.0, 690e3, 300e3]), n=3, seat=st.SeatParams(),
+                               variation={"seat_gap_m": np.array([1e-3, 0.6e-3, 0.3e-3]),
+                                          "damping_scale": np.array([1.0, 2.0, 0.5])})
+    a = b = initial_state(plant, op)
+    seated = np.zeros(3, bool)
+    v = np.where((np.arange(350) // 70) % 2 == 0, 1000.0, 100.0)
+    v[:100] = np.linspace(0, 1000, 100)
+    for vk in v:
+        a = advance(plant, op, a, np.full(3, vk), DT, SUB, backend="numpy")
+        b = advance(plant, op, b, np.full(3, vk), DT, SUB, backend="numba")
+        assert np.all(np.abs(b.x - a.x) <= 1e-9 * (np.abs(a.x) + STATE_SCALE))
+        seated |= (op.variation.seat_gap_m - (a.x[:, X2] - op.x2_rest_m)) < 0
+    assert seated.all()
+
+
+def test_seat_params_are_checked_by_name():
+    with pytest.raises(ValueError, match="SeatParams.stiffness_n_per_m must be > 0"):
+        st.SeatParams(stiffness_n_per_m=0.0)
+    with pytest.raises(ValueError, match="SeatParams.exit_pressure_pa must be finite"):
+        st.SeatParams(exit_pressure_pa=float("nan"))
+    with pytest.raises(ValueError, match="SeatParams.contact_refinement"):
+        st.SeatParams(contact_refinement=0)
+    with pytest.raises(ValueError, match="seat must be a SeatParams"):
+        Plant(load_params()).operating_point(0.0, n=1, seat="yes")
+    assert pg.SeatParams is st.SeatParams
