@@ -1,4 +1,22 @@
-"""Gymnasium wrappers of ``PiezoHydraulic-v0``: the agent commands an absolute voltage.
+"""Gymnasium wrappers of ``PiezoHydraulic-v0``: absolute-voltage actions, sensor noise and delay.
+
+* :class:`AbsoluteVoltage` / :class:`AbsoluteVoltageVector`: the agent commands an
+  absolute voltage (below);
+* :class:`ObservationNoise` / :class:`ObservationNoiseVector`: Gaussian sensor noise per
+  observation entry, from the wrapper's own generator seeded by ``reset(seed=...)``;
+* :class:`DelayObservation` (Gymnasium's, with a vector form) /
+  :class:`DelayObservationVector`: the observation of ``delay`` steps ago.
+
+Each scalar wrapper names its vector form in ``vector_wrapper``, so a list of them with
+keyword arguments is an ``env_wrapper`` of ``piezohyd train`` (and of the zoo)::
+
+    env_wrapper:
+      - piezohyd_gym.wrappers.AbsoluteVoltage
+      - piezohyd_gym.wrappers.ObservationNoise: {std: {displacement: 0.005, pressure1: 0.01, pressure2: 0.01}}
+      - piezohyd_gym.wrappers.DelayObservation: {delay: 1}
+
+Absolute voltage
+----------------
 
 The environment's action is a voltage *increment* (``dV = a * max_voltage_step_v``).
 :class:`AbsoluteVoltage` (scalar env) and :class:`AbsoluteVoltageVector` (the native
@@ -45,7 +63,17 @@ from gymnasium.vector import VectorActionWrapper, VectorEnv
 
 from .envs.functional import EnvConfig, validate_actions
 
-__all__ = ["AbsoluteVoltage", "AbsoluteVoltageVector", "absolute_voltage_to_increment"]
+__all__ = [
+    "AbsoluteVoltage",
+    "AbsoluteVoltageVector",
+    "absolute_voltage_to_increment",
+    "ObservationNoise",
+    "ObservationNoiseVector",
+    "DelayObservation",
+    "DelayObservationVector",
+    "noise_std",
+    "NOISE_BOUND_SIGMAS",
+]
 
 
 def _observed_voltage(v: np.ndarray, cfg: EnvConfig) -> np.ndarray:
@@ -114,3 +142,208 @@ class AbsoluteVoltageVector(VectorActionWrapper):
 
 #: the form of the wrapper for the native vector env (read by ``piezohyd train``)
 AbsoluteVoltage.vector_wrapper = AbsoluteVoltageVector
+
+
+# ================================================================== sensor noise and delay
+#: the spawn key of the noise generators: the noise stream of seed ``s`` is not the env's stream of ``s``
+_NOISE_SPAWN_KEY = (0x4E4F4953,)  # "NOIS"
+#: the noisy entries' observation bounds are widened by this many standard deviations
+NOISE_BOUND_SIGMAS = 10.0
+
+
+def _noise_generator(seed: int | None) -> np.random.Generator:
+    """The noise generator of reset seed ``seed`` (a stream apart from the env's own)."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=_NOISE_SPAWN_KEY))
+
+
+def noise_std(std: Any, names: list[str] | None, d: int) -> np.ndarray:
+    """The per-entry standard deviations (d,) [observation units] of an ``std`` argument.
+
+    ``std``: a number (every entry), a sequence of ``d`` numbers, or a mapping entry name ->
+    number (:attr:`observation_names`; entries not named get 0).  Each must be finite and
+    ``>= 0``; ``ValueError`` naming what is wrong otherwise.
+    """
+    def num(where: str, v: Any) -> float:
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
+            raise ValueError(f"ObservationNoise: {where} must be a number, got {v!r}")
+        v = float(v)
+        if not (np.isfinite(v) and v >= 0.0):
+            raise ValueError(f"ObservationNoise: {where} must be finite and >= 0, got {v!r}")
+        return v
+
+    if isinstance(std, dict):
+        if names is None:
+            raise ValueError("ObservationNoise: std by name needs an env with observation_names")
+        out = np.zeros(d)
+        for k, v in std.items():
+            if k not in names:
+                raise ValueError(f"ObservationNoise: unknown observation entry {k!r} in std; entries: {', '.join(names)}")
+            out[names.index(k)] = num(f"std[{k!r}]", v)
+        return out
+    if isinstance(std, (list, tuple, np.ndarray)):
+        if len(std) != d:
+            raise ValueError(f"ObservationNoise: std must have one entry per observation entry ({d}), got {len(std)}")
+        return np.array([num(f"std[{j}]", v) for j, v in enumerate(std)])
+    return np.full(d, num("std", std))
+
+
+def _noisy_box(space: gym.spaces.Box, std: np.ndarray) -> gym.spaces.Box:
+    if not isinstance(space, gym.spaces.Box) or space.shape != std.shape:
+        raise TypeError(f"ObservationNoise needs a 1-D Box observation space of shape {std.shape}, got {space}")
+    w = (NOISE_BOUND_SIGMAS * std).astype(space.dtype)
+    return gym.spaces.Box(space.low - w, space.high + w, dtype=space.dtype)
+
+
+class ObservationNoise(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
+    """Gaussian sensor noise on the observation: ``obs + std * N(0, 1)`` per entry (float32).
+
+    ``std`` is in observation units, i.e. a multiple of each entry's observation scale
+    (1 mm for the displacement, 1 MPa for the pressures, ...): a number for every entry, a
+    sequence (one per entry) or a mapping entry name -> std (``observation_names``; the
+    others noise-free), e.g. ``{"displacement": 0.005, "pressure1": 0.01, "pressure2":
+    0.01}`` (5 um, 10 kPa).  Zero std leaves an entry exactly as it is.  The noise comes
+    from the wrapper's own generator, seeded at ``reset(seed=s)`` (a stream apart from the
+    env's, so the episode is the env's episode of ``s``); ``reset()`` without a seed
+    continues it.  Nothing is clipped: the observation space of the noisy entries is
+    widened by :data:`NOISE_BOUND_SIGMAS` standard deviations.  The env's ``info`` (true
+    opening, displacement, ...) is not noised.
+    """
+
+    def __init__(self, env: gym.Env, std: Any = 0.0):
+        gym.utils.RecordConstructorArgs.__init__(self, std=std)
+        super().__init__(env)
+        space = env.observation_space
+        names = getattr(env.unwrapped, "observation_names", None)
+        self.std = noise_std(std, names, int(np.prod(space.shape)))
+        self.observation_space = _noisy_box(space, self.std)
+        self._noise_rng: np.random.Generator | None = None
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        if seed is not None or self._noise_rng is None:
+            self._noise_rng = _noise_generator(seed)
+        return self.observation(obs), info
+
+    def observation(self, observation: np.ndarray) -> np.ndarray:
+        noise = self.std * self._noise_rng.standard_normal(self.std.shape)
+        return (observation + noise).astype(observation.dtype)
+
+
+class _RowObservationWrapper(gym.vector.VectorWrapper):
+    """A vector observation wrapper that works row by row like a ``SyncVectorEnv`` of scalar
+    wrappers (``SAME_STEP`` autoreset): :meth:`_begin` starts a row's episode (with its
+    seed from ``reset``, ``None`` at an autoreset), :meth:`_row` maps one observation.
+
+    An ended row's ``info["final_obs"]`` is mapped before the new episode begins (as the
+    scalar wrapper maps the last step's observation); ``options["reset_mask"]`` begins
+    only those rows (the others keep their last observation, as ``SyncVectorEnv`` does).
+    """
+
+    def __init__(self, env: VectorEnv):
+        super().__init__(env)
+        mode = env.metadata.get("autoreset_mode")
+        if mode is not None and mode != gym.vector.AutoresetMode.SAME_STEP:
+            raise ValueError(f"{type(self).__name__} needs a SAME_STEP autoreset vector env, got {mode}")
+        self._last: np.ndarray | None = None
+
+    def _begin(self, i: int, seed: int | None) -> None:
+        raise NotImplementedError
+
+    def _row(self, i: int, obs: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        n = self.num_envs
+        if seed is None:
+            seeds: list[int | None] = [None] * n
+        elif isinstance(seed, (int, np.integer)):
+            seeds = [int(seed) + i for i in range(n)]  # as the vector env (and SyncVectorEnv) seed
+        else:
+            seeds = list(seed)
+        mask = (options or {}).get("reset_mask")
+        rows = range(n) if mask is None else np.flatnonzero(mask)
+        out = np.zeros_like(obs) if self._last is None else self._last.copy()
+        for i in rows:
+            self._begin(i, seeds[i])
+            out[i] = self._row(i, obs[i])
+        self._last = out
+        return out.copy(), info
+
+    def step(self, actions):
+        obs, rew, term, trunc, info = self.env.step(actions)
+        done = np.asarray(term) | np.asarray(trunc)
+        if done.any() and "final_obs" in info:
+            final = info["final_obs"].copy()
+            for i in np.flatnonzero(done):
+                final[i] = self._row(i, final[i])
+                self._begin(i, None)
+            info = {**info, "final_obs": final}
+        out = np.empty_like(obs)
+        for i in range(self.num_envs):
+            out[i] = self._row(i, obs[i])
+        self._last = out
+        return out.copy(), rew, term, trunc, info
+
+
+class ObservationNoiseVector(_RowObservationWrapper):
+    """:class:`ObservationNoise` of a vector env (``SAME_STEP`` autoreset): row ``i`` gets the
+    noise a scalar ``ObservationNoise`` gives a scalar env seeded alike (``reset(seed=s)``:
+    row ``i`` from ``s + i``), so it equals a ``SyncVectorEnv`` of wrapped scalar envs
+    (``info["final_obs"]`` noised too; an autoreset continues the row's generator).
+    """
+
+    def __init__(self, env: VectorEnv, std: Any = 0.0):
+        super().__init__(env)
+        space = env.single_observation_space
+        names = getattr(env.unwrapped, "observation_names", None)
+        self.std = noise_std(std, names, int(np.prod(space.shape)))
+        self.single_observation_space = _noisy_box(space, self.std)
+        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
+        self._noise_rngs: list[np.random.Generator | None] = [None] * self.num_envs
+
+    def _begin(self, i: int, seed: int | None) -> None:
+        if seed is not None or self._noise_rngs[i] is None:
+            self._noise_rngs[i] = _noise_generator(seed)
+
+    def _row(self, i: int, obs: np.ndarray) -> np.ndarray:
+        return (obs + self.std * self._noise_rngs[i].standard_normal(self.std.shape)).astype(obs.dtype)
+
+
+ObservationNoise.vector_wrapper = ObservationNoiseVector
+
+
+class DelayObservation(gym.wrappers.DelayObservation):
+    """Gymnasium's ``DelayObservation(env, delay)`` (the observation of ``delay`` steps ago,
+    zeros for the first ``delay`` steps of an episode) with a vector form for ``piezohyd
+    train`` (:class:`DelayObservationVector`); the scalar behaviour is Gymnasium's."""
+
+
+class DelayObservationVector(_RowObservationWrapper):
+    """:class:`DelayObservation` of a vector env (``SAME_STEP`` autoreset), row by row as a
+    ``SyncVectorEnv`` of scalar ``DelayObservation`` envs: each row returns its observation
+    of ``delay`` steps ago in its episode, zeros before; an ended row's ``info["final_obs"]``
+    is delayed too, and the new episode starts from zeros."""
+
+    def __init__(self, env: VectorEnv, delay: int):
+        super().__init__(env)
+        if isinstance(delay, (bool, np.bool_)) or not isinstance(delay, (int, np.integer)) or delay < 0:
+            raise ValueError(f"DelayObservation: delay must be an integer >= 0 [steps], got {delay!r}")
+        self.delay = int(delay)
+        d = self.single_observation_space.shape
+        self._queue = np.zeros((self.num_envs, self.delay + 1) + d, self.single_observation_space.dtype)
+        self._count = np.zeros(self.num_envs, np.int64)  # observations seen in the row's episode
+
+    def _begin(self, i: int, seed: int | None) -> None:
+        self._count[i] = 0
+
+    def _row(self, i: int, obs: np.ndarray) -> np.ndarray:
+        k = self.delay + 1
+        self._queue[i, self._count[i] % k] = obs
+        self._count[i] += 1
+        if self._count[i] > self.delay:
+            return self._queue[i, (self._count[i] - 1 - self.delay) % k].copy()
+        return np.zeros_like(obs)
+
+
+DelayObservation.vector_wrapper = DelayObservationVector
