@@ -29,6 +29,7 @@ from ..physics.integrators import METHODS
 from ..physics.model import load_params
 from ..physics.params import ActuatorParams
 from . import targets as tg
+from .randomization import make_randomization
 from .valve import DEFAULT_JET_DIAMETER_M, DEFAULT_SEAT_GAP_M
 
 __all__ = [
@@ -42,6 +43,7 @@ __all__ = [
     "PHYSICAL_OBS_BOUND",
     "VIOLATIONS",
     "INFO_KEYS",
+    "RESET_INFO_KEYS",
     "RESET_OPTIONS",
     "EnvConfig",
     "KeywordDoc",
@@ -81,8 +83,12 @@ INFO_KEYS = (
     "violations",
 )
 
+#: the extra key of the ``info`` of ``reset`` (and of an autoreset in the vector env):
+#: the episode's plant parameters, name -> value (:data:`~piezohyd_gym.physics.variation.VARIED`)
+RESET_INFO_KEYS = INFO_KEYS + ("params",)
+
 #: the ``options`` of ``reset`` (the vector env adds ``"reset_mask"``)
-RESET_OPTIONS = ("ambient_pressure", "target")
+RESET_OPTIONS = ("ambient_pressure", "target", "params")
 
 
 # ----------------------------------------------------------------------------- checks
@@ -183,6 +189,13 @@ class EnvConfig:
     )
     ambient_range: tuple[float, float] = _kw((0.0, 690e3), "Pa", "uniform range of the random ambient pressure")
     observe_ambient: bool = _kw(False, "-", "append the ambient pressure to the observation")
+    # plant variation
+    randomize: Any = _kw(
+        None, "-",
+        "domain randomization of the plant, drawn per episode: `None`, a preset (`\"robust\"`) or a mapping "
+        "parameter -> distribution (a number, `(\"uniform\", low, high)`, `(\"loguniform\", low, high)` or "
+        "`{\"dist\": ..., \"low\": ..., \"high\": ...}`; see Randomization)",
+    )
     # observation
     n_past_voltages: int = _kw(4, "-", "applied voltages in the observation, oldest first (the current one last)")
     n_preview: int = _kw(8, "-", "future target samples in the observation")
@@ -190,6 +203,11 @@ class EnvConfig:
     # valve
     jet_diameter_m: float = _kw(DEFAULT_JET_DIAMETER_M, "m", "jet orifice diameter")
     seat_gap_m: float = _kw(DEFAULT_SEAT_GAP_M, "m", "gap between diaphragm apex and valve seat at rest")
+    seat_contact: bool = _kw(
+        True, "-",
+        "the seat stops the diaphragm (contact force in the physics); `False`: the old pass-through valve "
+        "(an output map only, the diaphragm may pass the seat)",
+    )
     # targets
     target_frequency_range: tuple[float, float] = _kw(
         (100.0, 1000.0), "Hz", "range of the pulse frequency (at most the Nyquist frequency `0.5 / dt`)"
@@ -249,6 +267,10 @@ class EnvConfig:
         s(self, "preview_stride", _int("preview_stride", self.preview_stride, 1))
         s(self, "jet_diameter_m", _num("jet_diameter_m", self.jet_diameter_m, positive=True))
         s(self, "seat_gap_m", _num("seat_gap_m", self.seat_gap_m, positive=True))
+        if not isinstance(self.seat_contact, (bool, np.bool_)):
+            raise ValueError(f"seat_contact must be a bool, got {self.seat_contact!r}")
+        s(self, "seat_contact", bool(self.seat_contact))
+        s(self, "randomize", make_randomization(self.randomize, self.seat_gap_m))
         for key in ("target_frequency_range", "target_duty_range", "target_low_range", "target_high_range",
                     "target_edge_range"):
             s(self, key, _pair(key, getattr(self, key)))  # numbers (not strings, bools, ...)

@@ -54,6 +54,7 @@ from ..physics import diaphragm as dia
 from ..physics.core import CoreState, advance, initial_state
 from ..physics.bounds import STATE_BOUNDS, displacement_at_stretch
 from ..physics.model import P1, P2, X1, X2, OperatingPoint, Plant, get_plant
+from ..physics.variation import VARIED, Variation, check_value
 from . import targets as tg
 from .config import (  # noqa: F401  (re-exported: the names used to live here)
     AMBIENT_SCALE_PA,
@@ -65,6 +66,7 @@ from .config import (  # noqa: F401  (re-exported: the names used to live here)
     INFO_KEYS,
     PHYSICAL_OBS_BOUND,
     PRESSURE_SCALE_PA,
+    RESET_INFO_KEYS,
     RESET_OPTIONS,
     VIOLATIONS,
     EnvConfig,
@@ -86,6 +88,7 @@ __all__ = [
     "PHYSICAL_OBS_BOUND",
     "VIOLATIONS",
     "INFO_KEYS",
+    "RESET_INFO_KEYS",
     "EnvConfig",
     "observation_names",
     "observation_bounds",
@@ -302,6 +305,8 @@ class EnvParams(NamedTuple):
     high: np.ndarray
     row_start: np.ndarray  # (n,) flat index of each row's target sample 0 in EnvState.targets
     preview_flat: np.ndarray  # (n, n_preview) flat indices of the preview samples at step 0
+    nominal: dict[str, float]  # the plant parameters of an episode without randomization (VARIED names)
+    seat: Any  # the valve seat of the physics (SeatParams), None without seat contact
 
 
 def make_params(config: EnvConfig | None = None, n: int = 1) -> EnvParams:
@@ -313,16 +318,58 @@ def make_params(config: EnvConfig | None = None, n: int = 1) -> EnvParams:
     low, high = observation_bounds(cfg)
     row_start = np.arange(n) * cfg.n_target_samples
     offsets = 1 + cfg.preview_stride * np.arange(cfg.n_preview)
+    plant = get_plant(cfg.params)
+    seat = make_seat(cfg)
+    nominal = plant.nominal_variation(1, seat=seat).as_dict(0)
+    nominal["seat_gap_m"] = cfg.seat_gap_m
+    check_value("seat_gap_m", cfg.seat_gap_m, " (the keyword)")
+    if cfg.randomize:
+        check_rest_states(cfg, plant, nominal, seat)
     return EnvParams(
         config=cfg,
         n=n,
-        plant=get_plant(cfg.params),
+        plant=plant,
         x2_limit_m=stretch_limit_displacement(cfg.max_stretch, cfg.params.diaphragm),
         low=low,
         high=high,
         row_start=row_start,
         preview_flat=row_start[:, None] + offsets,
+        nominal=nominal,
+        seat=seat,
     )
+
+
+def make_seat(cfg: EnvConfig):
+    """The physics' valve seat of ``cfg`` (``None`` with ``seat_contact=False``)."""
+    if not cfg.seat_contact:
+        return None
+    from ..physics.seat import SeatParams
+
+    return SeatParams(gap_m=cfg.seat_gap_m, jet_diameter_m=cfg.jet_diameter_m)
+
+
+def nominal_variation(params: EnvParams, n: int | None = None) -> Variation:
+    """The :class:`Variation` of ``n`` (default ``params.n``) rows at the nominal values."""
+    n = params.n if n is None else n
+    return Variation(**{k: np.full(n, params.nominal[k]) for k in VARIED})
+
+
+def check_rest_states(cfg: EnvConfig, plant: Plant, nominal: dict[str, float], seat: Any) -> None:
+    """``ValueError`` unless every corner of the ``randomize`` box has a rest state at both ends
+    of the ambient range (the fixed ambient pressure, if fixed; a callable's are checked per draw)."""
+    corners = cfg.randomize.corners()
+    m = next(iter(corners.values())).shape[0]
+    amb = cfg.ambient_pressure
+    ambients = np.asarray(cfg.ambient_range if amb is None or callable(amb) else (amb,), float)
+    var = Variation(**{k: np.tile(corners[k] if k in corners else np.full(m, nominal[k]), ambients.size)
+                       for k in VARIED})
+    try:
+        plant.operating_point(np.repeat(ambients, m), n=m * ambients.size, variation=var, seat=seat)
+    except ValueError as exc:
+        raise ValueError(
+            f"randomize {cfg.randomize.as_specs()!r}: a corner of its support has no rest state "
+            f"at ambient pressures {tuple(ambients.tolist())} Pa: {exc}"
+        ) from None
 
 
 class EnvState(NamedTuple):
@@ -384,7 +431,7 @@ def _make_state(
     cfg = params.config
     x = core.x
     disp = x[:, X2] - op.x2_rest_m
-    opening = valve_opening(disp, cfg.jet_diameter_m, cfg.seat_gap_m)
+    opening = valve_opening(disp, cfg.jet_diameter_m, op.variation.seat_gap_m)
     target = targets.reshape(-1)[params.row_start + steps]  # reshape: a view (C-contiguous)
     flags = tuple(check_limits(cfg, params.plant, x, params.x2_limit_m, core.hysterons).values())
     violated = np.logical_or.reduce(flags)
@@ -420,6 +467,7 @@ class ResetOptions(NamedTuple):
 
     ambient: np.ndarray | None  # (N,) [Pa]; NaN in the rows not reset
     target: tuple[np.ndarray | None, ...] | None  # N sequences of length T; None in the rows not reset
+    params: dict[str, np.ndarray] | None = None  # VARIED name -> (N,) exact values; NaN in the rows not reset
 
 
 def reset_options(options: Any, params: EnvParams, mask: Any = None) -> ResetOptions:
@@ -429,8 +477,10 @@ def reset_options(options: Any, params: EnvParams, mask: Any = None) -> ResetOpt
     keyword (finite, not below vacuum); ``"target"``: a 1-D sequence of openings in
     [0, 1] for every row, or (``N > 1``) an array ``(N, T')``, one per row (held at its
     last value when shorter than the episode plus the preview horizon, cut when longer).
-    A value ``None`` is the same as leaving the option out.  Only the rows reset are
-    checked.  Pure: raises ``ValueError`` and changes nothing, so the shells call it
+    ``"params"``: a mapping of :data:`~piezohyd_gym.physics.variation.VARIED` names to
+    exact values for the episode (a number, or (``N > 1``) an array ``(N,)``), checked
+    against the physical range of each.  A value ``None`` is the same as leaving the
+    option out.  Only the rows reset are checked.  Pure: raises ``ValueError`` and changes nothing, so the shells call it
     before seeding.
     """
     if isinstance(options, ResetOptions):
@@ -445,6 +495,7 @@ def reset_options(options: Any, params: EnvParams, mask: Any = None) -> ResetOpt
     n, cfg = params.n, params.config
     idx = _rows(mask, n)
     ambient = target = None
+    plant_params = _params_option(options.get("params"), n, idx)
     value = options.get("ambient_pressure")
     if value is not None:
         try:
@@ -489,7 +540,38 @@ def reset_options(options: Any, params: EnvParams, mask: Any = None) -> ResetOpt
             for i in idx:
                 rows[i] = t
         target = tuple(rows)
-    return ResetOptions(ambient, target)
+    return ResetOptions(ambient, target, plant_params)
+
+
+def _params_option(value: Any, n: int, idx: np.ndarray) -> dict[str, np.ndarray] | None:
+    """``options["params"]`` as name -> (n,) float arrays (NaN in the rows not reset), checked."""
+    if value is None:
+        return None
+    if not isinstance(value, dict):
+        raise ValueError(f"options['params'] must be a mapping parameter -> value, got {value!r}")
+    out = {}
+    for k, v in value.items():
+        if k not in VARIED:
+            raise ValueError(f"options['params']: unknown parameter {k!r}; randomizable parameters: {', '.join(VARIED)}")
+        where = " in options['params']"
+        try:
+            a = np.asarray(v, dtype=float) if not isinstance(v, (str, bytes)) and v is not None else None
+        except (TypeError, ValueError):
+            a = None
+        if a is None or a.ndim > 1 or (a.ndim == 1 and a.shape[0] != n):
+            raise ValueError(
+                f"{k}{where} must be a number" + (f" or an array of shape ({n},)" if n > 1 else "") + f", got {v!r}"
+            )
+        row = np.full(n, np.nan)
+        row[idx] = check_value(k, np.broadcast_to(a, (n,))[idx], where)
+        out[k] = row
+    return out
+
+
+def _rows_text(variation: Variation, idx: np.ndarray) -> str:
+    return "; ".join(
+        f"row {i}: " + ", ".join(f"{k}={v:.6g}" for k, v in variation.as_dict(int(i)).items()) for i in idx
+    )
 
 
 def draw_ambient(cfg: EnvConfig, rng: np.random.Generator) -> float:
@@ -512,7 +594,7 @@ def blank_state(params: EnvParams) -> EnvState:
     first reset.
     """
     n, cfg = params.n, params.config
-    op = params.plant.operating_point(np.zeros(n), n=n)
+    op = params.plant.operating_point(np.zeros(n), n=n, variation=nominal_variation(params), seat=params.seat)
     false = np.zeros(n, bool)
     return _make_state(
         params,
@@ -538,9 +620,12 @@ def reset_rows(
 
     Row ``i`` draws from ``rng[i]``: first the ambient pressure (unless fixed by the
     config or ``options["ambient_pressure"]``), then the pulse train (unless
-    ``options["target"]`` is given).  The other rows are kept as they are.  Raises
-    ``ValueError`` for a bad option or a bad drawn ambient pressure, before anything is
-    built (the generators of the rows drawn so far have advanced).
+    ``options["target"]`` is given), then the plant parameters of ``randomize`` (in
+    :data:`~piezohyd_gym.physics.variation.VARIED` order; all of them, so that
+    ``options["params"]``, which then overrides some, leaves the others as the seed
+    draws them).  The other rows are kept as they are.  Raises ``ValueError``
+    for a bad option, a bad drawn ambient pressure or a plant without a rest state,
+    before anything is built (the generators of the rows drawn so far have advanced).
     """
     n, cfg, plant = params.n, params.config, params.plant
     idx = _rows(mask, n)
@@ -549,12 +634,24 @@ def reset_rows(
     T = cfg.n_target_samples
     tc = cfg.target_config
     ambient = state.op.ambient_pa.copy()
+    var = {k: getattr(state.op.variation, k).copy() for k in VARIED}
+    given = opts.params or {}
     new_targets = []
     for i in idx:
         g = rngs[i]
         ambient[i] = opts.ambient[i] if opts.ambient is not None else draw_ambient(cfg, g)
         new_targets.append(opts.target[i] if opts.target is not None else tg.generate_targets(g, T, cfg.dt, tc)[0])
-    op = plant.operating_point(ambient, n=n)  # may raise for an impossible P0
+        # every randomized name is drawn, then options["params"] overrides: the other values stay those of the seed
+        row = {**params.nominal, **cfg.randomize.draw(g), **{k: a[i] for k, a in given.items()}}
+        for k in VARIED:
+            var[k][i] = row[k]
+    variation = Variation(**var)
+    try:  # may raise for an impossible P0 or plant
+        op = plant.operating_point(ambient, n=n, variation=variation, seat=params.seat)
+    except ValueError as exc:
+        if not (cfg.randomize or given):
+            raise
+        raise ValueError(f"no rest state for the episode's plant parameters {_rows_text(variation, idx)}: {exc}") from None
     rest = initial_state(plant, op)
     if idx.size == n:  # every row: nothing of the old state is kept
         core = rest
@@ -690,15 +787,19 @@ def _info(state: EnvState, obs_clipped: np.ndarray, with_violations: bool) -> di
     }
 
 
-def state_info(state: EnvState, params: EnvParams, obs_clipped: np.ndarray | None = None) -> dict[str, np.ndarray]:
-    """The ``info`` arrays of a reset into ``state`` (keys :data:`INFO_KEYS`; new arrays).
+def state_info(state: EnvState, params: EnvParams, obs_clipped: np.ndarray | None = None) -> dict[str, Any]:
+    """The ``info`` arrays of a reset into ``state`` (keys :data:`RESET_INFO_KEYS`; new arrays).
 
     The clipping flags are False and ``violations`` is ``()`` in every row (limits are
-    reported by steps).  ``obs_clipped``: from :func:`observe`, computed if not given.
+    reported by steps).  ``"params"``: the episode's plant parameters, a dict name ->
+    (N,) array (:data:`~piezohyd_gym.physics.variation.VARIED`).  ``obs_clipped``: from
+    :func:`observe`, computed if not given.
     """
     if obs_clipped is None:
         obs_clipped = observe(state, params)[1]
-    return _info(state, obs_clipped, with_violations=False)
+    info: dict[str, Any] = _info(state, obs_clipped, with_violations=False)
+    info["params"] = {k: v.copy() for k, v in state.op.variation.as_dict().items()}
+    return info
 
 
 def transition_info(
@@ -746,7 +847,8 @@ def snapshot(state: EnvState, params: EnvParams, i: int) -> dict[str, Any]:
         "pressure1": float(x[P1] - rest),
         "pressure2": float(x[P2] - rest),
         "ambient_pressure": float(state.op.ambient_pa[i]),
-        "seat_gap_m": cfg.seat_gap_m,
+        "seat_gap_m": float(state.op.variation.seat_gap_m[i]),
+        "params": state.op.variation.as_dict(i),
         "diaphragm_radius_m": cfg.params.diaphragm.radius_m,
         "jet_diameter_m": cfg.jet_diameter_m,
     }

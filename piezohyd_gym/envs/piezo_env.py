@@ -17,9 +17,12 @@ __all__ = ["PiezoHydraulicEnv"]
 
 
 def _scalar_info(info: dict[str, np.ndarray]) -> dict[str, Any]:
-    """The batched info of one env (N = 1) as Python scalars (floats, bools, tuple of names)."""
+    """The batched info of one env (N = 1) as Python scalars (floats, bools, tuple of names; dicts of those)."""
     out: dict[str, Any] = {}
     for k, v in info.items():
+        if isinstance(v, dict):  # "params": name -> float
+            out[k] = _scalar_info(v)
+            continue
         kind = v.dtype.kind
         if kind == "O":
             out[k] = tuple(v[0])
@@ -54,8 +57,15 @@ class PiezoHydraulicEnv(gym.Env):
     The **valve** (:mod:`piezohyd_gym.envs.valve`) is normally open:
     ``opening = clip(4 (seat_gap_m - displacement) / jet_diameter_m, 0, 1)`` with the
     displacement of the diaphragm apex from its rest position (default jet 400 um, seat
-    gap 1.0 mm: closing starts at 0.9 mm and the jet is shut at 1.0 mm).  The seat is
-    non-blocking (no contact force), a known simplification.
+    gap 1.0 mm: closing starts at 0.9 mm and the jet is shut at 1.0 mm).  With
+    ``seat_contact=True`` (the default) the seat is in the physics
+    (:mod:`piezohyd_gym.physics.seat`): a stiff contact stops the diaphragm at the seat,
+    so the jet is held shut without the diaphragm passing through; ``seat_contact=False``
+    is the old pass-through valve (an output map only).
+
+    The **plant** may vary per episode (domain randomization, ``randomize``; see
+    *Randomization*): the share of free air in the oil, the oil volume, the membrane
+    stiffness, the stack's coercive field, the damping and the seat gap.
 
     The **ambient pressure** P0 acts on the outside of the diaphragm; the rest pressure
     follows it, and it changes the stiffness of the oil (entrained air), so the plant
@@ -121,7 +131,54 @@ class PiezoHydraulicEnv(gym.Env):
 
     * ``"ambient_pressure"``: P0 [Pa] for this episode, checked like the keyword;
     * ``"target"``: a 1-D sequence of openings in [0, 1], sample ``k`` for step ``k``,
-      held at its last value when shorter than the episode plus the preview horizon.
+      held at its last value when shorter than the episode plus the preview horizon;
+    * ``"params"``: exact plant parameters for this episode, a mapping name -> value
+      (names and ranges below); they override the ``randomize`` draw of those names, the
+      other names are drawn as the seed draws them.
+
+    ## Randomization
+
+    ``randomize`` maps plant parameters to distributions, drawn per episode from
+    ``np_random`` after the ambient pressure and the pulse train (so a seed gives the same
+    P0 and targets with and without randomization; ``reset(seed=s)`` reproduces the
+    plant).  A name not listed keeps its nominal value.
+
+    | parameter                 | unit | physical range | nominal | meaning                                   |
+    |---------------------------|------|----------------|---------|-------------------------------------------|
+    | `air_compliance_fraction` | -    | [0, 1]         | the set's `[fluid] air_compliance_fraction` | share of the excess oil compliance that is free air |
+    | `oil_volume_scale`        | -    | (0, 10]        | 1       | factor on both chamber volumes            |
+    | `ogden_modulus_scale`     | -    | (0, 10]        | 1       | factor on every Ogden modulus of the membrane |
+    | `coercive_field_scale`    | -    | (0, 10]        | 1       | factor on the HEM coercive fields (no effect on the linear stack) |
+    | `damping_scale`           | -    | [0, 100]       | 1       | factor on the piston and diaphragm damping |
+    | `seat_gap_m`              | m    | (0, 0.005]     | the `seat_gap_m` keyword | apex-to-seat gap at rest      |
+
+    | spec                                         | distribution                         |
+    |----------------------------------------------|--------------------------------------|
+    | a number `v`                                 | fixed `v` (no draw)                  |
+    | `("uniform", low, high)`                     | uniform on [low, high]               |
+    | `("loguniform", low, high)`                  | `exp(U(log low, log high))`, low > 0 |
+    | `{"dist": "uniform", "low": .., "high": ..}` | the same as a mapping (YAML); also `"loguniform"` |
+
+    A list works as a tuple.  Refused by name (``ValueError``): an unknown parameter or
+    distribution, ``low > high``, NaN, a support leaving the physical range, and the
+    unbounded ``"normal"`` (every parameter is bounded; clipping would pile probability on
+    the bounds).  At construction every corner of the support is checked for a rest state
+    at both ends of ``ambient_range`` (``ValueError`` otherwise).  The preset
+    ``randomize="robust"`` (:data:`piezohyd_gym.envs.randomization.PRESETS`):
+
+    | parameter                 | distribution                     |
+    |---------------------------|----------------------------------|
+    | `air_compliance_fraction` | U(0, 0.5)                        |
+    | `oil_volume_scale`        | logU(0.8, 1.25)                  |
+    | `ogden_modulus_scale`     | logU(0.9, 1.1)                   |
+    | `coercive_field_scale`    | logU(0.85, 1.15)                 |
+    | `damping_scale`           | logU(0.5, 2)                     |
+    | `seat_gap_m`              | U(0.95, 1.05) x the `seat_gap_m` keyword |
+
+    Sensor noise and delay are wrappers (:mod:`piezohyd_gym.wrappers`):
+    ``ObservationNoise(env, std=...)`` (Gaussian, in observation units, its own generator
+    seeded by ``reset(seed=...)``) and ``DelayObservation(env, delay=k)`` (Gymnasium's:
+    the observation of ``k`` steps ago, zeros for the first ``k`` steps).
 
     ## Episode End
 
@@ -144,7 +201,8 @@ class PiezoHydraulicEnv(gym.Env):
 
     ## Information
 
-    ``reset`` and ``step`` return the same keys (Python floats and bools):
+    ``reset`` and ``step`` return the same keys (Python floats and bools); ``reset``
+    adds ``"params"``:
 
     | key                | meaning                                                        |
     |--------------------|----------------------------------------------------------------|
@@ -157,6 +215,7 @@ class PiezoHydraulicEnv(gym.Env):
     | ``action_clipped``, ``voltage_clipped``, ``slew_limited`` | the clippings of the action map (False at reset) |
     | ``obs_clipped``    | the observation was clipped into its bounds                    |
     | ``violations``     | tuple of the violated limits' names (``()`` at reset)          |
+    | ``params``         | (``reset`` only) the episode's plant parameters: a dict name -> float (*Randomization*) |
 
     ## Invalid input
 
@@ -204,11 +263,13 @@ class PiezoHydraulicEnv(gym.Env):
     | `ambient_pressure` | `None` | Pa | `None`: drawn per episode from `ambient_range`; a fixed value (model datum, 0 = lab, >= -101325 = vacuum); or a callable `f(np_random) -> P0` |
     | `ambient_range` | `(0.0, 690e3)` | Pa | uniform range of the random ambient pressure |
     | `observe_ambient` | `False` | - | append the ambient pressure to the observation |
+    | `randomize` | `None` | - | domain randomization of the plant, drawn per episode: `None`, a preset (`"robust"`) or a mapping parameter -> distribution (a number, `("uniform", low, high)`, `("loguniform", low, high)` or `{"dist": ..., "low": ..., "high": ...}`; see Randomization) |
     | `n_past_voltages` | `4` | - | applied voltages in the observation, oldest first (the current one last) |
     | `n_preview` | `8` | - | future target samples in the observation |
     | `preview_stride` | `2` | steps | spacing of the preview samples (at t+1, t+1+stride, ...) |
     | `jet_diameter_m` | `4e-4` | m | jet orifice diameter |
     | `seat_gap_m` | `0.001` | m | gap between diaphragm apex and valve seat at rest |
+    | `seat_contact` | `True` | - | the seat stops the diaphragm (contact force in the physics); `False`: the old pass-through valve (an output map only, the diaphragm may pass the seat) |
     | `target_frequency_range` | `(100.0, 1000.0)` | Hz | range of the pulse frequency (at most the Nyquist frequency `0.5 / dt`) |
     | `target_duty_range` | `(0.2, 0.8)` | - | range of the duty cycle (fraction of the period) |
     | `target_low_range` | `(0.0, 0.4)` | - | range of the low opening level |
@@ -222,6 +283,13 @@ class PiezoHydraulicEnv(gym.Env):
     ## Version History
 
     * v0: initial version.
+    * v0 (unchanged id), seat contact: the valve seat is in the physics (``seat_contact=True``
+      by default; the diaphragm no longer passes the seat, so trajectories near closing
+      differ from before), plant randomization (``randomize``, ``options["params"]``,
+      ``info["params"]``).  The id stays ``PiezoHydraulic-v0``: the observation, action
+      and reward are unchanged, ``seat_contact=False`` gives the earlier dynamics, and the
+      shipped models are retrained anyway; compare results only within one version of
+      the package.
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": RENDER_FPS}
@@ -258,7 +326,7 @@ class PiezoHydraulicEnv(gym.Env):
         return self._state
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        """Start an episode; ``options``: ``"ambient_pressure"`` [Pa], ``"target"`` (1-D).
+        """Start an episode; ``options``: ``"ambient_pressure"`` [Pa], ``"target"`` (1-D), ``"params"``.
 
         A reset that raises (a bad option, a bad value of the ``ambient_pressure``
         callable) changes nothing: not the episode, not ``np_random``.

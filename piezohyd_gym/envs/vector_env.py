@@ -23,6 +23,10 @@ def _masked(info: dict[str, np.ndarray], mask: np.ndarray, copy: bool = False) -
     out: dict[str, Any] = {}
     full = bool(mask.all())
     for k, v in info.items():
+        if isinstance(v, dict):  # "params": nested, with its own masks (as SyncVectorEnv nests dicts)
+            out[k] = _masked(v, mask, copy)
+            out["_" + k] = mask.copy()
+            continue
         if full:
             a = v.copy() if copy else v
         elif v.dtype == object:
@@ -72,8 +76,11 @@ class PiezoHydraulicVectorEnv(VectorEnv):
     scalar envs in ``SAME_STEP`` autoreset mode (to the last bits of the batched linear
     algebra).  ``reset(options=...)``: ``"ambient_pressure"`` (a number, or an array
     ``(num_envs,)``), ``"target"`` (1-D for all, or ``(num_envs, T)`` per sub-env),
-    ``"reset_mask"`` (bool ``(num_envs,)``: reset only those sub-envs; the info entries
-    are then masked to them).
+    ``"params"`` (name -> a number or an array ``(num_envs,)``), ``"reset_mask"`` (bool
+    ``(num_envs,)``: reset only those sub-envs; the info entries are then masked to
+    them).  ``info["params"]`` (at reset, and at an autoreset for the new episodes) is a
+    dict name -> array ``(num_envs,)`` with its own ``_name`` masks, as
+    ``SyncVectorEnv`` nests a dict info.
 
     ## Episode End
 
@@ -108,6 +115,7 @@ class PiezoHydraulicVectorEnv(VectorEnv):
     ## Version History
 
     * v0: initial version.
+    * v0 (unchanged id), seat contact and plant randomization: as the scalar env.
     """
 
     metadata = {
@@ -259,9 +267,11 @@ class PiezoHydraulicVectorEnv(VectorEnv):
                 raise
             obs, clipped = F.observe(nxt, p)
             rinfo = F.state_info(nxt, p, clipped)
+            reset_params = rinfo.pop("params")
             for k, v in rinfo.items():
                 info[k][done] = v[done]
             out_info = _masked(info, np.ones(self.num_envs, bool))
+            out_info.update(_masked({"params": reset_params}, done))  # the new episodes' plant parameters
             out_info["final_obs"] = final_obs
             out_info["_final_obs"] = done.copy()
             out_info["final_info"] = final_info
