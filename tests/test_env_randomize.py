@@ -213,3 +213,42 @@ def test_vector_env_equals_sync_env_under_randomization(kw):
     assert resets >= 3
     for i in range(n):  # the rows' current episodes: the same plant
         assert sync.envs[i].unwrapped.state.op.variation.as_dict(0) == native.unwrapped.state.op.variation.as_dict(i)
+
+
+# --------------------------------------------------------------------- the physics
+def test_preset_corners_have_rest_states_and_a_too_soft_membrane_is_refused():
+    from piezohyd_gym.envs import functional as F
+
+    F.make_params(EnvConfig(randomize="robust"), 1)  # every corner of the preset, at 0 and 690 kPa: a rest state
+    # the paper's free membrane holds its 406 kPa bias only up to 421 kPa: 10 % softer cannot
+    with pytest.raises(ValueError, match=r"^randomize .*'ogden_modulus_scale': \('loguniform', 0\.9, 1\.1\).*: a corner "
+                       r"of its support has no rest state at ambient pressures \(0\.0, 690000\.0\) Pa: net rest pressure"):
+        PiezoHydraulicEnv(params="paper", randomize="robust")
+    env = PiezoHydraulicEnv(params="paper")
+    _, before = env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"^no rest state for the episode's plant parameters row 0: .*ogden_modulus_scale=0\.5"):
+        env.reset(seed=0, options={"params": {"ogden_modulus_scale": 0.5}})
+    assert env.state.op.variation.as_dict(0) == before["params"]  # the refused reset changed nothing
+
+
+def _displacement(env, options, steps=40):
+    env.reset(seed=3, options=options)
+    out = []
+    for k in range(steps):
+        out.append(env.step(np.array([0.3 if k < 20 else -0.3], np.float32))[4]["displacement"])
+    return np.array(out)
+
+
+def test_a_randomized_row_is_the_parameter_set_with_those_values():
+    """oil_volume_scale 1.25 in the env = a parameter set with both chamber volumes x 1.25."""
+    kw = {"ambient_pressure": 100e3, "max_episode_steps": 50, "seat_contact": False}
+    env = PiezoHydraulicEnv(randomize={"oil_volume_scale": ("uniform", 0.8, 1.25)}, **kw)
+    varied = _displacement(env, {"params": {"oil_volume_scale": 1.25}})
+    p = env.config.params
+    f = p.fluid
+    built = p.replace(fluid={"chamber1_volume_m3": 1.25 * f.chamber1_volume_m3,
+                             "chamber2_volume_m3": 1.25 * f.chamber2_volume_m3})
+    reference = _displacement(PiezoHydraulicEnv(params=built, **kw), None)
+    nominal = _displacement(PiezoHydraulicEnv(**kw), None)
+    np.testing.assert_allclose(varied, reference, rtol=1e-9, atol=1e-15)
+    assert np.max(np.abs(varied - nominal)) > 0.01 * np.max(np.abs(nominal))  # the volume matters

@@ -204,9 +204,9 @@ class EnvConfig:
     jet_diameter_m: float = _kw(DEFAULT_JET_DIAMETER_M, "m", "jet orifice diameter")
     seat_gap_m: float = _kw(DEFAULT_SEAT_GAP_M, "m", "gap between diaphragm apex and valve seat at rest")
     seat_contact: bool = _kw(
-        True, "-",
-        "the seat stops the diaphragm (contact force in the physics); `False`: the old pass-through valve "
-        "(an output map only, the diaphragm may pass the seat)",
+        False, "-",
+        "`True`: the seat stops the diaphragm (contact force in the physics; experimental, see Version History); "
+        "`False`: the pass-through valve (an output map only, the diaphragm may pass the seat)",
     )
     # targets
     target_frequency_range: tuple[float, float] = _kw(
