@@ -53,6 +53,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from piezohyd_gym.envs.randomization import Randomization
+
 __all__ = [
     "OracleMPC",
     "CachedOracle",
@@ -229,7 +231,7 @@ class OracleMPC:
             act = np.tile(a[:, k], k + 2)
             act[(k + 1) * n:] += fd[:, k]
             v = action_to_voltage(c, v, act)[0]
-            op = type(op_tiled)(op_tiled.ambient_pa[:m], op_tiled.rest_pa[:m], op_tiled.x2_rest_m[:m])
+            op = op_tiled.take(np.arange(m))  # the first m rows, with their variation and seat
             st = advance(self.plant, op, CoreState(x=x, hysterons=h, voltage_v=v, force_n=f), v, c.dt, c.substeps,
                          c.method, backend=self.backend)
             x, h, f = st.x, st.hysterons, st.force_n
@@ -347,11 +349,17 @@ class OracleMPC:
 
 
 # ----------------------------------------------------------------------------- cache
+#: config fields added after caches were stored, with the value that keeps the earlier dynamics
+_NEUTRAL_FIELDS = {"randomize": Randomization(), "seat_contact": False}
+
+
 def config_fingerprint(config) -> str:
     """A short hash of an :class:`EnvConfig` (every field; the parameter set by value)."""
     parts = []
     for f in fields(config):
         v = getattr(config, f.name)
+        if f.name in _NEUTRAL_FIELDS and v == _NEUTRAL_FIELDS[f.name]:
+            continue  # a field added later, at the value of the earlier dynamics: the old fingerprint
         parts.append(f"{f.name}={v!r}")
     return hashlib.sha256("|".join(parts).encode()).hexdigest()[:16]
 
