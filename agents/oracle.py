@@ -231,7 +231,7 @@ class OracleMPC:
             act = np.tile(a[:, k], k + 2)
             act[(k + 1) * n:] += fd[:, k]
             v = action_to_voltage(c, v, act)[0]
-            op = op_tiled.take(np.arange(m))  # the first m rows, with their variation and seat
+            op = op_tiled.take(slice(0, m))
             st = advance(self.plant, op, CoreState(x=x, hysterons=h, voltage_v=v, force_n=f), v, c.dt, c.substeps,
                          c.method, backend=self.backend)
             x, h, f = st.x, st.hysterons, st.force_n
