@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from piezohyd_gym.envs import PiezoHydraulicEnv
 
@@ -24,11 +23,6 @@ def _hold_full_voltage(**kw):
     return env, np.array(disp), np.array(opening), np.array(volt)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the seat physics of branch plant (variation API commit) diverges in the env at 1000 V held, step 14 "
-    "(substeps 2 and 4); seat_contact stays off by default until the seat commit lands",
-)
 def test_held_1000_v_stops_at_the_seat_without_chatter():
     env, disp, opening, volt = _hold_full_voltage(seat_contact=True)
     gap = env.config.seat_gap_m

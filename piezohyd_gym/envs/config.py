@@ -205,7 +205,7 @@ class EnvConfig:
     seat_gap_m: float = _kw(DEFAULT_SEAT_GAP_M, "m", "gap between diaphragm apex and valve seat at rest")
     seat_contact: bool = _kw(
         False, "-",
-        "`True`: the seat stops the diaphragm (contact force in the physics; experimental, see Version History); "
+        "`True`: the seat stops the diaphragm (contact force in the physics; opt-in for now, see Version History); "
         "`False`: the pass-through valve (an output map only, the diaphragm may pass the seat)",
     )
     # targets

@@ -58,7 +58,7 @@ class PiezoHydraulicEnv(gym.Env):
     ``opening = clip(4 (seat_gap_m - displacement) / jet_diameter_m, 0, 1)`` with the
     displacement of the diaphragm apex from its rest position (default jet 400 um, seat
     gap 1.0 mm: closing starts at 0.9 mm and the jet is shut at 1.0 mm).  With
-    ``seat_contact=True`` (experimental, off by default) the seat is in the physics
+    ``seat_contact=True`` (opt-in, off by default for now) the seat is in the physics
     (:mod:`piezohyd_gym.physics.seat`): a stiff contact stops the diaphragm at the seat,
     so the jet is held shut without the diaphragm passing through; ``seat_contact=False``
     (the default) is the pass-through valve (an output map only).
@@ -269,7 +269,7 @@ class PiezoHydraulicEnv(gym.Env):
     | `preview_stride` | `2` | steps | spacing of the preview samples (at t+1, t+1+stride, ...) |
     | `jet_diameter_m` | `4e-4` | m | jet orifice diameter |
     | `seat_gap_m` | `0.001` | m | gap between diaphragm apex and valve seat at rest |
-    | `seat_contact` | `False` | - | `True`: the seat stops the diaphragm (contact force in the physics; experimental, see Version History); `False`: the pass-through valve (an output map only, the diaphragm may pass the seat) |
+    | `seat_contact` | `False` | - | `True`: the seat stops the diaphragm (contact force in the physics; opt-in for now, see Version History); `False`: the pass-through valve (an output map only, the diaphragm may pass the seat) |
     | `target_frequency_range` | `(100.0, 1000.0)` | Hz | range of the pulse frequency (at most the Nyquist frequency `0.5 / dt`) |
     | `target_duty_range` | `(0.2, 0.8)` | - | range of the duty cycle (fraction of the period) |
     | `target_low_range` | `(0.0, 0.4)` | - | range of the low opening level |
@@ -285,9 +285,10 @@ class PiezoHydraulicEnv(gym.Env):
     * v0: initial version.
     * v0 (unchanged id): plant randomization (``randomize``, ``options["params"]``,
       ``info["params"]``; without ``randomize`` the dynamics are unchanged) and the
-      ``seat_contact`` flag (the valve seat in the physics; off by default while the seat
-      physics is being finished: at 1000 V held it still diverges in the env).  When the
-      seat is switched on by default the id stays ``PiezoHydraulic-v0`` (observation,
+      ``seat_contact`` flag (the valve seat in the physics; opt-in for now: switching it on
+      by default changes the stored oracle run and the random-policy soak, which then
+      cavitates at high P0 with the valve held shut).  When the seat is switched on by
+      default the id stays ``PiezoHydraulic-v0`` (observation,
       action and reward are unchanged, ``seat_contact=False`` keeps the earlier dynamics,
       the shipped models are retrained anyway); compare results only within one version
       of the package.
