@@ -204,9 +204,9 @@ class EnvConfig:
     jet_diameter_m: float = _kw(DEFAULT_JET_DIAMETER_M, "m", "jet orifice diameter")
     seat_gap_m: float = _kw(DEFAULT_SEAT_GAP_M, "m", "gap between diaphragm apex and valve seat at rest")
     seat_contact: bool = _kw(
-        False, "-",
-        "`True`: the seat stops the diaphragm (contact force in the physics; opt-in for now, see Version History); "
-        "`False`: the pass-through valve (an output map only, the diaphragm may pass the seat)",
+        True, "-",
+        "`True`: the seat stops the diaphragm (contact force and the supply pressure on the closed seat, "
+        "`physics/seat.py`); `False`: the earlier pass-through valve (an output map only, the diaphragm may pass the seat)",
     )
     # targets
     target_frequency_range: tuple[float, float] = _kw(

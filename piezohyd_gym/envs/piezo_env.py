@@ -58,10 +58,12 @@ class PiezoHydraulicEnv(gym.Env):
     ``opening = clip(4 (seat_gap_m - displacement) / jet_diameter_m, 0, 1)`` with the
     displacement of the diaphragm apex from its rest position (default jet 400 um, seat
     gap 1.0 mm: closing starts at 0.9 mm and the jet is shut at 1.0 mm).  With
-    ``seat_contact=True`` (opt-in, off by default for now) the seat is in the physics
-    (:mod:`piezohyd_gym.physics.seat`): a stiff contact stops the diaphragm at the seat,
-    so the jet is held shut without the diaphragm passing through; ``seat_contact=False``
-    (the default) is the pass-through valve (an output map only).
+    ``seat_contact=True`` (the default) the seat is in the physics
+    (:mod:`piezohyd_gym.physics.seat`): a stiff contact stops the diaphragm at the seat
+    (penetration below 2 um under held loads, a few um on a hard impact), so the jet is
+    held shut without the diaphragm passing through, and the supply pressure P0 acts on
+    the closed seat's area (pressing the diaphragm onto the seat); ``seat_contact=False``
+    is the earlier pass-through valve (an output map only).
 
     The **plant** may vary per episode (domain randomization, ``randomize``; see
     *Randomization*): the share of free air in the oil, the oil volume, the membrane
@@ -269,7 +271,7 @@ class PiezoHydraulicEnv(gym.Env):
     | `preview_stride` | `2` | steps | spacing of the preview samples (at t+1, t+1+stride, ...) |
     | `jet_diameter_m` | `4e-4` | m | jet orifice diameter |
     | `seat_gap_m` | `0.001` | m | gap between diaphragm apex and valve seat at rest |
-    | `seat_contact` | `False` | - | `True`: the seat stops the diaphragm (contact force in the physics; opt-in for now, see Version History); `False`: the pass-through valve (an output map only, the diaphragm may pass the seat) |
+    | `seat_contact` | `True` | - | `True`: the seat stops the diaphragm (contact force and the supply pressure on the closed seat, `physics/seat.py`); `False`: the earlier pass-through valve (an output map only, the diaphragm may pass the seat) |
     | `target_frequency_range` | `(100.0, 1000.0)` | Hz | range of the pulse frequency (at most the Nyquist frequency `0.5 / dt`) |
     | `target_duty_range` | `(0.2, 0.8)` | - | range of the duty cycle (fraction of the period) |
     | `target_low_range` | `(0.0, 0.4)` | - | range of the low opening level |
@@ -283,15 +285,15 @@ class PiezoHydraulicEnv(gym.Env):
     ## Version History
 
     * v0: initial version.
-    * v0 (unchanged id): plant randomization (``randomize``, ``options["params"]``,
-      ``info["params"]``; without ``randomize`` the dynamics are unchanged) and the
-      ``seat_contact`` flag (the valve seat in the physics; opt-in for now: switching it on
-      by default changes the stored oracle run and the random-policy soak, which then
-      cavitates at high P0 with the valve held shut).  When the seat is switched on by
-      default the id stays ``PiezoHydraulic-v0`` (observation,
-      action and reward are unchanged, ``seat_contact=False`` keeps the earlier dynamics,
-      the shipped models are retrained anyway); compare results only within one version
-      of the package.
+    * v0 (unchanged id, package round 3): plant randomization (``randomize``,
+      ``options["params"]``, ``info["params"]``; without ``randomize`` the plant is the
+      parameter set's), the valve seat in the physics (``seat_contact=True`` by default:
+      contact force and the supply pressure on the closed seat; ``False`` restores the
+      pass-through valve), and the recalibrated parameter set (free-air share 0.1, mu3
+      held at the paper's value). Observation, action and reward are unchanged, so the id
+      stays ``PiezoHydraulic-v0``; the dynamics are not, so the shipped models were
+      retrained and results compare only within one version of the package (the model
+      ``.json`` files record the env config they were trained on).
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": RENDER_FPS}

@@ -19,12 +19,14 @@ so the jet is fully open while ``g >= d_jet / 4`` and shut at ``g <= 0``.  With 
 defaults ``d_jet = 400 um`` and ``seat_gap_m = 1.0 mm`` the jet starts to close at a
 displacement of 0.9 mm and is shut at 1.0 mm.
 
-The seat: with ``seat_contact=True`` (opt-in; off by default for now) the seat is part of the physics
+The seat: with ``seat_contact=True`` (the default) the seat is part of the physics
 (:mod:`piezohyd_gym.physics.seat`): a stiff contact force stops the diaphragm at the seat,
 so ``g`` goes below 0 only by the contact's small penetration and the opening is 0 in
-contact.  With ``seat_contact=False`` (the default) the seat is non-blocking: the
-diaphragm may move past it (``g < 0``; the opening stays 0).  Either way this map reads
-the simulated displacement only; the jet flow does not feed back on the hydraulics.
+contact; the supply pressure acts on the closed seat.  With ``seat_contact=False`` the
+seat is non-blocking, as before round 3: the diaphragm may move past it (``g < 0``; the
+opening stays 0).  Either way this map reads
+the simulated displacement only (the jet's pressure on the closed seat is a force in the
+physics, not part of this map; the jet flow itself does not feed back on the hydraulics).
 The seat gap may differ per episode (``randomize``): the env passes each row's gap.
 
 All functions are pure and vectorised (any array shape).
