@@ -53,6 +53,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from piezohyd_gym.envs.randomization import Randomization
+
 __all__ = [
     "OracleMPC",
     "CachedOracle",
@@ -119,10 +121,7 @@ def _batch_of(env) -> _EnvView:
 
 
 def _tile_op(op, reps: int):
-    from piezohyd_gym.physics.model import OperatingPoint
-
-    return OperatingPoint(ambient_pa=np.repeat(op.ambient_pa, reps), rest_pa=np.repeat(op.rest_pa, reps),
-                          x2_rest_m=np.repeat(op.x2_rest_m, reps))
+    return op.repeat(reps)
 
 
 def _tile_core(core, reps: int):
@@ -232,7 +231,7 @@ class OracleMPC:
             act = np.tile(a[:, k], k + 2)
             act[(k + 1) * n:] += fd[:, k]
             v = action_to_voltage(c, v, act)[0]
-            op = type(op_tiled)(op_tiled.ambient_pa[:m], op_tiled.rest_pa[:m], op_tiled.x2_rest_m[:m])
+            op = op_tiled.take(slice(0, m))
             st = advance(self.plant, op, CoreState(x=x, hysterons=h, voltage_v=v, force_n=f), v, c.dt, c.substeps,
                          c.method, backend=self.backend)
             x, h, f = st.x, st.hysterons, st.force_n
@@ -263,9 +262,7 @@ class OracleMPC:
         sw = np.sqrt(w)
         a = np.clip(init, -1.0, 1.0)
         v0 = b.core.voltage_v
-        from piezohyd_gym.physics.model import OperatingPoint
-
-        op_j = OperatingPoint(np.tile(b.op.ambient_pa, H + 1), np.tile(b.op.rest_pa, H + 1), np.tile(b.op.x2_rest_m, H + 1))
+        op_j = b.op.repeat(H + 1, tile=True)
         trials = [(self.damping * m, f) for m, f in ((1e-2, 1.0), (1.0, 1.0), (1e2, 1.0), (1.0, 0.5))]
         nt = len(trials)
         core_l = _tile_core(b.core, nt)
@@ -352,11 +349,17 @@ class OracleMPC:
 
 
 # ----------------------------------------------------------------------------- cache
+#: config fields added after caches were stored, with the value that keeps the earlier dynamics
+_NEUTRAL_FIELDS = {"randomize": Randomization(), "seat_contact": False}
+
+
 def config_fingerprint(config) -> str:
     """A short hash of an :class:`EnvConfig` (every field; the parameter set by value)."""
     parts = []
     for f in fields(config):
         v = getattr(config, f.name)
+        if f.name in _NEUTRAL_FIELDS and v == _NEUTRAL_FIELDS[f.name]:
+            continue  # a field added later, at the value of the earlier dynamics: the old fingerprint
         parts.append(f"{f.name}={v!r}")
     return hashlib.sha256("|".join(parts).encode()).hexdigest()[:16]
 

@@ -28,6 +28,9 @@ CONFIGS = {
     "terminations": dict(max_pressure_pa=1.2e6, max_episode_steps=80),
     "obs_clipping": dict(observe_ambient=True, ambient_range=(0.0, 7.5e6), max_episode_steps=60,
                          max_voltage_step_v=200.0),
+    # per-episode plant parameters (per-row constants in the kernel, per-row seat gap)
+    "randomized": dict(randomize="robust", max_episode_steps=70, max_pressure_pa=1.1e6),
+    "no_seat": dict(seat_contact=False, max_pressure_pa=1.2e6, max_episode_steps=80),
 }
 STACKS = ("ferroelectric", "linear")
 
@@ -116,10 +119,10 @@ def test_scalar_env_fused_equals_functional(stack, name):
             _assert_info_equal(ia_, ib_)
     # the rollout exercised the episode ends and the clippings it is meant to
     assert counts["trunc"] > 5 and counts["action_clipped"] > 100
-    if name == "terminations":
-        assert counts["term"] > 5
-    else:
+    if name == "obs_clipping":
         assert counts["obs_clipped"] > 0 and counts["slew_limited"] > 0
+    else:
+        assert counts["term"] > 5
 
 
 @pytest.mark.parametrize("stack", STACKS)

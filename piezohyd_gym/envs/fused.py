@@ -59,8 +59,8 @@ _B_TERM = _B_LIM + len(VIOLATIONS)
 _B_TRUNC = _B_TERM + 1
 
 # env constant vector layout (float64) and integer layout
-(E_DVMAX, E_SLEW, E_VMIN, E_VMAX, E_GAP, E_K4J, E_X2LIM, E_ATM, E_MINABS, E_MAXP, E_X1LIM,
- E_EFFORT, E_INVVS, N_E) = range(14)
+(E_DVMAX, E_SLEW, E_VMIN, E_VMAX, E_K4J, E_X2LIM, E_ATM, E_MINABS, E_MAXP, E_X1LIM,
+ E_EFFORT, E_INVVS, N_E) = range(13)
 (I_NV, I_NPV, I_STRIDE, I_MAXSTEPS, I_OBSAMB, I_CLAMPED, I_T, N_I) = range(8)
 
 INV_DS = 1.0 / DISPLACEMENT_SCALE_M
@@ -69,9 +69,12 @@ INV_AS = 1.0 / AMBIENT_SCALE_PA
 
 
 def scalar_info(info: dict[str, np.ndarray]) -> dict[str, Any]:
-    """The batched info of one env (N = 1) as Python scalars (floats, bools, tuple of names)."""
+    """The batched info of one env (N = 1) as Python scalars (floats, bools, tuple of names; dicts of those)."""
     out: dict[str, Any] = {}
     for k, v in info.items():
+        if isinstance(v, dict):  # "params": name -> float
+            out[k] = scalar_info(v)
+            continue
         kind = v.dtype.kind
         if kind == "O":
             out[k] = tuple(v[0])
@@ -173,7 +176,6 @@ class FusedStepper:
         e[E_SLEW] = cfg.slew_limit_v
         e[E_VMIN] = cfg.min_voltage_v
         e[E_VMAX] = cfg.max_voltage_v
-        e[E_GAP] = cfg.seat_gap_m
         e[E_K4J] = 4.0 / cfg.jet_diameter_m  # valve.valve_opening's factor
         e[E_X2LIM] = params.x2_limit_m
         pr = plant.params
@@ -203,7 +205,8 @@ class FusedStepper:
                     np.zeros(n, np.int64), np.zeros((n, cfg.n_past_voltages)))
 
         self._cur, self._nxt = rows(), rows()  # a step reads _cur, writes _nxt, then swaps
-        self._op3 = np.zeros((3, n))  # ambient, rest pressure, x2 at rest (per episode)
+        self._op4 = np.zeros((4, n))  # ambient, rest pressure, x2 at rest, seat gap (per episode)
+        self._rows = None  # fast.row_constants of the operating point (per episode)
         self._targets = np.zeros((n, T))
         self._op = None
         self._flags = np.zeros((len(BOOL_KEYS), n), bool)  # of the last step (clippings at load: False)
@@ -224,9 +227,17 @@ class FusedStepper:
         st[...] = state.steps
         vh[...] = state.vhist
         op = state.op
-        self._op3[0] = op.ambient_pa
-        self._op3[1] = op.rest_pa
-        self._op3[2] = op.x2_rest_m
+        self._op4[0] = op.ambient_pa
+        self._op4[1] = op.rest_pa
+        self._op4[2] = op.x2_rest_m
+        self._op4[3] = op.variation.seat_gap_m  # valve.valve_opening's gap, per row
+        if op is not self._op:
+            self._rows = np.ascontiguousarray(_fast.row_constants(self.params.plant, op))
+            c = self._pk.c
+            if op.seat is not None:  # as fast.advance_arrays
+                c = c.copy()
+                c[_fast.C_SEAT:_fast.C_SREF + 1] = _fast.seat_constants(op.seat)
+            self._c = c
         self._op = op
         self._targets[...] = state.targets
         fl = np.zeros_like(self._flags)
@@ -274,9 +285,9 @@ class FusedStepper:
         rv = np.empty((len(FLOAT_KEYS), n))
         fl = np.empty((len(BOOL_KEYS), n), bool)
         cur, nxt = self._cur, self._nxt
-        args = (pk.c, pk.ogden, pk.coercive, pk.weight, pk.scale, pk.ratio, pk.kinematics, pk.ferro,
+        args = (self._c, self._rows, pk.ogden, pk.coercive, pk.weight, pk.scale, pk.ratio, pk.kinematics, pk.ferro,
                 self._method, p.config.dt, p.config.substeps, self._e, self._ie, p.low, p.high,
-                *cur, self._op3, self._targets, *nxt, action, obs, rew, rv, fl)
+                *cur, self._op4, self._targets, *nxt, action, obs, rew, rv, fl)
         if n >= _fast.PARALLEL_MIN_N and n > 1:
             from numba import get_num_threads
 
@@ -297,7 +308,7 @@ class FusedStepper:
         a = np.ascontiguousarray(F.validate_actions(action, n))
         obs, rew, rv, fl = self._run(a)
         info = dict(zip(FLOAT_KEYS, rv))
-        info["ambient_pressure"] = self._op3[0].copy()
+        info["ambient_pressure"] = self._op4[0].copy()
         for k in range(4):
             info[BOOL_KEYS[k]] = fl[k]
         violations = np.empty(n, dtype=object)
@@ -324,7 +335,7 @@ class FusedStepper:
             "opening": vals[2],
             "target": vals[3],
             "displacement": vals[4],
-            "ambient_pressure": float(self._op3[0, 0]),
+            "ambient_pressure": float(self._op4[0, 0]),
             "action_clipped": flags[0],
             "voltage_clipped": flags[1],
             "slew_limited": flags[2],

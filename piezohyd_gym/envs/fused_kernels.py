@@ -16,7 +16,7 @@ from ..physics.fast import _advance_range
 from ..physics.model import P1, P2, X1, X2
 from .fused import (  # the layout constants (fused.py imports this module lazily)
     _B_LIM, _B_OBS, _B_TERM, _B_TRUNC,
-    E_ATM, E_DVMAX, E_EFFORT, E_GAP, E_INVVS, E_K4J, E_MAXP, E_MINABS, E_SLEW, E_VMAX, E_VMIN,
+    E_ATM, E_DVMAX, E_EFFORT, E_INVVS, E_K4J, E_MAXP, E_MINABS, E_SLEW, E_VMAX, E_VMIN,
     E_X1LIM, E_X2LIM,
     I_CLAMPED, I_NPV, I_NV, I_OBSAMB, I_STRIDE, I_T, I_MAXSTEPS,
     INV_AS, INV_DS, INV_PS,
@@ -39,18 +39,21 @@ def _nanmax(a, b):  # np.maximum: NaN if either is NaN
 
 
 @njit(cache=True)
-def env_chunk(lo, hi, c, og, ecf, wt, scale, ratio, kin, ferro, method, dt, substeps,
+def env_chunk(lo, hi, c, rows, og, ecf, wt, scale, ratio, kin, ferro, method, dt, substeps,
               e, ie, low, high,
-              x, h, f, volt, steps, vhist, op3, targets,
+              x, h, f, volt, steps, vhist, op4, targets,
               xo, ho, fo, vo, so, vho, action, obs, rew, rv, fl):
     """functional.step for rows lo..hi-1: the state (x, h, f, volt, steps, vhist) -> the
-    next state (xo, ho, fo, vo, so, vho); op3 (3, N): ambient, rest pressure, x2 at rest.
+    next state (xo, ho, fo, vo, so, vho); op4 (4, N): ambient, rest pressure, x2 at rest
+    and the seat gap; c, rows: the plant's constants and the per-row ones (fast.pack,
+    fast.row_constants, the seat's in c).
 
     Outputs obs (N, d) float32, rew (N,), rv (len(FLOAT_KEYS), N), fl (len(BOOL_KEYS), N).
     Returns 0, or 1 if a target index ran past the target array (the caller raises)."""
-    amb = op3[0]
-    rest = op3[1]
-    x2r = op3[2]
+    amb = op4[0]
+    rest = op4[1]
+    x2r = op4[2]
+    gap = op4[3]
     nv = ie[I_NV]
     npv = ie[I_NPV]
     stride = ie[I_STRIDE]
@@ -72,11 +75,11 @@ def env_chunk(lo, hi, c, og, ecf, wt, scale, ratio, kin, ferro, method, dt, subs
         vo[i] = v
     # 2. core.advance: the numba core's own driver; a row whose solve is singular gets a
     #    NaN state (its force and hysterons updated), as core.advance's row-by-row retry
-    bad = _advance_range(lo, hi, c, og, ecf, wt, scale, ratio, kin, ferro, method,
+    bad = _advance_range(lo, hi, c, rows, og, ecf, wt, scale, ratio, kin, ferro, method,
                          x, h, f, vo, amb, rest, dt, substeps, xo, ho, fo)
     if bad:
         for i in range(lo, hi):
-            if _advance_range(i, i + 1, c, og, ecf, wt, scale, ratio, kin, ferro, method,
+            if _advance_range(i, i + 1, c, rows, og, ecf, wt, scale, ratio, kin, ferro, method,
                               x, h, f, vo, amb, rest, dt, substeps, xo, ho, fo):
                 for j in range(6):
                     xo[i, j] = math.nan
@@ -91,7 +94,7 @@ def env_chunk(lo, hi, c, og, ecf, wt, scale, ratio, kin, ferro, method, dt, subs
         # 3. functional._make_state: read-outs (valve.valve_opening) and check_limits
         x2 = xo[i, X2]
         disp = x2 - x2r[i]
-        q = (e[E_GAP] - disp) * e[E_K4J]
+        q = (gap[i] - disp) * e[E_K4J]
         opening = q if q != q else min(max(q, 0.0), 1.0)
         k0 = i * T + st  # the flat index of functional._make_state
         if k0 >= ntot:
@@ -163,18 +166,18 @@ def env_chunk(lo, hi, c, og, ecf, wt, scale, ratio, kin, ferro, method, dt, subs
 
 
 @njit(cache=True)
-def env_serial(c, og, ecf, wt, scale, ratio, kin, ferro, method, dt, substeps, e, ie, low, high,
-               x, h, f, volt, steps, vhist, op3, targets, xo, ho, fo, vo, so, vho, action,
+def env_serial(c, rows, og, ecf, wt, scale, ratio, kin, ferro, method, dt, substeps, e, ie, low, high,
+               x, h, f, volt, steps, vhist, op4, targets, xo, ho, fo, vo, so, vho, action,
                obs, rew, rv, fl):
     """:func:`env_chunk` over all rows (arguments as there, without lo, hi)."""
-    return env_chunk(0, x.shape[0], c, og, ecf, wt, scale, ratio, kin, ferro, method, dt, substeps,
-                     e, ie, low, high, x, h, f, volt, steps, vhist, op3, targets,
+    return env_chunk(0, x.shape[0], c, rows, og, ecf, wt, scale, ratio, kin, ferro, method, dt, substeps,
+                     e, ie, low, high, x, h, f, volt, steps, vhist, op4, targets,
                      xo, ho, fo, vo, so, vho, action, obs, rew, rv, fl)
 
 
 @njit(cache=True, parallel=True)
-def env_parallel(nchunks, c, og, ecf, wt, scale, ratio, kin, ferro, method, dt, substeps, e, ie,
-                 low, high, x, h, f, volt, steps, vhist, op3, targets, xo, ho, fo, vo, so, vho,
+def env_parallel(nchunks, c, rows, og, ecf, wt, scale, ratio, kin, ferro, method, dt, substeps, e, ie,
+                 low, high, x, h, f, volt, steps, vhist, op4, targets, xo, ho, fo, vo, so, vho,
                  action, obs, rew, rv, fl):
     """:func:`env_chunk` over ``nchunks`` contiguous chunks of rows on numba's threads."""
     n = x.shape[0]
@@ -182,7 +185,7 @@ def env_parallel(nchunks, c, og, ecf, wt, scale, ratio, kin, ferro, method, dt, 
     for j in prange(nchunks):
         lo = (n * j) // nchunks
         hi = (n * (j + 1)) // nchunks
-        err[j] = env_chunk(lo, hi, c, og, ecf, wt, scale, ratio, kin, ferro, method, dt, substeps,
-                           e, ie, low, high, x, h, f, volt, steps, vhist, op3, targets,
+        err[j] = env_chunk(lo, hi, c, rows, og, ecf, wt, scale, ratio, kin, ferro, method, dt, substeps,
+                           e, ie, low, high, x, h, f, volt, steps, vhist, op4, targets,
                            xo, ho, fo, vo, so, vho, action, obs, rew, rv, fl)
     return err.max()

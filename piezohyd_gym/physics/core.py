@@ -30,7 +30,7 @@ import numpy as np
 from .choices import BACKEND as _BACKEND_CHOICE
 from .choices import METHOD
 from .integrators import step
-from .model import OperatingPoint, Plant
+from .model import V2, X2, OperatingPoint, Plant
 from .stack import field_from_voltage, linear_force
 
 __all__ = ["CoreState", "initial_state", "advance", "stack_force", "BACKEND", "BACKENDS", "resolve_backend"]
@@ -111,21 +111,40 @@ class CoreState:
 
 
 def stack_force(
-    plant: Plant, voltage_v: np.ndarray, hysterons: np.ndarray | None, dt: float
+    plant: Plant, voltage_v: np.ndarray, hysterons: np.ndarray | None, dt: float,
+    op: OperatingPoint | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None]:
-    """Stack force at ``voltage_v`` and the updated hysteron state."""
+    """Stack force at ``voltage_v`` and the updated hysteron state.
+
+    With ``op`` the HEM uses each row's coercive fields (``op.variation.coercive_field_scale``)
+    and poled rest polarization; without it, the nominal device."""
     stack = plant.params.stack
     if plant.hem is None:
         return linear_force(voltage_v, stack), None
     e = field_from_voltage(voltage_v, stack)
-    h_new = plant.hem.update(e, hysterons, dt)
-    return plant.hem.force(e, h_new, plant.hem_p0), h_new
+    if op is None:
+        h_new = plant.hem.update(e, hysterons, dt)
+        return plant.hem.force(e, h_new, plant.hem_p0), h_new
+    h_new = plant.hem.update(e, hysterons, dt, op.variation.coercive_field_scale)
+    return plant.hem.force(e, h_new, plant.stack_rest_polarization(op)), h_new
+
+
+def near_seat(op: OperatingPoint, x: np.ndarray, h: float) -> np.ndarray | None:
+    """Rows whose apex is, or at its present speed within two steps ``h`` could get, within
+    ``op.seat.jacobian_band_m`` of the seat (``None``: no seat).
+
+    Their substep is taken as ``op.seat.contact_refinement`` finer steps: the contact is
+    too stiff and too abrupt for one linearly implicit step of the env's size."""
+    if op.seat is None:
+        return None
+    gap = op.variation.seat_gap_m - (x[:, X2] - op.x2_rest_m)
+    return gap - 2.0 * h * np.maximum(x[:, V2], 0.0) < op.seat.jacobian_band_m
 
 
 def initial_state(plant: Plant, op: OperatingPoint) -> CoreState:
     """All N actuators at rest: zero voltage, poled stack, equilibrium pressures."""
     n = op.n
-    hyst = plant.hem.poled_state(n) if plant.hem is not None else None
+    hyst = plant.hem.poled_state(n, op.variation.coercive_field_scale) if plant.hem is not None else None
     return CoreState(
         x=plant.rest_state(op), hysterons=hyst, voltage_v=np.zeros(n), force_n=np.zeros(n)
     )
@@ -166,14 +185,14 @@ def advance(
             voltage_v=state.voltage_v[r],
             force_n=state.force_n[r],
         )
-        op_i = OperatingPoint(op.ambient_pa[r], op.rest_pa[r], op.x2_rest_m[r])
+        op_i = op.take(r)
         try:
             with np.errstate(all="ignore"):
                 x[i] = _advance(plant, op_i, sub, v[r], dt, substeps, method, backend).x[0]
         except np.linalg.LinAlgError:
             x[i] = np.nan
     # the stack force and the hysterons do not depend on the ODE state: batched
-    f_new, h_new = stack_force(plant, v, state.hysterons, dt)
+    f_new, h_new = stack_force(plant, v, state.hysterons, dt, op)
     return CoreState(x=x, hysterons=h_new, voltage_v=np.array(v), force_n=f_new)
 
 
@@ -185,16 +204,30 @@ def _advance(plant, op, state, voltage_v, dt, substeps, method, backend) -> Core
         if fast is not None and v.ndim == 1 and x0.ndim == 2 and v.shape[0] == x0.shape[0]:
             x, h_new, f_new = fast.advance_arrays(
                 plant, x0, state.hysterons, state.force_n, v, op.ambient_pa, op.rest_pa,
-                dt, substeps, method,
+                dt, substeps, method, op=op,
             )
             return CoreState(x=x, hysterons=h_new, voltage_v=v, force_n=f_new)
         # other shapes (broadcast voltages): the reference path
-    f_new, h_new = stack_force(plant, voltage_v, state.hysterons, dt)
+    f_new, h_new = stack_force(plant, voltage_v, state.hysterons, dt, op)
     x = state.x
     h = dt / substeps
     f0 = state.force_n
     for k in range(substeps):
-        fa = f0 + (f_new - f0) * (k / substeps)
-        fb = f0 + (f_new - f0) * ((k + 1) / substeps)
-        x = step(plant, op, x, fa, fb, h, method)
+        fa = np.broadcast_to(f0 + (f_new - f0) * (k / substeps), (x.shape[0],))
+        fb = np.broadcast_to(f0 + (f_new - f0) * ((k + 1) / substeps), (x.shape[0],))
+        near = near_seat(op, x, h)
+        if near is None or not near.any():
+            x = step(plant, op, x, fa, fb, h, method)
+            continue
+        # rows at the seat: contact_refinement finer steps (the force still linear in time)
+        x_new = np.empty_like(x)
+        far = ~near
+        if far.any():
+            x_new[far] = step(plant, op.take(far), x[far], fa[far], fb[far], h, method)
+        r = op.seat.contact_refinement
+        op_n, xn, fan, fbn = op.take(near), x[near], fa[near], fb[near]
+        for j in range(r):
+            xn = step(plant, op_n, xn, fan + (fbn - fan) * (j / r), fan + (fbn - fan) * ((j + 1) / r), h / r, method)
+        x_new[near] = xn
+        x = x_new
     return CoreState(x=x, hysterons=h_new, voltage_v=np.asarray(voltage_v, float), force_n=f_new)
