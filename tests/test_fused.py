@@ -230,3 +230,21 @@ def test_fused_against_numpy_backend(stack, monkeypatch):
         # relative to the state scale (test_fast.py's floor: velocities cross zero)
         dx = np.abs(fst.state.core.x - ref.state.core.x)
         assert (dx <= 1e-9 * (np.abs(ref.state.core.x) + STATE_SCALE)).all(), dx
+
+
+def test_kernel_cache_is_keyed_on_the_physics_sources():
+    """numba keys its cache on the kernel's own file; the fused kernels compile fast.py's
+    kernels in, so their cache key must change with fast.py (else stale machine code)."""
+    import hashlib
+    import sys
+
+    from piezohyd_gym.physics import choices, diaphragm, fast as fast_mod, integrators, model
+
+    K = fused._kernels()
+    h = hashlib.sha256()
+    for m in (fast_mod, choices, diaphragm, integrators, model, sys.modules[fused.__name__]):
+        with open(m.__file__, "rb") as fh:
+            h.update(fh.read())
+    for d in (K.env_chunk, K.env_serial, K.env_parallel):
+        key = d._cache._index_key((), d.targetctx.codegen())
+        assert key[-1] == h.hexdigest()

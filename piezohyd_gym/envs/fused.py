@@ -140,8 +140,33 @@ def _kernels():
         from ..physics import fast
         from . import fused_kernels
 
+        _key_cache_on_dependencies(fused_kernels)
         _K, _fast = fused_kernels, fast
     return _K
+
+
+def _key_cache_on_dependencies(module) -> None:
+    """Make numba's on-disk cache of ``module``'s kernels depend on the sources compiled into them.
+
+    numba keys a cached function on its own file only, but these kernels compile in
+    physics/fast.py's kernels and the constants of this module and of the physics
+    modules fast.py reads: an edit there would otherwise leave stale machine code in the
+    cache (numba issue 6845).  The index key gets the hash of those sources added."""
+    import hashlib
+    import sys
+
+    from ..physics import choices, diaphragm, fast, integrators, model
+
+    h = hashlib.sha256()
+    for m in (fast, choices, diaphragm, integrators, model, sys.modules[__name__]):
+        with open(m.__file__, "rb") as fh:
+            h.update(fh.read())
+    tag = h.hexdigest()
+    for name in ("env_chunk", "env_serial", "env_parallel"):
+        cache = getattr(getattr(module, name), "_cache", None)
+        key = getattr(cache, "_index_key", None)
+        if key is not None:  # numba's FunctionCache (a no-op for a numba without it)
+            cache._index_key = lambda sig, codegen, _key=key: (_key(sig, codegen), tag)
 
 
 def fused_supported(params: F.EnvParams) -> str | None:
