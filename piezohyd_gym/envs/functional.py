@@ -42,6 +42,7 @@ sample.
 
 from __future__ import annotations
 
+import math
 from typing import Any, NamedTuple, Sequence
 
 import numpy as np
@@ -146,6 +147,14 @@ def validate_actions(actions: Any, n: int) -> np.ndarray:
     number, or arrays of those: the message names the type), a wrong shape, NaN or
     infinity.  Real floats and integers (Python, NumPy, or array-likes) are accepted.
     """
+    if type(actions) is np.ndarray and actions.dtype.kind == "f" and actions.size == n and actions.ndim <= 2:
+        # the common case (a float array from a policy or action_space.sample()), without
+        # the general path's conversions: the same result; anything it rejects falls through
+        a = actions.reshape(n).astype(np.float64, copy=False)
+        if (actions.shape == (n, 1) or actions.ndim == 1 or (n == 1 and actions.shape in ((), (1, 1)))) and (
+            math.isfinite(a[0]) if n == 1 else np.isfinite(a).all()
+        ):
+            return a
     if isinstance(actions, np.ndarray):
         a = actions
     else:

@@ -60,8 +60,11 @@ _B_TRUNC = _B_TERM + 1
 
 # env constant vector layout (float64) and integer layout
 (E_DVMAX, E_SLEW, E_VMIN, E_VMAX, E_K4J, E_X2LIM, E_ATM, E_MINABS, E_MAXP, E_X1LIM,
- E_EFFORT, E_INVVS, N_E) = range(13)
-(I_NV, I_NPV, I_STRIDE, I_MAXSTEPS, I_OBSAMB, I_CLAMPED, I_T, N_I) = range(8)
+ E_EFFORT, E_INVVS, E_DT, N_E) = range(14)
+(I_NV, I_NPV, I_STRIDE, I_MAXSTEPS, I_OBSAMB, I_CLAMPED, I_T, I_KIN, I_FERRO, I_METHOD, I_SUB,
+ N_I) = range(12)
+#: the reward's row in the kernel's float output (after the FLOAT_KEYS read-outs)
+R_REWARD = 5
 
 INV_DS = 1.0 / DISPLACEMENT_SCALE_M
 INV_PS = 1.0 / PRESSURE_SCALE_PA
@@ -194,7 +197,6 @@ class FusedStepper:
         self.params = params
         cfg, plant, n = params.config, params.plant, params.n
         pk = _fast.pack(plant)
-        self._method = _fast.METHOD_CODES[cfg.method]
         self._pk = pk
         e = np.zeros(N_E)
         e[E_DVMAX] = cfg.max_voltage_step_v
@@ -212,6 +214,7 @@ class FusedStepper:
         e[E_X1LIM] = STATE_BOUNDS.max_piston_strain * pr.stack.length_m
         e[E_EFFORT] = cfg.effort_weight
         e[E_INVVS] = 1.0 / cfg.voltage_scale_v
+        e[E_DT] = cfg.dt
         ie = np.zeros(N_I, np.int64)
         ie[I_NV] = cfg.n_past_voltages
         ie[I_NPV] = cfg.n_preview
@@ -220,6 +223,11 @@ class FusedStepper:
         ie[I_OBSAMB] = int(bool(cfg.observe_ambient))
         ie[I_CLAMPED] = int(pr.diaphragm.kinematics == "clamped_cavity")
         ie[I_T] = cfg.n_target_samples
+        ie[I_KIN] = pk.kinematics
+        ie[I_FERRO] = pk.ferro
+        ie[I_METHOD] = _fast.METHOD_CODES[cfg.method]
+        ie[I_SUB] = cfg.substeps
+        self._bounds = np.ascontiguousarray(np.stack([params.low, params.high]), dtype=np.float32)
         self._e, self._ie = e, ie
         m = pk.coercive.shape[0]
         self._m = m
@@ -236,6 +244,8 @@ class FusedStepper:
         self._op = None
         self._flags = np.zeros((len(BOOL_KEYS), n), bool)  # of the last step (clippings at load: False)
         self._prev = None  # what undo() restores
+        self._outbuf = (np.empty((len(FLOAT_KEYS) + 1, n)), np.empty((len(BOOL_KEYS), n), bool))
+        self._head = ()  # the kernel's leading arguments (constants and per-episode arrays; set by load)
         self._state: F.EnvState | None = None
         self.ready = False  # loaded at least once
 
@@ -263,6 +273,9 @@ class FusedStepper:
                 c = c.copy()
                 c[_fast.C_SEAT:_fast.C_SREF + 1] = _fast.seat_constants(op.seat)
             self._c = c
+            pk = self._pk
+            self._head = (c, self._rows, pk.ogden, pk.coercive, pk.weight, pk.scale, pk.ratio,
+                          self._e, self._ie, self._bounds, self._op4, self._targets)
         self._op = op
         self._targets[...] = state.targets
         fl = np.zeros_like(self._flags)
@@ -301,18 +314,18 @@ class FusedStepper:
         self._prev = None
 
     # ------------------------------------------------------------------------- step
-    def _run(self, action: np.ndarray):
-        p = self.params
-        n = p.n
-        pk = self._pk
-        obs = np.empty((n, p.low.size), np.float32)
-        rew = np.empty(n)
-        rv = np.empty((len(FLOAT_KEYS), n))
-        fl = np.empty((len(BOOL_KEYS), n), bool)
+    def _run(self, action: np.ndarray, reuse: bool = False):
+        """One kernel call; ``reuse``: write the reward, read-outs and flags into buffers kept
+        for the next call (the scalar env, which returns Python scalars), else new arrays."""
+        n = self.params.n
+        obs = np.empty((n, self.params.low.size), np.float32)
+        if reuse:
+            rv, fl = self._outbuf
+        else:
+            rv = np.empty((len(FLOAT_KEYS) + 1, n))
+            fl = np.empty((len(BOOL_KEYS), n), bool)
         cur, nxt = self._cur, self._nxt
-        args = (self._c, self._rows, pk.ogden, pk.coercive, pk.weight, pk.scale, pk.ratio, pk.kinematics, pk.ferro,
-                self._method, p.config.dt, p.config.substeps, self._e, self._ie, p.low, p.high,
-                *cur, self._op4, self._targets, *nxt, action, obs, rew, rv, fl)
+        args = self._head + cur + nxt + (action, obs, rv, fl)
         if n >= _fast.PARALLEL_MIN_N and n > 1:
             from numba import get_num_threads
 
@@ -325,14 +338,14 @@ class FusedStepper:
         self._cur, self._nxt = nxt, cur
         self._flags = fl[:3].copy()  # the clippings, for `state` (the caller gets fl's rows)
         self._state = None
-        return obs, rew, rv, fl
+        return obs, rv, fl
 
     def step(self, action: Any):
         """``(obs, reward, terminated, truncated, info)``, batched (as :func:`~.functional.step`)."""
         n = self.params.n
         a = np.ascontiguousarray(F.validate_actions(action, n))
-        obs, rew, rv, fl = self._run(a)
-        info = dict(zip(FLOAT_KEYS, rv))
+        obs, rv, fl = self._run(a)
+        info = dict(zip(FLOAT_KEYS, rv))  # rows of rv (not its last, the reward)
         info["ambient_pressure"] = self._op4[0].copy()
         for k in range(4):
             info[BOOL_KEYS[k]] = fl[k]
@@ -344,12 +357,11 @@ class FusedStepper:
             for i in np.flatnonzero(term):
                 violations[i] = tuple(name for name, f in zip(VIOLATIONS, lim[:, i]) if f)
         info["violations"] = violations
-        return obs, rew, term, fl[_B_TRUNC], {k: info[k] for k in F.INFO_KEYS}
+        return obs, rv[R_REWARD], term, fl[_B_TRUNC], {k: info[k] for k in F.INFO_KEYS}
 
     def step1(self, action: Any):
         """One env (N = 1): ``(obs (d,), reward float, terminated bool, truncated bool, info scalars)``."""
-        a = np.ascontiguousarray(F.validate_actions(action, 1))
-        obs, rew, rv, fl = self._run(a)
+        obs, rv, fl = self._run(F.validate_actions(action, 1), reuse=True)
         flags = fl[:, 0].tolist()
         vals = rv[:, 0].tolist()
         term = flags[_B_TERM]
@@ -367,7 +379,7 @@ class FusedStepper:
             "obs_clipped": flags[3],
             "violations": viol,
         }
-        return obs[0], float(rew[0]), term, flags[_B_TRUNC], info
+        return obs[0], vals[R_REWARD], term, flags[_B_TRUNC], info
 
     def readouts(self):
         """``(opening, target, voltage)`` (N,) of the current state (for the render history)."""

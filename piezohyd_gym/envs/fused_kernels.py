@@ -16,9 +16,10 @@ from ..physics.fast import _advance_range
 from ..physics.model import P1, P2, X1, X2
 from .fused import (  # the layout constants (fused.py imports this module lazily)
     _B_LIM, _B_OBS, _B_TERM, _B_TRUNC,
-    E_ATM, E_DVMAX, E_EFFORT, E_INVVS, E_K4J, E_MAXP, E_MINABS, E_SLEW, E_VMAX, E_VMIN,
+    E_ATM, E_DT, E_DVMAX, E_EFFORT, E_INVVS, E_K4J, E_MAXP, E_MINABS, E_SLEW, E_VMAX, E_VMIN,
     E_X1LIM, E_X2LIM,
-    I_CLAMPED, I_NPV, I_NV, I_OBSAMB, I_STRIDE, I_T, I_MAXSTEPS,
+    I_CLAMPED, I_FERRO, I_KIN, I_METHOD, I_NPV, I_NV, I_OBSAMB, I_STRIDE, I_SUB, I_T, I_MAXSTEPS,
+    R_REWARD,
     INV_AS, INV_DS, INV_PS,
 )
 
@@ -39,17 +40,26 @@ def _nanmax(a, b):  # np.maximum: NaN if either is NaN
 
 
 @njit(cache=True)
-def env_chunk(lo, hi, c, rows, og, ecf, wt, scale, ratio, kin, ferro, method, dt, substeps,
-              e, ie, low, high,
-              x, h, f, volt, steps, vhist, op4, targets,
-              xo, ho, fo, vo, so, vho, action, obs, rew, rv, fl):
+def env_chunk(lo, hi, c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, op4, targets,
+              x, h, f, volt, steps, vhist, xo, ho, fo, vo, so, vho, action, obs, rv, fl):
     """functional.step for rows lo..hi-1: the state (x, h, f, volt, steps, vhist) -> the
     next state (xo, ho, fo, vo, so, vho); op4 (4, N): ambient, rest pressure, x2 at rest
     and the seat gap; c, rows: the plant's constants and the per-row ones (fast.pack,
     fast.row_constants, the seat's in c).
 
-    Outputs obs (N, d) float32, rew (N,), rv (len(FLOAT_KEYS), N), fl (len(BOOL_KEYS), N).
+    c, rows, og, ecf, wt, scale, ratio: fast._advance_range's plant arguments; e, ie: the
+    env's float and integer constants (fused.E_*, fused.I_*: the integrator's choices
+    too); bounds (2, d) float32: the observation's low and high.
+    Outputs obs (N, d) float32, rv (len(FLOAT_KEYS) + 1, N): the read-outs and the
+    reward (row R_REWARD), fl (len(BOOL_KEYS), N).
     Returns 0, or 1 if a target index ran past the target array (the caller raises)."""
+    low = bounds[0]
+    high = bounds[1]
+    kin = ie[I_KIN]
+    ferro = ie[I_FERRO]
+    method = ie[I_METHOD]
+    substeps = ie[I_SUB]
+    dt = e[E_DT]
     amb = op4[0]
     rest = op4[1]
     x2r = op4[2]
@@ -156,7 +166,7 @@ def env_chunk(lo, hi, c, rows, og, ecf, wt, scale, ratio, kin, ferro, method, dt
         r = -(te * te) - e[E_EFFORT] * (eff * eff)
         lb = -(1.0 + e[E_EFFORT])
         r0 = min(r, 0.0)
-        rew[i] = lb if (r != r or r0 < lb) else r0
+        rv[R_REWARD, i] = lb if (r != r or r0 < lb) else r0
         rv[0, i] = te
         rv[1, i] = vo[i]
         rv[2, i] = opening
@@ -166,26 +176,22 @@ def env_chunk(lo, hi, c, rows, og, ecf, wt, scale, ratio, kin, ferro, method, dt
 
 
 @njit(cache=True)
-def env_serial(c, rows, og, ecf, wt, scale, ratio, kin, ferro, method, dt, substeps, e, ie, low, high,
-               x, h, f, volt, steps, vhist, op4, targets, xo, ho, fo, vo, so, vho, action,
-               obs, rew, rv, fl):
+def env_serial(c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, op4, targets,
+               x, h, f, volt, steps, vhist, xo, ho, fo, vo, so, vho, action, obs, rv, fl):
     """:func:`env_chunk` over all rows (arguments as there, without lo, hi)."""
-    return env_chunk(0, x.shape[0], c, rows, og, ecf, wt, scale, ratio, kin, ferro, method, dt, substeps,
-                     e, ie, low, high, x, h, f, volt, steps, vhist, op4, targets,
-                     xo, ho, fo, vo, so, vho, action, obs, rew, rv, fl)
+    return env_chunk(0, x.shape[0], c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, op4, targets,
+                     x, h, f, volt, steps, vhist, xo, ho, fo, vo, so, vho, action, obs, rv, fl)
 
 
 @njit(cache=True, parallel=True)
-def env_parallel(nchunks, c, rows, og, ecf, wt, scale, ratio, kin, ferro, method, dt, substeps, e, ie,
-                 low, high, x, h, f, volt, steps, vhist, op4, targets, xo, ho, fo, vo, so, vho,
-                 action, obs, rew, rv, fl):
+def env_parallel(nchunks, c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, op4, targets,
+                 x, h, f, volt, steps, vhist, xo, ho, fo, vo, so, vho, action, obs, rv, fl):
     """:func:`env_chunk` over ``nchunks`` contiguous chunks of rows on numba's threads."""
     n = x.shape[0]
     err = np.zeros(nchunks, np.int64)
     for j in prange(nchunks):
         lo = (n * j) // nchunks
         hi = (n * (j + 1)) // nchunks
-        err[j] = env_chunk(lo, hi, c, rows, og, ecf, wt, scale, ratio, kin, ferro, method, dt, substeps,
-                           e, ie, low, high, x, h, f, volt, steps, vhist, op4, targets,
-                           xo, ho, fo, vo, so, vho, action, obs, rew, rv, fl)
+        err[j] = env_chunk(lo, hi, c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, op4, targets,
+                           x, h, f, volt, steps, vhist, xo, ho, fo, vo, so, vho, action, obs, rv, fl)
     return err.max()
