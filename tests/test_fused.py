@@ -248,3 +248,27 @@ def test_kernel_cache_is_keyed_on_the_physics_sources():
     for d in (K.env_chunk, K.env_serial, K.env_parallel):
         key = d._cache._index_key((), d.targetctx.codegen())
         assert key[-1] == h.hexdigest()
+
+
+def test_fused_threaded_driver_matches_serial(monkeypatch):
+    """The prange driver (unequal chunks) gives the serial driver's bits."""
+    from numba import get_num_threads
+
+    from piezohyd_gym.physics import fast as fast_mod
+
+    n = 4 * get_num_threads() + 37
+    p = F.make_params(F.EnvConfig.from_kwargs(_kwargs("ferroelectric", "terminations")), n)
+    s = F.initial([np.random.default_rng(i) for i in range(n)], p)
+    serial, threaded = fused.FusedStepper(p), fused.FusedStepper(p)
+    serial.load(s)
+    threaded.load(s)
+    rng = np.random.default_rng(4)
+    for _ in range(30):
+        a = rng.uniform(-1.2, 1.2, n)
+        monkeypatch.setattr(fast_mod, "PARALLEL_MIN_N", 1 << 40)
+        oa, ra, ta, _, ia = serial.step(a)
+        monkeypatch.setattr(fast_mod, "PARALLEL_MIN_N", 1)
+        ob, rb, tb, _, ib = threaded.step(a)
+        assert np.array_equal(oa, ob) and np.array_equal(ra, rb) and np.array_equal(ta, tb)
+        _assert_info_equal(ia, ib)
+    _assert_state_equal(serial.state, threaded.state)

@@ -16,9 +16,12 @@ Per actuator the work is a loop over scalars and 6-vectors in preallocated works
 6x6 matrix is factored once per step and reused by both TR-BDF2 stages (NumPy re-factors;
 the factors are identical).  Two drivers: a serial one (small batches: no thread start-up)
 and a ``prange`` one over contiguous chunks of actuators for very large batches
-(:data:`PARALLEL_MIN_N`, default 1024: on an idle 2-core machine the threaded driver gives
-1.5x at N = 1024 in the env loop (400k -> 604k env-steps/s); on a machine loaded by other
-processes it can lose badly to the serial one -- raise the threshold there).
+(:data:`PARALLEL_MIN_N`, default 65536, i.e. threads on request: on an idle 2-core machine
+the threaded driver gave 1.5x at N = 1024 in the env loop (400k -> 604k env-steps/s), but
+on the same machine loaded by other processes the fused env step's threaded driver ran at
+0.29x (N = 1024), 0.34x (4096) and 0.65x (16384) of the serial one (results/perf.md,
+"serial or threaded driver"); an RL loop shares the machine with its learner, so set
+``PIEZOHYD_PARALLEL_MIN_N=1024`` only where the cores are free).
 
 A singular matrix (an exactly zero pivot, as LAPACK's ``getrf`` reports it) makes
 :func:`advance_arrays` raise :class:`numpy.linalg.LinAlgError` like ``np.linalg.solve``.
@@ -53,7 +56,7 @@ __all__ = ["pack", "Packed", "row_constants", "seat_constants", "advance_arrays"
 #: High by default: on a small or shared machine the worker threads compete with the
 #: Python thread that runs the environment between calls (OpenMP workers spin), which
 #: makes the threaded driver *slower* in an env loop even where it wins back-to-back.
-PARALLEL_MIN_N = int(os.environ.get("PIEZOHYD_PARALLEL_MIN_N", "1024"))
+PARALLEL_MIN_N = int(os.environ.get("PIEZOHYD_PARALLEL_MIN_N", "65536"))
 
 # ------------------------------------------------------------------- choice codes
 # The integer codes the kernels branch on come from the tables of choices.py (a value's

@@ -11,7 +11,15 @@
   "vector_entry_point")``), as ratios, and the cost per env-step as N grows;
 * the same for the **linear stack** (``params=...replace(stack={"model": "linear"})``),
   so that the cost of the hysteresis model shows;
-* both backends for the env numbers (before/after ratios from the same run);
+* three paths for the env numbers (before/after ratios from the same run): ``numpy``
+  (the functional step on the NumPy physics), ``numba`` (the functional step on the
+  numba core: the default before the fused step) and ``fused`` (the default: one
+  compiled call per step, :mod:`piezohyd_gym.envs.fused`), and N = 16384;
+* the **arithmetic**: an estimate of the flops per actuator-step counted from the
+  kernels (:func:`flop_estimate`), ns per actuator-step, and the fraction of this
+  machine's peak (a single-core numba FMA loop and a NumPy matmul, measured in the run);
+* the fused step's **threads**: its serial and its ``prange`` driver at large N
+  (``PIEZOHYD_PARALLEL_MIN_N`` picks between them);
 * the **accuracy** at the environment's default step against the tight Radau reference
   (:mod:`piezohyd_gym.accuracy`), with both backends;
 * the share of **SB3 PPO** training wall time spent inside the environment
@@ -41,7 +49,7 @@ __all__ = ["run_perf"]
 
 GOALS = {
     "scalar_step_vs_pendulum_max": 2.0,
-    "vector_n1024_env_steps_per_s_min": 1.0e6,
+    "vector_n1024_env_steps_per_s_min": 3.0e6,
     "rel_rms_error_max": 0.01,
     "ppo_env_fraction_max": 0.20,
 }
@@ -82,6 +90,112 @@ def _backends() -> list[str]:
     from ..physics import core
 
     return ["numpy", "numba"] if core._HAVE_NUMBA else ["numpy"]
+
+
+#: the env paths measured: name -> (physics backend, fused step on)
+PATHS = {"numpy": ("numpy", False), "numba": ("numba", False), "fused": ("numba", True)}
+
+
+class _Path:
+    """Context manager: the env path (backend and fused switch) for the envs made inside."""
+
+    def __init__(self, name: str):
+        self.backend, self.fused = PATHS[name]
+
+    def __enter__(self):
+        from ..envs import fused
+
+        self._b = _Backend(self.backend).__enter__()
+        self._old = fused.FUSED
+        fused.FUSED = self.fused
+        return self
+
+    def __exit__(self, *exc):
+        from ..envs import fused
+
+        fused.FUSED = self._old
+        self._b.__exit__(*exc)
+
+
+def _paths() -> list[str]:
+    return ["numpy", "numba", "fused"] if len(_backends()) > 1 else ["numpy"]
+
+
+# ------------------------------------------------------------------ arithmetic
+#: flops (each +, -, *, / one; min/max/abs/compares not counted) and transcendental calls
+#: of one actuator-step, counted by hand from the kernels of physics/fast.py and
+#: envs/fused_kernels.py with the defaults (trbdf2, 2 substeps, clamped cavity, 3 Ogden
+#: terms, 32 HEM nodes, seat on, outside the seat band); see flop_estimate
+FLOPS = {
+    "bulk modulus, with derivative (x2 per rhs)": 12,
+    "bulk modulus, value only (x2 per rhs)": 6,
+    "diaphragm + Ogden (3 terms), with derivatives": 82,
+    "diaphragm + Ogden, values only": 56,
+    "rhs body (f)": 31,
+    "seat force": 25,
+    "Jacobian entries": 44,
+    "factor (W build 51, elimination and reciprocals 25)": 76,
+    "solve (scaling 12, substitution 32)": 44,
+    "TR-BDF2 stage vector operations": 106,
+    "substep overhead (force hold, seat-band test)": 13,
+    "HEM force, 32 nodes x 8 + 7": 263,
+    "env: voltage map, read-outs, limits, observation, reward": 60,
+}
+TRANSCENDENTAL = {"exp/log/atan per rhs": 8, "erfc (at most, per HEM node)": 32}
+
+
+def flop_estimate(substeps: int = 2) -> dict[str, Any]:
+    """Flops per actuator-step (an estimate counted from the kernels, see :data:`FLOPS`).
+
+    One TR-BDF2 step = rhs with Jacobian + 2 rhs without + factor + 2 solves + its vector
+    operations; a sample = the HEM force + ``substeps`` steps (+ the env's own work in
+    the fused step).  Inside the seat band a substep is 16 finer steps (seat.py), ~16x."""
+    F = FLOPS
+    rhs_jac = 2 * F["bulk modulus, with derivative (x2 per rhs)"] + F["diaphragm + Ogden (3 terms), with derivatives"] \
+        + F["rhs body (f)"] + F["seat force"] + F["Jacobian entries"]
+    rhs = 2 * F["bulk modulus, value only (x2 per rhs)"] + F["diaphragm + Ogden, values only"] \
+        + F["rhs body (f)"] + F["seat force"]
+    step = rhs_jac + 2 * rhs + F["factor (W build 51, elimination and reciprocals 25)"] \
+        + 2 * F["solve (scaling 12, substitution 32)"] + F["TR-BDF2 stage vector operations"]
+    core = F["HEM force, 32 nodes x 8 + 7"] + substeps * (step + F["substep overhead (force hold, seat-band test)"])
+    return {
+        "rhs_with_jacobian": rhs_jac, "rhs": rhs, "trbdf2_step": step,
+        "core_actuator_step": core,
+        "env_actuator_step": core + F["env: voltage map, read-outs, limits, observation, reward"],
+        "transcendental_per_actuator_step": 3 * substeps * TRANSCENDENTAL["exp/log/atan per rhs"],
+        "erfc_per_actuator_step_max": TRANSCENDENTAL["erfc (at most, per HEM node)"],
+        "how": "hand count from physics/fast.py and envs/fused_kernels.py: each +, -, *, / one flop; "
+               "min/max/abs/compares and the transcendental calls (exp, log, atan, erfc) not counted as flops",
+    }
+
+
+def _peak_flops(seconds: float = 0.3) -> dict[str, Any]:
+    """This machine's measured peak: a single-core numba FMA loop (32 independent chains,
+    vectorized) and a NumPy matmul (BLAS, its own threads), GFLOP/s."""
+    out: dict[str, Any] = {}
+    try:
+        from numba import njit
+
+        @njit(fastmath=True)
+        def fma(n, b):
+            acc = np.zeros(32)
+            for _ in range(n):
+                for k in range(32):
+                    acc[k] = acc[k] * 0.999999 + b[k]
+            return acc.sum()
+
+        b = np.full(32, 1e-3)
+        fma(10, b)
+        n = 200_000
+        t = _median_time(lambda: fma(n, b), 5)
+        out["numba_fma_1core_gflops"] = 2 * 32 * n / t / 1e9
+    except ImportError:  # pragma: no cover
+        out["numba_fma_1core_gflops"] = None
+    a = np.random.default_rng(0).normal(size=(1024, 1024))
+    a @ a
+    t = _median_time(lambda: a @ a, 5)
+    out["numpy_matmul_gflops"] = 2 * 1024**3 / t / 1e9
+    return out
 
 
 # ------------------------------------------------------------------------- pieces
@@ -201,18 +315,22 @@ def _env_numbers(ns: list[int], quick: bool) -> dict[str, Any]:
     from ..physics.model import load_params
 
     linear = load_params().replace(stack={"model": "linear"})
+    variants = (("ferroelectric", {}), ("linear", {"params": linear}), ("noseat", {"seat_contact": False}))
     rep = 3 if quick else 7
-    out: dict[str, Any] = {"wrapping": "unwrapped (gymnasium.make(...).unwrapped) for both scalar envs; "
+    out: dict[str, Any] = {"wrapping": "unwrapped (gymnasium.make(...).unwrapped) for the scalar envs; "
                            "make_vec as is for the vector envs"}
-    t_pend = _scalar_step("Pendulum-v1", 500 if quick else 900, rep)
-    scal: dict[str, Any] = {"pendulum_us": t_pend * 1e6}
-    for be in _backends():
-        with _Backend(be):
-            n_steps = (60 if quick else 200) if be == "numpy" else (500 if quick else 900)
-            for variant, kw in (("ferroelectric", {}), ("linear", {"params": linear})):
+    n_gym = 500 if quick else 900
+    t_pend = _scalar_step("Pendulum-v1", n_gym, rep)
+    t_cart = _scalar_step("CartPole-v1", n_gym, rep)
+    scal: dict[str, Any] = {"pendulum_us": t_pend * 1e6, "cartpole_us": t_cart * 1e6}
+    for path in _paths():
+        with _Path(path):
+            n_steps = (60 if quick else 200) if path == "numpy" else (500 if quick else 900)
+            for variant, kw in variants:
                 t = _scalar_step("PiezoHydraulic-v0", n_steps, rep, **kw)
-                scal[f"{be}_{variant}_us"] = t * 1e6
-                scal[f"{be}_{variant}_vs_pendulum"] = t / t_pend
+                scal[f"{path}_{variant}_us"] = t * 1e6
+                scal[f"{path}_{variant}_vs_pendulum"] = t / t_pend
+                scal[f"{path}_{variant}_vs_cartpole"] = t / t_cart
     out["scalar"] = scal
 
     vec_rows = []
@@ -220,17 +338,65 @@ def _env_numbers(ns: list[int], quick: bool) -> dict[str, Any]:
         steps_fast = max(5, min(300, (30000 if quick else 100000) // n))
         steps_slow = max(3, min(50, (2000 if quick else 6000) // n))
         row: dict[str, Any] = {"n": n, "cartpole_steps_per_s": _vector_rate("CartPole-v1", n, steps_fast, rep)}
-        for be in _backends():
-            with _Backend(be):
-                for variant, kw in (("ferroelectric", {}), ("linear", {"params": linear})):
-                    st = steps_slow if be == "numpy" else steps_fast
+        for path in _paths():
+            with _Path(path):
+                for variant, kw in variants[:2]:
+                    st = steps_slow if path == "numpy" else steps_fast
                     r = _vector_rate("PiezoHydraulic-v0", n, st, rep, **kw)
-                    row[f"{be}_{variant}_steps_per_s"] = r
-                    row[f"{be}_{variant}_vs_cartpole"] = r / row["cartpole_steps_per_s"]
-                    row[f"{be}_{variant}_us_per_env_step"] = 1e6 / r
+                    row[f"{path}_{variant}_steps_per_s"] = r
+                    row[f"{path}_{variant}_vs_cartpole"] = r / row["cartpole_steps_per_s"]
+                    row[f"{path}_{variant}_us_per_env_step"] = 1e6 / r
         vec_rows.append(row)
     out["vector"] = vec_rows
+    if "fused" in _paths():
+        out["threads"] = _thread_rates([n for n in ns if n >= 1024], quick)
     return out
+
+
+def _thread_rates(ns: list[int], quick: bool) -> list[dict[str, Any]]:
+    """The fused vector env's env-steps/s with its serial and its threaded driver."""
+    from numba import get_num_threads
+
+    from ..physics import fast
+
+    rows = []
+    old = fast.PARALLEL_MIN_N
+    try:
+        for n in ns:
+            steps = max(5, min(100, (30000 if quick else 60000) // n))
+            row: dict[str, Any] = {"n": n, "threads": get_num_threads()}
+            for name, threshold in (("serial", 1 << 62), ("threaded", 1)):
+                fast.PARALLEL_MIN_N = threshold
+                with _Path("fused"):
+                    row[f"{name}_steps_per_s"] = _vector_rate("PiezoHydraulic-v0", n, steps, 3 if quick else 5)
+            rows.append(row)
+    finally:
+        fast.PARALLEL_MIN_N = old
+    return rows
+
+
+def _fused_vs_functional(n: int = 8, steps: int = 400) -> dict[str, Any]:
+    """Largest difference between the fused and the functional step (numba core) over a
+    random rollout with autoresets: observations, rewards, episode ends."""
+    import gymnasium as gym
+
+    envs = {}
+    for path in ("numba", "fused"):
+        with _Path(path):
+            envs[path] = gym.make_vec("PiezoHydraulic-v0", num_envs=n, max_episode_steps=150)
+            envs[path].reset(seed=0)
+    rng = np.random.default_rng(0)
+    d_obs = d_rew = 0.0
+    ends_equal = True
+    for _ in range(steps):
+        a = rng.uniform(-1.2, 1.2, (n, 1)).astype(np.float32)
+        oa, ra, ta, tra, _ = envs["numba"].step(a)
+        ob, rb, tb, trb, _ = envs["fused"].step(a)
+        d_obs = max(d_obs, float(np.max(np.abs(oa.astype(float) - ob))))
+        d_rew = max(d_rew, float(np.max(np.abs(ra - rb))))
+        ends_equal &= bool(np.array_equal(ta, tb) and np.array_equal(tra, trb))
+    return {"n": n, "steps": steps, "max_abs_obs_diff": d_obs, "max_abs_reward_diff": d_rew,
+            "episode_ends_equal": ends_equal}
 
 
 def _accuracy() -> dict[str, Any]:
@@ -253,6 +419,9 @@ def _accuracy() -> dict[str, Any]:
             runs[be] = x
     if "numba" in runs:
         out["numba_vs_numpy_max_abs_diff_m"] = float(np.max(np.abs(runs["numba"] - runs["numpy"])))
+        out["numba_vs_numpy_max_rel_diff"] = float(
+            np.max(np.abs(runs["numba"] - runs["numpy"])) / np.max(np.abs(runs["numpy"])))
+        out["fused_vs_functional"] = _fused_vs_functional()
     return out
 
 
@@ -348,6 +517,7 @@ def run_perf(results_dir: Path, quick: bool = False) -> dict:
     results_dir.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     ns = [1, 64, 1024, 4096]
+    ns_vec = ns + [16384]
     data: dict[str, Any] = {
         "quick": quick,
         "machine": {"platform": platform.platform(), "python": platform.python_version(),
@@ -367,7 +537,8 @@ def run_perf(results_dir: Path, quick: bool = False) -> dict:
         data["machine"]["numba"] = None
     data["first_call"] = _first_call_times(quick) if core._HAVE_NUMBA else None
     data["core"] = _core_times(ns, 3 if quick else 7)
-    data["env"] = _env_numbers(ns, quick)
+    data["env"] = _env_numbers(ns_vec, quick)
+    data["arithmetic"] = {"flops": flop_estimate(), "peak": _peak_flops()}
     data["accuracy"] = _accuracy()
     data["ppo"] = _ppo_fraction(4000 if quick else 20000, 8 if quick else 16)
     data["profile_scalar_env_step"] = _profile_scalar_env()
@@ -386,13 +557,15 @@ def _loadavg() -> list[float] | None:
 
 
 def _summary(d: dict[str, Any]) -> dict[str, Any]:
-    be = "numba" if "numba_ferroelectric_us" in d["env"]["scalar"] else "numpy"
+    path = "fused" if "fused_ferroelectric_us" in d["env"]["scalar"] else "numpy"
+    be = PATHS[path][0]
     sc = d["env"]["scalar"]
     v1024 = next(r for r in d["env"]["vector"] if r["n"] == 1024)
     s: dict[str, Any] = {
+        "path": path,
         "backend": be,
-        "scalar_step_vs_pendulum": sc[f"{be}_ferroelectric_vs_pendulum"],
-        "vector_n1024_env_steps_per_s": v1024[f"{be}_ferroelectric_steps_per_s"],
+        "scalar_step_vs_pendulum": sc[f"{path}_ferroelectric_vs_pendulum"],
+        "vector_n1024_env_steps_per_s": v1024[f"{path}_ferroelectric_steps_per_s"],
         "rel_rms_error": d["accuracy"][f"{be}_rel_rms_error"],
         "ppo_env_fraction": d["ppo"].get("env_fraction"),
     }
@@ -415,17 +588,25 @@ def _write(results: Path, d: dict[str, Any]) -> None:
     tmp.write_text(json.dumps(d, indent=2))
     tmp.replace(results / "perf.json")
     bes = _backends()
+    paths = _paths()
     s = d["summary"]
     m = d["machine"]
+    la = m["loadavg_start"]
+    loaded = la is not None and m["cpus"] and la[0] > 0.5 * m["cpus"]
     L: list[str] = [
         "# Performance", "",
         "Regenerate: `piezohyd perf`" + (" (this file: --quick)" if d["quick"] else "") + ".", "",
         f"Machine: {m['platform']}, {m['cpus']} CPUs, Python {m['python']}, numpy {m['numpy']}, "
         f"gymnasium {m['gymnasium']}, numba {m['numba']}; load average {m['loadavg_start']} at the start, "
-        f"{m['loadavg_end']} at the end (the machine may be shared: compare the ratios, all "
-        "measured in this run; every number is a median of repeats).", "",
-        f"Default backend: **{d['default_backend']}** (`PIEZOHYD_BACKEND=numpy|numba`). "
-        "\"before\" = the NumPy reference path, \"after\" = the numba kernels.", "",
+        f"{m['loadavg_end']} at the end ("
+        + ("**loaded**: other jobs shared the CPUs during this run, so absolute times are inflated; "
+           if loaded else "the machine may be shared: ")
+        + "compare the ratios, all measured in this run; every number is a median of repeats).", "",
+        f"Default backend: **{d['default_backend']}** (`PIEZOHYD_BACKEND=numpy|numba`). Env paths: "
+        "`numpy` = the functional step on the NumPy reference physics (\"before\" of the numba core), "
+        "`numba` = the functional step on the numba core (the default before the fused step), "
+        "`fused` = the default now: one compiled call per env step (`envs/fused.py`; "
+        "`PIEZOHYD_FUSED=0` turns it off).", "",
         "## Goals", "",
         "| goal | target | measured | met |", "|---|---|---|---|",
         f"| scalar env step / Pendulum-v1 step | <= {GOALS['scalar_step_vs_pendulum_max']:g} | "
@@ -455,31 +636,76 @@ def _write(results: Path, d: dict[str, Any]) -> None:
         L.append(f"| {r['n']} | " + " | ".join(f"{r[f'{b}_us_per_call']:.1f} | {r[f'{b}_ns_per_actuator']:.0f}" for b in bes)
                  + (f" | {r['speedup']:.1f}x |" if "speedup" in r else ""))
     sc = d["env"]["scalar"]
-    L += ["", "## Scalar env step vs Pendulum-v1", "", d["env"]["wrapping"] + ".", "",
-          f"Pendulum-v1: {sc['pendulum_us']:.1f} us per step.", "",
-          "| backend | ferroelectric us | / Pendulum | linear stack us | / Pendulum |", "|---|---|---|---|---|"]
-    for b in bes:
+    L += ["", "## Scalar env step vs Pendulum-v1 and CartPole-v1", "", d["env"]["wrapping"] + ".", "",
+          f"Pendulum-v1: {sc['pendulum_us']:.1f} us per step; CartPole-v1: {sc['cartpole_us']:.1f} us.", "",
+          "| path | ferroelectric us | / Pendulum | / CartPole | linear stack us | / Pendulum | "
+          "no seat (`seat_contact=False`) us | / Pendulum |", "|---|---|---|---|---|---|---|---|"]
+    for b in paths:
         L.append(f"| {b} | {sc[f'{b}_ferroelectric_us']:.1f} | {sc[f'{b}_ferroelectric_vs_pendulum']:.2f} | "
-                 f"{sc[f'{b}_linear_us']:.1f} | {sc[f'{b}_linear_vs_pendulum']:.2f} |")
-    if len(bes) > 1:
+                 f"{sc[f'{b}_ferroelectric_vs_cartpole']:.2f} | {sc[f'{b}_linear_us']:.1f} | "
+                 f"{sc[f'{b}_linear_vs_pendulum']:.2f} | {sc[f'{b}_noseat_us']:.1f} | {sc[f'{b}_noseat_vs_pendulum']:.2f} |")
+    if len(paths) > 1:
         L.append("")
-        L.append(f"Before/after: {sc['numpy_ferroelectric_us'] / sc['numba_ferroelectric_us']:.1f}x faster "
-                 f"(ferroelectric), {sc['numpy_linear_us'] / sc['numba_linear_us']:.1f}x (linear).")
+        L.append("Before/after (ferroelectric): fused "
+                 f"{sc['numpy_ferroelectric_us'] / sc['fused_ferroelectric_us']:.1f}x faster than numpy, "
+                 f"{sc['numba_ferroelectric_us'] / sc['fused_ferroelectric_us']:.1f}x faster than the functional "
+                 "step on the numba core. The seat's contact refinement (16 finer integrator steps per substep "
+                 "that starts within its band, `physics/seat.py`) is the difference between the ferroelectric "
+                 "and the no-seat column.")
     L += ["", "## Native vector env vs CartPoleVectorEnv", "",
           "env-steps/s (ratio to CartPole at the same N; us per env-step).", "",
-          "| N | CartPole | " + " | ".join(f"{b} ferroelectric | {b} linear" for b in bes) + " |",
-          "|---|---|" + "---|---|" * len(bes)]
+          "| N | CartPole | " + " | ".join(f"{b} ferroelectric | {b} linear" for b in paths) + " |",
+          "|---|---|" + "---|---|" * len(paths)]
     for r in d["env"]["vector"]:
         cells = []
-        for b in bes:
+        for b in paths:
             for v in ("ferroelectric", "linear"):
                 cells.append(f"{_fmt_rate(r[f'{b}_{v}_steps_per_s'])} ({r[f'{b}_{v}_vs_cartpole']:.3f}; "
                              f"{r[f'{b}_{v}_us_per_env_step']:.2f} us)")
         L.append(f"| {r['n']} | {_fmt_rate(r['cartpole_steps_per_s'])} | " + " | ".join(cells) + " |")
-    if len(bes) > 1:
-        L += ["", "Before/after (numba / numpy env-steps/s, ferroelectric): "
-              + ", ".join(f"N={r['n']}: {r['numba_ferroelectric_steps_per_s'] / r['numpy_ferroelectric_steps_per_s']:.1f}x"
+    if len(paths) > 1:
+        L += ["", "Before/after (ferroelectric env-steps/s, fused / numpy and fused / numba): "
+              + ", ".join(f"N={r['n']}: {r['fused_ferroelectric_steps_per_s'] / r['numpy_ferroelectric_steps_per_s']:.1f}x"
+                          f" / {r['fused_ferroelectric_steps_per_s'] / r['numba_ferroelectric_steps_per_s']:.2f}x"
                           for r in d["env"]["vector"]) + "."]
+    th = d["env"].get("threads")
+    if th:
+        L += ["", "### Fused step: serial or threaded driver", "",
+              f"numba threads: {th[0]['threads']}; the threaded driver runs for N >= "
+              f"`PIEZOHYD_PARALLEL_MIN_N` (now {d.get('numba_parallel_min_n')}).", "",
+              "| N | serial env-steps/s | threaded env-steps/s | threaded / serial |", "|---|---|---|---|"]
+        for r in th:
+            L.append(f"| {r['n']} | {_fmt_rate(r['serial_steps_per_s'])} | {_fmt_rate(r['threaded_steps_per_s'])} | "
+                     f"{r['threaded_steps_per_s'] / r['serial_steps_per_s']:.2f} |")
+    ar = d.get("arithmetic")
+    if ar and len(paths) > 1:
+        fe = ar["flops"]
+        pk_ = ar["peak"]
+        core1024 = next(r for r in d["core"]["rows"] if r["n"] == 1024)
+        L += ["", "## Arithmetic per actuator-step", "",
+              f"Estimate: **{fe['core_actuator_step']} flops** per actuator-step in the core "
+              f"({fe['env_actuator_step']} with the env's own work in the fused step) plus "
+              f"{fe['transcendental_per_actuator_step']} exp/log/atan and at most {fe['erfc_per_actuator_step_max']} "
+              f"erfc calls, outside the seat band (inside it ~16x). How: {fe['how']} "
+              f"(one TR-BDF2 step: rhs with Jacobian {fe['rhs_with_jacobian']}, two rhs {fe['rhs']} each, factor, "
+              f"two solves, stage vectors = {fe['trbdf2_step']}; table `FLOPS` in `studies/perf.py`).", "",
+              "Peak of this machine, measured in this run: "
+              + (f"{pk_['numba_fma_1core_gflops']:.1f} GFLOP/s on one core (numba FMA loop, vectorized), "
+                 if pk_.get("numba_fma_1core_gflops") else "")
+              + f"{pk_['numpy_matmul_gflops']:.1f} GFLOP/s NumPy matmul (BLAS, its threads).", "",
+              "| what | ns per actuator-step | GFLOP/s | share of the 1-core peak |", "|---|---|---|---|"]
+        peak1 = pk_.get("numba_fma_1core_gflops") or float("nan")
+        items = [("core `advance`, numba, N = 1024", core1024["numba_ns_per_actuator"], fe["core_actuator_step"])]
+        for r in d["env"]["vector"]:
+            if r["n"] in (1024, 16384):
+                items.append((f"fused vector env, N = {r['n']}", r["fused_ferroelectric_us_per_env_step"] * 1e3,
+                              fe["env_actuator_step"]))
+        for name, ns_, fl in items:
+            gf = fl / ns_
+            L.append(f"| {name} | {ns_:.0f} | {gf:.2f} | {gf / peak1 * 100:.1f} % |")
+        L += ["", "The kernels are scalar code per actuator (no SIMD across actuators) with a serial "
+              "dependency chain through each implicit stage and ~50 libm calls per actuator-step, so a "
+              "few percent of the vector FMA peak is what this layout can reach."]
     a = d["accuracy"]
     L += ["", "## Accuracy at the default step", "",
           f"{a['case']}: {a['n_samples']} samples of {a['dt_s'] * 1e6:g} us, {a['method']} with {a['substeps']} substeps, "
@@ -488,7 +714,14 @@ def _write(results: Path, d: dict[str, Any]) -> None:
     for b in bes:
         L.append(f"| {b} | {a[f'{b}_rel_rms_error']:.3e} | {a[f'{b}_seconds']:.3f} |")
     if "numba_vs_numpy_max_abs_diff_m" in a:
-        L.append(f"\nLargest numba - numpy difference of the displacement: {a['numba_vs_numpy_max_abs_diff_m']:.2e} m.")
+        L.append(f"\nLargest numba - numpy difference of the displacement: {a['numba_vs_numpy_max_abs_diff_m']:.2e} m "
+                 f"({a['numba_vs_numpy_max_rel_diff']:.1e} of its range).")
+    fv = a.get("fused_vs_functional")
+    if fv:
+        L.append(f"\nFused vs functional step (numba core), {fv['n']} envs x {fv['steps']} random steps with "
+                 f"autoresets: largest observation difference {fv['max_abs_obs_diff']:.1e}, reward "
+                 f"{fv['max_abs_reward_diff']:.1e}, episode ends {'identical' if fv['episode_ends_equal'] else 'DIFFERENT'} "
+                 "(`tests/test_fused.py` asserts equality).")
     p = d["ppo"]
     L += ["", "## Share of PPO training time in the environment", ""]
     if "skipped" in p:
