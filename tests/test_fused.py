@@ -236,13 +236,13 @@ def test_kernel_cache_is_keyed_on_the_physics_sources():
     """numba keys its cache on the kernel's own file; the fused kernels compile fast.py's
     kernels in, so their cache key must change with fast.py (else stale machine code)."""
     import hashlib
-    import sys
 
+    from piezohyd_gym.envs import fused_layout
     from piezohyd_gym.physics import choices, diaphragm, fast as fast_mod, integrators, model
 
     K = fused._kernels()
     h = hashlib.sha256()
-    for m in (fast_mod, choices, diaphragm, integrators, model, sys.modules[fused.__name__]):
+    for m in (fast_mod, choices, diaphragm, integrators, model, fused_layout):
         with open(m.__file__, "rb") as fh:
             h.update(fh.read())
     for d in (K.env_chunk, K.env_serial, K.env_parallel):

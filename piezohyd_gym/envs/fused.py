@@ -41,34 +41,18 @@ import numpy as np
 from ..physics import core as _core
 from ..physics.core import CoreState
 from . import functional as F
-from .config import AMBIENT_SCALE_PA, DISPLACEMENT_SCALE_M, PRESSURE_SCALE_PA, VIOLATIONS
+from .config import VIOLATIONS
 
 __all__ = ["FunctionalStepper", "FusedStepper", "make_stepper", "fused_supported", "scalar_info"]
 
 #: use the fused step where it is supported (env ``PIEZOHYD_FUSED=0``: always the functional path)
 FUSED = os.environ.get("PIEZOHYD_FUSED", "1").strip() != "0"
 
-#: float read-outs of a step, rows of FusedStepper's (len, N) output (info keys)
-FLOAT_KEYS = ("tracking_error", "voltage", "opening", "target", "displacement")
-#: bool outputs, rows of the (len, N) flag output: three clippings, obs clipping, limits, ends
-BOOL_KEYS = ("action_clipped", "voltage_clipped", "slew_limited", "obs_clipped") + VIOLATIONS + (
-    "terminated", "truncated")
-_B_OBS = 3
-_B_LIM = 4
-_B_TERM = _B_LIM + len(VIOLATIONS)
-_B_TRUNC = _B_TERM + 1
-
-# env constant vector layout (float64) and integer layout
-(E_DVMAX, E_SLEW, E_VMIN, E_VMAX, E_K4J, E_X2LIM, E_ATM, E_MINABS, E_MAXP, E_X1LIM,
- E_EFFORT, E_INVVS, E_DT, N_E) = range(14)
-(I_NV, I_NPV, I_STRIDE, I_MAXSTEPS, I_OBSAMB, I_CLAMPED, I_T, I_KIN, I_FERRO, I_METHOD, I_SUB,
- N_I) = range(12)
-#: the reward's row in the kernel's float output (after the FLOAT_KEYS read-outs)
-R_REWARD = 5
-
-INV_DS = 1.0 / DISPLACEMENT_SCALE_M
-INV_PS = 1.0 / PRESSURE_SCALE_PA
-INV_AS = 1.0 / AMBIENT_SCALE_PA
+from .fused_layout import (  # noqa: E402  (the layout the kernels share)
+    _B_LIM, _B_TERM, _B_TRUNC, BOOL_KEYS, E_ATM, E_DT, E_DVMAX, E_EFFORT, E_INVVS, E_K4J, E_MAXP,
+    E_MINABS, E_SLEW, E_VMAX, E_VMIN, E_X1LIM, E_X2LIM, FLOAT_KEYS, I_CLAMPED, I_FERRO, I_KIN,
+    I_MAXSTEPS, I_METHOD, I_NPV, I_NV, I_OBSAMB, I_STRIDE, I_SUB, I_T, N_E, N_I, R_REWARD,
+)
 
 
 def scalar_info(info: dict[str, np.ndarray]) -> dict[str, Any]:
@@ -152,16 +136,16 @@ def _key_cache_on_dependencies(module) -> None:
     """Make numba's on-disk cache of ``module``'s kernels depend on the sources compiled into them.
 
     numba keys a cached function on its own file only, but these kernels compile in
-    physics/fast.py's kernels and the constants of this module and of the physics
+    physics/fast.py's kernels, the constants of fused_layout.py and those of the physics
     modules fast.py reads: an edit there would otherwise leave stale machine code in the
     cache (numba issue 6845).  The index key gets the hash of those sources added."""
     import hashlib
-    import sys
 
     from ..physics import choices, diaphragm, fast, integrators, model
+    from . import fused_layout
 
     h = hashlib.sha256()
-    for m in (fast, choices, diaphragm, integrators, model, sys.modules[__name__]):
+    for m in (fast, choices, diaphragm, integrators, model, fused_layout):
         with open(m.__file__, "rb") as fh:
             h.update(fh.read())
     tag = h.hexdigest()

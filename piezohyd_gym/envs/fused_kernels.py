@@ -14,7 +14,7 @@ from numba import njit, prange
 
 from ..physics.fast import _advance_range
 from ..physics.model import P1, P2, X1, X2
-from .fused import (  # the layout constants (fused.py imports this module lazily)
+from .fused_layout import (
     _B_LIM, _B_OBS, _B_TERM, _B_TRUNC,
     E_ATM, E_DT, E_DVMAX, E_EFFORT, E_INVVS, E_K4J, E_MAXP, E_MINABS, E_SLEW, E_VMAX, E_VMIN,
     E_X1LIM, E_X2LIM,

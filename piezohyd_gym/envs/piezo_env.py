@@ -37,7 +37,9 @@ class PiezoHydraulicEnv(gym.Env):
     generator, and calls the pure functions of :mod:`piezohyd_gym.envs.functional`
     (``initial``, ``transition``, ``observation``, ``reward``, ``terminal``, as in
     Gymnasium's ``FuncEnv``), the same functions the native vector env calls with
-    ``N = num_envs``.
+    ``N = num_envs``.  On the numba backend (and without rendering) a step is one compiled
+    call that gives the functional step's results bit for bit
+    (:mod:`piezohyd_gym.envs.fused`; ``PIEZOHYD_FUSED=0`` uses the functions themselves).
 
     The **valve** (:mod:`piezohyd_gym.envs.valve`) is normally open:
     ``opening = clip(4 (seat_gap_m - displacement) / jet_diameter_m, 0, 1)`` with the

@@ -51,7 +51,9 @@ class PiezoHydraulicVectorEnv(VectorEnv):
     docstring for the tables.  Both shells hold an
     :class:`~piezohyd_gym.envs.functional.EnvState` and call the same functions of
     :mod:`piezohyd_gym.envs.functional`, here with ``N = num_envs``, so one
-    :func:`~piezohyd_gym.physics.core.advance` call steps every actuator.
+    :func:`~piezohyd_gym.physics.core.advance` call steps every actuator (on the numba
+    backend without rendering: one compiled call for the whole step,
+    :mod:`piezohyd_gym.envs.fused`, the same results bit for bit).
     ``gymnasium.make_vec("PiezoHydraulic-v0", num_envs=N, **kwargs)`` returns this class.
 
     ## Action Space

@@ -703,9 +703,12 @@ def _write(results: Path, d: dict[str, Any]) -> None:
         for name, ns_, fl in items:
             gf = fl / ns_
             L.append(f"| {name} | {ns_:.0f} | {gf:.2f} | {gf / peak1 * 100:.1f} % |")
-        L += ["", "The kernels are scalar code per actuator (no SIMD across actuators) with a serial "
-              "dependency chain through each implicit stage and ~50 libm calls per actuator-step, so a "
-              "few percent of the vector FMA peak is what this layout can reach."]
+        L += ["", "The core rows run without the seat (as the core table); the env rows run the default "
+              "env with random actions, whose rows are often within the seat band (16x the work there, "
+              "not in the count), so their GFLOP/s understate the work done. The kernels are scalar code "
+              "per actuator (no SIMD across actuators) with a serial dependency chain through each "
+              "implicit stage and ~50 libm calls per actuator-step, so a few percent of the vector FMA "
+              "peak is what this layout can reach."]
     a = d["accuracy"]
     L += ["", "## Accuracy at the default step", "",
           f"{a['case']}: {a['n_samples']} samples of {a['dt_s'] * 1e6:g} us, {a['method']} with {a['substeps']} substeps, "
