@@ -53,10 +53,15 @@ Constants (defaults of :class:`SeatParams`) and why:
 Numerics: the integrators are linearly implicit with the Jacobian of the step's start;
 an apex that reaches the seat within one env substep (10 us) would meet the contact
 stiffness explicitly and blow up.  Two measures, in both backends: a row whose apex is
-within ``jacobian_band_m`` (50 um) of the seat, or could get there at its present speed
+within ``jacobian_band_m`` (5 um) of the seat, or could get there at its present speed
 within two substeps, takes its substep as ``contact_refinement`` (16) finer steps
 (:func:`piezohyd_gym.physics.core.near_seat`); and within the band the Jacobian carries
 the contact stiffness and damping before the contact begins (see :func:`seat_terms`).
+The band was 50 um at first; 5 um is as accurate against 64 finer steps (opening RMS
+difference <= 0.006 on ramps, pulses and sines at 0 and 690 kPa, the same as with 50 um)
+and leaves the tracking region (gaps of 5-100 um, openings 0.05-1) at the normal cost: the
+env step costs ~1.5x the seatless one while the jet is open and ~8x while the seat is
+closed (N = 64, measured with the vector env at 207 kPa).
 
 All force routines return the force and its exact derivatives by ``x2`` and ``v2`` (for
 the Jacobian of :func:`~piezohyd_gym.physics.model.rhs_jac`; the numba twin in
@@ -85,7 +90,7 @@ class SeatParams:
     damping_n_s_per_m: float = 6.5  # [N s/m] c: contact damping (near critical for m_r)
     damping_ramp_m: float = 0.5e-6  # [m] delta_b: penetration over which c blends in
     exit_pressure_pa: float = 0.0  # [Pa] pressure beyond the jet orifice (model datum)
-    jacobian_band_m: float = 50e-6  # [m] gap below which the Jacobian carries the contact (look-ahead)
+    jacobian_band_m: float = 5e-6  # [m] gap below which the Jacobian carries the contact (look-ahead)
     contact_refinement: int = 16  # integrator steps per substep for a row starting within the band
 
     def __post_init__(self):
