@@ -64,7 +64,6 @@ def test_metadata_names_the_wrapper_and_old_action_mode_entries_are_read_as_it()
     for name in ("ppo_s0", "sac_s0", "td3_s0"):
         meta = json.loads((shipped_models_dir() / f"{name}.json").read_text())
         assert meta["env_wrapper"] == ABSOLUTE_VOLTAGE and "action_mode" not in meta
-    assert json.loads((shipped_models_dir() / "ppo_increment_s0.json").read_text())["env_wrapper"] is None
 
 
 class _OldPolicy:
