@@ -13,8 +13,7 @@ base seed in that block, 1000 apart.
 description, its base seed, env keyword arguments, an episode-length factor and an
 optional user target (``reset(options={"target": ...})``).  A condition whose env keyword
 the current :class:`~piezohyd_gym.envs.config.EnvConfig` does not know is skipped with a
-message naming the keyword (the ``robust`` entry waits for ``randomize=`` that way); to add
-one, append an entry.
+message naming the keyword; to add one, append an entry.
 
 A controller that cannot run a condition is shown as ``n/a`` with the reason: the cached
 oracle replays only the episodes it was stored for; an SB3 model whose observation size
@@ -125,8 +124,9 @@ CONDITIONS: tuple[Condition, ...] = (
     Condition("steps", "random steps, levels uniform on [0, 1], held 1-5 ms, sharp edges (user targets)", 25_000,
               target=step_targets),
     Condition("long_3x", "episodes 3x the benchmark's length (3000 steps, 60 ms, in the full run), training distribution", 26_000, steps_factor=3),
-    # per-actuator parameter randomization: runs once the env has the keyword (branch envrand)
-    Condition("robust", "per-actuator plant parameters randomized (randomize=\"robust\")", 27_000,
+    # the benchmark's robustness column: per-actuator plant parameters drawn from the documented
+    # preset (piezohyd_gym.envs.randomization.PRESETS["robust"]), ambient as in training
+    Condition("robust", "per-actuator plant parameters randomized (randomize=\"robust\": free air, oil volume, membrane, coercive field, damping, seat gap)", 27_000,
               {"randomize": "robust"}),
 )
 
