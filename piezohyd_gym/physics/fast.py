@@ -19,7 +19,7 @@ and a ``prange`` one over contiguous chunks of actuators for very large batches
 (:data:`PARALLEL_MIN_N`, default 65536, i.e. threads on request: on an idle 2-core machine
 the threaded driver gave 1.5x at N = 1024 in the env loop (400k -> 604k env-steps/s), but
 on the same machine loaded by other processes the fused env step's threaded driver ran at
-0.48x (N = 1024), 0.69x (4096) and 0.55x (16384) of the serial one (results/perf.md,
+0.48x (N = 1024), 0.54x (4096) and 0.55x (16384) of the serial one (results/perf.md,
 "serial or threaded driver"); an RL loop shares the machine with its learner, so set
 ``PIEZOHYD_PARALLEL_MIN_N=1024`` only where the cores are free).
 
