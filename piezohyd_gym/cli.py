@@ -79,7 +79,12 @@ def _cmd_reproduce(a: argparse.Namespace) -> int:
 def _cmd_accuracy(a: argparse.Namespace) -> int:
     from .studies.accuracy import accuracy_study
 
-    accuracy_study(_results(a), quick=a.quick)
+    cases = None if a.cases is None else [c.strip() for c in a.cases.split(",") if c.strip()]
+    try:
+        accuracy_study(_results(a), quick=a.quick, cases=cases)
+    except ValueError as e:
+        print(f"piezohyd accuracy: error: {e}", file=sys.stderr)
+        return 2
     return 0
 
 
@@ -192,6 +197,9 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("accuracy", help="integrator accuracy vs scipy Radau, convergence order")
     s.add_argument("--results", type=Path, default=None, help="output folder (default ./results, quick: ./results/quick)")
     s.add_argument("--quick", action="store_true", help="fewer step sizes, shorter horizon (for tests)")
+    s.add_argument("--cases", default=None, metavar="NAME[,NAME]",
+                   help="run only these cases (sine_1hz, pulse_500hz, contact); the others are kept from "
+                        "the existing accuracy.json")
     s.set_defaults(func=_cmd_accuracy)
 
     f = sub.add_parser("perf", help="speed and accuracy vs Gymnasium's Pendulum-v1 / CartPoleVectorEnv (results/perf.*)")
