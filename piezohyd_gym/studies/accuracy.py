@@ -498,11 +498,12 @@ def _write(results: Path, data: dict, quick: bool) -> None:
     fig.tight_layout()
     fig.savefig(results / "accuracy.png", dpi=110)
     plt.close(fig)
-    cmds = sorted({e.get("command", "piezohyd accuracy" + (" --quick" if quick else "")) for e in data["cases"].values()})
+    full = "piezohyd accuracy" + (" --quick" if quick else "")  # cases stored before "command" existed
+    cmds = sorted({e.get("command", full) for e in data["cases"].values()})
     lines = ["# Integrator accuracy", "",
              "Regenerate: `piezohyd accuracy" + (" --quick" if quick else "") + "` (all cases; `--cases NAME[,NAME]` "
              "reruns some and keeps the others from accuracy.json). This file: "
-             + "; ".join(f"`{c}` ({', '.join(k for k, e in data['cases'].items() if e.get('command', cmds[0]) == c)})"
+             + "; ".join(f"`{c}` ({', '.join(k for k, e in data['cases'].items() if e.get('command', full) == c)})"
                          for c in cmds) + ".", "",
              "Relative RMS error of the diaphragm displacement against a piecewise Radau reference (rtol 1e-10), same forcing.",
              f"Observed order: least-squares slope over the steps whose error exceeds {ORDER_FLOOR:g} "
