@@ -1,18 +1,24 @@
 # SAC on PiezoHydraulic-v0, in rl-baselines3-zoo's format: read by piezohyd train and rl_zoo3.train.
+# NOT tuned: every trial of round 3's `piezohyd tune --algo sac` studies (results/tuning/sac.*) sat on
+# the 0.26 bang-bang plateau, and the entropy study (configs/sac_search.yml: fixed small entropy
+# weights, lower target entropy) got no trial done on the shared 2-core machine. This is a judgement
+# call carried over from the TD3 search (VecNormalize on observations and rewards, its learning
+# rate, batch and replay settings) plus a lower target entropy (-3 instead of SB3's -1).
 PiezoHydraulic-v0:
-  n_timesteps: !!float 6e5  # SAC ~260, TD3 ~390 steps/s on 2 CPU cores: ~40 / 26 min
+  n_timesteps: !!float 2.5e5  # the round-3 retrain's budget
   policy: 'MlpPolicy'
   env_wrapper: piezohyd_gym.wrappers.AbsoluteVoltage   # absolute voltage commands, see configs/ppo.yml
   n_envs: 8
-  normalize: false
+  normalize: "dict(norm_obs=True, norm_reward=True, gamma=0.98)"
   env_kwargs: {}
   buffer_size: 200000
-  learning_starts: 5000
+  learning_starts: 10000
   batch_size: 256
   train_freq: 1           # one vector step (8 env steps) ...
-  gradient_steps: 4       # ... then 4 gradient steps
+  gradient_steps: 2       # ... then 2 gradient steps
   gamma: 0.98
   tau: 0.005
-  learning_rate: !!float 3e-4
-  ent_coef: 'auto_0.01'   # start the entropy weight low: per-step rewards are ~-0.07, an initial 1.0 drowns them
+  learning_rate: !!float 4.87e-4
+  ent_coef: 'auto_0.01'   # start the entropy weight low: per-step rewards are small
+  target_entropy: -3.0
   policy_kwargs: "dict(net_arch=[128, 128])"
