@@ -1,6 +1,6 @@
 # TD3 on PiezoHydraulic-v0, in rl-baselines3-zoo's format: read by piezohyd train and rl_zoo3.train.
 # Hyperparameters: the best trial (trial 0, settled RMSE 0.155 at 1.5e5 steps) of the `piezohyd tune
-# --algo td3` study of round 3 (results/tuning/td3.*; 3 trials finished on a 2-core machine shared
+# --algo td3` study of round 3 (results/tuning/td3.*; 2 trials finished, 2 killed, on a 2-core machine shared
 # with the retraining: a thin search). What it found: VecNormalize (observations and rewards) is the
 # difference between learning and the 0.26 bang-bang plateau (the unnormalized trial: 0.265).
 PiezoHydraulic-v0:
