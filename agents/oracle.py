@@ -14,9 +14,12 @@ controller": its row bounds what any controller could reach on these episodes wi
 **Method.**  Receding-horizon least squares on the voltage increments ``a_0 .. a_{H-1}``
 (the env's actions, in [-1, 1]) of every env at once: minimise ``sum_k (opening_{t+k} -
 target_{t+k})^2 + excess sum_k (beyond_k)^2 + rho sum_k a_k^2`` over the horizon, where
-``beyond_k`` is how far the *unclipped* opening lies outside the valve's band (where the
-valve is saturated the opening error is flat; this term points the plan back -- from rest
-the jet is fully open, ten band-widths away).  Projected Gauss-Newton: the Jacobian of the
+the opening in the cost is the unclipped ``4 g / d`` clipped at fully open only (below zero
+the seat holds the gap at minus its small penetration: continued linearly, a seated valve
+still sees the way back open, see :func:`_planned_opening`), and ``beyond_k`` is how far the
+unclipped opening lies above the valve's band (where the jet is fully open the opening error
+is flat; this term points the plan back -- from rest the jet is fully open, ten band-widths
+away).  Projected Gauss-Newton: the Jacobian of the
 openings by forward finite differences, computed causally (the rollout perturbed in
 action ``j`` starts at step ``j`` from the nominal state: ``n (H + 1) H / 2`` simulated
 actuator-steps, one batched core call per step), Levenberg-Marquardt steps for several
@@ -107,6 +110,20 @@ class _EnvView:
     @property
     def targets(self):
         return self._state().targets
+
+
+def _planned_opening(lin: np.ndarray) -> np.ndarray:
+    """The opening the planner's cost sees: the unclipped ``4 g / d`` clipped at fully open only.
+
+    Below the band the gap is negative only by the seat's contact penetration, so the true
+    (clipped) opening is flat there and its derivative zero: a plan that starts seated sees no
+    gradient towards reopening and stays shut (round 3 measured it: settled RMSE 0.29 with the
+    clipped opening in the cost).  Continued linearly below zero, the error of a seated valve
+    against a target ``o* > 0`` is ``-(o* + 4 pen / d)`` with the (small but nonzero) derivative
+    of the penetration, so the Gauss-Newton step points towards a lower voltage; a seated valve
+    with target 0 is penalised by ``(4 pen / d)^2``, i.e. for pressing harder than needed.  For
+    targets in [0, 1] the true cost is zero wherever this one is."""
+    return np.minimum(lin, 1.0)
 
 
 def _batch_of(env) -> _EnvView:
@@ -276,11 +293,12 @@ class OracleMPC:
             # forward differences, backward where the action sits at its bound (+fd would be clipped away)
             fd = np.where(a > 1.0 - self.fd_step, -self.fd_step, self.fd_step)  # (n, H)
             lin0, dlin = self._jacobian(b.core, op_j, v0, a, fd)
-            op0 = np.clip(lin0, 0.0, 1.0)
-            inside = (lin0 > 0.0) & (lin0 < 1.0)
-            # two residuals per step: the error of the (clipped) opening, and -- weighted by
-            # sqrt(excess) -- how far the unclipped opening lies beyond the valve's band,
-            # each with its exact derivative (the first is flat outside the band, the second inside)
+            op0 = _planned_opening(lin0)
+            inside = lin0 < 1.0
+            # two residuals per step: the error of the planned opening (clipped at fully open only,
+            # see _planned_opening), and -- weighted by sqrt(excess) -- how far the unclipped
+            # opening lies above the band, each with its exact derivative (the first is flat
+            # above the band, the second below)
             r = np.concatenate([sw * (op0 - tgt), sw * sx * (lin0 - op0)], axis=1)
             J = np.concatenate([(sw * inside)[:, :, None] * dlin, (sw * sx * ~inside)[:, :, None] * dlin], axis=1)
             JtJ = np.einsum("nki,nkj->nij", J, J) + rho * eye
@@ -291,9 +309,9 @@ class OracleMPC:
                 g[:, None, :, None], (n, len(trials), H, 1)))[..., 0]
             cost0 = (r**2).sum(axis=1) + rho * (a**2).sum(axis=1)
             trial = np.clip(a[:, None, :] + np.array([f for _, f in trials])[None, :, None] * steps, -1.0, 1.0)
-            o_t, l_t, bad = self._simulate(core_l, op_l, v0_l, trial.reshape(n * nt, H), limits=True)
-            o_t = o_t.reshape(n, nt, H)
+            _, l_t, bad = self._simulate(core_l, op_l, v0_l, trial.reshape(n * nt, H), limits=True)
             l_t = l_t.reshape(n, nt, H)
+            o_t = _planned_opening(l_t)
             cost = (((sw[:, None, :] * (o_t - tgt[:, None, :])) ** 2).sum(axis=2)
                     + (((sw * sx)[:, None, :] * (l_t - o_t)) ** 2).sum(axis=2) + rho * (trial**2).sum(axis=2))
             cost = np.where(bad.reshape(n, nt), np.inf, cost)
