@@ -302,12 +302,15 @@ def test_seed_statistics_group_any_number_of_seeds_and_warn_per_model(tmp_path, 
     meta.update(training_record({}))
     meta["env_config"]["dt"] = 1e-5  # as if trained on an env with another step
     (models / "ppo_s3.json").write_text(json.dumps(meta))
+    old = json.loads((models / "sac_s11.json").read_text())
+    old.pop("env_config", None)  # as a model trained before the env-config record
+    (models / "sac_s11.json").write_text(json.dumps(old))
     assert main(["--quick", "--models", str(models), "--no-classical", "--episodes", "3",
                  "--results", str(tmp_path / "res")]) == 0
     err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("warning: ")]
-    assert len(err) == 8 and sum("ppo_s3: trained on another env config" in ln and "dt: model 1e-05" in ln
-                                 for ln in err) == 1
-    assert sum("predates the env-config record" in ln for ln in err) == 7
+    assert len(err) == 2, err  # the six others match the current env
+    assert sum("ppo_s3: trained on another env config" in ln and "dt: model 1e-05" in ln for ln in err) == 1
+    assert sum("sac_s11: model predates the env-config record" in ln for ln in err) == 1
     md = (tmp_path / "res" / "benchmark" / "benchmark.md").read_text()
     by = {r["controller"]: r for r in _read_csv(tmp_path / "res" / "benchmark" / "benchmark.csv")}
     ppo = next(ln for ln in md.splitlines() if ln.startswith("| ppo | 5 |"))
