@@ -195,7 +195,9 @@ def test_a_pruned_trial_stops_early(space_dir):
 
 
 def test_killed_worker_leaves_the_study_consistent_and_a_rerun_resumes_it(space_dir):
-    spec = _spec(space_dir, total_timesteps=2048, n_evaluations=4)
+    # no pruner: this test is about the kill and the resume; with the median pruner the retry may
+    # legitimately be pruned when the rerun's other trial reports first (seen once in CI)
+    spec = _spec(space_dir, total_timesteps=2048, n_evaluations=4, pruner="none")
     proc = hpo.mp_context().Process(target=hpo.tune_worker, args=(spec,))  # a worker process, as --jobs starts
     proc.start()
     ptr = space_dir / "runs" / "trial_0000" / "checkpoints" / "latest.json"
