@@ -1,9 +1,6 @@
-"""The structured 6x6 LU of physics/fast.py (_factor/_solve) against numpy.linalg.solve.
-
-_factor does partial pivoting on the Jacobian's near-chain pattern (JAC_PATTERN) and
-falls back to the general pivoted LU for pivot sequences outside the pattern's form; both
-must give the partial-pivoting solution of (I - cc J) t = b.
-"""
+"""The 6x6 pivoted LU of physics/fast.py (_factor/_solve) against numpy.linalg.solve:
+the partial-pivoting solution of (I - cc J) t = b, on the plant's Jacobians and on random
+matrices with the same nonzero pattern."""
 
 from __future__ import annotations
 
@@ -17,8 +14,9 @@ from piezohyd_gym.physics.core import initial_state  # noqa: E402
 from piezohyd_gym.physics.integrators import STATE_SCALE  # noqa: E402
 from piezohyd_gym.physics.model import Plant, load_params, rhs_jac  # noqa: E402
 
+# the nonzeros of rhs_jac: the diagonal and the near chain X1<->V1, V1<->P1, P1<->P2, P2<->X2/V2, X2<->V2
 PATTERN = np.eye(6, dtype=bool)
-for _i, _j in fast.JAC_PATTERN:
+for _i, _j in ((0, 1), (1, 0), (1, 2), (2, 1), (2, 3), (3, 2), (3, 4), (3, 5), (4, 5), (5, 3), (5, 4)):
     PATTERN[_i, _j] = True
 
 
@@ -51,11 +49,10 @@ def _numpy_scaled(J, cc, pk, b):
     return s * np.linalg.solve(Ws, b / s), np.linalg.cond(Ws)
 
 
-def _solve(J, cc, pk, b, general=False):
+def _solve(J, cc, pk, b):
     W = np.empty((6, 6))
     piv = np.empty(6, np.int64)
-    factor = fast._factor_general if general else fast._factor
-    assert factor(J, cc, pk.ratio, W, piv)
+    assert fast._factor(J, cc, pk.ratio, W, piv)
     t = np.empty(6)
     fast._solve(W, piv, pk.scale, b, t)
     return t, piv.copy()
@@ -63,7 +60,7 @@ def _solve(J, cc, pk, b, general=False):
 
 @pytest.mark.parametrize("kinematics", ["clamped_cavity", "free_sphere"])
 def test_jacobian_pattern(kinematics):
-    """rhs_jac and fast._rhs have no nonzero outside the pattern the LU exploits."""
+    """rhs_jac and fast._rhs have no nonzero outside the pattern the random matrices below use."""
     J, Jf, _ = _plant_jacobians(kinematics, 200, 0)
     for jac in (J, Jf):
         assert not np.any(jac[:, ~PATTERN]), np.argwhere(np.any(jac != 0, axis=0) & ~PATTERN)
@@ -71,7 +68,7 @@ def test_jacobian_pattern(kinematics):
 
 
 @pytest.mark.parametrize("kinematics", ["clamped_cavity", "free_sphere"])
-def test_structured_solve_matches_numpy(kinematics):
+def test_solve_matches_numpy(kinematics):
     J, _, pk = _plant_jacobians(kinematics, 300, 1)
     rng = np.random.default_rng(2)
     seen = set()
@@ -82,16 +79,11 @@ def test_structured_solve_matches_numpy(kinematics):
         ref, cond = _numpy_scaled(J[k], cc, pk, b)
         err = np.max(np.abs(t - ref) / STATE_SCALE) / np.max(np.abs(ref) / STATE_SCALE)
         assert err < 1e-12, (k, cc, err, cond)
-        # the same pivots and numbers as the general LU (partial pivoting, LAPACK order)
-        tg, pivg = _solve(J[k], cc, pk, b, general=True)
-        assert np.array_equal(piv, pivg) and np.array_equal(t, tg)
         seen.add(tuple(piv))
-    # both the pattern's pivots (0<->1, 4<->5 swaps or not) and the general fallback ran
-    pattern_form = {p for p in seen if p[1:4] == (1, 2, 3) and p[5] == 5}
-    assert len(pattern_form) >= 2 and len(seen - pattern_form) >= 1, seen
+    assert len(seen) >= 3, seen  # the pivoting took several row-exchange paths
 
 
-def test_random_pattern_matrices_and_fallback():
+def test_random_pattern_matrices():
     """Random matrices on the pattern, signs and magnitudes arbitrary (every pivot path)."""
     rng = np.random.default_rng(3)
     pk = fast.pack(Plant(load_params()))
@@ -105,8 +97,6 @@ def test_random_pattern_matrices_and_fallback():
         ref, cond = _numpy_scaled(J, cc, pk, b)
         err = np.max(np.abs(t - ref) / STATE_SCALE) / np.max(np.abs(ref) / STATE_SCALE)
         assert err < 1e-14 * max(cond, 1.0), (err, cond)
-        tg, pivg = _solve(J, cc, pk, b, general=True)
-        assert np.array_equal(piv, pivg) and np.array_equal(t, tg)
 
 
 def test_singular_matrix_is_reported():

@@ -403,33 +403,17 @@ def _rhs(c, og, kin, x, force, amb, rest, f, J, jac):
 
 
 # ================================================================= scaled pivoted LU
-# The Jacobian of model.rhs_jac is a near chain: X1<->V1, V1<->P1, P1<->P2, P2<->X2/V2,
-# X2<->V2 (JAC_PATTERN; the seat's contact force adds to J[V2, X2] and J[V2, V2] only).
-# In every column k of W = I - (cc J) * ratio only one row below the diagonal holds a
-# nonzero, so partial pivoting (LAPACK getf2: the first largest |W[i, k]|, i >= k) either
-# keeps row k or swaps it with that one row.  At the env's step the stiff piston makes it
-# swap rows 0/1 (|cc k_p / m_p| >> 1) and often rows 4/5; columns 1-3 keep their
-# diagonal.  _factor does partial pivoting on the pattern for exactly those pivot
-# sequences (swap or not at columns 0 and 4, none at 1-3), touching only the entries that
-# can be nonzero, and hands any other matrix (a swap at columns 1-3, a zero pivot) to the
-# general pivoted LU (_factor_general).  Either way the result *is* the partial-pivoting
-# LU: the same pivots and the same operations on the nonzeros (the general loops' updates
-# of structural zeros are exact no-ops for finite values), so the stability is partial
-# pivoting's (no diagonal-dominance argument is needed; tests/test_fast_solve.py checks
-# both paths against numpy.linalg.solve and against each other, bit for bit).  Both leave
-# the reciprocal pivots on W's diagonal, and _solve multiplies by them (and uses the
-# pattern's substitution whenever the pivots are of that form); error_model="numpy" drops
-# numba's division-by-zero checks (no zero divisor is reachable: zero pivots return first).
-# Measured: the factorization is latency-bound on its pivot chain (~50 ns either way), the
-# solve ~20 % faster alone; inside the TR-BDF2 step, where _rhs dominates, within noise.
-
-#: (row, column) of the off-diagonal nonzeros of rhs_jac that _factor/_solve exploit
-JAC_PATTERN = ((0, 1), (1, 0), (1, 2), (2, 1), (2, 3), (3, 2), (3, 4), (3, 5), (4, 5),
-               (5, 3), (5, 4))
+# LU with partial pivoting (LAPACK getf2's pivots) of W = I - (cc J) * ratio, in the state
+# scaling; the reciprocal pivots stay on W's diagonal and _solve multiplies by them.
+# error_model="numpy" drops numba's division-by-zero checks (no zero divisor is reachable:
+# a zero pivot returns False first).  Round 3 tried an LU specialised to the Jacobian's
+# near-chain pattern (X1<->V1, V1<->P1, P1<->P2, P2<->X2/V2, X2<->V2): bit for bit the
+# same, but no measurable gain inside the TR-BDF2 step (the pivot chain is latency-bound,
+# _rhs dominates), so the general LU stays, one code path.
 
 
 @njit(cache=True, error_model="numpy")
-def _factor_general(J, cc, ratio, W, piv):
+def _factor(J, cc, ratio, W, piv):
     """LU with partial pivoting (LAPACK getf2 order) of W = I - (cc J) * ratio, in place;
     the diagonal holds the reciprocal pivots 1 / U[k, k] (what _solve multiplies by).
 
@@ -471,148 +455,26 @@ def _factor_general(J, cc, ratio, W, piv):
 
 
 @njit(cache=True, error_model="numpy")
-def _factor(J, cc, ratio, W, piv):
-    """LU with partial pivoting of W = I - (cc J) * ratio, in place (LAPACK getf2's pivots
-    and operations; see the note above): on the pattern, or :func:`_factor_general`.
-
-    Returns False on an exactly zero pivot (singular, as getrf's info > 0)."""
-    # the entries the pattern's LU reads: the diagonal, JAC_PATTERN and the two fill-ins of
-    # the swaps, (0, 2) and (4, 3) (the general LU rebuilds all of W)
-    for i in range(6):
-        W[i, i] = 1.0 - cc * J[i, i] * ratio[i, i]
-    W[0, 1] = 0.0 - cc * J[0, 1] * ratio[0, 1]
-    W[1, 0] = 0.0 - cc * J[1, 0] * ratio[1, 0]
-    W[1, 2] = 0.0 - cc * J[1, 2] * ratio[1, 2]
-    W[2, 1] = 0.0 - cc * J[2, 1] * ratio[2, 1]
-    W[2, 3] = 0.0 - cc * J[2, 3] * ratio[2, 3]
-    W[3, 2] = 0.0 - cc * J[3, 2] * ratio[3, 2]
-    W[3, 4] = 0.0 - cc * J[3, 4] * ratio[3, 4]
-    W[3, 5] = 0.0 - cc * J[3, 5] * ratio[3, 5]
-    W[4, 5] = 0.0 - cc * J[4, 5] * ratio[4, 5]
-    W[5, 3] = 0.0 - cc * J[5, 3] * ratio[5, 3]
-    W[5, 4] = 0.0 - cc * J[5, 4] * ratio[5, 4]
-    W[0, 2] = 0.0
-    W[4, 3] = 0.0
-    if _factor_pattern(W, piv):
-        return True
-    return _factor_general(J, cc, ratio, W, piv)
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _elim(W, k, i, j0, j1):
-    """Eliminate W[i, k] by pivot row k (no swap): W[i, j] -= l W[k, j] for j in j0..j1-1.
-    Returns the reciprocal pivot, or 0 where partial pivoting would swap (|W[i, k]| >
-    |W[k, k]|) or the pivot is zero."""
-    d = W[k, k]
-    l = W[i, k]
-    if abs(l) > abs(d) or d == 0.0:
-        return 0.0
-    r = 1.0 / d
-    if l != 0.0:
-        l = l * r
-        W[i, k] = l
-        for j in range(j0, j1):
-            W[i, j] = W[i, j] - l * W[k, j]
-    return r
-
-
-@njit(cache=True, inline="always")
-def _swap_rows(W, a, b, j0, j1):
-    for j in range(j0, j1):
-        t = W[a, j]
-        W[a, j] = W[b, j]
-        W[b, j] = t
-
-
-@njit(cache=True, error_model="numpy")
-def _factor_pattern(W, piv):
-    """Partial pivoting on the pattern (W holds the diagonal, JAC_PATTERN and zeros at
-    (0, 2), (4, 3)); False where the pivots are not of the pattern's form (then W is left
-    half-factored, for _factor_general to rebuild)."""
-    # column 0: row 1 is the only candidate; rows 0 and 1 hold columns 0-2 only
-    p0 = 1 if abs(W[1, 0]) > abs(W[0, 0]) else 0
-    if p0:
-        _swap_rows(W, 0, 1, 0, 3)
-    r0 = _elim(W, 0, 1, 1, 3)
-    if r0 == 0.0:
-        return False
-    # columns 1-3: the diagonal must stay the pivot (W[4, 3] is zero)
-    r1 = _elim(W, 1, 2, 2, 3)
-    if r1 == 0.0:
-        return False
-    r2 = _elim(W, 2, 3, 3, 4)
-    if r2 == 0.0:
-        return False
-    r3 = _elim(W, 3, 5, 4, 6)
-    if r3 == 0.0:
-        return False
-    # column 4: row 5 is the only candidate (whole rows swap, the multiplier (5, 3) too)
-    p4 = 5 if abs(W[5, 4]) > abs(W[4, 4]) else 4
-    if p4 == 5:
-        _swap_rows(W, 4, 5, 3, 6)
-    r4 = _elim(W, 4, 5, 5, 6)
-    if r4 == 0.0 or W[5, 5] == 0.0:
-        return False
-    W[0, 0] = r0  # the reciprocal pivots, as _factor_general leaves them
-    W[1, 1] = r1
-    W[2, 2] = r2
-    W[3, 3] = r3
-    W[4, 4] = r4
-    W[5, 5] = 1.0 / W[5, 5]
-    piv[0] = p0
-    piv[1] = 1
-    piv[2] = 2
-    piv[3] = 3
-    piv[4] = p4
-    piv[5] = 5
-    return True
-
-
-@njit(cache=True, error_model="numpy")
 def _solve(W, piv, s, b, t):
     """t = s * (W^-1 (b / s)), W factored by :func:`_factor` (t may alias b)."""
     for i in range(6):
         t[i] = b[i] / s[i]
-    if piv[1] == 1 and piv[2] == 2 and piv[3] == 3 and piv[5] == 5:
-        # pivots of the pattern's form (only 0<->1 and 4<->5 swap): L has (1,0), (2,1),
-        # (3,2), (4,3), (5,3), (5,4), U the pattern plus (0,2); the general loops'
-        # other terms are zero times a finite value
-        if piv[0] == 1:
-            tmp = t[0]
-            t[0] = t[1]
-            t[1] = tmp
-        if piv[4] == 5:
-            tmp = t[4]
-            t[4] = t[5]
-            t[5] = tmp
-        t[1] = t[1] - W[1, 0] * t[0]
-        t[2] = t[2] - W[2, 1] * t[1]
-        t[3] = t[3] - W[3, 2] * t[2]
-        t[4] = t[4] - W[4, 3] * t[3]
-        t[5] = (t[5] - W[5, 3] * t[3]) - W[5, 4] * t[4]
-        t[5] = t[5] * W[5, 5]
-        t[4] = (t[4] - W[4, 5] * t[5]) * W[4, 4]
-        t[3] = ((t[3] - W[3, 4] * t[4]) - W[3, 5] * t[5]) * W[3, 3]
-        t[2] = (t[2] - W[2, 3] * t[3]) * W[2, 2]
-        t[1] = (t[1] - W[1, 2] * t[2]) * W[1, 1]
-        t[0] = ((t[0] - W[0, 1] * t[1]) - W[0, 2] * t[2]) * W[0, 0]
-    else:
-        for k in range(6):  # row interchanges
-            p = piv[k]
-            if p != k:
-                tmp = t[k]
-                t[k] = t[p]
-                t[p] = tmp
-        for i in range(1, 6):  # unit lower triangle
-            acc = t[i]
-            for j in range(i):
-                acc -= W[i, j] * t[j]
-            t[i] = acc
-        for i in range(5, -1, -1):  # upper triangle
-            acc = t[i]
-            for j in range(i + 1, 6):
-                acc -= W[i, j] * t[j]
-            t[i] = acc * W[i, i]
+    for k in range(6):  # row interchanges
+        p = piv[k]
+        if p != k:
+            tmp = t[k]
+            t[k] = t[p]
+            t[p] = tmp
+    for i in range(1, 6):  # unit lower triangle
+        acc = t[i]
+        for j in range(i):
+            acc -= W[i, j] * t[j]
+        t[i] = acc
+    for i in range(5, -1, -1):  # upper triangle
+        acc = t[i]
+        for j in range(i + 1, 6):
+            acc -= W[i, j] * t[j]
+        t[i] = acc * W[i, i]
     for i in range(6):
         t[i] = t[i] * s[i]
 
