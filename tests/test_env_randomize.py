@@ -73,10 +73,10 @@ def test_mapping_order_does_not_matter_and_preset_is_relative_to_the_seat_gap():
     b = make_randomization({"oil_volume_scale": 1.1, "damping_scale": ("uniform", 0.5, 2.0)})
     assert a == b and a.names() == ("oil_volume_scale", "damping_scale")
     assert hash(EnvConfig(randomize=a.as_specs())) == hash(EnvConfig(randomize=b.as_specs()))
-    assert preset("robust")["seat_gap_m"] == ("uniform", pytest.approx(0.95e-3), pytest.approx(1.05e-3))
+    assert preset("robust")["seat_gap_m"] == ("uniform", pytest.approx(0.995e-3), pytest.approx(1.005e-3))
     r = EnvConfig(randomize="robust", seat_gap_m=0.8e-3).randomize
     assert r.preset == "robust"
-    assert dict(r)["seat_gap_m"] == Dist("uniform", pytest.approx(0.76e-3), pytest.approx(0.84e-3))
+    assert dict(r)["seat_gap_m"] == Dist("uniform", pytest.approx(0.796e-3), pytest.approx(0.804e-3))
     assert set(PRESETS["robust"]) == set(VARIED)
 
 

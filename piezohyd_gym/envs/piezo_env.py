@@ -162,7 +162,7 @@ class PiezoHydraulicEnv(gym.Env):
     | `ogden_modulus_scale`     | logU(0.9, 1.1)                   |
     | `coercive_field_scale`    | logU(0.85, 1.15)                 |
     | `damping_scale`           | logU(0.5, 2)                     |
-    | `seat_gap_m`              | U(0.95, 1.05) x the `seat_gap_m` keyword |
+    | `seat_gap_m`              | U(0.995, 1.005) x the `seat_gap_m` keyword |
 
     Sensor noise and delay are wrappers (:mod:`piezohyd_gym.wrappers`):
     ``ObservationNoise(env, std=...)`` (Gaussian, in observation units, its own generator
@@ -281,6 +281,8 @@ class PiezoHydraulicEnv(gym.Env):
       stays ``PiezoHydraulic-v0``; the dynamics are not, so the shipped models were
       retrained and results compare only within one version of the package (the model
       ``.json`` files record the env config they were trained on).
+    * v0 (package round 4): the ``"robust"`` preset's seat gap narrowed from +-5 % to
+      +-0.5 % of ``seat_gap_m`` (the default dynamics are unchanged).
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": RENDER_FPS}

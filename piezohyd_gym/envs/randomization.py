@@ -36,11 +36,18 @@ name                        distribution                why
 ``ogden_modulus_scale``     logU(0.9, 1.1)              membrane stiffness +-10 % (rubber batch)
 ``coercive_field_scale``    logU(0.85, 1.15)            stack hysteresis +-15 % (PZT batch)
 ``damping_scale``           logU(0.5, 2)                damping within a factor 2 (poorly known)
-``seat_gap_m``              U(0.95, 1.05) ``seat_gap_m``  seat gap +-5 % of the ``seat_gap_m`` keyword
+``seat_gap_m``              U(0.995, 1.005) ``seat_gap_m`` seat gap +-0.5 % (+-5 um) of the keyword
 ==========================  ==========================  =====================================
 
-The seat gap of a preset is relative to the ``seat_gap_m`` keyword (+-5 % about it); every
-other entry is absolute.  :func:`preset` gives a preset's specs (for the benchmark).
+The seat gap of a preset is relative to the ``seat_gap_m`` keyword (+-0.5 % about it); every
+other entry is absolute.  The ranges are chosen so that each parameter alone, at either end
+of its range, costs the best classical controller (inverse FF + DOB) a comparable amount:
+settled RMSE 0.026 nominal, 0.03-0.09 at one parameter's extreme
+(``python -m piezohyd_gym.studies.sensitivity``, ``results/robust_sensitivity.md``).  The
+seat gap is unobservable from the displacement sensor and the jet closes over the first
+100 um of gap, so +-5 % (+-50 um, the first version of the preset) made the column a
+measurement of the gap alone (0.38-0.53 at its ends); +-0.5 % is an assembly shimmed against
+the no-flow point.  Wider gaps are one mapping away: ``randomize={"seat_gap_m": ...}``.  :func:`preset` gives a preset's specs (for the benchmark).
 """
 
 from __future__ import annotations
@@ -69,7 +76,7 @@ PRESETS: dict[str, dict[str, tuple[str, float, float]]] = {
         "ogden_modulus_scale": ("loguniform", 0.9, 1.1),
         "coercive_field_scale": ("loguniform", 0.85, 1.15),
         "damping_scale": ("loguniform", 0.5, 2.0),
-        "seat_gap_m": ("uniform", 0.95, 1.05),  # x seat_gap_m
+        "seat_gap_m": ("uniform", 0.995, 1.005),  # x seat_gap_m: +-5 um at 1 mm
     },
 }
 _RELATIVE_TO_SEAT_GAP = ("seat_gap_m",)
