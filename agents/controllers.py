@@ -143,14 +143,24 @@ def _design(lin: ActuatorParams, x0: float, ambient: float) -> FeedforwardDesign
 
     p = ambient + float(dia.pressure(np.array(x2), lin.diaphragm))
     F = lin.stack.force_per_volt * v0
-    x = np.array([[(F - (p - op.rest_pa[0]) * lin.stack.piston_area_m2) / lin.stack.stiffness_n_per_m, 0.0, p, p, x2, 0.0]])
+    x = _static_state(plant, op, (F - (p - op.rest_pa[0]) * lin.stack.piston_area_m2) / lin.stack.stiffness_n_per_m, p, x2)
     _, J = rhs_jac(plant, op, x, np.array([F]))
-    b = np.zeros(6)
+    b = np.zeros(plant.nx)
     b[V1] = lin.stack.force_per_volt / plant.m_p
     w = 2 * np.pi * 5.0  # [rad/s] well below every pole: first-order expansion holds
-    H = np.linalg.solve(1j * w * np.eye(6) - J[0], b)[X2]
+    H = np.linalg.solve(1j * w * np.eye(plant.nx) - J[0], b)[X2]
     delay = float(-np.angle(H) / w)
     return FeedforwardDesign(x0_m=x0, v0_v=v0, gain_m_per_v=gain, delay_s=delay, ambient_pa=ambient)
+
+
+def _static_state(plant, op, x1: float, p: float, x2: float) -> np.ndarray:
+    """The (1, plant.nx) state at rest in motion: piston x1, both pressures p, apex x2 (no
+    velocity, no nozzle flow: also the 7-state model's with [fluid] nozzle_inertance = "slug")."""
+    from piezohyd_gym.physics.model import P1, P2, X1, X2
+
+    x = plant.rest_state(op)
+    x[:, X1], x[:, P1], x[:, P2], x[:, X2] = x1, p, p, x2
+    return x
 
 
 def dominant_mode(params: ActuatorParams, x0_m: float, ambient_pa: float = NOMINAL_AMBIENT_PA) -> tuple[float, float]:
@@ -177,7 +187,7 @@ def _mode(params: ActuatorParams, x0: float, ambient: float) -> tuple[float, flo
     op = plant.operating_point(ambient, n=1)
     x2 = op.x2_rest_m[0] + x0
     p = ambient + float(dia.pressure(np.array(x2), params.diaphragm))
-    x = np.array([[(F - (p - op.rest_pa[0]) * params.stack.piston_area_m2) / params.stack.stiffness_n_per_m, 0.0, p, p, x2, 0.0]])
+    x = _static_state(plant, op, (F - (p - op.rest_pa[0]) * params.stack.piston_area_m2) / params.stack.stiffness_n_per_m, p, x2)
     _, J = rhs_jac(plant, op, x, np.array([F]))
     ev = np.linalg.eigvals(J[0])
     osc = ev[ev.imag > 1e-6 * np.abs(ev)]

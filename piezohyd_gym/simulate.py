@@ -20,7 +20,7 @@ from .physics.bounds import (
 )
 from .physics.core import advance, initial_state
 from .physics.choices import METHOD
-from .physics.model import P1, P2, V2, X1, X2, get_plant
+from .physics.model import MN, NX, P1, P2, V2, X1, X2, get_plant
 from .physics.seat import SeatParams, contact_force
 from .physics.params import ActuatorParams
 from .physics.stack import field_from_voltage
@@ -35,7 +35,9 @@ class SimulationResult:
     ``displacement`` is the diaphragm displacement from its biased rest position (what the
     paper's probe measured); ``diaphragm_position`` is measured from the unstretched
     membrane.  ``polarization`` is ``None`` for the linear stack.  ``seat_gap_m`` and
-    ``contact_force_n`` are filled only when the run had a valve seat (``seat=``).
+    ``contact_force_n`` are filled only when the run had a valve seat (``seat=``);
+    ``nozzle_flow`` only when the parameter set has the nozzle oil's inertia
+    (``[fluid] nozzle_inertance = "slug"``: the nozzle mass flow is then a state).
     """
 
     t: np.ndarray  # [s] sample times, shape (T,)
@@ -51,6 +53,7 @@ class SimulationResult:
     params: ActuatorParams
     seat_gap_m: np.ndarray | None = None  # [m] apex-to-seat gap (negative: penetration); only with a seat
     contact_force_n: np.ndarray | None = None  # [N] seat contact force on the diaphragm; only with a seat
+    nozzle_flow: np.ndarray | None = None  # [kg/s] nozzle mass flow P1 -> P2; only with nozzle_inertance = "slug"
 
 
 def _diverged(bad: dict[str, np.ndarray], k: int, dt: float, substeps: int, method: str) -> None:
@@ -173,7 +176,7 @@ def simulate(
     op = plant.operating_point(amb, n=n, variation=variation, seat=seat)
 
     state = initial_state(plant, op)
-    xs = np.empty((T, n, 6))
+    xs = np.empty((T, n, plant.nx))
     forces = np.empty((T, n))
     pol = np.empty((T, n)) if plant.hem is not None else None
     x2_lim = displacement_at_stretch(STATE_BOUNDS.max_stretch, plant.params.diaphragm)
@@ -206,6 +209,7 @@ def simulate(
         ambient_pressure=op.ambient_pa if batched else op.ambient_pa[0],
         params=plant.params,
         **_seat_outputs(op, xs, out),
+        **({} if plant.nx == NX else {"nozzle_flow": out(xs[..., MN])}),
     )
 
 

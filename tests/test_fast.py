@@ -103,9 +103,12 @@ ALL_CHOICES = [
 
 
 def test_all_choice_tables_are_covered():
-    # the product above covers every table of choices.py that the physics reads
-    assert {ch.METHOD, ch.STACK_MODEL, ch.KINEMATICS, ch.BULK_MODULUS_MODEL, ch.BIAS_MODE} == set(
-        ch.PARAM_CHOICES) | {ch.METHOD}
+    # the product above covers every table of choices.py that the physics reads, except
+    # [fluid] nozzle_inertance: the compiled path implements only its "none" (the 6-state
+    # model, which every case here is) and refuses "slug" by name (tests/test_nozzle_inertance.py)
+    assert {ch.METHOD, ch.STACK_MODEL, ch.KINEMATICS, ch.BULK_MODULUS_MODEL, ch.BIAS_MODE,
+            ch.NOZZLE_INERTANCE} == set(ch.PARAM_CHOICES) | {ch.METHOD}
+    assert load_params().fluid.nozzle_inertance == "none"
     assert len(ALL_CHOICES) == len(ch.METHOD.values) * 2 * 2 * 2 * (1 + 2)
 
 

@@ -195,6 +195,11 @@ BAD_VALUES = [
      "piston_area_m2 = 0.0015483025233951938): the orifice area must be below sqrt(1 + loss_coefficient) "
      "times the piston area"),
     ("fluid", "bulk_modulus_model", 1, "[fluid] bulk_modulus_model must be one of ('constant', 'entrained_air'), got 1"),
+    ("fluid", "nozzle_inertance", "inertia", "[fluid] nozzle_inertance must be one of ('none', 'slug'), got 'inertia'"),
+    ("fluid", "nozzle_inertance", True, "[fluid] nozzle_inertance must be one of ('none', 'slug'), got True"),
+    ("fluid", "orifice_length_m", 0.0, "[fluid] orifice_length_m must be > 0, got 0.0"),
+    ("fluid", "orifice_length_m", "4 mm", "[fluid] orifice_length_m must be a number, got '4 mm'"),
+    ("fluid", "orifice_length_m", 4.0, "[fluid] orifice_length_m must be <= 1 (sanity bound), got 4.0"),
     ("stack", "n_layers", 44.0, "[stack] n_layers must be an integer, got 44.0"),
     ("stack", "n_layers", 0, "[stack] n_layers must be >= 1, got 0"),
     ("stack", "mass_kg", float("nan"), "[stack] mass_kg must be finite, got nan"),

@@ -158,7 +158,7 @@ def _key_cache_on_dependencies(module) -> None:
 
 def fused_supported(params: F.EnvParams) -> str | None:
     """``None`` if the fused step can run ``params`` on this installation, else why not."""
-    if _core.resolve_backend() != "numba":
+    if _core.resolve_backend(plant=params.plant) != "numba":  # nozzle_inertance: numpy (or refused)
         return "the physics backend is numpy"
     try:
         _kernels()

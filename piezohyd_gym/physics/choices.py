@@ -16,6 +16,8 @@ Switches of a parameter set (a TOML key ``[section] field``):
 ==============================  ===========================================================
 ``[stack] model``               :data:`STACK_MODEL`
 ``[fluid] bulk_modulus_model``  :data:`BULK_MODULUS_MODEL`
+``[fluid] nozzle_inertance``    :data:`NOZZLE_INERTANCE` (NumPy path only: ``fast.py`` refuses
+                                ``"slug"`` by name, the backend ``"auto"`` runs it on NumPy)
 ``[diaphragm] kinematics``      :data:`KINEMATICS`
 ``[operating] bias_mode``       :data:`BIAS_MODE`
 ==============================  ===========================================================
@@ -44,6 +46,7 @@ __all__ = [
     "Choice",
     "STACK_MODEL",
     "BULK_MODULUS_MODEL",
+    "NOZZLE_INERTANCE",
     "KINEMATICS",
     "BIAS_MODE",
     "METHOD",
@@ -146,6 +149,19 @@ BULK_MODULUS_MODEL = Choice(
     ),
 )
 
+NOZZLE_INERTANCE = Choice(
+    "fluid",
+    "nozzle_inertance",
+    (
+        ("none", "no oil inertia in the nozzle: the flow is algebraic, m' = (P1 - P2)/R_f (the paper; 6 states)"),
+        (
+            "slug",
+            "the oil slug in the orifice has inertia: (L/A_o) dm'/dt = P1 - P2 - R_f m', L = orifice_length_m "
+            "(a 7th state, the nozzle mass flow; NumPy reference path only, see fluid.py)",
+        ),
+    ),
+)
+
 KINEMATICS = Choice(
     "diaphragm",
     "kinematics",
@@ -190,6 +206,6 @@ BACKEND = Choice(
 )
 
 #: the switches of a parameter set, in section order
-PARAM_CHOICES: tuple[Choice, ...] = (STACK_MODEL, BULK_MODULUS_MODEL, KINEMATICS, BIAS_MODE)
+PARAM_CHOICES: tuple[Choice, ...] = (STACK_MODEL, BULK_MODULUS_MODEL, NOZZLE_INERTANCE, KINEMATICS, BIAS_MODE)
 #: the switches of a run
 RUN_CHOICES: tuple[Choice, ...] = (METHOD, BACKEND)

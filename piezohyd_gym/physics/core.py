@@ -16,6 +16,11 @@ compiled (numba) version of the same numerics (they differ by rounding only, ~1e
 relative).  The module default :data:`BACKEND` is ``"auto"`` (numba if it is installed, else NumPy), overridden by the
 environment variable ``PIEZOHYD_BACKEND=numpy|numba|auto`` at import and per call by
 ``advance(..., backend="numpy")``.
+
+The compiled path implements the paper's 6-state model only.  A plant with the nozzle oil's
+inertia (``[fluid] nozzle_inertance = "slug"``, 7 states) runs on the NumPy reference path:
+``"auto"`` picks it for that plant (one ``RuntimeWarning`` per process, naming the option),
+``"numba"`` raises ``ValueError`` naming ``nozzle_inertance`` (:func:`resolve_backend`).
 """
 
 from __future__ import annotations
@@ -30,7 +35,7 @@ import numpy as np
 from .choices import BACKEND as _BACKEND_CHOICE
 from .choices import METHOD
 from .integrators import step
-from .model import V2, X2, OperatingPoint, Plant
+from .model import NX, V2, X2, OperatingPoint, Plant
 from .stack import field_from_voltage, linear_force
 
 __all__ = ["CoreState", "initial_state", "advance", "stack_force", "BACKEND", "BACKENDS", "resolve_backend"]
@@ -49,6 +54,7 @@ _fast = None  # piezohyd_gym.physics.fast, imported on first use (numba start-up
 
 
 _warned_slow = False
+_warned_inertance = False
 
 
 def _warn_slow_path(reason: str) -> None:
@@ -65,13 +71,39 @@ def _warn_slow_path(reason: str) -> None:
         )
 
 
-def resolve_backend(backend: str | None = None) -> str:
+def _warn_inertance(plant: Plant) -> None:
+    """Warn once per process that a plant with the nozzle inertance runs on the NumPy path."""
+    global _warned_inertance
+    if not _warned_inertance:
+        _warned_inertance = True
+        warnings.warn(
+            f"[fluid] nozzle_inertance = {plant.nozzle_inertance!r} (the 7-state model) runs on the NumPy "
+            "reference path: the compiled (numba) backend implements only nozzle_inertance = 'none'; "
+            "pass backend='numpy' or set PIEZOHYD_BACKEND=numpy to choose it and silence this warning",
+            RuntimeWarning,
+            stacklevel=4,
+        )
+
+
+def resolve_backend(backend: str | None = None, plant: Plant | None = None) -> str:
     """The backend a call with ``backend`` uses: ``"numpy"`` or ``"numba"``.
 
     ``"auto"`` without a working numba falls back to NumPy with one ``RuntimeWarning`` per
     process; ``"numpy"`` (argument or ``PIEZOHYD_BACKEND``) is the reference path, silently.
+    With ``plant``: a plant the compiled path does not implement (``[fluid] nozzle_inertance
+    = "slug"``) resolves ``"auto"`` to ``"numpy"`` (one ``RuntimeWarning`` per process naming
+    the option) and refuses ``"numba"`` with a ``ValueError`` naming it.
     """
     b = BACKEND if backend is None else backend
+    if plant is not None and plant.nx != NX and b in ("auto", "numba"):
+        if b == "numba":
+            raise ValueError(
+                f"backend 'numba' does not implement [fluid] nozzle_inertance = {plant.nozzle_inertance!r} "
+                "(the 7-state model with the nozzle flow): use backend 'numpy', or 'auto', which runs "
+                "such a plant on the NumPy reference path"
+            )
+        _warn_inertance(plant)
+        return "numpy"
     if b == "auto":
         if _HAVE_NUMBA:
             return "numba"
@@ -104,7 +136,7 @@ def _fast_module(strict: bool):
 
 @dataclass(frozen=True)
 class CoreState:
-    x: np.ndarray  # (N, 6) ODE state, see model.py
+    x: np.ndarray  # (N, plant.nx) ODE state, see model.py (6 states, 7 with the nozzle inertance)
     hysterons: np.ndarray | None  # (N, M) hysteron fractions, or None for the linear stack
     voltage_v: np.ndarray  # (N,) [V] voltage at this sample
     force_n: np.ndarray  # (N,) [N] stack blocked force at this sample
@@ -163,7 +195,8 @@ def advance(
     """Advance all actuators by one sample ``dt`` [s] to the new voltages ``voltage_v`` (N,).
 
     ``backend``: ``"numpy"`` (reference), ``"numba"`` (compiled) or ``"auto"``; ``None``
-    uses the module default :data:`BACKEND`.
+    uses the module default :data:`BACKEND`.  A plant with the nozzle inertance runs on
+    NumPy under ``"auto"`` and is refused by ``"numba"`` (:func:`resolve_backend`).
 
     A singular linear solve in some row does not stop the batch: the rows are then
     advanced one by one, and a row whose own solve fails gets a NaN state (its stack
@@ -197,7 +230,7 @@ def advance(
 
 
 def _advance(plant, op, state, voltage_v, dt, substeps, method, backend) -> CoreState:
-    if resolve_backend(backend) == "numba":
+    if resolve_backend(backend, plant) == "numba":
         v = np.asarray(voltage_v, float)
         x0 = state.x
         fast = _fast_module(strict=(BACKEND if backend is None else backend) == "numba")

@@ -135,6 +135,9 @@ def pack(plant: Plant) -> Packed:
         return pk
     p = plant.params
     f, d, s, hy = p.fluid, p.diaphragm, p.stack, p.hysteresis
+    if f.nozzle_inertance != "none":  # the kernels are the 6-state model (core.resolve_backend)
+        raise ValueError(f"the compiled (numba) kernels do not implement [fluid] nozzle_inertance = "
+                         f"{f.nozzle_inertance!r}: run this plant on the NumPy reference path")
     kin = ch.KINEMATICS.code(d.kinematics)
     ferro = ch.STACK_MODEL.code(s.model)
     if (ferro == STACK_FERRO) != (plant.hem is not None):

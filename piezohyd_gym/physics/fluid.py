@@ -20,13 +20,31 @@ Bulk modulus, ``bulk_modulus_model`` (:data:`~piezohyd_gym.physics.choices.BULK_
   pressure stiffens the oil, so less of the piston's swept volume is lost to compression.
   ``P_abs`` is floored at :data:`MIN_ABS_PRESSURE_PA` (below it the oil would cavitate; the
   environment terminates there).
+
+Nozzle flow, ``nozzle_inertance`` (:data:`~piezohyd_gym.physics.choices.NOZZLE_INERTANCE`):
+
+* ``"none"`` (default, the paper): the mass flow through the nozzle is algebraic,
+  ``m' = (P1 - P2) / R_f``.
+* ``"slug"``: the oil in the orifice is a slug of area ``A_o`` and effective length
+  ``L = orifice_length_m``.  Its momentum balance, ``rho L A_o dv/dt = A_o (P1 - P2) - A_o R_v Q``
+  with ``Q = A_o v`` and ``R_v = rho R_f``, is in volume flow ``I dQ/dt = P1 - P2 - R_v Q`` with
+  the inertance ``I = rho L / A_o`` [kg/m^4] (:func:`nozzle_inertance`), and in the model's
+  mass flow ``m' = rho Q``::
+
+      (L / A_o) dm'/dt = (P1 - P2) - R_f m'        [L / A_o in 1/m, m' in kg/s, R_f in Pa s/kg]
+
+  so ``m'`` becomes the 7th ODE state (:data:`~piezohyd_gym.physics.model.MN`).  The slug
+  relaxes to the algebraic flow in ``I / R_v = L / (A_o R_f)`` (0.46 ms for 4 mm in the shipped
+  sets) and rings with the chamber compliances at ``w^2 = (1/C1 + 1/C2') / I``.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from .choices import BULK_MODULUS_MODEL
+from .choices import BULK_MODULUS_MODEL, NOZZLE_INERTANCE
 from .params import FluidParams, nozzle_loss_factor
 
 __all__ = [
@@ -35,6 +53,8 @@ __all__ = [
     "dbulk_modulus",
     "compression_integral",
     "nozzle_resistance",
+    "orifice_area",
+    "nozzle_inertance",
 ]
 
 MIN_ABS_PRESSURE_PA = 10e3  # [Pa] floor of the absolute pressure in the air law
@@ -95,3 +115,21 @@ def nozzle_resistance(f: FluidParams, piston_area_m2: float) -> float:
     frozen at the nominal flow ``Q_nom`` (the paper found the flow dependence negligible).
     """
     return float(f.nominal_flow_m3_per_s * nozzle_loss_factor(f, piston_area_m2))
+
+
+def orifice_area(f: FluidParams) -> float:
+    """Orifice area ``A_o = pi (d_o / 2)^2`` [m^2]."""
+    return math.pi * (0.5 * f.orifice_diameter_m) ** 2
+
+
+def nozzle_inertance(f: FluidParams) -> float:
+    """Volume-flow inertance of the nozzle oil ``I = rho L / A_o`` [kg/m^4] (``P = I dQ/dt``).
+
+    0 with ``nozzle_inertance = "none"`` (the flow is algebraic); with ``"slug"``, ``L`` is
+    ``orifice_length_m``.  The model integrates the mass flow, whose inertance is ``I / rho = L / A_o``.
+    """
+    return NOZZLE_INERTANCE.pick(
+        f.nozzle_inertance,
+        none=lambda: 0.0,
+        slug=lambda: f.density_kg_per_m3 * f.orifice_length_m / orifice_area(f),
+    )()

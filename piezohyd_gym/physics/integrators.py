@@ -28,24 +28,35 @@ from __future__ import annotations
 import numpy as np
 
 from .choices import METHOD
-from .model import NX, V1, OperatingPoint, Plant, rhs, rhs_jac
+from .model import NX, NX_INERTANCE, V1, OperatingPoint, Plant, rhs, rhs_jac
 
-__all__ = ["METHODS", "step", "STATE_SCALE"]
+__all__ = ["METHODS", "step", "STATE_SCALE", "NOZZLE_FLOW_SCALE", "state_scale"]
 
 #: the integrator names, from the one table :data:`piezohyd_gym.physics.choices.METHOD`
 METHODS = METHOD.values
 TRBDF2_GAMMA = 2.0 - np.sqrt(2.0)
 GAMMA = 1.0 + 1.0 / np.sqrt(2.0)
-#: typical magnitudes of the states, used to scale the linear solves
+#: typical magnitudes of the states, used to scale the linear solves (the paper's 6 states;
+#: fast.py packs exactly these)
 STATE_SCALE = np.array([1e-5, 1e-2, 1e5, 1e5, 1e-3, 1.0])
+#: [kg/s] typical nozzle mass flow, the 7th state's scale (nozzle_inertance = "slug"): the
+#: piston at 1e-2 m/s pushes rho A_pi v1 = 1.2e-2 kg/s
+NOZZLE_FLOW_SCALE = 1e-2
 
-_EYE = np.eye(NX)
+_SCALES = {NX: STATE_SCALE, NX_INERTANCE: np.append(STATE_SCALE, NOZZLE_FLOW_SCALE)}
+_EYES = {n: np.eye(n) for n in _SCALES}
+
+
+def state_scale(nx: int) -> np.ndarray:
+    """The scale vector of a state of ``nx`` entries (``plant.nx``: 6, or 7 with the nozzle flow)."""
+    return _SCALES[nx]
 
 
 def _solver(J: np.ndarray, c: float):
     """Factor ``W = I - c J`` (scaled) once; return a function solving ``W k = b``."""
-    s = STATE_SCALE
-    W = _EYE - c * J * (s[None, :] / s[:, None])[None]  # D^-1 W D
+    nx = J.shape[-1]
+    s = _SCALES[nx]
+    W = _EYES[nx] - c * J * (s[None, :] / s[:, None])[None]  # D^-1 W D
     # batched LU via solve on the stacked right-hand sides (numpy factors each call; the
     # second stage re-factors -- cheap at 6x6, see `perf` for the chain-structured solver)
     def solve(b: np.ndarray) -> np.ndarray:
@@ -64,7 +75,7 @@ def step(
     h: float,
     method: str = "trbdf2",
 ) -> np.ndarray:
-    """Advance states ``x`` (N, 6) by ``h`` seconds; the force ramps ``force0 -> force1``."""
+    """Advance states ``x`` (N, plant.nx) by ``h`` seconds; the force ramps ``force0 -> force1``."""
     if method == "trbdf2":
         g = TRBDF2_GAMMA
         d = 0.5 * g  # = (1 - g)/(2 - g): both stages share the matrix I - d h J

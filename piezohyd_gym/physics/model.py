@@ -1,6 +1,6 @@
 """The coupled actuator model: state, right-hand side and Jacobian, batched.
 
-State ``x`` of shape ``(N, 6)``, one row per actuator (index constants below)::
+State ``x`` of shape ``(N, plant.nx)``, one row per actuator (index constants below)::
 
     x1 [m]    piston displacement from the biased rest position (positive compresses oil)
     v1 [m/s]  piston velocity
@@ -8,13 +8,20 @@ State ``x`` of shape ``(N, 6)``, one row per actuator (index constants below)::
     P2 [Pa]   pressure of the fluid element at the diaphragm
     x2 [m]    diaphragm apex displacement from the *unstretched* membrane
     v2 [m/s]  diaphragm velocity
+    m' [kg/s] nozzle mass flow, P1 -> P2 (index MN; only with [fluid] nozzle_inertance = "slug")
+
+``plant.nx`` is :data:`NX` = 6 for the paper's nozzle (``nozzle_inertance = "none"``, the
+default) and 7 with the oil slug's inertia (``"slug"``).
 
 Equations (paper eqs. 1, 4, 8-16; see ``shared/docs/model-notes.md``)::
 
     m_p x1'' + c_p x1' + k_p x1 = F_act(t) - (P1 - P_rest) A_pi
-    P1' = beta(P1) / (rho V1) * (rho A_pi v1 - (P1 - P2)/R_f)
-    P2' = beta(P2) / (rho V2(x2)) * ((P1 - P2)/R_f - rho A_eff(x2) v2),  V2 = V20 + V_d(x2)
+    P1' = beta(P1) / (rho V1) * (rho A_pi v1 - m')
+    P2' = beta(P2) / (rho V2(x2)) * (m' - rho A_eff(x2) v2),  V2 = V20 + V_d(x2)
     m_r x2'' + c_r x2' = A_eff(x2) * ((P2 - P0) - P_el(x2))
+
+    m' = (P1 - P2) / R_f                          ("none": algebraic, the paper)
+    (L / A_o) d(m')/dt = (P1 - P2) - R_f m'       ("slug": a state; see physics/fluid.py)
 
 ``P_rest`` is the internal rest (bias) pressure: the accumulator preload balances it on
 the piston, so only its change pushes back.  ``F_act`` is the stack's blocked force
@@ -36,17 +43,21 @@ import numpy as np
 
 from . import diaphragm as dia
 from . import fluid as fl
-from .choices import BIAS_MODE, STACK_MODEL
+from .choices import BIAS_MODE, NOZZLE_INERTANCE, STACK_MODEL
 from .params import ActuatorParams, read_params_and_source
 from .stack import HEMGrid, hem_grid
 from . import seat as seat_mod
 from .seat import SeatParams
 from .variation import DEFAULT_SEAT_GAP_M, Variation, make_variation
 
-__all__ = ["Plant", "get_plant", "load_params", "OperatingPoint", "X1", "V1", "P1", "P2", "X2", "V2", "NX", "rhs", "rhs_jac"]
+__all__ = ["Plant", "get_plant", "load_params", "OperatingPoint", "X1", "V1", "P1", "P2", "X2", "V2", "MN", "NX",
+           "NX_INERTANCE", "rhs", "rhs_jac"]
 
-X1, V1, P1, P2, X2, V2 = range(6)
+X1, V1, P1, P2, X2, V2, MN = range(7)
+#: states of the paper's model (``nozzle_inertance = "none"``): x1, v1, P1, P2, x2, v2
 NX = 6
+#: states with the nozzle oil's inertia (``"slug"``): the nozzle mass flow ``MN`` added
+NX_INERTANCE = 7
 
 
 @dataclass(frozen=True)
@@ -113,6 +124,11 @@ class Plant:
         self.v1 = f.chamber1_volume_m3
         self.v20 = f.chamber2_volume_m3
         self.r_f = fl.nozzle_resistance(f, s.piston_area_m2)
+        # nozzle oil: (L / A_o) d(m')/dt = P1 - P2 - R_f m' with "slug"; algebraic m' otherwise
+        self.nozzle_inertance = NOZZLE_INERTANCE.check(f.nozzle_inertance, "[fluid] nozzle_inertance")
+        self.nx = NOZZLE_INERTANCE.pick(f.nozzle_inertance, none=lambda: NX, slug=lambda: NX_INERTANCE)()
+        #: [m] A_o / L, the inverse mass-flow inertance of the slug (0: no inertance state)
+        self.inv_l_n = 0.0 if self.nx == NX else fl.orifice_area(f) / f.orifice_length_m
         self.m_r = d.mass_kg
         self.c_r = d.damping_n_s_per_m
         self.hem: HEMGrid | None = STACK_MODEL.pick(
@@ -264,8 +280,8 @@ class Plant:
         return derived(op, self, "hem_p0", compute)
 
     def rest_state(self, op: OperatingPoint) -> np.ndarray:
-        """Equilibrium state at zero voltage, shape (N, 6)."""
-        x = np.zeros((op.n, NX))
+        """Equilibrium state at zero voltage, shape (N, nx) (no nozzle flow)."""
+        x = np.zeros((op.n, self.nx))
         x[:, P1] = op.rest_pa
         x[:, P2] = op.rest_pa
         x[:, X2] = op.x2_rest_m
@@ -327,18 +343,25 @@ def get_plant(params: ActuatorParams | str | None = None) -> Plant:
 
 
 def rhs(plant: Plant, op: OperatingPoint, x: np.ndarray, force_n: np.ndarray) -> np.ndarray:
-    """Time derivative ``x'`` for state ``x`` (N, 6) and stack force ``force_n`` (N,)."""
+    """Time derivative ``x'`` for state ``x`` (N, nx) and stack force ``force_n`` (N,)."""
     return rhs_jac(plant, op, x, force_n, jacobian=False)[0]
 
 
 def rhs_jac(
     plant: Plant, op: OperatingPoint, x: np.ndarray, force_n: np.ndarray, jacobian: bool = True
 ) -> tuple[np.ndarray, np.ndarray | None]:
-    """Right-hand side (N, 6) and, if asked, its Jacobian d f/d x (N, 6, 6).
+    """Right-hand side (N, nx) and, if asked, its Jacobian d f/d x (N, nx, nx).
 
-    ``d f / d F_act`` is constant: ``1/m_p`` in row ``V1`` (used for the input's time
-    derivative in the Rosenbrock step).
+    ``nx = plant.nx`` (6, or 7 with the nozzle inertance); another width of ``x`` raises
+    ``ValueError``.  ``d f / d F_act`` is constant: ``1/m_p`` in row ``V1`` (used for the
+    input's time derivative in the Rosenbrock step).
     """
+    nx = plant.nx
+    if x.ndim != 2 or x.shape[1] != nx:
+        raise ValueError(
+            f"state x must have shape (N, {nx}) for this plant ([fluid] nozzle_inertance = "
+            f"{plant.nozzle_inertance!r}), got {x.shape}"
+        )
     pf = plant.params.fluid
     pd = plant.params.diaphragm
     var = op.variation
@@ -354,7 +377,8 @@ def rhs_jac(
     vol2 = v20_m3 + dia.volume(x2, pd)
     aeff = dia.area(x2, pd)
     pel = mus * dia.pressure(x2, pd)
-    q_n = (p1 - p2) / plant.r_f  # [kg/s] nozzle mass flow
+    slug = nx != NX
+    q_n = x[:, MN] if slug else (p1 - p2) / plant.r_f  # [kg/s] nozzle mass flow
     in1 = plant.rho * plant.a_pi * v1 - q_n
     in2 = q_n - plant.rho * aeff * v2
     net = p2 - op.ambient_pa - pel
@@ -366,6 +390,8 @@ def rhs_jac(
     f[:, P2] = beta2 * in2 / (plant.rho * vol2)
     f[:, X2] = v2
     f[:, V2] = (aeff * net - c_r * v2) / plant.m_r
+    if slug:
+        f[:, MN] = plant.inv_l_n * (p1 - p2 - plant.r_f * q_n)
     if op.seat is not None:
         _, _, _, seat_dx2, seat_dv2 = terms = seat_mod.seat_terms(
             op.seat, op.ambient_pa, var.seat_gap_m, op.x2_rest_m, x2, v2
@@ -375,18 +401,27 @@ def rhs_jac(
         return f, None
 
     n = x.shape[0]
-    J = np.zeros((n, NX, NX))
+    J = np.zeros((n, nx, nx))
     J[:, X1, V1] = 1.0
     J[:, V1, X1] = -plant.k_p / plant.m_p
     J[:, V1, V1] = -c_p / plant.m_p
     J[:, V1, P1] = -plant.a_pi / plant.m_p
     g1 = beta1 / (plant.rho * v1_m3)
     J[:, P1, V1] = g1 * plant.rho * plant.a_pi
-    J[:, P1, P1] = -g1 / plant.r_f + fl.dbulk_modulus(p1, pf, air) * in1 / (plant.rho * v1_m3)
-    J[:, P1, P2] = g1 / plant.r_f
     g2 = beta2 / (plant.rho * vol2)
-    J[:, P2, P1] = g2 / plant.r_f
-    J[:, P2, P2] = -g2 / plant.r_f + fl.dbulk_modulus(p2, pf, air) * in2 / (plant.rho * vol2)
+    if slug:  # the flow is a state: the pressures see it, not each other
+        J[:, P1, P1] = fl.dbulk_modulus(p1, pf, air) * in1 / (plant.rho * v1_m3)
+        J[:, P1, MN] = -g1
+        J[:, P2, P2] = fl.dbulk_modulus(p2, pf, air) * in2 / (plant.rho * vol2)
+        J[:, P2, MN] = g2
+        J[:, MN, P1] = plant.inv_l_n
+        J[:, MN, P2] = -plant.inv_l_n
+        J[:, MN, MN] = -plant.inv_l_n * plant.r_f
+    else:
+        J[:, P1, P1] = -g1 / plant.r_f + fl.dbulk_modulus(p1, pf, air) * in1 / (plant.rho * v1_m3)
+        J[:, P1, P2] = g1 / plant.r_f
+        J[:, P2, P1] = g2 / plant.r_f
+        J[:, P2, P2] = -g2 / plant.r_f + fl.dbulk_modulus(p2, pf, air) * in2 / (plant.rho * vol2)
     dA = dia.darea(x2, pd)
     J[:, P2, X2] = -g2 * in2 * aeff / vol2 - g2 * plant.rho * dA * v2
     J[:, P2, V2] = -g2 * plant.rho * aeff

@@ -235,7 +235,27 @@ class HysteresisParams:
 
 @dataclass(frozen=True)
 class FluidParams:
-    """Two lumped oil elements joined by the nozzle resistance (paper eqs. 8-15)."""
+    """Two lumped oil elements joined by the nozzle resistance (paper eqs. 8-15).
+
+    ``nozzle_inertance`` (:data:`~piezohyd_gym.physics.choices.NOZZLE_INERTANCE`):
+
+    * ``"none"`` (default) -- the paper's nozzle: no oil inertia, the mass flow through it is
+      algebraic, ``m' = (P1 - P2) / R_f`` (6 states).  The shipped sets and the calibration
+      against Table 2 use it; ``orifice_length_m`` is then not read.
+    * ``"slug"`` -- the oil slug in the orifice (area ``A_o``, effective length
+      ``L = orifice_length_m``) has inertia: the nozzle mass flow is a 7th state,
+      ``(L / A_o) dm'/dt = (P1 - P2) - R_f m'`` (volume-flow inertance ``rho L / A_o``,
+      :func:`~piezohyd_gym.physics.fluid.nozzle_inertance`).  It adds the oil column's mode
+      between the two chamber compliances (README, "Bandwidth").  NumPy reference path only:
+      the backend ``"auto"`` runs such a plant on NumPy (one warning), ``"numba"`` refuses it.
+
+    ``orifice_length_m`` is an *effective* length: the bore plus the end corrections plus the
+    converging nozzle (a cone of length ``L_c`` from the piston to the orifice has inertance
+    ``rho L_c / (pi a_pi a_o)``, i.e. ``L_c a_o / a_pi`` of orifice: 0.47 mm for 10 mm).  The
+    paper gives no nozzle length; the default 4 mm is a guess of that sum (a ~2 mm bore,
+    2 x 0.85 a_o = 1.8 mm of flanged end corrections, ~0.5 mm of cone) and the middle of the
+    2-7 mm the bandwidth study scans (``piezohyd reproduce``).
+    """
 
     SECTION: ClassVar[str] = "fluid"
 
@@ -252,6 +272,8 @@ class FluidParams:
     orifice_diameter_m: float = _positive(2.1e-3, 1.0)  # [m] A_o in the nozzle loss
     loss_coefficient: float = _nonneg(0.5, 1e3)  # [-] K_L, sharp corner
     nominal_flow_m3_per_s: float = _positive(2.0e-5, 1e3)  # [m^3/s] flow at which R_f is frozen
+    nozzle_inertance: str = _choice(ch.NOZZLE_INERTANCE, "none")  # "none" (the paper) | "slug" (7th state)
+    orifice_length_m: float = _positive(4e-3, 1.0)  # [m] effective length of the oil slug at A_o (read with "slug" only)
 
     def __post_init__(self) -> None:
         _validate(self)

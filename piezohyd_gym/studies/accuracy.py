@@ -38,7 +38,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from ..physics.core import advance, initial_state, stack_force
-from ..physics.integrators import METHODS, STATE_SCALE
+from ..physics.integrators import METHODS, state_scale
 from ..physics.model import V2, X2, rhs_jac
 from ..physics.model import get_plant
 from ..physics.seat import SeatParams
@@ -103,7 +103,7 @@ def reference_run(voltage: np.ndarray, dt: float, params=None, ambient_pa: float
     x = plant.rest_state(op)[0]
     F = _forces(plant, voltage, dt)
     out = np.empty(len(voltage))
-    atol = rtol * STATE_SCALE
+    atol = rtol * state_scale(plant.nx)
     for k in range(len(voltage)):
         fun, jac = _sample_ode(plant, op, F[k], F[k + 1], dt)
         sol = solve_ivp(fun, (0.0, dt), x, method="Radau", rtol=rtol, atol=atol, jac=jac)
@@ -197,7 +197,7 @@ def contact_reference_run(voltage: np.ndarray, dt: float, ambient_pa: float, sea
     x2r, gap0 = float(op.x2_rest_m[0]), float(op.variation.seat_gap_m[0])
     k_c, c_c, db = seat.stiffness_n_per_m, seat.damping_n_s_per_m, seat.damping_ramp_m
     F = _forces(plant, voltage, dt)
-    atol = rtol * STATE_SCALE
+    atol = rtol * state_scale(plant.nx)
 
     def gap(y):
         return gap0 - (y[X2] - x2r)
