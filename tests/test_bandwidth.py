@@ -12,6 +12,7 @@ from piezohyd_gym.studies.reproduce import (
     bandwidth_study,
     free_air_fraction,
     nozzle_inertance_estimate,
+    nozzle_inertance_study,
     response_metrics,
 )
 
@@ -73,10 +74,77 @@ def test_nozzle_estimate_reproduces_the_plant_and_adds_a_lower_mode(rows):
     by = {(r["added_mass_g"], r["orifice_length_mm"]): r for r in est["rows"]}
     # no inertance: the lumped estimate is the plant's linearisation
     assert by[(0.0, 0.0)]["resonance_hz"] == pytest.approx(_row(rows, "calibrated", 0.0)["resonance_hz"], rel=0.02)
-    # 4 mm of orifice oil: a new mode below 2 kHz
+    # 4 mm of orifice oil: a new mode below 2 kHz, with the plant's own inertance rho L / A_o
     assert 1000.0 < by[(0.0, 4.0)]["resonances"][0]["hz"] < 2000.0
+    assert by[(0.0, 4.0)]["inertance_kg_per_m4"] == pytest.approx(760.0 * 4e-3 / (np.pi * 1.05e-3**2), rel=1e-9)
     # with the 1 g pin the oil's inertance hardly matters
     assert by[(1.0, 4.0)]["resonance_hz"] == pytest.approx(by[(1.0, 0.0)]["resonance_hz"], rel=0.02)
+
+
+# ------------------------------------------------- the plant with the nozzle inertance (7 states)
+@pytest.fixture(scope="module")
+def slug_study():
+    """nozzle_inertance_study of both sets; the simulated sines for the calibrated set at 4 mm."""
+    return {name: nozzle_inertance_study(pg.load_params(name), freqs=FREQS,
+                                         check_lengths_m=(4e-3,) if name == "calibrated" else ())
+            for name in ("calibrated", "paper")}
+
+
+def _slug_row(study, name, mass_g, length_mm):
+    return next(r for r in study[name]["rows"]
+                if r["added_mass_g"] == pytest.approx(mass_g) and r["orifice_length_mm"] == pytest.approx(length_mm))
+
+
+@pytest.mark.parametrize("name", ["calibrated", "paper"])
+@pytest.mark.parametrize("mass_g", [0.0, 1.0])
+@pytest.mark.parametrize("length_mm", [0.0, 2.0, 4.0, 7.0])
+def test_plant_resonance_matches_the_lumped_estimate(slug_study, name, mass_g, length_mm):
+    """The 7-state plant's first resonance against the lumped estimate with the same inertance.
+
+    The issue asked for 15 %; measured 0.2-0.8 % (the estimate neglects the oil's load on the
+    stack and linearises the compliances at rest, as the plant's linearisation does), so 2 %."""
+    r = _slug_row(slug_study, name, mass_g, length_mm)
+    assert r["first_resonance_plant_over_estimate"] == pytest.approx(1.0, abs=0.02)
+    assert r["plant"]["resonance_hz"] == pytest.approx(r["estimate"]["resonance_hz"], rel=0.15)
+    if length_mm and not mass_g:  # both modes: the oil column's and the membrane's
+        assert len(r["plant"]["resonances"]) == 2
+        assert r["plant"]["resonances"][1]["hz"] == pytest.approx(r["estimate"]["resonances"][1]["hz"], rel=0.02)
+
+
+@pytest.mark.parametrize("name, band_hz", [("calibrated", (1000.0, 2200.0)), ("paper", (450.0, 1000.0))])
+def test_nozzle_oil_puts_a_mode_below_the_membranes(slug_study, name, band_hz):
+    no = _slug_row(slug_study, name, 0.0, 0.0)["plant"]
+    f1 = [_slug_row(slug_study, name, 0.0, L)["plant"]["resonances"][0]["hz"] for L in (2.0, 4.0, 7.0)]
+    assert f1[0] > f1[1] > f1[2]  # a heavier slug rings lower
+    assert all(band_hz[0] < f < band_hz[1] for f in f1), f1
+    # ~ 1 / sqrt(L): 2 -> 7 mm lowers it by ~sqrt(3.5) = 1.87
+    assert f1[0] / f1[2] == pytest.approx(np.sqrt(3.5), rel=0.1)
+    for L in (2.0, 4.0, 7.0):
+        r = _slug_row(slug_study, name, 0.0, L)["plant"]
+        assert r["resonances"][1]["hz"] > no["resonance_hz"]  # the membrane mode moves up
+        assert r["minus3db_below_resonance_hz"] is None  # no drop before the first resonance
+        # with the 1 g pin the oil's inertance hardly matters (it moves the pin's resonance by < 1.5 %)
+        pin = _slug_row(slug_study, name, 1.0, L)["plant"]
+        assert pin["resonance_hz"] == pytest.approx(_slug_row(slug_study, name, 1.0, 0.0)["plant"]["resonance_hz"], rel=0.015)
+    # the slug's inertia keeps the membrane's flow out of the nozzle resistance: the membrane
+    # mode loses its damping (calibrated: 0.049 -> 0.0125 / 0.0029 / 0.0011 at 2 / 4 / 7 mm)
+    zeta0 = _slug_row(slug_study, name, 0.0, 0.0)["modes"][0]["damping_ratio"]
+    zetas = [_slug_row(slug_study, name, 0.0, L)["modes"][1]["damping_ratio"] for L in (2.0, 4.0, 7.0)]
+    assert zeta0 > 0.04 and zeta0 > 3 * zetas[0] > 3 * zetas[1] > 3 * zetas[2] > 0.0, (zeta0, zetas)
+    cal4 = _slug_row(slug_study, "calibrated", 0.0, 4.0)["plant"]
+    assert cal4["gain_1khz_db"] > 2.0  # the pulse band's top end is lifted (-0.7 dB without the slug)
+
+
+def test_simulated_sines_confirm_the_slug_resonance(slug_study):
+    """The nonlinear 7-state plant, driven from rest by 10 V sines at 0.9 / 1 / 1.1 times the
+    linearised first resonance (4 mm): its gains are the linearisation's (measured within
+    0.15 %) and peak at the resonance."""
+    checks = _slug_row(slug_study, "calibrated", 0.0, 4.0)["sine_check"]
+    assert [round(c["hz"] / checks[1]["hz"], 3) for c in checks] == [0.9, 1.0, 1.1]
+    for c in checks:
+        assert c["simulated_um_per_v"] == pytest.approx(c["linearised_um_per_v"], rel=0.01)
+    g = [c["simulated_um_per_v"] for c in checks]
+    assert g[1] > g[0] and g[1] > g[2]
 
 
 def test_free_air_fraction_of_the_shipped_share():

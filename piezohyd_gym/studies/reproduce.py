@@ -9,7 +9,9 @@
 * ``fig_diaphragm_vs_voltage.png`` -- diaphragm displacement against voltage, 400-1000 V, 1 Hz;
 * ``fig_ambient.png`` -- 0 vs 207 vs 690 kPa ambient pressure;
 * ``fig_frequency_response.png`` -- small-signal frequency response and bandwidth,
-  linearised at rest and at a 500 V operating point, checked by simulated sine runs;
+  linearised at rest and at a 500 V operating point, checked by simulated sine runs; and the
+  plant with the nozzle oil's inertia (``[fluid] nozzle_inertance = "slug"``, orifice lengths
+  2 / 4 / 7 mm), linearised, checked by simulated sines and against the lumped estimate;
 * ``reproduce.json`` / ``reproduce.md`` -- the numbers quoted in the README.
 """
 
@@ -23,13 +25,16 @@ import numpy as np
 from ..physics.statics import quasi_static_peaks, stack_loop
 from .calibration import load_table2, peak_response, table2_comparison
 from ..physics import diaphragm as dia
+from ..physics import fluid as fl
 from ..physics.core import advance, initial_state
-from ..physics.model import V1, X2, rhs_jac
+from ..physics.model import P1, P2, V1, X1, X2, rhs_jac
 from ..physics.model import load_params
 from ..physics.model import get_plant
 from ..simulate import simulate
 
-__all__ = ["reproduce", "frequency_response", "ogden_landmarks"]
+__all__ = ["reproduce", "frequency_response", "ogden_landmarks", "bandwidth_study", "nozzle_inertance_estimate",
+           "nozzle_inertance_study", "lumped_response", "response_metrics", "with_nozzle_inertance",
+           "ORIFICE_LENGTHS_M", "PROBE_PIN_KG"]
 
 
 def _plt():
@@ -270,8 +275,11 @@ def _equilibrium(params, volts: float, ambient: float = 0.0):
     F = params.stack.force_per_volt * float(volts)
     x2 = float(op.x2_rest_m[0]) + float(quasi_static_peaks(params, np.array([F]), ambient)[0])
     p = ambient + float(dia.pressure(np.array(x2), params.diaphragm))
-    x1 = (F - (p - float(op.rest_pa[0])) * plant.a_pi) / plant.k_p
-    return plant, op, np.array([[x1, 0.0, p, p, x2, 0.0]]), np.array([F])
+    x = plant.rest_state(op)  # no velocities, no nozzle flow (the 7th state, if the plant has it)
+    x[:, X1] = (F - (p - float(op.rest_pa[0])) * plant.a_pi) / plant.k_p
+    x[:, P1] = x[:, P2] = p
+    x[:, X2] = x2
+    return plant, op, x, np.array([F])
 
 
 def frequency_response(params, volts: float, freqs_hz: np.ndarray, ambient: float = 0.0):
@@ -279,18 +287,20 @@ def frequency_response(params, volts: float, freqs_hz: np.ndarray, ambient: floa
 
     Linear stack: at the exact static equilibrium (quasi-static volume balance).  HEM stack:
     at the state reached by a 20 ms ramp and a 30 ms hold, with the local force slope.
+    The plant's own states: 6, or 7 with the nozzle inertance (``[fluid] nozzle_inertance``).
     """
     if params.stack.model == "linear":
         plant, op, x, F = _equilibrium(params, volts, ambient)
         _, J = rhs_jac(plant, op, x, F)
-        b = np.zeros(6)
+        b = np.zeros(plant.nx)
         b[V1] = params.stack.force_per_volt / plant.m_p
     else:
         plant, op, st = _operating_state(params, volts, ambient)
         _, J = rhs_jac(plant, op, st.x, st.force_n)
-        b = np.zeros(6)
+        b = np.zeros(plant.nx)
         b[V1] = _dforce_dvolt(params, st, plant) / plant.m_p
-    H = np.array([np.linalg.solve(2j * np.pi * f * np.eye(6) - J[0], b)[X2] for f in freqs_hz])
+    eye = np.eye(plant.nx)
+    H = np.array([np.linalg.solve(2j * np.pi * f * eye - J[0], b)[X2] for f in freqs_hz])
     return H
 
 
@@ -368,11 +378,19 @@ def bandwidth_study(freqs=None, sets=("calibrated", "paper"), masses=(0.0, PROBE
     return rows
 
 
+#: effective orifice lengths [m] of the nozzle-inertance study: the paper gives none (the bore
+#: plus end corrections plus the converging nozzle; see FluidParams.orifice_length_m)
+ORIFICE_LENGTHS_M = (2e-3, 4e-3, 7e-3)
+
+
+def with_nozzle_inertance(params, orifice_length_m: float):
+    """``params`` with the nozzle oil's inertia (``[fluid] nozzle_inertance = "slug"``) at this effective length [m]."""
+    return params.replace(fluid={"nozzle_inertance": "slug", "orifice_length_m": float(orifice_length_m)})
+
+
 def _lumped_parts(params) -> dict:
     """Compliances, resistance and areas of the lumped nozzle estimate, at the rest state (P0 = 0)."""
-    from ..physics import fluid as fl
-
-    f, s, d = params.fluid, params.stack, params.diaphragm
+    f, d = params.fluid, params.diaphragm
     plant = get_plant(params)
     op = plant.operating_point(0.0, n=1)
     x2r, p_rest = float(op.x2_rest_m[0]), float(op.rest_pa[0])
@@ -382,23 +400,21 @@ def _lumped_parts(params) -> dict:
             "C2_m3_per_pa": (f.chamber2_volume_m3 + float(dia.volume(x2r, d))) / beta,
             "diaphragm_compliance_m3_per_pa": A / float(dia.dpressure(x2r, d)),
             "R_v_pa_s_per_m3": f.density_kg_per_m3 * plant.r_f, "effective_area_m2": A,
-            "orifice_area_m2": np.pi * (0.5 * f.orifice_diameter_m) ** 2,
-            # a 10 mm cone from the piston face down to the orifice: rho L / (pi a_pi a_o)
-            "cone_inertance_kg_per_m4": f.density_kg_per_m3 * 10e-3
-            / (np.pi * np.sqrt(s.piston_area_m2 / np.pi) * 0.5 * f.orifice_diameter_m)}
+            "orifice_area_m2": fl.orifice_area(f)}
 
 
 def lumped_response(params, freqs, orifice_length_m: float = 0.0, probe_mass_kg: float = 0.0):
     """(H [m/V], its static value, nozzle inertance, diaphragm inertance) of the lumped estimate.
 
+    ``orifice_length_m`` 0: no inertance; else the plant's ``rho L / A_o`` at that effective
+    length (:func:`~piezohyd_gym.physics.fluid.nozzle_inertance` of ``nozzle_inertance = "slug"``).
     ``probe_mass_kg`` replaces the set's ``added_mass_kg`` on the diaphragm.
     """
-    s, d, fl_ = params.stack, params.diaphragm, params.fluid
+    s, d = params.stack, params.diaphragm
     k = _lumped_parts(params)
     A, C1, C2 = k["effective_area_m2"], k["C1_m3_per_pa"], k["C2_m3_per_pa"]
     K_d = 1.0 / k["diaphragm_compliance_m3_per_pa"]
-    I_n = 0.0 if orifice_length_m == 0.0 else (fl_.density_kg_per_m3 * orifice_length_m / k["orifice_area_m2"]
-                                               + k["cone_inertance_kg_per_m4"])
+    I_n = 0.0 if orifice_length_m == 0.0 else fl.nozzle_inertance(with_nozzle_inertance(params, orifice_length_m).fluid)
     M_d = (d.mass_kg - d.added_mass_kg + probe_mass_kg) / A**2
     B_d = d.damping_n_s_per_m / A**2
     jw = 2j * np.pi * np.asarray(freqs, float)
@@ -414,18 +430,18 @@ def lumped_response(params, freqs, orifice_length_m: float = 0.0, probe_mass_kg:
     return H, h_dc, I_n, M_d
 
 
-def nozzle_inertance_estimate(params, lengths_m=(2e-3, 4e-3, 7e-3), masses=(0.0, PROBE_PIN_KG), freqs=None) -> dict:
-    """Where the inertance of the oil in the nozzle would put the resonance (not in the plant).
+def nozzle_inertance_estimate(params, lengths_m=ORIFICE_LENGTHS_M, masses=(0.0, PROBE_PIN_KG), freqs=None) -> dict:
+    """The lumped estimate of where the nozzle oil's inertance puts the resonances.
 
     Lumped, linear about the rest state, in volume coordinates: the stack drives the piston
     volume ``X_p = A_pi c V / (k_p + j w c_p - w^2 m_p)`` (the oil barely loads the stiff
     stack); ``C1 P1' = X_p' - Q_n``; nozzle ``I_n Q_n' = P1 - P2 - R_v Q_n`` (``I_n = 0``: the
-    plant as it is); ``C2 P2' = Q_n - Q_d``; diaphragm ``M_d Q_d' = P2 - K_d X_d - B_d Q_d``,
+    paper's algebraic nozzle); ``C2 P2' = Q_n - Q_d``; diaphragm ``M_d Q_d' = P2 - K_d X_d - B_d Q_d``,
     with ``C_i = V_i / beta``, ``R_v = rho R_f``, ``M_d = m_r / A^2``, ``K_d = P_el'(x2) / A``,
-    ``B_d = c_r / A^2`` and ``A`` the effective area at rest.  ``I_n = rho L_eff / A_o`` for an
-    effective length ``L_eff`` of the 2.1 mm orifice (its length plus end corrections: the
-    paper gives no nozzle length), plus ``rho L_c / (pi a_pi a_o)`` for a 10 mm converging cone.
-    The ``I_n = 0`` row is checked against the full linearisation (:func:`bandwidth_study`).
+    ``B_d = c_r / A^2`` and ``A`` the effective area at rest.  ``I_n = rho L / A_o`` for an
+    effective length ``L`` of the 2.1 mm orifice, the plant's own inertance of
+    ``nozzle_inertance = "slug"``.  Both rows are checked against the plant's linearisation:
+    ``I_n = 0`` by :func:`bandwidth_study`, ``I_n > 0`` by :func:`nozzle_inertance_study`.
     """
     freqs = np.geomspace(10.0, 2e4, 3000) if freqs is None else np.asarray(freqs, float)
     out = {k: float(v) for k, v in _lumped_parts(params).items()}
@@ -436,6 +452,103 @@ def nozzle_inertance_estimate(params, lengths_m=(2e-3, 4e-3, 7e-3), masses=(0.0,
             out["rows"].append({"added_mass_g": m * 1e3, "orifice_length_mm": L * 1e3, "inertance_kg_per_m4": float(I_n),
                                 "diaphragm_inertance_kg_per_m4": float(M_d), **response_metrics(freqs, H, h_dc)})
     return out
+
+
+#: amplitude [V] of the simulated sines of the nozzle-inertance study (around 0 V, at rest)
+SINE_CHECK_V = 10.0
+
+
+def nozzle_inertance_study(params, lengths_m=ORIFICE_LENGTHS_M, masses=(0.0, PROBE_PIN_KG), freqs=None,
+                           check_lengths_m=None, check_ratios=(0.9, 1.0, 1.1)) -> dict:
+    """Small-signal response at rest of the plant with the nozzle oil's inertia, against the lumped estimate.
+
+    For each probe mass and effective orifice length ``L`` (0: the paper's algebraic nozzle):
+    the plant itself -- with ``[fluid] nozzle_inertance = "slug"`` the 7-state model --
+    linearised at rest through its analytic Jacobian (:func:`frequency_response`, linear stack,
+    P0 = 0): its resonances, the first one's peak over DC, the -3 dB point below it and the
+    gain at 1 kHz (:func:`response_metrics`); next to it the lumped estimate
+    (:func:`lumped_response`, the same ``rho L / A_o``) and the ratio of the first resonances.
+
+    Without the probe pin, at the lengths ``check_lengths_m`` (``None``: all), simulated sines
+    check the linearisation: the nonlinear 7-state plant driven from rest by
+    ``SINE_CHECK_V sin(2 pi f t)`` at ``check_ratios`` times its first resonance
+    (:func:`_sim_gains_at_rest`: one batch, on the NumPy path, >= 200 samples per period).
+    """
+    freqs = np.geomspace(10.0, 2e4, 3000) if freqs is None else np.asarray(freqs, float)
+    lin = params.replace(stack={"model": "linear"})
+    out = {k: float(v) for k, v in _lumped_parts(lin).items()}
+    out["rows"] = []
+    for m in masses:
+        pm = lin.replace(diaphragm={"added_mass_kg": float(m)})
+        for L in (0.0, *lengths_m):
+            p = pm if L == 0.0 else with_nozzle_inertance(pm, L)
+            H = frequency_response(p, 0.0, np.r_[DC_HZ, freqs])
+            plant_m = _refine_peaks(response_metrics(freqs, H[1:], H[0]), lambda f, p=p: frequency_response(p, 0.0, f), H[0])
+            He, h_dc, I_n, M_d = lumped_response(pm, freqs, L, m)
+            est = _refine_peaks(response_metrics(freqs, He, h_dc), lambda f, pm=pm, L=L, m=m: lumped_response(pm, f, L, m)[0], h_dc)
+            row = {"added_mass_g": m * 1e3, "orifice_length_mm": L * 1e3, "inertance_kg_per_m4": float(I_n),
+                   "diaphragm_inertance_kg_per_m4": float(M_d), "plant": plant_m, "modes": _modes(p), "estimate": est,
+                   "first_resonance_plant_over_estimate": plant_m["resonance_hz"] / est["resonance_hz"]}
+            if m == 0.0 and L > 0.0 and (check_lengths_m is None or L in check_lengths_m):
+                fc = np.array([r * plant_m["resonance_hz"] for r in check_ratios])
+                lin_gain = np.abs(frequency_response(p, 0.0, fc))
+                sim_gain = _sim_gains_at_rest(p, SINE_CHECK_V, fc)
+                row["sine_check"] = [{"hz": float(f), "simulated_um_per_v": float(g) * 1e6, "linearised_um_per_v": float(h) * 1e6}
+                                     for f, g, h in zip(fc, sim_gain, lin_gain)]
+            out["rows"].append(row)
+    return out
+
+
+def _modes(params) -> list[dict]:
+    """The oscillatory modes of the plant linearised at rest (linear stack, P0 = 0): natural
+    frequency [Hz] and damping ratio of each, by frequency."""
+    plant, op, x, F = _equilibrium(params, 0.0)
+    ev = np.linalg.eigvals(rhs_jac(plant, op, x, F)[1][0])
+    osc = sorted((e for e in ev if e.imag > 1e-6 * abs(e)), key=abs)
+    return [{"hz": float(abs(e) / (2 * np.pi)), "damping_ratio": float(-e.real / abs(e))} for e in osc]
+
+
+def _refine_peaks(metrics: dict, response, h_dc, width: float = 0.02, n: int = 801) -> dict:
+    """``metrics`` with each resonance located on a fine grid (+-``width`` around it, ``n``
+    points) of ``response(freqs)``: the slug leaves the membrane mode so lightly damped
+    (damping ratio ~0.003, a half-power width of ~25 Hz at 4 kHz) that the study's grid
+    would cut its peak."""
+    peaks = []
+    for pk in metrics["resonances"]:
+        f = pk["hz"] * (1.0 + np.linspace(-width, width, n))
+        mag = np.abs(response(f)) / abs(h_dc)
+        i = int(np.argmax(mag))
+        peaks.append({"hz": float(f[i]), "db": float(20 * np.log10(mag[i]))})
+    return {**metrics, "resonances": peaks, "resonance_hz": peaks[0]["hz"], "peak_db": peaks[0]["db"]}
+
+
+def _sim_gains_at_rest(params, amp: float, freqs, periods: int = 12, fit_periods: int = 4) -> np.ndarray:
+    """Amplitude ratios [m/V] of the diaphragm's response to ``amp sin(2 pi f t)`` from rest,
+    one batch row per frequency of ``freqs``.
+
+    At least 200 samples per period of the highest frequency (2 substeps), ``periods`` periods
+    of the lowest, on the NumPy path (any plant: the nozzle inertance's 7 states too); each
+    row's amplitude is the least-squares sine (with offset) over its last ``fit_periods``
+    periods, after the start's transient has rung down."""
+    f = np.asarray(freqs, float)
+    plant = get_plant(params)
+    op = plant.operating_point(0.0, n=f.size)
+    st = initial_state(plant, op)
+    dt = 1.0 / (200.0 * f.max())
+    n = int(np.ceil(periods / (f.min() * dt)))
+    t = (np.arange(n) + 1) * dt
+    xs = np.empty((n, f.size))
+    for k in range(n):
+        st = advance(plant, op, st, amp * np.sin(2 * np.pi * f * t[k]), dt, 2, backend="numpy")
+        xs[k] = st.x[:, X2]
+    gains = np.empty(f.size)
+    for i, fi in enumerate(f):
+        tail = t > t[-1] - fit_periods / fi
+        w = 2 * np.pi * fi * t[tail]
+        basis = np.stack([np.sin(w), np.cos(w), np.ones_like(w)], axis=1)
+        c = np.linalg.lstsq(basis, xs[tail, i], rcond=None)[0]
+        gains[i] = np.hypot(c[0], c[1]) / amp
+    return gains
 
 
 def _sim_gain(params, v0: float, amp: float, f: float) -> float:
@@ -478,9 +591,25 @@ def _fig_frequency(results: Path, out: dict, quick: bool) -> None:
             ax[0].loglog(freqs, np.abs(H[1:]) / abs(H[0]), ls, color=col,
                          label=f"{name}, probe {m * 1e3:.0f} g: resonance {r['resonance_hz']:.0f} Hz, {r['peak_db']:+.1f} dB")
             ax[1].semilogx(freqs, np.degrees(np.unwrap(np.angle(H[1:]))), ls, color=col)
+    # the plant with the nozzle oil's inertia (nozzle_inertance = "slug"), calibrated set, no pin
+    study = {name: nozzle_inertance_study(load_params(name), freqs=freqs,
+                                          check_lengths_m=(() if name == "paper" else ((4e-3,) if quick else None)),
+                                          check_ratios=(1.0,) if quick else (0.9, 1.0, 1.1))
+             for name in ("calibrated", "paper")}
+    out["nozzle_inertance"] = study
+    for L, col in zip(ORIFICE_LENGTHS_M, ("tab:olive", "tab:purple", "tab:brown")):
+        p = with_nozzle_inertance(lin, L)
+        H = frequency_response(p, 0.0, np.r_[DC_HZ, freqs])
+        r = next(r for r in study["calibrated"]["rows"] if r["added_mass_g"] == 0.0 and r["orifice_length_mm"] == L * 1e3)
+        ax[0].loglog(freqs, np.abs(H[1:]) / abs(H[0]), "-", color=col, lw=1,
+                     label=f"calibrated + nozzle oil (slug), {L * 1e3:.0f} mm: "
+                           f"{r['plant']['resonance_hz']:.0f} Hz, {r['plant']['peak_db']:+.1f} dB")
+        ax[1].semilogx(freqs, np.degrees(np.unwrap(np.angle(H[1:]))), "-", color=col, lw=1)
+        for c in r.get("sine_check", []):
+            ax[0].plot([c["hz"]], [c["simulated_um_per_v"] * 1e-6 / abs(H[0])], "s", color=col, ms=3.5)
     H, h_dc, _, _ = lumped_response(lin, freqs, 4e-3)
-    ax[0].loglog(freqs, np.abs(H) / h_dc, "--", color="tab:purple", lw=1,
-                 label="calibrated + oil of a 4 mm orifice (lumped estimate, not in the plant)")
+    ax[0].loglog(freqs, np.abs(H) / h_dc, "--", color="tab:purple", lw=0.8, label="4 mm, lumped estimate")
+    ax[0].plot([], [], "ks", ms=3.5, label="simulated 10 V sines at rest, 7-state plant")
     ax[0].axhline(1 / np.sqrt(2), color="grey", ls="--", lw=0.8, label="-3 dB")
     ax[0].axvline(2000.0, color="k", ls="-.", lw=0.8, label="paper: bandwidth about 2 kHz")
     ax[0].axvline(cal.stack.stiffness_n_per_m / (2 * np.pi * cal.stack.damping_n_s_per_m), color="grey", ls=":", lw=0.8,
@@ -492,10 +621,8 @@ def _fig_frequency(results: Path, out: dict, quick: bool) -> None:
     H5 = frequency_response(lin, 500.0, np.r_[DC_HZ, freqs])
     ax[0].loglog(freqs, np.abs(H5[1:]) / abs(H5[0]), "-", color="grey", lw=0.8, label="calibrated, linearised at 500 V")
     ax[0].plot(check, np.array(sims) / abs(H5[0]), "ko", ms=4, label="simulated 10 V sine around 500 V (nonlinear model)")
-    out["nozzle_inertance"] = {name: nozzle_inertance_estimate(load_params(name).replace(stack={"model": "linear"}))
-                               for name in ("calibrated", "paper")}
     ax[0].set_ylabel("|x2 / V| over DC [-]")
-    ax[0].set_ylim(1e-6, 300)  # room for the legend under the curves
+    ax[0].set_ylim(1e-9, 300)  # room for the legend under the curves
     ax[0].legend(fontsize=6.5, loc="lower left")
     ax[0].set_title("Small-signal response at rest (linear stack, P0 = 0)")
     ax[1].set_ylabel("phase [deg]")
@@ -509,6 +636,9 @@ def _fig_frequency(results: Path, out: dict, quick: bool) -> None:
 
 def reproduce(results: Path, quick: bool = False) -> dict:
     """Regenerate every reproduction figure and table into ``results``."""
+    import time
+
+    t0 = time.perf_counter()
     results.mkdir(parents=True, exist_ok=True)
     dt = 2e-4 if quick else 5e-5
     out: dict = {"command": "piezohyd reproduce" + (" --quick" if quick else "")}
@@ -519,18 +649,19 @@ def reproduce(results: Path, quick: bool = False) -> dict:
     _fig_diaphragm(results, out, dt)
     _fig_ambient(results, out, dt)
     _fig_frequency(results, out, quick)
+    out["seconds"] = time.perf_counter() - t0
     tmp = results / "reproduce.json.tmp"
     tmp.write_text(json.dumps(out, indent=2, default=float))
     tmp.replace(results / "reproduce.json")
     _write_md(results, out)
-    print(f"wrote figures and tables into {results}")
+    print(f"wrote figures and tables into {results} in {out['seconds']:.0f} s")
     return out
 
 
 def _write_md(results: Path, out: dict) -> None:
     og, fr, am = out["ogden"], out["frequency_response"], out["ambient"]
     lines = [
-        "# Reproduction of the paper", "", f"Regenerate: `{out['command']}`.", "",
+        "# Reproduction of the paper", "", f"Regenerate: `{out['command']}` (this run: {out['seconds']:.0f} s).", "",
         "## Table 2", "", "See [table2_comparison.md](table2_comparison.md).", "",
         "## Ogden membrane (Fig. 9)", "",
         f"- instability (pressure maximum) at lambda = {og['lambda_max']:.3f}, {og['p_max_pa'] / 1e3:.1f} kPa; "
@@ -600,20 +731,34 @@ def _bandwidth_md(out: dict) -> list[str]:
         L.append(f"| {r['set']} | {r['added_mass_g']:.0f} g | {r['operating_V']:.0f} V | {r['resonance_hz']:.0f} | "
                  f"{r['peak_db']:+.1f} | {hz(r['minus3db_below_resonance_hz'])} | {r['min_gain_below_resonance_db']:+.1f} | "
                  f"{hz(r['minus3db_above_resonance_hz'])} | {r['gain_1khz_db']:+.1f} |")
-    L += ["", "Nozzle-oil inertance (not in the plant; lumped linear estimate at rest, "
-          "`nozzle_inertance_estimate`): orifice length 0 is the plant as it is (checks the estimate against the "
-          "table above); the paper gives no nozzle length, so 2-7 mm of effective 2.1 mm orifice (its length plus "
-          "end corrections) plus a 10 mm converging cone are scanned.", "",
+    L += ["", "Nozzle-oil inertance, `[fluid] nozzle_inertance = \"slug\"` (the oil slug in the 2.1 mm orifice as a 7th "
+          "state, the nozzle mass flow; `nozzle_inertance_study`): the plant linearised at rest (linear stack, P0 = 0) "
+          "at effective orifice lengths L of 2, 4 and 7 mm (the bore plus end corrections plus the converging nozzle; "
+          "the paper gives none; length 0: the paper's algebraic nozzle), inertance rho L / A_o, against the lumped "
+          "estimate (`nozzle_inertance_estimate`, the same inertance).", "",
           "| set | probe mass | orifice length [mm] | inertance [kg/m^4] | resonances [Hz (dB over DC)] | "
-          "-3 dB below the first [Hz] | gain at 1 kHz [dB] |",
-          "|---|---|---|---|---|---|---|"]
-    for name, est in out["nozzle_inertance"].items():
-        for r in est["rows"]:
-            res = ", ".join(f"{p['hz']:.0f} ({p['db']:+.1f})" for p in r["resonances"])
+          "modes [Hz (damping ratio)] | -3 dB below the first [Hz] | lowest gain below it [dB] | "
+          "-3 dB above the last [Hz] | gain at 1 kHz [dB] | lumped estimate: first resonance [Hz] | plant / estimate |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, st in out["nozzle_inertance"].items():
+        for r in st["rows"]:
+            pm = r["plant"]
+            res = ", ".join(f"{p['hz']:.0f} ({p['db']:+.1f})" for p in pm["resonances"])
+            modes = ", ".join(f"{q['hz']:.0f} ({q['damping_ratio']:.3g})" for q in r["modes"])
             L.append(f"| {name} | {r['added_mass_g']:.0f} g | {r['orifice_length_mm']:.0f} | {r['inertance_kg_per_m4']:.3g} | "
-                     f"{res} | {hz(r['minus3db_below_resonance_hz'])} | {r['gain_1khz_db']:+.1f} |")
+                     f"{res} | {modes} | {hz(pm['minus3db_below_resonance_hz'])} | {pm['min_gain_below_resonance_db']:+.1f} | "
+                     f"{hz(pm['minus3db_above_resonance_hz'])} | "
+                     f"{pm['gain_1khz_db']:+.1f} | {r['estimate']['resonance_hz']:.0f} | "
+                     f"{r['first_resonance_plant_over_estimate']:.3f} |")
+    checks = [(name, r) for name, st in out["nozzle_inertance"].items() for r in st["rows"] if r.get("sine_check")]
+    if checks:
+        L += ["", "Simulated check of the linearisation (the nonlinear 7-state plant, 10 V sines from rest, "
+              "200+ samples per period; simulated / linearised gain [um/V]):", ""]
+        for name, r in checks:
+            L.append(f"- {name}, {r['orifice_length_mm']:.0f} mm: " + ", ".join(
+                f"{c['hz']:.0f} Hz {c['simulated_um_per_v']:.3f} / {c['linearised_um_per_v']:.3f}" for c in r["sine_check"]))
     L += ["", "Diaphragm inertance m_r / A_eff^2 at rest, for comparison: " + ", ".join(
-        f"{name} {est['rows'][0]['diaphragm_inertance_kg_per_m4']:.3g} kg/m^4 (with the 1 g pin "
-        f"{next(r for r in est['rows'] if r['added_mass_g'] > 0)['diaphragm_inertance_kg_per_m4']:.3g})"
-        for name, est in out["nozzle_inertance"].items())]
+        f"{name} {st['rows'][0]['diaphragm_inertance_kg_per_m4']:.3g} kg/m^4 (with the 1 g pin "
+        f"{next(r for r in st['rows'] if r['added_mass_g'] > 0)['diaphragm_inertance_kg_per_m4']:.3g})"
+        for name, st in out["nozzle_inertance"].items())]
     return L
