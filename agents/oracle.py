@@ -378,6 +378,9 @@ def config_fingerprint(config) -> str:
         v = getattr(config, f.name)
         if f.name in _NEUTRAL_FIELDS and v == _NEUTRAL_FIELDS[f.name]:
             continue  # a field added later, at the value of the earlier dynamics: the old fingerprint
+        if hasattr(v, "fingerprint_repr"):  # the parameter set: likewise its later fields
+            parts.append(f"{f.name}={v.fingerprint_repr()}")
+            continue
         parts.append(f"{f.name}={v!r}")
     return hashlib.sha256("|".join(parts).encode()).hexdigest()[:16]
 

@@ -41,8 +41,10 @@ ENV_RECORD_KEYS = ("env_config", "env_config_fingerprint")
 
 
 def params_fingerprint(params: Any) -> str:
-    """A short hash of a parameter set's values (its dataclass ``repr``: every field, nested)."""
-    return hashlib.sha256(repr(params).encode()).hexdigest()[:16]
+    """A short hash of a parameter set's values (its dataclass ``repr``: every field, nested;
+    the fields added since at the earlier model left out, :meth:`ActuatorParams.fingerprint_repr`)."""
+    text = params.fingerprint_repr() if hasattr(params, "fingerprint_repr") else repr(params)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def _jsonable(v: Any) -> Any:

@@ -121,6 +121,23 @@ def test_inertance_figures():
         assert Plant(_slug(BASE, L)).inv_l_n == pytest.approx(a_o / L, rel=1e-12)
 
 
+@pytest.mark.parametrize("name", pg.available_params())
+def test_fingerprints_of_trained_models_and_caches_keep_the_earlier_model(name):
+    """The agents' records and the oracle's cache hash the parameter set: without the option
+    (either length) it hashes as before the option existed (the shipped models still match,
+    tests/test_shipped_models.py); with it, the option and the length count."""
+    from piezohyd_gym.agents.provenance import params_fingerprint
+
+    p = pg.load_params(name)
+    before = repr(p).replace(", nozzle_inertance='none', orifice_length_m=0.004", "")
+    assert "nozzle_inertance" not in before
+    assert p.fingerprint_repr() == before
+    assert p.replace(fluid={"orifice_length_m": 7e-3}).fingerprint_repr() == before  # not read without the option
+    slug4, slug7 = _slug(p, 4e-3), _slug(p, 7e-3)
+    assert slug4.fingerprint_repr() == repr(slug4)
+    assert len({params_fingerprint(p), params_fingerprint(slug4), params_fingerprint(slug7)}) == 3
+
+
 # ============================================================================= the model
 def test_state_dimension_and_rest_state_follow_the_plant():
     for params, nx in ((BASE, 6), (SLUG, 7)):

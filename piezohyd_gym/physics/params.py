@@ -372,6 +372,15 @@ assert {(c.section, c.field) for c in ch.PARAM_CHOICES} == {
 }, "choices.PARAM_CHOICES and the choice fields of the parameter sections differ"
 
 
+#: section -> (is it at the earlier model?, the fields added later): the fields that
+#: :meth:`ActuatorParams.fingerprint_repr` leaves out then.  The nozzle inertance came after the
+#: round-3 models; with ``nozzle_inertance = "none"`` (the paper's nozzle) neither it nor
+#: ``orifice_length_m`` (then not read) changes the physics.
+NEUTRAL_FIELDS: dict[str, tuple[Any, tuple[str, ...]]] = {
+    "fluid": (lambda f: f.nozzle_inertance == "none", ("nozzle_inertance", "orifice_length_m")),
+}
+
+
 def nozzle_loss_factor(f: "FluidParams", piston_area_m2: float) -> float:
     """The geometric factor ``(1 + K_L)/A_o^2 - 1/A_pi^2`` [1/m^4] of the nozzle's Bernoulli loss.
 
@@ -429,6 +438,23 @@ class ActuatorParams:
             else:
                 kw[sec] = val
         return dataclasses.replace(self, **kw)
+
+    def fingerprint_repr(self) -> str:
+        """``repr(self)`` without the fields that are at the value of the earlier model.
+
+        What the fingerprints of trained models and caches hash (``agents/provenance.py``,
+        ``agents/oracle.py``): a field added to a section later (:data:`NEUTRAL_FIELDS`) is
+        left out while its section is at the model that was there before it, so that a set
+        describing the same physics keeps the fingerprint it had.  Otherwise the dataclass
+        ``repr``, character for character."""
+        parts = [f"name={self.name!r}"]
+        for sec in _SECTIONS:
+            obj = getattr(self, sec)
+            neutral = NEUTRAL_FIELDS.get(sec)
+            omit = neutral[1] if neutral is not None and neutral[0](obj) else ()
+            body = ", ".join(f"{f.name}={getattr(obj, f.name)!r}" for f in fields(obj) if f.repr and f.name not in omit)
+            parts.append(f"{sec}={type(obj).__qualname__}({body})")
+        return f"{type(self).__qualname__}({', '.join(parts)})"
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {"name": self.name}
