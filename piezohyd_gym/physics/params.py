@@ -235,7 +235,27 @@ class HysteresisParams:
 
 @dataclass(frozen=True)
 class FluidParams:
-    """Two lumped oil elements joined by the nozzle resistance (paper eqs. 8-15)."""
+    """Two lumped oil elements joined by the nozzle resistance (paper eqs. 8-15).
+
+    ``nozzle_inertance`` (:data:`~piezohyd_gym.physics.choices.NOZZLE_INERTANCE`):
+
+    * ``"none"`` (default) -- the paper's nozzle: no oil inertia, the mass flow through it is
+      algebraic, ``m' = (P1 - P2) / R_f`` (6 states).  The shipped sets and the calibration
+      against Table 2 use it; ``orifice_length_m`` is then not read.
+    * ``"slug"`` -- the oil slug in the orifice (area ``A_o``, effective length
+      ``L = orifice_length_m``) has inertia: the nozzle mass flow is a 7th state,
+      ``(L / A_o) dm'/dt = (P1 - P2) - R_f m'`` (volume-flow inertance ``rho L / A_o``,
+      :func:`~piezohyd_gym.physics.fluid.nozzle_inertance`).  It adds the oil column's mode
+      between the two chamber compliances (README, "Bandwidth").  NumPy reference path only:
+      the backend ``"auto"`` runs such a plant on NumPy (one warning), ``"numba"`` refuses it.
+
+    ``orifice_length_m`` is an *effective* length: the bore plus the end corrections plus the
+    converging nozzle (a cone of length ``L_c`` from the piston to the orifice has inertance
+    ``rho L_c / (pi a_pi a_o)``, i.e. ``L_c a_o / a_pi`` of orifice: 0.47 mm for 10 mm).  The
+    paper gives no nozzle length; the default 4 mm is a guess of that sum (a ~2 mm bore,
+    2 x 0.85 a_o = 1.8 mm of flanged end corrections, ~0.5 mm of cone) and the middle of the
+    2-7 mm the bandwidth study scans (``piezohyd reproduce``).
+    """
 
     SECTION: ClassVar[str] = "fluid"
 
@@ -252,6 +272,8 @@ class FluidParams:
     orifice_diameter_m: float = _positive(2.1e-3, 1.0)  # [m] A_o in the nozzle loss
     loss_coefficient: float = _nonneg(0.5, 1e3)  # [-] K_L, sharp corner
     nominal_flow_m3_per_s: float = _positive(2.0e-5, 1e3)  # [m^3/s] flow at which R_f is frozen
+    nozzle_inertance: str = _choice(ch.NOZZLE_INERTANCE, "none")  # "none" (the paper) | "slug" (7th state)
+    orifice_length_m: float = _positive(4e-3, 1.0)  # [m] effective length of the oil slug at A_o (read with "slug" only)
 
     def __post_init__(self) -> None:
         _validate(self)
@@ -350,6 +372,15 @@ assert {(c.section, c.field) for c in ch.PARAM_CHOICES} == {
 }, "choices.PARAM_CHOICES and the choice fields of the parameter sections differ"
 
 
+#: section -> (is it at the earlier model?, the fields added later): the fields that
+#: :meth:`ActuatorParams.fingerprint_repr` leaves out then.  The nozzle inertance came after the
+#: round-3 models; with ``nozzle_inertance = "none"`` (the paper's nozzle) neither it nor
+#: ``orifice_length_m`` (then not read) changes the physics.
+NEUTRAL_FIELDS: dict[str, tuple[Any, tuple[str, ...]]] = {
+    "fluid": (lambda f: f.nozzle_inertance == "none", ("nozzle_inertance", "orifice_length_m")),
+}
+
+
 def nozzle_loss_factor(f: "FluidParams", piston_area_m2: float) -> float:
     """The geometric factor ``(1 + K_L)/A_o^2 - 1/A_pi^2`` [1/m^4] of the nozzle's Bernoulli loss.
 
@@ -407,6 +438,23 @@ class ActuatorParams:
             else:
                 kw[sec] = val
         return dataclasses.replace(self, **kw)
+
+    def fingerprint_repr(self) -> str:
+        """``repr(self)`` without the fields that are at the value of the earlier model.
+
+        What the fingerprints of trained models and caches hash (``agents/provenance.py``,
+        ``agents/oracle.py``): a field added to a section later (:data:`NEUTRAL_FIELDS`) is
+        left out while its section is at the model that was there before it, so that a set
+        describing the same physics keeps the fingerprint it had.  Otherwise the dataclass
+        ``repr``, character for character."""
+        parts = [f"name={self.name!r}"]
+        for sec in _SECTIONS:
+            obj = getattr(self, sec)
+            neutral = NEUTRAL_FIELDS.get(sec)
+            omit = neutral[1] if neutral is not None and neutral[0](obj) else ()
+            body = ", ".join(f"{f.name}={getattr(obj, f.name)!r}" for f in fields(obj) if f.repr and f.name not in omit)
+            parts.append(f"{sec}={type(obj).__qualname__}({body})")
+        return f"{type(self).__qualname__}({', '.join(parts)})"
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {"name": self.name}
