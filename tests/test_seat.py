@@ -104,12 +104,13 @@ def test_rest_state_with_a_seat_is_an_equilibrium():
     assert op.x2_rest_m[1] != plant.operating_point(690e3, n=1).x2_rest_m[0]  # the supply force moved it
 
 
+@pytest.mark.parametrize("coarse", [True, False])
 @pytest.mark.parametrize("stack", ["ferroelectric", "linear"])
-def test_numba_matches_numpy_through_contact_episodes(stack):
+def test_numba_matches_numpy_through_contact_episodes(stack, coarse):
     pytest.importorskip("numba")
     p = load_params().replace(stack={"model": stack})
     plant = Plant(p)
-    op = plant.operating_point(np.array([0.0, 690e3, 300e3]), n=3, seat=st.SeatParams(),
+    op = plant.operating_point(np.array([0.0, 690e3, 300e3]), n=3, seat=st.SeatParams(coarse_in_contact=coarse),
                                variation={"seat_gap_m": np.array([1e-3, 0.6e-3, 0.3e-3]),
                                           "damping_scale": np.array([1.0, 2.0, 0.5])})
     a = b = initial_state(plant, op)
@@ -124,6 +125,53 @@ def test_numba_matches_numpy_through_contact_episodes(stack):
     assert seated.all()
 
 
+def test_contact_regime_pieces():
+    s = st.SeatParams()
+    db = s.damping_ramp_m
+    gap = np.array([1e-6, 0.0, -0.5 * db, -2 * db, -0.5 * db, -2 * db, np.nan])
+    v2 = np.array([0.0, 1.0, 0.0, 0.0, -1.0, -1.0, 0.0])
+    assert st.contact_regime(s, gap, v2).tolist() == [st.FREE, st.FREE, st.RAMP, st.FULL, st.CLIPPED,
+                                                       st.CLIPPED, st.FREE]
+    # the regime is where contact_force is on, and where its Jacobian is smooth
+    fc, _, _ = st.contact_force(s, gap, v2)
+    reg = st.contact_regime(s, gap, v2)
+    assert np.array_equal(fc > 0, (reg == st.RAMP) | (reg == st.FULL))
+
+
+def test_coarse_step_in_contact_is_both_kept_and_refused_and_close_to_refined():
+    """Through seat/unseat episodes the one-step try of a seated row is kept (held closed)
+    and refused (release, ramp crossings); the result stays close to refining every
+    substep at the seat."""
+    from piezohyd_gym.physics.core import seat_regime
+    from piezohyd_gym.physics.integrators import step
+
+    plant = Plant(load_params())
+    seats = {c: st.SeatParams(coarse_in_contact=c) for c in (True, False)}
+    ops = {c: plant.operating_point(np.array([0.0, 690e3]), n=2, seat=s) for c, s in seats.items()}
+    states = {c: initial_state(plant, o) for c, o in ops.items()}
+    v = np.where((np.arange(400) // 80) % 2 == 0, 1000.0, 100.0)
+    v[:100] = np.linspace(0, 1000, 100)
+    kept = refused = 0
+    dx = 0.0
+    op = ops[True]
+    for vk in v:
+        x = states[True].x
+        reg = seat_regime(op, x)
+        on = (reg == st.RAMP) | (reg == st.FULL)
+        if on.any():  # the first substep's try, as core.advance makes it (force held: the test's proxy)
+            f = states[True].force_n[on]
+            xs = step(plant, op.take(on), x[on], f, f, DT / SUB)
+            same = seat_regime(op.take(on), xs) == reg[on]
+            kept += int(same.sum())
+            refused += int((~same).sum())
+        for c in states:
+            states[c] = advance(plant, ops[c], states[c], np.full(2, vk), DT, SUB, backend="numpy")
+        dx = max(dx, np.max(np.abs(states[True].x[:, X2] - states[False].x[:, X2])))
+    print(f"kept {kept}, refused {refused}, largest displacement difference {dx:.2e} m")
+    assert kept > 100 and refused > 0
+    assert dx < 1e-6  # [m]: 0.1 % of the 1 mm gap (measured 0.2 um, in the release transients)
+
+
 def test_seat_params_are_checked_by_name():
     with pytest.raises(ValueError, match="SeatParams.stiffness_n_per_m must be > 0"):
         st.SeatParams(stiffness_n_per_m=0.0)
@@ -131,6 +179,8 @@ def test_seat_params_are_checked_by_name():
         st.SeatParams(exit_pressure_pa=float("nan"))
     with pytest.raises(ValueError, match="SeatParams.contact_refinement"):
         st.SeatParams(contact_refinement=0)
+    with pytest.raises(ValueError, match="SeatParams.coarse_in_contact must be a bool"):
+        st.SeatParams(coarse_in_contact=1)
     with pytest.raises(ValueError, match="seat must be a SeatParams"):
         Plant(load_params()).operating_point(0.0, n=1, seat="yes")
     assert pg.SeatParams is st.SeatParams

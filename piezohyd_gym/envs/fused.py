@@ -255,7 +255,7 @@ class FusedStepper:
             c = self._pk.c
             if op.seat is not None:  # as fast.advance_arrays
                 c = c.copy()
-                c[_fast.C_SEAT:_fast.C_SREF + 1] = _fast.seat_constants(op.seat)
+                c[_fast.SEAT_SLICE] = _fast.seat_constants(op.seat)
             self._c = c
             pk = self._pk
             self._head = (c, self._rows, pk.ogden, pk.coercive, pk.weight, pk.scale, pk.ratio,

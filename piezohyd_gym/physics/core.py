@@ -31,6 +31,7 @@ from .choices import BACKEND as _BACKEND_CHOICE
 from .choices import METHOD
 from .integrators import step
 from .model import V2, X2, OperatingPoint, Plant
+from .seat import FULL, RAMP, contact_regime
 from .stack import field_from_voltage, linear_force
 
 __all__ = ["CoreState", "initial_state", "advance", "stack_force", "BACKEND", "BACKENDS", "resolve_backend"]
@@ -134,11 +135,19 @@ def near_seat(op: OperatingPoint, x: np.ndarray, h: float) -> np.ndarray | None:
     ``op.seat.jacobian_band_m`` of the seat (``None``: no seat).
 
     Their substep is taken as ``op.seat.contact_refinement`` finer steps: the contact is
-    too stiff and too abrupt for one linearly implicit step of the env's size."""
+    too stiff and too abrupt for one linearly implicit step of the env's size.  Except
+    (``op.seat.coarse_in_contact``) a row in contact whose one step of the env's size
+    ends on the same piece of the contact law (:func:`seat_regime`): that step is kept."""
     if op.seat is None:
         return None
     gap = op.variation.seat_gap_m - (x[:, X2] - op.x2_rest_m)
     return gap - 2.0 * h * np.maximum(x[:, V2], 0.0) < op.seat.jacobian_band_m
+
+
+def seat_regime(op: OperatingPoint, x: np.ndarray) -> np.ndarray:
+    """Each row's piece of the contact law (:func:`~piezohyd_gym.physics.seat.contact_regime`)."""
+    gap = op.variation.seat_gap_m - (x[:, X2] - op.x2_rest_m)
+    return contact_regime(op.seat, gap, x[:, V2])
 
 
 def initial_state(plant: Plant, op: OperatingPoint) -> CoreState:
@@ -219,15 +228,28 @@ def _advance(plant, op, state, voltage_v, dt, substeps, method, backend) -> Core
         if near is None or not near.any():
             x = step(plant, op, x, fa, fb, h, method)
             continue
-        # rows at the seat: contact_refinement finer steps (the force still linear in time)
+        # rows at the seat: contact_refinement finer steps (the force still linear in time),
+        # except rows in contact whose one coarse step stays on the same piece of the law
         x_new = np.empty_like(x)
         far = ~near
         if far.any():
             x_new[far] = step(plant, op.take(far), x[far], fa[far], fb[far], h, method)
-        r = op.seat.contact_refinement
-        op_n, xn, fan, fbn = op.take(near), x[near], fa[near], fb[near]
-        for j in range(r):
-            xn = step(plant, op_n, xn, fan + (fbn - fan) * (j / r), fan + (fbn - fan) * ((j + 1) / r), h / r, method)
-        x_new[near] = xn
+        fine = near
+        if op.seat.coarse_in_contact:
+            reg = seat_regime(op, x)
+            seated = near & ((reg == RAMP) | (reg == FULL))
+            if seated.any():
+                xs = step(plant, op.take(seated), x[seated], fa[seated], fb[seated], h, method)
+                kept = seat_regime(op.take(seated), xs) == reg[seated]
+                idx = np.flatnonzero(seated)[kept]
+                x_new[idx] = xs[kept]
+                fine = near.copy()
+                fine[idx] = False
+        if fine.any():
+            r = op.seat.contact_refinement
+            op_n, xn, fan, fbn = op.take(fine), x[fine], fa[fine], fb[fine]
+            for j in range(r):
+                xn = step(plant, op_n, xn, fan + (fbn - fan) * (j / r), fan + (fbn - fan) * ((j + 1) / r), h / r, method)
+            x_new[fine] = xn
         x = x_new
     return CoreState(x=x, hysterons=h_new, voltage_v=np.asarray(voltage_v, float), force_n=f_new)

@@ -90,9 +90,14 @@ METHOD_CODES = {m: ch.METHOD.code(m) for m in ch.METHOD.values}
     C_R, C_H, C_AREA, C_KFS, C_R2, C_KVOL, C_KPIR2, C_HALFPI, C_TWOH,
     C_LAYER, C_FPV, C_BDEN, C_INVETA, C_PR, C_A1, C_P0, C_TAU,
     C_MUS, C_ECS, C_GAP, C_XR,
-    C_SEAT, C_SK, C_SC, C_SRAMP, C_SK4, C_SAREA, C_SPEXIT, C_SBAND, C_SREF,
+    C_SEAT, C_SK, C_SC, C_SRAMP, C_SK4, C_SAREA, C_SPEXIT, C_SBAND, C_SREF, C_SCOARSE,
     N_CONST,
-) = range(46)
+) = range(47)
+#: the seat's slice of the constant vector, C_SEAT .. C_SCOARSE (:func:`seat_constants`)
+SEAT_SLICE = slice(C_SEAT, C_SCOARSE + 1)
+# contact regimes (seat.contact_regime)
+from .seat import CLIPPED as _CLIPPED, FREE as _FREE, FULL as _FULL, RAMP as _RAMP  # noqa: E402
+R_FREE, R_RAMP, R_FULL, R_CLIPPED = int(_FREE), int(_RAMP), int(_FULL), int(_CLIPPED)
 
 #: the entries of the constant vector that are per actuator (the row array's columns, in
 #: this order): the variation of :mod:`~piezohyd_gym.physics.variation` as it enters the
@@ -217,14 +222,14 @@ def row_constants(plant: Plant, op) -> np.ndarray:
 
 
 def seat_constants(seat) -> np.ndarray:
-    """The seat entries of the constant vector (C_SEAT .. C_SPEXIT); all zero without a seat."""
+    """The seat entries of the constant vector (:data:`SEAT_SLICE`); all zero without a seat."""
     from .seat import seat_area
 
-    out = np.zeros(C_SREF - C_SEAT + 1)
+    out = np.zeros(C_SCOARSE - C_SEAT + 1)
     if seat is not None:
         out[:] = (1.0, seat.stiffness_n_per_m, seat.damping_n_s_per_m, seat.damping_ramp_m,
                   4.0 / seat.jet_diameter_m, seat_area(seat), seat.exit_pressure_pa, seat.jacobian_band_m,
-                  float(seat.contact_refinement))
+                  float(seat.contact_refinement), float(seat.coarse_in_contact))
     return out
 
 
@@ -317,6 +322,19 @@ def _bulk(c, p, want_d):
         if praw > c[C_PMIN]:
             db = 2.0 * c[C_BB] * (beta * beta) * r * r / pabs
     return beta, db
+
+
+@njit(cache=True, inline="always")
+def _regime(c, x2, v2):
+    """seat.contact_regime of one actuator (R_FREE, R_RAMP, R_FULL, R_CLIPPED)."""
+    delta = -(c[C_GAP] - (x2 - c[C_XR]))
+    if not delta > 0.0:
+        return R_FREE
+    w = min(delta / c[C_SRAMP], 1.0)
+    raw = c[C_SK] * delta + c[C_SC] * w * v2
+    if not raw > 0.0:
+        return R_CLIPPED
+    return R_RAMP if delta < c[C_SRAMP] else R_FULL
 
 
 @njit(cache=True)
@@ -604,7 +622,18 @@ def _advance_range(lo, hi, c0, rows, og, ec, wt, scale, ratio, kin, ferro, metho
             fa = f0 + (f_new - f0) * (k / substeps)
             fb = f0 + (f_new - f0) * ((k + 1) / substeps)
             if c[C_SEAT] != 0.0 and (c[C_GAP] - (xa[4] - c[C_XR])) - 2.0 * hs * max(xa[5], 0.0) < c[C_SBAND]:
-                # at the seat: core.near_seat's finer steps
+                # at the seat (core.near_seat): a row in contact first tries one step, kept
+                # if it ends on the same piece of the contact law; else the finer steps
+                if c[C_SCOARSE] != 0.0:
+                    reg = _regime(c, xa[4], xa[5])
+                    if reg == R_RAMP or reg == R_FULL:
+                        if not _step(c, og, kin, scale, ratio, method, xa, fa, fb, hs, a_n, r_n,
+                                     xb, w6, J, W, piv):
+                            bad += 1
+                        if _regime(c, xb[4], xb[5]) == reg:
+                            for i in range(6):
+                                xa[i] = xb[i]
+                            continue
                 nr = int(c[C_SREF])
                 for j in range(nr):
                     faj = fa + (fb - fa) * (j / nr)
@@ -698,7 +727,7 @@ def advance_arrays(
         c = pk.c
         if op.seat is not None:
             c = pk.c.copy()
-            c[C_SEAT:C_SREF + 1] = seat_constants(op.seat)
+            c[SEAT_SLICE] = seat_constants(op.seat)
     x_out = np.empty((n, 6))
     f_out = np.empty(n)
     args = (

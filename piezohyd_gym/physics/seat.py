@@ -57,11 +57,21 @@ within ``jacobian_band_m`` (5 um) of the seat, or could get there at its present
 within two substeps, takes its substep as ``contact_refinement`` (16) finer steps
 (:func:`piezohyd_gym.physics.core.near_seat`); and within the band the Jacobian carries
 the contact stiffness and damping before the contact begins (see :func:`seat_terms`).
+A row already *in contact* (``F_c > 0``) has the contact in its Jacobian exactly, and
+the law is smooth on each of its pieces (:func:`contact_regime`: ramp, full damping), so
+with ``coarse_in_contact`` (default) it first takes the substep as one step and keeps
+it if the step ends on the same piece; a row that touches down, lifts off or crosses
+the end of the damping ramp within the substep is refined as before.  Held closed,
+that is one step instead of 16: the contact study's opening RMS error at the env step
+went 0.0006 / 0.0009 -> 0.0005 / 0.0009 (P0 = 0 / 690 kPa) at 2.9 instead of 14.2 us
+per sample (64 rows; 2.1 us without the seat), and in the env's random rollouts ~45 %
+of the row-steps are seated, which made the seat the env's main cost.
 The band was 50 um at first; 5 um is as accurate against 64 finer steps (opening RMS
 difference <= 0.006 on ramps, pulses and sines at 0 and 690 kPa, the same as with 50 um)
 and leaves the tracking region (gaps of 5-100 um, openings 0.05-1) at the normal cost: the
 env step costs ~1.5x the seatless one while the jet is open and ~8x while the seat is
-closed (N = 64, measured with the vector env at 207 kPa).
+closed (N = 64, measured with the vector env at 207 kPa), before the coarse step in
+contact below.
 
 All force routines return the force and its exact derivatives by ``x2`` and ``v2`` (for
 the Jacobian of :func:`~piezohyd_gym.physics.model.rhs_jac`; the numba twin in
@@ -77,7 +87,11 @@ import numpy as np
 
 from .variation import DEFAULT_SEAT_GAP_M
 
-__all__ = ["SeatParams", "seat_area", "supply_force", "contact_force", "rest_force", "seat_terms"]
+__all__ = ["SeatParams", "seat_area", "supply_force", "contact_force", "rest_force", "seat_terms",
+           "contact_regime", "FREE", "RAMP", "FULL", "CLIPPED"]
+
+#: the contact regimes of :func:`contact_regime`: the pieces of the contact law between its kinks
+FREE, RAMP, FULL, CLIPPED = 0, 1, 2, 3
 
 
 @dataclass(frozen=True)
@@ -92,6 +106,7 @@ class SeatParams:
     exit_pressure_pa: float = 0.0  # [Pa] pressure beyond the jet orifice (model datum)
     jacobian_band_m: float = 5e-6  # [m] gap below which the Jacobian carries the contact (look-ahead)
     contact_refinement: int = 16  # integrator steps per substep for a row starting within the band
+    coarse_in_contact: bool = True  # a seated row tries one step first, kept if its regime holds
 
     def __post_init__(self):
         positive = {"gap_m", "jet_diameter_m", "stiffness_n_per_m", "damping_ramp_m", "jacobian_band_m"}
@@ -99,8 +114,12 @@ class SeatParams:
         if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or not 1 <= r <= 1024:
             raise ValueError(f"SeatParams.contact_refinement must be an integer in [1, 1024], got {r!r}")
         object.__setattr__(self, "contact_refinement", int(r))
+        b = self.coarse_in_contact
+        if not isinstance(b, (bool, np.bool_)):
+            raise ValueError(f"SeatParams.coarse_in_contact must be a bool, got {b!r}")
+        object.__setattr__(self, "coarse_in_contact", bool(b))
         for f in fields(self):
-            if f.name == "contact_refinement":
+            if f.name in ("contact_refinement", "coarse_in_contact"):
                 continue
             v = getattr(self, f.name)
             if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
@@ -158,6 +177,20 @@ def contact_force(seat: SeatParams, gap_m, v2_m_per_s):
     d_delta = np.where(on, k + np.where(ramp, c * v2 / seat.damping_ramp_m, 0.0), 0.0)
     d_v2 = np.where(on, c * w, 0.0)
     return force, d_delta, d_v2
+
+
+def contact_regime(seat: SeatParams, gap_m, v2_m_per_s) -> np.ndarray:
+    """The piece of the contact law a state is on (int array): :data:`FREE` (no
+    penetration), :data:`RAMP` (in contact, damping blending in: ``0 < delta < delta_b``),
+    :data:`FULL` (in contact, ``delta >= delta_b``) or :data:`CLIPPED` (penetrating but
+    let go by the no-adhesion clip).  Within one piece the contact force is smooth (its
+    Jacobian exact); the pieces meet at the law's kinks."""
+    delta = -np.asarray(gap_m, float)
+    v2 = np.asarray(v2_m_per_s, float)
+    w = np.minimum(delta / seat.damping_ramp_m, 1.0)
+    raw = seat.stiffness_n_per_m * delta + seat.damping_n_s_per_m * w * v2
+    return np.where(delta > 0.0, np.where(raw > 0.0, np.where(delta < seat.damping_ramp_m, RAMP, FULL), CLIPPED),
+                    FREE)
 
 
 def seat_terms(seat: SeatParams, ambient_pa, gap_rest_m, x2_rest_m, x2_m, v2_m_per_s):
