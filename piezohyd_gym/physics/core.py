@@ -23,7 +23,7 @@ from __future__ import annotations
 import importlib.util
 import os
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -31,7 +31,7 @@ from .choices import BACKEND as _BACKEND_CHOICE
 from .choices import METHOD
 from .integrators import step
 from .model import V2, X2, OperatingPoint, Plant
-from .seat import FULL, RAMP, contact_regime
+from .seat import FREE, FULL, NO_BAND_M, RAMP, contact_regime
 from .stack import field_from_voltage, linear_force
 
 __all__ = ["CoreState", "initial_state", "advance", "stack_force", "BACKEND", "BACKENDS", "resolve_backend"]
@@ -136,8 +136,9 @@ def near_seat(op: OperatingPoint, x: np.ndarray, h: float) -> np.ndarray | None:
 
     Their substep is taken as ``op.seat.contact_refinement`` finer steps: the contact is
     too stiff and too abrupt for one linearly implicit step of the env's size.  Except
-    (``op.seat.coarse_in_contact``) a row in contact whose one step of the env's size
-    ends on the same piece of the contact law (:func:`seat_regime`): that step is kept."""
+    (``op.seat.coarse_try``) a row in contact or receding whose one step of the env's
+    size ends on the same piece of the contact law (:func:`seat_regime`): that step is
+    kept (:func:`_coarse_try`)."""
     if op.seat is None:
         return None
     gap = op.variation.seat_gap_m - (x[:, X2] - op.x2_rest_m)
@@ -148,6 +149,27 @@ def seat_regime(op: OperatingPoint, x: np.ndarray) -> np.ndarray:
     """Each row's piece of the contact law (:func:`~piezohyd_gym.physics.seat.contact_regime`)."""
     gap = op.variation.seat_gap_m - (x[:, X2] - op.x2_rest_m)
     return contact_regime(op.seat, gap, x[:, V2])
+
+
+def _coarse_try(plant, op, x, fa, fb, h, method, near):
+    """The one-step try of :func:`near_seat`'s rows in contact (RAMP, FULL) or free and
+    receding (``v2 <= 0``; exact Jacobian: the look-ahead band shrunk to ``NO_BAND_M``):
+    ``(new states of the kept rows, their indices)``, a try kept where the step ends on
+    the start's piece of the contact law; ``(None, None)`` when no row tries."""
+    reg = seat_regime(op, x)
+    free = reg == FREE
+    tries = near & ((reg == RAMP) | (reg == FULL) | (free & (x[:, V2] <= 0.0)))
+    if not tries.any():
+        return None, None
+    xs = np.empty((int(tries.sum()), x.shape[1]))
+    free_t = free[tries]
+    exact = replace(op, seat=replace(op.seat, jacobian_band_m=NO_BAND_M))
+    for sel, o in ((~free_t, op), (free_t, exact)):
+        rows = np.flatnonzero(tries)[sel]
+        if rows.size:
+            xs[sel] = step(plant, o.take(rows), x[rows], fa[rows], fb[rows], h, method)
+    kept = seat_regime(op.take(tries), xs) == reg[tries]
+    return xs[kept], np.flatnonzero(tries)[kept]
 
 
 def initial_state(plant: Plant, op: OperatingPoint) -> CoreState:
@@ -235,16 +257,12 @@ def _advance(plant, op, state, voltage_v, dt, substeps, method, backend) -> Core
         if far.any():
             x_new[far] = step(plant, op.take(far), x[far], fa[far], fb[far], h, method)
         fine = near
-        if op.seat.coarse_in_contact:
-            reg = seat_regime(op, x)
-            seated = near & ((reg == RAMP) | (reg == FULL))
-            if seated.any():
-                xs = step(plant, op.take(seated), x[seated], fa[seated], fb[seated], h, method)
-                kept = seat_regime(op.take(seated), xs) == reg[seated]
-                idx = np.flatnonzero(seated)[kept]
-                x_new[idx] = xs[kept]
+        if op.seat.coarse_try:
+            xs, kept = _coarse_try(plant, op, x, fa, fb, h, method, near)
+            if kept is not None:
+                x_new[kept] = xs
                 fine = near.copy()
-                fine[idx] = False
+                fine[kept] = False
         if fine.any():
             r = op.seat.contact_refinement
             op_n, xn, fan, fbn = op.take(fine), x[fine], fa[fine], fb[fine]

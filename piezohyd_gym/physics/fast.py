@@ -96,8 +96,9 @@ METHOD_CODES = {m: ch.METHOD.code(m) for m in ch.METHOD.values}
 #: the seat's slice of the constant vector, C_SEAT .. C_SCOARSE (:func:`seat_constants`)
 SEAT_SLICE = slice(C_SEAT, C_SCOARSE + 1)
 # contact regimes (seat.contact_regime)
-from .seat import CLIPPED as _CLIPPED, FREE as _FREE, FULL as _FULL, RAMP as _RAMP  # noqa: E402
+from .seat import CLIPPED as _CLIPPED, FREE as _FREE, FULL as _FULL, NO_BAND_M as _NO_BAND, RAMP as _RAMP  # noqa: E402
 R_FREE, R_RAMP, R_FULL, R_CLIPPED = int(_FREE), int(_RAMP), int(_FULL), int(_CLIPPED)
+NO_BAND = float(_NO_BAND)
 
 #: the entries of the constant vector that are per actuator (the row array's columns, in
 #: this order): the variation of :mod:`~piezohyd_gym.physics.variation` as it enters the
@@ -229,7 +230,7 @@ def seat_constants(seat) -> np.ndarray:
     if seat is not None:
         out[:] = (1.0, seat.stiffness_n_per_m, seat.damping_n_s_per_m, seat.damping_ramp_m,
                   4.0 / seat.jet_diameter_m, seat_area(seat), seat.exit_pressure_pa, seat.jacobian_band_m,
-                  float(seat.contact_refinement), float(seat.coarse_in_contact))
+                  float(seat.contact_refinement), float(seat.coarse_try))
     return out
 
 
@@ -622,14 +623,19 @@ def _advance_range(lo, hi, c0, rows, og, ec, wt, scale, ratio, kin, ferro, metho
             fa = f0 + (f_new - f0) * (k / substeps)
             fb = f0 + (f_new - f0) * ((k + 1) / substeps)
             if c[C_SEAT] != 0.0 and (c[C_GAP] - (xa[4] - c[C_XR])) - 2.0 * hs * max(xa[5], 0.0) < c[C_SBAND]:
-                # at the seat (core.near_seat): a row in contact first tries one step, kept
-                # if it ends on the same piece of the contact law; else the finer steps
+                # at the seat (core.near_seat): a row in contact or free and receding first
+                # tries one step (core._coarse_try), kept if it ends on the same piece of
+                # the contact law; else the finer steps
                 if c[C_SCOARSE] != 0.0:
                     reg = _regime(c, xa[4], xa[5])
-                    if reg == R_RAMP or reg == R_FULL:
+                    if reg == R_RAMP or reg == R_FULL or (reg == R_FREE and xa[5] <= 0.0):
+                        band = c[C_SBAND]
+                        if reg == R_FREE:  # the exact Jacobian (seat.NO_BAND_M)
+                            c[C_SBAND] = NO_BAND
                         if not _step(c, og, kin, scale, ratio, method, xa, fa, fb, hs, a_n, r_n,
                                      xb, w6, J, W, piv):
                             bad += 1
+                        c[C_SBAND] = band
                         if _regime(c, xb[4], xb[5]) == reg:
                             for i in range(6):
                                 xa[i] = xb[i]

@@ -58,20 +58,24 @@ within two substeps, takes its substep as ``contact_refinement`` (16) finer step
 (:func:`piezohyd_gym.physics.core.near_seat`); and within the band the Jacobian carries
 the contact stiffness and damping before the contact begins (see :func:`seat_terms`).
 A row already *in contact* (``F_c > 0``) has the contact in its Jacobian exactly, and
-the law is smooth on each of its pieces (:func:`contact_regime`: ramp, full damping), so
-with ``coarse_in_contact`` (default) it first takes the substep as one step and keeps
-it if the step ends on the same piece; a row that touches down, lifts off or crosses
-the end of the damping ramp within the substep is refined as before.  Held closed,
-that is one step instead of 16: the contact study's opening RMS error at the env step
-went 0.0006 / 0.0009 -> 0.0005 / 0.0009 (P0 = 0 / 690 kPa) at 2.9 instead of 14.2 us
-per sample (64 rows; 2.1 us without the seat), and in the env's random rollouts ~45 %
-of the row-steps are seated, which made the seat the env's main cost.
+the law is smooth on each of its pieces (:func:`contact_regime`: ramp, full damping);
+a free row *receding* from the seat (``v2 <= 0``) is, by the same kinematic reasoning as
+the band's, not about to touch, and its exact Jacobian (without the look-ahead) is the
+accurate one.  So with ``coarse_try`` (default) both first take the substep as one step
+(a receding row with the exact Jacobian, :data:`NO_BAND_M`) and keep it if the step ends
+on the same piece of the law; a row that touches down, lifts off or crosses the end of
+the damping ramp within the substep, and every approaching row in the band, is refined
+as before.  Held closed, that is one step instead of 16, and in the env's random and
+absolute-voltage rollouts ~45 % of the row-steps are seated (the seat's main cost
+before).  Contact study (``piezohyd accuracy --cases contact``, P0 = 0 / 690 kPa, env
+step): opening RMS error 0.0006 / 0.0009 -> 0.0004 / 0.0007 (the receding rows' exact
+Jacobian is more accurate than the look-ahead one), displacement rel. RMS
+2.3e-4 / 2.2e-4 -> 2.2e-4 / 2.1e-4, ~3 instead of ~14 us per sample (64 rows).
 The band was 50 um at first; 5 um is as accurate against 64 finer steps (opening RMS
 difference <= 0.006 on ramps, pulses and sines at 0 and 690 kPa, the same as with 50 um)
 and leaves the tracking region (gaps of 5-100 um, openings 0.05-1) at the normal cost: the
-env step costs ~1.5x the seatless one while the jet is open and ~8x while the seat is
-closed (N = 64, measured with the vector env at 207 kPa), before the coarse step in
-contact below.
+env step cost ~1.5x the seatless one while the jet is open and ~8x while the seat is
+closed (N = 64, measured with the vector env at 207 kPa), before the one-step try.
 
 All force routines return the force and its exact derivatives by ``x2`` and ``v2`` (for
 the Jacobian of :func:`~piezohyd_gym.physics.model.rhs_jac`; the numba twin in
@@ -92,6 +96,8 @@ __all__ = ["SeatParams", "seat_area", "supply_force", "contact_force", "rest_for
 
 #: the contact regimes of :func:`contact_regime`: the pieces of the contact law between its kinks
 FREE, RAMP, FULL, CLIPPED = 0, 1, 2, 3
+#: [m] the look-ahead band of a receding row's one-step try: its Jacobian is the exact one
+NO_BAND_M = 1e-300
 
 
 @dataclass(frozen=True)
@@ -106,7 +112,7 @@ class SeatParams:
     exit_pressure_pa: float = 0.0  # [Pa] pressure beyond the jet orifice (model datum)
     jacobian_band_m: float = 5e-6  # [m] gap below which the Jacobian carries the contact (look-ahead)
     contact_refinement: int = 16  # integrator steps per substep for a row starting within the band
-    coarse_in_contact: bool = True  # a seated row tries one step first, kept if its regime holds
+    coarse_try: bool = True  # rows in contact or receding try one step first, kept if the piece holds
 
     def __post_init__(self):
         positive = {"gap_m", "jet_diameter_m", "stiffness_n_per_m", "damping_ramp_m", "jacobian_band_m"}
@@ -114,12 +120,12 @@ class SeatParams:
         if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or not 1 <= r <= 1024:
             raise ValueError(f"SeatParams.contact_refinement must be an integer in [1, 1024], got {r!r}")
         object.__setattr__(self, "contact_refinement", int(r))
-        b = self.coarse_in_contact
+        b = self.coarse_try
         if not isinstance(b, (bool, np.bool_)):
-            raise ValueError(f"SeatParams.coarse_in_contact must be a bool, got {b!r}")
-        object.__setattr__(self, "coarse_in_contact", bool(b))
+            raise ValueError(f"SeatParams.coarse_try must be a bool, got {b!r}")
+        object.__setattr__(self, "coarse_try", bool(b))
         for f in fields(self):
-            if f.name in ("contact_refinement", "coarse_in_contact"):
+            if f.name in ("contact_refinement", "coarse_try"):
                 continue
             v = getattr(self, f.name)
             if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
