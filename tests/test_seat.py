@@ -185,3 +185,18 @@ def test_seat_params_are_checked_by_name():
     with pytest.raises(ValueError, match="seat must be a SeatParams"):
         Plant(load_params()).operating_point(0.0, n=1, seat="yes")
     assert pg.SeatParams is st.SeatParams
+
+
+def test_row_just_off_the_seat_and_pushed_onto_it_is_not_taken_as_receding():
+    """A row that the refined steps leave a fraction of a um off the seat, momentarily
+    receding but pushed back onto it, must not take the one-step try with the exact
+    Jacobian (it met the contact stiffness explicitly and was thrown 70 um off: the
+    contact drive at 690 kPa with contact_refinement = 8 before core.receding looked at
+    the acceleration)."""
+    from piezohyd_gym.studies.accuracy import ENV_DT, contact_integrator_run, contact_voltage, opening
+
+    v = contact_voltage(quick=True)
+    runs = {r: contact_integrator_run(v, ENV_DT, 690e3, st.SeatParams(contact_refinement=r), backend="numba")
+            for r in (8, 32)}
+    err = np.abs(opening(runs[8]["gap_m"]) - opening(runs[32]["gap_m"]))
+    assert err.max() < 0.02

@@ -30,7 +30,7 @@ import numpy as np
 from .choices import BACKEND as _BACKEND_CHOICE
 from .choices import METHOD
 from .integrators import step
-from .model import V2, X2, OperatingPoint, Plant
+from .model import V2, X2, OperatingPoint, Plant, rhs
 from .seat import FREE, FULL, NO_BAND_M, RAMP, contact_regime
 from .stack import field_from_voltage, linear_force
 
@@ -151,14 +151,29 @@ def seat_regime(op: OperatingPoint, x: np.ndarray) -> np.ndarray:
     return contact_regime(op.seat, gap, x[:, V2])
 
 
+def receding(plant: Plant, op: OperatingPoint, x: np.ndarray, force_n: np.ndarray, h: float) -> np.ndarray:
+    """Free rows (gap ``g > 0``, ``v2 <= 0``) that at their present speed ``v2`` and
+    acceleration ``a2`` (:func:`~piezohyd_gym.physics.model.rhs` at ``force_n``) do not
+    reach the seat within two steps ``h``: ``g - max(0, v2 T + a2 T^2 / 2) > 0``,
+    ``T = 2 h`` (as :func:`near_seat` looks ahead, with the acceleration: a row just off
+    the seat and still pushed onto it is not receding)."""
+    gap = op.variation.seat_gap_m - (x[:, X2] - op.x2_rest_m)
+    a2 = rhs(plant, op, x, force_n)[:, V2]
+    t = 2.0 * h
+    return gap - np.maximum(0.0, x[:, V2] * t + 0.5 * a2 * (t * t)) > 0.0
+
+
 def _coarse_try(plant, op, x, fa, fb, h, method, near):
     """The one-step try of :func:`near_seat`'s rows in contact (RAMP, FULL) or free and
-    receding (``v2 <= 0``; exact Jacobian: the look-ahead band shrunk to ``NO_BAND_M``):
+    :func:`receding` (exact Jacobian: the look-ahead band shrunk to ``NO_BAND_M``):
     ``(new states of the kept rows, their indices)``, a try kept where the step ends on
     the start's piece of the contact law; ``(None, None)`` when no row tries."""
     reg = seat_regime(op, x)
     free = reg == FREE
-    tries = near & ((reg == RAMP) | (reg == FULL) | (free & (x[:, V2] <= 0.0)))
+    tries = near & ((reg == RAMP) | (reg == FULL))
+    recede = np.flatnonzero(near & free & (x[:, V2] <= 0.0))
+    if recede.size:
+        tries[recede] = receding(plant, op.take(recede), x[recede], fa[recede], h)
     if not tries.any():
         return None, None
     xs = np.empty((int(tries.sum()), x.shape[1]))

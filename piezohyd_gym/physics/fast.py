@@ -623,12 +623,17 @@ def _advance_range(lo, hi, c0, rows, og, ec, wt, scale, ratio, kin, ferro, metho
             fa = f0 + (f_new - f0) * (k / substeps)
             fb = f0 + (f_new - f0) * ((k + 1) / substeps)
             if c[C_SEAT] != 0.0 and (c[C_GAP] - (xa[4] - c[C_XR])) - 2.0 * hs * max(xa[5], 0.0) < c[C_SBAND]:
-                # at the seat (core.near_seat): a row in contact or free and receding first
-                # tries one step (core._coarse_try), kept if it ends on the same piece of
-                # the contact law; else the finer steps
+                # at the seat (core.near_seat): a row in contact or free and receding
+                # (core.receding) first tries one step (core._coarse_try), kept if it ends
+                # on the same piece of the contact law; else the finer steps
                 if c[C_SCOARSE] != 0.0:
                     reg = _regime(c, xa[4], xa[5])
-                    if reg == R_RAMP or reg == R_FULL or (reg == R_FREE and xa[5] <= 0.0):
+                    go = reg == R_RAMP or reg == R_FULL
+                    if reg == R_FREE and xa[5] <= 0.0:  # core.receding
+                        _rhs(c, og, kin, xa, fa, a_n, r_n, w6[0], J, False)
+                        t2 = 2.0 * hs
+                        go = (c[C_GAP] - (xa[4] - c[C_XR])) - max(0.0, xa[5] * t2 + 0.5 * w6[0][5] * (t2 * t2)) > 0.0
+                    if go:
                         band = c[C_SBAND]
                         if reg == R_FREE:  # the exact Jacobian (seat.NO_BAND_M)
                             c[C_SBAND] = NO_BAND
