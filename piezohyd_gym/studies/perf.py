@@ -505,6 +505,87 @@ def _profile_scalar_env(steps: int = 2000) -> list[dict[str, Any]]:
     return rows[:15]
 
 
+def _seat_cost(quick: bool) -> dict[str, Any]:
+    """The seat's share of the work: the contact drive of the accuracy study
+    (:func:`~piezohyd_gym.studies.accuracy.contact_voltage`) through the core on identical
+    rows, seatless / every substep at the seat refined (the round-3 scheme,
+    ``coarse_try=False``) / the default one-step try; and, in rollouts of the vector env
+    (random increments, and an AbsoluteVoltage random walk as a PPO policy's), how the
+    row-substeps split between the classes of ``core.advance``."""
+    from ..physics.seat import SeatParams
+    from . import accuracy as acc
+
+    v = acc.contact_voltage(quick)
+    rows = 16 if quick else 64
+    out: dict[str, Any] = {"drive_samples": len(v), "rows": rows, "core": []}
+    acc.contact_integrator_run(v[:5], acc.ENV_DT, 0.0, SeatParams())  # compile / load
+    for amb in acc.CONTACT_AMBIENTS_PA:
+        r = {"ambient_pa": amb}
+        for name, seat in (("seatless", None), ("refine_all", SeatParams(coarse_try=False)),
+                           ("one_step_try", SeatParams())):
+            secs = min(acc.contact_integrator_run(v, acc.ENV_DT, amb, seat, rows=rows)["seconds"] for _ in range(2))
+            r[f"{name}_us_per_sample"] = 1e6 * secs / (len(v) * rows)
+        out["core"].append(r)
+    out["classes"] = [_seat_classes(absolute, n=16 if quick else 64, steps=200 if quick else 600)
+                      for absolute in (False, True)]
+    return out
+
+
+def _seat_classes(absolute: bool, n: int, steps: int, seed: int = 0) -> dict[str, Any]:
+    """Fractions of the row-substeps (the first substep of each env step, from the step's
+    start state) by what ``core.advance`` does with them; the one-step try is replayed on
+    the NumPy path with the stack force held over the substep (an approximation)."""
+    import gymnasium as gym
+
+    from ..physics import seat as S
+    from ..physics.core import near_seat, receding, seat_regime
+    from ..physics.integrators import step
+    from ..physics.model import V2
+    from ..wrappers import AbsoluteVoltageVector
+
+    env = gym.make_vec("PiezoHydraulic-v0", num_envs=n)
+    base = env.unwrapped if hasattr(env, "unwrapped") else env
+    venv = AbsoluteVoltageVector(env) if absolute else env
+    venv.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    u = rng.uniform(-1.0, 1.0, (n, 1))
+    c = dict.fromkeys(("far", "seated_kept", "seated_refined", "receding_kept", "approach_refined",
+                       "other_refined"), 0)
+    h = base.config.dt / base.config.substeps
+    r = base.state.op.seat.contact_refinement
+    for _ in range(steps):
+        st = base.state
+        op, x, f = st.op, st.core.x, st.core.force_n
+        near = near_seat(op, x, h)
+        reg = seat_regime(op, x)
+        c["far"] += int((~near).sum())
+        on = near & ((reg == S.RAMP) | (reg == S.FULL))
+        if on.any():
+            xs = step(base.plant, op.take(on), x[on], f[on], f[on], h)
+            same = seat_regime(op.take(on), xs) == reg[on]
+            c["seated_kept"] += int(same.sum())
+            c["seated_refined"] += int((~same).sum())
+        fr = np.flatnonzero(near & (reg == S.FREE) & (x[:, V2] <= 0.0))
+        rec = receding(base.plant, op.take(fr), x[fr], f[fr], h) if fr.size else np.zeros(0, bool)
+        c["receding_kept"] += int(rec.sum())  # (its end-state check not replayed: nearly always kept)
+        c["approach_refined"] += int((near & (reg == S.FREE) & (x[:, V2] > 0.0)).sum()) + int((~rec).sum())
+        c["other_refined"] += int((near & (reg == S.CLIPPED)).sum())
+        if absolute:
+            u = np.clip(u + 0.3 * rng.normal(size=(n, 1)), -1.0, 1.0)
+            a = u.astype(np.float32)
+        else:
+            a = rng.uniform(-1.0, 1.0, (n, 1)).astype(np.float32)
+        venv.step(a)
+    env.close()
+    tot = n * steps
+    frac = {k: v / tot for k, v in c.items()}
+    steps_per_substep = (frac["far"] + frac["seated_kept"] + frac["receding_kept"]
+                         + (r + 1) * frac["seated_refined"] + r * (frac["approach_refined"] + frac["other_refined"]))
+    before = frac["far"] + r * (1.0 - frac["far"])
+    return {"rollout": "AbsoluteVoltage random walk" if absolute else "random increments", "n": n, "steps": steps,
+            "fractions": frac, "steps_per_substep": steps_per_substep, "steps_per_substep_refine_all": before}
+
+
 # --------------------------------------------------------------------------- main
 def run_perf(results_dir: Path, quick: bool = False) -> dict:
     """Measure speed and accuracy; write ``perf.json`` and ``perf.md`` into ``results_dir``."""
@@ -538,6 +619,7 @@ def run_perf(results_dir: Path, quick: bool = False) -> dict:
     data["first_call"] = _first_call_times(quick) if core._HAVE_NUMBA else None
     data["core"] = _core_times(ns, 3 if quick else 7)
     data["env"] = _env_numbers(ns_vec, quick)
+    data["seat"] = _seat_cost(quick) if core._HAVE_NUMBA else None
     data["arithmetic"] = {"flops": flop_estimate(), "peak": _peak_flops()}
     data["accuracy"] = _accuracy()
     data["ppo"] = _ppo_fraction(4000 if quick else 20000, 8 if quick else 16)
@@ -649,9 +731,9 @@ def _write(results: Path, d: dict[str, Any]) -> None:
         L.append("Before/after (ferroelectric): fused "
                  f"{sc['numpy_ferroelectric_us'] / sc['fused_ferroelectric_us']:.1f}x faster than numpy, "
                  f"{sc['numba_ferroelectric_us'] / sc['fused_ferroelectric_us']:.1f}x faster than the functional "
-                 "step on the numba core. The seat's contact refinement (16 finer integrator steps per substep "
-                 "that starts within its band, `physics/seat.py`) is the difference between the ferroelectric "
-                 "and the no-seat column.")
+                 "step on the numba core. The seat's contact refinement (16 finer integrator steps for a "
+                 "substep that starts within its band and is not kept as one step, `physics/seat.py`; see "
+                 "'The valve seat's cost') is the difference between the ferroelectric and the no-seat column.")
     L += ["", "## Native vector env vs CartPoleVectorEnv", "",
           "env-steps/s (ratio to CartPole at the same N; us per env-step).", "",
           "| N | CartPole | " + " | ".join(f"{b} ferroelectric | {b} linear" for b in paths) + " |",
@@ -677,6 +759,29 @@ def _write(results: Path, d: dict[str, Any]) -> None:
         for r in th:
             L.append(f"| {r['n']} | {_fmt_rate(r['serial_steps_per_s'])} | {_fmt_rate(r['threaded_steps_per_s'])} | "
                      f"{r['threaded_steps_per_s'] / r['serial_steps_per_s']:.2f} |")
+    se = d.get("seat")
+    if se:
+        L += ["", "## The valve seat's cost", "",
+              f"Contact drive of `piezohyd accuracy --cases contact` ({se['drive_samples']} samples, seated about "
+              f"60 % of them) through the numba core, {se['rows']} identical rows, us per row and sample: seatless; "
+              "every substep that starts at the seat refined into 16 steps (`SeatParams(coarse_try=False)`, the "
+              "round-3 scheme, before); the default, where a row in contact, or free and receding, first "
+              "tries one step and keeps it if it ends on the same piece of the contact law (`physics/seat.py`).", "",
+              "| P0 | seatless | refine all (before) | one-step try (now) | before / now |", "|---|---|---|---|---|"]
+        for r in se["core"]:
+            L.append(f"| {r['ambient_pa'] / 1e3:g} kPa | {r['seatless_us_per_sample']:.2f} | "
+                     f"{r['refine_all_us_per_sample']:.2f} | {r['one_step_try_us_per_sample']:.2f} | "
+                     f"{r['refine_all_us_per_sample'] / r['one_step_try_us_per_sample']:.1f}x |")
+        L += ["", "Which row-substeps do what, in vector-env rollouts (fractions of the row-substeps; integrator "
+              "steps per row-substep, 1 = seatless; the try replayed with the force held):", "",
+              "| rollout | far from the seat | seated, try kept | seated, refined | receding, try | approaching "
+              "or other, refined | steps per substep now | before |", "|---|---|---|---|---|---|---|---|"]
+        for r in se["classes"]:
+            f = r["fractions"]
+            L.append(f"| {r['rollout']} (N = {r['n']}, {r['steps']} steps) | {f['far']:.3f} | {f['seated_kept']:.3f} | "
+                     f"{f['seated_refined']:.3f} | {f['receding_kept']:.3f} | "
+                     f"{f['approach_refined'] + f['other_refined']:.3f} | {r['steps_per_substep']:.2f} | "
+                     f"{r['steps_per_substep_refine_all']:.2f} |")
     ar = d.get("arithmetic")
     if ar and len(paths) > 1:
         fe = ar["flops"]
@@ -686,7 +791,7 @@ def _write(results: Path, d: dict[str, Any]) -> None:
               f"Estimate: **{fe['core_actuator_step']} flops** per actuator-step in the core "
               f"({fe['env_actuator_step']} with the env's own work in the fused step) plus "
               f"{fe['transcendental_per_actuator_step']} exp/log/atan and at most {fe['erfc_per_actuator_step_max']} "
-              f"erfc calls, outside the seat band (inside it ~16x). How: {fe['how']} "
+              f"erfc calls, outside the seat band (a refined substep there ~16x). How: {fe['how']} "
               f"(one TR-BDF2 step: rhs with Jacobian {fe['rhs_with_jacobian']}, two rhs {fe['rhs']} each, factor, "
               f"two solves, stage vectors = {fe['trbdf2_step']}; table `FLOPS` in `studies/perf.py`).", "",
               "Peak of this machine, measured in this run: "
@@ -704,8 +809,9 @@ def _write(results: Path, d: dict[str, Any]) -> None:
             gf = fl / ns_
             L.append(f"| {name} | {ns_:.0f} | {gf:.2f} | {gf / peak1 * 100:.1f} % |")
         L += ["", "The core rows run without the seat (as the core table); the env rows run the default "
-              "env with random actions, whose rows are often within the seat band (16x the work there, "
-              "not in the count), so their GFLOP/s understate the work done. The kernels are scalar code "
+              "env with random actions, where the seat's refined substeps add work that is not in the count "
+              "(integrator steps per row-substep in 'The valve seat's cost'), so their GFLOP/s understate "
+              "the work done. The kernels are scalar code "
               "per actuator (no SIMD across actuators) with a serial dependency chain through each "
               "implicit stage and ~50 libm calls per actuator-step, so a few percent of the vector FMA "
               "peak is what this layout can reach."]
