@@ -25,7 +25,7 @@ def quick_entry():
 
 
 def _runs(entry):
-    return {r["contact_refinement"]: r for r in entry["ambients"][f"{P0:g}"]["runs"]}
+    return {r["contact_refinement"]: r for r in entry["ambients"][f"{P0:g}"]["runs"] if r["coarse_try"]}
 
 
 def test_contact_drive_seats_and_unseats():
@@ -35,8 +35,9 @@ def test_contact_drive_seats_and_unseats():
 
 
 def test_env_step_error_with_contact_within_bound(quick_entry):
-    """Measured (quick drive, 690 kPa, h = 10 us, refinement 16, band 5 um): opening RMS
-    0.00096, opening max 0.0049, displacement rel. RMS 3.0e-4; bounds ~3x that."""
+    """Measured (quick drive, 690 kPa, h = 10 us, refinement 16, band 5 um, one-step try):
+    opening RMS 0.00074 (0.00096 refining every substep at the seat), opening max 0.0049,
+    displacement rel. RMS 2.9e-4; bounds ~3x that."""
     amb = quick_entry["ambients"][f"{P0:g}"]
     assert 0.3 < amb["reference_seated_fraction"] < 0.7  # the drive really seats and unseats
     assert amb["reference_restarts"] >= 4  # touches and releases were located by events

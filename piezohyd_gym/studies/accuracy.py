@@ -294,10 +294,12 @@ def contact_metrics(run: dict, ref: dict, voltage: np.ndarray | None = None,
 def contact_case(quick: bool = False, params=None, substeps: int = 2, method: str = "trbdf2",
                  refinements=CONTACT_REFINEMENTS, bands=CONTACT_BANDS_M, ambients=CONTACT_AMBIENTS_PA,
                  timing_rows: int = CONTACT_TIMING_ROWS, halved_step: bool = True,
-                 check_reference: bool | None = None) -> dict:
+                 check_reference: bool | None = None, refine_all: bool = True) -> dict:
     """The contact case: the reference per ambient, then the sweep refinement x band at
     ``h = dt / substeps`` (plus, with ``halved_step``, the default seat at half that step:
-    the part of the error that is the free flight's, not the contact's).
+    the part of the error that is the free flight's, not the contact's; with
+    ``refine_all``, the default seat without the one-step try, ``coarse_try=False``: every
+    substep at the seat refined, the round-3 scheme).
 
     Accuracy from one row; the wall time from ``timing_rows`` identical rows (best of two,
     per row and sample: with N = 1 the Python per-call overhead would hide the refinement's
@@ -311,22 +313,24 @@ def contact_case(quick: bool = False, params=None, substeps: int = 2, method: st
                    "reference": {"method": "Radau", "rtol": 1e-10, "max_step_near_seat_s": CONTACT_MAX_STEP_S,
                                  "near_m": CONTACT_NEAR_M, "restart_events": True},
                    "timing_rows": timing_rows, "ambients": {}}
-    configs = [(substeps, r, b) for b in bands for r in refinements]
+    configs = [(substeps, r, b, True) for b in bands for r in refinements]
     if halved_step:
-        configs.append((2 * substeps, SeatParams().contact_refinement, SeatParams().jacobian_band_m))
+        configs.append((2 * substeps, SeatParams().contact_refinement, SeatParams().jacobian_band_m, True))
+    if refine_all:
+        configs.append((substeps, SeatParams().contact_refinement, SeatParams().jacobian_band_m, False))
     contact_integrator_run(v[:5], dt, 0.0, SeatParams(), substeps, method, params)  # warm-up (numba)
     for amb in ambients:
         ref = contact_reference_run(v, dt, amb, params=params)
         base = min(contact_integrator_run(v, dt, amb, None, substeps, method, params, rows=timing_rows)["seconds"]
                    for _ in range(2))
         rows = []
-        for sub, r, band in configs:
-            seat = SeatParams(contact_refinement=r, jacobian_band_m=band)
+        for sub, r, band, try_ in configs:
+            seat = SeatParams(contact_refinement=r, jacobian_band_m=band, coarse_try=try_)
             run = contact_integrator_run(v, dt, amb, seat, sub, method, params)
             m = contact_metrics(run, ref, v, seat.jet_diameter_m)
             secs = min(contact_integrator_run(v, dt, amb, seat, sub, method, params, rows=timing_rows)["seconds"]
                        for _ in range(2))
-            m = {"substeps": sub, "h_s": dt / sub, "contact_refinement": r, "jacobian_band_m": band,
+            m = {"substeps": sub, "h_s": dt / sub, "contact_refinement": r, "jacobian_band_m": band, "coarse_try": try_,
                  "us_per_sample": 1e6 * secs / (len(v) * timing_rows), **m}
             rows.append(m)
         entry["ambients"][f"{amb:g}"] = {
@@ -335,7 +339,8 @@ def contact_case(quick: bool = False, params=None, substeps: int = 2, method: st
             "reference_seated_fraction": float(np.mean(ref["gap_m"] <= 0.0)),
             "seatless_us_per_sample": 1e6 * base / (len(v) * timing_rows), "runs": rows}
         print(f"contact P0={amb / 1e3:g} kPa: reference {ref['seconds']:.1f} s ({ref['n_restarts']} restarts); "
-              + "; ".join(f"s{x['substeps']} r{x['contact_refinement']} band {x['jacobian_band_m'] * 1e6:g}um "
+              + "; ".join(f"s{x['substeps']} r{x['contact_refinement']} band {x['jacobian_band_m'] * 1e6:g}um"
+                          + ("" if x["coarse_try"] else " refine-all") + " "
                           + ("diverged" if x["diverged"] else f"opening rms {x['opening_rms_error']:.2g}")
                           for x in rows), flush=True)
     if check_reference is None:
@@ -432,21 +437,27 @@ def _contact_lines(entry: dict) -> list[str]:
                   f"{a['reference_restarts']} restarts; seated {100 * a['reference_seated_fraction']:.0f} % of the samples; "
                   f"reference max penetration {a['reference_max_penetration_m'] * 1e6:.3f} um; "
                   f"seatless run {a['seatless_us_per_sample']:.2f} us per sample)", "",
-                  "| h | contact_refinement | jacobian_band_m | displacement rel. RMS | opening RMS | opening max | "
-                  "opening RMS closing / release / steady | max penetration [um] | us per sample |",
-                  "|---|---|---|---|---|---|---|---|---|"]
+                  "| h | contact_refinement | jacobian_band_m | one-step try | displacement rel. RMS | opening RMS | "
+                  "opening max | opening RMS closing / release / steady | max penetration [um] | us per sample |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
         for r in a["runs"]:
             ph = r.get("opening_rms_error_by_phase")
             phs = " / ".join(f"{ph[k]:.1e}" for k in ("closing", "release", "steady")) if ph else "-"
+            try_ = r.get("coarse_try", False)  # reports from before the try: every substep refined
             bold = "**" if (r["substeps"] == sub0 and r["contact_refinement"] == SeatParams().contact_refinement
-                            and r["jacobian_band_m"] == SeatParams().jacobian_band_m) else ""
+                            and r["jacobian_band_m"] == SeatParams().jacobian_band_m
+                            and try_ == SeatParams().coarse_try) else ""
             pen = "-" if r["max_penetration_m"] is None else f"{r['max_penetration_m'] * 1e6:.3f}"
             lines.append(f"| {r['h_s'] * 1e6:g} us | {bold}{r['contact_refinement']}{bold} | {r['jacobian_band_m'] * 1e6:g} um | "
+                         f"{'yes' if try_ else 'no'} | "
                          f"{_fmt(r['rel_rms_error'])} | {bold}{_fmt(r['opening_rms_error'], '{:.4f}')}{bold} | "
                          f"{_fmt(r['opening_max_error'], '{:.4f}')} | {phs} | {pen} | {r['us_per_sample']:.2f} |")
         lines.append("")
     lines += [f"Bold: the defaults (h = {entry['sample_dt_s'] / sub0 * 1e6:g} us, SeatParams() refinement "
-              f"{SeatParams().contact_refinement}, band {SeatParams().jacobian_band_m * 1e6:g} um). 'closing' / 'release': "
+              f"{SeatParams().contact_refinement}, band {SeatParams().jacobian_band_m * 1e6:g} um, one-step try). "
+              "One-step try: a row in contact, or free and receding, first takes its substep as one step and keeps "
+              "it if it ends on the same piece of the contact law (`physics/seat.py`); 'no': every substep that "
+              "starts at the seat refined (round 3). 'closing' / 'release': "
               f"the {EDGE_WINDOW + 3} samples from a rising / falling voltage edge on; 'steady': the rest. "
               "'diverged': non-finite or off by more than 1 mm (reported, not raised).", ""]
     return lines
