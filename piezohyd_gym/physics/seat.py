@@ -59,9 +59,10 @@ within two substeps, takes its substep as ``contact_refinement`` (16) finer step
 the contact stiffness and damping before the contact begins (see :func:`seat_terms`).
 A row already *in contact* (``F_c > 0``) has the contact in its Jacobian exactly, and
 the law is smooth on each of its pieces (:func:`contact_regime`: ramp, full damping);
-a free row *receding* from the seat (``v2 <= 0``) is, by the same kinematic reasoning as
-the band's, not about to touch, and its exact Jacobian (without the look-ahead) is the
-accurate one.  So with ``coarse_try`` (default) both first take the substep as one step
+a free row *receding* from the seat (``v2 <= 0``, and at its speed and acceleration off
+the seat for two substeps: :func:`~piezohyd_gym.physics.core.receding`, the band's
+kinematic look-ahead with the acceleration) is not about to touch, and its exact
+Jacobian (without the look-ahead) is the accurate one.  So with ``coarse_try`` (default) both first take the substep as one step
 (a receding row with the exact Jacobian, :data:`NO_BAND_M`) and keep it if the step ends
 on the same piece of the law; a row that touches down, lifts off or crosses the end of
 the damping ramp within the substep, and every approaching row in the band, is refined
