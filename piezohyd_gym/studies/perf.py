@@ -320,17 +320,27 @@ def _env_numbers(ns: list[int], quick: bool) -> dict[str, Any]:
     out: dict[str, Any] = {"wrapping": "unwrapped (gymnasium.make(...).unwrapped) for the scalar envs; "
                            "make_vec as is for the vector envs"}
     n_gym = 500 if quick else 900
+    # the references are measured before and after the env's scalar steps and the smaller
+    # of the two medians is kept: a ~60 ms measurement that a burst of the other jobs on a
+    # shared machine covers whole would otherwise flatter (or spoil) every ratio of the run
     t_pend = _scalar_step("Pendulum-v1", n_gym, rep)
     t_cart = _scalar_step("CartPole-v1", n_gym, rep)
-    scal: dict[str, Any] = {"pendulum_us": t_pend * 1e6, "cartpole_us": t_cart * 1e6}
+    scal: dict[str, Any] = {}
     for path in _paths():
         with _Path(path):
             n_steps = (60 if quick else 200) if path == "numpy" else (500 if quick else 900)
             for variant, kw in variants:
-                t = _scalar_step("PiezoHydraulic-v0", n_steps, rep, **kw)
-                scal[f"{path}_{variant}_us"] = t * 1e6
-                scal[f"{path}_{variant}_vs_pendulum"] = t / t_pend
-                scal[f"{path}_{variant}_vs_cartpole"] = t / t_cart
+                scal[f"{path}_{variant}_us"] = _scalar_step("PiezoHydraulic-v0", n_steps, rep, **kw) * 1e6
+    t_pend2 = _scalar_step("Pendulum-v1", n_gym, rep)
+    t_cart2 = _scalar_step("CartPole-v1", n_gym, rep)
+    scal["pendulum_us_before_after"] = [t_pend * 1e6, t_pend2 * 1e6]
+    scal["cartpole_us_before_after"] = [t_cart * 1e6, t_cart2 * 1e6]
+    t_pend, t_cart = min(t_pend, t_pend2), min(t_cart, t_cart2)
+    scal["pendulum_us"], scal["cartpole_us"] = t_pend * 1e6, t_cart * 1e6
+    for key in [k for k in scal if k.endswith("_us") and k not in ("pendulum_us", "cartpole_us")]:
+        t = scal[key] * 1e-6
+        scal[key[:-3] + "_vs_pendulum"] = t / t_pend
+        scal[key[:-3] + "_vs_cartpole"] = t / t_cart
     out["scalar"] = scal
 
     vec_rows = []
@@ -719,7 +729,11 @@ def _write(results: Path, d: dict[str, Any]) -> None:
                  + (f" | {r['speedup']:.1f}x |" if "speedup" in r else ""))
     sc = d["env"]["scalar"]
     L += ["", "## Scalar env step vs Pendulum-v1 and CartPole-v1", "", d["env"]["wrapping"] + ".", "",
-          f"Pendulum-v1: {sc['pendulum_us']:.1f} us per step; CartPole-v1: {sc['cartpole_us']:.1f} us.", "",
+          f"Pendulum-v1: {sc['pendulum_us']:.1f} us per step; CartPole-v1: {sc['cartpole_us']:.1f} us"
+          + (f" (each the smaller of its medians before and after the env's rows: Pendulum "
+             f"{' / '.join(f'{x:.1f}' for x in sc['pendulum_us_before_after'])} us, CartPole "
+             f"{' / '.join(f'{x:.1f}' for x in sc['cartpole_us_before_after'])} us)"
+             if "pendulum_us_before_after" in sc else "") + ".", "",
           "| path | ferroelectric us | / Pendulum | / CartPole | linear stack us | / Pendulum | "
           "no seat (`seat_contact=False`) us | / Pendulum |", "|---|---|---|---|---|---|---|---|"]
     for b in paths:
