@@ -287,6 +287,39 @@ def _scalar_step(env_id: str, steps: int, repeats: int, **kwargs) -> float:
     return t
 
 
+def _interleaved_ratio(steps: int, pairs: int, ref_id: str = "Pendulum-v1", **kwargs) -> dict[str, Any]:
+    """Scalar ``PiezoHydraulic-v0`` step over ``ref_id``'s, timed in alternation: ``pairs``
+    pairs of runs of ``steps`` steps each (unwrapped, random actions, resets untimed), the
+    median of the per-pair ratios.  On a shared machine the load changes within seconds; a
+    pair sees the same load, so the ratio is steadier than one of two separate medians."""
+    import gymnasium as gym
+
+    runs = []
+    for env_id, kw in ((ref_id, {}), ("PiezoHydraulic-v0", kwargs)):
+        env = gym.make(env_id, **kw).unwrapped
+        env.action_space.seed(0)
+        acts = [env.action_space.sample() for _ in range(steps)]
+        runs.append((env, acts))
+    ts: list[list[float]] = [[], []]
+    for k in range(pairs + 1):
+        for j, (env, acts) in enumerate(runs):
+            env.reset(seed=k)
+            step = env.step
+            t0 = time.perf_counter()
+            for a in acts:
+                _, _, term, trunc, _ = step(a)
+                if term or trunc:
+                    env.reset()
+            if k:  # the first pair warms up
+                ts[j].append((time.perf_counter() - t0) / steps)
+    for env, _ in runs:
+        env.close()
+    ratios = [b / a for a, b in zip(*ts)]
+    return {"ref": ref_id, "pairs": pairs, "steps": steps, "ratio": float(np.median(ratios)),
+            "ref_us": 1e6 * float(np.median(ts[0])), "env_us": 1e6 * float(np.median(ts[1])),
+            "ratio_range": [float(min(ratios)), float(max(ratios))]}
+
+
 def _vector_rate(env_id: str, n: int, steps: int, repeats: int, **kwargs) -> float:
     """Median env-steps/s of ``make_vec(env_id, num_envs=n)`` (autoreset inside)."""
     import gymnasium as gym
@@ -341,6 +374,8 @@ def _env_numbers(ns: list[int], quick: bool) -> dict[str, Any]:
         t = scal[key] * 1e-6
         scal[key[:-3] + "_vs_pendulum"] = t / t_pend
         scal[key[:-3] + "_vs_cartpole"] = t / t_cart
+    with _Path(_paths()[-1]):  # the default path: the goal's ratio, interleaved with Pendulum-v1
+        scal["interleaved"] = _interleaved_ratio(n_gym, 5 if quick else 11)
     out["scalar"] = scal
 
     vec_rows = []
@@ -656,7 +691,8 @@ def _summary(d: dict[str, Any]) -> dict[str, Any]:
     s: dict[str, Any] = {
         "path": path,
         "backend": be,
-        "scalar_step_vs_pendulum": sc[f"{path}_ferroelectric_vs_pendulum"],
+        "scalar_step_vs_pendulum": (sc["interleaved"]["ratio"] if "interleaved" in sc
+                                    else sc[f"{path}_ferroelectric_vs_pendulum"]),
         "vector_n1024_env_steps_per_s": v1024[f"{path}_ferroelectric_steps_per_s"],
         "rel_rms_error": d["accuracy"][f"{be}_rel_rms_error"],
         "ppo_env_fraction": d["ppo"].get("env_fraction"),
@@ -701,7 +737,8 @@ def _write(results: Path, d: dict[str, Any]) -> None:
         "`PIEZOHYD_FUSED=0` turns it off).", "",
         "## Goals", "",
         "| goal | target | measured | met |", "|---|---|---|---|",
-        f"| scalar env step / Pendulum-v1 step | <= {GOALS['scalar_step_vs_pendulum_max']:g} | "
+        f"| scalar env step / Pendulum-v1 step{' (interleaved)' if 'interleaved' in d['env']['scalar'] else ''} | "
+        f"<= {GOALS['scalar_step_vs_pendulum_max']:g} | "
         f"{s['scalar_step_vs_pendulum']:.2f} | {'yes' if s['met']['scalar_step_vs_pendulum'] else 'no'} |",
         f"| vector env N=1024 env-steps/s | >= {GOALS['vector_n1024_env_steps_per_s_min']:.0e} | "
         f"{s['vector_n1024_env_steps_per_s']:.3g} | {'yes' if s['met']['vector_n1024_env_steps_per_s'] else 'no'} |",
@@ -748,6 +785,13 @@ def _write(results: Path, d: dict[str, Any]) -> None:
                  "step on the numba core. The seat's contact refinement (16 finer integrator steps for a "
                  "substep that starts within its band and is not kept as one step, `physics/seat.py`; see "
                  "'The valve seat's cost') is the difference between the ferroelectric and the no-seat column.")
+    il = sc.get("interleaved")
+    if il:
+        L += ["", f"Interleaved (the goal's ratio): the default scalar env step and {il['ref']}'s timed in "
+              f"alternation, {il['pairs']} pairs of {il['steps']} steps: {il['env_us']:.1f} us vs {il['ref_us']:.1f} us, "
+              f"median ratio **{il['ratio']:.2f}** (pairs {il['ratio_range'][0]:.2f}-{il['ratio_range'][1]:.2f}); "
+              "a pair sees the same load, so this is steadier on a shared machine than the two separate "
+              "medians above."]
     L += ["", "## Native vector env vs CartPoleVectorEnv", "",
           "env-steps/s (ratio to CartPole at the same N; us per env-step).", "",
           "| N | CartPole | " + " | ".join(f"{b} ferroelectric | {b} linear" for b in paths) + " |",
