@@ -28,14 +28,15 @@ from __future__ import annotations
 import importlib.util
 import os
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from .choices import BACKEND as _BACKEND_CHOICE
 from .choices import METHOD
 from .integrators import step
-from .model import NX, V2, X2, OperatingPoint, Plant
+from .model import NX, V2, X2, OperatingPoint, Plant, rhs
+from .seat import FREE, FULL, NO_BAND_M, RAMP, contact_regime
 from .stack import field_from_voltage, linear_force
 
 __all__ = ["CoreState", "initial_state", "advance", "stack_force", "BACKEND", "BACKENDS", "resolve_backend"]
@@ -166,11 +167,56 @@ def near_seat(op: OperatingPoint, x: np.ndarray, h: float) -> np.ndarray | None:
     ``op.seat.jacobian_band_m`` of the seat (``None``: no seat).
 
     Their substep is taken as ``op.seat.contact_refinement`` finer steps: the contact is
-    too stiff and too abrupt for one linearly implicit step of the env's size."""
+    too stiff and too abrupt for one linearly implicit step of the env's size.  Except
+    (``op.seat.coarse_try``) a row in contact or receding whose one step of the env's
+    size ends on the same piece of the contact law (:func:`seat_regime`): that step is
+    kept (:func:`_coarse_try`)."""
     if op.seat is None:
         return None
     gap = op.variation.seat_gap_m - (x[:, X2] - op.x2_rest_m)
     return gap - 2.0 * h * np.maximum(x[:, V2], 0.0) < op.seat.jacobian_band_m
+
+
+def seat_regime(op: OperatingPoint, x: np.ndarray) -> np.ndarray:
+    """Each row's piece of the contact law (:func:`~piezohyd_gym.physics.seat.contact_regime`)."""
+    gap = op.variation.seat_gap_m - (x[:, X2] - op.x2_rest_m)
+    return contact_regime(op.seat, gap, x[:, V2])
+
+
+def receding(plant: Plant, op: OperatingPoint, x: np.ndarray, force_n: np.ndarray, h: float) -> np.ndarray:
+    """Free rows (gap ``g > 0``, ``v2 <= 0``) that at their present speed ``v2`` and
+    acceleration ``a2`` (:func:`~piezohyd_gym.physics.model.rhs` at ``force_n``) do not
+    reach the seat within two steps ``h``: ``g - max(0, v2 T + a2 T^2 / 2) > 0``,
+    ``T = 2 h`` (as :func:`near_seat` looks ahead, with the acceleration: a row just off
+    the seat and still pushed onto it is not receding)."""
+    gap = op.variation.seat_gap_m - (x[:, X2] - op.x2_rest_m)
+    a2 = rhs(plant, op, x, force_n)[:, V2]
+    t = 2.0 * h
+    return gap - np.maximum(0.0, x[:, V2] * t + 0.5 * a2 * (t * t)) > 0.0
+
+
+def _coarse_try(plant, op, x, fa, fb, h, method, near):
+    """The one-step try of :func:`near_seat`'s rows in contact (RAMP, FULL) or free and
+    :func:`receding` (exact Jacobian: the look-ahead band shrunk to ``NO_BAND_M``):
+    ``(new states of the kept rows, their indices)``, a try kept where the step ends on
+    the start's piece of the contact law; ``(None, None)`` when no row tries."""
+    reg = seat_regime(op, x)
+    free = reg == FREE
+    tries = near & ((reg == RAMP) | (reg == FULL))
+    recede = np.flatnonzero(near & free & (x[:, V2] <= 0.0))
+    if recede.size:
+        tries[recede] = receding(plant, op.take(recede), x[recede], fa[recede], h)
+    if not tries.any():
+        return None, None
+    xs = np.empty((int(tries.sum()), x.shape[1]))
+    free_t = free[tries]
+    exact = replace(op, seat=replace(op.seat, jacobian_band_m=NO_BAND_M))
+    for sel, o in ((~free_t, op), (free_t, exact)):
+        rows = np.flatnonzero(tries)[sel]
+        if rows.size:
+            xs[sel] = step(plant, o.take(rows), x[rows], fa[rows], fb[rows], h, method)
+    kept = seat_regime(op.take(tries), xs) == reg[tries]
+    return xs[kept], np.flatnonzero(tries)[kept]
 
 
 def initial_state(plant: Plant, op: OperatingPoint) -> CoreState:
@@ -252,15 +298,24 @@ def _advance(plant, op, state, voltage_v, dt, substeps, method, backend) -> Core
         if near is None or not near.any():
             x = step(plant, op, x, fa, fb, h, method)
             continue
-        # rows at the seat: contact_refinement finer steps (the force still linear in time)
+        # rows at the seat: contact_refinement finer steps (the force still linear in time),
+        # except rows in contact whose one coarse step stays on the same piece of the law
         x_new = np.empty_like(x)
         far = ~near
         if far.any():
             x_new[far] = step(plant, op.take(far), x[far], fa[far], fb[far], h, method)
-        r = op.seat.contact_refinement
-        op_n, xn, fan, fbn = op.take(near), x[near], fa[near], fb[near]
-        for j in range(r):
-            xn = step(plant, op_n, xn, fan + (fbn - fan) * (j / r), fan + (fbn - fan) * ((j + 1) / r), h / r, method)
-        x_new[near] = xn
+        fine = near
+        if op.seat.coarse_try:
+            xs, kept = _coarse_try(plant, op, x, fa, fb, h, method, near)
+            if kept is not None:
+                x_new[kept] = xs
+                fine = near.copy()
+                fine[kept] = False
+        if fine.any():
+            r = op.seat.contact_refinement
+            op_n, xn, fan, fbn = op.take(fine), x[fine], fa[fine], fb[fine]
+            for j in range(r):
+                xn = step(plant, op_n, xn, fan + (fbn - fan) * (j / r), fan + (fbn - fan) * ((j + 1) / r), h / r, method)
+            x_new[fine] = xn
         x = x_new
     return CoreState(x=x, hysterons=h_new, voltage_v=np.asarray(voltage_v, float), force_n=f_new)

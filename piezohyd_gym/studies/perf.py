@@ -287,6 +287,39 @@ def _scalar_step(env_id: str, steps: int, repeats: int, **kwargs) -> float:
     return t
 
 
+def _interleaved_ratio(steps: int, pairs: int, ref_id: str = "Pendulum-v1", **kwargs) -> dict[str, Any]:
+    """Scalar ``PiezoHydraulic-v0`` step over ``ref_id``'s, timed in alternation: ``pairs``
+    pairs of runs of ``steps`` steps each (unwrapped, random actions, resets untimed), the
+    median of the per-pair ratios.  On a shared machine the load changes within seconds; a
+    pair sees the same load, so the ratio is steadier than one of two separate medians."""
+    import gymnasium as gym
+
+    runs = []
+    for env_id, kw in ((ref_id, {}), ("PiezoHydraulic-v0", kwargs)):
+        env = gym.make(env_id, **kw).unwrapped
+        env.action_space.seed(0)
+        acts = [env.action_space.sample() for _ in range(steps)]
+        runs.append((env, acts))
+    ts: list[list[float]] = [[], []]
+    for k in range(pairs + 1):
+        for j, (env, acts) in enumerate(runs):
+            env.reset(seed=k)
+            step = env.step
+            t0 = time.perf_counter()
+            for a in acts:
+                _, _, term, trunc, _ = step(a)
+                if term or trunc:
+                    env.reset()
+            if k:  # the first pair warms up
+                ts[j].append((time.perf_counter() - t0) / steps)
+    for env, _ in runs:
+        env.close()
+    ratios = [b / a for a, b in zip(*ts)]
+    return {"ref": ref_id, "pairs": pairs, "steps": steps, "ratio": float(np.median(ratios)),
+            "ref_us": 1e6 * float(np.median(ts[0])), "env_us": 1e6 * float(np.median(ts[1])),
+            "ratio_range": [float(min(ratios)), float(max(ratios))]}
+
+
 def _vector_rate(env_id: str, n: int, steps: int, repeats: int, **kwargs) -> float:
     """Median env-steps/s of ``make_vec(env_id, num_envs=n)`` (autoreset inside)."""
     import gymnasium as gym
@@ -320,17 +353,29 @@ def _env_numbers(ns: list[int], quick: bool) -> dict[str, Any]:
     out: dict[str, Any] = {"wrapping": "unwrapped (gymnasium.make(...).unwrapped) for the scalar envs; "
                            "make_vec as is for the vector envs"}
     n_gym = 500 if quick else 900
+    # the references are measured before and after the env's scalar steps and the smaller
+    # of the two medians is kept: a ~60 ms measurement that a burst of the other jobs on a
+    # shared machine covers whole would otherwise flatter (or spoil) every ratio of the run
     t_pend = _scalar_step("Pendulum-v1", n_gym, rep)
     t_cart = _scalar_step("CartPole-v1", n_gym, rep)
-    scal: dict[str, Any] = {"pendulum_us": t_pend * 1e6, "cartpole_us": t_cart * 1e6}
+    scal: dict[str, Any] = {}
     for path in _paths():
         with _Path(path):
             n_steps = (60 if quick else 200) if path == "numpy" else (500 if quick else 900)
             for variant, kw in variants:
-                t = _scalar_step("PiezoHydraulic-v0", n_steps, rep, **kw)
-                scal[f"{path}_{variant}_us"] = t * 1e6
-                scal[f"{path}_{variant}_vs_pendulum"] = t / t_pend
-                scal[f"{path}_{variant}_vs_cartpole"] = t / t_cart
+                scal[f"{path}_{variant}_us"] = _scalar_step("PiezoHydraulic-v0", n_steps, rep, **kw) * 1e6
+    t_pend2 = _scalar_step("Pendulum-v1", n_gym, rep)
+    t_cart2 = _scalar_step("CartPole-v1", n_gym, rep)
+    scal["pendulum_us_before_after"] = [t_pend * 1e6, t_pend2 * 1e6]
+    scal["cartpole_us_before_after"] = [t_cart * 1e6, t_cart2 * 1e6]
+    t_pend, t_cart = min(t_pend, t_pend2), min(t_cart, t_cart2)
+    scal["pendulum_us"], scal["cartpole_us"] = t_pend * 1e6, t_cart * 1e6
+    for key in [k for k in scal if k.endswith("_us") and k not in ("pendulum_us", "cartpole_us")]:
+        t = scal[key] * 1e-6
+        scal[key[:-3] + "_vs_pendulum"] = t / t_pend
+        scal[key[:-3] + "_vs_cartpole"] = t / t_cart
+    with _Path(_paths()[-1]):  # the default path: the goal's ratio, interleaved with Pendulum-v1
+        scal["interleaved"] = _interleaved_ratio(n_gym, 5 if quick else 11)
     out["scalar"] = scal
 
     vec_rows = []
@@ -505,6 +550,87 @@ def _profile_scalar_env(steps: int = 2000) -> list[dict[str, Any]]:
     return rows[:15]
 
 
+def _seat_cost(quick: bool) -> dict[str, Any]:
+    """The seat's share of the work: the contact drive of the accuracy study
+    (:func:`~piezohyd_gym.studies.accuracy.contact_voltage`) through the core on identical
+    rows, seatless / every substep at the seat refined (the round-3 scheme,
+    ``coarse_try=False``) / the default one-step try; and, in rollouts of the vector env
+    (random increments, and an AbsoluteVoltage random walk as a PPO policy's), how the
+    row-substeps split between the classes of ``core.advance``."""
+    from ..physics.seat import SeatParams
+    from . import accuracy as acc
+
+    v = acc.contact_voltage(quick)
+    rows = 16 if quick else 64
+    out: dict[str, Any] = {"drive_samples": len(v), "rows": rows, "core": []}
+    acc.contact_integrator_run(v[:5], acc.ENV_DT, 0.0, SeatParams())  # compile / load
+    for amb in acc.CONTACT_AMBIENTS_PA:
+        r = {"ambient_pa": amb}
+        for name, seat in (("seatless", None), ("refine_all", SeatParams(coarse_try=False)),
+                           ("one_step_try", SeatParams())):
+            secs = min(acc.contact_integrator_run(v, acc.ENV_DT, amb, seat, rows=rows)["seconds"] for _ in range(2))
+            r[f"{name}_us_per_sample"] = 1e6 * secs / (len(v) * rows)
+        out["core"].append(r)
+    out["classes"] = [_seat_classes(absolute, n=16 if quick else 64, steps=200 if quick else 600)
+                      for absolute in (False, True)]
+    return out
+
+
+def _seat_classes(absolute: bool, n: int, steps: int, seed: int = 0) -> dict[str, Any]:
+    """Fractions of the row-substeps (the first substep of each env step, from the step's
+    start state) by what ``core.advance`` does with them; the one-step try is replayed on
+    the NumPy path with the stack force held over the substep (an approximation)."""
+    import gymnasium as gym
+
+    from ..physics import seat as S
+    from ..physics.core import near_seat, receding, seat_regime
+    from ..physics.integrators import step
+    from ..physics.model import V2
+    from ..wrappers import AbsoluteVoltageVector
+
+    env = gym.make_vec("PiezoHydraulic-v0", num_envs=n)
+    base = env.unwrapped if hasattr(env, "unwrapped") else env
+    venv = AbsoluteVoltageVector(env) if absolute else env
+    venv.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    u = rng.uniform(-1.0, 1.0, (n, 1))
+    c = dict.fromkeys(("far", "seated_kept", "seated_refined", "receding_kept", "approach_refined",
+                       "other_refined"), 0)
+    h = base.config.dt / base.config.substeps
+    r = base.state.op.seat.contact_refinement
+    for _ in range(steps):
+        st = base.state
+        op, x, f = st.op, st.core.x, st.core.force_n
+        near = near_seat(op, x, h)
+        reg = seat_regime(op, x)
+        c["far"] += int((~near).sum())
+        on = near & ((reg == S.RAMP) | (reg == S.FULL))
+        if on.any():
+            xs = step(base.plant, op.take(on), x[on], f[on], f[on], h)
+            same = seat_regime(op.take(on), xs) == reg[on]
+            c["seated_kept"] += int(same.sum())
+            c["seated_refined"] += int((~same).sum())
+        fr = np.flatnonzero(near & (reg == S.FREE) & (x[:, V2] <= 0.0))
+        rec = receding(base.plant, op.take(fr), x[fr], f[fr], h) if fr.size else np.zeros(0, bool)
+        c["receding_kept"] += int(rec.sum())  # (its end-state check not replayed: nearly always kept)
+        c["approach_refined"] += int((near & (reg == S.FREE) & (x[:, V2] > 0.0)).sum()) + int((~rec).sum())
+        c["other_refined"] += int((near & (reg == S.CLIPPED)).sum())
+        if absolute:
+            u = np.clip(u + 0.3 * rng.normal(size=(n, 1)), -1.0, 1.0)
+            a = u.astype(np.float32)
+        else:
+            a = rng.uniform(-1.0, 1.0, (n, 1)).astype(np.float32)
+        venv.step(a)
+    env.close()
+    tot = n * steps
+    frac = {k: v / tot for k, v in c.items()}
+    steps_per_substep = (frac["far"] + frac["seated_kept"] + frac["receding_kept"]
+                         + (r + 1) * frac["seated_refined"] + r * (frac["approach_refined"] + frac["other_refined"]))
+    before = frac["far"] + r * (1.0 - frac["far"])
+    return {"rollout": "AbsoluteVoltage random walk" if absolute else "random increments", "n": n, "steps": steps,
+            "fractions": frac, "steps_per_substep": steps_per_substep, "steps_per_substep_refine_all": before}
+
+
 # --------------------------------------------------------------------------- main
 def run_perf(results_dir: Path, quick: bool = False) -> dict:
     """Measure speed and accuracy; write ``perf.json`` and ``perf.md`` into ``results_dir``."""
@@ -538,6 +664,7 @@ def run_perf(results_dir: Path, quick: bool = False) -> dict:
     data["first_call"] = _first_call_times(quick) if core._HAVE_NUMBA else None
     data["core"] = _core_times(ns, 3 if quick else 7)
     data["env"] = _env_numbers(ns_vec, quick)
+    data["seat"] = _seat_cost(quick) if core._HAVE_NUMBA else None
     data["arithmetic"] = {"flops": flop_estimate(), "peak": _peak_flops()}
     data["accuracy"] = _accuracy()
     data["ppo"] = _ppo_fraction(4000 if quick else 20000, 8 if quick else 16)
@@ -564,7 +691,8 @@ def _summary(d: dict[str, Any]) -> dict[str, Any]:
     s: dict[str, Any] = {
         "path": path,
         "backend": be,
-        "scalar_step_vs_pendulum": sc[f"{path}_ferroelectric_vs_pendulum"],
+        "scalar_step_vs_pendulum": (sc["interleaved"]["ratio"] if "interleaved" in sc
+                                    else sc[f"{path}_ferroelectric_vs_pendulum"]),
         "vector_n1024_env_steps_per_s": v1024[f"{path}_ferroelectric_steps_per_s"],
         "rel_rms_error": d["accuracy"][f"{be}_rel_rms_error"],
         "ppo_env_fraction": d["ppo"].get("env_fraction"),
@@ -609,7 +737,8 @@ def _write(results: Path, d: dict[str, Any]) -> None:
         "`PIEZOHYD_FUSED=0` turns it off).", "",
         "## Goals", "",
         "| goal | target | measured | met |", "|---|---|---|---|",
-        f"| scalar env step / Pendulum-v1 step | <= {GOALS['scalar_step_vs_pendulum_max']:g} | "
+        f"| scalar env step / Pendulum-v1 step{' (interleaved)' if 'interleaved' in d['env']['scalar'] else ''} | "
+        f"<= {GOALS['scalar_step_vs_pendulum_max']:g} | "
         f"{s['scalar_step_vs_pendulum']:.2f} | {'yes' if s['met']['scalar_step_vs_pendulum'] else 'no'} |",
         f"| vector env N=1024 env-steps/s | >= {GOALS['vector_n1024_env_steps_per_s_min']:.0e} | "
         f"{s['vector_n1024_env_steps_per_s']:.3g} | {'yes' if s['met']['vector_n1024_env_steps_per_s'] else 'no'} |",
@@ -637,7 +766,11 @@ def _write(results: Path, d: dict[str, Any]) -> None:
                  + (f" | {r['speedup']:.1f}x |" if "speedup" in r else ""))
     sc = d["env"]["scalar"]
     L += ["", "## Scalar env step vs Pendulum-v1 and CartPole-v1", "", d["env"]["wrapping"] + ".", "",
-          f"Pendulum-v1: {sc['pendulum_us']:.1f} us per step; CartPole-v1: {sc['cartpole_us']:.1f} us.", "",
+          f"Pendulum-v1: {sc['pendulum_us']:.1f} us per step; CartPole-v1: {sc['cartpole_us']:.1f} us"
+          + (f" (each the smaller of its medians before and after the env's rows: Pendulum "
+             f"{' / '.join(f'{x:.1f}' for x in sc['pendulum_us_before_after'])} us, CartPole "
+             f"{' / '.join(f'{x:.1f}' for x in sc['cartpole_us_before_after'])} us)"
+             if "pendulum_us_before_after" in sc else "") + ".", "",
           "| path | ferroelectric us | / Pendulum | / CartPole | linear stack us | / Pendulum | "
           "no seat (`seat_contact=False`) us | / Pendulum |", "|---|---|---|---|---|---|---|---|"]
     for b in paths:
@@ -649,9 +782,16 @@ def _write(results: Path, d: dict[str, Any]) -> None:
         L.append("Before/after (ferroelectric): fused "
                  f"{sc['numpy_ferroelectric_us'] / sc['fused_ferroelectric_us']:.1f}x faster than numpy, "
                  f"{sc['numba_ferroelectric_us'] / sc['fused_ferroelectric_us']:.1f}x faster than the functional "
-                 "step on the numba core. The seat's contact refinement (16 finer integrator steps per substep "
-                 "that starts within its band, `physics/seat.py`) is the difference between the ferroelectric "
-                 "and the no-seat column.")
+                 "step on the numba core. The seat's contact refinement (16 finer integrator steps for a "
+                 "substep that starts within its band and is not kept as one step, `physics/seat.py`; see "
+                 "'The valve seat's cost') is the difference between the ferroelectric and the no-seat column.")
+    il = sc.get("interleaved")
+    if il:
+        L += ["", f"Interleaved (the goal's ratio): the default scalar env step and {il['ref']}'s timed in "
+              f"alternation, {il['pairs']} pairs of {il['steps']} steps: {il['env_us']:.1f} us vs {il['ref_us']:.1f} us, "
+              f"median ratio **{il['ratio']:.2f}** (pairs {il['ratio_range'][0]:.2f}-{il['ratio_range'][1]:.2f}); "
+              "a pair sees the same load, so this is steadier on a shared machine than the two separate "
+              "medians above."]
     L += ["", "## Native vector env vs CartPoleVectorEnv", "",
           "env-steps/s (ratio to CartPole at the same N; us per env-step).", "",
           "| N | CartPole | " + " | ".join(f"{b} ferroelectric | {b} linear" for b in paths) + " |",
@@ -677,6 +817,29 @@ def _write(results: Path, d: dict[str, Any]) -> None:
         for r in th:
             L.append(f"| {r['n']} | {_fmt_rate(r['serial_steps_per_s'])} | {_fmt_rate(r['threaded_steps_per_s'])} | "
                      f"{r['threaded_steps_per_s'] / r['serial_steps_per_s']:.2f} |")
+    se = d.get("seat")
+    if se:
+        L += ["", "## The valve seat's cost", "",
+              f"Contact drive of `piezohyd accuracy --cases contact` ({se['drive_samples']} samples, seated about "
+              f"60 % of them) through the numba core, {se['rows']} identical rows, us per row and sample: seatless; "
+              "every substep that starts at the seat refined into 16 steps (`SeatParams(coarse_try=False)`, the "
+              "round-3 scheme, before); the default, where a row in contact, or free and receding, first "
+              "tries one step and keeps it if it ends on the same piece of the contact law (`physics/seat.py`).", "",
+              "| P0 | seatless | refine all (before) | one-step try (now) | before / now |", "|---|---|---|---|---|"]
+        for r in se["core"]:
+            L.append(f"| {r['ambient_pa'] / 1e3:g} kPa | {r['seatless_us_per_sample']:.2f} | "
+                     f"{r['refine_all_us_per_sample']:.2f} | {r['one_step_try_us_per_sample']:.2f} | "
+                     f"{r['refine_all_us_per_sample'] / r['one_step_try_us_per_sample']:.1f}x |")
+        L += ["", "Which row-substeps do what, in vector-env rollouts (fractions of the row-substeps; integrator "
+              "steps per row-substep, 1 = seatless; the try replayed with the force held):", "",
+              "| rollout | far from the seat | seated, try kept | seated, refined | receding, try | approaching "
+              "or other, refined | steps per substep now | before |", "|---|---|---|---|---|---|---|---|"]
+        for r in se["classes"]:
+            f = r["fractions"]
+            L.append(f"| {r['rollout']} (N = {r['n']}, {r['steps']} steps) | {f['far']:.3f} | {f['seated_kept']:.3f} | "
+                     f"{f['seated_refined']:.3f} | {f['receding_kept']:.3f} | "
+                     f"{f['approach_refined'] + f['other_refined']:.3f} | {r['steps_per_substep']:.2f} | "
+                     f"{r['steps_per_substep_refine_all']:.2f} |")
     ar = d.get("arithmetic")
     if ar and len(paths) > 1:
         fe = ar["flops"]
@@ -686,7 +849,7 @@ def _write(results: Path, d: dict[str, Any]) -> None:
               f"Estimate: **{fe['core_actuator_step']} flops** per actuator-step in the core "
               f"({fe['env_actuator_step']} with the env's own work in the fused step) plus "
               f"{fe['transcendental_per_actuator_step']} exp/log/atan and at most {fe['erfc_per_actuator_step_max']} "
-              f"erfc calls, outside the seat band (inside it ~16x). How: {fe['how']} "
+              f"erfc calls, outside the seat band (a refined substep there ~16x). How: {fe['how']} "
               f"(one TR-BDF2 step: rhs with Jacobian {fe['rhs_with_jacobian']}, two rhs {fe['rhs']} each, factor, "
               f"two solves, stage vectors = {fe['trbdf2_step']}; table `FLOPS` in `studies/perf.py`).", "",
               "Peak of this machine, measured in this run: "
@@ -704,8 +867,9 @@ def _write(results: Path, d: dict[str, Any]) -> None:
             gf = fl / ns_
             L.append(f"| {name} | {ns_:.0f} | {gf:.2f} | {gf / peak1 * 100:.1f} % |")
         L += ["", "The core rows run without the seat (as the core table); the env rows run the default "
-              "env with random actions, whose rows are often within the seat band (16x the work there, "
-              "not in the count), so their GFLOP/s understate the work done. The kernels are scalar code "
+              "env with random actions, where the seat's refined substeps add work that is not in the count "
+              "(integrator steps per row-substep in 'The valve seat's cost'), so their GFLOP/s understate "
+              "the work done. The kernels are scalar code "
               "per actuator (no SIMD across actuators) with a serial dependency chain through each "
               "implicit stage and ~50 libm calls per actuator-step, so a few percent of the vector FMA "
               "peak is what this layout can reach."]
