@@ -200,3 +200,74 @@ def test_row_just_off_the_seat_and_pushed_onto_it_is_not_taken_as_receding():
             for r in (8, 32)}
     err = np.abs(opening(runs[8]["gap_m"]) - opening(runs[32]["gap_m"]))
     assert err.max() < 0.02
+
+
+def _count_row_steps(monkeypatch):
+    """Patch core.step to count (integrator calls x rows) by step size; returns the counter."""
+    import piezohyd_gym.physics.core as core
+
+    counts = {"full": 0, "fine": 0}
+    real = core.step
+
+    def counting(plant, op, x, fa, fb, h, method="trbdf2"):
+        counts["full" if h > 0.75 * DT / SUB else "fine"] += x.shape[0]
+        return real(plant, op, x, fa, fb, h, method)
+
+    monkeypatch.setattr(core, "step", counting)
+    return counts
+
+
+def test_the_one_step_try_is_taken_and_saves_the_refined_steps(monkeypatch):
+    """core.advance's own decisions, counted: with coarse_try a row held on the seat takes one
+    integrator step per substep, without it contact_refinement (16) finer ones."""
+    plant = Plant(load_params())
+    v = np.concatenate([np.linspace(0.0, 1000.0, 100), np.full(150, 1000.0)])  # seat, then hold
+    fine = {}
+    for c in (True, False):
+        counts = _count_row_steps(monkeypatch)
+        op = plant.operating_point(np.array([0.0, 690e3]), n=2, seat=st.SeatParams(coarse_try=c))
+        s = initial_state(plant, op)
+        for vk in v:
+            s = advance(plant, op, s, np.full(2, vk), DT, SUB, backend="numpy")
+        assert np.isfinite(s.x).all() and (seat_gap(op, s.x) < 0).all()  # seated at the end
+        fine[c] = counts["fine"]
+        monkeypatch.undo()
+    # the 150-step hold alone is 2 rows x 150 x 2 substeps x 16 = 9600 fine row-steps without the try
+    assert fine[False] > 9600
+    assert fine[True] < 0.25 * fine[False]
+
+
+def seat_gap(op, x):
+    return op.variation.seat_gap_m - (x[:, X2] - op.x2_rest_m)
+
+
+def test_a_non_finite_try_is_refused_and_the_refined_steps_taken(monkeypatch):
+    """contact_regime reads NaN as FREE, so a receding free row's try that ends NaN would
+    pass the regime check: it must fall back to the finer steps (here: the try is forced to
+    NaN, the result must equal refining every substep)."""
+    import piezohyd_gym.physics.core as core
+
+    plant = Plant(load_params())
+    v = np.concatenate([np.linspace(0.0, 1000.0, 100), np.linspace(1000.0, 300.0, 60)])  # seat, release
+    real = core.step
+
+    def nan_full_steps(plant_, op_, x, fa, fb, h, method="trbdf2"):
+        out = real(plant_, op_, x, fa, fb, h, method)
+        band = st.SeatParams().jacobian_band_m  # the try of a receding row runs with the band shrunk
+        near = seat_gap(op_, x) - 2.0 * h * np.maximum(x[:, V2], 0.0) < band
+        if h > 0.75 * DT / SUB:
+            out = np.where(near[:, None], np.nan, out)  # every try of a row at the seat fails
+        return out
+
+    runs = {}
+    for c in (True, False):
+        op = plant.operating_point(np.array([0.0, 690e3]), n=2, seat=st.SeatParams(coarse_try=c))
+        s = initial_state(plant, op)
+        if c:
+            monkeypatch.setattr(core, "step", nan_full_steps)
+        for vk in v:
+            s = advance(plant, op, s, np.full(2, vk), DT, SUB, backend="numpy")
+        monkeypatch.undo()
+        runs[c] = s.x
+    assert np.isfinite(runs[True]).all()
+    np.testing.assert_array_equal(runs[True], runs[False])

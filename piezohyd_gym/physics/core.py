@@ -198,8 +198,8 @@ def receding(plant: Plant, op: OperatingPoint, x: np.ndarray, force_n: np.ndarra
 def _coarse_try(plant, op, x, fa, fb, h, method, near):
     """The one-step try of :func:`near_seat`'s rows in contact (RAMP, FULL) or free and
     :func:`receding` (exact Jacobian: the look-ahead band shrunk to ``NO_BAND_M``):
-    ``(new states of the kept rows, their indices)``, a try kept where the step ends on
-    the start's piece of the contact law; ``(None, None)`` when no row tries."""
+    ``(new states of the kept rows, their indices)``, a try kept where the step ends
+    finite on the start's piece of the contact law; ``(None, None)`` when no row tries."""
     reg = seat_regime(op, x)
     free = reg == FREE
     tries = near & ((reg == RAMP) | (reg == FULL))
@@ -215,7 +215,8 @@ def _coarse_try(plant, op, x, fa, fb, h, method, near):
         rows = np.flatnonzero(tries)[sel]
         if rows.size:
             xs[sel] = step(plant, o.take(rows), x[rows], fa[rows], fb[rows], h, method)
-    kept = seat_regime(op.take(tries), xs) == reg[tries]
+    # a non-finite try is refused too (contact_regime calls NaN FREE): the finer steps may hold
+    kept = (seat_regime(op.take(tries), xs) == reg[tries]) & np.isfinite(xs).all(axis=1)
     return xs[kept], np.flatnonzero(tries)[kept]
 
 

@@ -329,6 +329,15 @@ def _bulk(c, p, want_d):
 
 
 @njit(cache=True, inline="always")
+def _finite6(x):
+    """All six entries of ``x`` finite."""
+    for i in range(6):
+        if not math.isfinite(x[i]):
+            return False
+    return True
+
+
+@njit(cache=True, inline="always")
 def _regime(c, x2, v2):
     """seat.contact_regime of one actuator (R_FREE, R_RAMP, R_FULL, R_CLIPPED)."""
     delta = -(c[C_GAP] - (x2 - c[C_XR]))
@@ -644,7 +653,8 @@ def _advance_range(lo, hi, c0, rows, og, ec, wt, scale, ratio, kin, ferro, metho
                                      xb, w6, J, W, piv):
                             bad += 1
                         c[C_SBAND] = band
-                        if _regime(c, xb[4], xb[5]) == reg:
+                        # kept on the start's piece, finite (core._coarse_try: NaN reads FREE)
+                        if _regime(c, xb[4], xb[5]) == reg and _finite6(xb):
                             for i in range(6):
                                 xa[i] = xb[i]
                             continue

@@ -78,6 +78,19 @@ and leaves the tracking region (gaps of 5-100 um, openings 0.05-1) at the normal
 env step cost ~1.5x the seatless one while the jet is open and ~8x while the seat is
 closed (N = 64, measured with the vector env at 207 kPa), before the one-step try.
 
+What the try does not see (an independent review, round 4): the regime is checked at the
+step's ends only, so a receding row that touches the seat and rebounds *within* the kept
+step is not caught; its acceleration is taken at the step's start, and the pressure behind
+the diaphragm can build up within one substep.  Measured: in random-action vector-env
+rollouts (128 rows x 400 steps) 394 of 23,529 kept tries were more than 3x the error of
+the refined steps (against 256 finer steps), by at most 0.33 um; with P2 perturbed off the
+consistent states (100 kPa) up to 4.3 um.  The finer steps themselves are not exact at
+impacts either (16 against 256 finer steps: up to 7.4 um locally), and in long RL-like
+rollouts contact_refinement 16 against 64 differs by opening RMS ~0.009 (AbsoluteVoltage
+random walk; 0.004 with random increments): a floor below which no controller's settled
+RMSE (the oracle's 0.0095) should be read as the *physical* plant's.  A try that ends
+non-finite is refused (refined) in both backends.
+
 All force routines return the force and its exact derivatives by ``x2`` and ``v2`` (for
 the Jacobian of :func:`~piezohyd_gym.physics.model.rhs_jac`; the numba twin in
 :mod:`~piezohyd_gym.physics.fast` follows them operation by operation).
