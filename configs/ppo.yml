@@ -2,11 +2,12 @@
 #   piezohyd train --algo ppo --seed 0
 #   python -m rl_zoo3.train --algo ppo --env PiezoHydraulic-v0 --gym-packages piezohyd_gym --conf-file configs/ppo.yml
 # An episode is 1000 steps of 20 us; reward -(opening - target)^2 - 0.01 (dV / 100 V)^2.
-# Hyperparameters: the best of 40 trials (21 complete, 19 pruned; 38 min, one worker) of the Optuna
-# study ppo_seat on the valve-seat plant (piezohyd tune --algo ppo --study-name ppo_seat --n-trials 40
-# --total-timesteps 300000 --n-evaluations 4; results/tuning/ppo_seat.*): settled RMSE 0.073 at 3e5
-# steps, where the round-3 config (tuned on the seatless plant) stood at 0.115-0.145. Short rollouts,
-# a small clip range and a wider net.
+# Round 4 re-tuned PPO on the valve-seat plant (study ppo_seat: 40 trials of 3e5 steps, 38 min; results/
+# tuning/ppo_seat.*) and kept these values: the study's winner (n_steps 64, clip 0.1, 16 epochs, 128-wide
+# net) reached a settled RMSE of 0.073 at 3e5 steps but then degraded (whole-episode evaluation RMSE
+# 0.117 at 4e5 -> 0.130 at 2e6 steps); at 2e6 steps its seeds 0 and 2 scored 0.090 / 0.092 settled on 32
+# held-out episodes (seeds 600000+), where these values' shipped seeds score 0.069-0.078. A search for
+# this config must train its trials nearer the full budget (configs/ppo_search.yml: 1e6).
 PiezoHydraulic-v0:
   n_timesteps: !!float 2e6  # wall time per seed: the model .json (benchmark.md, "Training budget")
   policy: 'MlpPolicy'
@@ -16,14 +17,14 @@ PiezoHydraulic-v0:
   n_envs: 16
   normalize: "dict(norm_obs=True, norm_reward=True, gamma=0.98)"
   env_kwargs: {}
-  n_steps: 64             # per env: 16 x 64 = 1024 steps per rollout
-  batch_size: 512
-  n_epochs: 16
+  n_steps: 256            # per env: 16 x 256 = 4096 steps per rollout
+  batch_size: 1024
+  n_epochs: 10
   gamma: 0.98
-  gae_lambda: 0.829
-  learning_rate: !!float 4.71e-4
-  clip_range: 0.1
-  ent_coef: !!float 2.54e-4
-  max_grad_norm: 1.89
+  gae_lambda: 0.95
+  learning_rate: !!float 3e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  max_grad_norm: 0.5
   use_sde: false
-  policy_kwargs: "dict(net_arch=dict(pi=[128, 128], vf=[128, 128]), log_std_init=-2.0)"
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), log_std_init=-2.0)"

@@ -17,7 +17,8 @@
 #                searched as whole zoo strings. Write floats with a dot (1.0e-5): YAML 1.1
 #                reads 1e-5 as a string (accepted here anyway).
 base: ppo.yml
-n_timesteps: 200000   # ~30 s per trial on 2 CPU cores (the full run is 2e6)
+n_timesteps: 1000000  # ~5-8 min per trial on one core (the full run is 2e6): the winner of a study of
+                      # 3e5-step trials (ppo_seat) led at 3e5 steps and degraded after (configs/ppo.yml)
 fixed: {}
 search:
   learning_rate: {type: float, low: 1.0e-5, high: 1.0e-3, log: true}
