@@ -5,7 +5,7 @@
 # call carried over from the TD3 search (VecNormalize on observations and rewards, its learning
 # rate, batch and replay settings) plus a lower target entropy (-3 instead of SB3's -1).
 PiezoHydraulic-v0:
-  n_timesteps: !!float 1.5e5  # the round-3 retrain's budget (a third of the CPU of TD3: SAC is the least likely to learn)
+  n_timesteps: !!float 3e5  # round 4: the round-3 models (1.5e5 steps) continued from their checkpoints (replay buffer included)
   policy: 'MlpPolicy'
   env_wrapper: piezohyd_gym.wrappers.AbsoluteVoltage   # absolute voltage commands, see configs/ppo.yml
   n_envs: 8

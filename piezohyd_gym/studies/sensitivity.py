@@ -79,7 +79,8 @@ def to_markdown(out: dict, command: str) -> str:
          "| parameter | preset range | value | settled RMSE | x nominal |", "|---|---|---|---|---|"]
     for r in out["rows"]:
         kind, lo, hi = out["specs"][r["parameter"]]
-        L.append(f"| `{r['parameter']}` | {kind} {lo:.4g}-{hi:.4g} {r['unit']} | {r['value']:.4g} | "
+        unit = "" if r["unit"] in ("", "-") else f" {r['unit']}"
+        L.append(f"| `{r['parameter']}` | {kind} {lo:.4g}-{hi:.4g}{unit} | {r['value']:.4g} | "
                  f"{r['settled_rmse']:.4f} | {r['settled_rmse'] / out['nominal']:.2f} |")
     L += ["", f"Wall time {out['wall_s']:.0f} s."]
     return "\n".join(L) + "\n"
