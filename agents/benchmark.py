@@ -456,7 +456,7 @@ def run_benchmark(
                 ro = rollout(ctrl, n, seed, env=env)
         except OracleCacheMismatch as exc:  # a stored oracle run made for other episodes
             warnings.warn(f"{name} left out: {exc}", stacklevel=2)
-            print(f"  {name:24s} left out: no stored run for these episodes", flush=True)
+            print(f"  {name:24s} left out: {str(exc).split(':')[0]}", flush=True)
             continue
         rollouts[name] = ro
         row = {"controller": name, "kind": _kind(ctrl), **controller_metrics(ro, settle_steps=settle)}

@@ -469,7 +469,9 @@ class CachedOracle:
         if t >= c.actions.shape[0]:
             raise self._mismatch(f"step {t} beyond the cached {c.actions.shape[0]}")
         if t and not np.allclose(obs[:, 0], c.displacement[t], rtol=0.0, atol=1e-6):
-            raise self._mismatch(f"the trajectory left the cached one at step {t}")
+            raise self._mismatch(f"the trajectory left the cached one at step {t} (the physics or its numerics "
+                                 f"changed since the cache was made, e.g. SeatParams; the env config's "
+                                 f"fingerprint does not cover them)")
         return c.actions[t][:, None].astype(np.float32), (i, t + 1)
 
 

@@ -44,3 +44,26 @@ def test_cached_oracle_replays_the_run_exactly_and_refuses_other_episodes(tmp_pa
     np.testing.assert_array_equal(ro.error, run.rollout.error)  # deterministic: the same rollout, bit for bit
     with pytest.raises(OracleCacheMismatch, match="python -m piezohyd_gym.agents.oracle"):
         rollout(replay, 2, 5002, env=env)
+
+
+def test_cached_oracle_names_a_trajectory_that_left_the_cache(tmp_path):
+    """Same episodes, other numerics (here: the valve seat's contact refinement, which the env
+    config's fingerprint does not cover): the replay stops at the first step whose displacement
+    differs, and says why."""
+    from dataclasses import replace
+
+    kw = {"max_episode_steps": 60}
+    run = run_oracle(2, 5000, kw, out_dir=tmp_path, horizon=8, iterations=1, first_iterations=2)
+    replay = CachedOracle(run.path)
+    env = make_eval_env(2, kw)
+    obs, _ = env.reset(seed=5000, options={"ambient_pressure": run.rollout.ambient})
+    _, state = replay.predict(obs)
+    cache = replay.caches[0]
+    bumped = replace(cache, displacement=cache.displacement + np.where(np.arange(cache.displacement.shape[0])[:, None] >= 5, 1e-5, 0.0))
+    replay.caches[0] = bumped
+    for t in range(1, 5):
+        obs[:, 0] = bumped.displacement[t]
+        _, state = replay.predict(obs, state=state)
+    obs[:, 0] = cache.displacement[5]
+    with pytest.raises(OracleCacheMismatch, match=r"left the cached one at step 5 \(the physics or its numerics changed"):
+        replay.predict(obs, state=state)
