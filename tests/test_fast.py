@@ -295,3 +295,33 @@ def test_zero_pivot_is_reported_as_singular():
     assert fast._factor(J, 0.1, np.ones((6, 6)), W, piv)
     # the diagonal holds the reciprocal pivots (what _solve multiplies by)
     np.testing.assert_allclose(np.diag(W), 1.0 / (1.0 - 0.1 * np.diag(J)))
+
+
+def test_numba_caches_are_keyed_on_every_source_compiled_in():
+    """numba keys a cached kernel on its own file only (numba issue 6845): fast.py's and the
+    fused step's kernels carry the hash of the modules whose constants they bake in, so an
+    edit there (a choice code, the TR-BDF2 gamma, a seat regime code) recompiles them."""
+    import importlib
+
+    from piezohyd_gym.envs import fused, fused_kernels, fused_layout
+    from piezohyd_gym.physics import fast
+
+    deps = [importlib.import_module(f"piezohyd_gym.physics.{m}") for m in fast.CACHE_SOURCES]
+    assert {"choices", "integrators", "seat"} <= set(fast.CACHE_SOURCES)
+    own = fast._own_dispatchers()
+    assert len(own) >= 10
+    tag = fast.source_tag(deps)
+    assert all(d._cache._source_tag == tag for d in own)
+    fused._kernels()
+    ftag = fast.source_tag((fast, fused_layout, *deps))
+    for name in ("env_chunk", "env_serial", "env_parallel"):
+        assert getattr(fused_kernels, name)._cache._source_tag == ftag
+    # the tag is in the index key itself, and a different tag gives a different key
+    d = own[0]
+    sig = d.signatures[0] if d.signatures else ()
+    key = d._cache._index_key(sig, d.targetctx.codegen())
+    assert key[1] == tag
+    assert fast.key_cache_on_sources([d], "other") == 1
+    assert d._cache._index_key(sig, d.targetctx.codegen())[1] == "other"
+    assert fast.key_cache_on_sources([d], tag) == 1  # restored
+    assert d._cache._index_key(sig, d.targetctx.codegen()) == key

@@ -138,22 +138,16 @@ def _key_cache_on_dependencies(module) -> None:
     numba keys a cached function on its own file only, but these kernels compile in
     physics/fast.py's kernels, the constants of fused_layout.py and those of the physics
     modules fast.py reads: an edit there would otherwise leave stale machine code in the
-    cache (numba issue 6845).  The index key gets the hash of those sources added."""
-    import hashlib
+    cache (numba issue 6845).  The index key gets the hash of those sources added
+    (:func:`piezohyd_gym.physics.fast.key_cache_on_sources`)."""
+    import importlib
 
-    from ..physics import choices, diaphragm, fast, integrators, model
+    from ..physics import fast
     from . import fused_layout
 
-    h = hashlib.sha256()
-    for m in (fast, choices, diaphragm, integrators, model, fused_layout):
-        with open(m.__file__, "rb") as fh:
-            h.update(fh.read())
-    tag = h.hexdigest()
-    for name in ("env_chunk", "env_serial", "env_parallel"):
-        cache = getattr(getattr(module, name), "_cache", None)
-        key = getattr(cache, "_index_key", None)
-        if key is not None:  # numba's FunctionCache (a no-op for a numba without it)
-            cache._index_key = lambda sig, codegen, _key=key: (_key(sig, codegen), tag)
+    deps = [importlib.import_module(f"piezohyd_gym.physics.{m}") for m in fast.CACHE_SOURCES]
+    tag = fast.source_tag((fast, fused_layout, *deps))
+    fast.key_cache_on_sources([getattr(module, n) for n in ("env_chunk", "env_serial", "env_parallel")], tag)
 
 
 def fused_supported(params: F.EnvParams) -> str | None:

@@ -786,3 +786,55 @@ def warmup() -> float:
         advance_arrays(plant, x, h, np.zeros(2), np.ones(2), op.ambient_pa, op.rest_pa,
                        2e-5, 1, "trbdf2", parallel=par)
     return time.perf_counter() - t0
+
+
+# ------------------------------------------------------------ cache keyed on the sources
+#: the modules whose constants and inlined definitions compile into these kernels
+CACHE_SOURCES = ("choices", "diaphragm", "fluid", "integrators", "model", "seat")
+
+
+def source_tag(modules) -> str:
+    """sha256 of the source files of ``modules`` (module objects)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for m in modules:
+        with open(m.__file__, "rb") as fh:
+            h.update(fh.read())
+    return h.hexdigest()
+
+
+def key_cache_on_sources(dispatchers, tag: str) -> int:
+    """Add ``tag`` to the on-disk cache index key of each numba dispatcher in ``dispatchers``.
+
+    numba keys a cached function on its own file only (numba issue 6845), but these kernels
+    bake in constants read from other modules (the choice codes, the TR-BDF2 gamma, the state
+    scales, the seat's regime codes): an edit there would leave stale machine code in the
+    cache.  Returns how many dispatchers were keyed (a numba without ``_index_key``: 0)."""
+    n = 0
+    for d in dispatchers:
+        cache = getattr(d, "_cache", None)
+        key = getattr(cache, "_index_key", None)
+        if key is not None and getattr(cache, "_source_tag", None) != tag:
+            base = getattr(cache, "_base_index_key", key)
+            cache._base_index_key = base
+            cache._index_key = lambda sig, codegen, _key=base, _tag=tag: (_key(sig, codegen), _tag)
+            cache._source_tag = tag
+            n += 1
+    return n
+
+
+def _own_dispatchers():
+    from numba.core.registry import CPUDispatcher
+
+    return [v for v in globals().values() if isinstance(v, CPUDispatcher) and getattr(v, "_cache", None) is not None]
+
+
+def _key_own_cache() -> None:
+    import importlib
+
+    mods = [importlib.import_module(f"{__package__}.{m}") for m in CACHE_SOURCES]
+    key_cache_on_sources(_own_dispatchers(), source_tag(mods))
+
+
+_key_own_cache()
