@@ -8,6 +8,10 @@
 # 0.117 at 4e5 -> 0.130 at 2e6 steps); at 2e6 steps its seeds 0 and 2 scored 0.090 / 0.092 settled on 32
 # held-out episodes (seeds 600000+), where these values' shipped seeds score 0.069-0.078. A search for
 # this config must train its trials nearer the full budget (configs/ppo_search.yml: 1e6).
+# A second study with 1e6-step trials (ppo_seat_1m, 28 trials in 24 min on two workers, these values
+# enqueued as trial 2: 0.073) found trial 27 at 0.061, but its five seeds trained to 1e6 steps score 0.065-0.081
+# (mean 0.074) on the 32 held-out episodes, against 0.069-0.078 (mean 0.072) for these values at 2e6: a
+# single-seed study's winner's curse, so these values stay.
 PiezoHydraulic-v0:
   n_timesteps: !!float 2e6  # wall time per seed: the model .json (benchmark.md, "Training budget")
   policy: 'MlpPolicy'

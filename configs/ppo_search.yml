@@ -17,8 +17,9 @@
 #                searched as whole zoo strings. Write floats with a dot (1.0e-5): YAML 1.1
 #                reads 1e-5 as a string (accepted here anyway).
 base: ppo.yml
-n_timesteps: 1000000  # ~5-8 min per trial on one core (the full run is 2e6): the winner of a study of
+n_timesteps: 1000000  # the full run is 2e6: the winner of a study of
                       # 3e5-step trials (ppo_seat) led at 3e5 steps and degraded after (configs/ppo.yml)
+                      # (a trial takes ~2-2.5 min on an idle core; study ppo_seat_1m)
 fixed: {}
 search:
   learning_rate: {type: float, low: 1.0e-5, high: 1.0e-3, log: true}
