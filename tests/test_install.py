@@ -116,12 +116,12 @@ def test_numpy_fallback_warns_once_unless_asked_for(monkeypatch):
     from piezohyd_gym.physics import core
 
     monkeypatch.setattr(core, "_HAVE_NUMBA", False)
-    monkeypatch.setattr(core, "_warned_slow", False)
+    monkeypatch.setattr(core, "_WARNED", set())
     with pytest.warns(RuntimeWarning, match="NumPy reference path") as rec:
         assert core.resolve_backend("auto") == "numpy"
         assert core.resolve_backend("auto") == "numpy"
     assert len(rec) == 1
-    monkeypatch.setattr(core, "_warned_slow", False)
+    monkeypatch.setattr(core, "_WARNED", set())
     import warnings
 
     with warnings.catch_warnings():

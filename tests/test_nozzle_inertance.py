@@ -342,7 +342,7 @@ def test_slow_drive_settles_to_the_same_state(numpy_backend):
 
 # ============================================================================== backends
 def test_auto_backend_runs_the_slug_plant_on_numpy_with_one_warning(monkeypatch):
-    monkeypatch.setattr(core, "_warned_inertance", False)
+    monkeypatch.setattr(core, "_WARNED", set())
     slug = Plant(SLUG)
     with pytest.warns(RuntimeWarning) as rec:
         assert core.resolve_backend("auto", slug) == "numpy"
@@ -354,7 +354,7 @@ def test_auto_backend_runs_the_slug_plant_on_numpy_with_one_warning(monkeypatch)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # once per process
         assert core.resolve_backend("auto", slug) == "numpy"
-    monkeypatch.setattr(core, "_warned_inertance", False)
+    monkeypatch.setattr(core, "_WARNED", set())
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the NumPy path chosen: silent
         assert core.resolve_backend("numpy", slug) == "numpy"
@@ -399,7 +399,7 @@ def test_compiled_kernels_refuse_the_slug_plant_by_name():
 
 @pytest.mark.parametrize("make", ["scalar", "vector"])
 def test_envs_take_the_functional_numpy_path(monkeypatch, make):
-    monkeypatch.setattr(core, "_warned_inertance", True)  # warned already (the warning is tested above)
+    monkeypatch.setattr(core, "_WARNED", {"inertance"})  # warned already (the warning is tested above)
     n = 1 if make == "scalar" else 3
     env = (gym.make("PiezoHydraulic-v0", params=SLUG, max_episode_steps=100) if make == "scalar"
            else gym.make_vec("PiezoHydraulic-v0", num_envs=n, params=SLUG, max_episode_steps=100))

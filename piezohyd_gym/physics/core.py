@@ -54,36 +54,31 @@ except (ImportError, ValueError):  # pragma: no cover - broken installation
 _fast = None  # piezohyd_gym.physics.fast, imported on first use (numba start-up ~0.5 s)
 
 
-_warned_slow = False
-_warned_inertance = False
+#: the once-per-process warnings already given ("slow_path", "inertance")
+_WARNED: set[str] = set()
+
+
+def _warn_once(key: str, message: str) -> None:
+    """Warn ``message`` (``RuntimeWarning``) the first time ``key`` is asked for in this process."""
+    if key not in _WARNED:
+        _WARNED.add(key)
+        warnings.warn(message, RuntimeWarning, stacklevel=5)
 
 
 def _warn_slow_path(reason: str) -> None:
     """Warn once per process that the NumPy reference path runs although nobody asked for it."""
-    global _warned_slow
-    if not _warned_slow:
-        _warned_slow = True
-        warnings.warn(
-            f"piezohyd_gym runs its physics on the NumPy reference path ({reason}), about 10x "
-            "slower than the numba core: reinstall numba (a dependency of piezohyd-gym), or set "
-            "PIEZOHYD_BACKEND=numpy to choose the reference path and silence this warning",
-            RuntimeWarning,
-            stacklevel=4,
-        )
+    _warn_once("slow_path",
+               f"piezohyd_gym runs its physics on the NumPy reference path ({reason}), about 10x "
+               "slower than the numba core: reinstall numba (a dependency of piezohyd-gym), or set "
+               "PIEZOHYD_BACKEND=numpy to choose the reference path and silence this warning")
 
 
 def _warn_inertance(plant: Plant) -> None:
     """Warn once per process that a plant with the nozzle inertance runs on the NumPy path."""
-    global _warned_inertance
-    if not _warned_inertance:
-        _warned_inertance = True
-        warnings.warn(
-            f"[fluid] nozzle_inertance = {plant.nozzle_inertance!r} (the 7-state model) runs on the NumPy "
-            "reference path: the compiled (numba) backend implements only nozzle_inertance = 'none'; "
-            "pass backend='numpy' or set PIEZOHYD_BACKEND=numpy to choose it and silence this warning",
-            RuntimeWarning,
-            stacklevel=4,
-        )
+    _warn_once("inertance",
+               f"[fluid] nozzle_inertance = {plant.nozzle_inertance!r} (the 7-state model) runs on the NumPy "
+               "reference path: the compiled (numba) backend implements only nozzle_inertance = 'none'; "
+               "pass backend='numpy' or set PIEZOHYD_BACKEND=numpy to choose it and silence this warning")
 
 
 def resolve_backend(backend: str | None = None, plant: Plant | None = None) -> str:
