@@ -187,6 +187,25 @@ def _candidates(spec: dict) -> list[Any]:
     return list(spec["choices"]) if spec["type"] == "categorical" else [spec["low"], spec["high"]]
 
 
+def _display_path(path: Path) -> str:
+    """``path`` as a reader of a written file can use it: relative to the working folder, a
+    shipped config as ``configs/<name>``, anything else as given (no machine's absolute path
+    in a committed file)."""
+    from piezohyd_gym.package_data import shipped_config
+
+    p = Path(path)
+    try:
+        return str(p.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        pass
+    try:
+        if p.resolve() == Path(shipped_config(p.name)).resolve():
+            return f"configs/{p.name}"
+    except (FileNotFoundError, ValueError):
+        pass
+    return str(p)
+
+
 def _resolve_base(base: str | Path, search_path: Path | None) -> Path:
     from piezohyd_gym.package_data import shipped_config
 
@@ -982,7 +1001,7 @@ def write_report(study: Any, space: SearchSpace, out_dir: Path, name: str) -> di
             f"Best trial of the Optuna study {name!r} (piezohyd tune --algo {space.algo}): trial {best.number},\n"
             f"settled RMSE {best.value:.5g} on the training-time evaluation episodes after "
             f"{study.user_attrs.get('trial_timesteps', '?')} steps.\n"
-            f"Base config {space.base} with the trial's values (and the study's --env-kwarg / --n-envs);\n"
+            f"Base config {_display_path(space.base)} with the trial's values (and the study's --env-kwarg / --n-envs);\n"
             "n_timesteps is the base's (the full run).\n"
             f"Train it: piezohyd train --algo {space.algo} --config {files['best']} --seed 0"
         )

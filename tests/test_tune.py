@@ -316,3 +316,13 @@ def test_tune_without_optuna_says_so_and_seed_options_need_seeds(tmp_path, capsy
     assert "database driver is not installed (No module named 'pg8000')" in err and "psycopg2-binary" in err
     assert "secret" not in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_best_config_header_names_the_base_without_a_machine_path(tmp_path, monkeypatch):
+    from piezohyd_gym.agents.hpo import _display_path
+    from piezohyd_gym.package_data import shipped_config
+
+    monkeypatch.chdir(tmp_path)
+    assert _display_path(shipped_config("ppo.yml")) == "configs/ppo.yml"  # a shipped config
+    (tmp_path / "mine.yml").write_text("x: 1\n")
+    assert _display_path(tmp_path / "mine.yml") == "mine.yml"  # under the working folder

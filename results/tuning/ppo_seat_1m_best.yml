@@ -1,6 +1,6 @@
 # Best trial of the Optuna study 'ppo_seat_1m' (piezohyd tune --algo ppo): trial 27,
 # settled RMSE 0.061114 on the training-time evaluation episodes after 1000000 steps.
-# Base config configs/ppo.yml as of round 3 (git show 74add0f:configs/ppo.yml) with the trial's values (and the study's --env-kwarg / --n-envs);
+# Base config configs/ppo.yml with the trial's values (and the study's --env-kwarg / --n-envs);
 # n_timesteps is the base's (the full run).
 # Train it: piezohyd train --algo ppo --config results/tuning/ppo_seat_1m_best.yml --seed 0
 PiezoHydraulic-v0:

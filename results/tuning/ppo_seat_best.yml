@@ -1,6 +1,6 @@
 # Best trial of the Optuna study 'ppo_seat' (piezohyd tune --algo ppo): trial 7,
 # settled RMSE 0.073094 on the training-time evaluation episodes after 300000 steps.
-# Base config /work/main/configs/ppo.yml with the trial's values (and the study's --env-kwarg / --n-envs);
+# Base config configs/ppo.yml with the trial's values (and the study's --env-kwarg / --n-envs);
 # n_timesteps is the base's (the full run).
 # Train it: piezohyd train --algo ppo --config results/tuning/ppo_seat_best.yml --seed 0
 PiezoHydraulic-v0:

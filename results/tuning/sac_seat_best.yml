@@ -1,6 +1,6 @@
 # Best trial of the Optuna study 'sac_seat' (piezohyd tune --algo sac): trial 2,
 # settled RMSE 0.17633 on the training-time evaluation episodes after 100000 steps.
-# Base config /work/main/configs/sac.yml with the trial's values (and the study's --env-kwarg / --n-envs);
+# Base config configs/sac.yml (as of round 3, n_timesteps 1.5e5) with the trial's values (and the study's --env-kwarg / --n-envs);
 # n_timesteps is the base's (the full run).
 # Train it: piezohyd train --algo sac --config results/tuning/sac_seat_best.yml --seed 0
 PiezoHydraulic-v0:
