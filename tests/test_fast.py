@@ -307,10 +307,11 @@ def test_numba_caches_are_keyed_on_every_source_compiled_in():
     from piezohyd_gym.physics import fast
 
     deps = [importlib.import_module(f"piezohyd_gym.physics.{m}") for m in fast.CACHE_SOURCES]
-    assert {"choices", "integrators", "seat"} <= set(fast.CACHE_SOURCES)
-    own = fast._own_dispatchers()
+    assert {"choices", "integrators", "seat", "fast_batch"} <= set(fast.CACHE_SOURCES)
+    own = fast._own_dispatchers()  # fast.py's and the batch kernel's (fast_batch.py inlines fast.py's)
     assert len(own) >= 10
-    tag = fast.source_tag(deps)
+    assert any(d.__name__ == "advance_block" for d in own)
+    tag = fast.source_tag((fast, *deps))
     assert all(d._cache._source_tag == tag for d in own)
     fused._kernels()
     ftag = fast.source_tag((fast, fused_layout, *deps))

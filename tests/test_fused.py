@@ -238,11 +238,13 @@ def test_kernel_cache_is_keyed_on_the_physics_sources():
     import hashlib
 
     from piezohyd_gym.envs import fused_layout
-    from piezohyd_gym.physics import choices, diaphragm, fast as fast_mod, fluid, integrators, model, seat
+    from piezohyd_gym.physics import (choices, diaphragm, fast as fast_mod, fast_actuator, fast_batch, fluid,
+                                      integrators, model, seat, vmath)
 
     K = fused._kernels()
     h = hashlib.sha256()
-    for m in (fast_mod, fused_layout, choices, diaphragm, fluid, integrators, model, seat):
+    for m in (fast_mod, fused_layout, choices, diaphragm, fast_actuator, fast_batch, fluid, integrators, model,
+              seat, vmath):
         with open(m.__file__, "rb") as fh:
             h.update(fh.read())
     for d in (K.env_chunk, K.env_serial, K.env_parallel):

@@ -2,7 +2,8 @@
 
 :func:`env_chunk` is :func:`piezohyd_gym.envs.functional.step` for rows ``lo..hi-1``, in
 place on the row buffers of a :class:`~piezohyd_gym.envs.fused.FusedStepper`; the
-physics is the numba core's own :func:`~piezohyd_gym.physics.fast._advance_range`.
+physics is the numba core's own :func:`~piezohyd_gym.physics.fast_batch.advance_rows` (the
+batch kernel from ``MIN_BATCH`` rows on, else the per-actuator one).
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ..physics.fast import _advance_range
+from ..physics.fast_batch import MIN_BATCH, advance_rows
 from ..physics.model import P1, P2, X1, X2
 from .fused_layout import (
     _B_LIM, _B_OBS, _B_TERM, _B_TRUNC,
@@ -40,12 +41,13 @@ def _nanmax(a, b):  # np.maximum: NaN if either is NaN
 
 
 @njit(cache=True)
-def env_chunk(lo, hi, c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, op4, targets,
+def env_chunk(lo, hi, batch, c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, op4, targets,
               x, h, f, volt, steps, vhist, xo, ho, fo, vo, so, vho, action, obs, rv, fl):
     """functional.step for rows lo..hi-1: the state (x, h, f, volt, steps, vhist) -> the
     next state (xo, ho, fo, vo, so, vho); op4 (4, N): ambient, rest pressure, x2 at rest
     and the seat gap; c, rows: the plant's constants and the per-row ones (fast.pack,
-    fast.row_constants, the seat's in c).
+    fast.row_constants, the seat's in c); batch: the batch kernel or the per-actuator one
+    (fast_batch.advance_rows; set from the whole call's N, not the chunk's).
 
     c, rows, og, ecf, wt, scale, ratio: fast._advance_range's plant arguments; e, ie: the
     env's float and integer constants (fused.E_*, fused.I_*: the integrator's choices
@@ -85,12 +87,12 @@ def env_chunk(lo, hi, c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, op4, ta
         vo[i] = v
     # 2. core.advance: the numba core's own driver; a row whose solve is singular gets a
     #    NaN state (its force and hysterons updated), as core.advance's row-by-row retry
-    bad = _advance_range(lo, hi, c, rows, og, ecf, wt, scale, ratio, kin, ferro, method,
-                         x, h, f, vo, amb, rest, dt, substeps, xo, ho, fo)
+    bad = advance_rows(batch, lo, hi, c, rows, og, ecf, wt, scale, ratio, kin, ferro, method,
+                       x, h, f, vo, amb, rest, dt, substeps, xo, ho, fo)
     if bad:
         for i in range(lo, hi):
-            if _advance_range(i, i + 1, c, rows, og, ecf, wt, scale, ratio, kin, ferro, method,
-                              x, h, f, vo, amb, rest, dt, substeps, xo, ho, fo):
+            if advance_rows(batch, i, i + 1, c, rows, og, ecf, wt, scale, ratio, kin, ferro, method,
+                            x, h, f, vo, amb, rest, dt, substeps, xo, ho, fo):
                 for j in range(6):
                     xo[i, j] = math.nan
     err = 0
@@ -179,7 +181,8 @@ def env_chunk(lo, hi, c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, op4, ta
 def env_serial(c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, op4, targets,
                x, h, f, volt, steps, vhist, xo, ho, fo, vo, so, vho, action, obs, rv, fl):
     """:func:`env_chunk` over all rows (arguments as there, without lo, hi)."""
-    return env_chunk(0, x.shape[0], c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, op4, targets,
+    return env_chunk(0, x.shape[0], x.shape[0] >= MIN_BATCH, c, rows, og, ecf, wt, scale, ratio, e, ie,
+                     bounds, op4, targets,
                      x, h, f, volt, steps, vhist, xo, ho, fo, vo, so, vho, action, obs, rv, fl)
 
 
@@ -192,6 +195,7 @@ def env_parallel(nchunks, c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, op4
     for j in prange(nchunks):
         lo = (n * j) // nchunks
         hi = (n * (j + 1)) // nchunks
-        err[j] = env_chunk(lo, hi, c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, op4, targets,
+        err[j] = env_chunk(lo, hi, n >= MIN_BATCH, c, rows, og, ecf, wt, scale, ratio, e, ie,
+                           bounds, op4, targets,
                            x, h, f, volt, steps, vhist, xo, ho, fo, vo, so, vho, action, obs, rv, fl)
     return err.max()

@@ -259,6 +259,69 @@ def _core_times(ns: list[int], repeats: int) -> dict[str, Any]:
     return {"method": DEFAULT_METHOD, "substeps": DEFAULT_SUBSTEPS, "dt_s": DEFAULT_DT, "rows": rows}
 
 
+def _batch_kernel(quick: bool, n: int = 1024) -> dict[str, Any]:
+    """The batch (structure-of-arrays) kernel against the per-actuator kernel, same run:
+    :func:`~piezohyd_gym.physics.fast_batch.advance_block` and
+    :func:`~piezohyd_gym.physics.fast._advance_range` called directly with the same arguments
+    (the default plant, TR-BDF2 at the env's step, N actuators at ambient pressures 0-690 kPa),
+    on the state after 150 samples of random slewed pulses (with the seat: rows on it, near it
+    and off it), with and without the seat, and for the linear stack."""
+    from ..envs import DEFAULT_DT
+    from ..envs.config import DEFAULT_SUBSTEPS
+    from ..physics import fast, fast_batch
+    from ..physics.model import Plant, get_plant
+    from ..physics.seat import SeatParams
+
+    repeats = 5 if quick else 15
+    rows = []
+    base = get_plant(None)
+    for label, plant, seat in (("ferroelectric, seat", base, True), ("ferroelectric, no seat", base, False),
+                               ("linear stack, seat", Plant(base.params.replace(stack={"model": "linear"})), True)):
+        rng = np.random.default_rng(0)
+        op = plant.operating_point(rng.uniform(0.0, 690e3, n), n=n, seat=SeatParams() if seat else None)
+        pk = fast.pack(plant)
+        c = pk.c.copy()
+        if op.seat is not None:
+            c[fast.SEAT_SLICE] = fast.seat_constants(op.seat)
+        x = plant.rest_state(op)
+        h = plant.hem.poled_state(n) if plant.hem is not None else np.zeros((0, 0))
+        f = np.zeros(n)
+        v = np.zeros(n)
+        want = rng.uniform(0.0, 1000.0, n)
+
+        def args(x, h, f, v):
+            return (0, n, c, fast.row_constants(plant, op), pk.ogden, pk.coercive, pk.weight, pk.scale,
+                    pk.ratio, pk.kinematics, pk.ferro, fast.METHOD_CODES["trbdf2"], x, h, f, v,
+                    op.ambient_pa, op.rest_pa, DEFAULT_DT, DEFAULT_SUBSTEPS, np.empty((n, 6)),
+                    np.empty_like(h), np.empty(n))
+
+        for t in range(150):
+            if t % 25 == 0:
+                want = np.where(rng.random(n) < 0.5, rng.uniform(0.0, 1000.0, n), want)
+            v = np.clip(v + np.clip(want - v, -60.0, 60.0), 0.0, 1000.0)
+            a = args(x, h, f, v)
+            fast_batch.advance_block(*a)
+            x, h, f = a[-3], a[-2], a[-1]
+        a = args(x, h, f, v)
+        row: dict[str, Any] = {"case": label, "n": n}
+        if seat:
+            gap = op.variation.seat_gap_m - (x[:, 4] - op.x2_rest_m)
+            row["rows_on_seat"] = float(np.mean(gap <= 0.0))
+            row["rows_within_band"] = float(np.mean(gap < op.seat.jacobian_band_m))
+        for name, kern in (("per_actuator", fast._advance_range), ("batch", fast_batch.advance_block)):
+            kern(*a)
+            row[f"{name}_ns_per_actuator_step"] = _median_time(lambda kern=kern: kern(*a), repeats) / n * 1e9
+        out_a, out_b = args(x, h, f, v), args(x, h, f, v)
+        fast._advance_range(*out_a)
+        fast_batch.advance_block(*out_b)
+        from ..physics.integrators import STATE_SCALE
+
+        row["max_rel_diff"] = float(np.max(np.abs(out_a[-3] - out_b[-3]) / (np.abs(out_a[-3]) + STATE_SCALE)))
+        row["speedup"] = row["per_actuator_ns_per_actuator_step"] / row["batch_ns_per_actuator_step"]
+        rows.append(row)
+    return {"block": fast_batch.BLOCK, "min_batch": fast_batch.MIN_BATCH, "rows": rows}
+
+
 def _scalar_step(env_id: str, steps: int, repeats: int, **kwargs) -> float:
     """Median seconds per ``step`` of the *unwrapped* env, random actions pre-generated,
     resets outside the timed loop (``steps`` is shorter than an episode)."""
@@ -663,6 +726,7 @@ def run_perf(results_dir: Path, quick: bool = False) -> dict:
         data["machine"]["numba"] = None
     data["first_call"] = _first_call_times(quick) if core._HAVE_NUMBA else None
     data["core"] = _core_times(ns, 3 if quick else 7)
+    data["batch_kernel"] = _batch_kernel(quick) if core._HAVE_NUMBA else None
     data["env"] = _env_numbers(ns_vec, quick)
     data["seat"] = _seat_cost(quick) if core._HAVE_NUMBA else None
     data["arithmetic"] = {"flops": flop_estimate(), "peak": _peak_flops()}
@@ -764,6 +828,21 @@ def _write(results: Path, d: dict[str, Any]) -> None:
     for r in c["rows"]:
         L.append(f"| {r['n']} | " + " | ".join(f"{r[f'{b}_us_per_call']:.1f} | {r[f'{b}_ns_per_actuator']:.0f}" for b in bes)
                  + (f" | {r['speedup']:.1f}x |" if "speedup" in r else ""))
+    bk = d.get("batch_kernel")
+    if bk:
+        L += ["", "## Batch kernel vs per-actuator kernel (same run)", "",
+              f"`physics/fast_batch.py` (structure of arrays, blocks of {bk['block']} actuators in the vector "
+              f"lanes; below {bk['min_batch']} actuators, and for integrators other than TR-BDF2, the per-actuator "
+              "kernel runs) against `fast._advance_range` (the per-actuator kernel, the core before), both called "
+              "directly with the same arguments on the state after 150 samples of random pulses; the last "
+              "column is the largest difference of their results, relative to |x| + the state scale "
+              "(vmath's exp and log against libm's in the batch kernel).", "",
+              "| case | N | rows on the seat | rows within the band | per-actuator ns/actuator-step | "
+              "batch ns/actuator-step | speed-up | max difference of one step |", "|---|---|---|---|---|---|---|---|"]
+        for r in bk["rows"]:
+            L.append(f"| {r['case']} | {r['n']} | {r.get('rows_on_seat', float('nan')):.2f} | "
+                     f"{r.get('rows_within_band', float('nan')):.2f} | {r['per_actuator_ns_per_actuator_step']:.0f} | "
+                     f"{r['batch_ns_per_actuator_step']:.0f} | {r['speedup']:.2f}x | {r['max_rel_diff']:.1e} |")
     sc = d["env"]["scalar"]
     L += ["", "## Scalar env step vs Pendulum-v1 and CartPole-v1", "", d["env"]["wrapping"] + ".", "",
           f"Pendulum-v1: {sc['pendulum_us']:.1f} us per step; CartPole-v1: {sc['cartpole_us']:.1f} us"
