@@ -21,6 +21,19 @@ trial is the settled RMSE of its final evaluation (minimized).  Sampler: TPE (mu
 constant liar) or random.  Like rl-baselines3-zoo, a trial whose training raises
 ``ValueError`` / ``AssertionError`` (NaNs from a bad configuration) is pruned.
 
+**Several seeds per trial** (``--trial-seeds K``, :attr:`TuneSpec.trial_seeds`; default 1,
+one seed, ``--seed``): each trial trains its hyperparameters with the seeds ``--seed`` to
+``--seed + K - 1`` (the same in every trial, so trials compare), each a ``train()`` run of
+its own in ``<trial>/seed_<s>/`` (model, curve, ``reports.csv``, checkpoints), and is
+scored by their mean: the value is the mean of the seeds' final settled RMSEs (each kept in
+the user attribute ``seed_values``; the report's CSV adds a column per seed and their
+standard deviation), and each intermediate report is the mean of the seeds' evaluations at
+that step, so the pruner acts on the mean.  The seeds train in lockstep, one at a time
+(:class:`_Lockstep`): each stops at each evaluation until the others have reached it, and
+keeps its own random state, so each trains exactly as a one-seed trial of its seed would.
+A retried trial resumes each seed from its own checkpoint.  K seeds cost K times the
+training of a trial; the study records K, and a rerun with another K is refused.
+
 **Multi-seed training** (:func:`train_seeds`): the seeds are the trials of a study with a
 ``GridSampler`` over ``seed``; each trial is the normal resumable ``train()`` run of its
 seed (``runs/<algo>_s<seed>``, ``results/models/<algo>_s<seed>.zip``), so ``--seeds 0-2``
@@ -63,10 +76,13 @@ import io
 import json
 import math
 import os
+import queue
 import re
 import shutil
 import socket
+import statistics
 import sys
+import threading
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -340,9 +356,15 @@ def _redact(url: str) -> str:
     return re.sub(r"(://[^:/@]+):[^@]*@", r"\1:***@", url)
 
 
-def _check_study_attrs(study: Any, attrs: dict[str, Any]) -> None:
-    """Record ``attrs`` on a new study; refuse a study created with other ones."""
-    have = study.user_attrs
+def _check_study_attrs(study: Any, attrs: dict[str, Any], older: dict[str, Any] | None = None) -> None:
+    """Record ``attrs`` on a new study; refuse a study created with other ones.
+
+    ``older``: the values of keys that studies made before the key existed lack (a study
+    that records its ``kind`` but not such a key was made with that value).
+    """
+    have = dict(study.user_attrs)
+    if "kind" in have:
+        have = {**(older or {}), **have}
     for k, v in attrs.items():
         v = json.loads(json.dumps(v, default=str))
         if k not in have:
@@ -598,6 +620,10 @@ class TuneSpec:
     eval_seed: int = 1_000_000
     checkpoint_freq: int | None = None  # default: every evaluation
     seed: int = 0
+    #: seeds trained per trial, with the same hyperparameters: ``seed``, ``seed + 1``, ...,
+    #: ``seed + trial_seeds - 1``, the same in every trial; the trial's reports and value are
+    #: their mean settled RMSE (1: one seed, ``seed``)
+    trial_seeds: int = 1
     sampler: str = "tpe"
     pruner: str = "median"
     n_startup_trials: int = 5
@@ -658,6 +684,9 @@ class _Reporter:
     retried trial re-reports those up to its checkpoint before it resumes.  Steps are
     reported at the nominal evaluation step ``eval_freq * (timesteps // eval_freq)``, the
     same for trials whose rollouts end at different step counts.
+
+    ``trial=None`` (one seed of a trial of several): the values are only kept; the trial
+    gets the seeds' mean (:func:`_report_means`).
     """
 
     def __init__(self, trial: Any, path: Path, total: int, eval_freq: int, settle: int):
@@ -689,6 +718,8 @@ class _Reporter:
         if timesteps >= self.total:
             self.final = value
             return
+        if self.trial is None:
+            return
         if not math.isfinite(value):
             raise optuna.TrialPruned(f"non-finite settled RMSE at step {timesteps}")
         if timesteps > 0:
@@ -704,6 +735,128 @@ class _Reporter:
             self._write()
 
 
+def _report_means(rep: _Reporter, seeds: Sequence[_Reporter], prune: bool) -> None:
+    """Record in ``rep`` (the trial's) the mean of the ``seeds``' values at each step that all of
+    them have reached and ``rep`` has not recorded yet, in step order: reported to the trial and,
+    with ``prune``, pruned on, as one seed's values are (the final one, at the budget, is kept as
+    ``rep.final``).  Steps are nominal (see :class:`_Reporter`).
+    """
+    def step(t: int) -> int:
+        return min(rep.total, rep.eval_freq * (t // rep.eval_freq))
+
+    values = [{step(t): v for t, v in s.rows} for s in seeds]
+    done = {t for t, _ in rep.rows}
+    try:
+        for t in sorted(set(values[0]).intersection(*values[1:]) - done):
+            rep._record(t, statistics.fmean(v[t] for v in values), prune)
+    finally:
+        rep._write()
+
+
+class _Stopped(Exception):
+    """Ends a seed's training at its evaluation when its trial ends without it (pruned, another seed failed)."""
+
+
+def _rng_state() -> tuple:
+    import random
+
+    import numpy as np
+    import torch
+
+    return random.getstate(), np.random.get_state(), torch.get_rng_state()
+
+
+def _set_rng_state(state: tuple) -> None:
+    import random
+
+    import numpy as np
+    import torch
+
+    random.setstate(state[0])
+    np.random.set_state(state[1])
+    torch.set_rng_state(state[2])
+
+
+class _Lockstep:
+    """The ``train()`` runs of a trial's seeds, in lockstep: each stops at each of its evaluations
+    until the others have reached it.
+
+    Each run is a thread, and only one of them works at a time: :meth:`run` resumes the one
+    furthest behind (by its last evaluation step; ``start``: the step each begins from), which
+    trains to its next evaluation (its ``on_eval`` hook runs) and parks there; ``after_eval``
+    runs after each evaluation, in the calling thread, and may raise (``optuna.TrialPruned``)
+    to end the trial: the parked runs then end with :class:`_Stopped`.  Across its pauses a run
+    keeps its own global random state (``random``, NumPy, torch: SB3 draws from them), so each
+    seed trains exactly as it would alone.
+    """
+
+    def __init__(self, runs: Sequence[tuple[Any, Callable]], start: Sequence[int]):
+        self.steps = list(start)
+        self._outbox: queue.Queue = queue.Queue()
+        self._inbox = [queue.Queue() for _ in runs]
+        self._rng: list[tuple | None] = [None] * len(runs)
+        self._threads = [threading.Thread(target=self._body, args=(i, a, hook), name=f"seed-{a.seed}", daemon=True)
+                         for i, (a, hook) in enumerate(runs)]
+
+    def _wait(self, i: int) -> None:
+        if self._inbox[i].get() == "stop":
+            raise _Stopped
+        if self._rng[i] is not None:
+            _set_rng_state(self._rng[i])
+
+    def _body(self, i: int, args: Any, on_eval: Callable) -> None:
+        from .train import train
+
+        def hook(row: dict, ro: Any) -> None:
+            on_eval(row, ro)
+            self._rng[i] = _rng_state()
+            self._outbox.put(("eval", i, int(row["timesteps"])))
+            self._wait(i)
+
+        try:
+            self._wait(i)
+            res = train(args, on_eval=hook)
+        except BaseException as exc:  # noqa: BLE001 - handed to run(), which raises it
+            self._outbox.put(("error", i, exc))
+            return
+        self._outbox.put(("done", i, res))
+
+    def run(self, after_eval: Callable[[], None]) -> list:
+        """Train every run to its end; their ``TrainResult`` in order."""
+        results: list = [None] * len(self._threads)
+        live = set(range(len(self._threads)))
+        for t in self._threads:
+            t.start()
+        try:
+            while live:
+                i = min(live, key=lambda j: (self.steps[j], j))
+                self._inbox[i].put("go")
+                kind, i, payload = self._outbox.get()
+                if kind == "eval":
+                    self.steps[i] = payload
+                    after_eval()
+                elif kind == "done":
+                    results[i] = payload
+                    live.discard(i)
+                else:
+                    live.discard(i)
+                    raise payload
+        except BaseException as exc:
+            for j in live:  # all parked, but after a Ctrl-C (then one trains on to its next evaluation)
+                self._inbox[j].put("stop")
+            if not isinstance(exc, KeyboardInterrupt):
+                for t in self._threads:
+                    t.join()
+            raise
+        return results
+
+
+def _drop_checkpoints(run_dir: Path) -> None:
+    """A trial's checkpoints (replay buffers): kept only while it may be resumed."""
+    for d in [run_dir, *sorted(run_dir.glob("seed_*"))]:
+        shutil.rmtree(d / "checkpoints", ignore_errors=True)
+
+
 class _TuneObjective:
     def __init__(self, spec: TuneSpec, space: SearchSpace, total: int, eval_freq: int, settle: int):
         self.spec, self.space, self.total, self.eval_freq, self.settle = spec, space, total, eval_freq, settle
@@ -711,8 +864,7 @@ class _TuneObjective:
     def __call__(self, trial: Any) -> float:
         import optuna
 
-        from .callbacks import latest_checkpoint
-        from .train import TrainArgs, train
+        from .train import TrainArgs
 
         S = _states()
         spec, space = self.spec, self.space
@@ -731,11 +883,6 @@ class _TuneObjective:
 
         atomic_write_text(cfg_path, _config_yaml(space.mapping(params, self.total),
                                                  f"trial {trial.number} of study {spec.study_name}"))
-        found = latest_checkpoint(run_dir) if retry else None
-        resumed_from = int(found[1]["num_timesteps"]) if found else None
-        trial.set_user_attr("resumed_from", resumed_from)
-        rep = _Reporter(trial, run_dir / "reports.csv", self.total, self.eval_freq, self.settle)
-        rep.replay(resumed_from)
         args = TrainArgs(
             algo=spec.algo,
             seed=spec.seed,
@@ -755,26 +902,77 @@ class _TuneObjective:
             resume=retry,  # a first attempt never picks up a stale folder of an older study
             verbose=spec.verbose,
         )
+        env_kwargs = {**space.mapping(params).get("env_kwargs", {}), **spec.env_kwargs}
+        train_trial = self._train_one if spec.trial_seeds == 1 else self._train_seeds
         try:
-            res = train(args, on_eval=rep)
+            value = train_trial(trial, args, env_kwargs)
         except optuna.TrialPruned:
-            shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
+            _drop_checkpoints(run_dir)
             raise
         except (AssertionError, ValueError) as exc:  # as rl-baselines3-zoo: a configuration that gives NaNs
             trial.set_user_attr("error", f"{type(exc).__name__}: {exc}"[:500])
-            shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
+            _drop_checkpoints(run_dir)
             raise optuna.TrialPruned(f"training failed: {type(exc).__name__}: {exc}") from exc
-        trial.set_user_attr("num_timesteps", int(res.num_timesteps))
-        trial.set_user_attr("steps_per_s", round(float(res.steps_per_s), 1) if math.isfinite(res.steps_per_s) else None)
-        value = rep.final
-        if value is None:
-            value = _evaluate_model(res.model_path, spec.n_eval_episodes, spec.eval_seed,
-                                    {**space.mapping(params).get("env_kwargs", {}), **spec.env_kwargs}, self.settle)
         if not math.isfinite(value):
             raise optuna.TrialPruned("non-finite final settled RMSE")
-        # the model, its curve and reports stay; the checkpoints (replay buffers) go
-        shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
+        # the models, their curves and reports stay; the checkpoints (replay buffers) go
+        _drop_checkpoints(run_dir)
         return float(value)
+
+    def _reporter(self, trial: Any, run_dir: Path, resumed_from: int | None) -> _Reporter:
+        rep = _Reporter(trial, run_dir / "reports.csv", self.total, self.eval_freq, self.settle)
+        rep.replay(resumed_from)
+        return rep
+
+    def _final(self, rep: _Reporter, model_path: Path, env_kwargs: dict) -> float:
+        """The settled RMSE of a run's final evaluation (a run with nothing left to train: of its model)."""
+        if rep.final is not None:
+            return rep.final
+        return _evaluate_model(model_path, self.spec.n_eval_episodes, self.spec.eval_seed, env_kwargs, self.settle)
+
+    def _train_one(self, trial: Any, args: Any, env_kwargs: dict) -> float:
+        """One seed (``spec.seed``): ``train()`` reports each evaluation to the trial."""
+        from .callbacks import latest_checkpoint
+        from .train import train
+
+        found = latest_checkpoint(args.log_dir) if args.resume else None
+        resumed_from = int(found[1]["num_timesteps"]) if found else None
+        trial.set_user_attr("resumed_from", resumed_from)
+        rep = self._reporter(trial, args.log_dir, resumed_from)
+        res = train(args, on_eval=rep)
+        trial.set_user_attr("num_timesteps", int(res.num_timesteps))
+        trial.set_user_attr("steps_per_s", round(float(res.steps_per_s), 1) if math.isfinite(res.steps_per_s) else None)
+        return self._final(rep, res.model_path, env_kwargs)
+
+    def _train_seeds(self, trial: Any, args: Any, env_kwargs: dict) -> float:
+        """``spec.trial_seeds`` seeds in lockstep (:class:`_Lockstep`), each in ``<run>/seed_<s>/``; the
+        trial gets their mean at each evaluation step and as its value."""
+        from .callbacks import latest_checkpoint
+
+        spec = self.spec
+        runs, reps, resumed = [], [], []
+        for s in range(spec.seed, spec.seed + spec.trial_seeds):
+            d = args.log_dir / f"seed_{s}"
+            d.mkdir(parents=True, exist_ok=True)
+            found = latest_checkpoint(d) if args.resume else None
+            resumed.append(int(found[1]["num_timesteps"]) if found else None)
+            reps.append(self._reporter(None, d, resumed[-1]))
+            runs.append(dataclasses.replace(args, seed=s, log_dir=d, model_out=d / f"{args.model_out.stem}_s{s}.zip",
+                                            curve_out=d / "learning_curve.csv"))
+        trial.set_user_attr("seeds", [a.seed for a in runs])
+        trial.set_user_attr("resumed_from", resumed)
+        mean = self._reporter(trial, args.log_dir, None)
+        _report_means(mean, reps, prune=False)  # a retry's replayed values
+        lock = _Lockstep(list(zip(runs, reps)), start=[r.rows[-1][0] if r.rows else -1 for r in reps])
+        t0 = time.perf_counter()
+        results = lock.run(lambda: _report_means(mean, reps, prune=True))
+        wall = time.perf_counter() - t0
+        trained = sum(r.num_timesteps - (f or 0) for r, f in zip(results, resumed))
+        trial.set_user_attr("num_timesteps", [int(r.num_timesteps) for r in results])
+        trial.set_user_attr("steps_per_s", round(trained / wall, 1) if trained > 0 and wall > 0 else None)
+        values = [self._final(rep, r.model_path, env_kwargs) for rep, r in zip(reps, results)]
+        trial.set_user_attr("seed_values", values)
+        return statistics.fmean(values)
 
 
 def _tune_setup(spec: TuneSpec):
@@ -789,6 +987,8 @@ def _tune_setup(spec: TuneSpec):
         raise ValueError(f"--n-evaluations must be >= 1, got {spec.n_evaluations}")
     if spec.n_eval_episodes < 1:
         raise ValueError(f"--n-eval-episodes must be >= 1, got {spec.n_eval_episodes}")
+    if spec.trial_seeds < 1:
+        raise ValueError(f"--trial-seeds must be >= 1, got {spec.trial_seeds}")
     eval_freq = max(1, total // spec.n_evaluations)
     base_env = space.mapping({}).get("env_kwargs") or {}
     check_env_kwargs(base_env, spec.env_kwargs, str(space.base))
@@ -821,7 +1021,8 @@ def _open_tune_study(spec: TuneSpec, space: SearchSpace, total: int, eval_freq: 
         "eval_seed": spec.eval_seed,
         "n_evaluations": spec.n_evaluations,
         "seed": spec.seed,
-    })
+        "trial_seeds": spec.trial_seeds,
+    }, older={"trial_seeds": 1})
     return study, storage
 
 
@@ -872,14 +1073,21 @@ def _trial_rows(study: Any) -> tuple[list[dict[str, Any]], list[str]]:
         for k in t.params:
             if k not in pnames:
                 pnames.append(k)
+    k, s0 = int(study.user_attrs.get("trial_seeds", 1)), int(study.user_attrs.get("seed", 0))
+    seeds = range(s0, s0 + k) if k > 1 else ()  # one column per seed, and their spread
     rows = []
     for t in trials:
+        vals = t.user_attrs.get("seed_values")  # a complete trial of several seeds
+        per_seed = {f"value_seed_{s}": vals[i] if vals else "" for i, s in enumerate(seeds)}
+        if seeds:
+            per_seed["seed_sd"] = statistics.stdev(vals) if vals else ""  # their spread
         dur = (t.datetime_complete - t.datetime_start).total_seconds() if t.datetime_complete and t.datetime_start else None
         steps = sorted(t.intermediate_values)
         row = {
             "number": t.number,
             "state": t.state.name,
             "value": t.value if t.value is not None else "",
+            **per_seed,
             "last_reported_step": steps[-1] if steps else "",
             "last_reported_value": t.intermediate_values[steps[-1]] if steps else "",
             "n_reports": len(steps),
@@ -896,6 +1104,15 @@ def _trial_rows(study: Any) -> tuple[list[dict[str, Any]], list[str]]:
         rows.append(row)
     cols = list(rows[0]) if rows else ["number", "state", "value"]
     return rows, cols
+
+
+def _seeds_note(t: Any) -> str:
+    """``" (mean of seeds 0, 1: 0.071, 0.074; sd 0.0021)"`` for a trial of several seeds, else ``""``."""
+    vals = t.user_attrs.get("seed_values")
+    if not vals:
+        return ""
+    return (f" (mean of seeds {', '.join(str(s) for s in t.user_attrs['seeds'])}: "
+            f"{', '.join(f'{v:.4g}' for v in vals)}; sd {statistics.stdev(vals):.2g})")
 
 
 def _blank(v: Any) -> Any:
@@ -1000,7 +1217,7 @@ def write_report(study: Any, space: SearchSpace, out_dir: Path, name: str) -> di
         header = (
             f"Best trial of the Optuna study {name!r} (piezohyd tune --algo {space.algo}): trial {best.number},\n"
             f"settled RMSE {best.value:.5g} on the training-time evaluation episodes after "
-            f"{study.user_attrs.get('trial_timesteps', '?')} steps.\n"
+            f"{study.user_attrs.get('trial_timesteps', '?')} steps{_seeds_note(best)}.\n"
             f"Base config {_display_path(space.base)} with the trial's values (and the study's --env-kwarg / --n-envs);\n"
             "n_timesteps is the base's (the full run).\n"
             f"Train it: piezohyd train --algo {space.algo} --config {files['best']} --seed 0"
@@ -1243,6 +1460,10 @@ def add_tune_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint-freq", type=lambda s: int(float(s)), default=None,
                    help="checkpoint every N steps within a trial (default: at every evaluation)")
     p.add_argument("--seed", type=int, default=d.seed, help="training seed of every trial (default 0)")
+    p.add_argument("--trial-seeds", type=int, default=d.trial_seeds, metavar="K",
+                   help="seeds trained per trial, --seed to --seed + K - 1, the same in every trial, in lockstep: the "
+                   "trial's reports (to the pruner) and its value are their mean settled RMSE (default 1; K times "
+                   "the training of a trial)")
     p.add_argument("--sampler", choices=SAMPLERS, default=d.sampler, help="Optuna sampler (default tpe)")
     p.add_argument("--pruner", choices=PRUNERS, default=d.pruner, help="Optuna pruner (default median)")
     p.add_argument("--n-startup-trials", type=int, default=d.n_startup_trials,
@@ -1311,7 +1532,8 @@ def run_tune_from_namespace(ns: argparse.Namespace) -> int:
           f"or skipped, {c['RUNNING']} running elsewhere")
     if out["best"] is not None:
         b = out["best"]
-        print(f"best: trial {b.number}, settled RMSE {b.value:.5g}; {', '.join(f'{k}={v}' for k, v in b.params.items())}")
+        print(f"best: trial {b.number}, settled RMSE {b.value:.5g}{_seeds_note(b)}; "
+              f"{', '.join(f'{k}={v}' for k, v in b.params.items())}")
     print(f"{out['importances_note']}")
     print("wrote " + ", ".join(str(p) for p in out["files"].values()))
     return 0

@@ -157,7 +157,8 @@ def _add_rl_commands(sub) -> None:
     u = sub.add_parser("tune", help="Optuna hyperparameter search for PPO / SAC / TD3 (resumable, multi-worker)",
                        description="Optuna study over the hyperparameters of configs/<algo>_search.yml: each trial "
                        "trains through piezohyd train's engine and is scored by the settled RMSE on the training-time "
-                       "evaluation episodes (reported during training, so the pruner stops bad trials). Storage: "
+                       "evaluation episodes (reported during training, so the pruner stops bad trials; with "
+                       "--trial-seeds K, the mean over K seeds trained in lockstep). Storage: "
                        "./results/tuning/<algo>.db (SQLite) or any SQLAlchemy URL; rerun the command, or run it on "
                        "more machines, to continue or add workers. Writes results/tuning/<study>.csv, _best.yml "
                        f"(for train --config) and .png. Needs the [rl] extra: {RL_INSTALL}")

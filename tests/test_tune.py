@@ -326,3 +326,138 @@ def test_best_config_header_names_the_base_without_a_machine_path(tmp_path, monk
     assert _display_path(shipped_config("ppo.yml")) == "configs/ppo.yml"  # a shipped config
     (tmp_path / "mine.yml").write_text("x: 1\n")
     assert _display_path(tmp_path / "mine.yml") == "mine.yml"  # under the working folder
+
+
+# ------------------------------------------------------------- several seeds per trial
+def _reports(path: Path) -> dict[int, float]:
+    import csv
+
+    with open(path, newline="") as f:
+        return {int(r["timesteps"]): float(r["rmse_settled"]) for r in csv.DictReader(f)}
+
+
+def test_trial_seeds_value_is_the_mean_of_seeds_that_train_as_they_would_alone(space_dir):
+    import statistics
+
+    out = hpo.tune(_spec(space_dir, n_trials=1, trial_seeds=2, pruner="none"))
+    study = _study(space_dir)
+    (t,) = study.get_trials()
+    assert t.state == TrialState.COMPLETE and study.user_attrs["trial_seeds"] == 2
+    assert t.user_attrs["seeds"] == [0, 1] and t.user_attrs["resumed_from"] == [None, None]
+    v0, v1 = t.user_attrs["seed_values"]
+    assert v0 != v1 and t.value == statistics.fmean([v0, v1])
+    run = Path(t.user_attrs["run_dir"])
+    seed_reports = []
+    for s, v in ((0, v0), (1, v1)):
+        meta = json.loads((run / f"seed_{s}" / f"ppo_trial_0000_s{s}.json").read_text())
+        assert meta["seed"] == s and meta["num_timesteps"] >= 256
+        seed_reports.append(_reports(run / f"seed_{s}" / "reports.csv"))
+        assert seed_reports[-1][max(seed_reports[-1])] == v
+    # the trial was told the mean of the seeds at each evaluation step
+    assert list(t.intermediate_values) == [128]
+    assert t.intermediate_values[128] == statistics.fmean(r[128] for r in seed_reports)
+    rows = (space_dir / "results" / "tuning" / "s.csv").read_text().splitlines()
+    assert rows[0].startswith("number,state,value,value_seed_0,value_seed_1,seed_sd,")
+    assert f"mean of seeds 0, 1: {v0:.4g}, {v1:.4g}" in out["files"]["best"].read_text()
+    # a seed of the trial trains exactly as a one-seed trial of that seed and these values
+    lone = optuna.create_study(study_name="lone", storage=f"sqlite:///{space_dir / 'study.db'}")
+    lone.enqueue_trial(t.params)
+    hpo.tune(_spec(space_dir, n_trials=1, seed=1, study_name="lone", pruner="none", runs=space_dir / "lone"))
+    (t1,) = _study(space_dir, "lone").get_trials()
+    assert t1.value == v1 and "seed_values" not in t1.user_attrs
+
+
+def test_trial_seeds_prune_on_their_mean_and_a_study_keeps_its_number_of_seeds(space_dir, capsys):
+    import statistics
+
+    from piezohyd_gym.cli import main
+
+    class Recording(optuna.pruners.BasePruner):
+        def __init__(self):
+            self.seen = []
+
+        def prune(self, study, trial) -> bool:
+            self.seen.append(dict(trial.intermediate_values))
+            return True
+
+    pruner = Recording()
+    hpo.tune(_spec(space_dir, n_trials=1, total_timesteps=1024, n_evaluations=4, trial_seeds=2), pruner=pruner)
+    (t,) = _study(space_dir).get_trials()
+    assert t.state == TrialState.PRUNED and list(t.intermediate_values) == [256]
+    run = Path(t.user_attrs["run_dir"])
+    at_256 = [_reports(run / f"seed_{s}" / "reports.csv")[256] for s in (0, 1)]
+    assert pruner.seen == [{256: statistics.fmean(at_256)}]  # one decision, on the mean
+    from piezohyd_gym.agents.callbacks import read_curve
+
+    for s in (0, 1):  # both seeds stopped there, far from 1024, and their checkpoints are gone
+        assert [r["timesteps"] for r in read_curve(run / f"seed_{s}" / "learning_curve.csv")] == [0, 256]
+        assert not (run / f"seed_{s}" / "checkpoints").exists()
+
+    capsys.readouterr()
+    assert main(_cli_tune(space_dir, 1, "--total-timesteps", "1024", "--n-evaluations", "4", "--trial-seeds", "1")) == 2
+    assert capsys.readouterr().err == ("piezohyd tune: error: study 's' was created with another trial_seeds (2); "
+                                       "this run has 1: use another --study-name\n")
+    # a study from before --trial-seeds was scored on one seed a trial
+    old = optuna.create_study(study_name="old", storage=f"sqlite:///{space_dir / 'study.db'}")
+    old.set_user_attr("kind", "tune")
+    hpo._check_study_attrs(old, {"kind": "tune", "trial_seeds": 1}, older={"trial_seeds": 1})
+    with pytest.raises(ValueError, match=r"another trial_seeds \(1\); this run has 2"):
+        hpo._check_study_attrs(old, {"kind": "tune", "trial_seeds": 2}, older={"trial_seeds": 1})
+
+
+def test_a_killed_trial_of_two_seeds_resumes_each_seed_from_its_checkpoint(space_dir):
+    spec = _spec(space_dir, n_trials=1, total_timesteps=1024, n_evaluations=4, pruner="none", trial_seeds=2)
+    proc = hpo.mp_context().Process(target=hpo.tune_worker, args=(spec,))
+    proc.start()
+    ptrs = [space_dir / "runs" / "trial_0000" / f"seed_{s}" / "checkpoints" / "latest.json" for s in (0, 1)]
+    try:
+        deadline = time.monotonic() + 60
+        while not ptrs[1].exists() and proc.is_alive() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert ptrs[1].exists(), "the worker wrote no checkpoint of seed 1"
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.join()
+    ckpts = [json.loads(p.read_text())["num_timesteps"] for p in ptrs]
+    assert 0 < ckpts[1] <= ckpts[0] < 1024
+
+    hpo.tune(spec)
+    trials = _study(space_dir).get_trials()
+    assert [t.state for t in trials] == [TrialState.FAIL, TrialState.COMPLETE]
+    retry = trials[1]
+    assert retry.user_attrs["resumed_from"] == ckpts and retry.params == trials[0].params
+    steps = sorted(retry.intermediate_values)
+    assert steps == [256, 512, 768]  # the killed part's means, replayed, then the rest
+    for s, ckpt in zip((0, 1), ckpts):
+        meta = json.loads((space_dir / "runs" / "trial_0000" / f"seed_{s}" / f"ppo_trial_0000_s{s}.json").read_text())
+        assert meta["seed"] == s and meta["resumed_from"] == ckpt and meta["num_timesteps"] >= 1024
+
+
+def test_lockstep_resumes_the_run_furthest_behind_and_stops_the_others_on_an_error(monkeypatch):
+    from types import SimpleNamespace
+
+    from piezohyd_gym.agents import train as train_module
+
+    order, ended = [], []
+
+    def fake_train(args, on_eval):
+        try:
+            for t in (t for t in (0, 100, 200) if t > args.start):
+                if args.seed == 1 and t == 100 and args.fail:
+                    raise ValueError("NaN in seed 1")
+                order.append((args.seed, t))
+                on_eval({"timesteps": t}, None)
+        except BaseException as exc:
+            ended.append((args.seed, type(exc).__name__))
+            raise
+        return args.seed
+
+    monkeypatch.setattr(train_module, "train", fake_train)
+    start = [100, -1]  # seed 0 resumed from a checkpoint at 100: seed 1 catches up first
+    runs = [(SimpleNamespace(seed=s, start=start[s], fail=False), lambda row, ro: None) for s in (0, 1)]
+    assert hpo._Lockstep(runs, start=start).run(lambda: None) == [0, 1]
+    assert order == [(1, 0), (1, 100), (0, 200), (1, 200)]
+    runs = [(SimpleNamespace(seed=s, start=-1, fail=True), lambda row, ro: None) for s in (0, 1)]
+    with pytest.raises(ValueError, match="NaN in seed 1"):
+        hpo._Lockstep(runs, start=[-1, -1]).run(lambda: None)
+    assert sorted(ended) == [(0, "_Stopped"), (1, "ValueError")]  # seed 0, parked at 100, was stopped
