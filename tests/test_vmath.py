@@ -120,6 +120,31 @@ def test_log_outside_its_range_is_flagged_and_left_to_libm(x):
         assert (math.isnan(got) and math.isnan(ref)) or got == ref
 
 
+@njit(error_model="numpy")
+def _atan_all(x, out, ok):
+    for i in range(x.shape[0]):
+        v, o = vmath.atan_core(x[i])
+        out[i] = v
+        ok[i] = o
+
+
+def test_atan_within_two_ulp_of_libm_on_the_unit_interval():
+    x = np.concatenate([np.random.default_rng(2).uniform(0.0, 1.0, 200_000), np.geomspace(1e-12, 1.0, 5000),
+                        [0.0, 1.0, vmath.ATAN_T8, vmath.ATAN_T16, np.nextafter(vmath.ATAN_T8, 1.0)]])
+    out, ok = _run(_atan_all, x)
+    assert ok.all()
+    ref = np.array([math.atan(v) for v in x])
+    nz = ref > 0.0
+    assert _ulps(out[nz], ref[nz]).max() <= 2.0
+    assert out[~nz].tolist() == [0.0]
+
+
+@pytest.mark.parametrize("x", [-1e-9, 1.0 + 1e-15, 2.0, math.nan, math.inf])
+def test_atan_outside_the_unit_interval_is_flagged(x):
+    _, ok = _run(_atan_all, np.array([x]))
+    assert not ok[0]
+
+
 def test_exact_points():
     out, _ = _run(_exp_all, np.array([0.0, -0.0]))
     assert (out == 1.0).all()

@@ -113,12 +113,20 @@ def _ogden(og, lam, want_d):
 
 
 @njit(cache=True, inline="always")
+def _cavity_u(c, x):
+    """The clamped cavity's u = min(|x| / R, 1), and whether its stretch needs atan(u)
+    (off the skirt and not on the small-deflection series)."""
+    u = min(abs(x) / c[C_R], 1.0)
+    return u, (abs(x) <= c[C_R]) & (not u < 1e-4)
+
+
+@njit(cache=True, inline="always")
 def _cavity_atan(c, kin, x):
     """atan(|x| / R) where the clamped cavity's stretch needs it (a libm call), else 0."""
     if kin == KIN_FREE_SPHERE:
         return 0.0
-    u = min(abs(x) / c[C_R], 1.0)
-    return math.atan(u) if (abs(x) <= c[C_R] and not u < 1e-4) else 0.0
+    u, need = _cavity_u(c, x)
+    return math.atan(u) if need else 0.0
 
 
 @njit(cache=True, inline="always")

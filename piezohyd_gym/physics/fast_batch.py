@@ -10,11 +10,10 @@ actuator and the same seat decisions), but lays the work out for the vector unit
   LLVM proves the quantities apart), and each pass of the step is one loop over the lanes
   whose body has no data-dependent branch (the bulk modulus's pressure floor, the seat's
   contact pieces and its look-ahead band are selects) and no inner loop;
-* the Ogden law's ``exp`` and ``log`` are :mod:`~piezohyd_gym.physics.vmath`'s, in plain
-  arithmetic (within 1-2 ulp of libm's, which a vectorised loop cannot call: this numba's
-  llvmlite has no SVML, ``llvmlite.binding.has_svml`` is False, so ``intel-cmplr-lib-rt``
-  changes nothing); the cavity's ``atan`` and the HEM's ``erfc`` stay libm calls in loops
-  of their own;
+* the diaphragm's ``atan``, ``exp`` and ``log`` are :mod:`~piezohyd_gym.physics.vmath`'s,
+  in plain arithmetic (within 1-2 ulp of libm's, which a vectorised loop cannot call: this
+  numba's llvmlite has no SVML, ``llvmlite.binding.has_svml`` is False, so
+  ``intel-cmplr-lib-rt`` changes nothing); the HEM's ``erfc`` stays a libm call, per lane;
 * the 6x6 solve uses the Jacobian's pattern: ``I - c J`` of this model factors without
   fill-in (rows X1-V1, V1-P1, P1-P2, P2-X2/V2, X2-V2), with the two row interchanges that
   LAPACK's ``getf2`` makes on it at the env's step (columns 0 and 4) as selects, the same
@@ -25,7 +24,7 @@ actuator and the same seat decisions), but lays the work out for the vector unit
   (``_step``, ``_near_substep``, ``_refine``) from the same start, so every decision is the
   one the per-actuator kernel takes.
 
-The two kernels differ only by vmath's rounding against libm's in the Ogden law: ~1e-15
+The two kernels differ only by vmath's rounding against libm's in the diaphragm: ~1e-15
 relative per step, at most 1.4e-12 of the state scale after 150 steps without the seat and
 1.4e-9 after 250 with it (the stiff contact amplifies it); ``tests/test_fast_batch.py``
 holds them to 1e-10 and 1e-8 over rollouts of every combination of choices, device
@@ -42,13 +41,13 @@ import math
 import numpy as np
 from numba import njit
 
-from .vmath import exp_core, log_core
+from .vmath import atan_core, exp_core, log_core
 from .fast_actuator import (
     C_API, C_ATM, C_ECS, C_KP, C_MP, C_MR, C_P0,
     C_PMIN, C_PREF, C_RF, C_RHO, C_SAREA, C_SBAND, C_SC, C_SCOARSE, C_SEAT, C_SK, C_SK4,
     C_SPEXIT, C_SRAMP, C_TAU, M_TRBDF2, N_ROW, NO_BAND, R_CLIPPED, R_FREE, R_FULL, R_RAMP,
     ROW_CONSTS, TRA, TRB, TRD, TRE, TRG,
-    KIN_FREE_SPHERE, _advance_range, _cavity_atan, _diaphragm, _membrane, _near_substep, _ogden_share,
+    KIN_FREE_SPHERE, _advance_range, _cavity_u, _diaphragm, _membrane, _near_substep, _ogden_share,
     _refine, _stack_force, _step, _stretch,
 )
 
@@ -76,12 +75,12 @@ J_BA, J_BB, J_V1, J_V20, J_MUS, J_CP, J_CR, J_ECS, J_P0, J_GAP, J_XR = (
     W_R0, W_R1, W_R2, W_R3, W_R4, W_R5,  # reciprocal pivots
     W_U01, W_U12, W_U23, W_U34, W_U35, W_U45,  # upper off-diagonal entries
     W_U02, W_SW0, W_SW4,  # row 0's third entry; row interchanges at columns 0 and 4
-    W_AT, W_LAM, W_DLAM, W_KAP, W_DKAP, W_LOGL, W_INV, W_GS, W_DGS, W_BADX,  # the diaphragm pass
+    W_LAM, W_DLAM, W_KAP, W_DKAP, W_LOGL, W_INV, W_GS, W_DGS, W_BADX,  # the diaphragm pass
     W_FA, W_FB, W_FN, W_F00,  # force at the substep's ends, the new sample's, the old
     W_BAND, W_OK, W_MODE, W_REG,  # Jacobian band, pivots fine, lane mode, start regime
     W_BA, W_BB, W_V1C, W_V20, W_MUS, W_CPD, W_CRD, W_GAP, W_XR, W_AMB, W_REST,
     N_W,
-) = range(85)
+) = range(84)
 
 MODE_PLAIN, MODE_TRY, MODE_REFINE = 0.0, 1.0, 2.0
 
@@ -243,18 +242,19 @@ def _solve_l(s, w, l, r0, r1, r2, r3, r4, r5):
 
 @njit(cache=True, inline="always")
 def _diaphragm_pass(c, og, kin, w, row, nb, want_d):
-    """fast._diaphragm at x2 = w[row] of each lane into w[W_PEL .. W_DA]: the cavity's atan
-    (libm) in its own loop, the stretch, the Ogden law (vmath's exp and log) and the
-    membrane in vectorised lane loops; a lane whose exp or log argument is outside vmath's
+    """fast._diaphragm at x2 = w[row] of each lane into w[W_PEL .. W_DA]: the stretch (the
+    cavity's atan), the Ogden law (exp and log) and the membrane in vectorised lane loops,
+    with vmath's atan, exp and log; a lane whose argument of one of them is outside vmath's
     range is recomputed by fast._diaphragm itself (libm there)."""
     clamped = kin != KIN_FREE_SPHERE
-    if clamped:
-        for l in range(nb):
-            w[W_AT * BLOCK + l] = _cavity_atan(c, kin, w[row * BLOCK + l])
     for l in range(nb):
         x = w[row * BLOCK + l]
-        lam, dlam, kap, dkap = _stretch(c, kin, x, w[W_AT * BLOCK + l] if clamped else 0.0)
+        u, need = _cavity_u(c, x)
+        at, ok_at = atan_core(u)
+        at = at if (clamped & need) else 0.0
+        lam, dlam, kap, dkap = _stretch(c, kin, x, at)
         L, ok = log_core(lam)
+        ok = ok & (ok_at | (not clamped) | (not need))
         w[W_LAM * BLOCK + l] = lam
         w[W_DLAM * BLOCK + l] = dlam
         w[W_KAP * BLOCK + l] = kap

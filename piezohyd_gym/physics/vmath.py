@@ -1,4 +1,5 @@
-"""``exp`` and ``log`` in plain arithmetic, so that LLVM can vectorise the loops that call them.
+"""``exp``, ``log`` and ``atan`` in plain arithmetic, so that LLVM can vectorise the loops that
+call them.
 
 numba's kernels call libm for ``math.exp`` / ``math.log``; a loop with such a call stays
 scalar, and this numba's llvmlite has no SVML (``llvmlite.binding.has_svml`` is False) to
@@ -10,12 +11,15 @@ widen it.  The functions here use only ``+ - * /``, ``floor``, ``abs`` and selec
   correctly rounded, ``2**k``), which LLVM turns into gathers;
 * :func:`log_core`: ``x = m 2**e`` with ``m`` in ``[1/sqrt 2, sqrt 2)`` by exact scalings
   chosen by comparisons (a range of ``2**+-15``, which the stretches of the model sit well inside), ``log m = 2 atanh z``, ``z = (m - 1) / (m + 1)``, by its series
-  to ``z**25`` (``|z| <= 0.172``: truncation < 1e-20), ``+ e ln2`` in two parts.
+  to ``z**25`` (``|z| <= 0.172``: truncation < 1e-20), ``+ e ln2`` in two parts;
+* :func:`atan_core` on ``[0, 1]`` (the clamped cavity's stretch): two argument reductions
+  (by pi/4 and by atan(tan(pi/8))) to ``|w| <= tan(pi/16)`` and the series to ``w**23``.
 
 Each returns ``(value, ok)``; ``ok`` is False outside the range the reduction covers
-(``|x| > 700`` for exp, ``x`` outside ``[2**-15, 2**15]`` for log, NaN, inf, ``x <= 0``),
+(``|x| > 700`` for exp, ``x`` outside ``[2**-15, 2**15]`` for log, outside ``[0, 1]`` for
+atan, NaN, inf, ``x <= 0``),
 where the caller must use libm instead (:func:`exp_`, :func:`log_` do, for scalar code;
-the batch kernel fixes such lanes up per lane).  Both agree with glibc to a few ulp
+the batch kernel fixes such lanes up per lane).  They agree with glibc to 1-2 ulp
 (``tests/test_vmath.py`` measures the worst case over the ranges the model uses).
 """
 
@@ -26,7 +30,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["exp_core", "log_core", "exp_", "log_", "EXP_MAX", "LOG_MIN", "LOG_MAX"]
+__all__ = ["exp_core", "log_core", "atan_core", "exp_", "log_", "EXP_MAX", "LOG_MIN", "LOG_MAX"]
 
 LN2_HI = 6.93147180369123816490e-01  # fdlibm ln2_hi: 0x1.62e42feep-1, low 21 bits zero
 LN2_LO = 1.90821492927058770002e-10  # fdlibm ln2_lo: ln 2 - LN2_HI
@@ -147,3 +151,44 @@ def log_(x):
     """log(x): :func:`log_core`, libm outside its range."""
     v, ok = log_core(x)
     return v if ok else math.log(x)
+
+
+# ------------------------------------------------------------------------------ atan
+ATAN_T8 = 0.41421356237309503  # tan(pi/8) (rounded)
+ATAN_OF_T8 = 0.39269908169872414  # atan(ATAN_T8)
+ATAN_T16 = 0.198912367379658  # tan(pi/16)
+PI_4 = 0.7853981633974483
+
+
+@njit(cache=True, inline="always")
+def atan_core(u):
+    """(atan(u), ok) for u in [0, 1] in plain arithmetic; ok is False outside (or NaN).
+
+    ``atan u = pi/4 + atan((u - 1) / (u + 1))`` above tan(pi/8), then ``atan a =
+    atan(t8) + atan((a - t8) / (1 + a t8))`` above tan(pi/16) (``t8`` the rounded tan(pi/8),
+    with its own atan), and the series of ``atan w`` for ``|w| <= tan(pi/16)`` to ``w**23``
+    (truncation < 2e-19 relative)."""
+    ok = (u >= 0.0) & (u <= 1.0)
+    uu = u if ok else 0.0
+    hi = uu > ATAN_T8
+    v = (uu - 1.0) / (uu + 1.0) if hi else uu
+    base = PI_4 if hi else 0.0
+    a = abs(v)
+    mid = a > ATAN_T16
+    w = (a - ATAN_T8) / (1.0 + a * ATAN_T8) if mid else a
+    base2 = ATAN_OF_T8 if mid else 0.0
+    s = w * w
+    q = -1.0 / 23.0
+    q = q * s + 1.0 / 21.0
+    q = q * s - 1.0 / 19.0
+    q = q * s + 1.0 / 17.0
+    q = q * s - 1.0 / 15.0
+    q = q * s + 1.0 / 13.0
+    q = q * s - 1.0 / 11.0
+    q = q * s + 1.0 / 9.0
+    q = q * s - 1.0 / 7.0
+    q = q * s + 1.0 / 5.0
+    q = q * s - 1.0 / 3.0
+    t = base2 + (w + w * (s * q))
+    r = base - t if v < 0.0 else base + t
+    return r, ok

@@ -840,8 +840,8 @@ def _write(results: Path, d: dict[str, Any]) -> None:
               "| case | N | rows on the seat | rows within the band | per-actuator ns/actuator-step | "
               "batch ns/actuator-step | speed-up | max difference of one step |", "|---|---|---|---|---|---|---|---|"]
         for r in bk["rows"]:
-            L.append(f"| {r['case']} | {r['n']} | {r.get('rows_on_seat', float('nan')):.2f} | "
-                     f"{r.get('rows_within_band', float('nan')):.2f} | {r['per_actuator_ns_per_actuator_step']:.0f} | "
+            on, band = (f"{r[k]:.2f}" if k in r else "-" for k in ("rows_on_seat", "rows_within_band"))
+            L.append(f"| {r['case']} | {r['n']} | {on} | {band} | {r['per_actuator_ns_per_actuator_step']:.0f} | "
                      f"{r['batch_ns_per_actuator_step']:.0f} | {r['speedup']:.2f}x | {r['max_rel_diff']:.1e} |")
     sc = d["env"]["scalar"]
     L += ["", "## Scalar env step vs Pendulum-v1 and CartPole-v1", "", d["env"]["wrapping"] + ".", "",
