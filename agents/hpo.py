@@ -89,6 +89,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from .provenance import display_path as _display_path
+
 __all__ = [
     "SearchSpace",
     "Skipped",
@@ -201,25 +203,6 @@ def _distribution_spec(name: str, d: Any, where: str) -> dict:
 
 def _candidates(spec: dict) -> list[Any]:
     return list(spec["choices"]) if spec["type"] == "categorical" else [spec["low"], spec["high"]]
-
-
-def _display_path(path: Path) -> str:
-    """``path`` as a reader of a written file can use it: relative to the working folder, a
-    shipped config as ``configs/<name>``, anything else as given (no machine's absolute path
-    in a committed file)."""
-    from piezohyd_gym.package_data import shipped_config
-
-    p = Path(path)
-    try:
-        return str(p.resolve().relative_to(Path.cwd().resolve()))
-    except ValueError:
-        pass
-    try:
-        if p.resolve() == Path(shipped_config(p.name)).resolve():
-            return f"configs/{p.name}"
-    except (FileNotFoundError, ValueError):
-        pass
-    return str(p)
 
 
 def _resolve_base(base: str | Path, search_path: Path | None) -> Path:

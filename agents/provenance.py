@@ -181,3 +181,22 @@ def env_config_mismatch(meta: Mapping[str, Any]) -> list[str] | None:
     if meta["env_config_fingerprint"] != fp:
         out.append(f"env_config_fingerprint: model {meta['env_config_fingerprint']}, current env {fp}")
     return out
+
+
+def display_path(path: Path | str) -> str:
+    """``path`` as a reader of a written file can use it: relative to the working folder, a
+    shipped config as ``configs/<name>``, anything else as given (no machine's absolute path
+    in a committed file)."""
+    from piezohyd_gym.package_data import shipped_config
+
+    p = Path(path)
+    try:
+        return str(p.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        pass
+    try:
+        if p.resolve() == Path(shipped_config(p.name)).resolve():
+            return f"configs/{p.name}"
+    except (FileNotFoundError, ValueError):
+        pass
+    return str(p)

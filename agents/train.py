@@ -230,7 +230,7 @@ def train(args: TrainArgs, extra_callbacks: Sequence[Any] = (), on_eval: Callabl
 
     from .callbacks import EvalCheckpointCallback, latest_checkpoint, read_curve, write_curve, write_evaluations
     from .hyperparams import load_algo_config
-    from .provenance import training_record
+    from .provenance import display_path, training_record
     from .sb3_models import algo_class
 
     cfg = load_algo_config(a.config, a.algo)
@@ -296,7 +296,7 @@ def train(args: TrainArgs, extra_callbacks: Sequence[Any] = (), on_eval: Callabl
     run_info = {
         "algo": a.algo,
         "seed": a.seed,
-        "config": str(a.config),
+        "config": display_path(a.config),  # configs/<name> or relative: no machine's path
         "total_timesteps": total,
         "n_envs": n_envs,
         "env_kwargs": env_kwargs,

@@ -303,9 +303,9 @@ def _block(n0, nb, c, cl, rows, og, ec, wt, scale, ratio, kin, ferro, method,
            x_in, h_in, f_in, volt, amb, rest, dt, substeps, x_out, h_out, f_out,
            w, ws, piv):
     """Actuators n0 .. n0+nb-1 (nb <= BLOCK).  ``c`` the plant's constants, ``cl`` a
-    scratch copy for the per-actuator fallbacks, ``w`` the lane workspace, quantity q of lane l at ``w[q * BLOCK + l]`` (a
-    constant stride: LLVM then proves the quantities apart and vectorises the lane loops),
-    ``ws`` (19, 6) and ``piv`` the per-actuator kernel's.  Returns the singular solves."""
+    scratch copy for the per-actuator fallbacks, ``w`` the lane workspace (quantity q of
+    lane l at ``w[q * BLOCK + l]``), ``ws`` (19, 6) and ``piv`` the per-actuator kernel's.
+    Returns the number of singular solves."""
     bad = 0
     hs = dt / substeps
     s = scale
@@ -325,8 +325,9 @@ def _block(n0, nb, c, cl, rows, og, ec, wt, scale, ratio, kin, ferro, method,
         w[W_F00 * BLOCK + l] = f_in[n]
         for i in range(6):
             w[(W_X0 + i) * BLOCK + l] = x_in[n, i]
-    # 1. stack force at the new sample (fast._stack_force: the HEM's node loop per lane,
-    #    the accumulation in a register; its erfc calls keep it scalar)
+    # 1. stack force at the new sample (fast_actuator._stack_force, lane by lane: its erfc
+    #    calls keep it scalar; a vectorised erfc would have to evaluate all 32 nodes, where
+    #    this skips the deeply poled ones, ~40 % in random-pulse rollouts)
     tau = c[C_TAU]
     decay = math.exp(-dt / tau) if tau > 0.0 else 0.0
     for l in range(nb):
