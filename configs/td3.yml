@@ -4,7 +4,7 @@
 # with the retraining: a thin search). What it found: VecNormalize (observations and rewards) is the
 # difference between learning and the 0.26 bang-bang plateau (the unnormalized trial: 0.265).
 PiezoHydraulic-v0:
-  n_timesteps: !!float 5e5  # round 4: the round-3 models (2.5e5 steps) continued from their checkpoints (replay buffer included)
+  n_timesteps: !!float 1e6  # round 5: the round-4 models (5e5 steps) continued from their checkpoints (replay buffers included)
   policy: 'MlpPolicy'
   env_wrapper: piezohyd_gym.wrappers.AbsoluteVoltage   # absolute voltage commands, see configs/ppo.yml
   n_envs: 8
