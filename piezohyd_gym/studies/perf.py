@@ -836,7 +836,7 @@ def _write(results: Path, d: dict[str, Any]) -> None:
               "kernel runs) against `fast._advance_range` (the per-actuator kernel, the core before), both called "
               "directly with the same arguments on the state after 150 samples of random pulses; the last "
               "column is the largest difference of their results, relative to |x| + the state scale "
-              "(vmath's exp and log against libm's in the batch kernel).", "",
+              "(vmath's exp, log and atan against libm's in the batch kernel).", "",
               "| case | N | rows on the seat | rows within the band | per-actuator ns/actuator-step | "
               "batch ns/actuator-step | speed-up | max difference of one step |", "|---|---|---|---|---|---|---|---|"]
         for r in bk["rows"]:
@@ -948,10 +948,10 @@ def _write(results: Path, d: dict[str, Any]) -> None:
         L += ["", "The core rows run without the seat (as the core table); the env rows run the default "
               "env with random actions, where the seat's refined substeps add work that is not in the count "
               "(integrator steps per row-substep in 'The valve seat's cost'), so their GFLOP/s understate "
-              "the work done. The kernels are scalar code "
-              "per actuator (no SIMD across actuators) with a serial dependency chain through each "
-              "implicit stage and ~50 libm calls per actuator-step, so a few percent of the vector FMA "
-              "peak is what this layout can reach."]
+              "the work done. From 8 actuators on the core is the batch kernel (`physics/fast_batch.py`: "
+              "a block of actuators in the vector lanes, the diaphragm's exp/log/atan in plain arithmetic); "
+              "what keeps it below the FMA peak is the HEM's erfc (a libm call per lane and node), the "
+              "divisions of the stiff model and, with the seat, the refined substeps that run per actuator."]
     a = d["accuracy"]
     L += ["", "## Accuracy at the default step", "",
           f"{a['case']}: {a['n_samples']} samples of {a['dt_s'] * 1e6:g} us, {a['method']} with {a['substeps']} substeps, "
