@@ -240,7 +240,7 @@ def _solve_l(s, w, l, r0, r1, r2, r3, r4, r5):
     return t0 * s[0], t1 * s[1], t2 * s[2], t3 * s[3], t4 * s[4], t5 * s[5]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy")  # not inlined: three copies in _block doubled its compile time
 def _diaphragm_pass(c, og, kin, w, row, nb, want_d):
     """fast._diaphragm at x2 = w[row] of each lane into w[W_PEL .. W_DA]: the stretch (the
     cavity's atan), the Ogden law (exp and log) and the membrane in vectorised lane loops,
