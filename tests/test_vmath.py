@@ -17,20 +17,23 @@ from numba import njit  # noqa: E402
 from piezohyd_gym.physics import vmath  # noqa: E402
 
 
-@njit(error_model="numpy")
-def _exp_all(x, out, ok):
-    for i in range(x.shape[0]):  # the loop the batch kernel vectorises
-        v, o = vmath.exp_core(x[i])
-        out[i] = v
-        ok[i] = o
+def _lanes(core):
+    """A compiled loop of ``core`` over an array (the loop shape the batch kernel vectorises):
+    values into ``out``, the in-range flags into ``ok``."""
+
+    @njit(error_model="numpy")
+    def run(x, out, ok):
+        for i in range(x.shape[0]):
+            v, o = core(x[i])
+            out[i] = v
+            ok[i] = o
+
+    return run
 
 
-@njit(error_model="numpy")
-def _log_all(x, out, ok):
-    for i in range(x.shape[0]):
-        v, o = vmath.log_core(x[i])
-        out[i] = v
-        ok[i] = o
+_exp_all = _lanes(vmath.exp_core)
+_log_all = _lanes(vmath.log_core)
+_atan_all = _lanes(vmath.atan_core)
 
 
 @njit
@@ -118,14 +121,6 @@ def test_log_outside_its_range_is_flagged_and_left_to_libm(x):
         ref = math.log(x) if x > 0.0 else math.nan
         got = _log_scalar(x)
         assert (math.isnan(got) and math.isnan(ref)) or got == ref
-
-
-@njit(error_model="numpy")
-def _atan_all(x, out, ok):
-    for i in range(x.shape[0]):
-        v, o = vmath.atan_core(x[i])
-        out[i] = v
-        ok[i] = o
 
 
 def test_atan_within_two_ulp_of_libm_on_the_unit_interval():

@@ -269,6 +269,7 @@ def _batch_kernel(quick: bool, n: int = 1024) -> dict[str, Any]:
     from ..envs import DEFAULT_DT
     from ..envs.config import DEFAULT_SUBSTEPS
     from ..physics import fast, fast_batch
+    from ..physics.integrators import STATE_SCALE
     from ..physics.model import Plant, get_plant
     from ..physics.seat import SeatParams
 
@@ -314,8 +315,6 @@ def _batch_kernel(quick: bool, n: int = 1024) -> dict[str, Any]:
         out_a, out_b = args(x, h, f, v), args(x, h, f, v)
         fast._advance_range(*out_a)
         fast_batch.advance_block(*out_b)
-        from ..physics.integrators import STATE_SCALE
-
         row["max_rel_diff"] = float(np.max(np.abs(out_a[-3] - out_b[-3]) / (np.abs(out_a[-3]) + STATE_SCALE)))
         row["speedup"] = row["per_actuator_ns_per_actuator_step"] / row["batch_ns_per_actuator_step"]
         rows.append(row)
