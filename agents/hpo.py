@@ -136,6 +136,9 @@ class SearchSpace:
     n_timesteps: int  # training budget of one trial
     fixed: dict = field(default_factory=dict)
     search: dict[str, dict] = field(default_factory=dict)  # name -> normalized distribution spec
+    #: trials to run first (the file's ``enqueue``): each a mapping of searched keys to values in
+    #: the space; keys it leaves out are sampled
+    enqueue: list[dict[str, Any]] = field(default_factory=list)
 
     def mapping(self, params: dict[str, Any], n_timesteps: int | None = None) -> dict:
         """The zoo mapping of a trial: base, then ``fixed``, then ``params``; ``n_timesteps`` if given."""
@@ -146,7 +149,10 @@ class SearchSpace:
 
     def identity(self) -> dict:
         """What a study records of its search space (a rerun must match it)."""
-        return {"base": self.base_raw, "fixed": self.fixed, "search": self.search}
+        ident = {"base": self.base_raw, "fixed": self.fixed, "search": self.search}
+        if self.enqueue:  # absent when empty, so the studies made before ``enqueue`` existed still match
+            ident["enqueue"] = self.enqueue
+        return ident
 
 
 def _number(value: Any, where: str) -> float:
@@ -234,9 +240,9 @@ def load_search_space(path: str | Path, algo: str, base: str | Path | None = Non
     where = str(path)
     if not isinstance(doc, dict):
         raise ValueError(f"{where}: expected a mapping with the keys base, n_timesteps, fixed, search")
-    unknown = set(doc) - {"base", "n_timesteps", "fixed", "search"}
+    unknown = set(doc) - {"base", "n_timesteps", "fixed", "search", "enqueue"}
     if unknown:
-        raise ValueError(f"{where}: unknown key {sorted(unknown)[0]!r}; expected base, n_timesteps, fixed, search")
+        raise ValueError(f"{where}: unknown key {sorted(unknown)[0]!r}; expected base, n_timesteps, fixed, search, enqueue")
     base_path = Path(base) if base is not None else _resolve_base(doc.get("base", f"{algo}.yml"), path)
     base_doc = yaml.safe_load(Path(base_path).read_text(encoding="utf-8"))
     if not isinstance(base_doc, dict) or not isinstance(base_doc.get(ENV_ID), dict):
@@ -255,8 +261,9 @@ def load_search_space(path: str | Path, algo: str, base: str | Path | None = Non
         if k in fixed or k in search:
             raise ValueError(f"{where}: {k} is the top-level per-trial budget, not a fixed or searched key")
     specs = {name: _distribution_spec(name, d, where) for name, d in search.items()}
+    enqueue = _enqueue_list(doc.get("enqueue"), specs, where)
     space = SearchSpace(algo=algo, path=path, base=Path(base_path), base_raw=base_raw, n_timesteps=n_timesteps,
-                        fixed=dict(fixed), search=specs)
+                        fixed=dict(fixed), search=specs, enqueue=enqueue)
     # every value the search can produce must be a valid config value
     first = {name: _candidates(s)[0] for name, s in specs.items()}
     config_from_mapping(space.mapping(first), algo, Path(f"{where} (base {base_path})"))
@@ -266,7 +273,53 @@ def load_search_space(path: str | Path, algo: str, base: str | Path | None = Non
                 config_from_mapping(space.mapping({**first, name: value}), algo)
             except ValueError as exc:
                 raise ValueError(f"{where}: search: {name}: the value {value!r} is refused: {exc}") from None
+    for i, params in enumerate(enqueue):
+        try:
+            config_from_mapping(space.mapping({**first, **params}), algo)
+        except ValueError as exc:
+            raise ValueError(f"{where}: enqueue[{i}] is refused: {exc}") from None
     return space
+
+
+def _in_space(value: Any, s: dict) -> bool:
+    if s["type"] == "categorical":  # True == 1 in Python: a boolean matches only a boolean
+        return any(value == c and isinstance(value, bool) == isinstance(c, bool) for c in s["choices"])
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    if s["type"] == "int" and int(value) != value:
+        return False
+    return s["low"] <= value <= s["high"]
+
+
+def _enqueue_list(raw: Any, specs: dict[str, dict], where: str) -> list[dict[str, Any]]:
+    """The search file's ``enqueue``: trials run first (e.g. the shipped config, as the study's baseline)."""
+    if raw is None:
+        return []
+    if not isinstance(raw, list):
+        raise ValueError(f"{where}: enqueue must be a list of mappings (searched key -> value), got {raw!r}")
+    out = []
+    for i, params in enumerate(raw):
+        if not isinstance(params, dict) or not params:
+            raise ValueError(f"{where}: enqueue[{i}]: expected a non-empty mapping of searched keys to values, got {params!r}")
+        for name, value in params.items():
+            if name not in specs:
+                raise ValueError(f"{where}: enqueue[{i}]: {name!r} is not a searched key (search: {', '.join(specs)})")
+            if not _in_space(value, specs[name]):
+                s = specs[name]
+                span = s["choices"] if s["type"] == "categorical" else f"[{s['low']}, {s['high']}]"
+                raise ValueError(f"{where}: enqueue[{i}]: {name}: {value!r} is outside the search space {span}")
+        out.append(dict(params))
+    return out
+
+
+def _enqueue_trials(study: Any, space: SearchSpace) -> None:
+    """Queue the search file's ``enqueue`` trials, once: an entry already in the study is skipped.
+
+    Called by :func:`tune` on the study it opens before any worker starts; a rerun (or the
+    same command on another machine) finds the entries there and adds none.
+    """
+    for params in space.enqueue:
+        study.enqueue_trial(params, user_attrs={"enqueued": True}, skip_if_exists=True)
 
 
 def _suggest(trial: Any, space: SearchSpace) -> dict[str, Any]:
@@ -1039,6 +1092,7 @@ def tune(spec: TuneSpec, pruner: Any = None, sampler: Any = None) -> dict[str, A
     spec = spec.resolved()
     space, total, eval_freq, _ = _tune_setup(spec)  # errors here, once, before any process starts
     study, _ = _open_tune_study(spec, space, total, eval_freq)  # created once, before the workers race
+    _enqueue_trials(study, space)
     if spec.jobs > 1:
         if pruner is not None or sampler is not None:
             raise ValueError("pruner / sampler objects need jobs=1 (the worker processes build theirs from the names)")
@@ -1076,7 +1130,7 @@ def _trial_rows(study: Any) -> tuple[list[dict[str, Any]], list[str]]:
             "n_reports": len(steps),
             "duration_s": f"{dur:.1f}" if dur is not None else "",
             "retry_of": t.system_attrs.get("failed_trial", ""),
-            "resumed_from": _blank(t.user_attrs.get("resumed_from")),
+            "resumed_from": _resumed_cell(t.user_attrs.get("resumed_from")),
             "worker": t.user_attrs.get("worker", ""),
             "skipped": t.user_attrs.get("skipped", ""),
             "error": t.user_attrs.get("error", ""),
@@ -1100,6 +1154,14 @@ def _seeds_note(t: Any) -> str:
 
 def _blank(v: Any) -> Any:
     return "" if v is None else v
+
+
+def _resumed_cell(v: Any) -> Any:
+    """The CSV cell of ``resumed_from``: a trial of several seeds has one entry per seed, ``;``-joined
+    (``-`` for a seed that started from scratch)."""
+    if isinstance(v, (list, tuple)):
+        return ";".join("-" if x is None else str(x) for x in v)
+    return _blank(v)
 
 
 def _importances(study: Any) -> tuple[dict[str, float] | None, str]:
@@ -1203,7 +1265,7 @@ def write_report(study: Any, space: SearchSpace, out_dir: Path, name: str) -> di
             f"{study.user_attrs.get('trial_timesteps', '?')} steps{_seeds_note(best)}.\n"
             f"Base config {_display_path(space.base)} with the trial's values (and the study's --env-kwarg / --n-envs);\n"
             "n_timesteps is the base's (the full run).\n"
-            f"Train it: piezohyd train --algo {space.algo} --config {files['best']} --seed 0"
+            f"Train it: piezohyd train --algo {space.algo} --config {files['best']} --seeds 0-2"
         )
         atomic_write_text(files["best"], _config_yaml(mapping, header))
     imp, note = _importances(study)

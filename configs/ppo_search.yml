@@ -16,6 +16,9 @@
 #                Keys are the config's own keys; nested values such as policy_kwargs are
 #                searched as whole zoo strings. Write floats with a dot (1.0e-5): YAML 1.1
 #                reads 1e-5 as a string (accepted here anyway).
+#   enqueue:     optional list of trials run first, each a mapping of searched keys to values
+#                inside the space (the keys it leaves out are sampled); e.g. the shipped config,
+#                so that the study measures its baseline with the same budget and seeds
 base: ppo.yml
 n_timesteps: 1000000  # the full run is 2e6: the winner of a study of
                       # 3e5-step trials (ppo_seat) led at 3e5 steps and degraded after (configs/ppo.yml)

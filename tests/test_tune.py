@@ -108,6 +108,41 @@ def test_search_space_errors_name_the_key(space_dir):
             load_search_space(space_dir / "bad.yml", "ppo")
 
 
+@pytest.mark.parametrize("entry, msg", [
+    ("[{learning_rat: 1.0e-4}]", "enqueue[0]: 'learning_rat' is not a searched key (search: learning_rate, n_epochs, clip_range)"),
+    ("[{clip_range: 0.3}]", "enqueue[0]: clip_range: 0.3 is outside the search space [0.1, 0.2]"),
+    ("[{n_epochs: 2}, {n_epochs: 5}]", "enqueue[1]: n_epochs: 5 is outside the search space [1, 3]"),
+    ("[{n_epochs: 1.5}]", "enqueue[0]: n_epochs: 1.5 is outside the search space [1, 3]"),
+    ("[{learning_rate: true}]", "enqueue[0]: learning_rate: True is outside the search space [1e-05, 0.001]"),
+    ("[{}]", "enqueue[0]: expected a non-empty mapping"),
+    ("{n_epochs: 1}", "enqueue must be a list of mappings"),
+])
+def test_enqueue_entries_outside_the_space_are_refused_by_name(space_dir, entry, msg):
+    (space_dir / "bad.yml").write_text(SEARCH + f"enqueue: {entry}\n", encoding="utf-8")
+    with pytest.raises(ValueError, match="^" + str(space_dir / "bad.yml").replace("[", r"\[") + ": "
+                       + msg.replace("[", r"\[").replace("(", r"\(").replace(")", r"\)")):
+        load_search_space(space_dir / "bad.yml", "ppo")
+
+
+def test_enqueued_trials_run_first_once_and_keys_left_out_are_sampled(space_dir):
+    (space_dir / "search.yml").write_text(
+        SEARCH + "enqueue:\n  - {learning_rate: 3.0e-4, n_epochs: 2, clip_range: 0.2}\n  - {n_epochs: 3}\n",
+        encoding="utf-8")
+    space = load_search_space(space_dir / "search.yml", "ppo")
+    assert space.enqueue == [{"learning_rate": 3e-4, "n_epochs": 2, "clip_range": 0.2}, {"n_epochs": 3}]
+    hpo.tune(_spec(space_dir, n_trials=2, pruner="none"))
+    study = _study(space_dir)
+    t0, t1 = study.get_trials()
+    assert t0.params == {"learning_rate": 3e-4, "n_epochs": 2, "clip_range": 0.2} and t0.user_attrs["enqueued"]
+    assert t1.params["n_epochs"] == 3 and set(t1.params) == {"learning_rate", "n_epochs", "clip_range"}
+    assert study.user_attrs["search_space"]["enqueue"] == space.enqueue  # part of the study's identity
+    # a rerun with a higher target continues the study and queues nothing twice
+    hpo.tune(_spec(space_dir, n_trials=3, pruner="none"))
+    trials = _study(space_dir).get_trials()
+    assert len(trials) == 3 and not trials[2].user_attrs.get("enqueued")
+    assert all(t.state == TrialState.COMPLETE for t in trials)
+
+
 def test_parse_seeds():
     assert parse_seeds("0-3") == [0, 1, 2, 3]
     assert parse_seeds("5, 0-2,2") == [0, 1, 2, 5]
@@ -426,6 +461,10 @@ def test_a_killed_trial_of_two_seeds_resumes_each_seed_from_its_checkpoint(space
     assert [t.state for t in trials] == [TrialState.FAIL, TrialState.COMPLETE]
     retry = trials[1]
     assert retry.user_attrs["resumed_from"] == ckpts and retry.params == trials[0].params
+    import csv
+
+    rows = list(csv.DictReader((space_dir / "results" / "tuning" / "s.csv").open()))
+    assert rows[1]["resumed_from"] == f"{ckpts[0]};{ckpts[1]}"  # one entry per seed in the trials table
     steps = sorted(retry.intermediate_values)
     assert steps == [256, 512, 768]  # the killed part's means, replayed, then the rest
     for s, ckpt in zip((0, 1), ckpts):
