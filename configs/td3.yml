@@ -1,10 +1,15 @@
 # TD3 on PiezoHydraulic-v0, in rl-baselines3-zoo's format: read by piezohyd train and rl_zoo3.train.
-# Hyperparameters: the best trial (trial 0, settled RMSE 0.155 at 1.5e5 steps) of the `piezohyd tune
-# --algo td3` study of round 3 (results/tuning/td3.*; 2 trials finished, 2 killed, on a 2-core machine shared
-# with the retraining: a thin search). What it found: VecNormalize (observations and rewards) is the
-# difference between learning and the 0.26 bang-bang plateau (the unnormalized trial: 0.265).
+# Hyperparameters (round 6): the best trial (trial 1, settled RMSE 0.101 at 3e5 steps, on the
+# training-time evaluation episodes) of study td3_seat (`piezohyd tune --algo td3 --n-trials 8
+# --study-name td3_seat --n-evaluations 6 --n-startup-trials 4`, configs/td3_search.yml; results/tuning/td3_seat.*):
+# 8 trials (5 complete, 3 pruned) in 37 min on one worker. The round-5 values, run as trial 0, scored
+# 0.168: what changed is the target update (tau 0.001 -> 0.005) and the exploration noise (sd 0.458
+# -> 0.1 in action units, 229 V -> 50 V). Trial 2, the same with a sharp target policy
+# (target_policy_noise 0.05), scored 0.107: one seed each, no difference to read into.
+# Round 3 found VecNormalize (observations and rewards) to be the difference between learning and the
+# 0.26 bang-bang plateau; the round-6 search kept it fixed.
 PiezoHydraulic-v0:
-  n_timesteps: !!float 1e6  # round 5: the round-4 models (5e5 steps) continued from their checkpoints (replay buffers included)
+  n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
   env_wrapper: piezohyd_gym.wrappers.AbsoluteVoltage   # absolute voltage commands, see configs/ppo.yml
   n_envs: 8
@@ -16,8 +21,9 @@ PiezoHydraulic-v0:
   train_freq: 1           # one vector step (8 env steps) ...
   gradient_steps: 2       # ... then 2 gradient steps
   gamma: 0.98
-  tau: 0.001
+  tau: 0.005
   learning_rate: !!float 4.87e-4
   noise_type: 'normal'
-  noise_std: 0.458
+  noise_std: 0.1
+  target_policy_noise: 0.2   # SB3's default, written out because td3_search.yml searches it
   policy_kwargs: "dict(net_arch=[128, 128])"

@@ -1,14 +1,14 @@
 # Optuna search space for TD3 on PiezoHydraulic-v0, read by `piezohyd tune --algo td3`; the
 # format is explained in configs/ppo_search.yml.
 #
-# Round 6 (study td3_seat): the shipped td3.yml came from 2 trials on the round-2 plant and
-# sits at 2.2x FF + PI's settled RMSE after 1e6 steps. VecNormalize on observations and rewards,
+# Round 6 (study td3_seat): round 5's td3.yml came from 2 trials on the round-2 plant and sat
+# at 2.2x FF + PI's settled RMSE after 1e6 steps. VecNormalize on observations and rewards,
 # which round 3 found to be the difference between learning and the 0.26 bang-bang plateau, is
 # kept fixed (the base's), and so is learning_starts. Two TD3-specific knobs are searched that
 # SAC, which reaches FF + PI, does not have: the exploration noise and the target-policy
 # smoothing noise. Both are in the action's units, where 2 spans the 0-1000 V range: SB3's default
 # target-policy noise 0.2 blurs the critic's target by a 100 V sd (clipped at 250 V), and the
-# shipped exploration noise 0.458 is a 229 V sd.
+# round-5 exploration noise 0.458 is a 229 V sd.
 base: td3.yml
 n_timesteps: 300000   # a trial: ~9 min on one core; the shipped config at 3e5 steps reads
                       # 0.16-0.21 (whole-episode) on the training-time evaluations, SAC's 0.12-0.14
@@ -25,7 +25,7 @@ search:
     type: categorical
     choices: ["dict(net_arch=[64, 64])", "dict(net_arch=[128, 128])", "dict(net_arch=[256, 256])"]
 enqueue:
-  # the shipped td3.yml (SB3's default target-policy noise), the study's baseline
+  # the round-5 td3.yml (SB3's default target-policy noise), the study's baseline
   - {learning_rate: 4.87e-4, batch_size: 256, gamma: 0.98, tau: 0.001, gradient_steps: 2, noise_std: 0.458,
      target_policy_noise: 0.2, policy_kwargs: "dict(net_arch=[128, 128])"}
   # SAC's shipped values where the two share a key (tau 0.005), small exploration noise
