@@ -96,7 +96,7 @@ class EvalCheckpointCallback(BaseCallback):
     ``on_eval(row, rollout)``, if given, is called after each evaluation with its curve row
     and its :class:`~piezohyd_gym.agents.rollout.Rollout` (the hyperparameter search reports
     the settled RMSE from it; an exception it raises, e.g. ``optuna.TrialPruned``, ends the
-    training there).
+    training there).  The time spent in ``on_eval`` is not counted in ``wall_time_s``.
     """
 
     def __init__(
@@ -164,8 +164,17 @@ class EvalCheckpointCallback(BaseCallback):
                 f"rmse {row['rmse']:.4f}, violations {int(row['violations'])}"
             )
         if self.on_eval is not None:
-            self.on_eval(row, ro)
+            self._call_hook(row, ro)
         return row
+
+    def _call_hook(self, row: dict[str, float], ro: Any) -> None:
+        """``on_eval``, its time left out of ``wall_time_s``: a seed of a multi-seed trial waits in
+        it for the other seeds (``hpo._Lockstep``), and that wait is not this run's training time."""
+        t0 = time.perf_counter()
+        try:
+            self.on_eval(row, ro)
+        finally:
+            self._t_start += time.perf_counter() - t0
 
     def checkpoint(self) -> Path:
         n = int(self.num_timesteps)

@@ -472,6 +472,32 @@ def test_a_killed_trial_of_two_seeds_resumes_each_seed_from_its_checkpoint(space
         assert meta["seed"] == s and meta["resumed_from"] == ckpt and meta["num_timesteps"] >= 1024
 
 
+@pytest.mark.parametrize("raises", [False, True])
+def test_time_in_the_eval_hook_is_not_training_wall_time(tmp_path, monkeypatch, raises):
+    """A seed of a multi-seed trial waits in its hook for the others: its wall_time_s leaves that out."""
+    from piezohyd_gym.agents import callbacks
+
+    clock = [1000.0]
+    monkeypatch.setattr(callbacks.time, "perf_counter", lambda: clock[0])
+
+    def hook(row, ro):
+        clock[0] += 100.0  # the wait
+        if raises:
+            raise optuna.TrialPruned
+
+    cb = callbacks.EvalCheckpointCallback(tmp_path, eval_freq=1, n_eval_episodes=1, eval_seed=0, checkpoint_freq=0,
+                                          elapsed_s=5.0, on_eval=hook)
+    clock[0] += 2.0  # training
+    assert cb.wall_time() == 7.0
+    if raises:
+        with pytest.raises(optuna.TrialPruned):
+            cb._call_hook({}, None)
+    else:
+        cb._call_hook({}, None)
+    clock[0] += 3.0  # more training
+    assert cb.wall_time() == 10.0
+
+
 def test_lockstep_resumes_the_run_furthest_behind_and_stops_the_others_on_an_error(monkeypatch):
     from types import SimpleNamespace
 
