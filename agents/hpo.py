@@ -284,11 +284,15 @@ def load_search_space(path: str | Path, algo: str, base: str | Path | None = Non
 def _in_space(value: Any, s: dict) -> bool:
     if s["type"] == "categorical":  # True == 1 in Python: a boolean matches only a boolean
         return any(value == c and isinstance(value, bool) == isinstance(c, bool) for c in s["choices"])
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        return False
     if s["type"] == "int" and int(value) != value:
         return False
-    return s["low"] <= value <= s["high"]
+    if not s["low"] <= value <= s["high"]:
+        return False
+    step = s["step"]
+    if step is None or (s["type"] == "int" and step == 1):
+        return True
+    k = (value - s["low"]) / step
+    return abs(k - round(k)) <= 1e-9 * max(1.0, abs(k))
 
 
 def _enqueue_list(raw: Any, specs: dict[str, dict], where: str) -> list[dict[str, Any]]:
@@ -301,25 +305,57 @@ def _enqueue_list(raw: Any, specs: dict[str, dict], where: str) -> list[dict[str
     for i, params in enumerate(raw):
         if not isinstance(params, dict) or not params:
             raise ValueError(f"{where}: enqueue[{i}]: expected a non-empty mapping of searched keys to values, got {params!r}")
+        entry = {}
         for name, value in params.items():
             if name not in specs:
                 raise ValueError(f"{where}: enqueue[{i}]: {name!r} is not a searched key (search: {', '.join(specs)})")
-            if not _in_space(value, specs[name]):
-                s = specs[name]
-                span = s["choices"] if s["type"] == "categorical" else f"[{s['low']}, {s['high']}]"
+            s = specs[name]
+            if s["type"] != "categorical":  # a number, also "1e-4" (a string to YAML 1.1), as for low / high
+                value = _number(value, f"{where}: enqueue[{i}]: {name}")
+                value = float(value) if s["type"] == "float" else value
+            if not _in_space(value, s):
+                if s["type"] == "categorical":
+                    span = s["choices"]
+                else:
+                    span = f"[{s['low']}, {s['high']}]" + (f" in steps of {s['step']}" if s["step"] not in (None, 1) else "")
                 raise ValueError(f"{where}: enqueue[{i}]: {name}: {value!r} is outside the search space {span}")
-        out.append(dict(params))
+            entry[name] = int(value) if s["type"] == "int" else value
+        if entry in out:
+            raise ValueError(f"{where}: enqueue[{i}] repeats an earlier entry")
+        out.append(entry)
     return out
 
 
-def _enqueue_trials(study: Any, space: SearchSpace) -> None:
-    """Queue the search file's ``enqueue`` trials, once: an entry already in the study is skipped.
+def _same_params(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    if set(a) != set(b):
+        return False
+    for k, v in a.items():
+        w = b[k]
+        if isinstance(v, float) and isinstance(w, (int, float)) and not isinstance(w, bool):
+            if not math.isclose(v, w, rel_tol=1e-9, abs_tol=0.0):
+                return False
+        elif v != w or isinstance(v, bool) != isinstance(w, bool):
+            return False
+    return True
 
-    Called by :func:`tune` on the study it opens before any worker starts; a rerun (or the
-    same command on another machine) finds the entries there and adds none.
+
+def _enqueue_trials(study: Any, space: SearchSpace) -> int:
+    """Queue the search file's ``enqueue`` trials that the study does not hold yet; returns how many.
+
+    Called by :func:`tune` on the study it opens before any worker starts, so a rerun (or the
+    same command run later on another machine) queues none of them twice.  An entry is held by a
+    trial of any state that was given exactly those values (a FAIL whose retry carries them on
+    included), except a trial that ended ``skipped`` (it never trained: a worker found the
+    study's target already reached), so such an entry is queued again.
     """
+    held = [t.system_attrs.get("fixed_params") or t.params for t in study.get_trials(deepcopy=False)
+            if "skipped" not in t.user_attrs]
+    n = 0
     for params in space.enqueue:
-        study.enqueue_trial(params, user_attrs={"enqueued": True}, skip_if_exists=True)
+        if not any(_same_params(params, h) for h in held):
+            study.enqueue_trial(params, user_attrs={"enqueued": True})
+            n += 1
+    return n
 
 
 def _suggest(trial: Any, space: SearchSpace) -> dict[str, Any]:

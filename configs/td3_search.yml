@@ -10,8 +10,9 @@
 # target-policy noise 0.2 blurs the critic's target by a 100 V sd (clipped at 250 V), and the
 # round-5 exploration noise 0.458 is a 229 V sd.
 base: td3.yml
-n_timesteps: 300000   # a trial: ~9 min on one core; the shipped config at 3e5 steps reads
-                      # 0.16-0.21 (whole-episode) on the training-time evaluations, SAC's 0.12-0.14
+n_timesteps: 300000   # a complete trial took 2.4-6.6 min on one core (the other training SAC); round 5's
+                      # config at 3e5 steps read 0.16-0.21 (whole-episode) on the training-time
+                      # evaluations, SAC's 0.12-0.14
 fixed: {}
 search:
   learning_rate: {type: float, low: 1.0e-4, high: 2.0e-3, log: true}
@@ -24,6 +25,8 @@ search:
   policy_kwargs:
     type: categorical
     choices: ["dict(net_arch=[64, 64])", "dict(net_arch=[128, 128])", "dict(net_arch=[256, 256])"]
+# The three entries below took three of the study's four start-up trials (--n-startup-trials 4):
+# only trial 3 was a random one before TPE.
 enqueue:
   # the round-5 td3.yml (SB3's default target-policy noise), the study's baseline
   - {learning_rate: 4.87e-4, batch_size: 256, gamma: 0.98, tau: 0.001, gradient_steps: 2, noise_std: 0.458,

@@ -113,7 +113,9 @@ def test_search_space_errors_name_the_key(space_dir):
     ("[{clip_range: 0.3}]", "enqueue[0]: clip_range: 0.3 is outside the search space [0.1, 0.2]"),
     ("[{n_epochs: 2}, {n_epochs: 5}]", "enqueue[1]: n_epochs: 5 is outside the search space [1, 3]"),
     ("[{n_epochs: 1.5}]", "enqueue[0]: n_epochs: 1.5 is outside the search space [1, 3]"),
-    ("[{learning_rate: true}]", "enqueue[0]: learning_rate: True is outside the search space [1e-05, 0.001]"),
+    ("[{learning_rate: true}]", "enqueue[0]: learning_rate: expected a number, got True"),
+    ("[{learning_rate: 2e-3}]", "enqueue[0]: learning_rate: 0.002 is outside the search space [1e-05, 0.001]"),
+    ("[{n_epochs: 2}, {n_epochs: 2}]", "enqueue[1] repeats an earlier entry"),
     ("[{}]", "enqueue[0]: expected a non-empty mapping"),
     ("{n_epochs: 1}", "enqueue must be a list of mappings"),
 ])
@@ -122,6 +124,42 @@ def test_enqueue_entries_outside_the_space_are_refused_by_name(space_dir, entry,
     with pytest.raises(ValueError, match="^" + str(space_dir / "bad.yml").replace("[", r"\[") + ": "
                        + msg.replace("[", r"\[").replace("(", r"\(").replace(")", r"\)")):
         load_search_space(space_dir / "bad.yml", "ppo")
+
+
+def test_enqueue_reads_numbers_as_the_ranges_do_and_keeps_to_a_step(space_dir):
+    stepped = SEARCH.replace("n_epochs: {type: int, low: 1, high: 3}", "n_epochs: {type: int, low: 1, high: 7, step: 2}")
+    (space_dir / "s.yml").write_text(stepped + "enqueue: [{learning_rate: 1e-4, n_epochs: 5}]\n", encoding="utf-8")
+    space = load_search_space(space_dir / "s.yml", "ppo")  # 1e-4: a string to YAML 1.1, read as a number
+    assert space.enqueue == [{"learning_rate": 1e-4, "n_epochs": 5}]
+    assert isinstance(space.enqueue[0]["learning_rate"], float) and isinstance(space.enqueue[0]["n_epochs"], int)
+    (space_dir / "s.yml").write_text(stepped + "enqueue: [{n_epochs: 4}]\n", encoding="utf-8")
+    with pytest.raises(ValueError, match=r"enqueue\[0\]: n_epochs: 4 is outside the search space \[1, 7\] in steps of 2"):
+        load_search_space(space_dir / "s.yml", "ppo")
+
+
+def test_an_enqueued_trial_that_was_skipped_is_queued_again(space_dir):
+    """Two workers, a target below the number of entries: an entry may end 'skipped' (never trained);
+    the next run with a higher target queues it again, and it trains."""
+    entries = [{"n_epochs": 1}, {"n_epochs": 2}, {"n_epochs": 3}]
+    (space_dir / "search.yml").write_text(SEARCH + "enqueue:\n" + "".join(f"  - {{n_epochs: {e['n_epochs']}}}\n"
+                                                                          for e in entries), encoding="utf-8")
+    space = load_search_space(space_dir / "search.yml", "ppo")
+    study = optuna.create_study(study_name="s", storage=f"sqlite:///{space_dir / 'study.db'}")
+    assert hpo._enqueue_trials(study, space) == 3
+    # as a worker that found the target reached leaves it: the third entry ends FAIL + skipped
+    for e in entries:
+        t = study.ask()
+        t.suggest_int("n_epochs", 1, 3)
+        if e["n_epochs"] < 3:
+            study.tell(t, 0.5)
+        else:
+            with pytest.raises(hpo.Skipped):
+                hpo._skip(t, "the study already has its trials")
+            study.tell(t, state=TrialState.FAIL)
+    assert hpo._enqueue_trials(study, space) == 1  # the skipped one, again; the two done ones are held
+    assert hpo._enqueue_trials(study, space) == 0  # and only once
+    waiting = [t for t in study.get_trials() if t.state == TrialState.WAITING]
+    assert [t.system_attrs["fixed_params"] for t in waiting] == [{"n_epochs": 3}]
 
 
 def test_enqueued_trials_run_first_once_and_keys_left_out_are_sampled(space_dir):
