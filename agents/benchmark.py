@@ -32,8 +32,9 @@ Metrics per controller (``results/benchmark/benchmark.csv``, one row each):
 * ``predict_ms_per_step`` -- the controller's time per batched ``predict`` call.
 
 Over training seeds (``<algo>_s<seed>`` models), ``benchmark.md`` reports the per-seed
-settled RMSE, the IQM with a 95 % stratified-bootstrap interval and the probability of
-improvement over the best classical controller (:func:`seed_statistics`).
+settled RMSE, the IQM with a 95 % stratified-bootstrap interval, the probability of
+improvement over the best classical controller, and the ratio of the seeds' mean settled RMSE
+to feedforward + PI's with a paired bootstrap interval over the episodes (:func:`seed_statistics`).
 
 Files, in ``<results>/benchmark/``, replaced as one set (written into a temporary
 folder that then replaces the old one: an interrupted run leaves the old set or the new
@@ -87,7 +88,7 @@ from .metrics import (
     controller_metrics,
 )
 from .rollout import Rollout, make_eval_env, rollout, torch_single_thread
-from .stats import iqm, probability_of_improvement, stratified_bootstrap_ci, window_rmse
+from .stats import iqm, paired_rmse_ratio, probability_of_improvement, stratified_bootstrap_ci, window_rmse, window_sums
 
 __all__ = [
     "DEFAULT_SEED",
@@ -538,12 +539,21 @@ def _write_outputs(rows, rollouts, cfg, out_dir: Path, *, n, seed, quick, env_kw
     return files
 
 
+#: the reference of the seed table's ratio column: the linear controller with feedback that the
+#: learned agents are measured against (the issue's "below FF + PI")
+RATIO_REFERENCE = "feedforward_pi"
+
+
 def seed_statistics(rows, rollouts, settle_steps: int) -> list[dict[str, Any]]:
     """Per trained algorithm (``<algo>_s<seed>`` groups): per-seed settled RMSE, the IQM of the
     per-episode settled RMSE over seeds x episodes with its 95 % stratified-bootstrap interval,
-    and the probability that a seed beats the best classical controller on an episode."""
+    the probability that a seed beats the best classical controller on an episode, and the
+    ratio of the seeds' mean settled RMSE to :data:`RATIO_REFERENCE`'s with a 95 % paired
+    bootstrap interval over the episodes (NaN without that controller)."""
     kinds = {r["controller"]: r["kind"] for r in rows}
     settled = {name: window_rmse(ro.error, ro.active, settle_steps)[0] for name, ro in rollouts.items()}
+    sums = {name: window_sums(ro.error, ro.active, settle_steps) for name, ro in rollouts.items()}
+    ref = RATIO_REFERENCE if RATIO_REFERENCE in sums else None
     classical = [r for r in rows if r["kind"] == "classical"]
     best_cl = min(classical, key=lambda r: r["rmse_settled"])["controller"] if classical else None
     out = []
@@ -561,8 +571,18 @@ def seed_statistics(rows, rollouts, settle_steps: int) -> list[dict[str, Any]]:
             "iqm": iqm(scores), "ci_low": lo, "ci_high": hi,
             "p_improvement": (probability_of_improvement(scores, settled[best_cl][None]) if best_cl else float("nan")),
             "versus": best_cl,
+            **_ratio_to(ref, members, sums),
         })
     return out
+
+
+def _ratio_to(ref: str | None, members: Sequence[str], sums: Mapping[str, tuple]) -> dict[str, Any]:
+    if ref is None:
+        return {"ratio_to": None, "ratio": float("nan"), "ratio_low": float("nan"), "ratio_high": float("nan")}
+    sq = np.stack([sums[m][0] for m in members])
+    cnt = np.stack([sums[m][1] for m in members])
+    r, lo, hi = paired_rmse_ratio(sq, cnt, *sums[ref])
+    return {"ratio_to": ref, "ratio": r, "ratio_low": lo, "ratio_high": hi}
 
 
 def training_budget(controllers: Mapping[str, Any]) -> list[dict[str, Any]]:
@@ -643,21 +663,28 @@ def _seed_statistics(rows, rollouts, settle) -> list[str]:
     if not stats:
         return []
     vs = stats[0]["versus"]
+    ref = stats[0]["ratio_to"]
+    ratio_head = f" settled RMSE / {ref}'s [95 % CI] |" if ref else ""
+    ratio_text = (f" Last column: the seeds' mean settled RMSE over {ref}'s on the same episodes, with a 95 % "
+                  "paired bootstrap interval (episodes resampled, the same draw for both, 2000 resamples; "
+                  "`stats.paired_rmse_ratio`): below 1 with the interval's top below 1 is better than "
+                  f"{ref} beyond the choice of episodes.") if ref else ""
     lines = [
         "## Statistics over training seeds",
         "",
         "Per-episode settled RMSE of every seed on every episode: the interquartile mean (IQM) over seeds x "
         "episodes with a 95 % stratified-bootstrap interval (seeds resampled within each episode, 2000 "
         f"resamples), and the probability of improvement P(seed's episode RMSE < {vs}'s), the best classical "
-        "controller here (`piezohyd_gym.agents.stats`).",
+        "controller here (`piezohyd_gym.agents.stats`)." + ratio_text,
         "",
-        "| algorithm | seeds | settled RMSE per seed | IQM | 95 % CI | P(improvement) |",
-        "|---|---:|---|---:|---|---:|",
+        "| algorithm | seeds | settled RMSE per seed | IQM | 95 % CI | P(improvement) |" + ratio_head,
+        "|---|---:|---|---:|---|---:|" + ("---|" if ratio_head else ""),
     ]
     for s in stats:
         per = ", ".join(f"s{k}: {v:.4f}" for k, v in s["per_seed"].items())
+        ratio = f" {s['ratio']:.3f} [{s['ratio_low']:.3f}, {s['ratio_high']:.3f}] |" if ratio_head else ""
         lines.append(f"| {s['algorithm']} | {s['seeds']} | {per} | {s['iqm']:.4f} | "
-                     f"[{s['ci_low']:.4f}, {s['ci_high']:.4f}] | {s['p_improvement']:.3f} |")
+                     f"[{s['ci_low']:.4f}, {s['ci_high']:.4f}] | {s['p_improvement']:.3f} |" + ratio)
     return lines + [""]
 
 

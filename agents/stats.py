@@ -10,6 +10,10 @@
 * :func:`probability_of_improvement` -- ``P(X < Y)`` for lower-is-better scores, the
   Mann-Whitney statistic per task averaged over tasks (rliable's
   ``probability_of_improvement`` with the sign flipped for errors).
+* :func:`paired_rmse_ratio` -- the ratio of two controllers' pooled RMSEs over the same
+  episodes (for several runs, their mean RMSE), with a percentile interval from resampling
+  the episodes, the same draw for both: whether "below the reference" survives the choice
+  of episodes.
 
 Why not rliable itself: rliable 1.2.0 ships only as an sdist, and its pinned dependency
 ``arch<8`` fails to import against current pandas (``TypeError: deprecate_kwarg() missing
@@ -22,7 +26,16 @@ from __future__ import annotations
 import numpy as np
 from scipy import stats as sps
 
-__all__ = ["window_rmse", "iqm", "stratified_bootstrap_ci", "probability_of_improvement"]
+__all__ = ["window_sums", "window_rmse", "iqm", "stratified_bootstrap_ci", "probability_of_improvement",
+           "paired_rmse_ratio"]
+
+
+def window_sums(error: np.ndarray, active: np.ndarray, start: int, stop: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Per episode, the sum of squared ``error`` (T, N) over steps ``start <= t < stop`` where
+    ``active``, and the number of those steps: ``(sq (N,), count (N,))``."""
+    t = np.arange(error.shape[0])[:, None]
+    sel = active & (t >= start) & ((t < stop) if stop is not None else True)
+    return np.where(sel, error**2, 0.0).sum(axis=0), sel.sum(axis=0)
 
 
 def window_rmse(error: np.ndarray, active: np.ndarray, start: int, stop: int | None = None) -> tuple[np.ndarray, float]:
@@ -31,12 +44,9 @@ def window_rmse(error: np.ndarray, active: np.ndarray, start: int, stop: int | N
     Returns ``(per-episode RMSE (N,), overall RMSE)``; an episode with no active step in
     the window gets NaN (it is left out of the overall value).
     """
-    t = np.arange(error.shape[0])[:, None]
-    sel = active & (t >= start) & ((t < stop) if stop is not None else True)
-    sq = np.where(sel, error**2, 0.0)
-    cnt = sel.sum(axis=0)
+    sq, cnt = window_sums(error, active, start, stop)
     with np.errstate(invalid="ignore", divide="ignore"):
-        per_ep = np.sqrt(sq.sum(axis=0) / cnt)
+        per_ep = np.sqrt(sq / cnt)
     per_ep = np.where(cnt > 0, per_ep, np.nan)
     total = float(np.sqrt(sq.sum() / cnt.sum())) if cnt.sum() else float("nan")
     return per_ep, total
@@ -75,3 +85,39 @@ def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
     less = (x[:, None, :] < y[None, :, :]).mean(axis=(0, 1))
     ties = (x[:, None, :] == y[None, :, :]).mean(axis=(0, 1))
     return float(np.mean(less + 0.5 * ties))
+
+
+def paired_rmse_ratio(
+    sq: np.ndarray, cnt: np.ndarray, sq_ref: np.ndarray, cnt_ref: np.ndarray,
+    reps: int = 2000, confidence: float = 0.95, seed: int = 0,
+) -> tuple[float, float, float]:
+    """``(ratio, low, high)``: the mean over runs of the pooled RMSE of ``sq`` / ``cnt`` (runs, tasks)
+    -- per task, sums of squared errors and step counts (:func:`window_sums`) -- divided by the
+    pooled RMSE of the reference's ``sq_ref`` / ``cnt_ref`` (tasks,), and its percentile interval
+    from resampling the tasks with replacement, the same tasks for the runs and the reference
+    (a paired bootstrap: the interval is the spread due to which episodes were drawn; the runs
+    are kept as they are).  A ratio below 1 with ``high < 1`` is "below the reference" on
+    episodes of this kind, not only on these."""
+    sq, cnt = np.atleast_2d(np.asarray(sq, float)), np.atleast_2d(np.asarray(cnt, float))
+    sq_ref, cnt_ref = np.asarray(sq_ref, float), np.asarray(cnt_ref, float)
+    n_tasks = sq.shape[1]
+    if cnt.shape != sq.shape or sq_ref.shape != (n_tasks,) or cnt_ref.shape != (n_tasks,):
+        raise ValueError(f"sq, cnt must be (runs, tasks) and sq_ref, cnt_ref (tasks,), got {sq.shape}, "
+                         f"{cnt.shape}, {sq_ref.shape}, {cnt_ref.shape}")
+    if n_tasks < 1 or not (cnt.sum(axis=1) > 0).all() or not cnt_ref.sum() > 0:
+        raise ValueError("every run and the reference need at least one counted step")
+
+    def ratio(w: np.ndarray) -> np.ndarray:  # w: (draws, tasks) multiplicities
+        runs = np.sqrt((w @ sq.T) / (w @ cnt.T))  # (draws, runs)
+        return runs.mean(axis=1) / np.sqrt((w @ sq_ref) / (w @ cnt_ref))
+
+    point = float(ratio(np.ones((1, n_tasks)))[0])
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, n_tasks, size=(reps, n_tasks))
+    w = np.zeros((reps, n_tasks))
+    np.add.at(w, (np.repeat(np.arange(reps), n_tasks), idx.ravel()), 1.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        est = ratio(w)
+    a = 0.5 * (1.0 - confidence)
+    lo, hi = np.nanquantile(est, [a, 1.0 - a])
+    return point, float(lo), float(hi)

@@ -264,6 +264,14 @@ def test_settled_metrics_and_seed_statistics_in_the_tables(tmp_path):
     assert by["feedforward_pi"]["kind"] == "classical"
     md = (tmp_path / "benchmark" / "benchmark.md").read_text()
     assert "## Statistics over training seeds" in md and "| hold | 2 |" in md and "feedforward_pi's" in md
+    # the ratio column: the seeds' mean settled RMSE over FF + PI's, with its paired interval
+    from piezohyd_gym.agents.benchmark import SETTLE_TIME_S, seed_statistics
+
+    (st,) = seed_statistics(res.rows, res.rollouts, int(round(SETTLE_TIME_S / EnvConfig().dt)))
+    mean_ratio = (by["hold_s0"]["rmse_settled"] + by["hold_s1"]["rmse_settled"]) / 2 / by["feedforward_pi"]["rmse_settled"]
+    assert st["ratio_to"] == "feedforward_pi" and st["ratio"] == pytest.approx(mean_ratio)
+    assert st["ratio_low"] <= st["ratio"] <= st["ratio_high"]
+    assert f"| {st['ratio']:.3f} [{st['ratio_low']:.3f}, {st['ratio_high']:.3f}] |" in md
     eps = _read_csv(tmp_path / "benchmark" / "benchmark_episodes.csv")
     assert "rmse_settled" in eps[0]
 

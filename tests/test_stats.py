@@ -5,7 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from piezohyd_gym.agents.stats import iqm, probability_of_improvement, stratified_bootstrap_ci, window_rmse
+from piezohyd_gym.agents.stats import (
+    iqm,
+    paired_rmse_ratio,
+    probability_of_improvement,
+    stratified_bootstrap_ci,
+    window_rmse,
+    window_sums,
+)
 
 
 def test_settle_window_split_on_a_hand_made_trace():
@@ -59,3 +66,41 @@ def test_probability_of_improvement():
     assert probability_of_improvement(y, x) == pytest.approx((0 + 0.5 + 1) / 3)
     with pytest.raises(ValueError, match="same tasks"):
         probability_of_improvement(x, np.ones((1, 2)))
+
+
+def test_paired_rmse_ratio_point_and_paired_interval():
+    rng = np.random.default_rng(3)
+    cnt = np.full(80, 900.0)
+    hard = rng.lognormal(0.0, 1.0, 80)  # episodes differ a lot in difficulty ...
+    sq_ref = hard * cnt
+    # ... a controller 10 % better on every episode: the ratio is 0.9 whatever episodes are drawn
+    r, lo, hi = paired_rmse_ratio((0.81 * sq_ref)[None], cnt[None], sq_ref, cnt)
+    assert (r, lo, hi) == pytest.approx((0.9, 0.9, 0.9))
+    # two runs: the mean of their pooled RMSEs over the reference's
+    r, _, _ = paired_rmse_ratio(np.stack([0.81 * sq_ref, 1.21 * sq_ref]), np.stack([cnt, cnt]), sq_ref, cnt)
+    assert r == pytest.approx((0.9 + 1.1) / 2)
+    # better on average, but not on each episode: the interval straddles the point and contains it
+    noisy = sq_ref * rng.lognormal(np.log(0.81), 0.3, 80)
+    r, lo, hi = paired_rmse_ratio(noisy[None], cnt[None], sq_ref, cnt, reps=1000)
+    assert lo < r < hi and hi - lo > 0.02
+    # paired: resampling drew the same episodes for both, so the shared difficulty (a 1-sd
+    # lognormal) cancels; drawn independently, the interval would be far wider
+    idx = rng.integers(0, 80, size=(1000, 2, 80))
+    unpaired = np.sqrt(noisy[idx[:, 0]].sum(1) / sq_ref[idx[:, 1]].sum(1))
+    lo_u, hi_u = np.quantile(unpaired, [0.025, 0.975])
+    assert hi - lo < 0.5 * (hi_u - lo_u)
+
+
+def test_paired_rmse_ratio_matches_window_rmse_and_refuses_bad_shapes():
+    rng = np.random.default_rng(0)
+    err, ref = rng.normal(size=(50, 6)), rng.normal(scale=2.0, size=(50, 6))
+    active = np.ones((50, 6), bool)
+    active[40:, 2] = False
+    sq, cnt = window_sums(err, active, 10)
+    sq_r, cnt_r = window_sums(ref, active, 10)
+    r, _, _ = paired_rmse_ratio(sq[None], cnt[None], sq_r, cnt_r, reps=50)
+    assert r == pytest.approx(window_rmse(err, active, 10)[1] / window_rmse(ref, active, 10)[1])
+    with pytest.raises(ValueError, match=r"sq, cnt must be \(runs, tasks\) and sq_ref, cnt_ref \(tasks,\)"):
+        paired_rmse_ratio(sq[None], cnt[None], sq_r[:5], cnt_r[:5])
+    with pytest.raises(ValueError, match="at least one counted step"):
+        paired_rmse_ratio(sq[None], 0 * cnt[None], sq_r, cnt_r)
