@@ -5,7 +5,7 @@
 # call carried over from the TD3 search (VecNormalize on observations and rewards, its learning
 # rate, batch and replay settings) plus a lower target entropy (-3 instead of SB3's -1).
 PiezoHydraulic-v0:
-  n_timesteps: !!float 1e6  # round 5: the round-4 models (3e5) continued from their checkpoints (replay buffers included) to 4.5e5, then 1e6
+  n_timesteps: !!float 2e6  # round 5: the round-4 models (3e5) continued from their checkpoints (replay buffers included) to 4.5e5, then 1e6; round 6: to 2e6
   policy: 'MlpPolicy'
   env_wrapper: piezohyd_gym.wrappers.AbsoluteVoltage   # absolute voltage commands, see configs/ppo.yml
   n_envs: 8
