@@ -2,7 +2,7 @@
 # settled RMSE 0.075667 on the training-time evaluation episodes after 1000000 steps (mean of seeds 0, 1: 0.07455, 0.07679; sd 0.0016).
 # Base config configs/ppo.yml with the trial's values (and the study's --env-kwarg / --n-envs);
 # n_timesteps is the base's (the full run).
-# Train it: piezohyd train --algo ppo --config results/tuning/ppo_seat_2seeds_best.yml --seed 0
+# Train it: piezohyd train --algo ppo --config results/tuning/ppo_seat_2seeds_best.yml --seeds 0-2
 PiezoHydraulic-v0:
   n_timesteps: 2000000.0
   policy: MlpPolicy
