@@ -88,7 +88,15 @@ from .metrics import (
     controller_metrics,
 )
 from .rollout import Rollout, make_eval_env, rollout, torch_single_thread
-from .stats import iqm, paired_rmse_ratio, probability_of_improvement, stratified_bootstrap_ci, window_rmse, window_sums
+from .stats import (
+    iqm,
+    paired_rmse_ratio,
+    probability_of_improvement,
+    rmse_from_sums,
+    stratified_bootstrap_ci,
+    window_rmse,
+    window_sums,
+)
 
 __all__ = [
     "DEFAULT_SEED",
@@ -551,8 +559,8 @@ def seed_statistics(rows, rollouts, settle_steps: int) -> list[dict[str, Any]]:
     ratio of the seeds' mean settled RMSE to :data:`RATIO_REFERENCE`'s with a 95 % paired
     bootstrap interval over the episodes (NaN without that controller)."""
     kinds = {r["controller"]: r["kind"] for r in rows}
-    settled = {name: window_rmse(ro.error, ro.active, settle_steps)[0] for name, ro in rollouts.items()}
     sums = {name: window_sums(ro.error, ro.active, settle_steps) for name, ro in rollouts.items()}
+    settled = {name: rmse_from_sums(*sq_cnt)[0] for name, sq_cnt in sums.items()}
     ref = RATIO_REFERENCE if RATIO_REFERENCE in sums else None
     classical = [r for r in rows if r["kind"] == "classical"]
     best_cl = min(classical, key=lambda r: r["rmse_settled"])["controller"] if classical else None

@@ -18,7 +18,9 @@
 Why not rliable itself: rliable 1.2.0 ships only as an sdist, and its pinned dependency
 ``arch<8`` fails to import against current pandas (``TypeError: deprecate_kwarg() missing
 1 required positional argument``); the three estimators it would give us are a few lines
-of NumPy each, tested here against known data (``tests/test_stats.py``).
+of NumPy each, tested here against known data (``tests/test_stats.py``). The paired ratio
+resamples episodes only, so ``scipy.stats.bootstrap`` does it; the stratified interval resamples
+runs within each task, which scipy's bootstrap does not offer.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import stats as sps
 
-__all__ = ["window_sums", "window_rmse", "iqm", "stratified_bootstrap_ci", "probability_of_improvement",
+__all__ = ["window_sums", "window_rmse", "rmse_from_sums", "iqm", "stratified_bootstrap_ci", "probability_of_improvement",
            "paired_rmse_ratio"]
 
 
@@ -44,7 +46,12 @@ def window_rmse(error: np.ndarray, active: np.ndarray, start: int, stop: int | N
     Returns ``(per-episode RMSE (N,), overall RMSE)``; an episode with no active step in
     the window gets NaN (it is left out of the overall value).
     """
-    sq, cnt = window_sums(error, active, start, stop)
+    return rmse_from_sums(*window_sums(error, active, start, stop))
+
+
+def rmse_from_sums(sq: np.ndarray, cnt: np.ndarray) -> tuple[np.ndarray, float]:
+    """:func:`window_rmse` from :func:`window_sums`' ``(sq, count)``: per-episode RMSE (NaN where
+    ``count`` is 0) and the overall one."""
     with np.errstate(invalid="ignore", divide="ignore"):
         per_ep = np.sqrt(sq / cnt)
     per_ep = np.where(cnt > 0, per_ep, np.nan)
@@ -94,7 +101,7 @@ def paired_rmse_ratio(
     """``(ratio, low, high)``: the mean over runs of the pooled RMSE of ``sq`` / ``cnt`` (runs, tasks)
     -- per task, sums of squared errors and step counts (:func:`window_sums`) -- divided by the
     pooled RMSE of the reference's ``sq_ref`` / ``cnt_ref`` (tasks,), and its percentile interval
-    from resampling the tasks with replacement, the same tasks for the runs and the reference
+    (``scipy.stats.bootstrap``) from resampling the tasks with replacement, the same tasks for the runs and the reference
     (a paired bootstrap: the interval is the spread due to which episodes were drawn; the runs
     are kept as they are).  A ratio below 1 with ``high < 1`` is "below the reference" on
     episodes of this kind, not only on these."""
@@ -107,17 +114,14 @@ def paired_rmse_ratio(
     if n_tasks < 1 or not (cnt.sum(axis=1) > 0).all() or not cnt_ref.sum() > 0:
         raise ValueError("every run and the reference need at least one counted step")
 
-    def ratio(w: np.ndarray) -> np.ndarray:  # w: (draws, tasks) multiplicities
-        runs = np.sqrt((w @ sq.T) / (w @ cnt.T))  # (draws, runs)
-        return runs.mean(axis=1) / np.sqrt((w @ sq_ref) / (w @ cnt_ref))
+    def ratio(i: np.ndarray, axis: int = -1) -> np.ndarray:  # i: (..., tasks) indices of the drawn tasks
+        runs = np.sqrt(sq[:, i].sum(axis=-1) / cnt[:, i].sum(axis=-1))  # (runs, ...)
+        return runs.mean(axis=0) / np.sqrt(sq_ref[i].sum(axis=-1) / cnt_ref[i].sum(axis=-1))
 
-    point = float(ratio(np.ones((1, n_tasks)))[0])
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, n_tasks, size=(reps, n_tasks))
-    w = np.zeros((reps, n_tasks))
-    np.add.at(w, (np.repeat(np.arange(reps), n_tasks), idx.ravel()), 1.0)
+    tasks = np.arange(n_tasks)
+    point = float(ratio(tasks))
+    # scipy resamples the task indices (one sample: runs and reference drawn together, paired)
     with np.errstate(invalid="ignore", divide="ignore"):
-        est = ratio(w)
-    a = 0.5 * (1.0 - confidence)
-    lo, hi = np.nanquantile(est, [a, 1.0 - a])
-    return point, float(lo), float(hi)
+        res = sps.bootstrap((tasks,), ratio, vectorized=True, n_resamples=reps, confidence_level=confidence,
+                            method="percentile", random_state=np.random.default_rng(seed))
+    return point, float(res.confidence_interval.low), float(res.confidence_interval.high)
