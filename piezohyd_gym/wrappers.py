@@ -5,7 +5,10 @@
 * :class:`ObservationNoise` / :class:`ObservationNoiseVector`: Gaussian sensor noise per
   observation entry, from the wrapper's own generator seeded by ``reset(seed=...)``;
 * :class:`DelayObservation` (Gymnasium's, with a vector form) /
-  :class:`DelayObservationVector`: the observation of ``delay`` steps ago.
+  :class:`DelayObservationVector`: the observation of ``delay`` steps ago;
+* :class:`TrackingErrorFilter` / :class:`TrackingErrorFilterVector`: low-passed tracking
+  errors appended to the observation, the memory a memoryless policy needs for integral
+  action (below).
 
 Each scalar wrapper names its vector form in ``vector_wrapper``, so a list of them with
 keyword arguments is an ``env_wrapper`` of ``piezohyd train`` (and of the zoo)::
@@ -71,6 +74,9 @@ __all__ = [
     "ObservationNoiseVector",
     "DelayObservation",
     "DelayObservationVector",
+    "TrackingErrorFilter",
+    "TrackingErrorFilterVector",
+    "tracking_error_time_constants",
     "noise_std",
     "NOISE_BOUND_SIGMAS",
 ]
@@ -246,6 +252,11 @@ class _RowObservationWrapper(gym.vector.VectorWrapper):
             raise ValueError(f"{type(self).__name__} needs a SAME_STEP autoreset vector env, got {mode}")
         self._last: np.ndarray | None = None
 
+    def _empty(self, obs: np.ndarray, zeros: bool = False) -> np.ndarray:
+        """An output batch: the wrapped rows' shape (``single_observation_space``), obs's dtype."""
+        shape = (obs.shape[0],) + tuple(self.single_observation_space.shape)
+        return np.zeros(shape, obs.dtype) if zeros else np.empty(shape, obs.dtype)
+
     def _begin(self, i: int, seed: int | None) -> None:
         raise NotImplementedError
 
@@ -263,7 +274,7 @@ class _RowObservationWrapper(gym.vector.VectorWrapper):
             seeds = list(seed)
         mask = (options or {}).get("reset_mask")
         rows = range(n) if mask is None else np.flatnonzero(mask)
-        out = np.zeros_like(obs) if self._last is None else self._last.copy()
+        out = self._empty(obs, zeros=True) if self._last is None else self._last.copy()
         for i in rows:
             self._begin(i, seeds[i])
             out[i] = self._row(i, obs[i])
@@ -279,7 +290,7 @@ class _RowObservationWrapper(gym.vector.VectorWrapper):
                 final[i] = self._row(i, final[i])
                 self._begin(i, None)
             info = {**info, "final_obs": final}
-        out = np.empty_like(obs)
+        out = self._empty(obs)
         for i in range(self.num_envs):
             out[i] = self._row(i, obs[i])
         self._last = out
@@ -347,3 +358,102 @@ class DelayObservationVector(_RowObservationWrapper):
 
 
 DelayObservation.vector_wrapper = DelayObservationVector
+
+
+# ------------------------------------------------------------------ tracking-error filter
+def tracking_error_time_constants(value: Any) -> tuple[float, ...]:
+    """The checked ``time_constants_steps`` of :class:`TrackingErrorFilter`: a number or a
+    non-empty sequence of finite numbers > 0 [steps]; ``ValueError`` naming what is wrong."""
+    items = list(value) if isinstance(value, (list, tuple, np.ndarray)) else [value]
+    if not items:
+        raise ValueError("TrackingErrorFilter: time_constants_steps must name at least one time constant [steps]")
+    out = []
+    for j, v in enumerate(items):
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
+            raise ValueError(f"TrackingErrorFilter: time_constants_steps[{j}] must be a number [steps], got {v!r}")
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"TrackingErrorFilter: time_constants_steps[{j}] must be finite and > 0 [steps], got {v!r}")
+        out.append(float(v))
+    return tuple(out)
+
+
+def _error_filter_layout(space: gym.spaces.Box, names: list[str] | None, taus: tuple[float, ...], who: str):
+    """``(i_opening, i_target, space, names)`` of the filtered observation."""
+    if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
+        raise TypeError(f"{who} needs a 1-D Box observation space, got {space}")
+    if names is None or "opening" not in names or "target" not in names:
+        raise ValueError(f"{who} needs an env whose observation_names include 'opening' and 'target'")
+    k = len(taus)
+    low = np.concatenate([space.low, -np.ones(k, space.dtype)]).astype(space.dtype)
+    high = np.concatenate([space.high, np.ones(k, space.dtype)]).astype(space.dtype)
+    new_names = list(names) + [f"error_filter[{t:g}]" for t in taus]
+    return names.index("opening"), names.index("target"), gym.spaces.Box(low, high, dtype=space.dtype), new_names
+
+
+class TrackingErrorFilter(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
+    """Low-passed tracking errors appended to the observation.
+
+    Each observation gets, per time constant ``tau`` of ``time_constants_steps`` [steps],
+    the exponential moving average of the tracking error ``e = target - opening`` (both
+    read from the observation itself: the target sample of the current step and the
+    opening it is compared with in the reward)::
+
+        z_k = lam z_(k-1) + (1 - lam) e_k,    lam = exp(-1 / tau),    z_(-1) = 0
+
+    restarted at every ``reset``.  ``z`` lies in [-1, 1] (the entries' bounds); names
+    ``error_filter[<tau>]`` are appended to ``observation_names``.
+
+    Why: FF + PI removes the ambient-dependent offset with its integral state; a
+    feed-forward network policy of the bare observation has no memory and cannot.  A
+    filtered error with a time constant longer than a pulse gives it that offset (with
+    a large weight, ``tau >> 1``, an integrator's effect); a short one, the recent
+    trend.  The wrapper uses only what the agent observes, so the task is unchanged.
+    The defaults: 10 steps (0.2 ms) and 200 steps (4 ms, two pulses at 500 Hz).
+    """
+
+    def __init__(self, env: gym.Env, time_constants_steps: Any = (10.0, 200.0)):
+        gym.utils.RecordConstructorArgs.__init__(self, time_constants_steps=time_constants_steps)
+        super().__init__(env)
+        self.time_constants_steps = tracking_error_time_constants(time_constants_steps)
+        names = getattr(env.unwrapped, "observation_names", None)
+        self._i_open, self._i_target, self.observation_space, self.observation_names = _error_filter_layout(
+            env.observation_space, names, self.time_constants_steps, "TrackingErrorFilter")
+        self._lam = np.exp(-1.0 / np.asarray(self.time_constants_steps))
+        self._z = np.zeros(len(self._lam))
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._z = np.zeros(len(self._lam))
+        return self.observation(obs), info
+
+    def observation(self, observation: np.ndarray) -> np.ndarray:
+        e = float(observation[self._i_target]) - float(observation[self._i_open])
+        self._z = self._lam * self._z + (1.0 - self._lam) * e
+        return np.concatenate([observation, self._z.astype(observation.dtype)])
+
+
+class TrackingErrorFilterVector(_RowObservationWrapper):
+    """:class:`TrackingErrorFilter` of a vector env (``SAME_STEP`` autoreset), row by row as a
+    ``SyncVectorEnv`` of scalar wrapped envs: each row's filters restart with its episode
+    (an ended row's ``info["final_obs"]`` is filtered with the ending episode's state)."""
+
+    def __init__(self, env: VectorEnv, time_constants_steps: Any = (10.0, 200.0)):
+        super().__init__(env)
+        self.time_constants_steps = tracking_error_time_constants(time_constants_steps)
+        names = getattr(env.unwrapped, "observation_names", None)
+        self._i_open, self._i_target, self.single_observation_space, self.observation_names = _error_filter_layout(
+            env.single_observation_space, names, self.time_constants_steps, "TrackingErrorFilter")
+        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
+        self._lam = np.exp(-1.0 / np.asarray(self.time_constants_steps))
+        self._z = np.zeros((self.num_envs, len(self._lam)))
+
+    def _begin(self, i: int, seed: int | None) -> None:
+        self._z[i] = 0.0
+
+    def _row(self, i: int, obs: np.ndarray) -> np.ndarray:
+        e = float(obs[self._i_target]) - float(obs[self._i_open])
+        self._z[i] = self._lam * self._z[i] + (1.0 - self._lam) * e
+        return np.concatenate([obs, self._z[i].astype(obs.dtype)])
+
+
+TrackingErrorFilter.vector_wrapper = TrackingErrorFilterVector

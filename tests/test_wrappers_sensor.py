@@ -11,6 +11,7 @@ import pytest
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 import piezohyd_gym  # noqa: F401
+from helpers_vector import compare_vector_to_sync
 from piezohyd_gym.envs import PiezoHydraulicEnv
 from piezohyd_gym.wrappers import (
     NOISE_BOUND_SIGMAS,
@@ -84,29 +85,11 @@ def _sync(n, wrap):
     return SyncVectorEnv([lambda: wrap(PiezoHydraulicEnv(**KW)) for _ in range(n)], autoreset_mode=AutoresetMode.SAME_STEP)
 
 
-def _compare_vector_to_sync(native, sync, n, steps=15):
-    o1, _ = sync.reset(seed=7)
-    o2, _ = native.reset(seed=7)
-    np.testing.assert_allclose(o1, o2, rtol=1e-6, atol=1e-6)
-    rng = np.random.default_rng(0)
-    ends = 0
-    for _ in range(steps):
-        a = rng.uniform(-1, 1, (n, 1)).astype(np.float32)
-        s1, s2 = sync.step(a), native.step(a)
-        np.testing.assert_allclose(s1[0], s2[0], rtol=1e-6, atol=1e-6)
-        done = s1[2] | s1[3]
-        np.testing.assert_array_equal(done, s2[2] | s2[3])
-        for i in np.flatnonzero(done):
-            np.testing.assert_allclose(s1[4]["final_obs"][i], s2[4]["final_obs"][i], rtol=1e-6, atol=1e-6)
-        ends += int(done.sum())
-    assert ends >= n  # autoresets were exercised
-
-
 def test_noise_vector_equals_sync_of_scalar_wrappers_with_autoreset():
     n = 3
     native = ObservationNoiseVector(gym.make_vec("PiezoHydraulic-v0", num_envs=n, **KW), std=STD)
     assert native.single_observation_space == ObservationNoise(PiezoHydraulicEnv(**KW), std=STD).observation_space
-    _compare_vector_to_sync(native, _sync(n, lambda e: ObservationNoise(e, std=STD)), n)
+    compare_vector_to_sync(native, _sync(n, lambda e: ObservationNoise(e, std=STD)), n)
 
 
 @pytest.mark.parametrize("delay", [0, 2])
@@ -114,7 +97,7 @@ def test_delay_vector_equals_sync_of_gymnasium_delay(delay):
     n = 3
     native = DelayObservationVector(gym.make_vec("PiezoHydraulic-v0", num_envs=n, **KW), delay=delay)
     sync = _sync(n, lambda e: gym.wrappers.DelayObservation(e, delay=delay))
-    _compare_vector_to_sync(native, sync, n)
+    compare_vector_to_sync(native, sync, n)
 
 
 def test_delay_is_gymnasiums_and_refuses_a_bad_delay():
