@@ -151,19 +151,30 @@ def classical_controllers(env_config: Any) -> dict[str, Any]:
     return out
 
 
-def sb3_controllers(models_dir: Path, expected_obs_shape: tuple[int, ...] | None = None) -> dict[str, Any]:
-    """Every ``models_dir/*.zip`` (algo from the prefix), with its VecNormalize statistics."""
+def sb3_controllers(models_dir: Path, env_kwargs: Mapping[str, Any] | None = None, check_obs_shape: bool = True) -> dict[str, Any]:
+    """Every ``models_dir/*.zip`` (algo from the prefix), with its VecNormalize statistics.
+
+    ``check_obs_shape``: refuse (``ValueError`` naming the model) one whose observation
+    shape differs from the benchmark env's (``env_kwargs``) as its own ``env_wrapper``
+    wraps it (an observation wrapper such as ``TrackingErrorFilter`` adds entries).
+    """
+    from .rollout import make_eval_env
     from .sb3_models import load_sb3_controller
 
     out: dict[str, Any] = {}
     for path in sorted(Path(models_dir).glob("*.zip")):
         ctrl = load_sb3_controller(path)
         shape = tuple(ctrl.model.observation_space.shape)
-        if expected_obs_shape is not None and shape != tuple(expected_obs_shape):
-            raise ValueError(
-                f"{path}: the model expects observations of shape {shape}, the benchmark env gives "
-                f"{tuple(expected_obs_shape)} (trained with other env_kwargs?)"
-            )
+        if check_obs_shape:
+            probe = ctrl.wrap_vector_env(make_eval_env(1, env_kwargs))
+            expected = tuple(probe.single_observation_space.shape)
+            probe.close()
+            if shape != expected:
+                via = f" through its env_wrapper {ctrl.env_wrapper}" if ctrl.env_wrapper is not None else ""
+                raise ValueError(
+                    f"{path}: the model expects observations of shape {shape}, the benchmark env gives "
+                    f"{expected}{via} (trained with other env_kwargs?)"
+                )
         out[path.stem] = ctrl
         warn_env_mismatch(path.stem, getattr(ctrl, "metadata", {}), path.with_suffix(".json").name)
     return out
@@ -200,7 +211,7 @@ def default_controllers(
     ``models_dir=None``: the shipped models (package data; ``results/models`` in the project).
     A ``models_dir`` that does not exist raises; ``sb3=False`` loads no model.
     """
-    from piezohyd_gym.envs.config import EnvConfig, observation_bounds
+    from piezohyd_gym.envs.config import EnvConfig
     from piezohyd_gym.package_data import shipped_models_dir
 
     cfg = EnvConfig.from_kwargs(dict(env_kwargs or {}))
@@ -211,7 +222,7 @@ def default_controllers(
         d = shipped_models_dir() if models_dir is None else Path(models_dir)
         if not d.is_dir():
             raise FileNotFoundError(f"models folder {str(d)!r} does not exist")
-        out.update(sb3_controllers(d, observation_bounds(cfg)[0].shape))
+        out.update(sb3_controllers(d, env_kwargs))
     return out
 
 

@@ -153,3 +153,14 @@ PiezoHydraulic-v0:
     assert isinstance(venv, TrackingErrorFilterVector) and venv.time_constants_steps == (5.0, 50.0)
     ro = rollout(ctrl, 3, seed=11, env_kwargs={"max_episode_steps": 40})
     assert np.isfinite(ro.rmse())
+
+    # the benchmark loads it: the shape check goes through the model's own wrappers
+    from piezohyd_gym.agents.benchmark import sb3_controllers
+
+    loaded = sb3_controllers(tmp_path, {"max_episode_steps": 40})
+    assert list(loaded) == ["ppo_s1"]
+    wrappers = "['piezohyd_gym.wrappers.AbsoluteVoltage', {'piezohyd_gym.wrappers.TrackingErrorFilter': {'time_constants_steps': [5, 50]}}]"
+    with pytest.raises(ValueError, match=re.escape(
+            "ppo_s1.zip: the model expects observations of shape (19,), the benchmark env gives (15,) "
+            f"through its env_wrapper {wrappers} (trained with other env_kwargs?)")):
+        sb3_controllers(tmp_path, {"max_episode_steps": 40, "n_preview": 4})
