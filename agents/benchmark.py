@@ -158,7 +158,7 @@ def sb3_controllers(models_dir: Path, env_kwargs: Mapping[str, Any] | None = Non
     shape differs from the benchmark env's (``env_kwargs``) as its own ``env_wrapper``
     wraps it (an observation wrapper such as ``TrackingErrorFilter`` adds entries).
     """
-    from .rollout import make_eval_env
+    from .rollout import acting_observation_shape
     from .sb3_models import load_sb3_controller
 
     out: dict[str, Any] = {}
@@ -166,9 +166,7 @@ def sb3_controllers(models_dir: Path, env_kwargs: Mapping[str, Any] | None = Non
         ctrl = load_sb3_controller(path)
         shape = tuple(ctrl.model.observation_space.shape)
         if check_obs_shape:
-            probe = ctrl.wrap_vector_env(make_eval_env(1, env_kwargs))
-            expected = tuple(probe.single_observation_space.shape)
-            probe.close()
+            expected = acting_observation_shape(ctrl, env_kwargs)
             if shape != expected:
                 via = f" through its env_wrapper {ctrl.env_wrapper}" if ctrl.env_wrapper is not None else ""
                 raise ValueError(

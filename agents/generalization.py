@@ -33,7 +33,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from .metrics import SETTLE_TIME_S, controller_metrics
-from .rollout import make_eval_env, rollout, torch_single_thread
+from .rollout import acting_observation_shape, make_eval_env, rollout, torch_single_thread
 
 __all__ = [
     "SEED_BLOCK",
@@ -164,7 +164,7 @@ def run_generalization(
     is the length a ``steps_factor`` multiplies); ``episodes`` per condition (default
     :data:`EPISODES`, quick :data:`QUICK_EPISODES`).
     """
-    from piezohyd_gym.envs.config import DEFAULT_MAX_EPISODE_STEPS, EnvConfig, observation_bounds
+    from piezohyd_gym.envs.config import DEFAULT_MAX_EPISODE_STEPS, EnvConfig
 
     from .oracle import OracleCacheMismatch
 
@@ -192,7 +192,6 @@ def run_generalization(
             tgt = cond.target(np.random.default_rng([cond.seed, 1]), n, cfg.n_target_samples, cfg.dt)
             options = {"target": np.asarray(tgt, float)}
         env = make_eval_env(n, kwargs)
-        obs_shape = tuple(observation_bounds(cfg)[0].shape)
         settle = int(round(SETTLE_TIME_S / cfg.dt))
         ran.append(cond)
         tc = time.perf_counter()
@@ -200,8 +199,9 @@ def run_generalization(
             row: dict[str, Any] = {"controller": name, "condition": cond.name, "seed": cond.seed, "episodes": n,
                                    "steps": cfg.max_episode_steps, "status": "ok", "note": ""}
             shape = _obs_shape(ctrl)
-            if shape is not None and shape != obs_shape:
-                row.update(status="n/a", note=f"observes {shape}, the condition's env gives {obs_shape}")
+            acting = None if shape is None else acting_observation_shape(ctrl, kwargs)
+            if shape is not None and shape != acting:
+                row.update(status="n/a", note=f"observes {shape}, the condition's env gives {acting}")
             else:
                 try:
                     with torch_single_thread():

@@ -36,6 +36,7 @@ __all__ = [
     "Rollout",
     "stratified_ambient",
     "make_eval_env",
+    "acting_observation_shape",
     "rollout",
     "torch_single_thread",
 ]
@@ -67,6 +68,18 @@ def make_eval_env(n: int, env_kwargs: Mapping[str, Any] | None = None):
     import piezohyd_gym  # noqa: F401  (registers the env)
 
     return gym.make_vec("PiezoHydraulic-v0", num_envs=n, **dict(env_kwargs or {}))
+
+
+def acting_observation_shape(controller: Any, env_kwargs: Mapping[str, Any] | None = None) -> tuple[int, ...]:
+    """The observation shape ``controller`` gets on the env of ``env_kwargs``: the bare env's,
+    or, for a controller with ``wrap_vector_env``, the shape of the env it returns (an
+    observation wrapper such as ``TrackingErrorFilter`` adds entries)."""
+    env = make_eval_env(1, env_kwargs)
+    wrap = getattr(controller, "wrap_vector_env", None)
+    acting = wrap(env) if callable(wrap) else env
+    shape = tuple(acting.single_observation_space.shape)
+    acting.close()
+    return shape
 
 
 @dataclass

@@ -164,3 +164,13 @@ PiezoHydraulic-v0:
             "ppo_s1.zip: the model expects observations of shape (19,), the benchmark env gives (15,) "
             f"through its env_wrapper {wrappers} (trained with other env_kwargs?)")):
         sb3_controllers(tmp_path, {"max_episode_steps": 40, "n_preview": 4})
+
+    # and so does the generalization table: it runs where the wrapped shapes agree, n/a where not
+    from piezohyd_gym.agents.generalization import Condition, run_generalization
+
+    conds = [Condition("same", "defaults", 29_300), Condition("short_preview", "4 preview samples", 29_400, {"n_preview": 4})]
+    res = run_generalization({"ppo_s1": ctrl}, conds, episodes=2, base_env_kwargs={"max_episode_steps": 120})  # > 2 ms
+    rows = {r["condition"]: r for r in res.rows}
+    assert rows["same"]["status"] == "ok" and np.isfinite(rows["same"]["rmse_settled"])
+    assert rows["short_preview"]["status"] == "n/a"
+    assert rows["short_preview"]["note"] == "observes (19,), the condition's env gives (15,)"
