@@ -1,13 +1,20 @@
 # SAC on PiezoHydraulic-v0, in rl-baselines3-zoo's format: read by piezohyd train and rl_zoo3.train.
-# NOT tuned: every trial of round 3's `piezohyd tune --algo sac` studies (results/tuning/sac.*) sat on
-# the 0.26 bang-bang plateau, and the entropy study (configs/sac_search.yml: fixed small entropy
-# weights, lower target entropy) got no trial done on the shared 2-core machine. This is a judgement
-# call carried over from the TD3 search (VecNormalize on observations and rewards, its learning
-# rate, batch and replay settings) plus a lower target entropy (-3 instead of SB3's -1).
+# Round 7: TrackingErrorFilter in env_wrapper (the observation gains the tracking error low-passed at 10
+# and 200 steps, see piezohyd_gym/wrappers.py), every seed trained from scratch to 1e6 steps
+# (piezohyd train --algo sac --seeds 0-2). At 3e5 steps seed 0 read a whole-episode evaluation RMSE of
+# 0.096 against 0.119 without the filter; seed 2's settled RMSE at 1e6 was 0.039 against 0.078 at 2e6
+# without it (training-time evaluation episodes).
+# The other values are not from a search: every trial of round 3's `piezohyd tune --algo sac` studies
+# (results/tuning/sac.*) sat on the 0.26 bang-bang plateau, and the entropy study
+# (configs/sac_search.yml) got no trial done on the shared 2-core machine. They are a judgement call
+# carried over from the TD3 search (VecNormalize on observations and rewards, its learning rate, batch
+# and replay settings) plus a lower target entropy (-3 instead of SB3's -1).
 PiezoHydraulic-v0:
-  n_timesteps: !!float 2e6  # round 5: the round-4 models (3e5) continued from their checkpoints (replay buffers included) to 4.5e5, then 1e6; round 6: to 2e6
+  n_timesteps: !!float 1e6  # round 7, with TrackingErrorFilter, from scratch (round 6 without it: 2e6)
   policy: 'MlpPolicy'
-  env_wrapper: piezohyd_gym.wrappers.AbsoluteVoltage   # absolute voltage commands, see configs/ppo.yml
+  env_wrapper:
+    - piezohyd_gym.wrappers.AbsoluteVoltage       # absolute voltage commands, see configs/ppo.yml
+    - piezohyd_gym.wrappers.TrackingErrorFilter   # + target - opening low-passed at 10 and 200 steps (round 7)
   n_envs: 8
   normalize: "dict(norm_obs=True, norm_reward=True, gamma=0.98)"
   env_kwargs: {}
