@@ -61,9 +61,10 @@ def test_metadata_names_the_wrapper_and_old_action_mode_entries_are_read_as_it()
     assert env_wrapper_from_metadata({}) is None
     with pytest.raises(ValueError, match="m.json: action_mode must be one of \\('increment', 'absolute'\\), got 'volts'"):
         env_wrapper_from_metadata({"action_mode": "volts"}, "m.json")
-    for name in ("ppo_s0", "sac_s0", "td3_s0"):
+    with_filter = [ABSOLUTE_VOLTAGE, "piezohyd_gym.wrappers.TrackingErrorFilter"]  # round 7's SAC and TD3
+    for name, wrapper in (("ppo_s0", ABSOLUTE_VOLTAGE), ("sac_s0", with_filter), ("td3_s0", with_filter)):
         meta = json.loads((shipped_models_dir() / f"{name}.json").read_text())
-        assert meta["env_wrapper"] == ABSOLUTE_VOLTAGE and "action_mode" not in meta
+        assert meta["env_wrapper"] == wrapper and "action_mode" not in meta
 
 
 class _OldPolicy:
@@ -84,10 +85,11 @@ class _OldPolicy:
         return np.clip((v_cmd - v_prev) / cfg.max_voltage_step_v, -1.0, 1.0).astype(np.float32)[:, None], None
 
 
-@pytest.mark.parametrize("name", ["ppo_s0", "sac_s0"])
+@pytest.mark.parametrize("name", ["ppo_s0", "ppo_s3"])
 def test_shipped_models_act_exactly_as_before_with_new_and_old_metadata(tmp_path, name):
     """Bit-identical rollouts: the wrapper path (new metadata, and an old ``action_mode`` json)
-    against the old in-policy conversion."""
+    against the old in-policy conversion.  Only the PPO models still have the wrapper that an
+    old ``action_mode`` can name (round 7's SAC and TD3 add ``TrackingErrorFilter``)."""
     src = shipped_models_dir()
     for f in src.glob(f"{name}*"):
         shutil.copy(f, tmp_path / f.name)
