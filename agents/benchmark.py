@@ -151,12 +151,12 @@ def classical_controllers(env_config: Any) -> dict[str, Any]:
     return out
 
 
-def sb3_controllers(models_dir: Path, env_kwargs: Mapping[str, Any] | None = None, check_obs_shape: bool = True) -> dict[str, Any]:
+def sb3_controllers(models_dir: Path, env_kwargs: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Every ``models_dir/*.zip`` (algo from the prefix), with its VecNormalize statistics.
 
-    ``check_obs_shape``: refuse (``ValueError`` naming the model) one whose observation
-    shape differs from the benchmark env's (``env_kwargs``) as its own ``env_wrapper``
-    wraps it (an observation wrapper such as ``TrackingErrorFilter`` adds entries).
+    A model whose observation shape differs from the benchmark env's (``env_kwargs``) as its
+    own ``env_wrapper`` wraps it (an observation wrapper such as ``TrackingErrorFilter`` adds
+    entries) is refused, ``ValueError`` naming it.
     """
     from .rollout import acting_observation_shape
     from .sb3_models import load_sb3_controller
@@ -165,14 +165,13 @@ def sb3_controllers(models_dir: Path, env_kwargs: Mapping[str, Any] | None = Non
     for path in sorted(Path(models_dir).glob("*.zip")):
         ctrl = load_sb3_controller(path)
         shape = tuple(ctrl.model.observation_space.shape)
-        if check_obs_shape:
-            expected = acting_observation_shape(ctrl, env_kwargs)
-            if shape != expected:
-                via = f" through its env_wrapper {ctrl.env_wrapper}" if ctrl.env_wrapper is not None else ""
-                raise ValueError(
-                    f"{path}: the model expects observations of shape {shape}, the benchmark env gives "
-                    f"{expected}{via} (trained with other env_kwargs?)"
-                )
+        expected = acting_observation_shape(ctrl, env_kwargs)
+        if shape != expected:
+            via = f" through its env_wrapper {ctrl.env_wrapper}" if ctrl.env_wrapper is not None else ""
+            raise ValueError(
+                f"{path}: the model expects observations of shape {shape}, the benchmark env gives "
+                f"{expected}{via} (trained with other env_kwargs?)"
+            )
         out[path.stem] = ctrl
         warn_env_mismatch(path.stem, getattr(ctrl, "metadata", {}), path.with_suffix(".json").name)
     return out

@@ -377,17 +377,29 @@ def tracking_error_time_constants(value: Any) -> tuple[float, ...]:
     return tuple(out)
 
 
-def _error_filter_layout(space: gym.spaces.Box, names: list[str] | None, taus: tuple[float, ...], who: str):
-    """``(i_opening, i_target, space, names)`` of the filtered observation."""
-    if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
-        raise TypeError(f"{who} needs a 1-D Box observation space, got {space}")
-    if names is None or "opening" not in names or "target" not in names:
-        raise ValueError(f"{who} needs an env whose observation_names include 'opening' and 'target'")
-    k = len(taus)
-    low = np.concatenate([space.low, -np.ones(k, space.dtype)]).astype(space.dtype)
-    high = np.concatenate([space.high, np.ones(k, space.dtype)]).astype(space.dtype)
-    new_names = list(names) + [f"error_filter[{t:g}]" for t in taus]
-    return names.index("opening"), names.index("target"), gym.spaces.Box(low, high, dtype=space.dtype), new_names
+class _ErrorFilter:
+    """The filter of :class:`TrackingErrorFilter` for one env: its checked time constants,
+    the entries it reads and the observation space it makes; :meth:`step` advances a state."""
+
+    def __init__(self, space: gym.spaces.Box, names: list[str] | None, time_constants_steps: Any):
+        self.taus = tracking_error_time_constants(time_constants_steps)
+        if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
+            raise TypeError(f"TrackingErrorFilter needs a 1-D Box observation space, got {space}")
+        if names is None or "opening" not in names or "target" not in names:
+            raise ValueError("TrackingErrorFilter needs an env whose observation_names include 'opening' and 'target'")
+        self.i_open, self.i_target = names.index("opening"), names.index("target")
+        self.lam = np.exp(-1.0 / np.asarray(self.taus))
+        k = len(self.taus)
+        low = np.concatenate([space.low, -np.ones(k, space.dtype)]).astype(space.dtype)
+        high = np.concatenate([space.high, np.ones(k, space.dtype)]).astype(space.dtype)
+        self.space = gym.spaces.Box(low, high, dtype=space.dtype)
+        self.names = list(names) + [f"error_filter[{t:g}]" for t in self.taus]
+
+    def step(self, z: np.ndarray, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(z', obs with z' appended)`` after observing ``obs``."""
+        e = float(obs[self.i_target]) - float(obs[self.i_open])
+        z = self.lam * z + (1.0 - self.lam) * e
+        return z, np.concatenate([obs, z.astype(obs.dtype)])
 
 
 class TrackingErrorFilter(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
@@ -414,22 +426,20 @@ class TrackingErrorFilter(gym.ObservationWrapper, gym.utils.RecordConstructorArg
     def __init__(self, env: gym.Env, time_constants_steps: Any = (10.0, 200.0)):
         gym.utils.RecordConstructorArgs.__init__(self, time_constants_steps=time_constants_steps)
         super().__init__(env)
-        self.time_constants_steps = tracking_error_time_constants(time_constants_steps)
-        names = getattr(env.unwrapped, "observation_names", None)
-        self._i_open, self._i_target, self.observation_space, self.observation_names = _error_filter_layout(
-            env.observation_space, names, self.time_constants_steps, "TrackingErrorFilter")
-        self._lam = np.exp(-1.0 / np.asarray(self.time_constants_steps))
-        self._z = np.zeros(len(self._lam))
+        self._filter = _ErrorFilter(env.observation_space, getattr(env.unwrapped, "observation_names", None),
+                                    time_constants_steps)
+        self.time_constants_steps = self._filter.taus
+        self.observation_space, self.observation_names = self._filter.space, self._filter.names
+        self._z = np.zeros(len(self.time_constants_steps))
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
-        self._z = np.zeros(len(self._lam))
+        self._z = np.zeros(len(self.time_constants_steps))
         return self.observation(obs), info
 
     def observation(self, observation: np.ndarray) -> np.ndarray:
-        e = float(observation[self._i_target]) - float(observation[self._i_open])
-        self._z = self._lam * self._z + (1.0 - self._lam) * e
-        return np.concatenate([observation, self._z.astype(observation.dtype)])
+        self._z, out = self._filter.step(self._z, observation)
+        return out
 
 
 class TrackingErrorFilterVector(_RowObservationWrapper):
@@ -439,21 +449,19 @@ class TrackingErrorFilterVector(_RowObservationWrapper):
 
     def __init__(self, env: VectorEnv, time_constants_steps: Any = (10.0, 200.0)):
         super().__init__(env)
-        self.time_constants_steps = tracking_error_time_constants(time_constants_steps)
-        names = getattr(env.unwrapped, "observation_names", None)
-        self._i_open, self._i_target, self.single_observation_space, self.observation_names = _error_filter_layout(
-            env.single_observation_space, names, self.time_constants_steps, "TrackingErrorFilter")
+        self._filter = _ErrorFilter(env.single_observation_space, getattr(env.unwrapped, "observation_names", None),
+                                    time_constants_steps)
+        self.time_constants_steps = self._filter.taus
+        self.single_observation_space, self.observation_names = self._filter.space, self._filter.names
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
-        self._lam = np.exp(-1.0 / np.asarray(self.time_constants_steps))
-        self._z = np.zeros((self.num_envs, len(self._lam)))
+        self._z = np.zeros((self.num_envs, len(self.time_constants_steps)))
 
     def _begin(self, i: int, seed: int | None) -> None:
         self._z[i] = 0.0
 
     def _row(self, i: int, obs: np.ndarray) -> np.ndarray:
-        e = float(obs[self._i_target]) - float(obs[self._i_open])
-        self._z[i] = self._lam * self._z[i] + (1.0 - self._lam) * e
-        return np.concatenate([obs, self._z[i].astype(obs.dtype)])
+        self._z[i], out = self._filter.step(self._z[i], obs)
+        return out
 
 
 TrackingErrorFilter.vector_wrapper = TrackingErrorFilterVector
