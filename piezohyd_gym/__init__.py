@@ -1,10 +1,10 @@
 """piezohyd-gym: a piezohydraulic microjet actuator simulator and control benchmark."""
 
-from .physics.model import load_params
-from .physics.params import ActuatorParams, available_params, save_params
-from .physics.seat import SeatParams
-from .simulate import SimulationResult, simulate
-from .envs import register_envs as _register_envs
+from piezohyd_gym.physics.model import load_params
+from piezohyd_gym.physics.params import ActuatorParams, available_params, save_params
+from piezohyd_gym.physics.seat import SeatParams
+from piezohyd_gym.simulate import SimulationResult, simulate
+from piezohyd_gym.envs import register_envs as _register_envs
 
 __version__ = "0.1.0"
 __all__ = ["ActuatorParams", "SeatParams", "SimulationResult", "available_params", "load_params", "save_params", "simulate"]

@@ -8,8 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .checks import require_finite
-from .physics.bounds import (
+from piezohyd_gym.checks import require_finite
+from piezohyd_gym.physics.bounds import (
     STATE_BOUND_NAMES,
     STATE_BOUNDS,
     SimulationDiverged,
@@ -18,12 +18,12 @@ from .physics.bounds import (
     input_range_violation,
     state_violations,
 )
-from .physics.core import advance, initial_state
-from .physics.choices import METHOD
-from .physics.model import MN, NX, P1, P2, V2, X1, X2, get_plant
-from .physics.seat import SeatParams, contact_force
-from .physics.params import ActuatorParams
-from .physics.stack import field_from_voltage
+from piezohyd_gym.physics.core import advance, initial_state
+from piezohyd_gym.physics.choices import METHOD
+from piezohyd_gym.physics.model import MN, NX, P1, P2, V2, X1, X2, get_plant
+from piezohyd_gym.physics.seat import SeatParams, contact_force
+from piezohyd_gym.physics.params import ActuatorParams
+from piezohyd_gym.physics.stack import field_from_voltage
 
 __all__ = ["simulate", "SimulationResult"]
 

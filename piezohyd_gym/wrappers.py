@@ -64,7 +64,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import VectorActionWrapper, VectorEnv
 
-from .envs.functional import EnvConfig, validate_actions
+from piezohyd_gym.envs.functional import EnvConfig, validate_actions
 
 __all__ = [
     "AbsoluteVoltage",

@@ -11,10 +11,10 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from piezohyd_gym.agents.action_modes import ABSOLUTE_VOLTAGE, env_wrapper_from_metadata  # noqa: E402
-from piezohyd_gym.agents.hyperparams import config_from_mapping, vector_env_wrapper  # noqa: E402
-from piezohyd_gym.agents.rollout import make_eval_env, rollout  # noqa: E402
-from piezohyd_gym.agents.sb3_models import load_sb3_controller  # noqa: E402
+from piezohyd_gym.agents.rl.action_modes import ABSOLUTE_VOLTAGE, env_wrapper_from_metadata  # noqa: E402
+from piezohyd_gym.agents.rl.zoo_config import config_from_mapping, vector_env_wrapper  # noqa: E402
+from piezohyd_gym.agents.evaluation.rollout import make_eval_env, rollout  # noqa: E402
+from piezohyd_gym.agents.rl.models import load_sb3_controller  # noqa: E402
 from piezohyd_gym.envs.functional import observation_names  # noqa: E402
 from piezohyd_gym.package_data import shipped_models_dir  # noqa: E402
 from piezohyd_gym.wrappers import AbsoluteVoltageVector  # noqa: E402
@@ -113,7 +113,7 @@ def test_absolute_mode_trains_and_reloads(tmp_path):
     """A tiny absolute-mode PPO run stores its wrapper, and the reloaded controller applies it."""
     import yaml
 
-    from piezohyd_gym.agents.train import TrainArgs, train
+    from piezohyd_gym.agents.rl.train import TrainArgs, train
 
     cfg_path = tmp_path / "ppo.yml"
     cfg_path.write_text(yaml.safe_dump({"PiezoHydraulic-v0": {

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from piezohyd_gym.agents.atomic import atomic_open, atomic_write_text
-from piezohyd_gym.agents.benchmark import controller_metrics, default_controllers, main, run_benchmark
-from piezohyd_gym.agents.rollout import Controller, rollout, stratified_ambient
+from piezohyd_gym._atomic import atomic_open, atomic_write_text
+from piezohyd_gym.agents.benchmark.run import controller_metrics, default_controllers, main, run_benchmark
+from piezohyd_gym.agents.evaluation.rollout import Controller, rollout, stratified_ambient
 
 FILES = (
     "benchmark.csv",
@@ -121,8 +121,8 @@ def test_benchmark_loads_sb3_models_with_vecnormalize_and_plots_curves(tmp_path)
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-    from piezohyd_gym.agents.callbacks import write_curve
-    from piezohyd_gym.agents.sb3_models import NormalizedPolicy
+    from piezohyd_gym.agents.rl.callbacks import write_curve
+    from piezohyd_gym.agents.rl.models import NormalizedPolicy
     from piezohyd_gym.envs.sb3_adapter import SB3VecEnvAdapter
 
     models = tmp_path / "models"
@@ -188,7 +188,7 @@ def test_benchmark_cli_retrain_is_wired(tmp_path):
 
 def test_benchmark_set_is_replaced_as_one_set(tmp_path, monkeypatch):
     """An exception between two files leaves the old set intact and no temporary files."""
-    import piezohyd_gym.agents.benchmark as bm
+    import piezohyd_gym.agents.benchmark.run as bm
 
     ctrls = {"hold_0V": ConstantVoltage(0.0)}
     run_benchmark(ctrls, out_dir=tmp_path, quick=True, n_episodes=2)
@@ -218,7 +218,7 @@ def test_benchmark_set_is_replaced_as_one_set(tmp_path, monkeypatch):
 
 def test_benchmark_set_recovers_from_a_kill_between_the_renames(tmp_path):
     """A process killed after moving the old set aside: the next run puts it back first."""
-    from piezohyd_gym.agents.atomic import atomic_dir, recover_dir
+    from piezohyd_gym._atomic import atomic_dir, recover_dir
 
     final = tmp_path / "benchmark"
     with atomic_dir(final) as d:
@@ -232,7 +232,7 @@ def test_benchmark_set_recovers_from_a_kill_between_the_renames(tmp_path):
 def test_sb3_predictions_run_on_one_torch_thread(tmp_path):
     """Bit-reproducible SB3 rows: predict runs on one intra-op thread, restored afterwards."""
     torch = pytest.importorskip("torch")
-    from piezohyd_gym.agents.benchmark import torch_single_thread
+    from piezohyd_gym.agents.benchmark.run import torch_single_thread
 
     seen = []
 
@@ -250,7 +250,7 @@ def test_sb3_predictions_run_on_one_torch_thread(tmp_path):
 
 
 def test_settled_metrics_and_seed_statistics_in_the_tables(tmp_path):
-    from piezohyd_gym.agents.controllers import FeedforwardPI
+    from piezohyd_gym.agents.controllers.classical import FeedforwardPI
     from piezohyd_gym.envs.functional import EnvConfig
 
     ff = FeedforwardPI.from_env_config(EnvConfig(max_episode_steps=200))
@@ -265,7 +265,7 @@ def test_settled_metrics_and_seed_statistics_in_the_tables(tmp_path):
     md = (tmp_path / "benchmark" / "benchmark.md").read_text()
     assert "## Statistics over training seeds" in md and "| hold | 2 |" in md and "feedforward_pi's" in md
     # the ratio column: the seeds' mean settled RMSE over FF + PI's, with its paired interval
-    from piezohyd_gym.agents.benchmark import SETTLE_TIME_S, seed_statistics
+    from piezohyd_gym.agents.benchmark.run import SETTLE_TIME_S, seed_statistics
 
     (st,) = seed_statistics(res.rows, res.rollouts, int(round(SETTLE_TIME_S / EnvConfig().dt)))
     mean_ratio = (by["hold_s0"]["rmse_settled"] + by["hold_s1"]["rmse_settled"]) / 2 / by["feedforward_pi"]["rmse_settled"]
@@ -278,7 +278,7 @@ def test_settled_metrics_and_seed_statistics_in_the_tables(tmp_path):
 
 def test_a_stored_oracle_run_for_other_episodes_is_left_out_with_a_warning(tmp_path):
     """``piezohyd benchmark --seed X`` from the project root: the shipped oracle cache does not cover X."""
-    from piezohyd_gym.agents.oracle import CachedOracle, find_cache
+    from piezohyd_gym.agents.controllers.oracle import CachedOracle, find_cache
     from piezohyd_gym.envs.config import EnvConfig
 
     caches = find_cache(EnvConfig(), Path(__file__).resolve().parents[1] / "results" / "oracle")
@@ -297,7 +297,7 @@ def test_seed_statistics_group_any_number_of_seeds_and_warn_per_model(tmp_path, 
     import json
     import shutil
 
-    from piezohyd_gym.agents.provenance import training_record
+    from piezohyd_gym.agents.rl.provenance import training_record
     from piezohyd_gym.package_data import shipped_models_dir
 
     src, models = shipped_models_dir(), tmp_path / "models"

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import piezohyd_gym as pg
-from piezohyd_gym.cli import build_parser
+from piezohyd_gym.cli.main import build_parser
 from piezohyd_gym.physics.statics import peak_force
 from piezohyd_gym.studies import calibration as cal
 from piezohyd_gym.studies.calibration import (

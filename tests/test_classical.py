@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 import piezohyd_gym  # noqa: F401
-from piezohyd_gym.agents import controllers as ctl
-from piezohyd_gym.agents.controllers import NOMINAL_AMBIENT_PA
+from piezohyd_gym.agents.controllers import classical as ctl
+from piezohyd_gym.agents.evaluation.protocol import Controller
+from piezohyd_gym.agents.controllers.classical import NOMINAL_AMBIENT_PA
 from piezohyd_gym.envs.functional import EnvConfig
 from piezohyd_gym.envs.targets import PulseTrain, pulse_train_samples
 
@@ -142,7 +143,7 @@ def test_new_controllers_are_batched_and_reset_rows_at_episode_start():
     env = gym.make_vec("PiezoHydraulic-v0", num_envs=3, max_episode_steps=50)
     for cls in (ctl.InverseFeedforwardPI, ctl.InverseFeedforwardDOB):
         ctrl = cls(cfg)
-        assert isinstance(ctrl, ctl.Controller)
+        assert isinstance(ctrl, Controller)
         obs, _ = env.reset(seed=1)
         state = None
         for k in range(30):
@@ -169,7 +170,7 @@ def test_shipped_gains_file_has_every_tuned_controller_and_from_env_config_uses_
 
 
 def test_benchmark_runs_every_classical_row(monkeypatch, tmp_path):
-    from piezohyd_gym.agents.benchmark import classical_controllers
+    from piezohyd_gym.agents.benchmark.run import classical_controllers
 
     monkeypatch.chdir(tmp_path)  # no ./results/oracle here: no oracle row
     names = list(classical_controllers(EnvConfig()))
@@ -178,7 +179,7 @@ def test_benchmark_runs_every_classical_row(monkeypatch, tmp_path):
 
 
 def test_tuning_command_runs_a_tiny_study_and_writes_its_file(tmp_path):
-    from piezohyd_gym.agents import tuning
+    from piezohyd_gym.agents.controllers import gains as tuning
 
     out = tmp_path / "gains.toml"
     assert tuning.main(["--controllers", "feedforward_pi", "inverse_ff_dob", "--trials", "2", "--episodes", "2",

@@ -150,7 +150,7 @@ def _corrupt(params, choice, value):
 @pytest.mark.parametrize("choice", [ch.STACK_MODEL, ch.KINEMATICS, ch.BULK_MODULUS_MODEL], ids=lambda c: c.key)
 def test_packing_refuses_an_unknown_choice(choice):
     """No silent default: a value outside the table raises, naming the key and the values."""
-    from piezohyd_gym.physics import fast
+    from piezohyd_gym.physics.compiled import driver as fast
 
     plant = Plant(load_params())
     plant.params = _corrupt(plant.params, choice, "bogus")  # as if validation were bypassed
@@ -160,7 +160,7 @@ def test_packing_refuses_an_unknown_choice(choice):
 
 
 def test_fast_driver_refuses_an_unknown_method():
-    from piezohyd_gym.physics import fast
+    from piezohyd_gym.physics.compiled import driver as fast
 
     plant = Plant(load_params())
     op = plant.operating_point(0.0, n=1)
@@ -172,7 +172,7 @@ def test_fast_driver_refuses_an_unknown_method():
 
 
 def test_kernel_codes_come_from_the_tables():
-    from piezohyd_gym.physics import fast
+    from piezohyd_gym.physics.compiled import driver as fast
 
     assert fast.METHOD_CODES == {m: i for i, m in enumerate(ch.METHOD.values)}
     assert (fast.KIN_FREE_SPHERE, fast.KIN_CLAMPED_CAVITY) == tuple(
@@ -206,7 +206,7 @@ def test_parallel_driver_matches_serial():
     ``PIEZOHYD_PARALLEL_MIN_N``, which the README suggests raising on loaded machines),
     gives bit-identical results to the serial one.  n is not a multiple of the chunk count
     so the chunks have unequal sizes."""
-    from piezohyd_gym.physics import fast
+    from piezohyd_gym.physics.compiled import driver as fast
 
     plant = Plant(load_params())
     n = 4 * fast.get_num_threads() + 37
@@ -228,7 +228,7 @@ def test_parallel_driver_matches_serial():
 
 
 def test_backend_keyword_selects_numpy(monkeypatch):
-    from piezohyd_gym.physics import fast
+    from piezohyd_gym.physics.compiled import driver as fast
 
     plant = Plant(load_params())
     op = plant.operating_point(0.0, n=1)
@@ -258,7 +258,7 @@ def test_environment_variable_selects_backend(value, expected):
         "import numpy as np\n"
         "from piezohyd_gym.simulate import simulate\n"
         "simulate(np.linspace(0, 500, 5), 2e-5)\n"
-        "print('fast' if 'piezohyd_gym.physics.fast' in sys.modules else 'nofast')\n"
+        "print('fast' if 'piezohyd_gym.physics.compiled.driver' in sys.modules else 'nofast')\n"
     )
     env = dict(os.environ, PIEZOHYD_BACKEND=value)
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
@@ -268,7 +268,7 @@ def test_environment_variable_selects_backend(value, expected):
 
 
 def test_nan_propagates_per_row_and_shapes_are_checked():
-    from piezohyd_gym.physics import fast
+    from piezohyd_gym.physics.compiled import driver as fast
 
     plant = Plant(load_params())
     op = plant.operating_point(0.0, n=2)
@@ -286,7 +286,7 @@ def test_nan_propagates_per_row_and_shapes_are_checked():
 def test_zero_pivot_is_reported_as_singular():
     """W = I - c J with J = I / c is exactly zero: the factorization reports it (and
     advance_arrays turns that into numpy.linalg.LinAlgError, as np.linalg.solve)."""
-    from piezohyd_gym.physics import fast
+    from piezohyd_gym.physics.compiled import driver as fast
 
     W = np.empty((6, 6))
     piv = np.empty(6, np.int64)
@@ -303,11 +303,13 @@ def test_numba_caches_are_keyed_on_every_source_compiled_in():
     edit there (a choice code, the TR-BDF2 gamma, a seat regime code) recompiles them."""
     import importlib
 
-    from piezohyd_gym.envs import fused, fused_kernels, fused_layout
-    from piezohyd_gym.physics import fast
+    from piezohyd_gym.envs.compiled import stepper as fused
+    from piezohyd_gym.envs.compiled import kernels as fused_kernels
+    from piezohyd_gym.envs.compiled import layout as fused_layout
+    from piezohyd_gym.physics.compiled import driver as fast
 
-    deps = [importlib.import_module(f"piezohyd_gym.physics.{m}") for m in fast.CACHE_SOURCES]
-    assert {"choices", "integrators", "seat", "fast_batch"} <= set(fast.CACHE_SOURCES)
+    deps = [importlib.import_module(m) for m in fast.CACHE_SOURCES]
+    assert {f"piezohyd_gym.physics.{m}" for m in ("choices", "integrators", "seat", "compiled.batch")} <= set(fast.CACHE_SOURCES)
     own = fast._own_dispatchers()  # fast.py's and the batch kernel's (fast_batch.py inlines fast.py's)
     assert len(own) >= 10
     assert any(d.__name__ == "advance_block" for d in own)

@@ -18,7 +18,8 @@ import pytest
 pytest.importorskip("numba")
 
 from piezohyd_gym.physics import choices as ch  # noqa: E402
-from piezohyd_gym.physics import fast, fast_batch  # noqa: E402
+from piezohyd_gym.physics.compiled import driver as fast
+from piezohyd_gym.physics.compiled import batch as fast_batch
 from piezohyd_gym.physics.core import advance, initial_state  # noqa: E402
 from piezohyd_gym.physics.integrators import STATE_SCALE  # noqa: E402
 from piezohyd_gym.physics.model import Plant, load_params  # noqa: E402

@@ -9,7 +9,7 @@ import pytest
 
 pytest.importorskip("numba")
 
-from piezohyd_gym.physics import fast  # noqa: E402
+from piezohyd_gym.physics.compiled import driver as fast
 from piezohyd_gym.physics.core import initial_state  # noqa: E402
 from piezohyd_gym.physics.integrators import STATE_SCALE  # noqa: E402
 from piezohyd_gym.physics.model import Plant, load_params, rhs_jac  # noqa: E402

@@ -14,7 +14,7 @@ import pytest
 pytest.importorskip("numba")
 
 from piezohyd_gym.envs import functional as F  # noqa: E402
-from piezohyd_gym.envs import fused  # noqa: E402
+from piezohyd_gym.envs.compiled import stepper as fused
 from piezohyd_gym.envs.piezo_env import PiezoHydraulicEnv  # noqa: E402
 from piezohyd_gym.envs.vector_env import PiezoHydraulicVectorEnv  # noqa: E402
 from piezohyd_gym.physics import core  # noqa: E402
@@ -237,9 +237,12 @@ def test_kernel_cache_is_keyed_on_the_physics_sources():
     kernels in, so their cache key must change with fast.py (else stale machine code)."""
     import hashlib
 
-    from piezohyd_gym.envs import fused_layout
-    from piezohyd_gym.physics import (choices, diaphragm, fast as fast_mod, fast_actuator, fast_batch, fluid,
-                                      integrators, model, seat, vmath)
+    from piezohyd_gym.envs.compiled import layout as fused_layout
+    from piezohyd_gym.physics import choices, diaphragm, fluid, integrators, model, seat
+    from piezohyd_gym.physics.compiled import driver as fast_mod
+    from piezohyd_gym.physics.compiled import actuator as fast_actuator
+    from piezohyd_gym.physics.compiled import batch as fast_batch
+    from piezohyd_gym.physics.compiled import vmath
 
     K = fused._kernels()
     h = hashlib.sha256()
@@ -256,7 +259,7 @@ def test_fused_threaded_driver_matches_serial(monkeypatch):
     """The prange driver (unequal chunks) gives the serial driver's bits."""
     from numba import get_num_threads
 
-    from piezohyd_gym.physics import fast as fast_mod
+    from piezohyd_gym.physics.compiled import driver as fast_mod
 
     n = 4 * get_num_threads() + 37
     p = F.make_params(F.EnvConfig.from_kwargs(_kwargs("ferroelectric", "terminations")), n)

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from piezohyd_gym.agents.benchmark import run_benchmark
-from piezohyd_gym.agents.generalization import (
+from piezohyd_gym.agents.benchmark.run import run_benchmark
+from piezohyd_gym.agents.benchmark.generalization import (
     CONDITIONS,
     EPISODES,
     SEED_BLOCK,
@@ -18,8 +18,8 @@ from piezohyd_gym.agents.generalization import (
     sine_targets,
     step_targets,
 )
-from piezohyd_gym.agents.metrics import DEFAULT_EPISODES, DEFAULT_SEED
-from piezohyd_gym.agents.rollout import rollout
+from piezohyd_gym.agents.evaluation.metrics import DEFAULT_EPISODES, DEFAULT_SEED
+from piezohyd_gym.agents.evaluation.rollout import rollout
 from piezohyd_gym.envs.config import EnvConfig, observation_bounds
 
 from test_benchmark import ConstantVoltage
@@ -60,7 +60,7 @@ def test_user_targets_are_openings_and_reach_the_env(fn):
 
 
 def test_unknown_keyword_skips_the_condition_and_the_oracle_is_na():
-    from piezohyd_gym.agents.oracle import CachedOracle, find_cache
+    from piezohyd_gym.agents.controllers.oracle import CachedOracle, find_cache
 
     caches = find_cache(EnvConfig(), Path(__file__).resolve().parents[1] / "results" / "oracle")
     assert caches
@@ -108,7 +108,7 @@ def test_benchmark_writes_the_generalization_table(tmp_path):
 
 
 def test_a_non_default_generalization_flag_is_in_the_regenerating_command():
-    from piezohyd_gym.agents.benchmark import _command, add_benchmark_arguments
+    from piezohyd_gym.agents.benchmark.run import _command, add_benchmark_arguments
     import argparse
 
     p = argparse.ArgumentParser()

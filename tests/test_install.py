@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 import piezohyd_gym
-from piezohyd_gym import cli
+from piezohyd_gym.cli import main as cli
 from piezohyd_gym.package_data import shipped_config, shipped_curves_dir, shipped_models_dir
 
 REPO = Path(__file__).resolve().parents[1]
@@ -23,10 +23,10 @@ REPO = Path(__file__).resolve().parents[1]
 
 def test_one_top_level_import_name():
     """agents/ is installed as piezohyd_gym.agents: importing it never needs a top-level 'agents'."""
-    import piezohyd_gym.agents.benchmark as bm
+    import piezohyd_gym.agents.benchmark.run as bm
 
-    assert bm.__name__ == "piezohyd_gym.agents.benchmark"
-    assert Path(bm.__file__).resolve() == REPO / "agents" / "benchmark.py"
+    assert bm.__name__ == "piezohyd_gym.agents.benchmark.run"
+    assert Path(bm.__file__).resolve() == REPO / "agents" / "benchmark" / "run.py"
     top = [line.split(".")[0] for line in _wheel_packages()]
     assert set(top) == {"piezohyd_gym"}
 
@@ -87,7 +87,7 @@ def test_rl_commands_without_the_rl_extra_say_so_and_exit_2(tmp_path):
     """With stable_baselines3 unimportable, ``piezohyd train`` prints one line and exits 2."""
     code = (
         "import sys; sys.modules['stable_baselines3'] = None\n"
-        "from piezohyd_gym.cli import main\n"
+        "from piezohyd_gym.cli.main import main\n"
         "sys.exit(main(sys.argv[1:]))\n"
     )
     for args in (["train", "--algo", "ppo"], ["benchmark", "--quick"]):
@@ -104,7 +104,7 @@ def test_rl_commands_without_the_rl_extra_say_so_and_exit_2(tmp_path):
 def test_benchmark_of_classical_controllers_needs_no_rl_extra(tmp_path):
     code = (
         "import sys; sys.modules['stable_baselines3'] = None\n"
-        "from piezohyd_gym.cli import main\n"
+        "from piezohyd_gym.cli.main import main\n"
         "sys.exit(main(['benchmark', '--quick', '--no-models', '--episodes', '2']))\n"
     )
     r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True)

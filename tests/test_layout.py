@@ -63,7 +63,7 @@ def _is_package_init(m: str, g: dict[str, set[str]]) -> bool:
 
 def test_no_library_module_imports_a_study():
     g = _graph()
-    library = [m for m in g if not m.startswith("piezohyd_gym.studies") and m != "piezohyd_gym.cli"]
+    library = [m for m in g if not m.startswith("piezohyd_gym.studies") and not m.startswith("piezohyd_gym.cli")]
     bad = {m: sorted(x for x in g[m] if x.startswith("piezohyd_gym.studies")) for m in library}
     assert not {m: v for m, v in bad.items() if v}
 

@@ -21,7 +21,7 @@ from gymnasium.utils import seeding
 import piezohyd_gym as pg
 from piezohyd_gym.envs import functional as F
 from piezohyd_gym.envs.config import EnvConfig
-from piezohyd_gym.envs.fused import FunctionalStepper
+from piezohyd_gym.envs.compiled.stepper import FunctionalStepper
 from piezohyd_gym.physics import choices as ch
 from piezohyd_gym.physics import core
 from piezohyd_gym.physics import diaphragm as dia
@@ -126,7 +126,7 @@ def test_fingerprints_of_trained_models_and_caches_keep_the_earlier_model(name):
     """The agents' records and the oracle's cache hash the parameter set: without the option
     (either length) it hashes as before the option existed (the shipped models still match,
     tests/test_shipped_models.py); with it, the option and the length count."""
-    from piezohyd_gym.agents.provenance import params_fingerprint
+    from piezohyd_gym.agents.rl.provenance import params_fingerprint
 
     p = pg.load_params(name)
     before = repr(p).replace(", nozzle_inertance='none', orifice_length_m=0.004", "")
@@ -389,7 +389,7 @@ def test_numba_backend_refuses_the_slug_plant_by_name():
 
 def test_compiled_kernels_refuse_the_slug_plant_by_name():
     pytest.importorskip("numba")
-    from piezohyd_gym.physics import fast
+    from piezohyd_gym.physics.compiled import driver as fast
 
     with pytest.raises(ValueError) as err:
         fast.pack(Plant(SLUG))

@@ -6,7 +6,7 @@ import pytest
 
 pytest.importorskip("numba")
 
-from piezohyd_gym.envs import fused  # noqa: E402
+from piezohyd_gym.envs.compiled import stepper as fused
 from piezohyd_gym.envs.vector_env import PiezoHydraulicVectorEnv  # noqa: E402
 from piezohyd_gym.physics import core  # noqa: E402
 from piezohyd_gym.studies import perf  # noqa: E402

@@ -17,7 +17,7 @@ from importlib import resources
 
 import pytest
 
-from piezohyd_gym.agents.provenance import ENV_RECORD_KEYS, env_config_mismatch, training_record
+from piezohyd_gym.agents.rl.provenance import ENV_RECORD_KEYS, env_config_mismatch, training_record
 
 MODELS = "piezohyd_gym.models"
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from piezohyd_gym.agents.stats import (
+from piezohyd_gym.agents.evaluation.stats import (
     iqm,
     paired_rmse_ratio,
     probability_of_improvement,

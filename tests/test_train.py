@@ -13,10 +13,10 @@ pytest.importorskip("yaml")
 
 from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 
-from piezohyd_gym.agents.callbacks import latest_checkpoint, read_curve, write_curve  # noqa: E402
-from piezohyd_gym.agents.hyperparams import load_algo_config, parse_dict_expr  # noqa: E402
-from piezohyd_gym.agents.sb3_models import load_sb3_controller, vecnormalize_path  # noqa: E402
-from piezohyd_gym.agents.train import TrainArgs, train  # noqa: E402
+from piezohyd_gym.agents.rl.callbacks import latest_checkpoint, read_curve, write_curve  # noqa: E402
+from piezohyd_gym.agents.rl.zoo_config import load_algo_config, parse_dict_expr  # noqa: E402
+from piezohyd_gym.agents.rl.models import load_sb3_controller, vecnormalize_path  # noqa: E402
+from piezohyd_gym.agents.rl.train import TrainArgs, train  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SHORT_ENV = {"max_episode_steps": 100}
@@ -120,7 +120,7 @@ def test_smoke_training_saves_reloads_and_predicts(tmp_path):
     meta = json.loads(a.model_out.with_suffix(".json").read_text())
     assert meta["algo"] == "ppo" and meta["num_timesteps"] == res.num_timesteps
     # provenance: the resolved env config matches what the current code builds, and the run's machine/code
-    from piezohyd_gym.agents.provenance import env_config_mismatch
+    from piezohyd_gym.agents.rl.provenance import env_config_mismatch
     from piezohyd_gym.envs.config import EnvConfig
 
     assert set(meta["env_config"]) == set(EnvConfig.field_names())
@@ -251,7 +251,7 @@ def test_no_resume_starts_from_scratch(tmp_path):
     ],
 )
 def test_env_kwarg_values_are_read_like_python(text, expected):
-    from piezohyd_gym.agents.train import parse_env_kwarg
+    from piezohyd_gym.agents.rl.train import parse_env_kwarg
 
     got = parse_env_kwarg(text)
     assert got == expected and type(got[1]) is type(expected[1])
@@ -260,7 +260,7 @@ def test_env_kwarg_values_are_read_like_python(text, expected):
 def test_env_kwarg_errors_name_the_keyword():
     import argparse
 
-    from piezohyd_gym.agents.train import EnvKwargError, check_env_kwargs, parse_env_kwarg
+    from piezohyd_gym.agents.rl.train import EnvKwargError, check_env_kwargs, parse_env_kwarg
     from piezohyd_gym.envs.functional import EnvConfig
 
     with pytest.raises(argparse.ArgumentTypeError) as e:
@@ -297,7 +297,7 @@ def test_env_kwarg_errors_name_the_keyword():
 
 
 def test_train_cli_reports_a_bad_env_kwarg_before_training(tmp_path, capsys):
-    from piezohyd_gym.cli import build_parser, main
+    from piezohyd_gym.cli.main import build_parser, main
 
     run = tmp_path / "run"
     argv = ["train", "--log-dir", str(run), "--results", str(tmp_path / "res"), "--no-progress-bar",
@@ -308,7 +308,7 @@ def test_train_cli_reports_a_bad_env_kwarg_before_training(tmp_path, capsys):
         "-101325.0 Pa (vacuum), got -500000.0\n"
     )
     assert not run.exists()  # nothing started
-    from piezohyd_gym.agents.train import args_from_namespace
+    from piezohyd_gym.agents.rl.train import args_from_namespace
 
     ns = build_parser().parse_args(["train", "--env-kwarg", "ambient_pressure=1.0e5", "--env-kwarg", "observe_ambient=True"])
     assert args_from_namespace(ns).env_kwargs == {"ambient_pressure": 100000.0, "observe_ambient": True}

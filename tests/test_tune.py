@@ -21,9 +21,9 @@ optuna = pytest.importorskip("optuna")
 
 from optuna.trial import TrialState  # noqa: E402
 
-from piezohyd_gym.agents import hpo  # noqa: E402
-from piezohyd_gym.agents.hpo import SeedsSpec, TuneSpec, load_search_space, parse_seeds  # noqa: E402
-from piezohyd_gym.agents.train import TrainArgs, train  # noqa: E402
+from piezohyd_gym.agents.hpo import tune as hpo
+from piezohyd_gym.agents.hpo.tune import SeedsSpec, TuneSpec, load_search_space, parse_seeds  # noqa: E402
+from piezohyd_gym.agents.rl.train import TrainArgs, train  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -212,7 +212,7 @@ def test_claim_rules_earlier_trials_win(tmp_path):
 
 # --------------------------------------------------------------------------- search
 def test_two_workers_finish_n_trials_and_the_best_config_trains(space_dir):
-    from piezohyd_gym.cli import main
+    from piezohyd_gym.cli.main import main
 
     assert main(_cli_tune(space_dir, 4, "--jobs", "2", "--env-kwarg", "max_episode_steps=160")) == 0
     study = _study(space_dir)
@@ -259,7 +259,7 @@ def test_a_pruned_trial_stops_early(space_dir):
     out = hpo.tune(_spec(space_dir, n_trials=1, total_timesteps=1024, n_evaluations=4), pruner=_AlwaysPrune())
     (t,) = _study(space_dir).get_trials()
     assert t.state == TrialState.PRUNED and list(t.intermediate_values) == [256]
-    from piezohyd_gym.agents.callbacks import read_curve
+    from piezohyd_gym.agents.rl.callbacks import read_curve
 
     curve = read_curve(Path(t.user_attrs["run_dir"]) / "learning_curve.csv")
     assert [r["timesteps"] for r in curve] == [0, 256]  # stopped at its first report, far from 1024
@@ -311,7 +311,7 @@ def _seeds_argv(d: Path, seeds: str, *extra: str) -> list[str]:
 
 
 def test_seeds_are_claimed_exclusively_by_two_workers(space_dir, monkeypatch):
-    from piezohyd_gym.cli import main
+    from piezohyd_gym.cli.main import main
 
     monkeypatch.chdir(space_dir)  # runs/ppo_s<seed> of the current folder
     assert main(_seeds_argv(space_dir, "0-3", "--jobs", "2")) == 0
@@ -372,12 +372,12 @@ def test_a_dead_workers_seed_is_reclaimed_and_resumes_from_its_checkpoint(space_
 def test_tune_without_optuna_says_so_and_seed_options_need_seeds(tmp_path, capsys):
     import subprocess
 
-    code = "import sys; sys.modules['optuna'] = None\nfrom piezohyd_gym.cli import main\nsys.exit(main(sys.argv[1:]))\n"
+    code = "import sys; sys.modules['optuna'] = None\nfrom piezohyd_gym.cli.main import main\nsys.exit(main(sys.argv[1:]))\n"
     r = subprocess.run([sys.executable, "-c", code, "tune", "--n-trials", "1"], cwd=tmp_path, capture_output=True,
                        text=True, env={**os.environ, "PYTHONWARNINGS": "ignore"})
     assert r.returncode == 2 and r.stderr.strip() == (
         'piezohyd tune needs the [rl] extra (missing: optuna): pip install "piezohyd-gym[rl]"')
-    from piezohyd_gym.cli import main
+    from piezohyd_gym.cli.main import main
 
     assert main(["train", "--jobs", "2"]) == 2
     assert capsys.readouterr().err == "piezohyd train: error: --jobs needs --seeds\n"
@@ -392,7 +392,7 @@ def test_tune_without_optuna_says_so_and_seed_options_need_seeds(tmp_path, capsy
 
 
 def test_best_config_header_names_the_base_without_a_machine_path(tmp_path, monkeypatch):
-    from piezohyd_gym.agents.hpo import _display_path
+    from piezohyd_gym.agents.hpo.tune import _display_path
     from piezohyd_gym.package_data import shipped_config
 
     monkeypatch.chdir(tmp_path)
@@ -443,7 +443,7 @@ def test_trial_seeds_value_is_the_mean_of_seeds_that_train_as_they_would_alone(s
 def test_trial_seeds_prune_on_their_mean_and_a_study_keeps_its_number_of_seeds(space_dir, capsys):
     import statistics
 
-    from piezohyd_gym.cli import main
+    from piezohyd_gym.cli.main import main
 
     class Recording(optuna.pruners.BasePruner):
         def __init__(self):
@@ -460,7 +460,7 @@ def test_trial_seeds_prune_on_their_mean_and_a_study_keeps_its_number_of_seeds(s
     run = Path(t.user_attrs["run_dir"])
     at_256 = [_reports(run / f"seed_{s}" / "reports.csv")[256] for s in (0, 1)]
     assert pruner.seen == [{256: statistics.fmean(at_256)}]  # one decision, on the mean
-    from piezohyd_gym.agents.callbacks import read_curve
+    from piezohyd_gym.agents.rl.callbacks import read_curve
 
     for s in (0, 1):  # both seeds stopped there, far from 1024, and their checkpoints are gone
         assert [r["timesteps"] for r in read_curve(run / f"seed_{s}" / "learning_curve.csv")] == [0, 256]
@@ -513,7 +513,7 @@ def test_a_killed_trial_of_two_seeds_resumes_each_seed_from_its_checkpoint(space
 @pytest.mark.parametrize("raises", [False, True])
 def test_time_in_the_eval_hook_is_not_training_wall_time(tmp_path, monkeypatch, raises):
     """A seed of a multi-seed trial waits in its hook for the others: its wall_time_s leaves that out."""
-    from piezohyd_gym.agents import callbacks
+    from piezohyd_gym.agents.rl import callbacks
 
     clock = [1000.0]
     monkeypatch.setattr(callbacks.time, "perf_counter", lambda: clock[0])
@@ -539,7 +539,7 @@ def test_time_in_the_eval_hook_is_not_training_wall_time(tmp_path, monkeypatch, 
 def test_lockstep_resumes_the_run_furthest_behind_and_stops_the_others_on_an_error(monkeypatch):
     from types import SimpleNamespace
 
-    from piezohyd_gym.agents import train as train_module
+    from piezohyd_gym.agents.rl import train as train_module
 
     order, ended = [], []
 

@@ -14,7 +14,7 @@ pytest.importorskip("numba")
 
 from numba import njit  # noqa: E402
 
-from piezohyd_gym.physics import vmath  # noqa: E402
+from piezohyd_gym.physics.compiled import vmath
 
 
 def _lanes(core):

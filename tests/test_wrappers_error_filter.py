@@ -119,9 +119,9 @@ def test_it_filters_what_the_agent_observes_after_sensor_noise():
 def test_a_model_trained_through_the_filter_is_rolled_out_through_it(tmp_path):
     pytest.importorskip("stable_baselines3")
     pytest.importorskip("yaml")
-    from piezohyd_gym.agents.rollout import rollout
-    from piezohyd_gym.agents.sb3_models import load_sb3_controller
-    from piezohyd_gym.agents.train import TrainArgs, train
+    from piezohyd_gym.agents.evaluation.rollout import rollout
+    from piezohyd_gym.agents.rl.models import load_sb3_controller
+    from piezohyd_gym.agents.rl.train import TrainArgs, train
 
     cfg = tmp_path / "filtered.yml"
     cfg.write_text(
@@ -155,7 +155,7 @@ PiezoHydraulic-v0:
     assert np.isfinite(ro.rmse())
 
     # the benchmark loads it: the shape check goes through the model's own wrappers
-    from piezohyd_gym.agents.benchmark import sb3_controllers
+    from piezohyd_gym.agents.benchmark.run import sb3_controllers
 
     loaded = sb3_controllers(tmp_path, {"max_episode_steps": 40})
     assert list(loaded) == ["ppo_s1"]
@@ -166,7 +166,7 @@ PiezoHydraulic-v0:
         sb3_controllers(tmp_path, {"max_episode_steps": 40, "n_preview": 4})
 
     # and so does the generalization table: it runs where the wrapped shapes agree, n/a where not
-    from piezohyd_gym.agents.generalization import Condition, run_generalization
+    from piezohyd_gym.agents.benchmark.generalization import Condition, run_generalization
 
     conds = [Condition("same", "defaults", 29_300), Condition("short_preview", "4 preview samples", 29_400, {"n_preview": 4})]
     res = run_generalization({"ppo_s1": ctrl}, conds, episodes=2, base_env_kwargs={"max_episode_steps": 120})  # > 2 ms

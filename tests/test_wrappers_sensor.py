@@ -111,7 +111,7 @@ def test_delay_is_gymnasiums_and_refuses_a_bad_delay():
 
 
 def test_a_list_of_wrappers_with_kwargs_is_an_env_wrapper_of_piezohyd_train():
-    from piezohyd_gym.agents.hyperparams import vector_env_wrapper
+    from piezohyd_gym.agents.rl.zoo_config import vector_env_wrapper
 
     spec = [
         "piezohyd_gym.wrappers.AbsoluteVoltage",
@@ -131,8 +131,8 @@ def test_a_list_of_wrappers_with_kwargs_is_an_env_wrapper_of_piezohyd_train():
 def test_piezohyd_train_runs_with_a_list_of_sensor_wrappers(tmp_path):
     pytest.importorskip("stable_baselines3")
     pytest.importorskip("yaml")
-    from piezohyd_gym.agents.sb3_models import load_sb3_controller
-    from piezohyd_gym.agents.train import TrainArgs, train
+    from piezohyd_gym.agents.rl.models import load_sb3_controller
+    from piezohyd_gym.agents.rl.train import TrainArgs, train
 
     cfg = tmp_path / "noisy.yml"
     cfg.write_text(

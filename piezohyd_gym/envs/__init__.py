@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from .config import DEFAULT_DT, DEFAULT_MAX_EPISODE_STEPS, DEFAULT_SUBSTEPS, EnvConfig
-from .piezo_env import PiezoHydraulicEnv
-from .vector_env import PiezoHydraulicVectorEnv
+from piezohyd_gym.envs.config import DEFAULT_DT, DEFAULT_MAX_EPISODE_STEPS, DEFAULT_SUBSTEPS, EnvConfig
+from piezohyd_gym.envs.piezo_env import PiezoHydraulicEnv
+from piezohyd_gym.envs.vector_env import PiezoHydraulicVectorEnv
 
 __all__ = [
     "ENV_ID",

@@ -25,12 +25,12 @@ from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
-from ..physics.integrators import METHODS
-from ..physics.model import load_params
-from ..physics.params import ActuatorParams
-from . import targets as tg
-from .randomization import make_randomization
-from .valve import DEFAULT_JET_DIAMETER_M, DEFAULT_SEAT_GAP_M
+from piezohyd_gym.physics.integrators import METHODS
+from piezohyd_gym.physics.model import load_params
+from piezohyd_gym.physics.params import ActuatorParams
+from piezohyd_gym.envs import targets as tg
+from piezohyd_gym.envs.randomization import make_randomization
+from piezohyd_gym.envs.valve import DEFAULT_JET_DIAMETER_M, DEFAULT_SEAT_GAP_M
 
 __all__ = [
     "DEFAULT_DT",

@@ -50,14 +50,14 @@ from gymnasium import spaces
 from gymnasium.experimental.functional import FuncEnv
 from gymnasium.vector.utils import batch_space
 
-from ..checks import require_finite
-from ..physics import diaphragm as dia
-from ..physics.core import CoreState, advance, initial_state
-from ..physics.bounds import STATE_BOUNDS, displacement_at_stretch
-from ..physics.model import P1, P2, X1, X2, OperatingPoint, Plant, get_plant
-from ..physics.variation import VARIED, Variation, check_value
-from . import targets as tg
-from .config import (  # noqa: F401  (re-exported: the names used to live here)
+from piezohyd_gym.checks import require_finite
+from piezohyd_gym.physics import diaphragm as dia
+from piezohyd_gym.physics.core import CoreState, advance, initial_state
+from piezohyd_gym.physics.bounds import STATE_BOUNDS, displacement_at_stretch
+from piezohyd_gym.physics.model import P1, P2, X1, X2, OperatingPoint, Plant, get_plant
+from piezohyd_gym.physics.variation import VARIED, Variation, check_value
+from piezohyd_gym.envs import targets as tg
+from piezohyd_gym.envs.config import (  # noqa: F401  (re-exported: the names used to live here)
     AMBIENT_SCALE_PA,
     DEFAULT_DT,
     DEFAULT_MAX_EPISODE_STEPS,
@@ -75,7 +75,7 @@ from .config import (  # noqa: F401  (re-exported: the names used to live here)
     observation_bounds,
     observation_names,
 )
-from .valve import valve_opening
+from piezohyd_gym.envs.valve import valve_opening
 
 __all__ = [
     # re-exported from .config
@@ -352,7 +352,7 @@ def make_seat(cfg: EnvConfig):
     """The physics' valve seat of ``cfg`` (``None`` with ``seat_contact=False``)."""
     if not cfg.seat_contact:
         return None
-    from ..physics.seat import SeatParams
+    from piezohyd_gym.physics.seat import SeatParams
 
     return SeatParams(gap_m=cfg.seat_gap_m, jet_diameter_m=cfg.jet_diameter_m)
 

@@ -9,11 +9,11 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 
-from . import functional as F
-from .fused import make_stepper
-from .fused import scalar_info as _scalar_info
-from .config import EnvConfig, observation_names
-from .render import RENDER_FPS, RENDER_HISTORY, RENDER_MODES, Renderer, TraceHistory
+from piezohyd_gym.envs import functional as F
+from piezohyd_gym.envs.compiled.stepper import make_stepper
+from piezohyd_gym.envs.compiled.stepper import scalar_info as _scalar_info
+from piezohyd_gym.envs.config import EnvConfig, observation_names
+from piezohyd_gym.envs.render import RENDER_FPS, RENDER_HISTORY, RENDER_MODES, Renderer, TraceHistory
 
 __all__ = ["PiezoHydraulicEnv"]
 
@@ -39,7 +39,7 @@ class PiezoHydraulicEnv(gym.Env):
     Gymnasium's ``FuncEnv``), the same functions the native vector env calls with
     ``N = num_envs``.  On the numba backend (and without rendering) a step is one compiled
     call that gives the functional step's results bit for bit
-    (:mod:`piezohyd_gym.envs.fused`; ``PIEZOHYD_FUSED=0`` uses the functions themselves).
+    (:mod:`piezohyd_gym.envs.compiled.stepper`; ``PIEZOHYD_FUSED=0`` uses the functions themselves).
 
     The **valve** (:mod:`piezohyd_gym.envs.valve`) is normally open:
     ``opening = clip(4 (seat_gap_m - displacement) / jet_diameter_m, 0, 1)`` with the

@@ -59,8 +59,8 @@ from typing import Any, Iterator, Mapping
 
 import numpy as np
 
-from ..physics.variation import VARIED
-from .valve import DEFAULT_SEAT_GAP_M
+from piezohyd_gym.physics.variation import VARIED
+from piezohyd_gym.envs.valve import DEFAULT_SEAT_GAP_M
 
 __all__ = ["DISTRIBUTIONS", "PRESETS", "Dist", "Randomization", "parse_spec", "preset", "make_randomization"]
 

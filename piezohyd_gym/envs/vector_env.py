@@ -11,10 +11,10 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from . import functional as F
-from .fused import make_stepper
-from .config import EnvConfig, observation_names
-from .render import RENDER_FPS, RENDER_HISTORY, RENDER_MODES, Renderer, TraceHistory
+from piezohyd_gym.envs import functional as F
+from piezohyd_gym.envs.compiled.stepper import make_stepper
+from piezohyd_gym.envs.config import EnvConfig, observation_names
+from piezohyd_gym.envs.render import RENDER_FPS, RENDER_HISTORY, RENDER_MODES, Renderer, TraceHistory
 
 __all__ = ["PiezoHydraulicVectorEnv"]
 
@@ -53,7 +53,7 @@ class PiezoHydraulicVectorEnv(VectorEnv):
     :mod:`piezohyd_gym.envs.functional`, here with ``N = num_envs``, so one
     :func:`~piezohyd_gym.physics.core.advance` call steps every actuator (on the numba
     backend without rendering: one compiled call for the whole step,
-    :mod:`piezohyd_gym.envs.fused`, the same results bit for bit).
+    :mod:`piezohyd_gym.envs.compiled.stepper`, the same results bit for bit).
     ``gymnasium.make_vec("PiezoHydraulic-v0", num_envs=N, **kwargs)`` returns this class.
 
     ## Action Space

@@ -5,7 +5,7 @@ seat) and :class:`~piezohyd_gym.physics.variation.Variation` /
 :func:`~piezohyd_gym.physics.variation.make_variation` (per-actuator plant variation).
 """
 
-from .seat import SeatParams
-from .variation import VARIED, Variation, make_variation
+from piezohyd_gym.physics.seat import SeatParams
+from piezohyd_gym.physics.variation import VARIED, Variation, make_variation
 
 __all__ = ["SeatParams", "VARIED", "Variation", "make_variation"]

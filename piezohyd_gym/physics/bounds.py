@@ -45,9 +45,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import diaphragm as dia
-from .model import P1, P2, X1, X2, OperatingPoint, Plant
-from .params import ActuatorParams
+from piezohyd_gym.physics import diaphragm as dia
+from piezohyd_gym.physics.model import P1, P2, X1, X2, OperatingPoint, Plant
+from piezohyd_gym.physics.params import ActuatorParams
 
 __all__ = [
     "MIN_FIELD_V_PER_M",

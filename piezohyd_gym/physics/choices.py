@@ -7,7 +7,7 @@ order, what each value means, and where it is set.  Everything else reads these 
   ``ValueError("[diaphragm] kinematics must be one of ('free_sphere', 'clamped_cavity'),
   got 'hinged'")``;
 * the NumPy dispatch sites (:meth:`Choice.pick` insists on one implementation per value);
-* the numba packing (:mod:`~piezohyd_gym.physics.fast`): the integer code of a value is
+* the numba packing (:mod:`~piezohyd_gym.physics.compiled.driver`): the integer code of a value is
   its position in the table (:meth:`Choice.code`), an unknown value raises;
 * the tests, which run every combination of the tables (``tests/test_fast.py``).
 

@@ -11,7 +11,7 @@ actuator one sample ``dt`` forward to new voltages, in ``substeps`` integrator s
 
 Pure functions: nothing is modified in place, a new state is returned.
 
-Backends: the NumPy code here is the reference; :mod:`~piezohyd_gym.physics.fast` is a
+Backends: the NumPy code here is the reference; :mod:`~piezohyd_gym.physics.compiled.driver` is a
 compiled (numba) version of the same numerics (they differ by rounding only, ~1e-10
 relative).  The module default :data:`BACKEND` is ``"auto"`` (numba if it is installed, else NumPy), overridden by the
 environment variable ``PIEZOHYD_BACKEND=numpy|numba|auto`` at import and per call by
@@ -32,12 +32,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .choices import BACKEND as _BACKEND_CHOICE
-from .choices import METHOD
-from .integrators import step
-from .model import NX, V2, X2, OperatingPoint, Plant, rhs
-from .seat import FREE, FULL, NO_BAND_M, RAMP, contact_regime
-from .stack import field_from_voltage, linear_force
+from piezohyd_gym.physics.choices import BACKEND as _BACKEND_CHOICE
+from piezohyd_gym.physics.choices import METHOD
+from piezohyd_gym.physics.integrators import step
+from piezohyd_gym.physics.model import NX, V2, X2, OperatingPoint, Plant, rhs
+from piezohyd_gym.physics.seat import FREE, FULL, NO_BAND_M, RAMP, contact_regime
+from piezohyd_gym.physics.stack import field_from_voltage, linear_force
 
 __all__ = ["CoreState", "initial_state", "advance", "stack_force", "BACKEND", "BACKENDS", "resolve_backend"]
 
@@ -51,7 +51,7 @@ try:
     _HAVE_NUMBA = importlib.util.find_spec("numba") is not None
 except (ImportError, ValueError):  # pragma: no cover - broken installation
     _HAVE_NUMBA = False
-_fast = None  # piezohyd_gym.physics.fast, imported on first use (numba start-up ~0.5 s)
+_fast = None  # piezohyd_gym.physics.compiled.driver, imported on first use (numba start-up ~0.5 s)
 
 
 #: the once-per-process warnings already given ("slow_path", "inertance")
@@ -119,7 +119,7 @@ def _fast_module(strict: bool):
     global _fast, _HAVE_NUMBA
     if _fast is None:
         try:
-            from . import fast
+            from piezohyd_gym.physics.compiled import driver as fast
         except ImportError:
             if strict:
                 raise

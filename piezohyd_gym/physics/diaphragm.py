@@ -28,8 +28,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .choices import KINEMATICS
-from .params import DiaphragmParams
+from piezohyd_gym.physics.choices import KINEMATICS
+from piezohyd_gym.physics.params import DiaphragmParams
 
 __all__ = [
     "ogden_g",

@@ -44,8 +44,8 @@ import math
 
 import numpy as np
 
-from .choices import BULK_MODULUS_MODEL, NOZZLE_INERTANCE
-from .params import FluidParams, nozzle_loss_factor
+from piezohyd_gym.physics.choices import BULK_MODULUS_MODEL, NOZZLE_INERTANCE
+from piezohyd_gym.physics.params import FluidParams, nozzle_loss_factor
 
 __all__ = [
     "MIN_ABS_PRESSURE_PA",

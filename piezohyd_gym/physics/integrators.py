@@ -27,8 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .choices import METHOD
-from .model import NX, NX_INERTANCE, V1, OperatingPoint, Plant, rhs, rhs_jac
+from piezohyd_gym.physics.choices import METHOD
+from piezohyd_gym.physics.model import NX, NX_INERTANCE, V1, OperatingPoint, Plant, rhs, rhs_jac
 
 __all__ = ["METHODS", "step", "STATE_SCALE", "NOZZLE_FLOW_SCALE", "state_scale"]
 

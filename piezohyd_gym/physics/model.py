@@ -41,14 +41,14 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from . import diaphragm as dia
-from . import fluid as fl
-from .choices import BIAS_MODE, NOZZLE_INERTANCE, STACK_MODEL
-from .params import ActuatorParams, read_params_and_source
-from .stack import HEMGrid, hem_grid
-from . import seat as seat_mod
-from .seat import SeatParams
-from .variation import DEFAULT_SEAT_GAP_M, Variation, make_variation
+from piezohyd_gym.physics import diaphragm as dia
+from piezohyd_gym.physics import fluid as fl
+from piezohyd_gym.physics.choices import BIAS_MODE, NOZZLE_INERTANCE, STACK_MODEL
+from piezohyd_gym.physics.params import ActuatorParams, read_params_and_source
+from piezohyd_gym.physics.stack import HEMGrid, hem_grid
+from piezohyd_gym.physics import seat as seat_mod
+from piezohyd_gym.physics.seat import SeatParams
+from piezohyd_gym.physics.variation import DEFAULT_SEAT_GAP_M, Variation, make_variation
 
 __all__ = ["Plant", "get_plant", "load_params", "OperatingPoint", "X1", "V1", "P1", "P2", "X2", "V2", "MN", "NX",
            "NX_INERTANCE", "rhs", "rhs_jac"]

@@ -44,8 +44,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, ClassVar
 
-from . import choices as ch
-from .choices import Choice
+from piezohyd_gym.physics import choices as ch
+from piezohyd_gym.physics.choices import Choice
 
 __all__ = [
     "StackParams",

@@ -93,7 +93,7 @@ non-finite is refused (refined) in both backends.
 
 All force routines return the force and its exact derivatives by ``x2`` and ``v2`` (for
 the Jacobian of :func:`~piezohyd_gym.physics.model.rhs_jac`; the numba twin in
-:mod:`~piezohyd_gym.physics.fast` follows them operation by operation).
+:mod:`~piezohyd_gym.physics.compiled.driver` follows them operation by operation).
 """
 
 from __future__ import annotations
@@ -103,7 +103,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .variation import DEFAULT_SEAT_GAP_M
+from piezohyd_gym.physics.variation import DEFAULT_SEAT_GAP_M
 
 __all__ = ["SeatParams", "seat_area", "supply_force", "contact_force", "rest_force", "seat_terms",
            "contact_regime", "FREE", "RAMP", "FULL", "CLIPPED"]

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import erfc
 
-from .params import HysteresisParams, StackParams
+from piezohyd_gym.physics.params import HysteresisParams, StackParams
 
 __all__ = ["HEMGrid", "hem_grid", "linear_force", "field_from_voltage"]
 

@@ -13,12 +13,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import diaphragm as dia
-from . import fluid as fl
-from .choices import STACK_MODEL
-from .model import get_plant, rest_pressure
-from .params import ActuatorParams
-from .stack import field_from_voltage, hem_grid
+from piezohyd_gym.physics import diaphragm as dia
+from piezohyd_gym.physics import fluid as fl
+from piezohyd_gym.physics.choices import STACK_MODEL
+from piezohyd_gym.physics.model import get_plant, rest_pressure
+from piezohyd_gym.physics.params import ActuatorParams
+from piezohyd_gym.physics.stack import field_from_voltage, hem_grid
 
 __all__ = ["stack_loop", "loop_width", "peak_force", "rest_point", "quasi_static_peaks"]
 

@@ -37,11 +37,11 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from ..physics.core import advance, initial_state, stack_force
-from ..physics.integrators import METHODS, state_scale
-from ..physics.model import V2, X2, rhs_jac
-from ..physics.model import get_plant
-from ..physics.seat import SeatParams
+from piezohyd_gym.physics.core import advance, initial_state, stack_force
+from piezohyd_gym.physics.integrators import METHODS, state_scale
+from piezohyd_gym.physics.model import V2, X2, rhs_jac
+from piezohyd_gym.physics.model import get_plant
+from piezohyd_gym.physics.seat import SeatParams
 
 __all__ = ["reference_run", "integrator_run", "case_voltage", "accuracy_study", "ENV_DT", "CASES",
            "contact_reference_run", "contact_integrator_run", "contact_metrics", "contact_case", "contact_voltage",

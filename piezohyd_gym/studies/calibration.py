@@ -36,10 +36,10 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares, minimize
 
-from ..physics.model import load_params
-from ..physics.params import ActuatorParams, save_params
-from ..physics.statics import loop_width, peak_force, quasi_static_peaks
-from ..simulate import simulate
+from piezohyd_gym.physics.model import load_params
+from piezohyd_gym.physics.params import ActuatorParams, save_params
+from piezohyd_gym.physics.statics import loop_width, peak_force, quasi_static_peaks
+from piezohyd_gym.simulate import simulate
 
 __all__ = ["Table2", "load_table2", "fit_stack", "quasi_static_peaks", "calibrate", "peak_response",
            "fit_hydraulics", "fake_tables", "leave_one_out", "calibration_check"]
@@ -223,7 +223,7 @@ def _fit_hydraulics(base: ActuatorParams, table: Table2, free: str, chamber2_fra
         return np.where(np.isfinite(r), r, 10.0)
 
     # the paper's free sphere snaps: the objective is piecewise flat, so search a grid
-    from ..physics.model import Plant
+    from piezohyd_gym.physics.model import Plant
 
     p_max = 0.98 * Plant(base).instability_pa
     best = None

@@ -14,7 +14,7 @@
 * three paths for the env numbers (before/after ratios from the same run): ``numpy``
   (the functional step on the NumPy physics), ``numba`` (the functional step on the
   numba core: the default before the fused step) and ``fused`` (the default: one
-  compiled call per step, :mod:`piezohyd_gym.envs.fused`), and N = 16384;
+  compiled call per step, :mod:`piezohyd_gym.envs.compiled.stepper`), and N = 16384;
 * the **arithmetic**: an estimate of the flops per actuator-step counted from the
   kernels (:func:`flop_estimate`), ns per actuator-step, and the fraction of this
   machine's peak (a single-core numba FMA loop and a NumPy matmul, measured in the run);
@@ -74,20 +74,20 @@ class _Backend:
         self.name = name
 
     def __enter__(self):
-        from ..physics import core
+        from piezohyd_gym.physics import core
 
         self._old = core.BACKEND
         core.BACKEND = self.name
         return self
 
     def __exit__(self, *exc):
-        from ..physics import core
+        from piezohyd_gym.physics import core
 
         core.BACKEND = self._old
 
 
 def _backends() -> list[str]:
-    from ..physics import core
+    from piezohyd_gym.physics import core
 
     return ["numpy", "numba"] if core._HAVE_NUMBA else ["numpy"]
 
@@ -103,7 +103,7 @@ class _Path:
         self.backend, self.fused = PATHS[name]
 
     def __enter__(self):
-        from ..envs import fused
+        from piezohyd_gym.envs.compiled import stepper as fused
 
         self._b = _Backend(self.backend).__enter__()
         self._old = fused.FUSED
@@ -111,7 +111,7 @@ class _Path:
         return self
 
     def __exit__(self, *exc):
-        from ..envs import fused
+        from piezohyd_gym.envs.compiled import stepper as fused
 
         fused.FUSED = self._old
         self._b.__exit__(*exc)
@@ -228,10 +228,10 @@ def _first_call_times(quick: bool) -> dict[str, float | None]:
 
 
 def _core_times(ns: list[int], repeats: int) -> dict[str, Any]:
-    from ..envs.config import DEFAULT_METHOD, DEFAULT_SUBSTEPS
-    from ..envs import DEFAULT_DT
-    from ..physics.core import advance, initial_state
-    from ..physics.model import get_plant
+    from piezohyd_gym.envs.config import DEFAULT_METHOD, DEFAULT_SUBSTEPS
+    from piezohyd_gym.envs import DEFAULT_DT
+    from piezohyd_gym.physics.core import advance, initial_state
+    from piezohyd_gym.physics.model import get_plant
 
     plant = get_plant(None)
     rows = []
@@ -261,17 +261,18 @@ def _core_times(ns: list[int], repeats: int) -> dict[str, Any]:
 
 def _batch_kernel(quick: bool, n: int = 1024) -> dict[str, Any]:
     """The batch (structure-of-arrays) kernel against the per-actuator kernel, same run:
-    :func:`~piezohyd_gym.physics.fast_batch.advance_block` and
-    :func:`~piezohyd_gym.physics.fast._advance_range` called directly with the same arguments
+    :func:`~piezohyd_gym.physics.compiled.batch.advance_block` and
+    :func:`~piezohyd_gym.physics.compiled.driver._advance_range` called directly with the same arguments
     (the default plant, TR-BDF2 at the env's step, N actuators at ambient pressures 0-690 kPa),
     on the state after 150 samples of random slewed pulses (with the seat: rows on it, near it
     and off it), with and without the seat, and for the linear stack."""
-    from ..envs import DEFAULT_DT
-    from ..envs.config import DEFAULT_SUBSTEPS
-    from ..physics import fast, fast_batch
-    from ..physics.integrators import STATE_SCALE
-    from ..physics.model import Plant, get_plant
-    from ..physics.seat import SeatParams
+    from piezohyd_gym.envs import DEFAULT_DT
+    from piezohyd_gym.envs.config import DEFAULT_SUBSTEPS
+    from piezohyd_gym.physics.compiled import driver as fast
+    from piezohyd_gym.physics.compiled import batch as fast_batch
+    from piezohyd_gym.physics.integrators import STATE_SCALE
+    from piezohyd_gym.physics.model import Plant, get_plant
+    from piezohyd_gym.physics.seat import SeatParams
 
     repeats = 5 if quick else 15
     rows = []
@@ -407,7 +408,7 @@ def _vector_rate(env_id: str, n: int, steps: int, repeats: int, **kwargs) -> flo
 
 
 def _env_numbers(ns: list[int], quick: bool) -> dict[str, Any]:
-    from ..physics.model import load_params
+    from piezohyd_gym.physics.model import load_params
 
     linear = load_params().replace(stack={"model": "linear"})
     variants = (("ferroelectric", {}), ("linear", {"params": linear}), ("noseat", {"seat_contact": False}))
@@ -464,7 +465,7 @@ def _thread_rates(ns: list[int], quick: bool) -> list[dict[str, Any]]:
     """The fused vector env's env-steps/s with its serial and its threaded driver."""
     from numba import get_num_threads
 
-    from ..physics import fast
+    from piezohyd_gym.physics.compiled import driver as fast
 
     rows = []
     old = fast.PARALLEL_MIN_N
@@ -507,8 +508,8 @@ def _fused_vs_functional(n: int = 8, steps: int = 400) -> dict[str, Any]:
 
 
 def _accuracy() -> dict[str, Any]:
-    from .accuracy import case_voltage, integrator_run, reference_run, rel_rms
-    from ..envs.config import DEFAULT_METHOD, DEFAULT_SUBSTEPS
+    from piezohyd_gym.studies.accuracy import case_voltage, integrator_run, reference_run, rel_rms
+    from piezohyd_gym.envs.config import DEFAULT_METHOD, DEFAULT_SUBSTEPS
 
     v, dt = case_voltage("pulse_500hz", quick=True)
     t0 = time.perf_counter()
@@ -541,7 +542,7 @@ def _ppo_fraction(total_steps: int, n_envs: int) -> dict[str, Any]:
         return {"skipped": f"stable-baselines3/torch not installed ({exc})"}
     import gymnasium as gym
 
-    from ..envs.sb3_adapter import SB3VecEnvAdapter
+    from piezohyd_gym.envs.sb3_adapter import SB3VecEnvAdapter
 
     class _Timed(VecEnvWrapper):
         def __init__(self, venv):
@@ -619,8 +620,8 @@ def _seat_cost(quick: bool) -> dict[str, Any]:
     ``coarse_try=False``) / the default one-step try; and, in rollouts of the vector env
     (random increments, and an AbsoluteVoltage random walk as a PPO policy's), how the
     row-substeps split between the classes of ``core.advance``."""
-    from ..physics.seat import SeatParams
-    from . import accuracy as acc
+    from piezohyd_gym.physics.seat import SeatParams
+    from piezohyd_gym.studies import accuracy as acc
 
     v = acc.contact_voltage(quick)
     rows = 16 if quick else 64
@@ -644,11 +645,11 @@ def _seat_classes(absolute: bool, n: int, steps: int, seed: int = 0) -> dict[str
     the NumPy path with the stack force held over the substep (an approximation)."""
     import gymnasium as gym
 
-    from ..physics import seat as S
-    from ..physics.core import near_seat, receding, seat_regime
-    from ..physics.integrators import step
-    from ..physics.model import V2
-    from ..wrappers import AbsoluteVoltageVector
+    from piezohyd_gym.physics import seat as S
+    from piezohyd_gym.physics.core import near_seat, receding, seat_regime
+    from piezohyd_gym.physics.integrators import step
+    from piezohyd_gym.physics.model import V2
+    from piezohyd_gym.wrappers import AbsoluteVoltageVector
 
     env = gym.make_vec("PiezoHydraulic-v0", num_envs=n)
     base = env.unwrapped if hasattr(env, "unwrapped") else env
@@ -699,7 +700,7 @@ def run_perf(results_dir: Path, quick: bool = False) -> dict:
     import gymnasium as gym
 
     import piezohyd_gym  # noqa: F401  (registers the env)
-    from ..physics import core
+    from piezohyd_gym.physics import core
 
     results_dir = Path(results_dir)
     results_dir.mkdir(parents=True, exist_ok=True)
@@ -718,7 +719,7 @@ def run_perf(results_dir: Path, quick: bool = False) -> dict:
         import numba
 
         data["machine"]["numba"] = numba.__version__
-        from ..physics import fast
+        from piezohyd_gym.physics.compiled import driver as fast
 
         data["numba_parallel_min_n"] = fast.PARALLEL_MIN_N
     except ImportError:

@@ -22,15 +22,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..physics.statics import quasi_static_peaks, stack_loop
-from .calibration import load_table2, peak_response, table2_comparison
-from ..physics import diaphragm as dia
-from ..physics import fluid as fl
-from ..physics.core import advance, initial_state
-from ..physics.model import P1, P2, V1, X1, X2, rhs_jac
-from ..physics.model import load_params
-from ..physics.model import get_plant
-from ..simulate import simulate
+from piezohyd_gym.physics.statics import quasi_static_peaks, stack_loop
+from piezohyd_gym.studies.calibration import load_table2, peak_response, table2_comparison
+from piezohyd_gym.physics import diaphragm as dia
+from piezohyd_gym.physics import fluid as fl
+from piezohyd_gym.physics.core import advance, initial_state
+from piezohyd_gym.physics.model import P1, P2, V1, X1, X2, rhs_jac
+from piezohyd_gym.physics.model import load_params
+from piezohyd_gym.physics.model import get_plant
+from piezohyd_gym.simulate import simulate
 
 __all__ = ["reproduce", "frequency_response", "ogden_landmarks", "bandwidth_study", "nozzle_inertance_estimate",
            "nozzle_inertance_study", "lumped_response", "response_metrics", "with_nozzle_inertance",
@@ -262,7 +262,7 @@ def _operating_state(params, volts: float, ambient: float = 0.0, dt: float = 2e-
 
 
 def _dforce_dvolt(params, st, plant, dv: float = 1.0) -> float:
-    from ..physics.core import stack_force
+    from piezohyd_gym.physics.core import stack_force
 
     f1, _ = stack_force(plant, st.voltage_v + dv, st.hysterons, 0.0)
     return float((f1[0] - st.force_n[0]) / dv)

@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 from typing import Sequence
 
-from ..package_data import default_results_dir
+from piezohyd_gym.package_data import default_results_dir
 
 __all__ = ["SEED", "sensitivity", "to_markdown", "main"]
 
@@ -41,11 +41,11 @@ def sensitivity(controller: str = "inverse_ff_dob", episodes: int = 16, preset_n
     import gymnasium as gym
 
     import piezohyd_gym  # noqa: F401  (registers the env)
-    from ..agents.benchmark import classical_controllers
-    from ..agents.metrics import controller_metrics
-    from ..agents.rollout import rollout
-    from ..envs.randomization import preset
-    from ..physics.variation import VARIED
+    from piezohyd_gym.agents.benchmark.run import classical_controllers
+    from piezohyd_gym.agents.evaluation.metrics import controller_metrics
+    from piezohyd_gym.agents.evaluation.rollout import rollout
+    from piezohyd_gym.envs.randomization import preset
+    from piezohyd_gym.physics.variation import VARIED
 
     kw = {} if max_episode_steps is None else {"max_episode_steps": int(max_episode_steps)}
     base = gym.make_vec("PiezoHydraulic-v0", num_envs=1, **kw).unwrapped.config

@@ -12,8 +12,8 @@ tells it to forget that env's memory.  Trained SB3 models satisfy it as they are
 benchmark runs agents, these baselines and a user's controller alike.
 
 **The rows of the benchmark**, weakest first (``classical_controllers`` of
-:mod:`piezohyd_gym.agents.benchmark`; gains from ``configs/classical.toml``, tuned on
-training seeds only by ``python -m piezohyd_gym.agents.tuning``):
+:mod:`piezohyd_gym.agents.benchmark.run`; gains from ``configs/classical.toml``, tuned on
+training seeds only by ``python -m piezohyd_gym.agents.controllers.gains``):
 
 * :class:`ZeroAction` -- holds 0 V: the valve stays fully open (calibrates the reader);
 * :class:`ConstantVoltage` -- the best constant voltage for the nominal ambient (207 kPa);
@@ -50,11 +50,11 @@ delay ``T`` of the linearised voltage-to-displacement transfer function
   diaphragm displacement against the displacement the current target asks for, with
   anti-windup (the integrator stops when the voltage saturates).  Gains: proportional
   ``kp_loop / K`` and integral ``2 pi f_i kp_loop / K``; the constructor's defaults are
-  the old nominal-plant grid's (:func:`piezohyd_gym.agents.tuning.tune_pi`),
+  the old nominal-plant grid's (:func:`piezohyd_gym.agents.controllers.gains.tune_pi`),
   :meth:`FeedforwardPI.from_env_config` reads the gains tuned over the randomized ambient.
 
 The oracle -- model-predictive control with the true plant, state, ambient and targets,
-the upper reference -- is :mod:`piezohyd_gym.agents.oracle`, not a deployable controller.
+the upper reference -- is :mod:`piezohyd_gym.agents.controllers.oracle`, not a deployable controller.
 """
 
 from __future__ import annotations
@@ -62,7 +62,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Mapping, Protocol, Sequence, runtime_checkable
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -70,7 +70,6 @@ from piezohyd_gym.envs.config import DISPLACEMENT_SCALE_M, EnvConfig, observatio
 from piezohyd_gym.physics.params import ActuatorParams
 
 __all__ = [
-    "Controller",
     "FeedforwardDesign",
     "LinearFeedforward",
     "FeedforwardPI",
@@ -90,19 +89,6 @@ __all__ = [
 ]
 
 NOMINAL_AMBIENT_PA = 207e3  # [Pa] 30 psia, the paper's typical microjet supply pressure
-
-
-@runtime_checkable
-class Controller(Protocol):
-    """What the benchmark needs: SB3's ``predict`` signature."""
-
-    def predict(
-        self,
-        observation: np.ndarray,
-        state: Any = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = True,
-    ) -> tuple[np.ndarray, Any]: ...
 
 
 # ------------------------------------------------------------------------------ design
@@ -413,7 +399,7 @@ def _preview_inverse(config: EnvConfig, ambient: float, n_past: int, reg: float,
 
 
 # -------------------------------------------------------------------------- tuned gains
-#: the committed file of tuned gains (package data), written by ``python -m piezohyd_gym.agents.tuning``
+#: the committed file of tuned gains (package data), written by ``python -m piezohyd_gym.agents.controllers.gains``
 GAINS_FILE = "classical.toml"
 
 

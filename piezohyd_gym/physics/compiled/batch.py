@@ -1,7 +1,7 @@
 """Batch (structure-of-arrays) kernel of the TR-BDF2 step: the actuators of a block side
 by side in the vector lanes.
 
-:func:`advance_block` computes what :func:`piezohyd_gym.physics.fast._advance_range`
+:func:`advance_block` computes what :func:`piezohyd_gym.physics.compiled.driver._advance_range`
 computes (same arguments, same outputs, the same operations in the same order per
 actuator and the same seat decisions), but lays the work out for the vector units:
 
@@ -10,7 +10,7 @@ actuator and the same seat decisions), but lays the work out for the vector unit
   LLVM proves the quantities apart), and each pass of the step is one loop over the lanes
   whose body has no data-dependent branch (the bulk modulus's pressure floor, the seat's
   contact pieces and its look-ahead band are selects) and no inner loop;
-* the diaphragm's ``atan``, ``exp`` and ``log`` are :mod:`~piezohyd_gym.physics.vmath`'s,
+* the diaphragm's ``atan``, ``exp`` and ``log`` are :mod:`~piezohyd_gym.physics.compiled.vmath`'s,
   in plain arithmetic (within 1-2 ulp of libm's, which a vectorised loop cannot call: this
   numba's llvmlite has no SVML, ``llvmlite.binding.has_svml`` is False, so
   ``intel-cmplr-lib-rt`` changes nothing); the HEM's ``erfc`` stays a libm call, per lane;
@@ -20,7 +20,7 @@ actuator and the same seat decisions), but lays the work out for the vector unit
   operations as the per-actuator LU;
 * a lane where partial pivoting would swap other rows (at ~10x the env's step) or meets a
   zero pivot, and a lane at the seat whose one-step try fails or that takes the finer
-  steps, is finished by the per-actuator code of :mod:`~piezohyd_gym.physics.fast_actuator`
+  steps, is finished by the per-actuator code of :mod:`~piezohyd_gym.physics.compiled.actuator`
   (``_step``, ``_near_substep``, ``_refine``) from the same start, so every decision is the
   one the per-actuator kernel takes.
 
@@ -41,8 +41,8 @@ import math
 import numpy as np
 from numba import njit
 
-from .vmath import atan_core, exp_core, log_core
-from .fast_actuator import (
+from piezohyd_gym.physics.compiled.vmath import atan_core, exp_core, log_core
+from piezohyd_gym.physics.compiled.actuator import (
     C_API, C_ATM, C_ECS, C_KP, C_MP, C_MR, C_P0,
     C_PMIN, C_PREF, C_RF, C_RHO, C_SAREA, C_SBAND, C_SC, C_SCOARSE, C_SEAT, C_SK, C_SK4,
     C_SPEXIT, C_SRAMP, C_TAU, M_TRBDF2, N_ROW, NO_BAND, R_CLIPPED, R_FREE, R_FULL, R_RAMP,

@@ -34,9 +34,9 @@ from typing import Any, Callable
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from .atomic import atomic_open, atomic_write_text
-from .rollout import make_eval_env, rollout
-from .sb3_models import NormalizedPolicy
+from piezohyd_gym._atomic import atomic_open, atomic_write_text
+from piezohyd_gym.agents.evaluation.rollout import make_eval_env, rollout
+from piezohyd_gym.agents.rl.models import NormalizedPolicy
 
 __all__ = ["CURVE_COLUMNS", "EvalCheckpointCallback", "latest_checkpoint", "read_curve", "write_curve", "write_evaluations"]
 
@@ -94,7 +94,7 @@ class EvalCheckpointCallback(BaseCallback):
     (so runs of different seeds evaluate at the same steps); 0 disables.  ``elapsed_s`` is the training wall
     time of earlier (resumed) sessions, so ``wall_time_s`` counts the whole run.
     ``on_eval(row, rollout)``, if given, is called after each evaluation with its curve row
-    and its :class:`~piezohyd_gym.agents.rollout.Rollout` (the hyperparameter search reports
+    and its :class:`~piezohyd_gym.agents.evaluation.rollout.Rollout` (the hyperparameter search reports
     the settled RMSE from it; an exception it raises, e.g. ``optuna.TrialPruned``, ends the
     training there).  The time spent in ``on_eval`` is not counted in ``wall_time_s``.
     """

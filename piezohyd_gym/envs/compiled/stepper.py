@@ -38,17 +38,17 @@ from typing import Any
 
 import numpy as np
 
-from ..physics import core as _core
-from ..physics.core import CoreState
-from . import functional as F
-from .config import VIOLATIONS
+from piezohyd_gym.physics import core as _core
+from piezohyd_gym.physics.core import CoreState
+from piezohyd_gym.envs import functional as F
+from piezohyd_gym.envs.config import VIOLATIONS
 
 __all__ = ["FunctionalStepper", "FusedStepper", "make_stepper", "fused_supported", "scalar_info"]
 
 #: use the fused step where it is supported (env ``PIEZOHYD_FUSED=0``: always the functional path)
 FUSED = os.environ.get("PIEZOHYD_FUSED", "1").strip() != "0"
 
-from .fused_layout import (  # noqa: E402  (the layout the kernels share)
+from piezohyd_gym.envs.compiled.layout import (  # noqa: E402  (the layout the kernels share)
     _B_LIM, _B_TERM, _B_TRUNC, BOOL_KEYS, E_ATM, E_DT, E_DVMAX, E_EFFORT, E_INVVS, E_K4J, E_MAXP,
     E_MINABS, E_SLEW, E_VMAX, E_VMIN, E_X1LIM, E_X2LIM, FLOAT_KEYS, I_CLAMPED, I_FERRO, I_KIN,
     I_MAXSTEPS, I_METHOD, I_NPV, I_NV, I_OBSAMB, I_STRIDE, I_SUB, I_T, N_E, N_I, R_REWARD,
@@ -116,16 +116,16 @@ class FunctionalStepper:
 
 
 # ======================================================================== the kernel
-_K = None  # piezohyd_gym.envs.fused_kernels, imported on first use
-_fast = None  # piezohyd_gym.physics.fast
+_K = None  # piezohyd_gym.envs.compiled.kernels, imported on first use
+_fast = None  # piezohyd_gym.physics.compiled.driver
 
 
 def _kernels():
     """Import (compile, or load from numba's cache) the kernels."""
     global _K, _fast
     if _K is None:
-        from ..physics import fast
-        from . import fused_kernels
+        from piezohyd_gym.physics.compiled import driver as fast
+        from piezohyd_gym.envs.compiled import kernels as fused_kernels
 
         _key_cache_on_dependencies(fused_kernels)
         _K, _fast = fused_kernels, fast
@@ -139,13 +139,13 @@ def _key_cache_on_dependencies(module) -> None:
     physics/fast.py's kernels, the constants of fused_layout.py and those of the physics
     modules fast.py reads: an edit there would otherwise leave stale machine code in the
     cache (numba issue 6845).  The index key gets the hash of those sources added
-    (:func:`piezohyd_gym.physics.fast.key_cache_on_sources`)."""
+    (:func:`piezohyd_gym.physics.compiled.driver.key_cache_on_sources`)."""
     import importlib
 
-    from ..physics import fast
-    from . import fused_layout
+    from piezohyd_gym.physics.compiled import driver as fast
+    from piezohyd_gym.envs.compiled import layout as fused_layout
 
-    deps = [importlib.import_module(f"piezohyd_gym.physics.{m}") for m in fast.CACHE_SOURCES]
+    deps = [importlib.import_module(m) for m in fast.CACHE_SOURCES]
     tag = fast.source_tag((fast, fused_layout, *deps))
     fast.key_cache_on_sources([getattr(module, n) for n in ("env_chunk", "env_serial", "env_parallel")], tag)
 
@@ -187,7 +187,7 @@ class FusedStepper:
         e[E_ATM] = pr.fluid.atmospheric_pressure_pa
         e[E_MINABS] = cfg.min_abs_pressure_pa
         e[E_MAXP] = cfg.max_pressure_pa
-        from ..physics.bounds import STATE_BOUNDS
+        from piezohyd_gym.physics.bounds import STATE_BOUNDS
 
         e[E_X1LIM] = STATE_BOUNDS.max_piston_strain * pr.stack.length_m
         e[E_EFFORT] = cfg.effort_weight

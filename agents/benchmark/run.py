@@ -10,7 +10,7 @@ Held-out episodes: ``n_episodes`` (default 100) run as one batch on the native v
 env; episode ``i`` is seeded ``seed + i`` (default base 10 000: disjoint from the
 training envs, seeded ``s + i`` for a training seed ``s``, and from the evaluation
 episodes during training, base 1 000 000) and gets an ambient pressure from
-:func:`piezohyd_gym.agents.rollout.stratified_ambient` -- uniform on 0-690 kPa, stratified so every
+:func:`piezohyd_gym.agents.evaluation.rollout.stratified_ambient` -- uniform on 0-690 kPa, stratified so every
 pressure bin has its share of episodes.  Every controller sees exactly these episodes.
 
 Metrics per controller (``results/benchmark/benchmark.csv``, one row each):
@@ -44,17 +44,17 @@ violations), ``benchmark.md`` (tables, the command, the plots), ``benchmark_trac
 ``learning_curves/<algo>_s<seed>.csv``, written by ``piezohyd train``); with
 ``generalization`` (the CLI's default, not with ``--quick``) also ``generalization.csv``:
 every controller on the conditions outside the training distribution of
-:mod:`piezohyd_gym.agents.generalization`, tabled in ``benchmark.md`` beside the
+:mod:`piezohyd_gym.agents.benchmark.generalization`, tabled in ``benchmark.md`` beside the
 in-distribution settled RMSE.  ``benchmark.md`` also has the training budget of each SB3
 model (:func:`training_budget`, from its ``.json``); a model whose recorded env config
 differs from the current env's, or that has none, gets one warning naming it
 (:func:`warn_env_mismatch`).
 
-A controller is any object with SB3's ``predict`` (:class:`piezohyd_gym.agents.controllers.Controller`);
+A controller is any object with SB3's ``predict`` (:class:`piezohyd_gym.agents.evaluation.protocol.Controller`);
 :func:`run_benchmark` takes a ``{name: controller}`` dict, so your own controller runs
 through the same benchmark::
 
-    from piezohyd_gym.agents.benchmark import run_benchmark, default_controllers
+    from piezohyd_gym.agents.benchmark.run import run_benchmark, default_controllers
     ctrls = default_controllers()
     ctrls["mine"] = MyController()
     run_benchmark(ctrls)
@@ -77,8 +77,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .atomic import atomic_dir, atomic_savefig, atomic_write_text
-from .metrics import (
+from piezohyd_gym._atomic import atomic_dir, atomic_savefig, atomic_write_text
+from piezohyd_gym.agents.evaluation.metrics import (
     AMBIENT_BINS_PA,
     DEFAULT_EPISODES,
     DEFAULT_SEED,
@@ -87,8 +87,8 @@ from .metrics import (
     VIOLATION_NAMES,
     controller_metrics,
 )
-from .rollout import Rollout, make_eval_env, rollout, torch_single_thread
-from .stats import (
+from piezohyd_gym.agents.evaluation.rollout import Rollout, make_eval_env, rollout, torch_single_thread
+from piezohyd_gym.agents.evaluation.stats import (
     iqm,
     paired_rmse_ratio,
     probability_of_improvement,
@@ -116,24 +116,24 @@ _SEED_RE = re.compile(r"^(?P<group>.+)_s(?P<seed>\d+)$")
 
 # ------------------------------------------------------------------ controllers
 def classical_controllers(env_config: Any) -> dict[str, Any]:
-    """The classical controllers of :mod:`piezohyd_gym.agents.controllers`, built for ``env_config``,
+    """The classical controllers of :mod:`piezohyd_gym.agents.controllers.classical`, built for ``env_config``,
     and the oracle's stored run where there is one for this config.
 
     The references first (``zero_action``: hold 0 V; ``constant_voltage``: the best constant
     voltage for 207 kPa), then the linear feedforward, feedforward + PI, the
     inverse-hysteresis feedforward + PI and the feedforward + disturbance observer, each
-    with the gains of ``configs/classical.toml`` (``python -m piezohyd_gym.agents.tuning``,
+    with the gains of ``configs/classical.toml`` (``python -m piezohyd_gym.agents.controllers.gains``,
     training seeds only).  ``oracle_mpc``: the cached oracle
-    (:class:`piezohyd_gym.agents.oracle.CachedOracle`, an upper reference that sees the true
+    (:class:`piezohyd_gym.agents.controllers.oracle.CachedOracle`, an upper reference that sees the true
     state, ambient and targets; its kind is ``oracle``, never "the best classical
     controller") when ``./results/oracle/`` holds a cache made for this env
-    config (``python -m piezohyd_gym.agents.oracle``); it replays only the episodes it
+    config (``python -m piezohyd_gym.agents.controllers.oracle``); it replays only the episodes it
     was made for; on other episodes (``--seed``, ``--episodes``) the benchmark leaves its row
     out with a warning.  ``PIEZOHYD_ORACLE=0`` leaves it out always.
     """
     import os
 
-    from . import controllers as ctl
+    from piezohyd_gym.agents.controllers import classical as ctl
 
     out: dict[str, Any] = {}
     for cls, default in ((ctl.ZeroAction, "zero_action"), (ctl.ConstantVoltage, "constant_voltage"),
@@ -143,7 +143,7 @@ def classical_controllers(env_config: Any) -> dict[str, Any]:
         name = getattr(c, "name", None)
         out[name if isinstance(name, str) and name else default] = c
     if os.environ.get("PIEZOHYD_ORACLE", "1").strip() not in ("0", "false", "no", "off"):
-        from .oracle import CachedOracle, find_cache
+        from piezohyd_gym.agents.controllers.oracle import CachedOracle, find_cache
 
         caches = find_cache(env_config)
         if caches:
@@ -158,8 +158,8 @@ def sb3_controllers(models_dir: Path, env_kwargs: Mapping[str, Any] | None = Non
     own ``env_wrapper`` wraps it (an observation wrapper such as ``TrackingErrorFilter`` adds
     entries) is refused, ``ValueError`` naming it.
     """
-    from .rollout import acting_observation_shape
-    from .sb3_models import load_sb3_controller
+    from piezohyd_gym.agents.evaluation.rollout import acting_observation_shape
+    from piezohyd_gym.agents.rl.models import load_sb3_controller
 
     out: dict[str, Any] = {}
     for path in sorted(Path(models_dir).glob("*.zip")):
@@ -183,9 +183,9 @@ class ModelEnvWarning(UserWarning):
 
 def warn_env_mismatch(name: str, meta: Mapping[str, Any], source: str = "its .json") -> list[str] | None:
     """Warn, in one line naming the model, when its stored env config differs from the
-    current env's (:func:`piezohyd_gym.agents.provenance.env_config_mismatch`) or when it
+    current env's (:func:`piezohyd_gym.agents.rl.provenance.env_config_mismatch`) or when it
     has no record to check; returns the differences (``None``: no record)."""
-    from .provenance import env_config_mismatch
+    from piezohyd_gym.agents.rl.provenance import env_config_mismatch
 
     diff = env_config_mismatch(meta)
     if diff is None:
@@ -224,16 +224,16 @@ def default_controllers(
 
 
 def _kind(ctrl: Any) -> str:
-    from .sb3_models import NormalizedPolicy
+    from piezohyd_gym.agents.rl.models import NormalizedPolicy
 
     if isinstance(ctrl, NormalizedPolicy):
         return "sb3"
     mod = type(ctrl).__module__
     if mod.startswith("stable_baselines3"):
         return "sb3"
-    if mod == "piezohyd_gym.agents.controllers":
+    if mod == "piezohyd_gym.agents.controllers.classical":
         return "classical"
-    if mod == "piezohyd_gym.agents.oracle":
+    if mod == "piezohyd_gym.agents.controllers.oracle":
         return "oracle"  # sees the true state, ambient and targets: an upper reference, never "classical"
     return "user"
 
@@ -442,8 +442,8 @@ def run_benchmark(
     ``out_dir/benchmark/`` (:data:`BENCHMARK_FILES`), replacing the previous set as one
     set; ``curves_dir`` (default: the shipped learning curves) feeds the learning-curve plot.
     ``generalization``: also run every controller on the conditions outside the training
-    distribution (``True``: :data:`piezohyd_gym.agents.generalization.CONDITIONS`, or a
-    sequence of :class:`~piezohyd_gym.agents.generalization.Condition`), into
+    distribution (``True``: :data:`piezohyd_gym.agents.benchmark.generalization.CONDITIONS`, or a
+    sequence of :class:`~piezohyd_gym.agents.benchmark.generalization.Condition`), into
     ``generalization.csv`` and a table of ``benchmark.md``.
     Returns the rows (sorted by ``rmse``), the rollouts and the files written.
     """
@@ -465,7 +465,7 @@ def run_benchmark(
     settle = int(round(SETTLE_TIME_S / cfg.dt))
     rollouts: dict[str, Rollout] = {}
     rows: list[dict[str, Any]] = []
-    from .oracle import OracleCacheMismatch
+    from piezohyd_gym.agents.controllers.oracle import OracleCacheMismatch
 
     for name, ctrl in controllers.items():
         try:
@@ -486,7 +486,7 @@ def run_benchmark(
 
     gen = None
     if generalization:
-        from .generalization import CONDITIONS, run_generalization
+        from piezohyd_gym.agents.benchmark.generalization import CONDITIONS, run_generalization
 
         conds = CONDITIONS if generalization is True else list(generalization)
         gen = run_generalization(controllers, conds, quick=quick, base_env_kwargs=env_kwargs, verbose=verbose)
@@ -547,7 +547,7 @@ def _write_outputs(rows, rollouts, cfg, out_dir: Path, *, n, seed, quick, env_kw
                                               command=command, picks=picks, reps=reps, n_curves=n_curves, files=files,
                                               out_dir=final, gen=gen, training=training))
         if gen is not None:
-            from .generalization import CSV_COLUMNS, csv_rows
+            from piezohyd_gym.agents.benchmark.generalization import CSV_COLUMNS, csv_rows
 
             g_rows = csv_rows(gen, rows, reference_seed=seed, reference_steps=cfg.max_episode_steps)
             atomic_write_text(at["generalization"], _csv_text(g_rows, CSV_COLUMNS))
@@ -606,7 +606,7 @@ def training_budget(controllers: Mapping[str, Any]) -> list[dict[str, Any]]:
     training steps, wall time, steps/s, sub-envs, machine, torch threads, code version and
     whether its env config matches the current env.  ``None`` where the json lacks a field
     (models trained before it was recorded)."""
-    from .provenance import env_config_mismatch
+    from piezohyd_gym.agents.rl.provenance import env_config_mismatch
 
     out = []
     for name, ctrl in controllers.items():
@@ -656,7 +656,7 @@ def training_markdown(training: Sequence[Mapping[str, Any]]) -> list[str]:
         "From each model's `.json` (`piezohyd train`): environment steps, wall time of the training (summed over "
         "resumed sessions), steps per second, the machine and torch threads of the run, the code version, and "
         "whether the env config it recorded is the one the current code builds from its config's `env_kwargs` "
-        "(`piezohyd_gym.agents.provenance`; \"not recorded\": the model predates the record, retrain to check).",
+        "(`piezohyd_gym.agents.rl.provenance`; \"not recorded\": the model predates the record, retrain to check).",
         "",
         "| model | algorithm | seed | training steps | sub-envs | wall time | steps/s | machine | torch threads | code "
         "| env config |",
@@ -691,7 +691,7 @@ def _seed_statistics(rows, rollouts, settle) -> list[str]:
         "Per-episode settled RMSE of every seed on every episode: the interquartile mean (IQM) over seeds x "
         "episodes with a 95 % stratified-bootstrap interval (seeds resampled within each episode, 2000 "
         f"resamples), and the probability of improvement P(seed's episode RMSE < {vs}'s), the best classical "
-        "controller here (`piezohyd_gym.agents.stats`)." + ratio_text,
+        "controller here (`piezohyd_gym.agents.evaluation.stats`)." + ratio_text,
         "",
         "| algorithm | seeds | settled RMSE per seed | IQM | 95 % CI | P(improvement) |" + ratio_head,
         "|---|---:|---|---:|---|---:|" + ("---|" if ratio_head else ""),
@@ -760,7 +760,7 @@ def _markdown(rows, rollouts, cfg, *, n, seed, quick, env_kwargs, command, picks
     ]
     lines += _seed_statistics(rows, rollouts, settle)
     if gen is not None:
-        from .generalization import markdown as generalization_markdown
+        from piezohyd_gym.agents.benchmark.generalization import markdown as generalization_markdown
 
         lines += generalization_markdown(gen, [r["controller"] for r in rows] + [
             c for c in dict.fromkeys(g["controller"] for g in gen.rows) if c not in rollouts],
@@ -812,7 +812,7 @@ def add_benchmark_arguments(p: argparse.ArgumentParser) -> None:
                    help="learning-curve CSVs (default: those of the models, <models>/../learning_curves)")
     p.add_argument("--generalization", action=argparse.BooleanOptionalAction, default=None,
                    help="also run every controller on the conditions outside the training distribution "
-                   "(piezohyd_gym.agents.generalization.CONDITIONS, ~1 min; generalization.csv and a table in "
+                   "(piezohyd_gym.agents.benchmark.generalization.CONDITIONS, ~1 min; generalization.csv and a table in "
                    "benchmark.md); default on, off with --quick")
     p.add_argument("--retrain", action="store_true",
                    help="first train every --algos x --seeds from scratch into <results>/models (long)")
@@ -860,7 +860,7 @@ def run_from_namespace(a: argparse.Namespace, argv: Sequence[str] | None = None)
     results = a.results if a.results is not None else default_results_dir(a.quick)
     models = a.models
     if a.retrain:
-        from .train import TrainArgs, train
+        from piezohyd_gym.agents.rl.train import TrainArgs, train
 
         models = models if models is not None else results / "models"
         curves = a.curves or models.parent / "learning_curves"
@@ -895,7 +895,7 @@ def run_from_namespace(a: argparse.Namespace, argv: Sequence[str] | None = None)
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m piezohyd_gym.agents.benchmark", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m piezohyd_gym.agents.benchmark.run", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     add_benchmark_arguments(p)
     argv = sys.argv[1:] if argv is None else argv

@@ -1,4 +1,4 @@
-"""Tuning of the classical controllers' gains: ``python -m piezohyd_gym.agents.tuning``.
+"""Tuning of the classical controllers' gains: ``python -m piezohyd_gym.agents.controllers.gains``.
 
 Every gain is chosen on **training episodes only** -- episode seeds ``seed .. seed + n - 1``
 (default 0-63), far from the benchmark's 10 000+ and its hidden set -- over the whole
@@ -18,10 +18,10 @@ without PyYAML, reads it), with the command, the episodes, the objective values 
 wall time; :meth:`from_env_config` of each controller reads it.  Optuna is needed only
 here (the ``[rl]`` extra).  Rerun after any change of the plant (e.g. a valve seat)::
 
-    python -m piezohyd_gym.agents.tuning                      # all four, 60 trials each
-    python -m piezohyd_gym.agents.tuning --trials 2 --episodes 4 --steps 200 --out /tmp/g.toml   # a smoke run
+    python -m piezohyd_gym.agents.controllers.gains                      # all four, 60 trials each
+    python -m piezohyd_gym.agents.controllers.gains --trials 2 --episodes 4 --steps 200 --out /tmp/g.toml   # a smoke run
 
-Kept out of :mod:`~piezohyd_gym.agents.controllers` so that the controllers do not import
+Kept out of :mod:`~piezohyd_gym.agents.controllers.classical` so that the controllers do not import
 the rollout machinery (which imports the controller protocol): no import circle.
 """
 
@@ -41,17 +41,17 @@ import numpy as np
 
 from piezohyd_gym.envs.config import EnvConfig
 
-from . import controllers as ctl
-from .controllers import NOMINAL_AMBIENT_PA, FeedforwardPI
-from .metrics import SETTLE_TIME_S
-from .rollout import make_eval_env, rollout
-from .stats import window_rmse
+from piezohyd_gym.agents.controllers import classical as ctl
+from piezohyd_gym.agents.controllers.classical import NOMINAL_AMBIENT_PA, FeedforwardPI
+from piezohyd_gym.agents.evaluation.metrics import SETTLE_TIME_S
+from piezohyd_gym.agents.evaluation.rollout import make_eval_env, rollout
+from piezohyd_gym.agents.evaluation.stats import window_rmse
 
 __all__ = ["tune_pi", "objective_value", "tune_constant_voltage", "tune_controller", "SEARCH_SPACES", "write_gains",
            "run_tuning", "main"]
 
 TUNABLE = ("constant_voltage", "feedforward_pi", "inverse_ff_pi", "inverse_ff_dob")
-_REPO = Path(__file__).resolve().parent.parent
+_REPO = Path(__file__).resolve().parents[2]  # agents/controllers/gains.py -> the checkout
 #: the committed gains file of a source checkout; elsewhere (an installed wheel) ./classical.toml,
 #: never the installed package
 DEFAULT_OUT = (_REPO / "configs" / ctl.GAINS_FILE) if (_REPO / "pyproject.toml").is_file() else Path(ctl.GAINS_FILE)
@@ -192,11 +192,11 @@ def _toml_value(v: Any) -> str:
 
 def write_gains(path: Path | str, sections: Mapping[str, Mapping[str, Any]], meta: Mapping[str, Any]) -> Path:
     """Write the gains file (TOML): a ``[meta]`` table then one table per controller, atomically."""
-    from .atomic import atomic_write_text
+    from piezohyd_gym._atomic import atomic_write_text
 
     lines = [
-        "# Tuned gains of the classical controllers (piezohyd_gym.agents.controllers), read by their",
-        "# from_env_config. Written by `python -m piezohyd_gym.agents.tuning`: do not edit by hand, rerun",
+        "# Tuned gains of the classical controllers (piezohyd_gym.agents.controllers.classical), read by their",
+        "# from_env_config. Written by `python -m piezohyd_gym.agents.controllers.gains`: do not edit by hand, rerun",
         "# the command after any change of the plant. [meta] describes the last run; a section not tuned",
         "# in it keeps its own tuning_* record (scores on the tuning episodes, wall time, command).",
         "",
@@ -244,7 +244,7 @@ def run_tuning(controllers: Sequence[str] = TUNABLE, trials: int = 60, n_episode
         sections[name] = {**gains, **{f"tuning_{k}": v for k, v in score.items()}, "tuning_wall_s": round(walls[name], 1),
                           "tuning_trials": 0 if name == "constant_voltage" else int(trials),
                           "tuning_episodes": f"seeds {seed}-{seed + n_episodes - 1}",
-                          "tuning_command": command or "python -m piezohyd_gym.agents.tuning"}
+                          "tuning_command": command or "python -m piezohyd_gym.agents.controllers.gains"}
     try:
         import optuna
 
@@ -253,7 +253,7 @@ def run_tuning(controllers: Sequence[str] = TUNABLE, trials: int = 60, n_episode
         optuna_version = "not installed"
     cfg = EnvConfig.from_kwargs(env_kwargs)
     meta = {
-        "command": command or "python -m piezohyd_gym.agents.tuning",
+        "command": command or "python -m piezohyd_gym.agents.controllers.gains",
         "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "episodes": f"seeds {seed}-{seed + n_episodes - 1}, ambient stratified on "
                     f"{cfg.ambient_range[0] / 1e3:.0f}-{cfg.ambient_range[1] / 1e3:.0f} kPa (constant_voltage: 207 kPa)",
@@ -292,7 +292,7 @@ def tune_pi(kp_grid=(0.1, 0.2, 0.4, 0.6), fi_grid=(1000.0, 2000.0, 4000.0), n_ep
 
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(
-        prog="python -m piezohyd_gym.agents.tuning",
+        prog="python -m piezohyd_gym.agents.controllers.gains",
         description="Tune the classical controllers on training episodes (seeds < 10 000) over the randomized "
         "ambient pressure and write their gains to configs/classical.toml (read by from_env_config).",
         epilog=__doc__.split("::")[0].split("\n\n", 1)[1] if __doc__ else None,
@@ -309,7 +309,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"gains file (default {DEFAULT_OUT})")
     a = p.parse_args(argv)
     argv = sys.argv[1:] if argv is None else list(argv)
-    cmd = "python -m piezohyd_gym.agents.tuning" + ("" if not argv else " " + " ".join(shlex.quote(x) for x in argv))
+    cmd = "python -m piezohyd_gym.agents.controllers.gains" + ("" if not argv else " " + " ".join(shlex.quote(x) for x in argv))
     print(f"tuning {', '.join(a.controllers)} on seeds {a.seed}-{a.seed + a.episodes - 1} ...", flush=True)
     run_tuning(a.controllers, a.trials, a.episodes, a.seed, a.steps, a.out, a.sampler_seed, a.timeout, cmd)
     return 0

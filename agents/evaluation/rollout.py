@@ -6,7 +6,7 @@ A *controller* is any object with the Stable-Baselines3 ``predict`` signature::
 
 called with a batch of observations ``(N, d)`` and returning actions ``(N, 1)`` (or
 ``(N,)``) and its recurrent state (``None`` for a memoryless one).  SB3 models satisfy
-it as they are; so do the classical controllers of :mod:`piezohyd_gym.agents.controllers`.
+it as they are; so do the classical controllers of :mod:`piezohyd_gym.agents.controllers.classical`.
 
 :func:`rollout` runs ``N`` episodes at once on ``gymnasium.make_vec("PiezoHydraulic-v0",
 num_envs=N)``: sub-env ``i`` is seeded with ``seed + i`` and gets the ambient pressure
@@ -18,7 +18,7 @@ follow-up episodes are masked out of every statistic (``Rollout.active``), while
 A controller that acts on a *wrapped* env (a model trained with an ``env_wrapper``, such as
 the absolute-voltage commands of :mod:`piezohyd_gym.wrappers`) says so with a method
 ``wrap_vector_env(env) -> env``; :func:`rollout` steps the env it returns
-(:class:`~piezohyd_gym.agents.sb3_models.NormalizedPolicy` has one).
+(:class:`~piezohyd_gym.agents.rl.models.NormalizedPolicy` has one).
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ __all__ = [
 AMBIENT_RANGE_PA = (0.0, 690e3)
 
 
-from .controllers import Controller
+from piezohyd_gym.agents.evaluation.protocol import Controller
 
 
 def stratified_ambient(n: int, seed: int, low: float = AMBIENT_RANGE_PA[0], high: float = AMBIENT_RANGE_PA[1]) -> np.ndarray:

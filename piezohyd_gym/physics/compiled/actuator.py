@@ -3,10 +3,10 @@
 The scalar physics of :func:`piezohyd_gym.physics.core.advance` (the stack force at the new
 sample, the model's right-hand side and its analytic Jacobian, the scaled pivoted LU, one
 step of each integrator, the valve seat's one-step try and its finer steps) and the packed
-constant layout and choice codes they read.  :mod:`~piezohyd_gym.physics.fast` packs a
-plant for them and drives them; :mod:`~piezohyd_gym.physics.fast_batch` runs the same
+constant layout and choice codes they read.  :mod:`~piezohyd_gym.physics.compiled.driver` packs a
+plant for them and drives them; :mod:`~piezohyd_gym.physics.compiled.batch` runs the same
 operations with a block of actuators in the vector lanes and falls back to these for the
-lanes that need them.  The numerics are described in :mod:`~piezohyd_gym.physics.fast`.
+lanes that need them.  The numerics are described in :mod:`~piezohyd_gym.physics.compiled.driver`.
 """
 
 from __future__ import annotations
@@ -16,10 +16,10 @@ import math
 import numpy as np
 from numba import njit
 
-from . import choices as ch
-from .diaphragm import MIN_STRETCH
-from .integrators import GAMMA as _GAMMA_PY
-from .integrators import TRBDF2_GAMMA as _TRG_PY
+from piezohyd_gym.physics import choices as ch
+from piezohyd_gym.physics.diaphragm import MIN_STRETCH
+from piezohyd_gym.physics.integrators import GAMMA as _GAMMA_PY
+from piezohyd_gym.physics.integrators import TRBDF2_GAMMA as _TRG_PY
 
 # ------------------------------------------------------------------- choice codes
 # The integer codes the kernels branch on come from the tables of choices.py (a value's
@@ -59,7 +59,7 @@ METHOD_CODES = {m: ch.METHOD.code(m) for m in ch.METHOD.values}
 #: the seat's slice of the constant vector, C_SEAT .. C_SCOARSE (:func:`seat_constants`)
 SEAT_SLICE = slice(C_SEAT, C_SCOARSE + 1)
 # contact regimes (seat.contact_regime)
-from .seat import CLIPPED as _CLIPPED, FREE as _FREE, FULL as _FULL, NO_BAND_M as _NO_BAND, RAMP as _RAMP  # noqa: E402
+from piezohyd_gym.physics.seat import CLIPPED as _CLIPPED, FREE as _FREE, FULL as _FULL, NO_BAND_M as _NO_BAND, RAMP as _RAMP  # noqa: E402
 R_FREE, R_RAMP, R_FULL, R_CLIPPED = int(_FREE), int(_RAMP), int(_FULL), int(_CLIPPED)
 NO_BAND = float(_NO_BAND)
 

@@ -34,7 +34,7 @@ of the core per env and control step (~900 at the defaults): 2.1 ms per env-step
 2-core machine (batches of 100 envs), so 100 episodes x 1000 steps take ~3.5 min there
 (10 min measured while a tuning run shared the cores; ``results/oracle/*.json`` hold each
 run's time).  So the benchmark does not run it: ``python -m
-piezohyd_gym.agents.oracle`` runs it once on the benchmark's episodes and stores its
+piezohyd_gym.agents.controllers.oracle`` runs it once on the benchmark's episodes and stores its
 actions (``results/oracle/oracle_s<seed>_n<n>_t<steps>.npz``) with its metrics
 (``.json``); :class:`CachedOracle` replays them through the ordinary ``predict``
 protocol -- the env is deterministic, so replaying the actions on the same episodes
@@ -323,7 +323,7 @@ class OracleMPC:
     def _static_plan(self) -> np.ndarray:
         """A first guess (n, H): ramp at the full increment to the quasi-static voltage of the
         next target at the true ambient (through the true hysteron state), then hold."""
-        from .controllers import HysteresisModel, InverseFeedforwardDOB, StaticMap, _ObservationReader
+        from piezohyd_gym.agents.controllers.classical import HysteresisModel, InverseFeedforwardDOB, StaticMap, _ObservationReader
 
         b, c = self.batch, self.config
         if not hasattr(self, "_static"):
@@ -428,7 +428,7 @@ class _Cache:
 
 
 class CachedOracle:
-    """Replays stored oracle runs (``python -m piezohyd_gym.agents.oracle``) through ``predict``.
+    """Replays stored oracle runs (``python -m piezohyd_gym.agents.controllers.oracle``) through ``predict``.
 
     ``paths``: one cache file or several (e.g. every one :func:`find_cache` finds).  At an
     episode batch's first step it picks the cache whose stored first observations equal the
@@ -451,7 +451,7 @@ class CachedOracle:
         held = "; ".join(c.describe() for c in self.caches)
         return OracleCacheMismatch(
             f"{why}: the oracle caches hold {held}; make one for these episodes with "
-            f"`python -m piezohyd_gym.agents.oracle --seed SEED --episodes N` (minutes), or leave the oracle "
+            f"`python -m piezohyd_gym.agents.controllers.oracle --seed SEED --episodes N` (minutes), or leave the oracle "
             f"out of the benchmark with PIEZOHYD_ORACLE=0"
         )
 
@@ -511,10 +511,10 @@ class _Recorder:
 
 def run_oracle(n_episodes: int, seed: int, env_kwargs: dict[str, Any] | None = None, out_dir: Path | str | None = DEFAULT_DIR,
                verbose: bool = False, **oracle_kw) -> OracleRun:
-    """Run :class:`OracleMPC` on the benchmark's episodes (:func:`~piezohyd_gym.agents.rollout.rollout`
+    """Run :class:`OracleMPC` on the benchmark's episodes (:func:`~piezohyd_gym.agents.evaluation.rollout.rollout`
     with the same seeds and stratified ambient pressures) and store the cache in ``out_dir``."""
-    from .metrics import SETTLE_TIME_S, controller_metrics
-    from .rollout import make_eval_env, rollout
+    from piezohyd_gym.agents.evaluation.metrics import SETTLE_TIME_S, controller_metrics
+    from piezohyd_gym.agents.evaluation.rollout import make_eval_env, rollout
 
     env = make_eval_env(n_episodes, env_kwargs)
     cfg = env.unwrapped.config
@@ -553,10 +553,10 @@ def run_oracle(n_episodes: int, seed: int, env_kwargs: dict[str, Any] | None = N
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from .metrics import DEFAULT_EPISODES, DEFAULT_SEED
+    from piezohyd_gym.agents.evaluation.metrics import DEFAULT_EPISODES, DEFAULT_SEED
 
     p = argparse.ArgumentParser(
-        prog="python -m piezohyd_gym.agents.oracle",
+        prog="python -m piezohyd_gym.agents.controllers.oracle",
         description="Run the oracle MPC (true plant, true ambient, full target preview) on the benchmark's "
         "episodes and store its actions and metrics for the benchmark (results/oracle/).",
     )

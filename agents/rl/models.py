@@ -8,7 +8,7 @@
 A model trained on a wrapped env (``env_wrapper`` in its config, e.g. the absolute-voltage
 commands of :class:`piezohyd_gym.wrappers.AbsoluteVoltage`) acts on that wrapped env: its
 metadata (``<model>.json``) names the wrapper, and :class:`NormalizedPolicy` carries it
-as :meth:`~NormalizedPolicy.wrap_vector_env`, which :func:`~piezohyd_gym.agents.rollout.rollout`
+as :meth:`~NormalizedPolicy.wrap_vector_env`, which :func:`~piezohyd_gym.agents.evaluation.rollout.rollout`
 (so the evaluation and the benchmark) applies to the native vector env.
 """
 
@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from .hyperparams import ALGOS, algo_class  # re-exported: the SB3 class of each algorithm
+from piezohyd_gym.agents.rl.zoo_config import ALGOS, algo_class  # re-exported: the SB3 class of each algorithm
 
 __all__ = ["ALGOS", "algo_class", "algo_from_name", "vecnormalize_path", "NormalizedPolicy", "load_sb3_controller"]
 
@@ -53,7 +53,7 @@ class NormalizedPolicy:
     """
 
     def __init__(self, model: Any, vecnormalize: Any = None, env_wrapper: Any = None):
-        from .hyperparams import env_wrapper_spec, vector_env_wrapper
+        from piezohyd_gym.agents.rl.zoo_config import env_wrapper_spec, vector_env_wrapper
 
         self.model = model
         self.vecnormalize = vecnormalize
@@ -96,7 +96,7 @@ def load_sb3_controller(path: str | Path, algo: str | None = None, device: str =
     vn = load_vecnormalize(vpath) if vpath.exists() else None
     meta_path = path.with_suffix(".json")
     meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
-    from .action_modes import env_wrapper_from_metadata
+    from piezohyd_gym.agents.rl.action_modes import env_wrapper_from_metadata
 
     ctrl = NormalizedPolicy(model, vn, env_wrapper=env_wrapper_from_metadata(meta, str(meta_path)))
     ctrl.metadata, ctrl.path = meta, path

@@ -18,42 +18,22 @@ Each subcommand has --help.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import sys
 import time
 from pathlib import Path
 
-from .package_data import default_results_dir
+from piezohyd_gym.cli import benchmark as _benchmark
+from piezohyd_gym.cli._common import RL_INSTALL, TUNE_MODULES, missing_rl_modules, require_rl
+from piezohyd_gym.cli._common import results_dir as _results
 
-#: modules of the [rl] extra that train / benchmark import
-RL_MODULES = ("stable_baselines3", "torch", "yaml")
-#: and the ones tune / train --seeds import
-TUNE_MODULES = ("optuna",)
-RL_INSTALL = 'pip install "piezohyd-gym[rl]"'
+#: subcommands in their own modules, each with register(subparsers)
+COMMANDS = (_benchmark,)
 
-
-def _results(a: argparse.Namespace) -> Path:
-    """``--results`` or the default: ``./results`` (``./results/quick`` with ``--quick``)."""
-    return Path(a.results) if a.results is not None else default_results_dir(getattr(a, "quick", False))
-
-
-def missing_rl_modules() -> list[str]:
-    """The [rl] extra's modules that are not installed."""
-    return [m for m in RL_MODULES if importlib.util.find_spec(m) is None]
-
-
-def _require_rl(command: str, extra: tuple[str, ...] = ()) -> int | None:
-    """Exit code 2 with a one-line message when the [rl] extra is missing, else ``None``."""
-    missing = missing_rl_modules() + [m for m in extra if importlib.util.find_spec(m) is None]
-    if missing:
-        print(f"piezohyd {command} needs the [rl] extra (missing: {', '.join(missing)}): {RL_INSTALL}",
-              file=sys.stderr)
-        return 2
-    return None
+__all__ = ["build_parser", "main", "missing_rl_modules"]
 
 
 def _cmd_calibrate(a: argparse.Namespace) -> int:
-    from .studies.calibration import calibrate, calibration_check
+    from piezohyd_gym.studies.calibration import calibrate, calibration_check
 
     t0 = time.perf_counter()
     results = _results(a)
@@ -70,14 +50,14 @@ def _cmd_calibrate(a: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(a: argparse.Namespace) -> int:
-    from .studies.reproduce import reproduce
+    from piezohyd_gym.studies.reproduce import reproduce
 
     reproduce(_results(a), quick=a.quick)
     return 0
 
 
 def _cmd_accuracy(a: argparse.Namespace) -> int:
-    from .studies.accuracy import accuracy_study
+    from piezohyd_gym.studies.accuracy import accuracy_study
 
     cases = None if a.cases is None else [c.strip() for c in a.cases.split(",") if c.strip()]
     try:
@@ -91,7 +71,7 @@ def _cmd_accuracy(a: argparse.Namespace) -> int:
 def _cmd_perf(a: argparse.Namespace) -> int:
     import json
 
-    from .studies.perf import run_perf
+    from piezohyd_gym.studies.perf import run_perf
 
     d = run_perf(_results(a), quick=a.quick)
     print(json.dumps(d["summary"], indent=2, default=float))
@@ -100,48 +80,37 @@ def _cmd_perf(a: argparse.Namespace) -> int:
 
 def _cmd_train(a: argparse.Namespace) -> int:
     if a.seeds is None:
-        from .agents.hpo import seeds_option_defaults
+        from piezohyd_gym.agents.hpo.tune import seeds_option_defaults
 
         given = [k for k, v in seeds_option_defaults().items() if getattr(a, k) != v]
         if given:
             print(f"piezohyd train: error: --{given[0].replace('_', '-')} needs --seeds", file=sys.stderr)
             return 2
-    code = _require_rl("train", TUNE_MODULES if a.seeds is not None else ())
+    code = require_rl("train", TUNE_MODULES if a.seeds is not None else ())
     if code is not None:
         return code
     if a.seeds is not None:
-        from .agents.hpo import run_seeds_from_namespace
+        from piezohyd_gym.agents.hpo.tune import run_seeds_from_namespace
 
         return run_seeds_from_namespace(a)
-    from .agents.train import run_from_namespace
+    from piezohyd_gym.agents.rl.train import run_from_namespace
 
     return run_from_namespace(a)
 
 
 def _cmd_tune(a: argparse.Namespace) -> int:
-    code = _require_rl("tune", TUNE_MODULES)
+    code = require_rl("tune", TUNE_MODULES)
     if code is not None:
         return code
-    from .agents.hpo import run_tune_from_namespace
+    from piezohyd_gym.agents.hpo.tune import run_tune_from_namespace
 
     return run_tune_from_namespace(a)
 
 
-def _cmd_benchmark(a: argparse.Namespace) -> int:
-    if a.sb3 or a.retrain:  # the classical controllers alone need no [rl]
-        code = _require_rl("benchmark")
-        if code is not None:
-            return code
-    from .agents.benchmark import run_from_namespace
-
-    return run_from_namespace(a, a.argv)
-
-
 def _add_rl_commands(sub) -> None:
     # agents.train / agents.hpo / agents.benchmark import torch, SB3 and Optuna only inside their functions
-    from .agents.benchmark import add_benchmark_arguments
-    from .agents.hpo import add_seeds_arguments, add_tune_arguments
-    from .agents.train import add_train_arguments
+    from piezohyd_gym.agents.hpo.tune import add_seeds_arguments, add_tune_arguments
+    from piezohyd_gym.agents.rl.train import add_train_arguments
 
     t = sub.add_parser("train", help="train PPO / SAC / TD3 on PiezoHydraulic-v0 (resumes an interrupted run)",
                        description="Train an SB3 agent; hyperparameters from the shipped configs/<algo>.yml "
@@ -165,12 +134,6 @@ def _add_rl_commands(sub) -> None:
     add_tune_arguments(u)
     u.set_defaults(func=_cmd_tune)
 
-    b = sub.add_parser("benchmark", help="benchmark the shipped models and the classical controllers",
-                       description="Evaluate every controller (the shipped SB3 models or --models DIR, and the "
-                       "classical ones) on the same seeded held-out episodes; writes ./results/benchmark/ "
-                       f"(tables and plots, replaced as one set). SB3 models need the [rl] extra: {RL_INSTALL}")
-    add_benchmark_arguments(b)
-    b.set_defaults(func=_cmd_benchmark)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -209,6 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
     f.set_defaults(func=_cmd_perf)
 
     _add_rl_commands(sub)
+    for command in COMMANDS:
+        command.register(sub)
     return ap
 
 

@@ -1,6 +1,6 @@
 """The benchmark's metrics of one controller's rollout, and the constants that define them.
 
-Kept apart from :mod:`~piezohyd_gym.agents.benchmark` so that the oracle, the tuning of the
+Kept apart from :mod:`~piezohyd_gym.agents.benchmark.run` so that the oracle, the tuning of the
 classical gains and the hyperparameter search score with the same definitions without
 importing the benchmark (which imports them: no import circle).
 """
@@ -14,8 +14,8 @@ import numpy as np
 
 from piezohyd_gym.envs.config import VIOLATIONS as VIOLATION_NAMES
 
-from .rollout import Rollout
-from .stats import iqm, window_rmse
+from piezohyd_gym.agents.evaluation.rollout import Rollout
+from piezohyd_gym.agents.evaluation.stats import iqm, window_rmse
 
 __all__ = [
     "DEFAULT_SEED",

@@ -24,7 +24,7 @@ time).  Without a checkpoint (a run killed before its first one) it starts from 
 with a fresh curve.  At the end the model goes to ``model_out`` (default
 ``results/models/<algo>_s<seed>.zip``), its VecNormalize statistics (if ``normalize``)
 to ``<model>_vecnormalize.pkl``, a ``<model>.json`` with the run's metadata (config,
-budget, wall time, and :func:`piezohyd_gym.agents.provenance.training_record`: the resolved
+budget, wall time, and :func:`piezohyd_gym.agents.rl.provenance.training_record`: the resolved
 env config and its fingerprint, the machine, torch threads, package version and commit), and the
 learning curve to ``results/learning_curves/<algo>_s<seed>.csv``; all atomically.
 
@@ -198,9 +198,9 @@ def _make_train_env(n_envs: int, env_kwargs: dict, seed: int, wrap_vector_env=No
 
 
 def _save_model_outputs(model, a: TrainArgs, meta: dict, curve: list[dict]) -> None:
-    from .atomic import atomic_open, atomic_write_text
-    from .callbacks import write_curve
-    from .sb3_models import vecnormalize_path
+    from piezohyd_gym._atomic import atomic_open, atomic_write_text
+    from piezohyd_gym.agents.rl.callbacks import write_curve
+    from piezohyd_gym.agents.rl.models import vecnormalize_path
 
     with atomic_open(a.model_out, "wb") as f:
         model.save(f)
@@ -221,17 +221,17 @@ def train(args: TrainArgs, extra_callbacks: Sequence[Any] = (), on_eval: Callabl
     """Run (or resume) one training; see the module docstring.
 
     ``on_eval(row, rollout)`` is called after each periodic evaluation (see
-    :class:`~piezohyd_gym.agents.callbacks.EvalCheckpointCallback`); ``piezohyd tune``
+    :class:`~piezohyd_gym.agents.rl.callbacks.EvalCheckpointCallback`); ``piezohyd tune``
     reports its trials' intermediate values through it.
     """
     a = args.resolved()
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from .callbacks import EvalCheckpointCallback, latest_checkpoint, read_curve, write_curve, write_evaluations
-    from .hyperparams import load_algo_config
-    from .provenance import display_path, training_record
-    from .sb3_models import algo_class
+    from piezohyd_gym.agents.rl.callbacks import EvalCheckpointCallback, latest_checkpoint, read_curve, write_curve, write_evaluations
+    from piezohyd_gym.agents.rl.zoo_config import load_algo_config
+    from piezohyd_gym.agents.rl.provenance import display_path, training_record
+    from piezohyd_gym.agents.rl.models import algo_class
 
     cfg = load_algo_config(a.config, a.algo)
     total = int(a.total_timesteps if a.total_timesteps is not None else cfg.n_timesteps)
@@ -447,7 +447,7 @@ def run_from_namespace(ns: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m piezohyd_gym.agents.train", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m piezohyd_gym.agents.rl.train", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     add_train_arguments(p)
     return run_from_namespace(p.parse_args(argv))

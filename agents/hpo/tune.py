@@ -11,11 +11,11 @@
 search space is a YAML file (``configs/<algo>_search.yml``, see :func:`load_search_space`):
 a base config, a per-trial budget and zoo-style distributions.  Each trial writes its
 config (base + sampled values) as an rl-baselines3-zoo file and trains it with
-:func:`piezohyd_gym.agents.train.train` on the native vector env, in its own run folder
+:func:`piezohyd_gym.agents.rl.train.train` on the native vector env, in its own run folder
 ``runs/tune/<study>/trial_<k>``.  Its periodic evaluations (on the training-time
 evaluation episodes, base seed 1 000 000, never the benchmark's 10 000+) are scored by the
 benchmark's headline metric, the settled RMSE (the RMSE after the first
-:data:`~piezohyd_gym.agents.benchmark.SETTLE_TIME_S` of each episode), and reported to the
+:data:`~piezohyd_gym.agents.benchmark.run.SETTLE_TIME_S` of each episode), and reported to the
 trial, so the pruner (median or successive halving) stops bad trials early; the value of a
 trial is the settled RMSE of its final evaluation (minimized).  Sampler: TPE (multivariate,
 constant liar) or random.  Like rl-baselines3-zoo, a trial whose training raises
@@ -89,7 +89,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from .provenance import display_path as _display_path
+from piezohyd_gym.agents.rl.provenance import display_path as _display_path
 
 __all__ = [
     "SearchSpace",
@@ -233,7 +233,7 @@ def load_search_space(path: str | Path, algo: str, base: str | Path | None = Non
     """
     import yaml
 
-    from .hyperparams import ENV_ID, config_from_mapping
+    from piezohyd_gym.agents.rl.zoo_config import ENV_ID, config_from_mapping
 
     path = Path(path)
     doc = yaml.safe_load(path.read_text(encoding="utf-8"))
@@ -373,7 +373,7 @@ def _suggest(trial: Any, space: SearchSpace) -> dict[str, Any]:
 def _config_yaml(mapping: dict, header: str = "") -> str:
     import yaml
 
-    from .hyperparams import ENV_ID
+    from piezohyd_gym.agents.rl.zoo_config import ENV_ID
 
     lines = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines())
     return lines + yaml.safe_dump({ENV_ID: mapping}, sort_keys=False, default_flow_style=False)
@@ -600,8 +600,8 @@ def _work(
 #: modules the worker processes import once, in the fork server, before it forks them
 #: (torch._dynamo: torch.optim imports it lazily at the first optimizer, ~3 s; scipy.stats: the
 #: benchmark's statistics, ~2 s)
-_PRELOAD = ["piezohyd_gym.agents.hpo", "piezohyd_gym.agents.train", "piezohyd_gym.agents.callbacks",
-            "piezohyd_gym.agents.benchmark", "piezohyd_gym.envs.vector_env", "stable_baselines3", "optuna",
+_PRELOAD = ["piezohyd_gym.agents.hpo.tune", "piezohyd_gym.agents.rl.train", "piezohyd_gym.agents.rl.callbacks",
+            "piezohyd_gym.agents.benchmark.run", "piezohyd_gym.envs.vector_env", "stable_baselines3", "optuna",
             "optuna.storages", "sqlalchemy", "torch", "torch._dynamo"]
 
 
@@ -646,7 +646,7 @@ def _spawn(target: Callable, spec: Any, jobs: int) -> None:
 def _settle_steps(env_kwargs: dict) -> int:
     from piezohyd_gym.envs.functional import EnvConfig
 
-    from .metrics import SETTLE_TIME_S
+    from piezohyd_gym.agents.evaluation.metrics import SETTLE_TIME_S
 
     cfg = EnvConfig.from_kwargs(dict(env_kwargs))
     settle = int(round(SETTLE_TIME_S / cfg.dt))
@@ -659,15 +659,15 @@ def _settle_steps(env_kwargs: dict) -> int:
 
 
 def _settled_rmse(ro: Any, settle: int) -> float:
-    from .stats import window_rmse
+    from piezohyd_gym.agents.evaluation.stats import window_rmse
 
     return float(window_rmse(ro.error, ro.active, settle)[1])
 
 
 def _evaluate_model(model_path: Path, n_episodes: int, eval_seed: int, env_kwargs: dict, settle: int) -> float:
     """Settled RMSE of a saved model on the evaluation episodes (a run that had nothing left to train)."""
-    from .rollout import rollout
-    from .sb3_models import load_sb3_controller
+    from piezohyd_gym.agents.evaluation.rollout import rollout
+    from piezohyd_gym.agents.rl.models import load_sb3_controller
 
     ctrl = load_sb3_controller(model_path)
     return _settled_rmse(rollout(ctrl, max(1, n_episodes), eval_seed, env_kwargs=env_kwargs), settle)
@@ -767,7 +767,7 @@ class _Reporter:
         self.final: float | None = None
 
     def _write(self) -> None:
-        from .atomic import atomic_write_text
+        from piezohyd_gym._atomic import atomic_write_text
 
         atomic_write_text(self.path, "timesteps,rmse_settled\n" + "".join(f"{t},{v!r}\n" for t, v in self.rows))
 
@@ -877,7 +877,7 @@ class _Lockstep:
             _set_rng_state(self._rng[i])
 
     def _body(self, i: int, args: Any, on_eval: Callable) -> None:
-        from .train import train
+        from piezohyd_gym.agents.rl.train import train
 
         def hook(row: dict, ro: Any) -> None:
             on_eval(row, ro)
@@ -936,7 +936,7 @@ class _TuneObjective:
     def __call__(self, trial: Any) -> float:
         import optuna
 
-        from .train import TrainArgs
+        from piezohyd_gym.agents.rl.train import TrainArgs
 
         S = _states()
         spec, space = self.spec, self.space
@@ -951,7 +951,7 @@ class _TuneObjective:
         run_dir.mkdir(parents=True, exist_ok=True)
         trial.set_user_attr("run_dir", str(run_dir))
         cfg_path = run_dir / "config.yml"
-        from .atomic import atomic_write_text
+        from piezohyd_gym._atomic import atomic_write_text
 
         atomic_write_text(cfg_path, _config_yaml(space.mapping(params, self.total),
                                                  f"trial {trial.number} of study {spec.study_name}"))
@@ -1004,8 +1004,8 @@ class _TuneObjective:
 
     def _train_one(self, trial: Any, args: Any, env_kwargs: dict) -> float:
         """One seed (``spec.seed``): ``train()`` reports each evaluation to the trial."""
-        from .callbacks import latest_checkpoint
-        from .train import train
+        from piezohyd_gym.agents.rl.callbacks import latest_checkpoint
+        from piezohyd_gym.agents.rl.train import train
 
         found = latest_checkpoint(args.log_dir) if args.resume else None
         resumed_from = int(found[1]["num_timesteps"]) if found else None
@@ -1019,7 +1019,7 @@ class _TuneObjective:
     def _train_seeds(self, trial: Any, args: Any, env_kwargs: dict) -> float:
         """``spec.trial_seeds`` seeds in lockstep (:class:`_Lockstep`), each in ``<run>/seed_<s>/``; the
         trial gets their mean at each evaluation step and as its value."""
-        from .callbacks import latest_checkpoint
+        from piezohyd_gym.agents.rl.callbacks import latest_checkpoint
 
         spec = self.spec
         runs, reps, resumed = [], [], []
@@ -1049,7 +1049,7 @@ class _TuneObjective:
 
 def _tune_setup(spec: TuneSpec):
     """Search space, per-trial budget, evaluation interval, settle steps (checked before any trial)."""
-    from .train import check_env_kwargs
+    from piezohyd_gym.agents.rl.train import check_env_kwargs
 
     space = load_search_space(spec.search, spec.algo, spec.config)
     total = int(spec.total_timesteps if spec.total_timesteps is not None else space.n_timesteps)
@@ -1226,7 +1226,7 @@ def _plot(study: Any, imp: dict[str, float] | None, imp_note: str, path: Path) -
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .atomic import atomic_savefig
+    from piezohyd_gym._atomic import atomic_savefig
 
     S = _states()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
@@ -1272,7 +1272,7 @@ def write_report(study: Any, space: SearchSpace, out_dir: Path, name: str) -> di
     base's (a full run; ``piezohyd train --total-timesteps`` sets another).  Returns the
     paths, the best trial (or ``None``) and the note on the importances.
     """
-    from .atomic import atomic_write_text
+    from piezohyd_gym._atomic import atomic_write_text
 
     S = _states()
     out_dir = Path(out_dir)
@@ -1333,7 +1333,7 @@ def parse_seeds(text: str) -> list[int]:
 
 @dataclass
 class SeedsSpec:
-    """A multi-seed training: the :class:`~piezohyd_gym.agents.train.TrainArgs` of every seed, and the study."""
+    """A multi-seed training: the :class:`~piezohyd_gym.agents.rl.train.TrainArgs` of every seed, and the study."""
 
     train: Any  # TrainArgs (its seed, log_dir, model_out, curve_out are per seed)
     seeds: list[int] = field(default_factory=list)
@@ -1395,7 +1395,7 @@ class _SeedObjective:
         self.spec, self.settle, self.env_kwargs = spec, settle, env_kwargs
 
     def __call__(self, trial: Any) -> float:
-        from .train import train
+        from piezohyd_gym.agents.rl.train import train
 
         spec = self.spec
         seed = int(trial.suggest_categorical("seed", spec.seeds))
@@ -1470,8 +1470,8 @@ def _open_seeds_study(spec: SeedsSpec):
 
 
 def _seeds_setup(spec: SeedsSpec) -> tuple[int, dict]:
-    from .hyperparams import load_algo_config
-    from .train import check_env_kwargs
+    from piezohyd_gym.agents.rl.zoo_config import load_algo_config
+    from piezohyd_gym.agents.rl.train import check_env_kwargs
 
     a = spec.train.resolved()
     cfg = load_algo_config(a.config, a.algo)
@@ -1516,7 +1516,7 @@ def train_seeds(spec: SeedsSpec) -> list[dict[str, Any]]:
 
 # ==================================================================================== CLI
 def add_tune_arguments(p: argparse.ArgumentParser) -> None:
-    from .train import parse_env_kwarg
+    from piezohyd_gym.agents.rl.train import parse_env_kwarg
 
     d = TuneSpec()
     p.add_argument("--algo", choices=ALGOS, default=d.algo, help="algorithm (default ppo)")
@@ -1596,7 +1596,7 @@ def _spec_from_namespace(ns: argparse.Namespace) -> TuneSpec:
 
 
 def run_tune_from_namespace(ns: argparse.Namespace) -> int:
-    from .train import EnvKwargError
+    from piezohyd_gym.agents.rl.train import EnvKwargError
 
     spec = _spec_from_namespace(ns)
     try:
@@ -1621,7 +1621,7 @@ def run_tune_from_namespace(ns: argparse.Namespace) -> int:
 
 
 def run_seeds_from_namespace(ns: argparse.Namespace) -> int:
-    from .train import EnvKwargError, args_from_namespace
+    from piezohyd_gym.agents.rl.train import EnvKwargError, args_from_namespace
 
     spec = SeedsSpec(train=args_from_namespace(ns), seeds=ns.seeds, jobs=ns.jobs, study_name=ns.study_name,
                      storage=ns.storage, heartbeat=ns.heartbeat, max_retry=ns.max_retry)

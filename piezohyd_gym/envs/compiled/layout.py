@@ -1,10 +1,10 @@
-"""The data layout shared by :mod:`piezohyd_gym.envs.fused` and its kernels
-(:mod:`piezohyd_gym.envs.fused_kernels`): rows of the kernel's outputs and the slots of
+"""The data layout shared by :mod:`piezohyd_gym.envs.compiled.stepper` and its kernels
+(:mod:`piezohyd_gym.envs.compiled.kernels`): rows of the kernel's outputs and the slots of
 its constant vectors (numba freezes these module globals into the kernels)."""
 
 from __future__ import annotations
 
-from .config import AMBIENT_SCALE_PA, DISPLACEMENT_SCALE_M, PRESSURE_SCALE_PA, VIOLATIONS
+from piezohyd_gym.envs.config import AMBIENT_SCALE_PA, DISPLACEMENT_SCALE_M, PRESSURE_SCALE_PA, VIOLATIONS
 
 #: float read-outs of a step, rows of FusedStepper's (len, N) output (info keys)
 FLOAT_KEYS = ("tracking_error", "voltage", "opening", "target", "displacement")

@@ -1,6 +1,6 @@
 """Generalization: every controller on conditions outside the training distribution.
 
-The benchmark's episodes (:mod:`piezohyd_gym.agents.benchmark`) come from the training
+The benchmark's episodes (:mod:`piezohyd_gym.agents.benchmark.run`) come from the training
 distribution: ambient 0-690 kPa, pulse trains of 100-1000 Hz, 1000 steps.  Here each
 controller -- as it is, built for and trained on that distribution -- runs a few episodes
 of each condition of :data:`CONDITIONS`, on seeds of their own: the block
@@ -32,8 +32,8 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from .metrics import SETTLE_TIME_S, controller_metrics
-from .rollout import acting_observation_shape, make_eval_env, rollout, torch_single_thread
+from piezohyd_gym.agents.evaluation.metrics import SETTLE_TIME_S, controller_metrics
+from piezohyd_gym.agents.evaluation.rollout import acting_observation_shape, make_eval_env, rollout, torch_single_thread
 
 __all__ = [
     "SEED_BLOCK",
@@ -166,7 +166,7 @@ def run_generalization(
     """
     from piezohyd_gym.envs.config import DEFAULT_MAX_EPISODE_STEPS, EnvConfig
 
-    from .oracle import OracleCacheMismatch
+    from piezohyd_gym.agents.controllers.oracle import OracleCacheMismatch
 
     t0 = time.perf_counter()
     n = int(episodes if episodes is not None else (QUICK_EPISODES if quick else EPISODES))
@@ -279,7 +279,7 @@ def markdown(res: GeneralizationResult, order: Sequence[str], reference: Mapping
         lines.append(f"[{k}] n/a: {note}.")
     if notes:
         lines.append("")
-    lines += ["Conditions (`piezohyd_gym.agents.generalization.CONDITIONS`):", "",
+    lines += ["Conditions (`piezohyd_gym.agents.benchmark.generalization.CONDITIONS`):", "",
               "| condition | what | episode seeds | steps | env keywords / targets |", "|---|---|---|---:|---|"]
     steps = {r["condition"]: r["steps"] for r in res.rows}
     for c in conds:

@@ -9,7 +9,7 @@ defaults, another parameter set) is named instead of silently benchmarked.
 * ``env_config``: every :class:`~piezohyd_gym.envs.config.EnvConfig` field as a JSON value
   (tuples as lists; ``params`` as ``{"name": ..., "fingerprint": ...}``, the fingerprint a
   hash of every parameter value; a callable as its ``repr``);
-* ``env_config_fingerprint``: :func:`piezohyd_gym.agents.oracle.config_fingerprint` of the
+* ``env_config_fingerprint``: :func:`piezohyd_gym.agents.controllers.oracle.config_fingerprint` of the
   config (the oracle caches' key: every field, the parameter set by value);
 * ``machine``: platform, CPU model, logical cores, Python; ``torch_threads``;
   ``package_version`` and ``git_commit`` (with ``git_dirty``) of the code that trained it.
@@ -104,7 +104,7 @@ def code_record() -> dict[str, Any]:
         pkg = version("piezohyd-gym")
     except PackageNotFoundError:
         pkg = None
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]  # agents/rl/provenance.py -> the checkout
     commit = dirty = None
     try:
         commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
@@ -123,7 +123,7 @@ def training_record(env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
     (of ``env_kwargs``), its fingerprint, the machine, torch's thread count and the code."""
     from piezohyd_gym.envs.config import EnvConfig
 
-    from .oracle import config_fingerprint
+    from piezohyd_gym.agents.controllers.oracle import config_fingerprint
 
     cfg = EnvConfig.from_kwargs(dict(env_kwargs))
     rec: dict[str, Any] = {
@@ -157,7 +157,7 @@ def env_config_mismatch(meta: Mapping[str, Any]) -> list[str] | None:
         return None
     from piezohyd_gym.envs.config import EnvConfig
 
-    from .oracle import config_fingerprint
+    from piezohyd_gym.agents.controllers.oracle import config_fingerprint
 
     kwargs = dict(meta.get("env_kwargs") or {})
     stored = meta["env_config"]

@@ -1,8 +1,8 @@
-"""The njit kernels of :mod:`piezohyd_gym.envs.fused` (imported on first use: numba start-up).
+"""The njit kernels of :mod:`piezohyd_gym.envs.compiled.stepper` (imported on first use: numba start-up).
 
 :func:`env_chunk` is :func:`piezohyd_gym.envs.functional.step` for rows ``lo..hi-1``, in
-place on the row buffers of a :class:`~piezohyd_gym.envs.fused.FusedStepper`; the
-physics is the numba core's own :func:`~piezohyd_gym.physics.fast_batch.advance_rows` (the
+place on the row buffers of a :class:`~piezohyd_gym.envs.compiled.stepper.FusedStepper`; the
+physics is the numba core's own :func:`~piezohyd_gym.physics.compiled.batch.advance_rows` (the
 batch kernel from ``MIN_BATCH`` rows on, else the per-actuator one).
 """
 
@@ -13,9 +13,9 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ..physics.fast_batch import MIN_BATCH, advance_rows
-from ..physics.model import P1, P2, X1, X2
-from .fused_layout import (
+from piezohyd_gym.physics.compiled.batch import MIN_BATCH, advance_rows
+from piezohyd_gym.physics.model import P1, P2, X1, X2
+from piezohyd_gym.envs.compiled.layout import (
     _B_LIM, _B_OBS, _B_TERM, _B_TRUNC,
     E_ATM, E_DT, E_DVMAX, E_EFFORT, E_INVVS, E_K4J, E_MAXP, E_MINABS, E_SLEW, E_VMAX, E_VMIN,
     E_X1LIM, E_X2LIM,

@@ -15,10 +15,10 @@ hundreds of samples; ``tests/test_fast.py`` asserts 1e-9, the hysteron states ag
 Per actuator the work is a loop over scalars and 6-vectors in preallocated workspaces: the
 6x6 matrix is factored once per step and reused by both TR-BDF2 stages (NumPy re-factors;
 the factors are identical).  That per-actuator kernel (:func:`_advance_range`) is the
-reference of the **batch kernel** (:mod:`~piezohyd_gym.physics.fast_batch`), which the
+reference of the **batch kernel** (:mod:`~piezohyd_gym.physics.compiled.batch`), which the
 drivers call: the same numbers bit for bit, with the actuators of a block side by side in
 the vector lanes (2-3x faster at N = 1024; ``piezohyd perf``).  The Ogden law's ``exp`` and
-``log`` are :mod:`~piezohyd_gym.physics.vmath`'s, in plain arithmetic, in both kernels (so
+``log`` are :mod:`~piezohyd_gym.physics.compiled.vmath`'s, in plain arithmetic, in both kernels (so
 the batch kernel can vectorise them and still match).  Two drivers: a serial one (small
 batches: no thread start-up) and a ``prange`` one over contiguous chunks of actuators for
 very large batches (:data:`PARALLEL_MIN_N`, default 65536, i.e. threads on request: on an
@@ -46,9 +46,9 @@ from typing import NamedTuple
 import numpy as np
 from numba import get_num_threads, njit, prange
 
-from . import choices as ch
-from . import fluid as fl
-from .fast_actuator import (  # noqa: F401  (re-exported: the kernels and their layout)
+from piezohyd_gym.physics import choices as ch
+from piezohyd_gym.physics import fluid as fl
+from piezohyd_gym.physics.compiled.actuator import (  # noqa: F401  (re-exported: the kernels and their layout)
     _IMPLEMENTED, STACK_LINEAR, STACK_FERRO, KIN_FREE_SPHERE, KIN_CLAMPED_CAVITY, M_TRBDF2, M_ROS2,
     M_CRANK_NICOLSON, M_BACKWARD_EULER, METHOD_CODES, C_MP, C_CP, C_KP, C_API, C_RHO, C_V1, C_V20,
     C_RF, C_MR, C_CR, C_BA, C_BB, C_ATM, C_PREF, C_PMIN, C_R, C_H, C_AREA, C_KFS, C_R2, C_KVOL,
@@ -59,9 +59,9 @@ from .fast_actuator import (  # noqa: F401  (re-exported: the kernels and their 
     _stretch, _membrane, _diaphragm, _bulk, _finite6, _regime, _rhs, _factor, _solve, _step,
     _stack_force, _near_seat, _refine, _near_substep, _advance_range,
 )
-from .fast_batch import MIN_BATCH, advance_rows
-from .integrators import STATE_SCALE as _SCALE_PY
-from .model import Plant
+from piezohyd_gym.physics.compiled.batch import MIN_BATCH, advance_rows
+from piezohyd_gym.physics.integrators import STATE_SCALE as _SCALE_PY
+from piezohyd_gym.physics.model import Plant
 
 __all__ = ["pack", "Packed", "row_constants", "seat_constants", "advance_arrays", "warmup", "METHOD_CODES", "PARALLEL_MIN_N"]
 
@@ -155,7 +155,7 @@ def pack(plant: Plant) -> Packed:
 def row_constants(plant: Plant, op) -> np.ndarray:
     """The per-actuator constants (N, :data:`N_ROW`) of ``op`` (columns :data:`ROW_CONSTS`),
     computed as :func:`~piezohyd_gym.physics.model.rhs_jac` computes them; cached on ``op``."""
-    from .model import derived
+    from piezohyd_gym.physics.model import derived
 
     def compute():
         pk = pack(plant)
@@ -181,7 +181,7 @@ def row_constants(plant: Plant, op) -> np.ndarray:
 
 def seat_constants(seat) -> np.ndarray:
     """The seat entries of the constant vector (:data:`SEAT_SLICE`); all zero without a seat."""
-    from .seat import seat_area
+    from piezohyd_gym.physics.seat import seat_area
 
     out = np.zeros(C_SCOARSE - C_SEAT + 1)
     if seat is not None:
@@ -288,7 +288,7 @@ def warmup() -> float:
     """Compile (or load from the cache) both drivers; returns the seconds it took."""
     import time
 
-    from .params import ActuatorParams
+    from piezohyd_gym.physics.params import ActuatorParams
 
     t0 = time.perf_counter()
     plant = Plant(ActuatorParams())
@@ -304,8 +304,9 @@ def warmup() -> float:
 # ------------------------------------------------------------ cache keyed on the sources
 #: the modules whose constants and inlined definitions compile into these kernels (the
 #: per-actuator and the batch kernels' own modules among them: the drivers call them)
-CACHE_SOURCES = ("choices", "diaphragm", "fast_actuator", "fast_batch", "fluid", "integrators", "model", "seat",
-                 "vmath")
+CACHE_SOURCES = ("piezohyd_gym.physics.choices", "piezohyd_gym.physics.diaphragm", "piezohyd_gym.physics.compiled.actuator",
+                 "piezohyd_gym.physics.compiled.batch", "piezohyd_gym.physics.fluid", "piezohyd_gym.physics.integrators",
+                 "piezohyd_gym.physics.model", "piezohyd_gym.physics.seat", "piezohyd_gym.physics.compiled.vmath")
 
 
 def source_tag(modules) -> str:
@@ -345,7 +346,8 @@ def _own_dispatchers(namespace=None):
     from numba.core.registry import CPUDispatcher
 
     if namespace is None:
-        from . import fast_actuator, fast_batch
+        from piezohyd_gym.physics.compiled import actuator as fast_actuator
+        from piezohyd_gym.physics.compiled import batch as fast_batch
 
         return _own_dispatchers(globals()) + _own_dispatchers(vars(fast_actuator)) + _own_dispatchers(vars(fast_batch))
     return [v for v in namespace.values() if isinstance(v, CPUDispatcher) and getattr(v, "_cache", None) is not None]
@@ -357,7 +359,7 @@ def _key_own_cache() -> None:
     import importlib
     import sys
 
-    mods = [sys.modules[__name__]] + [importlib.import_module(f"{__package__}.{m}") for m in CACHE_SOURCES]
+    mods = [sys.modules[__name__]] + [importlib.import_module(m) for m in CACHE_SOURCES]
     key_cache_on_sources(_own_dispatchers(), source_tag(mods))
 
 
