@@ -1,0 +1,44 @@
+"""Shared test setup: the test tiers and one warm-up of the compiled kernels.
+
+Tiers: ``python -m pytest -q`` runs the fast tier (``-m "not slow"`` in pyproject's addopts);
+``python -m pytest -q -m slow`` the slow tier; ``python -m pytest -q -m "slow or not slow"`` both.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+import pytest
+
+
+@pytest.fixture(scope="session", autouse=True)
+def compiled_kernels():
+    """Compile (or load from numba's cache) the env's kernels once per session, before the first test.
+
+    A cold compile takes 2-3 min on 2 cores; it lands here, where it is named, instead of in
+    whichever test happens to step an env first. ``PIEZOHYD_BACKEND=numpy`` runs skip it.
+    """
+    if os.environ.get("PIEZOHYD_BACKEND", "").strip().lower() == "numpy":
+        yield
+        return
+    import gymnasium as gym
+    import numpy as np
+
+    import piezohyd_gym  # noqa: F401  (registers the env)
+
+    t0 = time.perf_counter()
+    for kwargs in ({}, {"seat_contact": True}):
+        env = gym.make("PiezoHydraulic-v0", **kwargs)
+        env.reset(seed=0)
+        env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+        env.close()
+        venv = gym.make_vec("PiezoHydraulic-v0", num_envs=8, vectorization_mode="vector_entry_point", **kwargs)
+        venv.reset(seed=0)
+        venv.step(np.zeros(venv.action_space.shape, dtype=np.float32))
+        venv.close()
+    took = time.perf_counter() - t0
+    if took > 5.0:
+        print(f"\n[conftest] compiled the physics kernels in {took:.0f} s (cached for later runs)", file=sys.stderr)
+    yield
