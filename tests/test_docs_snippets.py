@@ -6,16 +6,14 @@
   script that needs arguments) is fenced as ```text instead; there are no skips, except for
   blocks that import torch / Stable-Baselines3 when the ``[rl]`` extra is missing.
 * Fences use a known language, so that no Python block hides from the runner as ``py``.
-* The keyword table of ``docs/environment.md`` matches its single source, the field
-  metadata of :class:`~piezohyd_gym.envs.config.EnvConfig` (as ``keyword_table()`` prints it).
 * The README's relative links and images point at files that exist.
 
-The docs site itself is checked by ``mkdocs build --strict`` (links, anchors, the API pages).
+The keyword table of ``docs/environment.md`` is checked by ``tests/test_env_docs.py``; the docs
+site itself by ``mkdocs build --strict`` (links, anchors, the API pages).
 """
 
 from __future__ import annotations
 
-import ast
 import re
 from pathlib import Path
 
@@ -95,49 +93,6 @@ def test_fences_use_known_languages(path: Path):
         f"{_rel(path)}: fences with languages outside {sorted(KNOWN_LANGUAGES)} at (language, line) {unknown}; "
         "runnable Python is ```python (executed by this test), anything else ```text"
     )
-
-
-# ----------------------------------------------------------------- the keyword table
-KEYWORD_PAGE = DOCS / "environment.md"
-HEADER = "| keyword | default | unit | meaning |"
-
-
-def _keyword_rows(text: str) -> list[tuple[str, str, str, str]]:
-    lines = [ln.strip() for ln in text.splitlines()]
-    starts = [i for i, ln in enumerate(lines) if ln == HEADER]
-    assert len(starts) == 1, f"{_rel(KEYWORD_PAGE)}: expected one keyword table {HEADER!r}, found {len(starts)}"
-    rows = []
-    for ln in lines[starts[0] + 2 :]:
-        if not ln.startswith("|"):
-            break
-        cells = [c.strip() for c in ln.strip("|").split(" | ")]
-        assert len(cells) == 4, f"row {ln!r} has {len(cells)} cells, not 4"
-        name, default, unit, doc = cells
-        assert name.startswith("`") and name.endswith("`"), f"keyword cell {name!r} not in backticks"
-        assert default.startswith("`") and default.endswith("`"), f"default cell {default!r} not in backticks"
-        rows.append((name[1:-1], default[1:-1], unit, doc))
-    return rows
-
-
-def test_docs_keyword_table_matches_config():
-    from piezohyd_gym.envs.config import format_default, keyword_docs, keyword_table
-
-    rows = _keyword_rows(KEYWORD_PAGE.read_text(encoding="utf-8"))
-    source = keyword_docs()
-    names, expected = [r[0] for r in rows], [k.name for k in source]
-    missing = [n for n in expected if n not in names]
-    extra = [n for n in names if n not in expected]
-    hint = 'regenerate it with python -c "from piezohyd_gym.envs.config import keyword_table; print(keyword_table())"'
-    assert not missing and not extra, f"{_rel(KEYWORD_PAGE)}: missing rows {missing}, extra rows {extra}; {hint}"
-    assert names == expected, f"{_rel(KEYWORD_PAGE)}: rows out of order: {names}; {hint}"
-    for (name, default, unit, doc), k in zip(rows, source, strict=True):
-        value = ast.literal_eval(default)
-        assert type(value) is type(k.default) and value == k.default, (
-            f"default of {name!r} is {default}, the config says {format_default(k.default)}; {hint}"
-        )
-        assert unit == k.unit, f"unit of {name!r} is {unit!r}, the config says {k.unit!r}; {hint}"
-        assert doc == k.doc, f"meaning of {name!r} is {doc!r}, the config says {k.doc!r}; {hint}"
-    assert _keyword_rows(keyword_table()) == rows
 
 
 # ----------------------------------------------------------------- README links

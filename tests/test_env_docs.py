@@ -1,4 +1,4 @@
-"""The keyword tables of the env docstring and the README agree with their single source.
+"""The keyword tables of the env docstring and docs/environment.md agree with their single source.
 
 The source is the ``metadata`` of the :class:`EnvConfig` fields (unit, meaning) and their
 defaults, collected by :func:`keyword_docs` (plus ``render_mode``).  Regenerate a table
@@ -17,7 +17,7 @@ import pytest
 from piezohyd_gym.envs import PiezoHydraulicEnv
 from piezohyd_gym.envs.config import EnvConfig, format_default, keyword_docs, keyword_table
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+KEYWORD_PAGE = Path(__file__).resolve().parents[1] / "docs" / "environment.md"
 HEADER = "| keyword | default | unit | meaning |"
 
 
@@ -85,9 +85,7 @@ def test_env_docstring_keyword_table_matches_config():
     _check(_parse_table(doc, "PiezoHydraulicEnv docstring"), "PiezoHydraulicEnv docstring")
 
 
-def test_readme_keyword_table_matches_config():
-    if not README.is_file():  # an installed copy without the repository
-        pytest.skip("README.md not found")
-    text = README.read_text(encoding="utf-8")
-    section = text[text.index("**Keyword arguments**") :]
-    _check(_parse_table(section.split("\n\n## ")[0], "README"), "README")
+def test_docs_keyword_table_matches_config():
+    if not KEYWORD_PAGE.is_file():  # an installed copy without the repository
+        pytest.skip("docs/environment.md not found")
+    _check(_parse_table(KEYWORD_PAGE.read_text(encoding="utf-8"), "docs/environment.md"), "docs/environment.md")
