@@ -11,11 +11,15 @@ package                        project folder                  contents
                                                                statistics, metadata json)
 ``piezohyd_gym.learning_curves`` ``results/learning_curves/``  their learning curves (csv)
 ``piezohyd_gym`` ``data/``     ``piezohyd_gym/data/``          ``paper_table2.csv`` (the measurements)
+``piezohyd_gym.published``     ``results/benchmark/``          the published benchmark tables
+                                                               (``benchmark.csv``, ``generalization.csv``)
 =============================  ==============================  =====================================
 
 Outputs: every command writes under ``./results`` of the current working directory (or
-its ``--results DIR``), a ``--quick`` run under ``./results/quick``; nothing is ever written
-into the installed package.
+its ``--results DIR``), a ``--quick`` run under ``./results/quick``; except the benchmark,
+whose full run writes ``./runs/benchmark/`` (``results/benchmark/`` is the published reference:
+``piezohyd benchmark --update-reference`` replaces it).  Nothing is ever written into the
+installed package.
 """
 
 from __future__ import annotations
@@ -32,11 +36,18 @@ __all__ = [
     "shipped_models_dir",
     "shipped_curves_dir",
     "default_results_dir",
+    "PUBLISHED_PACKAGE",
+    "published_benchmark_dir",
+    "DEFAULT_BENCHMARK_RUNS",
 ]
 
 CONFIGS_PACKAGE = "piezohyd_gym.configs"
 MODELS_PACKAGE = "piezohyd_gym.models"
 CURVES_PACKAGE = "piezohyd_gym.learning_curves"
+PUBLISHED_PACKAGE = "piezohyd_gym.published"
+#: where ``piezohyd benchmark`` writes its set by default (``<this>/benchmark/``): ignored by git,
+#: so a run leaves the clone clean; ``--update-reference`` writes ``./results/benchmark/`` instead
+DEFAULT_BENCHMARK_RUNS = Path("runs")
 
 
 def shipped_dir(package: str) -> Path:
@@ -74,3 +85,18 @@ def shipped_curves_dir() -> Path:
 def default_results_dir(quick: bool = False) -> Path:
     """``./results`` of the current working directory; ``./results/quick`` for a quick run."""
     return Path("results") / "quick" if quick else Path("results")
+
+
+def published_benchmark_dir() -> Path | None:
+    """Folder of the published benchmark tables, or ``None`` when there is none.
+
+    In a source checkout (editable install): the project's ``results/benchmark/``.  From a
+    wheel: the package data ``piezohyd_gym/published/`` (``benchmark.csv`` and
+    ``generalization.csv``, copied from ``results/benchmark/`` at build time).
+    """
+    package = Path(__file__).resolve().parent
+    repo = package.parent
+    if (repo / "pyproject.toml").is_file() and (repo / "results" / "benchmark" / "benchmark.csv").is_file():
+        return repo / "results" / "benchmark"
+    wheel = package / PUBLISHED_PACKAGE.rsplit(".", 1)[1]
+    return wheel if (wheel / "benchmark.csv").is_file() else None

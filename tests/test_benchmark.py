@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from piezohyd_gym._atomic import atomic_open, atomic_write_text
-from piezohyd_gym.agents.benchmark.run import controller_metrics, default_controllers, main, run_benchmark
+from piezohyd_gym.agents.benchmark.run import controller_metrics, default_controllers, run_benchmark
+from piezohyd_gym.cli.benchmark import main
 from piezohyd_gym.agents.evaluation.rollout import Controller, rollout, stratified_ambient
 
 FILES = (
@@ -188,7 +189,7 @@ def test_benchmark_cli_retrain_is_wired(tmp_path):
 
 def test_benchmark_set_is_replaced_as_one_set(tmp_path, monkeypatch):
     """An exception between two files leaves the old set intact and no temporary files."""
-    import piezohyd_gym.agents.benchmark.run as bm
+    import piezohyd_gym.agents.benchmark.report as bm
 
     ctrls = {"hold_0V": ConstantVoltage(0.0)}
     run_benchmark(ctrls, out_dir=tmp_path, quick=True, n_episodes=2)
@@ -250,7 +251,7 @@ def test_sb3_predictions_run_on_one_torch_thread(tmp_path):
 
 
 def test_settled_metrics_and_seed_statistics_in_the_tables(tmp_path):
-    from piezohyd_gym.agents.controllers.classical import FeedforwardPI
+    from piezohyd_gym.agents.controllers import FeedforwardPI
     from piezohyd_gym.envs.functional import EnvConfig
 
     ff = FeedforwardPI.from_env_config(EnvConfig(max_episode_steps=200))
@@ -265,7 +266,8 @@ def test_settled_metrics_and_seed_statistics_in_the_tables(tmp_path):
     md = (tmp_path / "benchmark" / "benchmark.md").read_text()
     assert "## Statistics over training seeds" in md and "| hold | 2 |" in md and "feedforward_pi's" in md
     # the ratio column: the seeds' mean settled RMSE over FF + PI's, with its paired interval
-    from piezohyd_gym.agents.benchmark.run import SETTLE_TIME_S, seed_statistics
+    from piezohyd_gym.agents.benchmark.report import seed_statistics
+    from piezohyd_gym.agents.evaluation.metrics import SETTLE_TIME_S
 
     (st,) = seed_statistics(res.rows, res.rollouts, int(round(SETTLE_TIME_S / EnvConfig().dt)))
     mean_ratio = (by["hold_s0"]["rmse_settled"] + by["hold_s1"]["rmse_settled"]) / 2 / by["feedforward_pi"]["rmse_settled"]

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 import piezohyd_gym  # noqa: F401
-from piezohyd_gym.agents.controllers import classical as ctl
+import piezohyd_gym.agents.controllers as ctl
 from piezohyd_gym.agents.evaluation.protocol import Controller
-from piezohyd_gym.agents.controllers.classical import NOMINAL_AMBIENT_PA
+from piezohyd_gym.agents.controllers import NOMINAL_AMBIENT_PA
 from piezohyd_gym.envs.functional import EnvConfig
 from piezohyd_gym.envs.targets import PulseTrain, pulse_train_samples
 
@@ -180,9 +180,10 @@ def test_benchmark_runs_every_classical_row(monkeypatch, tmp_path):
 
 def test_tuning_command_runs_a_tiny_study_and_writes_its_file(tmp_path):
     from piezohyd_gym.agents.controllers import gains as tuning
+    from piezohyd_gym.cli import gains as gains_cli
 
     out = tmp_path / "gains.toml"
-    assert tuning.main(["--controllers", "feedforward_pi", "inverse_ff_dob", "--trials", "2", "--episodes", "2",
+    assert gains_cli.main(["--controllers", "feedforward_pi", "inverse_ff_dob", "--trials", "2", "--episodes", "2",
                         "--steps", "150", "--out", str(out)]) == 0
     g = ctl.load_gains(out)
     assert set(g) == {"feedforward_pi", "inverse_ff_dob"}

@@ -8,7 +8,7 @@ import pytest
 
 import piezohyd_gym  # noqa: F401
 from piezohyd_gym.agents.evaluation.protocol import Controller
-from piezohyd_gym.agents.controllers.classical import NOMINAL_AMBIENT_PA, FeedforwardDesign, FeedforwardPI, LinearFeedforward
+from piezohyd_gym.agents.controllers import NOMINAL_AMBIENT_PA, FeedforwardDesign, FeedforwardPI, LinearFeedforward
 
 
 def _track(cls, freq_hz: float, steps: int = 1000, ambient=NOMINAL_AMBIENT_PA) -> np.ndarray:

@@ -108,7 +108,7 @@ def test_benchmark_writes_the_generalization_table(tmp_path):
 
 
 def test_a_non_default_generalization_flag_is_in_the_regenerating_command():
-    from piezohyd_gym.agents.benchmark.run import _command, add_benchmark_arguments
+    from piezohyd_gym.cli.benchmark import _command, add_benchmark_arguments
     import argparse
 
     p = argparse.ArgumentParser()

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import piezohyd_gym  # noqa: F401
-from piezohyd_gym.agents.controllers.classical import FeedforwardPI
+from piezohyd_gym.agents.controllers import FeedforwardPI
 from piezohyd_gym.agents.controllers.oracle import CachedOracle, OracleCacheMismatch, OracleMPC, find_cache, run_oracle
 from piezohyd_gym.agents.evaluation.rollout import make_eval_env, rollout
 from piezohyd_gym.agents.evaluation.stats import window_rmse
@@ -42,7 +42,7 @@ def test_cached_oracle_replays_the_run_exactly_and_refuses_other_episodes(tmp_pa
     replay = CachedOracle(find_cache(env.unwrapped.config, tmp_path))
     ro = rollout(replay, 2, 5000, env=env)
     np.testing.assert_array_equal(ro.error, run.rollout.error)  # deterministic: the same rollout, bit for bit
-    with pytest.raises(OracleCacheMismatch, match="python -m piezohyd_gym.agents.controllers.oracle"):
+    with pytest.raises(OracleCacheMismatch, match="piezohyd oracle --seed SEED"):
         rollout(replay, 2, 5002, env=env)
 
 

@@ -32,6 +32,10 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from piezohyd_gym.envs.config import DEFAULT_MAX_EPISODE_STEPS, EnvConfig
+
+from piezohyd_gym.agents.benchmark.progress import Progress
+from piezohyd_gym.agents.controllers.oracle import OracleCacheMismatch
 from piezohyd_gym.agents.evaluation.metrics import SETTLE_TIME_S, controller_metrics
 from piezohyd_gym.agents.evaluation.rollout import acting_observation_shape, make_eval_env, rollout, torch_single_thread
 
@@ -103,8 +107,6 @@ class Condition:
 
     def missing_keywords(self) -> list[str]:
         """Env keywords of this condition that the current env does not have."""
-        from piezohyd_gym.envs.config import EnvConfig
-
         known = set(EnvConfig.field_names())
         return [k for k in self.env_kwargs if k not in known]
 
@@ -162,12 +164,9 @@ def run_generalization(
 
     ``base_env_kwargs``: the benchmark's env keyword arguments (its ``max_episode_steps``
     is the length a ``steps_factor`` multiplies); ``episodes`` per condition (default
-    :data:`EPISODES`, quick :data:`QUICK_EPISODES`).
+    :data:`EPISODES`, quick :data:`QUICK_EPISODES`).  ``verbose``: a line per condition, and
+    a progress bar over conditions x controllers on a terminal.
     """
-    from piezohyd_gym.envs.config import DEFAULT_MAX_EPISODE_STEPS, EnvConfig
-
-    from piezohyd_gym.agents.controllers.oracle import OracleCacheMismatch
-
     t0 = time.perf_counter()
     n = int(episodes if episodes is not None else (QUICK_EPISODES if quick else EPISODES))
     base = dict(base_env_kwargs or {})
@@ -175,48 +174,50 @@ def run_generalization(
     rows: list[dict[str, Any]] = []
     skipped: dict[str, str] = {}
     ran: list[Condition] = []
-    for cond in conditions:
-        if not (SEED_BLOCK[0] <= cond.seed and cond.seed + n - 1 <= SEED_BLOCK[1]):
-            raise ValueError(f"condition {cond.name!r}: seeds {cond.seed}+ outside the block {SEED_BLOCK}")
-        missing = cond.missing_keywords()
-        if missing:
-            skipped[cond.name] = (f"PiezoHydraulic-v0 has no keyword {', '.join(map(repr, missing))} yet "
-                                  "(the condition runs once the env has it)")
-            if verbose:
-                print(f"  generalization {cond.name}: skipped, {skipped[cond.name]}", flush=True)
-            continue
-        kwargs = {**base, **dict(cond.env_kwargs), "max_episode_steps": base_steps * int(cond.steps_factor)}
-        cfg = EnvConfig.from_kwargs(kwargs)
-        options = None
-        if cond.target is not None:
-            tgt = cond.target(np.random.default_rng([cond.seed, 1]), n, cfg.n_target_samples, cfg.dt)
-            options = {"target": np.asarray(tgt, float)}
-        env = make_eval_env(n, kwargs)
-        settle = int(round(SETTLE_TIME_S / cfg.dt))
-        ran.append(cond)
-        tc = time.perf_counter()
-        for name, ctrl in controllers.items():
-            row: dict[str, Any] = {"controller": name, "condition": cond.name, "seed": cond.seed, "episodes": n,
-                                   "steps": cfg.max_episode_steps, "status": "ok", "note": ""}
-            shape = _obs_shape(ctrl)
-            acting = None if shape is None else acting_observation_shape(ctrl, kwargs)
-            if shape is not None and shape != acting:
-                row.update(status="n/a", note=f"observes {shape}, the condition's env gives {acting}")
-            else:
-                try:
-                    with torch_single_thread():
-                        ro = rollout(ctrl, n, cond.seed, env=env, reset_options=options)
-                except OracleCacheMismatch:
-                    row.update(status="n/a", note="the oracle replays stored runs, made for the benchmark's episodes only "
-                               "(live it costs ~2 ms per env-step: `agents.oracle.OracleMPC`)")
+    with Progress(len(conditions) * len(controllers), "generalization", enabled=verbose) as progress:
+        for cond in conditions:
+            if not (SEED_BLOCK[0] <= cond.seed and cond.seed + n - 1 <= SEED_BLOCK[1]):
+                raise ValueError(f"condition {cond.name!r}: seeds {cond.seed}+ outside the block {SEED_BLOCK}")
+            missing = cond.missing_keywords()
+            if missing:
+                skipped[cond.name] = (f"PiezoHydraulic-v0 has no keyword {', '.join(map(repr, missing))} yet "
+                                      "(the condition runs once the env has it)")
+                progress.write(f"  generalization {cond.name}: skipped, {skipped[cond.name]}")
+                progress.step(n=len(controllers))
+                continue
+            kwargs = {**base, **dict(cond.env_kwargs), "max_episode_steps": base_steps * int(cond.steps_factor)}
+            cfg = EnvConfig.from_kwargs(kwargs)
+            options = None
+            if cond.target is not None:
+                tgt = cond.target(np.random.default_rng([cond.seed, 1]), n, cfg.n_target_samples, cfg.dt)
+                options = {"target": np.asarray(tgt, float)}
+            env = make_eval_env(n, kwargs)
+            settle = int(round(SETTLE_TIME_S / cfg.dt))
+            ran.append(cond)
+            tc = time.perf_counter()
+            for name, ctrl in controllers.items():
+                progress.describe(f"{cond.name}: {name}")
+                row: dict[str, Any] = {"controller": name, "condition": cond.name, "seed": cond.seed, "episodes": n,
+                                       "steps": cfg.max_episode_steps, "status": "ok", "note": ""}
+                shape = _obs_shape(ctrl)
+                acting = None if shape is None else acting_observation_shape(ctrl, kwargs)
+                if shape is not None and shape != acting:
+                    row.update(status="n/a", note=f"observes {shape}, the condition's env gives {acting}")
                 else:
-                    m = controller_metrics(ro, settle_steps=settle)
-                    row.update({k: m[k] for k in METRICS})
-            rows.append(row)
-        env.close()
-        if verbose:
-            print(f"  generalization {cond.name}: {len(controllers)} controllers x {n} episodes of "
-                  f"{cfg.max_episode_steps} steps ({time.perf_counter() - tc:.1f} s)", flush=True)
+                    try:
+                        with torch_single_thread():
+                            ro = rollout(ctrl, n, cond.seed, env=env, reset_options=options)
+                    except OracleCacheMismatch:
+                        row.update(status="n/a", note="the oracle replays stored runs, made for the benchmark's episodes only "
+                                   "(live it costs ~2 ms per env-step: `agents.oracle.OracleMPC`)")
+                    else:
+                        m = controller_metrics(ro, settle_steps=settle)
+                        row.update({k: m[k] for k in METRICS})
+                rows.append(row)
+                progress.step()
+            env.close()
+            progress.write(f"  generalization {cond.name}: {len(controllers)} controllers x {n} episodes of "
+                           f"{cfg.max_episode_steps} steps ({time.perf_counter() - tc:.1f} s)")
     return GeneralizationResult(rows, skipped, ran, n, time.perf_counter() - t0)
 
 

@@ -1,4 +1,4 @@
-"""Tuning of the classical controllers' gains: ``python -m piezohyd_gym.agents.controllers.gains``.
+"""Tuning of the classical controllers' gains: ``piezohyd gains``.
 
 Every gain is chosen on **training episodes only** -- episode seeds ``seed .. seed + n - 1``
 (default 0-63), far from the benchmark's 10 000+ and its hidden set -- over the whole
@@ -18,43 +18,45 @@ without PyYAML, reads it), with the command, the episodes, the objective values 
 wall time; :meth:`from_env_config` of each controller reads it.  Optuna is needed only
 here (the ``[rl]`` extra).  Rerun after any change of the plant (e.g. a valve seat)::
 
-    python -m piezohyd_gym.agents.controllers.gains                      # all four, 60 trials each
-    python -m piezohyd_gym.agents.controllers.gains --trials 2 --episodes 4 --steps 200 --out /tmp/g.toml   # a smoke run
+    piezohyd gains                      # all four, 60 trials each
+    piezohyd gains --trials 2 --episodes 4 --steps 200 --out /tmp/g.toml   # a smoke run
 
-Kept out of :mod:`~piezohyd_gym.agents.controllers.classical` so that the controllers do not import
-the rollout machinery (which imports the controller protocol): no import circle.
+Kept apart from the controllers (:mod:`~piezohyd_gym.agents.controllers.linear`,
+:mod:`~piezohyd_gym.agents.controllers.inverse`): tuning needs the rollout machinery, the
+controllers do not.
 """
 
 from __future__ import annotations
 
-import argparse
 import datetime as _dt
 import json
 import math
-import shlex
-import sys
 import time
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from piezohyd_gym._atomic import atomic_write_text
 from piezohyd_gym.envs.config import EnvConfig
 
-from piezohyd_gym.agents.controllers import classical as ctl
-from piezohyd_gym.agents.controllers.classical import NOMINAL_AMBIENT_PA, FeedforwardPI
+from piezohyd_gym.agents.controllers.base import GAINS_FILE, NOMINAL_AMBIENT_PA, load_gains
+from piezohyd_gym.agents.controllers.inverse import InverseFeedforwardDOB, InverseFeedforwardPI
+from piezohyd_gym.agents.controllers.linear import ConstantVoltage, FeedforwardPI
 from piezohyd_gym.agents.evaluation.metrics import SETTLE_TIME_S
 from piezohyd_gym.agents.evaluation.rollout import make_eval_env, rollout
 from piezohyd_gym.agents.evaluation.stats import window_rmse
 
 __all__ = ["tune_pi", "objective_value", "tune_constant_voltage", "tune_controller", "SEARCH_SPACES", "write_gains",
-           "run_tuning", "main"]
+           "run_tuning", "check_tuning", "TUNABLE", "DEFAULT_OUT", "TUNING_COMMAND"]
 
 TUNABLE = ("constant_voltage", "feedforward_pi", "inverse_ff_pi", "inverse_ff_dob")
+#: the command that tunes them, recorded in the gains file
+TUNING_COMMAND = "piezohyd gains"
 _REPO = Path(__file__).resolve().parents[2]  # agents/controllers/gains.py -> the checkout
 #: the committed gains file of a source checkout; elsewhere (an installed wheel) ./classical.toml,
 #: never the installed package
-DEFAULT_OUT = (_REPO / "configs" / ctl.GAINS_FILE) if (_REPO / "pyproject.toml").is_file() else Path(ctl.GAINS_FILE)
+DEFAULT_OUT = (_REPO / "configs" / GAINS_FILE) if (_REPO / "pyproject.toml").is_file() else Path(GAINS_FILE)
 
 
 def objective_value(ro, dt: float) -> dict[str, float]:
@@ -108,9 +110,9 @@ def _space_dob(trial) -> dict[str, Any]:
 SEARCH_SPACES: dict[str, tuple[type, Callable, dict[str, Any]]] = {
     "feedforward_pi": (FeedforwardPI, _space_ff_pi,
                        {"kp_loop": 0.2, "f_integral_hz": 4000.0, "advance_steps": 5.9, "margin_m": 20e-6}),
-    "inverse_ff_pi": (ctl.InverseFeedforwardPI, _space_inv_pi,
+    "inverse_ff_pi": (InverseFeedforwardPI, _space_inv_pi,
                       {"kp": 0.2, "f_integral_hz": 3000.0, "margin_m": 20e-6, "feedforward": "fir", "fir_reg": 1e-2}),
-    "inverse_ff_dob": (ctl.InverseFeedforwardDOB, _space_dob,
+    "inverse_ff_dob": (InverseFeedforwardDOB, _space_dob,
                        {"f_observer_hz": 200.0, "kp": 0.0, "f_integral_hz": 0.0, "ambient_map": True, "margin_m": 20e-6,
                         "feedforward": "fir", "fir_reg": 1e-2}),
 }
@@ -124,7 +126,7 @@ def tune_constant_voltage(env, n: int, seed: int, coarse: float = 10.0, lo: floa
     amb = np.full(n, NOMINAL_AMBIENT_PA)
 
     def score(v):
-        return objective_value(rollout(ctl.ConstantVoltage(cfg, v), n, seed, env=env, ambient=amb), cfg.dt)
+        return objective_value(rollout(ConstantVoltage(cfg, v), n, seed, env=env, ambient=amb), cfg.dt)
 
     table = {}
     for v in np.arange(lo, hi + 1e-9, coarse):
@@ -192,11 +194,9 @@ def _toml_value(v: Any) -> str:
 
 def write_gains(path: Path | str, sections: Mapping[str, Mapping[str, Any]], meta: Mapping[str, Any]) -> Path:
     """Write the gains file (TOML): a ``[meta]`` table then one table per controller, atomically."""
-    from piezohyd_gym._atomic import atomic_write_text
-
     lines = [
-        "# Tuned gains of the classical controllers (piezohyd_gym.agents.controllers.classical), read by their",
-        "# from_env_config. Written by `python -m piezohyd_gym.agents.controllers.gains`: do not edit by hand, rerun",
+        "# Tuned gains of the classical controllers (piezohyd_gym.agents.controllers), read by their",
+        "# from_env_config. Written by `piezohyd gains`: do not edit by hand, rerun",
         "# the command after any change of the plant. [meta] describes the last run; a section not tuned",
         "# in it keeps its own tuning_* record (scores on the tuning episodes, wall time, command).",
         "",
@@ -211,19 +211,24 @@ def write_gains(path: Path | str, sections: Mapping[str, Mapping[str, Any]], met
     return path
 
 
-def run_tuning(controllers: Sequence[str] = TUNABLE, trials: int = 60, n_episodes: int = 64, seed: int = 0,
-               steps: int | None = None, out: Path | str = DEFAULT_OUT, sampler_seed: int = 0,
-               timeout_s: float | None = None, command: str | None = None, verbose: bool = True) -> dict[str, Any]:
-    """Tune ``controllers`` and write ``out``; sections of controllers not tuned now are kept from ``out``."""
+def check_tuning(controllers: Sequence[str], n_episodes: int, seed: int) -> None:
+    """``ValueError`` naming what is wrong: episodes that reach the benchmark's seeds, an unknown controller."""
     if seed + n_episodes > 10_000:
         raise ValueError(f"tuning episodes must have seeds below 10 000 (the benchmark's start); got "
                          f"{seed}..{seed + n_episodes - 1}")
     unknown = [c for c in controllers if c not in TUNABLE]
     if unknown:
         raise ValueError(f"unknown controllers {unknown}; choose from {list(TUNABLE)}")
+
+
+def run_tuning(controllers: Sequence[str] = TUNABLE, trials: int = 60, n_episodes: int = 64, seed: int = 0,
+               steps: int | None = None, out: Path | str = DEFAULT_OUT, sampler_seed: int = 0,
+               timeout_s: float | None = None, command: str | None = None, verbose: bool = True) -> dict[str, Any]:
+    """Tune ``controllers`` and write ``out``; sections of controllers not tuned now are kept from ``out``."""
+    check_tuning(controllers, n_episodes, seed)
     env_kwargs = {} if steps is None else {"max_episode_steps": int(steps)}
     out = Path(out)
-    old = ctl.load_gains(out) if out.is_file() else {}
+    old = load_gains(out) if out.is_file() else {}
     sections: dict[str, dict[str, Any]] = {}
     walls: dict[str, float] = {}
     t_all = time.perf_counter()
@@ -244,7 +249,7 @@ def run_tuning(controllers: Sequence[str] = TUNABLE, trials: int = 60, n_episode
         sections[name] = {**gains, **{f"tuning_{k}": v for k, v in score.items()}, "tuning_wall_s": round(walls[name], 1),
                           "tuning_trials": 0 if name == "constant_voltage" else int(trials),
                           "tuning_episodes": f"seeds {seed}-{seed + n_episodes - 1}",
-                          "tuning_command": command or "python -m piezohyd_gym.agents.controllers.gains"}
+                          "tuning_command": command or TUNING_COMMAND}
     try:
         import optuna
 
@@ -253,7 +258,7 @@ def run_tuning(controllers: Sequence[str] = TUNABLE, trials: int = 60, n_episode
         optuna_version = "not installed"
     cfg = EnvConfig.from_kwargs(env_kwargs)
     meta = {
-        "command": command or "python -m piezohyd_gym.agents.controllers.gains",
+        "command": command or TUNING_COMMAND,
         "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "episodes": f"seeds {seed}-{seed + n_episodes - 1}, ambient stratified on "
                     f"{cfg.ambient_range[0] / 1e3:.0f}-{cfg.ambient_range[1] / 1e3:.0f} kPa (constant_voltage: 207 kPa)",
@@ -288,32 +293,3 @@ def tune_pi(kp_grid=(0.1, 0.2, 0.4, 0.6), fi_grid=(1000.0, 2000.0, 4000.0), n_ep
             out[(kp, fi)] = ro.rmse()
     best = min(out, key=out.get)
     return out, best
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
-        prog="python -m piezohyd_gym.agents.controllers.gains",
-        description="Tune the classical controllers on training episodes (seeds < 10 000) over the randomized "
-        "ambient pressure and write their gains to configs/classical.toml (read by from_env_config).",
-        epilog=__doc__.split("::")[0].split("\n\n", 1)[1] if __doc__ else None,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    p.add_argument("--controllers", nargs="+", default=list(TUNABLE), choices=TUNABLE,
-                   help="which to tune (default: all); the others keep their section of --out")
-    p.add_argument("--trials", type=int, default=60, help="Optuna trials per controller (default 60)")
-    p.add_argument("--episodes", type=int, default=64, help="training episodes per trial (default 64)")
-    p.add_argument("--seed", type=int, default=0, help="first episode seed (default 0; seed + episodes <= 10 000)")
-    p.add_argument("--steps", type=int, default=None, help="episode length (default: the env's, 1000)")
-    p.add_argument("--sampler-seed", type=int, default=0, help="seed of the TPE sampler (default 0)")
-    p.add_argument("--timeout", type=float, default=None, help="wall-time limit per study [s]")
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"gains file (default {DEFAULT_OUT})")
-    a = p.parse_args(argv)
-    argv = sys.argv[1:] if argv is None else list(argv)
-    cmd = "python -m piezohyd_gym.agents.controllers.gains" + ("" if not argv else " " + " ".join(shlex.quote(x) for x in argv))
-    print(f"tuning {', '.join(a.controllers)} on seeds {a.seed}-{a.seed + a.episodes - 1} ...", flush=True)
-    run_tuning(a.controllers, a.trials, a.episodes, a.seed, a.steps, a.out, a.sampler_seed, a.timeout, cmd)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

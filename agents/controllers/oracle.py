@@ -33,9 +33,8 @@ voltage of the target at the true ambient.  Deterministic: nothing is sampled.
 of the core per env and control step (~900 at the defaults): 2.1 ms per env-step on an idle
 2-core machine (batches of 100 envs), so 100 episodes x 1000 steps take ~3.5 min there
 (10 min measured while a tuning run shared the cores; ``results/oracle/*.json`` hold each
-run's time).  So the benchmark does not run it: ``python -m
-piezohyd_gym.agents.controllers.oracle`` runs it once on the benchmark's episodes and stores its
-actions (``results/oracle/oracle_s<seed>_n<n>_t<steps>.npz``) with its metrics
+run's time).  So the benchmark does not run it: ``piezohyd oracle`` runs it once on the
+benchmark's episodes and stores its actions (``results/oracle/oracle_s<seed>_n<n>_t<steps>.npz``) with its metrics
 (``.json``); :class:`CachedOracle` replays them through the ordinary ``predict``
 protocol -- the env is deterministic, so replaying the actions on the same episodes
 reproduces the oracle's rollout exactly, and the replay checks that (it compares the
@@ -45,10 +44,8 @@ differ).
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
-import sys
 import time
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -56,7 +53,16 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from piezohyd_gym.envs.functional import action_to_voltage, check_limits
 from piezohyd_gym.envs.randomization import Randomization
+from piezohyd_gym.physics.core import CoreState, advance
+from piezohyd_gym.physics.model import X2
+
+from piezohyd_gym.agents.controllers.base import ObservationReader
+from piezohyd_gym.agents.controllers.inverse import InverseFeedforwardDOB
+from piezohyd_gym.agents.controllers.models import HysteresisModel, StaticMap
+from piezohyd_gym.agents.evaluation.metrics import SETTLE_TIME_S, controller_metrics
+from piezohyd_gym.agents.evaluation.rollout import make_eval_env, rollout
 
 __all__ = [
     "OracleMPC",
@@ -66,7 +72,6 @@ __all__ = [
     "config_fingerprint",
     "cache_path",
     "find_cache",
-    "main",
 ]
 
 DEFAULT_DIR = Path("results") / "oracle"
@@ -142,8 +147,6 @@ def _tile_op(op, reps: int):
 
 
 def _tile_core(core, reps: int):
-    from piezohyd_gym.physics.core import CoreState
-
     return CoreState(
         x=np.repeat(core.x, reps, axis=0),
         hysterons=None if core.hysterons is None else np.repeat(core.hysterons, reps, axis=0),
@@ -176,8 +179,6 @@ class OracleMPC:
 
     def __init__(self, env, horizon: int = 20, iterations: int = 3, first_iterations: int = 6, effort: float = 1e-4,
                  fd_step: float = 1e-3, damping: float = 1e-2, excess: float = 0.1, backend: str | None = None):
-        from piezohyd_gym.envs.functional import check_limits
-
         self.env = env
         self.batch = _batch_of(env)
         self.config = self.batch.cfg
@@ -203,10 +204,6 @@ class OracleMPC:
     def _simulate(self, core, op, v0: np.ndarray, actions: np.ndarray, limits: bool = False):
         """Openings (M, H), unclipped openings (M, H) and (if ``limits``) a violation flag (M,)
         of plans ``actions`` (M, H) from states ``core`` (M rows) at voltages ``v0``."""
-        from piezohyd_gym.envs.functional import action_to_voltage
-        from piezohyd_gym.physics.core import advance
-        from piezohyd_gym.physics.model import X2
-
         c = self.config
         M, H = actions.shape
         lin = np.empty((M, H))
@@ -230,10 +227,6 @@ class OracleMPC:
         (n, H_out, H_in), causally: the rollout perturbed in action ``j`` starts at step ``j``
         from the nominal state, so step ``k`` simulates ``n (k + 2)`` rows, not ``n (H + 1)``.
         ``op_tiled``: the operating points tiled ``H + 1`` times, copy-major."""
-        from piezohyd_gym.envs.functional import action_to_voltage
-        from piezohyd_gym.physics.core import CoreState, advance
-        from piezohyd_gym.physics.model import X2
-
         c = self.config
         n, H = a.shape
         lin = np.zeros((H + 1, n, H))  # [0]: nominal, [1 + j]: action j perturbed
@@ -323,13 +316,11 @@ class OracleMPC:
     def _static_plan(self) -> np.ndarray:
         """A first guess (n, H): ramp at the full increment to the quasi-static voltage of the
         next target at the true ambient (through the true hysteron state), then hold."""
-        from piezohyd_gym.agents.controllers.classical import HysteresisModel, InverseFeedforwardDOB, StaticMap, _ObservationReader
-
         b, c = self.batch, self.config
         if not hasattr(self, "_static"):
             self._static = StaticMap.from_params(c.params, InverseFeedforwardDOB.AMBIENT_GRID_PA)
             self._hyst = HysteresisModel(c.params)
-            self._reader = _ObservationReader(c)
+            self._reader = ObservationReader(c)
         tgt, _ = self._targets()
         x = self._reader.desired_displacement(tgt[:, min(10, self.horizon - 1)])
         f = self._static.force_for(x, b.op.ambient_pa)
@@ -428,7 +419,7 @@ class _Cache:
 
 
 class CachedOracle:
-    """Replays stored oracle runs (``python -m piezohyd_gym.agents.controllers.oracle``) through ``predict``.
+    """Replays stored oracle runs (``piezohyd oracle``) through ``predict``.
 
     ``paths``: one cache file or several (e.g. every one :func:`find_cache` finds).  At an
     episode batch's first step it picks the cache whose stored first observations equal the
@@ -451,7 +442,7 @@ class CachedOracle:
         held = "; ".join(c.describe() for c in self.caches)
         return OracleCacheMismatch(
             f"{why}: the oracle caches hold {held}; make one for these episodes with "
-            f"`python -m piezohyd_gym.agents.controllers.oracle --seed SEED --episodes N` (minutes), or leave the oracle "
+            f"`piezohyd oracle --seed SEED --episodes N` (minutes), or leave the oracle "
             f"out of the benchmark with PIEZOHYD_ORACLE=0"
         )
 
@@ -475,7 +466,7 @@ class CachedOracle:
         return c.actions[t][:, None].astype(np.float32), (i, t + 1)
 
 
-# ------------------------------------------------------------------------ run + CLI
+# ------------------------------------------------------------------------------ run
 @dataclass
 class OracleRun:
     rollout: Any
@@ -513,9 +504,6 @@ def run_oracle(n_episodes: int, seed: int, env_kwargs: dict[str, Any] | None = N
                verbose: bool = False, **oracle_kw) -> OracleRun:
     """Run :class:`OracleMPC` on the benchmark's episodes (:func:`~piezohyd_gym.agents.evaluation.rollout.rollout`
     with the same seeds and stratified ambient pressures) and store the cache in ``out_dir``."""
-    from piezohyd_gym.agents.evaluation.metrics import SETTLE_TIME_S, controller_metrics
-    from piezohyd_gym.agents.evaluation.rollout import make_eval_env, rollout
-
     env = make_eval_env(n_episodes, env_kwargs)
     cfg = env.unwrapped.config
     oracle = OracleMPC(env, **oracle_kw)
@@ -550,29 +538,3 @@ def run_oracle(n_episodes: int, seed: int, env_kwargs: dict[str, Any] | None = N
               f"{m['rmse_settled']:.4f}, start-up {m['rmse_startup']:.4f}, whole {m['rmse']:.4f}"
               + (f" -> {path}" if path else ""), flush=True)
     return OracleRun(rollout=ro, actions=rec.actions, metrics=m, plan_ms_per_step=ms, wall_s=wall, path=path)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    from piezohyd_gym.agents.evaluation.metrics import DEFAULT_EPISODES, DEFAULT_SEED
-
-    p = argparse.ArgumentParser(
-        prog="python -m piezohyd_gym.agents.controllers.oracle",
-        description="Run the oracle MPC (true plant, true ambient, full target preview) on the benchmark's "
-        "episodes and store its actions and metrics for the benchmark (results/oracle/).",
-    )
-    p.add_argument("--episodes", type=int, default=DEFAULT_EPISODES, help=f"episodes (default {DEFAULT_EPISODES})")
-    p.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"base seed of the episodes (default {DEFAULT_SEED})")
-    p.add_argument("--steps", type=int, default=None, help="max_episode_steps (default: the env's, 1000)")
-    p.add_argument("--out", type=Path, default=DEFAULT_DIR, help=f"folder of the cache (default {DEFAULT_DIR})")
-    p.add_argument("--horizon", type=int, default=None, help="planning horizon [steps] (default: OracleMPC's, 20)")
-    p.add_argument("--iterations", type=int, default=None,
-                   help="Gauss-Newton iterations per step (default: OracleMPC's, 3)")
-    a = p.parse_args(argv)
-    env_kwargs = {} if a.steps is None else {"max_episode_steps": a.steps}
-    kw = {k: v for k, v in (("horizon", a.horizon), ("iterations", a.iterations)) if v is not None}
-    run_oracle(a.episodes, a.seed, env_kwargs, a.out, verbose=True, **kw)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -6,7 +6,7 @@ A *controller* is any object with the Stable-Baselines3 ``predict`` signature::
 
 called with a batch of observations ``(N, d)`` and returning actions ``(N, 1)`` (or
 ``(N,)``) and its recurrent state (``None`` for a memoryless one).  SB3 models satisfy
-it as they are; so do the classical controllers of :mod:`piezohyd_gym.agents.controllers.classical`.
+it as they are; so do the classical controllers of :mod:`piezohyd_gym.agents.controllers`.
 
 :func:`rollout` runs ``N`` episodes at once on ``gymnasium.make_vec("PiezoHydraulic-v0",
 num_envs=N)``: sub-env ``i`` is seeded with ``seed + i`` and gets the ambient pressure

@@ -23,11 +23,12 @@ import time
 from pathlib import Path
 
 from piezohyd_gym.cli import benchmark as _benchmark
+from piezohyd_gym.cli import gains as _gains, oracle as _oracle
 from piezohyd_gym.cli._common import RL_INSTALL, TUNE_MODULES, missing_rl_modules, require_rl
 from piezohyd_gym.cli._common import results_dir as _results
 
 #: subcommands in their own modules, each with register(subparsers)
-COMMANDS = (_benchmark,)
+COMMANDS = (_benchmark, _oracle, _gains)
 
 __all__ = ["build_parser", "main", "missing_rl_modules"]
 

@@ -1,0 +1,69 @@
+"""``piezohyd gains``: tune the classical controllers' gains on training episodes (configs/classical.toml)."""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import shlex
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from piezohyd_gym.agents.controllers import gains as tuning
+from piezohyd_gym.cli._common import RL_INSTALL
+
+DESCRIPTION = ("Tune the classical controllers on training episodes (seeds < 10 000) over the randomized ambient "
+               "pressure and write their gains to configs/classical.toml (read by from_env_config). The Optuna "
+               f"studies need the [rl] extra: {RL_INSTALL}")
+
+
+def add_gains_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--controllers", nargs="+", default=list(tuning.TUNABLE), choices=tuning.TUNABLE,
+                   help="which to tune (default: all); the others keep their section of --out")
+    p.add_argument("--trials", type=int, default=60, help="Optuna trials per controller (default 60)")
+    p.add_argument("--episodes", type=int, default=64, help="training episodes per trial (default 64)")
+    p.add_argument("--seed", type=int, default=0, help="first episode seed (default 0; seed + episodes <= 10 000)")
+    p.add_argument("--steps", type=int, default=None, help="episode length (default: the env's, 1000)")
+    p.add_argument("--sampler-seed", type=int, default=0, help="seed of the TPE sampler (default 0)")
+    p.add_argument("--timeout", type=float, default=None, help="wall-time limit per study [s]")
+    p.add_argument("--out", type=Path, default=tuning.DEFAULT_OUT, help=f"gains file (default {tuning.DEFAULT_OUT})")
+
+
+def run(a: argparse.Namespace) -> int:
+    studies = [c for c in a.controllers if c != "constant_voltage"]  # constant_voltage is a grid, no Optuna
+    if studies and importlib.util.find_spec("optuna") is None:
+        print(f"piezohyd gains needs Optuna for {', '.join(studies)} (the [rl] extra): {RL_INSTALL}", file=sys.stderr)
+        return 2
+    try:
+        tuning.check_tuning(a.controllers, a.episodes, a.seed)
+    except ValueError as e:
+        print(f"piezohyd gains: error: {e}", file=sys.stderr)
+        return 2
+    argv = getattr(a, "argv", None) or []
+    cmd = tuning.TUNING_COMMAND + ("" if not argv else " " + " ".join(shlex.quote(x) for x in argv))
+    print(f"tuning {', '.join(a.controllers)} on seeds {a.seed}-{a.seed + a.episodes - 1} ...", flush=True)
+    try:
+        tuning.run_tuning(a.controllers, a.trials, a.episodes, a.seed, a.steps, a.out, a.sampler_seed, a.timeout, cmd)
+    except KeyboardInterrupt:
+        print(f"piezohyd gains: interrupted; {a.out} was not changed (it is written at the end)", file=sys.stderr)
+        return 130
+    return 0
+
+
+def register(sub) -> None:
+    """Add the ``gains`` subparser to ``sub`` (the subparsers of ``piezohyd``)."""
+    p = sub.add_parser("gains", help="tune the classical controllers' gains (configs/classical.toml)",
+                       description=DESCRIPTION, epilog=tuning.__doc__.split("::")[0].split("\n\n", 1)[1],
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_gains_arguments(p)
+    p.set_defaults(func=run)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``piezohyd gains`` on its own (``argv``: its arguments)."""
+    p = argparse.ArgumentParser(prog="piezohyd gains", description=DESCRIPTION)
+    add_gains_arguments(p)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    a = p.parse_args(argv)
+    a.argv = argv
+    return run(a)
