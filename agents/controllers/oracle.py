@@ -40,6 +40,9 @@ protocol -- the env is deterministic, so replaying the actions on the same episo
 reproduces the oracle's rollout exactly, and the replay checks that (it compares the
 observed displacement with the stored one at every step and refuses to go on if they
 differ).
+
+(Over 500 lines on purpose: the planner, the cache it writes and the replay that reads it
+are one job -- the cache's format and its check are defined by the run that makes it.)
 """
 
 from __future__ import annotations
