@@ -5,9 +5,11 @@ arithmetic of the compiled kernels and of torch differs between CPUs, and in the
 conditions of the generalization table (``robust``: 8 episodes) small differences grow.
 Measured on the 2-core test machine against the committed round-7 tables: at most
 4.3e-4 relative in ``benchmark.csv`` (``cvar10_settled_rmse``; 2.5e-4 on a settled RMSE),
-up to 14 % in ``generalization.csv``'s ``robust`` cells.  So the test here is a tolerance,
-:data:`RTOL` relative plus :data:`ATOL` absolute on every number, exact on text; timing
-columns (:data:`TIMING_COLUMNS`) are not compared.  A difference is information, not a
+up to 14 % in ``generalization.csv``'s ``robust`` cells (the learned agents under plant
+variation: settled RMSE 3.3 %, worst-10 % RMSE 6.7 %, effort 14 %; every other cell within
+0.6 %).  So the test here is a tolerance per table (:data:`TABLE_RTOL` relative plus
+:data:`ATOL` absolute on every number, exact on text); timing columns
+(:data:`TIMING_COLUMNS`) are not compared.  A difference is information, not a
 failure: the benchmark prints it and exits 0.
 """
 
@@ -19,11 +21,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping, Sequence
 
-__all__ = ["RTOL", "ATOL", "TIMING_COLUMNS", "TABLE_KEYS", "CellDiff", "TableComparison", "compare_tables",
+__all__ = ["RTOL", "TABLE_RTOL", "ATOL", "TIMING_COLUMNS", "TABLE_KEYS", "CellDiff", "TableComparison", "compare_tables",
            "compare_csv", "read_csv"]
 
 #: relative tolerance on every number of a table (CPU differences show in the 4th-6th digit)
 RTOL = 1e-3
+#: the relative tolerance of each published table: benchmark.csv's 100 episodes reproduce to RTOL;
+#: generalization.csv's 8-episode out-of-distribution cells amplify CPU differences (14 % measured)
+TABLE_RTOL = {"benchmark.csv": RTOL, "generalization.csv": 0.2}
 #: absolute tolerance (numbers near 0, e.g. an oracle's settled IQM of 6e-4)
 ATOL = 1e-6
 #: columns that measure time, not the controller: never compared
@@ -147,10 +152,12 @@ def compare_tables(new: Sequence[Mapping[str, str]], published: Sequence[Mapping
 
 def compare_csv(new_path: Path | str, published_path: Path | str, key: Sequence[str] | None = None,
                 **kw) -> TableComparison:
-    """:func:`compare_tables` of two CSV files (``key``: by default :data:`TABLE_KEYS` of the file name)."""
+    """:func:`compare_tables` of two CSV files (``key``: by default :data:`TABLE_KEYS` of the file name;
+    ``rtol``: by default :data:`TABLE_RTOL` of the file name, else :data:`RTOL`)."""
     name = Path(new_path).name
     if key is None:
         if name not in TABLE_KEYS:
             raise ValueError(f"no row key known for {name!r}; give key=")
         key = TABLE_KEYS[name]
+    kw.setdefault("rtol", TABLE_RTOL.get(name, RTOL))
     return compare_tables(read_csv(new_path), read_csv(published_path), key, name=name, **kw)

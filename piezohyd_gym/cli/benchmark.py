@@ -251,8 +251,8 @@ def register(sub: Any) -> None:
                        "classical ones) on the same seeded held-out episodes; writes ./runs/benchmark/ (tables and "
                        "plots, replaced as one set; --update-reference: ./results/benchmark/, the published tables) "
                        "and compares its tables with the published ones (relative tolerance "
-                       f"{compare.RTOL:g}, absolute {compare.ATOL:g}; a difference is reported, the exit code stays "
-                       f"0). SB3 models need the [rl] extra: {RL_INSTALL}")
+                       + ", ".join(f"{k} {v:g}" for k, v in compare.TABLE_RTOL.items())
+                       + f", absolute {compare.ATOL:g}; a difference is reported, the exit code stays 0). SB3 models need the [rl] extra: {RL_INSTALL}")
     add_benchmark_arguments(b)
     b.set_defaults(func=run)
 
