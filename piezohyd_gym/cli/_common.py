@@ -1,4 +1,4 @@
-"""What the subcommands share: the [rl] extra check and the results folder."""
+"""What the subcommands share: the [rl] extra check, the results folder, the Ctrl-C message."""
 
 from __future__ import annotations
 
@@ -34,3 +34,23 @@ def require_rl(command: str, extra: tuple[str, ...] = ()) -> int | None:
               file=sys.stderr)
         return 2
     return None
+
+
+def interrupted(command: str, what: str = "") -> int:
+    """Report a Ctrl-C of ``piezohyd <command>``: one line on stderr, no traceback; returns 130.
+
+    ``what`` says what was saved and how to go on, e.g. ``"12288 steps done; last checkpoint
+    (10240 steps) in runs/ppo_s0/checkpoints: rerun the same command to resume from it"``; the
+    line is ``piezohyd <command>: interrupted; <what>`` (``piezohyd <command>: interrupted``
+    without it).  Use it in the subcommand's ``run``::
+
+        try:
+            out = work(...)
+        except KeyboardInterrupt:
+            return interrupted("benchmark", "nothing was written: rerun the same command")
+
+    (:func:`piezohyd_gym.cli.main.main` catches a KeyboardInterrupt that no subcommand caught
+    the same way, with no ``what``).
+    """
+    print(f"piezohyd {command}: interrupted" + (f"; {what}" if what else ""), file=sys.stderr, flush=True)
+    return 130
