@@ -1,5 +1,5 @@
 # Optuna search space for PPO on PiezoHydraulic-v0, read by `piezohyd tune --algo ppo`
-# (agents/hpo.py). Each trial trains the base config with the values below substituted and
+# (agents/hpo/). Each trial trains the base config with the values below substituted and
 # is scored by the settled RMSE (the benchmark's headline: the RMSE after the first 2 ms of
 # each episode) on the training-time evaluation episodes (seeds 1000000+, never the
 # benchmark's 10000+). The best trial is written as a complete rl-baselines3-zoo config

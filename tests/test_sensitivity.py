@@ -23,13 +23,15 @@ def test_each_parameter_at_both_ends_alone():
     assert md.count("| `") == len(out["rows"]) and "Regenerate: `cmd`" in md
 
 
-def test_main_writes_json_and_markdown(tmp_path, monkeypatch):
+def test_the_command_writes_json_and_markdown(tmp_path, monkeypatch):
     real = sens.sensitivity
     monkeypatch.setattr(sens, "sensitivity", lambda c, e, p: real(c, e, p, max_episode_steps=120))
-    assert sens.main(["--episodes", "1", "--results", str(tmp_path)]) == 0
+    from piezohyd_gym.cli.main import main
+
+    assert main(["sensitivity", "--episodes", "1", "--results", str(tmp_path)]) == 0
     data = json.loads((tmp_path / "robust_sensitivity.json").read_text())
     assert data["episodes"] == 1 and len(data["rows"]) == 2 * len(preset("robust"))
-    assert "--episodes 1" in (tmp_path / "robust_sensitivity.md").read_text()
+    assert "`piezohyd sensitivity --episodes 1" in (tmp_path / "robust_sensitivity.md").read_text()
 
 
 def test_unknown_controller_is_named():

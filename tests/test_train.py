@@ -175,8 +175,10 @@ def test_interrupted_training_resumes_from_checkpoint(tmp_path):
     state = json.loads((found[0] / "state.json").read_text())
     (found[0] / "state.json").write_text(json.dumps(dict(state, wall_time_s=500.0)))
 
-    res = train(a)  # the same command again
+    seen = []
+    res = train(a, on_resume=lambda folder, steps: seen.append((folder.name, steps)))  # the same command again
     assert res.resumed_from == 2048 and res.num_timesteps == 4096
+    assert seen == [("step_0000002048", 2048)]  # told before it trains
     assert res.model.num_timesteps == 4096
     after = read_curve(a.log_dir / "learning_curve.csv")
     ts = [r["timesteps"] for r in after]
@@ -257,18 +259,24 @@ def test_env_kwarg_values_are_read_like_python(text, expected):
     assert got == expected and type(got[1]) is type(expected[1])
 
 
-def test_env_kwarg_errors_name_the_keyword():
-    import argparse
-
+def test_env_kwarg_errors_name_the_keyword(capsys):
     from piezohyd_gym.agents.rl.train import EnvKwargError, check_env_kwargs, parse_env_kwarg
     from piezohyd_gym.envs.functional import EnvConfig
 
-    with pytest.raises(argparse.ArgumentTypeError) as e:
+    with pytest.raises(ValueError) as e:
         parse_env_kwarg("ambient_pressure")
     assert str(e.value) == "expected KEY=VALUE, got 'ambient_pressure'"
-    with pytest.raises(argparse.ArgumentTypeError) as e:
+    with pytest.raises(ValueError) as e:
         parse_env_kwarg("1x=3")
     assert str(e.value) == "--env-kwarg 1x=3: '1x' is not a keyword name"
+    # the CLI reports it as a usage error, one line with the message, exit 2
+    from piezohyd_gym.cli.main import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["train", "--env-kwarg", "ambient_pressure"])
+    assert e.value.code == 2
+    assert capsys.readouterr().err.splitlines()[-1] == (
+        "piezohyd train: error: argument --env-kwarg: expected KEY=VALUE, got 'ambient_pressure'")
 
     def msg(config, cli, where="c.yml"):
         with pytest.raises(EnvKwargError) as e:
@@ -308,7 +316,7 @@ def test_train_cli_reports_a_bad_env_kwarg_before_training(tmp_path, capsys):
         "-101325.0 Pa (vacuum), got -500000.0\n"
     )
     assert not run.exists()  # nothing started
-    from piezohyd_gym.agents.rl.train import args_from_namespace
+    from piezohyd_gym.cli.train import args_from_namespace
 
     ns = build_parser().parse_args(["train", "--env-kwarg", "ambient_pressure=1.0e5", "--env-kwarg", "observe_ambient=True"])
     assert args_from_namespace(ns).env_kwargs == {"ambient_pressure": 100000.0, "observe_ambient": True}

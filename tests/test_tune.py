@@ -1,4 +1,4 @@
-"""Hyperparameter search and multi-seed training as Optuna studies (agents/hpo.py).
+"""Hyperparameter search and multi-seed training as Optuna studies (agents/hpo/).
 
 Tiny budgets throughout: 2 sub-envs, 150-step episodes (50 settled steps after the 2 ms
 start-up window), 256-2048 training steps, an 8-unit network.  The worker processes are
@@ -21,8 +21,13 @@ optuna = pytest.importorskip("optuna")
 
 from optuna.trial import TrialState  # noqa: E402
 
-from piezohyd_gym.agents.hpo import tune as hpo
-from piezohyd_gym.agents.hpo.tune import SeedsSpec, TuneSpec, load_search_space, parse_seeds  # noqa: E402
+from piezohyd_gym.agents.hpo import lockstep, workers  # noqa: E402
+from piezohyd_gym.agents.hpo import seeds as hpo_seeds  # noqa: E402
+from piezohyd_gym.agents.hpo import space as hpo_space  # noqa: E402
+from piezohyd_gym.agents.hpo import tune as hpo  # noqa: E402
+from piezohyd_gym.agents.hpo.seeds import SeedsSpec, parse_seeds  # noqa: E402
+from piezohyd_gym.agents.hpo.space import load_search_space  # noqa: E402
+from piezohyd_gym.agents.hpo.tune import TuneSpec  # noqa: E402
 from piezohyd_gym.agents.rl.train import TrainArgs, train  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -145,7 +150,7 @@ def test_an_enqueued_trial_that_was_skipped_is_queued_again(space_dir):
                                                                           for e in entries), encoding="utf-8")
     space = load_search_space(space_dir / "search.yml", "ppo")
     study = optuna.create_study(study_name="s", storage=f"sqlite:///{space_dir / 'study.db'}")
-    assert hpo._enqueue_trials(study, space) == 3
+    assert hpo_space.enqueue_trials(study, space) == 3
     # as a worker that found the target reached leaves it: the third entry ends FAIL + skipped
     for e in entries:
         t = study.ask()
@@ -153,11 +158,11 @@ def test_an_enqueued_trial_that_was_skipped_is_queued_again(space_dir):
         if e["n_epochs"] < 3:
             study.tell(t, 0.5)
         else:
-            with pytest.raises(hpo.Skipped):
-                hpo._skip(t, "the study already has its trials")
+            with pytest.raises(workers.Skipped):
+                workers.skip(t, "the study already has its trials")
             study.tell(t, state=TrialState.FAIL)
-    assert hpo._enqueue_trials(study, space) == 1  # the skipped one, again; the two done ones are held
-    assert hpo._enqueue_trials(study, space) == 0  # and only once
+    assert hpo_space.enqueue_trials(study, space) == 1  # the skipped one, again; the two done ones are held
+    assert hpo_space.enqueue_trials(study, space) == 0  # and only once
     waiting = [t for t in study.get_trials() if t.state == TrialState.WAITING]
     assert [t.system_attrs["fixed_params"] for t in waiting] == [{"n_epochs": 3}]
 
@@ -199,15 +204,15 @@ def test_claim_rules_earlier_trials_win(tmp_path):
     t0, t1, t2 = (study.ask() for _ in range(3))
     for t in (t0, t1, t2):
         t.suggest_categorical("seed", [0, 1, 2])
-    assert hpo._claim(study, t0.number, seeds=[0, 1, 2], seed=1) is None
-    assert "held by trial 0" in hpo._claim(study, t1.number, seeds=[0, 1, 2], seed=1)
+    assert workers.claim(study, t0.number, seeds=[0, 1, 2], seed=1) is None
+    assert "held by trial 0" in workers.claim(study, t1.number, seeds=[0, 1, 2], seed=1)
     study.tell(t2, 0.5)
     late = study.ask({"seed": optuna.distributions.CategoricalDistribution([0, 1, 2])})
-    assert "held by trial 2 (COMPLETE)" in hpo._claim(study, late.number, seeds=[0, 1, 2], seed=2)
+    assert "held by trial 2 (COMPLETE)" in workers.claim(study, late.number, seeds=[0, 1, 2], seed=2)
     # search: with a target of 3, the 4th live-or-done trial does not train; a FAIL frees its slot
-    assert hpo._claim(study, late.number, n_target=3, done_states=(TrialState.COMPLETE,)) is not None
+    assert workers.claim(study, late.number, n_target=3, done_states=(TrialState.COMPLETE,)) is not None
     study.tell(t1, state=TrialState.FAIL)
-    assert hpo._claim(study, late.number, n_target=3, done_states=(TrialState.COMPLETE,)) is None
+    assert workers.claim(study, late.number, n_target=3, done_states=(TrialState.COMPLETE,)) is None
 
 
 # --------------------------------------------------------------------------- search
@@ -271,7 +276,7 @@ def test_killed_worker_leaves_the_study_consistent_and_a_rerun_resumes_it(space_
     # no pruner: this test is about the kill and the resume; with the median pruner the retry may
     # legitimately be pruned when the rerun's other trial reports first (seen once in CI)
     spec = _spec(space_dir, total_timesteps=2048, n_evaluations=4, pruner="none")
-    proc = hpo.mp_context().Process(target=hpo.tune_worker, args=(spec,))  # a worker process, as --jobs starts
+    proc = workers.mp_context().Process(target=hpo.tune_worker, args=(spec,))  # a worker process, as --jobs starts
     proc.start()
     ptr = space_dir / "runs" / "trial_0000" / "checkpoints" / "latest.json"
     try:
@@ -349,7 +354,7 @@ def test_a_dead_workers_seed_is_reclaimed_and_resumes_from_its_checkpoint(space_
                                      results=space_dir / "results"),
                      seeds=[0, 1], storage=f"sqlite:///{space_dir / 'seeds.db'}", study_name="seeds", heartbeat=1)
     spec = spec.resolved()
-    study, storage = hpo._open_seeds_study(spec)
+    study, storage = hpo_seeds._open_seeds_study(spec)
     # a worker claimed seed 1, beat once, trained to a checkpoint at 128 steps and died at 200
     t = study.ask()
     assert t.suggest_categorical("seed", [0, 1]) in (0, 1)
@@ -359,7 +364,7 @@ def test_a_dead_workers_seed_is_reclaimed_and_resumes_from_its_checkpoint(space_
         train(TrainArgs(**{**spec.train.__dict__, "seed": dead_seed}), extra_callbacks=[StopAt()])
     time.sleep(2.5)  # past the grace period
 
-    rows = hpo.train_seeds(spec)
+    rows = hpo_seeds.train_seeds(spec)
     by_seed = {r["seed"]: r for r in rows}
     assert by_seed[dead_seed]["resumed_from"] == 128 and by_seed[dead_seed]["num_timesteps"] >= 256
     assert by_seed[1 - dead_seed]["resumed_from"] is None
@@ -392,7 +397,7 @@ def test_tune_without_optuna_says_so_and_seed_options_need_seeds(tmp_path, capsy
 
 
 def test_best_config_header_names_the_base_without_a_machine_path(tmp_path, monkeypatch):
-    from piezohyd_gym.agents.hpo.tune import _display_path
+    from piezohyd_gym.agents.hpo.report import display_path as _display_path
     from piezohyd_gym.package_data import shipped_config
 
     monkeypatch.chdir(tmp_path)
@@ -473,14 +478,14 @@ def test_trial_seeds_prune_on_their_mean_and_a_study_keeps_its_number_of_seeds(s
     # a study from before --trial-seeds was scored on one seed a trial
     old = optuna.create_study(study_name="old", storage=f"sqlite:///{space_dir / 'study.db'}")
     old.set_user_attr("kind", "tune")
-    hpo._check_study_attrs(old, {"kind": "tune", "trial_seeds": 1}, older={"trial_seeds": 1})
+    workers.check_study_attrs(old, {"kind": "tune", "trial_seeds": 1}, older={"trial_seeds": 1})
     with pytest.raises(ValueError, match=r"another trial_seeds \(1\); this run has 2"):
-        hpo._check_study_attrs(old, {"kind": "tune", "trial_seeds": 2}, older={"trial_seeds": 1})
+        workers.check_study_attrs(old, {"kind": "tune", "trial_seeds": 2}, older={"trial_seeds": 1})
 
 
 def test_a_killed_trial_of_two_seeds_resumes_each_seed_from_its_checkpoint(space_dir):
     spec = _spec(space_dir, n_trials=1, total_timesteps=1024, n_evaluations=4, pruner="none", trial_seeds=2)
-    proc = hpo.mp_context().Process(target=hpo.tune_worker, args=(spec,))
+    proc = workers.mp_context().Process(target=hpo.tune_worker, args=(spec,))
     proc.start()
     ptrs = [space_dir / "runs" / "trial_0000" / f"seed_{s}" / "checkpoints" / "latest.json" for s in (0, 1)]
     try:
@@ -558,9 +563,36 @@ def test_lockstep_resumes_the_run_furthest_behind_and_stops_the_others_on_an_err
     monkeypatch.setattr(train_module, "train", fake_train)
     start = [100, -1]  # seed 0 resumed from a checkpoint at 100: seed 1 catches up first
     runs = [(SimpleNamespace(seed=s, start=start[s], fail=False), lambda row, ro: None) for s in (0, 1)]
-    assert hpo._Lockstep(runs, start=start).run(lambda: None) == [0, 1]
+    assert lockstep.Lockstep(runs, start=start).run(lambda: None) == [0, 1]
     assert order == [(1, 0), (1, 100), (0, 200), (1, 200)]
     runs = [(SimpleNamespace(seed=s, start=-1, fail=True), lambda row, ro: None) for s in (0, 1)]
     with pytest.raises(ValueError, match="NaN in seed 1"):
-        hpo._Lockstep(runs, start=[-1, -1]).run(lambda: None)
+        lockstep.Lockstep(runs, start=[-1, -1]).run(lambda: None)
     assert sorted(ended) == [(0, "_Stopped"), (1, "ValueError")]  # seed 0, parked at 100, was stopped
+
+
+class _Terminal:
+    """A stderr that says it is a terminal (the trials' progress bar shows only on one)."""
+
+    def __init__(self):
+        import io
+
+        self.buf = io.StringIO()
+
+    def isatty(self) -> bool:
+        return True
+
+    def __getattr__(self, name):
+        return getattr(self.buf, name)
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_the_progress_bar_over_the_trials_does_not_get_in_the_way(space_dir, monkeypatch, jobs):
+    from piezohyd_gym.cli.main import main
+
+    term = _Terminal()
+    monkeypatch.setattr(sys, "stderr", term)
+    assert main(_cli_tune(space_dir, 2, "--jobs", jobs, "--pruner", "none")) == 0
+    assert len(_done(_study(space_dir))) == 2
+    assert "2/2" in term.buf.getvalue()  # the bar, on the terminal
+    assert main(_cli_tune(space_dir, 2, "--no-progress")) == 0  # done already; no bar

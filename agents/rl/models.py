@@ -22,7 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from piezohyd_gym.agents.rl.zoo_config import ALGOS, algo_class  # re-exported: the SB3 class of each algorithm
+from piezohyd_gym.agents.rl.action_modes import env_wrapper_from_metadata
+# ALGOS and algo_class (the SB3 class of each algorithm) are re-exported
+from piezohyd_gym.agents.rl.zoo_config import ALGOS, algo_class, env_wrapper_spec, vector_env_wrapper
 
 __all__ = ["ALGOS", "algo_class", "algo_from_name", "vecnormalize_path", "NormalizedPolicy", "load_sb3_controller"]
 
@@ -53,8 +55,6 @@ class NormalizedPolicy:
     """
 
     def __init__(self, model: Any, vecnormalize: Any = None, env_wrapper: Any = None):
-        from piezohyd_gym.agents.rl.zoo_config import env_wrapper_spec, vector_env_wrapper
-
         self.model = model
         self.vecnormalize = vecnormalize
         self.env_wrapper = env_wrapper_spec(env_wrapper)
@@ -96,8 +96,6 @@ def load_sb3_controller(path: str | Path, algo: str | None = None, device: str =
     vn = load_vecnormalize(vpath) if vpath.exists() else None
     meta_path = path.with_suffix(".json")
     meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
-    from piezohyd_gym.agents.rl.action_modes import env_wrapper_from_metadata
-
     ctrl = NormalizedPolicy(model, vn, env_wrapper=env_wrapper_from_metadata(meta, str(meta_path)))
     ctrl.metadata, ctrl.path = meta, path
     return ctrl

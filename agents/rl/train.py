@@ -4,18 +4,18 @@
 
     piezohyd train --algo ppo --seed 0                      # configs/ppo.yml, resumes if interrupted
     piezohyd train --algo sac --seed 1 --total-timesteps 200000
-    python -m agents.train --algo td3 --seed 0 --no-resume  # from scratch
+    piezohyd train --algo td3 --seed 0 --no-resume          # from scratch
 
 The hyperparameters come from ``configs/<algo>.yml`` (rl-baselines3-zoo's format, which
-``python -m rl_zoo3.train`` reads as well; see :mod:`agents.hyperparams`); the arguments of
-:class:`TrainArgs` override the file's ``n_timesteps``, ``n_envs`` and ``env_kwargs``.  The
+``python -m rl_zoo3.train`` reads as well; see :mod:`piezohyd_gym.agents.rl.zoo_config`); the
+arguments of :class:`TrainArgs` (the flags of ``piezohyd train``, :mod:`piezohyd_gym.cli.train`) override the file's ``n_timesteps``, ``n_envs`` and ``env_kwargs``.  The
 file's ``env_wrapper`` (e.g. :class:`piezohyd_gym.wrappers.AbsoluteVoltage`) is applied in
 its vector form to the native vector env, which the training keeps.
 
 A run writes into ``log_dir`` (default ``runs/<algo>_s<seed>``, git-ignored):
 TensorBoard events (``tensorboard --logdir runs``), ``learning_curve.csv`` and
 ``evaluations.npz`` (periodic evaluation on fixed held-out episodes), and
-``checkpoints/`` (see :mod:`agents.callbacks`).  Run again with the same arguments and
+``checkpoints/`` (see :mod:`piezohyd_gym.agents.rl.callbacks`).  Run again with the same arguments and
 it resumes from the newest checkpoint with ``reset_num_timesteps=False`` for the
 remaining steps (replay buffer and VecNormalize statistics included); the learning
 curve is continued from the checkpoint (rows past its step count, evaluations of lost
@@ -28,79 +28,129 @@ budget, wall time, and :func:`piezohyd_gym.agents.rl.provenance.training_record`
 env config and its fingerprint, the machine, torch threads, package version and commit), and the
 learning curve to ``results/learning_curves/<algo>_s<seed>.csv``; all atomically.
 
+A Ctrl-C during the training raises :class:`TrainingInterrupted` (a ``KeyboardInterrupt``
+that says how far the run got and which checkpoint a rerun resumes from), after closing
+the progress bar and the envs.
+
 Heavy imports (torch, SB3) happen inside the functions, so importing this module (the
 ``piezohyd`` CLI does, to build its parser) is cheap.
 """
 
 from __future__ import annotations
 
-import argparse
 import ast
 import dataclasses
 import json
+import pickle
 import shutil
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+import gymnasium as gym
+
+from piezohyd_gym._atomic import atomic_open, atomic_write_text
+from piezohyd_gym.agents.rl.models import vecnormalize_path
+from piezohyd_gym.agents.rl.provenance import display_path, training_record
+from piezohyd_gym.agents.rl.zoo_config import ALGOS, algo_class, load_algo_config
+from piezohyd_gym.envs import ENV_ID
+from piezohyd_gym.envs.piezo_env import PiezoHydraulicEnv
+from piezohyd_gym.package_data import default_results_dir, shipped_config
+
 __all__ = [
     "TrainArgs",
     "TrainResult",
     "EnvKwargError",
+    "TrainingInterrupted",
     "train",
     "parse_env_kwarg",
+    "parse_steps",
     "check_env_kwargs",
-    "add_train_arguments",
-    "args_from_namespace",
-    "main",
 ]
 
-ALGOS = ("ppo", "sac", "td3")
+
+def parse_env_kwarg(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` of ``--env-kwarg``: the value as a Python literal, else the plain string.
+
+    ``ast.literal_eval`` reads numbers (``1e5``, ``2.07e5``, ``-3``), ``True`` / ``False``,
+    ``None``, strings in quotes, tuples and lists (``(0, 2.07e5)``); anything else
+    (``trbdf2``, ``calibrated``) is taken as the string it is.  ``ValueError`` (with the
+    message the CLI prints) for text that is not ``KEY=VALUE`` with a keyword name.
+    """
+    if "=" not in text:
+        raise ValueError(f"expected KEY=VALUE, got {text!r}")
+    key, value = text.split("=", 1)
+    key, value = key.strip(), value.strip()
+    if not key.isidentifier():
+        raise ValueError(f"--env-kwarg {text}: {key!r} is not a keyword name")
+    try:
+        return key, ast.literal_eval(value)
+    except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
+        return key, value
+
+
+def parse_steps(text: str) -> int:
+    """A number of environment steps: ``20000``, ``2e4``, ``1.5e5`` (``int(float(text))``)."""
+    try:
+        return int(float(text))
+    except (ValueError, OverflowError):
+        raise ValueError(f"expected a number of steps (20000, 2e4), got {text!r}") from None
 
 
 @dataclass
 class TrainArgs:
-    """Arguments of a training run (CleanRL ``Args`` style; every field is a CLI flag)."""
+    """Arguments of a training run (CleanRL ``Args`` style): each field with a ``help`` is a flag of
+    ``piezohyd train``, generated from the field (:mod:`piezohyd_gym.cli._dataclass_args`)."""
 
-    algo: str = "ppo"
+    algo: str = field(default="ppo", metadata={"help": "algorithm (default %(default)s)", "choices": ALGOS})
     """the algorithm: ``ppo``, ``sac`` or ``td3``"""
-    seed: int = 0
+    seed: int = field(default=0, metadata={"help": "seed (default %(default)s)"})
     """seed of the algorithm (torch, action sampling) and of the training envs (sub-env ``i`` gets ``seed + i``)"""
-    config: Path | None = None
+    config: Path | None = field(default=None, metadata={
+        "help": "hyperparameter YAML (default: the shipped configs/<algo>.yml)"})
     """hyperparameter file (rl-baselines3-zoo style YAML); default the shipped ``configs/<algo>.yml``"""
-    total_timesteps: int | None = None
+    total_timesteps: int | None = field(default=None, metadata={
+        "help": "total environment steps (default: n_timesteps of the config)", "type": parse_steps})
     """total environment steps (over all sub-envs); default ``n_timesteps`` of the config"""
-    n_envs: int | None = None
+    n_envs: int | None = field(default=None, metadata={"help": "sub-envs (default: n_envs of the config)"})
     """number of sub-envs of the native vector env; default ``n_envs`` of the config"""
-    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    env_kwargs: dict[str, Any] = field(default_factory=dict, metadata={
+        "help": "keyword argument of PiezoHydraulic-v0, repeatable; VALUE as a Python literal (1e5, True, None, "
+                "(0, 2e5)), else a string", "flag": "--env-kwarg", "type": parse_env_kwarg, "append": True,
+        "metavar": "KEY=VALUE"})
     """keyword arguments of ``PiezoHydraulic-v0``, merged over the config's ``env_kwargs``"""
-    eval_freq: int = 20_000
+    eval_freq: int = field(default=20_000, metadata={
+        "help": "evaluate every N env steps (default %(default)s; 0 = never)", "type": parse_steps})
     """evaluate every this many environment steps (0: never)"""
-    n_eval_episodes: int = 16
+    n_eval_episodes: int = field(default=16, metadata={"help": "episodes per evaluation (default %(default)s)"})
     """held-out episodes per evaluation (run as one batch)"""
     eval_seed: int = 1_000_000
     """base seed of the evaluation episodes (fixed: every evaluation sees the same episodes)"""
-    checkpoint_freq: int = 50_000
+    checkpoint_freq: int = field(default=50_000, metadata={
+        "help": "checkpoint every N env steps (default %(default)s)", "type": parse_steps})
     """write a resumable checkpoint every this many environment steps (0: only at the end)"""
-    results: Path | None = None
+    results: Path | None = field(default=None, metadata={
+        "help": "output folder of the model and its learning curve (default ./results)"})
     """output folder of the model and its curve; default ``./results`` (of the working directory)"""
-    log_dir: Path | None = None
+    log_dir: Path | None = field(default=None, metadata={"help": "run folder (default ./runs/<algo>_s<seed>)"})
     """run folder (TensorBoard, learning curve, checkpoints); default ``./runs/<algo>_s<seed>``"""
-    model_out: Path | None = None
+    model_out: Path | None = field(default=None, metadata={
+        "help": "final model (default <results>/models/<algo>_s<seed>.zip)"})
     """where the final model goes; default ``<results>/models/<algo>_s<seed>.zip``"""
-    curve_out: Path | None = None
+    curve_out: Path | None = field(default=None, metadata={
+        "help": "learning-curve copy (default <results>/learning_curves/<algo>_s<seed>.csv)"})
     """copy of the learning curve; default ``<results>/learning_curves/<algo>_s<seed>.csv``"""
-    progress_bar: bool = True
+    progress_bar: bool = field(default=True, metadata={"help": "no progress bar", "flag": "--no-progress-bar"})
     """show SB3's progress bar (needs tqdm and rich; silently off without them)"""
-    resume: bool = True
+    resume: bool = field(default=True, metadata={
+        "help": "start from scratch even if a checkpoint exists (deletes it)", "flag": "--no-resume"})
     """resume from the newest checkpoint in ``log_dir``; off: start from scratch (old checkpoints and curve are deleted)"""
-    device: str = "cpu"
+    device: str = field(default="cpu", metadata={"help": "torch device (default %(default)s)"})
     """torch device"""
-    torch_threads: int = 1
+    torch_threads: int = field(default=1, metadata={"help": "torch threads (default %(default)s)"})
     """torch intra-op threads (small MLPs: 1 is fastest next to the simulator)"""
-    verbose: int = 0
+    verbose: int = field(default=0, metadata={"help": "SB3 verbosity (default %(default)s)"})
     """SB3 verbosity (1: print the training statistics)"""
 
     def resolved(self) -> "TrainArgs":
@@ -108,8 +158,6 @@ class TrainArgs:
         algo = self.algo.lower()
         if algo not in ALGOS:
             raise ValueError(f"unknown algo {self.algo!r}; expected one of {ALGOS}")
-        from piezohyd_gym.package_data import default_results_dir, shipped_config
-
         tag = f"{algo}_s{self.seed}"
         results = Path(self.results) if self.results else default_results_dir()
         return dataclasses.replace(
@@ -145,10 +193,17 @@ class EnvKwargError(ValueError):
     """An env keyword argument (``--env-kwarg`` or the config's ``env_kwargs``) the env refuses."""
 
 
+class TrainingInterrupted(KeyboardInterrupt):
+    """A Ctrl-C during :func:`train`: the steps done, the run folder and the newest checkpoint's steps
+    (what a rerun resumes from; ``None``: none yet, a rerun starts from scratch)."""
+
+    def __init__(self, num_timesteps: int, log_dir: Path, checkpoint_steps: int | None):
+        super().__init__(num_timesteps, log_dir, checkpoint_steps)
+        self.num_timesteps, self.log_dir, self.checkpoint_steps = int(num_timesteps), Path(log_dir), checkpoint_steps
+
+
 def _probe_env(env_kwargs: dict) -> None:
     """Build and reset one scalar env with ``env_kwargs``: raises what the env raises."""
-    from piezohyd_gym.envs.piezo_env import PiezoHydraulicEnv
-
     env = PiezoHydraulicEnv(**env_kwargs)
     try:
         env.reset(seed=0)
@@ -183,13 +238,11 @@ def check_env_kwargs(config_kwargs: dict, cli_kwargs: dict, config_where: str = 
 
 def _make_train_env(n_envs: int, env_kwargs: dict, seed: int, wrap_vector_env=None):
     """The native vector env, wrapped by the config's ``env_wrapper`` (vector form), as an SB3 VecEnv."""
-    import gymnasium as gym
     from stable_baselines3.common.vec_env import VecMonitor
 
-    import piezohyd_gym  # noqa: F401
-    from piezohyd_gym.envs.sb3_adapter import SB3VecEnvAdapter
+    from piezohyd_gym.envs.sb3_adapter import SB3VecEnvAdapter  # imports SB3
 
-    vec = gym.make_vec("PiezoHydraulic-v0", num_envs=n_envs, **env_kwargs)
+    vec = gym.make_vec(ENV_ID, num_envs=n_envs, **env_kwargs)
     if wrap_vector_env is not None:
         vec = wrap_vector_env(vec)
     venv = SB3VecEnvAdapter(vec)
@@ -198,17 +251,13 @@ def _make_train_env(n_envs: int, env_kwargs: dict, seed: int, wrap_vector_env=No
 
 
 def _save_model_outputs(model, a: TrainArgs, meta: dict, curve: list[dict]) -> None:
-    from piezohyd_gym._atomic import atomic_open, atomic_write_text
-    from piezohyd_gym.agents.rl.callbacks import write_curve
-    from piezohyd_gym.agents.rl.models import vecnormalize_path
+    from piezohyd_gym.agents.rl.callbacks import write_curve  # imports SB3
 
     with atomic_open(a.model_out, "wb") as f:
         model.save(f)
     vn = model.get_vec_normalize_env()
     vpath = vecnormalize_path(a.model_out)
     if vn is not None:
-        import pickle
-
         with atomic_open(vpath, "wb") as f:
             pickle.dump(vn, f)
     elif vpath.exists():
@@ -217,21 +266,26 @@ def _save_model_outputs(model, a: TrainArgs, meta: dict, curve: list[dict]) -> N
     write_curve(a.curve_out, curve)
 
 
-def train(args: TrainArgs, extra_callbacks: Sequence[Any] = (), on_eval: Callable | None = None) -> TrainResult:
+def train(args: TrainArgs, extra_callbacks: Sequence[Any] = (), on_eval: Callable | None = None,
+          on_resume: Callable[[Path, int], None] | None = None) -> TrainResult:
     """Run (or resume) one training; see the module docstring.
 
     ``on_eval(row, rollout)`` is called after each periodic evaluation (see
     :class:`~piezohyd_gym.agents.rl.callbacks.EvalCheckpointCallback`); ``piezohyd tune``
-    reports its trials' intermediate values through it.
+    reports its trials' intermediate values through it.  ``on_resume(folder, steps)`` is
+    called before the envs are built when the run resumes from the checkpoint ``folder``
+    (``piezohyd train`` says so).  A Ctrl-C raises :class:`TrainingInterrupted`.
     """
     a = args.resolved()
-    from stable_baselines3.common.callbacks import CallbackList
+    from piezohyd_gym.agents.rl.callbacks import (  # imports SB3
+        EvalCheckpointCallback,
+        latest_checkpoint,
+        read_curve,
+        write_curve,
+        write_evaluations,
+    )
+    from stable_baselines3.common.callbacks import CallbackList, ProgressBarCallback
     from stable_baselines3.common.vec_env import VecNormalize
-
-    from piezohyd_gym.agents.rl.callbacks import EvalCheckpointCallback, latest_checkpoint, read_curve, write_curve, write_evaluations
-    from piezohyd_gym.agents.rl.zoo_config import load_algo_config
-    from piezohyd_gym.agents.rl.provenance import display_path, training_record
-    from piezohyd_gym.agents.rl.models import algo_class
 
     cfg = load_algo_config(a.config, a.algo)
     total = int(a.total_timesteps if a.total_timesteps is not None else cfg.n_timesteps)
@@ -251,6 +305,8 @@ def train(args: TrainArgs, extra_callbacks: Sequence[Any] = (), on_eval: Callabl
         # (its evaluations belong to lost work, and would make this run skip its own)
         for name in ("learning_curve.csv", "evaluations.npz"):
             (log_dir / name).unlink(missing_ok=True)
+    elif on_resume is not None:
+        on_resume(found[0], int(found[1]["num_timesteps"]))
 
     # a resumed run reseeds its envs past the first session's streams (new episodes, still reproducible)
     env_seed = a.seed if found is None else a.seed + 7919 * (1 + int(found[1]["num_timesteps"]))
@@ -321,13 +377,26 @@ def train(args: TrainArgs, extra_callbacks: Sequence[Any] = (), on_eval: Callabl
     t0 = time.perf_counter()
     start_steps = int(model.num_timesteps)
     if remaining > 0:
-        model.learn(
-            remaining,
-            callback=CallbackList([cb, *extra_callbacks]),
-            reset_num_timesteps=found is None,
-            tb_log_name=a.algo.upper(),
-            progress_bar=progress,
-        )
+        callback = CallbackList([cb, *extra_callbacks])
+        # SB3's progress bar, added as ``learn(progress_bar=True)`` adds it, but held here to close it on a Ctrl-C
+        bar = ProgressBarCallback() if progress else None
+        try:
+            model.learn(
+                remaining,
+                callback=callback if bar is None else CallbackList([callback, bar]),
+                reset_num_timesteps=found is None,
+                tb_log_name=a.algo.upper(),
+                progress_bar=False,
+            )
+        except BaseException as exc:
+            if bar is not None and hasattr(bar, "pbar"):
+                bar.pbar.close()
+            if not isinstance(exc, KeyboardInterrupt) or isinstance(exc, TrainingInterrupted):
+                raise
+            env.close()
+            ckpt = latest_checkpoint(log_dir)
+            raise TrainingInterrupted(int(model.num_timesteps), log_dir,
+                                      int(ckpt[1]["num_timesteps"]) if ckpt else None) from None
     wall = time.perf_counter() - t0
     done_steps = int(model.num_timesteps) - start_steps
     curve = read_curve(log_dir / "learning_curve.csv")
@@ -368,90 +437,3 @@ def _progress_available() -> bool:
     except ImportError:
         return False
     return True
-
-
-# ----------------------------------------------------------------------------- CLI
-def parse_env_kwarg(text: str) -> tuple[str, Any]:
-    """``KEY=VALUE`` of ``--env-kwarg``: the value as a Python literal, else the plain string.
-
-    ``ast.literal_eval`` reads numbers (``1e5``, ``2.07e5``, ``-3``), ``True`` / ``False``,
-    ``None``, strings in quotes, tuples and lists (``(0, 2.07e5)``); anything else
-    (``trbdf2``, ``calibrated``) is taken as the string it is.
-    """
-    if "=" not in text:
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
-    key, value = text.split("=", 1)
-    key, value = key.strip(), value.strip()
-    if not key.isidentifier():
-        raise argparse.ArgumentTypeError(f"--env-kwarg {text}: {key!r} is not a keyword name")
-    try:
-        return key, ast.literal_eval(value)
-    except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
-        return key, value
-
-
-def add_train_arguments(p: argparse.ArgumentParser) -> None:
-    """The :class:`TrainArgs` flags (``--algo``, ``--seed``, ...), for ``piezohyd train``."""
-    d = TrainArgs()
-    p.add_argument("--algo", choices=ALGOS, default=d.algo, help="algorithm (default ppo)")
-    p.add_argument("--seed", type=int, default=d.seed, help="seed (default 0)")
-    p.add_argument("--config", type=Path, default=None, help="hyperparameter YAML (default: the shipped configs/<algo>.yml)")
-    p.add_argument("--total-timesteps", type=lambda s: int(float(s)), default=None,
-                   help="total environment steps (default: n_timesteps of the config)")
-    p.add_argument("--n-envs", type=int, default=None, help="sub-envs (default: n_envs of the config)")
-    p.add_argument("--env-kwarg", dest="env_kwargs", type=parse_env_kwarg, action="append", default=[],
-                   metavar="KEY=VALUE", help="keyword argument of PiezoHydraulic-v0, repeatable; VALUE as a Python "
-                   "literal (1e5, True, None, (0, 2e5)), else a string")
-    p.add_argument("--eval-freq", type=lambda s: int(float(s)), default=d.eval_freq,
-                   help=f"evaluate every N env steps (default {d.eval_freq}; 0 = never)")
-    p.add_argument("--n-eval-episodes", type=int, default=d.n_eval_episodes,
-                   help=f"episodes per evaluation (default {d.n_eval_episodes})")
-    p.add_argument("--checkpoint-freq", type=lambda s: int(float(s)), default=d.checkpoint_freq,
-                   help=f"checkpoint every N env steps (default {d.checkpoint_freq})")
-    p.add_argument("--results", type=Path, default=None,
-                   help="output folder of the model and its learning curve (default ./results)")
-    p.add_argument("--log-dir", type=Path, default=None, help="run folder (default ./runs/<algo>_s<seed>)")
-    p.add_argument("--model-out", type=Path, default=None, help="final model (default <results>/models/<algo>_s<seed>.zip)")
-    p.add_argument("--curve-out", type=Path, default=None,
-                   help="learning-curve copy (default <results>/learning_curves/<algo>_s<seed>.csv)")
-    p.add_argument("--no-progress-bar", dest="progress_bar", action="store_false", help="no progress bar")
-    p.add_argument("--no-resume", dest="resume", action="store_false",
-                   help="start from scratch even if a checkpoint exists (deletes it)")
-    p.add_argument("--device", default=d.device, help="torch device (default cpu)")
-    p.add_argument("--torch-threads", type=int, default=d.torch_threads, help="torch threads (default 1)")
-    p.add_argument("--verbose", type=int, default=d.verbose, help="SB3 verbosity (default 0)")
-
-
-def args_from_namespace(ns: argparse.Namespace) -> TrainArgs:
-    names = {f.name for f in dataclasses.fields(TrainArgs)}
-    kw = {k: v for k, v in vars(ns).items() if k in names}
-    kw["env_kwargs"] = dict(kw.get("env_kwargs") or [])
-    return TrainArgs(**kw)
-
-
-def run_from_namespace(ns: argparse.Namespace) -> int:
-    a = args_from_namespace(ns)
-    try:
-        res = train(a)
-    except EnvKwargError as exc:  # a usage error: one line, before any training
-        print(f"piezohyd train: error: {exc}", file=sys.stderr)
-        return 2
-    src = f" (resumed from {res.resumed_from})" if res.resumed_from is not None else ""
-    last = res.curve[-1] if res.curve else None
-    ev = f"; last eval: return {last['mean_reward']:.2f}, rmse {last['rmse']:.4f}" if last else ""
-    print(
-        f"{a.algo} seed {a.seed}: {res.num_timesteps} steps{src} in {res.wall_s:.1f} s "
-        f"({res.steps_per_s:.0f} steps/s){ev}; model {res.model_path}"
-    )
-    return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m piezohyd_gym.agents.rl.train", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_train_arguments(p)
-    return run_from_namespace(p.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -40,8 +40,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+import numpy as np
+
+from piezohyd_gym.envs import ENV_ID
+
 __all__ = [
-    "ENV_ID",
+    "ALGOS",
+    "algo_class",
     "META_KEYS",
     "ZOO_ONLY_KEYS",
     "AlgoConfig",
@@ -53,7 +58,8 @@ __all__ = [
     "vector_env_wrapper",
 ]
 
-ENV_ID = "PiezoHydraulic-v0"
+#: the algorithms of ``piezohyd train`` / ``tune`` (and of the shipped configs ``configs/<algo>.yml``)
+ALGOS = ("ppo", "sac", "td3")
 META_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "env_wrapper", "noise_type", "noise_std")
 #: rl-baselines3-zoo keys that ``piezohyd train`` refuses: its evaluation and the benchmark
 #: feed the models single, unwrapped observations of the native vector env
@@ -68,10 +74,6 @@ class _DictExprError(ValueError):
     pass
 
 
-
-ALGOS = ("ppo", "sac", "td3")
-
-
 def algo_class(algo: str):
     """The SB3 class of ``algo`` (``"ppo"``, ``"sac"`` or ``"td3"``)."""
     import stable_baselines3 as sb3
@@ -80,6 +82,7 @@ def algo_class(algo: str):
     if key not in ALGOS:
         raise ValueError(f"unknown algo {algo!r}; expected one of {ALGOS}")
     return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[key]
+
 
 def _eval_node(node: ast.AST, where: str) -> Any:
     if isinstance(node, ast.Constant):
@@ -341,8 +344,10 @@ def config_from_mapping(raw: dict, algo: str, path: Path | None = None) -> AlgoC
         raise ValueError(f"{where}: env_kwargs must be a mapping, got {env_kwargs!r}")
     noise_type = raw.get("noise_type")
     if noise_type is not None:
-        import numpy as np
-        from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
+        from stable_baselines3.common.noise import (
+            NormalActionNoise,
+            OrnsteinUhlenbeckActionNoise,
+        )
 
         std = float(raw.get("noise_std", 0.1))
         cls = {"normal": NormalActionNoise, "ornstein-uhlenbeck": OrnsteinUhlenbeckActionNoise}.get(noise_type)

@@ -7,8 +7,8 @@ each plant; the settled RMSE (the benchmark's headline) is tabled against the no
 and the full preset's.  It is the argument for the preset's ranges: no single parameter
 should make the robustness column a measurement of itself.
 
-    python -m piezohyd_gym.studies.sensitivity            # results/robust_sensitivity.{md,json}
-    python -m piezohyd_gym.studies.sensitivity --episodes 8 --controller feedforward_pi
+    piezohyd sensitivity                                  # results/robust_sensitivity.{md,json}
+    piezohyd sensitivity --episodes 8 --controller feedforward_pi
 
 Episodes: seeds 500000+ (neither the benchmark's 10000+ nor the training evaluation's
 1000000+), ambient stratified over the env's training range.
@@ -16,16 +16,9 @@ Episodes: seeds 500000+ (neither the benchmark's 10000+ nor the training evaluat
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
 import time
-from pathlib import Path
-from typing import Sequence
 
-from piezohyd_gym.package_data import default_results_dir
-
-__all__ = ["SEED", "sensitivity", "to_markdown", "main"]
+__all__ = ["SEED", "sensitivity", "to_markdown"]
 
 SEED = 500_000  # first episode seed of the study
 
@@ -84,25 +77,3 @@ def to_markdown(out: dict, command: str) -> str:
                  f"{r['settled_rmse']:.4f} | {r['settled_rmse'] / out['nominal']:.2f} |")
     L += ["", f"Wall time {out['wall_s']:.0f} s."]
     return "\n".join(L) + "\n"
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m piezohyd_gym.studies.sensitivity", description=__doc__.split("\n\n")[0])
-    p.add_argument("--controller", default="inverse_ff_dob", help="classical controller name (default inverse_ff_dob)")
-    p.add_argument("--episodes", type=int, default=16, help="episodes per plant (default 16)")
-    p.add_argument("--preset", default="robust", help="randomization preset (default robust)")
-    p.add_argument("--results", default=None, help="output folder (default ./results)")
-    a = p.parse_args(argv)
-    out = sensitivity(a.controller, a.episodes, a.preset)
-    res = Path(a.results) if a.results else default_results_dir(False)
-    res.mkdir(parents=True, exist_ok=True)
-    args = list(sys.argv[1:] if argv is None else argv)
-    cmd = " ".join(["python -m piezohyd_gym.studies.sensitivity", *args])
-    (res / "robust_sensitivity.json").write_text(json.dumps(out, indent=2) + "\n")
-    (res / "robust_sensitivity.md").write_text(to_markdown(out, cmd))
-    print(to_markdown(out, cmd))
-    return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())

@@ -1,0 +1,43 @@
+"""The score of a trial: the settled RMSE of its evaluation episodes (the benchmark's headline metric).
+
+The RMSE after the first :data:`~piezohyd_gym.agents.evaluation.metrics.SETTLE_TIME_S` of each
+episode, on the training-time evaluation episodes (base seed 1 000 000, never the
+benchmark's 10 000+); minimized by ``piezohyd tune``, recorded by ``piezohyd train --seeds``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from piezohyd_gym.agents.evaluation.metrics import SETTLE_TIME_S
+from piezohyd_gym.agents.evaluation.rollout import rollout
+from piezohyd_gym.agents.evaluation.stats import window_rmse
+from piezohyd_gym.agents.rl.models import load_sb3_controller
+from piezohyd_gym.envs.functional import EnvConfig
+
+__all__ = ["settle_steps", "settled_rmse", "evaluate_model"]
+
+
+def settle_steps(env_kwargs: dict) -> int:
+    """Steps of the start-up window (:data:`SETTLE_TIME_S`) of the env ``env_kwargs`` makes; refuses
+    episodes that end within it."""
+    cfg = EnvConfig.from_kwargs(dict(env_kwargs))
+    settle = int(round(SETTLE_TIME_S / cfg.dt))
+    if cfg.max_episode_steps <= settle:
+        raise ValueError(
+            f"episodes of {cfg.max_episode_steps} steps end within the {SETTLE_TIME_S * 1e3:g} ms ({settle} steps) "
+            "start-up window: the settled RMSE is undefined (raise max_episode_steps)"
+        )
+    return settle
+
+
+def settled_rmse(ro: Any, settle: int) -> float:
+    """The settled RMSE of a :class:`~piezohyd_gym.agents.evaluation.rollout.Rollout`: after its first ``settle`` steps."""
+    return float(window_rmse(ro.error, ro.active, settle)[1])
+
+
+def evaluate_model(model_path: Path, n_episodes: int, eval_seed: int, env_kwargs: dict, settle: int) -> float:
+    """Settled RMSE of a saved model on the evaluation episodes (a run that had nothing left to train)."""
+    ctrl = load_sb3_controller(model_path)
+    return settled_rmse(rollout(ctrl, max(1, n_episodes), eval_seed, env_kwargs=env_kwargs), settle)

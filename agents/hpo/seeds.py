@@ -1,0 +1,249 @@
+"""Multi-seed training as an Optuna study (``piezohyd train --seeds 0-9``; :func:`train_seeds`).
+
+The seeds are the trials of a study with a ``GridSampler`` over ``seed``; each trial is the
+normal resumable ``train()`` run of its seed (``runs/<algo>_s<seed>``,
+``results/models/<algo>_s<seed>.zip``), so ``--seeds 0-2`` produces exactly what ``--seed
+0``, ``--seed 1`` and ``--seed 2`` would.  Any number of workers (``--jobs`` processes, or
+the same command on other machines with a shared ``--storage``) claim the seeds
+(:mod:`piezohyd_gym.agents.hpo.workers`): each seed is trained once; a dead worker's seed is
+queued again and resumes from its checkpoint.  The value of a trial is the settled RMSE of
+its final evaluation (recorded, not optimized).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import hashlib
+import json
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from piezohyd_gym.agents.hpo.metric import evaluate_model, settle_steps, settled_rmse
+from piezohyd_gym.agents.hpo.workers import (
+    check_study_attrs,
+    claim,
+    default_storage,
+    is_retry,
+    make_storage,
+    mark_worker,
+    seed_of,
+    skip,
+    spawn,
+    states,
+    trial_of,
+    work,
+)
+from piezohyd_gym.agents.rl import train as rl_train
+from piezohyd_gym.agents.rl.zoo_config import load_algo_config
+from piezohyd_gym.package_data import default_results_dir
+
+__all__ = ["SeedsSpec", "parse_seeds", "seeds_worker", "train_seeds"]
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0-9"``, ``"0,3,5"``, ``"0-3,8"`` -> sorted distinct seeds (``ValueError`` naming the bad part)."""
+    out: set[int] = set()
+    for part in str(text).split(","):
+        part = part.strip()
+        m = re.fullmatch(r"(\d+)\s*-\s*(\d+)", part)
+        if m:
+            lo, hi = int(m.group(1)), int(m.group(2))
+            if hi < lo:
+                raise ValueError(f"--seeds {text}: empty range {part!r}")
+            out.update(range(lo, hi + 1))
+        elif re.fullmatch(r"\d+", part):
+            out.add(int(part))
+        else:
+            raise ValueError(f"--seeds {text}: expected seeds like 0-9 or 0,3,5, got {part!r}")
+    return sorted(out)
+
+
+@dataclass
+class SeedsSpec:
+    """A multi-seed training: the :class:`~piezohyd_gym.agents.rl.train.TrainArgs` of every seed, and the study.
+
+    The fields with a ``help`` are the flags ``piezohyd train`` adds for ``--seeds``
+    (:mod:`piezohyd_gym.cli._dataclass_args`).
+    """
+
+    train: Any  # TrainArgs (its seed, log_dir, model_out, curve_out are per seed)
+    seeds: list[int] | None = field(default=None, metadata={
+        "help": "train several seeds (0-9, 0,3,5) as the trials of an Optuna study (GridSampler over the seed): "
+                "each seed once, on whichever worker claims it; replaces --seed",
+        "type": parse_seeds, "metavar": "SEEDS"})
+    study_name: str | None = field(default=None, metadata={
+        "help": "with --seeds: study name (default <algo>_seeds_<hash of the training arguments>)"})
+    storage: str | None = field(default=None, metadata={
+        "help": "with --seeds: Optuna storage URL (default sqlite:///<results>/seeds/<algo>.db)"})
+    jobs: int = field(default=1, metadata={"help": "with --seeds: local worker processes (default %(default)s)"})
+    heartbeat: int = field(default=30, metadata={
+        "help": "with --seeds: seconds between heartbeats (default %(default)s); see piezohyd tune --help"})
+    max_retry: int = field(default=3, metadata={
+        "help": "with --seeds: times a dead worker's seed is queued again (default %(default)s)"})
+
+    def resolved(self) -> "SeedsSpec":
+        t = self.train
+        for name in ("log_dir", "model_out", "curve_out"):
+            if getattr(t, name) is not None:
+                raise ValueError(f"--{name.replace('_', '-')} names one run; with --seeds each seed has its own "
+                                 "(runs/<algo>_s<seed>, <results>/models/<algo>_s<seed>.zip)")
+        if not self.seeds:
+            raise ValueError("no seeds")
+        results = Path(t.results) if t.results else default_results_dir()
+        t = dataclasses.replace(t, results=results)
+        a = t.resolved()
+        return dataclasses.replace(
+            self,
+            train=t,
+            seeds=sorted(set(int(s) for s in self.seeds)),
+            study_name=self.study_name or _seeds_study_name(a, self.seeds),
+            storage=self.storage or default_storage(results, "seeds", a.algo),
+        )
+
+
+def _seeds_study_name(a: Any, seeds: Sequence[int]) -> str:
+    """``<algo>_seeds_<hash>``: the same training arguments give the same study on every machine."""
+    ident = {
+        "algo": a.algo,
+        "config": Path(a.config).read_text(encoding="utf-8"),
+        "total_timesteps": a.total_timesteps,
+        "n_envs": a.n_envs,
+        "env_kwargs": a.env_kwargs,
+        "eval": [a.eval_freq, a.n_eval_episodes, a.eval_seed],
+        "checkpoint_freq": a.checkpoint_freq,
+        "seeds": sorted(seeds),
+    }
+    digest = hashlib.sha1(json.dumps(ident, sort_keys=True, default=str).encode()).hexdigest()[:10]
+    return f"{a.algo}_seeds_{digest}"
+
+
+class _FinalRMSE:
+    def __init__(self, settle: int):
+        self.settle = settle
+        self.value: float | None = None
+
+    def __call__(self, row: dict, ro: Any) -> None:
+        self.value = settled_rmse(ro, self.settle)
+
+
+class _SeedObjective:
+    def __init__(self, spec: SeedsSpec, settle: int, env_kwargs: dict):
+        self.spec, self.settle, self.env_kwargs = spec, settle, env_kwargs
+
+    def __call__(self, trial: Any) -> float:
+        spec = self.spec
+        seed = int(trial.suggest_categorical("seed", spec.seeds))
+        frozen = trial_of(trial.study, trial.number)
+        reason = claim(trial.study, trial.number, seeds=spec.seeds, seed=seed)
+        if reason:
+            skip(trial, reason)
+        mark_worker(trial)
+        retry = is_retry(frozen)
+        a = dataclasses.replace(spec.train, seed=seed, resume=spec.train.resume or retry, progress_bar=False)
+        r = a.resolved()
+        trial.set_user_attr("run_dir", str(r.log_dir))
+        trial.set_user_attr("model", str(r.model_out))
+        cap = _FinalRMSE(self.settle)
+        res = rl_train.train(a, on_eval=cap)
+        trial.set_user_attr("num_timesteps", int(res.num_timesteps))
+        trial.set_user_attr("resumed_from", res.resumed_from)
+        value = cap.value
+        if value is None:  # nothing left to train (or no evaluations): evaluate the saved model once
+            value = evaluate_model(res.model_path, a.n_eval_episodes or 16, a.eval_seed, self.env_kwargs, self.settle)
+        return float(value) if math.isfinite(value) else 1.0
+
+
+def _seeds_status(seeds: Sequence[int]) -> Callable[[list], tuple[bool, bool]]:
+    S = states()
+
+    def status(trials: list) -> tuple[bool, bool]:
+        done = {seed_of(t, seeds) for t in trials if t.state == S.COMPLETE}
+        held = done | {seed_of(t, seeds) for t in trials
+                       if t.state in (S.RUNNING, S.WAITING) and "skipped" not in t.user_attrs}
+        waiting = any(t.state == S.WAITING for t in trials)
+        return set(seeds) <= done, waiting or not set(seeds) <= held
+
+    return status
+
+
+def _requeue_failed_seeds(study: Any, seeds: Sequence[int], max_retry: int | None, retry: Callable) -> None:
+    """Queue again (Optuna's retry callback) each seed whose only trials failed (a crash, Ctrl-C).
+
+    A seed whose retries are used up stops the worker with an error naming its last trial.
+    """
+    S = states()
+    trials = [t for t in study.get_trials(deepcopy=False) if "skipped" not in t.user_attrs]
+    for s in seeds:
+        mine = [t for t in trials if seed_of(t, seeds) == s]
+        if not mine or any(t.state in (S.COMPLETE, S.RUNNING, S.WAITING) for t in mine):
+            continue
+        last = max((t for t in mine if t.state == S.FAIL), key=lambda t: t.number, default=None)
+        if last is None:
+            continue
+        if max_retry is not None and len(last.system_attrs.get("retry_history", [])) >= max_retry:
+            raise RuntimeError(f"seed {s} failed {max_retry + 1} times (last: trial {last.number}); "
+                               "see its run folder, or use another --study-name to start over")
+        retry(study, copy.deepcopy(last))
+
+
+def _open_seeds_study(spec: SeedsSpec):
+    import optuna
+
+    storage = make_storage(spec.storage, spec.heartbeat, max_retry=spec.max_retry)
+    study = optuna.create_study(
+        study_name=spec.study_name,
+        storage=storage,
+        sampler=optuna.samplers.GridSampler({"seed": list(spec.seeds)}),
+        direction="minimize",
+        load_if_exists=True,
+    )
+    a = spec.train.resolved()
+    check_study_attrs(study, {"kind": "seeds", "algo": a.algo, "seeds": list(spec.seeds),
+                               "metric": "settled RMSE of the final evaluation (not optimized)"})
+    return study, storage
+
+
+def _seeds_setup(spec: SeedsSpec) -> tuple[int, dict]:
+    a = spec.train.resolved()
+    cfg = load_algo_config(a.config, a.algo)
+    rl_train.check_env_kwargs(cfg.env_kwargs, a.env_kwargs, str(a.config))
+    env_kwargs = {**cfg.env_kwargs, **a.env_kwargs}
+    return settle_steps(env_kwargs), env_kwargs
+
+
+def seeds_worker(spec: SeedsSpec) -> None:
+    """One multi-seed worker: claim seeds of the study until every seed is trained."""
+    spec = spec.resolved()
+    settle, env_kwargs = _seeds_setup(spec)
+    study, storage = _open_seeds_study(spec)
+    retry = storage.get_heartbeat_stale_trial_callback()
+    work(study, _SeedObjective(spec, settle, env_kwargs), _seeds_status(spec.seeds),
+          poll_s=min(5.0, spec.heartbeat), retry=retry,
+          before_each=lambda: _requeue_failed_seeds(study, spec.seeds, spec.max_retry, retry))
+
+
+def train_seeds(spec: SeedsSpec) -> list[dict[str, Any]]:
+    """Train every seed once (``spec.jobs`` local workers); one summary row per seed."""
+    spec = spec.resolved()
+    _seeds_setup(spec)
+    study, _ = _open_seeds_study(spec)
+    spawn(seeds_worker, spec, spec.jobs)
+    S = states()
+    rows = []
+    for s in spec.seeds:
+        done = [t for t in study.get_trials(deepcopy=False, states=(S.COMPLETE,)) if seed_of(t, spec.seeds) == s]
+        t = done[-1] if done else None
+        rows.append({
+            "seed": s,
+            "trial": t.number if t else None,
+            "rmse_settled": t.value if t else None,
+            "num_timesteps": t.user_attrs.get("num_timesteps") if t else None,
+            "resumed_from": t.user_attrs.get("resumed_from") if t else None,
+            "worker": t.user_attrs.get("worker") if t else None,
+            "model": t.user_attrs.get("model") if t else None,
+        })
+    return rows
