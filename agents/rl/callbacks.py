@@ -6,7 +6,7 @@ collected data has been trained on (PPO) or stored in the replay buffer and trai
 run resumed from the checkpoint redoes no finished work.  Both act once more at the end
 of training.
 
-Evaluation runs :func:`agents.rollout.rollout` on ``n_eval_episodes`` fixed held-out
+Evaluation runs :func:`piezohyd_gym.agents.evaluation.rollout.rollout` on ``n_eval_episodes`` fixed held-out
 episodes (seed ``eval_seed``, stratified ambient pressures; the same at every
 evaluation and disjoint from the benchmark's), deterministic actions, observations
 normalized with the training VecNormalize statistics when there are any.  It appends a
@@ -169,7 +169,7 @@ class EvalCheckpointCallback(BaseCallback):
 
     def _call_hook(self, row: dict[str, float], ro: Any) -> None:
         """``on_eval``, its time left out of ``wall_time_s``: a seed of a multi-seed trial waits in
-        it for the other seeds (``hpo._Lockstep``), and that wait is not this run's training time."""
+        it for the other seeds (:class:`~piezohyd_gym.agents.hpo.lockstep.Lockstep`), and that wait is not this run's training time."""
         t0 = time.perf_counter()
         try:
             self.on_eval(row, ro)
