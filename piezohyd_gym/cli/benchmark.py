@@ -34,7 +34,7 @@ from piezohyd_gym.agents.benchmark.run import (
     run_benchmark,
 )
 from piezohyd_gym.agents.evaluation.metrics import DEFAULT_EPISODES, DEFAULT_SEED
-from piezohyd_gym.cli._common import RL_INSTALL, require_rl
+from piezohyd_gym.cli._common import RL_INSTALL, interrupted, require_rl
 from piezohyd_gym.envs.config import EnvConfig
 from piezohyd_gym.package_data import (
     DEFAULT_BENCHMARK_RUNS,
@@ -239,9 +239,8 @@ def run(a: argparse.Namespace) -> int:
     try:
         return run_from_namespace(a, getattr(a, "argv", None))
     except KeyboardInterrupt:
-        print(f"piezohyd benchmark: interrupted; nothing was replaced in {results_root(a) / 'benchmark'} "
-              "(results are written as one set at the end)", file=sys.stderr)
-        return 130
+        return interrupted("benchmark", f"nothing was replaced in {results_root(a) / 'benchmark'} "
+                           "(results are written as one set at the end): rerun the same command")
 
 
 def register(sub: Any) -> None:

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Sequence
 
 from piezohyd_gym.agents.controllers import gains as tuning
-from piezohyd_gym.cli._common import RL_INSTALL
+from piezohyd_gym.cli._common import RL_INSTALL, interrupted
 
 DESCRIPTION = ("Tune the classical controllers on training episodes (seeds < 10 000) over the randomized ambient "
                "pressure and write their gains to configs/classical.toml (read by from_env_config). The Optuna "
@@ -45,8 +45,7 @@ def run(a: argparse.Namespace) -> int:
     try:
         tuning.run_tuning(a.controllers, a.trials, a.episodes, a.seed, a.steps, a.out, a.sampler_seed, a.timeout, cmd)
     except KeyboardInterrupt:
-        print(f"piezohyd gains: interrupted; {a.out} was not changed (it is written at the end)", file=sys.stderr)
-        return 130
+        return interrupted("gains", f"{a.out} was not changed (it is written at the end)")
     return 0
 
 

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 from typing import Sequence
 
 from piezohyd_gym.agents.controllers.oracle import DEFAULT_DIR, run_oracle
 from piezohyd_gym.agents.evaluation.metrics import DEFAULT_EPISODES, DEFAULT_SEED
+from piezohyd_gym.cli._common import interrupted
 
 DESCRIPTION = ("Run the oracle MPC (true plant, true ambient, full target preview) on the benchmark's episodes "
                f"and store its actions and metrics for the benchmark ({DEFAULT_DIR}/; minutes: ~2 ms per env-step).")
@@ -30,8 +30,7 @@ def run(a: argparse.Namespace) -> int:
     try:
         run_oracle(a.episodes, a.seed, env_kwargs, a.out, verbose=True, **kw)
     except KeyboardInterrupt:
-        print(f"piezohyd oracle: interrupted; nothing was written to {a.out}", file=sys.stderr)
-        return 130
+        return interrupted("oracle", f"nothing was written to {a.out}")
     return 0
 
 
