@@ -126,7 +126,7 @@ def test_ctrl_c_prints_one_line_and_exits_130(monkeypatch, capsys):
     assert cli.main(["--no-models", "--results", "somewhere"]) == 130
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["piezohyd benchmark: interrupted; nothing was replaced in somewhere/benchmark "
-                   "(results are written as one set at the end)"]
+                   "(results are written as one set at the end): rerun the same command"]
 
 
 def test_a_run_leaves_the_clone_clean(tmp_path, monkeypatch, capsys):
