@@ -2,7 +2,7 @@
 
 from piezohyd_gym.physics.model import load_params
 from piezohyd_gym.physics.params import ActuatorParams, available_params, save_params
-from piezohyd_gym.physics.seat import SeatParams
+from piezohyd_gym.physics.valve import SeatParams
 from piezohyd_gym.simulate import SimulationResult, simulate
 from piezohyd_gym.envs import register_envs as _register_envs
 

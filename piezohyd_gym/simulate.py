@@ -21,7 +21,7 @@ from piezohyd_gym.physics.bounds import (
 from piezohyd_gym.physics.core import advance, initial_state
 from piezohyd_gym.physics.choices import METHOD
 from piezohyd_gym.physics.model import MN, NX, P1, P2, V2, X1, X2, get_plant
-from piezohyd_gym.physics.seat import SeatParams, contact_force
+from piezohyd_gym.physics.valve import SeatParams, contact_force
 from piezohyd_gym.physics.params import ActuatorParams
 from piezohyd_gym.physics.stack import field_from_voltage
 
@@ -128,7 +128,7 @@ def simulate(
         ambient pressure outside [0, 2 MPa]; :mod:`piezohyd_gym.physics.bounds`) instead
         of refusing them.  An ambient pressure below vacuum is refused always.
     seat : SeatParams, True or None
-        Valve seat in front of the diaphragm (:mod:`piezohyd_gym.physics.seat`): contact
+        Valve seat in front of the diaphragm (:mod:`piezohyd_gym.physics.valve`): contact
         and supply pressure on the seat area; ``True`` = default :class:`SeatParams`;
         ``None`` (default) = no seat (the Table 2 probe set-up).
     variation : Variation, mapping or None

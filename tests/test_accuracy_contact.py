@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from piezohyd_gym.physics.seat import SeatParams
+from piezohyd_gym.physics.valve import SeatParams
 from piezohyd_gym.studies import accuracy
 
 P0 = 690e3

@@ -7,7 +7,7 @@ import pytest
 
 from piezohyd_gym.envs import functional as fn
 from piezohyd_gym.envs import targets as tg
-from piezohyd_gym.envs.valve import closing_range, valve_gap, valve_opening
+from piezohyd_gym.physics.valve import closing_range, valve_gap, valve_opening
 
 
 # ------------------------------------------------------------------------------ valve

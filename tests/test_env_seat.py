@@ -6,7 +6,7 @@ import numpy as np
 
 from piezohyd_gym.envs import PiezoHydraulicEnv
 
-#: the penetration budget of the seat contact (physics/seat.py: ~1.1 um at the largest load, under 2 um)
+#: the penetration budget of the seat contact (physics/valve.py: ~1.1 um at the largest load, under 2 um)
 PENETRATION_BUDGET_M = 2e-6
 
 

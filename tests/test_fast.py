@@ -150,12 +150,12 @@ def _corrupt(params, choice, value):
 @pytest.mark.parametrize("choice", [ch.STACK_MODEL, ch.KINEMATICS, ch.BULK_MODULUS_MODEL], ids=lambda c: c.key)
 def test_packing_refuses_an_unknown_choice(choice):
     """No silent default: a value outside the table raises, naming the key and the values."""
-    from piezohyd_gym.physics.compiled import driver as fast
+    from piezohyd_gym.physics.compiled.pack import pack
 
     plant = Plant(load_params())
     plant.params = _corrupt(plant.params, choice, "bogus")  # as if validation were bypassed
     with pytest.raises(ValueError) as err:
-        fast.pack(plant)
+        pack(plant)
     assert str(err.value) == f"{choice.key} must be one of {choice.values}, got 'bogus'"
 
 
@@ -172,12 +172,12 @@ def test_fast_driver_refuses_an_unknown_method():
 
 
 def test_kernel_codes_come_from_the_tables():
-    from piezohyd_gym.physics.compiled import driver as fast
+    from piezohyd_gym.physics.compiled import layout
 
-    assert fast.METHOD_CODES == {m: i for i, m in enumerate(ch.METHOD.values)}
-    assert (fast.KIN_FREE_SPHERE, fast.KIN_CLAMPED_CAVITY) == tuple(
+    assert layout.METHOD_CODES == {m: i for i, m in enumerate(ch.METHOD.values)}
+    assert (layout.KIN_FREE_SPHERE, layout.KIN_CLAMPED_CAVITY) == tuple(
         ch.KINEMATICS.values.index(v) for v in ("free_sphere", "clamped_cavity"))
-    assert (fast.STACK_LINEAR, fast.STACK_FERRO) == tuple(
+    assert (layout.STACK_LINEAR, layout.STACK_FERRO) == tuple(
         ch.STACK_MODEL.values.index(v) for v in ("linear", "ferroelectric"))
 
 
@@ -206,10 +206,12 @@ def test_parallel_driver_matches_serial():
     ``PIEZOHYD_PARALLEL_MIN_N``, which the README suggests raising on loaded machines),
     gives bit-identical results to the serial one.  n is not a multiple of the chunk count
     so the chunks have unequal sizes."""
+    from numba import get_num_threads
+
     from piezohyd_gym.physics.compiled import driver as fast
 
     plant = Plant(load_params())
-    n = 4 * fast.get_num_threads() + 37
+    n = 4 * get_num_threads() + 37
     op = plant.operating_point(np.linspace(0.0, 690e3, n), n=n)
     s = initial_state(plant, op)
     rng = np.random.default_rng(0)
@@ -286,37 +288,41 @@ def test_nan_propagates_per_row_and_shapes_are_checked():
 def test_zero_pivot_is_reported_as_singular():
     """W = I - c J with J = I / c is exactly zero: the factorization reports it (and
     advance_arrays turns that into numpy.linalg.LinAlgError, as np.linalg.solve)."""
-    from piezohyd_gym.physics.compiled import driver as fast
+    from piezohyd_gym.physics.compiled import actuator
 
     W = np.empty((6, 6))
     piv = np.empty(6, np.int64)
-    assert not fast._factor(np.eye(6), 1.0, np.ones((6, 6)), W, piv)
+    assert not actuator._factor(np.eye(6), 1.0, np.ones((6, 6)), W, piv)
     J = np.diag([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
-    assert fast._factor(J, 0.1, np.ones((6, 6)), W, piv)
+    assert actuator._factor(J, 0.1, np.ones((6, 6)), W, piv)
     # the diagonal holds the reciprocal pivots (what _solve multiplies by)
     np.testing.assert_allclose(np.diag(W), 1.0 / (1.0 - 0.1 * np.diag(J)))
 
 
 def test_numba_caches_are_keyed_on_every_source_compiled_in():
-    """numba keys a cached kernel on its own file only (numba issue 6845): fast.py's and the
-    fused step's kernels carry the hash of the modules whose constants they bake in, so an
-    edit there (a choice code, the TR-BDF2 gamma, a seat regime code) recompiles them."""
+    """numba keys a cached kernel on its own file only (numba issue 6845): the compiled core's
+    and the fused step's kernels carry the hash of the modules whose constants they bake in, so
+    an edit there (a choice code, the TR-BDF2 gamma, a seat regime code, a layout slot)
+    recompiles them."""
     import importlib
 
     from piezohyd_gym.envs.compiled import stepper as fused
     from piezohyd_gym.envs.compiled import kernels as fused_kernels
     from piezohyd_gym.envs.compiled import layout as fused_layout
+    from piezohyd_gym.physics.compiled import cache
     from piezohyd_gym.physics.compiled import driver as fast
 
-    deps = [importlib.import_module(m) for m in fast.CACHE_SOURCES]
-    assert {f"piezohyd_gym.physics.{m}" for m in ("choices", "integrators", "seat", "compiled.batch")} <= set(fast.CACHE_SOURCES)
-    own = fast._own_dispatchers()  # fast.py's and the batch kernel's (fast_batch.py inlines fast.py's)
+    deps = [importlib.import_module(m) for m in cache.CACHE_SOURCES]
+    assert {f"piezohyd_gym.physics.{m}" for m in ("choices", "integrators", "valve", "compiled.batch",
+                                                  "compiled.layout")} <= set(cache.CACHE_SOURCES)
+    own = fast.own_dispatchers()  # the drivers', the per-actuator and the batch kernels'
     assert len(own) >= 10
     assert any(d.__name__ == "advance_block" for d in own)
-    tag = fast.source_tag((fast, *deps))
+    tag = cache.source_tag((fast, *deps))
+    assert tag == fast.core_cache_tag()
     assert all(d._cache._source_tag == tag for d in own)
     fused._kernels()
-    ftag = fast.source_tag((fast, fused_layout, *deps))
+    ftag = cache.source_tag((fast, fused_layout, *deps))
     for name in ("env_chunk", "env_serial", "env_parallel"):
         assert getattr(fused_kernels, name)._cache._source_tag == ftag
     # the tag is in the index key itself, and a different tag gives a different key
@@ -324,7 +330,51 @@ def test_numba_caches_are_keyed_on_every_source_compiled_in():
     sig = d.signatures[0] if d.signatures else ()
     key = d._cache._index_key(sig, d.targetctx.codegen())
     assert key[1] == tag
-    assert fast.key_cache_on_sources([d], "other") == 1
+    assert cache.key_cache_on_sources([d], "other") == 1
     assert d._cache._index_key(sig, d.targetctx.codegen())[1] == "other"
-    assert fast.key_cache_on_sources([d], tag) == 1  # restored
+    assert cache.key_cache_on_sources([d], tag) == 1  # restored
     assert d._cache._index_key(sig, d.targetctx.codegen()) == key
+
+
+def test_a_cold_cache_is_told_from_the_index_without_compiling(tmp_path):
+    """is_cold reads the dispatcher's cache index: cold before the first compile, warm in a
+    later process on the filled cache with the same source tag, cold again with another tag
+    (what an edit of a source compiled in gives)."""
+    import subprocess
+    import sys
+
+    (tmp_path / "tiny_kernel.py").write_text(
+        "from numba import njit\n\n@njit(cache=True)\ndef twice(x):\n    return 2.0 * x\n")
+    code = ("import sys\n"
+            f"sys.path.insert(0, {str(tmp_path)!r})\n"
+            "import tiny_kernel\n"
+            "from piezohyd_gym.physics.compiled import cache\n"
+            "cache.key_cache_on_sources([tiny_kernel.twice], sys.argv[1])\n"
+            "cold = cache.is_cold(tiny_kernel.twice)\n"
+            "tiny_kernel.twice(1.0)\n"
+            "print(cold, cache.is_cold(tiny_kernel.twice))\n")
+
+    def run(tag):
+        r = subprocess.run([sys.executable, "-c", code, tag], capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr[-2000:]
+        return r.stdout.split()
+
+    assert run("A") == ["True", "False"]  # empty cache; compiled in the process
+    assert run("A") == ["False", "False"]  # the index holds tag A
+    assert run("B") == ["True", "False"]  # another source tag: a compile
+
+
+def test_the_compile_notice_is_printed_once_per_process(monkeypatch, capsys):
+    from piezohyd_gym.physics.compiled import cache
+    from piezohyd_gym.physics.compiled import driver as fast
+
+    monkeypatch.setattr(cache, "_noticed", False)
+    monkeypatch.setattr(cache, "is_cold", lambda d: True)
+    assert cache.notice_if_cold(fast.own_dispatchers()[:1], "physics kernels")
+    assert not cache.notice_if_cold(fast.own_dispatchers()[:1], "physics kernels")
+    err = capsys.readouterr().err
+    assert err == cache.COMPILE_NOTICE.format(what="physics kernels", minutes=2) + "\n"
+    monkeypatch.setattr(cache, "_noticed", False)
+    monkeypatch.setattr(cache, "is_cold", lambda d: False)
+    assert not cache.notice_if_cold(fast.own_dispatchers()[:1])
+    assert capsys.readouterr().err == ""

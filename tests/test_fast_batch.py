@@ -18,12 +18,13 @@ import pytest
 pytest.importorskip("numba")
 
 from piezohyd_gym.physics import choices as ch  # noqa: E402
-from piezohyd_gym.physics.compiled import driver as fast
-from piezohyd_gym.physics.compiled import batch as fast_batch
+from piezohyd_gym.physics.compiled import actuator, batch as fast_batch  # noqa: E402
+from piezohyd_gym.physics.compiled import pack  # noqa: E402
+from piezohyd_gym.physics.compiled.layout import METHOD_CODES, ROW_CONSTS, SEAT_SLICE  # noqa: E402
 from piezohyd_gym.physics.core import advance, initial_state  # noqa: E402
 from piezohyd_gym.physics.integrators import STATE_SCALE  # noqa: E402
 from piezohyd_gym.physics.model import Plant, load_params  # noqa: E402
-from piezohyd_gym.physics.seat import SeatParams  # noqa: E402
+from piezohyd_gym.physics.valve import SeatParams  # noqa: E402
 
 DT = 2e-5  # [s] the environment's control step
 SUBSTEPS = 2
@@ -48,15 +49,15 @@ def _op(plant, n, seat, seed=0, coarse_try=True):
 
 
 def _kernel_args(plant, op, x, h, f, v, method="trbdf2", dt=DT):
-    pk = fast.pack(plant)
+    pk = pack.pack(plant)
     c = pk.c.copy()
     if op.seat is not None:
-        c[fast.SEAT_SLICE] = fast.seat_constants(op.seat)
+        c[SEAT_SLICE] = pack.seat_constants(op.seat)
     n = x.shape[0]
     h_in = h if h is not None else np.zeros((0, 0))
     h_out = np.empty_like(h_in)
-    return (0, n, c, fast.row_constants(plant, op), pk.ogden, pk.coercive, pk.weight, pk.scale, pk.ratio,
-            pk.kinematics, pk.ferro, fast.METHOD_CODES[method], x, h_in, f, v, op.ambient_pa, op.rest_pa,
+    return (0, n, c, pack.row_constants(plant, op), pk.ogden, pk.coercive, pk.weight, pk.scale, pk.ratio,
+            pk.kinematics, pk.ferro, METHOD_CODES[method], x, h_in, f, v, op.ambient_pa, op.rest_pa,
             dt, SUBSTEPS, np.empty((n, 6)), h_out, np.empty(n))
 
 
@@ -115,7 +116,7 @@ def test_every_choice_without_seat(stack, kinematics, bulk):
     plant = _plant(stack, kinematics, bulk)
     op = _op(plant, 70, seat=False)  # a full block and a partial one
     volts = _voltages(70, 150)
-    _assert_same(_rollout(fast._advance_range, plant, op, volts), _rollout(fast_batch.advance_block, plant, op, volts))
+    _assert_same(_rollout(actuator._advance_range, plant, op, volts), _rollout(fast_batch.advance_block, plant, op, volts))
 
 
 @pytest.mark.parametrize("coarse_try", [True, False])
@@ -126,7 +127,7 @@ def test_with_seat_contact(stack, coarse_try):
     plant = _plant(stack)
     op = _op(plant, 96, seat=True, coarse_try=coarse_try)
     volts = _voltages(96, 250)
-    a = _rollout(fast._advance_range, plant, op, volts)
+    a = _rollout(actuator._advance_range, plant, op, volts)
     b = _rollout(fast_batch.advance_block, plant, op, volts)
     _assert_same(a, b, AGREE_CONTACT)
     gap = op.variation.seat_gap_m[None, :] - (a[0][:, :, 4] - op.x2_rest_m[None, :])
@@ -138,7 +139,7 @@ def test_kinetic_relaxation():
     plant = _plant(kinetic=True)
     op = _op(plant, 16, seat=True)
     volts = _voltages(16, 120)
-    _assert_same(_rollout(fast._advance_range, plant, op, volts), _rollout(fast_batch.advance_block, plant, op, volts),
+    _assert_same(_rollout(actuator._advance_range, plant, op, volts), _rollout(fast_batch.advance_block, plant, op, volts),
                  AGREE_CONTACT)
 
 
@@ -148,7 +149,7 @@ def test_block_boundaries(n):
     plant = _plant()
     op = _op(plant, n, seat=True, seed=n)
     volts = _voltages(n, 60, seed=n)
-    a = _rollout(fast._advance_range, plant, op, volts)
+    a = _rollout(actuator._advance_range, plant, op, volts)
     b = _rollout(fast_batch.advance_block, plant, op, volts)
     _assert_same(a, b, AGREE_CONTACT)
     assert not np.array_equal(a[0], b[0])  # the batch kernel ran: vmath's rounding shows
@@ -161,7 +162,7 @@ def test_the_call_size_picks_the_kernel(n):
     plant = _plant()
     op = _op(plant, n, seat=True, seed=n)
     volts = _voltages(n, 20, seed=n)
-    a = _rollout(fast._advance_range, plant, op, volts)
+    a = _rollout(actuator._advance_range, plant, op, volts)
     batch = n >= fast_batch.MIN_BATCH
     c = _rollout(lambda *args: fast_batch.advance_rows(batch, *args), plant, op, volts)
     b = _rollout(fast_batch.advance_block, plant, op, volts)
@@ -173,23 +174,23 @@ def test_other_integrators_take_the_per_actuator_kernel(method):
     plant = _plant()
     op = _op(plant, 20, seat=True)
     volts = _voltages(20, 40)
-    a = _rollout(fast._advance_range, plant, op, volts, method)
+    a = _rollout(actuator._advance_range, plant, op, volts, method)
     b = _rollout(fast_batch.advance_block, plant, op, volts, method)
     np.testing.assert_array_equal(a[0], b[0])  # the same code: the same bits
 
 
 def _pivot_rows(plant, op, x, h_sub):
     """The row interchanges of getf2 (fast._factor) on each row's TR-BDF2 matrix at x."""
-    pk = fast.pack(plant)
-    rows = fast.row_constants(plant, op)
+    pk = pack.pack(plant)
+    rows = pack.row_constants(plant, op)
     out = []
     for n in range(op.n):
         c = pk.c.copy()
-        for j, k in enumerate(fast.ROW_CONSTS):
+        for j, k in enumerate(ROW_CONSTS):
             c[k] = rows[n, j]
         f, J, W, piv = np.empty(6), np.empty((6, 6)), np.empty((6, 6)), np.empty(6, np.int64)
-        fast._rhs(c, pk.ogden, pk.kinematics, x[n], 0.0, op.ambient_pa[n], op.rest_pa[n], f, J, True)
-        fast._factor(J, fast.TRD * h_sub, pk.ratio, W, piv)
+        actuator._rhs(c, pk.ogden, pk.kinematics, x[n], 0.0, op.ambient_pa[n], op.rest_pa[n], f, J, True)
+        actuator._factor(J, actuator.TRD * h_sub, pk.ratio, W, piv)
         out.append(tuple(int(p) for p in piv))
     return out
 
@@ -204,7 +205,7 @@ def test_lanes_whose_pivots_swap_elsewhere_take_the_per_actuator_kernel():
     assert any(p[1] != 1 or p[2] != 2 or p[3] != 3 for p in pivots), pivots  # the case is exercised
     assert _pivot_rows(plant, op, plant.rest_state(op), DT / SUBSTEPS)[0][1:4] == (1, 2, 3)  # not at DT
     volts = _voltages(16, 60)
-    _assert_same(_rollout(fast._advance_range, plant, op, volts, dt=dt),
+    _assert_same(_rollout(actuator._advance_range, plant, op, volts, dt=dt),
                  _rollout(fast_batch.advance_block, plant, op, volts, dt=dt))
 
 
@@ -217,7 +218,7 @@ def test_nan_row_stays_in_its_lane():
     x[5, 2] = np.nan
     h = plant.hem.poled_state(24)
     outs = []
-    for kernel in (fast._advance_range, fast_batch.advance_block):
+    for kernel in (actuator._advance_range, fast_batch.advance_block):
         a = _kernel_args(plant, op, x.copy(), h.copy(), np.zeros(24), np.full(24, 400.0))
         bad = kernel(*a)
         outs.append((a[-3], a[-2], a[-1], bad))

@@ -1,4 +1,4 @@
-"""The 6x6 pivoted LU of physics/fast.py (_factor/_solve) against numpy.linalg.solve:
+"""The 6x6 pivoted LU of physics/compiled/actuator.py (_factor/_solve) against numpy.linalg.solve:
 the partial-pivoting solution of (I - cc J) t = b, on the plant's Jacobians and on random
 matrices with the same nonzero pattern."""
 
@@ -9,7 +9,8 @@ import pytest
 
 pytest.importorskip("numba")
 
-from piezohyd_gym.physics.compiled import driver as fast
+from piezohyd_gym.physics.compiled import actuator  # noqa: E402
+from piezohyd_gym.physics.compiled.pack import pack  # noqa: E402
 from piezohyd_gym.physics.core import initial_state  # noqa: E402
 from piezohyd_gym.physics.integrators import STATE_SCALE  # noqa: E402
 from piezohyd_gym.physics.model import Plant, load_params, rhs_jac  # noqa: E402
@@ -21,7 +22,7 @@ for _i, _j in ((0, 1), (1, 0), (1, 2), (2, 1), (2, 3), (3, 2), (3, 4), (3, 5), (
 
 
 def _plant_jacobians(kinematics: str, n: int, seed: int):
-    """(n, 6, 6) Jacobians of rhs_jac at random states around rest (+ fast._rhs's)."""
+    """(n, 6, 6) Jacobians of rhs_jac at random states around rest (+ actuator._rhs's)."""
     bias = 406e3 if kinematics == "clamped_cavity" else 200e3
     plant = Plant(load_params().replace(diaphragm={"kinematics": kinematics},
                                         operating={"bias_pressure_pa": bias}))
@@ -31,11 +32,11 @@ def _plant_jacobians(kinematics: str, n: int, seed: int):
     x += rng.normal(size=x.shape) * STATE_SCALE * np.array([0.5, 0.5, 3.0, 3.0, 0.5, 0.5])
     force = rng.uniform(0.0, 3e3, n)
     _, J = rhs_jac(plant, op, x, force)
-    pk = fast.pack(plant)
+    pk = pack(plant)
     Jf = np.empty((n, 6, 6))
     f = np.empty(6)
     for k in range(n):
-        fast._rhs(pk.c, pk.ogden, pk.kinematics, x[k], force[k], op.ambient_pa[k], op.rest_pa[k],
+        actuator._rhs(pk.c, pk.ogden, pk.kinematics, x[k], force[k], op.ambient_pa[k], op.rest_pa[k],
                   f, Jf[k], True)
     return J, Jf, pk
 
@@ -52,15 +53,15 @@ def _numpy_scaled(J, cc, pk, b):
 def _solve(J, cc, pk, b):
     W = np.empty((6, 6))
     piv = np.empty(6, np.int64)
-    assert fast._factor(J, cc, pk.ratio, W, piv)
+    assert actuator._factor(J, cc, pk.ratio, W, piv)
     t = np.empty(6)
-    fast._solve(W, piv, pk.scale, b, t)
+    actuator._solve(W, piv, pk.scale, b, t)
     return t, piv.copy()
 
 
 @pytest.mark.parametrize("kinematics", ["clamped_cavity", "free_sphere"])
 def test_jacobian_pattern(kinematics):
-    """rhs_jac and fast._rhs have no nonzero outside the pattern the random matrices below use."""
+    """rhs_jac and actuator._rhs have no nonzero outside the pattern the random matrices below use."""
     J, Jf, _ = _plant_jacobians(kinematics, 200, 0)
     for jac in (J, Jf):
         assert not np.any(jac[:, ~PATTERN]), np.argwhere(np.any(jac != 0, axis=0) & ~PATTERN)
@@ -86,7 +87,7 @@ def test_solve_matches_numpy(kinematics):
 def test_random_pattern_matrices():
     """Random matrices on the pattern, signs and magnitudes arbitrary (every pivot path)."""
     rng = np.random.default_rng(3)
-    pk = fast.pack(Plant(load_params()))
+    pk = pack(Plant(load_params()))
     for _ in range(2000):
         J = np.zeros((6, 6))
         J[PATTERN] = rng.normal(size=PATTERN.sum()) * 10.0 ** rng.uniform(-3, 3, PATTERN.sum())
@@ -100,9 +101,9 @@ def test_random_pattern_matrices():
 
 
 def test_singular_matrix_is_reported():
-    pk = fast.pack(Plant(load_params()))
+    pk = pack(Plant(load_params()))
     J = np.zeros((6, 6))
     J[0, 0] = 1.0  # I - J has a zero row 0 (and column 0)
     W = np.empty((6, 6))
     piv = np.empty(6, np.int64)
-    assert not fast._factor(J / pk.ratio, 1.0, pk.ratio, W, piv)
+    assert not actuator._factor(J / pk.ratio, 1.0, pk.ratio, W, piv)

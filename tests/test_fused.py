@@ -233,21 +233,18 @@ def test_fused_against_numpy_backend(stack, monkeypatch):
 
 
 def test_kernel_cache_is_keyed_on_the_physics_sources():
-    """numba keys its cache on the kernel's own file; the fused kernels compile fast.py's
-    kernels in, so their cache key must change with fast.py (else stale machine code)."""
+    """numba keys its cache on the kernel's own file; the fused kernels compile the compiled
+    core's kernels in, so their cache key must change with its sources (else stale machine code)."""
     import hashlib
 
     from piezohyd_gym.envs.compiled import layout as fused_layout
-    from piezohyd_gym.physics import choices, diaphragm, fluid, integrators, model, seat
-    from piezohyd_gym.physics.compiled import driver as fast_mod
-    from piezohyd_gym.physics.compiled import actuator as fast_actuator
-    from piezohyd_gym.physics.compiled import batch as fast_batch
-    from piezohyd_gym.physics.compiled import vmath
+    from piezohyd_gym.physics import choices, diaphragm, fluid, integrators, model, valve
+    from piezohyd_gym.physics.compiled import actuator, batch, driver, layout, vmath
 
     K = fused._kernels()
     h = hashlib.sha256()
-    for m in (fast_mod, fused_layout, choices, diaphragm, fast_actuator, fast_batch, fluid, integrators, model,
-              seat, vmath):
+    for m in (driver, fused_layout, choices, diaphragm, actuator, batch, layout, fluid, integrators, model,
+              valve, vmath):
         with open(m.__file__, "rb") as fh:
             h.update(fh.read())
     for d in (K.env_chunk, K.env_serial, K.env_parallel):

@@ -75,6 +75,23 @@ def test_the_env_does_not_import_simulate():
             assert "piezohyd_gym.simulate" not in g[m], m
 
 
+def test_the_physics_imports_neither_the_envs_nor_the_agents():
+    """The layers: physics <- envs <- agents (function-local imports counted too)."""
+    g = _graph()
+    for m in g:
+        if m.startswith("piezohyd_gym.physics"):
+            bad = sorted(x for x in g[m] if x.startswith(("piezohyd_gym.envs", "piezohyd_gym.agents")))
+            assert not bad, (m, bad)
+
+
+def test_the_envs_do_not_import_the_agents():
+    g = _graph()
+    for m in g:
+        if m.startswith("piezohyd_gym.envs"):
+            bad = sorted(x for x in g[m] if x.startswith("piezohyd_gym.agents"))
+            assert not bad, (m, bad)
+
+
 def test_no_import_circles():
     """Between modules (package __init__ re-exports left out), counting lazy imports too."""
     g = _graph()

@@ -26,7 +26,7 @@ from piezohyd_gym.physics import choices as ch
 from piezohyd_gym.physics import core
 from piezohyd_gym.physics import diaphragm as dia
 from piezohyd_gym.physics import fluid as fl
-from piezohyd_gym.physics import seat as seat_mod
+from piezohyd_gym.physics import valve as seat_mod
 from piezohyd_gym.physics.core import advance, initial_state
 from piezohyd_gym.physics.integrators import STATE_SCALE, state_scale
 from piezohyd_gym.physics.model import MN, NX, NX_INERTANCE, P1, P2, V1, V2, X1, X2, Plant, rhs, rhs_jac
@@ -389,10 +389,10 @@ def test_numba_backend_refuses_the_slug_plant_by_name():
 
 def test_compiled_kernels_refuse_the_slug_plant_by_name():
     pytest.importorskip("numba")
-    from piezohyd_gym.physics.compiled import driver as fast
+    from piezohyd_gym.physics.compiled.pack import pack
 
     with pytest.raises(ValueError) as err:
-        fast.pack(Plant(SLUG))
+        pack(Plant(SLUG))
     assert str(err.value) == ("the compiled (numba) kernels do not implement [fluid] nozzle_inertance = 'slug': "
                               "run this plant on the NumPy reference path")
 

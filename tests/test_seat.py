@@ -1,4 +1,4 @@
-"""Valve seat (physics/seat.py): contact, supply pressure on the seat area, both backends."""
+"""Valve seat (physics/valve.py): contact, supply pressure on the seat area, both backends."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import piezohyd_gym as pg
-from piezohyd_gym.physics import seat as st
+from piezohyd_gym.physics import valve as st
 from piezohyd_gym.physics.core import advance, initial_state
 from piezohyd_gym.physics.integrators import STATE_SCALE
 from piezohyd_gym.physics.model import V2, X2, Plant, load_params, rhs_jac
@@ -98,7 +98,7 @@ def test_no_seat_is_the_old_dynamics_exactly():
 
 def test_rest_state_with_a_seat_is_an_equilibrium():
     plant = Plant(load_params())
-    op = plant.operating_point(np.array([0.0, 690e3]), n=2, seat=st.SeatParams(gap_m=0.2e-3))
+    op = plant.operating_point(np.array([0.0, 690e3]), n=2, seat=st.SeatParams(), variation={"seat_gap_m": 0.2e-3})
     f, _ = rhs_jac(plant, op, plant.rest_state(op), np.zeros(2))
     assert np.abs(f[:, V2]).max() < 1e-6
     assert op.x2_rest_m[1] != plant.operating_point(690e3, n=1).x2_rest_m[0]  # the supply force moved it
@@ -271,3 +271,20 @@ def test_a_non_finite_try_is_refused_and_the_refined_steps_taken(monkeypatch):
         runs[c] = s.x
     assert np.isfinite(runs[True]).all()
     np.testing.assert_array_equal(runs[True], runs[False])
+
+
+def test_the_seat_gap_is_per_row_not_a_seat_constant():
+    """The gap at rest is stored once, per row (Variation.seat_gap_m): SeatParams has no gap,
+    and the nominal gap is the valve's default."""
+    from dataclasses import fields
+
+    from piezohyd_gym.physics.variation import DEFAULT_SEAT_GAP_M
+
+    assert "gap_m" not in {f.name for f in fields(st.SeatParams)}
+    with pytest.raises(TypeError, match="gap_m"):
+        st.SeatParams(gap_m=0.2e-3)
+    plant = Plant(load_params())
+    op = plant.operating_point(np.array([0.0, 0.0]), n=2, seat=st.SeatParams(), variation={"seat_gap_m": [0.2e-3, 0.4e-3]})
+    assert op.variation.seat_gap_m.tolist() == [0.2e-3, 0.4e-3]
+    assert plant.operating_point(0.0, n=1, seat=st.SeatParams()).variation.seat_gap_m[0] == DEFAULT_SEAT_GAP_M
+

@@ -46,24 +46,21 @@ differ).
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import sys
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
-from piezohyd_gym.envs.randomization import Randomization
 
 __all__ = [
     "OracleMPC",
     "CachedOracle",
     "OracleCacheMismatch",
     "run_oracle",
-    "config_fingerprint",
     "cache_path",
     "find_cache",
     "main",
@@ -367,24 +364,6 @@ class OracleMPC:
 
 
 # ----------------------------------------------------------------------------- cache
-#: config fields added after caches were stored, with the value that keeps the earlier dynamics
-_NEUTRAL_FIELDS = {"randomize": Randomization(), "seat_contact": False}
-
-
-def config_fingerprint(config) -> str:
-    """A short hash of an :class:`EnvConfig` (every field; the parameter set by value)."""
-    parts = []
-    for f in fields(config):
-        v = getattr(config, f.name)
-        if f.name in _NEUTRAL_FIELDS and v == _NEUTRAL_FIELDS[f.name]:
-            continue  # a field added later, at the value of the earlier dynamics: the old fingerprint
-        if hasattr(v, "fingerprint_repr"):  # the parameter set: likewise its later fields
-            parts.append(f"{f.name}={v.fingerprint_repr()}")
-            continue
-        parts.append(f"{f.name}={v!r}")
-    return hashlib.sha256("|".join(parts).encode()).hexdigest()[:16]
-
-
 def cache_path(directory: Path | str, seed: int, n: int, steps: int) -> Path:
     return Path(directory) / f"oracle_s{seed}_n{n}_t{steps}.npz"
 
@@ -394,7 +373,7 @@ def find_cache(config, directory: Path | str = DEFAULT_DIR) -> list[Path]:
     d = Path(directory)
     if not d.is_dir():
         return []
-    fp = config_fingerprint(config)
+    fp = config.fingerprint()
     out = []
     for p in sorted(d.glob("oracle_s*_n*_t*.npz")):
         try:
@@ -541,7 +520,7 @@ def run_oracle(n_episodes: int, seed: int, env_kwargs: dict[str, Any] | None = N
         path = cache_path(out, seed, n_episodes, cfg.max_episode_steps)
         tmp = path.with_suffix(".tmp.npz")
         np.savez_compressed(tmp, actions=rec.actions, displacement=rec.displacement, first_obs=rec.first_obs,
-                            seed=np.int64(seed), fingerprint=np.str_(config_fingerprint(cfg)), meta=np.str_(json.dumps(meta)))
+                            seed=np.int64(seed), fingerprint=np.str_(cfg.fingerprint()), meta=np.str_(json.dumps(meta)))
         tmp.replace(path)
         path.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
     if verbose:

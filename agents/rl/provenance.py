@@ -9,7 +9,7 @@ defaults, another parameter set) is named instead of silently benchmarked.
 * ``env_config``: every :class:`~piezohyd_gym.envs.config.EnvConfig` field as a JSON value
   (tuples as lists; ``params`` as ``{"name": ..., "fingerprint": ...}``, the fingerprint a
   hash of every parameter value; a callable as its ``repr``);
-* ``env_config_fingerprint``: :func:`piezohyd_gym.agents.controllers.oracle.config_fingerprint` of the
+* ``env_config_fingerprint``: :meth:`piezohyd_gym.envs.config.EnvConfig.fingerprint` of the
   config (the oracle caches' key: every field, the parameter set by value);
 * ``machine``: platform, CPU model, logical cores, Python; ``torch_threads``;
   ``package_version`` and ``git_commit`` (with ``git_dirty``) of the code that trained it.
@@ -123,12 +123,11 @@ def training_record(env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
     (of ``env_kwargs``), its fingerprint, the machine, torch's thread count and the code."""
     from piezohyd_gym.envs.config import EnvConfig
 
-    from piezohyd_gym.agents.controllers.oracle import config_fingerprint
 
     cfg = EnvConfig.from_kwargs(dict(env_kwargs))
     rec: dict[str, Any] = {
         "env_config": env_config_record(cfg),
-        "env_config_fingerprint": config_fingerprint(cfg),
+        "env_config_fingerprint": cfg.fingerprint(),
         "machine": machine_record(),
     }
     try:
@@ -157,7 +156,6 @@ def env_config_mismatch(meta: Mapping[str, Any]) -> list[str] | None:
         return None
     from piezohyd_gym.envs.config import EnvConfig
 
-    from piezohyd_gym.agents.controllers.oracle import config_fingerprint
 
     kwargs = dict(meta.get("env_kwargs") or {})
     stored = meta["env_config"]
@@ -177,7 +175,7 @@ def env_config_mismatch(meta: Mapping[str, Any]) -> list[str] | None:
     for k, v in kwargs.items():  # the deliberate settings must be what the record says
         if k in stored and k != "params" and stored[k] != _jsonable(v):
             out.append(f"{k}: the model's config sets {v!r}, its record says {stored[k]!r}")
-    fp = config_fingerprint(cfg)
+    fp = cfg.fingerprint()
     if meta["env_config_fingerprint"] != fp:
         out.append(f"env_config_fingerprint: model {meta['env_config_fingerprint']}, current env {fp}")
     return out

@@ -17,7 +17,7 @@
 
 from __future__ import annotations
 
-import math
+import hashlib
 from dataclasses import MISSING, dataclass, field, fields
 from decimal import Decimal
 from pathlib import Path
@@ -25,12 +25,14 @@ from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
+from piezohyd_gym._fields import Spec, check, check_fields, spec_field
 from piezohyd_gym.physics.integrators import METHODS
 from piezohyd_gym.physics.model import load_params
 from piezohyd_gym.physics.params import ActuatorParams
 from piezohyd_gym.envs import targets as tg
-from piezohyd_gym.envs.randomization import make_randomization
-from piezohyd_gym.envs.valve import DEFAULT_JET_DIAMETER_M, DEFAULT_SEAT_GAP_M
+from piezohyd_gym.envs.randomization import Randomization, make_randomization
+from piezohyd_gym.physics.valve import DEFAULT_JET_DIAMETER_M
+from piezohyd_gym.physics.variation import DEFAULT_SEAT_GAP_M
 
 __all__ = [
     "DEFAULT_DT",
@@ -46,6 +48,7 @@ __all__ = [
     "RESET_INFO_KEYS",
     "RESET_OPTIONS",
     "EnvConfig",
+    "NEUTRAL_FIELDS",
     "KeywordDoc",
     "keyword_docs",
     "keyword_table",
@@ -92,26 +95,21 @@ RESET_OPTIONS = ("ambient_pressure", "target", "params")
 
 
 # ----------------------------------------------------------------------------- checks
-def _num(name: str, v: Any, *, positive: bool = False, nonneg: bool = False) -> float:
+# the field checks are piezohyd_gym._fields' (as the parameter sets' and the seat's); a
+# config field names itself by its keyword in the errors
+_NUMBER = Spec("number")
+_POSITIVE = Spec("number", 0.0, lo_open=True)
+_NONNEG = Spec("number", 0.0)
+_BOOL = Spec("bool")
+
+
+def _integer(minimum: int) -> Spec:
+    return Spec("integer", minimum)
+
+
+def _num(name: str, v: Any) -> float:
     """``v`` as a finite float; ``ValueError`` naming ``name`` otherwise (bool refused)."""
-    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a number, got {v!r}")
-    v = float(v)
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {v!r}")
-    if positive and not v > 0:
-        raise ValueError(f"{name} must be > 0, got {v!r}")
-    if nonneg and not v >= 0:
-        raise ValueError(f"{name} must be >= 0, got {v!r}")
-    return v
-
-
-def _int(name: str, v: Any, minimum: int) -> int:
-    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
-        raise ValueError(f"{name} must be an integer, got {v!r}")
-    if v < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {v!r}")
-    return int(v)
+    return check(name, _NUMBER, v)
 
 
 def _pair(name: str, v: Any) -> tuple[float, float]:
@@ -140,9 +138,13 @@ def check_ambient(name: str, value: Any, atmospheric_pa: float) -> float:
 
 
 # ----------------------------------------------------------------------------- config
-def _kw(default: Any, unit: str, doc: str) -> Any:
-    """A config field with its documentation (the single source of the keyword tables)."""
-    return field(default=default, metadata={"unit": unit, "doc": doc})
+def _kw(default: Any, unit: str, doc: str, spec: Spec | None = None) -> Any:
+    """A config field with its documentation (the single source of the keyword tables) and,
+    where it is one of the simple kinds, its check (:mod:`piezohyd_gym._fields`; the others
+    are checked in :meth:`EnvConfig.__post_init__`)."""
+    if spec is None:
+        return field(default=default, metadata={"unit": unit, "doc": doc})
+    return spec_field(default, spec, unit=unit, doc=doc)
 
 
 @dataclass(frozen=True)
@@ -161,8 +163,8 @@ class EnvConfig:
         "actuator parameters: `None` (the calibrated set), a set name (`\"paper\"`, ...), "
         "a `.toml` path or an `ActuatorParams`",
     )
-    dt: float = _kw(DEFAULT_DT, "s", "control step")
-    substeps: int = _kw(DEFAULT_SUBSTEPS, "-", "integrator steps per control step")
+    dt: float = _kw(DEFAULT_DT, "s", "control step", _POSITIVE)
+    substeps: int = _kw(DEFAULT_SUBSTEPS, "-", "integrator steps per control step", _integer(1))
     method: str = _kw(
         DEFAULT_METHOD, "-",
         "integrator: `\"trbdf2\"` (L-stable), `\"ros2\"`, `\"crank_nicolson\"` or `\"backward_euler\"`",
@@ -170,17 +172,19 @@ class EnvConfig:
     max_episode_steps: int = _kw(
         DEFAULT_MAX_EPISODE_STEPS, "steps",
         "episode length: truncation after this many steps (`gymnasium.make` consumes it, see Episode End)",
+        _integer(1),
     )
     # action -> voltage
-    max_voltage_step_v: float = _kw(100.0, "V", "voltage increment of the action 1")
-    min_voltage_v: float = _kw(0.0, "V", "lowest amplifier voltage (<= 0)")
-    max_voltage_v: float = _kw(1000.0, "V", "highest amplifier voltage (> 0); the observation scale of the voltages")
+    max_voltage_step_v: float = _kw(100.0, "V", "voltage increment of the action 1", _POSITIVE)
+    min_voltage_v: float = _kw(0.0, "V", "lowest amplifier voltage (<= 0)", _NUMBER)
+    max_voltage_v: float = _kw(1000.0, "V", "highest amplifier voltage (> 0); the observation scale of the voltages", _NUMBER)
     supply_current_a: float = _kw(
-        7.0, "A", "amplifier current limit: slew limit `supply_current_a dt / stack_capacitance_f` per step"
+        7.0, "A", "amplifier current limit: slew limit `supply_current_a dt / stack_capacitance_f` per step",
+        _POSITIVE,
     )
-    stack_capacitance_f: float = _kw(1.0e-6, "F", "stack capacitance (of the slew limit)")
+    stack_capacitance_f: float = _kw(1.0e-6, "F", "stack capacitance (of the slew limit)", _POSITIVE)
     # reward
-    effort_weight: float = _kw(0.01, "-", "weight of the effort penalty `(dV / max_voltage_step_v)^2` in the reward")
+    effort_weight: float = _kw(0.01, "-", "weight of the effort penalty `(dV / max_voltage_step_v)^2` in the reward", _NONNEG)
     # ambient
     ambient_pressure: float | Callable[[np.random.Generator], float] | None = _kw(
         None, "Pa",
@@ -188,7 +192,7 @@ class EnvConfig:
         ">= -101325 = vacuum); or a callable `f(np_random) -> P0`",
     )
     ambient_range: tuple[float, float] = _kw((0.0, 690e3), "Pa", "uniform range of the random ambient pressure")
-    observe_ambient: bool = _kw(False, "-", "append the ambient pressure to the observation")
+    observe_ambient: bool = _kw(False, "-", "append the ambient pressure to the observation", _BOOL)
     # plant variation
     randomize: Any = _kw(
         None, "-",
@@ -197,16 +201,17 @@ class EnvConfig:
         "`{\"dist\": ..., \"low\": ..., \"high\": ...}`; see Randomization)",
     )
     # observation
-    n_past_voltages: int = _kw(4, "-", "applied voltages in the observation, oldest first (the current one last)")
-    n_preview: int = _kw(8, "-", "future target samples in the observation")
-    preview_stride: int = _kw(2, "steps", "spacing of the preview samples (at t+1, t+1+stride, ...)")
+    n_past_voltages: int = _kw(4, "-", "applied voltages in the observation, oldest first (the current one last)", _integer(1))
+    n_preview: int = _kw(8, "-", "future target samples in the observation", _integer(0))
+    preview_stride: int = _kw(2, "steps", "spacing of the preview samples (at t+1, t+1+stride, ...)", _integer(1))
     # valve
-    jet_diameter_m: float = _kw(DEFAULT_JET_DIAMETER_M, "m", "jet orifice diameter")
-    seat_gap_m: float = _kw(DEFAULT_SEAT_GAP_M, "m", "gap between diaphragm apex and valve seat at rest")
+    jet_diameter_m: float = _kw(DEFAULT_JET_DIAMETER_M, "m", "jet orifice diameter", _POSITIVE)
+    seat_gap_m: float = _kw(DEFAULT_SEAT_GAP_M, "m", "gap between diaphragm apex and valve seat at rest", _POSITIVE)
     seat_contact: bool = _kw(
         True, "-",
         "`True`: the seat stops the diaphragm (contact force and the supply pressure on the closed seat, "
-        "`physics/seat.py`); `False`: the earlier pass-through valve (an output map only, the diaphragm may pass the seat)",
+        "`physics/valve.py`); `False`: the earlier pass-through valve (an output map only, the diaphragm may pass the seat)",
+        _BOOL,
     )
     # targets
     target_frequency_range: tuple[float, float] = _kw(
@@ -219,9 +224,9 @@ class EnvConfig:
         (0.02, 0.2), "-", "range of the raised-cosine edge time (fraction of the period)"
     )
     # termination
-    max_stretch: float = _kw(3.0, "-", "membrane stretch limit (> 1), else `over_stretch`")
-    min_abs_pressure_pa: float = _kw(20e3, "Pa", "lowest absolute chamber pressure, else `cavitation`")
-    max_pressure_pa: float = _kw(5e6, "Pa", "highest model chamber pressure, else `over_pressure`")
+    max_stretch: float = _kw(3.0, "-", "membrane stretch limit (> 1), else `over_stretch`", _NUMBER)
+    min_abs_pressure_pa: float = _kw(20e3, "Pa", "lowest absolute chamber pressure, else `cavitation`", _NONNEG)
+    max_pressure_pa: float = _kw(5e6, "Pa", "highest model chamber pressure, else `over_pressure`", _POSITIVE)
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -235,22 +240,14 @@ class EnvConfig:
         except ValueError as exc:  # unknown set, missing or bad file: say which keyword
             raise ValueError(f"params: {exc}") from None
         s(self, "params", params)
-        s(self, "dt", _num("dt", self.dt, positive=True))
-        s(self, "substeps", _int("substeps", self.substeps, 1))
+        check_fields(self, lambda name: name)  # the fields of the simple kinds (their spec), in field order
         if not isinstance(self.method, str) or self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
-        s(self, "max_episode_steps", _int("max_episode_steps", self.max_episode_steps, 1))
-        s(self, "max_voltage_step_v", _num("max_voltage_step_v", self.max_voltage_step_v, positive=True))
-        s(self, "min_voltage_v", _num("min_voltage_v", self.min_voltage_v))
-        s(self, "max_voltage_v", _num("max_voltage_v", self.max_voltage_v))
         if not self.min_voltage_v <= 0.0 < self.max_voltage_v:
             raise ValueError(
                 "the voltage range must contain the rest voltage 0 V: need min_voltage_v <= 0 < "
                 f"max_voltage_v, got [{self.min_voltage_v!r}, {self.max_voltage_v!r}]"
             )
-        s(self, "supply_current_a", _num("supply_current_a", self.supply_current_a, positive=True))
-        s(self, "stack_capacitance_f", _num("stack_capacitance_f", self.stack_capacitance_f, positive=True))
-        s(self, "effort_weight", _num("effort_weight", self.effort_weight, nonneg=True))
         atm = params.fluid.atmospheric_pressure_pa
         amb = self.ambient_pressure
         if amb is not None and not callable(amb):
@@ -259,17 +256,6 @@ class EnvConfig:
         if not -atm <= lo <= hi:
             raise ValueError(f"ambient_range must be finite with {-atm} <= low <= high, got {self.ambient_range!r}")
         s(self, "ambient_range", (lo, hi))
-        if not isinstance(self.observe_ambient, (bool, np.bool_)):
-            raise ValueError(f"observe_ambient must be a bool, got {self.observe_ambient!r}")
-        s(self, "observe_ambient", bool(self.observe_ambient))
-        s(self, "n_past_voltages", _int("n_past_voltages", self.n_past_voltages, 1))
-        s(self, "n_preview", _int("n_preview", self.n_preview, 0))
-        s(self, "preview_stride", _int("preview_stride", self.preview_stride, 1))
-        s(self, "jet_diameter_m", _num("jet_diameter_m", self.jet_diameter_m, positive=True))
-        s(self, "seat_gap_m", _num("seat_gap_m", self.seat_gap_m, positive=True))
-        if not isinstance(self.seat_contact, (bool, np.bool_)):
-            raise ValueError(f"seat_contact must be a bool, got {self.seat_contact!r}")
-        s(self, "seat_contact", bool(self.seat_contact))
         s(self, "randomize", make_randomization(self.randomize, self.seat_gap_m))
         for key in ("target_frequency_range", "target_duty_range", "target_low_range", "target_high_range",
                     "target_edge_range"):
@@ -283,13 +269,27 @@ class EnvConfig:
                 f"target_frequency_range {self.target_frequency_range!r} exceeds the Nyquist "
                 f"frequency {0.5 / self.dt:.6g} Hz of dt = {self.dt!r} s"
             )
-        s(self, "max_stretch", _num("max_stretch", self.max_stretch))
         if not self.max_stretch > 1.0:
             raise ValueError(f"max_stretch must be > 1, got {self.max_stretch!r}")
-        s(self, "min_abs_pressure_pa", _num("min_abs_pressure_pa", self.min_abs_pressure_pa, nonneg=True))
-        s(self, "max_pressure_pa", _num("max_pressure_pa", self.max_pressure_pa, positive=True))
 
     # ---------------------------------------------------------------------------------
+    def fingerprint(self) -> str:
+        """A short hash of this config (every field; the parameter set by value).
+
+        A field added after fingerprints were recorded (the oracle caches, the shipped
+        models' metadata) is left out at the value that keeps the earlier dynamics
+        (:data:`NEUTRAL_FIELDS`), so the earlier fingerprints stay valid."""
+        parts = []
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name in NEUTRAL_FIELDS and v == NEUTRAL_FIELDS[f.name]:
+                continue  # a field added later, at the value of the earlier dynamics: the old fingerprint
+            if hasattr(v, "fingerprint_repr"):  # the parameter set: likewise its later fields
+                parts.append(f"{f.name}={v.fingerprint_repr()}")
+                continue
+            parts.append(f"{f.name}={v!r}")
+        return hashlib.sha256("|".join(parts).encode()).hexdigest()[:16]
+
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
         return tuple(f.name for f in fields(cls))
@@ -357,6 +357,11 @@ _SHELL_KEYWORDS = (
         "traces) or `\"human\"` (the same in a window)",
     ),
 )
+
+
+#: config fields added after fingerprints were recorded, with the value that keeps the earlier
+#: dynamics (:meth:`EnvConfig.fingerprint` leaves them out at that value)
+NEUTRAL_FIELDS = {"randomize": Randomization(), "seat_contact": False}
 
 
 def keyword_docs() -> tuple[KeywordDoc, ...]:

@@ -75,7 +75,7 @@ from piezohyd_gym.envs.config import (  # noqa: F401  (re-exported: the names us
     observation_bounds,
     observation_names,
 )
-from piezohyd_gym.envs.valve import valve_opening
+from piezohyd_gym.physics.valve import SeatParams, valve_opening
 
 __all__ = [
     # re-exported from .config
@@ -329,7 +329,7 @@ def make_params(config: EnvConfig | None = None, n: int = 1) -> EnvParams:
     offsets = 1 + cfg.preview_stride * np.arange(cfg.n_preview)
     plant = get_plant(cfg.params)
     seat = make_seat(cfg)
-    nominal = plant.nominal_variation(1, seat=seat).as_dict(0)
+    nominal = plant.nominal_variation(1).as_dict(0)
     nominal["seat_gap_m"] = cfg.seat_gap_m
     check_value("seat_gap_m", cfg.seat_gap_m, " (the keyword)")
     if cfg.randomize:
@@ -352,9 +352,7 @@ def make_seat(cfg: EnvConfig):
     """The physics' valve seat of ``cfg`` (``None`` with ``seat_contact=False``)."""
     if not cfg.seat_contact:
         return None
-    from piezohyd_gym.physics.seat import SeatParams
-
-    return SeatParams(gap_m=cfg.seat_gap_m, jet_diameter_m=cfg.jet_diameter_m)
+    return SeatParams(jet_diameter_m=cfg.jet_diameter_m)  # the gap is per row (nominal: cfg.seat_gap_m)
 
 
 def nominal_variation(params: EnvParams, n: int | None = None) -> Variation:

@@ -41,12 +41,12 @@ class PiezoHydraulicEnv(gym.Env):
     call that gives the functional step's results bit for bit
     (:mod:`piezohyd_gym.envs.compiled.stepper`; ``PIEZOHYD_FUSED=0`` uses the functions themselves).
 
-    The **valve** (:mod:`piezohyd_gym.envs.valve`) is normally open:
+    The **valve** (:mod:`piezohyd_gym.physics.valve`) is normally open:
     ``opening = clip(4 (seat_gap_m - displacement) / jet_diameter_m, 0, 1)`` with the
     displacement of the diaphragm apex from its rest position (default jet 400 um, seat
     gap 1.0 mm: closing starts at 0.9 mm and the jet is shut at 1.0 mm).  With
     ``seat_contact=True`` (the default) the seat is in the physics
-    (:mod:`piezohyd_gym.physics.seat`): a stiff contact stops the diaphragm at the seat
+    (:mod:`piezohyd_gym.physics.valve`): a stiff contact stops the diaphragm at the seat
     (penetration below 2 um under held loads, a few um on a hard impact), so the jet is
     held shut without the diaphragm passing through, and the supply pressure P0 acts on
     the closed seat's area (pressing the diaphragm onto the seat); ``seat_contact=False``
@@ -258,7 +258,7 @@ class PiezoHydraulicEnv(gym.Env):
     | `preview_stride` | `2` | steps | spacing of the preview samples (at t+1, t+1+stride, ...) |
     | `jet_diameter_m` | `4e-4` | m | jet orifice diameter |
     | `seat_gap_m` | `0.001` | m | gap between diaphragm apex and valve seat at rest |
-    | `seat_contact` | `True` | - | `True`: the seat stops the diaphragm (contact force and the supply pressure on the closed seat, `physics/seat.py`); `False`: the earlier pass-through valve (an output map only, the diaphragm may pass the seat) |
+    | `seat_contact` | `True` | - | `True`: the seat stops the diaphragm (contact force and the supply pressure on the closed seat, `physics/valve.py`); `False`: the earlier pass-through valve (an output map only, the diaphragm may pass the seat) |
     | `target_frequency_range` | `(100.0, 1000.0)` | Hz | range of the pulse frequency (at most the Nyquist frequency `0.5 / dt`) |
     | `target_duty_range` | `(0.2, 0.8)` | - | range of the duty cycle (fraction of the period) |
     | `target_low_range` | `(0.0, 0.4)` | - | range of the low opening level |

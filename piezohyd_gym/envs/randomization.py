@@ -60,7 +60,7 @@ from typing import Any, Iterator, Mapping
 import numpy as np
 
 from piezohyd_gym.physics.variation import VARIED
-from piezohyd_gym.envs.valve import DEFAULT_SEAT_GAP_M
+from piezohyd_gym.physics.variation import DEFAULT_SEAT_GAP_M
 
 __all__ = ["DISTRIBUTIONS", "PRESETS", "Dist", "Randomization", "parse_spec", "preset", "make_randomization"]
 

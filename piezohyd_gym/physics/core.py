@@ -36,7 +36,7 @@ from piezohyd_gym.physics.choices import BACKEND as _BACKEND_CHOICE
 from piezohyd_gym.physics.choices import METHOD
 from piezohyd_gym.physics.integrators import step
 from piezohyd_gym.physics.model import NX, V2, X2, OperatingPoint, Plant, rhs
-from piezohyd_gym.physics.seat import FREE, FULL, NO_BAND_M, RAMP, contact_regime
+from piezohyd_gym.physics.valve import FREE, FULL, NO_BAND_M, RAMP, contact_regime
 from piezohyd_gym.physics.stack import field_from_voltage, linear_force
 
 __all__ = ["CoreState", "initial_state", "advance", "stack_force", "BACKEND", "BACKENDS", "resolve_backend"]
@@ -173,7 +173,7 @@ def near_seat(op: OperatingPoint, x: np.ndarray, h: float) -> np.ndarray | None:
 
 
 def seat_regime(op: OperatingPoint, x: np.ndarray) -> np.ndarray:
-    """Each row's piece of the contact law (:func:`~piezohyd_gym.physics.seat.contact_regime`)."""
+    """Each row's piece of the contact law (:func:`~piezohyd_gym.physics.valve.contact_regime`)."""
     gap = op.variation.seat_gap_m - (x[:, X2] - op.x2_rest_m)
     return contact_regime(op.seat, gap, x[:, V2])
 

@@ -46,8 +46,8 @@ from piezohyd_gym.physics import fluid as fl
 from piezohyd_gym.physics.choices import BIAS_MODE, NOZZLE_INERTANCE, STACK_MODEL
 from piezohyd_gym.physics.params import ActuatorParams, read_params_and_source
 from piezohyd_gym.physics.stack import HEMGrid, hem_grid
-from piezohyd_gym.physics import seat as seat_mod
-from piezohyd_gym.physics.seat import SeatParams
+from piezohyd_gym.physics import valve
+from piezohyd_gym.physics.valve import SeatParams
 from piezohyd_gym.physics.variation import DEFAULT_SEAT_GAP_M, Variation, make_variation
 
 __all__ = ["Plant", "get_plant", "load_params", "OperatingPoint", "X1", "V1", "P1", "P2", "X2", "V2", "MN", "NX",
@@ -74,7 +74,7 @@ class OperatingPoint:
     rest_pa: np.ndarray  # [Pa] internal rest pressure P_rest
     x2_rest_m: np.ndarray  # [m] diaphragm rest displacement (equilibrium of the varied device)
     variation: Variation  # per-row device parameters (N rows)
-    seat: Any = None  # piezohyd_gym.physics.seat.SeatParams, or None: no valve seat
+    seat: Any = None  # piezohyd_gym.physics.valve.SeatParams, or None: no valve seat
 
     def __post_init__(self):
         n = self.n
@@ -143,14 +143,15 @@ class Plant:
         self._neg_p = dia.pressure(xn, d)[::-1]
 
     # ------------------------------------------------------------------ operating point
-    def nominal_variation(self, n: int, seat=None) -> Variation:
+    def nominal_variation(self, n: int) -> Variation:
         """The :class:`Variation` of ``n`` rows equal to this parameter set.
 
-        ``seat_gap_m`` is the seat's gap (``seat.gap_m``), or the valve's default
-        :data:`~piezohyd_gym.physics.variation.DEFAULT_SEAT_GAP_M` without a seat."""
-        return make_variation(int(n), self.nominal_values(seat))
+        ``seat_gap_m`` is the valve's default
+        :data:`~piezohyd_gym.physics.variation.DEFAULT_SEAT_GAP_M` (the gap is per row:
+        pass a ``variation`` to :meth:`operating_point` for another)."""
+        return make_variation(int(n), self.nominal_values())
 
-    def nominal_values(self, seat=None) -> dict[str, float]:
+    def nominal_values(self) -> dict[str, float]:
         """The nominal value of every parameter of :data:`~piezohyd_gym.physics.variation.VARIED`."""
         return {
             "air_compliance_fraction": float(self.params.fluid.air_compliance_fraction),
@@ -158,7 +159,7 @@ class Plant:
             "ogden_modulus_scale": 1.0,
             "coercive_field_scale": 1.0,
             "damping_scale": 1.0,
-            "seat_gap_m": float(seat.gap_m) if seat is not None else DEFAULT_SEAT_GAP_M,
+            "seat_gap_m": DEFAULT_SEAT_GAP_M,
         }
 
     def diaphragm_rest(
@@ -225,7 +226,7 @@ class Plant:
         ``variation``: the per-row device (:class:`Variation` of N rows, or a mapping
         parameter name -> scalar or (N,) array over the nominal values, see
         :func:`~piezohyd_gym.physics.variation.make_variation`); ``None`` = nominal.
-        ``seat``: :class:`~piezohyd_gym.physics.seat.SeatParams` or ``None`` (no seat; the
+        ``seat``: :class:`~piezohyd_gym.physics.valve.SeatParams` or ``None`` (no seat; the
         gap of each row is ``variation.seat_gap_m``).  The rest state is that of the varied
         device (and, with a seat, includes the supply-pressure force at the rest gap).
         Raises ``ValueError`` naming the bad input, or the parameter (e.g.
@@ -241,13 +242,13 @@ class Plant:
         if seat is not None and not isinstance(seat, SeatParams):
             raise ValueError(f"seat must be a SeatParams or None, got {type(seat).__name__}")
         if variation is None:
-            var = self.nominal_variation(n, seat)
+            var = self.nominal_variation(n)
         elif isinstance(variation, Variation):
             if variation.n != n:
                 raise ValueError(f"variation has {variation.n} rows, the operating point {n}")
             var = variation
         elif isinstance(variation, Mapping):
-            var = make_variation(n, self.nominal_values(seat), variation)
+            var = make_variation(n, self.nominal_values(), variation)
         else:
             raise ValueError(f"variation must be a Variation, a mapping name -> value or None, got {type(variation).__name__}")
         op = self.params.operating
@@ -258,7 +259,7 @@ class Plant:
                 f"the internal rest pressure {float(np.min(rest)):.6g} Pa (bias_pressure_pa "
                 f"{op.bias_pressure_pa:.6g} Pa, {op.bias_mode}) is at or below vacuum ({p_vac:.6g} Pa)"
             )
-        extra = 0.0 if seat is None else seat_mod.rest_force(seat, amb, var.seat_gap_m)
+        extra = 0.0 if seat is None else valve.rest_force(seat, amb, var.seat_gap_m)
         x2r = self.diaphragm_rest(rest - amb, var.ogden_modulus_scale, extra)
         return OperatingPoint(ambient_pa=amb, rest_pa=rest, x2_rest_m=x2r, variation=var, seat=seat)
 
@@ -393,7 +394,7 @@ def rhs_jac(
     if slug:
         f[:, MN] = plant.inv_l_n * (p1 - p2 - plant.r_f * q_n)
     if op.seat is not None:
-        _, _, _, seat_dx2, seat_dv2 = terms = seat_mod.seat_terms(
+        _, _, _, seat_dx2, seat_dv2 = terms = valve.seat_terms(
             op.seat, op.ambient_pa, var.seat_gap_m, op.x2_rest_m, x2, v2
         )
         f[:, V2] += (terms[2] - terms[1]) / plant.m_r

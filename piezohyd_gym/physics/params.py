@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import numbers
 import os
 import tomllib
 from collections.abc import Mapping
@@ -44,6 +43,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, ClassVar
 
+from piezohyd_gym._fields import Spec, check_fields, spec_field
 from piezohyd_gym.physics import choices as ch
 from piezohyd_gym.physics.choices import Choice
 
@@ -75,106 +75,43 @@ def _shipped_sets() -> dict[str, Any]:
 
 
 # ============================================================================ field specs
-@dataclass(frozen=True)
-class _Spec:
-    """How one field is checked: ``kind`` and its range ``lo``/``hi``."""
-
-    kind: str  # "number" | "fraction" | "integer" | "numbers" | "choice"
-    lo: float | None = None
-    hi: float | None = None
-    lo_open: bool = False  # lo itself excluded ("> lo")
-    choice: Choice | None = None
-    max_len: int = 0  # "numbers": at most this many entries
-
-
+# The checked-field helper shared with the seat and the env config (piezohyd_gym._fields);
+# the factories below name the kinds a parameter section uses.
 def _positive(default: float, hi: float) -> Any:
     """A number in ``(0, hi]`` (``hi`` a sanity bound)."""
-    return field(default=default, metadata={"spec": _Spec("number", 0.0, hi, lo_open=True)})
+    return spec_field(default, Spec("number", 0.0, hi, lo_open=True))
 
 
 def _nonneg(default: float, hi: float) -> Any:
     """A number in ``[0, hi]`` (``hi`` a sanity bound)."""
-    return field(default=default, metadata={"spec": _Spec("number", 0.0, hi)})
+    return spec_field(default, Spec("number", 0.0, hi))
 
 
 def _number(default: float, lo: float, hi: float) -> Any:
     """A number in ``[lo, hi]`` (sanity bounds)."""
-    return field(default=default, metadata={"spec": _Spec("number", lo, hi)})
+    return spec_field(default, Spec("number", lo, hi))
 
 
 def _fraction(default: float) -> Any:
-    return field(default=default, metadata={"spec": _Spec("fraction", 0.0, 1.0)})
+    return spec_field(default, Spec("fraction", 0.0, 1.0))
 
 
 def _integer(default: int, lo: int, hi: int) -> Any:
-    return field(default=default, metadata={"spec": _Spec("integer", lo, hi)})
+    return spec_field(default, Spec("integer", lo, hi))
 
 
 def _numbers(default: tuple[float, ...], bound: float, max_len: int) -> Any:
     """A non-empty list of numbers, each in ``[-bound, bound]`` (a sanity bound)."""
-    return field(default=default, metadata={"spec": _Spec("numbers", -bound, bound, max_len=max_len)})
+    return spec_field(default, Spec("numbers", -bound, bound, max_len=max_len))
 
 
 def _choice(c: Choice, default: str) -> Any:
-    return field(default=default, metadata={"spec": _Spec("choice", choice=c)})
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, numbers.Real) and not isinstance(v, bool)
-
-
-def _bounds(key: str, v: float, s: _Spec) -> None:
-    if s.kind == "fraction":
-        if not s.lo <= v <= s.hi:
-            raise ValueError(f"{key} must be in [{s.lo:g}, {s.hi:g}], got {v!r}")
-        return
-    if s.lo is not None:
-        if s.lo_open and not v > s.lo:
-            raise ValueError(f"{key} must be > {s.lo:g}, got {v!r}")
-        if not s.lo_open and not v >= s.lo:
-            raise ValueError(f"{key} must be >= {s.lo:g}, got {v!r}")
-    if s.hi is not None and not v <= s.hi:
-        raise ValueError(f"{key} must be <= {s.hi:g} (sanity bound), got {v!r}")
-
-
-def _check_field(section: str, name: str, s: _Spec, v: Any) -> Any:
-    """The checked (and normalised: float, int, tuple of floats) value of one field."""
-    key = f"[{section}] {name}"
-    if s.kind == "choice":
-        return s.choice.check(v, key)
-    if s.kind == "integer":
-        if isinstance(v, bool) or not isinstance(v, numbers.Integral):
-            raise ValueError(f"{key} must be an integer, got {v!r}")
-        v = int(v)
-        _bounds(key, v, s)
-        return v
-    if s.kind in ("number", "fraction"):
-        if not _is_number(v):
-            raise ValueError(f"{key} must be a number, got {v!r}")
-        v = float(v)
-        if not math.isfinite(v):
-            raise ValueError(f"{key} must be finite, got {v!r}")
-        _bounds(key, v, s)
-        return v
-    if s.kind == "numbers":
-        seq = v.tolist() if hasattr(v, "tolist") and getattr(v, "ndim", None) == 1 else v
-        if not isinstance(seq, (list, tuple)) or not all(_is_number(x) for x in seq):
-            raise ValueError(f"{key} must be a list of numbers, got {v!r}")
-        out = tuple(float(x) for x in seq)
-        if not 1 <= len(out) <= s.max_len:
-            raise ValueError(f"{key} must have 1 to {s.max_len} entries, got {len(out)}")
-        if not all(math.isfinite(x) for x in out):
-            raise ValueError(f"{key} must hold finite numbers, got {list(out)!r}")
-        if not all(s.lo <= x <= s.hi for x in out):
-            raise ValueError(f"{key} entries must be in [{s.lo:g}, {s.hi:g}] (sanity bound), got {list(out)!r}")
-        return out
-    raise AssertionError(f"unknown spec kind {s.kind!r}")  # pragma: no cover
+    return spec_field(default, Spec("choice", choice=c))
 
 
 def _validate(obj: Any) -> None:
     """Check and normalise every field of a section dataclass (in place: frozen setattr)."""
-    for f in fields(obj):
-        object.__setattr__(obj, f.name, _check_field(obj.SECTION, f.name, f.metadata["spec"], getattr(obj, f.name)))
+    check_fields(obj, lambda name: f"[{obj.SECTION}] {name}")
 
 
 # =============================================================================== sections

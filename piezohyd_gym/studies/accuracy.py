@@ -15,7 +15,7 @@ Cases:
   integrated with ``h = 1 ms / m``;
 * ``pulse_500hz``: a 500 Hz pulse train 200 V <-> 800 V, duty 0.5, sampled at the
   environment's control step (20 us), integrated with ``h = 20 us / m``, 10 ms;
-* ``contact``: the valve seat (:mod:`~piezohyd_gym.physics.seat`) at ``P0 = 0`` and
+* ``contact``: the valve seat (:mod:`~piezohyd_gym.physics.valve`) at ``P0 = 0`` and
   690 kPa: a 500 Hz pulse train between 500 V (open) and 900 V (seated) and a held-closed
   segment, slew-limited as the environment does (140 V per 20 us step), TR-BDF2 at the
   env's ``h = 10 us`` for several ``contact_refinement`` / ``jacobian_band_m``.  The
@@ -41,7 +41,7 @@ from piezohyd_gym.physics.core import advance, initial_state, stack_force
 from piezohyd_gym.physics.integrators import METHODS, state_scale
 from piezohyd_gym.physics.model import V2, X2, rhs_jac
 from piezohyd_gym.physics.model import get_plant
-from piezohyd_gym.physics.seat import SeatParams
+from piezohyd_gym.physics.valve import SeatParams
 
 __all__ = ["reference_run", "integrator_run", "case_voltage", "accuracy_study", "ENV_DT", "CASES",
            "contact_reference_run", "contact_integrator_run", "contact_metrics", "contact_case", "contact_voltage",

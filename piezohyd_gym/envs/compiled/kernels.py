@@ -4,6 +4,11 @@
 place on the row buffers of a :class:`~piezohyd_gym.envs.compiled.stepper.FusedStepper`; the
 physics is the numba core's own :func:`~piezohyd_gym.physics.compiled.batch.advance_rows` (the
 batch kernel from ``MIN_BATCH`` rows on, else the per-actuator one).
+
+The entry points keep positional signatures (28 arguments, the stepper splats its bundles
+``head``, ``cur``, ``nxt`` into them): passing the bundles as tuples costs numba's dispatcher
+~0.45 us a call (measured: 2.6 against 2.1 us for a trivial kernel with these arguments), ~3 %
+of the scalar env's step, the hot path these kernels exist for.
 """
 
 from __future__ import annotations
@@ -15,14 +20,7 @@ from numba import njit, prange
 
 from piezohyd_gym.physics.compiled.batch import MIN_BATCH, advance_rows
 from piezohyd_gym.physics.model import P1, P2, X1, X2
-from piezohyd_gym.envs.compiled.layout import (
-    _B_LIM, _B_OBS, _B_TERM, _B_TRUNC,
-    E_ATM, E_DT, E_DVMAX, E_EFFORT, E_INVVS, E_K4J, E_MAXP, E_MINABS, E_SLEW, E_VMAX, E_VMIN,
-    E_X1LIM, E_X2LIM,
-    I_CLAMPED, I_FERRO, I_KIN, I_METHOD, I_NPV, I_NV, I_OBSAMB, I_STRIDE, I_SUB, I_T, I_MAXSTEPS,
-    R_REWARD,
-    INV_AS, INV_DS, INV_PS,
-)
+from piezohyd_gym.envs.compiled.layout import EF, EI, INV_AS, INV_DS, INV_PS, Flag, Op, Out
 
 
 
@@ -44,32 +42,32 @@ def _nanmax(a, b):  # np.maximum: NaN if either is NaN
 def env_chunk(lo, hi, batch, c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, op4, targets,
               x, h, f, volt, steps, vhist, xo, ho, fo, vo, so, vho, action, obs, rv, fl):
     """functional.step for rows lo..hi-1: the state (x, h, f, volt, steps, vhist) -> the
-    next state (xo, ho, fo, vo, so, vho); op4 (4, N): ambient, rest pressure, x2 at rest
-    and the seat gap; c, rows: the plant's constants and the per-row ones (fast.pack,
-    fast.row_constants, the seat's in c); batch: the batch kernel or the per-actuator one
-    (fast_batch.advance_rows; set from the whole call's N, not the chunk's).
+    next state (xo, ho, fo, vo, so, vho); op4 (len(Op), N): ambient, rest pressure, x2 at rest
+    and the seat gap; c, rows: the plant's constants and the per-row ones (pack.kernel_constants:
+    the seat's in c); batch: the batch kernel or the per-actuator one
+    (batch.advance_rows; set from the whole call's N, not the chunk's).
 
-    c, rows, og, ecf, wt, scale, ratio: fast._advance_range's plant arguments; e, ie: the
-    env's float and integer constants (fused.E_*, fused.I_*: the integrator's choices
+    c, rows, og, ecf, wt, scale, ratio: actuator._advance_range's plant arguments; e, ie: the
+    env's float and integer constants (layout.EF, layout.EI: the integrator's choices
     too); bounds (2, d) float32: the observation's low and high.
-    Outputs obs (N, d) float32, rv (len(FLOAT_KEYS) + 1, N): the read-outs and the
-    reward (row R_REWARD), fl (len(BOOL_KEYS), N).
+    Outputs obs (N, d) float32, rv (len(Out), N): the read-outs and the
+    reward (row Out.REWARD), fl (len(Flag), N).
     Returns 0, or 1 if a target index ran past the target array (the caller raises)."""
     low = bounds[0]
     high = bounds[1]
-    kin = ie[I_KIN]
-    ferro = ie[I_FERRO]
-    method = ie[I_METHOD]
-    substeps = ie[I_SUB]
-    dt = e[E_DT]
-    amb = op4[0]
-    rest = op4[1]
-    x2r = op4[2]
-    gap = op4[3]
-    nv = ie[I_NV]
-    npv = ie[I_NPV]
-    stride = ie[I_STRIDE]
-    T = ie[I_T]
+    kin = ie[EI.KIN]
+    ferro = ie[EI.FERRO]
+    method = ie[EI.METHOD]
+    substeps = ie[EI.SUB]
+    dt = e[EF.DT]
+    amb = op4[Op.AMBIENT]
+    rest = op4[Op.REST]
+    x2r = op4[Op.X2_REST]
+    gap = op4[Op.SEAT_GAP]
+    nv = ie[EI.NV]
+    npv = ie[EI.NPV]
+    stride = ie[EI.STRIDE]
+    T = ie[EI.T]
     ntot = targets.shape[0] * T
     d = obs.shape[1]
     M = ho.shape[1]
@@ -77,13 +75,13 @@ def env_chunk(lo, hi, batch, c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, 
     for i in range(lo, hi):
         act = action[i]
         a = min(max(act, -1.0), 1.0)
-        fl[0, i] = a != act
-        dv_cmd = a * e[E_DVMAX]
-        dv = min(max(dv_cmd, -e[E_SLEW]), e[E_SLEW])
-        fl[2, i] = dv != dv_cmd
+        fl[Flag.ACTION_CLIPPED, i] = a != act
+        dv_cmd = a * e[EF.DVMAX]
+        dv = min(max(dv_cmd, -e[EF.SLEW]), e[EF.SLEW])
+        fl[Flag.SLEW_LIMITED, i] = dv != dv_cmd
         v_want = volt[i] + dv
-        v = min(max(v_want, e[E_VMIN]), e[E_VMAX])
-        fl[1, i] = v != v_want
+        v = min(max(v_want, e[EF.VMIN]), e[EF.VMAX])
+        fl[Flag.VOLTAGE_CLIPPED, i] = v != v_want
         vo[i] = v
     # 2. core.advance: the numba core's own driver; a row whose solve is singular gets a
     #    NaN state (its force and hysterons updated), as core.advance's row-by-row retry
@@ -106,7 +104,7 @@ def env_chunk(lo, hi, batch, c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, 
         # 3. functional._make_state: read-outs (valve.valve_opening) and check_limits
         x2 = xo[i, X2]
         disp = x2 - x2r[i]
-        q = (gap[i] - disp) * e[E_K4J]
+        q = (gap[i] - disp) * e[EF.K4J]
         opening = q if q != q else min(max(q, 0.0), 1.0)
         k0 = i * T + st  # the flat index of functional._make_state
         if k0 >= ntot:
@@ -115,11 +113,11 @@ def env_chunk(lo, hi, batch, c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, 
         tgt = targets[k0 // T, k0 % T]
         p1 = xo[i, P1]
         p2 = xo[i, P2]
-        reach = abs(x2) if ie[I_CLAMPED] else x2
-        l0 = reach > e[E_X2LIM]
-        l1 = _nanmin(p1, p2) + e[E_ATM] < e[E_MINABS]
-        l2 = _nanmax(p1, p2) > e[E_MAXP]
-        l3 = abs(xo[i, X1]) > e[E_X1LIM]
+        reach = abs(x2) if ie[EI.CLAMPED] else x2
+        l0 = reach > e[EF.X2LIM]
+        l1 = _nanmin(p1, p2) + e[EF.ATM] < e[EF.MINABS]
+        l2 = _nanmax(p1, p2) > e[EF.MAXP]
+        l3 = abs(xo[i, X1]) > e[EF.X1LIM]
         finite = True
         for j in range(6):
             if not math.isfinite(xo[i, j]):
@@ -128,14 +126,14 @@ def env_chunk(lo, hi, batch, c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, 
             if not math.isfinite(ho[i, k]):
                 finite = False
         l4 = not finite
-        fl[_B_LIM, i] = l0
-        fl[_B_LIM + 1, i] = l1
-        fl[_B_LIM + 2, i] = l2
-        fl[_B_LIM + 3, i] = l3
-        fl[_B_LIM + 4, i] = l4
+        fl[Flag.OVER_STRETCH, i] = l0
+        fl[Flag.CAVITATION, i] = l1
+        fl[Flag.OVER_PRESSURE, i] = l2
+        fl[Flag.PISTON_TRAVEL, i] = l3
+        fl[Flag.NON_FINITE, i] = l4
         term = l0 or l1 or l2 or l3 or l4
-        fl[_B_TERM, i] = term
-        fl[_B_TRUNC, i] = (st >= ie[I_MAXSTEPS]) and not term
+        fl[Flag.TERMINATED, i] = term
+        fl[Flag.TRUNCATED, i] = (st >= ie[EI.MAXSTEPS]) and not term
         # 4. functional.build_observation (float64 products, cast to float32 on store)
         r_i = rest[i]
         obs[i, 0] = disp * INV_DS
@@ -143,7 +141,7 @@ def env_chunk(lo, hi, batch, c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, 
         obs[i, 2] = (p1 - r_i) * INV_PS
         obs[i, 3] = (p2 - r_i) * INV_PS
         for j in range(nv):
-            obs[i, 4 + j] = vho[i, j] * e[E_INVVS]
+            obs[i, 4 + j] = vho[i, j] * e[EF.INVVS]
         obs[i, 4 + nv] = tgt
         for j in range(npv):
             kk = k0 + 1 + stride * j
@@ -151,7 +149,7 @@ def env_chunk(lo, hi, batch, c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, 
                 err = 1
                 kk = ntot - 1
             obs[i, 5 + nv + j] = targets[kk // T, kk % T]
-        if ie[I_OBSAMB]:
+        if ie[EI.OBSAMB]:
             obs[i, 5 + nv + npv] = amb[i] * INV_AS
         clipped = False
         for j in range(d):
@@ -161,19 +159,19 @@ def env_chunk(lo, hi, batch, c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, 
                 if not math.isfinite(o):
                     o = np.float32(0.0)
                 obs[i, j] = min(max(o, low[j]), high[j])
-        fl[_B_OBS, i] = clipped
+        fl[Flag.OBS_CLIPPED, i] = clipped
         # 5. functional.tracking_reward (np.fmax(np.minimum(r, 0), lb): NaN -> lb)
         te = opening - tgt
-        eff = (vo[i] - volt[i]) / e[E_DVMAX]
-        r = -(te * te) - e[E_EFFORT] * (eff * eff)
-        lb = -(1.0 + e[E_EFFORT])
+        eff = (vo[i] - volt[i]) / e[EF.DVMAX]
+        r = -(te * te) - e[EF.EFFORT] * (eff * eff)
+        lb = -(1.0 + e[EF.EFFORT])
         r0 = min(r, 0.0)
-        rv[R_REWARD, i] = lb if (r != r or r0 < lb) else r0
-        rv[0, i] = te
-        rv[1, i] = vo[i]
-        rv[2, i] = opening
-        rv[3, i] = tgt
-        rv[4, i] = disp
+        rv[Out.REWARD, i] = lb if (r != r or r0 < lb) else r0
+        rv[Out.TRACKING_ERROR, i] = te
+        rv[Out.VOLTAGE, i] = vo[i]
+        rv[Out.OPENING, i] = opening
+        rv[Out.TARGET, i] = tgt
+        rv[Out.DISPLACEMENT, i] = disp
     return err
 
 

@@ -39,8 +39,12 @@ from typing import Any
 import numpy as np
 
 from piezohyd_gym.physics import core as _core
+from piezohyd_gym.physics.bounds import STATE_BOUNDS
+from piezohyd_gym.physics.compiled.layout import METHOD_CODES
 from piezohyd_gym.physics.core import CoreState
 from piezohyd_gym.envs import functional as F
+from piezohyd_gym.envs.compiled import layout
+from piezohyd_gym.envs.compiled.layout import BOOL_KEYS, EF, EI, FLOAT_KEYS, LIMITS, N_E, N_I, Flag, Op, Out
 from piezohyd_gym.envs.config import VIOLATIONS
 
 __all__ = ["FunctionalStepper", "FusedStepper", "make_stepper", "fused_supported", "scalar_info"]
@@ -48,11 +52,16 @@ __all__ = ["FunctionalStepper", "FusedStepper", "make_stepper", "fused_supported
 #: use the fused step where it is supported (env ``PIEZOHYD_FUSED=0``: always the functional path)
 FUSED = os.environ.get("PIEZOHYD_FUSED", "1").strip() != "0"
 
-from piezohyd_gym.envs.compiled.layout import (  # noqa: E402  (the layout the kernels share)
-    _B_LIM, _B_TERM, _B_TRUNC, BOOL_KEYS, E_ATM, E_DT, E_DVMAX, E_EFFORT, E_INVVS, E_K4J, E_MAXP,
-    E_MINABS, E_SLEW, E_VMAX, E_VMIN, E_X1LIM, E_X2LIM, FLOAT_KEYS, I_CLAMPED, I_FERRO, I_KIN,
-    I_MAXSTEPS, I_METHOD, I_NPV, I_NV, I_OBSAMB, I_STRIDE, I_SUB, I_T, N_E, N_I, R_REWARD,
-)
+
+# the layout's rows as plain ints for the per-step Python code (an IntEnum member is an
+# attribute lookup per use: ~1.5 us per scalar step with a dozen of them, +10 %)
+_TE, _VOLT, _OPEN, _TGT, _DISP, _REWARD = map(int, (Out.TRACKING_ERROR, Out.VOLTAGE, Out.OPENING, Out.TARGET,
+                                                  Out.DISPLACEMENT, Out.REWARD))
+_ACLIP, _VCLIP, _SLEW, _OCLIP = map(int, (Flag.ACTION_CLIPPED, Flag.VOLTAGE_CLIPPED, Flag.SLEW_LIMITED, Flag.OBS_CLIPPED))
+_TERM, _TRUNC, _AMB = int(Flag.TERMINATED), int(Flag.TRUNCATED), int(Op.AMBIENT)
+_N_CLIP = int(Flag.OBS_CLIPPED) + 1  # the clipping flags: rows 0 .. _N_CLIP - 1
+_N_ACTION_FLAGS = int(Flag.SLEW_LIMITED) + 1  # the action's: action, voltage and slew clipping
+_LIM = slice(int(LIMITS.start), int(LIMITS.stop))
 
 
 def scalar_info(info: dict[str, np.ndarray]) -> dict[str, Any]:
@@ -116,38 +125,40 @@ class FunctionalStepper:
 
 
 # ======================================================================== the kernel
+# The kernels and the compiled core's driver are imported on first use, not at the top: the
+# import loads numba and the kernels (seconds; minutes on a cold cache), which an env on the
+# functional path (PIEZOHYD_FUSED=0, the numpy backend, rendering) never needs.
 _K = None  # piezohyd_gym.envs.compiled.kernels, imported on first use
 _fast = None  # piezohyd_gym.physics.compiled.driver
+_pack = None  # piezohyd_gym.physics.compiled.pack
 
 
 def _kernels():
     """Import (compile, or load from numba's cache) the kernels."""
-    global _K, _fast
+    global _K, _fast, _pack
     if _K is None:
-        from piezohyd_gym.physics.compiled import driver as fast
-        from piezohyd_gym.envs.compiled import kernels as fused_kernels
+        from piezohyd_gym.envs.compiled import kernels
+        from piezohyd_gym.physics.compiled import cache, driver, pack
 
-        _key_cache_on_dependencies(fused_kernels)
-        _K, _fast = fused_kernels, fast
+        cache.key_cache_on_sources(_dispatchers(kernels), env_cache_tag(driver))
+        cache.notice_if_cold((kernels.env_serial,), "env step kernels")  # the entry the env calls
+        _K, _fast, _pack = kernels, driver, pack
     return _K
 
 
-def _key_cache_on_dependencies(module) -> None:
-    """Make numba's on-disk cache of ``module``'s kernels depend on the sources compiled into them.
+def _dispatchers(kernels) -> list:
+    return [kernels.env_chunk, kernels.env_serial, kernels.env_parallel]
 
-    numba keys a cached function on its own file only, but these kernels compile in
-    physics/fast.py's kernels, the constants of fused_layout.py and those of the physics
-    modules fast.py reads: an edit there would otherwise leave stale machine code in the
-    cache (numba issue 6845).  The index key gets the hash of those sources added
-    (:func:`piezohyd_gym.physics.compiled.driver.key_cache_on_sources`)."""
-    import importlib
 
-    from piezohyd_gym.physics.compiled import driver as fast
-    from piezohyd_gym.envs.compiled import layout as fused_layout
+def env_cache_tag(driver) -> str:
+    """The cache tag of the env kernels: numba keys a cached function on its own file only,
+    but these kernels compile in the compiled core's kernels, this package's layout and the
+    constants of the physics modules the core reads; an edit there would otherwise leave
+    stale machine code in the cache (numba issue 6845).  The hash of those sources
+    (:func:`piezohyd_gym.physics.compiled.cache.core_tag`) goes into the index key."""
+    from piezohyd_gym.physics.compiled import cache  # with the kernels (numba)
 
-    deps = [importlib.import_module(m) for m in fast.CACHE_SOURCES]
-    tag = fast.source_tag((fast, fused_layout, *deps))
-    fast.key_cache_on_sources([getattr(module, n) for n in ("env_chunk", "env_serial", "env_parallel")], tag)
+    return cache.core_tag(driver, layout)
 
 
 def fused_supported(params: F.EnvParams) -> str | None:
@@ -174,37 +185,35 @@ class FusedStepper:
         _kernels()
         self.params = params
         cfg, plant, n = params.config, params.plant, params.n
-        pk = _fast.pack(plant)
+        pk = _pack.pack(plant)
         self._pk = pk
         e = np.zeros(N_E)
-        e[E_DVMAX] = cfg.max_voltage_step_v
-        e[E_SLEW] = cfg.slew_limit_v
-        e[E_VMIN] = cfg.min_voltage_v
-        e[E_VMAX] = cfg.max_voltage_v
-        e[E_K4J] = 4.0 / cfg.jet_diameter_m  # valve.valve_opening's factor
-        e[E_X2LIM] = params.x2_limit_m
+        e[EF.DVMAX] = cfg.max_voltage_step_v
+        e[EF.SLEW] = cfg.slew_limit_v
+        e[EF.VMIN] = cfg.min_voltage_v
+        e[EF.VMAX] = cfg.max_voltage_v
+        e[EF.K4J] = 4.0 / cfg.jet_diameter_m  # valve.valve_opening's factor
+        e[EF.X2LIM] = params.x2_limit_m
         pr = plant.params
-        e[E_ATM] = pr.fluid.atmospheric_pressure_pa
-        e[E_MINABS] = cfg.min_abs_pressure_pa
-        e[E_MAXP] = cfg.max_pressure_pa
-        from piezohyd_gym.physics.bounds import STATE_BOUNDS
-
-        e[E_X1LIM] = STATE_BOUNDS.max_piston_strain * pr.stack.length_m
-        e[E_EFFORT] = cfg.effort_weight
-        e[E_INVVS] = 1.0 / cfg.voltage_scale_v
-        e[E_DT] = cfg.dt
+        e[EF.ATM] = pr.fluid.atmospheric_pressure_pa
+        e[EF.MINABS] = cfg.min_abs_pressure_pa
+        e[EF.MAXP] = cfg.max_pressure_pa
+        e[EF.X1LIM] = STATE_BOUNDS.max_piston_strain * pr.stack.length_m
+        e[EF.EFFORT] = cfg.effort_weight
+        e[EF.INVVS] = 1.0 / cfg.voltage_scale_v
+        e[EF.DT] = cfg.dt
         ie = np.zeros(N_I, np.int64)
-        ie[I_NV] = cfg.n_past_voltages
-        ie[I_NPV] = cfg.n_preview
-        ie[I_STRIDE] = cfg.preview_stride
-        ie[I_MAXSTEPS] = cfg.max_episode_steps
-        ie[I_OBSAMB] = int(bool(cfg.observe_ambient))
-        ie[I_CLAMPED] = int(pr.diaphragm.kinematics == "clamped_cavity")
-        ie[I_T] = cfg.n_target_samples
-        ie[I_KIN] = pk.kinematics
-        ie[I_FERRO] = pk.ferro
-        ie[I_METHOD] = _fast.METHOD_CODES[cfg.method]
-        ie[I_SUB] = cfg.substeps
+        ie[EI.NV] = cfg.n_past_voltages
+        ie[EI.NPV] = cfg.n_preview
+        ie[EI.STRIDE] = cfg.preview_stride
+        ie[EI.MAXSTEPS] = cfg.max_episode_steps
+        ie[EI.OBSAMB] = int(bool(cfg.observe_ambient))
+        ie[EI.CLAMPED] = int(pr.diaphragm.kinematics == "clamped_cavity")
+        ie[EI.T] = cfg.n_target_samples
+        ie[EI.KIN] = pk.kinematics
+        ie[EI.FERRO] = pk.ferro
+        ie[EI.METHOD] = METHOD_CODES[cfg.method]
+        ie[EI.SUB] = cfg.substeps
         self._bounds = np.ascontiguousarray(np.stack([params.low, params.high]), dtype=np.float32)
         self._e, self._ie = e, ie
         m = pk.coercive.shape[0]
@@ -216,14 +225,13 @@ class FusedStepper:
                     np.zeros(n, np.int64), np.zeros((n, cfg.n_past_voltages)))
 
         self._cur, self._nxt = rows(), rows()  # a step reads _cur, writes _nxt, then swaps
-        self._op4 = np.zeros((4, n))  # ambient, rest pressure, x2 at rest, seat gap (per episode)
-        self._rows = None  # fast.row_constants of the operating point (per episode)
+        self._op4 = np.zeros((len(Op), n))  # ambient, rest pressure, x2 at rest, seat gap (per episode)
         self._targets = np.zeros((n, T))
         self._op = None
         self._flags = np.zeros((len(BOOL_KEYS), n), bool)  # of the last step (clippings at load: False)
         self._prev = None  # what undo() restores
-        self._outbuf = (np.empty((len(FLOAT_KEYS) + 1, n)), np.empty((len(BOOL_KEYS), n), bool))
-        self._head = ()  # the kernel's leading arguments (constants and per-episode arrays; set by load)
+        self._outbuf = (np.empty((len(Out), n)), np.empty((len(Flag), n), bool))
+        self._head = ()  # the kernel's constants and per-episode arrays, one tuple (set by load)
         self._state: F.EnvState | None = None
         self.ready = False  # loaded at least once
 
@@ -240,26 +248,19 @@ class FusedStepper:
         st[...] = state.steps
         vh[...] = state.vhist
         op = state.op
-        self._op4[0] = op.ambient_pa
-        self._op4[1] = op.rest_pa
-        self._op4[2] = op.x2_rest_m
-        self._op4[3] = op.variation.seat_gap_m  # valve.valve_opening's gap, per row
-        if op is not self._op:
-            self._rows = np.ascontiguousarray(_fast.row_constants(self.params.plant, op))
-            c = self._pk.c
-            if op.seat is not None:  # as fast.advance_arrays
-                c = c.copy()
-                c[_fast.SEAT_SLICE] = _fast.seat_constants(op.seat)
-            self._c = c
-            pk = self._pk
-            self._head = (c, self._rows, pk.ogden, pk.coercive, pk.weight, pk.scale, pk.ratio,
-                          self._e, self._ie, self._bounds, self._op4, self._targets)
+        self._op4[Op.AMBIENT] = op.ambient_pa
+        self._op4[Op.REST] = op.rest_pa
+        self._op4[Op.X2_REST] = op.x2_rest_m
+        self._op4[Op.SEAT_GAP] = op.variation.seat_gap_m  # valve.valve_opening's gap, per row
+        if op is not self._op:  # the constants of the physics drivers (pack.kernel_constants), then the env's
+            plant_k = _pack.kernel_constants(self.params.plant, op, self.params.n, self._ie[EI.METHOD])
+            self._head = (*plant_k[:7], self._e, self._ie, self._bounds, self._op4, self._targets)
         self._op = op
         self._targets[...] = state.targets
         fl = np.zeros_like(self._flags)
-        fl[0] = state.action_clipped
-        fl[1] = state.voltage_clipped
-        fl[2] = state.slew_limited
+        fl[Flag.ACTION_CLIPPED] = state.action_clipped
+        fl[Flag.VOLTAGE_CLIPPED] = state.voltage_clipped
+        fl[Flag.SLEW_LIMITED] = state.slew_limited
         self._flags = fl
         self._state = state
         self._prev = None
@@ -275,7 +276,7 @@ class FusedStepper:
             fl = self._flags
             self._state = F._make_state(
                 self.params, core, self._op, self._targets.copy(), st.copy(), vh.copy(),
-                fl[0].copy(), fl[1].copy(), fl[2].copy(),
+                fl[Flag.ACTION_CLIPPED].copy(), fl[Flag.VOLTAGE_CLIPPED].copy(), fl[Flag.SLEW_LIMITED].copy(),
             )
         return self._state
 
@@ -300,21 +301,20 @@ class FusedStepper:
         if reuse:
             rv, fl = self._outbuf
         else:
-            rv = np.empty((len(FLOAT_KEYS) + 1, n))
-            fl = np.empty((len(BOOL_KEYS), n), bool)
+            rv = np.empty((len(Out), n))
+            fl = np.empty((len(Flag), n), bool)
         cur, nxt = self._cur, self._nxt
-        args = self._head + cur + nxt + (action, obs, rv, fl)
         if n >= _fast.PARALLEL_MIN_N and n > 1:
-            from numba import get_num_threads
+            from numba import get_num_threads  # numba: imported with the kernels (see _kernels)
 
-            err = _K.env_parallel(min(n, 4 * get_num_threads()), *args)
-        else:
-            err = _K.env_serial(*args)
+            err = _K.env_parallel(min(n, 4 * get_num_threads()), *self._head, *cur, *nxt, action, obs, rv, fl)
+        else:  # positional: see kernels.py (a tuple argument costs numba's dispatcher ~0.45 us)
+            err = _K.env_serial(*self._head, *cur, *nxt, action, obs, rv, fl)
         if err:  # nothing committed
             raise IndexError("the target sequence ended: step beyond the episode's target samples")
         self._prev = (self._flags, self._state)
         self._cur, self._nxt = nxt, cur
-        self._flags = fl[:3].copy()  # the clippings, for `state` (the caller gets fl's rows)
+        self._flags = fl[:_N_ACTION_FLAGS].copy()  # the action's clippings, for `state` (the caller gets fl's rows)
         self._state = None
         return obs, rv, fl
 
@@ -324,40 +324,40 @@ class FusedStepper:
         a = np.ascontiguousarray(F.validate_actions(action, n))
         obs, rv, fl = self._run(a)
         info = dict(zip(FLOAT_KEYS, rv))  # rows of rv (not its last, the reward)
-        info["ambient_pressure"] = self._op4[0].copy()
-        for k in range(4):
+        info["ambient_pressure"] = self._op4[_AMB].copy()
+        for k in range(_N_CLIP):  # the clippings
             info[BOOL_KEYS[k]] = fl[k]
         violations = np.empty(n, dtype=object)
         violations.fill(())
-        term = fl[_B_TERM]
+        term = fl[_TERM]
         if term.any():
-            lim = fl[_B_LIM:_B_TERM]
+            lim = fl[_LIM]
             for i in np.flatnonzero(term):
                 violations[i] = tuple(name for name, f in zip(VIOLATIONS, lim[:, i]) if f)
         info["violations"] = violations
-        return obs, rv[R_REWARD], term, fl[_B_TRUNC], {k: info[k] for k in F.INFO_KEYS}
+        return obs, rv[_REWARD], term, fl[_TRUNC], {k: info[k] for k in F.INFO_KEYS}
 
     def step1(self, action: Any):
         """One env (N = 1): ``(obs (d,), reward float, terminated bool, truncated bool, info scalars)``."""
         obs, rv, fl = self._run(F.validate_actions(action, 1), reuse=True)
         flags = fl[:, 0].tolist()
         vals = rv[:, 0].tolist()
-        term = flags[_B_TERM]
-        viol = tuple(name for name, f in zip(VIOLATIONS, flags[_B_LIM:_B_TERM]) if f) if term else ()
-        info = {
-            "tracking_error": vals[0],
-            "voltage": vals[1],
-            "opening": vals[2],
-            "target": vals[3],
-            "displacement": vals[4],
-            "ambient_pressure": float(self._op4[0, 0]),
-            "action_clipped": flags[0],
-            "voltage_clipped": flags[1],
-            "slew_limited": flags[2],
-            "obs_clipped": flags[3],
+        term = flags[_TERM]
+        viol = tuple(name for name, f in zip(VIOLATIONS, flags[_LIM]) if f) if term else ()
+        info = {  # a dict display: twice as fast as dict(zip(...)) here
+            "tracking_error": vals[_TE],
+            "voltage": vals[_VOLT],
+            "opening": vals[_OPEN],
+            "target": vals[_TGT],
+            "displacement": vals[_DISP],
+            "ambient_pressure": float(self._op4[_AMB, 0]),
+            "action_clipped": flags[_ACLIP],
+            "voltage_clipped": flags[_VCLIP],
+            "slew_limited": flags[_SLEW],
+            "obs_clipped": flags[_OCLIP],
             "violations": viol,
         }
-        return obs[0], vals[R_REWARD], term, flags[_B_TRUNC], info
+        return obs[0], vals[_REWARD], term, flags[_TRUNC], info
 
     def readouts(self):
         """``(opening, target, voltage)`` (N,) of the current state (for the render history)."""

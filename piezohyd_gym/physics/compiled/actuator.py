@@ -2,9 +2,9 @@
 
 The scalar physics of :func:`piezohyd_gym.physics.core.advance` (the stack force at the new
 sample, the model's right-hand side and its analytic Jacobian, the scaled pivoted LU, one
-step of each integrator, the valve seat's one-step try and its finer steps) and the packed
-constant layout and choice codes they read.  :mod:`~piezohyd_gym.physics.compiled.driver` packs a
-plant for them and drives them; :mod:`~piezohyd_gym.physics.compiled.batch` runs the same
+step of each integrator, the valve seat's one-step try and its finer steps), reading the
+packed constants and choice codes of :mod:`~piezohyd_gym.physics.compiled.layout`.  :mod:`~piezohyd_gym.physics.compiled.driver` packs a
+plant for them (:mod:`~piezohyd_gym.physics.compiled.pack`) and drives them; :mod:`~piezohyd_gym.physics.compiled.batch` runs the same
 operations with a block of actuators in the vector lanes and falls back to these for the
 lanes that need them.  The numerics are described in :mod:`~piezohyd_gym.physics.compiled.driver`.
 """
@@ -16,58 +16,13 @@ import math
 import numpy as np
 from numba import njit
 
-from piezohyd_gym.physics import choices as ch
+from piezohyd_gym.physics.compiled.layout import (
+    KIN_FREE_SPHERE, M_CRANK_NICOLSON, M_ROS2, M_TRBDF2, N_ROW, NO_BAND, R_CLIPPED, R_FREE, R_FULL, R_RAMP, ROW_CONSTS,
+    STACK_FERRO, C,
+)
 from piezohyd_gym.physics.diaphragm import MIN_STRETCH
 from piezohyd_gym.physics.integrators import GAMMA as _GAMMA_PY
 from piezohyd_gym.physics.integrators import TRBDF2_GAMMA as _TRG_PY
-
-# ------------------------------------------------------------------- choice codes
-# The integer codes the kernels branch on come from the tables of choices.py (a value's
-# position); numba freezes these globals at compile time.  The kernels below implement
-# exactly these values: a table with another value makes this import fail, rather than
-# letting the kernels send the new value down some other value's branch.
-_IMPLEMENTED = {
-    ch.STACK_MODEL: ("linear", "ferroelectric"),
-    ch.KINEMATICS: ("free_sphere", "clamped_cavity"),
-    ch.BULK_MODULUS_MODEL: ("constant", "entrained_air"),  # through the packed (a, b) of fluid._coeffs
-    ch.METHOD: ("trbdf2", "ros2", "crank_nicolson", "backward_euler"),
-}
-for _c, _impl in _IMPLEMENTED.items():
-    if set(_c.values) != set(_impl):
-        raise ImportError(f"fast.py implements {_c.key} = {_impl}, the table of choices has {_c.values}")
-STACK_LINEAR = ch.STACK_MODEL.code("linear")
-STACK_FERRO = ch.STACK_MODEL.code("ferroelectric")
-KIN_FREE_SPHERE = ch.KINEMATICS.code("free_sphere")
-KIN_CLAMPED_CAVITY = ch.KINEMATICS.code("clamped_cavity")
-M_TRBDF2 = ch.METHOD.code("trbdf2")
-M_ROS2 = ch.METHOD.code("ros2")
-M_CRANK_NICOLSON = ch.METHOD.code("crank_nicolson")
-M_BACKWARD_EULER = ch.METHOD.code("backward_euler")
-#: integrator name -> kernel code (from :data:`piezohyd_gym.physics.choices.METHOD`)
-METHOD_CODES = {m: ch.METHOD.code(m) for m in ch.METHOD.values}
-
-# ---------------------------------------------------------------- packed constant layout
-(
-    C_MP, C_CP, C_KP, C_API, C_RHO, C_V1, C_V20, C_RF, C_MR, C_CR,
-    C_BA, C_BB, C_ATM, C_PREF, C_PMIN,
-    C_R, C_H, C_AREA, C_KFS, C_R2, C_KVOL, C_KPIR2, C_HALFPI, C_TWOH,
-    C_LAYER, C_FPV, C_BDEN, C_INVETA, C_PR, C_A1, C_P0, C_TAU,
-    C_MUS, C_ECS, C_GAP, C_XR,
-    C_SEAT, C_SK, C_SC, C_SRAMP, C_SK4, C_SAREA, C_SPEXIT, C_SBAND, C_SREF, C_SCOARSE,
-    N_CONST,
-) = range(47)
-#: the seat's slice of the constant vector, C_SEAT .. C_SCOARSE (:func:`seat_constants`)
-SEAT_SLICE = slice(C_SEAT, C_SCOARSE + 1)
-# contact regimes (seat.contact_regime)
-from piezohyd_gym.physics.seat import CLIPPED as _CLIPPED, FREE as _FREE, FULL as _FULL, NO_BAND_M as _NO_BAND, RAMP as _RAMP  # noqa: E402
-R_FREE, R_RAMP, R_FULL, R_CLIPPED = int(_FREE), int(_RAMP), int(_FULL), int(_CLIPPED)
-NO_BAND = float(_NO_BAND)
-
-#: the entries of the constant vector that are per actuator (the row array's columns, in
-#: this order): the variation of :mod:`~piezohyd_gym.physics.variation` as it enters the
-#: equations, the HEM's poled rest polarization and the seat's rest gap and rest position
-ROW_CONSTS = (C_BA, C_BB, C_V1, C_V20, C_MUS, C_CP, C_CR, C_ECS, C_P0, C_GAP, C_XR)
-N_ROW = len(ROW_CONSTS)
 
 # numba freezes these module globals as compile-time constants
 TRG = float(_TRG_PY)  # TR-BDF2 gamma = 2 - sqrt 2
@@ -116,8 +71,8 @@ def _ogden(og, lam, want_d):
 def _cavity_u(c, x):
     """The clamped cavity's u = min(|x| / R, 1), and whether its stretch needs atan(u)
     (off the skirt and not on the small-deflection series)."""
-    u = min(abs(x) / c[C_R], 1.0)
-    return u, (abs(x) <= c[C_R]) & (not u < 1e-4)
+    u = min(abs(x) / c[C.R], 1.0)
+    return u, (abs(x) <= c[C.R]) & (not u < 1e-4)
 
 
 @njit(cache=True, inline="always")
@@ -133,7 +88,7 @@ def _cavity_atan(c, kin, x):
 def _stretch(c, kin, x, at):
     """The diaphragm's stretch lam, dlam/dx, and (clamped cavity) the curvature kap and
     dkap/dh at displacement x; ``at`` is :func:`_cavity_atan` of x."""
-    R = c[C_R]
+    R = c[C.R]
     if kin == KIN_FREE_SPHERE:
         lam = max(1.0 + x / R, MIN_STRETCH_)
         dlam = 1.0 / R if 1.0 + x / R > MIN_STRETCH_ else 0.0
@@ -144,7 +99,7 @@ def _stretch(c, kin, x, at):
     if h > R:  # the skirt
         return HALF_PI + (h - R) / R, 1.0 / R, 1.0 / R, 0.0
     kap = 2.0 * u / (R * (1.0 + u * u))
-    dkap = 2.0 * (1.0 - u * u) / (c[C_R2] * ((1.0 + u * u) * (1.0 + u * u)))
+    dkap = 2.0 * (1.0 - u * u) / (c[C.R2] * ((1.0 + u * u) * (1.0 + u * u)))
     if u < 1e-4:
         return 1.0 + 2.0 * (u * u) / 3.0, (4.0 * u / 3.0) / R, kap, dkap
     return (1.0 + u * u) * at / u, (((u * u - 1.0) * at + u) / (u * u)) / R, kap, dkap
@@ -155,24 +110,24 @@ def _membrane(c, kin, x, lam, dlam, kap, dkap, g, dg, want_d):
     """pressure, volume, area and (if want_d) dpressure, darea of the diaphragm at x from
     its stretch (:func:`_stretch`) and the Ogden law's g(lam), dg/dlam."""
     if kin == KIN_FREE_SPHERE:
-        pel = c[C_KFS] * g / lam
-        dpel = c[C_KFS] * (dg / lam - g / (lam * lam)) * dlam if want_d else 0.0
-        return pel, c[C_AREA] * x, c[C_AREA], dpel, 0.0
-    R = c[C_R]
+        pel = c[C.KFS] * g / lam
+        dpel = c[C.KFS] * (dg / lam - g / (lam * lam)) * dlam if want_d else 0.0
+        return pel, c[C.AREA] * x, c[C.AREA], dpel, 0.0
+    R = c[C.R]
     h = abs(x)
     sgn = 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
     if x != x:
         sgn = x
-    pel = sgn * 2.0 * c[C_H] * kap * g
+    pel = sgn * 2.0 * c[C.H] * kap * g
     if h > R:
-        vol = sgn * (c[C_KVOL] + c[C_KPIR2] * (h - R))
-        area = c[C_KPIR2]
+        vol = sgn * (c[C.KVOL] + c[C.KPIR2] * (h - R))
+        area = c[C.KPIR2]
         darea = 0.0
     else:
-        vol = sgn * (PI * h * (3.0 * c[C_R2] + h * h) / 6.0)
-        area = HALF_PI * (c[C_R2] + h * h)
+        vol = sgn * (PI * h * (3.0 * c[C.R2] + h * h) / 6.0)
+        area = HALF_PI * (c[C.R2] + h * h)
         darea = PI * x
-    dpel = c[C_TWOH] * (dkap * g + kap * dg * dlam) if want_d else 0.0
+    dpel = c[C.TWOH] * (dkap * g + kap * dg * dlam) if want_d else 0.0
     return pel, vol, area, dpel, darea
 
 
@@ -187,14 +142,14 @@ def _diaphragm(c, og, kin, x, want_d):
 @njit(cache=True, inline="always")
 def _bulk(c, p, want_d):
     """beta(p) and (if want_d) dbeta/dp, as fluid.bulk_modulus / dbulk_modulus."""
-    praw = p + c[C_ATM]
-    pabs = max(praw, c[C_PMIN])
-    r = c[C_PREF] / pabs
-    beta = 1.0 / (c[C_BA] + c[C_BB] * r * r)
+    praw = p + c[C.ATM]
+    pabs = max(praw, c[C.PMIN])
+    r = c[C.PREF] / pabs
+    beta = 1.0 / (c[C.BA] + c[C.BB] * r * r)
     db = 0.0
     if want_d:
-        if praw > c[C_PMIN]:
-            db = 2.0 * c[C_BB] * (beta * beta) * r * r / pabs
+        if praw > c[C.PMIN]:
+            db = 2.0 * c[C.BB] * (beta * beta) * r * r / pabs
     return beta, db
 
 
@@ -210,14 +165,14 @@ def _finite6(x):
 @njit(cache=True, inline="always")
 def _regime(c, x2, v2):
     """seat.contact_regime of one actuator (R_FREE, R_RAMP, R_FULL, R_CLIPPED)."""
-    delta = -(c[C_GAP] - (x2 - c[C_XR]))
+    delta = -(c[C.GAP] - (x2 - c[C.XR]))
     if not delta > 0.0:
         return R_FREE
-    w = min(delta / c[C_SRAMP], 1.0)
-    raw = c[C_SK] * delta + c[C_SC] * w * v2
+    w = min(delta / c[C.SRAMP], 1.0)
+    raw = c[C.SK] * delta + c[C.SC] * w * v2
     if not raw > 0.0:
         return R_CLIPPED
-    return R_RAMP if delta < c[C_SRAMP] else R_FULL
+    return R_RAMP if delta < c[C.SRAMP] else R_FULL
 
 
 @njit(cache=True)
@@ -229,48 +184,48 @@ def _rhs(c, og, kin, x, force, amb, rest, f, J, jac):
     p2 = x[3]
     x2 = x[4]
     v2 = x[5]
-    rho = c[C_RHO]
+    rho = c[C.RHO]
     beta1, db1 = _bulk(c, p1, jac)
     beta2, db2 = _bulk(c, p2, jac)
     pel, vd, aeff, dpel, dA = _diaphragm(c, og, kin, x2, jac)
-    pel = c[C_MUS] * pel  # P_el is linear in the Ogden moduli
-    dpel = c[C_MUS] * dpel
-    vol2 = c[C_V20] + vd
-    q_n = (p1 - p2) / c[C_RF]
-    in1 = rho * c[C_API] * v1 - q_n
+    pel = c[C.MUS] * pel  # P_el is linear in the Ogden moduli
+    dpel = c[C.MUS] * dpel
+    vol2 = c[C.V20] + vd
+    q_n = (p1 - p2) / c[C.RF]
+    in1 = rho * c[C.API] * v1 - q_n
     in2 = q_n - rho * aeff * v2
     net = p2 - amb - pel
-    rv1 = rho * c[C_V1]
+    rv1 = rho * c[C.V1]
     f[0] = v1
-    f[1] = (force - c[C_CP] * v1 - c[C_KP] * x1 - (p1 - rest) * c[C_API]) / c[C_MP]
+    f[1] = (force - c[C.CP] * v1 - c[C.KP] * x1 - (p1 - rest) * c[C.API]) / c[C.MP]
     f[2] = beta1 * in1 / rv1
     f[3] = beta2 * in2 / (rho * vol2)
     f[4] = v2
-    f[5] = (aeff * net - c[C_CR] * v2) / c[C_MR]
+    f[5] = (aeff * net - c[C.CR] * v2) / c[C.MR]
     seat_dx2 = 0.0
     seat_dv2 = 0.0
-    if c[C_SEAT] != 0.0:  # seat.seat_terms, operation by operation
-        gap = c[C_GAP] - (x2 - c[C_XR])
-        o = c[C_SK4] * max(gap, 0.0)
+    if c[C.SEAT] != 0.0:  # seat.seat_terms, operation by operation
+        gap = c[C.GAP] - (x2 - c[C.XR])
+        o = c[C.SK4] * max(gap, 0.0)
         den = 1.0 + o * o
-        load = (amb - c[C_SPEXIT]) * c[C_SAREA]
+        load = (amb - c[C.SPEXIT]) * c[C.SAREA]
         fs = load / den
-        dfs_dg = -2.0 * load * o * c[C_SK4] / (den * den) if gap > 0.0 else 0.0
+        dfs_dg = -2.0 * load * o * c[C.SK4] / (den * den) if gap > 0.0 else 0.0
         delta = -gap
         fc = 0.0
         dfc_dd = 0.0
         dfc_dv = 0.0
         if delta > 0.0:
-            w = min(delta / c[C_SRAMP], 1.0)
-            raw = c[C_SK] * delta + c[C_SC] * w * v2
+            w = min(delta / c[C.SRAMP], 1.0)
+            raw = c[C.SK] * delta + c[C.SC] * w * v2
             if raw > 0.0:
                 fc = raw
-                dfc_dd = c[C_SK] + (c[C_SC] * v2 / c[C_SRAMP] if delta < c[C_SRAMP] else 0.0)
-                dfc_dv = c[C_SC] * w
-        if gap < c[C_SBAND] and not fc > 0.0:  # look-ahead Jacobian (seat.seat_terms)
-            dfc_dd = c[C_SK]
-            dfc_dv = c[C_SC]
-        f[5] += (fs - fc) / c[C_MR]
+                dfc_dd = c[C.SK] + (c[C.SC] * v2 / c[C.SRAMP] if delta < c[C.SRAMP] else 0.0)
+                dfc_dv = c[C.SC] * w
+        if gap < c[C.SBAND] and not fc > 0.0:  # look-ahead Jacobian (seat.seat_terms)
+            dfc_dd = c[C.SK]
+            dfc_dv = c[C.SC]
+        f[5] += (fs - fc) / c[C.MR]
         seat_dx2 = -dfs_dg - dfc_dd
         seat_dv2 = -dfc_dv
     if not jac:
@@ -278,14 +233,14 @@ def _rhs(c, og, kin, x, force, amb, rest, f, J, jac):
     for i in range(6):
         for j in range(6):
             J[i, j] = 0.0
-    mp = c[C_MP]
-    rf = c[C_RF]
+    mp = c[C.MP]
+    rf = c[C.RF]
     J[0, 1] = 1.0
-    J[1, 0] = -c[C_KP] / mp
-    J[1, 1] = -c[C_CP] / mp
-    J[1, 2] = -c[C_API] / mp
+    J[1, 0] = -c[C.KP] / mp
+    J[1, 1] = -c[C.CP] / mp
+    J[1, 2] = -c[C.API] / mp
     g1 = beta1 / rv1
-    J[2, 1] = g1 * rho * c[C_API]
+    J[2, 1] = g1 * rho * c[C.API]
     J[2, 2] = -g1 / rf + db1 * in1 / rv1
     J[2, 3] = g1 / rf
     rv2 = rho * vol2
@@ -295,12 +250,12 @@ def _rhs(c, og, kin, x, force, amb, rest, f, J, jac):
     J[3, 4] = -g2 * in2 * aeff / vol2 - g2 * rho * dA * v2
     J[3, 5] = -g2 * rho * aeff
     J[4, 5] = 1.0
-    J[5, 3] = aeff / c[C_MR]
-    J[5, 4] = (dA * net - aeff * dpel) / c[C_MR]
-    J[5, 5] = -c[C_CR] / c[C_MR]
-    if c[C_SEAT] != 0.0:
-        J[5, 4] += seat_dx2 / c[C_MR]
-        J[5, 5] += seat_dv2 / c[C_MR]
+    J[5, 3] = aeff / c[C.MR]
+    J[5, 4] = (dA * net - aeff * dpel) / c[C.MR]
+    J[5, 5] = -c[C.CR] / c[C.MR]
+    if c[C.SEAT] != 0.0:
+        J[5, 4] += seat_dx2 / c[C.MR]
+        J[5, 5] += seat_dv2 / c[C.MR]
 
 
 # ================================================================= scaled pivoted LU
@@ -420,7 +375,7 @@ def _step(c, og, kin, scale, ratio, method, x, fa, fb, h, amb, rest, out, w6, J,
         gh = ROSG * h
         if not _factor(J, gh, ratio, W, piv):
             return False
-        ft1 = (fb - fa) / (h * c[C_MP])
+        ft1 = (fb - fa) / (h * c[C.MP])
         k1 = yg
         for i in range(6):
             k1[i] = f0[i]
@@ -455,9 +410,9 @@ def _stack_force(c, ec, wt, ferro, decay, h_in, h_out, n, volt_n):
     its row constants; the HEM's relay update written to h_out[n] (decay = exp(-dt / tau),
     0 without the kinetic relaxation)."""
     if ferro == STACK_FERRO:
-        e = volt_n / c[C_LAYER]
-        ecs = c[C_ECS]
-        tau = c[C_TAU]
+        e = volt_n / c[C.LAYER]
+        ecs = c[C.ECS]
+        tau = c[C.TAU]
         acc = 0.0
         for k in range(ec.shape[0]):
             s_old = h_in[n, k]
@@ -467,13 +422,13 @@ def _stack_force(c, ec, wt, ferro, decay, h_in, h_out, n, volt_n):
             if tau > 0.0:
                 t = t + (s_old - t) * decay
             h_out[n, k] = t
-            q = t / c[C_BDEN]
+            q = t / c[C.BDEN]
             # erfc(q) rounds to exactly 2.0 for q < -6 (erfc(6) = 2e-17 < eps(2) / 2):
             # skipping it is bit-exact and saves the deeply poled nodes' erfc
             acc += wt[k] if q < -6.0 else 0.5 * math.erfc(q) * wt[k]
-        pol = e * c[C_INVETA] + c[C_PR] * (2.0 * acc - 1.0)
-        return c[C_A1] * (pol - c[C_P0])
-    return c[C_FPV] * volt_n  # STACK_LINEAR
+        pol = e * c[C.INVETA] + c[C.PR] * (2.0 * acc - 1.0)
+        return c[C.A1] * (pol - c[C.P0])
+    return c[C.FPV] * volt_n  # STACK_LINEAR
 
 
 @njit(cache=True, inline="always")
@@ -488,7 +443,7 @@ def _refine(c, og, kin, scale, ratio, method, xa, xb, fa, fb, hs, a_n, r_n, w6, 
     """The substep as ``contact_refinement`` finer steps (core.advance), in place on xa;
     returns the number of singular solves."""
     bad = 0
-    nr = int(c[C_SREF])
+    nr = int(c[C.SREF])
     for j in range(nr):
         faj = fa + (fb - fa) * (j / nr)
         fbj = fa + (fb - fa) * ((j + 1) / nr)
@@ -507,20 +462,20 @@ def _near_substep(c, og, kin, scale, ratio, method, xa, xb, fa, fb, hs, a_n, r_n
     one step (core._coarse_try), kept if it ends finite on the same piece of the contact
     law (NaN reads FREE there); else :func:`_refine`."""
     bad = 0
-    if c[C_SCOARSE] != 0.0:
+    if c[C.SCOARSE] != 0.0:
         reg = _regime(c, xa[4], xa[5])
         go = reg == R_RAMP or reg == R_FULL
         if reg == R_FREE and xa[5] <= 0.0:  # core.receding
             _rhs(c, og, kin, xa, fa, a_n, r_n, w6[0], J, False)
             t2 = 2.0 * hs
-            go = (c[C_GAP] - (xa[4] - c[C_XR])) - max(0.0, xa[5] * t2 + 0.5 * w6[0][5] * (t2 * t2)) > 0.0
+            go = (c[C.GAP] - (xa[4] - c[C.XR])) - max(0.0, xa[5] * t2 + 0.5 * w6[0][5] * (t2 * t2)) > 0.0
         if go:
-            band = c[C_SBAND]
+            band = c[C.SBAND]
             if reg == R_FREE:  # the exact Jacobian (seat.NO_BAND_M)
-                c[C_SBAND] = NO_BAND
+                c[C.SBAND] = NO_BAND
             if not _step(c, og, kin, scale, ratio, method, xa, fa, fb, hs, a_n, r_n, xb, w6, J, W, piv):
                 bad += 1
-            c[C_SBAND] = band
+            c[C.SBAND] = band
             if _regime(c, xb[4], xb[5]) == reg and _finite6(xb):
                 for i in range(6):
                     xa[i] = xb[i]
@@ -544,7 +499,7 @@ def _advance_range(lo, hi, c0, rows, og, ec, wt, scale, ratio, kin, ferro, metho
     J = ws[7:13]
     W = ws[13:19]
     piv = np.empty(6, np.int64)
-    tau = c[C_TAU]
+    tau = c[C.TAU]
     decay = math.exp(-dt / tau) if tau > 0.0 else 0.0
     bad = 0
     hs = dt / substeps
@@ -563,7 +518,7 @@ def _advance_range(lo, hi, c0, rows, og, ec, wt, scale, ratio, kin, ferro, metho
         for k in range(substeps):
             fa = f0 + (f_new - f0) * (k / substeps)
             fb = f0 + (f_new - f0) * ((k + 1) / substeps)
-            if c[C_SEAT] != 0.0 and _near_seat(c[C_GAP], c[C_XR], c[C_SBAND], hs, xa[4], xa[5]):
+            if c[C.SEAT] != 0.0 and _near_seat(c[C.GAP], c[C.XR], c[C.SBAND], hs, xa[4], xa[5]):
                 bad += _near_substep(c, og, kin, scale, ratio, method, xa, xb, fa, fb, hs, a_n, r_n, w6, J, W, piv)
                 continue
             if not _step(c, og, kin, scale, ratio, method, xa, fa, fb, hs, a_n, r_n,

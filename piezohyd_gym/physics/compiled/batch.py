@@ -43,12 +43,11 @@ from numba import njit
 
 from piezohyd_gym.physics.compiled.vmath import atan_core, exp_core, log_core
 from piezohyd_gym.physics.compiled.actuator import (
-    C_API, C_ATM, C_ECS, C_KP, C_MP, C_MR, C_P0,
-    C_PMIN, C_PREF, C_RF, C_RHO, C_SAREA, C_SBAND, C_SC, C_SCOARSE, C_SEAT, C_SK, C_SK4,
-    C_SPEXIT, C_SRAMP, C_TAU, M_TRBDF2, N_ROW, NO_BAND, R_CLIPPED, R_FREE, R_FULL, R_RAMP,
-    ROW_CONSTS, TRA, TRB, TRD, TRE, TRG,
-    KIN_FREE_SPHERE, _advance_range, _cavity_u, _diaphragm, _membrane, _near_substep, _ogden_share,
+    TRA, TRB, TRD, TRE, TRG, _advance_range, _cavity_u, _diaphragm, _membrane, _near_substep, _ogden_share,
     _refine, _stack_force, _step, _stretch,
+)
+from piezohyd_gym.physics.compiled.layout import (
+    KIN_FREE_SPHERE, M_TRBDF2, N_LANE, N_ROW, NO_BAND, R_CLIPPED, R_FREE, R_FULL, R_RAMP, ROW_CONSTS, C, Lane, Row,
 )
 
 __all__ = ["advance_block", "advance_rows", "BLOCK", "MIN_BATCH"]
@@ -57,30 +56,6 @@ __all__ = ["advance_block", "advance_rows", "BLOCK", "MIN_BATCH"]
 BLOCK = 64
 #: calls with fewer actuators than this run the per-actuator kernel (:func:`advance_rows`)
 MIN_BATCH = 8
-
-# columns of the per-row constant array (fast.ROW_CONSTS order)
-_RC = {k: j for j, k in enumerate(ROW_CONSTS)}
-J_BA, J_BB, J_V1, J_V20, J_MUS, J_CP, J_CR, J_ECS, J_P0, J_GAP, J_XR = (
-    _RC[k] for k in ROW_CONSTS)
-
-# lane-array rows of the workspace
-(
-    W_X0, W_X1, W_X2, W_X3, W_X4, W_X5,  # state at the substep's start
-    W_F0, W_F1, W_F2, W_F3, W_F4, W_F5,  # f at the start
-    W_Y0, W_Y1, W_Y2, W_Y3, W_Y4, W_Y5,  # stage point
-    W_G0, W_G1, W_G2, W_G3, W_G4, W_G5,  # TR stage result yg
-    W_O0, W_O1, W_O2, W_O3, W_O4, W_O5,  # step result
-    W_PEL, W_VD, W_AEFF, W_DPEL, W_DA,  # diaphragm at the point of the pass
-    W_L10, W_L21, W_L32, W_L53, W_L54,  # multipliers
-    W_R0, W_R1, W_R2, W_R3, W_R4, W_R5,  # reciprocal pivots
-    W_U01, W_U12, W_U23, W_U34, W_U35, W_U45,  # upper off-diagonal entries
-    W_U02, W_SW0, W_SW4,  # row 0's third entry; row interchanges at columns 0 and 4
-    W_LAM, W_DLAM, W_KAP, W_DKAP, W_LOGL, W_INV, W_GS, W_DGS, W_BADX,  # the diaphragm pass
-    W_FA, W_FB, W_FN, W_F00,  # force at the substep's ends, the new sample's, the old
-    W_BAND, W_OK, W_MODE, W_REG,  # Jacobian band, pivots fine, lane mode, start regime
-    W_BA, W_BB, W_V1C, W_V20, W_MUS, W_CPD, W_CRD, W_GAP, W_XR, W_AMB, W_REST,
-    N_W,
-) = range(84)
 
 MODE_PLAIN, MODE_TRY, MODE_REFINE = 0.0, 1.0, 2.0
 
@@ -101,22 +76,22 @@ def _rhs_l(c, ba, bb, v1c, v20, mus, cpd, crd, gap0, xr, band,
            x1, v1, p1, p2, x2, v2, force, amb, rest, pel, vd, aeff, dpel, dA):
     """fast._rhs of one lane, given the diaphragm's (pel, vd, aeff, dpel, dA) at x2:
     f (6) and the Jacobian's 14 variable entries (J01 = J45 = 1)."""
-    rho = c[C_RHO]
-    beta1, db1 = _bulk_l(ba, bb, c[C_ATM], c[C_PREF], c[C_PMIN], p1)
-    beta2, db2 = _bulk_l(ba, bb, c[C_ATM], c[C_PREF], c[C_PMIN], p2)
+    rho = c[C.RHO]
+    beta1, db1 = _bulk_l(ba, bb, c[C.ATM], c[C.PREF], c[C.PMIN], p1)
+    beta2, db2 = _bulk_l(ba, bb, c[C.ATM], c[C.PREF], c[C.PMIN], p2)
     pel = mus * pel
     dpel = mus * dpel
     vol2 = v20 + vd
-    q_n = (p1 - p2) / c[C_RF]
-    in1 = rho * c[C_API] * v1 - q_n
+    q_n = (p1 - p2) / c[C.RF]
+    in1 = rho * c[C.API] * v1 - q_n
     in2 = q_n - rho * aeff * v2
     net = p2 - amb - pel
     rv1 = rho * v1c
-    mp = c[C_MP]
-    mr = c[C_MR]
-    rf = c[C_RF]
+    mp = c[C.MP]
+    mr = c[C.MR]
+    rf = c[C.RF]
     f0 = v1
-    f1 = (force - cpd * v1 - c[C_KP] * x1 - (p1 - rest) * c[C_API]) / mp
+    f1 = (force - cpd * v1 - c[C.KP] * x1 - (p1 - rest) * c[C.API]) / mp
     f2 = beta1 * in1 / rv1
     f3 = beta2 * in2 / (rho * vol2)
     f4 = v2
@@ -125,36 +100,36 @@ def _rhs_l(c, ba, bb, v1c, v20, mus, cpd, crd, gap0, xr, band,
     j55 = -crd / mr
     # the seat (seat.seat_terms, operation by operation); computed in every lane and
     # selected, so that the loop has no branch (without a seat its constants are zero)
-    seat = c[C_SEAT] != 0.0
+    seat = c[C.SEAT] != 0.0
     gap = gap0 - (x2 - xr)
-    o = c[C_SK4] * max(gap, 0.0)
+    o = c[C.SK4] * max(gap, 0.0)
     den = 1.0 + o * o
-    load = (amb - c[C_SPEXIT]) * c[C_SAREA]
+    load = (amb - c[C.SPEXIT]) * c[C.SAREA]
     fs = load / den
-    dfs_dg = -2.0 * load * o * c[C_SK4] / (den * den)
+    dfs_dg = -2.0 * load * o * c[C.SK4] / (den * den)
     dfs_dg = dfs_dg if gap > 0.0 else 0.0
     delta = -gap
-    w = min(delta / c[C_SRAMP], 1.0)
-    raw = c[C_SK] * delta + c[C_SC] * w * v2
+    w = min(delta / c[C.SRAMP], 1.0)
+    raw = c[C.SK] * delta + c[C.SC] * w * v2
     touch = (delta > 0.0) & (raw > 0.0)
     fc = raw if touch else 0.0
-    ramp = c[C_SC] * v2 / c[C_SRAMP]
-    dfc_dd = (c[C_SK] + (ramp if delta < c[C_SRAMP] else 0.0)) if touch else 0.0
-    dfc_dv = c[C_SC] * w if touch else 0.0
+    ramp = c[C.SC] * v2 / c[C.SRAMP]
+    dfc_dd = (c[C.SK] + (ramp if delta < c[C.SRAMP] else 0.0)) if touch else 0.0
+    dfc_dv = c[C.SC] * w if touch else 0.0
     ahead = (gap < band) & (not fc > 0.0)  # look-ahead Jacobian
-    dfc_dd = c[C_SK] if ahead else dfc_dd
-    dfc_dv = c[C_SC] if ahead else dfc_dv
+    dfc_dd = c[C.SK] if ahead else dfc_dd
+    dfc_dv = c[C.SC] if ahead else dfc_dv
     f5s = f5 + (fs - fc) / mr
     j54s = j54 + (-dfs_dg - dfc_dd) / mr
     j55s = j55 + (-dfc_dv) / mr
     f5 = f5s if seat else f5
     j54 = j54s if seat else j54
     j55 = j55s if seat else j55
-    j10 = -c[C_KP] / mp
+    j10 = -c[C.KP] / mp
     j11 = -cpd / mp
-    j12 = -c[C_API] / mp
+    j12 = -c[C.API] / mp
     g1 = beta1 / rv1
-    j21 = g1 * rho * c[C_API]
+    j21 = g1 * rho * c[C.API]
     j22 = -g1 / rf + db1 * in1 / rv1
     j23 = g1 / rf
     rv2 = rho * vol2
@@ -172,11 +147,11 @@ def _rhs_l(c, ba, bb, v1c, v20, mus, cpd, crd, gap0, xr, band,
 def _rhs_w(c, w, l, gap0, xr, band, x0, x1, x2, x3, x4, x5, force):
     """:func:`_rhs_l` of lane l at the state (x0 .. x5), its constants and the diaphragm's
     values read from the workspace."""
-    return _rhs_l(c, w[W_BA * BLOCK + l], w[W_BB * BLOCK + l], w[W_V1C * BLOCK + l], w[W_V20 * BLOCK + l],
-                  w[W_MUS * BLOCK + l], w[W_CPD * BLOCK + l], w[W_CRD * BLOCK + l], gap0, xr, band,
-                  x0, x1, x2, x3, x4, x5, force, w[W_AMB * BLOCK + l], w[W_REST * BLOCK + l],
-                  w[W_PEL * BLOCK + l], w[W_VD * BLOCK + l], w[W_AEFF * BLOCK + l], w[W_DPEL * BLOCK + l],
-                  w[W_DA * BLOCK + l])
+    return _rhs_l(c, w[Lane.BA * BLOCK + l], w[Lane.BB * BLOCK + l], w[Lane.V1C * BLOCK + l], w[Lane.V20 * BLOCK + l],
+                  w[Lane.MUS * BLOCK + l], w[Lane.CPD * BLOCK + l], w[Lane.CRD * BLOCK + l], gap0, xr, band,
+                  x0, x1, x2, x3, x4, x5, force, w[Lane.AMB * BLOCK + l], w[Lane.REST * BLOCK + l],
+                  w[Lane.PEL * BLOCK + l], w[Lane.VD * BLOCK + l], w[Lane.AEFF * BLOCK + l], w[Lane.DPEL * BLOCK + l],
+                  w[Lane.DA * BLOCK + l])
 
 
 @njit(cache=True, inline="always")
@@ -212,8 +187,8 @@ def _regime_l(gap0, xr, sk, sc, sramp, x2, v2):
 def _solve_l(s, w, l, r0, r1, r2, r3, r4, r5):
     """fast._solve of one lane with the factors in ``w``: s * (W^-1 (b / s)) for
     b = (r0 .. r5), the interchanges of columns 0 and 4 as selects."""
-    sw0 = w[W_SW0 * BLOCK + l] != 0.0
-    sw4 = w[W_SW4 * BLOCK + l] != 0.0
+    sw0 = w[Lane.SW0 * BLOCK + l] != 0.0
+    sw4 = w[Lane.SW4 * BLOCK + l] != 0.0
     t0 = r0 / s[0]
     t1 = r1 / s[1]
     t2 = r2 / s[2]
@@ -222,27 +197,27 @@ def _solve_l(s, w, l, r0, r1, r2, r3, r4, r5):
     t5 = r5 / s[5]
     t0, t1 = (t1, t0) if sw0 else (t0, t1)
     t4, t5 = (t5, t4) if sw4 else (t4, t5)
-    t1 = t1 - w[W_L10 * BLOCK + l] * t0
-    t2 = t2 - w[W_L21 * BLOCK + l] * t1
-    t3 = t3 - w[W_L32 * BLOCK + l] * t2
-    l53 = w[W_L53 * BLOCK + l]
-    l54 = w[W_L54 * BLOCK + l]
+    t1 = t1 - w[Lane.L10 * BLOCK + l] * t0
+    t2 = t2 - w[Lane.L21 * BLOCK + l] * t1
+    t3 = t3 - w[Lane.L32 * BLOCK + l] * t2
+    l53 = w[Lane.L53 * BLOCK + l]
+    l54 = w[Lane.L54 * BLOCK + l]
     s4 = t4 - l53 * t3  # row 4 holds l53 after the interchange
     n5 = t5 - l53 * t3 - l54 * t4
     t5 = t5 - l54 * s4 if sw4 else n5
     t4 = s4 if sw4 else t4
-    t5 = t5 * w[W_R5 * BLOCK + l]
-    t4 = (t4 - w[W_U45 * BLOCK + l] * t5) * w[W_R4 * BLOCK + l]
-    t3 = (t3 - w[W_U34 * BLOCK + l] * t4 - w[W_U35 * BLOCK + l] * t5) * w[W_R3 * BLOCK + l]
-    t2 = (t2 - w[W_U23 * BLOCK + l] * t3) * w[W_R2 * BLOCK + l]
-    t1 = (t1 - w[W_U12 * BLOCK + l] * t2) * w[W_R1 * BLOCK + l]
-    t0 = (t0 - w[W_U01 * BLOCK + l] * t1 - w[W_U02 * BLOCK + l] * t2) * w[W_R0 * BLOCK + l]
+    t5 = t5 * w[Lane.R5 * BLOCK + l]
+    t4 = (t4 - w[Lane.U45 * BLOCK + l] * t5) * w[Lane.R4 * BLOCK + l]
+    t3 = (t3 - w[Lane.U34 * BLOCK + l] * t4 - w[Lane.U35 * BLOCK + l] * t5) * w[Lane.R3 * BLOCK + l]
+    t2 = (t2 - w[Lane.U23 * BLOCK + l] * t3) * w[Lane.R2 * BLOCK + l]
+    t1 = (t1 - w[Lane.U12 * BLOCK + l] * t2) * w[Lane.R1 * BLOCK + l]
+    t0 = (t0 - w[Lane.U01 * BLOCK + l] * t1 - w[Lane.U02 * BLOCK + l] * t2) * w[Lane.R0 * BLOCK + l]
     return t0 * s[0], t1 * s[1], t2 * s[2], t3 * s[3], t4 * s[4], t5 * s[5]
 
 
 @njit(cache=True, error_model="numpy")  # not inlined: three copies in _block doubled its compile time
 def _diaphragm_pass(c, og, kin, w, row, nb, want_d):
-    """fast._diaphragm at x2 = w[row] of each lane into w[W_PEL .. W_DA]: the stretch (the
+    """fast._diaphragm at x2 = w[row] of each lane into w[Lane.PEL .. Lane.DA]: the stretch (the
     cavity's atan), the Ogden law (exp and log) and the membrane in vectorised lane loops,
     with vmath's atan, exp and log; a lane whose argument of one of them is outside vmath's
     range is recomputed by fast._diaphragm itself (libm there)."""
@@ -255,47 +230,47 @@ def _diaphragm_pass(c, og, kin, w, row, nb, want_d):
         lam, dlam, kap, dkap = _stretch(c, kin, x, at)
         L, ok = log_core(lam)
         ok = ok & (ok_at | (not clamped) | (not need))
-        w[W_LAM * BLOCK + l] = lam
-        w[W_DLAM * BLOCK + l] = dlam
-        w[W_KAP * BLOCK + l] = kap
-        w[W_DKAP * BLOCK + l] = dkap
-        w[W_LOGL * BLOCK + l] = L
-        w[W_INV * BLOCK + l] = 1.0 / lam
-        w[W_GS * BLOCK + l] = 0.0
-        w[W_DGS * BLOCK + l] = 0.0
-        w[W_BADX * BLOCK + l] = 0.0 if ok else 1.0
+        w[Lane.LAM * BLOCK + l] = lam
+        w[Lane.DLAM * BLOCK + l] = dlam
+        w[Lane.KAP * BLOCK + l] = kap
+        w[Lane.DKAP * BLOCK + l] = dkap
+        w[Lane.LOGL * BLOCK + l] = L
+        w[Lane.INV * BLOCK + l] = 1.0 / lam
+        w[Lane.GS * BLOCK + l] = 0.0
+        w[Lane.DGS * BLOCK + l] = 0.0
+        w[Lane.BADX * BLOCK + l] = 0.0 if ok else 1.0
     for k in range(og.shape[0]):
         m = og[k, 0]
         e1 = og[k, 1]
         e2 = og[k, 2]
         e5 = og[k, 5]
         for l in range(nb):
-            L = w[W_LOGL * BLOCK + l]
+            L = w[Lane.LOGL * BLOCK + l]
             t1, ok1 = exp_core(e1 * L)
             t2, ok2 = exp_core(e2 * L)
             t1 = 1.0 if e1 == 0.0 else t1
-            gk, dgk = _ogden_share(m, e1, e5, t1, t2, w[W_INV * BLOCK + l])
-            w[W_GS * BLOCK + l] = w[W_GS * BLOCK + l] + gk
-            w[W_DGS * BLOCK + l] = w[W_DGS * BLOCK + l] + dgk
+            gk, dgk = _ogden_share(m, e1, e5, t1, t2, w[Lane.INV * BLOCK + l])
+            w[Lane.GS * BLOCK + l] = w[Lane.GS * BLOCK + l] + gk
+            w[Lane.DGS * BLOCK + l] = w[Lane.DGS * BLOCK + l] + dgk
             bad = ((not ok1) & (e1 != 0.0)) | (not ok2)
-            w[W_BADX * BLOCK + l] = 1.0 if bad else w[W_BADX * BLOCK + l]
+            w[Lane.BADX * BLOCK + l] = 1.0 if bad else w[Lane.BADX * BLOCK + l]
     for l in range(nb):
         pel, vd, aeff, dpel, dA = _membrane(
-            c, kin, w[row * BLOCK + l], w[W_LAM * BLOCK + l], w[W_DLAM * BLOCK + l], w[W_KAP * BLOCK + l],
-            w[W_DKAP * BLOCK + l], w[W_GS * BLOCK + l], w[W_DGS * BLOCK + l], want_d)
-        w[W_PEL * BLOCK + l] = pel
-        w[W_VD * BLOCK + l] = vd
-        w[W_AEFF * BLOCK + l] = aeff
-        w[W_DPEL * BLOCK + l] = dpel
-        w[W_DA * BLOCK + l] = dA
+            c, kin, w[row * BLOCK + l], w[Lane.LAM * BLOCK + l], w[Lane.DLAM * BLOCK + l], w[Lane.KAP * BLOCK + l],
+            w[Lane.DKAP * BLOCK + l], w[Lane.GS * BLOCK + l], w[Lane.DGS * BLOCK + l], want_d)
+        w[Lane.PEL * BLOCK + l] = pel
+        w[Lane.VD * BLOCK + l] = vd
+        w[Lane.AEFF * BLOCK + l] = aeff
+        w[Lane.DPEL * BLOCK + l] = dpel
+        w[Lane.DA * BLOCK + l] = dA
     for l in range(nb):
-        if w[W_BADX * BLOCK + l] != 0.0:
+        if w[Lane.BADX * BLOCK + l] != 0.0:
             pel, vd, aeff, dpel, dA = _diaphragm(c, og, kin, w[row * BLOCK + l], want_d)
-            w[W_PEL * BLOCK + l] = pel
-            w[W_VD * BLOCK + l] = vd
-            w[W_AEFF * BLOCK + l] = aeff
-            w[W_DPEL * BLOCK + l] = dpel
-            w[W_DA * BLOCK + l] = dA
+            w[Lane.PEL * BLOCK + l] = pel
+            w[Lane.VD * BLOCK + l] = vd
+            w[Lane.AEFF * BLOCK + l] = aeff
+            w[Lane.DPEL * BLOCK + l] = dpel
+            w[Lane.DA * BLOCK + l] = dA
 
 
 @njit(cache=True, error_model="numpy")
@@ -311,34 +286,34 @@ def _block(n0, nb, c, cl, rows, og, ec, wt, scale, ratio, kin, ferro, method,
     s = scale
     for l in range(nb):
         n = n0 + l
-        w[W_BA * BLOCK + l] = rows[n, J_BA]
-        w[W_BB * BLOCK + l] = rows[n, J_BB]
-        w[W_V1C * BLOCK + l] = rows[n, J_V1]
-        w[W_V20 * BLOCK + l] = rows[n, J_V20]
-        w[W_MUS * BLOCK + l] = rows[n, J_MUS]
-        w[W_CPD * BLOCK + l] = rows[n, J_CP]
-        w[W_CRD * BLOCK + l] = rows[n, J_CR]
-        w[W_GAP * BLOCK + l] = rows[n, J_GAP]
-        w[W_XR * BLOCK + l] = rows[n, J_XR]
-        w[W_AMB * BLOCK + l] = amb[n]
-        w[W_REST * BLOCK + l] = rest[n]
-        w[W_F00 * BLOCK + l] = f_in[n]
+        w[Lane.BA * BLOCK + l] = rows[n, Row.BA]
+        w[Lane.BB * BLOCK + l] = rows[n, Row.BB]
+        w[Lane.V1C * BLOCK + l] = rows[n, Row.V1]
+        w[Lane.V20 * BLOCK + l] = rows[n, Row.V20]
+        w[Lane.MUS * BLOCK + l] = rows[n, Row.MUS]
+        w[Lane.CPD * BLOCK + l] = rows[n, Row.CP]
+        w[Lane.CRD * BLOCK + l] = rows[n, Row.CR]
+        w[Lane.GAP * BLOCK + l] = rows[n, Row.GAP]
+        w[Lane.XR * BLOCK + l] = rows[n, Row.XR]
+        w[Lane.AMB * BLOCK + l] = amb[n]
+        w[Lane.REST * BLOCK + l] = rest[n]
+        w[Lane.F00 * BLOCK + l] = f_in[n]
         for i in range(6):
-            w[(W_X0 + i) * BLOCK + l] = x_in[n, i]
+            w[(Lane.X0 + i) * BLOCK + l] = x_in[n, i]
     # 1. stack force at the new sample (fast_actuator._stack_force, lane by lane: its erfc
     #    calls keep it scalar; a vectorised erfc would have to evaluate all 32 nodes, where
     #    this skips the deeply poled ones, ~40 % in random-pulse rollouts)
-    tau = c[C_TAU]
+    tau = c[C.TAU]
     decay = math.exp(-dt / tau) if tau > 0.0 else 0.0
     for l in range(nb):
         n = n0 + l
-        cl[C_ECS] = rows[n, J_ECS]
-        cl[C_P0] = rows[n, J_P0]
-        w[W_FN * BLOCK + l] = _stack_force(cl, ec, wt, ferro, decay, h_in, h_out, n, volt[n])
+        cl[C.ECS] = rows[n, Row.ECS]
+        cl[C.P0] = rows[n, Row.P0]
+        w[Lane.FN * BLOCK + l] = _stack_force(cl, ec, wt, ferro, decay, h_in, h_out, n, volt[n])
     for l in range(nb):
-        f_out[n0 + l] = w[W_FN * BLOCK + l]
-    seat = c[C_SEAT] != 0.0
-    coarse = c[C_SCOARSE] != 0.0
+        f_out[n0 + l] = w[Lane.FN * BLOCK + l]
+    seat = c[C.SEAT] != 0.0
+    coarse = c[C.SCOARSE] != 0.0
     t2 = 2.0 * hs
     gh = TRG * hs
     dh = TRD * hs
@@ -348,20 +323,20 @@ def _block(n0, nb, c, cl, rows, og, ec, wt, scale, ratio, kin, ferro, method,
     r53, r54, r55 = ratio[5, 3], ratio[5, 4], ratio[5, 5]
     for k in range(substeps):
         for l in range(nb):
-            f0 = w[W_F00 * BLOCK + l]
-            fnew = w[W_FN * BLOCK + l]
-            w[W_FA * BLOCK + l] = f0 + (fnew - f0) * (k / substeps)
-            w[W_FB * BLOCK + l] = f0 + (fnew - f0) * ((k + 1) / substeps)
+            f0 = w[Lane.F00 * BLOCK + l]
+            fnew = w[Lane.FN * BLOCK + l]
+            w[Lane.FA * BLOCK + l] = f0 + (fnew - f0) * (k / substeps)
+            w[Lane.FB * BLOCK + l] = f0 + (fnew - f0) * ((k + 1) / substeps)
         # 2a. f and the factors at the start; the lane's mode (plain / seat try / refine)
-        _diaphragm_pass(c, og, kin, w, W_X4, nb, True)
-        sband = c[C_SBAND]
+        _diaphragm_pass(c, og, kin, w, Lane.X4, nb, True)
+        sband = c[C.SBAND]
         for l in range(nb):
-            x0, x1, x2, x3, x4, x5 = _lane6(w, W_X0, l)
-            gap0 = w[W_GAP * BLOCK + l]
-            xr = w[W_XR * BLOCK + l]
-            fa = w[W_FA * BLOCK + l]
+            x0, x1, x2, x3, x4, x5 = _lane6(w, Lane.X0, l)
+            gap0 = w[Lane.GAP * BLOCK + l]
+            xr = w[Lane.XR * BLOCK + l]
+            fa = w[Lane.FA * BLOCK + l]
             near = seat & (((gap0 - (x4 - xr)) - 2.0 * hs * max(x5, 0.0)) < sband)
-            reg = _regime_l(gap0, xr, c[C_SK], c[C_SC], c[C_SRAMP], x4, x5)
+            reg = _regime_l(gap0, xr, c[C.SK], c[C.SC], c[C.SRAMP], x4, x5)
             # the receding test (core.receding) reads f at the start, which the band does
             # not change (it enters the Jacobian only)
             fr = _rhs_w(c, w, l, gap0, xr, sband, x0, x1, x2, x3, x4, x5, fa)
@@ -372,10 +347,10 @@ def _block(n0, nb, c, cl, rows, og, ec, wt, scale, ratio, kin, ferro, method,
             band = NO_BAND if (near & go & (reg == R_FREE)) else sband
             (f0, f1, f2, f3, f4, f5, j10, j11, j12, j21, j22, j23, j32, j33, j34, j35, j53, j54, j55) = _rhs_w(
                 c, w, l, gap0, xr, band, x0, x1, x2, x3, x4, x5, fa)
-            w[W_MODE * BLOCK + l] = mode
-            w[W_REG * BLOCK + l] = reg
-            w[W_BAND * BLOCK + l] = band
-            _put6(w, W_F0, l, f0, f1, f2, f3, f4, f5)
+            w[Lane.MODE * BLOCK + l] = mode
+            w[Lane.REG * BLOCK + l] = reg
+            w[Lane.BAND * BLOCK + l] = band
+            _put6(w, Lane.F0, l, f0, f1, f2, f3, f4, f5)
             # W = I - (cc J) * ratio, then getf2 without row interchanges (where getf2
             # would swap, or a pivot is zero, ok is False and the lane goes per-actuator)
             a01 = 0.0 - cc * 1.0 * r01
@@ -423,43 +398,43 @@ def _block(n0, nb, c, cl, rows, og, ec, wt, scale, ratio, kin, ferro, method,
             l54 = (1.0 if sw4 else b54) * (1.0 / p44)
             d5 = (a45 if sw4 else b55) - l54 * p45
             ok = ok & (d3 != 0.0) & (d5 != 0.0)
-            w[W_OK * BLOCK + l] = 1.0 if ok else 0.0
-            w[W_SW0 * BLOCK + l] = 1.0 if sw0 else 0.0
-            w[W_SW4 * BLOCK + l] = 1.0 if sw4 else 0.0
-            w[W_L10 * BLOCK + l] = l10
-            w[W_L21 * BLOCK + l] = l21
-            w[W_L32 * BLOCK + l] = l32
-            w[W_L53 * BLOCK + l] = l53
-            w[W_L54 * BLOCK + l] = l54
-            _put6(w, W_R0, l, 1.0 / p00, 1.0 / d1, 1.0 / d2, 1.0 / d3, 1.0 / p44, 1.0 / d5)
-            w[W_U01 * BLOCK + l] = p01
-            w[W_U02 * BLOCK + l] = p02
-            w[W_U12 * BLOCK + l] = u12
-            w[W_U23 * BLOCK + l] = a23
-            w[W_U34 * BLOCK + l] = a34
-            w[W_U35 * BLOCK + l] = a35
-            w[W_U45 * BLOCK + l] = p45
-            _put6(w, W_Y0, l, x0 + gh * f0, x1 + gh * f1, x2 + gh * f2, x3 + gh * f3, x4 + gh * f4, x5 + gh * f5)
+            w[Lane.OK * BLOCK + l] = 1.0 if ok else 0.0
+            w[Lane.SW0 * BLOCK + l] = 1.0 if sw0 else 0.0
+            w[Lane.SW4 * BLOCK + l] = 1.0 if sw4 else 0.0
+            w[Lane.L10 * BLOCK + l] = l10
+            w[Lane.L21 * BLOCK + l] = l21
+            w[Lane.L32 * BLOCK + l] = l32
+            w[Lane.L53 * BLOCK + l] = l53
+            w[Lane.L54 * BLOCK + l] = l54
+            _put6(w, Lane.R0, l, 1.0 / p00, 1.0 / d1, 1.0 / d2, 1.0 / d3, 1.0 / p44, 1.0 / d5)
+            w[Lane.U01 * BLOCK + l] = p01
+            w[Lane.U02 * BLOCK + l] = p02
+            w[Lane.U12 * BLOCK + l] = u12
+            w[Lane.U23 * BLOCK + l] = a23
+            w[Lane.U34 * BLOCK + l] = a34
+            w[Lane.U35 * BLOCK + l] = a35
+            w[Lane.U45 * BLOCK + l] = p45
+            _put6(w, Lane.Y0, l, x0 + gh * f0, x1 + gh * f1, x2 + gh * f2, x3 + gh * f3, x4 + gh * f4, x5 + gh * f5)
         # 2b. the trapezoidal stage at y
-        _diaphragm_pass(c, og, kin, w, W_Y4, nb, False)
+        _diaphragm_pass(c, og, kin, w, Lane.Y4, nb, False)
         for l in range(nb):
-            fg = w[W_FA * BLOCK + l] + TRG * (w[W_FB * BLOCK + l] - w[W_FA * BLOCK + l])
-            y0, y1, y2, y3, y4, y5 = _lane6(w, W_Y0, l)
-            x0, x1, x2, x3, x4, x5 = _lane6(w, W_X0, l)
-            g = _rhs_w(c, w, l, w[W_GAP * BLOCK + l], w[W_XR * BLOCK + l], w[W_BAND * BLOCK + l],
+            fg = w[Lane.FA * BLOCK + l] + TRG * (w[Lane.FB * BLOCK + l] - w[Lane.FA * BLOCK + l])
+            y0, y1, y2, y3, y4, y5 = _lane6(w, Lane.Y0, l)
+            x0, x1, x2, x3, x4, x5 = _lane6(w, Lane.X0, l)
+            g = _rhs_w(c, w, l, w[Lane.GAP * BLOCK + l], w[Lane.XR * BLOCK + l], w[Lane.BAND * BLOCK + l],
                        y0, y1, y2, y3, y4, y5, fg)
             t = _solve_l(
-                s, w, l, y0 - x0 - dh * (w[W_F0 * BLOCK + l] + g[0]), y1 - x1 - dh * (w[W_F1 * BLOCK + l] + g[1]),
-                y2 - x2 - dh * (w[W_F2 * BLOCK + l] + g[2]), y3 - x3 - dh * (w[W_F3 * BLOCK + l] + g[3]),
-                y4 - x4 - dh * (w[W_F4 * BLOCK + l] + g[4]), y5 - x5 - dh * (w[W_F5 * BLOCK + l] + g[5]))
+                s, w, l, y0 - x0 - dh * (w[Lane.F0 * BLOCK + l] + g[0]), y1 - x1 - dh * (w[Lane.F1 * BLOCK + l] + g[1]),
+                y2 - x2 - dh * (w[Lane.F2 * BLOCK + l] + g[2]), y3 - x3 - dh * (w[Lane.F3 * BLOCK + l] + g[3]),
+                y4 - x4 - dh * (w[Lane.F4 * BLOCK + l] + g[4]), y5 - x5 - dh * (w[Lane.F5 * BLOCK + l] + g[5]))
             g0 = y0 - t[0]
             g1 = y1 - t[1]
             g2 = y2 - t[2]
             g3 = y3 - t[3]
             g4 = y4 - t[4]
             g5 = y5 - t[5]
-            _put6(w, W_G0, l, g0, g1, g2, g3, g4, g5)
-            _put6(w, W_Y0, l,
+            _put6(w, Lane.G0, l, g0, g1, g2, g3, g4, g5)
+            _put6(w, Lane.Y0, l,
                   g0 + TRE * (g0 - x0),
                   g1 + TRE * (g1 - x1),
                   g2 + TRE * (g2 - x2),
@@ -467,36 +442,36 @@ def _block(n0, nb, c, cl, rows, og, ec, wt, scale, ratio, kin, ferro, method,
                   g4 + TRE * (g4 - x4),
                   g5 + TRE * (g5 - x5))
         # 2c. the BDF2 stage at y
-        _diaphragm_pass(c, og, kin, w, W_Y4, nb, False)
+        _diaphragm_pass(c, og, kin, w, Lane.Y4, nb, False)
         for l in range(nb):
-            y0, y1, y2, y3, y4, y5 = _lane6(w, W_Y0, l)
-            g = _rhs_w(c, w, l, w[W_GAP * BLOCK + l], w[W_XR * BLOCK + l], w[W_BAND * BLOCK + l],
-                       y0, y1, y2, y3, y4, y5, w[W_FB * BLOCK + l])
+            y0, y1, y2, y3, y4, y5 = _lane6(w, Lane.Y0, l)
+            g = _rhs_w(c, w, l, w[Lane.GAP * BLOCK + l], w[Lane.XR * BLOCK + l], w[Lane.BAND * BLOCK + l],
+                       y0, y1, y2, y3, y4, y5, w[Lane.FB * BLOCK + l])
             t = _solve_l(
-                s, w, l, y0 - TRA * w[W_G0 * BLOCK + l] + TRB * w[W_X0 * BLOCK + l] - dh * g[0],
-                y1 - TRA * w[W_G1 * BLOCK + l] + TRB * w[W_X1 * BLOCK + l] - dh * g[1],
-                y2 - TRA * w[W_G2 * BLOCK + l] + TRB * w[W_X2 * BLOCK + l] - dh * g[2],
-                y3 - TRA * w[W_G3 * BLOCK + l] + TRB * w[W_X3 * BLOCK + l] - dh * g[3],
-                y4 - TRA * w[W_G4 * BLOCK + l] + TRB * w[W_X4 * BLOCK + l] - dh * g[4],
-                y5 - TRA * w[W_G5 * BLOCK + l] + TRB * w[W_X5 * BLOCK + l] - dh * g[5])
-            _put6(w, W_O0, l, y0 - t[0], y1 - t[1], y2 - t[2], y3 - t[3], y4 - t[4], y5 - t[5])
+                s, w, l, y0 - TRA * w[Lane.G0 * BLOCK + l] + TRB * w[Lane.X0 * BLOCK + l] - dh * g[0],
+                y1 - TRA * w[Lane.G1 * BLOCK + l] + TRB * w[Lane.X1 * BLOCK + l] - dh * g[1],
+                y2 - TRA * w[Lane.G2 * BLOCK + l] + TRB * w[Lane.X2 * BLOCK + l] - dh * g[2],
+                y3 - TRA * w[Lane.G3 * BLOCK + l] + TRB * w[Lane.X3 * BLOCK + l] - dh * g[3],
+                y4 - TRA * w[Lane.G4 * BLOCK + l] + TRB * w[Lane.X4 * BLOCK + l] - dh * g[4],
+                y5 - TRA * w[Lane.G5 * BLOCK + l] + TRB * w[Lane.X5 * BLOCK + l] - dh * g[5])
+            _put6(w, Lane.O0, l, y0 - t[0], y1 - t[1], y2 - t[2], y3 - t[3], y4 - t[4], y5 - t[5])
         # 2d. accept, or finish the lane with the per-actuator code from the same start
         for l in range(nb):
-            mode = w[W_MODE * BLOCK + l]
-            ok = w[W_OK * BLOCK + l] != 0.0
+            mode = w[Lane.MODE * BLOCK + l]
+            ok = w[Lane.OK * BLOCK + l] != 0.0
             if mode == MODE_TRY and ok:
-                o4 = w[W_O4 * BLOCK + l]
-                o5 = w[W_O5 * BLOCK + l]
+                o4 = w[Lane.O4 * BLOCK + l]
+                o5 = w[Lane.O5 * BLOCK + l]
                 fin = True
                 for i in range(6):
-                    if not math.isfinite(w[(W_O0 + i) * BLOCK + l]):
+                    if not math.isfinite(w[(Lane.O0 + i) * BLOCK + l]):
                         fin = False
-                kept = fin and _regime_l(w[W_GAP * BLOCK + l], w[W_XR * BLOCK + l], c[C_SK], c[C_SC], c[C_SRAMP], o4, o5) == w[W_REG * BLOCK + l]
+                kept = fin and _regime_l(w[Lane.GAP * BLOCK + l], w[Lane.XR * BLOCK + l], c[C.SK], c[C.SC], c[C.SRAMP], o4, o5) == w[Lane.REG * BLOCK + l]
                 if not kept:
                     mode = MODE_REFINE
             if mode == MODE_PLAIN and ok or mode == MODE_TRY and ok:
                 for i in range(6):
-                    w[(W_X0 + i) * BLOCK + l] = w[(W_O0 + i) * BLOCK + l]
+                    w[(Lane.X0 + i) * BLOCK + l] = w[(Lane.O0 + i) * BLOCK + l]
                 continue
             # the per-actuator kernel's own code, on this lane's constants
             n = n0 + l
@@ -508,11 +483,11 @@ def _block(n0, nb, c, cl, rows, og, ec, wt, scale, ratio, kin, ferro, method,
             J = ws[7:13]
             W = ws[13:19]
             for i in range(6):
-                xa[i] = w[(W_X0 + i) * BLOCK + l]
-            fa = w[W_FA * BLOCK + l]
-            fb = w[W_FB * BLOCK + l]
-            a_n = w[W_AMB * BLOCK + l]
-            r_n = w[W_REST * BLOCK + l]
+                xa[i] = w[(Lane.X0 + i) * BLOCK + l]
+            fa = w[Lane.FA * BLOCK + l]
+            fb = w[Lane.FB * BLOCK + l]
+            a_n = w[Lane.AMB * BLOCK + l]
+            r_n = w[Lane.REST * BLOCK + l]
             if mode == MODE_PLAIN:
                 if not _step(cl, og, kin, scale, ratio, method, xa, fa, fb, hs, a_n, r_n, xb, w6, J, W, piv):
                     bad += 1
@@ -524,10 +499,10 @@ def _block(n0, nb, c, cl, rows, og, ec, wt, scale, ratio, kin, ferro, method,
             else:  # the try failed its test, or the lane takes the finer steps
                 bad += _refine(cl, og, kin, scale, ratio, method, xa, xb, fa, fb, hs, a_n, r_n, w6, J, W, piv)
             for i in range(6):
-                w[(W_X0 + i) * BLOCK + l] = xa[i]
+                w[(Lane.X0 + i) * BLOCK + l] = xa[i]
     for l in range(nb):
         for i in range(6):
-            x_out[n0 + l, i] = w[(W_X0 + i) * BLOCK + l]
+            x_out[n0 + l, i] = w[(Lane.X0 + i) * BLOCK + l]
     return bad
 
 
@@ -540,7 +515,7 @@ def advance_block(lo, hi, c0, rows, og, ec, wt, scale, ratio, kin, ferro, method
     if method != M_TRBDF2:
         return _advance_range(lo, hi, c0, rows, og, ec, wt, scale, ratio, kin, ferro, method,
                               x_in, h_in, f_in, volt, amb, rest, dt, substeps, x_out, h_out, f_out)
-    w = np.empty(N_W * BLOCK)
+    w = np.empty(N_LANE * BLOCK)
     ws = np.empty((19, 6))
     piv = np.empty(6, np.int64)
     cl = c0.copy()

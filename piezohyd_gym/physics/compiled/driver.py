@@ -31,39 +31,32 @@ learner, so set ``PIEZOHYD_PARALLEL_MIN_N=1024`` only where the cores are free).
 A singular matrix (an exactly zero pivot, as LAPACK's ``getrf`` reports it) makes
 :func:`advance_arrays` raise :class:`numpy.linalg.LinAlgError` like ``np.linalg.solve``.
 
-Plant constants are packed once per :class:`~piezohyd_gym.physics.model.Plant` into a few
-float64 arrays (:func:`pack`, cached on the plant object; the parameters are not touched).
-The model choices become integer codes taken from the tables of
-:mod:`~piezohyd_gym.physics.choices` (``STACK_*``, ``KIN_*``, ``M_*`` below); an unknown
-value raises ``ValueError`` there, never falls through to a default branch.
+Plant constants are packed once per :class:`~piezohyd_gym.physics.model.Plant`
+(:mod:`~piezohyd_gym.physics.compiled.pack`, in the layout of
+:mod:`~piezohyd_gym.physics.compiled.layout`); the drivers take them as one bundle
+(:func:`~piezohyd_gym.physics.compiled.pack.kernel_constants`) and hand them on to the
+kernels, whose own signatures stay positional (they are the hot inner calls).  The on-disk
+kernel cache is keyed on every source compiled in (:mod:`~piezohyd_gym.physics.compiled.cache`).
 """
 
 from __future__ import annotations
 
 import os
-from typing import NamedTuple
+import sys
+import time
 
 import numpy as np
 from numba import get_num_threads, njit, prange
 
 from piezohyd_gym.physics import choices as ch
-from piezohyd_gym.physics import fluid as fl
-from piezohyd_gym.physics.compiled.actuator import (  # noqa: F401  (re-exported: the kernels and their layout)
-    _IMPLEMENTED, STACK_LINEAR, STACK_FERRO, KIN_FREE_SPHERE, KIN_CLAMPED_CAVITY, M_TRBDF2, M_ROS2,
-    M_CRANK_NICOLSON, M_BACKWARD_EULER, METHOD_CODES, C_MP, C_CP, C_KP, C_API, C_RHO, C_V1, C_V20,
-    C_RF, C_MR, C_CR, C_BA, C_BB, C_ATM, C_PREF, C_PMIN, C_R, C_H, C_AREA, C_KFS, C_R2, C_KVOL,
-    C_KPIR2, C_HALFPI, C_TWOH, C_LAYER, C_FPV, C_BDEN, C_INVETA, C_PR, C_A1, C_P0, C_TAU, C_MUS,
-    C_ECS, C_GAP, C_XR, C_SEAT, C_SK, C_SC, C_SRAMP, C_SK4, C_SAREA, C_SPEXIT, C_SBAND, C_SREF,
-    C_SCOARSE, N_CONST, SEAT_SLICE, R_FREE, R_RAMP, R_FULL, R_CLIPPED, NO_BAND, ROW_CONSTS, N_ROW,
-    TRG, TRD, TRA, TRB, TRE, ROSG, MIN_STRETCH_, PI, HALF_PI, _ogden_share, _ogden, _cavity_atan,
-    _stretch, _membrane, _diaphragm, _bulk, _finite6, _regime, _rhs, _factor, _solve, _step,
-    _stack_force, _near_seat, _refine, _near_substep, _advance_range,
-)
+from piezohyd_gym.physics.compiled import actuator, batch, cache
 from piezohyd_gym.physics.compiled.batch import MIN_BATCH, advance_rows
-from piezohyd_gym.physics.integrators import STATE_SCALE as _SCALE_PY
+from piezohyd_gym.physics.compiled.layout import STACK_FERRO
+from piezohyd_gym.physics.compiled.pack import kernel_constants, pack
 from piezohyd_gym.physics.model import Plant
+from piezohyd_gym.physics.params import ActuatorParams
 
-__all__ = ["pack", "Packed", "row_constants", "seat_constants", "advance_arrays", "warmup", "METHOD_CODES", "PARALLEL_MIN_N"]
+__all__ = ["advance_arrays", "warmup", "PARALLEL_MIN_N"]
 
 #: batches at least this large use the multi-threaded driver (env ``PIEZOHYD_PARALLEL_MIN_N``).
 #: High by default: on a small or shared machine the worker threads compete with the
@@ -72,136 +65,19 @@ __all__ = ["pack", "Packed", "row_constants", "seat_constants", "advance_arrays"
 PARALLEL_MIN_N = int(os.environ.get("PIEZOHYD_PARALLEL_MIN_N", "65536"))
 
 
-class Packed(NamedTuple):
-    """The plant constants in the layout the kernels read."""
-
-    c: np.ndarray  # (N_CONST,) scalars, indices C_*
-    ogden: np.ndarray  # (K, 6): mu, a-2, -2a-2, a-3, -2a-3, 2a+2 per Ogden term
-    coercive: np.ndarray  # (M,) [V/m] HEM nodes (empty for the linear stack)
-    weight: np.ndarray  # (M,)
-    scale: np.ndarray  # (6,) STATE_SCALE
-    ratio: np.ndarray  # (6, 6) s_j / s_i
-    kinematics: int  # choices.KINEMATICS code: KIN_FREE_SPHERE or KIN_CLAMPED_CAVITY
-    ferro: int  # choices.STACK_MODEL code: STACK_LINEAR or STACK_FERRO (HEM)
-
-
-def pack(plant: Plant) -> Packed:
-    """Pack (once; cached on ``plant``) the constants of a plant for the kernels.
-
-    The choices become their codes (:meth:`~piezohyd_gym.physics.choices.Choice.code`): a
-    value outside the tables raises ``ValueError`` naming the key and the allowed values."""
-    pk = plant.__dict__.get("_fast_packed")
-    if pk is not None:
-        return pk
-    p = plant.params
-    f, d, s, hy = p.fluid, p.diaphragm, p.stack, p.hysteresis
-    if f.nozzle_inertance != "none":  # the kernels are the 6-state model (core.resolve_backend)
-        raise ValueError(f"the compiled (numba) kernels do not implement [fluid] nozzle_inertance = "
-                         f"{f.nozzle_inertance!r}: run this plant on the NumPy reference path")
-    kin = ch.KINEMATICS.code(d.kinematics)
-    ferro = ch.STACK_MODEL.code(s.model)
-    if (ferro == STACK_FERRO) != (plant.hem is not None):
-        raise ValueError(f"plant has {'a' if plant.hem is not None else 'no'} HEM grid but [stack] model is {s.model!r}")
-    c = np.zeros(N_CONST)
-    c[C_MP], c[C_CP], c[C_KP], c[C_API] = plant.m_p, plant.c_p, plant.k_p, plant.a_pi
-    c[C_RHO], c[C_V1], c[C_V20], c[C_RF] = plant.rho, plant.v1, plant.v20, plant.r_f
-    c[C_MR], c[C_CR] = plant.m_r, plant.c_r
-    c[C_BA], c[C_BB] = fl._coeffs(f)
-    c[C_ATM], c[C_PREF], c[C_PMIN] = f.atmospheric_pressure_pa, f.reference_abs_pressure_pa, fl.MIN_ABS_PRESSURE_PA
-    R = d.radius_m
-    c[C_R], c[C_H], c[C_AREA] = R, d.thickness_m, d.area_m2
-    c[C_KFS] = 2.0 * d.thickness_m / d.radius_m  # free sphere: (2H/R)
-    c[C_R2] = R**2
-    c[C_KVOL] = 2.0 * np.pi * R**3 / 3.0  # hemisphere volume
-    c[C_KPIR2] = np.pi * R**2
-    c[C_HALFPI] = 0.5 * np.pi
-    c[C_TWOH] = 2.0 * d.thickness_m
-    c[C_LAYER] = s.layer_thickness_m
-    c[C_FPV] = s.force_per_volt
-    c[C_MUS] = 1.0
-    if ferro == STACK_FERRO:
-        c[C_BDEN] = np.sqrt(2.0) * hy.interaction_spread_v_per_m
-        c[C_INVETA] = hy.inv_eta_f_per_m
-        c[C_PR] = hy.remanent_polarization_c_per_m2
-        c[C_A1] = hy.force_coeff_n_m2_per_c
-        c[C_P0] = plant.hem_p0
-        c[C_TAU] = hy.kinetic_time_s
-        c[C_ECS] = 1.0
-        ec = np.ascontiguousarray(plant.hem.coercive, dtype=np.float64)
-        w = np.ascontiguousarray(plant.hem.weight, dtype=np.float64)
-    else:
-        ec = np.zeros(0)
-        w = np.zeros(0)
-    og = np.array(
-        [[m, a - 2.0, -2.0 * a - 2.0, a - 3.0, -2.0 * a - 3.0, 2.0 * a + 2.0]
-         for m, a in zip(d.ogden_mu_pa, d.ogden_alpha)],
-        dtype=np.float64,
-    )
-    sc = np.ascontiguousarray(_SCALE_PY, dtype=np.float64)
-    pk = Packed(
-        c=c,
-        ogden=og,
-        coercive=ec,
-        weight=w,
-        scale=sc,
-        ratio=np.ascontiguousarray(sc[None, :] / sc[:, None]),
-        kinematics=kin,
-        ferro=ferro,
-    )
-    plant.__dict__["_fast_packed"] = pk  # a cache, not a change of the plant's constants
-    return pk
-
-
-def row_constants(plant: Plant, op) -> np.ndarray:
-    """The per-actuator constants (N, :data:`N_ROW`) of ``op`` (columns :data:`ROW_CONSTS`),
-    computed as :func:`~piezohyd_gym.physics.model.rhs_jac` computes them; cached on ``op``."""
-    from piezohyd_gym.physics.model import derived
-
-    def compute():
-        pk = pack(plant)
-        var = op.variation
-        f = plant.params.fluid
-        a, b = fl._coeffs(f, var.air_compliance_fraction)
-        r = np.empty((op.n, N_ROW))
-        cols = {
-            C_BA: a, C_BB: b,
-            C_V1: plant.v1 * var.oil_volume_scale, C_V20: plant.v20 * var.oil_volume_scale,
-            C_MUS: var.ogden_modulus_scale,
-            C_CP: plant.c_p * var.damping_scale, C_CR: plant.c_r * var.damping_scale,
-            C_ECS: var.coercive_field_scale if plant.hem is not None else 1.0,
-            C_P0: plant.stack_rest_polarization(op) if plant.hem is not None else pk.c[C_P0],
-            C_GAP: var.seat_gap_m, C_XR: op.x2_rest_m,
-        }
-        for j, k in enumerate(ROW_CONSTS):
-            r[:, j] = cols[k]
-        return r
-
-    return derived(op, plant, "fast_rows", compute)
-
-
-def seat_constants(seat) -> np.ndarray:
-    """The seat entries of the constant vector (:data:`SEAT_SLICE`); all zero without a seat."""
-    from piezohyd_gym.physics.seat import seat_area
-
-    out = np.zeros(C_SCOARSE - C_SEAT + 1)
-    if seat is not None:
-        out[:] = (1.0, seat.stiffness_n_per_m, seat.damping_n_s_per_m, seat.damping_ramp_m,
-                  4.0 / seat.jet_diameter_m, seat_area(seat), seat.exit_pressure_pa, seat.jacobian_band_m,
-                  float(seat.contact_refinement), float(seat.coarse_try))
-    return out
-
-
+# The drivers take the constants as one tuple k (pack.kernel_constants) and the state
+# arrays one by one; they unpack k for the kernels (advance_rows and below: positional).
 @njit(cache=True)
-def _advance_serial(c, rows, og, ec, wt, scale, ratio, kin, ferro, method,
-                    x_in, h_in, f_in, volt, amb, rest, dt, substeps, x_out, h_out, f_out):
+def _advance_serial(k, x_in, h_in, f_in, volt, amb, rest, dt, substeps, x_out, h_out, f_out):
+    c, rows, og, ec, wt, scale, ratio, kin, ferro, method = k
     n = x_in.shape[0]
     return advance_rows(n >= MIN_BATCH, 0, n, c, rows, og, ec, wt, scale, ratio, kin, ferro, method,
                         x_in, h_in, f_in, volt, amb, rest, dt, substeps, x_out, h_out, f_out)
 
 
 @njit(cache=True, parallel=True)
-def _advance_parallel(nchunks, c, rows, og, ec, wt, scale, ratio, kin, ferro, method,
-                      x_in, h_in, f_in, volt, amb, rest, dt, substeps, x_out, h_out, f_out):
+def _advance_parallel(nchunks, k, x_in, h_in, f_in, volt, amb, rest, dt, substeps, x_out, h_out, f_out):
+    c, rows, og, ec, wt, scale, ratio, kin, ferro, method = k
     n = x_in.shape[0]
     bad = np.zeros(nchunks, np.int64)
     for j in prange(nchunks):
@@ -214,6 +90,7 @@ def _advance_parallel(nchunks, c, rows, og, ec, wt, scale, ratio, kin, ferro, me
 
 # ========================================================================== driver
 _EMPTY2 = np.zeros((0, 0))
+_checked_cold: set = set()  # the drivers whose cache was looked at for the compile notice
 
 
 def advance_arrays(
@@ -254,31 +131,24 @@ def advance_arrays(
         h_out = np.empty_like(h_in)
     else:
         h_in = h_out = _EMPTY2
-    if op is None:
-        rows = np.ascontiguousarray(np.broadcast_to(pk.c[list(ROW_CONSTS)], (n, N_ROW)))
-        c = pk.c
-    else:
-        if op.n != n:
-            raise ValueError(f"fast.advance_arrays: the operating point has {op.n} rows, x has {n}")
-        rows = row_constants(plant, op)
-        c = pk.c
-        if op.seat is not None:
-            c = pk.c.copy()
-            c[SEAT_SLICE] = seat_constants(op.seat)
+    if op is not None and op.n != n:
+        raise ValueError(f"fast.advance_arrays: the operating point has {op.n} rows, x has {n}")
+    k = kernel_constants(plant, op, n, method_code)
     x_out = np.empty((n, 6))
     f_out = np.empty(n)
-    args = (
-        c, rows, pk.ogden, pk.coercive, pk.weight, pk.scale, pk.ratio, pk.kinematics, pk.ferro,
-        method_code, x, h_in, vecs[0], vecs[1], vecs[2], vecs[3],
-        float(dt), int(substeps), x_out, h_out, f_out,
-    )
     if parallel is None:
         parallel = n >= PARALLEL_MIN_N
-    if parallel and n > 1:
+    parallel = parallel and n > 1
+    driver = _advance_parallel if parallel else _advance_serial
+    if driver not in _checked_cold:  # once per driver: a cold cache compiles it on this call
+        _checked_cold.add(driver)
+        cache.notice_if_cold((driver,))
+    args = (x, h_in, vecs[0], vecs[1], vecs[2], vecs[3], float(dt), int(substeps), x_out, h_out, f_out)
+    if parallel:
         nchunks = min(n, 4 * get_num_threads())
-        bad = _advance_parallel(nchunks, *args)
+        bad = _advance_parallel(nchunks, k, *args)
     else:
-        bad = _advance_serial(*args)
+        bad = _advance_serial(k, *args)
     if bad:
         raise np.linalg.LinAlgError("Singular matrix")
     return x_out, (h_out if ferro else None), f_out
@@ -286,10 +156,6 @@ def advance_arrays(
 
 def warmup() -> float:
     """Compile (or load from the cache) both drivers; returns the seconds it took."""
-    import time
-
-    from piezohyd_gym.physics.params import ActuatorParams
-
     t0 = time.perf_counter()
     plant = Plant(ActuatorParams())
     op = plant.operating_point(0.0, n=2)
@@ -301,67 +167,15 @@ def warmup() -> float:
     return time.perf_counter() - t0
 
 
-# ------------------------------------------------------------ cache keyed on the sources
-#: the modules whose constants and inlined definitions compile into these kernels (the
-#: per-actuator and the batch kernels' own modules among them: the drivers call them)
-CACHE_SOURCES = ("piezohyd_gym.physics.choices", "piezohyd_gym.physics.diaphragm", "piezohyd_gym.physics.compiled.actuator",
-                 "piezohyd_gym.physics.compiled.batch", "piezohyd_gym.physics.fluid", "piezohyd_gym.physics.integrators",
-                 "piezohyd_gym.physics.model", "piezohyd_gym.physics.seat", "piezohyd_gym.physics.compiled.vmath")
+def own_dispatchers() -> list:
+    """The cached dispatchers of the compiled core: the drivers', the per-actuator and the
+    batch kernels' (one cache tag: :func:`core_cache_tag`)."""
+    return cache.cached_dispatchers(sys.modules[__name__], actuator, batch)
 
 
-def source_tag(modules) -> str:
-    """sha256 of the source files of ``modules`` (module objects)."""
-    import hashlib
-
-    h = hashlib.sha256()
-    for m in modules:
-        with open(m.__file__, "rb") as fh:
-            h.update(fh.read())
-    return h.hexdigest()
+def core_cache_tag() -> str:
+    """The cache tag of the compiled core: this file and :data:`~.cache.CACHE_SOURCES`."""
+    return cache.core_tag(sys.modules[__name__])
 
 
-def key_cache_on_sources(dispatchers, tag: str) -> int:
-    """Add ``tag`` to the on-disk cache index key of each numba dispatcher in ``dispatchers``.
-
-    numba keys a cached function on its own file only (numba issue 6845), but these kernels
-    bake in constants read from other modules (the choice codes, the TR-BDF2 gamma, the state
-    scales, the seat's regime codes): an edit there would leave stale machine code in the
-    cache.  Returns how many dispatchers were keyed (a numba without ``_index_key``: 0)."""
-    n = 0
-    for d in dispatchers:
-        cache = getattr(d, "_cache", None)
-        key = getattr(cache, "_index_key", None)
-        if key is not None and getattr(cache, "_source_tag", None) != tag:
-            base = getattr(cache, "_base_index_key", key)
-            cache._base_index_key = base
-            cache._index_key = lambda sig, codegen, _key=base, _tag=tag: (_key(sig, codegen), _tag)
-            cache._source_tag = tag
-            n += 1
-    return n
-
-
-def _own_dispatchers(namespace=None):
-    """The cached numba dispatchers of ``namespace`` (default: this module's, the
-    per-actuator kernels' and the batch kernel's, which share one tag)."""
-    from numba.core.registry import CPUDispatcher
-
-    if namespace is None:
-        from piezohyd_gym.physics.compiled import actuator as fast_actuator
-        from piezohyd_gym.physics.compiled import batch as fast_batch
-
-        return _own_dispatchers(globals()) + _own_dispatchers(vars(fast_actuator)) + _own_dispatchers(vars(fast_batch))
-    return [v for v in namespace.values() if isinstance(v, CPUDispatcher) and getattr(v, "_cache", None) is not None]
-
-
-def _key_own_cache() -> None:
-    """Key the cache of the compiled core's dispatchers (:func:`_own_dispatchers`) on one
-    tag: this file and :data:`CACHE_SOURCES`."""
-    import importlib
-    import sys
-
-    mods = [sys.modules[__name__]] + [importlib.import_module(m) for m in CACHE_SOURCES]
-    key_cache_on_sources(_own_dispatchers(), source_tag(mods))
-
-
-
-_key_own_cache()
+cache.key_cache_on_sources(own_dispatchers(), core_cache_tag())

@@ -1,0 +1,108 @@
+"""numba's on-disk cache of the compiled kernels, keyed on every source compiled into them,
+and the one-line notice before a cold compile.
+
+numba keys a cached function on its own file only (numba issue 6845), but these kernels bake
+in constants read from other modules (the choice codes, the TR-BDF2 gamma, the state scales,
+the seat's regime codes, the layout's slots): an edit there would leave stale machine code in
+the cache.  :func:`key_cache_on_sources` adds the hash of those sources (:func:`source_tag`
+of :data:`CACHE_SOURCES` and the caller's own modules) to each dispatcher's index key.
+
+A cold cache means minutes of compiling on the first call: :func:`notice_if_cold` prints one
+line to stderr before it (once per process), where a dispatcher's cache index holds no entry
+for the present sources.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import sys
+from types import ModuleType
+from typing import Iterable
+
+from numba.core.registry import CPUDispatcher
+
+__all__ = ["CACHE_SOURCES", "source_tag", "key_cache_on_sources", "cached_dispatchers", "core_tag",
+           "is_cold", "notice_if_cold", "COMPILE_NOTICE"]
+
+#: the modules whose constants and inlined definitions compile into the physics kernels (the
+#: per-actuator and the batch kernels' own modules among them: the drivers call them)
+CACHE_SOURCES = ("piezohyd_gym.physics.choices", "piezohyd_gym.physics.diaphragm",
+                 "piezohyd_gym.physics.compiled.actuator", "piezohyd_gym.physics.compiled.batch",
+                 "piezohyd_gym.physics.compiled.layout", "piezohyd_gym.physics.fluid",
+                 "piezohyd_gym.physics.integrators", "piezohyd_gym.physics.model", "piezohyd_gym.physics.valve",
+                 "piezohyd_gym.physics.compiled.vmath")
+
+#: printed (stderr) before the first compile of a process that finds the cache cold
+COMPILE_NOTICE = ("piezohyd_gym: compiling the {what} (first run on this machine, ~{minutes} min; "
+                  "cached afterwards)")
+
+_noticed = False  # the notice was printed in this process
+
+
+def source_tag(modules: Iterable[ModuleType]) -> str:
+    """sha256 of the source files of ``modules`` (module objects)."""
+    h = hashlib.sha256()
+    for m in modules:
+        with open(m.__file__, "rb") as fh:
+            h.update(fh.read())
+    return h.hexdigest()
+
+
+def core_tag(*own: ModuleType) -> str:
+    """The tag of kernels compiled from the modules ``own`` and :data:`CACHE_SOURCES`."""
+    return source_tag([*own, *(importlib.import_module(m) for m in CACHE_SOURCES)])
+
+
+def key_cache_on_sources(dispatchers, tag: str) -> int:
+    """Add ``tag`` to the on-disk cache index key of each numba dispatcher in ``dispatchers``.
+
+    Returns how many dispatchers were keyed (a numba without ``_index_key``: 0)."""
+    n = 0
+    for d in dispatchers:
+        cache = getattr(d, "_cache", None)
+        key = getattr(cache, "_index_key", None)
+        if key is not None and getattr(cache, "_source_tag", None) != tag:
+            base = getattr(cache, "_base_index_key", key)
+            cache._base_index_key = base
+            cache._index_key = lambda sig, codegen, _key=base, _tag=tag: (_key(sig, codegen), _tag)
+            cache._source_tag = tag
+            n += 1
+    return n
+
+
+def cached_dispatchers(*modules: ModuleType) -> list:
+    """The numba dispatchers with an on-disk cache defined in ``modules``."""
+    return [v for m in modules for v in vars(m).values()
+            if isinstance(v, CPUDispatcher) and getattr(v, "_cache", None) is not None]
+
+
+def is_cold(dispatcher) -> bool:
+    """Whether the first call of ``dispatcher`` will compile: nothing compiled in this process
+    and its cache index holds no entry for its sources' tag (read from the index file: no
+    compile, no load).  A dispatcher without an index it can read counts as cold."""
+    if dispatcher.overloads:
+        return False
+    cache = getattr(dispatcher, "_cache", None)
+    cache_file = getattr(cache, "_cache_file", None)
+    load = getattr(cache_file, "_load_index", None)
+    if load is None:  # pragma: no cover - a numba without this internal: say nothing
+        return False
+    try:
+        index = load()
+    except Exception:  # pragma: no cover - an unreadable index: numba recompiles
+        return True
+    tag = getattr(cache, "_source_tag", None)
+    return not any(tag is None or (isinstance(k, tuple) and k[-1] == tag) for k in index)
+
+
+def notice_if_cold(dispatchers, what: str = "physics kernels", minutes: int = 2) -> bool:
+    """Print :data:`COMPILE_NOTICE` to stderr if any of ``dispatchers`` is cold (:func:`is_cold`),
+    once per process.  Pass the entry points about to be called (an inlined helper is never
+    compiled on its own: its index stays empty).  Returns whether it printed."""
+    global _noticed
+    if _noticed or not any(is_cold(d) for d in dispatchers):
+        return False
+    _noticed = True
+    print(COMPILE_NOTICE.format(what=what, minutes=minutes), file=sys.stderr, flush=True)
+    return True
