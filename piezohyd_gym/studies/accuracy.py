@@ -15,7 +15,7 @@ Cases:
   integrated with ``h = 1 ms / m``;
 * ``pulse_500hz``: a 500 Hz pulse train 200 V <-> 800 V, duty 0.5, sampled at the
   environment's control step (20 us), integrated with ``h = 20 us / m``, 10 ms;
-* ``contact``: the valve seat (:mod:`~piezohyd_gym.physics.seat`) at ``P0 = 0`` and
+* ``contact``: the valve seat (:mod:`~piezohyd_gym.physics.valve`) at ``P0 = 0`` and
   690 kPa: a 500 Hz pulse train between 500 V (open) and 900 V (seated) and a held-closed
   segment, slew-limited as the environment does (140 V per 20 us step), TR-BDF2 at the
   env's ``h = 10 us`` for several ``contact_refinement`` / ``jacobian_band_m``.  The
@@ -41,7 +41,7 @@ from piezohyd_gym.physics.core import advance, initial_state, stack_force
 from piezohyd_gym.physics.integrators import METHODS, state_scale
 from piezohyd_gym.physics.model import V2, X2, rhs_jac
 from piezohyd_gym.physics.model import get_plant
-from piezohyd_gym.physics.seat import SeatParams
+from piezohyd_gym.physics.valve import SeatParams
 
 __all__ = ["reference_run", "integrator_run", "case_voltage", "accuracy_study", "ENV_DT", "CASES",
            "contact_reference_run", "contact_integrator_run", "contact_metrics", "contact_case", "contact_voltage",
@@ -165,7 +165,7 @@ def contact_voltage(quick: bool = False) -> np.ndarray:
 
 
 def opening(gap_m: np.ndarray, jet_diameter_m: float = SeatParams().jet_diameter_m) -> np.ndarray:
-    """Jet opening ``clip(4 gap / d, 0, 1)`` (curtain over orifice area, envs/valve.py)."""
+    """Jet opening ``clip(4 gap / d, 0, 1)`` (curtain over orifice area, physics/valve.py)."""
     return np.clip(4.0 * np.asarray(gap_m) / jet_diameter_m, 0.0, 1.0)
 
 
@@ -456,7 +456,7 @@ def _contact_lines(entry: dict) -> list[str]:
     lines += [f"Bold: the defaults (h = {entry['sample_dt_s'] / sub0 * 1e6:g} us, SeatParams() refinement "
               f"{SeatParams().contact_refinement}, band {SeatParams().jacobian_band_m * 1e6:g} um, one-step try). "
               "One-step try: a row in contact, or free and receding, first takes its substep as one step and keeps "
-              "it if it ends on the same piece of the contact law (`physics/seat.py`); 'no': every substep that "
+              "it if it ends on the same piece of the contact law (`physics/valve.py`); 'no': every substep that "
               "starts at the seat refined (round 3). 'closing' / 'release': "
               f"the {EDGE_WINDOW + 3} samples from a rising / falling voltage edge on; 'steady': the rest. "
               "'diverged': non-finite or off by more than 1 mm (reported, not raised).", ""]
