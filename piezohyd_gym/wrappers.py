@@ -64,7 +64,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import VectorActionWrapper, VectorEnv
 
-from piezohyd_gym.envs.functional import EnvConfig, validate_actions
+from piezohyd_gym.envs.config import EnvConfig
+from piezohyd_gym.envs.functional import validate_actions
 
 __all__ = [
     "AbsoluteVoltage",

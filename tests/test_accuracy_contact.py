@@ -28,12 +28,14 @@ def _runs(entry):
     return {r["contact_refinement"]: r for r in entry["ambients"][f"{P0:g}"]["runs"] if r["coarse_try"]}
 
 
+@pytest.mark.slow
 def test_contact_drive_seats_and_unseats():
     v = accuracy.contact_voltage(quick=True)
     assert np.max(np.abs(np.diff(v, prepend=0.0))) <= accuracy.SLEW_V + 1e-9  # slew-limited like the env
     assert set(np.unique(v)) >= {accuracy.CONTACT_OPEN_V, accuracy.CONTACT_SEATED_V}
 
 
+@pytest.mark.slow
 def test_env_step_error_with_contact_within_bound(quick_entry):
     """Measured (quick drive, 690 kPa, h = 10 us, refinement 16, band 5 um, one-step try):
     opening RMS 0.00074 (0.00096 refining every substep at the seat), opening max 0.0049,
@@ -49,6 +51,7 @@ def test_env_step_error_with_contact_within_bound(quick_entry):
     assert d["max_penetration_m"] == pytest.approx(amb["reference_max_penetration_m"], abs=0.1e-6)
 
 
+@pytest.mark.slow
 def test_no_refinement_is_reported_worse_not_raised(quick_entry):
     runs = _runs(quick_entry)
     r1, d = runs[1], runs[SeatParams().contact_refinement]
@@ -59,6 +62,7 @@ def test_no_refinement_is_reported_worse_not_raised(quick_entry):
     json.dumps(quick_entry, allow_nan=False)  # None, not NaN: the report stays valid JSON
 
 
+@pytest.mark.slow
 def test_cases_subset_merges_into_existing_report(tmp_path, monkeypatch, quick_entry):
     prev = json.loads(REPO_RESULTS.read_text())
     kept = {"pulse_500hz": prev["cases"]["pulse_500hz"]}

@@ -15,7 +15,7 @@ from piezohyd_gym.agents.rl.action_modes import ABSOLUTE_VOLTAGE, env_wrapper_fr
 from piezohyd_gym.agents.rl.zoo_config import config_from_mapping, vector_env_wrapper  # noqa: E402
 from piezohyd_gym.agents.evaluation.rollout import make_eval_env, rollout  # noqa: E402
 from piezohyd_gym.agents.rl.models import load_sb3_controller  # noqa: E402
-from piezohyd_gym.envs.functional import observation_names  # noqa: E402
+from piezohyd_gym.envs.config import observation_names  # noqa: E402
 from piezohyd_gym.package_data import shipped_models_dir  # noqa: E402
 from piezohyd_gym.wrappers import AbsoluteVoltageVector  # noqa: E402
 

@@ -95,6 +95,7 @@ def _slug_row(study, name, mass_g, length_mm):
                 if r["added_mass_g"] == pytest.approx(mass_g) and r["orifice_length_mm"] == pytest.approx(length_mm))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["calibrated", "paper"])
 @pytest.mark.parametrize("mass_g", [0.0, 1.0])
 @pytest.mark.parametrize("length_mm", [0.0, 2.0, 4.0, 7.0])
@@ -111,6 +112,7 @@ def test_plant_resonance_matches_the_lumped_estimate(slug_study, name, mass_g, l
         assert r["plant"]["resonances"][1]["hz"] == pytest.approx(r["estimate"]["resonances"][1]["hz"], rel=0.02)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name, band_hz", [("calibrated", (1000.0, 2200.0)), ("paper", (450.0, 1000.0))])
 def test_nozzle_oil_puts_a_mode_below_the_membranes(slug_study, name, band_hz):
     no = _slug_row(slug_study, name, 0.0, 0.0)["plant"]
@@ -135,6 +137,7 @@ def test_nozzle_oil_puts_a_mode_below_the_membranes(slug_study, name, band_hz):
     assert cal4["gain_1khz_db"] > 2.0  # the pulse band's top end is lifted (-0.7 dB without the slug)
 
 
+@pytest.mark.slow
 def test_simulated_sines_confirm_the_slug_resonance(slug_study):
     """The nonlinear 7-state plant, driven from rest by 10 V sines at 0.9 / 1 / 1.1 times the
     linearised first resonance (4 mm): its gains are the linearisation's (measured within

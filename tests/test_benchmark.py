@@ -151,6 +151,7 @@ def test_benchmark_loads_sb3_models_with_vecnormalize_and_plots_curves(tmp_path)
     assert "PPO: 2 seeds" in (tmp_path / "results" / "benchmark" / "benchmark.md").read_text()
 
 
+@pytest.mark.slow
 def test_benchmark_cli_quick(tmp_path, capsys):
     """``piezohyd benchmark --quick --no-models``: the classical controllers only."""
     res = tmp_path / "res"
@@ -172,6 +173,7 @@ def test_atomic_write_keeps_the_old_file_on_error(tmp_path):
     assert p.read_text() == "old\n" and [q.name for q in tmp_path.iterdir()] == ["x.csv"]
 
 
+@pytest.mark.slow
 def test_benchmark_cli_retrain_is_wired(tmp_path):
     """``--retrain`` trains (here: one tiny PPO run) into --models, then benchmarks it."""
     pytest.importorskip("stable_baselines3")
@@ -187,6 +189,7 @@ def test_benchmark_cli_retrain_is_wired(tmp_path):
     assert "--retrain" not in md and "PPO: 1 seed" in md
 
 
+@pytest.mark.slow
 def test_benchmark_set_is_replaced_as_one_set(tmp_path, monkeypatch):
     """An exception between two files leaves the old set intact and no temporary files."""
     import piezohyd_gym.agents.benchmark.report as bm
@@ -250,9 +253,10 @@ def test_sb3_predictions_run_on_one_torch_thread(tmp_path):
     assert torch.get_num_threads() == 2
 
 
+@pytest.mark.slow
 def test_settled_metrics_and_seed_statistics_in_the_tables(tmp_path):
     from piezohyd_gym.agents.controllers import FeedforwardPI
-    from piezohyd_gym.envs.functional import EnvConfig
+    from piezohyd_gym.envs.config import EnvConfig
 
     ff = FeedforwardPI.from_env_config(EnvConfig(max_episode_steps=200))
     ctrls = {"feedforward_pi": ff, "hold_s0": ConstantVoltage(440.0), "hold_s1": ConstantVoltage(470.0)}
@@ -291,6 +295,7 @@ def test_a_stored_oracle_run_for_other_episodes_is_left_out_with_a_warning(tmp_p
     assert [r["controller"] for r in res.rows] == ["hold_0V"]
 
 
+@pytest.mark.slow
 def test_seed_statistics_group_any_number_of_seeds_and_warn_per_model(tmp_path, capsys):
     """5 PPO and 3 SAC seeds (copies of the shipped models under other seed names): one group
     per algorithm with every seed's score; one warning line per model whose env record is

@@ -129,6 +129,7 @@ def test_ctrl_c_prints_one_line_and_exits_130(monkeypatch, capsys):
                    "(results are written as one set at the end): rerun the same command"]
 
 
+@pytest.mark.slow
 def test_a_run_leaves_the_clone_clean(tmp_path, monkeypatch, capsys):
     """From the project folder, a run into a folder of its own changes nothing git sees."""
     if shutil.which("git") is None or not (REPO / ".git").exists():

@@ -55,6 +55,7 @@ def test_fake_tables_keep_the_free_strokes(table):
     assert np.ptp(fakes["flat amplification"].amplification) == pytest.approx(0.0, abs=1e-9)
 
 
+@pytest.mark.slow
 def test_leave_one_out_runs_and_its_numbers_are_written(tmp_path):
     out = calibration_check(tmp_path, tables=("Table 2",), variants=("1 free (paper moduli)",),
                             predict="quasi_static", jacobian=False, profiles=False, stack_loo=False, air_shares=False,
@@ -72,6 +73,7 @@ def test_leave_one_out_runs_and_its_numbers_are_written(tmp_path):
     assert not list(tmp_path.glob("*.tmp"))
 
 
+@pytest.mark.slow
 def test_a_fake_table_fails_where_table2_passes(stacked, table):
     """Two free coordinates (volume, mu1/mu2 scale) fit Table 2 but not a flat amplification."""
     real = fit_hydraulics(stacked, table, free=(0, 1))

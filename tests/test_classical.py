@@ -11,7 +11,7 @@ import piezohyd_gym  # noqa: F401
 import piezohyd_gym.agents.controllers as ctl
 from piezohyd_gym.agents.evaluation.protocol import Controller
 from piezohyd_gym.agents.controllers import NOMINAL_AMBIENT_PA
-from piezohyd_gym.envs.functional import EnvConfig
+from piezohyd_gym.envs.config import EnvConfig
 from piezohyd_gym.envs.targets import PulseTrain, pulse_train_samples
 
 

@@ -35,7 +35,7 @@ def test_feedforward_tracks_slow_target_on_nominal_plant(cls, bound):
 
 
 def test_design_is_derived_from_the_linear_model():
-    from piezohyd_gym.envs.functional import EnvConfig
+    from piezohyd_gym.envs.config import EnvConfig
 
     cfg = EnvConfig()
     d = LinearFeedforward(cfg).design
@@ -51,7 +51,7 @@ def test_design_is_derived_from_the_linear_model():
 
 
 def test_controllers_satisfy_the_protocol_batched():
-    from piezohyd_gym.envs.functional import EnvConfig
+    from piezohyd_gym.envs.config import EnvConfig
 
     cfg = EnvConfig()
     for ctrl in (LinearFeedforward(cfg), FeedforwardPI(cfg)):
@@ -64,7 +64,7 @@ def test_controllers_satisfy_the_protocol_batched():
 
 
 def test_pi_integrator_resets_on_episode_start():
-    from piezohyd_gym.envs.functional import EnvConfig
+    from piezohyd_gym.envs.config import EnvConfig
 
     ctrl = FeedforwardPI(EnvConfig())
     obs = np.zeros((2, 17), np.float32)
@@ -80,7 +80,7 @@ def test_pi_integrator_resets_on_episode_start():
 
 def test_pi_integrator_holds_while_the_increment_saturates():
     """Anti-windup: during the approach from 0 V (command beyond one step) nothing integrates."""
-    from piezohyd_gym.envs.functional import EnvConfig
+    from piezohyd_gym.envs.config import EnvConfig
 
     ctrl = FeedforwardPI(EnvConfig())
     obs = np.zeros((1, 17), np.float32)

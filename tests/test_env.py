@@ -12,7 +12,7 @@ import pytest
 
 import piezohyd_gym  # noqa: F401  (registers the env)
 from piezohyd_gym.envs import PiezoHydraulicEnv, PiezoHydraulicVectorEnv
-from piezohyd_gym.envs.functional import VIOLATIONS
+from piezohyd_gym.envs.config import VIOLATIONS
 
 SHORT = dict(max_episode_steps=30)
 

@@ -9,7 +9,7 @@ from gymnasium.utils import seeding
 
 from piezohyd_gym.envs import PiezoHydraulicEnv, PiezoHydraulicVectorEnv
 from piezohyd_gym.envs import functional as F
-from piezohyd_gym.envs.config import EnvConfig
+from piezohyd_gym.envs.config import INFO_KEYS, EnvConfig
 
 
 def _arrays(state: F.EnvState) -> dict[str, np.ndarray]:
@@ -123,13 +123,13 @@ def test_funcenv_binding():
     r = fe.reward(s, np.zeros((2, 1)), s2)
     assert r.shape == (2,) and np.all(np.isfinite(r))
     assert fe.terminal(s2).tolist() == [False, False]
-    assert set(fe.transition_info(s, None, s2)) == set(F.INFO_KEYS)
+    assert set(fe.transition_info(s, None, s2)) == set(INFO_KEYS)
     with pytest.raises(ValueError, match="rng must hold 2 generators"):
         fe.initial([np.random.default_rng(0)])
 
 
 def test_old_import_names_still_work():
-    from piezohyd_gym.envs.functional import DISPLACEMENT_SCALE_M, EnvConfig as C, observation_bounds, observation_names
+    from piezohyd_gym.envs.config import DISPLACEMENT_SCALE_M, EnvConfig as C, observation_bounds, observation_names
 
     from piezohyd_gym.envs import config
 

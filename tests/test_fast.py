@@ -201,6 +201,7 @@ def test_outputs_are_fresh_arrays_and_inputs_untouched():
     assert s1.x.shape == (3, 6) and s1.hysterons.shape == h0.shape and s1.force_n.shape == (3,)
 
 
+@pytest.mark.slow
 def test_parallel_driver_matches_serial():
     """The threaded driver, forced with ``parallel=True`` on a small batch (independent of
     ``PIEZOHYD_PARALLEL_MIN_N``, which the README suggests raising on loaded machines),
@@ -336,6 +337,7 @@ def test_numba_caches_are_keyed_on_every_source_compiled_in():
     assert d._cache._index_key(sig, d.targetctx.codegen()) == key
 
 
+@pytest.mark.slow
 def test_a_cold_cache_is_told_from_the_index_without_compiling(tmp_path):
     """is_cold reads the dispatcher's cache index: cold before the first compile, warm in a
     later process on the filled cache with the same source tag, cold again with another tag

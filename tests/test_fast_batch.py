@@ -195,6 +195,7 @@ def _pivot_rows(plant, op, x, h_sub):
     return out
 
 
+@pytest.mark.slow
 def test_lanes_whose_pivots_swap_elsewhere_take_the_per_actuator_kernel():
     """At a 10x longer step getf2 also swaps rows in columns 1-3, which the batch kernel's
     inline factorisation does not do: those lanes must still get the per-actuator numbers."""
@@ -227,6 +228,7 @@ def test_nan_row_stays_in_its_lane():
     assert np.isnan(outs[1][0][5]).any() and np.isfinite(np.delete(outs[1][0], 5, axis=0)).all()
 
 
+@pytest.mark.slow
 def test_through_advance_against_numpy_reference():
     """core.advance with the numba backend (the batch kernel for N >= MIN_BATCH) against the
     NumPy reference, 1e-9 relative to the state scale, with the seat and variation."""

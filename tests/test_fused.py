@@ -14,6 +14,7 @@ import pytest
 pytest.importorskip("numba")
 
 from piezohyd_gym.envs import functional as F  # noqa: E402
+from piezohyd_gym.envs.config import EnvConfig  # noqa: E402
 from piezohyd_gym.envs.compiled import stepper as fused
 from piezohyd_gym.envs.piezo_env import PiezoHydraulicEnv  # noqa: E402
 from piezohyd_gym.envs.vector_env import PiezoHydraulicVectorEnv  # noqa: E402
@@ -171,7 +172,7 @@ def _nan_state(params):
 def test_fused_non_finite_rows(stack):
     """Rows with a non-finite state: the same NaN/inf handling (observation 0 and flagged,
     reward at its lower bound, non_finite) on both paths; the finite rows unaffected."""
-    cfg = F.EnvConfig.from_kwargs(_kwargs(stack, "terminations"))
+    cfg = EnvConfig.from_kwargs(_kwargs(stack, "terminations"))
     p = F.make_params(cfg, 4)
     s = _nan_state(p)
     a = np.array([0.3, -0.2, 1.0, 0.5])
@@ -191,7 +192,7 @@ def test_fused_non_finite_rows(stack):
 
 
 def test_fused_undo_restores_the_state():
-    p = F.make_params(F.EnvConfig(), 3)
+    p = F.make_params(EnvConfig(), 3)
     s = F.initial([np.random.default_rng(i) for i in range(3)], p)
     st = fused.FusedStepper(p)
     st.load(s)
@@ -209,7 +210,7 @@ def test_fused_against_numpy_backend(stack, monkeypatch):
     """The fused step on numba against the functional step on the NumPy physics (1e-9)."""
     kw = _kwargs(stack, "terminations")
     kw["max_episode_steps"] = 200
-    cfg = F.EnvConfig.from_kwargs(kw)
+    cfg = EnvConfig.from_kwargs(kw)
     p = F.make_params(cfg, 3)
     s = F.initial([np.random.default_rng(i) for i in range(3)], p)
     fst = fused.FusedStepper(p)
@@ -252,6 +253,7 @@ def test_kernel_cache_is_keyed_on_the_physics_sources():
         assert key[-1] == h.hexdigest()
 
 
+@pytest.mark.slow
 def test_fused_threaded_driver_matches_serial(monkeypatch):
     """The prange driver (unequal chunks) gives the serial driver's bits."""
     from numba import get_num_threads
@@ -259,7 +261,7 @@ def test_fused_threaded_driver_matches_serial(monkeypatch):
     from piezohyd_gym.physics.compiled import driver as fast_mod
 
     n = 4 * get_num_threads() + 37
-    p = F.make_params(F.EnvConfig.from_kwargs(_kwargs("ferroelectric", "terminations")), n)
+    p = F.make_params(EnvConfig.from_kwargs(_kwargs("ferroelectric", "terminations")), n)
     s = F.initial([np.random.default_rng(i) for i in range(n)], p)
     serial, threaded = fused.FusedStepper(p), fused.FusedStepper(p)
     serial.load(s)

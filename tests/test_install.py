@@ -65,6 +65,7 @@ def _snapshot(root: Path) -> dict[str, tuple[int, int]]:
     return out
 
 
+@pytest.mark.slow
 def test_commands_write_only_under_the_working_directory(tmp_path, monkeypatch):
     """reproduce, benchmark and train with default paths write under ./results and ./runs only."""
     pytest.importorskip("stable_baselines3")
@@ -83,6 +84,7 @@ def test_commands_write_only_under_the_working_directory(tmp_path, monkeypatch):
     assert not (tmp_path / "results" / "benchmark").exists()  # a quick run never replaces full results
 
 
+@pytest.mark.slow
 def test_rl_commands_without_the_rl_extra_say_so_and_exit_2(tmp_path):
     """With stable_baselines3 unimportable, ``piezohyd train`` prints one line and exits 2."""
     code = (
@@ -101,6 +103,7 @@ def test_rl_commands_without_the_rl_extra_say_so_and_exit_2(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_benchmark_of_classical_controllers_needs_no_rl_extra(tmp_path):
     code = (
         "import sys; sys.modules['stable_baselines3'] = None\n"

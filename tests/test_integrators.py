@@ -18,6 +18,7 @@ def pulse_case():
     return v, dt, reference_run(v, dt)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "method, expected_order, err_at_env_step",
     [("trbdf2", 2.0, 0.01), ("ros2", 2.0, None), ("crank_nicolson", 2.0, None), ("backward_euler", 1.0, None)],

@@ -6,7 +6,6 @@ import ast
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 #: module name -> source folder (the package-dir mapping of pyproject.toml)

@@ -316,6 +316,7 @@ def test_short_slug_is_the_algebraic_nozzle(numpy_backend):
     assert errs[1] / errs[0] == pytest.approx(10.0, rel=0.1)  # first order in L
 
 
+@pytest.mark.slow
 def test_slow_drive_settles_to_the_same_state(numpy_backend):
     """Pressures, displacements and the force keep their meaning: after a smooth 10 ms ramp to
     800 V and a 20 ms hold the slug plant sits where the algebraic one does, having moved the
@@ -455,6 +456,7 @@ def slug_pulse_reference():
     return v, dt, reference_run(v, dt, params=SLUG)
 
 
+@pytest.mark.slow
 def test_trbdf2_at_the_env_step_against_radau(slug_pulse_reference, numpy_backend):
     """TR-BDF2 with the slug, against piecewise Radau (rtol 1e-10; rtol 1e-8 moves it by 2e-9).
 

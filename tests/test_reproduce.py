@@ -20,12 +20,14 @@ def out(tmp_path_factory):
     return d
 
 
+@pytest.mark.slow
 def test_every_file_is_written(out):
     for name in FILES:
         assert (out / name).stat().st_size > 0, name
     assert not list(out.glob("*.tmp"))
 
 
+@pytest.mark.slow
 def test_snap_through_and_ogden_landmarks(out):
     og = json.loads((out / "reproduce.json").read_text())["ogden"]
     assert og["lambda_max"] == pytest.approx(1.394, abs=2e-3) and og["p_max_pa"] == pytest.approx(420.7e3, rel=2e-3)
@@ -33,6 +35,7 @@ def test_snap_through_and_ogden_landmarks(out):
     assert og["sweep_lambda_before_snap"] < 1.5 < 1.8 < og["sweep_lambda_final"]  # the simulated snap
 
 
+@pytest.mark.slow
 def test_table2_and_small_signal_checks(out):
     d = json.loads((out / "reproduce.json").read_text())
     for row in d["table2"]:  # coarse dt in quick mode: 5 % still holds

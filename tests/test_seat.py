@@ -104,6 +104,7 @@ def test_rest_state_with_a_seat_is_an_equilibrium():
     assert op.x2_rest_m[1] != plant.operating_point(690e3, n=1).x2_rest_m[0]  # the supply force moved it
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("coarse", [True, False])
 @pytest.mark.parametrize("stack", ["ferroelectric", "linear"])
 def test_numba_matches_numpy_through_contact_episodes(stack, coarse):
@@ -138,6 +139,7 @@ def test_contact_regime_pieces():
     assert np.array_equal(fc > 0, (reg == st.RAMP) | (reg == st.FULL))
 
 
+@pytest.mark.slow
 def test_coarse_step_in_contact_is_both_kept_and_refused_and_close_to_refined():
     """Through seat/unseat episodes the one-step try of a seated row is kept (held closed)
     and refused (release, ramp crossings); the result (receding rows' tries included)
@@ -217,6 +219,7 @@ def _count_row_steps(monkeypatch):
     return counts
 
 
+@pytest.mark.slow
 def test_the_one_step_try_is_taken_and_saves_the_refined_steps(monkeypatch):
     """core.advance's own decisions, counted: with coarse_try a row held on the seat takes one
     integrator step per substep, without it contact_refinement (16) finer ones."""
@@ -241,6 +244,7 @@ def seat_gap(op, x):
     return op.variation.seat_gap_m - (x[:, X2] - op.x2_rest_m)
 
 
+@pytest.mark.slow
 def test_a_non_finite_try_is_refused_and_the_refined_steps_taken(monkeypatch):
     """contact_regime reads NaN as FREE, so a receding free row's try that ends NaN would
     pass the regime check: it must fall back to the finer steps (here: the try is forced to

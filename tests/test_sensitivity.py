@@ -9,6 +9,7 @@ from piezohyd_gym.envs.randomization import preset
 from piezohyd_gym.studies import sensitivity as sens
 
 
+@pytest.mark.slow
 def test_each_parameter_at_both_ends_alone():
     out = sens.sensitivity(episodes=2, max_episode_steps=150)
     specs = preset("robust")
@@ -23,6 +24,7 @@ def test_each_parameter_at_both_ends_alone():
     assert md.count("| `") == len(out["rows"]) and "Regenerate: `cmd`" in md
 
 
+@pytest.mark.slow
 def test_the_command_writes_json_and_markdown(tmp_path, monkeypatch):
     real = sens.sensitivity
     monkeypatch.setattr(sens, "sensitivity", lambda c, e, p: real(c, e, p, max_episode_steps=120))

@@ -159,6 +159,7 @@ class _StopAt(BaseCallback):
         return True
 
 
+@pytest.mark.slow
 def test_interrupted_training_resumes_from_checkpoint(tmp_path):
     cfg = _cfg(tmp_path, PPO_TINY)
     a = _args(tmp_path, cfg, total_timesteps=4096)
@@ -261,7 +262,7 @@ def test_env_kwarg_values_are_read_like_python(text, expected):
 
 def test_env_kwarg_errors_name_the_keyword(capsys):
     from piezohyd_gym.agents.rl.train import EnvKwargError, check_env_kwargs, parse_env_kwarg
-    from piezohyd_gym.envs.functional import EnvConfig
+    from piezohyd_gym.envs.config import EnvConfig
 
     with pytest.raises(ValueError) as e:
         parse_env_kwarg("ambient_pressure")

@@ -167,6 +167,7 @@ def test_an_enqueued_trial_that_was_skipped_is_queued_again(space_dir):
     assert [t.system_attrs["fixed_params"] for t in waiting] == [{"n_epochs": 3}]
 
 
+@pytest.mark.slow
 def test_enqueued_trials_run_first_once_and_keys_left_out_are_sampled(space_dir):
     (space_dir / "search.yml").write_text(
         SEARCH + "enqueue:\n  - {learning_rate: 3.0e-4, n_epochs: 2, clip_range: 0.2}\n  - {n_epochs: 3}\n",
@@ -216,6 +217,7 @@ def test_claim_rules_earlier_trials_win(tmp_path):
 
 
 # --------------------------------------------------------------------------- search
+@pytest.mark.slow
 def test_two_workers_finish_n_trials_and_the_best_config_trains(space_dir):
     from piezohyd_gym.cli.main import main
 
@@ -272,6 +274,7 @@ def test_a_pruned_trial_stops_early(space_dir):
     assert "at least 2 complete trials" in out["importances_note"]
 
 
+@pytest.mark.slow
 def test_killed_worker_leaves_the_study_consistent_and_a_rerun_resumes_it(space_dir):
     # no pruner: this test is about the kill and the resume; with the median pruner the retry may
     # legitimately be pruned when the rerun's other trial reports first (seen once in CI)
@@ -315,6 +318,7 @@ def _seeds_argv(d: Path, seeds: str, *extra: str) -> list[str]:
             "--heartbeat", "1", *extra]
 
 
+@pytest.mark.slow
 def test_seeds_are_claimed_exclusively_by_two_workers(space_dir, monkeypatch):
     from piezohyd_gym.cli.main import main
 
@@ -337,6 +341,7 @@ class _Stop(Exception):
     pass
 
 
+@pytest.mark.slow
 @pytest.mark.filterwarnings("ignore:Heartbeat of storage is supposed to be used with Study.optimize")
 def test_a_dead_workers_seed_is_reclaimed_and_resumes_from_its_checkpoint(space_dir, monkeypatch):
     """A seed whose worker died (heartbeat stopped) is queued again and resumes in its own run folder."""
@@ -414,6 +419,7 @@ def _reports(path: Path) -> dict[int, float]:
         return {int(r["timesteps"]): float(r["rmse_settled"]) for r in csv.DictReader(f)}
 
 
+@pytest.mark.slow
 def test_trial_seeds_value_is_the_mean_of_seeds_that_train_as_they_would_alone(space_dir):
     import statistics
 
@@ -445,6 +451,7 @@ def test_trial_seeds_value_is_the_mean_of_seeds_that_train_as_they_would_alone(s
     assert t1.value == v1 and "seed_values" not in t1.user_attrs
 
 
+@pytest.mark.slow
 def test_trial_seeds_prune_on_their_mean_and_a_study_keeps_its_number_of_seeds(space_dir, capsys):
     import statistics
 
@@ -483,6 +490,7 @@ def test_trial_seeds_prune_on_their_mean_and_a_study_keeps_its_number_of_seeds(s
         workers.check_study_attrs(old, {"kind": "tune", "trial_seeds": 2}, older={"trial_seeds": 1})
 
 
+@pytest.mark.slow
 def test_a_killed_trial_of_two_seeds_resumes_each_seed_from_its_checkpoint(space_dir):
     spec = _spec(space_dir, n_trials=1, total_timesteps=1024, n_evaluations=4, pruner="none", trial_seeds=2)
     proc = workers.mp_context().Process(target=hpo.tune_worker, args=(spec,))
@@ -586,6 +594,7 @@ class _Terminal:
         return getattr(self.buf, name)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("jobs", ["1", "2"])
 def test_the_progress_bar_over_the_trials_does_not_get_in_the_way(space_dir, monkeypatch, jobs):
     from piezohyd_gym.cli.main import main

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import piezohyd_gym  # noqa: F401  (registers the env)
-from piezohyd_gym.envs.functional import EnvConfig, observation_names
+from piezohyd_gym.envs.config import EnvConfig, observation_names
 from piezohyd_gym.wrappers import AbsoluteVoltage, AbsoluteVoltageVector, absolute_voltage_to_increment
 
 KW = {"max_episode_steps": 30}

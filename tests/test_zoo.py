@@ -31,6 +31,7 @@ def _zoo(module: str, *args: str, cwd) -> str:
     return out.stdout
 
 
+@pytest.mark.slow
 def test_rl_zoo3_trains_with_the_shipped_config_and_the_model_runs_wrapped(tmp_path):
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize

@@ -14,7 +14,7 @@ from piezohyd_gym.agents.evaluation.metrics import SETTLE_TIME_S
 from piezohyd_gym.agents.evaluation.rollout import rollout
 from piezohyd_gym.agents.evaluation.stats import window_rmse
 from piezohyd_gym.agents.rl.models import load_sb3_controller
-from piezohyd_gym.envs.functional import EnvConfig
+from piezohyd_gym.envs.config import EnvConfig
 
 __all__ = ["settle_steps", "settled_rmse", "evaluate_model"]
 

@@ -38,6 +38,11 @@ Time convention: the target sequence of an episode is sampled at ``t_k = k dt``;
 at ``t_k`` and advances to ``t_{k+1}``; the reward compares the opening at ``t_{k+1}``
 with target sample ``k + 1``, which the previous observation showed as its first preview
 sample.
+
+(Over 500 lines on purpose: this module is the env's one code path -- params, state, reset,
+transition, observation, reward, info -- as Gymnasium's ``FuncEnv`` keeps a functional env's
+functions together; the pieces that stand alone live beside it: ``config`` (keywords),
+``targets`` (pulse trains), ``randomization`` (plant variation), ``compiled`` (the fused step).)
 """
 
 from __future__ import annotations
@@ -51,48 +56,24 @@ from gymnasium.experimental.functional import FuncEnv
 from gymnasium.vector.utils import batch_space
 
 from piezohyd_gym.checks import require_finite
-from piezohyd_gym.physics import diaphragm as dia
 from piezohyd_gym.physics.core import CoreState, advance, initial_state
 from piezohyd_gym.physics.bounds import STATE_BOUNDS, displacement_at_stretch
 from piezohyd_gym.physics.model import P1, P2, X1, X2, OperatingPoint, Plant, get_plant
 from piezohyd_gym.physics.variation import VARIED, Variation, check_value
 from piezohyd_gym.envs import targets as tg
-from piezohyd_gym.envs.config import (  # noqa: F401  (re-exported: the names used to live here)
+from piezohyd_gym.envs.config import (
     AMBIENT_SCALE_PA,
-    DEFAULT_DT,
-    DEFAULT_MAX_EPISODE_STEPS,
-    DEFAULT_METHOD,
-    DEFAULT_SUBSTEPS,
     DISPLACEMENT_SCALE_M,
-    INFO_KEYS,
-    PHYSICAL_OBS_BOUND,
     PRESSURE_SCALE_PA,
-    RESET_INFO_KEYS,
     RESET_OPTIONS,
     VIOLATIONS,
     EnvConfig,
     check_ambient,
     observation_bounds,
-    observation_names,
 )
 from piezohyd_gym.physics.valve import SeatParams, valve_opening
 
 __all__ = [
-    # re-exported from .config
-    "DEFAULT_DT",
-    "DEFAULT_SUBSTEPS",
-    "DEFAULT_MAX_EPISODE_STEPS",
-    "DEFAULT_METHOD",
-    "DISPLACEMENT_SCALE_M",
-    "PRESSURE_SCALE_PA",
-    "AMBIENT_SCALE_PA",
-    "PHYSICAL_OBS_BOUND",
-    "VIOLATIONS",
-    "INFO_KEYS",
-    "RESET_INFO_KEYS",
-    "EnvConfig",
-    "observation_names",
-    "observation_bounds",
     # pure pieces
     "validate_actions",
     "action_to_voltage",

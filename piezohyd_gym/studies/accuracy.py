@@ -9,6 +9,9 @@ Jacobian, so no kink of the forcing falls inside one of its steps.
 Metric: relative RMS error of the diaphragm displacement,
 ``rms(x2 - x2_ref) / rms(x2_ref - x2_rest)``, over the whole run.
 
+(Over 500 lines on purpose: one study -- its cases, the piecewise-Radau reference of the contact
+case with its event detection, and the report they write -- whose pieces are used nowhere else.)
+
 Cases:
 
 * ``sine_1hz``: one period of ``1000 V (1 - cos 2 pi t)/2``, voltage sampled every 1 ms,

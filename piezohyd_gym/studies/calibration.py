@@ -20,6 +20,10 @@ The paper's own form (free sphere, constant bulk modulus) is fitted the same way
 the volume and the bias free, for comparison.  Finally every fitted set is checked by the
 *dynamic* simulation of the 1 Hz sinusoid (:func:`~piezohyd_gym.simulate`), and those
 numbers -- not the quasi-static ones -- go into the table.
+
+(Over 500 lines on purpose: the fit, its falsifiability check (leave-one-out, fake tables,
+identifiability: ``piezohyd calibrate --check``) and their reports share the quasi-static
+model defined here; the check is only meaningful beside the fit it checks.)
 """
 
 from __future__ import annotations
@@ -36,7 +40,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares, minimize
 
-from piezohyd_gym.physics.model import load_params
+from piezohyd_gym.physics.model import Plant, load_params
 from piezohyd_gym.physics.params import ActuatorParams, save_params
 from piezohyd_gym.physics.statics import loop_width, peak_force, quasi_static_peaks
 from piezohyd_gym.simulate import simulate
@@ -223,8 +227,6 @@ def _fit_hydraulics(base: ActuatorParams, table: Table2, free: str, chamber2_fra
         return np.where(np.isfinite(r), r, 10.0)
 
     # the paper's free sphere snaps: the objective is piecewise flat, so search a grid
-    from piezohyd_gym.physics.model import Plant
-
     p_max = 0.98 * Plant(base).instability_pa
     best = None
     for lv in np.log(np.geomspace(0.5e-6, 50e-6, 41)):

@@ -12,12 +12,16 @@
   linearised at rest and at a 500 V operating point, checked by simulated sine runs; and the
   plant with the nozzle oil's inertia (``[fluid] nozzle_inertance = "slug"``, orifice lengths
   2 / 4 / 7 mm), linearised, checked by simulated sines and against the lumped estimate;
-* ``reproduce.json`` / ``reproduce.md`` -- the numbers quoted in the README.
+* ``reproduce.json`` / ``reproduce.md`` -- the numbers quoted in the docs.
+
+(Over 500 lines on purpose: one figure function per paper figure, all of one command, sharing
+the runs they plot; none of them is used by the library.)
 """
 
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +30,7 @@ from piezohyd_gym.physics.statics import quasi_static_peaks, stack_loop
 from piezohyd_gym.studies.calibration import load_table2, peak_response, table2_comparison
 from piezohyd_gym.physics import diaphragm as dia
 from piezohyd_gym.physics import fluid as fl
-from piezohyd_gym.physics.core import advance, initial_state
+from piezohyd_gym.physics.core import advance, initial_state, stack_force
 from piezohyd_gym.physics.model import P1, P2, V1, X1, X2, rhs_jac
 from piezohyd_gym.physics.model import load_params
 from piezohyd_gym.physics.model import get_plant
@@ -262,8 +266,6 @@ def _operating_state(params, volts: float, ambient: float = 0.0, dt: float = 2e-
 
 
 def _dforce_dvolt(params, st, plant, dv: float = 1.0) -> float:
-    from piezohyd_gym.physics.core import stack_force
-
     f1, _ = stack_force(plant, st.voltage_v + dv, st.hysterons, 0.0)
     return float((f1[0] - st.force_n[0]) / dv)
 
@@ -636,8 +638,6 @@ def _fig_frequency(results: Path, out: dict, quick: bool) -> None:
 
 def reproduce(results: Path, quick: bool = False) -> dict:
     """Regenerate every reproduction figure and table into ``results``."""
-    import time
-
     t0 = time.perf_counter()
     results.mkdir(parents=True, exist_ok=True)
     dt = 2e-4 if quick else 5e-5

@@ -45,7 +45,7 @@ from piezohyd_gym.physics.core import CoreState
 from piezohyd_gym.envs import functional as F
 from piezohyd_gym.envs.compiled import layout
 from piezohyd_gym.envs.compiled.layout import BOOL_KEYS, EF, EI, FLOAT_KEYS, LIMITS, N_E, N_I, Flag, Op, Out
-from piezohyd_gym.envs.config import VIOLATIONS
+from piezohyd_gym.envs.config import INFO_KEYS, VIOLATIONS
 
 __all__ = ["FunctionalStepper", "FusedStepper", "make_stepper", "fused_supported", "scalar_info"]
 
@@ -335,7 +335,7 @@ class FusedStepper:
             for i in np.flatnonzero(term):
                 violations[i] = tuple(name for name, f in zip(VIOLATIONS, lim[:, i]) if f)
         info["violations"] = violations
-        return obs, rv[_REWARD], term, fl[_TRUNC], {k: info[k] for k in F.INFO_KEYS}
+        return obs, rv[_REWARD], term, fl[_TRUNC], {k: info[k] for k in INFO_KEYS}
 
     def step1(self, action: Any):
         """One env (N = 1): ``(obs (d,), reward float, terminated bool, truncated bool, info scalars)``."""
