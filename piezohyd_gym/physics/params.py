@@ -29,6 +29,9 @@ Parameter files are complete or say what they inherit:
 * a file's set must have a rest state at ambient pressure 0 Pa (the bias below the
   membrane's instability pressure, see :meth:`~piezohyd_gym.physics.model.Plant.diaphragm_rest`).
   :meth:`ActuatorParams.replace` does not check this (the plant reports it when it is used).
+
+(Over 500 lines on purpose: the five parameter sections, their checks and the TOML reader and
+writer are one definition, the parameter file format.)
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ numba kernel (:func:`_env_chunk`) over mutable row buffers held by a
 :class:`FusedStepper`:
 
     validated action -> voltage (clip, slew; the three clipping flags)
-    -> physics (``fast._advance_range``: the HEM/linear stack force and the integrator
+    -> physics (``actuator._advance_range``: the HEM/linear stack force and the integrator
        substeps, the very kernels of the numba core)
     -> read-outs (displacement, valve opening, target) -> limit checks
     -> observation (scaled, clipped into the bounds, NaN/inf -> 0) -> reward.

@@ -7,6 +7,10 @@ packed constants and choice codes of :mod:`~piezohyd_gym.physics.compiled.layout
 plant for them (:mod:`~piezohyd_gym.physics.compiled.pack`) and drives them; :mod:`~piezohyd_gym.physics.compiled.batch` runs the same
 operations with a block of actuators in the vector lanes and falls back to these for the
 lanes that need them.  The numerics are described in :mod:`~piezohyd_gym.physics.compiled.driver`.
+
+(Over 500 lines on purpose: one kernel per file, as diffrax keeps one solver per file -- the
+right-hand side, its Jacobian, the solve and the steps inline into each other and are compiled
+and cached together.)
 """
 
 from __future__ import annotations
@@ -264,7 +268,7 @@ def _rhs(c, og, kin, x, force, amb, rest, f, J, jac):
 # error_model="numpy" drops numba's division-by-zero checks (no zero divisor is reachable:
 # a zero pivot returns False first).  Here, one actuator at a time, an LU specialised to the
 # Jacobian's near-chain pattern gained nothing (round 3: the chain is latency-bound); the
-# batch kernel (fast_batch.py) does use the pattern, across its lanes, with getf2's two
+# batch kernel (batch.py) does use the pattern, across its lanes, with getf2's two
 # row interchanges as selects.
 
 

@@ -32,6 +32,9 @@ variation, block boundaries and a NaN lane, and the hysteron states and forces t
 than :data:`MIN_BATCH` actuators (the scalar env), run the per-actuator kernel; the choice
 is made on the whole call (:func:`advance_rows`), so that the threaded drivers' chunks give
 the serial driver's numbers.
+
+(Over 500 lines on purpose: one kernel per file -- the lane passes of one TR-BDF2 step share
+the lane workspace layout and inline into one compiled function.)
 """
 
 from __future__ import annotations
@@ -62,7 +65,7 @@ MODE_PLAIN, MODE_TRY, MODE_REFINE = 0.0, 1.0, 2.0
 
 @njit(cache=True, inline="always")
 def _bulk_l(ba, bb, atm, pref, pmin, p):
-    """fast._bulk with this lane's (a, b): beta and dbeta/dp (the floor as selects)."""
+    """actuator._bulk with this lane's (a, b): beta and dbeta/dp (the floor as selects)."""
     praw = p + atm
     pabs = max(praw, pmin)
     r = pref / pabs
@@ -74,7 +77,7 @@ def _bulk_l(ba, bb, atm, pref, pmin, p):
 @njit(cache=True, inline="always")
 def _rhs_l(c, ba, bb, v1c, v20, mus, cpd, crd, gap0, xr, band,
            x1, v1, p1, p2, x2, v2, force, amb, rest, pel, vd, aeff, dpel, dA):
-    """fast._rhs of one lane, given the diaphragm's (pel, vd, aeff, dpel, dA) at x2:
+    """actuator._rhs of one lane, given the diaphragm's (pel, vd, aeff, dpel, dA) at x2:
     f (6) and the Jacobian's 14 variable entries (J01 = J45 = 1)."""
     rho = c[C.RHO]
     beta1, db1 = _bulk_l(ba, bb, c[C.ATM], c[C.PREF], c[C.PMIN], p1)
@@ -174,7 +177,7 @@ def _put6(w, row, l, a0, a1, a2, a3, a4, a5):
 
 @njit(cache=True, inline="always")
 def _regime_l(gap0, xr, sk, sc, sramp, x2, v2):
-    """seat.contact_regime of one lane (fast._regime), as selects."""
+    """valve.contact_regime of one lane (actuator._regime), as selects."""
     delta = -(gap0 - (x2 - xr))
     w = min(delta / sramp, 1.0)
     raw = sk * delta + sc * w * v2
@@ -185,7 +188,7 @@ def _regime_l(gap0, xr, sk, sc, sramp, x2, v2):
 
 @njit(cache=True, inline="always")
 def _solve_l(s, w, l, r0, r1, r2, r3, r4, r5):
-    """fast._solve of one lane with the factors in ``w``: s * (W^-1 (b / s)) for
+    """actuator._solve of one lane with the factors in ``w``: s * (W^-1 (b / s)) for
     b = (r0 .. r5), the interchanges of columns 0 and 4 as selects."""
     sw0 = w[Lane.SW0 * BLOCK + l] != 0.0
     sw4 = w[Lane.SW4 * BLOCK + l] != 0.0
@@ -217,10 +220,10 @@ def _solve_l(s, w, l, r0, r1, r2, r3, r4, r5):
 
 @njit(cache=True, error_model="numpy")  # not inlined: three copies in _block doubled its compile time
 def _diaphragm_pass(c, og, kin, w, row, nb, want_d):
-    """fast._diaphragm at x2 = w[row] of each lane into w[Lane.PEL .. Lane.DA]: the stretch (the
+    """actuator._diaphragm at x2 = w[row] of each lane into w[Lane.PEL .. Lane.DA]: the stretch (the
     cavity's atan), the Ogden law (exp and log) and the membrane in vectorised lane loops,
     with vmath's atan, exp and log; a lane whose argument of one of them is outside vmath's
-    range is recomputed by fast._diaphragm itself (libm there)."""
+    range is recomputed by actuator._diaphragm itself (libm there)."""
     clamped = kin != KIN_FREE_SPHERE
     for l in range(nb):
         x = w[row * BLOCK + l]
@@ -300,7 +303,7 @@ def _block(n0, nb, c, cl, rows, og, ec, wt, scale, ratio, kin, ferro, method,
         w[Lane.F00 * BLOCK + l] = f_in[n]
         for i in range(6):
             w[(Lane.X0 + i) * BLOCK + l] = x_in[n, i]
-    # 1. stack force at the new sample (fast_actuator._stack_force, lane by lane: its erfc
+    # 1. stack force at the new sample (actuator._stack_force, lane by lane: its erfc
     #    calls keep it scalar; a vectorised erfc would have to evaluate all 32 nodes, where
     #    this skips the deeply poled ones, ~40 % in random-pulse rollouts)
     tau = c[C.TAU]
@@ -509,7 +512,7 @@ def _block(n0, nb, c, cl, rows, og, ec, wt, scale, ratio, kin, ferro, method,
 @njit(cache=True)
 def advance_block(lo, hi, c0, rows, og, ec, wt, scale, ratio, kin, ferro, method,
                   x_in, h_in, f_in, volt, amb, rest, dt, substeps, x_out, h_out, f_out):
-    """fast._advance_range for actuators lo..hi-1 (same arguments and outputs), by blocks of
+    """actuator._advance_range for actuators lo..hi-1 (same arguments and outputs), by blocks of
     :data:`BLOCK` lanes; integrators other than TR-BDF2 run the per-actuator kernel.
     Returns the number of singular solves."""
     if method != M_TRBDF2:

@@ -120,7 +120,7 @@ def advance_arrays(
     vecs = [np.ascontiguousarray(a, dtype=f64) for a in (force_n, voltage_v, ambient_pa, rest_pa)]
     if x.shape != (n, 6) or any(a.shape != (n,) for a in vecs):
         raise ValueError(
-            f"fast.advance_arrays: shapes x {x.shape}, force/voltage/ambient/rest "
+            f"advance_arrays: shapes x {x.shape}, force/voltage/ambient/rest "
             f"{[a.shape for a in vecs]} do not match N = {n}"
         )
     ferro = pk.ferro == STACK_FERRO
@@ -132,7 +132,7 @@ def advance_arrays(
     else:
         h_in = h_out = _EMPTY2
     if op is not None and op.n != n:
-        raise ValueError(f"fast.advance_arrays: the operating point has {op.n} rows, x has {n}")
+        raise ValueError(f"advance_arrays: the operating point has {op.n} rows, x has {n}")
     k = kernel_constants(plant, op, n, method_code)
     x_out = np.empty((n, 6))
     f_out = np.empty(n)
