@@ -17,11 +17,20 @@ from __future__ import annotations
 
 import os
 import shutil
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import IO, Any, Iterator
+from typing import IO, Any
 
-__all__ = ["tmp_path_for", "atomic_path", "atomic_open", "atomic_write_text", "atomic_savefig", "atomic_dir", "recover_dir"]
+__all__ = [
+    "tmp_path_for",
+    "atomic_path",
+    "atomic_open",
+    "atomic_write_text",
+    "atomic_savefig",
+    "atomic_dir",
+    "recover_dir",
+]
 
 
 def tmp_path_for(path: Path) -> Path:

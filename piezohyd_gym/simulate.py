@@ -18,12 +18,12 @@ from piezohyd_gym.physics.bounds import (
     input_range_violation,
     state_violations,
 )
-from piezohyd_gym.physics.core import advance, initial_state
 from piezohyd_gym.physics.choices import METHOD
+from piezohyd_gym.physics.core import advance, initial_state
 from piezohyd_gym.physics.model import MN, NX, P1, P2, V2, X1, X2, get_plant
-from piezohyd_gym.physics.valve import SeatParams, contact_force
 from piezohyd_gym.physics.params import ActuatorParams
 from piezohyd_gym.physics.stack import field_from_voltage
+from piezohyd_gym.physics.valve import SeatParams, contact_force
 
 __all__ = ["simulate", "SimulationResult"]
 
@@ -157,9 +157,7 @@ def simulate(
     n, T = vb.shape
     amb = np.asarray(ambient_pressure, dtype=float)
     if amb.ndim > 1 or (amb.ndim == 1 and amb.shape[0] != n):
-        raise ValueError(
-            f"ambient_pressure must be a scalar or have shape ({n},), got shape {amb.shape}"
-        )
+        raise ValueError(f"ambient_pressure must be a scalar or have shape ({n},), got shape {amb.shape}")
     if not np.all(np.isfinite(amb)):
         raise ValueError("ambient_pressure must be finite, got NaN or infinity")
     p_vac = -plant.params.fluid.atmospheric_pressure_pa

@@ -170,6 +170,7 @@ def noise_std(std: Any, names: list[str] | None, d: int) -> np.ndarray:
     number (:attr:`observation_names`; entries not named get 0).  Each must be finite and
     ``>= 0``; ``ValueError`` naming what is wrong otherwise.
     """
+
     def num(where: str, v: Any) -> float:
         if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
             raise ValueError(f"ObservationNoise: {where} must be a number, got {v!r}")
@@ -184,7 +185,9 @@ def noise_std(std: Any, names: list[str] | None, d: int) -> np.ndarray:
         out = np.zeros(d)
         for k, v in std.items():
             if k not in names:
-                raise ValueError(f"ObservationNoise: unknown observation entry {k!r} in std; entries: {', '.join(names)}")
+                raise ValueError(
+                    f"ObservationNoise: unknown observation entry {k!r} in std; entries: {', '.join(names)}"
+                )
             out[names.index(k)] = num(f"std[{k!r}]", v)
         return out
     if isinstance(std, (list, tuple, np.ndarray)):
@@ -373,7 +376,9 @@ def tracking_error_time_constants(value: Any) -> tuple[float, ...]:
         if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
             raise ValueError(f"TrackingErrorFilter: time_constants_steps[{j}] must be a number [steps], got {v!r}")
         if not (np.isfinite(v) and v > 0):
-            raise ValueError(f"TrackingErrorFilter: time_constants_steps[{j}] must be finite and > 0 [steps], got {v!r}")
+            raise ValueError(
+                f"TrackingErrorFilter: time_constants_steps[{j}] must be finite and > 0 [steps], got {v!r}"
+            )
         out.append(float(v))
     return tuple(out)
 
@@ -427,8 +432,9 @@ class TrackingErrorFilter(gym.ObservationWrapper, gym.utils.RecordConstructorArg
     def __init__(self, env: gym.Env, time_constants_steps: Any = (10.0, 200.0)):
         gym.utils.RecordConstructorArgs.__init__(self, time_constants_steps=time_constants_steps)
         super().__init__(env)
-        self._filter = _ErrorFilter(env.observation_space, getattr(env.unwrapped, "observation_names", None),
-                                    time_constants_steps)
+        self._filter = _ErrorFilter(
+            env.observation_space, getattr(env.unwrapped, "observation_names", None), time_constants_steps
+        )
         self.time_constants_steps = self._filter.taus
         self.observation_space, self.observation_names = self._filter.space, self._filter.names
         self._z = np.zeros(len(self.time_constants_steps))
@@ -450,8 +456,9 @@ class TrackingErrorFilterVector(_RowObservationWrapper):
 
     def __init__(self, env: VectorEnv, time_constants_steps: Any = (10.0, 200.0)):
         super().__init__(env)
-        self._filter = _ErrorFilter(env.single_observation_space, getattr(env.unwrapped, "observation_names", None),
-                                    time_constants_steps)
+        self._filter = _ErrorFilter(
+            env.single_observation_space, getattr(env.unwrapped, "observation_names", None), time_constants_steps
+        )
         self.time_constants_steps = self._filter.taus
         self.single_observation_space, self.observation_names = self._filter.space, self._filter.names
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)

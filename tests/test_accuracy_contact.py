@@ -19,9 +19,15 @@ REPO_RESULTS = Path(__file__).resolve().parents[1] / "results" / "accuracy.json"
 
 @pytest.fixture(scope="module")
 def quick_entry():
-    return accuracy.contact_case(quick=True, ambients=(P0,), refinements=(1, SeatParams().contact_refinement),
-                                 bands=(SeatParams().jacobian_band_m,), timing_rows=1, halved_step=False,
-                                 check_reference=False)
+    return accuracy.contact_case(
+        quick=True,
+        ambients=(P0,),
+        refinements=(1, SeatParams().contact_refinement),
+        bands=(SeatParams().jacobian_band_m,),
+        timing_rows=1,
+        halved_step=False,
+        check_reference=False,
+    )
 
 
 def _runs(entry):

@@ -11,10 +11,10 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from piezohyd_gym.agents.rl.action_modes import ABSOLUTE_VOLTAGE, env_wrapper_from_metadata  # noqa: E402
-from piezohyd_gym.agents.rl.zoo_config import config_from_mapping, vector_env_wrapper  # noqa: E402
 from piezohyd_gym.agents.evaluation.rollout import make_eval_env, rollout  # noqa: E402
+from piezohyd_gym.agents.rl.action_modes import ABSOLUTE_VOLTAGE, env_wrapper_from_metadata  # noqa: E402
 from piezohyd_gym.agents.rl.models import load_sb3_controller  # noqa: E402
+from piezohyd_gym.agents.rl.zoo_config import config_from_mapping, vector_env_wrapper  # noqa: E402
 from piezohyd_gym.envs.config import observation_names  # noqa: E402
 from piezohyd_gym.package_data import shipped_models_dir  # noqa: E402
 from piezohyd_gym.wrappers import AbsoluteVoltageVector  # noqa: E402
@@ -36,8 +36,11 @@ def test_env_wrapper_key_gives_the_vector_form():
 
 
 def test_env_wrapper_errors_name_the_problem():
-    with pytest.raises(ValueError, match="'action_mode' is not an rl-baselines3-zoo key; for absolute voltage "
-                       "commands write env_wrapper: piezohyd_gym.wrappers.AbsoluteVoltage"):
+    with pytest.raises(
+        ValueError,
+        match="'action_mode' is not an rl-baselines3-zoo key; for absolute voltage "
+        "commands write env_wrapper: piezohyd_gym.wrappers.AbsoluteVoltage",
+    ):
         config_from_mapping(dict(BASE, action_mode="absolute"), "ppo")
     with pytest.raises(ValueError, match="'gymnasium.wrappers.ClipAction' has no vector form"):
         config_from_mapping(dict(BASE, env_wrapper="gymnasium.wrappers.ClipAction"), "ppo")
@@ -59,7 +62,9 @@ def test_metadata_names_the_wrapper_and_old_action_mode_entries_are_read_as_it()
     assert env_wrapper_from_metadata({"action_mode": "absolute"}) == ABSOLUTE_VOLTAGE
     assert env_wrapper_from_metadata({"action_mode": "increment"}) is None
     assert env_wrapper_from_metadata({}) is None
-    with pytest.raises(ValueError, match="m.json: action_mode must be one of \\('increment', 'absolute'\\), got 'volts'"):
+    with pytest.raises(
+        ValueError, match="m.json: action_mode must be one of \\('increment', 'absolute'\\), got 'volts'"
+    ):
         env_wrapper_from_metadata({"action_mode": "volts"}, "m.json")
     with_filter = [ABSOLUTE_VOLTAGE, "piezohyd_gym.wrappers.TrackingErrorFilter"]  # round 7's SAC and TD3
     for name, wrapper in (("ppo_s0", ABSOLUTE_VOLTAGE), ("sac_s0", with_filter), ("td3_s0", with_filter)):
@@ -94,8 +99,9 @@ def test_shipped_models_act_exactly_as_before_with_new_and_old_metadata(tmp_path
     for f in src.glob(f"{name}*"):
         shutil.copy(f, tmp_path / f.name)
     meta = json.loads((src / f"{name}.json").read_text())
-    old_meta = {("action_mode" if k == "env_wrapper" else k): ("absolute" if k == "env_wrapper" else v)
-                for k, v in meta.items()}
+    old_meta = {
+        ("action_mode" if k == "env_wrapper" else k): ("absolute" if k == "env_wrapper" else v) for k, v in meta.items()
+    }
     (tmp_path / f"{name}.json").write_text(json.dumps(old_meta))
 
     env = make_eval_env(4, {"max_episode_steps": 150})
@@ -116,12 +122,36 @@ def test_absolute_mode_trains_and_reloads(tmp_path):
     from piezohyd_gym.agents.rl.train import TrainArgs, train
 
     cfg_path = tmp_path / "ppo.yml"
-    cfg_path.write_text(yaml.safe_dump({"PiezoHydraulic-v0": {
-        "n_timesteps": 256, "policy": "MlpPolicy", "n_envs": 2, "env_wrapper": ABSOLUTE_VOLTAGE, "n_steps": 64,
-        "batch_size": 64, "n_epochs": 1, "policy_kwargs": "dict(net_arch=[8])"}}))
-    res = train(TrainArgs(algo="ppo", seed=0, config=cfg_path, log_dir=tmp_path / "run", model_out=tmp_path / "ppo_s0.zip",
-                          curve_out=tmp_path / "c.csv", eval_freq=0, checkpoint_freq=0, progress_bar=False,
-                          env_kwargs={"max_episode_steps": 50}))
+    cfg_path.write_text(
+        yaml.safe_dump(
+            {
+                "PiezoHydraulic-v0": {
+                    "n_timesteps": 256,
+                    "policy": "MlpPolicy",
+                    "n_envs": 2,
+                    "env_wrapper": ABSOLUTE_VOLTAGE,
+                    "n_steps": 64,
+                    "batch_size": 64,
+                    "n_epochs": 1,
+                    "policy_kwargs": "dict(net_arch=[8])",
+                }
+            }
+        )
+    )
+    res = train(
+        TrainArgs(
+            algo="ppo",
+            seed=0,
+            config=cfg_path,
+            log_dir=tmp_path / "run",
+            model_out=tmp_path / "ppo_s0.zip",
+            curve_out=tmp_path / "c.csv",
+            eval_freq=0,
+            checkpoint_freq=0,
+            progress_bar=False,
+            env_kwargs={"max_episode_steps": 50},
+        )
+    )
     assert json.loads(res.model_path.with_suffix(".json").read_text())["env_wrapper"] == ABSOLUTE_VOLTAGE
     ctrl = load_sb3_controller(res.model_path)
     assert ctrl.env_wrapper == ABSOLUTE_VOLTAGE

@@ -69,8 +69,9 @@ def test_probe_pin_puts_the_resonance_near_250_hz(rows):
 
 
 def test_nozzle_estimate_reproduces_the_plant_and_adds_a_lower_mode(rows):
-    est = nozzle_inertance_estimate(pg.load_params("calibrated").replace(stack={"model": "linear"}),
-                                    lengths_m=(4e-3,), freqs=FREQS)
+    est = nozzle_inertance_estimate(
+        pg.load_params("calibrated").replace(stack={"model": "linear"}), lengths_m=(4e-3,), freqs=FREQS
+    )
     by = {(r["added_mass_g"], r["orifice_length_mm"]): r for r in est["rows"]}
     # no inertance: the lumped estimate is the plant's linearisation
     assert by[(0.0, 0.0)]["resonance_hz"] == pytest.approx(_row(rows, "calibrated", 0.0)["resonance_hz"], rel=0.02)
@@ -85,14 +86,20 @@ def test_nozzle_estimate_reproduces_the_plant_and_adds_a_lower_mode(rows):
 @pytest.fixture(scope="module")
 def slug_study():
     """nozzle_inertance_study of both sets; the simulated sines for the calibrated set at 4 mm."""
-    return {name: nozzle_inertance_study(pg.load_params(name), freqs=FREQS,
-                                         check_lengths_m=(4e-3,) if name == "calibrated" else ())
-            for name in ("calibrated", "paper")}
+    return {
+        name: nozzle_inertance_study(
+            pg.load_params(name), freqs=FREQS, check_lengths_m=(4e-3,) if name == "calibrated" else ()
+        )
+        for name in ("calibrated", "paper")
+    }
 
 
 def _slug_row(study, name, mass_g, length_mm):
-    return next(r for r in study[name]["rows"]
-                if r["added_mass_g"] == pytest.approx(mass_g) and r["orifice_length_mm"] == pytest.approx(length_mm))
+    return next(
+        r
+        for r in study[name]["rows"]
+        if r["added_mass_g"] == pytest.approx(mass_g) and r["orifice_length_mm"] == pytest.approx(length_mm)
+    )
 
 
 @pytest.mark.slow
@@ -127,7 +134,9 @@ def test_nozzle_oil_puts_a_mode_below_the_membranes(slug_study, name, band_hz):
         assert r["minus3db_below_resonance_hz"] is None  # no drop before the first resonance
         # with the 1 g pin the oil's inertance hardly matters (it moves the pin's resonance by < 1.5 %)
         pin = _slug_row(slug_study, name, 1.0, L)["plant"]
-        assert pin["resonance_hz"] == pytest.approx(_slug_row(slug_study, name, 1.0, 0.0)["plant"]["resonance_hz"], rel=0.015)
+        assert pin["resonance_hz"] == pytest.approx(
+            _slug_row(slug_study, name, 1.0, 0.0)["plant"]["resonance_hz"], rel=0.015
+        )
     # the slug's inertia keeps the membrane's flow out of the nozzle resistance: the membrane
     # mode loses its damping (calibrated: 0.049 -> 0.0125 / 0.0029 / 0.0011 at 2 / 4 / 7 mm)
     zeta0 = _slug_row(slug_study, name, 0.0, 0.0)["modes"][0]["damping_ratio"]

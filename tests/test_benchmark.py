@@ -10,8 +10,9 @@ import pytest
 
 from piezohyd_gym._atomic import atomic_open, atomic_write_text
 from piezohyd_gym.agents.benchmark.run import controller_metrics, default_controllers, run_benchmark
+from piezohyd_gym.agents.evaluation.protocol import Controller
+from piezohyd_gym.agents.evaluation.rollout import rollout, stratified_ambient
 from piezohyd_gym.cli.benchmark import main
-from piezohyd_gym.agents.evaluation.rollout import Controller, rollout, stratified_ambient
 
 FILES = (
     "benchmark.csv",
@@ -71,12 +72,17 @@ def test_stratified_ambient_covers_every_bin():
 
 def test_rollout_masks_autoreset_episodes_and_passes_episode_start():
     c = CountingController()
-    ro = rollout(c, 3, 10_000, env_kwargs={"max_episode_steps": 30, "max_pressure_pa": 0.9e6},
-                 ambient=np.array([0.0, 300e3, 690e3]))
+    ro = rollout(
+        c,
+        3,
+        10_000,
+        env_kwargs={"max_episode_steps": 30, "max_pressure_pa": 0.9e6},
+        ambient=np.array([0.0, 300e3, 690e3]),
+    )
     assert c.starts[0].all() and c.calls == ro.length.max()
     assert ro.active.sum() == ro.length.sum()
     for i in range(3):
-        assert ro.active[: ro.length[i], i].all() and not ro.active[ro.length[i]:, i].any()
+        assert ro.active[: ro.length[i], i].all() and not ro.active[ro.length[i] :, i].any()
     # at rest the diaphragm side sits at P0 + bias: the highest P0 exceeds 0.9 MPa and ends at once
     assert ro.terminated[2] and ro.violations[2] == ["over_pressure"] and ro.length[2] == 1
     assert c.starts[1][2] and not c.starts[1][:2].any()  # the autoreset row restarts its state
@@ -95,8 +101,17 @@ def test_quick_benchmark_writes_every_file_and_runs_user_controllers(tmp_path):
     assert not list(out.glob("*.tmp")) and not list(out.glob(".*.tmp"))
     rows = _read_csv(out / "benchmark.csv")
     assert sorted(r["controller"] for r in rows) == sorted(ctrls)
-    for col in ("rmse", "mae", "worst10_rmse", "violations", "effort_mean_abs_dv_v", "rms_voltage_v",
-                "rmse_0_230kPa", "rmse_230_460kPa", "rmse_460_690kPa"):
+    for col in (
+        "rmse",
+        "mae",
+        "worst10_rmse",
+        "violations",
+        "effort_mean_abs_dv_v",
+        "rms_voltage_v",
+        "rmse_0_230kPa",
+        "rmse_230_460kPa",
+        "rmse_460_690kPa",
+    ):
         assert col in rows[0], col
     rmse = {r["controller"]: float(r["rmse"]) for r in rows}
     assert rmse["hold_0V"] == pytest.approx(rmse["counting"])  # both never move: the same episodes
@@ -128,7 +143,9 @@ def test_benchmark_loads_sb3_models_with_vecnormalize_and_plots_curves(tmp_path)
 
     models = tmp_path / "models"
     models.mkdir()
-    venv = VecNormalize(VecMonitor(SB3VecEnvAdapter(gym.make_vec("PiezoHydraulic-v0", num_envs=2, max_episode_steps=20))))
+    venv = VecNormalize(
+        VecMonitor(SB3VecEnvAdapter(gym.make_vec("PiezoHydraulic-v0", num_envs=2, max_episode_steps=20)))
+    )
     venv.reset()
     for _ in range(5):
         venv.step(np.zeros((2, 1), np.float32))
@@ -137,10 +154,21 @@ def test_benchmark_loads_sb3_models_with_vecnormalize_and_plots_curves(tmp_path)
     with open(models / "ppo_s0_vecnormalize.pkl", "wb") as f:
         pickle.dump(venv, f)
     for s in (0, 1):  # learning curves of two seeds
-        write_curve(tmp_path / "learning_curves" / f"ppo_s{s}.csv", [
-            {"timesteps": t, "mean_reward": -100 + t / 100 + s, "std_reward": 1.0, "rmse": 0.5 - t / 1e5,
-             "mean_length": 1000, "violations": 0, "wall_time_s": t / 1000} for t in (0, 1000, 2000)
-        ])
+        write_curve(
+            tmp_path / "learning_curves" / f"ppo_s{s}.csv",
+            [
+                {
+                    "timesteps": t,
+                    "mean_reward": -100 + t / 100 + s,
+                    "std_reward": 1.0,
+                    "rmse": 0.5 - t / 1e5,
+                    "mean_length": 1000,
+                    "violations": 0,
+                    "wall_time_s": t / 1000,
+                }
+                for t in (0, 1000, 2000)
+            ],
+        )
     ctrls = default_controllers({"max_episode_steps": 200}, models, classical=False)
     assert list(ctrls) == ["ppo_s0"] and isinstance(ctrls["ppo_s0"], NormalizedPolicy)
     assert ctrls["ppo_s0"].vecnormalize is not None
@@ -178,8 +206,23 @@ def test_benchmark_cli_retrain_is_wired(tmp_path):
     """``--retrain`` trains (here: one tiny PPO run) into --models, then benchmarks it."""
     pytest.importorskip("stable_baselines3")
     out, models, runs = tmp_path / "res", tmp_path / "models", tmp_path / "runs"
-    argv = ["--quick", "--retrain", "--algos", "ppo", "--seeds", "5", "--retrain-timesteps", "64",
-            "--results", str(out), "--models", str(models), "--runs", str(runs), "--no-classical"]
+    argv = [
+        "--quick",
+        "--retrain",
+        "--algos",
+        "ppo",
+        "--seeds",
+        "5",
+        "--retrain-timesteps",
+        "64",
+        "--results",
+        str(out),
+        "--models",
+        str(models),
+        "--runs",
+        str(runs),
+        "--no-classical",
+    ]
     assert main(argv) == 0
     assert (models / "ppo_s5.zip").exists() and (runs / "ppo_s5" / "learning_curve.csv").exists()
     assert (tmp_path / "learning_curves" / "ppo_s5.csv").exists()  # beside the models folder
@@ -274,7 +317,9 @@ def test_settled_metrics_and_seed_statistics_in_the_tables(tmp_path):
     from piezohyd_gym.agents.evaluation.metrics import SETTLE_TIME_S
 
     (st,) = seed_statistics(res.rows, res.rollouts, int(round(SETTLE_TIME_S / EnvConfig().dt)))
-    mean_ratio = (by["hold_s0"]["rmse_settled"] + by["hold_s1"]["rmse_settled"]) / 2 / by["feedforward_pi"]["rmse_settled"]
+    mean_ratio = (
+        (by["hold_s0"]["rmse_settled"] + by["hold_s1"]["rmse_settled"]) / 2 / by["feedforward_pi"]["rmse_settled"]
+    )
     assert st["ratio_to"] == "feedforward_pi" and st["ratio"] == pytest.approx(mean_ratio)
     assert st["ratio_low"] <= st["ratio"] <= st["ratio_high"]
     assert f"| {st['ratio']:.3f} [{st['ratio_low']:.3f}, {st['ratio_high']:.3f}] |" in md
@@ -320,8 +365,21 @@ def test_seed_statistics_group_any_number_of_seeds_and_warn_per_model(tmp_path, 
     old = json.loads((models / "sac_s11.json").read_text())
     old.pop("env_config", None)  # as a model trained before the env-config record
     (models / "sac_s11.json").write_text(json.dumps(old))
-    assert main(["--quick", "--models", str(models), "--no-classical", "--episodes", "3",
-                 "--results", str(tmp_path / "res")]) == 0
+    assert (
+        main(
+            [
+                "--quick",
+                "--models",
+                str(models),
+                "--no-classical",
+                "--episodes",
+                "3",
+                "--results",
+                str(tmp_path / "res"),
+            ]
+        )
+        == 0
+    )
     err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("warning: ")]
     assert len(err) == 2, err  # the six others match the current env
     assert sum("ppo_s3: trained on another env config" in ln and "dt: model 1e-05" in ln for ln in err) == 1
@@ -332,5 +390,5 @@ def test_seed_statistics_group_any_number_of_seeds_and_warn_per_model(tmp_path, 
     assert all(f"s{s}: {float(by[f'ppo_s{s}']['rmse_settled']):.4f}" in ppo for s in range(5))
     sac = next(ln for ln in md.splitlines() if ln.startswith("| sac | 3 |"))
     assert "s0: " in sac and "s4: " in sac and sac.index("s4: ") < sac.index("s11: ")  # by seed number
-    budget = md[md.index("## Training budget"):]
+    budget = md[md.index("## Training budget") :]
     assert all(f"| {n} |" in budget for n in by) and "differs: dt" in budget

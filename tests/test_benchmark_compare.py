@@ -44,8 +44,9 @@ def test_identical_tables_reproduce():
 
 def test_a_difference_within_the_tolerance_reproduces_and_names_the_largest():
     rows = compare.read_csv(PUBLISHED / "benchmark.csv")
-    res = compare.compare_tables(_perturbed(rows, "inverse_ff_pi", "rmse_settled", 1 + 4e-4), rows, ("controller",),
-                                 name="benchmark.csv")
+    res = compare.compare_tables(
+        _perturbed(rows, "inverse_ff_pi", "rmse_settled", 1 + 4e-4), rows, ("controller",), name="benchmark.csv"
+    )
     assert res.equal
     assert res.largest[1:] == ("inverse_ff_pi", "rmse_settled") and res.largest[0] == pytest.approx(4e-4, rel=0.05)
     assert "largest difference 4.0e-04 (relative) in inverse_ff_pi/rmse_settled" in res.summary()
@@ -53,8 +54,9 @@ def test_a_difference_within_the_tolerance_reproduces_and_names_the_largest():
 
 def test_a_perturbed_table_names_the_row_and_column():
     rows = compare.read_csv(PUBLISHED / "benchmark.csv")
-    res = compare.compare_tables(_perturbed(rows, "feedforward_pi", "rmse_settled", 1.01), rows, ("controller",),
-                                 name="benchmark.csv")
+    res = compare.compare_tables(
+        _perturbed(rows, "feedforward_pi", "rmse_settled", 1.01), rows, ("controller",), name="benchmark.csv"
+    )
     assert not res.equal
     assert [(d.row, d.column) for d in res.differing] == [("feedforward_pi", "rmse_settled")]
     text = res.summary()
@@ -94,11 +96,17 @@ def test_the_run_says_whether_it_reproduces_the_published_tables(tmp_path):
     lines = cli.comparison_lines(_args([]), out, 100, 1000, False, PUBLISHED, published)
     assert "DIFFERS" in lines[0] and "feedforward_pi/rmse " in lines[0] and len(lines) == 2  # no generalization run
     assert "exit code 0" in lines[-1]
-    for argv, n, steps in ((["--episodes", "2"], 2, 1000), (["--quick"], 8, 200), (["--no-models"], 100, 1000),
-                           (["--seed", "5"], 100, 1000)):
+    for argv, n, steps in (
+        (["--episodes", "2"], 2, 1000),
+        (["--quick"], 8, 200),
+        (["--no-models"], 100, 1000),
+        (["--seed", "5"], 100, 1000),
+    ):
         (line,) = cli.comparison_lines(_args(argv), out, n, steps, True, PUBLISHED, published)
-        assert line == ("not compared: the published table is for 100 episodes of 1000 steps from seed 10000, the "
-                        "shipped models and the classical controllers (`piezohyd benchmark`)")
+        assert line == (
+            "not compared: the published table is for 100 episodes of 1000 steps from seed 10000, the "
+            "shipped models and the classical controllers (`piezohyd benchmark`)"
+        )
 
 
 def test_the_default_output_is_ignored_by_git_and_update_reference_writes_the_published_folder():
@@ -125,8 +133,10 @@ def test_ctrl_c_prints_one_line_and_exits_130(monkeypatch, capsys):
     monkeypatch.setattr(cli, "run_from_namespace", interrupted)
     assert cli.main(["--no-models", "--results", "somewhere"]) == 130
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == ["piezohyd benchmark: interrupted; nothing was replaced in somewhere/benchmark "
-                   "(results are written as one set at the end): rerun the same command"]
+    assert err == [
+        "piezohyd benchmark: interrupted; nothing was replaced in somewhere/benchmark "
+        "(results are written as one set at the end): rerun the same command"
+    ]
 
 
 @pytest.mark.slow
@@ -136,8 +146,9 @@ def test_a_run_leaves_the_clone_clean(tmp_path, monkeypatch, capsys):
         pytest.skip("not a git checkout")
 
     def status() -> str:
-        return subprocess.run(["git", "status", "--porcelain"], cwd=REPO, capture_output=True, text=True,
-                              check=True).stdout
+        return subprocess.run(
+            ["git", "status", "--porcelain"], cwd=REPO, capture_output=True, text=True, check=True
+        ).stdout
 
     before = status()
     monkeypatch.chdir(REPO)

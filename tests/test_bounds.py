@@ -70,8 +70,11 @@ def test_a_diverging_run_is_stopped_by_the_state_bounds_not_returned():
     dt = 1e-5
     t = np.arange(2000) * dt
     v = 500.0 * (1 - np.cos(2 * np.pi * 50 * t))
-    with pytest.raises(SimulationDiverged, match=r"the simulation diverged at t = .* s \(sample \d+\) in actuator 0: "
-                       r".*The integrator \(trbdf2, step h = dt/substeps = 1e-05 s\) is too coarse"):
+    with pytest.raises(
+        SimulationDiverged,
+        match=r"the simulation diverged at t = .* s \(sample \d+\) in actuator 0: "
+        r".*The integrator \(trbdf2, step h = dt/substeps = 1e-05 s\) is too coarse",
+    ):
         pg.simulate(v, dt, params=p)
     # the advice is true: ten substeps (h = 1 us) integrate the same drive within the bounds
     r = pg.simulate(v, dt, params=p, substeps=10)
@@ -109,8 +112,11 @@ def test_a_rest_pressure_below_vacuum_is_refused_at_load(tmp_path):
     """Found by the Hypothesis test of parameter files: a bias of -406 kPa put the rest state below vacuum."""
     p = tmp_path / "neg_bias.toml"
     p.write_text('extends = "calibrated"\n[operating]\nbias_pressure_pa = -406e3\n')
-    with pytest.raises(ValueError, match=r"\[operating\] bias_pressure_pa = -406000.0 \(tracks_ambient\) leaves no rest "
-                       r"state .*internal rest pressure -406000 Pa .* is at or below vacuum \(-101325 Pa\)"):
+    with pytest.raises(
+        ValueError,
+        match=r"\[operating\] bias_pressure_pa = -406000.0 \(tracks_ambient\) leaves no rest "
+        r"state .*internal rest pressure -406000 Pa .* is at or below vacuum \(-101325 Pa\)",
+    ):
         pg.load_params(p)
 
 
@@ -118,8 +124,13 @@ def test_the_env_terminates_a_diverging_integration_by_name():
     """The paper's printed constants at h = 20 us: the env ends the episode, naming the limit."""
     import gymnasium as gym
 
-    env = gym.make("PiezoHydraulic-v0", params=_paper_printed_constants(), substeps=1, ambient_pressure=0.0,
-                   max_voltage_step_v=140.0)
+    env = gym.make(
+        "PiezoHydraulic-v0",
+        params=_paper_printed_constants(),
+        substeps=1,
+        ambient_pressure=0.0,
+        max_voltage_step_v=140.0,
+    )
     env.reset(seed=0)
     for k in range(1000):
         obs, r, term, trunc, info = env.step(np.ones(1, np.float32))

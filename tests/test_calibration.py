@@ -57,9 +57,17 @@ def test_fake_tables_keep_the_free_strokes(table):
 
 @pytest.mark.slow
 def test_leave_one_out_runs_and_its_numbers_are_written(tmp_path):
-    out = calibration_check(tmp_path, tables=("Table 2",), variants=("1 free (paper moduli)",),
-                            predict="quasi_static", jacobian=False, profiles=False, stack_loo=False, air_shares=False,
-                            verbose=False)
+    out = calibration_check(
+        tmp_path,
+        tables=("Table 2",),
+        variants=("1 free (paper moduli)",),
+        predict="quasi_static",
+        jacobian=False,
+        profiles=False,
+        stack_loo=False,
+        air_shares=False,
+        verbose=False,
+    )
     loo = out["fits"]["1 free (paper moduli)"]["Table 2"]["loo"]
     assert [f["left_out_V"] for f in loo["folds"]] == [400.0, 600.0, 800.0, 1000.0]
     errs = np.array(loo["errors_pct"])

@@ -9,8 +9,8 @@ import pytest
 
 import piezohyd_gym  # noqa: F401
 import piezohyd_gym.agents.controllers as ctl
-from piezohyd_gym.agents.evaluation.protocol import Controller
 from piezohyd_gym.agents.controllers import NOMINAL_AMBIENT_PA
+from piezohyd_gym.agents.evaluation.protocol import Controller
 from piezohyd_gym.envs.config import EnvConfig
 from piezohyd_gym.envs.targets import PulseTrain, pulse_train_samples
 
@@ -54,8 +54,11 @@ TRACKING_BOUNDS = {
 
 @pytest.mark.parametrize("name", sorted(TRACKING_BOUNDS))
 def test_tuned_controller_tracks_a_100hz_pulse_train_on_the_nominal_plant(name):
-    cls = {"feedforward_pi": ctl.FeedforwardPI, "inverse_ff_pi": ctl.InverseFeedforwardPI,
-           "inverse_ff_dob": ctl.InverseFeedforwardDOB}[name]
+    cls = {
+        "feedforward_pi": ctl.FeedforwardPI,
+        "inverse_ff_pi": ctl.InverseFeedforwardPI,
+        "inverse_ff_dob": ctl.InverseFeedforwardDOB,
+    }[name]
     cfg = EnvConfig(ambient_pressure=NOMINAL_AMBIENT_PA)
     e, _ = _track(cls.from_env_config, _pulse_100hz(cfg))
     assert _settled(e) < TRACKING_BOUNDS[name]
@@ -174,8 +177,14 @@ def test_benchmark_runs_every_classical_row(monkeypatch, tmp_path):
 
     monkeypatch.chdir(tmp_path)  # no ./results/oracle here: no oracle row
     names = list(classical_controllers(EnvConfig()))
-    assert names == ["zero_action", "constant_voltage", "feedforward", "feedforward_pi", "inverse_ff_pi",
-                     "inverse_ff_dob"]
+    assert names == [
+        "zero_action",
+        "constant_voltage",
+        "feedforward",
+        "feedforward_pi",
+        "inverse_ff_pi",
+        "inverse_ff_dob",
+    ]
 
 
 def test_tuning_command_runs_a_tiny_study_and_writes_its_file(tmp_path):
@@ -183,8 +192,24 @@ def test_tuning_command_runs_a_tiny_study_and_writes_its_file(tmp_path):
     from piezohyd_gym.cli import gains as gains_cli
 
     out = tmp_path / "gains.toml"
-    assert gains_cli.main(["--controllers", "feedforward_pi", "inverse_ff_dob", "--trials", "2", "--episodes", "2",
-                        "--steps", "150", "--out", str(out)]) == 0
+    assert (
+        gains_cli.main(
+            [
+                "--controllers",
+                "feedforward_pi",
+                "inverse_ff_dob",
+                "--trials",
+                "2",
+                "--episodes",
+                "2",
+                "--steps",
+                "150",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     g = ctl.load_gains(out)
     assert set(g) == {"feedforward_pi", "inverse_ff_dob"}
     assert g["inverse_ff_dob"]["tuning_rmse_settled"] < 0.5

@@ -45,8 +45,9 @@ class _Args:
     n: int = field(default=3, metadata={"help": "a number (default %(default)s)"})
     path: Path | None = field(default=None, metadata={"help": "a path"})
     mode: str = field(default="a", metadata={"help": "a mode", "choices": ("a", "b")})
-    pairs: dict = field(default_factory=dict, metadata={"help": "K=N, repeatable", "flag": "--pair", "type": _pair,
-                                                        "append": True})
+    pairs: dict = field(
+        default_factory=dict, metadata={"help": "K=N, repeatable", "flag": "--pair", "type": _pair, "append": True}
+    )
     fast: bool = field(default=True, metadata={"help": "slow", "flag": "--slow"})
     hidden: int = 7  # no help: not a flag
 
@@ -60,8 +61,11 @@ def _parser() -> argparse.ArgumentParser:
 def test_a_dataclass_becomes_flags_and_back():
     p = _parser()
     assert from_namespace(_Args, p.parse_args([])) == _Args()
-    a = from_namespace(_Args, p.parse_args(["--n", "5", "--path", "d", "--mode", "b", "--pair", "k=1", "--pair",
-                                            "j=2", "--slow"]), hidden=8)
+    a = from_namespace(
+        _Args,
+        p.parse_args(["--n", "5", "--path", "d", "--mode", "b", "--pair", "k=1", "--pair", "j=2", "--slow"]),
+        hidden=8,
+    )
     assert a == _Args(n=5, path=Path("d"), mode="b", pairs={"k": 1, "j": 2}, fast=False, hidden=8)
     assert "a number (default 3)" in p.format_help() and "--hidden" not in p.format_help()
     with pytest.raises(argparse.ArgumentError, match="^argument --pair: expected K=N, got 'k'$"):
@@ -106,14 +110,16 @@ def test_ctrl_c_in_tune_is_one_line_and_130(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(hpo_tune, "tune", ctrl_c)
     assert main(["tune", "--n-trials", "1", "--results", str(tmp_path)]) == 130
     assert capsys.readouterr().err == (
-        "piezohyd tune: interrupted; the trial was queued again: rerun the same command to continue\n")
+        "piezohyd tune: interrupted; the trial was queued again: rerun the same command to continue\n"
+    )
 
 
 @pytest.mark.skipif(not HAS_RL, reason="needs the [rl] extra")
 def test_ctrl_c_in_train_says_where_it_stopped_and_the_rerun_resumes(tmp_path, monkeypatch, capsys):
     """A Ctrl-C mid-training (progress bar on): one line, rc 130; the rerun says first that it resumes."""
-    from piezohyd_gym.agents.rl import train as rl_train
     from stable_baselines3.common.callbacks import BaseCallback
+
+    from piezohyd_gym.agents.rl import train as rl_train
 
     class CtrlC(BaseCallback):
         def _on_step(self) -> bool:
@@ -123,18 +129,35 @@ def test_ctrl_c_in_train_says_where_it_stopped_and_the_rerun_resumes(tmp_path, m
 
     real = rl_train.train
     (tmp_path / "tiny.yml").write_text(TINY, encoding="utf-8")
-    argv = ["train", "--config", str(tmp_path / "tiny.yml"), "--eval-freq", "0", "--checkpoint-freq", "128",
-            "--log-dir", str(tmp_path / "run"), "--results", str(tmp_path / "res")]
+    argv = [
+        "train",
+        "--config",
+        str(tmp_path / "tiny.yml"),
+        "--eval-freq",
+        "0",
+        "--checkpoint-freq",
+        "128",
+        "--log-dir",
+        str(tmp_path / "run"),
+        "--results",
+        str(tmp_path / "res"),
+    ]
     monkeypatch.setattr(rl_train, "train", lambda a, **kw: real(a, extra_callbacks=[CtrlC()], **kw))
     assert main(argv) == 130
     err = capsys.readouterr().err
-    assert re.fullmatch(r"piezohyd train: interrupted; 30\d steps done; last checkpoint \(256 steps\) in "
-                        + re.escape(str(tmp_path / "run" / "checkpoints"))
-                        + r": rerun the same command to resume from it\n", err), err
+    assert re.fullmatch(
+        r"piezohyd train: interrupted; 30\d steps done; last checkpoint \(256 steps\) in "
+        + re.escape(str(tmp_path / "run" / "checkpoints"))
+        + r": rerun the same command to resume from it\n",
+        err,
+    ), err
     assert "Traceback" not in err
 
     monkeypatch.setattr(rl_train, "train", real)
     assert main(argv + ["--no-progress-bar"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0] == f"piezohyd train: resuming from checkpoint {tmp_path / 'run' / 'checkpoints' / 'step_0000000256'} at 256 steps"
+    assert (
+        lines[0]
+        == f"piezohyd train: resuming from checkpoint {tmp_path / 'run' / 'checkpoints' / 'step_0000000256'} at 256 steps"
+    )
     assert "512 steps (resumed from 256)" in lines[-1]

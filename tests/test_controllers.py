@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import piezohyd_gym  # noqa: F401
-from piezohyd_gym.agents.evaluation.protocol import Controller
 from piezohyd_gym.agents.controllers import NOMINAL_AMBIENT_PA, FeedforwardDesign, FeedforwardPI, LinearFeedforward
+from piezohyd_gym.agents.evaluation.protocol import Controller
 
 
 def _track(cls, freq_hz: float, steps: int = 1000, ambient=NOMINAL_AMBIENT_PA) -> np.ndarray:
@@ -43,8 +43,12 @@ def test_design_is_derived_from_the_linear_model():
     assert 300 < d.v0_v < 700 and 0.5e-6 < d.gain_m_per_v < 3e-6 and 0 < d.delay_s < 1e-3
     # static gain consistent with a small-signal simulation of the linear-stack plant
     lin = cfg.params.replace(stack={"model": "linear"})
-    r = piezohyd_gym.simulate(np.r_[np.linspace(0, d.v0_v, 2000), np.full(1500, d.v0_v), np.full(1500, d.v0_v + 5)],
-                              2e-5, params=lin, ambient_pressure=207e3)
+    r = piezohyd_gym.simulate(
+        np.r_[np.linspace(0, d.v0_v, 2000), np.full(1500, d.v0_v), np.full(1500, d.v0_v + 5)],
+        2e-5,
+        params=lin,
+        ambient_pressure=207e3,
+    )
     dx = r.displacement[-1] - r.displacement[3499]
     assert dx / 5 == pytest.approx(d.gain_m_per_v, rel=0.05)
     assert FeedforwardDesign.from_params(cfg.params, d.x0_m) == d

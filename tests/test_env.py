@@ -217,13 +217,22 @@ def test_reward_formula_and_info():
     env = PiezoHydraulicEnv(effort_weight=0.1, **SHORT)
     env.reset(seed=3)
     _, r, _, _, info = env.step(np.array([0.6], np.float32))
-    expected = -(info["opening"] - info["target"]) ** 2 - 0.1 * (60.0 / 100.0) ** 2
+    expected = -((info["opening"] - info["target"]) ** 2) - 0.1 * (60.0 / 100.0) ** 2
     assert r == pytest.approx(expected, rel=1e-6)
     assert info["tracking_error"] == pytest.approx(info["opening"] - info["target"])
     assert -1.1 <= r <= 0.0
     assert set(info) == {
-        "tracking_error", "voltage", "opening", "target", "displacement", "ambient_pressure",
-        "action_clipped", "voltage_clipped", "slew_limited", "obs_clipped", "violations",
+        "tracking_error",
+        "voltage",
+        "opening",
+        "target",
+        "displacement",
+        "ambient_pressure",
+        "action_clipped",
+        "voltage_clipped",
+        "slew_limited",
+        "obs_clipped",
+        "violations",
     }
 
 

@@ -78,9 +78,18 @@ def test_generated_table_parses_back():
 def test_env_docstring_keyword_table_matches_config():
     doc = inspect.getdoc(PiezoHydraulicEnv)
     assert doc is not None
-    for section in ("## Description", "## Action Space", "## Observation Space", "## Rewards",
-                    "## Starting State", "## Episode End", "## Information", "## Invalid input",
-                    "## Arguments", "## Version History"):
+    for section in (
+        "## Description",
+        "## Action Space",
+        "## Observation Space",
+        "## Rewards",
+        "## Starting State",
+        "## Episode End",
+        "## Information",
+        "## Invalid input",
+        "## Arguments",
+        "## Version History",
+    ):
         assert section in doc, f"docstring lacks {section!r}"
     _check(_parse_table(doc, "PiezoHydraulicEnv docstring"), "PiezoHydraulicEnv docstring")
 

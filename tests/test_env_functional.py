@@ -129,9 +129,9 @@ def test_funcenv_binding():
 
 
 def test_old_import_names_still_work():
-    from piezohyd_gym.envs.config import DISPLACEMENT_SCALE_M, EnvConfig as C, observation_bounds, observation_names
-
     from piezohyd_gym.envs import config
+    from piezohyd_gym.envs.config import DISPLACEMENT_SCALE_M, observation_bounds, observation_names
+    from piezohyd_gym.envs.config import EnvConfig as C
 
     assert C is config.EnvConfig and DISPLACEMENT_SCALE_M == config.DISPLACEMENT_SCALE_M
     assert observation_names is config.observation_names and observation_bounds is config.observation_bounds

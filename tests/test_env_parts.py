@@ -223,8 +223,7 @@ def test_build_observation_clips_and_flags():
 
 
 def test_check_limits_names():
-    from piezohyd_gym.physics.model import P1, P2, X2
-    from piezohyd_gym.physics.model import get_plant
+    from piezohyd_gym.physics.model import P1, P2, X2, get_plant
 
     c = fn.EnvConfig()
     plant = get_plant(c.params)

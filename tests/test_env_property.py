@@ -90,11 +90,43 @@ VALID = {
 #: junk: values of the wrong type, non-finite or out of range for (most) keywords
 JUNK = st.one_of(
     st.sampled_from(
-        [None, True, False, np.bool_(True), "abc", "1.0", b"1", 1 + 2j, float("nan"), float("inf"),
-         -float("inf"), 0, -1, 0.0, -1e6, 2.5, 10**4, 1e300, (), (1.0,), (1.0, 2.0, 3.0), ("0.1", "0.2"),
-         (float("nan"), 1.0), (2.0, 1.0), [0.1, 0.2], {}, np.array([1.0, 2.0]), np.array(3.0),
-         "no_such_set", "x.toml", "trbdf3", _Callable(-2e5), _Callable("x"), _Callable(float("nan")),
-         _Callable(None)]
+        [
+            None,
+            True,
+            False,
+            np.bool_(True),
+            "abc",
+            "1.0",
+            b"1",
+            1 + 2j,
+            float("nan"),
+            float("inf"),
+            -float("inf"),
+            0,
+            -1,
+            0.0,
+            -1e6,
+            2.5,
+            10**4,
+            1e300,
+            (),
+            (1.0,),
+            (1.0, 2.0, 3.0),
+            ("0.1", "0.2"),
+            (float("nan"), 1.0),
+            (2.0, 1.0),
+            [0.1, 0.2],
+            {},
+            np.array([1.0, 2.0]),
+            np.array(3.0),
+            "no_such_set",
+            "x.toml",
+            "trbdf3",
+            _Callable(-2e5),
+            _Callable("x"),
+            _Callable(float("nan")),
+            _Callable(None),
+        ]
     ),
     st.floats(allow_nan=True, allow_infinity=True),
     st.integers(-10, 10**4),
@@ -121,9 +153,27 @@ def keywords(draw, allow_episode_steps: bool):
 
 GOOD_ACTION = _f(-2.0, 2.0)
 BAD_ACTIONS = [
-    None, "0.5", b"0.5", True, np.bool_(False), 1 + 0j, np.array([np.nan]), np.array([np.inf]),
-    np.array([-np.inf]), float("nan"), np.zeros(3), np.zeros((2, 1)), [], [[0.1, 0.2]], [None], {}, object(),
-    np.array([True]), np.array([0.5 + 1j]), np.array(["0.5"]), np.array([0.5], dtype=object),
+    None,
+    "0.5",
+    b"0.5",
+    True,
+    np.bool_(False),
+    1 + 0j,
+    np.array([np.nan]),
+    np.array([np.inf]),
+    np.array([-np.inf]),
+    float("nan"),
+    np.zeros(3),
+    np.zeros((2, 1)),
+    [],
+    [[0.1, 0.2]],
+    [None],
+    {},
+    object(),
+    np.array([True]),
+    np.array([0.5 + 1j]),
+    np.array(["0.5"]),
+    np.array([0.5], dtype=object),
 ]
 
 
@@ -175,8 +225,12 @@ def _check_refused_action(exc):
 
 # --------------------------------------------------------------------------- tests
 @SETTINGS
-@given(kw=keywords(allow_episode_steps=False), horizon=st.integers(1, 5),
-       actions=st.lists(scalar_actions(), max_size=10), seed=st.integers(0, 2**16))
+@given(
+    kw=keywords(allow_episode_steps=False),
+    horizon=st.integers(1, 5),
+    actions=st.lists(scalar_actions(), max_size=10),
+    seed=st.integers(0, 2**16),
+)
 def test_make_random_keywords_and_actions(kw, horizon, actions, seed):
     kwargs, junk = kw
     with warnings.catch_warnings():
@@ -218,9 +272,20 @@ def test_make_random_keywords_and_actions(kw, horizon, actions, seed):
 def vector_actions(draw, n):
     if draw(st.integers(0, 3)) == 0:
         bad = [
-            None, "0.5", True, 1 + 0j, {}, np.full((n, 1), np.nan), np.full((n, 1), -np.inf), np.zeros((n + 1, 1)),
-            np.zeros((n, 2)), np.zeros((n, 1), bool), np.zeros((n, 1), complex), np.full((n, 1), "0.5"),
-            [[None]] * n, np.zeros((n, 1), dtype=object),
+            None,
+            "0.5",
+            True,
+            1 + 0j,
+            {},
+            np.full((n, 1), np.nan),
+            np.full((n, 1), -np.inf),
+            np.zeros((n + 1, 1)),
+            np.zeros((n, 2)),
+            np.zeros((n, 1), bool),
+            np.zeros((n, 1), complex),
+            np.full((n, 1), "0.5"),
+            [[None]] * n,
+            np.zeros((n, 1), dtype=object),
         ]
         return draw(st.sampled_from(bad)), False
     a = np.array(draw(st.lists(GOOD_ACTION, min_size=n, max_size=n)))
@@ -228,8 +293,12 @@ def vector_actions(draw, n):
 
 
 @SETTINGS
-@given(kw=keywords(allow_episode_steps=True), n=st.one_of(st.integers(1, 4), st.sampled_from([0, -1, "2", 2.0, True])),
-       data=st.data(), seed=st.integers(0, 2**16))
+@given(
+    kw=keywords(allow_episode_steps=True),
+    n=st.one_of(st.integers(1, 4), st.sampled_from([0, -1, "2", 2.0, True])),
+    data=st.data(),
+    seed=st.integers(0, 2**16),
+)
 def test_make_vec_random_keywords_and_actions(kw, n, data, seed):
     kwargs, junk = kw
     junk = set(junk)

@@ -37,28 +37,50 @@ def test_spec_forms(spec, dist):
 @pytest.mark.parametrize(
     "randomize, message",
     [
-        ({"oil_volume": ("uniform", 0.9, 1.1)}, "randomize: unknown parameter 'oil_volume'; randomizable parameters: "
-         + ", ".join(VARIED)),
-        ({"damping_scale": ("beta", 0.5, 2.0)}, "randomize['damping_scale']: unknown distribution 'beta'; known: uniform, loguniform"),
-        ({"damping_scale": ("normal", 1.0, 0.1)}, "randomize['damping_scale']: unknown distribution 'normal' (unbounded: "
-         "the parameter is bounded, use 'uniform' or 'loguniform'); known: uniform, loguniform"),
+        (
+            {"oil_volume": ("uniform", 0.9, 1.1)},
+            "randomize: unknown parameter 'oil_volume'; randomizable parameters: " + ", ".join(VARIED),
+        ),
+        (
+            {"damping_scale": ("beta", 0.5, 2.0)},
+            "randomize['damping_scale']: unknown distribution 'beta'; known: uniform, loguniform",
+        ),
+        (
+            {"damping_scale": ("normal", 1.0, 0.1)},
+            "randomize['damping_scale']: unknown distribution 'normal' (unbounded: "
+            "the parameter is bounded, use 'uniform' or 'loguniform'); known: uniform, loguniform",
+        ),
         ({"damping_scale": ("uniform", 2.0, 0.5)}, "randomize['damping_scale']: low 2 > high 0.5"),
-        ({"air_compliance_fraction": ("uniform", -0.1, 0.5)}, "randomize['air_compliance_fraction']: uniform(-0.1, 0.5) "
-         "leaves the physical range [0, 1] [-] of air_compliance_fraction"),
-        ({"oil_volume_scale": ("uniform", 0.0, 1.0)}, "randomize['oil_volume_scale']: uniform(0, 1) leaves the physical "
-         "range (0, 10] [-] of oil_volume_scale"),
+        (
+            {"air_compliance_fraction": ("uniform", -0.1, 0.5)},
+            "randomize['air_compliance_fraction']: uniform(-0.1, 0.5) "
+            "leaves the physical range [0, 1] [-] of air_compliance_fraction",
+        ),
+        (
+            {"oil_volume_scale": ("uniform", 0.0, 1.0)},
+            "randomize['oil_volume_scale']: uniform(0, 1) leaves the physical range (0, 10] [-] of oil_volume_scale",
+        ),
         ({"damping_scale": ("loguniform", 0.0, 1.0)}, "randomize['damping_scale']: loguniform needs low > 0, got 0"),
         ({"damping_scale": ("uniform", float("nan"), 1.0)}, "randomize['damping_scale']: low must be finite, got nan"),
         ({"damping_scale": float("nan")}, "randomize['damping_scale']: a fixed value must be finite, got nan"),
         ({"damping_scale": "1.0"}, "randomize['damping_scale']: a fixed value must be a number, got '1.0'"),
-        ({"air_compliance_fraction": 1.5}, "randomize['air_compliance_fraction']: the value 1.5 is outside the physical "
-         "range [0, 1] [-]"),
-        ({"damping_scale": ("uniform", 0.5)}, "randomize['damping_scale']: expected (distribution, low, high) with "
-         "distribution one of ('uniform', 'loguniform'), got ('uniform', 0.5)"),
-        ({"damping_scale": {"dist": "uniform", "low": 0.5}}, "randomize['damping_scale']: a mapping has exactly the "
-         "keys 'dist', 'low', 'high'; missing ['high']"),
-        ({"damping_scale": {"dist": "uniform", "low": 0.5, "high": 1, "std": 1}}, "randomize['damping_scale']: a "
-         "mapping has exactly the keys 'dist', 'low', 'high'; unknown ['std']"),
+        (
+            {"air_compliance_fraction": 1.5},
+            "randomize['air_compliance_fraction']: the value 1.5 is outside the physical range [0, 1] [-]",
+        ),
+        (
+            {"damping_scale": ("uniform", 0.5)},
+            "randomize['damping_scale']: expected (distribution, low, high) with "
+            "distribution one of ('uniform', 'loguniform'), got ('uniform', 0.5)",
+        ),
+        (
+            {"damping_scale": {"dist": "uniform", "low": 0.5}},
+            "randomize['damping_scale']: a mapping has exactly the keys 'dist', 'low', 'high'; missing ['high']",
+        ),
+        (
+            {"damping_scale": {"dist": "uniform", "low": 0.5, "high": 1, "std": 1}},
+            "randomize['damping_scale']: a mapping has exactly the keys 'dist', 'low', 'high'; unknown ['std']",
+        ),
         ("sturdy", "randomize: unknown preset 'sturdy'; presets: robust"),
         (3, "randomize must be None, a preset name ('robust') or a mapping parameter -> distribution, got 3"),
     ],
@@ -112,7 +134,9 @@ def test_draws_are_reproducible_from_the_seed_and_inside_the_support():
 
 
 def test_fixed_values_and_partial_randomization():
-    env = PiezoHydraulicEnv(max_episode_steps=8, randomize={"damping_scale": 1.5, "oil_volume_scale": ("uniform", 0.9, 1.1)})
+    env = PiezoHydraulicEnv(
+        max_episode_steps=8, randomize={"damping_scale": 1.5, "oil_volume_scale": ("uniform", 0.9, 1.1)}
+    )
     _, info = env.reset(seed=0)
     p = info["params"]
     assert p["damping_scale"] == 1.5 and 0.9 <= p["oil_volume_scale"] <= 1.1
@@ -142,9 +166,14 @@ def F_snapshot(env):
 @pytest.mark.parametrize(
     "params, message",
     [
-        ({"damping": 1.0}, "options['params']: unknown parameter 'damping'; randomizable parameters: " + ", ".join(VARIED)),
-        ({"air_compliance_fraction": 1.2}, "air_compliance_fraction in options['params'] = 1.2 is outside its physical "
-         "range [0, 1] [-]"),
+        (
+            {"damping": 1.0},
+            "options['params']: unknown parameter 'damping'; randomizable parameters: " + ", ".join(VARIED),
+        ),
+        (
+            {"air_compliance_fraction": 1.2},
+            "air_compliance_fraction in options['params'] = 1.2 is outside its physical range [0, 1] [-]",
+        ),
         ({"seat_gap_m": 0.0}, "seat_gap_m in options['params'] = 0 is outside its physical range (0, 0.005] [m]"),
         ({"damping_scale": float("nan")}, "damping_scale in options['params'] must be finite, got array([nan])"),
         ({"damping_scale": "1"}, "damping_scale in options['params'] must be a number, got '1'"),
@@ -177,7 +206,9 @@ def test_vector_reset_params_scalar_array_and_mask():
     assert i2["params"]["damping_scale"][1] == 1.3 and list(i2["params"]["_damping_scale"]) == list(mask)
     for k in VARIED:  # the other rows keep their episode's parameters (their bad values are not looked at)
         np.testing.assert_array_equal(getattr(after, k)[~mask], getattr(before, k)[~mask])
-    with pytest.raises(ValueError, match=re.escape("damping_scale in options['params'] must be a number or an array of shape (3,)")):
+    with pytest.raises(
+        ValueError, match=re.escape("damping_scale in options['params'] must be a number or an array of shape (3,)")
+    ):
         env.reset(options={"params": {"damping_scale": np.ones(2)}})
     with pytest.raises(ValueError, match=re.escape("damping_scale in options['params'] = -5 is outside")):
         env.reset(options={"params": {"damping_scale": np.array([1.0, 1.0, -5.0])}})
@@ -187,8 +218,11 @@ def test_vector_reset_params_scalar_array_and_mask():
     "kw",
     [
         {"max_episode_steps": 5, "randomize": "robust"},
-        {"max_episode_steps": 7, "randomize": {"oil_volume_scale": ("loguniform", 0.7, 1.4), "damping_scale": 2.0},
-         "ambient_range": (0.0, 200e3)},
+        {
+            "max_episode_steps": 7,
+            "randomize": {"oil_volume_scale": ("loguniform", 0.7, 1.4), "damping_scale": 2.0},
+            "ambient_range": (0.0, 200e3),
+        },
     ],
 )
 def test_vector_env_equals_sync_env_under_randomization(kw):
@@ -221,12 +255,17 @@ def test_preset_corners_have_rest_states_and_a_too_soft_membrane_is_refused():
 
     F.make_params(EnvConfig(randomize="robust"), 1)  # every corner of the preset, at 0 and 690 kPa: a rest state
     # the paper's free membrane holds its 406 kPa bias only up to 421 kPa: 10 % softer cannot
-    with pytest.raises(ValueError, match=r"^randomize .*'ogden_modulus_scale': \('loguniform', 0\.9, 1\.1\).*: a corner "
-                       r"of its support has no rest state at ambient pressures \(0\.0, 690000\.0\) Pa: net rest pressure"):
+    with pytest.raises(
+        ValueError,
+        match=r"^randomize .*'ogden_modulus_scale': \('loguniform', 0\.9, 1\.1\).*: a corner "
+        r"of its support has no rest state at ambient pressures \(0\.0, 690000\.0\) Pa: net rest pressure",
+    ):
         PiezoHydraulicEnv(params="paper", randomize="robust")
     env = PiezoHydraulicEnv(params="paper")
     _, before = env.reset(seed=0)
-    with pytest.raises(ValueError, match=r"^no rest state for the episode's plant parameters row 0: .*ogden_modulus_scale=0\.5"):
+    with pytest.raises(
+        ValueError, match=r"^no rest state for the episode's plant parameters row 0: .*ogden_modulus_scale=0\.5"
+    ):
         env.reset(seed=0, options={"params": {"ogden_modulus_scale": 0.5}})
     assert env.state.op.variation.as_dict(0) == before["params"]  # the refused reset changed nothing
 
@@ -246,8 +285,9 @@ def test_a_randomized_row_is_the_parameter_set_with_those_values():
     varied = _displacement(env, {"params": {"oil_volume_scale": 1.25}})
     p = env.config.params
     f = p.fluid
-    built = p.replace(fluid={"chamber1_volume_m3": 1.25 * f.chamber1_volume_m3,
-                             "chamber2_volume_m3": 1.25 * f.chamber2_volume_m3})
+    built = p.replace(
+        fluid={"chamber1_volume_m3": 1.25 * f.chamber1_volume_m3, "chamber2_volume_m3": 1.25 * f.chamber2_volume_m3}
+    )
     reference = _displacement(PiezoHydraulicEnv(params=built, **kw), None)
     nominal = _displacement(PiezoHydraulicEnv(**kw), None)
     np.testing.assert_allclose(varied, reference, rtol=1e-9, atol=1e-15)

@@ -42,9 +42,7 @@ def _assert_info_equal(a, b, path="info"):
 
 
 def _sync(n, **kw):
-    return SyncVectorEnv(
-        [lambda: PiezoHydraulicEnv(**kw) for _ in range(n)], autoreset_mode=AutoresetMode.SAME_STEP
-    )
+    return SyncVectorEnv([lambda: PiezoHydraulicEnv(**kw) for _ in range(n)], autoreset_mode=AutoresetMode.SAME_STEP)
 
 
 @pytest.mark.parametrize(
@@ -187,8 +185,10 @@ def test_random_policy_soak_whole_ambient_range():
         hi = obs.max(axis=0) if hi is None else np.maximum(hi, obs.max(axis=0))
     amb = np.concatenate(seen_amb)
     assert amb.min() == 0.0 and amb.max() == 690e3
-    print(f"\nsoak: {n} envs x 600 steps; observation range displacement [{lo[0]:.3f}, {hi[0]:.3f}] mm, "
-          f"P1 [{lo[2]:.3f}, {hi[2]:.3f}] MPa, P2 [{lo[3]:.3f}, {hi[3]:.3f}] MPa")
+    print(
+        f"\nsoak: {n} envs x 600 steps; observation range displacement [{lo[0]:.3f}, {hi[0]:.3f}] mm, "
+        f"P1 [{lo[2]:.3f}, {hi[2]:.3f}] MPa, P2 [{lo[3]:.3f}, {hi[3]:.3f}] MPa"
+    )
 
 
 # ------------------------------------------------------------------------------ SB3

@@ -17,8 +17,10 @@ from piezohyd_gym.physics import choices as ch  # noqa: E402
 from piezohyd_gym.physics import core  # noqa: E402
 from piezohyd_gym.physics.core import CoreState, advance, initial_state  # noqa: E402
 from piezohyd_gym.physics.integrators import STATE_SCALE  # noqa: E402
-from piezohyd_gym.physics.model import Plant  # noqa: E402
-from piezohyd_gym.physics.model import load_params  # noqa: E402
+from piezohyd_gym.physics.model import (
+    Plant,  # noqa: E402
+    load_params,  # noqa: E402
+)
 
 DT = 2e-5  # [s] the environment's control step
 AMBIENT = np.array([0.0, 300e3, 690e3])  # [Pa]
@@ -74,8 +76,7 @@ def _assert_close(a: CoreState, b: CoreState) -> None:
 
 
 CASES = list(
-    itertools.product(ch.METHOD.values, ch.STACK_MODEL.values, ch.KINEMATICS.values,
-                      ch.BULK_MODULUS_MODEL.values)
+    itertools.product(ch.METHOD.values, ch.STACK_MODEL.values, ch.KINEMATICS.values, ch.BULK_MODULUS_MODEL.values)
 )
 
 
@@ -96,8 +97,14 @@ def test_numba_matches_numpy(method, stack, kinematics, bulk):
 HEM_FORMS = {"relay": 0.0, "kinetic": 3e-5}  # [s] kinetic_time_s
 ALL_CHOICES = [
     combo
-    for combo in itertools.product(ch.METHOD.values, ch.STACK_MODEL.values, ch.KINEMATICS.values,
-                                   ch.BULK_MODULUS_MODEL.values, ch.BIAS_MODE.values, HEM_FORMS)
+    for combo in itertools.product(
+        ch.METHOD.values,
+        ch.STACK_MODEL.values,
+        ch.KINEMATICS.values,
+        ch.BULK_MODULUS_MODEL.values,
+        ch.BIAS_MODE.values,
+        HEM_FORMS,
+    )
     if combo[1] == "ferroelectric" or combo[5] == "relay"
 ]
 
@@ -106,8 +113,9 @@ def test_all_choice_tables_are_covered():
     # the product above covers every table of choices.py that the physics reads, except
     # [fluid] nozzle_inertance: the compiled path implements only its "none" (the 6-state
     # model, which every case here is) and refuses "slug" by name (tests/test_nozzle_inertance.py)
-    assert {ch.METHOD, ch.STACK_MODEL, ch.KINEMATICS, ch.BULK_MODULUS_MODEL, ch.BIAS_MODE,
-            ch.NOZZLE_INERTANCE} == set(ch.PARAM_CHOICES) | {ch.METHOD}
+    assert {ch.METHOD, ch.STACK_MODEL, ch.KINEMATICS, ch.BULK_MODULUS_MODEL, ch.BIAS_MODE, ch.NOZZLE_INERTANCE} == set(
+        ch.PARAM_CHOICES
+    ) | {ch.METHOD}
     assert load_params().fluid.nozzle_inertance == "none"
     assert len(ALL_CHOICES) == len(ch.METHOD.values) * 2 * 2 * 2 * (1 + 2)
 
@@ -165,10 +173,12 @@ def test_fast_driver_refuses_an_unknown_method():
     plant = Plant(load_params())
     op = plant.operating_point(0.0, n=1)
     s = initial_state(plant, op)
-    with pytest.raises(ValueError, match=r"^method must be one of \('trbdf2', 'ros2', 'crank_nicolson', "
-                                         r"'backward_euler'\), got 'rk4'$"):
-        fast.advance_arrays(plant, s.x, s.hysterons, s.force_n, np.ones(1), op.ambient_pa, op.rest_pa,
-                            DT, 1, "rk4")
+    with pytest.raises(
+        ValueError,
+        match=r"^method must be one of \('trbdf2', 'ros2', 'crank_nicolson', "
+        r"'backward_euler'\), got 'rk4'$",
+    ):
+        fast.advance_arrays(plant, s.x, s.hysterons, s.force_n, np.ones(1), op.ambient_pa, op.rest_pa, DT, 1, "rk4")
 
 
 def test_kernel_codes_come_from_the_tables():
@@ -176,9 +186,11 @@ def test_kernel_codes_come_from_the_tables():
 
     assert layout.METHOD_CODES == {m: i for i, m in enumerate(ch.METHOD.values)}
     assert (layout.KIN_FREE_SPHERE, layout.KIN_CLAMPED_CAVITY) == tuple(
-        ch.KINEMATICS.values.index(v) for v in ("free_sphere", "clamped_cavity"))
+        ch.KINEMATICS.values.index(v) for v in ("free_sphere", "clamped_cavity")
+    )
     assert (layout.STACK_LINEAR, layout.STACK_FERRO) == tuple(
-        ch.STACK_MODEL.values.index(v) for v in ("linear", "ferroelectric"))
+        ch.STACK_MODEL.values.index(v) for v in ("linear", "ferroelectric")
+    )
 
 
 @pytest.mark.parametrize("method", ["trbdf2", "ros2"])
@@ -264,8 +276,9 @@ def test_environment_variable_selects_backend(value, expected):
         "print('fast' if 'piezohyd_gym.physics.compiled.driver' in sys.modules else 'nofast')\n"
     )
     env = dict(os.environ, PIEZOHYD_BACKEND=value)
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                         check=True, timeout=120).stdout.split()
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True, timeout=120
+    ).stdout.split()
     assert out[0] == value and out[1] == expected
     assert out[2] == ("fast" if expected == "numba" else "nofast")
 
@@ -278,12 +291,14 @@ def test_nan_propagates_per_row_and_shapes_are_checked():
     s = initial_state(plant, op)
     x = s.x.copy()
     x[1, 2] = np.nan  # NaN propagates in its own row, no exception (as np.linalg.solve)
-    xn, _, _ = fast.advance_arrays(plant, x, s.hysterons, s.force_n, np.array([1.0, 1.0]),
-                                   op.ambient_pa, op.rest_pa, DT, 2, "trbdf2")
+    xn, _, _ = fast.advance_arrays(
+        plant, x, s.hysterons, s.force_n, np.array([1.0, 1.0]), op.ambient_pa, op.rest_pa, DT, 2, "trbdf2"
+    )
     assert np.all(np.isfinite(xn[0])) and not np.all(np.isfinite(xn[1]))
     with pytest.raises(ValueError):
-        fast.advance_arrays(plant, x, s.hysterons, s.force_n, np.array([1.0]), op.ambient_pa,
-                            op.rest_pa, DT, 2, "trbdf2")
+        fast.advance_arrays(
+            plant, x, s.hysterons, s.force_n, np.array([1.0]), op.ambient_pa, op.rest_pa, DT, 2, "trbdf2"
+        )
 
 
 def test_zero_pivot_is_reported_as_singular():
@@ -307,15 +322,16 @@ def test_numba_caches_are_keyed_on_every_source_compiled_in():
     recompiles them."""
     import importlib
 
-    from piezohyd_gym.envs.compiled import stepper as fused
     from piezohyd_gym.envs.compiled import kernels as fused_kernels
     from piezohyd_gym.envs.compiled import layout as fused_layout
+    from piezohyd_gym.envs.compiled import stepper as fused
     from piezohyd_gym.physics.compiled import cache
     from piezohyd_gym.physics.compiled import driver as fast
 
     deps = [importlib.import_module(m) for m in cache.CACHE_SOURCES]
-    assert {f"piezohyd_gym.physics.{m}" for m in ("choices", "integrators", "valve", "compiled.batch",
-                                                  "compiled.layout")} <= set(cache.CACHE_SOURCES)
+    assert {
+        f"piezohyd_gym.physics.{m}" for m in ("choices", "integrators", "valve", "compiled.batch", "compiled.layout")
+    } <= set(cache.CACHE_SOURCES)
     own = fast.own_dispatchers()  # the drivers', the per-actuator and the batch kernels'
     assert len(own) >= 10
     assert any(d.__name__ == "advance_block" for d in own)
@@ -346,15 +362,18 @@ def test_a_cold_cache_is_told_from_the_index_without_compiling(tmp_path):
     import sys
 
     (tmp_path / "tiny_kernel.py").write_text(
-        "from numba import njit\n\n@njit(cache=True)\ndef twice(x):\n    return 2.0 * x\n")
-    code = ("import sys\n"
-            f"sys.path.insert(0, {str(tmp_path)!r})\n"
-            "import tiny_kernel\n"
-            "from piezohyd_gym.physics.compiled import cache\n"
-            "cache.key_cache_on_sources([tiny_kernel.twice], sys.argv[1])\n"
-            "cold = cache.is_cold(tiny_kernel.twice)\n"
-            "tiny_kernel.twice(1.0)\n"
-            "print(cold, cache.is_cold(tiny_kernel.twice))\n")
+        "from numba import njit\n\n@njit(cache=True)\ndef twice(x):\n    return 2.0 * x\n"
+    )
+    code = (
+        "import sys\n"
+        f"sys.path.insert(0, {str(tmp_path)!r})\n"
+        "import tiny_kernel\n"
+        "from piezohyd_gym.physics.compiled import cache\n"
+        "cache.key_cache_on_sources([tiny_kernel.twice], sys.argv[1])\n"
+        "cold = cache.is_cold(tiny_kernel.twice)\n"
+        "tiny_kernel.twice(1.0)\n"
+        "print(cold, cache.is_cold(tiny_kernel.twice))\n"
+    )
 
     def run(tag):
         r = subprocess.run([sys.executable, "-c", code, tag], capture_output=True, text=True, timeout=300)

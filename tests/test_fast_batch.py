@@ -18,8 +18,11 @@ import pytest
 pytest.importorskip("numba")
 
 from piezohyd_gym.physics import choices as ch  # noqa: E402
-from piezohyd_gym.physics.compiled import actuator, batch as fast_batch  # noqa: E402
-from piezohyd_gym.physics.compiled import pack  # noqa: E402
+from piezohyd_gym.physics.compiled import (  # noqa: E402
+    actuator,
+    pack,  # noqa: E402
+)
+from piezohyd_gym.physics.compiled import batch as fast_batch
 from piezohyd_gym.physics.compiled.layout import METHOD_CODES, ROW_CONSTS, SEAT_SLICE  # noqa: E402
 from piezohyd_gym.physics.core import advance, initial_state  # noqa: E402
 from piezohyd_gym.physics.integrators import STATE_SCALE  # noqa: E402
@@ -33,8 +36,12 @@ SUBSTEPS = 2
 def _plant(stack="ferroelectric", kinematics="clamped_cavity", bulk="entrained_air", kinetic=False):
     # the free sphere snaps through below the calibrated 406 kPa bias: 200 kPa (as test_fast.py)
     bias = 406e3 if kinematics == "clamped_cavity" else 200e3
-    p = load_params().replace(stack={"model": stack}, diaphragm={"kinematics": kinematics},
-                              fluid={"bulk_modulus_model": bulk}, operating={"bias_pressure_pa": bias})
+    p = load_params().replace(
+        stack={"model": stack},
+        diaphragm={"kinematics": kinematics},
+        fluid={"bulk_modulus_model": bulk},
+        operating={"bias_pressure_pa": bias},
+    )
     if kinetic:
         p = p.replace(hysteresis={"kinetic_time_s": 3e-5})
     return Plant(p)
@@ -42,10 +49,18 @@ def _plant(stack="ferroelectric", kinematics="clamped_cavity", bulk="entrained_a
 
 def _op(plant, n, seat, seed=0, coarse_try=True):
     rng = np.random.default_rng(seed)
-    variation = {"seat_gap_m": rng.uniform(0.9e-3, 1.1e-3, n), "damping_scale": rng.uniform(0.8, 1.2, n),
-                 "oil_volume_scale": rng.uniform(0.9, 1.1, n)} if seat else None
-    return plant.operating_point(rng.uniform(0.0, 690e3, n), n=n, variation=variation,
-                                 seat=SeatParams(coarse_try=coarse_try) if seat else None)
+    variation = (
+        {
+            "seat_gap_m": rng.uniform(0.9e-3, 1.1e-3, n),
+            "damping_scale": rng.uniform(0.8, 1.2, n),
+            "oil_volume_scale": rng.uniform(0.9, 1.1, n),
+        }
+        if seat
+        else None
+    )
+    return plant.operating_point(
+        rng.uniform(0.0, 690e3, n), n=n, variation=variation, seat=SeatParams(coarse_try=coarse_try) if seat else None
+    )
 
 
 def _kernel_args(plant, op, x, h, f, v, method="trbdf2", dt=DT):
@@ -56,9 +71,31 @@ def _kernel_args(plant, op, x, h, f, v, method="trbdf2", dt=DT):
     n = x.shape[0]
     h_in = h if h is not None else np.zeros((0, 0))
     h_out = np.empty_like(h_in)
-    return (0, n, c, pack.row_constants(plant, op), pk.ogden, pk.coercive, pk.weight, pk.scale, pk.ratio,
-            pk.kinematics, pk.ferro, METHOD_CODES[method], x, h_in, f, v, op.ambient_pa, op.rest_pa,
-            dt, SUBSTEPS, np.empty((n, 6)), h_out, np.empty(n))
+    return (
+        0,
+        n,
+        c,
+        pack.row_constants(plant, op),
+        pk.ogden,
+        pk.coercive,
+        pk.weight,
+        pk.scale,
+        pk.ratio,
+        pk.kinematics,
+        pk.ferro,
+        METHOD_CODES[method],
+        x,
+        h_in,
+        f,
+        v,
+        op.ambient_pa,
+        op.rest_pa,
+        dt,
+        SUBSTEPS,
+        np.empty((n, 6)),
+        h_out,
+        np.empty(n),
+    )
 
 
 def _voltages(n, steps, seed=1):
@@ -116,7 +153,9 @@ def test_every_choice_without_seat(stack, kinematics, bulk):
     plant = _plant(stack, kinematics, bulk)
     op = _op(plant, 70, seat=False)  # a full block and a partial one
     volts = _voltages(70, 150)
-    _assert_same(_rollout(actuator._advance_range, plant, op, volts), _rollout(fast_batch.advance_block, plant, op, volts))
+    _assert_same(
+        _rollout(actuator._advance_range, plant, op, volts), _rollout(fast_batch.advance_block, plant, op, volts)
+    )
 
 
 @pytest.mark.parametrize("coarse_try", [True, False])
@@ -139,12 +178,25 @@ def test_kinetic_relaxation():
     plant = _plant(kinetic=True)
     op = _op(plant, 16, seat=True)
     volts = _voltages(16, 120)
-    _assert_same(_rollout(actuator._advance_range, plant, op, volts), _rollout(fast_batch.advance_block, plant, op, volts),
-                 AGREE_CONTACT)
+    _assert_same(
+        _rollout(actuator._advance_range, plant, op, volts),
+        _rollout(fast_batch.advance_block, plant, op, volts),
+        AGREE_CONTACT,
+    )
 
 
-@pytest.mark.parametrize("n", [1, fast_batch.MIN_BATCH - 1, fast_batch.MIN_BATCH, fast_batch.BLOCK - 1,
-                               fast_batch.BLOCK, fast_batch.BLOCK + 1, 2 * fast_batch.BLOCK + 3])
+@pytest.mark.parametrize(
+    "n",
+    [
+        1,
+        fast_batch.MIN_BATCH - 1,
+        fast_batch.MIN_BATCH,
+        fast_batch.BLOCK - 1,
+        fast_batch.BLOCK,
+        fast_batch.BLOCK + 1,
+        2 * fast_batch.BLOCK + 3,
+    ],
+)
 def test_block_boundaries(n):
     plant = _plant()
     op = _op(plant, n, seat=True, seed=n)
@@ -206,8 +258,10 @@ def test_lanes_whose_pivots_swap_elsewhere_take_the_per_actuator_kernel():
     assert any(p[1] != 1 or p[2] != 2 or p[3] != 3 for p in pivots), pivots  # the case is exercised
     assert _pivot_rows(plant, op, plant.rest_state(op), DT / SUBSTEPS)[0][1:4] == (1, 2, 3)  # not at DT
     volts = _voltages(16, 60)
-    _assert_same(_rollout(actuator._advance_range, plant, op, volts, dt=dt),
-                 _rollout(fast_batch.advance_block, plant, op, volts, dt=dt))
+    _assert_same(
+        _rollout(actuator._advance_range, plant, op, volts, dt=dt),
+        _rollout(fast_batch.advance_block, plant, op, volts, dt=dt),
+    )
 
 
 def test_nan_row_stays_in_its_lane():
@@ -223,8 +277,9 @@ def test_nan_row_stays_in_its_lane():
         a = _kernel_args(plant, op, x.copy(), h.copy(), np.zeros(24), np.full(24, 400.0))
         bad = kernel(*a)
         outs.append((a[-3], a[-2], a[-1], bad))
-    _assert_same((outs[0][0][None], outs[0][1], outs[0][2], outs[0][3]),
-                 (outs[1][0][None], outs[1][1], outs[1][2], outs[1][3]))
+    _assert_same(
+        (outs[0][0][None], outs[0][1], outs[0][2], outs[0][3]), (outs[1][0][None], outs[1][1], outs[1][2], outs[1][3])
+    )
     assert np.isnan(outs[1][0][5]).any() and np.isfinite(np.delete(outs[1][0], 5, axis=0)).all()
 
 

@@ -24,8 +24,7 @@ for _i, _j in ((0, 1), (1, 0), (1, 2), (2, 1), (2, 3), (3, 2), (3, 4), (3, 5), (
 def _plant_jacobians(kinematics: str, n: int, seed: int):
     """(n, 6, 6) Jacobians of rhs_jac at random states around rest (+ actuator._rhs's)."""
     bias = 406e3 if kinematics == "clamped_cavity" else 200e3
-    plant = Plant(load_params().replace(diaphragm={"kinematics": kinematics},
-                                        operating={"bias_pressure_pa": bias}))
+    plant = Plant(load_params().replace(diaphragm={"kinematics": kinematics}, operating={"bias_pressure_pa": bias}))
     rng = np.random.default_rng(seed)
     op = plant.operating_point(rng.uniform(0.0, 690e3, n), n=n)
     x = initial_state(plant, op).x.copy()
@@ -36,8 +35,7 @@ def _plant_jacobians(kinematics: str, n: int, seed: int):
     Jf = np.empty((n, 6, 6))
     f = np.empty(6)
     for k in range(n):
-        actuator._rhs(pk.c, pk.ogden, pk.kinematics, x[k], force[k], op.ambient_pa[k], op.rest_pa[k],
-                  f, Jf[k], True)
+        actuator._rhs(pk.c, pk.ogden, pk.kinematics, x[k], force[k], op.ambient_pa[k], op.rest_pa[k], f, Jf[k], True)
     return J, Jf, pk
 
 

@@ -14,8 +14,8 @@ import pytest
 pytest.importorskip("numba")
 
 from piezohyd_gym.envs import functional as F  # noqa: E402
-from piezohyd_gym.envs.config import EnvConfig  # noqa: E402
 from piezohyd_gym.envs.compiled import stepper as fused
+from piezohyd_gym.envs.config import EnvConfig  # noqa: E402
 from piezohyd_gym.envs.piezo_env import PiezoHydraulicEnv  # noqa: E402
 from piezohyd_gym.envs.vector_env import PiezoHydraulicVectorEnv  # noqa: E402
 from piezohyd_gym.physics import core  # noqa: E402
@@ -27,8 +27,9 @@ from piezohyd_gym.physics.model import load_params  # noqa: E402
 # the observed ambient pressure beyond its bound clips the observation in some episodes
 CONFIGS = {
     "terminations": dict(max_pressure_pa=1.2e6, max_episode_steps=80),
-    "obs_clipping": dict(observe_ambient=True, ambient_range=(0.0, 7.5e6), max_episode_steps=60,
-                         max_voltage_step_v=200.0),
+    "obs_clipping": dict(
+        observe_ambient=True, ambient_range=(0.0, 7.5e6), max_episode_steps=60, max_voltage_step_v=200.0
+    ),
     # per-episode plant parameters (per-row constants in the kernel, per-row seat gap)
     "randomized": dict(randomize="robust", max_episode_steps=70, max_pressure_pa=1.1e6),
     "no_seat": dict(seat_contact=False, max_pressure_pa=1.2e6, max_episode_steps=80),
@@ -61,7 +62,8 @@ def _assert_info_equal(a: dict, b: dict) -> None:
         va, vb = a[k], b[k]
         if isinstance(va, np.ndarray) and va.dtype == object:
             assert [None if v is None else (v if isinstance(v, tuple) else "arr") for v in va] == [
-                None if v is None else (v if isinstance(v, tuple) else "arr") for v in vb], k
+                None if v is None else (v if isinstance(v, tuple) else "arr") for v in vb
+            ], k
             if k == "final_obs":
                 for x, y in zip(va, vb):
                     assert (x is None) == (y is None) and (x is None or np.array_equal(x, y)), k
@@ -164,8 +166,9 @@ def _nan_state(params):
     x[1, 3] = np.nan  # row 1 diverged: NaN pressure
     x[2, 4] = np.inf  # row 2: infinite diaphragm position
     core_ = core.CoreState(x=x, hysterons=s.core.hysterons, voltage_v=s.core.voltage_v, force_n=s.core.force_n)
-    return F._make_state(params, core_, s.op, s.targets, s.steps, s.vhist,
-                         s.action_clipped, s.voltage_clipped, s.slew_limited)
+    return F._make_state(
+        params, core_, s.op, s.targets, s.steps, s.vhist, s.action_clipped, s.voltage_clipped, s.slew_limited
+    )
 
 
 @pytest.mark.parametrize("stack", STACKS)
@@ -244,8 +247,20 @@ def test_kernel_cache_is_keyed_on_the_physics_sources():
 
     K = fused._kernels()
     h = hashlib.sha256()
-    for m in (driver, fused_layout, choices, diaphragm, actuator, batch, layout, fluid, integrators, model,
-              valve, vmath):
+    for m in (
+        driver,
+        fused_layout,
+        choices,
+        diaphragm,
+        actuator,
+        batch,
+        layout,
+        fluid,
+        integrators,
+        model,
+        valve,
+        vmath,
+    ):
         with open(m.__file__, "rb") as fh:
             h.update(fh.read())
     for d in (K.env_chunk, K.env_serial, K.env_parallel):

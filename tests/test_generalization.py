@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_benchmark import ConstantVoltage
 
-from piezohyd_gym.agents.benchmark.run import run_benchmark
 from piezohyd_gym.agents.benchmark.generalization import (
     CONDITIONS,
     EPISODES,
@@ -18,11 +18,10 @@ from piezohyd_gym.agents.benchmark.generalization import (
     sine_targets,
     step_targets,
 )
+from piezohyd_gym.agents.benchmark.run import run_benchmark
 from piezohyd_gym.agents.evaluation.metrics import DEFAULT_EPISODES, DEFAULT_SEED
 from piezohyd_gym.agents.evaluation.rollout import rollout
 from piezohyd_gym.envs.config import EnvConfig, observation_bounds
-
-from test_benchmark import ConstantVoltage
 
 
 def _read_csv(path: Path) -> list[dict[str, str]]:
@@ -64,10 +63,16 @@ def test_unknown_keyword_skips_the_condition_and_the_oracle_is_na():
 
     caches = find_cache(EnvConfig(), Path(__file__).resolve().parents[1] / "results" / "oracle")
     assert caches
-    conds = [Condition("later", "needs a keyword the env lacks", 29_000, {"no_such_keyword": 1}),
-             Condition("long", "twice as long", 29_100, steps_factor=2)]
-    res = run_generalization({"oracle_mpc": CachedOracle(caches), "hold": ConstantVoltage(450.0)}, conds,
-                             episodes=2, base_env_kwargs={"max_episode_steps": 100})
+    conds = [
+        Condition("later", "needs a keyword the env lacks", 29_000, {"no_such_keyword": 1}),
+        Condition("long", "twice as long", 29_100, steps_factor=2),
+    ]
+    res = run_generalization(
+        {"oracle_mpc": CachedOracle(caches), "hold": ConstantVoltage(450.0)},
+        conds,
+        episodes=2,
+        base_env_kwargs={"max_episode_steps": 100},
+    )
     assert list(res.skipped) == ["later"] and "'no_such_keyword'" in res.skipped["later"]
     by = {r["controller"]: r for r in res.rows}
     assert [c.name for c in res.conditions] == ["long"] and by["hold"]["steps"] == 200
@@ -85,21 +90,28 @@ def test_a_model_observing_another_size_is_na():
     class Wrong(ConstantVoltage):
         model = Model()
 
-    res = run_generalization({"wrong": Wrong(0.0)}, [Condition("c", "defaults", 29_200)], episodes=1,
-                             base_env_kwargs={"max_episode_steps": 20})
+    res = run_generalization(
+        {"wrong": Wrong(0.0)},
+        [Condition("c", "defaults", 29_200)],
+        episodes=1,
+        base_env_kwargs={"max_episode_steps": 20},
+    )
     assert res.rows[0]["status"] == "n/a" and "(99,)" in res.rows[0]["note"]
 
 
 def test_benchmark_writes_the_generalization_table(tmp_path):
-    conds = [Condition("sines", "sines", 29_300, target=sine_targets),
-             Condition("hot", "high ambient", 29_400, {"ambient_pressure": 1.2e6}),
-             Condition("later", "not yet", 29_500, {"no_such_keyword": 1})]
+    conds = [
+        Condition("sines", "sines", 29_300, target=sine_targets),
+        Condition("hot", "high ambient", 29_400, {"ambient_pressure": 1.2e6}),
+        Condition("later", "not yet", 29_500, {"no_such_keyword": 1}),
+    ]
     ctrls = {"hold_0V": ConstantVoltage(0.0), "hold_450V": ConstantVoltage(450.0)}
     res = run_benchmark(ctrls, out_dir=tmp_path, quick=True, n_episodes=2, generalization=conds)
     out = tmp_path / "benchmark"
     rows = _read_csv(out / "generalization.csv")
     assert {(r["controller"], r["condition"]) for r in rows} == {
-        (c, k) for c in ctrls for k in ("in_distribution", "sines", "hot")}
+        (c, k) for c in ctrls for k in ("in_distribution", "sines", "hot")
+    }
     ref = {r["controller"]: float(r["rmse_settled"]) for r in rows if r["condition"] == "in_distribution"}
     assert ref == pytest.approx({r["controller"]: r["rmse_settled"] for r in res.rows}, rel=1e-5)  # csv: 6 digits
     md = (out / "benchmark.md").read_text()
@@ -108,8 +120,9 @@ def test_benchmark_writes_the_generalization_table(tmp_path):
 
 
 def test_a_non_default_generalization_flag_is_in_the_regenerating_command():
-    from piezohyd_gym.cli.benchmark import _command, add_benchmark_arguments
     import argparse
+
+    from piezohyd_gym.cli.benchmark import _command, add_benchmark_arguments
 
     p = argparse.ArgumentParser()
     add_benchmark_arguments(p)

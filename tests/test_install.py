@@ -73,8 +73,27 @@ def test_commands_write_only_under_the_working_directory(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert cli.main(["reproduce", "--quick"]) == 0
     assert cli.main(["benchmark", "--quick", "--episodes", "2"]) == 0
-    assert cli.main(["train", "--algo", "ppo", "--seed", "7", "--total-timesteps", "64", "--n-envs", "2",
-                     "--eval-freq", "0", "--checkpoint-freq", "0", "--no-progress-bar"]) == 0
+    assert (
+        cli.main(
+            [
+                "train",
+                "--algo",
+                "ppo",
+                "--seed",
+                "7",
+                "--total-timesteps",
+                "64",
+                "--n-envs",
+                "2",
+                "--eval-freq",
+                "0",
+                "--checkpoint-freq",
+                "0",
+                "--no-progress-bar",
+            ]
+        )
+        == 0
+    )
     assert _snapshot(REPO) == before, "a command wrote into the package / repository"
     top = sorted(p.name for p in tmp_path.iterdir())
     assert top == ["results", "runs"]
@@ -93,8 +112,13 @@ def test_rl_commands_without_the_rl_extra_say_so_and_exit_2(tmp_path):
         "sys.exit(main(sys.argv[1:]))\n"
     )
     for args in (["train", "--algo", "ppo"], ["benchmark", "--quick"]):
-        r = subprocess.run([sys.executable, "-c", code, *args], cwd=tmp_path, capture_output=True, text=True,
-                           env={**os.environ, "PYTHONWARNINGS": "ignore"})
+        r = subprocess.run(
+            [sys.executable, "-c", code, *args],
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            env={**os.environ, "PYTHONWARNINGS": "ignore"},
+        )
         assert r.returncode == 2, r.stderr
         assert r.stderr.strip() == (
             f'piezohyd {args[0]} needs the [rl] extra (missing: stable_baselines3): pip install "piezohyd-gym[rl]"'

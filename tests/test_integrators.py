@@ -5,10 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from piezohyd_gym.studies.accuracy import case_voltage, integrator_run, reference_run, rel_rms
 from piezohyd_gym.physics.integrators import step
-from piezohyd_gym.physics.model import V1
-from piezohyd_gym.physics.model import get_plant
+from piezohyd_gym.physics.model import V1, get_plant
+from piezohyd_gym.studies.accuracy import case_voltage, integrator_run, reference_run, rel_rms
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +32,9 @@ def test_convergence_against_radau(pulse_case, method, expected_order, err_at_en
         assert rel_rms(integrator_run(v, dt, 2, method), ref) < err_at_env_step
 
 
-@pytest.mark.parametrize("method, damped", [("trbdf2", True), ("ros2", True), ("backward_euler", True), ("crank_nicolson", False)])
+@pytest.mark.parametrize(
+    "method, damped", [("trbdf2", True), ("ros2", True), ("backward_euler", True), ("crank_nicolson", False)]
+)
 def test_l_stability_damps_the_fast_fluid_mode(method, damped):
     """The piston's velocity relaxes in c_p/m_p ~ 1.8e6 1/s (the fastest mode, ~0.6 us);
     at a 20 us step an L-stable method removes a velocity kick, Crank-Nicolson (A- but not

@@ -20,8 +20,8 @@ from gymnasium.utils import seeding
 
 import piezohyd_gym as pg
 from piezohyd_gym.envs import functional as F
-from piezohyd_gym.envs.config import EnvConfig
 from piezohyd_gym.envs.compiled.stepper import FunctionalStepper
+from piezohyd_gym.envs.config import EnvConfig
 from piezohyd_gym.physics import choices as ch
 from piezohyd_gym.physics import core
 from piezohyd_gym.physics import diaphragm as dia
@@ -96,16 +96,20 @@ def test_bad_values_are_refused_naming_the_key(tmp_path, fluid, message):
     assert str(err.value) == message
     if not any(v is None or (isinstance(v, float) and np.isnan(v)) for v in fluid.values()):  # TOML has no null
         path = tmp_path / "bad.toml"
-        path.write_text('extends = "calibrated"\n[fluid]\n' + "".join(
-            f"{k} = {v!r}\n".replace("'", '"') for k, v in fluid.items()))
+        path.write_text(
+            'extends = "calibrated"\n[fluid]\n' + "".join(f"{k} = {v!r}\n".replace("'", '"') for k, v in fluid.items())
+        )
         with pytest.raises(ValueError) as err:
             pg.load_params(path)
         assert str(err.value) == f"{message} in {path}"
 
 
 def test_unknown_key_next_to_the_option_is_named():
-    with pytest.raises(ValueError, match=r"^unknown key \[fluid\] orifice_length; the keys of \[fluid\] are \[.*"
-                                         r"'nozzle_inertance', 'orifice_length_m'\]$"):
+    with pytest.raises(
+        ValueError,
+        match=r"^unknown key \[fluid\] orifice_length; the keys of \[fluid\] are \[.*"
+        r"'nozzle_inertance', 'orifice_length_m'\]$",
+    ):
         BASE.replace(fluid={"orifice_length": 4e-3})
 
 
@@ -159,24 +163,37 @@ def test_rhs_refuses_a_state_of_the_other_width():
     op = paper.operating_point(0.0, n=2)
     with pytest.raises(ValueError) as err:
         rhs_jac(slug, op, paper.rest_state(op), np.zeros(2))
-    assert str(err.value) == "state x must have shape (N, 7) for this plant ([fluid] nozzle_inertance = 'slug'), got (2, 6)"
+    assert (
+        str(err.value)
+        == "state x must have shape (N, 7) for this plant ([fluid] nozzle_inertance = 'slug'), got (2, 6)"
+    )
     with pytest.raises(ValueError) as err:
         rhs(paper, op, slug.rest_state(op), np.zeros(2))
-    assert str(err.value) == "state x must have shape (N, 6) for this plant ([fluid] nozzle_inertance = 'none'), got (2, 7)"
+    assert (
+        str(err.value)
+        == "state x must have shape (N, 6) for this plant ([fluid] nozzle_inertance = 'none'), got (2, 7)"
+    )
 
 
-JAC_CASES = list(itertools.product(ch.NOZZLE_INERTANCE.values, ch.KINEMATICS.values, ch.BULK_MODULUS_MODEL.values,
-                                   ("no_seat", "seat")))
+JAC_CASES = list(
+    itertools.product(
+        ch.NOZZLE_INERTANCE.values, ch.KINEMATICS.values, ch.BULK_MODULUS_MODEL.values, ("no_seat", "seat")
+    )
+)
 
 
 def _random_states(params, seat, seed, n=4):
     bias = 406e3 if params.diaphragm.kinematics == "clamped_cavity" else 200e3  # free sphere: below its snap
     plant = Plant(params.replace(operating={"bias_pressure_pa": bias}))
     rng = np.random.default_rng(seed)
-    var = {"oil_volume_scale": rng.uniform(0.8, 1.2, n), "damping_scale": rng.uniform(0.5, 2.0, n),
-           "air_compliance_fraction": rng.uniform(0.0, 0.5, n)}
-    op = plant.operating_point(rng.uniform(0.0, 690e3, n), n=n, variation=var,
-                               seat=seat_mod.SeatParams() if seat == "seat" else None)
+    var = {
+        "oil_volume_scale": rng.uniform(0.8, 1.2, n),
+        "damping_scale": rng.uniform(0.5, 2.0, n),
+        "air_compliance_fraction": rng.uniform(0.0, 0.5, n),
+    }
+    op = plant.operating_point(
+        rng.uniform(0.0, 690e3, n), n=n, variation=var, seat=seat_mod.SeatParams() if seat == "seat" else None
+    )
     x = plant.rest_state(op)
     s = state_scale(plant.nx)
     x += rng.normal(size=x.shape) * s * np.r_[0.5, 0.5, 1.0, 1.0, 0.05, 0.5, 1.0][: plant.nx]
@@ -187,8 +204,9 @@ def _random_states(params, seat, seed, n=4):
 def test_jacobian_matches_finite_differences(inertance, kinematics, bulk, seat):
     """The analytic Jacobian, column by column, against central differences (in the state
     scaling, where the integrators solve with it); and the flow's coupling pattern."""
-    p = BASE.replace(fluid={"nozzle_inertance": inertance, "bulk_modulus_model": bulk},
-                     diaphragm={"kinematics": kinematics})
+    p = BASE.replace(
+        fluid={"nozzle_inertance": inertance, "bulk_modulus_model": bulk}, diaphragm={"kinematics": kinematics}
+    )
     plant, op, x, force = _random_states(p, seat, seed=len(inertance + kinematics + bulk + seat))
     nx = plant.nx
     s = state_scale(nx)
@@ -275,8 +293,10 @@ def _rhs_jac_6(plant, op, x, force_n):
     return f, J
 
 
-@pytest.mark.parametrize("kinematics, bulk, seat", list(itertools.product(
-    ch.KINEMATICS.values, ch.BULK_MODULUS_MODEL.values, ("no_seat", "seat"))))
+@pytest.mark.parametrize(
+    "kinematics, bulk, seat",
+    list(itertools.product(ch.KINEMATICS.values, ch.BULK_MODULUS_MODEL.values, ("no_seat", "seat"))),
+)
 def test_without_the_option_the_model_is_the_6_state_one_bit_for_bit(kinematics, bulk, seat):
     p = BASE.replace(fluid={"bulk_modulus_model": bulk}, diaphragm={"kinematics": kinematics})
     plant, op, x, force = _random_states(p, seat, seed=11)
@@ -351,7 +371,8 @@ def test_auto_backend_runs_the_slug_plant_on_numpy_with_one_warning(monkeypatch)
     assert str(rec[0].message) == (
         "[fluid] nozzle_inertance = 'slug' (the 7-state model) runs on the NumPy reference path: the compiled "
         "(numba) backend implements only nozzle_inertance = 'none'; pass backend='numpy' or set "
-        "PIEZOHYD_BACKEND=numpy to choose it and silence this warning")
+        "PIEZOHYD_BACKEND=numpy to choose it and silence this warning"
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # once per process
         assert core.resolve_backend("auto", slug) == "numpy"
@@ -368,9 +389,11 @@ def test_auto_backend_runs_the_slug_plant_on_numpy_with_one_warning(monkeypatch)
     assert a.x.shape == (3, 7) and np.all(np.isfinite(a.x)) and np.any(a.x[:, MN] != 0.0)
 
 
-NUMBA_REFUSAL = ("backend 'numba' does not implement [fluid] nozzle_inertance = 'slug' (the 7-state model with "
-                 "the nozzle flow): use backend 'numpy', or 'auto', which runs such a plant on the NumPy "
-                 "reference path")
+NUMBA_REFUSAL = (
+    "backend 'numba' does not implement [fluid] nozzle_inertance = 'slug' (the 7-state model with "
+    "the nozzle flow): use backend 'numpy', or 'auto', which runs such a plant on the NumPy "
+    "reference path"
+)
 
 
 def test_numba_backend_refuses_the_slug_plant_by_name():
@@ -394,16 +417,21 @@ def test_compiled_kernels_refuse_the_slug_plant_by_name():
 
     with pytest.raises(ValueError) as err:
         pack(Plant(SLUG))
-    assert str(err.value) == ("the compiled (numba) kernels do not implement [fluid] nozzle_inertance = 'slug': "
-                              "run this plant on the NumPy reference path")
+    assert str(err.value) == (
+        "the compiled (numba) kernels do not implement [fluid] nozzle_inertance = 'slug': "
+        "run this plant on the NumPy reference path"
+    )
 
 
 @pytest.mark.parametrize("make", ["scalar", "vector"])
 def test_envs_take_the_functional_numpy_path(monkeypatch, make):
     monkeypatch.setattr(core, "_WARNED", {"inertance"})  # warned already (the warning is tested above)
     n = 1 if make == "scalar" else 3
-    env = (gym.make("PiezoHydraulic-v0", params=SLUG, max_episode_steps=100) if make == "scalar"
-           else gym.make_vec("PiezoHydraulic-v0", num_envs=n, params=SLUG, max_episode_steps=100))
+    env = (
+        gym.make("PiezoHydraulic-v0", params=SLUG, max_episode_steps=100)
+        if make == "scalar"
+        else gym.make_vec("PiezoHydraulic-v0", num_envs=n, params=SLUG, max_episode_steps=100)
+    )
     shell = env.unwrapped if make == "scalar" else env
     obs, _ = env.reset(seed=3)
     assert isinstance(shell._stepper, FunctionalStepper)

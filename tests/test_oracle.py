@@ -59,11 +59,16 @@ def test_cached_oracle_names_a_trajectory_that_left_the_cache(tmp_path):
     obs, _ = env.reset(seed=5000, options={"ambient_pressure": run.rollout.ambient})
     _, state = replay.predict(obs)
     cache = replay.caches[0]
-    bumped = replace(cache, displacement=cache.displacement + np.where(np.arange(cache.displacement.shape[0])[:, None] >= 5, 1e-5, 0.0))
+    bumped = replace(
+        cache,
+        displacement=cache.displacement + np.where(np.arange(cache.displacement.shape[0])[:, None] >= 5, 1e-5, 0.0),
+    )
     replay.caches[0] = bumped
     for t in range(1, 5):
         obs[:, 0] = bumped.displacement[t]
         _, state = replay.predict(obs, state=state)
     obs[:, 0] = cache.displacement[5]
-    with pytest.raises(OracleCacheMismatch, match=r"left the cached one at step 5 \(the physics or its numerics changed"):
+    with pytest.raises(
+        OracleCacheMismatch, match=r"left the cached one at step 5 \(the physics or its numerics changed"
+    ):
         replay.predict(obs, state=state)

@@ -7,12 +7,12 @@ import math
 import re
 import string
 import tempfile
-import tomllib
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 import pytest
+import tomllib
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -88,8 +88,9 @@ def test_several_missing_keys_are_all_named(tmp_path):
     d = _full()
     del d["fluid"]["chamber1_volume_m3"], d["diaphragm"]["ogden_alpha"]
     path = write_toml(tmp_path / "x.toml", d)
-    with pytest.raises(ValueError, match=re.escape(
-            f"[fluid] chamber1_volume_m3, [diaphragm] ogden_alpha missing in {path}; ")):
+    with pytest.raises(
+        ValueError, match=re.escape(f"[fluid] chamber1_volume_m3, [diaphragm] ogden_alpha missing in {path}; ")
+    ):
         load_params(path)
 
 
@@ -149,13 +150,17 @@ def test_extends_refuses_cycles_unknown_bases_and_unknown_keys(tmp_path):
     with pytest.raises(ValueError, match=r"^extends = 'nonexistent' in .*a\.toml: unknown parameter set 'nonexistent'"):
         load_params(a)
     a.write_text('extends = "missing.toml"\n')
-    with pytest.raises(ValueError, match=r"^extends = 'missing.toml' in .*a\.toml: parameter file .*missing\.toml' does not exist"):
+    with pytest.raises(
+        ValueError, match=r"^extends = 'missing.toml' in .*a\.toml: parameter file .*missing\.toml' does not exist"
+    ):
         load_params(a)
     a.write_text("extends = 3\n")
     with pytest.raises(ValueError, match=r"^extends must be a shipped set name \('calibrated', .*got 3 in .*a\.toml$"):
         load_params(a)
     a.write_text('extends = "calibrated"\n[fluid]\nchamber_volume_m3 = 1e-6\n')
-    with pytest.raises(ValueError, match=r"^unknown key \[fluid\] chamber_volume_m3 in .*a\.toml; the keys of \[fluid\] are"):
+    with pytest.raises(
+        ValueError, match=r"^unknown key \[fluid\] chamber_volume_m3 in .*a\.toml; the keys of \[fluid\] are"
+    ):
         load_params(a)
     a.write_text('extends = "calibrated"\nrate = 1.0\n')
     with pytest.raises(ValueError, match=r"^unknown top-level key 'rate' in .*a\.toml"):
@@ -171,15 +176,30 @@ BAD_VALUES = [
     ("diaphragm", "ogden_mu_pa", ["a"], "[diaphragm] ogden_mu_pa must be a list of numbers, got ['a']"),
     ("diaphragm", "ogden_mu_pa", 3.0, "[diaphragm] ogden_mu_pa must be a list of numbers, got 3.0"),
     ("diaphragm", "ogden_mu_pa", [], "[diaphragm] ogden_mu_pa must have 1 to 16 entries, got 0"),
-    ("diaphragm", "ogden_alpha", [0.3, float("nan"), -5.55],
-     "[diaphragm] ogden_alpha must hold finite numbers, got [0.3, nan, -5.55]"),
-    ("diaphragm", "ogden_alpha", [0.3, 2.0],
-     "[diaphragm] ogden_mu_pa and ogden_alpha must have the same length, got 3 and 2"),
-    ("diaphragm", "ogden_mu_pa", [-1e6, -2e5, 231.0],
-     "[diaphragm] ogden_mu_pa, ogden_alpha: the initial shear modulus sum(mu*alpha)/2 must be > 0, "
-     "got -350641.025"),
-    ("diaphragm", "kinematics", "hinged",
-     "[diaphragm] kinematics must be one of ('free_sphere', 'clamped_cavity'), got 'hinged'"),
+    (
+        "diaphragm",
+        "ogden_alpha",
+        [0.3, float("nan"), -5.55],
+        "[diaphragm] ogden_alpha must hold finite numbers, got [0.3, nan, -5.55]",
+    ),
+    (
+        "diaphragm",
+        "ogden_alpha",
+        [0.3, 2.0],
+        "[diaphragm] ogden_mu_pa and ogden_alpha must have the same length, got 3 and 2",
+    ),
+    (
+        "diaphragm",
+        "ogden_mu_pa",
+        [-1e6, -2e5, 231.0],
+        "[diaphragm] ogden_mu_pa, ogden_alpha: the initial shear modulus sum(mu*alpha)/2 must be > 0, got -350641.025",
+    ),
+    (
+        "diaphragm",
+        "kinematics",
+        "hinged",
+        "[diaphragm] kinematics must be one of ('free_sphere', 'clamped_cavity'), got 'hinged'",
+    ),
     ("diaphragm", "radius_m", -1.25e-3, "[diaphragm] radius_m must be > 0, got -0.00125"),
     ("fluid", "chamber1_volume_m3", "big", "[fluid] chamber1_volume_m3 must be a number, got 'big'"),
     ("fluid", "chamber1_volume_m3", True, "[fluid] chamber1_volume_m3 must be a number, got True"),
@@ -188,13 +208,26 @@ BAD_VALUES = [
     ("fluid", "chamber1_volume_m3", 1e30, "[fluid] chamber1_volume_m3 must be <= 1 (sanity bound), got 1e+30"),
     ("fluid", "air_compliance_fraction", 1.5, "[fluid] air_compliance_fraction must be in [0, 1], got 1.5"),
     ("fluid", "viscosity_pa_s", -1.0, "[fluid] viscosity_pa_s must be >= 0, got -1.0"),
-    ("fluid", "bulk_modulus_pa", 2e9,
-     "[fluid] bulk_modulus_pa must not exceed [fluid] oil_bulk_modulus_pa (2000000000.0 > 1150000000.0)"),
-    ("fluid", "orifice_diameter_m", 0.1,
-     "[fluid] orifice_diameter_m = 0.1 gives no positive nozzle loss against the piston ([stack] "
-     "piston_area_m2 = 0.0015483025233951938): the orifice area must be below sqrt(1 + loss_coefficient) "
-     "times the piston area"),
-    ("fluid", "bulk_modulus_model", 1, "[fluid] bulk_modulus_model must be one of ('constant', 'entrained_air'), got 1"),
+    (
+        "fluid",
+        "bulk_modulus_pa",
+        2e9,
+        "[fluid] bulk_modulus_pa must not exceed [fluid] oil_bulk_modulus_pa (2000000000.0 > 1150000000.0)",
+    ),
+    (
+        "fluid",
+        "orifice_diameter_m",
+        0.1,
+        "[fluid] orifice_diameter_m = 0.1 gives no positive nozzle loss against the piston ([stack] "
+        "piston_area_m2 = 0.0015483025233951938): the orifice area must be below sqrt(1 + loss_coefficient) "
+        "times the piston area",
+    ),
+    (
+        "fluid",
+        "bulk_modulus_model",
+        1,
+        "[fluid] bulk_modulus_model must be one of ('constant', 'entrained_air'), got 1",
+    ),
     ("fluid", "nozzle_inertance", "inertia", "[fluid] nozzle_inertance must be one of ('none', 'slug'), got 'inertia'"),
     ("fluid", "nozzle_inertance", True, "[fluid] nozzle_inertance must be one of ('none', 'slug'), got True"),
     ("fluid", "orifice_length_m", 0.0, "[fluid] orifice_length_m must be > 0, got 0.0"),
@@ -205,12 +238,19 @@ BAD_VALUES = [
     ("stack", "mass_kg", float("nan"), "[stack] mass_kg must be finite, got nan"),
     ("hysteresis", "n_coercive", 10**6, "[hysteresis] n_coercive must be <= 1024 (sanity bound), got 1000000"),
     ("hysteresis", "kinetic_time_s", -1e-5, "[hysteresis] kinetic_time_s must be >= 0, got -1e-05"),
-    ("operating", "bias_mode", "gauge", "[operating] bias_mode must be one of ('tracks_ambient', 'absolute'), got 'gauge'"),
+    (
+        "operating",
+        "bias_mode",
+        "gauge",
+        "[operating] bias_mode must be one of ('tracks_ambient', 'absolute'), got 'gauge'",
+    ),
     ("operating", "bias_pressure_pa", "406 kPa", "[operating] bias_pressure_pa must be a number, got '406 kPa'"),
 ]
 
 
-@pytest.mark.parametrize("section, key, value, message", BAD_VALUES, ids=[f"{s}.{k}={v!r}" for s, k, v, _ in BAD_VALUES])
+@pytest.mark.parametrize(
+    "section, key, value, message", BAD_VALUES, ids=[f"{s}.{k}={v!r}" for s, k, v, _ in BAD_VALUES]
+)
 def test_bad_value_is_refused_naming_the_key(tmp_path, section, key, value, message):
     path = tmp_path / "x.toml"
     write_toml(path, {"extends": "calibrated", section: {key: value}})
@@ -287,7 +327,9 @@ _WORD = st.text(alphabet=string.ascii_letters + string.digits + "_ -.", min_size
 _HUGE = st.sampled_from([1e30, 1e300, -1e300, 1.7e308])
 _NONFINITE = st.sampled_from([math.nan, math.inf, -math.inf])
 _WRONG_TYPE = st.one_of(
-    _WORD, st.booleans(), st.lists(_WORD, min_size=1, max_size=3),
+    _WORD,
+    st.booleans(),
+    st.lists(_WORD, min_size=1, max_size=3),
     st.dictionaries(st.sampled_from(["a", "b"]), st.integers(0, 3), min_size=1, max_size=2),
 )
 _DRIVE = np.linspace(0.0, 800.0, 25)  # [V] 0.5 ms ramp at dt = 2e-5 s

@@ -8,9 +8,9 @@ import pytest
 import piezohyd_gym as pg
 from piezohyd_gym.physics import diaphragm as dia
 from piezohyd_gym.physics import fluid as fl
+from piezohyd_gym.physics.model import get_plant
 from piezohyd_gym.physics.params import DiaphragmParams, HysteresisParams
 from piezohyd_gym.physics.stack import hem_grid
-from piezohyd_gym.physics.model import get_plant
 
 
 def _params(kinematics: str, stack: str = "linear", beta_model: str = "entrained_air"):
@@ -75,9 +75,13 @@ def test_diaphragm_derivatives_are_consistent(kinematics):
     d = DiaphragmParams(kinematics=kinematics)
     x = np.linspace(-0.5e-3, 3e-3, 37) + 1e-6
     h = 1e-9
-    np.testing.assert_allclose((dia.pressure(x + h, d) - dia.pressure(x - h, d)) / (2 * h), dia.dpressure(x, d), rtol=1e-5, atol=1e-2)
+    np.testing.assert_allclose(
+        (dia.pressure(x + h, d) - dia.pressure(x - h, d)) / (2 * h), dia.dpressure(x, d), rtol=1e-5, atol=1e-2
+    )
     np.testing.assert_allclose((dia.volume(x + h, d) - dia.volume(x - h, d)) / (2 * h), dia.area(x, d), rtol=1e-6)
-    np.testing.assert_allclose((dia.area(x + h, d) - dia.area(x - h, d)) / (2 * h), dia.darea(x, d), rtol=1e-5, atol=1e-12)
+    np.testing.assert_allclose(
+        (dia.area(x + h, d) - dia.area(x - h, d)) / (2 * h), dia.darea(x, d), rtol=1e-5, atol=1e-12
+    )
 
 
 def test_clamped_cavity_law_is_monotone_and_free_sphere_snaps():
@@ -214,10 +218,15 @@ def test_numpy_dispatch_refuses_an_unknown_choice():
     p = pg.load_params()
     d = _corrupt(p.diaphragm, "kinematics", "hinged")
     for fn in (dia.pressure, dia.dpressure, dia.volume, dia.area, dia.darea, dia.stretch):
-        with pytest.raises(ValueError, match=r"^\[diaphragm\] kinematics must be one of \('free_sphere', 'clamped_cavity'\), got 'hinged'$"):
+        with pytest.raises(
+            ValueError,
+            match=r"^\[diaphragm\] kinematics must be one of \('free_sphere', 'clamped_cavity'\), got 'hinged'$",
+        ):
             fn(np.zeros(2), d)
     f = _corrupt(p.fluid, "bulk_modulus_model", "polytropic")
-    with pytest.raises(ValueError, match=r"^\[fluid\] bulk_modulus_model must be one of \('constant', 'entrained_air'\)"):
+    with pytest.raises(
+        ValueError, match=r"^\[fluid\] bulk_modulus_model must be one of \('constant', 'entrained_air'\)"
+    ):
         fl.bulk_modulus(np.zeros(2), f)
     import copy
 

@@ -8,9 +8,17 @@ import pytest
 
 from piezohyd_gym.studies.reproduce import reproduce
 
-FILES = ("table2_comparison.csv", "table2_comparison.md", "fig_ogden.png", "fig_stack.png",
-         "fig_diaphragm_vs_voltage.png", "fig_ambient.png", "fig_frequency_response.png",
-         "reproduce.json", "reproduce.md")
+FILES = (
+    "table2_comparison.csv",
+    "table2_comparison.md",
+    "fig_ogden.png",
+    "fig_stack.png",
+    "fig_diaphragm_vs_voltage.png",
+    "fig_ambient.png",
+    "fig_frequency_response.png",
+    "reproduce.json",
+    "reproduce.md",
+)
 
 
 @pytest.fixture(scope="module")

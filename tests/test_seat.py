@@ -111,9 +111,12 @@ def test_numba_matches_numpy_through_contact_episodes(stack, coarse):
     pytest.importorskip("numba")
     p = load_params().replace(stack={"model": stack})
     plant = Plant(p)
-    op = plant.operating_point(np.array([0.0, 690e3, 300e3]), n=3, seat=st.SeatParams(coarse_try=coarse),
-                               variation={"seat_gap_m": np.array([1e-3, 0.6e-3, 0.3e-3]),
-                                          "damping_scale": np.array([1.0, 2.0, 0.5])})
+    op = plant.operating_point(
+        np.array([0.0, 690e3, 300e3]),
+        n=3,
+        seat=st.SeatParams(coarse_try=coarse),
+        variation={"seat_gap_m": np.array([1e-3, 0.6e-3, 0.3e-3]), "damping_scale": np.array([1.0, 2.0, 0.5])},
+    )
     a = b = initial_state(plant, op)
     seated = np.zeros(3, bool)
     v = np.where((np.arange(350) // 70) % 2 == 0, 1000.0, 100.0)
@@ -131,8 +134,15 @@ def test_contact_regime_pieces():
     db = s.damping_ramp_m
     gap = np.array([1e-6, 0.0, -0.5 * db, -2 * db, -0.5 * db, -2 * db, np.nan])
     v2 = np.array([0.0, 1.0, 0.0, 0.0, -1.0, -1.0, 0.0])
-    assert st.contact_regime(s, gap, v2).tolist() == [st.FREE, st.FREE, st.RAMP, st.FULL, st.CLIPPED,
-                                                       st.CLIPPED, st.FREE]
+    assert st.contact_regime(s, gap, v2).tolist() == [
+        st.FREE,
+        st.FREE,
+        st.RAMP,
+        st.FULL,
+        st.CLIPPED,
+        st.CLIPPED,
+        st.FREE,
+    ]
     # the regime is where contact_force is on, and where its Jacobian is smooth
     fc, _, _ = st.contact_force(s, gap, v2)
     reg = st.contact_regime(s, gap, v2)
@@ -198,8 +208,10 @@ def test_row_just_off_the_seat_and_pushed_onto_it_is_not_taken_as_receding():
     from piezohyd_gym.studies.accuracy import ENV_DT, contact_integrator_run, contact_voltage, opening
 
     v = contact_voltage(quick=True)
-    runs = {r: contact_integrator_run(v, ENV_DT, 690e3, st.SeatParams(contact_refinement=r), backend="numba")
-            for r in (8, 32)}
+    runs = {
+        r: contact_integrator_run(v, ENV_DT, 690e3, st.SeatParams(contact_refinement=r), backend="numba")
+        for r in (8, 32)
+    }
     err = np.abs(opening(runs[8]["gap_m"]) - opening(runs[32]["gap_m"]))
     assert err.max() < 0.02
 
@@ -288,7 +300,8 @@ def test_the_seat_gap_is_per_row_not_a_seat_constant():
     with pytest.raises(TypeError, match="gap_m"):
         st.SeatParams(gap_m=0.2e-3)
     plant = Plant(load_params())
-    op = plant.operating_point(np.array([0.0, 0.0]), n=2, seat=st.SeatParams(), variation={"seat_gap_m": [0.2e-3, 0.4e-3]})
+    op = plant.operating_point(
+        np.array([0.0, 0.0]), n=2, seat=st.SeatParams(), variation={"seat_gap_m": [0.2e-3, 0.4e-3]}
+    )
     assert op.variation.seat_gap_m.tolist() == [0.2e-3, 0.4e-3]
     assert plant.operating_point(0.0, n=1, seat=st.SeatParams()).variation.seat_gap_m[0] == DEFAULT_SEAT_GAP_M
-

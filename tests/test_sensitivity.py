@@ -14,7 +14,8 @@ def test_each_parameter_at_both_ends_alone():
     out = sens.sensitivity(episodes=2, max_episode_steps=150)
     specs = preset("robust")
     assert [(r["parameter"], r["value"]) for r in out["rows"]] == [
-        (k, pytest.approx(v)) for k, (_, lo, hi) in specs.items() for v in (lo, hi)]
+        (k, pytest.approx(v)) for k, (_, lo, hi) in specs.items() for v in (lo, hi)
+    ]
     vals = np.array([r["settled_rmse"] for r in out["rows"]] + [out["nominal"], out["preset"]])
     assert np.isfinite(vals).all() and (vals > 0).all()
     # a closer seat (smaller gap) throttles the jet at a given displacement: the plant differs

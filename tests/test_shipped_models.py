@@ -24,8 +24,11 @@ MODELS = "piezohyd_gym.models"
 
 def _metadata() -> dict[str, dict]:
     root = resources.files(MODELS)
-    return {p.name[: -len(".json")]: json.loads(p.read_text()) for p in sorted(root.iterdir(), key=lambda q: q.name)
-            if p.name.endswith(".json") and root.joinpath(p.name[: -len(".json")] + ".zip").is_file()}
+    return {
+        p.name[: -len(".json")]: json.loads(p.read_text())
+        for p in sorted(root.iterdir(), key=lambda q: q.name)
+        if p.name.endswith(".json") and root.joinpath(p.name[: -len(".json")] + ".zip").is_file()
+    }
 
 
 def _cases():
@@ -49,8 +52,10 @@ def test_every_shipped_model_has_its_json():
 def test_shipped_model_matches_the_current_env(name, meta):
     diff = env_config_mismatch(meta)
     assert diff is not None, f"{name}.json has no env-config record ({', '.join(ENV_RECORD_KEYS)}): retrain {name}"
-    assert not diff, (f"{name} was trained on another env config than the current env builds from its env_kwargs "
-                      f"{meta.get('env_kwargs')!r}; differing fields:\n  " + "\n  ".join(diff) + f"\nretrain {name}")
+    assert not diff, (
+        f"{name} was trained on another env config than the current env builds from its env_kwargs "
+        f"{meta.get('env_kwargs')!r}; differing fields:\n  " + "\n  ".join(diff) + f"\nretrain {name}"
+    )
 
 
 # ---------------------------------------------------------------- the check itself

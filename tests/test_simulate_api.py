@@ -8,16 +8,24 @@ import numpy as np
 import pytest
 
 import piezohyd_gym as pg
-from piezohyd_gym.studies.calibration import load_table2, peak_response
 from piezohyd_gym.physics.choices import PARAM_CHOICES
 from piezohyd_gym.physics.params import ActuatorParams, FluidParams, StackParams
+from piezohyd_gym.studies.calibration import load_table2, peak_response
 
 
 def test_simulate_shapes_and_fields():
     v = np.linspace(0, 300, 50)
     r = pg.simulate(v, 2e-5)
-    for name in ("t", "displacement", "diaphragm_position", "piston_displacement", "pressure1", "pressure2",
-                 "stack_force", "polarization"):
+    for name in (
+        "t",
+        "displacement",
+        "diaphragm_position",
+        "piston_displacement",
+        "pressure1",
+        "pressure2",
+        "stack_force",
+        "polarization",
+    ):
         assert getattr(r, name).shape == (50,), name
     assert r.t[1] - r.t[0] == pytest.approx(2e-5)
     rb = pg.simulate(np.stack([v, v]), 2e-5)
@@ -98,8 +106,14 @@ def test_bad_arguments_are_refused(kwargs, match):
         (lambda: FluidParams(chamber1_volume_m3=-1e-6), r"^\[fluid\] chamber1_volume_m3 must be > 0, got -1e-06$"),
         (lambda: FluidParams(chamber2_volume_m3=0.0), r"^\[fluid\] chamber2_volume_m3 must be > 0, got 0.0$"),
         (lambda: StackParams(mass_kg=float("nan")), r"^\[stack\] mass_kg must be finite, got nan$"),
-        (lambda: StackParams(model="quadratic"), r"\[stack\] model must be one of \('linear', 'ferroelectric'\), got 'quadratic'"),
-        (lambda: FluidParams(air_compliance_fraction=1.5), r"^\[fluid\] air_compliance_fraction must be in \[0, 1\], got 1.5$"),
+        (
+            lambda: StackParams(model="quadratic"),
+            r"\[stack\] model must be one of \('linear', 'ferroelectric'\), got 'quadratic'",
+        ),
+        (
+            lambda: FluidParams(air_compliance_fraction=1.5),
+            r"^\[fluid\] air_compliance_fraction must be in \[0, 1\], got 1.5$",
+        ),
     ],
 )
 def test_impossible_parameters_are_refused(build, match):
@@ -118,10 +132,12 @@ def test_unknown_choice_is_refused_with_the_allowed_values(choice):
 
 
 def test_unknown_config_key_is_refused(tmp_path):
-    good = (pg.load_params().to_dict())
+    good = pg.load_params().to_dict()
     bad = dict(good)
     bad["fluid"] = dict(good["fluid"], chamber_volume_m3=1e-6)
-    with pytest.raises(ValueError, match=r"^unknown key \[fluid\] chamber_volume_m3 in <dict>; the keys of \[fluid\] are"):
+    with pytest.raises(
+        ValueError, match=r"^unknown key \[fluid\] chamber_volume_m3 in <dict>; the keys of \[fluid\] are"
+    ):
         ActuatorParams.from_dict(bad)
     path = tmp_path / "bad.toml"
     path.write_text('name = "x"\n[pump]\nrate = 1.0\n')

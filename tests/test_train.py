@@ -14,9 +14,9 @@ pytest.importorskip("yaml")
 from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 
 from piezohyd_gym.agents.rl.callbacks import latest_checkpoint, read_curve, write_curve  # noqa: E402
-from piezohyd_gym.agents.rl.zoo_config import load_algo_config, parse_dict_expr  # noqa: E402
 from piezohyd_gym.agents.rl.models import load_sb3_controller, vecnormalize_path  # noqa: E402
 from piezohyd_gym.agents.rl.train import TrainArgs, train  # noqa: E402
+from piezohyd_gym.agents.rl.zoo_config import load_algo_config, parse_dict_expr  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SHORT_ENV = {"max_episode_steps": 100}
@@ -277,7 +277,8 @@ def test_env_kwarg_errors_name_the_keyword(capsys):
         main(["train", "--env-kwarg", "ambient_pressure"])
     assert e.value.code == 2
     assert capsys.readouterr().err.splitlines()[-1] == (
-        "piezohyd train: error: argument --env-kwarg: expected KEY=VALUE, got 'ambient_pressure'")
+        "piezohyd train: error: argument --env-kwarg: expected KEY=VALUE, got 'ambient_pressure'"
+    )
 
     def msg(config, cli, where="c.yml"):
         with pytest.raises(EnvKwargError) as e:
@@ -309,8 +310,18 @@ def test_train_cli_reports_a_bad_env_kwarg_before_training(tmp_path, capsys):
     from piezohyd_gym.cli.main import build_parser, main
 
     run = tmp_path / "run"
-    argv = ["train", "--log-dir", str(run), "--results", str(tmp_path / "res"), "--no-progress-bar",
-            "--env-kwarg", "ambient_pressure=1e5", "--env-kwarg", "ambient_pressure=-5e5"]
+    argv = [
+        "train",
+        "--log-dir",
+        str(run),
+        "--results",
+        str(tmp_path / "res"),
+        "--no-progress-bar",
+        "--env-kwarg",
+        "ambient_pressure=1e5",
+        "--env-kwarg",
+        "ambient_pressure=-5e5",
+    ]
     assert main(argv) == 2
     assert capsys.readouterr().err == (
         "piezohyd train: error: --env-kwarg ambient_pressure=-500000.0: ambient_pressure must be >= "
@@ -319,5 +330,7 @@ def test_train_cli_reports_a_bad_env_kwarg_before_training(tmp_path, capsys):
     assert not run.exists()  # nothing started
     from piezohyd_gym.cli.train import args_from_namespace
 
-    ns = build_parser().parse_args(["train", "--env-kwarg", "ambient_pressure=1.0e5", "--env-kwarg", "observe_ambient=True"])
+    ns = build_parser().parse_args(
+        ["train", "--env-kwarg", "ambient_pressure=1.0e5", "--env-kwarg", "observe_ambient=True"]
+    )
     assert args_from_namespace(ns).env_kwargs == {"ambient_pressure": 100000.0, "observe_ambient": True}

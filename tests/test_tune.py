@@ -66,9 +66,19 @@ def space_dir(tmp_path: Path) -> Path:
 
 
 def _spec(d: Path, **kw) -> TuneSpec:
-    base = dict(algo="ppo", n_trials=2, search=d / "search.yml", storage=f"sqlite:///{d / 'study.db'}",
-                study_name="s", n_evaluations=2, n_eval_episodes=2, heartbeat=1, results=d / "results",
-                runs=d / "runs", n_startup_trials=1)
+    base = dict(
+        algo="ppo",
+        n_trials=2,
+        search=d / "search.yml",
+        storage=f"sqlite:///{d / 'study.db'}",
+        study_name="s",
+        n_evaluations=2,
+        n_eval_episodes=2,
+        heartbeat=1,
+        results=d / "results",
+        runs=d / "runs",
+        n_startup_trials=1,
+    )
     base.update(kw)
     return TuneSpec(**base)
 
@@ -78,10 +88,30 @@ def _study(d: Path, name: str = "s"):
 
 
 def _cli_tune(d: Path, n: int, *extra: str) -> list[str]:
-    return ["tune", "--algo", "ppo", "--n-trials", str(n), "--search", str(d / "search.yml"),
-            "--storage", f"sqlite:///{d / 'study.db'}", "--study-name", "s", "--n-evaluations", "2",
-            "--n-eval-episodes", "2", "--heartbeat", "1", "--results", str(d / "results"), "--runs", str(d / "runs"),
-            *extra]
+    return [
+        "tune",
+        "--algo",
+        "ppo",
+        "--n-trials",
+        str(n),
+        "--search",
+        str(d / "search.yml"),
+        "--storage",
+        f"sqlite:///{d / 'study.db'}",
+        "--study-name",
+        "s",
+        "--n-evaluations",
+        "2",
+        "--n-eval-episodes",
+        "2",
+        "--heartbeat",
+        "1",
+        "--results",
+        str(d / "results"),
+        "--runs",
+        str(d / "runs"),
+        *extra,
+    ]
 
 
 def _done(study) -> list:
@@ -93,8 +123,13 @@ def _done(study) -> list:
 def test_shipped_search_spaces_load(algo):
     space = load_search_space(REPO / "configs" / f"{algo}_search.yml", algo)
     assert space.base.name == f"{algo}.yml" and space.n_timesteps > 0 and space.search
-    assert space.search["learning_rate"] == {"type": "float", "low": space.search["learning_rate"]["low"],
-                                             "high": space.search["learning_rate"]["high"], "log": True, "step": None}
+    assert space.search["learning_rate"] == {
+        "type": "float",
+        "low": space.search["learning_rate"]["low"],
+        "high": space.search["learning_rate"]["high"],
+        "log": True,
+        "step": None,
+    }
 
 
 def test_search_space_errors_name_the_key(space_dir):
@@ -113,32 +148,47 @@ def test_search_space_errors_name_the_key(space_dir):
             load_search_space(space_dir / "bad.yml", "ppo")
 
 
-@pytest.mark.parametrize("entry, msg", [
-    ("[{learning_rat: 1.0e-4}]", "enqueue[0]: 'learning_rat' is not a searched key (search: learning_rate, n_epochs, clip_range)"),
-    ("[{clip_range: 0.3}]", "enqueue[0]: clip_range: 0.3 is outside the search space [0.1, 0.2]"),
-    ("[{n_epochs: 2}, {n_epochs: 5}]", "enqueue[1]: n_epochs: 5 is outside the search space [1, 3]"),
-    ("[{n_epochs: 1.5}]", "enqueue[0]: n_epochs: 1.5 is outside the search space [1, 3]"),
-    ("[{learning_rate: true}]", "enqueue[0]: learning_rate: expected a number, got True"),
-    ("[{learning_rate: 2e-3}]", "enqueue[0]: learning_rate: 0.002 is outside the search space [1e-05, 0.001]"),
-    ("[{n_epochs: 2}, {n_epochs: 2}]", "enqueue[1] repeats an earlier entry"),
-    ("[{}]", "enqueue[0]: expected a non-empty mapping"),
-    ("{n_epochs: 1}", "enqueue must be a list of mappings"),
-])
+@pytest.mark.parametrize(
+    "entry, msg",
+    [
+        (
+            "[{learning_rat: 1.0e-4}]",
+            "enqueue[0]: 'learning_rat' is not a searched key (search: learning_rate, n_epochs, clip_range)",
+        ),
+        ("[{clip_range: 0.3}]", "enqueue[0]: clip_range: 0.3 is outside the search space [0.1, 0.2]"),
+        ("[{n_epochs: 2}, {n_epochs: 5}]", "enqueue[1]: n_epochs: 5 is outside the search space [1, 3]"),
+        ("[{n_epochs: 1.5}]", "enqueue[0]: n_epochs: 1.5 is outside the search space [1, 3]"),
+        ("[{learning_rate: true}]", "enqueue[0]: learning_rate: expected a number, got True"),
+        ("[{learning_rate: 2e-3}]", "enqueue[0]: learning_rate: 0.002 is outside the search space [1e-05, 0.001]"),
+        ("[{n_epochs: 2}, {n_epochs: 2}]", "enqueue[1] repeats an earlier entry"),
+        ("[{}]", "enqueue[0]: expected a non-empty mapping"),
+        ("{n_epochs: 1}", "enqueue must be a list of mappings"),
+    ],
+)
 def test_enqueue_entries_outside_the_space_are_refused_by_name(space_dir, entry, msg):
     (space_dir / "bad.yml").write_text(SEARCH + f"enqueue: {entry}\n", encoding="utf-8")
-    with pytest.raises(ValueError, match="^" + str(space_dir / "bad.yml").replace("[", r"\[") + ": "
-                       + msg.replace("[", r"\[").replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(
+        ValueError,
+        match="^"
+        + str(space_dir / "bad.yml").replace("[", r"\[")
+        + ": "
+        + msg.replace("[", r"\[").replace("(", r"\(").replace(")", r"\)"),
+    ):
         load_search_space(space_dir / "bad.yml", "ppo")
 
 
 def test_enqueue_reads_numbers_as_the_ranges_do_and_keeps_to_a_step(space_dir):
-    stepped = SEARCH.replace("n_epochs: {type: int, low: 1, high: 3}", "n_epochs: {type: int, low: 1, high: 7, step: 2}")
+    stepped = SEARCH.replace(
+        "n_epochs: {type: int, low: 1, high: 3}", "n_epochs: {type: int, low: 1, high: 7, step: 2}"
+    )
     (space_dir / "s.yml").write_text(stepped + "enqueue: [{learning_rate: 1e-4, n_epochs: 5}]\n", encoding="utf-8")
     space = load_search_space(space_dir / "s.yml", "ppo")  # 1e-4: a string to YAML 1.1, read as a number
     assert space.enqueue == [{"learning_rate": 1e-4, "n_epochs": 5}]
     assert isinstance(space.enqueue[0]["learning_rate"], float) and isinstance(space.enqueue[0]["n_epochs"], int)
     (space_dir / "s.yml").write_text(stepped + "enqueue: [{n_epochs: 4}]\n", encoding="utf-8")
-    with pytest.raises(ValueError, match=r"enqueue\[0\]: n_epochs: 4 is outside the search space \[1, 7\] in steps of 2"):
+    with pytest.raises(
+        ValueError, match=r"enqueue\[0\]: n_epochs: 4 is outside the search space \[1, 7\] in steps of 2"
+    ):
         load_search_space(space_dir / "s.yml", "ppo")
 
 
@@ -146,8 +196,9 @@ def test_an_enqueued_trial_that_was_skipped_is_queued_again(space_dir):
     """Two workers, a target below the number of entries: an entry may end 'skipped' (never trained);
     the next run with a higher target queues it again, and it trains."""
     entries = [{"n_epochs": 1}, {"n_epochs": 2}, {"n_epochs": 3}]
-    (space_dir / "search.yml").write_text(SEARCH + "enqueue:\n" + "".join(f"  - {{n_epochs: {e['n_epochs']}}}\n"
-                                                                          for e in entries), encoding="utf-8")
+    (space_dir / "search.yml").write_text(
+        SEARCH + "enqueue:\n" + "".join(f"  - {{n_epochs: {e['n_epochs']}}}\n" for e in entries), encoding="utf-8"
+    )
     space = load_search_space(space_dir / "search.yml", "ppo")
     study = optuna.create_study(study_name="s", storage=f"sqlite:///{space_dir / 'study.db'}")
     assert hpo_space.enqueue_trials(study, space) == 3
@@ -171,7 +222,8 @@ def test_an_enqueued_trial_that_was_skipped_is_queued_again(space_dir):
 def test_enqueued_trials_run_first_once_and_keys_left_out_are_sampled(space_dir):
     (space_dir / "search.yml").write_text(
         SEARCH + "enqueue:\n  - {learning_rate: 3.0e-4, n_epochs: 2, clip_range: 0.2}\n  - {n_epochs: 3}\n",
-        encoding="utf-8")
+        encoding="utf-8",
+    )
     space = load_search_space(space_dir / "search.yml", "ppo")
     assert space.enqueue == [{"learning_rate": 3e-4, "n_epochs": 2, "clip_range": 0.2}, {"n_epochs": 3}]
     hpo.tune(_spec(space_dir, n_trials=2, pruner="none"))
@@ -191,7 +243,7 @@ def test_parse_seeds():
     assert parse_seeds("0-3") == [0, 1, 2, 3]
     assert parse_seeds("5, 0-2,2") == [0, 1, 2, 5]
     for bad in ("3-1", "a", "1-", ""):
-        with pytest.raises(Exception):
+        with pytest.raises(ValueError, match="--seeds"):
             parse_seeds(bad)
 
 
@@ -245,8 +297,16 @@ def test_two_workers_finish_n_trials_and_the_best_config_trains(space_dir):
 
     # the best config round-trips into train
     best = study.best_trial
-    a = TrainArgs(algo="ppo", config=out / "s_best.yml", total_timesteps=128, eval_freq=0, log_dir=space_dir / "rt",
-                  model_out=space_dir / "rt" / "ppo_rt.zip", curve_out=space_dir / "rt" / "c.csv", progress_bar=False)
+    a = TrainArgs(
+        algo="ppo",
+        config=out / "s_best.yml",
+        total_timesteps=128,
+        eval_freq=0,
+        log_dir=space_dir / "rt",
+        model_out=space_dir / "rt" / "ppo_rt.zip",
+        curve_out=space_dir / "rt" / "c.csv",
+        progress_bar=False,
+    )
     res = train(a)
     meta = json.loads(a.model_out.with_suffix(".json").read_text())
     assert res.num_timesteps >= 128
@@ -312,10 +372,33 @@ def test_killed_worker_leaves_the_study_consistent_and_a_rerun_resumes_it(space_
 
 # -------------------------------------------------------------------------- seeds
 def _seeds_argv(d: Path, seeds: str, *extra: str) -> list[str]:
-    return ["train", "--algo", "ppo", "--config", str(d / "base.yml"), "--seeds", seeds, "--total-timesteps", "256",
-            "--eval-freq", "128", "--n-eval-episodes", "2", "--checkpoint-freq", "128", "--no-progress-bar",
-            "--results", str(d / "results"), "--storage", f"sqlite:///{d / 'seeds.db'}", "--study-name", "seeds",
-            "--heartbeat", "1", *extra]
+    return [
+        "train",
+        "--algo",
+        "ppo",
+        "--config",
+        str(d / "base.yml"),
+        "--seeds",
+        seeds,
+        "--total-timesteps",
+        "256",
+        "--eval-freq",
+        "128",
+        "--n-eval-episodes",
+        "2",
+        "--checkpoint-freq",
+        "128",
+        "--no-progress-bar",
+        "--results",
+        str(d / "results"),
+        "--storage",
+        f"sqlite:///{d / 'seeds.db'}",
+        "--study-name",
+        "seeds",
+        "--heartbeat",
+        "1",
+        *extra,
+    ]
 
 
 @pytest.mark.slow
@@ -354,10 +437,22 @@ def test_a_dead_workers_seed_is_reclaimed_and_resumes_from_its_checkpoint(space_
             return True
 
     monkeypatch.chdir(space_dir)
-    spec = SeedsSpec(train=TrainArgs(algo="ppo", config=space_dir / "base.yml", total_timesteps=256, eval_freq=128,
-                                     n_eval_episodes=2, checkpoint_freq=128, progress_bar=False,
-                                     results=space_dir / "results"),
-                     seeds=[0, 1], storage=f"sqlite:///{space_dir / 'seeds.db'}", study_name="seeds", heartbeat=1)
+    spec = SeedsSpec(
+        train=TrainArgs(
+            algo="ppo",
+            config=space_dir / "base.yml",
+            total_timesteps=256,
+            eval_freq=128,
+            n_eval_episodes=2,
+            checkpoint_freq=128,
+            progress_bar=False,
+            results=space_dir / "results",
+        ),
+        seeds=[0, 1],
+        storage=f"sqlite:///{space_dir / 'seeds.db'}",
+        study_name="seeds",
+        heartbeat=1,
+    )
     spec = spec.resolved()
     study, storage = hpo_seeds._open_seeds_study(spec)
     # a worker claimed seed 1, beat once, trained to a checkpoint at 128 steps and died at 200
@@ -383,18 +478,38 @@ def test_tune_without_optuna_says_so_and_seed_options_need_seeds(tmp_path, capsy
     import subprocess
 
     code = "import sys; sys.modules['optuna'] = None\nfrom piezohyd_gym.cli.main import main\nsys.exit(main(sys.argv[1:]))\n"
-    r = subprocess.run([sys.executable, "-c", code, "tune", "--n-trials", "1"], cwd=tmp_path, capture_output=True,
-                       text=True, env={**os.environ, "PYTHONWARNINGS": "ignore"})
+    r = subprocess.run(
+        [sys.executable, "-c", code, "tune", "--n-trials", "1"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PYTHONWARNINGS": "ignore"},
+    )
     assert r.returncode == 2 and r.stderr.strip() == (
-        'piezohyd tune needs the [rl] extra (missing: optuna): pip install "piezohyd-gym[rl]"')
+        'piezohyd tune needs the [rl] extra (missing: optuna): pip install "piezohyd-gym[rl]"'
+    )
     from piezohyd_gym.cli.main import main
 
     assert main(["train", "--jobs", "2"]) == 2
     assert capsys.readouterr().err == "piezohyd train: error: --jobs needs --seeds\n"
     assert main(["train", "--seeds", "0-1", "--log-dir", str(tmp_path / "x")]) == 2
     assert "--log-dir names one run" in capsys.readouterr().err
-    assert main(["tune", "--n-trials", "1", "--storage", "postgresql+pg8000://u:secret@127.0.0.1:1/x",
-                 "--results", str(tmp_path / "r"), "--runs", str(tmp_path / "runs")]) == 2
+    assert (
+        main(
+            [
+                "tune",
+                "--n-trials",
+                "1",
+                "--storage",
+                "postgresql+pg8000://u:secret@127.0.0.1:1/x",
+                "--results",
+                str(tmp_path / "r"),
+                "--runs",
+                str(tmp_path / "runs"),
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err
     assert "database driver is not installed (No module named 'pg8000')" in err and "psycopg2-binary" in err
     assert "secret" not in err
@@ -480,8 +595,10 @@ def test_trial_seeds_prune_on_their_mean_and_a_study_keeps_its_number_of_seeds(s
 
     capsys.readouterr()
     assert main(_cli_tune(space_dir, 1, "--total-timesteps", "1024", "--n-evaluations", "4", "--trial-seeds", "1")) == 2
-    assert capsys.readouterr().err == ("piezohyd tune: error: study 's' was created with another trial_seeds (2); "
-                                       "this run has 1: use another --study-name\n")
+    assert capsys.readouterr().err == (
+        "piezohyd tune: error: study 's' was created with another trial_seeds (2); "
+        "this run has 1: use another --study-name\n"
+    )
     # a study from before --trial-seeds was scored on one seed a trial
     old = optuna.create_study(study_name="old", storage=f"sqlite:///{space_dir / 'study.db'}")
     old.set_user_attr("kind", "tune")
@@ -536,8 +653,9 @@ def test_time_in_the_eval_hook_is_not_training_wall_time(tmp_path, monkeypatch, 
         if raises:
             raise optuna.TrialPruned
 
-    cb = callbacks.EvalCheckpointCallback(tmp_path, eval_freq=1, n_eval_episodes=1, eval_seed=0, checkpoint_freq=0,
-                                          elapsed_s=5.0, on_eval=hook)
+    cb = callbacks.EvalCheckpointCallback(
+        tmp_path, eval_freq=1, n_eval_episodes=1, eval_seed=0, checkpoint_freq=0, elapsed_s=5.0, on_eval=hook
+    )
     clock[0] += 2.0  # training
     assert cb.wall_time() == 7.0
     if raises:

@@ -48,18 +48,31 @@ def _scaled_params(name, value):
     """The parameter set that row value ``value`` of parameter ``name`` stands for."""
     f, d, s, h = BASE.fluid, BASE.diaphragm, BASE.stack, BASE.hysteresis
     return {
-        "oil_volume_scale": lambda: BASE.replace(fluid={"chamber1_volume_m3": f.chamber1_volume_m3 * value,
-                                                        "chamber2_volume_m3": f.chamber2_volume_m3 * value}),
+        "oil_volume_scale": lambda: BASE.replace(
+            fluid={
+                "chamber1_volume_m3": f.chamber1_volume_m3 * value,
+                "chamber2_volume_m3": f.chamber2_volume_m3 * value,
+            }
+        ),
         "ogden_modulus_scale": lambda: BASE.replace(diaphragm={"ogden_mu_pa": tuple(m * value for m in d.ogden_mu_pa)}),
-        "damping_scale": lambda: BASE.replace(stack={"damping_n_s_per_m": s.damping_n_s_per_m * value},
-                                              diaphragm={"damping_n_s_per_m": d.damping_n_s_per_m * value}),
+        "damping_scale": lambda: BASE.replace(
+            stack={"damping_n_s_per_m": s.damping_n_s_per_m * value},
+            diaphragm={"damping_n_s_per_m": d.damping_n_s_per_m * value},
+        ),
         "air_compliance_fraction": lambda: BASE.replace(fluid={"air_compliance_fraction": value}),
-        "coercive_field_scale": lambda: BASE.replace(hysteresis={"coercive_field_v_per_m": h.coercive_field_v_per_m * value}),
+        "coercive_field_scale": lambda: BASE.replace(
+            hysteresis={"coercive_field_v_per_m": h.coercive_field_v_per_m * value}
+        ),
     }[name]()
 
 
-CASES = [("oil_volume_scale", 1.2), ("ogden_modulus_scale", 1.15), ("damping_scale", 3.0),
-         ("air_compliance_fraction", 0.9), ("coercive_field_scale", 0.8)]
+CASES = [
+    ("oil_volume_scale", 1.2),
+    ("ogden_modulus_scale", 1.15),
+    ("damping_scale", 3.0),
+    ("air_compliance_fraction", 0.9),
+    ("coercive_field_scale", 0.8),
+]
 
 
 @pytest.mark.parametrize("backend", ["numpy", "numba"])
@@ -69,8 +82,9 @@ def test_varied_row_equals_a_separately_built_parameter_set(name, value, backend
         pytest.importorskip("numba")
     plant = Plant(BASE)
     # row 1 varied, rows 0 and 2 nominal: the batch mixes devices
-    op = plant.operating_point(AMB, n=3, variation={name: np.array([plant.nominal_values()[name], value,
-                                                                    plant.nominal_values()[name]])})
+    op = plant.operating_point(
+        AMB, n=3, variation={name: np.array([plant.nominal_values()[name], value, plant.nominal_values()[name]])}
+    )
     xs, _ = _run(plant, op, backend)
     ref_plant = Plant(_scaled_params(name, value))
     ref_op = ref_plant.operating_point(AMB[1:2], n=1)
@@ -110,8 +124,11 @@ def test_numba_matches_numpy_on_random_variations():
     rng = np.random.default_rng(7)
     for stack in ("linear", "ferroelectric"):
         for kin, bias in (("clamped_cavity", 406e3), ("free_sphere", 200e3)):
-            plant = Plant(BASE.replace(stack={"model": stack}, diaphragm={"kinematics": kin},
-                                       operating={"bias_pressure_pa": bias}))
+            plant = Plant(
+                BASE.replace(
+                    stack={"model": stack}, diaphragm={"kinematics": kin}, operating={"bias_pressure_pa": bias}
+                )
+            )
             n = 4
             var = {
                 "air_compliance_fraction": rng.uniform(0.0, 1.0, n),

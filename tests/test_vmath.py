@@ -104,8 +104,17 @@ def test_log_matches_libm_everywhere(x):
         assert abs(got - ref) <= 2.0 * np.spacing(abs(ref)) or ref == 0.0 and got == 0.0
 
 
-@pytest.mark.parametrize("x,ref", [(math.nan, math.nan), (math.inf, math.inf), (-math.inf, 0.0),
-                                   (800.0, math.inf), (-800.0, 0.0), (705.0, math.exp(705.0))])
+@pytest.mark.parametrize(
+    "x,ref",
+    [
+        (math.nan, math.nan),
+        (math.inf, math.inf),
+        (-math.inf, 0.0),
+        (800.0, math.inf),
+        (-800.0, 0.0),
+        (705.0, math.exp(705.0)),
+    ],
+)
 def test_exp_outside_its_range_is_flagged_and_left_to_libm(x, ref):
     _, ok = _run(_exp_all, np.array([x]))
     assert not ok[0]
@@ -124,8 +133,13 @@ def test_log_outside_its_range_is_flagged_and_left_to_libm(x):
 
 
 def test_atan_within_two_ulp_of_libm_on_the_unit_interval():
-    x = np.concatenate([np.random.default_rng(2).uniform(0.0, 1.0, 200_000), np.geomspace(1e-12, 1.0, 5000),
-                        [0.0, 1.0, vmath.ATAN_T8, vmath.ATAN_T16, np.nextafter(vmath.ATAN_T8, 1.0)]])
+    x = np.concatenate(
+        [
+            np.random.default_rng(2).uniform(0.0, 1.0, 200_000),
+            np.geomspace(1e-12, 1.0, 5000),
+            [0.0, 1.0, vmath.ATAN_T8, vmath.ATAN_T16, np.nextafter(vmath.ATAN_T8, 1.0)],
+        ]
+    )
     out, ok = _run(_atan_all, x)
     assert ok.all()
     ref = np.array([math.atan(v) for v in x])

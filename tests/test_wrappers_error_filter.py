@@ -10,9 +10,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
+from helpers_vector import compare_vector_to_sync
 
 import piezohyd_gym  # noqa: F401
-from helpers_vector import compare_vector_to_sync
 from piezohyd_gym.envs import PiezoHydraulicEnv
 from piezohyd_gym.wrappers import (
     AbsoluteVoltage,
@@ -108,7 +108,9 @@ def test_an_env_without_opening_and_target_is_refused():
 def test_it_filters_what_the_agent_observes_after_sensor_noise():
     std = {"opening": 0.05}
     noisy = _episode(ObservationNoise(PiezoHydraulicEnv(**KW), std=std), 2, 3)
-    both = _episode(TrackingErrorFilter(ObservationNoise(PiezoHydraulicEnv(**KW), std=std), time_constants_steps=2), 2, 3)
+    both = _episode(
+        TrackingErrorFilter(ObservationNoise(PiezoHydraulicEnv(**KW), std=std), time_constants_steps=2), 2, 3
+    )
     np.testing.assert_array_equal(both[:, :17], noisy)
     names = PiezoHydraulicEnv(**KW).observation_names
     e = noisy[:, names.index("target")].astype(float) - noisy[:, names.index("opening")]  # the noisy opening
@@ -143,8 +145,16 @@ PiezoHydraulic-v0:
         encoding="utf-8",
     )
     a = TrainArgs(
-        algo="ppo", seed=1, config=cfg, eval_freq=128, n_eval_episodes=2, checkpoint_freq=128,
-        log_dir=tmp_path / "run", model_out=tmp_path / "ppo_s1.zip", curve_out=tmp_path / "c.csv", progress_bar=False,
+        algo="ppo",
+        seed=1,
+        config=cfg,
+        eval_freq=128,
+        n_eval_episodes=2,
+        checkpoint_freq=128,
+        log_dir=tmp_path / "run",
+        model_out=tmp_path / "ppo_s1.zip",
+        curve_out=tmp_path / "c.csv",
+        progress_bar=False,
     )
     train(a)
     ctrl = load_sb3_controller(a.model_out)
@@ -160,15 +170,22 @@ PiezoHydraulic-v0:
     loaded = sb3_controllers(tmp_path, {"max_episode_steps": 40})
     assert list(loaded) == ["ppo_s1"]
     wrappers = "['piezohyd_gym.wrappers.AbsoluteVoltage', {'piezohyd_gym.wrappers.TrackingErrorFilter': {'time_constants_steps': [5, 50]}}]"
-    with pytest.raises(ValueError, match=re.escape(
+    with pytest.raises(
+        ValueError,
+        match=re.escape(
             "ppo_s1.zip: the model expects observations of shape (19,), the benchmark env gives (15,) "
-            f"through its env_wrapper {wrappers} (trained with other env_kwargs?)")):
+            f"through its env_wrapper {wrappers} (trained with other env_kwargs?)"
+        ),
+    ):
         sb3_controllers(tmp_path, {"max_episode_steps": 40, "n_preview": 4})
 
     # and so does the generalization table: it runs where the wrapped shapes agree, n/a where not
     from piezohyd_gym.agents.benchmark.generalization import Condition, run_generalization
 
-    conds = [Condition("same", "defaults", 29_300), Condition("short_preview", "4 preview samples", 29_400, {"n_preview": 4})]
+    conds = [
+        Condition("same", "defaults", 29_300),
+        Condition("short_preview", "4 preview samples", 29_400, {"n_preview": 4}),
+    ]
     res = run_generalization({"ppo_s1": ctrl}, conds, episodes=2, base_env_kwargs={"max_episode_steps": 120})  # > 2 ms
     rows = {r["condition"]: r for r in res.rows}
     assert rows["same"]["status"] == "ok" and np.isfinite(rows["same"]["rmse_settled"])

@@ -9,9 +9,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
+from helpers_vector import compare_vector_to_sync
 
 import piezohyd_gym  # noqa: F401
-from helpers_vector import compare_vector_to_sync
 from piezohyd_gym.envs import PiezoHydraulicEnv
 from piezohyd_gym.wrappers import (
     NOISE_BOUND_SIGMAS,
@@ -82,7 +82,9 @@ def test_bad_std_is_refused_by_name(std, message):
 
 
 def _sync(n, wrap):
-    return SyncVectorEnv([lambda: wrap(PiezoHydraulicEnv(**KW)) for _ in range(n)], autoreset_mode=AutoresetMode.SAME_STEP)
+    return SyncVectorEnv(
+        [lambda: wrap(PiezoHydraulicEnv(**KW)) for _ in range(n)], autoreset_mode=AutoresetMode.SAME_STEP
+    )
 
 
 def test_noise_vector_equals_sync_of_scalar_wrappers_with_autoreset():
@@ -155,8 +157,16 @@ PiezoHydraulic-v0:
         encoding="utf-8",
     )
     a = TrainArgs(
-        algo="ppo", seed=1, config=cfg, eval_freq=256, n_eval_episodes=2, checkpoint_freq=256,
-        log_dir=tmp_path / "run", model_out=tmp_path / "ppo_s1.zip", curve_out=tmp_path / "c.csv", progress_bar=False,
+        algo="ppo",
+        seed=1,
+        config=cfg,
+        eval_freq=256,
+        n_eval_episodes=2,
+        checkpoint_freq=256,
+        log_dir=tmp_path / "run",
+        model_out=tmp_path / "ppo_s1.zip",
+        curve_out=tmp_path / "c.csv",
+        progress_bar=False,
     )
     res = train(a)
     assert res.num_timesteps >= 512 and a.model_out.exists()

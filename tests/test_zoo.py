@@ -24,8 +24,20 @@ EPISODE = 200  # --env-kwargs max_episode_steps: Gymnasium's TimeLimit at 200 st
 
 
 def _zoo(module: str, *args: str, cwd) -> str:
-    cmd = [sys.executable, "-m", f"rl_zoo3.{module}", "--algo", "ppo", "--env", "PiezoHydraulic-v0",
-           "--gym-packages", "piezohyd_gym", "--num-threads", "1", *args]
+    cmd = [
+        sys.executable,
+        "-m",
+        f"rl_zoo3.{module}",
+        "--algo",
+        "ppo",
+        "--env",
+        "PiezoHydraulic-v0",
+        "--gym-packages",
+        "piezohyd_gym",
+        "--num-threads",
+        "1",
+        *args,
+    ]
     out = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=240)
     assert out.returncode == 0, f"{' '.join(cmd)}\n{out.stdout[-3000:]}\n{out.stderr[-3000:]}"
     return out.stdout
@@ -37,10 +49,31 @@ def test_rl_zoo3_trains_with_the_shipped_config_and_the_model_runs_wrapped(tmp_p
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     conf = shipped_config("ppo.yml")  # the installed package-data file
-    _zoo("train", "--conf-file", str(conf), "-n", "2048", "--seed", "0", "-f", "logs",
-         "--eval-freq", "1024", "--eval-episodes", "1", "--verbose", "0",
-         "--hyperparams", "n_envs:2", "n_steps:512", "batch_size:256", "n_epochs:1",
-         "--env-kwargs", f"max_episode_steps:{EPISODE}", cwd=tmp_path)
+    _zoo(
+        "train",
+        "--conf-file",
+        str(conf),
+        "-n",
+        "2048",
+        "--seed",
+        "0",
+        "-f",
+        "logs",
+        "--eval-freq",
+        "1024",
+        "--eval-episodes",
+        "1",
+        "--verbose",
+        "0",
+        "--hyperparams",
+        "n_envs:2",
+        "n_steps:512",
+        "batch_size:256",
+        "n_epochs:1",
+        "--env-kwargs",
+        f"max_episode_steps:{EPISODE}",
+        cwd=tmp_path,
+    )
     run = tmp_path / "logs" / "ppo" / "PiezoHydraulic-v0_1"
     saved = yaml.load((run / "PiezoHydraulic-v0" / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
     assert dict(saved)["env_wrapper"] == "piezohyd_gym.wrappers.AbsoluteVoltage"
@@ -71,6 +104,16 @@ def test_rl_zoo3_trains_with_the_shipped_config_and_the_model_runs_wrapped(tmp_p
     assert np.isfinite(rewards).all() and all(-1.01 <= r <= 0 for r in rewards)
 
     # and the zoo's enjoy replays it (the README's command)
-    out = _zoo("enjoy", "-f", "logs", "--no-render", "-n", str(EPISODE), "--deterministic",
-               "--env-kwargs", f"max_episode_steps:{EPISODE}", cwd=tmp_path)
+    out = _zoo(
+        "enjoy",
+        "-f",
+        "logs",
+        "--no-render",
+        "-n",
+        str(EPISODE),
+        "--deterministic",
+        "--env-kwargs",
+        f"max_episode_steps:{EPISODE}",
+        cwd=tmp_path,
+    )
     assert f"Episode Length {EPISODE}" in out

@@ -17,12 +17,22 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping, Sequence
 
-__all__ = ["RTOL", "TABLE_RTOL", "ATOL", "TIMING_COLUMNS", "TABLE_KEYS", "CellDiff", "TableComparison", "compare_tables",
-           "compare_csv", "read_csv"]
+__all__ = [
+    "RTOL",
+    "TABLE_RTOL",
+    "ATOL",
+    "TIMING_COLUMNS",
+    "TABLE_KEYS",
+    "CellDiff",
+    "TableComparison",
+    "compare_tables",
+    "compare_csv",
+    "read_csv",
+]
 
 #: relative tolerance on every number of a table (CPU differences show in the 4th-6th digit)
 RTOL = 1e-3
@@ -66,24 +76,36 @@ class TableComparison:
 
     @property
     def equal(self) -> bool:
-        return not (self.differing or self.only_published or self.only_new or self.columns_only_published
-                    or self.columns_only_new)
+        return not (
+            self.differing
+            or self.only_published
+            or self.only_new
+            or self.columns_only_published
+            or self.columns_only_new
+        )
 
     def summary(self, max_cells: int = 8) -> str:
         """One paragraph: ``reproduces the published table (largest difference ...)`` or what differs."""
         tol = f"relative {self.rtol:g} + absolute {self.atol:g}"
-        big = ("no number differs" if self.largest is None or self.largest[0] == 0.0
-               else f"largest difference {self.largest[0]:.1e} (relative) in {self.largest[1]}/{self.largest[2]}")
+        big = (
+            "no number differs"
+            if self.largest is None or self.largest[0] == 0.0
+            else f"largest difference {self.largest[0]:.1e} (relative) in {self.largest[1]}/{self.largest[2]}"
+        )
         if self.equal:
             return f"{self.name}: reproduces the published table ({big}; tolerance {tol})"
         parts = []
         if self.differing:
             rows = sorted({d.row for d in self.differing})
             cols = sorted({d.column for d in self.differing})
-            cells = "; ".join(f"{d.row}/{d.column} {d.new} (published {d.published})" for d in self.differing[:max_cells])
+            cells = "; ".join(
+                f"{d.row}/{d.column} {d.new} (published {d.published})" for d in self.differing[:max_cells]
+            )
             more = f"; and {len(self.differing) - max_cells} more" if len(self.differing) > max_cells else ""
-            parts.append(f"{len(self.differing)} cells beyond the tolerance in {len(rows)} rows "
-                         f"(columns {', '.join(cols)}): {cells}{more}")
+            parts.append(
+                f"{len(self.differing)} cells beyond the tolerance in {len(rows)} rows "
+                f"(columns {', '.join(cols)}): {cells}{more}"
+            )
         if self.only_published:
             parts.append(f"rows only in the published table: {', '.join(self.only_published)}")
         if self.only_new:
@@ -92,8 +114,11 @@ class TableComparison:
             parts.append(f"columns only in the published table: {', '.join(self.columns_only_published)}")
         if self.columns_only_new:
             parts.append(f"columns only in this run: {', '.join(self.columns_only_new)}")
-        return f"{self.name}: DIFFERS from the published table (tolerance {tol}): " + "; ".join(parts) + \
-            f" (elsewhere {big})"
+        return (
+            f"{self.name}: DIFFERS from the published table (tolerance {tol}): "
+            + "; ".join(parts)
+            + f" (elsewhere {big})"
+        )
 
 
 def _number(text: str) -> float | None:
@@ -103,9 +128,15 @@ def _number(text: str) -> float | None:
         return None
 
 
-def compare_tables(new: Sequence[Mapping[str, str]], published: Sequence[Mapping[str, str]], key: Sequence[str],
-                   name: str = "table", ignore: Sequence[str] = TIMING_COLUMNS, rtol: float = RTOL,
-                   atol: float = ATOL) -> TableComparison:
+def compare_tables(
+    new: Sequence[Mapping[str, str]],
+    published: Sequence[Mapping[str, str]],
+    key: Sequence[str],
+    name: str = "table",
+    ignore: Sequence[str] = TIMING_COLUMNS,
+    rtol: float = RTOL,
+    atol: float = ATOL,
+) -> TableComparison:
     """Rows matched by ``key`` (columns); cells compared as numbers within ``rtol``/``atol``
     where both parse as numbers (NaN equals NaN), else as text; ``ignore``d columns skipped."""
     if rtol < 0 or atol < 0:
@@ -121,10 +152,15 @@ def compare_tables(new: Sequence[Mapping[str, str]], published: Sequence[Mapping
     b = {label(r): r for r in published}
     cols_a = list(new[0]) if new else []
     cols_b = list(published[0]) if published else []
-    out = TableComparison(name, rtol=rtol, atol=atol,
-                          only_published=[k for k in b if k not in a], only_new=[k for k in a if k not in b],
-                          columns_only_published=[c for c in cols_b if c not in cols_a and c not in ignore],
-                          columns_only_new=[c for c in cols_a if c not in cols_b and c not in ignore])
+    out = TableComparison(
+        name,
+        rtol=rtol,
+        atol=atol,
+        only_published=[k for k in b if k not in a],
+        only_new=[k for k in a if k not in b],
+        columns_only_published=[c for c in cols_b if c not in cols_a and c not in ignore],
+        columns_only_new=[c for c in cols_a if c not in cols_b and c not in ignore],
+    )
     columns = [c for c in cols_a if c in cols_b and c not in ignore and c not in key]
     largest: tuple[float, str, str] | None = None
     for row in (k for k in a if k in b):
@@ -150,8 +186,9 @@ def compare_tables(new: Sequence[Mapping[str, str]], published: Sequence[Mapping
     return out
 
 
-def compare_csv(new_path: Path | str, published_path: Path | str, key: Sequence[str] | None = None,
-                **kw) -> TableComparison:
+def compare_csv(
+    new_path: Path | str, published_path: Path | str, key: Sequence[str] | None = None, **kw
+) -> TableComparison:
     """:func:`compare_tables` of two CSV files (``key``: by default :data:`TABLE_KEYS` of the file name;
     ``rtol``: by default :data:`TABLE_RTOL` of the file name, else :data:`RTOL`)."""
     name = Path(new_path).name

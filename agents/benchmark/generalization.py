@@ -27,17 +27,17 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
-
-from piezohyd_gym.envs.config import DEFAULT_MAX_EPISODE_STEPS, EnvConfig
 
 from piezohyd_gym.agents.benchmark.progress import Progress
 from piezohyd_gym.agents.controllers.oracle import OracleCacheMismatch
 from piezohyd_gym.agents.evaluation.metrics import SETTLE_TIME_S, controller_metrics
 from piezohyd_gym.agents.evaluation.rollout import acting_observation_shape, make_eval_env, rollout, torch_single_thread
+from piezohyd_gym.envs.config import DEFAULT_MAX_EPISODE_STEPS, EnvConfig
 
 __all__ = [
     "SEED_BLOCK",
@@ -81,7 +81,7 @@ def step_targets(rng: np.random.Generator, n: int, n_samples: int, dt: float) ->
         k = 0
         while k < n_samples:
             hold = int(rng.integers(lo, hi + 1))
-            out[i, k:k + hold] = rng.uniform(0.0, 1.0)
+            out[i, k : k + hold] = rng.uniform(0.0, 1.0)
             k += hold
     return out
 
@@ -113,23 +113,53 @@ class Condition:
 
 #: the conditions, in table order; each base seed in :data:`SEED_BLOCK`, 1000 apart
 CONDITIONS: tuple[Condition, ...] = (
-    Condition("ambient_0.69-1.2MPa", "ambient pressure uniform on 690-1200 kPa (above the training range)", 20_000,
-              {"ambient_range": (690e3, 1.2e6)}),
-    Condition("ambient_1.2MPa", "ambient pressure fixed at 1.2 MPa (1.7x the highest training value)", 21_000,
-              {"ambient_pressure": 1.2e6}),
-    Condition("freq_20-100Hz", "pulse trains of 20-100 Hz (training: 100-1000 Hz)", 22_000,
-              {"target_frequency_range": (20.0, 100.0)}),
-    Condition("freq_1-2.5kHz", "pulse trains of 1000-2500 Hz (training: 100-1000 Hz)", 23_000,
-              {"target_frequency_range": (1000.0, 2500.0)}),
-    Condition("sines", "sines of 100-1000 Hz, mean 0.4-0.6, amplitude 0.2-0.4 (user targets)", 24_000,
-              target=sine_targets),
-    Condition("steps", "random steps, levels uniform on [0, 1], held 1-5 ms, sharp edges (user targets)", 25_000,
-              target=step_targets),
-    Condition("long_3x", "episodes 3x the benchmark's length (3000 steps, 60 ms, in the full run), training distribution", 26_000, steps_factor=3),
+    Condition(
+        "ambient_0.69-1.2MPa",
+        "ambient pressure uniform on 690-1200 kPa (above the training range)",
+        20_000,
+        {"ambient_range": (690e3, 1.2e6)},
+    ),
+    Condition(
+        "ambient_1.2MPa",
+        "ambient pressure fixed at 1.2 MPa (1.7x the highest training value)",
+        21_000,
+        {"ambient_pressure": 1.2e6},
+    ),
+    Condition(
+        "freq_20-100Hz",
+        "pulse trains of 20-100 Hz (training: 100-1000 Hz)",
+        22_000,
+        {"target_frequency_range": (20.0, 100.0)},
+    ),
+    Condition(
+        "freq_1-2.5kHz",
+        "pulse trains of 1000-2500 Hz (training: 100-1000 Hz)",
+        23_000,
+        {"target_frequency_range": (1000.0, 2500.0)},
+    ),
+    Condition(
+        "sines", "sines of 100-1000 Hz, mean 0.4-0.6, amplitude 0.2-0.4 (user targets)", 24_000, target=sine_targets
+    ),
+    Condition(
+        "steps",
+        "random steps, levels uniform on [0, 1], held 1-5 ms, sharp edges (user targets)",
+        25_000,
+        target=step_targets,
+    ),
+    Condition(
+        "long_3x",
+        "episodes 3x the benchmark's length (3000 steps, 60 ms, in the full run), training distribution",
+        26_000,
+        steps_factor=3,
+    ),
     # the benchmark's robustness column: per-actuator plant parameters drawn from the documented
     # preset (piezohyd_gym.envs.randomization.PRESETS["robust"]), ambient as in training
-    Condition("robust", "per-actuator plant parameters randomized (randomize=\"robust\": free air, oil volume, membrane, coercive field, damping, seat gap)", 27_000,
-              {"randomize": "robust"}),
+    Condition(
+        "robust",
+        'per-actuator plant parameters randomized (randomize="robust": free air, oil volume, membrane, coercive field, damping, seat gap)',
+        27_000,
+        {"randomize": "robust"},
+    ),
 )
 
 
@@ -180,8 +210,10 @@ def run_generalization(
                 raise ValueError(f"condition {cond.name!r}: seeds {cond.seed}+ outside the block {SEED_BLOCK}")
             missing = cond.missing_keywords()
             if missing:
-                skipped[cond.name] = (f"PiezoHydraulic-v0 has no keyword {', '.join(map(repr, missing))} yet "
-                                      "(the condition runs once the env has it)")
+                skipped[cond.name] = (
+                    f"PiezoHydraulic-v0 has no keyword {', '.join(map(repr, missing))} yet "
+                    "(the condition runs once the env has it)"
+                )
                 progress.write(f"  generalization {cond.name}: skipped, {skipped[cond.name]}")
                 progress.step(n=len(controllers))
                 continue
@@ -197,8 +229,15 @@ def run_generalization(
             tc = time.perf_counter()
             for name, ctrl in controllers.items():
                 progress.describe(f"{cond.name}: {name}")
-                row: dict[str, Any] = {"controller": name, "condition": cond.name, "seed": cond.seed, "episodes": n,
-                                       "steps": cfg.max_episode_steps, "status": "ok", "note": ""}
+                row: dict[str, Any] = {
+                    "controller": name,
+                    "condition": cond.name,
+                    "seed": cond.seed,
+                    "episodes": n,
+                    "steps": cfg.max_episode_steps,
+                    "status": "ok",
+                    "note": "",
+                }
                 shape = _obs_shape(ctrl)
                 acting = None if shape is None else acting_observation_shape(ctrl, kwargs)
                 if shape is not None and shape != acting:
@@ -208,16 +247,21 @@ def run_generalization(
                         with torch_single_thread():
                             ro = rollout(ctrl, n, cond.seed, env=env, reset_options=options)
                     except OracleCacheMismatch:
-                        row.update(status="n/a", note="the oracle replays stored runs, made for the benchmark's episodes only "
-                                   "(live it costs ~2 ms per env-step: `agents.oracle.OracleMPC`)")
+                        row.update(
+                            status="n/a",
+                            note="the oracle replays stored runs, made for the benchmark's episodes only "
+                            "(live it costs ~2 ms per env-step: `agents.oracle.OracleMPC`)",
+                        )
                     else:
                         m = controller_metrics(ro, settle_steps=settle)
                         row.update({k: m[k] for k in METRICS})
                 rows.append(row)
                 progress.step()
             env.close()
-            progress.write(f"  generalization {cond.name}: {len(controllers)} controllers x {n} episodes of "
-                           f"{cfg.max_episode_steps} steps ({time.perf_counter() - tc:.1f} s)")
+            progress.write(
+                f"  generalization {cond.name}: {len(controllers)} controllers x {n} episodes of "
+                f"{cfg.max_episode_steps} steps ({time.perf_counter() - tc:.1f} s)"
+            )
     return GeneralizationResult(rows, skipped, ran, n, time.perf_counter() - t0)
 
 
@@ -228,21 +272,37 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def csv_rows(res: GeneralizationResult, reference: Sequence[Mapping[str, Any]] = (), *, reference_seed: int | None = None,
-             reference_steps: int | None = None) -> list[dict[str, Any]]:
+def csv_rows(
+    res: GeneralizationResult,
+    reference: Sequence[Mapping[str, Any]] = (),
+    *,
+    reference_seed: int | None = None,
+    reference_steps: int | None = None,
+) -> list[dict[str, Any]]:
     """Long-form rows for ``generalization.csv``: the reference rows (the benchmark's rows,
     condition ``in_distribution``) first, then every controller x condition."""
-    out = [{"controller": r["controller"], "condition": "in_distribution", "status": "ok", "seed": reference_seed,
-            "episodes": r.get("n_episodes"), "steps": reference_steps, "note": "the benchmark's episodes",
-            **{k: r.get(k) for k in METRICS}} for r in reference]
+    out = [
+        {
+            "controller": r["controller"],
+            "condition": "in_distribution",
+            "status": "ok",
+            "seed": reference_seed,
+            "episodes": r.get("n_episodes"),
+            "steps": reference_steps,
+            "note": "the benchmark's episodes",
+            **{k: r.get(k) for k in METRICS},
+        }
+        for r in reference
+    ]
     return out + [dict(r) for r in res.rows]
 
 
 CSV_COLUMNS = ("controller", "condition", "status", *METRICS, "seed", "episodes", "steps", "note")
 
 
-def markdown(res: GeneralizationResult, order: Sequence[str], reference: Mapping[str, float],
-             reference_label: str) -> list[str]:
+def markdown(
+    res: GeneralizationResult, order: Sequence[str], reference: Mapping[str, float], reference_label: str
+) -> list[str]:
     """The section of ``benchmark.md``: settled RMSE per controller (rows, in ``order``) x
     condition (columns), the reference column first; ``n/a`` cells with footnotes."""
     conds = res.conditions
@@ -280,15 +340,23 @@ def markdown(res: GeneralizationResult, order: Sequence[str], reference: Mapping
         lines.append(f"[{k}] n/a: {note}.")
     if notes:
         lines.append("")
-    lines += ["Conditions (`piezohyd_gym.agents.benchmark.generalization.CONDITIONS`):", "",
-              "| condition | what | episode seeds | steps | env keywords / targets |", "|---|---|---|---:|---|"]
+    lines += [
+        "Conditions (`piezohyd_gym.agents.benchmark.generalization.CONDITIONS`):",
+        "",
+        "| condition | what | episode seeds | steps | env keywords / targets |",
+        "|---|---|---|---:|---|",
+    ]
     steps = {r["condition"]: r["steps"] for r in res.rows}
     for c in conds:
         kw = ", ".join(f"`{k}={v!r}`" for k, v in c.env_kwargs.items())
         tgt = f"user targets `{c.target.__name__}`" if c.target is not None else ""
-        what = "; ".join(x for x in (kw, tgt, f"`max_episode_steps` x{c.steps_factor}" if c.steps_factor != 1 else "") if x)
-        lines.append(f"| `{c.name}` | {c.doc} | {c.seed}-{c.seed + res.episodes - 1} | {steps.get(c.name, '')} | "
-                     f"{what or 'defaults'} |")
+        what = "; ".join(
+            x for x in (kw, tgt, f"`max_episode_steps` x{c.steps_factor}" if c.steps_factor != 1 else "") if x
+        )
+        lines.append(
+            f"| `{c.name}` | {c.doc} | {c.seed}-{c.seed + res.episodes - 1} | {steps.get(c.name, '')} | "
+            f"{what or 'defaults'} |"
+        )
     for name, why in res.skipped.items():
         lines.append(f"| `{name}` | skipped: {why} | | | |")
     lines.append("")

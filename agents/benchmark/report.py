@@ -13,8 +13,9 @@ import csv
 import io
 import math
 import re
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -101,7 +102,9 @@ def _figure(w: float, h: float):
     return Figure(figsize=(w, h), layout="constrained")
 
 
-def plot_traces(rollouts: dict[str, Rollout], names: Sequence[str], dt: float, path: Path, n_show: int = 3) -> list[int]:
+def plot_traces(
+    rollouts: dict[str, Rollout], names: Sequence[str], dt: float, path: Path, n_show: int = 3
+) -> list[int]:
     """Opening vs target of the same ``n_show`` episodes (low/mid/high ambient), controllers side by side."""
     ro0 = rollouts[names[0]]
     amb = ro0.ambient
@@ -139,8 +142,9 @@ def plot_traces(rollouts: dict[str, Rollout], names: Sequence[str], dt: float, p
     return picks
 
 
-def plot_error_vs_ambient(rollouts: dict[str, Rollout], rows: list[dict[str, Any]], path: Path,
-                          bins: Sequence[float] = AMBIENT_BINS_PA) -> None:
+def plot_error_vs_ambient(
+    rollouts: dict[str, Rollout], rows: list[dict[str, Any]], path: Path, bins: Sequence[float] = AMBIENT_BINS_PA
+) -> None:
     """Per-episode RMSE against the ambient pressure; seeds of one algorithm averaged per episode."""
     fig = _figure(7.5, 4.5)
     ax = fig.subplots()
@@ -195,7 +199,13 @@ def plot_learning_curves(curves_dir: Path, path: Path, references: Mapping[str, 
         grid = grid[grid <= t_end]
         for ax, col in ((ax_r, "mean_reward"), (ax_e, "rmse")):
             ys = np.array([np.interp(grid, c["timesteps"], c[col]) for c in seeds.values()])
-            ax.plot(grid, ys.mean(axis=0), color=f"C{i}", lw=1.8, label=f"{algo.upper()} ({len(seeds)} seed{'s' if len(seeds) > 1 else ''})")
+            ax.plot(
+                grid,
+                ys.mean(axis=0),
+                color=f"C{i}",
+                lw=1.8,
+                label=f"{algo.upper()} ({len(seeds)} seed{'s' if len(seeds) > 1 else ''})",
+            )
             if len(seeds) > 1:
                 ax.fill_between(grid, ys.min(axis=0), ys.max(axis=0), color=f"C{i}", alpha=0.2, lw=0)
     for j, (name, v) in enumerate((references or {}).items()):
@@ -228,8 +238,9 @@ BENCHMARK_FILES = {
 GENERALIZATION_FILE = "generalization.csv"
 
 
-def write_outputs(rows, rollouts, cfg, out_dir: Path, *, n, seed, quick, env_kwargs, curves_dir, command,
-                   gen=None, training=()) -> dict[str, Path]:
+def write_outputs(
+    rows, rollouts, cfg, out_dir: Path, *, n, seed, quick, env_kwargs, curves_dir, command, gen=None, training=()
+) -> dict[str, Path]:
     """Write the set into ``out_dir/benchmark/``: all of it or (on any error) none of it."""
     final = out_dir / "benchmark"
     names = dict(BENCHMARK_FILES, **({"generalization": GENERALIZATION_FILE} if gen is not None else {}))
@@ -242,12 +253,19 @@ def write_outputs(rows, rollouts, cfg, out_dir: Path, *, n, seed, quick, env_kwa
         er = ro.episode_rmse()
         es = window_rmse(ro.error, ro.active, int(round(SETTLE_TIME_S / cfg.dt)))[0]
         for i in range(ro.n_episodes):
-            ep_rows.append({
-                "controller": r["controller"], "episode": i, "seed": int(ro.seeds[i]),
-                "ambient_kpa": float(ro.ambient[i] / 1e3), "rmse_settled": float(es[i]), "rmse": float(er[i]),
-                "length": int(ro.length[i]),
-                "return": float(ro.returns[i]), "violations": ";".join(ro.violations[i]),
-            })
+            ep_rows.append(
+                {
+                    "controller": r["controller"],
+                    "episode": i,
+                    "seed": int(ro.seeds[i]),
+                    "ambient_kpa": float(ro.ambient[i] / 1e3),
+                    "rmse_settled": float(es[i]),
+                    "rmse": float(er[i]),
+                    "length": int(ro.length[i]),
+                    "return": float(ro.returns[i]),
+                    "violations": ";".join(ro.violations[i]),
+                }
+            )
     reps = _representatives(rows)
     with atomic_dir(final) as tmp:
         at = {k: tmp / v for k, v in names.items()}
@@ -256,9 +274,26 @@ def write_outputs(rows, rollouts, cfg, out_dir: Path, *, n, seed, quick, env_kwa
         refs = {} if quick else {r["controller"]: r["rmse"] for r in rows if r["kind"] == "classical"}
         n_curves = plot_learning_curves(curves_dir, at["curves"], refs)
         atomic_write_text(at["episodes"], _csv_text(ep_rows, list(ep_rows[0])))
-        atomic_write_text(at["md"], _markdown(rows, rollouts, cfg, n=n, seed=seed, quick=quick, env_kwargs=env_kwargs,
-                                              command=command, picks=picks, reps=reps, n_curves=n_curves, files=files,
-                                              out_dir=final, gen=gen, training=training))
+        atomic_write_text(
+            at["md"],
+            _markdown(
+                rows,
+                rollouts,
+                cfg,
+                n=n,
+                seed=seed,
+                quick=quick,
+                env_kwargs=env_kwargs,
+                command=command,
+                picks=picks,
+                reps=reps,
+                n_curves=n_curves,
+                files=files,
+                out_dir=final,
+                gen=gen,
+                training=training,
+            ),
+        )
         if gen is not None:
             g_rows = generalization.csv_rows(gen, rows, reference_seed=seed, reference_steps=cfg.max_episode_steps)
             atomic_write_text(at["generalization"], _csv_text(g_rows, generalization.CSV_COLUMNS))
@@ -291,15 +326,21 @@ def seed_statistics(rows, rollouts, settle_steps: int) -> list[dict[str, Any]]:
         scores = np.stack([settled[m] for m in members])  # (seeds, episodes)
         by = {r["controller"]: r for r in rows}
         lo, hi = stratified_bootstrap_ci(scores)
-        out.append({
-            "algorithm": g,
-            "seeds": len(members),
-            "per_seed": {int(_SEED_RE.match(m).group("seed")): by[m]["rmse_settled"] for m in members},
-            "iqm": iqm(scores), "ci_low": lo, "ci_high": hi,
-            "p_improvement": (probability_of_improvement(scores, settled[best_cl][None]) if best_cl else float("nan")),
-            "versus": best_cl,
-            **_ratio_to(ref, members, sums),
-        })
+        out.append(
+            {
+                "algorithm": g,
+                "seeds": len(members),
+                "per_seed": {int(_SEED_RE.match(m).group("seed")): by[m]["rmse_settled"] for m in members},
+                "iqm": iqm(scores),
+                "ci_low": lo,
+                "ci_high": hi,
+                "p_improvement": (
+                    probability_of_improvement(scores, settled[best_cl][None]) if best_cl else float("nan")
+                ),
+                "versus": best_cl,
+                **_ratio_to(ref, members, sums),
+            }
+        )
     return out
 
 
@@ -324,29 +365,45 @@ def training_budget(models: Mapping[str, Any]) -> list[dict[str, Any]]:
         m = _SEED_RE.match(name)
         steps, wall = meta.get("num_timesteps"), meta.get("wall_time_s")
         mach = meta.get("machine")
-        machine = (f"{mach.get('cpu')}, {mach.get('cores')} cores ({mach.get('usable_cores')} usable), "
-                   f"{mach.get('platform')}") if isinstance(mach, dict) else None
+        machine = (
+            (
+                f"{mach.get('cpu')}, {mach.get('cores')} cores ({mach.get('usable_cores')} usable), "
+                f"{mach.get('platform')}"
+            )
+            if isinstance(mach, dict)
+            else None
+        )
         commit = meta.get("git_commit")
         code = None
         if meta.get("package_version") or commit:
-            code = f"{meta.get('package_version') or '?'}" + (f" @ {commit[:10]}" if commit else "") + (
-                " (dirty)" if meta.get("git_dirty") else "")
+            code = (
+                f"{meta.get('package_version') or '?'}"
+                + (f" @ {commit[:10]}" if commit else "")
+                + (" (dirty)" if meta.get("git_dirty") else "")
+            )
         diff = env_config_mismatch(meta)
-        out.append({
-            "model": name,
-            "algorithm": meta.get("algo") or (m.group("group") if m else None),
-            "seed": meta.get("seed", int(m.group("seed")) if m else None),
-            "steps": steps,
-            "wall_time_s": wall,
-            "steps_per_s": steps / wall if steps and wall else None,
-            "resumed_from": meta.get("resumed_from"),
-            "n_envs": meta.get("n_envs"),
-            "machine": machine,
-            "torch_threads": meta.get("torch_threads"),
-            "code": code,
-            "env_check": ("not recorded" if diff is None else "matches the current env" if not diff
-                          else "differs: " + ", ".join(d.split(":", 1)[0] for d in diff)),
-        })
+        out.append(
+            {
+                "model": name,
+                "algorithm": meta.get("algo") or (m.group("group") if m else None),
+                "seed": meta.get("seed", int(m.group("seed")) if m else None),
+                "steps": steps,
+                "wall_time_s": wall,
+                "steps_per_s": steps / wall if steps and wall else None,
+                "resumed_from": meta.get("resumed_from"),
+                "n_envs": meta.get("n_envs"),
+                "machine": machine,
+                "torch_threads": meta.get("torch_threads"),
+                "code": code,
+                "env_check": (
+                    "not recorded"
+                    if diff is None
+                    else "matches the current env"
+                    if not diff
+                    else "differs: " + ", ".join(d.split(":", 1)[0] for d in diff)
+                ),
+            }
+        )
     return out
 
 
@@ -364,7 +421,7 @@ def training_markdown(training: Sequence[Mapping[str, Any]]) -> list[str]:
         "From each model's `.json` (`piezohyd train`): environment steps, wall time of the training (summed over "
         "resumed sessions), steps per second, the machine and torch threads of the run, the code version, and "
         "whether the env config it recorded is the one the current code builds from its config's `env_kwargs` "
-        "(`piezohyd_gym.agents.rl.provenance`; \"not recorded\": the model predates the record, retrain to check).",
+        '(`piezohyd_gym.agents.rl.provenance`; "not recorded": the model predates the record, retrain to check).',
         "",
         "| model | algorithm | seed | training steps | sub-envs | wall time | steps/s | machine | torch threads | code "
         "| env config |",
@@ -378,7 +435,8 @@ def training_markdown(training: Sequence[Mapping[str, Any]]) -> list[str]:
         lines.append(
             f"| {t['model']} | {cell(t['algorithm'])} | {cell(t['seed'])} | {cell(t['steps'], '{:,}')} | "
             f"{cell(t['n_envs'])} | {wall_txt} | {cell(t['steps_per_s'], '{:,.0f}')} | {cell(t['machine'])} | "
-            f"{cell(t['torch_threads'])} | {cell(t['code'])} | {t['env_check']} |")
+            f"{cell(t['torch_threads'])} | {cell(t['code'])} | {t['env_check']} |"
+        )
     return lines + [""]
 
 
@@ -389,10 +447,16 @@ def _seed_statistics(rows, rollouts, settle) -> list[str]:
     vs = stats[0]["versus"]
     ref = stats[0]["ratio_to"]
     ratio_head = f" settled RMSE / {ref}'s [95 % CI] |" if ref else ""
-    ratio_text = (f" Last column: the seeds' mean settled RMSE over {ref}'s on the same episodes, with a 95 % "
-                  "paired bootstrap interval (episodes resampled, the same draw for both, 2000 resamples; "
-                  "`stats.paired_rmse_ratio`): below 1 with the interval's top below 1 is better than "
-                  f"{ref} beyond the choice of episodes.") if ref else ""
+    ratio_text = (
+        (
+            f" Last column: the seeds' mean settled RMSE over {ref}'s on the same episodes, with a 95 % "
+            "paired bootstrap interval (episodes resampled, the same draw for both, 2000 resamples; "
+            "`stats.paired_rmse_ratio`): below 1 with the interval's top below 1 is better than "
+            f"{ref} beyond the choice of episodes."
+        )
+        if ref
+        else ""
+    )
     lines = [
         "## Statistics over training seeds",
         "",
@@ -407,13 +471,31 @@ def _seed_statistics(rows, rollouts, settle) -> list[str]:
     for s in stats:
         per = ", ".join(f"s{k}: {v:.4f}" for k, v in s["per_seed"].items())
         ratio = f" {s['ratio']:.3f} [{s['ratio_low']:.3f}, {s['ratio_high']:.3f}] |" if ratio_head else ""
-        lines.append(f"| {s['algorithm']} | {s['seeds']} | {per} | {s['iqm']:.4f} | "
-                     f"[{s['ci_low']:.4f}, {s['ci_high']:.4f}] | {s['p_improvement']:.3f} |" + ratio)
+        lines.append(
+            f"| {s['algorithm']} | {s['seeds']} | {per} | {s['iqm']:.4f} | "
+            f"[{s['ci_low']:.4f}, {s['ci_high']:.4f}] | {s['p_improvement']:.3f} |" + ratio
+        )
     return lines + [""]
 
 
-def _markdown(rows, rollouts, cfg, *, n, seed, quick, env_kwargs, command, picks, reps, n_curves, files, out_dir,
-              gen=None, training=()) -> str:
+def _markdown(
+    rows,
+    rollouts,
+    cfg,
+    *,
+    n,
+    seed,
+    quick,
+    env_kwargs,
+    command,
+    picks,
+    reps,
+    n_curves,
+    files,
+    out_dir,
+    gen=None,
+    training=(),
+) -> str:
     bins = [k for k in rows[0] if k.startswith("rmse_") and k.endswith("kPa")]
     amb = next(iter(rollouts.values())).ambient
     counts = []
@@ -421,12 +503,20 @@ def _markdown(rows, rollouts, cfg, *, n, seed, quick, env_kwargs, command, picks
         last = hi == AMBIENT_BINS_PA[-1]
         counts.append(int(((amb >= lo) & ((amb <= hi) if last else (amb < hi))).sum()))
     main_cols = [
-        ("controller", "controller"), ("kind", "kind"), ("rmse_settled", "settled RMSE"),
-        ("rmse_startup", "start-up RMSE"), ("rmse", "RMSE (whole)"),
-        ("cvar10_settled_rmse", "worst 10 % settled"), ("iqm_settled_rmse", "IQM episode settled"), ("mae", "MAE"),
-        ("worst10_rmse", "worst 10 % RMSE"), ("max_abs_error", "max abs err"),
-        ("violations", "violations"), ("effort_mean_abs_dv_v", "mean abs dV [V]"),
-        ("rms_voltage_v", "RMS voltage [V]"), ("mean_return", "mean return"),
+        ("controller", "controller"),
+        ("kind", "kind"),
+        ("rmse_settled", "settled RMSE"),
+        ("rmse_startup", "start-up RMSE"),
+        ("rmse", "RMSE (whole)"),
+        ("cvar10_settled_rmse", "worst 10 % settled"),
+        ("iqm_settled_rmse", "IQM episode settled"),
+        ("mae", "MAE"),
+        ("worst10_rmse", "worst 10 % RMSE"),
+        ("max_abs_error", "max abs err"),
+        ("violations", "violations"),
+        ("effort_mean_abs_dv_v", "mean abs dV [V]"),
+        ("rms_voltage_v", "RMS voltage [V]"),
+        ("mean_return", "mean return"),
         ("predict_ms_per_step", "predict [ms/step]"),
     ]
     bin_cols = [("controller", "controller")] + [
@@ -468,13 +558,21 @@ def _markdown(rows, rollouts, cfg, *, n, seed, quick, env_kwargs, command, picks
     ]
     lines += _seed_statistics(rows, rollouts, settle)
     if gen is not None:
-        lines += generalization.markdown(gen, [r["controller"] for r in rows] + [
-            c for c in dict.fromkeys(g["controller"] for g in gen.rows) if c not in rollouts],
-            {r["controller"]: r["rmse_settled"] for r in rows}, f"in distribution ({n} ep.)")
+        lines += generalization.markdown(
+            gen,
+            [r["controller"] for r in rows]
+            + [c for c in dict.fromkeys(g["controller"] for g in gen.rows) if c not in rollouts],
+            {r["controller"]: r["rmse_settled"] for r in rows},
+            f"in distribution ({n} ep.)",
+        )
     lines += training_markdown(training)
     if viol_rows:
-        lines += ["## Limit violations by name", "",
-                  _md_table(viol_rows, [("controller", "controller")] + [(f"viol_{v}", v) for v in VIOLATION_NAMES]), ""]
+        lines += [
+            "## Limit violations by name",
+            "",
+            _md_table(viol_rows, [("controller", "controller")] + [(f"viol_{v}", v) for v in VIOLATION_NAMES]),
+            "",
+        ]
 
     def rel(p: Path) -> str:
         try:
@@ -482,7 +580,9 @@ def _markdown(rows, rollouts, cfg, *, n, seed, quick, env_kwargs, command, picks
         except ValueError:
             return p.as_posix()
 
-    curves_txt = ", ".join(f"{a.upper()}: {k} seed{'s' if k > 1 else ''}" for a, k in sorted(n_curves.items())) or "none found"
+    curves_txt = (
+        ", ".join(f"{a.upper()}: {k} seed{'s' if k > 1 else ''}" for a, k in sorted(n_curves.items())) or "none found"
+    )
     lines += [
         "## Plots",
         "",

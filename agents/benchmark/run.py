@@ -71,14 +71,12 @@ from __future__ import annotations
 import os
 import time
 import warnings
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
-
-from piezohyd_gym.envs.config import EnvConfig
-from piezohyd_gym.package_data import shipped_curves_dir, shipped_models_dir
 
 from piezohyd_gym.agents.benchmark.generalization import CONDITIONS, run_generalization
 from piezohyd_gym.agents.benchmark.progress import Progress
@@ -114,9 +112,12 @@ from piezohyd_gym.agents.evaluation.rollout import (
     rollout,
     torch_single_thread,
 )
+
 # rl.models and rl.provenance import no torch / SB3 at module level: the classical benchmark runs without [rl]
 from piezohyd_gym.agents.rl.models import NormalizedPolicy, load_sb3_controller
 from piezohyd_gym.agents.rl.provenance import env_config_mismatch
+from piezohyd_gym.envs.config import EnvConfig
+from piezohyd_gym.package_data import shipped_curves_dir, shipped_models_dir
 
 __all__ = [
     "DEFAULT_SEED",
@@ -148,9 +149,14 @@ QUICK_STEPS = 200
 
 # ------------------------------------------------------------------ controllers
 #: the classical rows of the benchmark, weakest first: (class, row name when it has no ``name``)
-CLASSICAL_ROWS = ((ZeroAction, "zero_action"), (ConstantVoltage, "constant_voltage"),
-                  (LinearFeedforward, "feedforward"), (FeedforwardPI, "feedforward_pi"),
-                  (InverseFeedforwardPI, "inverse_ff_pi"), (InverseFeedforwardDOB, "inverse_ff_dob"))
+CLASSICAL_ROWS = (
+    (ZeroAction, "zero_action"),
+    (ConstantVoltage, "constant_voltage"),
+    (LinearFeedforward, "feedforward"),
+    (FeedforwardPI, "feedforward_pi"),
+    (InverseFeedforwardPI, "inverse_ff_pi"),
+    (InverseFeedforwardDOB, "inverse_ff_dob"),
+)
 
 
 def classical_controllers(env_config: Any) -> dict[str, Any]:
@@ -214,11 +220,18 @@ def warn_env_mismatch(name: str, meta: Mapping[str, Any], source: str = "its .js
     has no record to check; returns the differences (``None``: no record)."""
     diff = env_config_mismatch(meta)
     if diff is None:
-        warnings.warn(f"{name}: model predates the env-config record ({source} has no env_config): "
-                      "cannot check it was trained on the current env; retrain", ModelEnvWarning, stacklevel=3)
+        warnings.warn(
+            f"{name}: model predates the env-config record ({source} has no env_config): "
+            "cannot check it was trained on the current env; retrain",
+            ModelEnvWarning,
+            stacklevel=3,
+        )
     elif diff:
-        warnings.warn(f"{name}: trained on another env config than the current env ({'; '.join(diff)}); retrain",
-                      ModelEnvWarning, stacklevel=3)
+        warnings.warn(
+            f"{name}: trained on another env config than the current env ({'; '.join(diff)}); retrain",
+            ModelEnvWarning,
+            stacklevel=3,
+        )
     return diff
 
 
@@ -323,7 +336,9 @@ def run_benchmark(
         raise ValueError("no controllers to benchmark")
     for name, c in controllers.items():
         if not callable(getattr(c, "predict", None)):
-            raise TypeError(f"controller {name!r} ({type(c).__name__}) has no predict(observation, state, episode_start, deterministic)")
+            raise TypeError(
+                f"controller {name!r} ({type(c).__name__}) has no predict(observation, state, episode_start, deterministic)"
+            )
     env = make_eval_env(n, env_kwargs)
     cfg = env.unwrapped.config
     settle = int(round(SETTLE_TIME_S / cfg.dt))
@@ -344,11 +359,13 @@ def run_benchmark(
             rollouts[name] = ro
             row = {"controller": name, "kind": kinds[name], **controller_metrics(ro, settle_steps=settle)}
             rows.append(row)
-            progress.write(f"  {name:24s} settled rmse {row['rmse_settled']:.4f}  rmse {row['rmse']:.4f}  "
-                           f"violations {row['violations']}  ({ro.wall_s:.1f} s)")
+            progress.write(
+                f"  {name:24s} settled rmse {row['rmse_settled']:.4f}  rmse {row['rmse']:.4f}  "
+                f"violations {row['violations']}  ({ro.wall_s:.1f} s)"
+            )
             progress.step()
     env.close()
-    rows.sort(key=lambda r: (r["rmse_settled"] if np.isfinite(r["rmse_settled"]) else np.inf))
+    rows.sort(key=lambda r: r["rmse_settled"] if np.isfinite(r["rmse_settled"]) else np.inf)
 
     gen = None
     if generalization:
@@ -358,9 +375,24 @@ def run_benchmark(
             print(f"  generalization: {len(gen.conditions)} conditions in {gen.wall_s:.1f} s", flush=True)
     training = training_budget({name: c for name, c in controllers.items() if kinds[name] == "sb3"})
     files = write_outputs(
-        rows, rollouts, cfg, out_dir, n=n, seed=seed, quick=quick, env_kwargs=env_kwargs, gen=gen, training=training,
+        rows,
+        rollouts,
+        cfg,
+        out_dir,
+        n=n,
+        seed=seed,
+        quick=quick,
+        env_kwargs=env_kwargs,
+        gen=gen,
+        training=training,
         curves_dir=Path(curves_dir) if curves_dir else default_curves(None),
         command=command or ("piezohyd benchmark" + (" --quick" if quick else "")),
     )
-    return BenchmarkResult(rows=rows, rollouts=rollouts, files=files, wall_s=time.perf_counter() - t0,
-                           generalization=gen, training=training)
+    return BenchmarkResult(
+        rows=rows,
+        rollouts=rollouts,
+        files=files,
+        wall_s=time.perf_counter() - t0,
+        generalization=gen,
+        training=training,
+    )

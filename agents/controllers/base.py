@@ -9,12 +9,13 @@ controllers' ``from_env_config`` read come from ``configs/classical.toml``
 
 from __future__ import annotations
 
-import tomllib
+from collections.abc import Mapping, Sequence
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
+import tomllib
 
 from piezohyd_gym.envs.config import DISPLACEMENT_SCALE_M, EnvConfig, observation_names
 from piezohyd_gym.package_data import CONFIGS_PACKAGE
@@ -58,8 +59,10 @@ class ObservationReader:
         single = obs.ndim == 1
         obs = np.atleast_2d(obs)
         if obs.ndim != 2 or obs.shape[1] != self._expected_dim:
-            raise ValueError(f"observation must have shape ({self._expected_dim},) or (n, {self._expected_dim}), "
-                             f"got {np.shape(observation)}")
+            raise ValueError(
+                f"observation must have shape ({self._expected_dim},) or (n, {self._expected_dim}), "
+                f"got {np.shape(observation)}"
+            )
         return obs, single
 
     def desired_displacement(self, opening: np.ndarray) -> np.ndarray:
@@ -106,7 +109,6 @@ def episode_start_mask(episode_start, n: int) -> np.ndarray:
     return es.reshape(-1)[:n]
 
 
-
 # -------------------------------------------------------------------------- tuned gains
 #: the committed file of tuned gains (package data), written by ``piezohyd gains``
 GAINS_FILE = "classical.toml"
@@ -134,4 +136,3 @@ def gains_for(key: str, gains: Mapping[str, Any] | None, allowed: Sequence[str])
     """Constructor arguments from ``gains`` (a flat mapping), or from section ``key`` of the gains file."""
     sec = load_gains().get(key, {}) if gains is None else dict(gains)
     return {k: v for k, v in sec.items() if k in allowed}
-

@@ -21,6 +21,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from piezohyd_gym.agents.controllers.base import NOMINAL_AMBIENT_PA, ObservationReader
 from piezohyd_gym.envs import targets as tg
 from piezohyd_gym.envs.config import EnvConfig
 from piezohyd_gym.physics import diaphragm as dia
@@ -28,8 +29,6 @@ from piezohyd_gym.physics.core import advance, initial_state
 from piezohyd_gym.physics.model import P1, P2, V1, X1, X2, get_plant, rhs_jac
 from piezohyd_gym.physics.params import ActuatorParams
 from piezohyd_gym.physics.statics import quasi_static_peaks
-
-from piezohyd_gym.agents.controllers.base import NOMINAL_AMBIENT_PA, ObservationReader
 
 __all__ = ["FeedforwardDesign", "dominant_mode", "InputShaper", "step_response", "PreviewInverse"]
 
@@ -46,7 +45,9 @@ class FeedforwardDesign:
     ambient_pa: float  # [Pa] ambient pressure of the design
 
     @classmethod
-    def from_params(cls, params: ActuatorParams, x0_m: float, ambient_pa: float = NOMINAL_AMBIENT_PA) -> "FeedforwardDesign":
+    def from_params(
+        cls, params: ActuatorParams, x0_m: float, ambient_pa: float = NOMINAL_AMBIENT_PA
+    ) -> FeedforwardDesign:
         return _design(params.replace(stack={"model": "linear"}), float(x0_m), float(ambient_pa))
 
 
@@ -55,8 +56,10 @@ def _design(lin: ActuatorParams, x0: float, ambient: float) -> FeedforwardDesign
     volts = np.linspace(0.0, 1000.0, 401)
     disp = quasi_static_peaks(lin, lin.stack.force_per_volt * volts, ambient_pa=ambient)
     if not (disp[0] <= x0 <= disp[-1]):
-        raise ValueError(f"operating displacement {x0:g} m is outside the quasi-static range "
-                         f"[{disp[0]:g}, {disp[-1]:g}] m of 0-1000 V")
+        raise ValueError(
+            f"operating displacement {x0:g} m is outside the quasi-static range "
+            f"[{disp[0]:g}, {disp[-1]:g}] m of 0-1000 V"
+        )
     v0 = float(np.interp(x0, disp, volts))
     dv = 2.0
     gain = float((np.interp(v0 + dv, volts, disp) - np.interp(v0 - dv, volts, disp)) / (2 * dv))
@@ -67,7 +70,9 @@ def _design(lin: ActuatorParams, x0: float, ambient: float) -> FeedforwardDesign
 
     p = ambient + float(dia.pressure(np.array(x2), lin.diaphragm))
     F = lin.stack.force_per_volt * v0
-    x = _static_state(plant, op, (F - (p - op.rest_pa[0]) * lin.stack.piston_area_m2) / lin.stack.stiffness_n_per_m, p, x2)
+    x = _static_state(
+        plant, op, (F - (p - op.rest_pa[0]) * lin.stack.piston_area_m2) / lin.stack.stiffness_n_per_m, p, x2
+    )
     _, J = rhs_jac(plant, op, x, np.array([F]))
     b = np.zeros(plant.nx)
     b[V1] = lin.stack.force_per_volt / plant.m_p
@@ -105,7 +110,9 @@ def _mode(params: ActuatorParams, x0: float, ambient: float) -> tuple[float, flo
     op = plant.operating_point(ambient, n=1)
     x2 = op.x2_rest_m[0] + x0
     p = ambient + float(dia.pressure(np.array(x2), params.diaphragm))
-    x = _static_state(plant, op, (F - (p - op.rest_pa[0]) * params.stack.piston_area_m2) / params.stack.stiffness_n_per_m, p, x2)
+    x = _static_state(
+        plant, op, (F - (p - op.rest_pa[0]) * params.stack.piston_area_m2) / params.stack.stiffness_n_per_m, p, x2
+    )
     _, J = rhs_jac(plant, op, x, np.array([F]))
     ev = np.linalg.eigvals(J[0])
     osc = ev[ev.imag > 1e-6 * np.abs(ev)]
@@ -131,7 +138,7 @@ class InputShaper:
     amplitudes: tuple[float, ...]
 
     @classmethod
-    def design(cls, kind: str, freq_hz: float, zeta: float, dt: float, period_scale: float = 1.0) -> "InputShaper":
+    def design(cls, kind: str, freq_hz: float, zeta: float, dt: float, period_scale: float = 1.0) -> InputShaper:
         if kind == "none":
             return cls((0.0,), (1.0,))
         K = float(np.exp(-zeta * np.pi / np.sqrt(1.0 - zeta**2)))
@@ -159,10 +166,10 @@ class InputShaper:
         return out
 
 
-
 # ----------------------------------------------------------------- preview inverse (FIR)
-def step_response(params: ActuatorParams, x0_m: float, ambient_pa: float, dt: float, substeps: int, method: str,
-                  n_steps: int = 200) -> np.ndarray:
+def step_response(
+    params: ActuatorParams, x0_m: float, ambient_pa: float, dt: float, substeps: int, method: str, n_steps: int = 200
+) -> np.ndarray:
     """Normalised small-signal step response of the displacement to the stack force at the
     quasi-static equilibrium of ``x0_m`` (simulated with the batched core, linear stack).
 
@@ -211,8 +218,15 @@ class PreviewInverse:
     coef: tuple[float, ...]
 
     @classmethod
-    def design(cls, config: EnvConfig, ambient_pa: float = NOMINAL_AMBIENT_PA, n_past: int = 16, reg: float = 1e-2,
-               n_trains: int = 24, seed: int = 0) -> "PreviewInverse":
+    def design(
+        cls,
+        config: EnvConfig,
+        ambient_pa: float = NOMINAL_AMBIENT_PA,
+        n_past: int = 16,
+        reg: float = 1e-2,
+        n_trains: int = 24,
+        seed: int = 0,
+    ) -> PreviewInverse:
         return _preview_inverse(config, float(ambient_pa), int(n_past), float(reg), int(n_trains), int(seed))
 
     @property
@@ -225,7 +239,9 @@ class PreviewInverse:
 
 
 @lru_cache(maxsize=16)
-def _preview_inverse(config: EnvConfig, ambient: float, n_past: int, reg: float, n_trains: int, seed: int) -> PreviewInverse:
+def _preview_inverse(
+    config: EnvConfig, ambient: float, n_past: int, reg: float, n_trains: int, seed: int
+) -> PreviewInverse:
     x0 = config.seat_gap_m - config.jet_diameter_m / 8
     s = step_response(config.params, x0, ambient, config.dt, config.substeps, config.method)
     g = np.diff(np.r_[0.0, s])  # x_{k+1} = sum_m g_m u_{k-m}
@@ -248,4 +264,3 @@ def _preview_inverse(config: EnvConfig, ambient: float, n_past: int, reg: float,
     b = np.r_[Y, np.zeros(len(D)), 1e3]
     h = np.linalg.lstsq(A, b, rcond=None)[0]
     return PreviewInverse(taps=tuple(int(t) for t in taps), coef=tuple(float(v) for v in h))
-

@@ -32,23 +32,34 @@ import datetime as _dt
 import json
 import math
 import time
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
 from piezohyd_gym._atomic import atomic_write_text
-from piezohyd_gym.envs.config import EnvConfig
-
 from piezohyd_gym.agents.controllers.base import GAINS_FILE, NOMINAL_AMBIENT_PA, load_gains
 from piezohyd_gym.agents.controllers.inverse import InverseFeedforwardDOB, InverseFeedforwardPI
 from piezohyd_gym.agents.controllers.linear import ConstantVoltage, FeedforwardPI
 from piezohyd_gym.agents.evaluation.metrics import SETTLE_TIME_S
 from piezohyd_gym.agents.evaluation.rollout import make_eval_env, rollout
 from piezohyd_gym.agents.evaluation.stats import window_rmse
+from piezohyd_gym.envs.config import EnvConfig
 
-__all__ = ["tune_pi", "objective_value", "tune_constant_voltage", "tune_controller", "SEARCH_SPACES", "write_gains",
-           "run_tuning", "check_tuning", "TUNABLE", "DEFAULT_OUT", "TUNING_COMMAND"]
+__all__ = [
+    "tune_pi",
+    "objective_value",
+    "tune_constant_voltage",
+    "tune_controller",
+    "SEARCH_SPACES",
+    "write_gains",
+    "run_tuning",
+    "check_tuning",
+    "TUNABLE",
+    "DEFAULT_OUT",
+    "TUNING_COMMAND",
+]
 
 TUNABLE = ("constant_voltage", "feedforward_pi", "inverse_ff_pi", "inverse_ff_dob")
 #: the command that tunes them, recorded in the gains file
@@ -65,8 +76,13 @@ def objective_value(ro, dt: float) -> dict[str, float]:
     _, settled = window_rmse(ro.error, ro.active, settle)
     _, startup = window_rmse(ro.error, ro.active, 0, settle)
     viol = float(ro.terminated.mean())
-    return {"rmse_settled": settled, "rmse_startup": startup, "rmse": ro.rmse(), "violation_rate": viol,
-            "objective": (settled if math.isfinite(settled) else 1.0) + viol}
+    return {
+        "rmse_settled": settled,
+        "rmse_startup": startup,
+        "rmse": ro.rmse(),
+        "violation_rate": viol,
+        "objective": (settled if math.isfinite(settled) else 1.0) + viol,
+    }
 
 
 # ------------------------------------------------------------------- search spaces
@@ -91,8 +107,10 @@ def _space_inv_common(trial, p: dict[str, Any]) -> dict[str, Any]:
 
 
 def _space_inv_pi(trial) -> dict[str, Any]:
-    p = {"kp": trial.suggest_float("kp", 0.01, 2.0, log=True),
-         "f_integral_hz": trial.suggest_float("f_integral_hz", 20.0, 2e4, log=True)}
+    p = {
+        "kp": trial.suggest_float("kp", 0.01, 2.0, log=True),
+        "f_integral_hz": trial.suggest_float("f_integral_hz", 20.0, 2e4, log=True),
+    }
     return _space_inv_common(trial, p)
 
 
@@ -100,27 +118,46 @@ def _space_dob(trial) -> dict[str, Any]:
     # no integral of the tracking error here: given one (f_integral_hz in 0-2 kHz), the study
     # turned the observer off (10 Hz) and became inverse_ff_pi (0.0204 vs 0.0200 on the tuning
     # episodes) -- this row stays the observer's
-    p = {"f_observer_hz": trial.suggest_float("f_observer_hz", 10.0, 5000.0, log=True),
-         "kp": trial.suggest_float("kp", 0.0, 0.5),
-         "ambient_map": trial.suggest_categorical("ambient_map", [True, False])}
+    p = {
+        "f_observer_hz": trial.suggest_float("f_observer_hz", 10.0, 5000.0, log=True),
+        "kp": trial.suggest_float("kp", 0.0, 0.5),
+        "ambient_map": trial.suggest_categorical("ambient_map", [True, False]),
+    }
     return _space_inv_common(trial, p)
 
 
 #: per controller: (class, Optuna search space, the first trial = the constructor defaults)
 SEARCH_SPACES: dict[str, tuple[type, Callable, dict[str, Any]]] = {
-    "feedforward_pi": (FeedforwardPI, _space_ff_pi,
-                       {"kp_loop": 0.2, "f_integral_hz": 4000.0, "advance_steps": 5.9, "margin_m": 20e-6}),
-    "inverse_ff_pi": (InverseFeedforwardPI, _space_inv_pi,
-                      {"kp": 0.2, "f_integral_hz": 3000.0, "margin_m": 20e-6, "feedforward": "fir", "fir_reg": 1e-2}),
-    "inverse_ff_dob": (InverseFeedforwardDOB, _space_dob,
-                       {"f_observer_hz": 200.0, "kp": 0.0, "f_integral_hz": 0.0, "ambient_map": True, "margin_m": 20e-6,
-                        "feedforward": "fir", "fir_reg": 1e-2}),
+    "feedforward_pi": (
+        FeedforwardPI,
+        _space_ff_pi,
+        {"kp_loop": 0.2, "f_integral_hz": 4000.0, "advance_steps": 5.9, "margin_m": 20e-6},
+    ),
+    "inverse_ff_pi": (
+        InverseFeedforwardPI,
+        _space_inv_pi,
+        {"kp": 0.2, "f_integral_hz": 3000.0, "margin_m": 20e-6, "feedforward": "fir", "fir_reg": 1e-2},
+    ),
+    "inverse_ff_dob": (
+        InverseFeedforwardDOB,
+        _space_dob,
+        {
+            "f_observer_hz": 200.0,
+            "kp": 0.0,
+            "f_integral_hz": 0.0,
+            "ambient_map": True,
+            "margin_m": 20e-6,
+            "feedforward": "fir",
+            "fir_reg": 1e-2,
+        },
+    ),
 }
 
 
 # ------------------------------------------------------------------------- tuners
-def tune_constant_voltage(env, n: int, seed: int, coarse: float = 10.0, lo: float = 300.0, hi: float = 650.0,
-                          verbose: bool = False) -> tuple[dict[str, Any], dict[str, float]]:
+def tune_constant_voltage(
+    env, n: int, seed: int, coarse: float = 10.0, lo: float = 300.0, hi: float = 650.0, verbose: bool = False
+) -> tuple[dict[str, Any], dict[str, float]]:
     """Best constant voltage at 207 kPa (``env`` fixes the ambient): 10 V grid, then 1 V around the best."""
     cfg = env.unwrapped.config
     amb = np.full(n, NOMINAL_AMBIENT_PA)
@@ -137,13 +174,24 @@ def tune_constant_voltage(env, n: int, seed: int, coarse: float = 10.0, lo: floa
             table[float(v)] = score(float(v))
     best = min(table, key=lambda v: table[v]["objective"])
     if verbose:
-        print(f"  constant_voltage: {len(table)} voltages, best {best:.0f} V "
-              f"(settled RMSE {table[best]['rmse_settled']:.4f} at 207 kPa)", flush=True)
+        print(
+            f"  constant_voltage: {len(table)} voltages, best {best:.0f} V "
+            f"(settled RMSE {table[best]['rmse_settled']:.4f} at 207 kPa)",
+            flush=True,
+        )
     return {"voltage_v": best}, table[best]
 
 
-def tune_controller(name: str, env, n: int, seed: int, trials: int, sampler_seed: int = 0, timeout_s: float | None = None,
-                    verbose: bool = False) -> tuple[dict[str, Any], dict[str, float], Any]:
+def tune_controller(
+    name: str,
+    env,
+    n: int,
+    seed: int,
+    trials: int,
+    sampler_seed: int = 0,
+    timeout_s: float | None = None,
+    verbose: bool = False,
+) -> tuple[dict[str, Any], dict[str, float], Any]:
     """Optuna study of ``name`` (see :data:`SEARCH_SPACES`) on the episodes of ``env``; (best gains, scores, study)."""
     try:
         import optuna
@@ -166,17 +214,20 @@ def tune_controller(name: str, env, n: int, seed: int, trials: int, sampler_seed
         return s["objective"]
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = optuna.create_study(direction="minimize", sampler=optuna.samplers.TPESampler(seed=sampler_seed),
-                                study_name=f"piezohyd-{name}")
+    study = optuna.create_study(
+        direction="minimize", sampler=optuna.samplers.TPESampler(seed=sampler_seed), study_name=f"piezohyd-{name}"
+    )
     study.enqueue_trial(first)
     t0 = time.perf_counter()
     study.optimize(objective, n_trials=int(trials), timeout=timeout_s)
     best = study.best_trial.number
     if verbose:
         s = scores[best]
-        print(f"  {name}: {len(study.trials)} trials in {time.perf_counter() - t0:.0f} s, best #{best}: settled RMSE "
-              f"{s['rmse_settled']:.4f} (trial 0, the defaults: {scores[0]['rmse_settled']:.4f}) {params_of[best]}",
-              flush=True)
+        print(
+            f"  {name}: {len(study.trials)} trials in {time.perf_counter() - t0:.0f} s, best #{best}: settled RMSE "
+            f"{s['rmse_settled']:.4f} (trial 0, the defaults: {scores[0]['rmse_settled']:.4f}) {params_of[best]}",
+            flush=True,
+        )
     return params_of[best], scores[best], study
 
 
@@ -214,16 +265,26 @@ def write_gains(path: Path | str, sections: Mapping[str, Mapping[str, Any]], met
 def check_tuning(controllers: Sequence[str], n_episodes: int, seed: int) -> None:
     """``ValueError`` naming what is wrong: episodes that reach the benchmark's seeds, an unknown controller."""
     if seed + n_episodes > 10_000:
-        raise ValueError(f"tuning episodes must have seeds below 10 000 (the benchmark's start); got "
-                         f"{seed}..{seed + n_episodes - 1}")
+        raise ValueError(
+            f"tuning episodes must have seeds below 10 000 (the benchmark's start); got {seed}..{seed + n_episodes - 1}"
+        )
     unknown = [c for c in controllers if c not in TUNABLE]
     if unknown:
         raise ValueError(f"unknown controllers {unknown}; choose from {list(TUNABLE)}")
 
 
-def run_tuning(controllers: Sequence[str] = TUNABLE, trials: int = 60, n_episodes: int = 64, seed: int = 0,
-               steps: int | None = None, out: Path | str = DEFAULT_OUT, sampler_seed: int = 0,
-               timeout_s: float | None = None, command: str | None = None, verbose: bool = True) -> dict[str, Any]:
+def run_tuning(
+    controllers: Sequence[str] = TUNABLE,
+    trials: int = 60,
+    n_episodes: int = 64,
+    seed: int = 0,
+    steps: int | None = None,
+    out: Path | str = DEFAULT_OUT,
+    sampler_seed: int = 0,
+    timeout_s: float | None = None,
+    command: str | None = None,
+    verbose: bool = True,
+) -> dict[str, Any]:
     """Tune ``controllers`` and write ``out``; sections of controllers not tuned now are kept from ``out``."""
     check_tuning(controllers, n_episodes, seed)
     env_kwargs = {} if steps is None else {"max_episode_steps": int(steps)}
@@ -246,10 +307,14 @@ def run_tuning(controllers: Sequence[str] = TUNABLE, trials: int = 60, n_episode
             gains, score, _ = tune_controller(name, env, n_episodes, seed, trials, sampler_seed, timeout_s, verbose)
         env.close()
         walls[name] = time.perf_counter() - t0
-        sections[name] = {**gains, **{f"tuning_{k}": v for k, v in score.items()}, "tuning_wall_s": round(walls[name], 1),
-                          "tuning_trials": 0 if name == "constant_voltage" else int(trials),
-                          "tuning_episodes": f"seeds {seed}-{seed + n_episodes - 1}",
-                          "tuning_command": command or TUNING_COMMAND}
+        sections[name] = {
+            **gains,
+            **{f"tuning_{k}": v for k, v in score.items()},
+            "tuning_wall_s": round(walls[name], 1),
+            "tuning_trials": 0 if name == "constant_voltage" else int(trials),
+            "tuning_episodes": f"seeds {seed}-{seed + n_episodes - 1}",
+            "tuning_command": command or TUNING_COMMAND,
+        }
     try:
         import optuna
 
@@ -261,7 +326,7 @@ def run_tuning(controllers: Sequence[str] = TUNABLE, trials: int = 60, n_episode
         "command": command or TUNING_COMMAND,
         "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "episodes": f"seeds {seed}-{seed + n_episodes - 1}, ambient stratified on "
-                    f"{cfg.ambient_range[0] / 1e3:.0f}-{cfg.ambient_range[1] / 1e3:.0f} kPa (constant_voltage: 207 kPa)",
+        f"{cfg.ambient_range[0] / 1e3:.0f}-{cfg.ambient_range[1] / 1e3:.0f} kPa (constant_voltage: 207 kPa)",
         "steps": cfg.max_episode_steps,
         "objective": "settled RMSE (after the first 2 ms) + violation rate",
         "trials": int(trials),
@@ -277,8 +342,9 @@ def run_tuning(controllers: Sequence[str] = TUNABLE, trials: int = 60, n_episode
 
 
 # -------------------------------------------------------------------------- legacy
-def tune_pi(kp_grid=(0.1, 0.2, 0.4, 0.6), fi_grid=(1000.0, 2000.0, 4000.0), n_episodes: int = 8, steps: int = 500,
-            seed: int = 0):
+def tune_pi(
+    kp_grid=(0.1, 0.2, 0.4, 0.6), fi_grid=(1000.0, 2000.0, 4000.0), n_episodes: int = 8, steps: int = 500, seed: int = 0
+):
     """The old grid of the PI gains on the nominal plant (207 kPa) only; returns ({(kp, f_i): rmse}, best).
 
     Superseded by :func:`run_tuning` (the randomized ambient, the settled RMSE); kept for the record.
@@ -288,8 +354,13 @@ def tune_pi(kp_grid=(0.1, 0.2, 0.4, 0.6), fi_grid=(1000.0, 2000.0, 4000.0), n_ep
     out = {}
     for kp in kp_grid:
         for fi in fi_grid:
-            ro = rollout(FeedforwardPI(cfg, kp_loop=kp, f_integral_hz=fi), n_episodes, seed,
-                         env_kwargs=env_kwargs, ambient=np.full(n_episodes, NOMINAL_AMBIENT_PA))
+            ro = rollout(
+                FeedforwardPI(cfg, kp_loop=kp, f_integral_hz=fi),
+                n_episodes,
+                seed,
+                env_kwargs=env_kwargs,
+                ambient=np.full(n_episodes, NOMINAL_AMBIENT_PA),
+            )
             out[(kp, fi)] = ro.rmse()
     best = min(out, key=out.get)
     return out, best

@@ -5,18 +5,18 @@ unknown ambient pressure)."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
-
-from piezohyd_gym.envs.config import EnvConfig
-from piezohyd_gym.physics.core import CoreState, advance, initial_state
-from piezohyd_gym.physics.model import X2, get_plant
 
 from piezohyd_gym.agents.controllers.base import NOMINAL_AMBIENT_PA, ObservationReader, episode_start_mask, gains_for
 from piezohyd_gym.agents.controllers.design import InputShaper, PreviewInverse, dominant_mode
 from piezohyd_gym.agents.controllers.models import HysteresisModel, StaticMap
+from piezohyd_gym.envs.config import EnvConfig
+from piezohyd_gym.physics.core import CoreState, advance, initial_state
+from piezohyd_gym.physics.model import X2, get_plant
 
 __all__ = ["InverseFeedforwardPI", "InverseFeedforwardDOB"]
 
@@ -35,16 +35,28 @@ class _InverseFeedforward(ObservationReader):
     current minor loop ``V = F^-1(F | hysterons)`` (:class:`HysteresisModel`).
     """
 
-    def __init__(self, config: EnvConfig, advance_steps: float, margin_m: float,
-                 design_ambient_pa: float = NOMINAL_AMBIENT_PA, ambients_pa: Sequence[float] | None = None,
-                 shaper: str = "none", shaper_scale: float = 1.0, feedforward: str = "advance",
-                 fir_reg: float = 1e-2, fir_past: int = 16):
+    def __init__(
+        self,
+        config: EnvConfig,
+        advance_steps: float,
+        margin_m: float,
+        design_ambient_pa: float = NOMINAL_AMBIENT_PA,
+        ambients_pa: Sequence[float] | None = None,
+        shaper: str = "none",
+        shaper_scale: float = 1.0,
+        feedforward: str = "advance",
+        fir_reg: float = 1e-2,
+        fir_past: int = 16,
+    ):
         super().__init__(config, margin_m)
         if feedforward not in ("advance", "fir"):
             raise ValueError(f"feedforward must be 'advance' or 'fir', got {feedforward!r}")
         self.feedforward = feedforward
-        self.fir = (PreviewInverse.design(config, design_ambient_pa, n_past=int(fir_past), reg=float(fir_reg))
-                    if feedforward == "fir" else None)
+        self.fir = (
+            PreviewInverse.design(config, design_ambient_pa, n_past=int(fir_past), reg=float(fir_reg))
+            if feedforward == "fir"
+            else None
+        )
         if self.fir is not None:
             H = config.preview_horizon
             lags = self._lags.astype(int)
@@ -60,7 +72,9 @@ class _InverseFeedforward(ObservationReader):
         self.shaper = InputShaper.design(self.shaper_kind, *mode, config.dt, self.shaper_scale)
         self._bracket_v = 1.5 * config.max_voltage_step_v
 
-    def reference(self, obs: np.ndarray, mem: "_RefMemory | None", start: np.ndarray) -> tuple[np.ndarray, "_RefMemory | None"]:
+    def reference(
+        self, obs: np.ndarray, mem: _RefMemory | None, start: np.ndarray
+    ) -> tuple[np.ndarray, _RefMemory | None]:
         """(feedforward displacement [m], new memory).
 
         ``feedforward="advance"``: the target ``1 + advance_steps`` ahead through the inverse
@@ -163,27 +177,57 @@ class InverseFeedforwardPI(_InverseFeedforward):
     """
 
     name = "inverse_ff_pi"
-    _PARAMS = ("advance_steps", "kp", "f_integral_hz", "margin_m", "shaper", "shaper_scale", "feedforward", "fir_reg",
-               "fir_past")
+    _PARAMS = (
+        "advance_steps",
+        "kp",
+        "f_integral_hz",
+        "margin_m",
+        "shaper",
+        "shaper_scale",
+        "feedforward",
+        "fir_reg",
+        "fir_past",
+    )
 
-    def __init__(self, config: EnvConfig, advance_steps: float = 5.0, kp: float = 0.2,
-                 f_integral_hz: float = 3000.0, margin_m: float = 20e-6, shaper: str = "none",
-                 shaper_scale: float = 1.0, feedforward: str = "fir", fir_reg: float = 1e-2, fir_past: int = 16,
-                 design_ambient_pa: float = NOMINAL_AMBIENT_PA):
-        super().__init__(config, advance_steps, margin_m, design_ambient_pa, shaper=shaper, shaper_scale=shaper_scale,
-                         feedforward=feedforward, fir_reg=fir_reg, fir_past=fir_past)
+    def __init__(
+        self,
+        config: EnvConfig,
+        advance_steps: float = 5.0,
+        kp: float = 0.2,
+        f_integral_hz: float = 3000.0,
+        margin_m: float = 20e-6,
+        shaper: str = "none",
+        shaper_scale: float = 1.0,
+        feedforward: str = "fir",
+        fir_reg: float = 1e-2,
+        fir_past: int = 16,
+        design_ambient_pa: float = NOMINAL_AMBIENT_PA,
+    ):
+        super().__init__(
+            config,
+            advance_steps,
+            margin_m,
+            design_ambient_pa,
+            shaper=shaper,
+            shaper_scale=shaper_scale,
+            feedforward=feedforward,
+            fir_reg=fir_reg,
+            fir_past=fir_past,
+        )
         self.kp = float(kp)
         self.f_integral_hz = float(f_integral_hz)
 
     @classmethod
-    def from_env_config(cls, config: EnvConfig, gains: Mapping[str, Any] | None = None, **kw) -> "InverseFeedforwardPI":
+    def from_env_config(cls, config: EnvConfig, gains: Mapping[str, Any] | None = None, **kw) -> InverseFeedforwardPI:
         return cls(config, **{**gains_for(cls.name, gains, cls._PARAMS), **kw})
 
     def _state(self, state, n: int, start: np.ndarray) -> _PIState:
         if not isinstance(state, _PIState) or state.integral.shape != (n,):
             return _PIState(self.hysteresis.initial(n), np.zeros(n), np.zeros((n, self.shaper.history)))
         h = _reset_rows(state.hysterons, start, None if state.hysterons is None else self.hysteresis.initial(1)[0])
-        return _PIState(h, _reset_rows(state.integral, start, 0.0), _reset_rows(state.force_hist, start, 0.0), state.ref)
+        return _PIState(
+            h, _reset_rows(state.integral, start, 0.0), _reset_rows(state.force_hist, start, 0.0), state.ref
+        )
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         obs, single = self._obs(observation)
@@ -208,8 +252,13 @@ class InverseFeedforwardPI(_InverseFeedforward):
         integ_try = st.integral + e * c.dt
         v_try = self.voltage_for(force(integ_try), hyst, v_prev)
         step_cap = min(c.max_voltage_step_v, c.slew_limit_v)
-        hold = ((np.abs(v_try - v_prev) > step_cap) | (v_try >= c.max_voltage_v) | (v_try <= c.min_voltage_v)
-                | (target_now <= 0.0) | (target_now >= 1.0))
+        hold = (
+            (np.abs(v_try - v_prev) > step_cap)
+            | (v_try >= c.max_voltage_v)
+            | (v_try <= c.min_voltage_v)
+            | (target_now <= 0.0)
+            | (target_now >= 1.0)
+        )
         integ = np.where(hold, st.integral, integ_try)
         v = v_try
         if hold.any():
@@ -254,20 +303,52 @@ class InverseFeedforwardDOB(_InverseFeedforward):
     """
 
     name = "inverse_ff_dob"
-    _PARAMS = ("advance_steps", "f_observer_hz", "kp", "f_integral_hz", "margin_m", "ambient_map", "shaper",
-               "shaper_scale", "feedforward", "fir_reg", "fir_past")
+    _PARAMS = (
+        "advance_steps",
+        "f_observer_hz",
+        "kp",
+        "f_integral_hz",
+        "margin_m",
+        "ambient_map",
+        "shaper",
+        "shaper_scale",
+        "feedforward",
+        "fir_reg",
+        "fir_past",
+    )
     #: ambient grid of the map [Pa]: 0-690 kPa widened by 80 kPa each side, 30 kPa apart
     AMBIENT_GRID_PA = tuple(float(a) for a in np.arange(-80e3, 770e3 + 1, 30e3))
 
-    def __init__(self, config: EnvConfig, advance_steps: float = 5.0, f_observer_hz: float = 200.0, kp: float = 0.0,
-                 f_integral_hz: float = 0.0, margin_m: float = 20e-6, ambient_map: bool = True, shaper: str = "none", shaper_scale: float = 1.0,
-                 feedforward: str = "fir", fir_reg: float = 1e-2, fir_past: int = 16,
-                 design_ambient_pa: float = NOMINAL_AMBIENT_PA):
+    def __init__(
+        self,
+        config: EnvConfig,
+        advance_steps: float = 5.0,
+        f_observer_hz: float = 200.0,
+        kp: float = 0.0,
+        f_integral_hz: float = 0.0,
+        margin_m: float = 20e-6,
+        ambient_map: bool = True,
+        shaper: str = "none",
+        shaper_scale: float = 1.0,
+        feedforward: str = "fir",
+        fir_reg: float = 1e-2,
+        fir_past: int = 16,
+        design_ambient_pa: float = NOMINAL_AMBIENT_PA,
+    ):
         self.ambient_map = bool(ambient_map)
         grid = sorted(set(self.AMBIENT_GRID_PA) | {float(design_ambient_pa)}) if self.ambient_map else None
-        super().__init__(config, advance_steps, margin_m, design_ambient_pa, ambients_pa=grid,
-                         shaper=shaper, shaper_scale=shaper_scale, feedforward=feedforward, fir_reg=fir_reg,
-                         fir_past=fir_past)
+        super().__init__(
+            config,
+            advance_steps,
+            margin_m,
+            design_ambient_pa,
+            ambients_pa=grid,
+            shaper=shaper,
+            shaper_scale=shaper_scale,
+            feedforward=feedforward,
+            fir_reg=fir_reg,
+            fir_past=fir_past,
+        )
         self.f_observer_hz = float(f_observer_hz)
         self.kp = float(kp)
         self.f_integral_hz = float(f_integral_hz)
@@ -276,7 +357,7 @@ class InverseFeedforwardDOB(_InverseFeedforward):
         self._rest_cache: dict[int, Any] = {}
 
     @classmethod
-    def from_env_config(cls, config: EnvConfig, gains: Mapping[str, Any] | None = None, **kw) -> "InverseFeedforwardDOB":
+    def from_env_config(cls, config: EnvConfig, gains: Mapping[str, Any] | None = None, **kw) -> InverseFeedforwardDOB:
         return cls(config, **{**gains_for(cls.name, gains, cls._PARAMS), **kw})
 
     def _rest(self, n: int):
@@ -315,7 +396,9 @@ class InverseFeedforwardDOB(_InverseFeedforward):
         x_ff, ref = self.reference(obs, st.ref, start)
         if self.ambient_map:
             F_now = model.force_n
-            x_qs = self.static.displacement(F_now, self.design_ambient_pa) + d_hat  # the plant's quasi-static x at F_now
+            x_qs = (
+                self.static.displacement(F_now, self.design_ambient_pa) + d_hat
+            )  # the plant's quasi-static x at F_now
             amb = self.static.ambient_for(x_qs, F_now)
             offset = x_qs - self.static.displacement(F_now, amb)  # what the grid cannot explain
         else:
@@ -337,13 +420,20 @@ class InverseFeedforwardDOB(_InverseFeedforward):
         v = self.voltage_for(force(integ_try), model.hysterons, v_prev)
         if ki:  # conditional integration, as in InverseFeedforwardPI
             step_cap = min(c.max_voltage_step_v, c.slew_limit_v)
-            hold = ((np.abs(v - v_prev) > step_cap) | (v >= c.max_voltage_v) | (v <= c.min_voltage_v)
-                    | (target_now <= 0.0) | (target_now >= 1.0))
+            hold = (
+                (np.abs(v - v_prev) > step_cap)
+                | (v >= c.max_voltage_v)
+                | (v <= c.min_voltage_v)
+                | (target_now <= 0.0)
+                | (target_now >= 1.0)
+            )
             integ = np.where(hold, integ, integ_try)
             if hold.any():
                 i = np.flatnonzero(hold)
                 v = v.copy()
-                v[i] = self.voltage_for(force(integ)[i], None if model.hysterons is None else model.hysterons[i], v_prev[i])
+                v[i] = self.voltage_for(
+                    force(integ)[i], None if model.hysterons is None else model.hysterons[i], v_prev[i]
+                )
         return self._to_action(v, obs, single), _DOBState(model, d_hat, hist, ref, integ)
 
     def ambient_estimate(self, state: _DOBState) -> np.ndarray:
@@ -351,4 +441,3 @@ class InverseFeedforwardDOB(_InverseFeedforward):
         F_now = state.model.force_n
         x_qs = self.static.displacement(F_now, self.design_ambient_pa) + state.d_hat
         return self.static.ambient_for(x_qs, F_now)
-

@@ -18,14 +18,14 @@
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
-from piezohyd_gym.envs.config import EnvConfig, observation_names
-
 from piezohyd_gym.agents.controllers.base import ObservationReader, episode_start_mask, gains_for
 from piezohyd_gym.agents.controllers.design import FeedforwardDesign
+from piezohyd_gym.envs.config import EnvConfig, observation_names
 
 __all__ = ["ZeroAction", "ConstantVoltage", "LinearFeedforward", "FeedforwardPI"]
 
@@ -42,7 +42,7 @@ class ZeroAction:
         self._dim = len(observation_names(config))
 
     @classmethod
-    def from_env_config(cls, config: EnvConfig, **kw) -> "ZeroAction":
+    def from_env_config(cls, config: EnvConfig, **kw) -> ZeroAction:
         return cls(config, **kw)
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
@@ -67,13 +67,12 @@ class ConstantVoltage(ObservationReader):
         self.voltage_v = float(voltage_v)
 
     @classmethod
-    def from_env_config(cls, config: EnvConfig, gains: Mapping[str, Any] | None = None, **kw) -> "ConstantVoltage":
+    def from_env_config(cls, config: EnvConfig, gains: Mapping[str, Any] | None = None, **kw) -> ConstantVoltage:
         return cls(config, **{**gains_for("constant_voltage", gains, ("voltage_v",)), **kw})
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         obs, single = self._obs(observation)
         return self._to_action(np.full(obs.shape[0], self.voltage_v), obs, single), state
-
 
 
 # -------------------------------------------------------------------------- linear controllers
@@ -89,15 +88,23 @@ class LinearFeedforward(ObservationReader):
 
     name = "feedforward"
 
-    def __init__(self, config: EnvConfig, design: FeedforwardDesign | None = None, margin_m: float = 20e-6,
-                 advance: bool = True, advance_steps: float | None = None):
+    def __init__(
+        self,
+        config: EnvConfig,
+        design: FeedforwardDesign | None = None,
+        margin_m: float = 20e-6,
+        advance: bool = True,
+        advance_steps: float | None = None,
+    ):
         super().__init__(config, margin_m)
-        self.design = design or FeedforwardDesign.from_params(config.params, config.seat_gap_m - config.jet_diameter_m / 8)
+        self.design = design or FeedforwardDesign.from_params(
+            config.params, config.seat_gap_m - config.jet_diameter_m / 8
+        )
         self.advance = bool(advance)
         self.advance_steps = None if advance_steps is None else float(advance_steps)
 
     @classmethod
-    def from_env_config(cls, config: EnvConfig, **kw) -> "LinearFeedforward":
+    def from_env_config(cls, config: EnvConfig, **kw) -> LinearFeedforward:
         return cls(config, **kw)
 
     def _target_ahead(self, obs: np.ndarray) -> np.ndarray:
@@ -126,15 +133,22 @@ class FeedforwardPI(LinearFeedforward):
     name = "feedforward_pi"
     _PARAMS = ("kp_loop", "f_integral_hz", "margin_m", "advance_steps")
 
-    def __init__(self, config: EnvConfig, design: FeedforwardDesign | None = None, margin_m: float = 20e-6,
-                 advance: bool = True, kp_loop: float = 0.2, f_integral_hz: float = 4000.0,
-                 advance_steps: float | None = None):
+    def __init__(
+        self,
+        config: EnvConfig,
+        design: FeedforwardDesign | None = None,
+        margin_m: float = 20e-6,
+        advance: bool = True,
+        kp_loop: float = 0.2,
+        f_integral_hz: float = 4000.0,
+        advance_steps: float | None = None,
+    ):
         super().__init__(config, design, margin_m, advance, advance_steps)
         self.kp_loop = float(kp_loop)
         self.f_integral_hz = float(f_integral_hz)
 
     @classmethod
-    def from_env_config(cls, config: EnvConfig, gains: Mapping[str, Any] | None = None, **kw) -> "FeedforwardPI":
+    def from_env_config(cls, config: EnvConfig, gains: Mapping[str, Any] | None = None, **kw) -> FeedforwardPI:
         """Built with the gains tuned over the randomized ambient (``feedforward_pi`` in
         ``configs/classical.toml``); the constructor's defaults are the older nominal-plant ones."""
         return cls(config, **{**gains_for(cls.name, gains, cls._PARAMS), **kw})

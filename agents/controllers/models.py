@@ -4,17 +4,16 @@ quasi-static displacement(force; ambient) map (:class:`StaticMap`)."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Sequence
 
 import numpy as np
 
+from piezohyd_gym.agents.controllers.base import NOMINAL_AMBIENT_PA
 from piezohyd_gym.physics.model import get_plant
 from piezohyd_gym.physics.params import ActuatorParams
 from piezohyd_gym.physics.statics import quasi_static_peaks
-
-from piezohyd_gym.agents.controllers.base import NOMINAL_AMBIENT_PA
 
 __all__ = ["HysteresisModel", "StaticMap"]
 
@@ -50,8 +49,15 @@ class HysteresisModel:
         s = self.hem.relay_target(e, state)
         return self.hem.force(e, s, self.p0), s
 
-    def inverse(self, force_n: np.ndarray, state: np.ndarray | None, v_lo: np.ndarray, v_hi: np.ndarray,
-                tol_n: float = 0.05, max_iter: int = 40) -> np.ndarray:
+    def inverse(
+        self,
+        force_n: np.ndarray,
+        state: np.ndarray | None,
+        v_lo: np.ndarray,
+        v_hi: np.ndarray,
+        tol_n: float = 0.05,
+        max_iter: int = 40,
+    ) -> np.ndarray:
         """Voltage in ``[v_lo, v_hi]`` whose force from ``state`` is ``force_n`` (clamped to the bracket).
 
         The force is continuous and non-decreasing in the voltage (a Preisach operator), so
@@ -109,8 +115,13 @@ class StaticMap:
     disp_m: np.ndarray  # (A, F)
 
     @classmethod
-    def from_params(cls, params: ActuatorParams, ambients_pa: Sequence[float] = (NOMINAL_AMBIENT_PA,),
-                    f_max_n: float = 20e3, n_forces: int = 801) -> "StaticMap":
+    def from_params(
+        cls,
+        params: ActuatorParams,
+        ambients_pa: Sequence[float] = (NOMINAL_AMBIENT_PA,),
+        f_max_n: float = 20e3,
+        n_forces: int = 801,
+    ) -> StaticMap:
         return _static_map(params, tuple(float(a) for a in ambients_pa), float(f_max_n), int(n_forces))
 
     def _amb_rows(self, ambient: np.ndarray) -> np.ndarray:
@@ -175,4 +186,3 @@ def _static_map(params: ActuatorParams, ambients: tuple[float, ...], f_max: floa
         raise ValueError("the quasi-static map has no stable branch over the force grid; lower f_max_n")
     disp = np.maximum.accumulate(disp, axis=1)  # guard the inverse against flat numerical wiggles
     return StaticMap(forces_n=forces, ambients_pa=np.array(ambients), disp_m=disp)
-

@@ -49,21 +49,21 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
-
-from piezohyd_gym.envs.functional import action_to_voltage, check_limits
-from piezohyd_gym.physics.core import CoreState, advance
-from piezohyd_gym.physics.model import X2
 
 from piezohyd_gym.agents.controllers.base import ObservationReader
 from piezohyd_gym.agents.controllers.inverse import InverseFeedforwardDOB
 from piezohyd_gym.agents.controllers.models import HysteresisModel, StaticMap
 from piezohyd_gym.agents.evaluation.metrics import SETTLE_TIME_S, controller_metrics
 from piezohyd_gym.agents.evaluation.rollout import make_eval_env, rollout
+from piezohyd_gym.envs.functional import action_to_voltage, check_limits
+from piezohyd_gym.physics.core import CoreState, advance
+from piezohyd_gym.physics.model import X2
 
 __all__ = [
     "OracleMPC",
@@ -177,8 +177,18 @@ class OracleMPC:
     name = "oracle_mpc"
     label = "ORACLE: sees the true state, the ambient pressure and the whole target sequence"
 
-    def __init__(self, env, horizon: int = 20, iterations: int = 3, first_iterations: int = 6, effort: float = 1e-4,
-                 fd_step: float = 1e-3, damping: float = 1e-2, excess: float = 0.1, backend: str | None = None):
+    def __init__(
+        self,
+        env,
+        horizon: int = 20,
+        iterations: int = 3,
+        first_iterations: int = 6,
+        effort: float = 1e-4,
+        fd_step: float = 1e-3,
+        damping: float = 1e-2,
+        excess: float = 0.1,
+        backend: str | None = None,
+    ):
         self.env = env
         self.batch = _batch_of(env)
         self.config = self.batch.cfg
@@ -239,11 +249,19 @@ class OracleMPC:
             v = np.concatenate([v, v[:n]])
             m = (k + 2) * n
             act = np.tile(a[:, k], k + 2)
-            act[(k + 1) * n:] += fd[:, k]
+            act[(k + 1) * n :] += fd[:, k]
             v = action_to_voltage(c, v, act)[0]
             op = op_tiled.take(slice(0, m))
-            st = advance(self.plant, op, CoreState(x=x, hysterons=h, voltage_v=v, force_n=f), v, c.dt, c.substeps,
-                         c.method, backend=self.backend)
+            st = advance(
+                self.plant,
+                op,
+                CoreState(x=x, hysterons=h, voltage_v=v, force_n=f),
+                v,
+                c.dt,
+                c.substeps,
+                c.method,
+                backend=self.backend,
+            )
             x, h, f = st.x, st.hysterons, st.force_n
             o = 4.0 * (c.seat_gap_m - (x[:, X2] - op.x2_rest_m)) / c.jet_diameter_m
             o = np.where(np.isfinite(o), o, 0.0).reshape(k + 2, n)
@@ -298,15 +316,20 @@ class OracleMPC:
             g = np.einsum("nki,nk->ni", J, r) + rho * a
             # Levenberg-Marquardt steps for several dampings (and a half step), tried at once
             mus = np.array([m for m, _ in trials])
-            steps = -np.linalg.solve(JtJ[:, None] + mus[None, :, None, None] * eye, np.broadcast_to(
-                g[:, None, :, None], (n, len(trials), H, 1)))[..., 0]
+            steps = -np.linalg.solve(
+                JtJ[:, None] + mus[None, :, None, None] * eye,
+                np.broadcast_to(g[:, None, :, None], (n, len(trials), H, 1)),
+            )[..., 0]
             cost0 = (r**2).sum(axis=1) + rho * (a**2).sum(axis=1)
             trial = np.clip(a[:, None, :] + np.array([f for _, f in trials])[None, :, None] * steps, -1.0, 1.0)
             _, l_t, bad = self._simulate(core_l, op_l, v0_l, trial.reshape(n * nt, H), limits=True)
             l_t = l_t.reshape(n, nt, H)
             o_t = _planned_opening(l_t)
-            cost = (((sw[:, None, :] * (o_t - tgt[:, None, :])) ** 2).sum(axis=2)
-                    + (((sw * sx)[:, None, :] * (l_t - o_t)) ** 2).sum(axis=2) + rho * (trial**2).sum(axis=2))
+            cost = (
+                ((sw[:, None, :] * (o_t - tgt[:, None, :])) ** 2).sum(axis=2)
+                + (((sw * sx)[:, None, :] * (l_t - o_t)) ** 2).sum(axis=2)
+                + rho * (trial**2).sum(axis=2)
+            )
             cost = np.where(bad.reshape(n, nt), np.inf, cost)
             best = np.argmin(cost, axis=1)
             better = (cost[np.arange(n), best] < cost0) & live
@@ -338,7 +361,9 @@ class OracleMPC:
         single = obs.ndim == 1
         n = self.batch.n
         if (1 if single else obs.shape[0]) != n:
-            raise ValueError(f"the oracle acts on its env's {n} sub-envs, got a batch of {1 if single else obs.shape[0]}")
+            raise ValueError(
+                f"the oracle acts on its env's {n} sub-envs, got a batch of {1 if single else obs.shape[0]}"
+            )
         start = np.zeros(n, bool) if episode_start is None else np.broadcast_to(np.asarray(episode_start, bool), (n,))
         t0 = time.perf_counter()
         H = self.horizon
@@ -390,10 +415,17 @@ class _Cache:
     meta: dict
 
     @classmethod
-    def load(cls, path: Path | str) -> "_Cache":
+    def load(cls, path: Path | str) -> _Cache:
         with np.load(path, allow_pickle=False) as z:
-            return cls(Path(path), z["actions"], z["displacement"], z["first_obs"], int(z["seed"]), str(z["fingerprint"]),
-                       json.loads(str(z["meta"])))
+            return cls(
+                Path(path),
+                z["actions"],
+                z["displacement"],
+                z["first_obs"],
+                int(z["seed"]),
+                str(z["fingerprint"]),
+                json.loads(str(z["meta"])),
+            )
 
     def describe(self) -> str:
         n = self.actions.shape[1]
@@ -436,15 +468,19 @@ class CachedOracle:
                     state = (i, 0)
                     break
             else:
-                raise self._mismatch(f"episodes not in the cache (a batch of {obs.shape[0]}, first observations differ)")
+                raise self._mismatch(
+                    f"episodes not in the cache (a batch of {obs.shape[0]}, first observations differ)"
+                )
         i, t = state
         c = self.caches[i]
         if t >= c.actions.shape[0]:
             raise self._mismatch(f"step {t} beyond the cached {c.actions.shape[0]}")
         if t and not np.allclose(obs[:, 0], c.displacement[t], rtol=0.0, atol=1e-6):
-            raise self._mismatch(f"the trajectory left the cached one at step {t} (the physics or its numerics "
-                                 f"changed since the cache was made, e.g. SeatParams; the env config's "
-                                 f"fingerprint does not cover them)")
+            raise self._mismatch(
+                f"the trajectory left the cached one at step {t} (the physics or its numerics "
+                f"changed since the cache was made, e.g. SeatParams; the env config's "
+                f"fingerprint does not cover them)"
+            )
         return c.actions[t][:, None].astype(np.float32), (i, t + 1)
 
 
@@ -482,8 +518,14 @@ class _Recorder:
         return a, state
 
 
-def run_oracle(n_episodes: int, seed: int, env_kwargs: dict[str, Any] | None = None, out_dir: Path | str | None = DEFAULT_DIR,
-               verbose: bool = False, **oracle_kw) -> OracleRun:
+def run_oracle(
+    n_episodes: int,
+    seed: int,
+    env_kwargs: dict[str, Any] | None = None,
+    out_dir: Path | str | None = DEFAULT_DIR,
+    verbose: bool = False,
+    **oracle_kw,
+) -> OracleRun:
     """Run :class:`OracleMPC` on the benchmark's episodes (:func:`~piezohyd_gym.agents.evaluation.rollout.rollout`
     with the same seeds and stratified ambient pressures) and store the cache in ``out_dir``."""
     env = make_eval_env(n_episodes, env_kwargs)
@@ -497,26 +539,52 @@ def run_oracle(n_episodes: int, seed: int, env_kwargs: dict[str, Any] | None = N
     m = controller_metrics(ro, settle_steps=int(round(SETTLE_TIME_S / cfg.dt)))
     ms = oracle.ms_per_step
     m["predict_ms_per_step"] = ms
-    settings = {"horizon": oracle.horizon, "iterations": oracle.iterations, "first_iterations": oracle.first_iterations,
-                "effort": oracle.effort, "fd_step": oracle.fd_step, "damping": oracle.damping, "excess": oracle.excess}
-    meta = {"seed": int(seed), "n_episodes": int(n_episodes), "steps": cfg.max_episode_steps,
-            "env_kwargs": {k: repr(v) for k, v in (env_kwargs or {}).items()}, "settings": settings,
-            "wall_s": wall, "plan_ms_per_step": ms, "plan_ms_per_env_step": ms / n_episodes,
-            "metrics": {k: (float(v) if isinstance(v, (float, np.floating)) else int(v) if isinstance(v, (int, np.integer)) else v)
-                        for k, v in m.items()}}
+    settings = {
+        "horizon": oracle.horizon,
+        "iterations": oracle.iterations,
+        "first_iterations": oracle.first_iterations,
+        "effort": oracle.effort,
+        "fd_step": oracle.fd_step,
+        "damping": oracle.damping,
+        "excess": oracle.excess,
+    }
+    meta = {
+        "seed": int(seed),
+        "n_episodes": int(n_episodes),
+        "steps": cfg.max_episode_steps,
+        "env_kwargs": {k: repr(v) for k, v in (env_kwargs or {}).items()},
+        "settings": settings,
+        "wall_s": wall,
+        "plan_ms_per_step": ms,
+        "plan_ms_per_env_step": ms / n_episodes,
+        "metrics": {
+            k: (float(v) if isinstance(v, (float, np.floating)) else int(v) if isinstance(v, (int, np.integer)) else v)
+            for k, v in m.items()
+        },
+    }
     path = None
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         path = cache_path(out, seed, n_episodes, cfg.max_episode_steps)
         tmp = path.with_suffix(".tmp.npz")
-        np.savez_compressed(tmp, actions=rec.actions, displacement=rec.displacement, first_obs=rec.first_obs,
-                            seed=np.int64(seed), fingerprint=np.str_(cfg.fingerprint()), meta=np.str_(json.dumps(meta)))
+        np.savez_compressed(
+            tmp,
+            actions=rec.actions,
+            displacement=rec.displacement,
+            first_obs=rec.first_obs,
+            seed=np.int64(seed),
+            fingerprint=np.str_(cfg.fingerprint()),
+            meta=np.str_(json.dumps(meta)),
+        )
         tmp.replace(path)
         path.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
     if verbose:
-        print(f"oracle: {n_episodes} episodes x {cfg.max_episode_steps} steps in {wall:.1f} s "
-              f"({ms:.1f} ms per batched step, {ms / n_episodes:.2f} ms per env-step); settled RMSE "
-              f"{m['rmse_settled']:.4f}, start-up {m['rmse_startup']:.4f}, whole {m['rmse']:.4f}"
-              + (f" -> {path}" if path else ""), flush=True)
+        print(
+            f"oracle: {n_episodes} episodes x {cfg.max_episode_steps} steps in {wall:.1f} s "
+            f"({ms:.1f} ms per batched step, {ms / n_episodes:.2f} ms per env-step); settled RMSE "
+            f"{m['rmse_settled']:.4f}, start-up {m['rmse_startup']:.4f}, whole {m['rmse']:.4f}"
+            + (f" -> {path}" if path else ""),
+            flush=True,
+        )
     return OracleRun(rollout=ro, actions=rec.actions, metrics=m, plan_ms_per_step=ms, wall_s=wall, path=path)

@@ -8,14 +8,13 @@ importing the benchmark (which imports them: no import circle).
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
-from piezohyd_gym.envs.config import VIOLATIONS as VIOLATION_NAMES
-
 from piezohyd_gym.agents.evaluation.rollout import Rollout
 from piezohyd_gym.agents.evaluation.stats import iqm, window_rmse
+from piezohyd_gym.envs.config import VIOLATIONS as VIOLATION_NAMES
 
 __all__ = [
     "DEFAULT_SEED",
@@ -48,8 +47,9 @@ def _cvar10(per_episode: np.ndarray) -> float:
     return float(v[: max(1, int(math.ceil(0.1 * v.size)))].mean())
 
 
-def controller_metrics(ro: Rollout, bins: Sequence[float] = AMBIENT_BINS_PA,
-                       settle_steps: int = SETTLE_STEPS) -> dict[str, float]:
+def controller_metrics(
+    ro: Rollout, bins: Sequence[float] = AMBIENT_BINS_PA, settle_steps: int = SETTLE_STEPS
+) -> dict[str, float]:
     """The benchmark metrics of one controller's rollout (see the module docstring).
 
     ``settle_steps``: length of the start-up window; ``rmse_settled`` is the RMSE over the

@@ -25,14 +25,16 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
+from piezohyd_gym.agents.evaluation.protocol import Controller
+
 __all__ = [
-    "Controller",
     "Rollout",
     "stratified_ambient",
     "make_eval_env",
@@ -45,10 +47,9 @@ __all__ = [
 AMBIENT_RANGE_PA = (0.0, 690e3)
 
 
-from piezohyd_gym.agents.evaluation.protocol import Controller
-
-
-def stratified_ambient(n: int, seed: int, low: float = AMBIENT_RANGE_PA[0], high: float = AMBIENT_RANGE_PA[1]) -> np.ndarray:
+def stratified_ambient(
+    n: int, seed: int, low: float = AMBIENT_RANGE_PA[0], high: float = AMBIENT_RANGE_PA[1]
+) -> np.ndarray:
     """``n`` ambient pressures [Pa], uniform on ``[low, high]`` and stratified.
 
     Latin-hypercube style: one draw in each of ``n`` equal strata, in a random order,

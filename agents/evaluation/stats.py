@@ -28,11 +28,20 @@ from __future__ import annotations
 import numpy as np
 from scipy import stats as sps
 
-__all__ = ["window_sums", "window_rmse", "rmse_from_sums", "iqm", "stratified_bootstrap_ci", "probability_of_improvement",
-           "paired_rmse_ratio"]
+__all__ = [
+    "window_sums",
+    "window_rmse",
+    "rmse_from_sums",
+    "iqm",
+    "stratified_bootstrap_ci",
+    "probability_of_improvement",
+    "paired_rmse_ratio",
+]
 
 
-def window_sums(error: np.ndarray, active: np.ndarray, start: int, stop: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+def window_sums(
+    error: np.ndarray, active: np.ndarray, start: int, stop: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Per episode, the sum of squared ``error`` (T, N) over steps ``start <= t < stop`` where
     ``active``, and the number of those steps: ``(sq (N,), count (N,))``."""
     t = np.arange(error.shape[0])[:, None]
@@ -95,8 +104,13 @@ def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
 
 
 def paired_rmse_ratio(
-    sq: np.ndarray, cnt: np.ndarray, sq_ref: np.ndarray, cnt_ref: np.ndarray,
-    reps: int = 2000, confidence: float = 0.95, seed: int = 0,
+    sq: np.ndarray,
+    cnt: np.ndarray,
+    sq_ref: np.ndarray,
+    cnt_ref: np.ndarray,
+    reps: int = 2000,
+    confidence: float = 0.95,
+    seed: int = 0,
 ) -> tuple[float, float, float]:
     """``(ratio, low, high)``: the mean over runs of the pooled RMSE of ``sq`` / ``cnt`` (runs, tasks)
     -- per task, sums of squared errors and step counts (:func:`window_sums`) -- divided by the
@@ -109,8 +123,10 @@ def paired_rmse_ratio(
     sq_ref, cnt_ref = np.asarray(sq_ref, float), np.asarray(cnt_ref, float)
     n_tasks = sq.shape[1]
     if cnt.shape != sq.shape or sq_ref.shape != (n_tasks,) or cnt_ref.shape != (n_tasks,):
-        raise ValueError(f"sq, cnt must be (runs, tasks) and sq_ref, cnt_ref (tasks,), got {sq.shape}, "
-                         f"{cnt.shape}, {sq_ref.shape}, {cnt_ref.shape}")
+        raise ValueError(
+            f"sq, cnt must be (runs, tasks) and sq_ref, cnt_ref (tasks,), got {sq.shape}, "
+            f"{cnt.shape}, {sq_ref.shape}, {cnt_ref.shape}"
+        )
     if n_tasks < 1 or not (cnt.sum(axis=1) > 0).all() or not cnt_ref.sum() > 0:
         raise ValueError("every run and the reference need at least one counted step")
 
@@ -122,6 +138,13 @@ def paired_rmse_ratio(
     point = float(ratio(tasks))
     # scipy resamples the task indices (one sample: runs and reference drawn together, paired)
     with np.errstate(invalid="ignore", divide="ignore"):
-        res = sps.bootstrap((tasks,), ratio, vectorized=True, n_resamples=reps, confidence_level=confidence,
-                            method="percentile", random_state=np.random.default_rng(seed))
+        res = sps.bootstrap(
+            (tasks,),
+            ratio,
+            vectorized=True,
+            n_resamples=reps,
+            confidence_level=confidence,
+            method="percentile",
+            random_state=np.random.default_rng(seed),
+        )
     return point, float(res.confidence_interval.low), float(res.confidence_interval.high)

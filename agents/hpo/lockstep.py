@@ -26,8 +26,9 @@ import queue
 import random
 import statistics
 import threading
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -100,6 +101,7 @@ def report_means(rep: Reporter, seeds: Sequence[Reporter], prune: bool) -> None:
     with ``prune``, pruned on, as one seed's values are (the final one, at the budget, is kept as
     ``rep.final``).  Steps are nominal (see :class:`Reporter`).
     """
+
     def step(t: int) -> int:
         return min(rep.total, rep.eval_freq * (t // rep.eval_freq))
 
@@ -148,8 +150,10 @@ class Lockstep:
         self._outbox: queue.Queue = queue.Queue()
         self._inbox = [queue.Queue() for _ in runs]
         self._rng: list[tuple | None] = [None] * len(runs)
-        self._threads = [threading.Thread(target=self._body, args=(i, a, hook), name=f"seed-{a.seed}", daemon=True)
-                         for i, (a, hook) in enumerate(runs)]
+        self._threads = [
+            threading.Thread(target=self._body, args=(i, a, hook), name=f"seed-{a.seed}", daemon=True)
+            for i, (a, hook) in enumerate(runs)
+        ]
 
     def _wait(self, i: int) -> None:
         if self._inbox[i].get() == "stop":

@@ -23,6 +23,7 @@ from piezohyd_gym.agents.rl.provenance import display_path
 
 __all__ = ["write_report", "seeds_note"]
 
+
 def _trial_rows(study: Any) -> tuple[list[dict[str, Any]], list[str]]:
     trials = study.get_trials(deepcopy=False)
     pnames: list[str] = []
@@ -38,7 +39,11 @@ def _trial_rows(study: Any) -> tuple[list[dict[str, Any]], list[str]]:
         per_seed = {f"value_seed_{s}": vals[i] if vals else "" for i, s in enumerate(seeds)}
         if seeds:
             per_seed["seed_sd"] = statistics.stdev(vals) if vals else ""  # their spread
-        dur = (t.datetime_complete - t.datetime_start).total_seconds() if t.datetime_complete and t.datetime_start else None
+        dur = (
+            (t.datetime_complete - t.datetime_start).total_seconds()
+            if t.datetime_complete and t.datetime_start
+            else None
+        )
         steps = sorted(t.intermediate_values)
         row = {
             "number": t.number,
@@ -68,8 +73,10 @@ def seeds_note(t: Any) -> str:
     vals = t.user_attrs.get("seed_values")
     if not vals:
         return ""
-    return (f" (mean of seeds {', '.join(str(s) for s in t.user_attrs['seeds'])}: "
-            f"{', '.join(f'{v:.4g}' for v in vals)}; sd {statistics.stdev(vals):.2g})")
+    return (
+        f" (mean of seeds {', '.join(str(s) for s in t.user_attrs['seeds'])}: "
+        f"{', '.join(f'{v:.4g}' for v in vals)}; sd {statistics.stdev(vals):.2g})"
+    )
 
 
 def _blank(v: Any) -> Any:
@@ -124,8 +131,13 @@ def _plot(study: Any, imp: dict[str, float] | None, imp_note: str, path: Path) -
             ys.append(best)
         ax1.step(xs, ys, where="post", color="C3", label="best so far")
     if pruned:
-        ax1.plot([t.number for t in pruned], [t.intermediate_values[max(t.intermediate_values)] for t in pruned],
-                 "x", color="0.5", label="pruned (last report)")
+        ax1.plot(
+            [t.number for t in pruned],
+            [t.intermediate_values[max(t.intermediate_values)] for t in pruned],
+            "x",
+            color="0.5",
+            label="pruned (last report)",
+        )
     from matplotlib.ticker import MaxNLocator
 
     ax1.xaxis.set_major_locator(MaxNLocator(integer=True))

@@ -18,9 +18,10 @@ import hashlib
 import json
 import math
 import re
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from piezohyd_gym.agents.hpo.metric import evaluate_model, settle_steps, settled_rmse
 from piezohyd_gym.agents.hpo.workers import (
@@ -71,26 +72,40 @@ class SeedsSpec:
     """
 
     train: Any  # TrainArgs (its seed, log_dir, model_out, curve_out are per seed)
-    seeds: list[int] | None = field(default=None, metadata={
-        "help": "train several seeds (0-9, 0,3,5) as the trials of an Optuna study (GridSampler over the seed): "
-                "each seed once, on whichever worker claims it; replaces --seed",
-        "type": parse_seeds, "metavar": "SEEDS"})
-    study_name: str | None = field(default=None, metadata={
-        "help": "with --seeds: study name (default <algo>_seeds_<hash of the training arguments>)"})
-    storage: str | None = field(default=None, metadata={
-        "help": "with --seeds: Optuna storage URL (default sqlite:///<results>/seeds/<algo>.db)"})
+    seeds: list[int] | None = field(
+        default=None,
+        metadata={
+            "help": "train several seeds (0-9, 0,3,5) as the trials of an Optuna study (GridSampler over the seed): "
+            "each seed once, on whichever worker claims it; replaces --seed",
+            "type": parse_seeds,
+            "metavar": "SEEDS",
+        },
+    )
+    study_name: str | None = field(
+        default=None,
+        metadata={"help": "with --seeds: study name (default <algo>_seeds_<hash of the training arguments>)"},
+    )
+    storage: str | None = field(
+        default=None,
+        metadata={"help": "with --seeds: Optuna storage URL (default sqlite:///<results>/seeds/<algo>.db)"},
+    )
     jobs: int = field(default=1, metadata={"help": "with --seeds: local worker processes (default %(default)s)"})
-    heartbeat: int = field(default=30, metadata={
-        "help": "with --seeds: seconds between heartbeats (default %(default)s); see piezohyd tune --help"})
-    max_retry: int = field(default=3, metadata={
-        "help": "with --seeds: times a dead worker's seed is queued again (default %(default)s)"})
+    heartbeat: int = field(
+        default=30,
+        metadata={"help": "with --seeds: seconds between heartbeats (default %(default)s); see piezohyd tune --help"},
+    )
+    max_retry: int = field(
+        default=3, metadata={"help": "with --seeds: times a dead worker's seed is queued again (default %(default)s)"}
+    )
 
-    def resolved(self) -> "SeedsSpec":
+    def resolved(self) -> SeedsSpec:
         t = self.train
         for name in ("log_dir", "model_out", "curve_out"):
             if getattr(t, name) is not None:
-                raise ValueError(f"--{name.replace('_', '-')} names one run; with --seeds each seed has its own "
-                                 "(runs/<algo>_s<seed>, <results>/models/<algo>_s<seed>.zip)")
+                raise ValueError(
+                    f"--{name.replace('_', '-')} names one run; with --seeds each seed has its own "
+                    "(runs/<algo>_s<seed>, <results>/models/<algo>_s<seed>.zip)"
+                )
         if not self.seeds:
             raise ValueError("no seeds")
         results = Path(t.results) if t.results else default_results_dir()
@@ -162,8 +177,9 @@ def _seeds_status(seeds: Sequence[int]) -> Callable[[list], tuple[bool, bool]]:
 
     def status(trials: list) -> tuple[bool, bool]:
         done = {seed_of(t, seeds) for t in trials if t.state == S.COMPLETE}
-        held = done | {seed_of(t, seeds) for t in trials
-                       if t.state in (S.RUNNING, S.WAITING) and "skipped" not in t.user_attrs}
+        held = done | {
+            seed_of(t, seeds) for t in trials if t.state in (S.RUNNING, S.WAITING) and "skipped" not in t.user_attrs
+        }
         waiting = any(t.state == S.WAITING for t in trials)
         return set(seeds) <= done, waiting or not set(seeds) <= held
 
@@ -185,8 +201,10 @@ def _requeue_failed_seeds(study: Any, seeds: Sequence[int], max_retry: int | Non
         if last is None:
             continue
         if max_retry is not None and len(last.system_attrs.get("retry_history", [])) >= max_retry:
-            raise RuntimeError(f"seed {s} failed {max_retry + 1} times (last: trial {last.number}); "
-                               "see its run folder, or use another --study-name to start over")
+            raise RuntimeError(
+                f"seed {s} failed {max_retry + 1} times (last: trial {last.number}); "
+                "see its run folder, or use another --study-name to start over"
+            )
         retry(study, copy.deepcopy(last))
 
 
@@ -202,8 +220,15 @@ def _open_seeds_study(spec: SeedsSpec):
         load_if_exists=True,
     )
     a = spec.train.resolved()
-    check_study_attrs(study, {"kind": "seeds", "algo": a.algo, "seeds": list(spec.seeds),
-                               "metric": "settled RMSE of the final evaluation (not optimized)"})
+    check_study_attrs(
+        study,
+        {
+            "kind": "seeds",
+            "algo": a.algo,
+            "seeds": list(spec.seeds),
+            "metric": "settled RMSE of the final evaluation (not optimized)",
+        },
+    )
     return study, storage
 
 
@@ -221,9 +246,14 @@ def seeds_worker(spec: SeedsSpec) -> None:
     settle, env_kwargs = _seeds_setup(spec)
     study, storage = _open_seeds_study(spec)
     retry = storage.get_heartbeat_stale_trial_callback()
-    work(study, _SeedObjective(spec, settle, env_kwargs), _seeds_status(spec.seeds),
-          poll_s=min(5.0, spec.heartbeat), retry=retry,
-          before_each=lambda: _requeue_failed_seeds(study, spec.seeds, spec.max_retry, retry))
+    work(
+        study,
+        _SeedObjective(spec, settle, env_kwargs),
+        _seeds_status(spec.seeds),
+        poll_s=min(5.0, spec.heartbeat),
+        retry=retry,
+        before_each=lambda: _requeue_failed_seeds(study, spec.seeds, spec.max_retry, retry),
+    )
 
 
 def train_seeds(spec: SeedsSpec) -> list[dict[str, Any]]:
@@ -237,13 +267,15 @@ def train_seeds(spec: SeedsSpec) -> list[dict[str, Any]]:
     for s in spec.seeds:
         done = [t for t in study.get_trials(deepcopy=False, states=(S.COMPLETE,)) if seed_of(t, spec.seeds) == s]
         t = done[-1] if done else None
-        rows.append({
-            "seed": s,
-            "trial": t.number if t else None,
-            "rmse_settled": t.value if t else None,
-            "num_timesteps": t.user_attrs.get("num_timesteps") if t else None,
-            "resumed_from": t.user_attrs.get("resumed_from") if t else None,
-            "worker": t.user_attrs.get("worker") if t else None,
-            "model": t.user_attrs.get("model") if t else None,
-        })
+        rows.append(
+            {
+                "seed": s,
+                "trial": t.number if t else None,
+                "rmse_settled": t.value if t else None,
+                "num_timesteps": t.user_attrs.get("num_timesteps") if t else None,
+                "resumed_from": t.user_attrs.get("resumed_from") if t else None,
+                "worker": t.user_attrs.get("worker") if t else None,
+                "model": t.user_attrs.get("model") if t else None,
+            }
+        )
     return rows

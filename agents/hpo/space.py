@@ -24,7 +24,11 @@ __all__ = ["SearchSpace", "load_search_space", "enqueue_trials", "suggest", "con
 
 #: search-space keys that make no sense to search (the budget is the file's n_timesteps)
 _NOT_SEARCHABLE = ("n_timesteps",)
-_DIST_KEYS = {"float": {"low", "high", "log", "step"}, "int": {"low", "high", "log", "step"}, "categorical": {"choices"}}
+_DIST_KEYS = {
+    "float": {"low", "high", "log", "step"},
+    "int": {"low", "high", "log", "step"},
+    "categorical": {"choices"},
+}
 
 
 @dataclass
@@ -71,7 +75,9 @@ def _number(value: Any, where: str) -> float:
 
 def _distribution_spec(name: str, d: Any, where: str) -> dict:
     if not isinstance(d, dict) or "type" not in d:
-        raise ValueError(f"{where}: search: {name}: expected a mapping with a 'type' (float, int or categorical), got {d!r}")
+        raise ValueError(
+            f"{where}: search: {name}: expected a mapping with a 'type' (float, int or categorical), got {d!r}"
+        )
     kind = d["type"]
     if kind not in _DIST_KEYS:
         raise ValueError(f"{where}: search: {name}: type must be float, int or categorical, got {kind!r}")
@@ -84,7 +90,9 @@ def _distribution_spec(name: str, d: Any, where: str) -> dict:
             raise ValueError(f"{where}: search: {name}: categorical needs a non-empty list 'choices'")
         for c in choices:
             if c is not None and not isinstance(c, (str, int, float, bool)):
-                raise ValueError(f"{where}: search: {name}: choices must be scalars (write nested values as zoo strings), got {c!r}")
+                raise ValueError(
+                    f"{where}: search: {name}: choices must be scalars (write nested values as zoo strings), got {c!r}"
+                )
         return {"type": kind, "choices": list(choices)}
     for k in ("low", "high"):
         if k not in d:
@@ -140,7 +148,9 @@ def load_search_space(path: str | Path, algo: str, base: str | Path | None = Non
         raise ValueError(f"{where}: expected a mapping with the keys base, n_timesteps, fixed, search")
     unknown = set(doc) - {"base", "n_timesteps", "fixed", "search", "enqueue"}
     if unknown:
-        raise ValueError(f"{where}: unknown key {sorted(unknown)[0]!r}; expected base, n_timesteps, fixed, search, enqueue")
+        raise ValueError(
+            f"{where}: unknown key {sorted(unknown)[0]!r}; expected base, n_timesteps, fixed, search, enqueue"
+        )
     base_path = Path(base) if base is not None else _resolve_base(doc.get("base", f"{algo}.yml"), path)
     base_doc = yaml.safe_load(Path(base_path).read_text(encoding="utf-8"))
     if not isinstance(base_doc, dict) or not isinstance(base_doc.get(ENV_ID), dict):
@@ -160,8 +170,16 @@ def load_search_space(path: str | Path, algo: str, base: str | Path | None = Non
             raise ValueError(f"{where}: {k} is the top-level per-trial budget, not a fixed or searched key")
     specs = {name: _distribution_spec(name, d, where) for name, d in search.items()}
     enqueue = _enqueue_list(doc.get("enqueue"), specs, where)
-    space = SearchSpace(algo=algo, path=path, base=Path(base_path), base_raw=base_raw, n_timesteps=n_timesteps,
-                        fixed=dict(fixed), search=specs, enqueue=enqueue)
+    space = SearchSpace(
+        algo=algo,
+        path=path,
+        base=Path(base_path),
+        base_raw=base_raw,
+        n_timesteps=n_timesteps,
+        fixed=dict(fixed),
+        search=specs,
+        enqueue=enqueue,
+    )
     # every value the search can produce must be a valid config value
     first = {name: _candidates(s)[0] for name, s in specs.items()}
     config_from_mapping(space.mapping(first), algo, Path(f"{where} (base {base_path})"))
@@ -202,7 +220,9 @@ def _enqueue_list(raw: Any, specs: dict[str, dict], where: str) -> list[dict[str
     out = []
     for i, params in enumerate(raw):
         if not isinstance(params, dict) or not params:
-            raise ValueError(f"{where}: enqueue[{i}]: expected a non-empty mapping of searched keys to values, got {params!r}")
+            raise ValueError(
+                f"{where}: enqueue[{i}]: expected a non-empty mapping of searched keys to values, got {params!r}"
+            )
         entry = {}
         for name, value in params.items():
             if name not in specs:
@@ -215,7 +235,9 @@ def _enqueue_list(raw: Any, specs: dict[str, dict], where: str) -> list[dict[str
                 if s["type"] == "categorical":
                     span = s["choices"]
                 else:
-                    span = f"[{s['low']}, {s['high']}]" + (f" in steps of {s['step']}" if s["step"] not in (None, 1) else "")
+                    span = f"[{s['low']}, {s['high']}]" + (
+                        f" in steps of {s['step']}" if s["step"] not in (None, 1) else ""
+                    )
                 raise ValueError(f"{where}: enqueue[{i}]: {name}: {value!r} is outside the search space {span}")
             entry[name] = int(value) if s["type"] == "int" else value
         if entry in out:
@@ -246,8 +268,11 @@ def enqueue_trials(study: Any, space: SearchSpace) -> int:
     included), except a trial that ended ``skipped`` (it never trained: a worker found the
     study's target already reached), so such an entry is queued again.
     """
-    held = [t.system_attrs.get("fixed_params") or t.params for t in study.get_trials(deepcopy=False)
-            if "skipped" not in t.user_attrs]
+    held = [
+        t.system_attrs.get("fixed_params") or t.params
+        for t in study.get_trials(deepcopy=False)
+        if "skipped" not in t.user_attrs
+    ]
     n = 0
     for params in space.enqueue:
         if not any(_same_params(params, h) for h in held):

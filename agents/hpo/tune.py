@@ -34,9 +34,10 @@ import statistics
 import sys
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from piezohyd_gym._atomic import atomic_write_text
 from piezohyd_gym.agents.hpo.lockstep import Lockstep, Reporter, report_means
@@ -88,60 +89,117 @@ class TuneSpec:
     """
 
     algo: str = field(default="ppo", metadata={"help": "algorithm (default %(default)s)", "choices": ALGOS})
-    n_trials: int = field(default=20, metadata={
-        "help": "the study's target: run until it holds this many COMPLETE or PRUNED trials (all workers together)",
-        "required": True})
-    study_name: str | None = field(default=None, metadata={  # default: the algo
-        "help": "study name (default: the algo); the same on every worker"})
-    storage: str | None = field(default=None, metadata={  # default: sqlite:///<results>/tuning/<algo>.db
-        "help": "Optuna storage URL (default sqlite:///<results>/tuning/<algo>.db); e.g. "
-                "postgresql+psycopg2://user:pw@host:5432/optuna (pip install psycopg2-binary) to share the study "
-                "across machines"})
-    search: Path | None = field(default=None, metadata={  # default: the shipped configs/<algo>_search.yml
-        "help": "search-space YAML (default: the shipped configs/<algo>_search.yml)"})
+    n_trials: int = field(
+        default=20,
+        metadata={
+            "help": "the study's target: run until it holds this many COMPLETE or PRUNED trials (all workers together)",
+            "required": True,
+        },
+    )
+    study_name: str | None = field(
+        default=None,
+        metadata={  # default: the algo
+            "help": "study name (default: the algo); the same on every worker"
+        },
+    )
+    storage: str | None = field(
+        default=None,
+        metadata={  # default: sqlite:///<results>/tuning/<algo>.db
+            "help": "Optuna storage URL (default sqlite:///<results>/tuning/<algo>.db); e.g. "
+            "postgresql+psycopg2://user:pw@host:5432/optuna (pip install psycopg2-binary) to share the study "
+            "across machines"
+        },
+    )
+    search: Path | None = field(
+        default=None,
+        metadata={  # default: the shipped configs/<algo>_search.yml
+            "help": "search-space YAML (default: the shipped configs/<algo>_search.yml)"
+        },
+    )
     config: Path | None = field(default=None, metadata={"help": "base config replacing the search file's base"})
-    total_timesteps: int | None = field(default=None, metadata={  # per trial; default the search file's n_timesteps
-        "help": "training steps per trial (default: n_timesteps of the search file)", "type": parse_steps})
+    total_timesteps: int | None = field(
+        default=None,
+        metadata={  # per trial; default the search file's n_timesteps
+            "help": "training steps per trial (default: n_timesteps of the search file)",
+            "type": parse_steps,
+        },
+    )
     n_envs: int | None = field(default=None, metadata={"help": "sub-envs (default: the config's)"})
-    env_kwargs: dict[str, Any] = field(default_factory=dict, metadata={
-        "help": "keyword argument of PiezoHydraulic-v0, repeatable (as for train)", "flag": "--env-kwarg",
-        "type": parse_env_kwarg, "append": True, "metavar": "KEY=VALUE"})
-    n_evaluations: int = field(default=5, metadata={
-        "help": "evaluations (reports to the pruner) per trial (default %(default)s)"})
-    n_eval_episodes: int = field(default=16, metadata={
-        "help": "evaluation episodes (default %(default)s; seeds 1000000+, never the benchmark's)"})
+    env_kwargs: dict[str, Any] = field(
+        default_factory=dict,
+        metadata={
+            "help": "keyword argument of PiezoHydraulic-v0, repeatable (as for train)",
+            "flag": "--env-kwarg",
+            "type": parse_env_kwarg,
+            "append": True,
+            "metavar": "KEY=VALUE",
+        },
+    )
+    n_evaluations: int = field(
+        default=5, metadata={"help": "evaluations (reports to the pruner) per trial (default %(default)s)"}
+    )
+    n_eval_episodes: int = field(
+        default=16,
+        metadata={"help": "evaluation episodes (default %(default)s; seeds 1000000+, never the benchmark's)"},
+    )
     eval_seed: int = 1_000_000
-    checkpoint_freq: int | None = field(default=None, metadata={  # default: every evaluation
-        "help": "checkpoint every N steps within a trial (default: at every evaluation)", "type": parse_steps})
+    checkpoint_freq: int | None = field(
+        default=None,
+        metadata={  # default: every evaluation
+            "help": "checkpoint every N steps within a trial (default: at every evaluation)",
+            "type": parse_steps,
+        },
+    )
     seed: int = field(default=0, metadata={"help": "training seed of every trial (default %(default)s)"})
     #: seeds trained per trial, with the same hyperparameters: ``seed``, ``seed + 1``, ...,
     #: ``seed + trial_seeds - 1``, the same in every trial; the trial's reports and value are
     #: their mean settled RMSE (1: one seed, ``seed``)
-    trial_seeds: int = field(default=1, metadata={
-        "help": "seeds trained per trial, --seed to --seed + K - 1, the same in every trial, in lockstep: the "
-                "trial's reports (to the pruner) and its value are their mean settled RMSE (default 1; K times "
-                "the training of a trial)", "metavar": "K"})
+    trial_seeds: int = field(
+        default=1,
+        metadata={
+            "help": "seeds trained per trial, --seed to --seed + K - 1, the same in every trial, in lockstep: the "
+            "trial's reports (to the pruner) and its value are their mean settled RMSE (default 1; K times "
+            "the training of a trial)",
+            "metavar": "K",
+        },
+    )
     sampler: str = field(default="tpe", metadata={"help": "Optuna sampler (default %(default)s)", "choices": SAMPLERS})
     pruner: str = field(default="median", metadata={"help": "Optuna pruner (default %(default)s)", "choices": PRUNERS})
-    n_startup_trials: int = field(default=5, metadata={
-        "help": "random trials before TPE, and trials before the median pruner prunes (default %(default)s)"})
+    n_startup_trials: int = field(
+        default=5,
+        metadata={"help": "random trials before TPE, and trials before the median pruner prunes (default %(default)s)"},
+    )
     jobs: int = field(default=1, metadata={"help": "local worker processes (default %(default)s)"})
-    heartbeat: int = field(default=30, metadata={
-        "help": "seconds between a running trial's heartbeats (default %(default)s); a trial silent for twice "
-                "that is taken to be dead, marked FAIL and queued again"})
-    max_retry: int = field(default=3, metadata={
-        "help": "times a dead worker's trial is queued again (default %(default)s)"})
-    results: Path | None = field(default=None, metadata={
-        "help": "output folder (default ./results): <results>/tuning/"})
-    runs: Path | None = field(default=None, metadata={  # default: ./runs/tune/<study>
-        "help": "trial run folders (default ./runs/tune/<study>)"})
+    heartbeat: int = field(
+        default=30,
+        metadata={
+            "help": "seconds between a running trial's heartbeats (default %(default)s); a trial silent for twice "
+            "that is taken to be dead, marked FAIL and queued again"
+        },
+    )
+    max_retry: int = field(
+        default=3, metadata={"help": "times a dead worker's trial is queued again (default %(default)s)"}
+    )
+    results: Path | None = field(
+        default=None, metadata={"help": "output folder (default ./results): <results>/tuning/"}
+    )
+    runs: Path | None = field(
+        default=None,
+        metadata={  # default: ./runs/tune/<study>
+            "help": "trial run folders (default ./runs/tune/<study>)"
+        },
+    )
     verbose: int = field(default=0, metadata={"help": "SB3 verbosity (default %(default)s)"})
     #: a bar over the study's trials on stderr (:class:`_TrialsBar`: only on a terminal, with tqdm)
-    progress: bool = field(default=True, metadata={
-        "help": "no progress bar over the trials (there is none when stderr is not a terminal)",
-        "flag": "--no-progress"})
+    progress: bool = field(
+        default=True,
+        metadata={
+            "help": "no progress bar over the trials (there is none when stderr is not a terminal)",
+            "flag": "--no-progress",
+        },
+    )
 
-    def resolved(self) -> "TuneSpec":
+    def resolved(self) -> TuneSpec:
         algo = self.algo.lower()
         if algo not in ALGOS:
             raise ValueError(f"unknown algo {self.algo!r}; expected one of {ALGOS}")
@@ -208,8 +266,9 @@ class _TuneObjective:
         run_dir.mkdir(parents=True, exist_ok=True)
         trial.set_user_attr("run_dir", str(run_dir))
         cfg_path = run_dir / "config.yml"
-        atomic_write_text(cfg_path, config_yaml(space.mapping(params, self.total),
-                                                 f"trial {trial.number} of study {spec.study_name}"))
+        atomic_write_text(
+            cfg_path, config_yaml(space.mapping(params, self.total), f"trial {trial.number} of study {spec.study_name}")
+        )
         args = TrainArgs(
             algo=spec.algo,
             seed=spec.seed,
@@ -283,8 +342,15 @@ class _TuneObjective:
             found = latest_checkpoint(d) if args.resume else None
             resumed.append(int(found[1]["num_timesteps"]) if found else None)
             reps.append(self._reporter(None, d, resumed[-1]))
-            runs.append(dataclasses.replace(args, seed=s, log_dir=d, model_out=d / f"{args.model_out.stem}_s{s}.zip",
-                                            curve_out=d / "learning_curve.csv"))
+            runs.append(
+                dataclasses.replace(
+                    args,
+                    seed=s,
+                    log_dir=d,
+                    model_out=d / f"{args.model_out.stem}_s{s}.zip",
+                    curve_out=d / "learning_curve.csv",
+                )
+            )
         trial.set_user_attr("seeds", [a.seed for a in runs])
         trial.set_user_attr("resumed_from", resumed)
         mean = self._reporter(trial, args.log_dir, None)
@@ -320,8 +386,9 @@ def _tune_setup(spec: TuneSpec):
     return space, total, eval_freq, settle
 
 
-def _open_tune_study(spec: TuneSpec, space: SearchSpace, total: int, eval_freq: int, pruner: Any = None,
-                     sampler: Any = None):
+def _open_tune_study(
+    spec: TuneSpec, space: SearchSpace, total: int, eval_freq: int, pruner: Any = None, sampler: Any = None
+):
     import optuna
 
     storage = make_storage(spec.storage, spec.heartbeat, max_retry=spec.max_retry)
@@ -333,20 +400,24 @@ def _open_tune_study(spec: TuneSpec, space: SearchSpace, total: int, eval_freq: 
         direction="minimize",
         load_if_exists=True,
     )
-    check_study_attrs(study, {
-        "kind": "tune",
-        "algo": spec.algo,
-        "metric": "settled RMSE on the training-time evaluation episodes (minimize)",
-        "search_space": space.identity(),
-        "trial_timesteps": total,
-        "n_envs": spec.n_envs,
-        "env_kwargs": spec.env_kwargs,
-        "n_eval_episodes": spec.n_eval_episodes,
-        "eval_seed": spec.eval_seed,
-        "n_evaluations": spec.n_evaluations,
-        "seed": spec.seed,
-        "trial_seeds": spec.trial_seeds,
-    }, older={"trial_seeds": 1})
+    check_study_attrs(
+        study,
+        {
+            "kind": "tune",
+            "algo": spec.algo,
+            "metric": "settled RMSE on the training-time evaluation episodes (minimize)",
+            "search_space": space.identity(),
+            "trial_timesteps": total,
+            "n_envs": spec.n_envs,
+            "env_kwargs": spec.env_kwargs,
+            "n_eval_episodes": spec.n_eval_episodes,
+            "eval_seed": spec.eval_seed,
+            "n_evaluations": spec.n_evaluations,
+            "seed": spec.seed,
+            "trial_seeds": spec.trial_seeds,
+        },
+        older={"trial_seeds": 1},
+    )
     return study, storage
 
 
@@ -362,8 +433,9 @@ def _tune_status(n_trials: int) -> Callable[[list], tuple[bool, bool]]:
     return status
 
 
-def tune_worker(spec: TuneSpec, pruner: Any = None, sampler: Any = None,
-                progress: Callable[[list], None] | None = None) -> None:
+def tune_worker(
+    spec: TuneSpec, pruner: Any = None, sampler: Any = None, progress: Callable[[list], None] | None = None
+) -> None:
     """One search worker: claim trials of the study until it has ``n_trials`` finished ones.
 
     ``progress(trials)``: called with the study's trials before each trial (a progress bar).
@@ -371,8 +443,14 @@ def tune_worker(spec: TuneSpec, pruner: Any = None, sampler: Any = None,
     spec = spec.resolved()
     space, total, eval_freq, settle = _tune_setup(spec)
     study, storage = _open_tune_study(spec, space, total, eval_freq, pruner, sampler)
-    work(study, _TuneObjective(spec, space, total, eval_freq, settle), _tune_status(spec.n_trials),
-         poll_s=min(5.0, spec.heartbeat), retry=storage.get_heartbeat_stale_trial_callback(), after_each=progress)
+    work(
+        study,
+        _TuneObjective(spec, space, total, eval_freq, settle),
+        _tune_status(spec.n_trials),
+        poll_s=min(5.0, spec.heartbeat),
+        retry=storage.get_heartbeat_stale_trial_callback(),
+        after_each=progress,
+    )
 
 
 class _TrialsBar:
@@ -419,8 +497,12 @@ def tune(spec: TuneSpec, pruner: Any = None, sampler: Any = None) -> dict[str, A
     bar = _TrialsBar(spec.n_trials, spec.study_name, spec.progress)
     try:
         if spec.jobs > 1:
-            spawn(tune_worker, spec, spec.jobs,
-                  on_poll=None if bar.bar is None else lambda: bar.update(study.get_trials(deepcopy=False)))
+            spawn(
+                tune_worker,
+                spec,
+                spec.jobs,
+                on_poll=None if bar.bar is None else lambda: bar.update(study.get_trials(deepcopy=False)),
+            )
         else:
             tune_worker(spec, pruner, sampler, progress=None if bar.bar is None else bar.update)
         bar.update(study.get_trials(deepcopy=False))

@@ -34,12 +34,27 @@ import socket
 import sys
 import time
 import warnings
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 __all__ = [
-    "StorageError", "Skipped", "default_storage", "make_storage", "check_study_attrs", "states", "trial_of",
-    "is_retry", "root_number", "seed_of", "claim", "skip", "mark_worker", "work", "mp_context", "spawn",
+    "StorageError",
+    "Skipped",
+    "default_storage",
+    "make_storage",
+    "check_study_attrs",
+    "states",
+    "trial_of",
+    "is_retry",
+    "root_number",
+    "seed_of",
+    "claim",
+    "skip",
+    "mark_worker",
+    "work",
+    "mp_context",
+    "spawn",
 ]
 
 
@@ -149,8 +164,16 @@ def seed_of(t: Any, seeds: Sequence[int] = ()) -> int | None:
     return int(t.params["seed"]) if "seed" in t.params else None
 
 
-def claim(study: Any, number: int, *, n_target: int | None = None, done_states: tuple = (),
-           seeds: Sequence[int] | None = None, seed: int | None = None, wait_s: float = 30.0) -> str | None:
+def claim(
+    study: Any,
+    number: int,
+    *,
+    n_target: int | None = None,
+    done_states: tuple = (),
+    seeds: Sequence[int] | None = None,
+    seed: int | None = None,
+    wait_s: float = 30.0,
+) -> str | None:
     """``None`` if trial ``number`` may train, else why not (see the module docstring).
 
     Earlier trials win: a trial does not train when ``n_target`` earlier trials are live
@@ -251,8 +274,10 @@ def work(
             return
         if not may_start:
             if not said_wait:
-                log(f"[{os.getpid()}] waiting for the trials running elsewhere "
-                    "(a dead worker's trial is taken over after the heartbeat grace period)")
+                log(
+                    f"[{os.getpid()}] waiting for the trials running elsewhere "
+                    "(a dead worker's trial is taken over after the heartbeat grace period)"
+                )
                 said_wait = True
             time.sleep(poll_s)
             continue
@@ -274,9 +299,20 @@ def work(
 #: (torch._dynamo: torch.optim imports it lazily at the first optimizer, ~3 s; scipy.stats: the
 #: benchmark's statistics, ~2 s)
 #: (hpo.tune imports the other hpo modules but seeds; rl.train imports rl.models, rl.zoo_config)
-_PRELOAD = ["piezohyd_gym.agents.hpo.tune", "piezohyd_gym.agents.hpo.seeds", "piezohyd_gym.agents.rl.train",
-            "piezohyd_gym.agents.rl.callbacks", "piezohyd_gym.agents.benchmark.run", "piezohyd_gym.envs.vector_env",
-            "stable_baselines3", "optuna", "optuna.storages", "sqlalchemy", "torch", "torch._dynamo"]
+_PRELOAD = [
+    "piezohyd_gym.agents.hpo.tune",
+    "piezohyd_gym.agents.hpo.seeds",
+    "piezohyd_gym.agents.rl.train",
+    "piezohyd_gym.agents.rl.callbacks",
+    "piezohyd_gym.agents.benchmark.run",
+    "piezohyd_gym.envs.vector_env",
+    "stable_baselines3",
+    "optuna",
+    "optuna.storages",
+    "sqlalchemy",
+    "torch",
+    "torch._dynamo",
+]
 
 
 def mp_context():
@@ -303,8 +339,9 @@ def _quiet_worker(target: Callable, spec: Any) -> None:
         sys.exit(130)
 
 
-def spawn(target: Callable, spec: Any, jobs: int, on_poll: Callable[[], None] | None = None,
-          poll_s: float = 2.0) -> None:
+def spawn(
+    target: Callable, spec: Any, jobs: int, on_poll: Callable[[], None] | None = None, poll_s: float = 2.0
+) -> None:
     """Run ``target(spec)`` in ``jobs`` worker processes (they share nothing but the storage).
 
     ``on_poll()`` (e.g. a progress bar reading the study) is called every ``poll_s`` while

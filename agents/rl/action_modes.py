@@ -15,7 +15,8 @@ reads those as the wrapper they are.
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 __all__ = ["ABSOLUTE_VOLTAGE", "LEGACY_ACTION_MODES", "env_wrapper_from_metadata"]
 

@@ -28,8 +28,9 @@ import io
 import json
 import shutil
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
@@ -38,7 +39,14 @@ from piezohyd_gym._atomic import atomic_open, atomic_write_text
 from piezohyd_gym.agents.evaluation.rollout import make_eval_env, rollout
 from piezohyd_gym.agents.rl.models import NormalizedPolicy
 
-__all__ = ["CURVE_COLUMNS", "EvalCheckpointCallback", "latest_checkpoint", "read_curve", "write_curve", "write_evaluations"]
+__all__ = [
+    "CURVE_COLUMNS",
+    "EvalCheckpointCallback",
+    "latest_checkpoint",
+    "read_curve",
+    "write_curve",
+    "write_evaluations",
+]
 
 CURVE_COLUMNS = ("timesteps", "mean_reward", "std_reward", "rmse", "mean_length", "violations", "wall_time_s")
 

@@ -23,10 +23,12 @@ from typing import Any
 import numpy as np
 
 from piezohyd_gym.agents.rl.action_modes import env_wrapper_from_metadata
+
 # ALGOS and algo_class (the SB3 class of each algorithm) are re-exported
 from piezohyd_gym.agents.rl.zoo_config import ALGOS, algo_class, env_wrapper_spec, vector_env_wrapper
 
 __all__ = ["ALGOS", "algo_class", "algo_from_name", "vecnormalize_path", "NormalizedPolicy", "load_sb3_controller"]
+
 
 def algo_from_name(path: str | Path) -> str:
     """The algorithm of a model file from its name prefix (``ppo_``, ``sac_``, ``td3_``)."""

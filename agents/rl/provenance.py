@@ -22,9 +22,10 @@ import json
 import os
 import platform
 import subprocess
+from collections.abc import Mapping
 from dataclasses import fields
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 __all__ = [
     "ENV_RECORD_KEYS",
@@ -107,11 +108,21 @@ def code_record() -> dict[str, Any]:
     root = Path(__file__).resolve().parents[2]  # agents/rl/provenance.py -> the checkout
     commit = dirty = None
     try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
-                                timeout=10, check=True).stdout.strip() or None
+        commit = (
+            subprocess.run(
+                ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10, check=True
+            ).stdout.strip()
+            or None
+        )
         if commit:
-            status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                                    capture_output=True, text=True, timeout=10, check=True).stdout
+            status = subprocess.run(
+                ["git", "status", "--porcelain", "--untracked-files=no"],
+                cwd=root,
+                capture_output=True,
+                text=True,
+                timeout=10,
+                check=True,
+            ).stdout
             dirty = bool(status.strip())
     except (OSError, subprocess.SubprocessError):
         pass
@@ -122,7 +133,6 @@ def training_record(env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
     """The provenance a training run adds to its model's ``.json``: the resolved env config
     (of ``env_kwargs``), its fingerprint, the machine, torch's thread count and the code."""
     from piezohyd_gym.envs.config import EnvConfig
-
 
     cfg = EnvConfig.from_kwargs(dict(env_kwargs))
     rec: dict[str, Any] = {
@@ -156,7 +166,6 @@ def env_config_mismatch(meta: Mapping[str, Any]) -> list[str] | None:
         return None
     from piezohyd_gym.envs.config import EnvConfig
 
-
     kwargs = dict(meta.get("env_kwargs") or {})
     stored = meta["env_config"]
     try:
@@ -170,8 +179,9 @@ def env_config_mismatch(meta: Mapping[str, Any]) -> list[str] | None:
             out.append(f"{k}: not in the model's record (the env has it now, = {now[k]!r})")
         elif stored[k] != now[k]:
             out.append(f"{k}: model {stored[k]!r}, current env {now[k]!r}")
-    out += [f"{k}: in the model's record ({stored[k]!r}), the current env has no such field"
-            for k in stored if k not in now]
+    out += [
+        f"{k}: in the model's record ({stored[k]!r}), the current env has no such field" for k in stored if k not in now
+    ]
     for k, v in kwargs.items():  # the deliberate settings must be what the record says
         if k in stored and k != "params" and stored[k] != _jsonable(v):
             out.append(f"{k}: the model's config sets {v!r}, its record says {stored[k]!r}")

@@ -44,9 +44,10 @@ import json
 import pickle
 import shutil
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import gymnasium as gym
 
@@ -107,44 +108,62 @@ class TrainArgs:
     """the algorithm: ``ppo``, ``sac`` or ``td3``"""
     seed: int = field(default=0, metadata={"help": "seed (default %(default)s)"})
     """seed of the algorithm (torch, action sampling) and of the training envs (sub-env ``i`` gets ``seed + i``)"""
-    config: Path | None = field(default=None, metadata={
-        "help": "hyperparameter YAML (default: the shipped configs/<algo>.yml)"})
+    config: Path | None = field(
+        default=None, metadata={"help": "hyperparameter YAML (default: the shipped configs/<algo>.yml)"}
+    )
     """hyperparameter file (rl-baselines3-zoo style YAML); default the shipped ``configs/<algo>.yml``"""
-    total_timesteps: int | None = field(default=None, metadata={
-        "help": "total environment steps (default: n_timesteps of the config)", "type": parse_steps})
+    total_timesteps: int | None = field(
+        default=None,
+        metadata={"help": "total environment steps (default: n_timesteps of the config)", "type": parse_steps},
+    )
     """total environment steps (over all sub-envs); default ``n_timesteps`` of the config"""
     n_envs: int | None = field(default=None, metadata={"help": "sub-envs (default: n_envs of the config)"})
     """number of sub-envs of the native vector env; default ``n_envs`` of the config"""
-    env_kwargs: dict[str, Any] = field(default_factory=dict, metadata={
-        "help": "keyword argument of PiezoHydraulic-v0, repeatable; VALUE as a Python literal (1e5, True, None, "
-                "(0, 2e5)), else a string", "flag": "--env-kwarg", "type": parse_env_kwarg, "append": True,
-        "metavar": "KEY=VALUE"})
+    env_kwargs: dict[str, Any] = field(
+        default_factory=dict,
+        metadata={
+            "help": "keyword argument of PiezoHydraulic-v0, repeatable; VALUE as a Python literal (1e5, True, None, "
+            "(0, 2e5)), else a string",
+            "flag": "--env-kwarg",
+            "type": parse_env_kwarg,
+            "append": True,
+            "metavar": "KEY=VALUE",
+        },
+    )
     """keyword arguments of ``PiezoHydraulic-v0``, merged over the config's ``env_kwargs``"""
-    eval_freq: int = field(default=20_000, metadata={
-        "help": "evaluate every N env steps (default %(default)s; 0 = never)", "type": parse_steps})
+    eval_freq: int = field(
+        default=20_000,
+        metadata={"help": "evaluate every N env steps (default %(default)s; 0 = never)", "type": parse_steps},
+    )
     """evaluate every this many environment steps (0: never)"""
     n_eval_episodes: int = field(default=16, metadata={"help": "episodes per evaluation (default %(default)s)"})
     """held-out episodes per evaluation (run as one batch)"""
     eval_seed: int = 1_000_000
     """base seed of the evaluation episodes (fixed: every evaluation sees the same episodes)"""
-    checkpoint_freq: int = field(default=50_000, metadata={
-        "help": "checkpoint every N env steps (default %(default)s)", "type": parse_steps})
+    checkpoint_freq: int = field(
+        default=50_000, metadata={"help": "checkpoint every N env steps (default %(default)s)", "type": parse_steps}
+    )
     """write a resumable checkpoint every this many environment steps (0: only at the end)"""
-    results: Path | None = field(default=None, metadata={
-        "help": "output folder of the model and its learning curve (default ./results)"})
+    results: Path | None = field(
+        default=None, metadata={"help": "output folder of the model and its learning curve (default ./results)"}
+    )
     """output folder of the model and its curve; default ``./results`` (of the working directory)"""
     log_dir: Path | None = field(default=None, metadata={"help": "run folder (default ./runs/<algo>_s<seed>)"})
     """run folder (TensorBoard, learning curve, checkpoints); default ``./runs/<algo>_s<seed>``"""
-    model_out: Path | None = field(default=None, metadata={
-        "help": "final model (default <results>/models/<algo>_s<seed>.zip)"})
+    model_out: Path | None = field(
+        default=None, metadata={"help": "final model (default <results>/models/<algo>_s<seed>.zip)"}
+    )
     """where the final model goes; default ``<results>/models/<algo>_s<seed>.zip``"""
-    curve_out: Path | None = field(default=None, metadata={
-        "help": "learning-curve copy (default <results>/learning_curves/<algo>_s<seed>.csv)"})
+    curve_out: Path | None = field(
+        default=None, metadata={"help": "learning-curve copy (default <results>/learning_curves/<algo>_s<seed>.csv)"}
+    )
     """copy of the learning curve; default ``<results>/learning_curves/<algo>_s<seed>.csv``"""
     progress_bar: bool = field(default=True, metadata={"help": "no progress bar", "flag": "--no-progress-bar"})
     """show SB3's progress bar (needs tqdm and rich; silently off without them)"""
-    resume: bool = field(default=True, metadata={
-        "help": "start from scratch even if a checkpoint exists (deletes it)", "flag": "--no-resume"})
+    resume: bool = field(
+        default=True,
+        metadata={"help": "start from scratch even if a checkpoint exists (deletes it)", "flag": "--no-resume"},
+    )
     """resume from the newest checkpoint in ``log_dir``; off: start from scratch (old checkpoints and curve are deleted)"""
     device: str = field(default="cpu", metadata={"help": "torch device (default %(default)s)"})
     """torch device"""
@@ -153,7 +172,7 @@ class TrainArgs:
     verbose: int = field(default=0, metadata={"help": "SB3 verbosity (default %(default)s)"})
     """SB3 verbosity (1: print the training statistics)"""
 
-    def resolved(self) -> "TrainArgs":
+    def resolved(self) -> TrainArgs:
         """A copy with the defaults that depend on ``algo``/``seed`` filled in."""
         algo = self.algo.lower()
         if algo not in ALGOS:
@@ -266,8 +285,12 @@ def _save_model_outputs(model, a: TrainArgs, meta: dict, curve: list[dict]) -> N
     write_curve(a.curve_out, curve)
 
 
-def train(args: TrainArgs, extra_callbacks: Sequence[Any] = (), on_eval: Callable | None = None,
-          on_resume: Callable[[Path, int], None] | None = None) -> TrainResult:
+def train(
+    args: TrainArgs,
+    extra_callbacks: Sequence[Any] = (),
+    on_eval: Callable | None = None,
+    on_resume: Callable[[Path, int], None] | None = None,
+) -> TrainResult:
     """Run (or resume) one training; see the module docstring.
 
     ``on_eval(row, rollout)`` is called after each periodic evaluation (see
@@ -277,6 +300,9 @@ def train(args: TrainArgs, extra_callbacks: Sequence[Any] = (), on_eval: Callabl
     (``piezohyd train`` says so).  A Ctrl-C raises :class:`TrainingInterrupted`.
     """
     a = args.resolved()
+    from stable_baselines3.common.callbacks import CallbackList, ProgressBarCallback
+    from stable_baselines3.common.vec_env import VecNormalize
+
     from piezohyd_gym.agents.rl.callbacks import (  # imports SB3
         EvalCheckpointCallback,
         latest_checkpoint,
@@ -284,8 +310,6 @@ def train(args: TrainArgs, extra_callbacks: Sequence[Any] = (), on_eval: Callabl
         write_curve,
         write_evaluations,
     )
-    from stable_baselines3.common.callbacks import CallbackList, ProgressBarCallback
-    from stable_baselines3.common.vec_env import VecNormalize
 
     cfg = load_algo_config(a.config, a.algo)
     total = int(a.total_timesteps if a.total_timesteps is not None else cfg.n_timesteps)
@@ -395,8 +419,9 @@ def train(args: TrainArgs, extra_callbacks: Sequence[Any] = (), on_eval: Callabl
                 raise
             env.close()
             ckpt = latest_checkpoint(log_dir)
-            raise TrainingInterrupted(int(model.num_timesteps), log_dir,
-                                      int(ckpt[1]["num_timesteps"]) if ckpt else None) from None
+            raise TrainingInterrupted(
+                int(model.num_timesteps), log_dir, int(ckpt[1]["num_timesteps"]) if ckpt else None
+            ) from None
     wall = time.perf_counter() - t0
     done_steps = int(model.num_timesteps) - start_steps
     curve = read_curve(log_dir / "learning_curve.csv")

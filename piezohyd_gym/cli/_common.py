@@ -30,8 +30,7 @@ def require_rl(command: str, extra: tuple[str, ...] = ()) -> int | None:
     """Exit code 2 with a one-line message when the [rl] extra is missing, else ``None``."""
     missing = missing_rl_modules() + [m for m in extra if importlib.util.find_spec(m) is None]
     if missing:
-        print(f"piezohyd {command} needs the [rl] extra (missing: {', '.join(missing)}): {RL_INSTALL}",
-              file=sys.stderr)
+        print(f"piezohyd {command} needs the [rl] extra (missing: {', '.join(missing)}): {RL_INSTALL}", file=sys.stderr)
         return 2
     return None
 

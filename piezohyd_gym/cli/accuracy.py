@@ -25,9 +25,15 @@ def run(a: argparse.Namespace) -> int:
 def register(sub) -> None:
     """Add the ``accuracy`` subparser to ``sub`` (the subparsers of ``piezohyd``)."""
     s = sub.add_parser("accuracy", help="integrator accuracy vs scipy Radau, convergence order")
-    s.add_argument("--results", type=Path, default=None, help="output folder (default ./results, quick: ./results/quick)")
+    s.add_argument(
+        "--results", type=Path, default=None, help="output folder (default ./results, quick: ./results/quick)"
+    )
     s.add_argument("--quick", action="store_true", help="fewer step sizes, shorter horizon (for tests)")
-    s.add_argument("--cases", default=None, metavar="NAME[,NAME]",
-                   help="run only these cases (sine_1hz, pulse_500hz, contact); the others are kept from "
-                        "the existing accuracy.json")
+    s.add_argument(
+        "--cases",
+        default=None,
+        metavar="NAME[,NAME]",
+        help="run only these cases (sine_1hz, pulse_500hz, contact); the others are kept from "
+        "the existing accuracy.json",
+    )
     s.set_defaults(func=run)

@@ -18,8 +18,9 @@ import shlex
 import sys
 import time
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from piezohyd_gym.agents.benchmark import compare
 from piezohyd_gym.agents.benchmark.generalization import CONDITIONS
@@ -51,34 +52,76 @@ COMPARED = ("benchmark.csv", GENERALIZATION_FILE)
 
 
 def add_benchmark_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--models", type=Path, default=None,
-                   help="folder of SB3 models <algo>_s<seed>.zip (default: the shipped models)")
+    p.add_argument(
+        "--models",
+        type=Path,
+        default=None,
+        help="folder of SB3 models <algo>_s<seed>.zip (default: the shipped models)",
+    )
     p.add_argument("--no-models", dest="sb3", action="store_false", help="benchmark no SB3 model")
-    p.add_argument("--results", "--out", dest="results", type=Path, default=None,
-                   help="results folder; the set goes into <results>/benchmark/ (default ./runs, "
-                   "with --quick ./results/quick)")
-    p.add_argument("--update-reference", action="store_true",
-                   help="write the set into ./results/benchmark/, the published tables of the project "
-                   "(default: ./runs/benchmark/, which git ignores)")
-    p.add_argument("--episodes", type=int, default=None, help=f"held-out episodes (default {DEFAULT_EPISODES}, quick {QUICK_EPISODES})")
+    p.add_argument(
+        "--results",
+        "--out",
+        dest="results",
+        type=Path,
+        default=None,
+        help="results folder; the set goes into <results>/benchmark/ (default ./runs, with --quick ./results/quick)",
+    )
+    p.add_argument(
+        "--update-reference",
+        action="store_true",
+        help="write the set into ./results/benchmark/, the published tables of the project "
+        "(default: ./runs/benchmark/, which git ignores)",
+    )
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        help=f"held-out episodes (default {DEFAULT_EPISODES}, quick {QUICK_EPISODES})",
+    )
     p.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"base seed of the episodes (default {DEFAULT_SEED})")
     p.add_argument("--quick", action="store_true", help=f"{QUICK_EPISODES} episodes of {QUICK_STEPS} steps (seconds)")
     p.add_argument("--no-classical", dest="classical", action="store_false", help="skip the classical controllers")
-    p.add_argument("--curves", type=Path, default=None,
-                   help="learning-curve CSVs (default: those of the models, <models>/../learning_curves)")
-    p.add_argument("--generalization", action=argparse.BooleanOptionalAction, default=None,
-                   help="also run every controller on the conditions outside the training distribution "
-                   "(piezohyd_gym.agents.benchmark.generalization.CONDITIONS, ~1 min; generalization.csv and a table in "
-                   "benchmark.md); default on, off with --quick")
-    p.add_argument("--retrain", action="store_true",
-                   help="first train every --algos x --seeds from scratch into <results>/models (long)")
-    p.add_argument("--algos", nargs="+", default=None,
-                   help="algorithms for --retrain (default: ppo sac td3, those with a shipped config)")
-    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2], help="training seeds for --retrain (default 0 1 2)")
-    p.add_argument("--runs", type=Path, default=Path("runs"),
-                   help="root of the run folders for --retrain (default ./runs; <runs>/<algo>_s<seed>)")
-    p.add_argument("--retrain-timesteps", type=lambda s: int(float(s)), default=None,
-                   help="override n_timesteps of the configs for --retrain")
+    p.add_argument(
+        "--curves",
+        type=Path,
+        default=None,
+        help="learning-curve CSVs (default: those of the models, <models>/../learning_curves)",
+    )
+    p.add_argument(
+        "--generalization",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="also run every controller on the conditions outside the training distribution "
+        "(piezohyd_gym.agents.benchmark.generalization.CONDITIONS, ~1 min; generalization.csv and a table in "
+        "benchmark.md); default on, off with --quick",
+    )
+    p.add_argument(
+        "--retrain",
+        action="store_true",
+        help="first train every --algos x --seeds from scratch into <results>/models (long)",
+    )
+    p.add_argument(
+        "--algos",
+        nargs="+",
+        default=None,
+        help="algorithms for --retrain (default: ppo sac td3, those with a shipped config)",
+    )
+    p.add_argument(
+        "--seeds", nargs="+", type=int, default=[0, 1, 2], help="training seeds for --retrain (default 0 1 2)"
+    )
+    p.add_argument(
+        "--runs",
+        type=Path,
+        default=Path("runs"),
+        help="root of the run folders for --retrain (default ./runs; <runs>/<algo>_s<seed>)",
+    )
+    p.add_argument(
+        "--retrain-timesteps",
+        type=lambda s: int(float(s)),
+        default=None,
+        help="override n_timesteps of the configs for --retrain",
+    )
 
 
 def _command(a: argparse.Namespace) -> str:
@@ -138,19 +181,32 @@ def _conditions_of(tables: dict[str, list[dict[str, str]]]) -> tuple[int, int, i
         return None
 
 
-def comparison_lines(a: argparse.Namespace, out: Path, n: int, steps: int, generalization: bool,
-                     published_dir: Path | None, tables: dict[str, list[dict[str, str]]]) -> list[str]:
+def comparison_lines(
+    a: argparse.Namespace,
+    out: Path,
+    n: int,
+    steps: int,
+    generalization: bool,
+    published_dir: Path | None,
+    tables: dict[str, list[dict[str, str]]],
+) -> list[str]:
     """What the end of the run says about the published tables (one paragraph per table)."""
     if published_dir is None or "benchmark.csv" not in tables:
-        return ["not compared: no published benchmark table found (results/benchmark/ of the project, "
-                "or the package data piezohyd_gym/published/ of a wheel)"]
+        return [
+            "not compared: no published benchmark table found (results/benchmark/ of the project, "
+            "or the package data piezohyd_gym/published/ of a wheel)"
+        ]
     cond = _conditions_of(tables)
     if cond is None:
-        return [f"not compared: the published tables in {published_dir} do not say their episodes "
-                f"(no in_distribution rows in its {GENERALIZATION_FILE})"]
+        return [
+            f"not compared: the published tables in {published_dir} do not say their episodes "
+            f"(no in_distribution rows in its {GENERALIZATION_FILE})"
+        ]
     pn, psteps, pseed = cond
-    what = (f"{pn} episodes of {psteps} steps from seed {pseed}, the shipped models and the classical controllers "
-            "(`piezohyd benchmark`)")
+    what = (
+        f"{pn} episodes of {psteps} steps from seed {pseed}, the shipped models and the classical controllers "
+        "(`piezohyd benchmark`)"
+    )
     if (n, steps, a.seed) != (pn, psteps, pseed) or a.quick or a.models is not None or not a.sb3 or not a.classical:
         return [f"not compared: the published table is for {what}"]
     lines = []
@@ -163,12 +219,16 @@ def comparison_lines(a: argparse.Namespace, out: Path, n: int, steps: int, gener
         res = compare.compare_tables(compare.read_csv(out / name), tables[name], compare.TABLE_KEYS[name], name=name)
         text = res.summary()
         if "oracle_mpc" in res.only_published:
-            text += (" (oracle_mpc: no stored oracle run for this env in ./results/oracle/ of the working folder; "
-                     "run from the project folder, or make one with `piezohyd oracle`)")
+            text += (
+                " (oracle_mpc: no stored oracle run for this env in ./results/oracle/ of the working folder; "
+                "run from the project folder, or make one with `piezohyd oracle`)"
+            )
         lines.append(text)
     timing = ", ".join(compare.TIMING_COLUMNS)
-    lines.append(f"compared with {published_dir} (timing columns not compared: {timing}); "
-                 "a difference is reported, not an error (exit code 0)")
+    lines.append(
+        f"compared with {published_dir} (timing columns not compared: {timing}); "
+        "a difference is reported, not an error (exit code 0)"
+    )
     return lines
 
 
@@ -188,9 +248,18 @@ def run_from_namespace(a: argparse.Namespace, argv: Sequence[str] | None = None)
         for algo in algos:
             for s in a.seeds:
                 print(f"training {algo} seed {s} from scratch ...", flush=True)
-                res = train(TrainArgs(algo=algo, seed=s, total_timesteps=a.retrain_timesteps, resume=False,
-                                      log_dir=a.runs / f"{algo}_s{s}", model_out=models / f"{algo}_s{s}.zip",
-                                      curve_out=curves / f"{algo}_s{s}.csv", progress_bar=sys.stdout.isatty()))
+                res = train(
+                    TrainArgs(
+                        algo=algo,
+                        seed=s,
+                        total_timesteps=a.retrain_timesteps,
+                        resume=False,
+                        log_dir=a.runs / f"{algo}_s{s}",
+                        model_out=models / f"{algo}_s{s}.zip",
+                        curve_out=curves / f"{algo}_s{s}.csv",
+                        progress_bar=sys.stdout.isatty(),
+                    )
+                )
                 print(f"  {res.num_timesteps} steps in {res.wall_s:.0f} s", flush=True)
     curves = a.curves or default_curves(models)
     env_kwargs = {"max_episode_steps": QUICK_STEPS} if a.quick else {}
@@ -200,11 +269,15 @@ def run_from_namespace(a: argparse.Namespace, argv: Sequence[str] | None = None)
     models_dir = shipped_models_dir() if models is None else Path(models)
     n_models = len(list(models_dir.glob("*.zip"))) if a.sb3 and models_dir.is_dir() else 0
     parts = ([f"{len(CLASSICAL_ROWS)} classical controllers"] if a.classical else []) + (
-        [f"{n_models} SB3 models"] if a.sb3 else [])
-    print(f"benchmark: {' + '.join(parts) or 'no controllers'} x {n} episodes of {steps} steps"
-          + (f", then {len(CONDITIONS)} generalization conditions" if generalization else "")
-          + f" -> {results / 'benchmark'}/; building the controllers (the first run of an install compiles "
-          "the kernels, ~2 min)", flush=True)
+        [f"{n_models} SB3 models"] if a.sb3 else []
+    )
+    print(
+        f"benchmark: {' + '.join(parts) or 'no controllers'} x {n} episodes of {steps} steps"
+        + (f", then {len(CONDITIONS)} generalization conditions" if generalization else "")
+        + f" -> {results / 'benchmark'}/; building the controllers (the first run of an install compiles "
+        "the kernels, ~2 min)",
+        flush=True,
+    )
     published_dir, published = _published()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ModelEnvWarning)
@@ -215,11 +288,22 @@ def run_from_namespace(a: argparse.Namespace, argv: Sequence[str] | None = None)
         else:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     command = _command(a)
-    print(f"benchmarking {len(ctrls)} controllers: {', '.join(ctrls)} "
-          f"(built in {time.perf_counter() - t0:.0f} s)", flush=True)
-    res = run_benchmark(ctrls, n_episodes=a.episodes, seed=a.seed, out_dir=results, quick=a.quick,
-                        env_kwargs=env_kwargs, curves_dir=curves, command=command, verbose=True,
-                        generalization=generalization)
+    print(
+        f"benchmarking {len(ctrls)} controllers: {', '.join(ctrls)} (built in {time.perf_counter() - t0:.0f} s)",
+        flush=True,
+    )
+    res = run_benchmark(
+        ctrls,
+        n_episodes=a.episodes,
+        seed=a.seed,
+        out_dir=results,
+        quick=a.quick,
+        env_kwargs=env_kwargs,
+        curves_dir=curves,
+        command=command,
+        verbose=True,
+        generalization=generalization,
+    )
     print(f"wrote {results / 'benchmark'}/ ({', '.join(p.name for p in res.files.values())}) in {res.wall_s:.1f} s")
     for line in comparison_lines(a, results / "benchmark", n, steps, generalization, published_dir, published):
         print(line, flush=True)
@@ -229,8 +313,11 @@ def run_from_namespace(a: argparse.Namespace, argv: Sequence[str] | None = None)
 def run(a: argparse.Namespace) -> int:
     if a.update_reference and (a.results is not None or a.quick):
         flag = "--results" if a.results is not None else "--quick"
-        print(f"piezohyd benchmark: error: --update-reference writes ./results/benchmark/ (the published tables); "
-              f"it takes no {flag}", file=sys.stderr)
+        print(
+            f"piezohyd benchmark: error: --update-reference writes ./results/benchmark/ (the published tables); "
+            f"it takes no {flag}",
+            file=sys.stderr,
+        )
         return 2
     if a.sb3 or a.retrain:  # the classical controllers alone need no [rl]
         code = require_rl("benchmark")
@@ -239,27 +326,34 @@ def run(a: argparse.Namespace) -> int:
     try:
         return run_from_namespace(a, getattr(a, "argv", None))
     except KeyboardInterrupt:
-        return interrupted("benchmark", f"nothing was replaced in {results_root(a) / 'benchmark'} "
-                           "(results are written as one set at the end): rerun the same command")
+        return interrupted(
+            "benchmark",
+            f"nothing was replaced in {results_root(a) / 'benchmark'} "
+            "(results are written as one set at the end): rerun the same command",
+        )
 
 
 def register(sub: Any) -> None:
     """Add the ``benchmark`` subparser to ``sub`` (the subparsers of ``piezohyd``)."""
-    b = sub.add_parser("benchmark", help="benchmark the shipped models and the classical controllers",
-                       description="Evaluate every controller (the shipped SB3 models or --models DIR, and the "
-                       "classical ones) on the same seeded held-out episodes; writes ./runs/benchmark/ (tables and "
-                       "plots, replaced as one set; --update-reference: ./results/benchmark/, the published tables) "
-                       "and compares its tables with the published ones (relative tolerance "
-                       + ", ".join(f"{k} {v:g}" for k, v in compare.TABLE_RTOL.items())
-                       + f", absolute {compare.ATOL:g}; a difference is reported, the exit code stays 0). SB3 models need the [rl] extra: {RL_INSTALL}")
+    b = sub.add_parser(
+        "benchmark",
+        help="benchmark the shipped models and the classical controllers",
+        description="Evaluate every controller (the shipped SB3 models or --models DIR, and the "
+        "classical ones) on the same seeded held-out episodes; writes ./runs/benchmark/ (tables and "
+        "plots, replaced as one set; --update-reference: ./results/benchmark/, the published tables) "
+        "and compares its tables with the published ones (relative tolerance "
+        + ", ".join(f"{k} {v:g}" for k, v in compare.TABLE_RTOL.items())
+        + f", absolute {compare.ATOL:g}; a difference is reported, the exit code stays 0). SB3 models need the [rl] extra: {RL_INSTALL}",
+    )
     add_benchmark_arguments(b)
     b.set_defaults(func=run)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``piezohyd benchmark`` on its own (``argv``: its arguments)."""
-    p = argparse.ArgumentParser(prog="piezohyd benchmark", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="piezohyd benchmark", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     add_benchmark_arguments(p)
     argv = sys.argv[1:] if argv is None else list(argv)
     a = p.parse_args(argv)

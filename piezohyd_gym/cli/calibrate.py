@@ -20,24 +20,38 @@ def run(a: argparse.Namespace) -> int:
         print(f"wrote {results}/calibration_check.(json|md) in {time.perf_counter() - t0:.1f} s")
         return 0
     out_config = a.out or results / "calibration" / "actuator_calibrated.toml"
-    out = calibrate(out_config=out_config, results_dir=results, loop_target=a.loop_target,
-                    chamber2_fraction=a.chamber2_fraction)
-    print(f"wrote {out_config} (and actuator_paper_refit.toml beside it) and {results}/table2_comparison.(csv|md) "
-          f"in {time.perf_counter() - t0:.1f} s; worst error {out['worst_error_pct']:.2f} %")
+    out = calibrate(
+        out_config=out_config, results_dir=results, loop_target=a.loop_target, chamber2_fraction=a.chamber2_fraction
+    )
+    print(
+        f"wrote {out_config} (and actuator_paper_refit.toml beside it) and {results}/table2_comparison.(csv|md) "
+        f"in {time.perf_counter() - t0:.1f} s; worst error {out['worst_error_pct']:.2f} %"
+    )
     return 0
 
 
 def register(sub) -> None:
     """Add the ``calibrate`` subparser to ``sub`` (the subparsers of ``piezohyd``)."""
     c = sub.add_parser("calibrate", help="fit the model to the paper's Table 2")
-    c.add_argument("--out", type=Path, default=None,
-                   help="parameter file to write (default <results>/calibration/actuator_calibrated.toml; "
-                   "in the project, --out configs/actuator_calibrated.toml updates the shipped set)")
+    c.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="parameter file to write (default <results>/calibration/actuator_calibrated.toml; "
+        "in the project, --out configs/actuator_calibrated.toml updates the shipped set)",
+    )
     c.add_argument("--results", type=Path, default=None, help="folder for table2_comparison.* (default ./results)")
-    c.add_argument("--loop-target", type=float, default=0.12,
-                   help="assumed stack minor-loop width, fraction of the 1000 V stroke (default 0.12)")
+    c.add_argument(
+        "--loop-target",
+        type=float,
+        default=0.12,
+        help="assumed stack minor-loop width, fraction of the 1000 V stroke (default 0.12)",
+    )
     c.add_argument("--chamber2-fraction", type=float, default=0.25, help="V20 / (V1 + V20) (default 0.25)")
-    c.add_argument("--check", action="store_true",
-                   help="instead of fitting, check the fit is falsifiable: leave-one-out, fake tables, "
-                   "identifiability; writes <results>/calibration_check.(json|md) (a few minutes)")
+    c.add_argument(
+        "--check",
+        action="store_true",
+        help="instead of fitting, check the fit is falsifiable: leave-one-out, fake tables, "
+        "identifiability; writes <results>/calibration_check.(json|md) (a few minutes)",
+    )
     c.set_defaults(func=run)

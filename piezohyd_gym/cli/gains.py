@@ -6,20 +6,27 @@ import argparse
 import importlib.util
 import shlex
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from piezohyd_gym.agents.controllers import gains as tuning
 from piezohyd_gym.cli._common import RL_INSTALL, interrupted
 
-DESCRIPTION = ("Tune the classical controllers on training episodes (seeds < 10 000) over the randomized ambient "
-               "pressure and write their gains to configs/classical.toml (read by from_env_config). The Optuna "
-               f"studies need the [rl] extra: {RL_INSTALL}")
+DESCRIPTION = (
+    "Tune the classical controllers on training episodes (seeds < 10 000) over the randomized ambient "
+    "pressure and write their gains to configs/classical.toml (read by from_env_config). The Optuna "
+    f"studies need the [rl] extra: {RL_INSTALL}"
+)
 
 
 def add_gains_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--controllers", nargs="+", default=list(tuning.TUNABLE), choices=tuning.TUNABLE,
-                   help="which to tune (default: all); the others keep their section of --out")
+    p.add_argument(
+        "--controllers",
+        nargs="+",
+        default=list(tuning.TUNABLE),
+        choices=tuning.TUNABLE,
+        help="which to tune (default: all); the others keep their section of --out",
+    )
     p.add_argument("--trials", type=int, default=60, help="Optuna trials per controller (default 60)")
     p.add_argument("--episodes", type=int, default=64, help="training episodes per trial (default 64)")
     p.add_argument("--seed", type=int, default=0, help="first episode seed (default 0; seed + episodes <= 10 000)")
@@ -51,9 +58,13 @@ def run(a: argparse.Namespace) -> int:
 
 def register(sub) -> None:
     """Add the ``gains`` subparser to ``sub`` (the subparsers of ``piezohyd``)."""
-    p = sub.add_parser("gains", help="tune the classical controllers' gains (configs/classical.toml)",
-                       description=DESCRIPTION, epilog=tuning.__doc__.split("::")[0].split("\n\n", 1)[1],
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "gains",
+        help="tune the classical controllers' gains (configs/classical.toml)",
+        description=DESCRIPTION,
+        epilog=tuning.__doc__.split("::")[0].split("\n\n", 1)[1],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     add_gains_arguments(p)
     p.set_defaults(func=run)
 

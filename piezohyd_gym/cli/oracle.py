@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from piezohyd_gym.agents.controllers.oracle import DEFAULT_DIR, run_oracle
 from piezohyd_gym.agents.evaluation.metrics import DEFAULT_EPISODES, DEFAULT_SEED
 from piezohyd_gym.cli._common import interrupted
 
-DESCRIPTION = ("Run the oracle MPC (true plant, true ambient, full target preview) on the benchmark's episodes "
-               f"and store its actions and metrics for the benchmark ({DEFAULT_DIR}/; minutes: ~2 ms per env-step).")
+DESCRIPTION = (
+    "Run the oracle MPC (true plant, true ambient, full target preview) on the benchmark's episodes "
+    f"and store its actions and metrics for the benchmark ({DEFAULT_DIR}/; minutes: ~2 ms per env-step)."
+)
 
 
 def add_oracle_arguments(p: argparse.ArgumentParser) -> None:
@@ -20,8 +22,9 @@ def add_oracle_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=int, default=None, help="max_episode_steps (default: the env's, 1000)")
     p.add_argument("--out", type=Path, default=DEFAULT_DIR, help=f"folder of the cache (default {DEFAULT_DIR})")
     p.add_argument("--horizon", type=int, default=None, help="planning horizon [steps] (default: OracleMPC's, 20)")
-    p.add_argument("--iterations", type=int, default=None,
-                   help="Gauss-Newton iterations per step (default: OracleMPC's, 3)")
+    p.add_argument(
+        "--iterations", type=int, default=None, help="Gauss-Newton iterations per step (default: OracleMPC's, 3)"
+    )
 
 
 def run(a: argparse.Namespace) -> int:
@@ -36,8 +39,11 @@ def run(a: argparse.Namespace) -> int:
 
 def register(sub) -> None:
     """Add the ``oracle`` subparser to ``sub`` (the subparsers of ``piezohyd``)."""
-    p = sub.add_parser("oracle", help="run the oracle MPC on the benchmark's episodes (the benchmark replays it)",
-                       description=DESCRIPTION)
+    p = sub.add_parser(
+        "oracle",
+        help="run the oracle MPC on the benchmark's episodes (the benchmark replays it)",
+        description=DESCRIPTION,
+    )
     add_oracle_arguments(p)
     p.set_defaults(func=run)
 

@@ -20,7 +20,11 @@ def run(a: argparse.Namespace) -> int:
 
 def register(sub) -> None:
     """Add the ``perf`` subparser to ``sub`` (the subparsers of ``piezohyd``)."""
-    f = sub.add_parser("perf", help="speed and accuracy vs Gymnasium's Pendulum-v1 / CartPoleVectorEnv (results/perf.*)")
-    f.add_argument("--results", type=Path, default=None, help="output folder (default ./results, quick: ./results/quick)")
+    f = sub.add_parser(
+        "perf", help="speed and accuracy vs Gymnasium's Pendulum-v1 / CartPoleVectorEnv (results/perf.*)"
+    )
+    f.add_argument(
+        "--results", type=Path, default=None, help="output folder (default ./results, quick: ./results/quick)"
+    )
     f.add_argument("--quick", action="store_true", help="fewer repeats and sizes (for tests)")
     f.set_defaults(func=run)

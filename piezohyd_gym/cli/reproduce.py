@@ -19,6 +19,8 @@ def run(a: argparse.Namespace) -> int:
 def register(sub) -> None:
     """Add the ``reproduce`` subparser to ``sub`` (the subparsers of ``piezohyd``)."""
     r = sub.add_parser("reproduce", help="regenerate the paper's table and figures into ./results")
-    r.add_argument("--results", type=Path, default=None, help="output folder (default ./results, quick: ./results/quick)")
+    r.add_argument(
+        "--results", type=Path, default=None, help="output folder (default ./results, quick: ./results/quick)"
+    )
     r.add_argument("--quick", action="store_true", help="coarser runs (for tests)")
     r.set_defaults(func=run)

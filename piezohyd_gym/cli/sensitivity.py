@@ -31,9 +31,12 @@ def run(a: argparse.Namespace) -> int:
 
 def register(sub) -> None:
     """Add the ``sensitivity`` subparser to ``sub`` (the subparsers of ``piezohyd``)."""
-    p = sub.add_parser("sensitivity", help="settled RMSE of a classical controller with each randomization "
-                       "parameter alone at either end of its range (results/robust_sensitivity.*)",
-                       description=study.__doc__.split("\n\n")[0])
+    p = sub.add_parser(
+        "sensitivity",
+        help="settled RMSE of a classical controller with each randomization "
+        "parameter alone at either end of its range (results/robust_sensitivity.*)",
+        description=study.__doc__.split("\n\n")[0],
+    )
     p.add_argument("--controller", default="inverse_ff_dob", help="classical controller name (default inverse_ff_dob)")
     p.add_argument("--episodes", type=int, default=16, help="episodes per plant (default 16)")
     p.add_argument("--preset", default="robust", help="randomization preset (default robust)")

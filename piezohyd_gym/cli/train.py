@@ -36,8 +36,10 @@ def _interrupt_note(exc: KeyboardInterrupt, a: TrainArgs) -> str:
     if exc.checkpoint_steps is None:
         return f"{exc.num_timesteps} steps done, before the first checkpoint: a rerun starts from scratch"
     how = "rerun the same command" if a.resume else "rerun it without --no-resume"
-    return (f"{exc.num_timesteps} steps done; last checkpoint ({exc.checkpoint_steps} steps) in "
-            f"{exc.log_dir / 'checkpoints'}: {how} to resume from it")
+    return (
+        f"{exc.num_timesteps} steps done; last checkpoint ({exc.checkpoint_steps} steps) in "
+        f"{exc.log_dir / 'checkpoints'}: {how} to resume from it"
+    )
 
 
 def _run_one(a: TrainArgs) -> int:
@@ -73,9 +75,11 @@ def _run_seeds(ns: argparse.Namespace) -> int:
     print("seed  trial  steps     settled RMSE  resumed from  worker                model")
     for r in rows:
         rm = f"{r['rmse_settled']:.4f}" if r["rmse_settled"] is not None else "-"
-        print(f"{r['seed']:<5} {r['trial'] if r['trial'] is not None else '-':<6} {r['num_timesteps'] or '-':<9} "
-              f"{rm:<13} {r['resumed_from'] if r['resumed_from'] is not None else '-':<13} "
-              f"{r['worker'] or '-':<21} {r['model'] or '-'}")
+        print(
+            f"{r['seed']:<5} {r['trial'] if r['trial'] is not None else '-':<6} {r['num_timesteps'] or '-':<9} "
+            f"{rm:<13} {r['resumed_from'] if r['resumed_from'] is not None else '-':<13} "
+            f"{r['worker'] or '-':<21} {r['model'] or '-'}"
+        )
     return 0 if all(r["trial"] is not None for r in rows) else 1
 
 
@@ -95,13 +99,16 @@ def run(a: argparse.Namespace) -> int:
 
 def register(sub) -> None:
     """Add the ``train`` subparser to ``sub`` (the subparsers of ``piezohyd``)."""
-    t = sub.add_parser("train", help="train PPO / SAC / TD3 on PiezoHydraulic-v0 (resumes an interrupted run)",
-                       description="Train an SB3 agent; hyperparameters from the shipped configs/<algo>.yml "
-                       "(rl-baselines3-zoo style) or --config. Logs, TensorBoard and checkpoints in "
-                       "./runs/<algo>_s<seed>; the model goes to ./results/models/<algo>_s<seed>.zip. Rerun the "
-                       f"same command to resume. With --seeds, several seeds run as the trials of an Optuna study "
-                       f"(--jobs local workers; the same command on other machines with a shared --storage adds "
-                       f"workers). Needs the [rl] extra: {RL_INSTALL}")
+    t = sub.add_parser(
+        "train",
+        help="train PPO / SAC / TD3 on PiezoHydraulic-v0 (resumes an interrupted run)",
+        description="Train an SB3 agent; hyperparameters from the shipped configs/<algo>.yml "
+        "(rl-baselines3-zoo style) or --config. Logs, TensorBoard and checkpoints in "
+        "./runs/<algo>_s<seed>; the model goes to ./results/models/<algo>_s<seed>.zip. Rerun the "
+        f"same command to resume. With --seeds, several seeds run as the trials of an Optuna study "
+        f"(--jobs local workers; the same command on other machines with a shared --storage adds "
+        f"workers). Needs the [rl] extra: {RL_INSTALL}",
+    )
     add_arguments(t, TrainArgs)
     add_arguments(t, SeedsSpec)
     t.set_defaults(func=run)

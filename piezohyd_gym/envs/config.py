@@ -18,19 +18,20 @@
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
 from dataclasses import MISSING, dataclass, field, fields
 from decimal import Decimal
 from pathlib import Path
-from typing import Any, Callable, NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from piezohyd_gym._fields import Spec, check, check_fields, spec_field
+from piezohyd_gym.envs import targets as tg
+from piezohyd_gym.envs.randomization import Randomization, make_randomization
 from piezohyd_gym.physics.integrators import METHODS
 from piezohyd_gym.physics.model import load_params
 from piezohyd_gym.physics.params import ActuatorParams
-from piezohyd_gym.envs import targets as tg
-from piezohyd_gym.envs.randomization import Randomization, make_randomization
 from piezohyd_gym.physics.valve import DEFAULT_JET_DIAMETER_M
 from piezohyd_gym.physics.variation import DEFAULT_SEAT_GAP_M
 
@@ -159,35 +160,45 @@ class EnvConfig:
     """
 
     params: ActuatorParams | str | Path | None = _kw(
-        None, "-",
-        "actuator parameters: `None` (the calibrated set), a set name (`\"paper\"`, ...), "
+        None,
+        "-",
+        'actuator parameters: `None` (the calibrated set), a set name (`"paper"`, ...), '
         "a `.toml` path or an `ActuatorParams`",
     )
     dt: float = _kw(DEFAULT_DT, "s", "control step", _POSITIVE)
     substeps: int = _kw(DEFAULT_SUBSTEPS, "-", "integrator steps per control step", _integer(1))
     method: str = _kw(
-        DEFAULT_METHOD, "-",
-        "integrator: `\"trbdf2\"` (L-stable), `\"ros2\"`, `\"crank_nicolson\"` or `\"backward_euler\"`",
+        DEFAULT_METHOD,
+        "-",
+        'integrator: `"trbdf2"` (L-stable), `"ros2"`, `"crank_nicolson"` or `"backward_euler"`',
     )
     max_episode_steps: int = _kw(
-        DEFAULT_MAX_EPISODE_STEPS, "steps",
+        DEFAULT_MAX_EPISODE_STEPS,
+        "steps",
         "episode length: truncation after this many steps (`gymnasium.make` consumes it, see Episode End)",
         _integer(1),
     )
     # action -> voltage
     max_voltage_step_v: float = _kw(100.0, "V", "voltage increment of the action 1", _POSITIVE)
     min_voltage_v: float = _kw(0.0, "V", "lowest amplifier voltage (<= 0)", _NUMBER)
-    max_voltage_v: float = _kw(1000.0, "V", "highest amplifier voltage (> 0); the observation scale of the voltages", _NUMBER)
+    max_voltage_v: float = _kw(
+        1000.0, "V", "highest amplifier voltage (> 0); the observation scale of the voltages", _NUMBER
+    )
     supply_current_a: float = _kw(
-        7.0, "A", "amplifier current limit: slew limit `supply_current_a dt / stack_capacitance_f` per step",
+        7.0,
+        "A",
+        "amplifier current limit: slew limit `supply_current_a dt / stack_capacitance_f` per step",
         _POSITIVE,
     )
     stack_capacitance_f: float = _kw(1.0e-6, "F", "stack capacitance (of the slew limit)", _POSITIVE)
     # reward
-    effort_weight: float = _kw(0.01, "-", "weight of the effort penalty `(dV / max_voltage_step_v)^2` in the reward", _NONNEG)
+    effort_weight: float = _kw(
+        0.01, "-", "weight of the effort penalty `(dV / max_voltage_step_v)^2` in the reward", _NONNEG
+    )
     # ambient
     ambient_pressure: float | Callable[[np.random.Generator], float] | None = _kw(
-        None, "Pa",
+        None,
+        "Pa",
         "`None`: drawn per episode from `ambient_range`; a fixed value (model datum, 0 = lab, "
         ">= -101325 = vacuum); or a callable `f(np_random) -> P0`",
     )
@@ -195,20 +206,24 @@ class EnvConfig:
     observe_ambient: bool = _kw(False, "-", "append the ambient pressure to the observation", _BOOL)
     # plant variation
     randomize: Any = _kw(
-        None, "-",
-        "domain randomization of the plant, drawn per episode: `None`, a preset (`\"robust\"`) or a mapping "
-        "parameter -> distribution (a number, `(\"uniform\", low, high)`, `(\"loguniform\", low, high)` or "
-        "`{\"dist\": ..., \"low\": ..., \"high\": ...}`; see Randomization)",
+        None,
+        "-",
+        'domain randomization of the plant, drawn per episode: `None`, a preset (`"robust"`) or a mapping '
+        'parameter -> distribution (a number, `("uniform", low, high)`, `("loguniform", low, high)` or '
+        '`{"dist": ..., "low": ..., "high": ...}`; see Randomization)',
     )
     # observation
-    n_past_voltages: int = _kw(4, "-", "applied voltages in the observation, oldest first (the current one last)", _integer(1))
+    n_past_voltages: int = _kw(
+        4, "-", "applied voltages in the observation, oldest first (the current one last)", _integer(1)
+    )
     n_preview: int = _kw(8, "-", "future target samples in the observation", _integer(0))
     preview_stride: int = _kw(2, "steps", "spacing of the preview samples (at t+1, t+1+stride, ...)", _integer(1))
     # valve
     jet_diameter_m: float = _kw(DEFAULT_JET_DIAMETER_M, "m", "jet orifice diameter", _POSITIVE)
     seat_gap_m: float = _kw(DEFAULT_SEAT_GAP_M, "m", "gap between diaphragm apex and valve seat at rest", _POSITIVE)
     seat_contact: bool = _kw(
-        True, "-",
+        True,
+        "-",
         "`True`: the seat stops the diaphragm (contact force and the supply pressure on the closed seat, "
         "`physics/valve.py`); `False`: the earlier pass-through valve (an output map only, the diaphragm may pass the seat)",
         _BOOL,
@@ -234,8 +249,7 @@ class EnvConfig:
             params = load_params(self.params)
         except TypeError:
             raise ValueError(
-                f"params must be None, a parameter-set name, a .toml path or an ActuatorParams, "
-                f"got {self.params!r}"
+                f"params must be None, a parameter-set name, a .toml path or an ActuatorParams, got {self.params!r}"
             ) from None
         except ValueError as exc:  # unknown set, missing or bad file: say which keyword
             raise ValueError(f"params: {exc}") from None
@@ -257,8 +271,13 @@ class EnvConfig:
             raise ValueError(f"ambient_range must be finite with {-atm} <= low <= high, got {self.ambient_range!r}")
         s(self, "ambient_range", (lo, hi))
         s(self, "randomize", make_randomization(self.randomize, self.seat_gap_m))
-        for key in ("target_frequency_range", "target_duty_range", "target_low_range", "target_high_range",
-                    "target_edge_range"):
+        for key in (
+            "target_frequency_range",
+            "target_duty_range",
+            "target_low_range",
+            "target_high_range",
+            "target_edge_range",
+        ):
             s(self, key, _pair(key, getattr(self, key)))  # numbers (not strings, bools, ...)
         tc = self.target_config  # validates the ranges
         for name in ("frequency_range_hz", "duty_range", "low_range", "high_range", "edge_range"):
@@ -295,7 +314,7 @@ class EnvConfig:
         return tuple(f.name for f in fields(cls))
 
     @classmethod
-    def from_kwargs(cls, kwargs: dict[str, Any], owner: str = "PiezoHydraulic-v0") -> "EnvConfig":
+    def from_kwargs(cls, kwargs: dict[str, Any], owner: str = "PiezoHydraulic-v0") -> EnvConfig:
         """Build from keyword arguments; an unknown keyword raises ``TypeError`` naming it."""
         known = cls.field_names()
         unknown = [k for k in kwargs if k not in known]
@@ -352,9 +371,11 @@ class KeywordDoc(NamedTuple):
 #: keywords of the env shells that are not config fields
 _SHELL_KEYWORDS = (
     KeywordDoc(
-        "render_mode", None, "-",
-        "`None`, `\"rgb_array\"` (a frame of the actuator and the recent opening/target/voltage "
-        "traces) or `\"human\"` (the same in a window)",
+        "render_mode",
+        None,
+        "-",
+        '`None`, `"rgb_array"` (a frame of the actuator and the recent opening/target/voltage '
+        'traces) or `"human"` (the same in a window)',
     ),
 )
 

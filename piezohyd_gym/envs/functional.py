@@ -48,7 +48,8 @@ functions together; the pieces that stand alone live beside it: ``config`` (keyw
 from __future__ import annotations
 
 import math
-from typing import Any, NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 from gymnasium import spaces
@@ -56,10 +57,6 @@ from gymnasium.experimental.functional import FuncEnv
 from gymnasium.vector.utils import batch_space
 
 from piezohyd_gym.checks import require_finite
-from piezohyd_gym.physics.core import CoreState, advance, initial_state
-from piezohyd_gym.physics.bounds import STATE_BOUNDS, displacement_at_stretch
-from piezohyd_gym.physics.model import P1, P2, X1, X2, OperatingPoint, Plant, get_plant
-from piezohyd_gym.physics.variation import VARIED, Variation, check_value
 from piezohyd_gym.envs import targets as tg
 from piezohyd_gym.envs.config import (
     AMBIENT_SCALE_PA,
@@ -71,7 +68,11 @@ from piezohyd_gym.envs.config import (
     check_ambient,
     observation_bounds,
 )
+from piezohyd_gym.physics.bounds import STATE_BOUNDS, displacement_at_stretch
+from piezohyd_gym.physics.core import CoreState, advance, initial_state
+from piezohyd_gym.physics.model import P1, P2, X1, X2, OperatingPoint, Plant, get_plant
 from piezohyd_gym.physics.valve import SeatParams, valve_opening
+from piezohyd_gym.physics.variation import VARIED, Variation, check_value
 
 __all__ = [
     # pure pieces
@@ -181,9 +182,7 @@ def action_to_voltage(
     return v, v - v_prev, action_clipped, voltage_clipped, slew_limited
 
 
-def tracking_reward(
-    cfg: EnvConfig, opening: np.ndarray, target: np.ndarray, dv_applied: np.ndarray
-) -> np.ndarray:
+def tracking_reward(cfg: EnvConfig, opening: np.ndarray, target: np.ndarray, dv_applied: np.ndarray) -> np.ndarray:
     """``r = -(opening - target)^2 - effort_weight (dV_applied / max_voltage_step_v)^2``.
 
     In ``[-(1 + effort_weight), 0]``; a row whose opening is not finite (non-finite
@@ -202,8 +201,9 @@ def stretch_limit_displacement(max_stretch: float, diaphragm) -> float:
     return displacement_at_stretch(max_stretch, diaphragm)
 
 
-def check_limits(cfg: EnvConfig, plant, x: np.ndarray, x2_limit_m: float | None = None,
-                 hysterons: np.ndarray | None = None) -> dict[str, np.ndarray]:
+def check_limits(
+    cfg: EnvConfig, plant, x: np.ndarray, x2_limit_m: float | None = None, hysterons: np.ndarray | None = None
+) -> dict[str, np.ndarray]:
     """Physical-limit violations of states ``x`` (n, 6), one bool array (n,) per name.
 
     * ``over_stretch``  -- membrane stretch > ``max_stretch`` (``x2_limit_m``: the
@@ -349,8 +349,9 @@ def check_rest_states(cfg: EnvConfig, plant: Plant, nominal: dict[str, float], s
     m = next(iter(corners.values())).shape[0]
     amb = cfg.ambient_pressure
     ambients = np.asarray(cfg.ambient_range if amb is None or callable(amb) else (amb,), float)
-    var = Variation(**{k: np.tile(corners[k] if k in corners else np.full(m, nominal[k]), ambients.size)
-                       for k in VARIED})
+    var = Variation(
+        **{k: np.tile(corners[k] if k in corners else np.full(m, nominal[k]), ambients.size) for k in VARIED}
+    )
     try:
         plant.operating_point(np.repeat(ambients, m), n=m * ambients.size, variation=var, seat=seat)
     except ValueError as exc:
@@ -424,8 +425,19 @@ def _make_state(
     flags = tuple(check_limits(cfg, params.plant, x, params.x2_limit_m, core.hysterons).values())
     violated = np.logical_or.reduce(flags)
     return EnvState(
-        core, op, targets, steps, vhist, action_clipped, voltage_clipped, slew_limited,
-        disp, opening, target, flags, violated,
+        core,
+        op,
+        targets,
+        steps,
+        vhist,
+        action_clipped,
+        voltage_clipped,
+        slew_limited,
+        disp,
+        opening,
+        target,
+        flags,
+        violated,
     )
 
 
@@ -540,7 +552,9 @@ def _params_option(value: Any, n: int, idx: np.ndarray) -> dict[str, np.ndarray]
     out = {}
     for k, v in value.items():
         if k not in VARIED:
-            raise ValueError(f"options['params']: unknown parameter {k!r}; randomizable parameters: {', '.join(VARIED)}")
+            raise ValueError(
+                f"options['params']: unknown parameter {k!r}; randomizable parameters: {', '.join(VARIED)}"
+            )
         where = " in options['params']"
         try:
             a = np.asarray(v, dtype=float) if not isinstance(v, (str, bytes)) and v is not None else None
@@ -639,7 +653,9 @@ def reset_rows(
     except ValueError as exc:
         if not (cfg.randomize or given):
             raise
-        raise ValueError(f"no rest state for the episode's plant parameters {_rows_text(variation, idx)}: {exc}") from None
+        raise ValueError(
+            f"no rest state for the episode's plant parameters {_rows_text(variation, idx)}: {exc}"
+        ) from None
     rest = initial_state(plant, op)
     if idx.size == n:  # every row: nothing of the old state is kept
         core = rest
@@ -843,9 +859,7 @@ def snapshot(state: EnvState, params: EnvParams, i: int) -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------------- as a FuncEnv
-class PiezoHydraulicFunctional(
-    FuncEnv[EnvState, np.ndarray, np.ndarray, np.ndarray, np.ndarray, None, EnvParams]
-):
+class PiezoHydraulicFunctional(FuncEnv[EnvState, np.ndarray, np.ndarray, np.ndarray, np.ndarray, None, EnvParams]):
     """The functions of this module bound as a Gymnasium ``FuncEnv`` over ``num_envs`` rows.
 
     ``PiezoHydraulicFunctional(num_envs=1, **kwargs)`` takes the keyword arguments of

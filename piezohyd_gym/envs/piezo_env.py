@@ -290,9 +290,7 @@ class PiezoHydraulicEnv(gym.Env):
     def __init__(self, render_mode: str | None = None, **kwargs: Any):
         self.config = EnvConfig.from_kwargs(kwargs)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
-            )
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
         self._params = F.make_params(self.config, 1)
         # the episode state and how it is stepped: the fused kernel (numba backend, no

@@ -54,13 +54,13 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
-from typing import Any, Iterator, Mapping
+from typing import Any
 
 import numpy as np
 
-from piezohyd_gym.physics.variation import VARIED
-from piezohyd_gym.physics.variation import DEFAULT_SEAT_GAP_M
+from piezohyd_gym.physics.variation import DEFAULT_SEAT_GAP_M, VARIED
 
 __all__ = ["DISTRIBUTIONS", "PRESETS", "Dist", "Randomization", "parse_spec", "preset", "make_randomization"]
 
@@ -147,7 +147,8 @@ def parse_spec(name: str, spec: Any) -> Dist:
     if not isinstance(kind, str) or kind not in DISTRIBUTIONS:
         hint = (
             " (unbounded: the parameter is bounded, use 'uniform' or 'loguniform')"
-            if isinstance(kind, str) and kind.lower() in _UNBOUNDED else ""
+            if isinstance(kind, str) and kind.lower() in _UNBOUNDED
+            else ""
         )
         raise ValueError(f"randomize[{name!r}]: unknown distribution {kind!r}{hint}; known: {', '.join(DISTRIBUTIONS)}")
     low = _number(name, "low", low)

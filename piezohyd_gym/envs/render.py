@@ -48,8 +48,17 @@ def draw_frame(fig, snap: dict[str, Any]) -> None:
     ax.plot([dj / 2, 2.2 * R], [gap, gap], color="tab:red", lw=4)
     op = snap["opening"]
     if np.isfinite(op) and op > 0:
-        ax.arrow(0, gap, 0, 0.5, width=dj * 0.4 * op, color="tab:blue", alpha=0.3 + 0.7 * op,
-                 length_includes_head=True, head_length=0.15)
+        ax.arrow(
+            0,
+            gap,
+            0,
+            0.5,
+            width=dj * 0.4 * op,
+            color="tab:blue",
+            alpha=0.3 + 0.7 * op,
+            length_includes_head=True,
+            head_length=0.15,
+        )
     ax.set_xlim(-2.2 * R, 2.2 * R)
     ax.set_ylim(-0.6, gap + 0.8)
     ax.set_xlabel("x [mm]")

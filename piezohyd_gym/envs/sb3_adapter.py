@@ -18,7 +18,8 @@ The native vector env is one object: ``get_attr``/``set_attr``/``env_method`` ac
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -68,14 +69,10 @@ class SB3VecEnvAdapter(VecEnv):
     def __init__(self, vector_env: VectorEnv):
         mode = vector_env.metadata.get("autoreset_mode")
         if mode != AutoresetMode.SAME_STEP:
-            raise ValueError(
-                f"SB3VecEnvAdapter needs a vector env with autoreset_mode SAME_STEP, got {mode!r}"
-            )
+            raise ValueError(f"SB3VecEnvAdapter needs a vector env with autoreset_mode SAME_STEP, got {mode!r}")
         self.venv = vector_env
         self._actions: np.ndarray | None = None
-        super().__init__(
-            vector_env.num_envs, vector_env.single_observation_space, vector_env.single_action_space
-        )
+        super().__init__(vector_env.num_envs, vector_env.single_observation_space, vector_env.single_action_space)
         self.metadata = dict(vector_env.metadata)
 
     # --------------------------------------------------------------------------- core

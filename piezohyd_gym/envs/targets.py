@@ -134,9 +134,7 @@ def prepare_user_target(target, n_samples: int) -> np.ndarray:
     if not np.all(np.isfinite(a)):
         raise ValueError("target contains NaN or infinite values")
     if a.min() < 0.0 or a.max() > 1.0:
-        raise ValueError(
-            f"target values must lie in [0, 1], got min {a.min():.6g} and max {a.max():.6g}"
-        )
+        raise ValueError(f"target values must lie in [0, 1], got min {a.min():.6g} and max {a.max():.6g}")
     if a.size >= n_samples:
         return a[:n_samples].copy()
     out = np.empty(n_samples)

@@ -176,7 +176,7 @@ def describe_violation(name: str, bounds: StateBounds = STATE_BOUNDS) -> str:
     return {
         "stretch": f"membrane stretch above {bounds.max_stretch:g} (StateBounds.max_stretch)",
         "piston": f"piston travel above {100 * bounds.max_piston_strain:g} % of the stack length "
-                  "(StateBounds.max_piston_strain)",
+        "(StateBounds.max_piston_strain)",
         "vacuum": f"absolute pressure below {bounds.min_abs_pressure_pa:g} Pa (StateBounds.min_abs_pressure_pa)",
         "pressure": f"absolute pressure above {bounds.max_abs_pressure_pa:g} Pa (StateBounds.max_abs_pressure_pa)",
         "non_finite": "a NaN or infinite state",

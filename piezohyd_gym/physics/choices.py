@@ -97,7 +97,9 @@ class Choice:
         that the caller has no branch for is a programming error (``NotImplementedError``).
         """
         if isinstance(value, str) and value in self.values:
-            return NotImplementedError(f"{key or self.key} = {value!r} is in the table of choices but not implemented here")
+            return NotImplementedError(
+                f"{key or self.key} = {value!r} is in the table of choices but not implemented here"
+            )
         return ValueError(f"{key or self.key} must be one of {self.values}, got {value!r}")
 
     def check(self, value: Any, key: str | None = None) -> str:
@@ -166,7 +168,10 @@ KINEMATICS = Choice(
     "diaphragm",
     "kinematics",
     (
-        ("free_sphere", "the paper's thin free sphere: stretch 1 + x2/R, volume A_r x2; snaps through near stretch 1.4"),
+        (
+            "free_sphere",
+            "the paper's thin free sphere: stretch 1 + x2/R, volume A_r x2; snaps through near stretch 1.4",
+        ),
         (
             "clamped_cavity",
             "membrane clamped on radius R: spherical cap up to a hemisphere, then a hemispherical cap "

@@ -36,8 +36,8 @@ from piezohyd_gym.physics.choices import BACKEND as _BACKEND_CHOICE
 from piezohyd_gym.physics.choices import METHOD
 from piezohyd_gym.physics.integrators import step
 from piezohyd_gym.physics.model import NX, V2, X2, OperatingPoint, Plant, rhs
-from piezohyd_gym.physics.valve import FREE, FULL, NO_BAND_M, RAMP, contact_regime
 from piezohyd_gym.physics.stack import field_from_voltage, linear_force
+from piezohyd_gym.physics.valve import FREE, FULL, NO_BAND_M, RAMP, contact_regime
 
 __all__ = ["CoreState", "initial_state", "advance", "stack_force", "BACKEND", "BACKENDS", "resolve_backend"]
 
@@ -67,18 +67,22 @@ def _warn_once(key: str, message: str) -> None:
 
 def _warn_slow_path(reason: str) -> None:
     """Warn once per process that the NumPy reference path runs although nobody asked for it."""
-    _warn_once("slow_path",
-               f"piezohyd_gym runs its physics on the NumPy reference path ({reason}), about 10x "
-               "slower than the numba core: reinstall numba (a dependency of piezohyd-gym), or set "
-               "PIEZOHYD_BACKEND=numpy to choose the reference path and silence this warning")
+    _warn_once(
+        "slow_path",
+        f"piezohyd_gym runs its physics on the NumPy reference path ({reason}), about 10x "
+        "slower than the numba core: reinstall numba (a dependency of piezohyd-gym), or set "
+        "PIEZOHYD_BACKEND=numpy to choose the reference path and silence this warning",
+    )
 
 
 def _warn_inertance(plant: Plant) -> None:
     """Warn once per process that a plant with the nozzle inertance runs on the NumPy path."""
-    _warn_once("inertance",
-               f"[fluid] nozzle_inertance = {plant.nozzle_inertance!r} (the 7-state model) runs on the NumPy "
-               "reference path: the compiled (numba) backend implements only nozzle_inertance = 'none'; "
-               "pass backend='numpy' or set PIEZOHYD_BACKEND=numpy to choose it and silence this warning")
+    _warn_once(
+        "inertance",
+        f"[fluid] nozzle_inertance = {plant.nozzle_inertance!r} (the 7-state model) runs on the NumPy "
+        "reference path: the compiled (numba) backend implements only nozzle_inertance = 'none'; "
+        "pass backend='numpy' or set PIEZOHYD_BACKEND=numpy to choose it and silence this warning",
+    )
 
 
 def resolve_backend(backend: str | None = None, plant: Plant | None = None) -> str:
@@ -139,7 +143,10 @@ class CoreState:
 
 
 def stack_force(
-    plant: Plant, voltage_v: np.ndarray, hysterons: np.ndarray | None, dt: float,
+    plant: Plant,
+    voltage_v: np.ndarray,
+    hysterons: np.ndarray | None,
+    dt: float,
     op: OperatingPoint | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Stack force at ``voltage_v`` and the updated hysteron state.
@@ -219,9 +226,7 @@ def initial_state(plant: Plant, op: OperatingPoint) -> CoreState:
     """All N actuators at rest: zero voltage, poled stack, equilibrium pressures."""
     n = op.n
     hyst = plant.hem.poled_state(n, op.variation.coercive_field_scale) if plant.hem is not None else None
-    return CoreState(
-        x=plant.rest_state(op), hysterons=hyst, voltage_v=np.zeros(n), force_n=np.zeros(n)
-    )
+    return CoreState(x=plant.rest_state(op), hysterons=hyst, voltage_v=np.zeros(n), force_n=np.zeros(n))
 
 
 def advance(
@@ -278,8 +283,17 @@ def _advance(plant, op, state, voltage_v, dt, substeps, method, backend) -> Core
         fast = _fast_module(strict=(BACKEND if backend is None else backend) == "numba")
         if fast is not None and v.ndim == 1 and x0.ndim == 2 and v.shape[0] == x0.shape[0]:
             x, h_new, f_new = fast.advance_arrays(
-                plant, x0, state.hysterons, state.force_n, v, op.ambient_pa, op.rest_pa,
-                dt, substeps, method, op=op,
+                plant,
+                x0,
+                state.hysterons,
+                state.force_n,
+                v,
+                op.ambient_pa,
+                op.rest_pa,
+                dt,
+                substeps,
+                method,
+                op=op,
             )
             return CoreState(x=x, hysterons=h_new, voltage_v=v, force_n=f_new)
         # other shapes (broadcast voltages): the reference path
@@ -311,7 +325,9 @@ def _advance(plant, op, state, voltage_v, dt, substeps, method, backend) -> Core
             r = op.seat.contact_refinement
             op_n, xn, fan, fbn = op.take(fine), x[fine], fa[fine], fb[fine]
             for j in range(r):
-                xn = step(plant, op_n, xn, fan + (fbn - fan) * (j / r), fan + (fbn - fan) * ((j + 1) / r), h / r, method)
+                xn = step(
+                    plant, op_n, xn, fan + (fbn - fan) * (j / r), fan + (fbn - fan) * ((j + 1) / r), h / r, method
+                )
             x_new[fine] = xn
         x = x_new
     return CoreState(x=x, hysterons=h_new, voltage_v=np.asarray(voltage_v, float), force_n=f_new)

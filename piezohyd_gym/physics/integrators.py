@@ -57,6 +57,7 @@ def _solver(J: np.ndarray, c: float):
     nx = J.shape[-1]
     s = _SCALES[nx]
     W = _EYES[nx] - c * J * (s[None, :] / s[:, None])[None]  # D^-1 W D
+
     # batched LU via solve on the stacked right-hand sides (numpy factors each call; the
     # second stage re-factors -- cheap at 6x6, see `perf` for the chain-structured solver)
     def solve(b: np.ndarray) -> np.ndarray:

@@ -35,23 +35,39 @@ parameters.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
 from piezohyd_gym.physics import diaphragm as dia
 from piezohyd_gym.physics import fluid as fl
+from piezohyd_gym.physics import valve
 from piezohyd_gym.physics.choices import BIAS_MODE, NOZZLE_INERTANCE, STACK_MODEL
 from piezohyd_gym.physics.params import ActuatorParams, read_params_and_source
 from piezohyd_gym.physics.stack import HEMGrid, hem_grid
-from piezohyd_gym.physics import valve
 from piezohyd_gym.physics.valve import SeatParams
 from piezohyd_gym.physics.variation import DEFAULT_SEAT_GAP_M, Variation, make_variation
 
-__all__ = ["Plant", "get_plant", "load_params", "OperatingPoint", "X1", "V1", "P1", "P2", "X2", "V2", "MN", "NX",
-           "NX_INERTANCE", "rhs", "rhs_jac"]
+__all__ = [
+    "Plant",
+    "get_plant",
+    "load_params",
+    "OperatingPoint",
+    "X1",
+    "V1",
+    "P1",
+    "P2",
+    "X2",
+    "V2",
+    "MN",
+    "NX",
+    "NX_INERTANCE",
+    "rhs",
+    "rhs_jac",
+]
 
 X1, V1, P1, P2, X2, V2, MN = range(7)
 #: states of the paper's model (``nozzle_inertance = "none"``): x1, v1, P1, P2, x2, v2
@@ -88,13 +104,14 @@ class OperatingPoint:
     def n(self) -> int:
         return int(self.ambient_pa.shape[0])
 
-    def take(self, rows) -> "OperatingPoint":
+    def take(self, rows) -> OperatingPoint:
         """The operating point of rows ``rows`` (index array, slice or mask)."""
         pick = lambda a: np.atleast_1d(a[rows])  # noqa: E731
-        return OperatingPoint(pick(self.ambient_pa), pick(self.rest_pa), pick(self.x2_rest_m),
-                              self.variation.take(rows), self.seat)
+        return OperatingPoint(
+            pick(self.ambient_pa), pick(self.rest_pa), pick(self.x2_rest_m), self.variation.take(rows), self.seat
+        )
 
-    def repeat(self, reps: int, tile: bool = False) -> "OperatingPoint":
+    def repeat(self, reps: int, tile: bool = False) -> OperatingPoint:
         """Every row repeated ``reps`` times in place (``np.repeat``), or the block tiled (``tile``)."""
         idx = np.arange(self.n)
         return self.take(np.tile(idx, reps) if tile else np.repeat(idx, reps))
@@ -193,7 +210,9 @@ class Plant:
         net = target_pa
         hint = (
             " (the net pressure is divided by ogden_modulus_scale: raise ogden_modulus_scale "
-            "of these rows or lower the bias)" if varied else " (lower bias_pressure_pa)"
+            "of these rows or lower the bias)"
+            if varied
+            else " (lower bias_pressure_pa)"
         )
         if np.any(net >= self.instability_pa):
             raise ValueError(
@@ -250,7 +269,9 @@ class Plant:
         elif isinstance(variation, Mapping):
             var = make_variation(n, self.nominal_values(), variation)
         else:
-            raise ValueError(f"variation must be a Variation, a mapping name -> value or None, got {type(variation).__name__}")
+            raise ValueError(
+                f"variation must be a Variation, a mapping name -> value or None, got {type(variation).__name__}"
+            )
         op = self.params.operating
         rest = rest_pressure(op, amb)
         p_vac = -self.params.fluid.atmospheric_pressure_pa
@@ -289,7 +310,7 @@ class Plant:
         return x
 
 
-def derived(op: OperatingPoint, plant: "Plant", key: str, compute):
+def derived(op: OperatingPoint, plant: Plant, key: str, compute):
     """A quantity derived from ``op`` and ``plant``, computed once and cached on ``op``
     (a cache only: the operating point's fields do not change)."""
     cache = op.__dict__.setdefault("_derived", {})

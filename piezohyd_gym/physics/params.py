@@ -39,12 +39,13 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any, ClassVar
+
+import tomllib
 
 from piezohyd_gym._fields import Spec, check_fields, spec_field
 from piezohyd_gym.physics import choices as ch
@@ -206,14 +207,18 @@ class FluidParams:
     bulk_modulus_pa: float = _positive(70e6, 1e15)  # [Pa] beta_eff at the reference absolute pressure
     oil_bulk_modulus_pa: float = _positive(1150e6, 1e15)  # [Pa] published pure-oil value
     bulk_modulus_model: str = _choice(ch.BULK_MODULUS_MODEL, "entrained_air")  # "constant" | "entrained_air"
-    air_compliance_fraction: float = _fraction(0.1)  # [-] share of the excess compliance that is free air (README: the argued default)
+    air_compliance_fraction: float = _fraction(
+        0.1
+    )  # [-] share of the excess compliance that is free air (README: the argued default)
     reference_abs_pressure_pa: float = _positive(507e3, 1e9)  # [Pa] absolute pressure where beta = bulk_modulus_pa
     atmospheric_pressure_pa: float = _nonneg(101.325e3, 1e8)  # [Pa] offset of the model datum to absolute
     orifice_diameter_m: float = _positive(2.1e-3, 1.0)  # [m] A_o in the nozzle loss
     loss_coefficient: float = _nonneg(0.5, 1e3)  # [-] K_L, sharp corner
     nominal_flow_m3_per_s: float = _positive(2.0e-5, 1e3)  # [m^3/s] flow at which R_f is frozen
     nozzle_inertance: str = _choice(ch.NOZZLE_INERTANCE, "none")  # "none" (the paper) | "slug" (7th state)
-    orifice_length_m: float = _positive(4e-3, 1.0)  # [m] effective length of the oil slug at A_o (read with "slug" only)
+    orifice_length_m: float = _positive(
+        4e-3, 1.0
+    )  # [m] effective length of the oil slug at A_o (read with "slug" only)
 
     def __post_init__(self) -> None:
         _validate(self)
@@ -321,7 +326,7 @@ NEUTRAL_FIELDS: dict[str, tuple[Any, tuple[str, ...]]] = {
 }
 
 
-def nozzle_loss_factor(f: "FluidParams", piston_area_m2: float) -> float:
+def nozzle_loss_factor(f: FluidParams, piston_area_m2: float) -> float:
     """The geometric factor ``(1 + K_L)/A_o^2 - 1/A_pi^2`` [1/m^4] of the nozzle's Bernoulli loss.
 
     Defined here, beside the parameters it checks, and used by
@@ -363,7 +368,7 @@ class ActuatorParams:
                 raise TypeError(f"section {sec} must be a {klass.__name__}, got {v!r}")
         nozzle_loss_factor(self.fluid, self.stack.piston_area_m2)  # raises naming both keys
 
-    def replace(self, **sections: dict[str, Any] | Any) -> "ActuatorParams":
+    def replace(self, **sections: dict[str, Any] | Any) -> ActuatorParams:
         """Copy with some fields replaced: ``p.replace(fluid={"chamber1_volume_m3": 2e-6})``."""
         kw: dict[str, Any] = {}
         for sec, val in sections.items():
@@ -404,8 +409,8 @@ class ActuatorParams:
 
     @classmethod
     def from_dict(
-        cls, data: Mapping[str, Any], *, source: str = "<dict>", base: "ActuatorParams | None" = None
-    ) -> "ActuatorParams":
+        cls, data: Mapping[str, Any], *, source: str = "<dict>", base: ActuatorParams | None = None
+    ) -> ActuatorParams:
         """Build and check a set from ``{"name": ..., "<section>": {key: value}}``.
 
         Every section and key must be there, unless ``base`` is given or ``data`` has
@@ -422,6 +427,7 @@ _HINT = (
     'extends = "calibrated" (a shipped set name, or a .toml path relative to the file) '
     "to inherit the values it does not set"
 )
+
 
 def _params_type_error(x: Any) -> TypeError:
     return TypeError(
@@ -495,9 +501,7 @@ def _locate(ref: str | os.PathLike, base_dir: Path | None) -> tuple[str, bytes, 
     if s in shipped:
         label = f"<{CONFIG_PACKAGE}>/actuator_{s}.toml"
         return label, shipped[s].read_bytes(), Path(str(resources.files(CONFIG_PACKAGE))), label
-    raise ValueError(
-        f"unknown parameter set {s!r}: not a .toml file and not one of {available_params()}"
-    )
+    raise ValueError(f"unknown parameter set {s!r}: not a .toml file and not one of {available_params()}")
 
 
 def _parse(source: str, raw: bytes) -> dict[str, Any]:

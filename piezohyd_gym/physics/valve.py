@@ -33,9 +33,24 @@ import numpy as np
 from piezohyd_gym._fields import Spec, check_fields, spec_field
 from piezohyd_gym.physics.variation import DEFAULT_SEAT_GAP_M
 
-__all__ = ["SeatParams", "seat_area", "supply_force", "contact_force", "rest_force", "seat_terms",
-           "contact_regime", "FREE", "RAMP", "FULL", "CLIPPED", "NO_BAND_M", "DEFAULT_JET_DIAMETER_M",
-           "valve_gap", "valve_opening", "closing_range"]
+__all__ = [
+    "SeatParams",
+    "seat_area",
+    "supply_force",
+    "contact_force",
+    "rest_force",
+    "seat_terms",
+    "contact_regime",
+    "FREE",
+    "RAMP",
+    "FULL",
+    "CLIPPED",
+    "NO_BAND_M",
+    "DEFAULT_JET_DIAMETER_M",
+    "valve_gap",
+    "valve_opening",
+    "closing_range",
+]
 
 #: [m] the jet orifice diameter d_jet (the seat ring's inner diameter) by default
 DEFAULT_JET_DIAMETER_M = 400e-6
@@ -59,12 +74,16 @@ class SeatParams:
     :attr:`~piezohyd_gym.physics.variation.Variation.seat_gap_m` (nominal
     :data:`~piezohyd_gym.physics.variation.DEFAULT_SEAT_GAP_M`, the env's ``seat_gap_m``)."""
 
-    jet_diameter_m: float = spec_field(DEFAULT_JET_DIAMETER_M, _POSITIVE)  # [m] d: inner diameter of the seat ring = jet orifice
+    jet_diameter_m: float = spec_field(
+        DEFAULT_JET_DIAMETER_M, _POSITIVE
+    )  # [m] d: inner diameter of the seat ring = jet orifice
     stiffness_n_per_m: float = spec_field(2.0e6, _POSITIVE)  # [N/m] k: contact stiffness
     damping_n_s_per_m: float = spec_field(6.5, _NONNEG)  # [N s/m] c: contact damping (near critical for m_r)
     damping_ramp_m: float = spec_field(0.5e-6, _POSITIVE)  # [m] delta_b: penetration over which c blends in
     exit_pressure_pa: float = spec_field(0.0, _NUMBER)  # [Pa] pressure beyond the jet orifice (model datum)
-    jacobian_band_m: float = spec_field(5e-6, _POSITIVE)  # [m] gap below which the Jacobian carries the contact (look-ahead)
+    jacobian_band_m: float = spec_field(
+        5e-6, _POSITIVE
+    )  # [m] gap below which the Jacobian carries the contact (look-ahead)
     #: integrator steps per substep for a row starting within the band
     contact_refinement: int = spec_field(16, Spec("integer", 1, 1024, int_range=True))
     #: rows in contact or receding try one step first, kept if the piece holds
@@ -127,8 +146,7 @@ def contact_regime(seat: SeatParams, gap_m, v2_m_per_s) -> np.ndarray:
     v2 = np.asarray(v2_m_per_s, float)
     w = np.minimum(delta / seat.damping_ramp_m, 1.0)
     raw = seat.stiffness_n_per_m * delta + seat.damping_n_s_per_m * w * v2
-    return np.where(delta > 0.0, np.where(raw > 0.0, np.where(delta < seat.damping_ramp_m, RAMP, FULL), CLIPPED),
-                    FREE)
+    return np.where(delta > 0.0, np.where(raw > 0.0, np.where(delta < seat.damping_ramp_m, RAMP, FULL), CLIPPED), FREE)
 
 
 def seat_terms(seat: SeatParams, ambient_pa, gap_rest_m, x2_rest_m, x2_m, v2_m_per_s):

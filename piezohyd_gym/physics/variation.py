@@ -33,8 +33,9 @@ the environments alike.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -71,9 +72,13 @@ class VariedParameter:
 VARIED: dict[str, VariedParameter] = {
     p.name: p
     for p in (
-        VariedParameter("air_compliance_fraction", "-", "share of the excess oil compliance that is free air", 0.0, 1.0),
+        VariedParameter(
+            "air_compliance_fraction", "-", "share of the excess oil compliance that is free air", 0.0, 1.0
+        ),
         VariedParameter("oil_volume_scale", "-", "factor on both chamber volumes V1 and V20", 0.0, 10.0, low_open=True),
-        VariedParameter("ogden_modulus_scale", "-", "factor on every Ogden modulus of the membrane", 0.0, 10.0, low_open=True),
+        VariedParameter(
+            "ogden_modulus_scale", "-", "factor on every Ogden modulus of the membrane", 0.0, 10.0, low_open=True
+        ),
         VariedParameter("coercive_field_scale", "-", "factor on the HEM coercive fields", 0.0, 10.0, low_open=True),
         VariedParameter("damping_scale", "-", "factor on the piston and the diaphragm damping", 0.0, 100.0),
         VariedParameter("seat_gap_m", "m", "apex-to-seat gap of the valve at rest", 0.0, 5e-3, low_open=True),
@@ -124,16 +129,16 @@ class Variation:
             return {f.name: getattr(self, f.name) for f in fields(self)}
         return {f.name: float(getattr(self, f.name)[i]) for f in fields(self)}
 
-    def take(self, rows: Any) -> "Variation":
+    def take(self, rows: Any) -> Variation:
         """The variation of the rows ``rows`` (an index array, a slice or a mask)."""
         return Variation(**{f.name: np.atleast_1d(getattr(self, f.name)[rows]) for f in fields(self)})
 
-    def replace_rows(self, mask: np.ndarray, other: "Variation") -> "Variation":
+    def replace_rows(self, mask: np.ndarray, other: Variation) -> Variation:
         """A copy with the rows where ``mask`` is true taken from ``other`` (same N)."""
         m = np.asarray(mask, bool)
         return Variation(**{f.name: np.where(m, getattr(other, f.name), getattr(self, f.name)) for f in fields(self)})
 
-    def is_nominal_for(self, nominal: "Variation") -> bool:
+    def is_nominal_for(self, nominal: Variation) -> bool:
         """Whether every row equals ``nominal`` (the batched core then takes its fast path)."""
         return all(np.array_equal(getattr(self, f.name), getattr(nominal, f.name)) for f in fields(self))
 

@@ -42,13 +42,23 @@ from scipy.integrate import solve_ivp
 
 from piezohyd_gym.physics.core import advance, initial_state, stack_force
 from piezohyd_gym.physics.integrators import METHODS, state_scale
-from piezohyd_gym.physics.model import V2, X2, rhs_jac
-from piezohyd_gym.physics.model import get_plant
+from piezohyd_gym.physics.model import V2, X2, get_plant, rhs_jac
 from piezohyd_gym.physics.valve import SeatParams
 
-__all__ = ["reference_run", "integrator_run", "case_voltage", "accuracy_study", "ENV_DT", "CASES",
-           "contact_reference_run", "contact_integrator_run", "contact_metrics", "contact_case", "contact_voltage",
-           "opening"]
+__all__ = [
+    "reference_run",
+    "integrator_run",
+    "case_voltage",
+    "accuracy_study",
+    "ENV_DT",
+    "CASES",
+    "contact_reference_run",
+    "contact_integrator_run",
+    "contact_metrics",
+    "contact_case",
+    "contact_voltage",
+    "opening",
+]
 
 #: the case names, in the order of the report
 CASES = ("sine_1hz", "pulse_500hz", "contact")
@@ -98,8 +108,9 @@ def _sample_ode(plant, op, f0: float, f1: float, dt: float):
     return fun, jac
 
 
-def reference_run(voltage: np.ndarray, dt: float, params=None, ambient_pa: float = 0.0,
-                  rtol: float = 1e-10) -> np.ndarray:
+def reference_run(
+    voltage: np.ndarray, dt: float, params=None, ambient_pa: float = 0.0, rtol: float = 1e-10
+) -> np.ndarray:
     """Diaphragm displacement from rest [m] at the samples, by piecewise Radau."""
     plant = get_plant(params)
     op = plant.operating_point(ambient_pa, n=1)
@@ -117,8 +128,9 @@ def reference_run(voltage: np.ndarray, dt: float, params=None, ambient_pa: float
     return out - op.x2_rest_m[0]
 
 
-def integrator_run(voltage: np.ndarray, dt: float, substeps: int, method: str, params=None,
-                   ambient_pa: float = 0.0) -> np.ndarray:
+def integrator_run(
+    voltage: np.ndarray, dt: float, substeps: int, method: str, params=None, ambient_pa: float = 0.0
+) -> np.ndarray:
     plant = get_plant(params)
     op = plant.operating_point(ambient_pa, n=1)
     st = initial_state(plant, op)
@@ -178,9 +190,17 @@ def _event(fn):
     return fn
 
 
-def contact_reference_run(voltage: np.ndarray, dt: float, ambient_pa: float, seat: SeatParams | None = None,
-                          params=None, rtol: float = 1e-10, max_step_s: float = CONTACT_MAX_STEP_S,
-                          near_m: float = CONTACT_NEAR_M, events: bool = True) -> dict:
+def contact_reference_run(
+    voltage: np.ndarray,
+    dt: float,
+    ambient_pa: float,
+    seat: SeatParams | None = None,
+    params=None,
+    rtol: float = 1e-10,
+    max_step_s: float = CONTACT_MAX_STEP_S,
+    near_m: float = CONTACT_NEAR_M,
+    events: bool = True,
+) -> dict:
     """Diaphragm displacement from rest [m] at the samples with the seat, by piecewise Radau.
 
     Same ODE as the integrators (``rhs`` with the seat terms), but the Jacobian passed to
@@ -222,8 +242,17 @@ def contact_reference_run(voltage: np.ndarray, dt: float, ambient_pa: float, sea
                 t1 = min(t + 1e-10, dt)
                 sol = solve_ivp(fun, (t, t1), x, method="Radau", rtol=rtol, atol=atol, jac=jac, first_step=t1 - t)
             else:
-                sol = solve_ivp(fun, (t, dt), x, method="Radau", rtol=rtol, atol=atol, jac=jac, max_step=ms,
-                                events=evs if (events and near) else None)
+                sol = solve_ivp(
+                    fun,
+                    (t, dt),
+                    x,
+                    method="Radau",
+                    rtol=rtol,
+                    atol=atol,
+                    jac=jac,
+                    max_step=ms,
+                    events=evs if (events and near) else None,
+                )
             if not sol.success:
                 raise RuntimeError(f"contact reference failed at sample {k}: {sol.message}")
             x, t = sol.y[:, -1], float(sol.t[-1])
@@ -234,13 +263,25 @@ def contact_reference_run(voltage: np.ndarray, dt: float, ambient_pa: float, sea
                 restarts += 1
         out[k] = x[X2]
     disp = out - x2r
-    return {"displacement_m": disp, "gap_m": gap0 - disp, "n_restarts": restarts,
-            "seconds": time.perf_counter() - t_start}
+    return {
+        "displacement_m": disp,
+        "gap_m": gap0 - disp,
+        "n_restarts": restarts,
+        "seconds": time.perf_counter() - t_start,
+    }
 
 
-def contact_integrator_run(voltage: np.ndarray, dt: float, ambient_pa: float, seat: SeatParams,
-                           substeps: int = 2, method: str = "trbdf2", params=None, rows: int = 1,
-                           backend: str | None = None) -> dict:
+def contact_integrator_run(
+    voltage: np.ndarray,
+    dt: float,
+    ambient_pa: float,
+    seat: SeatParams,
+    substeps: int = 2,
+    method: str = "trbdf2",
+    params=None,
+    rows: int = 1,
+    backend: str | None = None,
+) -> dict:
     """The core (:func:`advance`) with the seat, ``rows`` identical actuators; row 0 returned.
 
     Returns ``{"displacement_m", "gap_m", "seconds"}`` (``seconds``: wall time of the
@@ -275,29 +316,45 @@ def _edge_classes(voltage: np.ndarray) -> dict[str, np.ndarray]:
     return {"closing": closing, "release": release, "steady": ~(closing | release)}
 
 
-def contact_metrics(run: dict, ref: dict, voltage: np.ndarray | None = None,
-                    jet_diameter_m: float = SeatParams().jet_diameter_m) -> dict:
+def contact_metrics(
+    run: dict, ref: dict, voltage: np.ndarray | None = None, jet_diameter_m: float = SeatParams().jet_diameter_m
+) -> dict:
     """Errors of an integrator run against the reference (``None`` entries: diverged)."""
     x, xr = run["displacement_m"], ref["displacement_m"]
-    out = {"diverged": bool(not np.all(np.isfinite(x)) or np.max(np.abs(x - xr)) > 1e-3),
-           "ref_max_penetration_m": float(max(0.0, -np.min(ref["gap_m"])))}
+    out = {
+        "diverged": bool(not np.all(np.isfinite(x)) or np.max(np.abs(x - xr)) > 1e-3),
+        "ref_max_penetration_m": float(max(0.0, -np.min(ref["gap_m"]))),
+    }
     if out["diverged"]:
         out.update(rel_rms_error=None, opening_rms_error=None, opening_max_error=None, max_penetration_m=None)
         return out
     e = opening(run["gap_m"], jet_diameter_m) - opening(ref["gap_m"], jet_diameter_m)
-    out.update(rel_rms_error=rel_rms(x, xr), opening_rms_error=float(np.sqrt(np.mean(e**2))),
-               opening_max_error=float(np.max(np.abs(e))),
-               max_penetration_m=float(max(0.0, -np.min(run["gap_m"]))))
+    out.update(
+        rel_rms_error=rel_rms(x, xr),
+        opening_rms_error=float(np.sqrt(np.mean(e**2))),
+        opening_max_error=float(np.max(np.abs(e))),
+        max_penetration_m=float(max(0.0, -np.min(run["gap_m"]))),
+    )
     if voltage is not None:
         out["opening_rms_error_by_phase"] = {
-            name: float(np.sqrt(np.mean(e[m] ** 2))) for name, m in _edge_classes(voltage).items()}
+            name: float(np.sqrt(np.mean(e[m] ** 2))) for name, m in _edge_classes(voltage).items()
+        }
     return out
 
 
-def contact_case(quick: bool = False, params=None, substeps: int = 2, method: str = "trbdf2",
-                 refinements=CONTACT_REFINEMENTS, bands=CONTACT_BANDS_M, ambients=CONTACT_AMBIENTS_PA,
-                 timing_rows: int = CONTACT_TIMING_ROWS, halved_step: bool = True,
-                 check_reference: bool | None = None, refine_all: bool = True) -> dict:
+def contact_case(
+    quick: bool = False,
+    params=None,
+    substeps: int = 2,
+    method: str = "trbdf2",
+    refinements=CONTACT_REFINEMENTS,
+    bands=CONTACT_BANDS_M,
+    ambients=CONTACT_AMBIENTS_PA,
+    timing_rows: int = CONTACT_TIMING_ROWS,
+    halved_step: bool = True,
+    check_reference: bool | None = None,
+    refine_all: bool = True,
+) -> dict:
     """The contact case: the reference per ambient, then the sweep refinement x band at
     ``h = dt / substeps`` (plus, with ``halved_step``, the default seat at half that step:
     the part of the error that is the free flight's, not the contact's; with
@@ -311,11 +368,22 @@ def contact_case(quick: bool = False, params=None, substeps: int = 2, method: st
     how far the reference moves (its own error)."""
     v = contact_voltage(quick)
     dt = ENV_DT
-    entry: dict = {"sample_dt_s": dt, "n_samples": len(v), "method": method,
-                   "voltage_v": [CONTACT_OPEN_V, CONTACT_SEATED_V], "slew_v_per_step": SLEW_V,
-                   "reference": {"method": "Radau", "rtol": 1e-10, "max_step_near_seat_s": CONTACT_MAX_STEP_S,
-                                 "near_m": CONTACT_NEAR_M, "restart_events": True},
-                   "timing_rows": timing_rows, "ambients": {}}
+    entry: dict = {
+        "sample_dt_s": dt,
+        "n_samples": len(v),
+        "method": method,
+        "voltage_v": [CONTACT_OPEN_V, CONTACT_SEATED_V],
+        "slew_v_per_step": SLEW_V,
+        "reference": {
+            "method": "Radau",
+            "rtol": 1e-10,
+            "max_step_near_seat_s": CONTACT_MAX_STEP_S,
+            "near_m": CONTACT_NEAR_M,
+            "restart_events": True,
+        },
+        "timing_rows": timing_rows,
+        "ambients": {},
+    }
     configs = [(substeps, r, b, True) for b in bands for r in refinements]
     if halved_step:
         configs.append((2 * substeps, SeatParams().contact_refinement, SeatParams().jacobian_band_m, True))
@@ -324,28 +392,49 @@ def contact_case(quick: bool = False, params=None, substeps: int = 2, method: st
     contact_integrator_run(v[:5], dt, 0.0, SeatParams(), substeps, method, params)  # warm-up (numba)
     for amb in ambients:
         ref = contact_reference_run(v, dt, amb, params=params)
-        base = min(contact_integrator_run(v, dt, amb, None, substeps, method, params, rows=timing_rows)["seconds"]
-                   for _ in range(2))
+        base = min(
+            contact_integrator_run(v, dt, amb, None, substeps, method, params, rows=timing_rows)["seconds"]
+            for _ in range(2)
+        )
         rows = []
         for sub, r, band, try_ in configs:
             seat = SeatParams(contact_refinement=r, jacobian_band_m=band, coarse_try=try_)
             run = contact_integrator_run(v, dt, amb, seat, sub, method, params)
             m = contact_metrics(run, ref, v, seat.jet_diameter_m)
-            secs = min(contact_integrator_run(v, dt, amb, seat, sub, method, params, rows=timing_rows)["seconds"]
-                       for _ in range(2))
-            m = {"substeps": sub, "h_s": dt / sub, "contact_refinement": r, "jacobian_band_m": band, "coarse_try": try_,
-                 "us_per_sample": 1e6 * secs / (len(v) * timing_rows), **m}
+            secs = min(
+                contact_integrator_run(v, dt, amb, seat, sub, method, params, rows=timing_rows)["seconds"]
+                for _ in range(2)
+            )
+            m = {
+                "substeps": sub,
+                "h_s": dt / sub,
+                "contact_refinement": r,
+                "jacobian_band_m": band,
+                "coarse_try": try_,
+                "us_per_sample": 1e6 * secs / (len(v) * timing_rows),
+                **m,
+            }
             rows.append(m)
         entry["ambients"][f"{amb:g}"] = {
-            "ambient_pa": amb, "reference_seconds": ref["seconds"], "reference_restarts": ref["n_restarts"],
+            "ambient_pa": amb,
+            "reference_seconds": ref["seconds"],
+            "reference_restarts": ref["n_restarts"],
             "reference_max_penetration_m": float(max(0.0, -np.min(ref["gap_m"]))),
             "reference_seated_fraction": float(np.mean(ref["gap_m"] <= 0.0)),
-            "seatless_us_per_sample": 1e6 * base / (len(v) * timing_rows), "runs": rows}
-        print(f"contact P0={amb / 1e3:g} kPa: reference {ref['seconds']:.1f} s ({ref['n_restarts']} restarts); "
-              + "; ".join(f"s{x['substeps']} r{x['contact_refinement']} band {x['jacobian_band_m'] * 1e6:g}um"
-                          + ("" if x["coarse_try"] else " refine-all") + " "
-                          + ("diverged" if x["diverged"] else f"opening rms {x['opening_rms_error']:.2g}")
-                          for x in rows), flush=True)
+            "seatless_us_per_sample": 1e6 * base / (len(v) * timing_rows),
+            "runs": rows,
+        }
+        print(
+            f"contact P0={amb / 1e3:g} kPa: reference {ref['seconds']:.1f} s ({ref['n_restarts']} restarts); "
+            + "; ".join(
+                f"s{x['substeps']} r{x['contact_refinement']} band {x['jacobian_band_m'] * 1e6:g}um"
+                + ("" if x["coarse_try"] else " refine-all")
+                + " "
+                + ("diverged" if x["diverged"] else f"opening rms {x['opening_rms_error']:.2g}")
+                for x in rows
+            ),
+            flush=True,
+        )
     if check_reference is None:
         check_reference = not quick
     if check_reference:
@@ -354,9 +443,13 @@ def contact_case(quick: bool = False, params=None, substeps: int = 2, method: st
         b = contact_reference_run(vq, dt, amb, params=params, rtol=1e-11, max_step_s=0.1e-6)
         m = contact_metrics(a, b)
         entry["reference_check"] = {
-            "drive": "quick", "ambient_pa": amb, "against": "rtol 1e-11, max_step 0.1 us",
-            "rel_rms_difference": m["rel_rms_error"], "opening_max_difference": m["opening_max_error"],
-            "seconds": a["seconds"] + b["seconds"]}
+            "drive": "quick",
+            "ambient_pa": amb,
+            "against": "rtol 1e-11, max_step 0.1 us",
+            "rel_rms_difference": m["rel_rms_error"],
+            "opening_max_difference": m["opening_max_error"],
+            "seconds": a["seconds"] + b["seconds"],
+        }
         print(f"contact reference check: opening max difference {m['opening_max_error']:.1e}", flush=True)
     return entry
 
@@ -372,8 +465,11 @@ def accuracy_study(results: Path, quick: bool = False, params=None, cases=None) 
         if c not in CASES:
             raise ValueError(f"unknown accuracy case {c!r} (one of {', '.join(CASES)})")
     results.mkdir(parents=True, exist_ok=True)
-    command = "piezohyd accuracy" + (" --quick" if quick else "") + \
-        ("" if set(cases) == set(CASES) else " --cases " + ",".join(cases))
+    command = (
+        "piezohyd accuracy"
+        + (" --quick" if quick else "")
+        + ("" if set(cases) == set(CASES) else " --cases " + ",".join(cases))
+    )
     data: dict = {"metric": "relative RMS error of diaphragm displacement", "cases": {}}
     old = results / "accuracy.json"
     if set(cases) != set(CASES) and old.exists():
@@ -398,8 +494,14 @@ def accuracy_study(results: Path, quick: bool = False, params=None, cases=None) 
             for s in substeps:
                 t0 = time.perf_counter()
                 x = integrator_run(v, dt, s, m, params)
-                rows.append({"substeps": s, "h_s": dt / s, "rel_rms_error": rel_rms(x, ref),
-                             "seconds": time.perf_counter() - t0})
+                rows.append(
+                    {
+                        "substeps": s,
+                        "h_s": dt / s,
+                        "rel_rms_error": rel_rms(x, ref),
+                        "seconds": time.perf_counter() - t0,
+                    }
+                )
             h = np.array([r["h_s"] for r in rows])
             e = np.array([r["rel_rms_error"] for r in rows])
             ok = e > ORDER_FLOOR  # below it the reference's own error shows
@@ -407,9 +509,14 @@ def accuracy_study(results: Path, quick: bool = False, params=None, cases=None) 
             entry["methods"][m] = {"runs": rows, "observed_order": order}
         entry["command"] = command
         data["cases"][case] = entry
-        print(f"{case}: reference {t_ref:.1f} s; " + "; ".join(
-            f"{m} e(h={entry['methods'][m]['runs'][0]['h_s']:.2g})={entry['methods'][m]['runs'][0]['rel_rms_error']:.2e} "
-            f"order {entry['methods'][m]['observed_order']:.2f}" for m in METHODS))
+        print(
+            f"{case}: reference {t_ref:.1f} s; "
+            + "; ".join(
+                f"{m} e(h={entry['methods'][m]['runs'][0]['h_s']:.2g})={entry['methods'][m]['runs'][0]['rel_rms_error']:.2e} "
+                f"order {entry['methods'][m]['observed_order']:.2f}"
+                for m in METHODS
+            )
+        )
     data["cases"] = {c: data["cases"][c] for c in CASES if c in data["cases"]}  # report order
     _write(results, data, quick)
     return data
@@ -421,48 +528,70 @@ def _fmt(x, f="{:.2e}") -> str:
 
 def _contact_lines(entry: dict) -> list[str]:
     sub0 = min(r["substeps"] for a in entry["ambients"].values() for r in a["runs"])
-    lines = [f"## contact (samples every {entry['sample_dt_s']:g} s, {entry['n_samples']} samples; "
-             f"{entry['method']}; regenerated by `{entry.get('command', 'piezohyd accuracy')}`)", "",
-             f"Drive: open {entry['voltage_v'][0]:g} V, then 500 Hz pulses to {entry['voltage_v'][1]:g} V (seated) and a "
-             f"held-closed segment, slew-limited to {entry['slew_v_per_step']:g} V per 20 us step as in the env. "
-             "Reference: piecewise Radau (rtol 1e-10, exact Jacobian, max_step "
-             f"{entry['reference']['max_step_near_seat_s'] * 1e6:g} us while the apex moves within "
-             f"{entry['reference']['near_m'] * 1e6:g} um of the seat, restarts at touch, end of the damping ramp and release). "
-             f"Opening = clip(4 gap / 400 um, 0, 1). Wall time: per row and sample, {entry['timing_rows']} identical rows "
-             "through the numba core (best of two; the machine was shared, so read ratios, not absolutes).", ""]
+    lines = [
+        f"## contact (samples every {entry['sample_dt_s']:g} s, {entry['n_samples']} samples; "
+        f"{entry['method']}; regenerated by `{entry.get('command', 'piezohyd accuracy')}`)",
+        "",
+        f"Drive: open {entry['voltage_v'][0]:g} V, then 500 Hz pulses to {entry['voltage_v'][1]:g} V (seated) and a "
+        f"held-closed segment, slew-limited to {entry['slew_v_per_step']:g} V per 20 us step as in the env. "
+        "Reference: piecewise Radau (rtol 1e-10, exact Jacobian, max_step "
+        f"{entry['reference']['max_step_near_seat_s'] * 1e6:g} us while the apex moves within "
+        f"{entry['reference']['near_m'] * 1e6:g} um of the seat, restarts at touch, end of the damping ramp and release). "
+        f"Opening = clip(4 gap / 400 um, 0, 1). Wall time: per row and sample, {entry['timing_rows']} identical rows "
+        "through the numba core (best of two; the machine was shared, so read ratios, not absolutes).",
+        "",
+    ]
     chk = entry.get("reference_check")
     if chk:
-        lines += [f"Reference check (quick drive, P0 = {chk['ambient_pa'] / 1e3:g} kPa, against {chk['against']}): "
-                  f"displacement rel. RMS difference {chk['rel_rms_difference']:.1e}, opening max difference "
-                  f"{chk['opening_max_difference']:.1e}.", ""]
+        lines += [
+            f"Reference check (quick drive, P0 = {chk['ambient_pa'] / 1e3:g} kPa, against {chk['against']}): "
+            f"displacement rel. RMS difference {chk['rel_rms_difference']:.1e}, opening max difference "
+            f"{chk['opening_max_difference']:.1e}.",
+            "",
+        ]
     for key, a in entry["ambients"].items():
-        lines += [f"### P0 = {a['ambient_pa'] / 1e3:g} kPa (reference {a['reference_seconds']:.1f} s, "
-                  f"{a['reference_restarts']} restarts; seated {100 * a['reference_seated_fraction']:.0f} % of the samples; "
-                  f"reference max penetration {a['reference_max_penetration_m'] * 1e6:.3f} um; "
-                  f"seatless run {a['seatless_us_per_sample']:.2f} us per sample)", "",
-                  "| h | contact_refinement | jacobian_band_m | one-step try | displacement rel. RMS | opening RMS | "
-                  "opening max | opening RMS closing / release / steady | max penetration [um] | us per sample |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+        lines += [
+            f"### P0 = {a['ambient_pa'] / 1e3:g} kPa (reference {a['reference_seconds']:.1f} s, "
+            f"{a['reference_restarts']} restarts; seated {100 * a['reference_seated_fraction']:.0f} % of the samples; "
+            f"reference max penetration {a['reference_max_penetration_m'] * 1e6:.3f} um; "
+            f"seatless run {a['seatless_us_per_sample']:.2f} us per sample)",
+            "",
+            "| h | contact_refinement | jacobian_band_m | one-step try | displacement rel. RMS | opening RMS | "
+            "opening max | opening RMS closing / release / steady | max penetration [um] | us per sample |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
         for r in a["runs"]:
             ph = r.get("opening_rms_error_by_phase")
             phs = " / ".join(f"{ph[k]:.1e}" for k in ("closing", "release", "steady")) if ph else "-"
             try_ = r.get("coarse_try", False)  # reports from before the try: every substep refined
-            bold = "**" if (r["substeps"] == sub0 and r["contact_refinement"] == SeatParams().contact_refinement
-                            and r["jacobian_band_m"] == SeatParams().jacobian_band_m
-                            and try_ == SeatParams().coarse_try) else ""
+            bold = (
+                "**"
+                if (
+                    r["substeps"] == sub0
+                    and r["contact_refinement"] == SeatParams().contact_refinement
+                    and r["jacobian_band_m"] == SeatParams().jacobian_band_m
+                    and try_ == SeatParams().coarse_try
+                )
+                else ""
+            )
             pen = "-" if r["max_penetration_m"] is None else f"{r['max_penetration_m'] * 1e6:.3f}"
-            lines.append(f"| {r['h_s'] * 1e6:g} us | {bold}{r['contact_refinement']}{bold} | {r['jacobian_band_m'] * 1e6:g} um | "
-                         f"{'yes' if try_ else 'no'} | "
-                         f"{_fmt(r['rel_rms_error'])} | {bold}{_fmt(r['opening_rms_error'], '{:.4f}')}{bold} | "
-                         f"{_fmt(r['opening_max_error'], '{:.4f}')} | {phs} | {pen} | {r['us_per_sample']:.2f} |")
+            lines.append(
+                f"| {r['h_s'] * 1e6:g} us | {bold}{r['contact_refinement']}{bold} | {r['jacobian_band_m'] * 1e6:g} um | "
+                f"{'yes' if try_ else 'no'} | "
+                f"{_fmt(r['rel_rms_error'])} | {bold}{_fmt(r['opening_rms_error'], '{:.4f}')}{bold} | "
+                f"{_fmt(r['opening_max_error'], '{:.4f}')} | {phs} | {pen} | {r['us_per_sample']:.2f} |"
+            )
         lines.append("")
-    lines += [f"Bold: the defaults (h = {entry['sample_dt_s'] / sub0 * 1e6:g} us, SeatParams() refinement "
-              f"{SeatParams().contact_refinement}, band {SeatParams().jacobian_band_m * 1e6:g} um, one-step try). "
-              "One-step try: a row in contact, or free and receding, first takes its substep as one step and keeps "
-              "it if it ends on the same piece of the contact law (`physics/valve.py`); 'no': every substep that "
-              "starts at the seat refined (round 3). 'closing' / 'release': "
-              f"the {EDGE_WINDOW + 3} samples from a rising / falling voltage edge on; 'steady': the rest. "
-              "'diverged': non-finite or off by more than 1 mm (reported, not raised).", ""]
+    lines += [
+        f"Bold: the defaults (h = {entry['sample_dt_s'] / sub0 * 1e6:g} us, SeatParams() refinement "
+        f"{SeatParams().contact_refinement}, band {SeatParams().jacobian_band_m * 1e6:g} um, one-step try). "
+        "One-step try: a row in contact, or free and receding, first takes its substep as one step and keeps "
+        "it if it ends on the same piece of the contact law (`physics/valve.py`); 'no': every substep that "
+        "starts at the seat refined (round 3). 'closing' / 'release': "
+        f"the {EDGE_WINDOW + 3} samples from a rising / falling voltage edge on; 'steady': the rest. "
+        "'diverged': non-finite or off by more than 1 mm (reported, not raised).",
+        "",
+    ]
     return lines
 
 
@@ -498,10 +627,15 @@ def _write(results: Path, data: dict, quick: bool) -> None:
         sub0 = min(r["substeps"] for a in contact["ambients"].values() for r in a["runs"])
         for a in contact["ambients"].values():
             for band in sorted({r["jacobian_band_m"] for r in a["runs"]}):
-                rs = [r for r in a["runs"] if r["substeps"] == sub0 and r["jacobian_band_m"] == band
-                      and not r["diverged"]]
-                ax.loglog([r["contact_refinement"] for r in rs], [r["opening_rms_error"] for r in rs], "o-",
-                          label=f"P0 {a['ambient_pa'] / 1e3:g} kPa, band {band * 1e6:g} um")
+                rs = [
+                    r for r in a["runs"] if r["substeps"] == sub0 and r["jacobian_band_m"] == band and not r["diverged"]
+                ]
+                ax.loglog(
+                    [r["contact_refinement"] for r in rs],
+                    [r["opening_rms_error"] for r in rs],
+                    "o-",
+                    label=f"P0 {a['ambient_pa'] / 1e3:g} kPa, band {band * 1e6:g} um",
+                )
         ax.axvline(SeatParams().contact_refinement, color="grey", ls="--", lw=1, label="default refinement")
         ax.set_xlabel(f"contact_refinement (h = {contact['sample_dt_s'] / sub0 * 1e6:g} us; 1: diverges)")
         ax.set_ylabel("RMS error of the jet opening")
@@ -514,25 +648,41 @@ def _write(results: Path, data: dict, quick: bool) -> None:
     plt.close(fig)
     full = "piezohyd accuracy" + (" --quick" if quick else "")  # cases stored before "command" existed
     cmds = sorted({e.get("command", full) for e in data["cases"].values()})
-    lines = ["# Integrator accuracy", "",
-             "Regenerate: `piezohyd accuracy" + (" --quick" if quick else "") + "` (all cases; `--cases NAME[,NAME]` "
-             "reruns some and keeps the others from accuracy.json). This file: "
-             + "; ".join(f"`{c}` ({', '.join(k for k, e in data['cases'].items() if e.get('command', full) == c)})"
-                         for c in cmds) + ".", "",
-             "Relative RMS error of the diaphragm displacement against a piecewise Radau reference (rtol 1e-10), same forcing.",
-             f"Observed order: least-squares slope over the steps whose error exceeds {ORDER_FLOOR:g} "
-             "(smaller errors sit at the reference's floor, ~1e-7; 'nan' where fewer than two do).",
-             "The environment's default is a 20 us control step with 2 substeps (h = 10 us): see the pulse case.", ""]
+    lines = [
+        "# Integrator accuracy",
+        "",
+        "Regenerate: `piezohyd accuracy" + (" --quick" if quick else "") + "` (all cases; `--cases NAME[,NAME]` "
+        "reruns some and keeps the others from accuracy.json). This file: "
+        + "; ".join(
+            f"`{c}` ({', '.join(k for k, e in data['cases'].items() if e.get('command', full) == c)})" for c in cmds
+        )
+        + ".",
+        "",
+        "Relative RMS error of the diaphragm displacement against a piecewise Radau reference (rtol 1e-10), same forcing.",
+        f"Observed order: least-squares slope over the steps whose error exceeds {ORDER_FLOOR:g} "
+        "(smaller errors sit at the reference's floor, ~1e-7; 'nan' where fewer than two do).",
+        "The environment's default is a 20 us control step with 2 substeps (h = 10 us): see the pulse case.",
+        "",
+    ]
     for case, entry in data["cases"].items():
         if case == "contact":
             lines += _contact_lines(entry)
             continue
-        lines += [f"## {case} (samples every {entry['sample_dt_s']:g} s, {entry['n_samples']} samples; "
-                  f"reference took {entry['reference_seconds']:.1f} s)", "",
-                  "| method | " + " | ".join(f"h = {r['h_s']:.3g} s" for r in entry['methods']['ros2']['runs']) + " | observed order |",
-                  "|---|" + "---|" * (len(entry['methods']['ros2']['runs']) + 1)]
+        lines += [
+            f"## {case} (samples every {entry['sample_dt_s']:g} s, {entry['n_samples']} samples; "
+            f"reference took {entry['reference_seconds']:.1f} s)",
+            "",
+            "| method | "
+            + " | ".join(f"h = {r['h_s']:.3g} s" for r in entry["methods"]["ros2"]["runs"])
+            + " | observed order |",
+            "|---|" + "---|" * (len(entry["methods"]["ros2"]["runs"]) + 1),
+        ]
         for m, me in entry["methods"].items():
-            lines.append(f"| {m} | " + " | ".join(f"{r['rel_rms_error']:.2e}" for r in me["runs"]) + f" | {me['observed_order']:.2f} |")
+            lines.append(
+                f"| {m} | "
+                + " | ".join(f"{r['rel_rms_error']:.2e}" for r in me["runs"])
+                + f" | {me['observed_order']:.2f} |"
+            )
         lines.append("")
     lines.append("![accuracy](accuracy.png)")
     tmp = results / "accuracy.md.tmp"

@@ -29,12 +29,12 @@ model defined here; the check is only meaningful beside the fit it checks.)
 from __future__ import annotations
 
 import csv
-import json
 import dataclasses
 import itertools
+import json
 import time
-from importlib import resources
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -45,8 +45,18 @@ from piezohyd_gym.physics.params import ActuatorParams, save_params
 from piezohyd_gym.physics.statics import loop_width, peak_force, quasi_static_peaks
 from piezohyd_gym.simulate import simulate
 
-__all__ = ["Table2", "load_table2", "fit_stack", "quasi_static_peaks", "calibrate", "peak_response",
-           "fit_hydraulics", "fake_tables", "leave_one_out", "calibration_check"]
+__all__ = [
+    "Table2",
+    "load_table2",
+    "fit_stack",
+    "quasi_static_peaks",
+    "calibrate",
+    "peak_response",
+    "fit_hydraulics",
+    "fake_tables",
+    "leave_one_out",
+    "calibration_check",
+]
 
 #: the package's copy of the paper's Table 2 (``shared/data/paper_table2.csv`` in the project)
 TABLE2_RESOURCE = "data/paper_table2.csv"
@@ -62,7 +72,7 @@ class Table2:
     def amplification(self) -> np.ndarray:
         return self.diaphragm_m / self.pzt_free_m
 
-    def subset(self, idx) -> "Table2":
+    def subset(self, idx) -> Table2:
         """The rows ``idx`` (e.g. three of the four voltages, for leave-one-out)."""
         idx = np.asarray(idx, int)
         return Table2(self.voltage_v[idx], self.pzt_free_m[idx], self.diaphragm_m[idx])
@@ -99,8 +109,14 @@ def fit_stack(params: ActuatorParams, table: Table2, loop_target: float = 0.12) 
 
     def with_q(q):
         a1, ie, ec, b = np.exp(q)
-        return params.replace(hysteresis={"force_coeff_n_m2_per_c": float(a1), "inv_eta_f_per_m": float(ie),
-                                          "coercive_field_v_per_m": float(ec), "interaction_spread_v_per_m": float(b)})
+        return params.replace(
+            hysteresis={
+                "force_coeff_n_m2_per_c": float(a1),
+                "inv_eta_f_per_m": float(ie),
+                "coercive_field_v_per_m": float(ec),
+                "interaction_spread_v_per_m": float(b),
+            }
+        )
 
     def resid(q):
         try:
@@ -129,7 +145,9 @@ _Q_STARTS = (np.log([1e-6, 3e-6, 1e-5]), np.log([0.5, 1.0, 2.0]), np.log([0.3, 1
 def _with_hydraulics(base: ActuatorParams, q: np.ndarray, chamber2_fraction: float, free: str) -> ActuatorParams:
     vol = float(np.exp(q[0]))
     mu = np.array(base.diaphragm.ogden_mu_pa)
-    upd = {"fluid": {"chamber1_volume_m3": vol * (1 - chamber2_fraction), "chamber2_volume_m3": vol * chamber2_fraction}}
+    upd = {
+        "fluid": {"chamber1_volume_m3": vol * (1 - chamber2_fraction), "chamber2_volume_m3": vol * chamber2_fraction}
+    }
     if free == "ogden":
         s12, s3 = float(np.exp(q[1])), float(np.exp(q[2]))
         upd["diaphragm"] = {"ogden_mu_pa": (mu[0] * s12, mu[1] * s12, *(mu[2:] * s3))}
@@ -156,8 +174,13 @@ class HydraulicFit:
         return dict(zip(HYDRAULIC_PARAMETERS, (float(v) for v in np.exp(self.q))))
 
 
-def hydraulic_residuals(base: ActuatorParams, q: np.ndarray, table: Table2, chamber2_fraction: float = 0.25,
-                        forces: np.ndarray | None = None) -> np.ndarray:
+def hydraulic_residuals(
+    base: ActuatorParams,
+    q: np.ndarray,
+    table: Table2,
+    chamber2_fraction: float = 0.25,
+    forces: np.ndarray | None = None,
+) -> np.ndarray:
     """Quasi-static relative errors of the diaphragm peaks of ``table`` at hydraulics ``q`` (3,).
 
     A set without a stable rest state, or a peak past the model's range, scores 10 (1000 %).
@@ -172,9 +195,14 @@ def hydraulic_residuals(base: ActuatorParams, q: np.ndarray, table: Table2, cham
     return np.where(np.isfinite(r), r, 10.0)
 
 
-def fit_hydraulics(base: ActuatorParams, table: Table2, free: tuple[int, ...] = (0, 1, 2),
-                   fixed_q: np.ndarray | None = None, chamber2_fraction: float = 0.25,
-                   starts: list[np.ndarray] | None = None) -> HydraulicFit:
+def fit_hydraulics(
+    base: ActuatorParams,
+    table: Table2,
+    free: tuple[int, ...] = (0, 1, 2),
+    fixed_q: np.ndarray | None = None,
+    chamber2_fraction: float = 0.25,
+    starts: list[np.ndarray] | None = None,
+) -> HydraulicFit:
     """Minimax fit of the free hydraulic coordinates (indices into :data:`HYDRAULIC_PARAMETERS`).
 
     Multi-start bounded least squares (the starts: a grid over each free coordinate, or
@@ -198,14 +226,20 @@ def fit_hydraulics(base: ActuatorParams, table: Table2, free: tuple[int, ...] = 
         starts = [np.array(q0, float) for q0 in itertools.product(*(_Q_STARTS[i] for i in free))]
     best = None
     for q0 in starts:
-        sol = least_squares(resid, np.clip(np.array(q0, float), lo + 1e-9, hi - 1e-9), bounds=(lo, hi),
-                            x_scale="jac", max_nfev=300)
+        sol = least_squares(
+            resid, np.clip(np.array(q0, float), lo + 1e-9, hi - 1e-9), bounds=(lo, hi), x_scale="jac", max_nfev=300
+        )
         worst = float(np.max(np.abs(sol.fun)))
         if best is None or worst < best[0]:
             best = (worst, sol.x)
     # minimax polish on the worst error, inside the same bounds
-    polish = minimize(lambda qf: float(np.max(np.abs(resid(qf)))), best[1], method="Nelder-Mead",
-                      bounds=list(zip(lo, hi)), options={"xatol": 1e-6, "fatol": 1e-7, "maxiter": 2000})
+    polish = minimize(
+        lambda qf: float(np.max(np.abs(resid(qf)))),
+        best[1],
+        method="Nelder-Mead",
+        bounds=list(zip(lo, hi)),
+        options={"xatol": 1e-6, "fatol": 1e-7, "maxiter": 2000},
+    )
     qf = polish.x if polish.fun < best[0] else best[1]
     q = full(qf)
     return HydraulicFit(_with_hydraulics(base, q, chamber2_fraction, "ogden"), q, free, resid(qf))
@@ -238,8 +272,9 @@ def _fit_hydraulics(base: ActuatorParams, table: Table2, free: str, chamber2_fra
 
 
 # ---------------------------------------------------------------------------- dynamic
-def peak_response(params: ActuatorParams, voltages: np.ndarray, dt: float = 5e-5, freq_hz: float = 1.0,
-                  ambient_pa: float = 0.0) -> dict[str, np.ndarray]:
+def peak_response(
+    params: ActuatorParams, voltages: np.ndarray, dt: float = 5e-5, freq_hz: float = 1.0, ambient_pa: float = 0.0
+) -> dict[str, np.ndarray]:
     """Dynamic peaks of one period of ``V (1 - cos 2 pi f t)/2``: diaphragm and free stroke [m]."""
     t = np.arange(int(round(1.0 / (freq_hz * dt))) + 1) * dt
     V = np.asarray(voltages, float)[:, None] * 0.5 * (1.0 - np.cos(2.0 * np.pi * freq_hz * t))[None]
@@ -248,9 +283,15 @@ def peak_response(params: ActuatorParams, voltages: np.ndarray, dt: float = 5e-5
     return {"diaphragm": r.displacement.max(axis=1), "free": free, "result": r}
 
 
-def calibrate(out_config: Path | None = None, results_dir: Path | None = None, table_path=None,
-              chamber2_fraction: float = 0.25, loop_target: float = 0.12, dt: float = 5e-5,
-              verbose: bool = True) -> dict:
+def calibrate(
+    out_config: Path | None = None,
+    results_dir: Path | None = None,
+    table_path=None,
+    chamber2_fraction: float = 0.25,
+    loop_target: float = 0.12,
+    dt: float = 5e-5,
+    verbose: bool = True,
+) -> dict:
     """Run the whole calibration; write the calibrated set and the comparison table."""
     table = load_table2(table_path)
     say = print if verbose else (lambda *a, **k: None)
@@ -258,9 +299,11 @@ def calibrate(out_config: Path | None = None, results_dir: Path | None = None, t
     say(f"stage 1: stack HEM (a1, 1/eta, E_c, b) to the free strokes and a {100 * loop_target:.0f} % loop")
     stacked = fit_stack(base, table, loop_target)
     hy = stacked.hysteresis
-    say(f"  a1 = {hy.force_coeff_n_m2_per_c:.4g} N m^2/C, 1/eta = {hy.inv_eta_f_per_m:.4g} F/m, "
+    say(
+        f"  a1 = {hy.force_coeff_n_m2_per_c:.4g} N m^2/C, 1/eta = {hy.inv_eta_f_per_m:.4g} F/m, "
         f"E_c = {hy.coercive_field_v_per_m:.4g} V/m, b = {hy.interaction_spread_v_per_m:.4g} V/m, "
-        f"loop width {100 * loop_width(stacked):.1f} %")
+        f"loop width {100 * loop_width(stacked):.1f} %"
+    )
     say("stage 2: hydraulics (oil volume, mu1/mu2 scale; mu3 the paper's) at bias 406 kPa, clamped-cavity diaphragm")
     cal = _fit_hydraulics(stacked, table, "ogden", chamber2_fraction)
     cal = dataclasses.replace(cal, name="calibrated")
@@ -272,20 +315,31 @@ def calibrate(out_config: Path | None = None, results_dir: Path | None = None, t
     results_dir = Path(results_dir) if results_dir else Path("results")
     out_config = Path(out_config) if out_config else results_dir / "calibration" / "actuator_calibrated.toml"
     out_config.parent.mkdir(parents=True, exist_ok=True)
-    header = ("Calibrated parameter set: written by `piezohyd calibrate` (piezohyd_gym/studies/calibration.py).\n"
-              "Do not edit by hand; change configs/actuator_uncalibrated.toml or the calibration and rerun\n"
-              "`piezohyd calibrate --out configs/actuator_calibrated.toml` from the project root.")
+    header = (
+        "Calibrated parameter set: written by `piezohyd calibrate` (piezohyd_gym/studies/calibration.py).\n"
+        "Do not edit by hand; change configs/actuator_uncalibrated.toml or the calibration and rerun\n"
+        "`piezohyd calibrate --out configs/actuator_calibrated.toml` from the project root."
+    )
     save_params(cal, out_config, header=header)
-    save_params(paper, out_config.with_name("actuator_paper_refit.toml"),
-                header="The paper's model form (free sphere, constant beta) refit by `piezohyd calibrate`.")
+    save_params(
+        paper,
+        out_config.with_name("actuator_paper_refit.toml"),
+        header="The paper's model form (free sphere, constant beta) refit by `piezohyd calibrate`.",
+    )
     rows = table2_comparison(cal, paper, results_dir, table, dt=dt, say=say)
     worst = max(abs(r["calibrated_error_pct"]) for r in rows)
     say(f"worst |error| of the calibrated model: {worst:.2f} %")
     return {"rows": rows, "params": cal, "paper": paper, "worst_error_pct": worst}
 
 
-def table2_comparison(cal: ActuatorParams, paper: ActuatorParams, results_dir: Path, table: Table2 | None = None,
-                      dt: float = 5e-5, say=print) -> list[dict]:
+def table2_comparison(
+    cal: ActuatorParams,
+    paper: ActuatorParams,
+    results_dir: Path,
+    table: Table2 | None = None,
+    dt: float = 5e-5,
+    say=print,
+) -> list[dict]:
     """Dynamic 1 Hz runs of the calibrated set (both stacks) and the refit paper form vs Table 2.
 
     Writes ``results_dir/table2_comparison.csv`` and ``.md``; returns the rows.
@@ -302,10 +356,16 @@ def table2_comparison(cal: ActuatorParams, paper: ActuatorParams, results_dir: P
         say(f"dynamic check: {label}")
         dyn[label] = peak_response(p, table.voltage_v, dt=dt)
     for i, v in enumerate(table.voltage_v):
-        row = {"voltage_V": int(v), "paper_pzt_free_um": table.pzt_free_m[i] * 1e6,
-               "paper_diaphragm_um": table.diaphragm_m[i] * 1e6, "paper_amplification": table.amplification[i]}
+        row = {
+            "voltage_V": int(v),
+            "paper_pzt_free_um": table.pzt_free_m[i] * 1e6,
+            "paper_diaphragm_um": table.diaphragm_m[i] * 1e6,
+            "paper_amplification": table.amplification[i],
+        }
         for label, d in dyn.items():
-            key = label.split(" ")[0] if label.startswith("calibrated (") else label.replace(", ", "_").replace(" ", "_")
+            key = (
+                label.split(" ")[0] if label.startswith("calibrated (") else label.replace(", ", "_").replace(" ", "_")
+            )
             dm, fr = d["diaphragm"][i], d["free"][i]
             row[f"{key}_diaphragm_um"] = dm * 1e6
             row[f"{key}_error_pct"] = 100.0 * (dm / table.diaphragm_m[i] - 1.0)
@@ -380,14 +440,16 @@ CALIBRATE_FREE = (0, 1)
 
 #: fit variants of the check: which hydraulic coordinates are free (the rest at the paper's Table 5)
 FIT_VARIANTS: dict[str, dict] = {
-    "3 free": {"free": (0, 1, 2),
-               "what": "oil volume, common scale of mu1/mu2, scale of mu3 (the first calibration; degenerate: "
-                       "more oil and a softer mu3 trade off, condition number ~4e3)"},
-    "2 free (calibrate)": {"free": CALIBRATE_FREE,
-                           "what": "oil volume and the mu1/mu2 scale; mu3 held at the paper's -0.239 kPa "
-                                   "(what `piezohyd calibrate` fits)"},
-    "1 free (paper moduli)": {"free": (0,),
-                              "what": "oil volume only; the paper's three Ogden moduli"},
+    "3 free": {
+        "free": (0, 1, 2),
+        "what": "oil volume, common scale of mu1/mu2, scale of mu3 (the first calibration; degenerate: "
+        "more oil and a softer mu3 trade off, condition number ~4e3)",
+    },
+    "2 free (calibrate)": {
+        "free": CALIBRATE_FREE,
+        "what": "oil volume and the mu1/mu2 scale; mu3 held at the paper's -0.239 kPa (what `piezohyd calibrate` fits)",
+    },
+    "1 free (paper moduli)": {"free": (0,), "what": "oil volume only; the paper's three Ogden moduli"},
 }
 
 
@@ -414,8 +476,16 @@ def predict_peaks(params: ActuatorParams, voltages, predict: str = "dynamic", dt
     raise ValueError(f"predict must be 'dynamic' or 'quasi_static', got {predict!r}")
 
 
-def leave_one_out(stacked: ActuatorParams, table: Table2, free=(0, 1, 2), *, predict: str = "dynamic",
-                  dt: float = 1e-4, chamber2_fraction: float = 0.25, restack=None) -> dict:
+def leave_one_out(
+    stacked: ActuatorParams,
+    table: Table2,
+    free=(0, 1, 2),
+    *,
+    predict: str = "dynamic",
+    dt: float = 1e-4,
+    chamber2_fraction: float = 0.25,
+    restack=None,
+) -> dict:
     """Fit on all voltages but one, predict the one left out; for each voltage in turn.
 
     ``restack(sub_table) -> ActuatorParams`` refits the stack on the three voltages too
@@ -430,25 +500,38 @@ def leave_one_out(stacked: ActuatorParams, table: Table2, free=(0, 1, 2), *, pre
         pred = float(predict_peaks(fit.params, [table.voltage_v[i]], predict, dt)[0])
         err = pred / table.diaphragm_m[i] - 1.0
         errors.append(err)
-        fold = {"left_out_V": float(table.voltage_v[i]), "predicted_um": pred * 1e6, "error_pct": 100.0 * err,
-                "fit_worst_pct": 100.0 * fit.worst, **_values_out(fit.values)}
+        fold = {
+            "left_out_V": float(table.voltage_v[i]),
+            "predicted_um": pred * 1e6,
+            "error_pct": 100.0 * err,
+            "fit_worst_pct": 100.0 * fit.worst,
+            **_values_out(fit.values),
+        }
         if restack is not None:
-            fr = float(peak_force(base, table.voltage_v[i:i + 1])[0] / base.stack.stiffness_n_per_m)
+            fr = float(peak_force(base, table.voltage_v[i : i + 1])[0] / base.stack.stiffness_n_per_m)
             fold["stack_free_um"] = fr * 1e6
             fold["stack_free_error_pct"] = 100.0 * (fr / table.pzt_free_m[i] - 1.0)
         folds.append(fold)
     e = np.array(errors)
-    return {"errors_pct": list(100.0 * e), "worst_pct": float(100.0 * np.max(np.abs(e))),
-            "passes": bool(np.max(np.abs(e)) <= CRITERION), "folds": folds}
+    return {
+        "errors_pct": list(100.0 * e),
+        "worst_pct": float(100.0 * np.max(np.abs(e))),
+        "passes": bool(np.max(np.abs(e)) <= CRITERION),
+        "folds": folds,
+    }
 
 
 def _values_out(values: dict[str, float]) -> dict[str, float]:
-    return {"oil_volume_ml": values["oil_volume_m3"] * 1e6, "ogden_scale_mu12": values["ogden_scale_mu12"],
-            "ogden_scale_mu3": values["ogden_scale_mu3"]}
+    return {
+        "oil_volume_ml": values["oil_volume_m3"] * 1e6,
+        "ogden_scale_mu12": values["ogden_scale_mu12"],
+        "ogden_scale_mu3": values["ogden_scale_mu3"],
+    }
 
 
-def jacobian_analysis(base: ActuatorParams, q: np.ndarray, table: Table2, chamber2_fraction: float = 0.25,
-                      h: float = 3e-3) -> dict:
+def jacobian_analysis(
+    base: ActuatorParams, q: np.ndarray, table: Table2, chamber2_fraction: float = 0.25, h: float = 3e-3
+) -> dict:
     """Jacobian of the quasi-static residuals in ``ln(V, s12, s3)`` at ``q``, its SVD; and with the bias.
 
     The residuals interpolate on a grid (``quasi_static_peaks``), so the smallest singular
@@ -466,15 +549,26 @@ def jacobian_analysis(base: ActuatorParams, q: np.ndarray, table: Table2, chambe
         return hydraulic_residuals(b, qq[:3], table, chamber2_fraction, forces)
 
     out = {}
-    for key, fun, q0, names in (("hydraulics", r3, q, HYDRAULIC_PARAMETERS),
-                                ("with_bias", r4, np.r_[q, np.log(base.operating.bias_pressure_pa)],
-                                 HYDRAULIC_PARAMETERS + ("bias_pressure_pa",))):
+    for key, fun, q0, names in (
+        ("hydraulics", r3, q, HYDRAULIC_PARAMETERS),
+        (
+            "with_bias",
+            r4,
+            np.r_[q, np.log(base.operating.bias_pressure_pa)],
+            HYDRAULIC_PARAMETERS + ("bias_pressure_pa",),
+        ),
+    ):
         J = np.column_stack([(fun(q0 + h * e) - fun(q0 - h * e)) / (2 * h) for e in np.eye(len(q0))])
         _, S, Vt = np.linalg.svd(J, full_matrices=False)
-        out[key] = {"parameters": list(names), "jacobian": J.tolist(), "singular_values": S.tolist(),
-                    "condition_number": float(S[0] / S[-1]), "right_singular_vectors": Vt.tolist(),
-                    # how far along the weakest direction (in ln units) the residuals move by 5 %
-                    "weakest_step_for_5pct": float(CRITERION / S[-1])}
+        out[key] = {
+            "parameters": list(names),
+            "jacobian": J.tolist(),
+            "singular_values": S.tolist(),
+            "condition_number": float(S[0] / S[-1]),
+            "right_singular_vectors": Vt.tolist(),
+            # how far along the weakest direction (in ln units) the residuals move by 5 %
+            "weakest_step_for_5pct": float(CRITERION / S[-1]),
+        }
     # leave-one-out error gain: a misfit e at the three fitted voltages moves the prediction at the
     # fourth by up to gain * |e| (linearised: J_i pinv(J_rest)), for each subset of free coordinates
     J = np.array(out["hydraulics"]["jacobian"])
@@ -482,13 +576,22 @@ def jacobian_analysis(base: ActuatorParams, q: np.ndarray, table: Table2, chambe
     out["loo_gain"] = {}
     for vn, v in FIT_VARIANTS.items():
         Jc = J[:, list(v["free"])]
-        out["loo_gain"][vn] = [float(np.linalg.norm(Jc[i] @ np.linalg.pinv(Jc[[j for j in range(n) if j != i]])))
-                               for i in range(n)]
+        out["loo_gain"][vn] = [
+            float(np.linalg.norm(Jc[i] @ np.linalg.pinv(Jc[[j for j in range(n) if j != i]]))) for i in range(n)
+        ]
     return out
 
 
-def profile(base: ActuatorParams, table: Table2, fit: HydraulicFit, k: int, chamber2_fraction: float = 0.25,
-            step: float = 0.1, max_steps: int = 60, stop_at: float = 3 * CRITERION) -> dict:
+def profile(
+    base: ActuatorParams,
+    table: Table2,
+    fit: HydraulicFit,
+    k: int,
+    chamber2_fraction: float = 0.25,
+    step: float = 0.1,
+    max_steps: int = 60,
+    stop_at: float = 3 * CRITERION,
+) -> dict:
     """Profile of coordinate ``k``: hold it on a grid (steps of ``step`` in ln), refit the other
     free ones (warm-started along the path), record the worst error; the interval is where it
     stays within :data:`CRITERION` (``open`` when that reaches the fit's bounds)."""
@@ -504,8 +607,9 @@ def profile(base: ActuatorParams, table: Table2, fit: HydraulicFit, k: int, cham
                 break
             q[k] = qk
             if others:
-                f = fit_hydraulics(base, table, others, fixed_q=q, chamber2_fraction=chamber2_fraction,
-                                   starts=[q[list(others)]])
+                f = fit_hydraulics(
+                    base, table, others, fixed_q=q, chamber2_fraction=chamber2_fraction, starts=[q[list(others)]]
+                )
                 q, worst = f.q.copy(), f.worst
             else:
                 worst = float(np.max(np.abs(hydraulic_residuals(base, q, table, chamber2_fraction))))
@@ -517,9 +621,16 @@ def profile(base: ActuatorParams, table: Table2, fit: HydraulicFit, k: int, cham
     w = np.array([p[1] for p in pts])
     ok = w <= CRITERION
     scale = 1e6 if k == 0 else 1.0
-    out = {"parameter": HYDRAULIC_PARAMETERS[k], "unit": "mL" if k == 0 else "-",
-           "optimum": float(np.exp(fit.q[k]) * scale), "interval": [None, None], "open": [False, False],
-           "contiguous": True, "grid": [float(np.exp(v) * scale) for v in x], "worst_pct": [float(100.0 * v) for v in w]}
+    out = {
+        "parameter": HYDRAULIC_PARAMETERS[k],
+        "unit": "mL" if k == 0 else "-",
+        "optimum": float(np.exp(fit.q[k]) * scale),
+        "interval": [None, None],
+        "open": [False, False],
+        "contiguous": True,
+        "grid": [float(np.exp(v) * scale) for v in x],
+        "worst_pct": [float(100.0 * v) for v in w],
+    }
     if ok.any():
         i_lo, i_hi = int(np.argmax(ok)), int(len(ok) - 1 - np.argmax(ok[::-1]))
 
@@ -531,7 +642,7 @@ def profile(base: ActuatorParams, table: Table2, fit: HydraulicFit, k: int, cham
         out["interval"] = [float(np.exp(lo) * scale), float(np.exp(hi) * scale)]
         # open: the passing set reaches the end of the walk at a bound of the fit
         out["open"] = [bool(i_lo == 0 and hit_bound[-1]), bool(i_hi == len(x) - 1 and hit_bound[1])]
-        out["contiguous"] = bool(ok[i_lo:i_hi + 1].all())
+        out["contiguous"] = bool(ok[i_lo : i_hi + 1].all())
     return out
 
 
@@ -551,9 +662,16 @@ def peak_sensitivities(params: ActuatorParams, table: Table2) -> dict:
     return out
 
 
-def air_share_refits(stacked: ActuatorParams, table: Table2, fractions=(0.0, 0.1, 0.25, 0.5), *,
-                     free=CALIBRATE_FREE, ambient_pa: float = 690e3, dt: float = 1e-4,
-                     chamber2_fraction: float = 0.25) -> list[dict]:
+def air_share_refits(
+    stacked: ActuatorParams,
+    table: Table2,
+    fractions=(0.0, 0.1, 0.25, 0.5),
+    *,
+    free=CALIBRATE_FREE,
+    ambient_pa: float = 690e3,
+    dt: float = 1e-4,
+    chamber2_fraction: float = 0.25,
+) -> list[dict]:
     """Refit the hydraulics at each free-air share; Table 2 error and ambient effect of each refit.
 
     Table 2 (P0 = 0) cannot tell the share: the oil volume absorbs it.  The ambient effect
@@ -564,21 +682,41 @@ def air_share_refits(stacked: ActuatorParams, table: Table2, fractions=(0.0, 0.1
         base = stacked.replace(fluid={"air_compliance_fraction": float(f)})
         fit = fit_hydraulics(base, table, free, chamber2_fraction=chamber2_fraction)
         v = table.voltage_v
-        pr = peak_response(fit.params, np.r_[v, v], dt=dt, ambient_pa=np.r_[np.zeros(len(v)), np.full(len(v), ambient_pa)])
-        p0, p1 = pr["diaphragm"][: len(v)], pr["diaphragm"][len(v):]
-        rows.append({"air_compliance_fraction": float(f), **_values_out(fit.values),
-                     "table2_errors_pct": list(100.0 * (p0 / table.diaphragm_m - 1.0)),
-                     "ambient_kPa": ambient_pa / 1e3, "ambient_peak_change_pct": list(100.0 * (p1 / p0 - 1.0)),
-                     "amplification_0kPa": list(p0 / pr["free"][: len(v)]),
-                     "amplification_ambient": list(p1 / pr["free"][len(v):])})
+        pr = peak_response(
+            fit.params, np.r_[v, v], dt=dt, ambient_pa=np.r_[np.zeros(len(v)), np.full(len(v), ambient_pa)]
+        )
+        p0, p1 = pr["diaphragm"][: len(v)], pr["diaphragm"][len(v) :]
+        rows.append(
+            {
+                "air_compliance_fraction": float(f),
+                **_values_out(fit.values),
+                "table2_errors_pct": list(100.0 * (p0 / table.diaphragm_m - 1.0)),
+                "ambient_kPa": ambient_pa / 1e3,
+                "ambient_peak_change_pct": list(100.0 * (p1 / p0 - 1.0)),
+                "amplification_0kPa": list(p0 / pr["free"][: len(v)]),
+                "amplification_ambient": list(p1 / pr["free"][len(v) :]),
+            }
+        )
     return rows
 
 
-def calibration_check(results_dir: Path | None = None, *, tables: tuple[str, ...] | None = None,
-                      variants: tuple[str, ...] | None = None, predict: str = "dynamic", dt: float = 1e-4,
-                      jacobian: bool = True, profiles: bool = True, stack_loo: bool = True, air_shares: bool = True,
-                      loop_target: float = 0.12, chamber2_fraction: float = 0.25, table_path=None,
-                      command: str = "piezohyd calibrate --check", verbose: bool = True) -> dict:
+def calibration_check(
+    results_dir: Path | None = None,
+    *,
+    tables: tuple[str, ...] | None = None,
+    variants: tuple[str, ...] | None = None,
+    predict: str = "dynamic",
+    dt: float = 1e-4,
+    jacobian: bool = True,
+    profiles: bool = True,
+    stack_loo: bool = True,
+    air_shares: bool = True,
+    loop_target: float = 0.12,
+    chamber2_fraction: float = 0.25,
+    table_path=None,
+    command: str = "piezohyd calibrate --check",
+    verbose: bool = True,
+) -> dict:
     """Is the calibration falsifiable?  Writes ``calibration_check.(json|md)`` into ``results_dir``.
 
     For each fit variant (:data:`FIT_VARIANTS`) and each table (Table 2 and the fakes of
@@ -595,14 +733,26 @@ def calibration_check(results_dir: Path | None = None, *, tables: tuple[str, ...
     variants = tuple(FIT_VARIANTS) if variants is None else tuple(variants)
     unc = load_params("uncalibrated")
     stacked = fit_stack(unc, real, loop_target)
-    out: dict = {"command": command, "criterion_pct": 100.0 * CRITERION,
-                 "predict": predict + (f" 1 Hz simulation, dt = {dt:g} s" if predict == "dynamic" else ""),
-                 "loop_target": loop_target, "chamber2_fraction": chamber2_fraction,
-                 "variants": {k: {"free": [HYDRAULIC_PARAMETERS[i] for i in FIT_VARIANTS[k]["free"]],
-                                  "what": FIT_VARIANTS[k]["what"]} for k in variants},
-                 "tables": {t: {"voltage_V": list(all_tables[t].voltage_v), "diaphragm_um": list(all_tables[t].diaphragm_m * 1e6),
-                                "amplification": list(all_tables[t].amplification)} for t in tables},
-                 "fits": {}}
+    out: dict = {
+        "command": command,
+        "criterion_pct": 100.0 * CRITERION,
+        "predict": predict + (f" 1 Hz simulation, dt = {dt:g} s" if predict == "dynamic" else ""),
+        "loop_target": loop_target,
+        "chamber2_fraction": chamber2_fraction,
+        "variants": {
+            k: {"free": [HYDRAULIC_PARAMETERS[i] for i in FIT_VARIANTS[k]["free"]], "what": FIT_VARIANTS[k]["what"]}
+            for k in variants
+        },
+        "tables": {
+            t: {
+                "voltage_V": list(all_tables[t].voltage_v),
+                "diaphragm_um": list(all_tables[t].diaphragm_m * 1e6),
+                "amplification": list(all_tables[t].amplification),
+            }
+            for t in tables
+        },
+        "fits": {},
+    }
     fits: dict = {}
     for vn in variants:
         free = FIT_VARIANTS[vn]["free"]
@@ -616,18 +766,29 @@ def calibration_check(results_dir: Path | None = None, *, tables: tuple[str, ...
             err = pk / tb.diaphragm_m - 1.0
             loo = leave_one_out(stacked, tb, free, predict=predict, dt=dt, chamber2_fraction=chamber2_fraction)
             out["fits"][vn][tn] = {
-                **_values_out(fit.values), "fit_errors_pct": list(100.0 * err),
-                "worst_pct": float(100.0 * np.max(np.abs(err))), "passes": bool(np.max(np.abs(err)) <= CRITERION),
-                "model_amplification": list(pk / (peak_force(fit.params, tb.voltage_v) / fit.params.stack.stiffness_n_per_m)),
-                "loo": loo}
+                **_values_out(fit.values),
+                "fit_errors_pct": list(100.0 * err),
+                "worst_pct": float(100.0 * np.max(np.abs(err))),
+                "passes": bool(np.max(np.abs(err)) <= CRITERION),
+                "model_amplification": list(
+                    pk / (peak_force(fit.params, tb.voltage_v) / fit.params.stack.stiffness_n_per_m)
+                ),
+                "loo": loo,
+            }
             say(f"    fit {_pct(err)}; LOO {_pct(np.array(loo['errors_pct']) / 100)}")
     if stack_loo and "Table 2" in tables:
         out["loo_stack_refit"] = {}
         for vn in variants:
             say(f"[{vn}] Table 2: leave-one-out with the stack refit on three voltages too")
             out["loo_stack_refit"][vn] = leave_one_out(
-                stacked, real, FIT_VARIANTS[vn]["free"], predict=predict, dt=dt, chamber2_fraction=chamber2_fraction,
-                restack=lambda sub: fit_stack(unc, sub, loop_target))
+                stacked,
+                real,
+                FIT_VARIANTS[vn]["free"],
+                predict=predict,
+                dt=dt,
+                chamber2_fraction=chamber2_fraction,
+                restack=lambda sub: fit_stack(unc, sub, loop_target),
+            )
     if "Table 2" in tables:
         ref = fits.get(("3 free", "Table 2"), fits.get((variants[0], "Table 2")))
         out["sensitivity"] = peak_sensitivities(ref.params, real)
@@ -649,7 +810,8 @@ def calibration_check(results_dir: Path | None = None, *, tables: tuple[str, ...
                 for k in ks:
                     say(f"[{vn}] {tn}: profile of {HYDRAULIC_PARAMETERS[k]}")
                     out["profiles"].setdefault(vn, {}).setdefault(tn, {})[HYDRAULIC_PARAMETERS[k]] = profile(
-                        stacked, all_tables[tn], fits[(vn, tn)], k, chamber2_fraction)
+                        stacked, all_tables[tn], fits[(vn, tn)], k, chamber2_fraction
+                    )
     out["runtime_s"] = time.perf_counter() - t_start
     results_dir.mkdir(parents=True, exist_ok=True)
     tmp = results_dir / "calibration_check.json.tmp"
@@ -669,91 +831,158 @@ def _pct(e) -> str:
 def _check_md(out: dict) -> str:
     crit = out["criterion_pct"]
     ok = lambda b: "pass" if b else "**fail**"  # noqa: E731
-    L = ["# Calibration check: is the fit to Table 2 falsifiable?", "",
-         f"Regenerate: `{out['command']}`. Criterion: every peak within {crit:.0f} %. Predictions: {out['predict']}; "
-         "fits are quasi-static minimax fits (as `piezohyd calibrate`) on the stack fitted to Table 2's free strokes "
-         f"and an imposed {100 * out['loop_target']:.0f} % loop. Ogden scales are relative to the paper's Table 5 moduli "
-         "(1680, 239, -0.239 kPa).", "", "Fit variants:", ""]
+    L = [
+        "# Calibration check: is the fit to Table 2 falsifiable?",
+        "",
+        f"Regenerate: `{out['command']}`. Criterion: every peak within {crit:.0f} %. Predictions: {out['predict']}; "
+        "fits are quasi-static minimax fits (as `piezohyd calibrate`) on the stack fitted to Table 2's free strokes "
+        f"and an imposed {100 * out['loop_target']:.0f} % loop. Ogden scales are relative to the paper's Table 5 moduli "
+        "(1680, 239, -0.239 kPa).",
+        "",
+        "Fit variants:",
+        "",
+    ]
     L += [f"- **{k}**: {v['what']}" for k, v in out["variants"].items()]
     L += ["", "Tables (diaphragm peaks at 400 / 600 / 800 / 1000 V; free strokes kept at Table 2's):", ""]
     for tn, t in out["tables"].items():
-        L.append(f"- {tn}: {' / '.join(f'{v:.0f}' for v in t['diaphragm_um'])} um, amplification "
-                 f"{' / '.join(f'{a:.1f}' for a in t['amplification'])}")
-    L += ["", "## Full fit and leave-one-out (LOO)", "",
-          "LOO: fit on three voltages, predict the fourth. Errors in %, at 400 / 600 / 800 / 1000 V.", "",
-          "| variant | table | full-fit errors | worst | LOO errors | LOO worst | V [mL] | s12 | s3 |",
-          "|---|---|---|---|---|---|---|---|---|"]
+        L.append(
+            f"- {tn}: {' / '.join(f'{v:.0f}' for v in t['diaphragm_um'])} um, amplification "
+            f"{' / '.join(f'{a:.1f}' for a in t['amplification'])}"
+        )
+    L += [
+        "",
+        "## Full fit and leave-one-out (LOO)",
+        "",
+        "LOO: fit on three voltages, predict the fourth. Errors in %, at 400 / 600 / 800 / 1000 V.",
+        "",
+        "| variant | table | full-fit errors | worst | LOO errors | LOO worst | V [mL] | s12 | s3 |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for vn, per in out["fits"].items():
         for tn, f in per.items():
-            L.append(f"| {vn} | {tn} | {' / '.join(f'{e:+.1f}' for e in f['fit_errors_pct'])} | "
-                     f"{f['worst_pct']:.1f} ({ok(f['passes'])}) | {' / '.join(f'{e:+.1f}' for e in f['loo']['errors_pct'])} | "
-                     f"{f['loo']['worst_pct']:.1f} ({ok(f['loo']['passes'])}) | {f['oil_volume_ml']:.3g} | "
-                     f"{f['ogden_scale_mu12']:.3g} | {f['ogden_scale_mu3']:.3g} |")
+            L.append(
+                f"| {vn} | {tn} | {' / '.join(f'{e:+.1f}' for e in f['fit_errors_pct'])} | "
+                f"{f['worst_pct']:.1f} ({ok(f['passes'])}) | {' / '.join(f'{e:+.1f}' for e in f['loo']['errors_pct'])} | "
+                f"{f['loo']['worst_pct']:.1f} ({ok(f['loo']['passes'])}) | {f['oil_volume_ml']:.3g} | "
+                f"{f['ogden_scale_mu12']:.3g} | {f['ogden_scale_mu3']:.3g} |"
+            )
     L += ["", "Parameters of each LOO fold (left-out voltage: V [mL], s12, s3):", ""]
     for vn, per in out["fits"].items():
         for tn, f in per.items():
-            L.append(f"- {vn}, {tn}: " + "; ".join(
-                f"{fd['left_out_V']:.0f} V: {fd['oil_volume_ml']:.3g}, {fd['ogden_scale_mu12']:.3g}, {fd['ogden_scale_mu3']:.3g}"
-                for fd in f["loo"]["folds"]))
+            L.append(
+                f"- {vn}, {tn}: "
+                + "; ".join(
+                    f"{fd['left_out_V']:.0f} V: {fd['oil_volume_ml']:.3g}, {fd['ogden_scale_mu12']:.3g}, {fd['ogden_scale_mu3']:.3g}"
+                    for fd in f["loo"]["folds"]
+                )
+            )
     if "loo_stack_refit" in out:
-        L += ["", "## LOO with the stack refit on the three voltages too (Table 2)", "",
-              "| variant | stack free-stroke prediction errors [%] | diaphragm LOO errors [%] | worst |", "|---|---|---|---|"]
+        L += [
+            "",
+            "## LOO with the stack refit on the three voltages too (Table 2)",
+            "",
+            "| variant | stack free-stroke prediction errors [%] | diaphragm LOO errors [%] | worst |",
+            "|---|---|---|---|",
+        ]
         for vn, lo in out["loo_stack_refit"].items():
             sf = " / ".join(f"{fd['stack_free_error_pct']:+.1f}" for fd in lo["folds"])
-            L.append(f"| {vn} | {sf} | {' / '.join(f'{e:+.1f}' for e in lo['errors_pct'])} | "
-                     f"{lo['worst_pct']:.1f} ({ok(lo['passes'])}) |")
+            L.append(
+                f"| {vn} | {sf} | {' / '.join(f'{e:+.1f}' for e in lo['errors_pct'])} | "
+                f"{lo['worst_pct']:.1f} ({ok(lo['passes'])}) |"
+            )
     if "sensitivity" in out:
         s = out["sensitivity"]
-        L += ["", "## What Table 2 does not pin (quasi-static change of each peak, at the 3-free fit of Table 2)", "",
-              "| change | " + " | ".join(f"{v:.0f} V" for v in s["voltage_V"]) + " |",
-              "|---|" + "---|" * len(s["voltage_V"])]
+        L += [
+            "",
+            "## What Table 2 does not pin (quasi-static change of each peak, at the 3-free fit of Table 2)",
+            "",
+            "| change | " + " | ".join(f"{v:.0f} V" for v in s["voltage_V"]) + " |",
+            "|---|" + "---|" * len(s["voltage_V"]),
+        ]
         for k, vals in s.items():
             if k == "voltage_V":
                 continue
             L.append(f"| {k.replace('_pct', '').replace('_', ' ')} | " + " | ".join(f"{v:+.1f} %" for v in vals) + " |")
     if "jacobian" in out:
-        L += ["", "## Identifiability: Jacobian of the residuals at the 3-free optimum (Table 2)", "",
-              "d(relative error)/d(ln parameter), rows 400 / 600 / 800 / 1000 V (central differences; the "
-              "smallest singular value is uncertain by ~20 %, its direction is not)."]
+        L += [
+            "",
+            "## Identifiability: Jacobian of the residuals at the 3-free optimum (Table 2)",
+            "",
+            "d(relative error)/d(ln parameter), rows 400 / 600 / 800 / 1000 V (central differences; the "
+            "smallest singular value is uncertain by ~20 %, its direction is not).",
+        ]
         for key, j in out["jacobian"].items():
             if key == "loo_gain":
                 continue
             names = j["parameters"]
-            L += ["", f"**{key}** ({', '.join(names)}): singular values "
-                  f"{', '.join(f'{v:.3g}' for v in j['singular_values'])}, condition number {j['condition_number']:.3g}", "",
-                  "| | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
-            L += [f"| {v:.0f} V | " + " | ".join(f"{x:+.3f}" for x in row) + " |"
-                  for v, row in zip(out["tables"]["Table 2"]["voltage_V"], j["jacobian"])]
+            L += [
+                "",
+                f"**{key}** ({', '.join(names)}): singular values "
+                f"{', '.join(f'{v:.3g}' for v in j['singular_values'])}, condition number {j['condition_number']:.3g}",
+                "",
+                "| | " + " | ".join(names) + " |",
+                "|---|" + "---|" * len(names),
+            ]
+            L += [
+                f"| {v:.0f} V | " + " | ".join(f"{x:+.3f}" for x in row) + " |"
+                for v, row in zip(out["tables"]["Table 2"]["voltage_V"], j["jacobian"])
+            ]
             L += ["", "right singular vectors (rows, strongest first):", ""]
-            L += [f"- sigma = {s_:.3g}: " + ", ".join(f"{x:+.3f} ln {n}" for x, n in zip(vec, names))
-                  for s_, vec in zip(j["singular_values"], j["right_singular_vectors"])]
-            L.append(f"- moving {j['weakest_step_for_5pct']:.3g} (ln units) along the weakest direction changes the "
-                     f"residuals by {crit:.0f} % (linearised)")
+            L += [
+                f"- sigma = {s_:.3g}: " + ", ".join(f"{x:+.3f} ln {n}" for x, n in zip(vec, names))
+                for s_, vec in zip(j["singular_values"], j["right_singular_vectors"])
+            ]
+            L.append(
+                f"- moving {j['weakest_step_for_5pct']:.3g} (ln units) along the weakest direction changes the "
+                f"residuals by {crit:.0f} % (linearised)"
+            )
         if "loo_gain" in out["jacobian"]:
-            L += ["", "Leave-one-out error gain (linearised): a misfit e at the three fitted voltages moves the "
-                  "prediction at the left-out one by up to gain x |e|:", "",
-                  "| variant | " + " | ".join(f"{v:.0f} V left out" for v in out["tables"]["Table 2"]["voltage_V"]) + " |",
-                  "|---|" + "---|" * len(out["tables"]["Table 2"]["voltage_V"])]
-            L += [f"| {vn} | " + " | ".join(f"{g:.2f}" for g in gs) + " |" for vn, gs in out["jacobian"]["loo_gain"].items()]
+            L += [
+                "",
+                "Leave-one-out error gain (linearised): a misfit e at the three fitted voltages moves the "
+                "prediction at the left-out one by up to gain x |e|:",
+                "",
+                "| variant | "
+                + " | ".join(f"{v:.0f} V left out" for v in out["tables"]["Table 2"]["voltage_V"])
+                + " |",
+                "|---|" + "---|" * len(out["tables"]["Table 2"]["voltage_V"]),
+            ]
+            L += [
+                f"| {vn} | " + " | ".join(f"{g:.2f}" for g in gs) + " |"
+                for vn, gs in out["jacobian"]["loo_gain"].items()
+            ]
     if "air_share_refits" in out:
         rs = out["air_share_refits"]
-        L += ["", "## Free-air share of the oil: refit at each share (2 free, as `piezohyd calibrate`)", "",
-              "Table 2 is at P0 = 0, where the entrained-air law has beta = 70 MPa at the 406 kPa bias whatever the share: "
-              f"the share only bends beta(P) over the stroke, and the refit absorbs it. Its effect is the ambient one "
-              f"(peak change at P0 = {rs[0]['ambient_kPa']:.0f} kPa against 0, dynamic runs):", "",
-              "| air share | V [mL] | s12 | s3 | Table 2 errors [%] | peak change at 690 kPa [%] | amplification 0 / 690 kPa at 1000 V |",
-              "|---|---|---|---|---|---|---|"]
+        L += [
+            "",
+            "## Free-air share of the oil: refit at each share (2 free, as `piezohyd calibrate`)",
+            "",
+            "Table 2 is at P0 = 0, where the entrained-air law has beta = 70 MPa at the 406 kPa bias whatever the share: "
+            f"the share only bends beta(P) over the stroke, and the refit absorbs it. Its effect is the ambient one "
+            f"(peak change at P0 = {rs[0]['ambient_kPa']:.0f} kPa against 0, dynamic runs):",
+            "",
+            "| air share | V [mL] | s12 | s3 | Table 2 errors [%] | peak change at 690 kPa [%] | amplification 0 / 690 kPa at 1000 V |",
+            "|---|---|---|---|---|---|---|",
+        ]
         for r in rs:
-            L.append(f"| {r['air_compliance_fraction']:g} | {r['oil_volume_ml']:.3g} | {r['ogden_scale_mu12']:.3g} | "
-                     f"{r['ogden_scale_mu3']:.3g} | {' / '.join(f'{e:+.1f}' for e in r['table2_errors_pct'])} | "
-                     f"{' / '.join(f'{e:+.1f}' for e in r['ambient_peak_change_pct'])} | "
-                     f"{r['amplification_0kPa'][-1]:.1f} / {r['amplification_ambient'][-1]:.1f} |")
+            L.append(
+                f"| {r['air_compliance_fraction']:g} | {r['oil_volume_ml']:.3g} | {r['ogden_scale_mu12']:.3g} | "
+                f"{r['ogden_scale_mu3']:.3g} | {' / '.join(f'{e:+.1f}' for e in r['table2_errors_pct'])} | "
+                f"{' / '.join(f'{e:+.1f}' for e in r['ambient_peak_change_pct'])} | "
+                f"{r['amplification_0kPa'][-1]:.1f} / {r['amplification_ambient'][-1]:.1f} |"
+            )
     if "profiles" in out:
-        L += ["", "## Profile intervals", "",
-              f"Each parameter held on a grid (steps of 10 %), the other free ones refit (warm-started along the path); the "
-              f"interval is the range of held values whose worst error stays within {crit:.0f} % ((bound): it reaches the fit's "
-              "bounds, V 0.2-100 mL, scales 0.05-20 and 1e-3-1e3).", "",
-              "| variant | table | parameter | optimum | interval |", "|---|---|---|---|---|"]
+        L += [
+            "",
+            "## Profile intervals",
+            "",
+            f"Each parameter held on a grid (steps of 10 %), the other free ones refit (warm-started along the path); the "
+            f"interval is the range of held values whose worst error stays within {crit:.0f} % ((bound): it reaches the fit's "
+            "bounds, V 0.2-100 mL, scales 0.05-20 and 1e-3-1e3).",
+            "",
+            "| variant | table | parameter | optimum | interval |",
+            "|---|---|---|---|---|",
+        ]
         for vn, per in out["profiles"].items():
             for tn, pp in per.items():
                 for pn, pr in pp.items():
@@ -762,8 +991,10 @@ def _check_md(out: dict) -> str:
                     if lo is None:
                         iv = f"none (the optimum misses {crit:.0f} %)"
                     else:
-                        iv = (f"{'(bound) ' if pr['open'][0] else ''}{lo:.3g} to {hi:.3g}{' (bound)' if pr['open'][1] else ''}"
-                              f"{unit}{'' if pr['contiguous'] else ', with gaps'}")
+                        iv = (
+                            f"{'(bound) ' if pr['open'][0] else ''}{lo:.3g} to {hi:.3g}{' (bound)' if pr['open'][1] else ''}"
+                            f"{unit}{'' if pr['contiguous'] else ', with gaps'}"
+                        )
                     L.append(f"| {vn} | {tn} | {pn} | {pr['optimum']:.3g} | {iv} |")
     if "runtime_s" in out:
         L += ["", f"Runtime {out['runtime_s']:.0f} s."]

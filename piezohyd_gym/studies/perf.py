@@ -44,8 +44,9 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -157,21 +158,37 @@ def flop_estimate(substeps: int = 2) -> dict[str, Any]:
     operations; a sample = the HEM force + ``substeps`` steps (+ the env's own work in
     the fused step).  Inside the seat band a substep is 16 finer steps (valve.py), ~16x."""
     F = FLOPS
-    rhs_jac = 2 * F["bulk modulus, with derivative (x2 per rhs)"] + F["diaphragm + Ogden (3 terms), with derivatives"] \
-        + F["rhs body (f)"] + F["seat force"] + F["Jacobian entries"]
-    rhs = 2 * F["bulk modulus, value only (x2 per rhs)"] + F["diaphragm + Ogden, values only"] \
-        + F["rhs body (f)"] + F["seat force"]
-    step = rhs_jac + 2 * rhs + F["factor (W build 51, elimination and reciprocals 25)"] \
-        + 2 * F["solve (scaling 12, substitution 32)"] + F["TR-BDF2 stage vector operations"]
+    rhs_jac = (
+        2 * F["bulk modulus, with derivative (x2 per rhs)"]
+        + F["diaphragm + Ogden (3 terms), with derivatives"]
+        + F["rhs body (f)"]
+        + F["seat force"]
+        + F["Jacobian entries"]
+    )
+    rhs = (
+        2 * F["bulk modulus, value only (x2 per rhs)"]
+        + F["diaphragm + Ogden, values only"]
+        + F["rhs body (f)"]
+        + F["seat force"]
+    )
+    step = (
+        rhs_jac
+        + 2 * rhs
+        + F["factor (W build 51, elimination and reciprocals 25)"]
+        + 2 * F["solve (scaling 12, substitution 32)"]
+        + F["TR-BDF2 stage vector operations"]
+    )
     core = F["HEM force, 32 nodes x 8 + 7"] + substeps * (step + F["substep overhead (force hold, seat-band test)"])
     return {
-        "rhs_with_jacobian": rhs_jac, "rhs": rhs, "trbdf2_step": step,
+        "rhs_with_jacobian": rhs_jac,
+        "rhs": rhs,
+        "trbdf2_step": step,
         "core_actuator_step": core,
         "env_actuator_step": core + F["env: voltage map, read-outs, limits, observation, reward"],
         "transcendental_per_actuator_step": 3 * substeps * TRANSCENDENTAL["exp/log/atan per rhs"],
         "erfc_per_actuator_step_max": TRANSCENDENTAL["erfc (at most, per HEM node)"],
         "how": "hand count from physics/fast.py and envs/fused_kernels.py: each +, -, *, / one flop; "
-               "min/max/abs/compares and the transcendental calls (exp, log, atan, erfc) not counted as flops",
+        "min/max/abs/compares and the transcendental calls (exp, log, atan, erfc) not counted as flops",
     }
 
 
@@ -216,17 +233,20 @@ def _first_call_times(quick: bool) -> dict[str, float | None]:
     out: dict[str, float | None] = {"import_numba_s": None, "cache_load_s": None, "cold_compile_s": None}
     try:
         env = dict(os.environ)
-        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
-                           check=True, timeout=600)  # fills the cache if needed
-        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
-                           check=True, timeout=600)
+        r = subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True, timeout=600
+        )  # fills the cache if needed
+        r = subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True, timeout=600
+        )
         a, b = (float(v) for v in r.stdout.split()[-2:])
         out["import_numba_s"], out["cache_load_s"] = a, b
         if not quick:
             with tempfile.TemporaryDirectory() as d:
                 env["NUMBA_CACHE_DIR"] = d
-                r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                                   env=env, check=True, timeout=900)
+                r = subprocess.run(
+                    [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True, timeout=900
+                )
                 out["cold_compile_s"] = float(r.stdout.split()[-1])
     except (subprocess.SubprocessError, ValueError, OSError) as exc:  # pragma: no cover
         out["error"] = repr(exc)  # type: ignore[assignment]
@@ -272,8 +292,11 @@ def _batch_kernel(quick: bool, n: int = 1024) -> dict[str, Any]:
     repeats = 5 if quick else 15
     rows = []
     base = get_plant(None)
-    for label, plant, seat in (("ferroelectric, seat", base, True), ("ferroelectric, no seat", base, False),
-                               ("linear stack, seat", Plant(base.params.replace(stack={"model": "linear"})), True)):
+    for label, plant, seat in (
+        ("ferroelectric, seat", base, True),
+        ("ferroelectric, no seat", base, False),
+        ("linear stack, seat", Plant(base.params.replace(stack={"model": "linear"})), True),
+    ):
         rng = np.random.default_rng(0)
         op = plant.operating_point(rng.uniform(0.0, 690e3, n), n=n, seat=SeatParams() if seat else None)
         pk = pack.pack(plant)
@@ -287,10 +310,31 @@ def _batch_kernel(quick: bool, n: int = 1024) -> dict[str, Any]:
         want = rng.uniform(0.0, 1000.0, n)
 
         def args(x, h, f, v):
-            return (0, n, c, pack.row_constants(plant, op), pk.ogden, pk.coercive, pk.weight, pk.scale,
-                    pk.ratio, pk.kinematics, pk.ferro, METHOD_CODES["trbdf2"], x, h, f, v,
-                    op.ambient_pa, op.rest_pa, DEFAULT_DT, DEFAULT_SUBSTEPS, np.empty((n, 6)),
-                    np.empty_like(h), np.empty(n))
+            return (
+                0,
+                n,
+                c,
+                pack.row_constants(plant, op),
+                pk.ogden,
+                pk.coercive,
+                pk.weight,
+                pk.scale,
+                pk.ratio,
+                pk.kinematics,
+                pk.ferro,
+                METHOD_CODES["trbdf2"],
+                x,
+                h,
+                f,
+                v,
+                op.ambient_pa,
+                op.rest_pa,
+                DEFAULT_DT,
+                DEFAULT_SUBSTEPS,
+                np.empty((n, 6)),
+                np.empty_like(h),
+                np.empty(n),
+            )
 
         for t in range(150):
             if t % 25 == 0:
@@ -369,9 +413,15 @@ def _interleaved_ratio(steps: int, pairs: int, ref_id: str = "Pendulum-v1", **kw
     for env, _ in runs:
         env.close()
     ratios = [b / a for a, b in zip(*ts)]
-    return {"ref": ref_id, "pairs": pairs, "steps": steps, "ratio": float(np.median(ratios)),
-            "ref_us": 1e6 * float(np.median(ts[0])), "env_us": 1e6 * float(np.median(ts[1])),
-            "ratio_range": [float(min(ratios)), float(max(ratios))]}
+    return {
+        "ref": ref_id,
+        "pairs": pairs,
+        "steps": steps,
+        "ratio": float(np.median(ratios)),
+        "ref_us": 1e6 * float(np.median(ts[0])),
+        "env_us": 1e6 * float(np.median(ts[1])),
+        "ratio_range": [float(min(ratios)), float(max(ratios))],
+    }
 
 
 def _vector_rate(env_id: str, n: int, steps: int, repeats: int, **kwargs) -> float:
@@ -400,8 +450,9 @@ def _env_numbers(ns: list[int], quick: bool) -> dict[str, Any]:
     linear = load_params().replace(stack={"model": "linear"})
     variants = (("ferroelectric", {}), ("linear", {"params": linear}), ("noseat", {"seat_contact": False}))
     rep = 3 if quick else 7
-    out: dict[str, Any] = {"wrapping": "unwrapped (gymnasium.make(...).unwrapped) for the scalar envs; "
-                           "make_vec as is for the vector envs"}
+    out: dict[str, Any] = {
+        "wrapping": "unwrapped (gymnasium.make(...).unwrapped) for the scalar envs; make_vec as is for the vector envs"
+    }
     n_gym = 500 if quick else 900
     # the references are measured before and after the env's scalar steps and the smaller
     # of the two medians is kept: a ~60 ms measurement that a burst of the other jobs on a
@@ -488,17 +539,27 @@ def _fused_vs_functional(n: int = 8, steps: int = 400) -> dict[str, Any]:
         d_obs = max(d_obs, float(np.max(np.abs(oa.astype(float) - ob))))
         d_rew = max(d_rew, float(np.max(np.abs(ra - rb))))
         ends_equal &= bool(np.array_equal(ta, tb) and np.array_equal(tra, trb))
-    return {"n": n, "steps": steps, "max_abs_obs_diff": d_obs, "max_abs_reward_diff": d_rew,
-            "episode_ends_equal": ends_equal}
+    return {
+        "n": n,
+        "steps": steps,
+        "max_abs_obs_diff": d_obs,
+        "max_abs_reward_diff": d_rew,
+        "episode_ends_equal": ends_equal,
+    }
 
 
 def _accuracy() -> dict[str, Any]:
     v, dt = case_voltage("pulse_500hz", quick=True)
     t0 = time.perf_counter()
     ref = reference_run(v, dt)
-    out: dict[str, Any] = {"case": "pulse_500hz (quick)", "dt_s": dt, "substeps": DEFAULT_SUBSTEPS,
-                           "method": DEFAULT_METHOD, "n_samples": len(v),
-                           "reference_s": time.perf_counter() - t0}
+    out: dict[str, Any] = {
+        "case": "pulse_500hz (quick)",
+        "dt_s": dt,
+        "substeps": DEFAULT_SUBSTEPS,
+        "method": DEFAULT_METHOD,
+        "n_samples": len(v),
+        "reference_s": time.perf_counter() - t0,
+    }
     runs = {}
     for be in _backends():
         with _Backend(be):
@@ -510,7 +571,8 @@ def _accuracy() -> dict[str, Any]:
     if "numba" in runs:
         out["numba_vs_numpy_max_abs_diff_m"] = float(np.max(np.abs(runs["numba"] - runs["numpy"])))
         out["numba_vs_numpy_max_rel_diff"] = float(
-            np.max(np.abs(runs["numba"] - runs["numpy"])) / np.max(np.abs(runs["numpy"])))
+            np.max(np.abs(runs["numba"] - runs["numpy"])) / np.max(np.abs(runs["numpy"]))
+        )
         out["fused_vs_functional"] = _fused_vs_functional()
     return out
 
@@ -550,17 +612,32 @@ def _ppo_fraction(total_steps: int, n_envs: int) -> dict[str, Any]:
 
     venv = _Timed(SB3VecEnvAdapter(gym.make_vec("PiezoHydraulic-v0", num_envs=n_envs)))
     n_steps = max(16, min(256, total_steps // n_envs))
-    model = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=min(256, n_steps * n_envs),
-                n_epochs=4 if total_steps < 10000 else 10, seed=0, device="cpu", verbose=0)
+    model = PPO(
+        "MlpPolicy",
+        venv,
+        n_steps=n_steps,
+        batch_size=min(256, n_steps * n_envs),
+        n_epochs=4 if total_steps < 10000 else 10,
+        seed=0,
+        device="cpu",
+        verbose=0,
+    )
     venv.env_s = 0.0
     t0 = time.perf_counter()
     model.learn(total_timesteps=total_steps)
     wall = time.perf_counter() - t0
     venv.close()
-    return {"total_timesteps": total_steps, "n_envs": n_envs, "n_steps": n_steps,
-            "n_epochs": model.n_epochs, "torch_threads": torch.get_num_threads(),
-            "wall_s": wall, "env_s": venv.env_s, "env_fraction": venv.env_s / wall,
-            "backend": _backends()[-1]}
+    return {
+        "total_timesteps": total_steps,
+        "n_envs": n_envs,
+        "n_steps": n_steps,
+        "n_epochs": model.n_epochs,
+        "torch_threads": torch.get_num_threads(),
+        "wall_s": wall,
+        "env_s": venv.env_s,
+        "env_fraction": venv.env_s / wall,
+        "backend": _backends()[-1],
+    }
 
 
 def _profile_scalar_env(steps: int = 2000) -> list[dict[str, Any]]:
@@ -581,9 +658,15 @@ def _profile_scalar_env(steps: int = 2000) -> list[dict[str, Any]]:
     total = sum(v[2] for v in st.stats.values())  # type: ignore[attr-defined]
     rows = []
     for (fname, line, func), (cc, nc, tt, ct, _) in st.stats.items():  # type: ignore[attr-defined]
-        rows.append({"function": f"{Path(fname).name}:{line}({func})", "calls_per_step": nc / 900,
-                     "own_us_per_step": tt / 900 * 1e6, "cum_us_per_step": ct / 900 * 1e6,
-                     "own_share": tt / total if total else 0.0})
+        rows.append(
+            {
+                "function": f"{Path(fname).name}:{line}({func})",
+                "calls_per_step": nc / 900,
+                "own_us_per_step": tt / 900 * 1e6,
+                "cum_us_per_step": ct / 900 * 1e6,
+                "own_share": tt / total if total else 0.0,
+            }
+        )
     rows.sort(key=lambda r: -r["own_us_per_step"])
     return rows[:15]
 
@@ -601,13 +684,17 @@ def _seat_cost(quick: bool) -> dict[str, Any]:
     acc.contact_integrator_run(v[:5], acc.ENV_DT, 0.0, SeatParams())  # compile / load
     for amb in acc.CONTACT_AMBIENTS_PA:
         r = {"ambient_pa": amb}
-        for name, seat in (("seatless", None), ("refine_all", SeatParams(coarse_try=False)),
-                           ("one_step_try", SeatParams())):
+        for name, seat in (
+            ("seatless", None),
+            ("refine_all", SeatParams(coarse_try=False)),
+            ("one_step_try", SeatParams()),
+        ):
             secs = min(acc.contact_integrator_run(v, acc.ENV_DT, amb, seat, rows=rows)["seconds"] for _ in range(2))
             r[f"{name}_us_per_sample"] = 1e6 * secs / (len(v) * rows)
         out["core"].append(r)
-    out["classes"] = [_seat_classes(absolute, n=16 if quick else 64, steps=200 if quick else 600)
-                      for absolute in (False, True)]
+    out["classes"] = [
+        _seat_classes(absolute, n=16 if quick else 64, steps=200 if quick else 600) for absolute in (False, True)
+    ]
     return out
 
 
@@ -621,8 +708,7 @@ def _seat_classes(absolute: bool, n: int, steps: int, seed: int = 0) -> dict[str
     venv.reset(seed=seed)
     rng = np.random.default_rng(seed)
     u = rng.uniform(-1.0, 1.0, (n, 1))
-    c = dict.fromkeys(("far", "seated_kept", "seated_refined", "receding_kept", "approach_refined",
-                       "other_refined"), 0)
+    c = dict.fromkeys(("far", "seated_kept", "seated_refined", "receding_kept", "approach_refined", "other_refined"), 0)
     h = base.config.dt / base.config.substeps
     r = base.state.op.seat.contact_refinement
     for _ in range(steps):
@@ -651,11 +737,22 @@ def _seat_classes(absolute: bool, n: int, steps: int, seed: int = 0) -> dict[str
     env.close()
     tot = n * steps
     frac = {k: v / tot for k, v in c.items()}
-    steps_per_substep = (frac["far"] + frac["seated_kept"] + frac["receding_kept"]
-                         + (r + 1) * frac["seated_refined"] + r * (frac["approach_refined"] + frac["other_refined"]))
+    steps_per_substep = (
+        frac["far"]
+        + frac["seated_kept"]
+        + frac["receding_kept"]
+        + (r + 1) * frac["seated_refined"]
+        + r * (frac["approach_refined"] + frac["other_refined"])
+    )
     before = frac["far"] + r * (1.0 - frac["far"])
-    return {"rollout": "AbsoluteVoltage random walk" if absolute else "random increments", "n": n, "steps": steps,
-            "fractions": frac, "steps_per_substep": steps_per_substep, "steps_per_substep_refine_all": before}
+    return {
+        "rollout": "AbsoluteVoltage random walk" if absolute else "random increments",
+        "n": n,
+        "steps": steps,
+        "fractions": frac,
+        "steps_per_substep": steps_per_substep,
+        "steps_per_substep_refine_all": before,
+    }
 
 
 # --------------------------------------------------------------------------- main
@@ -668,9 +765,14 @@ def run_perf(results_dir: Path, quick: bool = False) -> dict:
     ns_vec = ns + [16384]
     data: dict[str, Any] = {
         "quick": quick,
-        "machine": {"platform": platform.platform(), "python": platform.python_version(),
-                    "cpus": os.cpu_count(), "loadavg_start": _loadavg(),
-                    "numpy": np.__version__, "gymnasium": gym.__version__},
+        "machine": {
+            "platform": platform.platform(),
+            "python": platform.python_version(),
+            "cpus": os.cpu_count(),
+            "loadavg_start": _loadavg(),
+            "numpy": np.__version__,
+            "gymnasium": gym.__version__,
+        },
         "default_backend": core.resolve_backend(),
         "goals": GOALS,
     }

@@ -26,19 +26,27 @@ from pathlib import Path
 
 import numpy as np
 
-from piezohyd_gym.physics.statics import quasi_static_peaks, stack_loop
-from piezohyd_gym.studies.calibration import load_table2, peak_response, table2_comparison
 from piezohyd_gym.physics import diaphragm as dia
 from piezohyd_gym.physics import fluid as fl
 from piezohyd_gym.physics.core import advance, initial_state, stack_force
-from piezohyd_gym.physics.model import P1, P2, V1, X1, X2, rhs_jac
-from piezohyd_gym.physics.model import load_params
-from piezohyd_gym.physics.model import get_plant
+from piezohyd_gym.physics.model import P1, P2, V1, X1, X2, get_plant, load_params, rhs_jac
+from piezohyd_gym.physics.statics import quasi_static_peaks, stack_loop
 from piezohyd_gym.simulate import simulate
+from piezohyd_gym.studies.calibration import load_table2, peak_response, table2_comparison
 
-__all__ = ["reproduce", "frequency_response", "ogden_landmarks", "bandwidth_study", "nozzle_inertance_estimate",
-           "nozzle_inertance_study", "lumped_response", "response_metrics", "with_nozzle_inertance",
-           "ORIFICE_LENGTHS_M", "PROBE_PIN_KG"]
+__all__ = [
+    "reproduce",
+    "frequency_response",
+    "ogden_landmarks",
+    "bandwidth_study",
+    "nozzle_inertance_estimate",
+    "nozzle_inertance_study",
+    "lumped_response",
+    "response_metrics",
+    "with_nozzle_inertance",
+    "ORIFICE_LENGTHS_M",
+    "PROBE_PIN_KG",
+]
 
 
 def _plt():
@@ -69,8 +77,13 @@ def ogden_landmarks(p) -> dict:
     i_max = int(np.argmax(dP < 0))
     i_min = i_max + int(np.argmax(dP[i_max:] > 0))
     j = i_min + int(np.argmax(P[i_min:] >= P[i_max]))
-    return {"lambda_max": float(lam[i_max]), "p_max_pa": float(P[i_max]),
-            "lambda_min": float(lam[i_min]), "p_min_pa": float(P[i_min]), "lambda_partner": float(lam[j])}
+    return {
+        "lambda_max": float(lam[i_max]),
+        "p_max_pa": float(P[i_max]),
+        "lambda_min": float(lam[i_min]),
+        "p_min_pa": float(P[i_min]),
+        "lambda_partner": float(lam[j]),
+    }
 
 
 def _fig_ogden(results: Path, out: dict) -> None:
@@ -92,12 +105,21 @@ def _fig_ogden(results: Path, out: dict) -> None:
     lam = np.linspace(1.0, 2.6, 800)
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
     ax[0].plot(lam, dia.ogden_sphere_pressure(lam, paper.diaphragm) / 1e3, "k-", label="Ogden sphere, eq. 17 (static)")
-    ax[0].plot(lam_t, net_t / 1e3, "-", color="tab:red", lw=1, alpha=0.8,
-               label="simulated ramp 0-1000 V (paper form)")
-    ax[0].plot([lm["lambda_max"]], [lm["p_max_pa"] / 1e3], "o", color="tab:blue",
-               label=f"instability: lambda {lm['lambda_max']:.3f}, {lm['p_max_pa'] / 1e3:.1f} kPa")
-    ax[0].plot([lm["lambda_min"]], [lm["p_min_pa"] / 1e3], "s", color="tab:green",
-               label=f"minimum: lambda {lm['lambda_min']:.3f}, {lm['p_min_pa'] / 1e3:.1f} kPa")
+    ax[0].plot(lam_t, net_t / 1e3, "-", color="tab:red", lw=1, alpha=0.8, label="simulated ramp 0-1000 V (paper form)")
+    ax[0].plot(
+        [lm["lambda_max"]],
+        [lm["p_max_pa"] / 1e3],
+        "o",
+        color="tab:blue",
+        label=f"instability: lambda {lm['lambda_max']:.3f}, {lm['p_max_pa'] / 1e3:.1f} kPa",
+    )
+    ax[0].plot(
+        [lm["lambda_min"]],
+        [lm["p_min_pa"] / 1e3],
+        "s",
+        color="tab:green",
+        label=f"minimum: lambda {lm['lambda_min']:.3f}, {lm['p_min_pa'] / 1e3:.1f} kPa",
+    )
     ax[0].axhline(paper.operating.bias_pressure_pa / 1e3, color="grey", ls=":", lw=1, label="bias 406 kPa")
     ax[0].set_xlabel("stretch lambda [-]")
     ax[0].set_ylabel("inflation pressure [kPa]")
@@ -106,8 +128,13 @@ def _fig_ogden(results: Path, out: dict) -> None:
     ax[0].legend(fontsize=7)
     x = np.linspace(0, 3.5e-3, 700)
     ax[1].plot(x * 1e3, dia.pressure(x, paper.diaphragm) / 1e3, "k-", label="free sphere (paper), paper mu")
-    ax[1].plot(x * 1e3, dia.pressure(x, cal.diaphragm) / 1e3, "-", color="tab:orange",
-               label="clamped cavity (calibrated), refit mu")
+    ax[1].plot(
+        x * 1e3,
+        dia.pressure(x, cal.diaphragm) / 1e3,
+        "-",
+        color="tab:orange",
+        label="clamped cavity (calibrated), refit mu",
+    )
     ax[1].axvline(cal.diaphragm.radius_m * 1e3, color="grey", ls=":", lw=1, label="hemisphere: enters the cavity")
     ax[1].set_xlabel("diaphragm apex displacement from flat [mm]")
     ax[1].set_ylabel("pressure holding the membrane [kPa]")
@@ -132,10 +159,21 @@ def _fig_stack(results: Path, out: dict) -> None:
         ax.plot(np.r_[e, e[::-1]], np.r_[up, down[::-1]] * 1e6, "-", color=col, label=f"ferroelectric 0-{vmax} V")
         out["stack"][f"{vmax}V"] = {"peak_um": float(up[-1] * 1e6), "max_gap_um": float(np.max(down - up) * 1e6)}
     v = np.linspace(0, 1000, 11)
-    ax.plot(v / cal.stack.layer_thickness_m / 1e6, lin.stack.force_per_volt * v / lin.stack.stiffness_n_per_m * 1e6,
-            "k--", label="linear piezoelectric")
+    ax.plot(
+        v / cal.stack.layer_thickness_m / 1e6,
+        lin.stack.force_per_volt * v / lin.stack.stiffness_n_per_m * 1e6,
+        "k--",
+        label="linear piezoelectric",
+    )
     ax.plot(tb.voltage_v / cal.stack.layer_thickness_m / 1e6, tb.pzt_free_m * 1e6, "kD", label="Table 2 free stroke")
-    _finish(fig, ax, results / "fig_stack.png", "field E [MV/m]", "free stack displacement [um]", "Fig. 6: stack displacement vs field (minor loops)")
+    _finish(
+        fig,
+        ax,
+        results / "fig_stack.png",
+        "field E [MV/m]",
+        "free stack displacement [um]",
+        "Fig. 6: stack displacement vs field (minor loops)",
+    )
 
 
 def _one_hz(params, volts, dt, ambient=0.0):
@@ -163,13 +201,24 @@ def _fig_diaphragm(results: Path, out: dict, dt: float) -> None:
         vm = 0.5 * volts[i]
         gap = np.interp(vm, vd, xd) - np.interp(vm, vu, xu)
         gap_l = np.interp(vm, rl.voltage[i, half:][::-1], rl.displacement[i, half:][::-1]) - np.interp(
-            vm, rl.voltage[i, :half], rl.displacement[i, :half])
+            vm, rl.voltage[i, :half], rl.displacement[i, :half]
+        )
         out["diaphragm_1hz"][f"{volts[i]:.0f}V"] = {
-            "peak_um": float(r.displacement[i].max() * 1e6), "loop_gap_at_half_um": float(gap * 1e6),
-            "linear_peak_um": float(rl.displacement[i].max() * 1e6), "linear_loop_gap_at_half_um": float(gap_l * 1e6)}
+            "peak_um": float(r.displacement[i].max() * 1e6),
+            "loop_gap_at_half_um": float(gap * 1e6),
+            "linear_peak_um": float(rl.displacement[i].max() * 1e6),
+            "linear_loop_gap_at_half_um": float(gap_l * 1e6),
+        }
     ax.plot(volts, tb.diaphragm_m * 1e6, "kD", label="Table 2 (measured peaks)")
     ax.plot([], [], "k:", label="linear stack (same set)")
-    _finish(fig, ax, results / "fig_diaphragm_vs_voltage.png", "voltage [V]", "diaphragm displacement [um]", "Figs. 5/10: 1 Hz sinusoids 0 to V, calibrated model")
+    _finish(
+        fig,
+        ax,
+        results / "fig_diaphragm_vs_voltage.png",
+        "voltage [V]",
+        "diaphragm displacement [um]",
+        "Figs. 5/10: 1 Hz sinusoids 0 to V, calibrated model",
+    )
 
 
 #: free-air shares of the excess compliance scanned by the ambient study (the shipped sets use 0.5)
@@ -212,17 +261,22 @@ def ambient_study(params, volts, dt: float, fractions=AIR_FRACTIONS, ambients=AM
         rows = {}
         for j, a in enumerate(ambients):
             rows[f"{a / 1e3:.0f}kPa"] = {
-                "peak_um": list(peak[j] * 1e6), "amplification": list(ampl[j]),
+                "peak_um": list(peak[j] * 1e6),
+                "amplification": list(ampl[j]),
                 "peak_change_pct": list(100.0 * (peak[j] / peak[0] - 1.0)),
-                "free_air_at_rest_pct": 100.0 * free_air_fraction(p.fluid, a + p.operating.bias_pressure_pa
-                                                                   + p.fluid.atmospheric_pressure_pa)}
+                "free_air_at_rest_pct": 100.0
+                * free_air_fraction(p.fluid, a + p.operating.bias_pressure_pa + p.fluid.atmospheric_pressure_pa),
+            }
         err = None
         if len(volts) == len(tb.voltage_v) and np.allclose(volts, tb.voltage_v) and ambients[0] == 0.0:
             err = list(100.0 * (peak[0] / tb.diaphragm_m - 1.0))
-        out[f"{f:g}"] = {"air_compliance_fraction": float(f),
-                         "free_air_at_reference_pct": 100.0 * free_air_fraction(p.fluid),
-                         "free_air_at_1atm_pct": 100.0 * free_air_fraction(p.fluid, p.fluid.atmospheric_pressure_pa),
-                         "table2_error_pct": err, "ambient": rows}
+        out[f"{f:g}"] = {
+            "air_compliance_fraction": float(f),
+            "free_air_at_reference_pct": 100.0 * free_air_fraction(p.fluid),
+            "free_air_at_1atm_pct": 100.0 * free_air_fraction(p.fluid, p.fluid.atmospheric_pressure_pa),
+            "table2_error_pct": err,
+            "ambient": rows,
+        }
     return {"voltage_V": list(volts), "ambient_kPa": [a / 1e3 for a in ambients], "fractions": out}
 
 
@@ -234,11 +288,20 @@ def _fig_ambient(results: Path, out: dict, dt: float) -> None:
     for amb, ls in ((0.0, "-"), (207e3, "--"), (690e3, ":")):
         r = _one_hz(cal, [600.0, 1000.0], dt, ambient=amb)
         for i, c in enumerate(("tab:blue", "tab:red")):
-            ax[0].plot(r.voltage[i], r.displacement[i] * 1e6, ls, color=c,
-                       label=f"{r.voltage[i].max():.0f} V, P0 = {amb / 1e3:.0f} kPa")
+            ax[0].plot(
+                r.voltage[i],
+                r.displacement[i] * 1e6,
+                ls,
+                color=c,
+                label=f"{r.voltage[i].max():.0f} V, P0 = {amb / 1e3:.0f} kPa",
+            )
         out["ambient"][f"{amb / 1e3:.0f}kPa"] = {
-            "peak_600V_um": float(r.displacement[0].max() * 1e6), "peak_1000V_um": float(r.displacement[1].max() * 1e6),
-            "amplification_1000V": float(r.displacement[1].max() / (r.stack_force[1].max() / cal.stack.stiffness_n_per_m))}
+            "peak_600V_um": float(r.displacement[0].max() * 1e6),
+            "peak_1000V_um": float(r.displacement[1].max() * 1e6),
+            "amplification_1000V": float(
+                r.displacement[1].max() / (r.stack_force[1].max() / cal.stack.stiffness_n_per_m)
+            ),
+        }
     ax[0].set_xlabel("voltage [V]")
     ax[0].set_ylabel("diaphragm displacement [um]")
     ax[0].set_title(f"Fig. 11: ambient pressure (calibrated set, air share {cal.fluid.air_compliance_fraction:g})")
@@ -248,14 +311,29 @@ def _fig_ambient(results: Path, out: dict, dt: float) -> None:
     v = np.array(study["voltage_V"])
     for (k, d), col in zip(study["fractions"].items(), ("k", "tab:green", "tab:orange", "tab:red")):
         for amb, ls in (("207kPa", "--"), ("690kPa", "-")):
-            ax[1].plot(v, d["ambient"][amb]["peak_change_pct"], ls, marker="o", color=col, ms=4,
-                       label=f"air share {k} ({d['free_air_at_reference_pct']:.2f} % free air at 507 kPa abs), P0 = {amb[:-3]} kPa")
+            ax[1].plot(
+                v,
+                d["ambient"][amb]["peak_change_pct"],
+                ls,
+                marker="o",
+                color=col,
+                ms=4,
+                label=f"air share {k} ({d['free_air_at_reference_pct']:.2f} % free air at 507 kPa abs), P0 = {amb[:-3]} kPa",
+            )
     ax[1].axhline(0.0, color="grey", lw=0.8)
-    _finish(fig, ax[1], results / "fig_ambient.png", "voltage [V]", "peak change against P0 = 0 [%]",
-            "Ambient effect: all of it is the oil's free air")
+    _finish(
+        fig,
+        ax[1],
+        results / "fig_ambient.png",
+        "voltage [V]",
+        "peak change against P0 = 0 [%]",
+        "Ambient effect: all of it is the oil's free air",
+    )
 
 
-def _operating_state(params, volts: float, ambient: float = 0.0, dt: float = 2e-5, t_ramp: float = 0.02, t_hold: float = 0.03):
+def _operating_state(
+    params, volts: float, ambient: float = 0.0, dt: float = 2e-5, t_ramp: float = 0.02, t_hold: float = 0.03
+):
     plant = get_plant(params)
     op = plant.operating_point(ambient, n=1)
     st = initial_state(plant, op)
@@ -337,20 +415,24 @@ def response_metrics(freqs, H, h_dc) -> dict:
     for i in interior:
         f_res = float(freqs[i])
         if 0 < i < len(freqs) - 1:  # parabola through the three points around the maximum, in log-log
-            x, y = np.log(freqs[i - 1:i + 2]), np.log(mag[i - 1:i + 2])
+            x, y = np.log(freqs[i - 1 : i + 2]), np.log(mag[i - 1 : i + 2])
             c = np.polyfit(x - x[1], y, 2)
             if c[0] < 0:
                 f_res = float(np.exp(x[1] - c[1] / (2 * c[0])))
         peaks.append({"hz": f_res, "db": float(20 * np.log10(mag[i]))})
     i0, i1 = int(interior[0]), int(interior[-1])
     level = 1 / np.sqrt(2)
-    return {"resonance_hz": peaks[0]["hz"], "peak_db": peaks[0]["db"], "resonances": peaks,
-            "minus3db_below_resonance_hz": _crossing(freqs, mag, level, 0, i0),
-            "min_gain_below_resonance_db": float(20 * np.log10(mag[: i0 + 1].min())),
-            "minus3db_above_resonance_hz": _crossing(freqs, mag, level, i1, len(freqs)),
-            "gain_100hz_db": float(20 * np.log10(np.interp(np.log(100.0), np.log(freqs), mag))),
-            "gain_1khz_db": float(20 * np.log10(np.interp(np.log(1000.0), np.log(freqs), mag))),
-            "dc_gain_um_per_v": float(abs(h_dc) * 1e6)}
+    return {
+        "resonance_hz": peaks[0]["hz"],
+        "peak_db": peaks[0]["db"],
+        "resonances": peaks,
+        "minus3db_below_resonance_hz": _crossing(freqs, mag, level, 0, i0),
+        "min_gain_below_resonance_db": float(20 * np.log10(mag[: i0 + 1].min())),
+        "minus3db_above_resonance_hz": _crossing(freqs, mag, level, i1, len(freqs)),
+        "gain_100hz_db": float(20 * np.log10(np.interp(np.log(100.0), np.log(freqs), mag))),
+        "gain_1khz_db": float(20 * np.log10(np.interp(np.log(1000.0), np.log(freqs), mag))),
+        "dc_gain_um_per_v": float(abs(h_dc) * 1e6),
+    }
 
 
 #: "DC" of the small-signal responses [Hz]: the linearisation has a zero eigenvalue (the oil's
@@ -361,8 +443,9 @@ DC_HZ = 1e-2
 PROBE_PIN_KG = 1e-3
 
 
-def bandwidth_study(freqs=None, sets=("calibrated", "paper"), masses=(0.0, PROBE_PIN_KG),
-                    operating_v=(0.0, 500.0)) -> list[dict]:
+def bandwidth_study(
+    freqs=None, sets=("calibrated", "paper"), masses=(0.0, PROBE_PIN_KG), operating_v=(0.0, 500.0)
+) -> list[dict]:
     """Small-signal response voltage -> diaphragm of each set, probe mass and operating point.
 
     The stack is taken linear for the linearisation (the HEM only changes the DC gain).
@@ -374,9 +457,15 @@ def bandwidth_study(freqs=None, sets=("calibrated", "paper"), masses=(0.0, PROBE
             p = load_params(name).replace(stack={"model": "linear"}, diaphragm={"added_mass_kg": float(m)})
             for v0 in operating_v:
                 H = frequency_response(p, v0, np.r_[DC_HZ, freqs])
-                rows.append({"set": name, "added_mass_g": m * 1e3, "operating_V": v0,
-                             "stack_pole_hz": p.stack.stiffness_n_per_m / (2 * np.pi * p.stack.damping_n_s_per_m),
-                             **response_metrics(freqs, H[1:], H[0])})
+                rows.append(
+                    {
+                        "set": name,
+                        "added_mass_g": m * 1e3,
+                        "operating_V": v0,
+                        "stack_pole_hz": p.stack.stiffness_n_per_m / (2 * np.pi * p.stack.damping_n_s_per_m),
+                        **response_metrics(freqs, H[1:], H[0]),
+                    }
+                )
     return rows
 
 
@@ -398,11 +487,14 @@ def _lumped_parts(params) -> dict:
     x2r, p_rest = float(op.x2_rest_m[0]), float(op.rest_pa[0])
     beta = float(fl.bulk_modulus(np.array(p_rest), f))
     A = float(dia.area(x2r, d))
-    return {"C1_m3_per_pa": f.chamber1_volume_m3 / beta,
-            "C2_m3_per_pa": (f.chamber2_volume_m3 + float(dia.volume(x2r, d))) / beta,
-            "diaphragm_compliance_m3_per_pa": A / float(dia.dpressure(x2r, d)),
-            "R_v_pa_s_per_m3": f.density_kg_per_m3 * plant.r_f, "effective_area_m2": A,
-            "orifice_area_m2": fl.orifice_area(f)}
+    return {
+        "C1_m3_per_pa": f.chamber1_volume_m3 / beta,
+        "C2_m3_per_pa": (f.chamber2_volume_m3 + float(dia.volume(x2r, d))) / beta,
+        "diaphragm_compliance_m3_per_pa": A / float(dia.dpressure(x2r, d)),
+        "R_v_pa_s_per_m3": f.density_kg_per_m3 * plant.r_f,
+        "effective_area_m2": A,
+        "orifice_area_m2": fl.orifice_area(f),
+    }
 
 
 def lumped_response(params, freqs, orifice_length_m: float = 0.0, probe_mass_kg: float = 0.0):
@@ -451,8 +543,15 @@ def nozzle_inertance_estimate(params, lengths_m=ORIFICE_LENGTHS_M, masses=(0.0, 
     for m in masses:
         for L in (0.0, *lengths_m):
             H, h_dc, I_n, M_d = lumped_response(params, freqs, L, m)
-            out["rows"].append({"added_mass_g": m * 1e3, "orifice_length_mm": L * 1e3, "inertance_kg_per_m4": float(I_n),
-                                "diaphragm_inertance_kg_per_m4": float(M_d), **response_metrics(freqs, H, h_dc)})
+            out["rows"].append(
+                {
+                    "added_mass_g": m * 1e3,
+                    "orifice_length_mm": L * 1e3,
+                    "inertance_kg_per_m4": float(I_n),
+                    "diaphragm_inertance_kg_per_m4": float(M_d),
+                    **response_metrics(freqs, H, h_dc),
+                }
+            )
     return out
 
 
@@ -460,8 +559,14 @@ def nozzle_inertance_estimate(params, lengths_m=ORIFICE_LENGTHS_M, masses=(0.0, 
 SINE_CHECK_V = 10.0
 
 
-def nozzle_inertance_study(params, lengths_m=ORIFICE_LENGTHS_M, masses=(0.0, PROBE_PIN_KG), freqs=None,
-                           check_lengths_m=None, check_ratios=(0.9, 1.0, 1.1)) -> dict:
+def nozzle_inertance_study(
+    params,
+    lengths_m=ORIFICE_LENGTHS_M,
+    masses=(0.0, PROBE_PIN_KG),
+    freqs=None,
+    check_lengths_m=None,
+    check_ratios=(0.9, 1.0, 1.1),
+) -> dict:
     """Small-signal response at rest of the plant with the nozzle oil's inertia, against the lumped estimate.
 
     For each probe mass and effective orifice length ``L`` (0: the paper's algebraic nozzle):
@@ -485,18 +590,31 @@ def nozzle_inertance_study(params, lengths_m=ORIFICE_LENGTHS_M, masses=(0.0, PRO
         for L in (0.0, *lengths_m):
             p = pm if L == 0.0 else with_nozzle_inertance(pm, L)
             H = frequency_response(p, 0.0, np.r_[DC_HZ, freqs])
-            plant_m = _refine_peaks(response_metrics(freqs, H[1:], H[0]), lambda f, p=p: frequency_response(p, 0.0, f), H[0])
+            plant_m = _refine_peaks(
+                response_metrics(freqs, H[1:], H[0]), lambda f, p=p: frequency_response(p, 0.0, f), H[0]
+            )
             He, h_dc, I_n, M_d = lumped_response(pm, freqs, L, m)
-            est = _refine_peaks(response_metrics(freqs, He, h_dc), lambda f, pm=pm, L=L, m=m: lumped_response(pm, f, L, m)[0], h_dc)
-            row = {"added_mass_g": m * 1e3, "orifice_length_mm": L * 1e3, "inertance_kg_per_m4": float(I_n),
-                   "diaphragm_inertance_kg_per_m4": float(M_d), "plant": plant_m, "modes": _modes(p), "estimate": est,
-                   "first_resonance_plant_over_estimate": plant_m["resonance_hz"] / est["resonance_hz"]}
+            est = _refine_peaks(
+                response_metrics(freqs, He, h_dc), lambda f, pm=pm, L=L, m=m: lumped_response(pm, f, L, m)[0], h_dc
+            )
+            row = {
+                "added_mass_g": m * 1e3,
+                "orifice_length_mm": L * 1e3,
+                "inertance_kg_per_m4": float(I_n),
+                "diaphragm_inertance_kg_per_m4": float(M_d),
+                "plant": plant_m,
+                "modes": _modes(p),
+                "estimate": est,
+                "first_resonance_plant_over_estimate": plant_m["resonance_hz"] / est["resonance_hz"],
+            }
             if m == 0.0 and L > 0.0 and (check_lengths_m is None or L in check_lengths_m):
                 fc = np.array([r * plant_m["resonance_hz"] for r in check_ratios])
                 lin_gain = np.abs(frequency_response(p, 0.0, fc))
                 sim_gain = _sim_gains_at_rest(p, SINE_CHECK_V, fc)
-                row["sine_check"] = [{"hz": float(f), "simulated_um_per_v": float(g) * 1e6, "linearised_um_per_v": float(h) * 1e6}
-                                     for f, g, h in zip(fc, sim_gain, lin_gain)]
+                row["sine_check"] = [
+                    {"hz": float(f), "simulated_um_per_v": float(g) * 1e6, "linearised_um_per_v": float(h) * 1e6}
+                    for f, g, h in zip(fc, sim_gain, lin_gain)
+                ]
             out["rows"].append(row)
     return out
 
@@ -564,7 +682,7 @@ def _sim_gain(params, v0: float, amp: float, f: float) -> float:
         v = v0 + amp * np.sin(2 * np.pi * f * (k + 1) * dt)
         st = advance(plant, op, st, np.array([v]), dt, 2)
         xs[k] = st.x[0, X2]
-    last = xs[-n_per * 2:]
+    last = xs[-n_per * 2 :]
     return float((last.max() - last.min()) / (2 * amp))
 
 
@@ -578,34 +696,59 @@ def _fig_frequency(results: Path, out: dict, quick: bool) -> None:
     for v0 in (0.0, 500.0):
         H = frequency_response(lin, v0, freqs)
         pk = freqs[np.argmax(np.abs(H))]
-        out["frequency_response"][f"{v0:.0f}V"] = {"bandwidth_hz": _bandwidth(freqs, H), "dc_gain_um_per_v": float(np.abs(H[0]) * 1e6),
-                                                   "peak_frequency_hz": float(pk)}
+        out["frequency_response"][f"{v0:.0f}V"] = {
+            "bandwidth_hz": _bandwidth(freqs, H),
+            "dc_gain_um_per_v": float(np.abs(H[0]) * 1e6),
+            "peak_frequency_hz": float(pk),
+        }
     rows = bandwidth_study(freqs)
     out["bandwidth"] = rows
-    styles = {("calibrated", 0.0): ("tab:red", "-"), ("calibrated", 1.0): ("tab:red", ":"),
-              ("paper", 0.0): ("tab:blue", "-"), ("paper", 1.0): ("tab:blue", ":")}
+    styles = {
+        ("calibrated", 0.0): ("tab:red", "-"),
+        ("calibrated", 1.0): ("tab:red", ":"),
+        ("paper", 0.0): ("tab:blue", "-"),
+        ("paper", 1.0): ("tab:blue", ":"),
+    }
     for name in ("calibrated", "paper"):
         for m in (0.0, PROBE_PIN_KG):
             p = load_params(name).replace(stack={"model": "linear"}, diaphragm={"added_mass_kg": m})
             H = frequency_response(p, 0.0, np.r_[DC_HZ, freqs])
             col, ls = styles[(name, m * 1e3)]
             r = next(r for r in rows if r["set"] == name and r["added_mass_g"] == m * 1e3 and r["operating_V"] == 0.0)
-            ax[0].loglog(freqs, np.abs(H[1:]) / abs(H[0]), ls, color=col,
-                         label=f"{name}, probe {m * 1e3:.0f} g: resonance {r['resonance_hz']:.0f} Hz, {r['peak_db']:+.1f} dB")
+            ax[0].loglog(
+                freqs,
+                np.abs(H[1:]) / abs(H[0]),
+                ls,
+                color=col,
+                label=f"{name}, probe {m * 1e3:.0f} g: resonance {r['resonance_hz']:.0f} Hz, {r['peak_db']:+.1f} dB",
+            )
             ax[1].semilogx(freqs, np.degrees(np.unwrap(np.angle(H[1:]))), ls, color=col)
     # the plant with the nozzle oil's inertia (nozzle_inertance = "slug"), calibrated set, no pin
-    study = {name: nozzle_inertance_study(load_params(name), freqs=freqs,
-                                          check_lengths_m=(() if name == "paper" else ((4e-3,) if quick else None)),
-                                          check_ratios=(1.0,) if quick else (0.9, 1.0, 1.1))
-             for name in ("calibrated", "paper")}
+    study = {
+        name: nozzle_inertance_study(
+            load_params(name),
+            freqs=freqs,
+            check_lengths_m=(() if name == "paper" else ((4e-3,) if quick else None)),
+            check_ratios=(1.0,) if quick else (0.9, 1.0, 1.1),
+        )
+        for name in ("calibrated", "paper")
+    }
     out["nozzle_inertance"] = study
     for L, col in zip(ORIFICE_LENGTHS_M, ("tab:olive", "tab:purple", "tab:brown")):
         p = with_nozzle_inertance(lin, L)
         H = frequency_response(p, 0.0, np.r_[DC_HZ, freqs])
-        r = next(r for r in study["calibrated"]["rows"] if r["added_mass_g"] == 0.0 and r["orifice_length_mm"] == L * 1e3)
-        ax[0].loglog(freqs, np.abs(H[1:]) / abs(H[0]), "-", color=col, lw=1,
-                     label=f"calibrated + nozzle oil (slug), {L * 1e3:.0f} mm: "
-                           f"{r['plant']['resonance_hz']:.0f} Hz, {r['plant']['peak_db']:+.1f} dB")
+        r = next(
+            r for r in study["calibrated"]["rows"] if r["added_mass_g"] == 0.0 and r["orifice_length_mm"] == L * 1e3
+        )
+        ax[0].loglog(
+            freqs,
+            np.abs(H[1:]) / abs(H[0]),
+            "-",
+            color=col,
+            lw=1,
+            label=f"calibrated + nozzle oil (slug), {L * 1e3:.0f} mm: "
+            f"{r['plant']['resonance_hz']:.0f} Hz, {r['plant']['peak_db']:+.1f} dB",
+        )
         ax[1].semilogx(freqs, np.degrees(np.unwrap(np.angle(H[1:]))), "-", color=col, lw=1)
         for c in r.get("sine_check", []):
             ax[0].plot([c["hz"]], [c["simulated_um_per_v"] * 1e-6 / abs(H[0])], "s", color=col, ms=3.5)
@@ -614,15 +757,22 @@ def _fig_frequency(results: Path, out: dict, quick: bool) -> None:
     ax[0].plot([], [], "ks", ms=3.5, label="simulated 10 V sines at rest, 7-state plant")
     ax[0].axhline(1 / np.sqrt(2), color="grey", ls="--", lw=0.8, label="-3 dB")
     ax[0].axvline(2000.0, color="k", ls="-.", lw=0.8, label="paper: bandwidth about 2 kHz")
-    ax[0].axvline(cal.stack.stiffness_n_per_m / (2 * np.pi * cal.stack.damping_n_s_per_m), color="grey", ls=":", lw=0.8,
-                  label="stack pole k_p / c_p")
+    ax[0].axvline(
+        cal.stack.stiffness_n_per_m / (2 * np.pi * cal.stack.damping_n_s_per_m),
+        color="grey",
+        ls=":",
+        lw=0.8,
+        label="stack pole k_p / c_p",
+    )
     ax[0].axvspan(100.0, 1000.0, color="tab:green", alpha=0.08, label="pulse band 100-1000 Hz")
     check = [50.0, 500.0, 2000.0] if quick else [20.0, 100.0, 300.0, 1000.0, 2000.0, 4000.0]
     sims = [_sim_gain(lin, 500.0, 10.0, f) for f in check]
     out["frequency_response"]["simulated_check_500V"] = {f"{f:.0f}Hz_um_per_v": g * 1e6 for f, g in zip(check, sims)}
     H5 = frequency_response(lin, 500.0, np.r_[DC_HZ, freqs])
     ax[0].loglog(freqs, np.abs(H5[1:]) / abs(H5[0]), "-", color="grey", lw=0.8, label="calibrated, linearised at 500 V")
-    ax[0].plot(check, np.array(sims) / abs(H5[0]), "ko", ms=4, label="simulated 10 V sine around 500 V (nonlinear model)")
+    ax[0].plot(
+        check, np.array(sims) / abs(H5[0]), "ko", ms=4, label="simulated 10 V sine around 500 V (nonlinear model)"
+    )
     ax[0].set_ylabel("|x2 / V| over DC [-]")
     ax[0].set_ylim(1e-9, 300)  # room for the legend under the curves
     ax[0].legend(fontsize=6.5, loc="lower left")
@@ -661,33 +811,63 @@ def reproduce(results: Path, quick: bool = False) -> dict:
 def _write_md(results: Path, out: dict) -> None:
     og, fr, am = out["ogden"], out["frequency_response"], out["ambient"]
     lines = [
-        "# Reproduction of the paper", "", f"Regenerate: `{out['command']}` (this run: {out['seconds']:.0f} s).", "",
-        "## Table 2", "", "See [table2_comparison.md](table2_comparison.md).", "",
-        "## Ogden membrane (Fig. 9)", "",
+        "# Reproduction of the paper",
+        "",
+        f"Regenerate: `{out['command']}` (this run: {out['seconds']:.0f} s).",
+        "",
+        "## Table 2",
+        "",
+        "See [table2_comparison.md](table2_comparison.md).",
+        "",
+        "## Ogden membrane (Fig. 9)",
+        "",
         f"- instability (pressure maximum) at lambda = {og['lambda_max']:.3f}, {og['p_max_pa'] / 1e3:.1f} kPa; "
         f"minimum at lambda = {og['lambda_min']:.3f}, {og['p_min_pa'] / 1e3:.1f} kPa; equal-pressure partner at "
         f"lambda = {og['lambda_partner']:.3f}",
         f"- simulated 0-1000 V ramp of the paper form: snaps from lambda = {og['sweep_lambda_before_snap']:.3f}; "
-        f"ends at lambda = {og['sweep_lambda_final']:.3f}", "",
-        "![ogden](fig_ogden.png)", "",
-        "## Stack (Fig. 6)", "",
-        "| cycle | peak [um] | largest loop gap [um] |", "|---|---|---|",
-        *[f"| 0-{k} | {v['peak_um']:.1f} | {v['max_gap_um']:.2f} |" for k, v in out["stack"].items()], "",
-        "![stack](fig_stack.png)", "",
-        "## Diaphragm vs voltage, 1 Hz (Figs. 5, 10)", "",
+        f"ends at lambda = {og['sweep_lambda_final']:.3f}",
+        "",
+        "![ogden](fig_ogden.png)",
+        "",
+        "## Stack (Fig. 6)",
+        "",
+        "| cycle | peak [um] | largest loop gap [um] |",
+        "|---|---|---|",
+        *[f"| 0-{k} | {v['peak_um']:.1f} | {v['max_gap_um']:.2f} |" for k, v in out["stack"].items()],
+        "",
+        "![stack](fig_stack.png)",
+        "",
+        "## Diaphragm vs voltage, 1 Hz (Figs. 5, 10)",
+        "",
         "| cycle | ferroelectric peak [um] | loop gap at V/2 [um] | linear-stack peak [um] | linear loop gap [um] |",
         "|---|---|---|---|---|",
-        *[f"| 0-{k} | {v['peak_um']:.0f} | {v['loop_gap_at_half_um']:.0f} | {v['linear_peak_um']:.0f} | "
-          f"{v['linear_loop_gap_at_half_um']:.0f} |" for k, v in out["diaphragm_1hz"].items()], "",
-        "![diaphragm](fig_diaphragm_vs_voltage.png)", "",
-        "## Ambient pressure (Fig. 11)", "",
-        "| P0 | peak at 600 V [um] | peak at 1000 V [um] | amplification at 1000 V |", "|---|---|---|---|",
-        *[f"| {k} | {v['peak_600V_um']:.0f} | {v['peak_1000V_um']:.0f} | {v['amplification_1000V']:.1f} |" for k, v in am.items()], "",
-        *_ambient_md(out["ambient_table"]), "",
-        "![ambient](fig_ambient.png)", "",
-        *_bandwidth_md(out), "",
-        "- simulated check at 500 V (um/V): " + ", ".join(f"{k}: {v:.2f}" for k, v in fr["simulated_check_500V"].items()),
-        "", "![frequency response](fig_frequency_response.png)",
+        *[
+            f"| 0-{k} | {v['peak_um']:.0f} | {v['loop_gap_at_half_um']:.0f} | {v['linear_peak_um']:.0f} | "
+            f"{v['linear_loop_gap_at_half_um']:.0f} |"
+            for k, v in out["diaphragm_1hz"].items()
+        ],
+        "",
+        "![diaphragm](fig_diaphragm_vs_voltage.png)",
+        "",
+        "## Ambient pressure (Fig. 11)",
+        "",
+        "| P0 | peak at 600 V [um] | peak at 1000 V [um] | amplification at 1000 V |",
+        "|---|---|---|---|",
+        *[
+            f"| {k} | {v['peak_600V_um']:.0f} | {v['peak_1000V_um']:.0f} | {v['amplification_1000V']:.1f} |"
+            for k, v in am.items()
+        ],
+        "",
+        *_ambient_md(out["ambient_table"]),
+        "",
+        "![ambient](fig_ambient.png)",
+        "",
+        *_bandwidth_md(out),
+        "",
+        "- simulated check at 500 V (um/V): "
+        + ", ".join(f"{k}: {v:.2f}" for k, v in fr["simulated_check_500V"].items()),
+        "",
+        "![frequency response](fig_frequency_response.png)",
     ]
     tmp = results / "reproduce.md.tmp"
     tmp.write_text("\n".join(lines) + "\n")
@@ -697,16 +877,21 @@ def _write_md(results: Path, out: dict) -> None:
 def _ambient_md(study: dict) -> list[str]:
     """The ambient table: peak and amplification at every voltage, P0 and free-air share."""
     volts = study["voltage_V"]
-    L = ["Dynamic 1 Hz runs, bias tracking the ambient. Peak [um] / amplification, and the change of the peak "
-         "against P0 = 0, at each free-air share `fluid.air_compliance_fraction` (the calibrated set ships "
-         f"{load_params('calibrated').fluid.air_compliance_fraction:g}); "
-         "free air in % of the oil volume at the reference 507 kPa absolute (406 kPa bias at P0 = 0):", "",
-         "| air share (free air) | P0 [kPa] | " + " | ".join(f"{v:.0f} V" for v in volts) + " |",
-         "|---|---|" + "---|" * len(volts)]
+    L = [
+        "Dynamic 1 Hz runs, bias tracking the ambient. Peak [um] / amplification, and the change of the peak "
+        "against P0 = 0, at each free-air share `fluid.air_compliance_fraction` (the calibrated set ships "
+        f"{load_params('calibrated').fluid.air_compliance_fraction:g}); "
+        "free air in % of the oil volume at the reference 507 kPa absolute (406 kPa bias at P0 = 0):",
+        "",
+        "| air share (free air) | P0 [kPa] | " + " | ".join(f"{v:.0f} V" for v in volts) + " |",
+        "|---|---|" + "---|" * len(volts),
+    ]
     for k, d in study["fractions"].items():
         for amb, r in d["ambient"].items():
-            cells = [f"{pk:.0f} / {a:.1f}" + ("" if amb == "0kPa" else f" ({c:+.1f} %)")
-                     for pk, a, c in zip(r["peak_um"], r["amplification"], r["peak_change_pct"])]
+            cells = [
+                f"{pk:.0f} / {a:.1f}" + ("" if amb == "0kPa" else f" ({c:+.1f} %)")
+                for pk, a, c in zip(r["peak_um"], r["amplification"], r["peak_change_pct"])
+            ]
             L.append(f"| {k} ({d['free_air_at_reference_pct']:.2f} %) | {amb[:-3]} | " + " | ".join(cells) + " |")
     L += ["", "Table 2 error at P0 = 0 of the calibrated set with only the air share changed (no refit):", ""]
     for k, d in study["fractions"].items():
@@ -719,46 +904,72 @@ def _bandwidth_md(out: dict) -> list[str]:
     def hz(v):
         return "-" if v is None else f"{v:.0f}"
 
-    L = ["## Small-signal frequency response and bandwidth", "",
-         "Linearised voltage -> diaphragm response (linear stack; the HEM only scales the DC gain), at rest and "
-         "at 500 V held, P0 = 0. The paper: \"a bandwidth of approximately 2 kHz\". -3 dB below: the first "
-         "frequency under the resonance where the gain is 3 dB below DC ('-' : it never is). The stack's own pole "
-         "k_p / (2 pi c_p) is at 1.59 kHz in every set.", "",
-         "| set | probe mass | at | resonance [Hz] | peak over DC [dB] | -3 dB below [Hz] | lowest gain below [dB] | "
-         "-3 dB above [Hz] | gain at 1 kHz [dB] |",
-         "|---|---|---|---|---|---|---|---|---|"]
+    L = [
+        "## Small-signal frequency response and bandwidth",
+        "",
+        "Linearised voltage -> diaphragm response (linear stack; the HEM only scales the DC gain), at rest and "
+        'at 500 V held, P0 = 0. The paper: "a bandwidth of approximately 2 kHz". -3 dB below: the first '
+        "frequency under the resonance where the gain is 3 dB below DC ('-' : it never is). The stack's own pole "
+        "k_p / (2 pi c_p) is at 1.59 kHz in every set.",
+        "",
+        "| set | probe mass | at | resonance [Hz] | peak over DC [dB] | -3 dB below [Hz] | lowest gain below [dB] | "
+        "-3 dB above [Hz] | gain at 1 kHz [dB] |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in out["bandwidth"]:
-        L.append(f"| {r['set']} | {r['added_mass_g']:.0f} g | {r['operating_V']:.0f} V | {r['resonance_hz']:.0f} | "
-                 f"{r['peak_db']:+.1f} | {hz(r['minus3db_below_resonance_hz'])} | {r['min_gain_below_resonance_db']:+.1f} | "
-                 f"{hz(r['minus3db_above_resonance_hz'])} | {r['gain_1khz_db']:+.1f} |")
-    L += ["", "Nozzle-oil inertance, `[fluid] nozzle_inertance = \"slug\"` (the oil slug in the 2.1 mm orifice as a 7th "
-          "state, the nozzle mass flow; `nozzle_inertance_study`): the plant linearised at rest (linear stack, P0 = 0) "
-          "at effective orifice lengths L of 2, 4 and 7 mm (the bore plus end corrections plus the converging nozzle; "
-          "the paper gives none; length 0: the paper's algebraic nozzle), inertance rho L / A_o, against the lumped "
-          "estimate (`nozzle_inertance_estimate`, the same inertance).", "",
-          "| set | probe mass | orifice length [mm] | inertance [kg/m^4] | resonances [Hz (dB over DC)] | "
-          "modes [Hz (damping ratio)] | -3 dB below the first [Hz] | lowest gain below it [dB] | "
-          "-3 dB above the last [Hz] | gain at 1 kHz [dB] | lumped estimate: first resonance [Hz] | plant / estimate |",
-          "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        L.append(
+            f"| {r['set']} | {r['added_mass_g']:.0f} g | {r['operating_V']:.0f} V | {r['resonance_hz']:.0f} | "
+            f"{r['peak_db']:+.1f} | {hz(r['minus3db_below_resonance_hz'])} | {r['min_gain_below_resonance_db']:+.1f} | "
+            f"{hz(r['minus3db_above_resonance_hz'])} | {r['gain_1khz_db']:+.1f} |"
+        )
+    L += [
+        "",
+        'Nozzle-oil inertance, `[fluid] nozzle_inertance = "slug"` (the oil slug in the 2.1 mm orifice as a 7th '
+        "state, the nozzle mass flow; `nozzle_inertance_study`): the plant linearised at rest (linear stack, P0 = 0) "
+        "at effective orifice lengths L of 2, 4 and 7 mm (the bore plus end corrections plus the converging nozzle; "
+        "the paper gives none; length 0: the paper's algebraic nozzle), inertance rho L / A_o, against the lumped "
+        "estimate (`nozzle_inertance_estimate`, the same inertance).",
+        "",
+        "| set | probe mass | orifice length [mm] | inertance [kg/m^4] | resonances [Hz (dB over DC)] | "
+        "modes [Hz (damping ratio)] | -3 dB below the first [Hz] | lowest gain below it [dB] | "
+        "-3 dB above the last [Hz] | gain at 1 kHz [dB] | lumped estimate: first resonance [Hz] | plant / estimate |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for name, st in out["nozzle_inertance"].items():
         for r in st["rows"]:
             pm = r["plant"]
             res = ", ".join(f"{p['hz']:.0f} ({p['db']:+.1f})" for p in pm["resonances"])
             modes = ", ".join(f"{q['hz']:.0f} ({q['damping_ratio']:.3g})" for q in r["modes"])
-            L.append(f"| {name} | {r['added_mass_g']:.0f} g | {r['orifice_length_mm']:.0f} | {r['inertance_kg_per_m4']:.3g} | "
-                     f"{res} | {modes} | {hz(pm['minus3db_below_resonance_hz'])} | {pm['min_gain_below_resonance_db']:+.1f} | "
-                     f"{hz(pm['minus3db_above_resonance_hz'])} | "
-                     f"{pm['gain_1khz_db']:+.1f} | {r['estimate']['resonance_hz']:.0f} | "
-                     f"{r['first_resonance_plant_over_estimate']:.3f} |")
+            L.append(
+                f"| {name} | {r['added_mass_g']:.0f} g | {r['orifice_length_mm']:.0f} | {r['inertance_kg_per_m4']:.3g} | "
+                f"{res} | {modes} | {hz(pm['minus3db_below_resonance_hz'])} | {pm['min_gain_below_resonance_db']:+.1f} | "
+                f"{hz(pm['minus3db_above_resonance_hz'])} | "
+                f"{pm['gain_1khz_db']:+.1f} | {r['estimate']['resonance_hz']:.0f} | "
+                f"{r['first_resonance_plant_over_estimate']:.3f} |"
+            )
     checks = [(name, r) for name, st in out["nozzle_inertance"].items() for r in st["rows"] if r.get("sine_check")]
     if checks:
-        L += ["", "Simulated check of the linearisation (the nonlinear 7-state plant, 10 V sines from rest, "
-              "200+ samples per period; simulated / linearised gain [um/V]):", ""]
+        L += [
+            "",
+            "Simulated check of the linearisation (the nonlinear 7-state plant, 10 V sines from rest, "
+            "200+ samples per period; simulated / linearised gain [um/V]):",
+            "",
+        ]
         for name, r in checks:
-            L.append(f"- {name}, {r['orifice_length_mm']:.0f} mm: " + ", ".join(
-                f"{c['hz']:.0f} Hz {c['simulated_um_per_v']:.3f} / {c['linearised_um_per_v']:.3f}" for c in r["sine_check"]))
-    L += ["", "Diaphragm inertance m_r / A_eff^2 at rest, for comparison: " + ", ".join(
-        f"{name} {st['rows'][0]['diaphragm_inertance_kg_per_m4']:.3g} kg/m^4 (with the 1 g pin "
-        f"{next(r for r in st['rows'] if r['added_mass_g'] > 0)['diaphragm_inertance_kg_per_m4']:.3g})"
-        for name, st in out["nozzle_inertance"].items())]
+            L.append(
+                f"- {name}, {r['orifice_length_mm']:.0f} mm: "
+                + ", ".join(
+                    f"{c['hz']:.0f} Hz {c['simulated_um_per_v']:.3f} / {c['linearised_um_per_v']:.3f}"
+                    for c in r["sine_check"]
+                )
+            )
+    L += [
+        "",
+        "Diaphragm inertance m_r / A_eff^2 at rest, for comparison: "
+        + ", ".join(
+            f"{name} {st['rows'][0]['diaphragm_inertance_kg_per_m4']:.3g} kg/m^4 (with the 1 g pin "
+            f"{next(r for r in st['rows'] if r['added_mass_g'] > 0)['diaphragm_inertance_kg_per_m4']:.3g})"
+            for name, st in out["nozzle_inertance"].items()
+        ),
+    ]
     return L

@@ -23,8 +23,13 @@ __all__ = ["SEED", "sensitivity", "to_markdown"]
 SEED = 500_000  # first episode seed of the study
 
 
-def sensitivity(controller: str = "inverse_ff_dob", episodes: int = 16, preset_name: str = "robust",
-                seed: int = SEED, max_episode_steps: int | None = None) -> dict:
+def sensitivity(
+    controller: str = "inverse_ff_dob",
+    episodes: int = 16,
+    preset_name: str = "robust",
+    seed: int = SEED,
+    max_episode_steps: int | None = None,
+) -> dict:
     """Settled RMSE of ``controller`` at each end of each parameter of ``preset_name``, alone.
 
     Returns ``{"controller", "episodes", "seed", "nominal", "preset", "rows": [{"parameter",
@@ -56,24 +61,46 @@ def sensitivity(controller: str = "inverse_ff_dob", episodes: int = 16, preset_n
     rows = []
     for name, (_kind, lo, hi) in specs.items():
         for value in (lo, hi):
-            rows.append({"parameter": name, "value": float(value), "unit": VARIED[name].unit,
-                         "settled_rmse": run({name: float(value)})})
-    return {"controller": controller, "episodes": int(episodes), "seed": int(seed), "preset_name": preset_name,
-            "specs": {k: list(v) for k, v in specs.items()}, "nominal": run(None), "preset": run(preset_name),
-            "rows": rows, "wall_s": time.perf_counter() - t0}
+            rows.append(
+                {
+                    "parameter": name,
+                    "value": float(value),
+                    "unit": VARIED[name].unit,
+                    "settled_rmse": run({name: float(value)}),
+                }
+            )
+    return {
+        "controller": controller,
+        "episodes": int(episodes),
+        "seed": int(seed),
+        "preset_name": preset_name,
+        "specs": {k: list(v) for k, v in specs.items()},
+        "nominal": run(None),
+        "preset": run(preset_name),
+        "rows": rows,
+        "wall_s": time.perf_counter() - t0,
+    }
 
 
 def to_markdown(out: dict, command: str) -> str:
-    L = [f"# Sensitivity of `{out['controller']}` to the `randomize=\"{out['preset_name']}\"` parameters", "",
-         f"Regenerate: `{command}`.", "",
-         f"Each parameter alone at either end of its preset range, the others nominal; {out['episodes']} "
-         f"episodes (seeds {out['seed']}+), settled RMSE (after the first 2 ms). Nominal plant: "
-         f"**{out['nominal']:.4f}**; the full preset (all parameters drawn per episode): **{out['preset']:.4f}**.", "",
-         "| parameter | preset range | value | settled RMSE | x nominal |", "|---|---|---|---|---|"]
+    L = [
+        f'# Sensitivity of `{out["controller"]}` to the `randomize="{out["preset_name"]}"` parameters',
+        "",
+        f"Regenerate: `{command}`.",
+        "",
+        f"Each parameter alone at either end of its preset range, the others nominal; {out['episodes']} "
+        f"episodes (seeds {out['seed']}+), settled RMSE (after the first 2 ms). Nominal plant: "
+        f"**{out['nominal']:.4f}**; the full preset (all parameters drawn per episode): **{out['preset']:.4f}**.",
+        "",
+        "| parameter | preset range | value | settled RMSE | x nominal |",
+        "|---|---|---|---|---|",
+    ]
     for r in out["rows"]:
         kind, lo, hi = out["specs"][r["parameter"]]
         unit = "" if r["unit"] in ("", "-") else f" {r['unit']}"
-        L.append(f"| `{r['parameter']}` | {kind} {lo:.4g}-{hi:.4g}{unit} | {r['value']:.4g} | "
-                 f"{r['settled_rmse']:.4f} | {r['settled_rmse'] / out['nominal']:.2f} |")
+        L.append(
+            f"| `{r['parameter']}` | {kind} {lo:.4g}-{hi:.4g}{unit} | {r['value']:.4g} | "
+            f"{r['settled_rmse']:.4f} | {r['settled_rmse'] / out['nominal']:.2f} |"
+        )
     L += ["", f"Wall time {out['wall_s']:.0f} s."]
     return "\n".join(L) + "\n"

@@ -18,10 +18,9 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from piezohyd_gym.envs.compiled.layout import EF, EI, INV_AS, INV_DS, INV_PS, Flag, Op, Out
 from piezohyd_gym.physics.compiled.batch import MIN_BATCH, advance_rows
 from piezohyd_gym.physics.model import P1, P2, X1, X2
-from piezohyd_gym.envs.compiled.layout import EF, EI, INV_AS, INV_DS, INV_PS, Flag, Op, Out
-
 
 
 @njit(cache=True, inline="always")
@@ -39,8 +38,39 @@ def _nanmax(a, b):  # np.maximum: NaN if either is NaN
 
 
 @njit(cache=True)
-def env_chunk(lo, hi, batch, c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, op4, targets,
-              x, h, f, volt, steps, vhist, xo, ho, fo, vo, so, vho, action, obs, rv, fl):
+def env_chunk(
+    lo,
+    hi,
+    batch,
+    c,
+    rows,
+    og,
+    ecf,
+    wt,
+    scale,
+    ratio,
+    e,
+    ie,
+    bounds,
+    op4,
+    targets,
+    x,
+    h,
+    f,
+    volt,
+    steps,
+    vhist,
+    xo,
+    ho,
+    fo,
+    vo,
+    so,
+    vho,
+    action,
+    obs,
+    rv,
+    fl,
+):
     """functional.step for rows lo..hi-1: the state (x, h, f, volt, steps, vhist) -> the
     next state (xo, ho, fo, vo, so, vho); op4 (len(Op), N): ambient, rest pressure, x2 at rest
     and the seat gap; c, rows: the plant's constants and the per-row ones (pack.kernel_constants:
@@ -85,12 +115,60 @@ def env_chunk(lo, hi, batch, c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, 
         vo[i] = v
     # 2. core.advance: the numba core's own driver; a row whose solve is singular gets a
     #    NaN state (its force and hysterons updated), as core.advance's row-by-row retry
-    bad = advance_rows(batch, lo, hi, c, rows, og, ecf, wt, scale, ratio, kin, ferro, method,
-                       x, h, f, vo, amb, rest, dt, substeps, xo, ho, fo)
+    bad = advance_rows(
+        batch,
+        lo,
+        hi,
+        c,
+        rows,
+        og,
+        ecf,
+        wt,
+        scale,
+        ratio,
+        kin,
+        ferro,
+        method,
+        x,
+        h,
+        f,
+        vo,
+        amb,
+        rest,
+        dt,
+        substeps,
+        xo,
+        ho,
+        fo,
+    )
     if bad:
         for i in range(lo, hi):
-            if advance_rows(batch, i, i + 1, c, rows, og, ecf, wt, scale, ratio, kin, ferro, method,
-                            x, h, f, vo, amb, rest, dt, substeps, xo, ho, fo):
+            if advance_rows(
+                batch,
+                i,
+                i + 1,
+                c,
+                rows,
+                og,
+                ecf,
+                wt,
+                scale,
+                ratio,
+                kin,
+                ferro,
+                method,
+                x,
+                h,
+                f,
+                vo,
+                amb,
+                rest,
+                dt,
+                substeps,
+                xo,
+                ho,
+                fo,
+            ):
                 for j in range(6):
                     xo[i, j] = math.nan
     err = 0
@@ -176,24 +254,141 @@ def env_chunk(lo, hi, batch, c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, 
 
 
 @njit(cache=True)
-def env_serial(c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, op4, targets,
-               x, h, f, volt, steps, vhist, xo, ho, fo, vo, so, vho, action, obs, rv, fl):
+def env_serial(
+    c,
+    rows,
+    og,
+    ecf,
+    wt,
+    scale,
+    ratio,
+    e,
+    ie,
+    bounds,
+    op4,
+    targets,
+    x,
+    h,
+    f,
+    volt,
+    steps,
+    vhist,
+    xo,
+    ho,
+    fo,
+    vo,
+    so,
+    vho,
+    action,
+    obs,
+    rv,
+    fl,
+):
     """:func:`env_chunk` over all rows (arguments as there, without lo, hi)."""
-    return env_chunk(0, x.shape[0], x.shape[0] >= MIN_BATCH, c, rows, og, ecf, wt, scale, ratio, e, ie,
-                     bounds, op4, targets,
-                     x, h, f, volt, steps, vhist, xo, ho, fo, vo, so, vho, action, obs, rv, fl)
+    return env_chunk(
+        0,
+        x.shape[0],
+        x.shape[0] >= MIN_BATCH,
+        c,
+        rows,
+        og,
+        ecf,
+        wt,
+        scale,
+        ratio,
+        e,
+        ie,
+        bounds,
+        op4,
+        targets,
+        x,
+        h,
+        f,
+        volt,
+        steps,
+        vhist,
+        xo,
+        ho,
+        fo,
+        vo,
+        so,
+        vho,
+        action,
+        obs,
+        rv,
+        fl,
+    )
 
 
 @njit(cache=True, parallel=True)
-def env_parallel(nchunks, c, rows, og, ecf, wt, scale, ratio, e, ie, bounds, op4, targets,
-                 x, h, f, volt, steps, vhist, xo, ho, fo, vo, so, vho, action, obs, rv, fl):
+def env_parallel(
+    nchunks,
+    c,
+    rows,
+    og,
+    ecf,
+    wt,
+    scale,
+    ratio,
+    e,
+    ie,
+    bounds,
+    op4,
+    targets,
+    x,
+    h,
+    f,
+    volt,
+    steps,
+    vhist,
+    xo,
+    ho,
+    fo,
+    vo,
+    so,
+    vho,
+    action,
+    obs,
+    rv,
+    fl,
+):
     """:func:`env_chunk` over ``nchunks`` contiguous chunks of rows on numba's threads."""
     n = x.shape[0]
     err = np.zeros(nchunks, np.int64)
     for j in prange(nchunks):
         lo = (n * j) // nchunks
         hi = (n * (j + 1)) // nchunks
-        err[j] = env_chunk(lo, hi, n >= MIN_BATCH, c, rows, og, ecf, wt, scale, ratio, e, ie,
-                           bounds, op4, targets,
-                           x, h, f, volt, steps, vhist, xo, ho, fo, vo, so, vho, action, obs, rv, fl)
+        err[j] = env_chunk(
+            lo,
+            hi,
+            n >= MIN_BATCH,
+            c,
+            rows,
+            og,
+            ecf,
+            wt,
+            scale,
+            ratio,
+            e,
+            ie,
+            bounds,
+            op4,
+            targets,
+            x,
+            h,
+            f,
+            volt,
+            steps,
+            vhist,
+            xo,
+            ho,
+            fo,
+            vo,
+            so,
+            vho,
+            action,
+            obs,
+            rv,
+            fl,
+        )
     return err.max()

@@ -57,7 +57,9 @@ BOOL_KEYS = tuple(m.name.lower() for m in Flag)
 #: the violations' rows of Flag: Flag.OVER_STRETCH .. Flag.NON_FINITE
 LIMITS = slice(Flag.OVER_STRETCH, Flag.NON_FINITE + 1)
 if BOOL_KEYS[LIMITS] != VIOLATIONS:  # pragma: no cover
-    raise ImportError(f"envs.compiled.layout.Flag has the limits {BOOL_KEYS[LIMITS]}, config.VIOLATIONS is {VIOLATIONS}")
+    raise ImportError(
+        f"envs.compiled.layout.Flag has the limits {BOOL_KEYS[LIMITS]}, config.VIOLATIONS is {VIOLATIONS}"
+    )
 
 
 @_contiguous

@@ -38,14 +38,14 @@ from typing import Any
 
 import numpy as np
 
-from piezohyd_gym.physics import core as _core
-from piezohyd_gym.physics.bounds import STATE_BOUNDS
-from piezohyd_gym.physics.compiled.layout import METHOD_CODES
-from piezohyd_gym.physics.core import CoreState
 from piezohyd_gym.envs import functional as F
 from piezohyd_gym.envs.compiled import layout
 from piezohyd_gym.envs.compiled.layout import BOOL_KEYS, EF, EI, FLOAT_KEYS, LIMITS, N_E, N_I, Flag, Op, Out
 from piezohyd_gym.envs.config import INFO_KEYS, VIOLATIONS
+from piezohyd_gym.physics import core as _core
+from piezohyd_gym.physics.bounds import STATE_BOUNDS
+from piezohyd_gym.physics.compiled.layout import METHOD_CODES
+from piezohyd_gym.physics.core import CoreState
 
 __all__ = ["FunctionalStepper", "FusedStepper", "make_stepper", "fused_supported", "scalar_info"]
 
@@ -55,9 +55,12 @@ FUSED = os.environ.get("PIEZOHYD_FUSED", "1").strip() != "0"
 
 # the layout's rows as plain ints for the per-step Python code (an IntEnum member is an
 # attribute lookup per use: ~1.5 us per scalar step with a dozen of them, +10 %)
-_TE, _VOLT, _OPEN, _TGT, _DISP, _REWARD = map(int, (Out.TRACKING_ERROR, Out.VOLTAGE, Out.OPENING, Out.TARGET,
-                                                  Out.DISPLACEMENT, Out.REWARD))
-_ACLIP, _VCLIP, _SLEW, _OCLIP = map(int, (Flag.ACTION_CLIPPED, Flag.VOLTAGE_CLIPPED, Flag.SLEW_LIMITED, Flag.OBS_CLIPPED))
+_TE, _VOLT, _OPEN, _TGT, _DISP, _REWARD = map(
+    int, (Out.TRACKING_ERROR, Out.VOLTAGE, Out.OPENING, Out.TARGET, Out.DISPLACEMENT, Out.REWARD)
+)
+_ACLIP, _VCLIP, _SLEW, _OCLIP = map(
+    int, (Flag.ACTION_CLIPPED, Flag.VOLTAGE_CLIPPED, Flag.SLEW_LIMITED, Flag.OBS_CLIPPED)
+)
 _TERM, _TRUNC, _AMB = int(Flag.TERMINATED), int(Flag.TRUNCATED), int(Op.AMBIENT)
 _N_CLIP = int(Flag.OBS_CLIPPED) + 1  # the clipping flags: rows 0 .. _N_CLIP - 1
 _N_ACTION_FLAGS = int(Flag.SLEW_LIMITED) + 1  # the action's: action, voltage and slew clipping
@@ -221,8 +224,14 @@ class FusedStepper:
         T = cfg.n_target_samples
 
         def rows():  # one set of the state buffers: x, hysterons, force, voltage, steps, vhist
-            return (np.zeros((n, 6)), np.zeros((n, m)), np.zeros(n), np.zeros(n),
-                    np.zeros(n, np.int64), np.zeros((n, cfg.n_past_voltages)))
+            return (
+                np.zeros((n, 6)),
+                np.zeros((n, m)),
+                np.zeros(n),
+                np.zeros(n),
+                np.zeros(n, np.int64),
+                np.zeros((n, cfg.n_past_voltages)),
+            )
 
         self._cur, self._nxt = rows(), rows()  # a step reads _cur, writes _nxt, then swaps
         self._op4 = np.zeros((len(Op), n))  # ambient, rest pressure, x2 at rest, seat gap (per episode)
@@ -271,12 +280,18 @@ class FusedStepper:
         """The episode state as an :class:`~.functional.EnvState` (new arrays; ``None`` before a load)."""
         if self._state is None and self.ready:
             x, h, f, v, st, vh = self._cur
-            core = CoreState(x=x.copy(), hysterons=h.copy() if self._m else None,
-                             voltage_v=v.copy(), force_n=f.copy())
+            core = CoreState(x=x.copy(), hysterons=h.copy() if self._m else None, voltage_v=v.copy(), force_n=f.copy())
             fl = self._flags
             self._state = F._make_state(
-                self.params, core, self._op, self._targets.copy(), st.copy(), vh.copy(),
-                fl[Flag.ACTION_CLIPPED].copy(), fl[Flag.VOLTAGE_CLIPPED].copy(), fl[Flag.SLEW_LIMITED].copy(),
+                self.params,
+                core,
+                self._op,
+                self._targets.copy(),
+                st.copy(),
+                vh.copy(),
+                fl[Flag.ACTION_CLIPPED].copy(),
+                fl[Flag.VOLTAGE_CLIPPED].copy(),
+                fl[Flag.SLEW_LIMITED].copy(),
             )
         return self._state
 

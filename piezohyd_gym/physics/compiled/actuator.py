@@ -21,8 +21,19 @@ import numpy as np
 from numba import njit
 
 from piezohyd_gym.physics.compiled.layout import (
-    KIN_FREE_SPHERE, M_CRANK_NICOLSON, M_ROS2, M_TRBDF2, N_ROW, NO_BAND, R_CLIPPED, R_FREE, R_FULL, R_RAMP, ROW_CONSTS,
-    STACK_FERRO, C,
+    KIN_FREE_SPHERE,
+    M_CRANK_NICOLSON,
+    M_ROS2,
+    M_TRBDF2,
+    N_ROW,
+    NO_BAND,
+    R_CLIPPED,
+    R_FREE,
+    R_FULL,
+    R_RAMP,
+    ROW_CONSTS,
+    STACK_FERRO,
+    C,
 )
 from piezohyd_gym.physics.diaphragm import MIN_STRETCH
 from piezohyd_gym.physics.integrators import GAMMA as _GAMMA_PY
@@ -451,8 +462,7 @@ def _refine(c, og, kin, scale, ratio, method, xa, xb, fa, fb, hs, a_n, r_n, w6, 
     for j in range(nr):
         faj = fa + (fb - fa) * (j / nr)
         fbj = fa + (fb - fa) * ((j + 1) / nr)
-        if not _step(c, og, kin, scale, ratio, method, xa, faj, fbj, hs / nr, a_n, r_n,
-                     xb, w6, J, W, piv):
+        if not _step(c, og, kin, scale, ratio, method, xa, faj, fbj, hs / nr, a_n, r_n, xb, w6, J, W, piv):
             bad += 1
         for i in range(6):
             xa[i] = xb[i]
@@ -488,9 +498,31 @@ def _near_substep(c, og, kin, scale, ratio, method, xa, xb, fa, fb, hs, a_n, r_n
 
 
 @njit(cache=True)
-def _advance_range(lo, hi, c0, rows, og, ec, wt, scale, ratio, kin, ferro, method,
-                   x_in, h_in, f_in, volt, amb, rest, dt, substeps,
-                   x_out, h_out, f_out):
+def _advance_range(
+    lo,
+    hi,
+    c0,
+    rows,
+    og,
+    ec,
+    wt,
+    scale,
+    ratio,
+    kin,
+    ferro,
+    method,
+    x_in,
+    h_in,
+    f_in,
+    volt,
+    amb,
+    rest,
+    dt,
+    substeps,
+    x_out,
+    h_out,
+    f_out,
+):
     """core.advance for actuators lo..hi-1.  Returns the number of singular solves.
 
     ``c0`` the plant's constants, ``rows`` (N, N_ROW) the per-actuator ones (ROW_CONSTS):
@@ -525,8 +557,7 @@ def _advance_range(lo, hi, c0, rows, og, ec, wt, scale, ratio, kin, ferro, metho
             if c[C.SEAT] != 0.0 and _near_seat(c[C.GAP], c[C.XR], c[C.SBAND], hs, xa[4], xa[5]):
                 bad += _near_substep(c, og, kin, scale, ratio, method, xa, xb, fa, fb, hs, a_n, r_n, w6, J, W, piv)
                 continue
-            if not _step(c, og, kin, scale, ratio, method, xa, fa, fb, hs, a_n, r_n,
-                         xb, w6, J, W, piv):
+            if not _step(c, og, kin, scale, ratio, method, xa, fa, fb, hs, a_n, r_n, xb, w6, J, W, piv):
                 bad += 1
             for i in range(6):
                 xa[i] = xb[i]

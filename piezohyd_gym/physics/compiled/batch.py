@@ -44,14 +44,39 @@ import math
 import numpy as np
 from numba import njit
 
-from piezohyd_gym.physics.compiled.vmath import atan_core, exp_core, log_core
 from piezohyd_gym.physics.compiled.actuator import (
-    TRA, TRB, TRD, TRE, TRG, _advance_range, _cavity_u, _diaphragm, _membrane, _near_substep, _ogden_share,
-    _refine, _stack_force, _step, _stretch,
+    TRA,
+    TRB,
+    TRD,
+    TRE,
+    TRG,
+    _advance_range,
+    _cavity_u,
+    _diaphragm,
+    _membrane,
+    _near_substep,
+    _ogden_share,
+    _refine,
+    _stack_force,
+    _step,
+    _stretch,
 )
 from piezohyd_gym.physics.compiled.layout import (
-    KIN_FREE_SPHERE, M_TRBDF2, N_LANE, N_ROW, NO_BAND, R_CLIPPED, R_FREE, R_FULL, R_RAMP, ROW_CONSTS, C, Lane, Row,
+    KIN_FREE_SPHERE,
+    M_TRBDF2,
+    N_LANE,
+    N_ROW,
+    NO_BAND,
+    R_CLIPPED,
+    R_FREE,
+    R_FULL,
+    R_RAMP,
+    ROW_CONSTS,
+    C,
+    Lane,
+    Row,
 )
+from piezohyd_gym.physics.compiled.vmath import atan_core, exp_core, log_core
 
 __all__ = ["advance_block", "advance_rows", "BLOCK", "MIN_BATCH"]
 
@@ -75,8 +100,33 @@ def _bulk_l(ba, bb, atm, pref, pmin, p):
 
 
 @njit(cache=True, inline="always")
-def _rhs_l(c, ba, bb, v1c, v20, mus, cpd, crd, gap0, xr, band,
-           x1, v1, p1, p2, x2, v2, force, amb, rest, pel, vd, aeff, dpel, dA):
+def _rhs_l(
+    c,
+    ba,
+    bb,
+    v1c,
+    v20,
+    mus,
+    cpd,
+    crd,
+    gap0,
+    xr,
+    band,
+    x1,
+    v1,
+    p1,
+    p2,
+    x2,
+    v2,
+    force,
+    amb,
+    rest,
+    pel,
+    vd,
+    aeff,
+    dpel,
+    dA,
+):
     """actuator._rhs of one lane, given the diaphragm's (pel, vd, aeff, dpel, dA) at x2:
     f (6) and the Jacobian's 14 variable entries (J01 = J45 = 1)."""
     rho = c[C.RHO]
@@ -142,26 +192,53 @@ def _rhs_l(c, ba, bb, v1c, v20, mus, cpd, crd, gap0, xr, band,
     j34 = -g2 * in2 * aeff / vol2 - g2 * rho * dA * v2
     j35 = -g2 * rho * aeff
     j53 = aeff / mr
-    return (f0, f1, f2, f3, f4, f5,
-            j10, j11, j12, j21, j22, j23, j32, j33, j34, j35, j53, j54, j55)
+    return (f0, f1, f2, f3, f4, f5, j10, j11, j12, j21, j22, j23, j32, j33, j34, j35, j53, j54, j55)
 
 
 @njit(cache=True, inline="always")
 def _rhs_w(c, w, l, gap0, xr, band, x0, x1, x2, x3, x4, x5, force):
     """:func:`_rhs_l` of lane l at the state (x0 .. x5), its constants and the diaphragm's
     values read from the workspace."""
-    return _rhs_l(c, w[Lane.BA * BLOCK + l], w[Lane.BB * BLOCK + l], w[Lane.V1C * BLOCK + l], w[Lane.V20 * BLOCK + l],
-                  w[Lane.MUS * BLOCK + l], w[Lane.CPD * BLOCK + l], w[Lane.CRD * BLOCK + l], gap0, xr, band,
-                  x0, x1, x2, x3, x4, x5, force, w[Lane.AMB * BLOCK + l], w[Lane.REST * BLOCK + l],
-                  w[Lane.PEL * BLOCK + l], w[Lane.VD * BLOCK + l], w[Lane.AEFF * BLOCK + l], w[Lane.DPEL * BLOCK + l],
-                  w[Lane.DA * BLOCK + l])
+    return _rhs_l(
+        c,
+        w[Lane.BA * BLOCK + l],
+        w[Lane.BB * BLOCK + l],
+        w[Lane.V1C * BLOCK + l],
+        w[Lane.V20 * BLOCK + l],
+        w[Lane.MUS * BLOCK + l],
+        w[Lane.CPD * BLOCK + l],
+        w[Lane.CRD * BLOCK + l],
+        gap0,
+        xr,
+        band,
+        x0,
+        x1,
+        x2,
+        x3,
+        x4,
+        x5,
+        force,
+        w[Lane.AMB * BLOCK + l],
+        w[Lane.REST * BLOCK + l],
+        w[Lane.PEL * BLOCK + l],
+        w[Lane.VD * BLOCK + l],
+        w[Lane.AEFF * BLOCK + l],
+        w[Lane.DPEL * BLOCK + l],
+        w[Lane.DA * BLOCK + l],
+    )
 
 
 @njit(cache=True, inline="always")
 def _lane6(w, row, l):
     """The six quantities row .. row+5 of lane l."""
-    return (w[row * BLOCK + l], w[(row + 1) * BLOCK + l], w[(row + 2) * BLOCK + l],
-            w[(row + 3) * BLOCK + l], w[(row + 4) * BLOCK + l], w[(row + 5) * BLOCK + l])
+    return (
+        w[row * BLOCK + l],
+        w[(row + 1) * BLOCK + l],
+        w[(row + 2) * BLOCK + l],
+        w[(row + 3) * BLOCK + l],
+        w[(row + 4) * BLOCK + l],
+        w[(row + 5) * BLOCK + l],
+    )
 
 
 @njit(cache=True, inline="always")
@@ -259,8 +336,17 @@ def _diaphragm_pass(c, og, kin, w, row, nb, want_d):
             w[Lane.BADX * BLOCK + l] = 1.0 if bad else w[Lane.BADX * BLOCK + l]
     for l in range(nb):
         pel, vd, aeff, dpel, dA = _membrane(
-            c, kin, w[row * BLOCK + l], w[Lane.LAM * BLOCK + l], w[Lane.DLAM * BLOCK + l], w[Lane.KAP * BLOCK + l],
-            w[Lane.DKAP * BLOCK + l], w[Lane.GS * BLOCK + l], w[Lane.DGS * BLOCK + l], want_d)
+            c,
+            kin,
+            w[row * BLOCK + l],
+            w[Lane.LAM * BLOCK + l],
+            w[Lane.DLAM * BLOCK + l],
+            w[Lane.KAP * BLOCK + l],
+            w[Lane.DKAP * BLOCK + l],
+            w[Lane.GS * BLOCK + l],
+            w[Lane.DGS * BLOCK + l],
+            want_d,
+        )
         w[Lane.PEL * BLOCK + l] = pel
         w[Lane.VD * BLOCK + l] = vd
         w[Lane.AEFF * BLOCK + l] = aeff
@@ -277,9 +363,35 @@ def _diaphragm_pass(c, og, kin, w, row, nb, want_d):
 
 
 @njit(cache=True, error_model="numpy")
-def _block(n0, nb, c, cl, rows, og, ec, wt, scale, ratio, kin, ferro, method,
-           x_in, h_in, f_in, volt, amb, rest, dt, substeps, x_out, h_out, f_out,
-           w, ws, piv):
+def _block(
+    n0,
+    nb,
+    c,
+    cl,
+    rows,
+    og,
+    ec,
+    wt,
+    scale,
+    ratio,
+    kin,
+    ferro,
+    method,
+    x_in,
+    h_in,
+    f_in,
+    volt,
+    amb,
+    rest,
+    dt,
+    substeps,
+    x_out,
+    h_out,
+    f_out,
+    w,
+    ws,
+    piv,
+):
     """Actuators n0 .. n0+nb-1 (nb <= BLOCK).  ``c`` the plant's constants, ``cl`` a
     scratch copy for the per-actuator fallbacks, ``w`` the lane workspace (quantity q of
     lane l at ``w[q * BLOCK + l]``), ``ws`` (19, 6) and ``piv`` the per-actuator kernel's.
@@ -349,7 +461,8 @@ def _block(n0, nb, c, cl, rows, og, ec, wt, scale, ratio, kin, ferro, method,
             mode = (MODE_TRY if go else MODE_REFINE) if near else MODE_PLAIN
             band = NO_BAND if (near & go & (reg == R_FREE)) else sband
             (f0, f1, f2, f3, f4, f5, j10, j11, j12, j21, j22, j23, j32, j33, j34, j35, j53, j54, j55) = _rhs_w(
-                c, w, l, gap0, xr, band, x0, x1, x2, x3, x4, x5, fa)
+                c, w, l, gap0, xr, band, x0, x1, x2, x3, x4, x5, fa
+            )
             w[Lane.MODE * BLOCK + l] = mode
             w[Lane.REG * BLOCK + l] = reg
             w[Lane.BAND * BLOCK + l] = band
@@ -424,12 +537,32 @@ def _block(n0, nb, c, cl, rows, og, ec, wt, scale, ratio, kin, ferro, method,
             fg = w[Lane.FA * BLOCK + l] + TRG * (w[Lane.FB * BLOCK + l] - w[Lane.FA * BLOCK + l])
             y0, y1, y2, y3, y4, y5 = _lane6(w, Lane.Y0, l)
             x0, x1, x2, x3, x4, x5 = _lane6(w, Lane.X0, l)
-            g = _rhs_w(c, w, l, w[Lane.GAP * BLOCK + l], w[Lane.XR * BLOCK + l], w[Lane.BAND * BLOCK + l],
-                       y0, y1, y2, y3, y4, y5, fg)
+            g = _rhs_w(
+                c,
+                w,
+                l,
+                w[Lane.GAP * BLOCK + l],
+                w[Lane.XR * BLOCK + l],
+                w[Lane.BAND * BLOCK + l],
+                y0,
+                y1,
+                y2,
+                y3,
+                y4,
+                y5,
+                fg,
+            )
             t = _solve_l(
-                s, w, l, y0 - x0 - dh * (w[Lane.F0 * BLOCK + l] + g[0]), y1 - x1 - dh * (w[Lane.F1 * BLOCK + l] + g[1]),
-                y2 - x2 - dh * (w[Lane.F2 * BLOCK + l] + g[2]), y3 - x3 - dh * (w[Lane.F3 * BLOCK + l] + g[3]),
-                y4 - x4 - dh * (w[Lane.F4 * BLOCK + l] + g[4]), y5 - x5 - dh * (w[Lane.F5 * BLOCK + l] + g[5]))
+                s,
+                w,
+                l,
+                y0 - x0 - dh * (w[Lane.F0 * BLOCK + l] + g[0]),
+                y1 - x1 - dh * (w[Lane.F1 * BLOCK + l] + g[1]),
+                y2 - x2 - dh * (w[Lane.F2 * BLOCK + l] + g[2]),
+                y3 - x3 - dh * (w[Lane.F3 * BLOCK + l] + g[3]),
+                y4 - x4 - dh * (w[Lane.F4 * BLOCK + l] + g[4]),
+                y5 - x5 - dh * (w[Lane.F5 * BLOCK + l] + g[5]),
+            )
             g0 = y0 - t[0]
             g1 = y1 - t[1]
             g2 = y2 - t[2]
@@ -437,26 +570,47 @@ def _block(n0, nb, c, cl, rows, og, ec, wt, scale, ratio, kin, ferro, method,
             g4 = y4 - t[4]
             g5 = y5 - t[5]
             _put6(w, Lane.G0, l, g0, g1, g2, g3, g4, g5)
-            _put6(w, Lane.Y0, l,
-                  g0 + TRE * (g0 - x0),
-                  g1 + TRE * (g1 - x1),
-                  g2 + TRE * (g2 - x2),
-                  g3 + TRE * (g3 - x3),
-                  g4 + TRE * (g4 - x4),
-                  g5 + TRE * (g5 - x5))
+            _put6(
+                w,
+                Lane.Y0,
+                l,
+                g0 + TRE * (g0 - x0),
+                g1 + TRE * (g1 - x1),
+                g2 + TRE * (g2 - x2),
+                g3 + TRE * (g3 - x3),
+                g4 + TRE * (g4 - x4),
+                g5 + TRE * (g5 - x5),
+            )
         # 2c. the BDF2 stage at y
         _diaphragm_pass(c, og, kin, w, Lane.Y4, nb, False)
         for l in range(nb):
             y0, y1, y2, y3, y4, y5 = _lane6(w, Lane.Y0, l)
-            g = _rhs_w(c, w, l, w[Lane.GAP * BLOCK + l], w[Lane.XR * BLOCK + l], w[Lane.BAND * BLOCK + l],
-                       y0, y1, y2, y3, y4, y5, w[Lane.FB * BLOCK + l])
+            g = _rhs_w(
+                c,
+                w,
+                l,
+                w[Lane.GAP * BLOCK + l],
+                w[Lane.XR * BLOCK + l],
+                w[Lane.BAND * BLOCK + l],
+                y0,
+                y1,
+                y2,
+                y3,
+                y4,
+                y5,
+                w[Lane.FB * BLOCK + l],
+            )
             t = _solve_l(
-                s, w, l, y0 - TRA * w[Lane.G0 * BLOCK + l] + TRB * w[Lane.X0 * BLOCK + l] - dh * g[0],
+                s,
+                w,
+                l,
+                y0 - TRA * w[Lane.G0 * BLOCK + l] + TRB * w[Lane.X0 * BLOCK + l] - dh * g[0],
                 y1 - TRA * w[Lane.G1 * BLOCK + l] + TRB * w[Lane.X1 * BLOCK + l] - dh * g[1],
                 y2 - TRA * w[Lane.G2 * BLOCK + l] + TRB * w[Lane.X2 * BLOCK + l] - dh * g[2],
                 y3 - TRA * w[Lane.G3 * BLOCK + l] + TRB * w[Lane.X3 * BLOCK + l] - dh * g[3],
                 y4 - TRA * w[Lane.G4 * BLOCK + l] + TRB * w[Lane.X4 * BLOCK + l] - dh * g[4],
-                y5 - TRA * w[Lane.G5 * BLOCK + l] + TRB * w[Lane.X5 * BLOCK + l] - dh * g[5])
+                y5 - TRA * w[Lane.G5 * BLOCK + l] + TRB * w[Lane.X5 * BLOCK + l] - dh * g[5],
+            )
             _put6(w, Lane.O0, l, y0 - t[0], y1 - t[1], y2 - t[2], y3 - t[3], y4 - t[4], y5 - t[5])
         # 2d. accept, or finish the lane with the per-actuator code from the same start
         for l in range(nb):
@@ -469,7 +623,11 @@ def _block(n0, nb, c, cl, rows, og, ec, wt, scale, ratio, kin, ferro, method,
                 for i in range(6):
                     if not math.isfinite(w[(Lane.O0 + i) * BLOCK + l]):
                         fin = False
-                kept = fin and _regime_l(w[Lane.GAP * BLOCK + l], w[Lane.XR * BLOCK + l], c[C.SK], c[C.SC], c[C.SRAMP], o4, o5) == w[Lane.REG * BLOCK + l]
+                kept = (
+                    fin
+                    and _regime_l(w[Lane.GAP * BLOCK + l], w[Lane.XR * BLOCK + l], c[C.SK], c[C.SC], c[C.SRAMP], o4, o5)
+                    == w[Lane.REG * BLOCK + l]
+                )
                 if not kept:
                     mode = MODE_REFINE
             if mode == MODE_PLAIN and ok or mode == MODE_TRY and ok:
@@ -497,8 +655,7 @@ def _block(n0, nb, c, cl, rows, og, ec, wt, scale, ratio, kin, ferro, method,
                 for i in range(6):
                     xa[i] = xb[i]
             elif mode == MODE_TRY:  # pivots: redo the try and its decision there
-                bad += _near_substep(cl, og, kin, scale, ratio, method, xa, xb, fa, fb, hs, a_n, r_n,
-                                     w6, J, W, piv)
+                bad += _near_substep(cl, og, kin, scale, ratio, method, xa, xb, fa, fb, hs, a_n, r_n, w6, J, W, piv)
             else:  # the try failed its test, or the lane takes the finer steps
                 bad += _refine(cl, og, kin, scale, ratio, method, xa, xb, fa, fb, hs, a_n, r_n, w6, J, W, piv)
             for i in range(6):
@@ -510,14 +667,60 @@ def _block(n0, nb, c, cl, rows, og, ec, wt, scale, ratio, kin, ferro, method,
 
 
 @njit(cache=True)
-def advance_block(lo, hi, c0, rows, og, ec, wt, scale, ratio, kin, ferro, method,
-                  x_in, h_in, f_in, volt, amb, rest, dt, substeps, x_out, h_out, f_out):
+def advance_block(
+    lo,
+    hi,
+    c0,
+    rows,
+    og,
+    ec,
+    wt,
+    scale,
+    ratio,
+    kin,
+    ferro,
+    method,
+    x_in,
+    h_in,
+    f_in,
+    volt,
+    amb,
+    rest,
+    dt,
+    substeps,
+    x_out,
+    h_out,
+    f_out,
+):
     """actuator._advance_range for actuators lo..hi-1 (same arguments and outputs), by blocks of
     :data:`BLOCK` lanes; integrators other than TR-BDF2 run the per-actuator kernel.
     Returns the number of singular solves."""
     if method != M_TRBDF2:
-        return _advance_range(lo, hi, c0, rows, og, ec, wt, scale, ratio, kin, ferro, method,
-                              x_in, h_in, f_in, volt, amb, rest, dt, substeps, x_out, h_out, f_out)
+        return _advance_range(
+            lo,
+            hi,
+            c0,
+            rows,
+            og,
+            ec,
+            wt,
+            scale,
+            ratio,
+            kin,
+            ferro,
+            method,
+            x_in,
+            h_in,
+            f_in,
+            volt,
+            amb,
+            rest,
+            dt,
+            substeps,
+            x_out,
+            h_out,
+            f_out,
+        )
     w = np.empty(N_LANE * BLOCK)
     ws = np.empty((19, 6))
     piv = np.empty(6, np.int64)
@@ -525,19 +728,116 @@ def advance_block(lo, hi, c0, rows, og, ec, wt, scale, ratio, kin, ferro, method
     bad = 0
     for n0 in range(lo, hi, BLOCK):
         nb = min(BLOCK, hi - n0)
-        bad += _block(n0, nb, c0, cl, rows, og, ec, wt, scale, ratio, kin, ferro, method,
-                      x_in, h_in, f_in, volt, amb, rest, dt, substeps, x_out, h_out, f_out, w, ws, piv)
+        bad += _block(
+            n0,
+            nb,
+            c0,
+            cl,
+            rows,
+            og,
+            ec,
+            wt,
+            scale,
+            ratio,
+            kin,
+            ferro,
+            method,
+            x_in,
+            h_in,
+            f_in,
+            volt,
+            amb,
+            rest,
+            dt,
+            substeps,
+            x_out,
+            h_out,
+            f_out,
+            w,
+            ws,
+            piv,
+        )
     return bad
 
 
 @njit(cache=True)
-def advance_rows(batch, lo, hi, c0, rows, og, ec, wt, scale, ratio, kin, ferro, method,
-                 x_in, h_in, f_in, volt, amb, rest, dt, substeps, x_out, h_out, f_out):
+def advance_rows(
+    batch,
+    lo,
+    hi,
+    c0,
+    rows,
+    og,
+    ec,
+    wt,
+    scale,
+    ratio,
+    kin,
+    ferro,
+    method,
+    x_in,
+    h_in,
+    f_in,
+    volt,
+    amb,
+    rest,
+    dt,
+    substeps,
+    x_out,
+    h_out,
+    f_out,
+):
     """Rows lo..hi-1 through the batch kernel if ``batch`` else the per-actuator one.  The
     drivers set ``batch`` from the whole call's size (``N >= MIN_BATCH``), never from a
     chunk's, so a threaded run gives the serial run's numbers."""
     if batch:
-        return advance_block(lo, hi, c0, rows, og, ec, wt, scale, ratio, kin, ferro, method,
-                             x_in, h_in, f_in, volt, amb, rest, dt, substeps, x_out, h_out, f_out)
-    return _advance_range(lo, hi, c0, rows, og, ec, wt, scale, ratio, kin, ferro, method,
-                          x_in, h_in, f_in, volt, amb, rest, dt, substeps, x_out, h_out, f_out)
+        return advance_block(
+            lo,
+            hi,
+            c0,
+            rows,
+            og,
+            ec,
+            wt,
+            scale,
+            ratio,
+            kin,
+            ferro,
+            method,
+            x_in,
+            h_in,
+            f_in,
+            volt,
+            amb,
+            rest,
+            dt,
+            substeps,
+            x_out,
+            h_out,
+            f_out,
+        )
+    return _advance_range(
+        lo,
+        hi,
+        c0,
+        rows,
+        og,
+        ec,
+        wt,
+        scale,
+        ratio,
+        kin,
+        ferro,
+        method,
+        x_in,
+        h_in,
+        f_in,
+        volt,
+        amb,
+        rest,
+        dt,
+        substeps,
+        x_out,
+        h_out,
+        f_out,
+    )

@@ -17,25 +17,39 @@ from __future__ import annotations
 import hashlib
 import importlib
 import sys
+from collections.abc import Iterable
 from types import ModuleType
-from typing import Iterable
 
 from numba.core.registry import CPUDispatcher
 
-__all__ = ["CACHE_SOURCES", "source_tag", "key_cache_on_sources", "cached_dispatchers", "core_tag",
-           "is_cold", "notice_if_cold", "COMPILE_NOTICE"]
+__all__ = [
+    "CACHE_SOURCES",
+    "source_tag",
+    "key_cache_on_sources",
+    "cached_dispatchers",
+    "core_tag",
+    "is_cold",
+    "notice_if_cold",
+    "COMPILE_NOTICE",
+]
 
 #: the modules whose constants and inlined definitions compile into the physics kernels (the
 #: per-actuator and the batch kernels' own modules among them: the drivers call them)
-CACHE_SOURCES = ("piezohyd_gym.physics.choices", "piezohyd_gym.physics.diaphragm",
-                 "piezohyd_gym.physics.compiled.actuator", "piezohyd_gym.physics.compiled.batch",
-                 "piezohyd_gym.physics.compiled.layout", "piezohyd_gym.physics.fluid",
-                 "piezohyd_gym.physics.integrators", "piezohyd_gym.physics.model", "piezohyd_gym.physics.valve",
-                 "piezohyd_gym.physics.compiled.vmath")
+CACHE_SOURCES = (
+    "piezohyd_gym.physics.choices",
+    "piezohyd_gym.physics.diaphragm",
+    "piezohyd_gym.physics.compiled.actuator",
+    "piezohyd_gym.physics.compiled.batch",
+    "piezohyd_gym.physics.compiled.layout",
+    "piezohyd_gym.physics.fluid",
+    "piezohyd_gym.physics.integrators",
+    "piezohyd_gym.physics.model",
+    "piezohyd_gym.physics.valve",
+    "piezohyd_gym.physics.compiled.vmath",
+)
 
 #: printed (stderr) before the first compile of a process that finds the cache cold
-COMPILE_NOTICE = ("piezohyd_gym: compiling the {what} (first run on this machine, ~{minutes} min; "
-                  "cached afterwards)")
+COMPILE_NOTICE = "piezohyd_gym: compiling the {what} (first run on this machine, ~{minutes} min; cached afterwards)"
 
 _noticed = False  # the notice was printed in this process
 
@@ -73,8 +87,12 @@ def key_cache_on_sources(dispatchers, tag: str) -> int:
 
 def cached_dispatchers(*modules: ModuleType) -> list:
     """The numba dispatchers with an on-disk cache defined in ``modules``."""
-    return [v for m in modules for v in vars(m).values()
-            if isinstance(v, CPUDispatcher) and getattr(v, "_cache", None) is not None]
+    return [
+        v
+        for m in modules
+        for v in vars(m).values()
+        if isinstance(v, CPUDispatcher) and getattr(v, "_cache", None) is not None
+    ]
 
 
 def is_cold(dispatcher) -> bool:

@@ -71,8 +71,32 @@ PARALLEL_MIN_N = int(os.environ.get("PIEZOHYD_PARALLEL_MIN_N", "65536"))
 def _advance_serial(k, x_in, h_in, f_in, volt, amb, rest, dt, substeps, x_out, h_out, f_out):
     c, rows, og, ec, wt, scale, ratio, kin, ferro, method = k
     n = x_in.shape[0]
-    return advance_rows(n >= MIN_BATCH, 0, n, c, rows, og, ec, wt, scale, ratio, kin, ferro, method,
-                        x_in, h_in, f_in, volt, amb, rest, dt, substeps, x_out, h_out, f_out)
+    return advance_rows(
+        n >= MIN_BATCH,
+        0,
+        n,
+        c,
+        rows,
+        og,
+        ec,
+        wt,
+        scale,
+        ratio,
+        kin,
+        ferro,
+        method,
+        x_in,
+        h_in,
+        f_in,
+        volt,
+        amb,
+        rest,
+        dt,
+        substeps,
+        x_out,
+        h_out,
+        f_out,
+    )
 
 
 @njit(cache=True, parallel=True)
@@ -83,8 +107,32 @@ def _advance_parallel(nchunks, k, x_in, h_in, f_in, volt, amb, rest, dt, substep
     for j in prange(nchunks):
         lo = (n * j) // nchunks
         hi = (n * (j + 1)) // nchunks
-        bad[j] = advance_rows(n >= MIN_BATCH, lo, hi, c, rows, og, ec, wt, scale, ratio, kin, ferro,
-                              method, x_in, h_in, f_in, volt, amb, rest, dt, substeps, x_out, h_out, f_out)
+        bad[j] = advance_rows(
+            n >= MIN_BATCH,
+            lo,
+            hi,
+            c,
+            rows,
+            og,
+            ec,
+            wt,
+            scale,
+            ratio,
+            kin,
+            ferro,
+            method,
+            x_in,
+            h_in,
+            f_in,
+            volt,
+            amb,
+            rest,
+            dt,
+            substeps,
+            x_out,
+            h_out,
+            f_out,
+        )
     return bad.sum()
 
 
@@ -162,8 +210,7 @@ def warmup() -> float:
     x = plant.rest_state(op)
     h = plant.hem.poled_state(2)
     for par in (False, True):
-        advance_arrays(plant, x, h, np.zeros(2), np.ones(2), op.ambient_pa, op.rest_pa,
-                       2e-5, 1, "trbdf2", parallel=par)
+        advance_arrays(plant, x, h, np.zeros(2), np.ones(2), op.ambient_pa, op.rest_pa, 2e-5, 1, "trbdf2", parallel=par)
     return time.perf_counter() - t0
 
 

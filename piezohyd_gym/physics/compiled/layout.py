@@ -40,8 +40,6 @@ M_BACKWARD_EULER = ch.METHOD.code("backward_euler")
 METHOD_CODES = {m: ch.METHOD.code(m) for m in ch.METHOD.values}
 
 
-
-
 def _contiguous(cls):
     """Check that an IntEnum's members are 0, 1, ..., len - 1 (no alias, no hole)."""
     unique(cls)

@@ -48,12 +48,16 @@ def pack(plant: Plant) -> Packed:
     p = plant.params
     f, d, s, hy = p.fluid, p.diaphragm, p.stack, p.hysteresis
     if f.nozzle_inertance != "none":  # the kernels are the 6-state model (core.resolve_backend)
-        raise ValueError(f"the compiled (numba) kernels do not implement [fluid] nozzle_inertance = "
-                         f"{f.nozzle_inertance!r}: run this plant on the NumPy reference path")
+        raise ValueError(
+            f"the compiled (numba) kernels do not implement [fluid] nozzle_inertance = "
+            f"{f.nozzle_inertance!r}: run this plant on the NumPy reference path"
+        )
     kin = ch.KINEMATICS.code(d.kinematics)
     ferro = ch.STACK_MODEL.code(s.model)
     if (ferro == STACK_FERRO) != (plant.hem is not None):
-        raise ValueError(f"plant has {'a' if plant.hem is not None else 'no'} HEM grid but [stack] model is {s.model!r}")
+        raise ValueError(
+            f"plant has {'a' if plant.hem is not None else 'no'} HEM grid but [stack] model is {s.model!r}"
+        )
     c = np.zeros(N_CONST)
     c[C.MP], c[C.CP], c[C.KP], c[C.API] = plant.m_p, plant.c_p, plant.k_p, plant.a_pi
     c[C.RHO], c[C.V1], c[C.V20], c[C.RF] = plant.rho, plant.v1, plant.v20, plant.r_f
@@ -85,8 +89,10 @@ def pack(plant: Plant) -> Packed:
         ec = np.zeros(0)
         w = np.zeros(0)
     og = np.array(
-        [[m, a - 2.0, -2.0 * a - 2.0, a - 3.0, -2.0 * a - 3.0, 2.0 * a + 2.0]
-         for m, a in zip(d.ogden_mu_pa, d.ogden_alpha)],
+        [
+            [m, a - 2.0, -2.0 * a - 2.0, a - 3.0, -2.0 * a - 3.0, 2.0 * a + 2.0]
+            for m, a in zip(d.ogden_mu_pa, d.ogden_alpha)
+        ],
         dtype=np.float64,
     )
     sc = np.ascontiguousarray(STATE_SCALE, dtype=np.float64)
@@ -116,13 +122,17 @@ def row_constants(plant: Plant, op) -> np.ndarray:
         a, b = fl._coeffs(f, var.air_compliance_fraction)
         r = np.empty((op.n, N_ROW))
         cols = {
-            C.BA: a, C.BB: b,
-            C.V1: plant.v1 * var.oil_volume_scale, C.V20: plant.v20 * var.oil_volume_scale,
+            C.BA: a,
+            C.BB: b,
+            C.V1: plant.v1 * var.oil_volume_scale,
+            C.V20: plant.v20 * var.oil_volume_scale,
             C.MUS: var.ogden_modulus_scale,
-            C.CP: plant.c_p * var.damping_scale, C.CR: plant.c_r * var.damping_scale,
+            C.CP: plant.c_p * var.damping_scale,
+            C.CR: plant.c_r * var.damping_scale,
             C.ECS: var.coercive_field_scale if plant.hem is not None else 1.0,
             C.P0: plant.stack_rest_polarization(op) if plant.hem is not None else pk.c[C.P0],
-            C.GAP: var.seat_gap_m, C.XR: op.x2_rest_m,
+            C.GAP: var.seat_gap_m,
+            C.XR: op.x2_rest_m,
         }
         for j, k in enumerate(ROW_CONSTS):
             r[:, j] = cols[k]
@@ -135,9 +145,18 @@ def seat_constants(seat) -> np.ndarray:
     """The seat entries of the constant vector (:data:`~.layout.SEAT_SLICE`); all zero without a seat."""
     out = np.zeros(C.SCOARSE - C.SEAT + 1)
     if seat is not None:
-        out[:] = (1.0, seat.stiffness_n_per_m, seat.damping_n_s_per_m, seat.damping_ramp_m,
-                  4.0 / seat.jet_diameter_m, seat_area(seat), seat.exit_pressure_pa, seat.jacobian_band_m,
-                  float(seat.contact_refinement), float(seat.coarse_try))
+        out[:] = (
+            1.0,
+            seat.stiffness_n_per_m,
+            seat.damping_n_s_per_m,
+            seat.damping_ramp_m,
+            4.0 / seat.jet_diameter_m,
+            seat_area(seat),
+            seat.exit_pressure_pa,
+            seat.jacobian_band_m,
+            float(seat.contact_refinement),
+            float(seat.coarse_try),
+        )
     return out
 
 
