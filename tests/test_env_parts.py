@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from piezohyd_gym.envs import config as cf
 from piezohyd_gym.envs import functional as fn
 from piezohyd_gym.envs import targets as tg
 from piezohyd_gym.physics.valve import closing_range, valve_gap, valve_opening
@@ -104,18 +105,18 @@ def test_target_config_invalid(kw, match):
 
 # ----------------------------------------------------------------------------- config
 def test_config_defaults():
-    c = fn.EnvConfig()
-    assert c.dt == fn.DEFAULT_DT == 2e-5 and c.substeps == fn.DEFAULT_SUBSTEPS == 2
+    c = cf.EnvConfig()
+    assert c.dt == cf.DEFAULT_DT == 2e-5 and c.substeps == cf.DEFAULT_SUBSTEPS == 2
     assert c.max_episode_steps == 1000 and c.method == "trbdf2"
     assert c.slew_limit_v == pytest.approx(140.0)
     assert c.observe_ambient is False and c.ambient_range == (0.0, 690e3)
-    assert len(fn.observation_names(c)) == 17
-    assert len(fn.observation_names(fn.EnvConfig(observe_ambient=True))) == 18
+    assert len(cf.observation_names(c)) == 17
+    assert len(cf.observation_names(cf.EnvConfig(observe_ambient=True))) == 18
 
 
 def test_config_unknown_keyword():
     with pytest.raises(TypeError, match="unknown keyword argument 'bogus'"):
-        fn.EnvConfig.from_kwargs({"dt": 1e-5, "bogus": 1})
+        cf.EnvConfig.from_kwargs({"dt": 1e-5, "bogus": 1})
 
 
 @pytest.mark.parametrize(
@@ -141,12 +142,12 @@ def test_config_unknown_keyword():
 )
 def test_config_invalid_values(kw, match):
     with pytest.raises(ValueError, match=match):
-        fn.EnvConfig(**kw)
+        cf.EnvConfig(**kw)
 
 
 # ------------------------------------------------------------------ action -> voltage
 def test_action_to_voltage_clipping_flags():
-    c = fn.EnvConfig()
+    c = cf.EnvConfig()
     v_prev = np.array([0.0, 500.0, 950.0, 20.0, 500.0])
     a = np.array([0.5, 2.0, 1.0, -1.0, -3.0])
     v, dv, ac, vc, sl = fn.action_to_voltage(c, v_prev, a)
@@ -158,7 +159,7 @@ def test_action_to_voltage_clipping_flags():
 
 
 def test_slew_limit():
-    c = fn.EnvConfig(max_voltage_step_v=300.0)  # slew limit 140 V per 20 us step
+    c = cf.EnvConfig(max_voltage_step_v=300.0)  # slew limit 140 V per 20 us step
     v, dv, ac, vc, sl = fn.action_to_voltage(c, np.array([0.0, 500.0, 500.0]), np.array([1.0, -1.0, 0.1]))
     np.testing.assert_allclose(v, [140.0, 360.0, 530.0])
     np.testing.assert_array_equal(sl, [True, True, False])
@@ -186,7 +187,7 @@ def test_validate_actions_vector_shapes():
 
 
 def test_reward_bounds():
-    c = fn.EnvConfig(effort_weight=0.05)
+    c = cf.EnvConfig(effort_weight=0.05)
     rng = np.random.default_rng(0)
     o, t = rng.uniform(0, 1, 1000), rng.uniform(0, 1, 1000)
     dv = rng.uniform(-100, 100, 1000)
@@ -199,8 +200,8 @@ def test_reward_bounds():
 
 # ------------------------------------------------------------------ observation/limits
 def test_build_observation_clips_and_flags():
-    c = fn.EnvConfig(n_past_voltages=2, n_preview=2)
-    low, high = fn.observation_bounds(c)
+    c = cf.EnvConfig(n_past_voltages=2, n_preview=2)
+    low, high = cf.observation_bounds(c)
     out = np.zeros((3, low.size), np.float32)
     clipped = fn.build_observation(
         c,
@@ -225,7 +226,7 @@ def test_build_observation_clips_and_flags():
 def test_check_limits_names():
     from piezohyd_gym.physics.model import P1, P2, X2, get_plant
 
-    c = fn.EnvConfig()
+    c = cf.EnvConfig()
     plant = get_plant(c.params)
     x = np.tile(plant.rest_state(plant.operating_point(0.0, n=1)), (5, 1))
     x[1, X2] = 10.0 * c.params.diaphragm.radius_m  # far over-stretched
@@ -233,7 +234,7 @@ def test_check_limits_names():
     x[3, P2] = 6e6
     x[4, P1] = np.nan
     flags = fn.check_limits(c, plant, x)
-    assert tuple(flags) == fn.VIOLATIONS
+    assert tuple(flags) == cf.VIOLATIONS
     expect = {"over_stretch": 1, "cavitation": 2, "over_pressure": 3, "non_finite": 4}
     for name, row in expect.items():
         np.testing.assert_array_equal(flags[name], np.arange(5) == row, err_msg=name)
