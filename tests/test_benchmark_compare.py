@@ -72,6 +72,22 @@ def test_the_timing_column_is_not_compared():
     assert "predict_ms_per_step" in compare.TIMING_COLUMNS
 
 
+@pytest.mark.parametrize(("name", "factor", "equal"), [
+    ("benchmark.csv", 1.05, False),  # 100 episodes: a 5 % move is a difference
+    ("generalization.csv", 1.05, True),  # 8 chaotic episodes per cell: within its 0.2
+    ("generalization.csv", 1.3, False),
+])
+def test_each_published_table_has_its_own_tolerance(name, factor, equal):
+    rows = compare.read_csv(PUBLISHED / name)
+    key = compare.TABLE_KEYS[name]
+    moved = [dict(r) for r in rows]
+    moved[0]["rmse_settled"] = f"{float(moved[0]['rmse_settled']) * factor:.6g}"
+    res = compare.compare_tables(moved, rows, key, name=name)
+    assert res.rtol == compare.TABLE_RTOL[name]
+    assert res.equal is equal
+    assert f"tolerance relative {compare.TABLE_RTOL[name]:g} " in res.summary()
+
+
 def test_generalization_rows_are_keyed_by_controller_and_condition(tmp_path):
     rows = compare.read_csv(PUBLISHED / "generalization.csv")
     bad = [dict(r) for r in rows]

@@ -134,11 +134,14 @@ def compare_tables(
     key: Sequence[str],
     name: str = "table",
     ignore: Sequence[str] = TIMING_COLUMNS,
-    rtol: float = RTOL,
+    rtol: float | None = None,
     atol: float = ATOL,
 ) -> TableComparison:
     """Rows matched by ``key`` (columns); cells compared as numbers within ``rtol``/``atol``
-    where both parse as numbers (NaN equals NaN), else as text; ``ignore``d columns skipped."""
+    where both parse as numbers (NaN equals NaN), else as text; ``ignore``d columns skipped.
+    ``rtol``: by default the table's own, :data:`TABLE_RTOL` of ``name`` (else :data:`RTOL`)."""
+    if rtol is None:
+        rtol = TABLE_RTOL.get(name, RTOL)
     if rtol < 0 or atol < 0:
         raise ValueError(f"tolerances must be >= 0, got rtol={rtol}, atol={atol}")
 
@@ -189,12 +192,10 @@ def compare_tables(
 def compare_csv(
     new_path: Path | str, published_path: Path | str, key: Sequence[str] | None = None, **kw
 ) -> TableComparison:
-    """:func:`compare_tables` of two CSV files (``key``: by default :data:`TABLE_KEYS` of the file name;
-    ``rtol``: by default :data:`TABLE_RTOL` of the file name, else :data:`RTOL`)."""
+    """:func:`compare_tables` of two CSV files (``key``: by default :data:`TABLE_KEYS` of the file name)."""
     name = Path(new_path).name
     if key is None:
         if name not in TABLE_KEYS:
             raise ValueError(f"no row key known for {name!r}; give key=")
         key = TABLE_KEYS[name]
-    kw.setdefault("rtol", TABLE_RTOL.get(name, RTOL))
     return compare_tables(read_csv(new_path), read_csv(published_path), key, name=name, **kw)
