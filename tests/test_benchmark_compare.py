@@ -72,11 +72,14 @@ def test_the_timing_column_is_not_compared():
     assert "predict_ms_per_step" in compare.TIMING_COLUMNS
 
 
-@pytest.mark.parametrize(("name", "factor", "equal"), [
-    ("benchmark.csv", 1.05, False),  # 100 episodes: a 5 % move is a difference
-    ("generalization.csv", 1.05, True),  # 8 chaotic episodes per cell: within its 0.2
-    ("generalization.csv", 1.3, False),
-])
+@pytest.mark.parametrize(
+    ("name", "factor", "equal"),
+    [
+        ("benchmark.csv", 1.05, False),  # 100 episodes: a 5 % move is a difference
+        ("generalization.csv", 1.05, True),  # 8 chaotic episodes per cell: within its 0.2
+        ("generalization.csv", 1.3, False),
+    ],
+)
 def test_each_published_table_has_its_own_tolerance(name, factor, equal):
     rows = compare.read_csv(PUBLISHED / name)
     key = compare.TABLE_KEYS[name]
