@@ -14,10 +14,10 @@ import pytest
 
 
 @pytest.fixture(scope="session", autouse=True)
-def compiled_kernels():
+def compiled_kernels(pytestconfig):
     """Compile (or load from numba's cache) the env's kernels once per session, before the first test.
 
-    A cold compile takes 2-3 min on 2 cores; it lands here, where it is named, instead of in
+    A cold compile takes about a minute on 2 cores (59 s measured for the env's kernels); it lands here, where it is named, instead of in
     whichever test happens to step an env first. ``PIEZOHYD_BACKEND=numpy`` runs skip it.
     """
     if os.environ.get("PIEZOHYD_BACKEND", "").strip().lower() == "numpy":
@@ -39,6 +39,12 @@ def compiled_kernels():
         venv.step(np.zeros(venv.action_space.shape, dtype=np.float32))
         venv.close()
     took = time.perf_counter() - t0
-    if took > 5.0:
-        print(f"\n[conftest] compiled the physics kernels in {took:.0f} s (cached for later runs)", file=sys.stderr)
+    if took > 5.0:  # a fixture's output is captured: say it with capturing suspended
+        capture = pytestconfig.pluginmanager.get_plugin("capturemanager")
+        line = f"\n[conftest] compiled the physics kernels in {took:.0f} s (numba caches them for later runs)"
+        if capture is not None:
+            with capture.global_and_fixture_disabled():
+                print(line, file=sys.stderr, flush=True)
+        else:
+            print(line, file=sys.stderr, flush=True)
     yield

@@ -394,7 +394,7 @@ def test_the_compile_notice_is_printed_once_per_process(monkeypatch, capsys):
     assert cache.notice_if_cold(fast.own_dispatchers()[:1], "physics kernels")
     assert not cache.notice_if_cold(fast.own_dispatchers()[:1], "physics kernels")
     err = capsys.readouterr().err
-    assert err == cache.COMPILE_NOTICE.format(what="physics kernels", minutes=2) + "\n"
+    assert err == cache.COMPILE_NOTICE.format(what="physics kernels", minutes=1) + "\n"
     monkeypatch.setattr(cache, "_noticed", False)
     monkeypatch.setattr(cache, "is_cold", lambda d: False)
     assert not cache.notice_if_cold(fast.own_dispatchers()[:1])

@@ -75,7 +75,7 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize("backend", ["numpy", "numba"])
+@pytest.mark.parametrize("backend", [pytest.param("numpy", marks=pytest.mark.slow), "numba"])
 @pytest.mark.parametrize("name, value", CASES)
 def test_varied_row_equals_a_separately_built_parameter_set(name, value, backend):
     if backend == "numba":

@@ -114,7 +114,7 @@ def is_cold(dispatcher) -> bool:
     return not any(tag is None or (isinstance(k, tuple) and k[-1] == tag) for k in index)
 
 
-def notice_if_cold(dispatchers, what: str = "physics kernels", minutes: int = 2) -> bool:
+def notice_if_cold(dispatchers, what: str = "physics kernels", minutes: int = 1) -> bool:
     """Print :data:`COMPILE_NOTICE` to stderr if any of ``dispatchers`` is cold (:func:`is_cold`),
     once per process.  Pass the entry points about to be called (an inlined helper is never
     compiled on its own: its index stays empty).  Returns whether it printed."""
