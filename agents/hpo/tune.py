@@ -23,6 +23,9 @@ random.  Like rl-baselines3-zoo, a trial whose training raises ``ValueError`` /
 
 The workers, the storage and the claim on a trial: :mod:`piezohyd_gym.agents.hpo.workers`;
 the outputs (CSV, best config, plot): :mod:`piezohyd_gym.agents.hpo.report`.
+
+(About 500 lines: the study's spec, with the help text of every flag of ``piezohyd tune``
+in its field metadata, the trial objective and the driver that opens and runs the study.)
 """
 
 from __future__ import annotations
