@@ -9,7 +9,7 @@ order, what each value means, and where it is set.  Everything else reads these 
 * the NumPy dispatch sites (:meth:`Choice.pick` insists on one implementation per value);
 * the numba packing (:mod:`~piezohyd_gym.physics.compiled.driver`): the integer code of a value is
   its position in the table (:meth:`Choice.code`), an unknown value raises;
-* the tests, which run every combination of the tables (``tests/test_fast.py``).
+* the tests, which run every combination of the tables (``tests/test_compiled_driver_vs_numpy.py``).
 
 Switches of a parameter set (a TOML key ``[section] field``):
 

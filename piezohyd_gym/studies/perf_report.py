@@ -350,7 +350,7 @@ def write(results: Path, d: dict[str, Any], bes: list[str], paths: list[str]) ->
             f"\nFused vs functional step (numba core), {fv['n']} envs x {fv['steps']} random steps with "
             f"autoresets: largest observation difference {fv['max_abs_obs_diff']:.1e}, reward "
             f"{fv['max_abs_reward_diff']:.1e}, episode ends {'identical' if fv['episode_ends_equal'] else 'DIFFERENT'} "
-            "(`tests/test_fused.py` asserts equality)."
+            "(`tests/test_compiled_env_step_vs_functional.py` asserts equality)."
         )
     p = d["ppo"]
     L += ["", "## Share of PPO training time in the environment", ""]

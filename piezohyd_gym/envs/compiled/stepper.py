@@ -17,7 +17,7 @@ Each formula restates the NumPy function of :mod:`~piezohyd_gym.envs.functional`
 names, operation by operation (the same float64 operations in the same order; the
 float32 cast of the observation where NumPy casts; ``np.minimum``/``np.maximum``'s NaN
 propagation spelled out), so the fused step gives *the same bits* as the functional step
-on the numba backend: ``tests/test_fused.py`` pins observations, rewards, flags and info
+on the numba backend: ``tests/test_compiled_env_step_vs_functional.py`` pins observations, rewards, flags and info
 over long random rollouts with resets (both stack models, both envs).  A row whose
 linear solve is singular gets a NaN state, as :func:`~piezohyd_gym.physics.core.advance`
 gives it.

@@ -26,7 +26,7 @@ actuator and the same seat decisions), but lays the work out for the vector unit
 
 The two kernels differ only by vmath's rounding against libm's in the diaphragm: ~1e-15
 relative per step, at most 1.4e-12 of the state scale after 150 steps without the seat and
-1.4e-9 after 250 with it (the stiff contact amplifies it); ``tests/test_fast_batch.py``
+1.4e-9 after 250 with it (the stiff contact amplifies it); ``tests/test_compiled_batch_vs_actuator_and_numpy.py``
 holds them to 1e-10 and 1e-8 over rollouts of every combination of choices, device
 variation, block boundaries and a NaN lane, and the hysteron states and forces to equality.  Other integrators than TR-BDF2, and calls with fewer
 than :data:`MIN_BATCH` actuators (the scalar env), run the per-actuator kernel; the choice

@@ -10,7 +10,7 @@ linearly implicit steps of the chosen method (``trbdf2``, ``ros2``, ``crank_nico
 the NumPy code operation by operation; what differs is only floating-point rounding
 (LAPACK's LU and BLAS's dot product order, libm against scipy's ``erfc``, ``lam**p`` as
 ``exp(p log lam)``), so the two backends agree to ~1e-10 relative (state-scale floor) over
-hundreds of samples; ``tests/test_fast.py`` asserts 1e-9, the hysteron states agree exactly.
+hundreds of samples; ``tests/test_compiled_driver_vs_numpy.py`` asserts 1e-9, the hysteron states agree exactly.
 
 Per actuator the work is a loop over scalars and 6-vectors in preallocated workspaces: the
 6x6 matrix is factored once per step and reused by both TR-BDF2 stages (NumPy re-factors;

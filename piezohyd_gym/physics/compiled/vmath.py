@@ -20,7 +20,7 @@ Each returns ``(value, ok)``; ``ok`` is False outside the range the reduction co
 atan, NaN, inf, ``x <= 0``),
 where the caller must use libm instead (:func:`exp_`, :func:`log_` do, for scalar code;
 the batch kernel fixes such lanes up per lane).  They agree with glibc to 1-2 ulp
-(``tests/test_vmath.py`` measures the worst case over the ranges the model uses).
+(``tests/test_compiled_vmath_vs_libm.py`` measures the worst case over the ranges the model uses).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The batch (structure-of-arrays) kernel against the per-actuator kernel and the NumPy reference.
 
-``fast_batch.advance_block`` does the per-actuator kernel's operations in the same order
+``batch.advance_block`` does the per-actuator kernel's operations in the same order
 and takes its seat decisions; the only difference is vmath's exp and log against libm's in
 the Ogden law (1-2 ulp), so the states agree to 1e-10 of their scale (measured: 1.4e-12 at worst, in the
 diaphragm velocity) over rollouts of
@@ -34,7 +34,7 @@ SUBSTEPS = 2
 
 
 def _plant(stack="ferroelectric", kinematics="clamped_cavity", bulk="entrained_air", kinetic=False):
-    # the free sphere snaps through below the calibrated 406 kPa bias: 200 kPa (as test_fast.py)
+    # the free sphere snaps through below the calibrated 406 kPa bias: 200 kPa (as test_compiled_driver_vs_numpy.py)
     bias = 406e3 if kinematics == "clamped_cavity" else 200e3
     p = load_params().replace(
         stack={"model": stack},
@@ -294,6 +294,6 @@ def test_through_advance_against_numpy_reference():
     for v in _voltages(n, 200):
         a = advance(plant, op, a, v, DT, SUBSTEPS, "trbdf2", backend="numpy")
         b = advance(plant, op, b, v, DT, SUBSTEPS, "trbdf2", backend="numba")
-        # tests/test_fast.py's tolerance: 1e-9 of the magnitude plus the state scale
+        # tests/test_compiled_driver_vs_numpy.py's tolerance: 1e-9 of the magnitude plus the state scale
         assert np.all(np.abs(b.x - a.x) <= 1e-9 * (np.abs(a.x) + STATE_SCALE[None, :]))
         np.testing.assert_allclose(b.hysterons, a.hysterons, rtol=1e-9, atol=1e-4)

@@ -1,9 +1,9 @@
-"""The fused env step (envs/fused.py) against the functional reference path.
+"""The fused env step (envs/compiled/stepper.py) against the functional reference path.
 
 On the numba backend both paths run the same physics kernels, and the fused kernel
 restates the env formulas operation by operation: the rollouts must agree *exactly*
 (observations, rewards, terminations, truncations, every info entry, the state).  Against
-the NumPy physics backend the agreement is the backends' rounding (1e-9, as test_fast.py).
+the NumPy physics backend the agreement is the backends' rounding (1e-9, as test_compiled_driver_vs_numpy.py).
 """
 
 from __future__ import annotations
@@ -231,7 +231,7 @@ def test_fused_against_numpy_backend(stack, monkeypatch):
         np.testing.assert_allclose(rb, ra, rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(ib["displacement"], ia["displacement"], rtol=1e-9, atol=1e-15)
         assert np.array_equal(ta, tb)
-        # relative to the state scale (test_fast.py's floor: velocities cross zero)
+        # relative to the state scale (test_compiled_driver_vs_numpy.py's floor: velocities cross zero)
         dx = np.abs(fst.state.core.x - ref.state.core.x)
         assert (dx <= 1e-9 * (np.abs(ref.state.core.x) + STATE_SCALE)).all(), dx
 
