@@ -30,6 +30,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from piezohyd_gym.agents.evaluation.protocol import Controller
@@ -63,11 +64,8 @@ def stratified_ambient(
 
 
 def make_eval_env(n: int, env_kwargs: Mapping[str, Any] | None = None):
-    """The native vector env ``PiezoHydraulic-v0`` with ``n`` sub-envs."""
-    import gymnasium as gym
-
-    import piezohyd_gym  # noqa: F401  (registers the env)
-
+    """The native vector env ``PiezoHydraulic-v0`` with ``n`` sub-envs (registered by ``import piezohyd_gym``,
+    the parent package of this one)."""
     return gym.make_vec("PiezoHydraulic-v0", num_envs=n, **dict(env_kwargs or {}))
 
 

@@ -27,6 +27,9 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
+from piezohyd_gym.envs.config import EnvConfig
+from piezohyd_gym.package_data import shipped_config
+
 __all__ = [
     "ENV_RECORD_KEYS",
     "params_fingerprint",
@@ -132,8 +135,6 @@ def code_record() -> dict[str, Any]:
 def training_record(env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
     """The provenance a training run adds to its model's ``.json``: the resolved env config
     (of ``env_kwargs``), its fingerprint, the machine, torch's thread count and the code."""
-    from piezohyd_gym.envs.config import EnvConfig
-
     cfg = EnvConfig.from_kwargs(dict(env_kwargs))
     rec: dict[str, Any] = {
         "env_config": env_config_record(cfg),
@@ -164,8 +165,6 @@ def env_config_mismatch(meta: Mapping[str, Any]) -> list[str] | None:
     """
     if not all(k in meta for k in ENV_RECORD_KEYS):
         return None
-    from piezohyd_gym.envs.config import EnvConfig
-
     kwargs = dict(meta.get("env_kwargs") or {})
     stored = meta["env_config"]
     try:
@@ -195,8 +194,6 @@ def display_path(path: Path | str) -> str:
     """``path`` as a reader of a written file can use it: relative to the working folder, a
     shipped config as ``configs/<name>``, anything else as given (no machine's absolute path
     in a committed file)."""
-    from piezohyd_gym.package_data import shipped_config
-
     p = Path(path)
     try:
         return str(p.resolve().relative_to(Path.cwd().resolve()))

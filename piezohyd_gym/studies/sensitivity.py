@@ -18,6 +18,14 @@ from __future__ import annotations
 
 import time
 
+import gymnasium as gym
+
+from piezohyd_gym.agents.benchmark.run import classical_controllers
+from piezohyd_gym.agents.evaluation.metrics import controller_metrics
+from piezohyd_gym.agents.evaluation.rollout import rollout
+from piezohyd_gym.envs.randomization import preset
+from piezohyd_gym.physics.variation import VARIED
+
 __all__ = ["SEED", "sensitivity", "to_markdown"]
 
 SEED = 500_000  # first episode seed of the study
@@ -36,15 +44,6 @@ def sensitivity(
     "value", "unit", "settled_rmse"}, ...]}``; ``seat_gap_m`` values are in metres (the
     preset's relative range times the env's ``seat_gap_m``).
     """
-    import gymnasium as gym
-
-    import piezohyd_gym  # noqa: F401  (registers the env)
-    from piezohyd_gym.agents.benchmark.run import classical_controllers
-    from piezohyd_gym.agents.evaluation.metrics import controller_metrics
-    from piezohyd_gym.agents.evaluation.rollout import rollout
-    from piezohyd_gym.envs.randomization import preset
-    from piezohyd_gym.physics.variation import VARIED
-
     kw = {} if max_episode_steps is None else {"max_episode_steps": int(max_episode_steps)}
     base = gym.make_vec("PiezoHydraulic-v0", num_envs=1, **kw).unwrapped.config
     ctrls = classical_controllers(base)
