@@ -53,6 +53,11 @@ def main(mode: str) -> None:
     from piezohyd_gym.physics import core
 
     assert core.resolve_backend() == "numba", "numba (a core dependency) is not in use"
+    from piezohyd_gym.package_data import published_benchmark_dir
+
+    pub = published_benchmark_dir()
+    assert pub is not None and pkg in pub.resolve().parents, f"published tables not in the wheel: {pub}"
+    assert (pub / "benchmark.csv").is_file() and (pub / "generalization.csv").is_file(), pub
 
     out = subprocess.run(["piezohyd", "--help"], capture_output=True, text=True, check=True).stdout
     assert "benchmark" in out and "train" in out

@@ -29,7 +29,7 @@ def compiled_kernels(pytestconfig):
     import piezohyd_gym  # noqa: F401  (registers the env)
 
     t0 = time.perf_counter()
-    for kwargs in ({}, {"seat_contact": True}):
+    for kwargs in ({}, {"seat_contact": False}):  # the default has the seat
         env = gym.make("PiezoHydraulic-v0", **kwargs)
         env.reset(seed=0)
         env.step(np.zeros(env.action_space.shape, dtype=np.float32))

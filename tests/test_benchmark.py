@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 
 from piezohyd_gym._atomic import atomic_open, atomic_write_text
-from piezohyd_gym.agents.benchmark.run import controller_metrics, default_controllers, run_benchmark
+from piezohyd_gym.agents.benchmark.run import default_controllers, run_benchmark
+from piezohyd_gym.agents.evaluation.metrics import controller_metrics
 from piezohyd_gym.agents.evaluation.protocol import Controller
 from piezohyd_gym.agents.evaluation.rollout import rollout, stratified_ambient
-from piezohyd_gym.cli.benchmark import main
+from piezohyd_gym.cli.main import main as piezohyd
 
 FILES = (
     "benchmark.csv",
@@ -22,6 +23,11 @@ FILES = (
     "benchmark_error_vs_ambient.png",
     "learning_curves.png",
 )
+
+
+def main(argv: list[str]) -> int:
+    """``piezohyd benchmark ARGV``."""
+    return piezohyd(["benchmark", *argv])
 
 
 class ConstantVoltage:
@@ -279,7 +285,7 @@ def test_benchmark_set_recovers_from_a_kill_between_the_renames(tmp_path):
 def test_sb3_predictions_run_on_one_torch_thread(tmp_path):
     """Bit-reproducible SB3 rows: predict runs on one intra-op thread, restored afterwards."""
     torch = pytest.importorskip("torch")
-    from piezohyd_gym.agents.benchmark.run import torch_single_thread
+    from piezohyd_gym.agents.evaluation.rollout import torch_single_thread
 
     seen = []
 

@@ -11,6 +11,7 @@ import pytest
 
 from piezohyd_gym.agents.benchmark import compare
 from piezohyd_gym.cli import benchmark as cli
+from piezohyd_gym.cli.main import main as piezohyd
 from piezohyd_gym.package_data import published_benchmark_dir
 
 REPO = Path(__file__).resolve().parents[1]
@@ -140,7 +141,7 @@ def test_the_default_output_is_ignored_by_git_and_update_reference_writes_the_pu
 
 
 def test_update_reference_takes_no_results_folder(capsys):
-    assert cli.main(["--update-reference", "--results", "x"]) == 2
+    assert piezohyd(["benchmark", "--update-reference", "--results", "x"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("piezohyd benchmark: error: --update-reference")
 
@@ -150,7 +151,7 @@ def test_ctrl_c_prints_one_line_and_exits_130(monkeypatch, capsys):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(cli, "run_from_namespace", interrupted)
-    assert cli.main(["--no-models", "--results", "somewhere"]) == 130
+    assert piezohyd(["benchmark", "--no-models", "--results", "somewhere"]) == 130
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [
         "piezohyd benchmark: interrupted; nothing was replaced in somewhere/benchmark "
@@ -171,7 +172,10 @@ def test_a_run_leaves_the_clone_clean(tmp_path, monkeypatch, capsys):
 
     before = status()
     monkeypatch.chdir(REPO)
-    assert cli.main(["--no-models", "--episodes", "2", "--no-generalization", "--results", str(tmp_path)]) == 0
+    assert (
+        piezohyd(["benchmark", "--no-models", "--episodes", "2", "--no-generalization", "--results", str(tmp_path)])
+        == 0
+    )
     assert status() == before
     assert (tmp_path / "benchmark" / "benchmark.csv").is_file()
     out = capsys.readouterr().out.splitlines()

@@ -189,12 +189,13 @@ def test_benchmark_runs_every_classical_row(monkeypatch, tmp_path):
 
 def test_tuning_command_runs_a_tiny_study_and_writes_its_file(tmp_path):
     from piezohyd_gym.agents.controllers import gains as tuning
-    from piezohyd_gym.cli import gains as gains_cli
+    from piezohyd_gym.cli.main import main as piezohyd
 
     out = tmp_path / "gains.toml"
     assert (
-        gains_cli.main(
+        piezohyd(
             [
+                "gains",
                 "--controllers",
                 "feedforward_pi",
                 "inverse_ff_dob",

@@ -385,17 +385,20 @@ def test_a_cold_cache_is_told_from_the_index_without_compiling(tmp_path):
     assert run("B") == ["True", "False"]  # another source tag: a compile
 
 
-def test_the_compile_notice_is_printed_once_per_process(monkeypatch, capsys):
+def test_the_compile_notice_is_printed_once_per_process_and_kernel_set(monkeypatch, capsys):
     from piezohyd_gym.physics.compiled import cache
     from piezohyd_gym.physics.compiled import driver as fast
 
-    monkeypatch.setattr(cache, "_noticed", False)
+    monkeypatch.setattr(cache, "_noticed", set())
     monkeypatch.setattr(cache, "is_cold", lambda d: True)
     assert cache.notice_if_cold(fast.own_dispatchers()[:1], "physics kernels")
     assert not cache.notice_if_cold(fast.own_dispatchers()[:1], "physics kernels")
+    assert cache.notice_if_cold(fast.own_dispatchers()[:1], "env step kernels")  # the other set: its own line
     err = capsys.readouterr().err
-    assert err == cache.COMPILE_NOTICE.format(what="physics kernels", minutes=1) + "\n"
-    monkeypatch.setattr(cache, "_noticed", False)
+    assert err == "".join(
+        cache.COMPILE_NOTICE.format(what=w, minutes=1) + "\n" for w in ("physics kernels", "env step kernels")
+    )
+    monkeypatch.setattr(cache, "_noticed", set())
     monkeypatch.setattr(cache, "is_cold", lambda d: False)
     assert not cache.notice_if_cold(fast.own_dispatchers()[:1])
     assert capsys.readouterr().err == ""

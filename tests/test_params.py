@@ -7,12 +7,12 @@ import math
 import re
 import string
 import tempfile
+import tomllib
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 import pytest
-import tomllib
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 

@@ -81,9 +81,6 @@ import numpy as np
 from piezohyd_gym.agents.benchmark.generalization import CONDITIONS, run_generalization
 from piezohyd_gym.agents.benchmark.progress import Progress
 from piezohyd_gym.agents.benchmark.report import (
-    BENCHMARK_FILES,
-    GENERALIZATION_FILE,
-    seed_statistics,
     training_budget,
     write_outputs,
 )
@@ -97,12 +94,9 @@ from piezohyd_gym.agents.controllers import (
 )
 from piezohyd_gym.agents.controllers.oracle import CachedOracle, OracleCacheMismatch, find_cache
 from piezohyd_gym.agents.evaluation.metrics import (
-    AMBIENT_BINS_PA,
     DEFAULT_EPISODES,
     DEFAULT_SEED,
-    SETTLE_STEPS,
     SETTLE_TIME_S,
-    VIOLATION_NAMES,
     controller_metrics,
 )
 from piezohyd_gym.agents.evaluation.rollout import (
@@ -120,13 +114,6 @@ from piezohyd_gym.envs.config import EnvConfig
 from piezohyd_gym.package_data import shipped_curves_dir, shipped_models_dir
 
 __all__ = [
-    "DEFAULT_SEED",
-    "AMBIENT_BINS_PA",
-    "BENCHMARK_FILES",
-    "GENERALIZATION_FILE",
-    "SETTLE_STEPS",
-    "SETTLE_TIME_S",
-    "VIOLATION_NAMES",
     "BenchmarkResult",
     "CLASSICAL_ROWS",
     "ModelEnvWarning",
@@ -136,9 +123,7 @@ __all__ = [
     "sb3_controllers",
     "default_controllers",
     "controller_kind",
-    "controller_metrics",
     "run_benchmark",
-    "seed_statistics",
     "QUICK_EPISODES",
     "QUICK_STEPS",
 ]

@@ -9,13 +9,13 @@ controllers' ``from_env_config`` read come from ``configs/classical.toml``
 
 from __future__ import annotations
 
+import tomllib
 from collections.abc import Mapping, Sequence
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import tomllib
 
 from piezohyd_gym.envs.config import DISPLACEMENT_SCALE_M, EnvConfig, observation_names
 from piezohyd_gym.package_data import CONFIGS_PACKAGE

@@ -324,7 +324,7 @@ def run_tuning(
     cfg = EnvConfig.from_kwargs(env_kwargs)
     meta = {
         "command": command or TUNING_COMMAND,
-        "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        "date": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         "episodes": f"seeds {seed}-{seed + n_episodes - 1}, ambient stratified on "
         f"{cfg.ambient_range[0] / 1e3:.0f}-{cfg.ambient_range[1] / 1e3:.0f} kPa (constant_voltage: 207 kPa)",
         "steps": cfg.max_episode_steps,

@@ -1,4 +1,4 @@
-"""The controller protocol: what the benchmark, the rollout and ``piezohyd evaluate`` need of a controller.
+"""The controller protocol: what the benchmark and the rollout need of a controller.
 
 Any object with Stable-Baselines3's ``predict`` signature is a controller: the SB3 models, the
 classical controllers of :mod:`piezohyd_gym.agents.controllers`, the oracle, and a user's own.

@@ -23,19 +23,18 @@ from typing import Any
 import numpy as np
 
 from piezohyd_gym.agents.rl.action_modes import env_wrapper_from_metadata
-
-# ALGOS and algo_class (the SB3 class of each algorithm) are re-exported
 from piezohyd_gym.agents.rl.zoo_config import ALGOS, algo_class, env_wrapper_spec, vector_env_wrapper
 
-__all__ = ["ALGOS", "algo_class", "algo_from_name", "vecnormalize_path", "NormalizedPolicy", "load_sb3_controller"]
+__all__ = ["algo_from_name", "vecnormalize_path", "NormalizedPolicy", "load_sb3_controller"]
 
 
 def algo_from_name(path: str | Path) -> str:
-    """The algorithm of a model file from its name prefix (``ppo_``, ``sac_``, ``td3_``)."""
+    """The algorithm of a model file from its name prefix (``ppo_``, ``sac_``, ``td3_``: :data:`ALGOS`)."""
     name = Path(path).name.lower()
-    m = re.match(r"^(ppo|sac|td3)(_|\.|$)", name)
+    m = re.match(rf"^({'|'.join(ALGOS)})(_|\.|$)", name)
     if not m:
-        raise ValueError(f"cannot tell the algorithm of {Path(path).name!r}: expected a prefix ppo_, sac_ or td3_")
+        prefixes = ", ".join(f"{a}_" for a in ALGOS[:-1]) + f" or {ALGOS[-1]}_"
+        raise ValueError(f"cannot tell the algorithm of {Path(path).name!r}: expected a prefix {prefixes}")
     return m.group(1)
 
 

@@ -35,6 +35,8 @@ from piezohyd_gym.agents.benchmark.run import (
     run_benchmark,
 )
 from piezohyd_gym.agents.evaluation.metrics import DEFAULT_EPISODES, DEFAULT_SEED
+from piezohyd_gym.agents.rl.train import TrainArgs, train
+from piezohyd_gym.agents.rl.zoo_config import ALGOS
 from piezohyd_gym.cli._common import RL_INSTALL, interrupted, require_rl
 from piezohyd_gym.envs.config import EnvConfig
 from piezohyd_gym.package_data import (
@@ -45,7 +47,7 @@ from piezohyd_gym.package_data import (
     shipped_models_dir,
 )
 
-__all__ = ["add_benchmark_arguments", "register", "run", "main", "results_root"]
+__all__ = ["add_benchmark_arguments", "register", "run", "results_root"]
 
 #: the tables compared with the published ones
 COMPARED = ("benchmark.csv", GENERALIZATION_FILE)
@@ -99,7 +101,7 @@ def add_benchmark_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--retrain",
         action="store_true",
-        help="first train every --algos x --seeds from scratch into <results>/models (long)",
+        help="first train every --algos x --seeds from scratch into <results>/models (long; <results> is ./runs, ./results with --update-reference); the tables are then not compared with the published ones",
     )
     p.add_argument(
         "--algos",
@@ -207,7 +209,14 @@ def comparison_lines(
         f"{pn} episodes of {psteps} steps from seed {pseed}, the shipped models and the classical controllers "
         "(`piezohyd benchmark`)"
     )
-    if (n, steps, a.seed) != (pn, psteps, pseed) or a.quick or a.models is not None or not a.sb3 or not a.classical:
+    if (
+        (n, steps, a.seed) != (pn, psteps, pseed)
+        or a.quick
+        or a.models is not None
+        or a.retrain
+        or not a.sb3
+        or not a.classical
+    ):
         return [f"not compared: the published table is for {what}"]
     lines = []
     for name in COMPARED:
@@ -238,11 +247,9 @@ def run_from_namespace(a: argparse.Namespace, argv: Sequence[str] | None = None)
     results = results_root(a)
     models = a.models
     if a.retrain:
-        from piezohyd_gym.agents.rl.train import TrainArgs, train  # imports torch and SB3 (the [rl] extra)
-
         models = models if models is not None else results / "models"
         curves = a.curves or models.parent / "learning_curves"
-        algos = a.algos or ["ppo", "sac", "td3"]
+        algos = a.algos or list(ALGOS)
         for algo in algos:
             shipped_config(f"{algo}.yml")  # a clear error before hours of training
         for algo in algos:
@@ -347,15 +354,3 @@ def register(sub: Any) -> None:
     )
     add_benchmark_arguments(b)
     b.set_defaults(func=run)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``piezohyd benchmark`` on its own (``argv``: its arguments)."""
-    p = argparse.ArgumentParser(
-        prog="piezohyd benchmark", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    add_benchmark_arguments(p)
-    argv = sys.argv[1:] if argv is None else list(argv)
-    a = p.parse_args(argv)
-    a.argv = argv
-    return run(a)

@@ -6,7 +6,6 @@ import argparse
 import importlib.util
 import shlex
 import sys
-from collections.abc import Sequence
 from pathlib import Path
 
 from piezohyd_gym.agents.controllers import gains as tuning
@@ -67,13 +66,3 @@ def register(sub) -> None:
     )
     add_gains_arguments(p)
     p.set_defaults(func=run)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``piezohyd gains`` on its own (``argv``: its arguments)."""
-    p = argparse.ArgumentParser(prog="piezohyd gains", description=DESCRIPTION)
-    add_gains_arguments(p)
-    argv = sys.argv[1:] if argv is None else list(argv)
-    a = p.parse_args(argv)
-    a.argv = argv
-    return run(a)

@@ -15,8 +15,9 @@
     piezohyd sensitivity what each randomization parameter alone costs a classical controller
                          (results/robust_sensitivity.*)
 
-Every command writes under ./results of the current folder (--results DIR to change it);
---quick runs write under ./results/quick.  train, tune and benchmark need the [rl] extra.
+Every command writes under ./results of the current folder (--results DIR to change it), except
+benchmark, which writes ./runs/benchmark/ unless --update-reference; --quick runs write under
+./results/quick.  train, tune and benchmark with SB3 models need the [rl] extra.
 Each subcommand has --help.
 """
 
@@ -37,12 +38,12 @@ from piezohyd_gym.cli import (
     train,
     tune,
 )
-from piezohyd_gym.cli._common import interrupted, missing_rl_modules
+from piezohyd_gym.cli._common import interrupted
 
 #: the subcommands, each a module with register(subparsers) (which sets func=run), in --help order
 COMMANDS = (calibrate, reproduce, accuracy, perf, train, tune, benchmark, oracle, gains, sensitivity)
 
-__all__ = ["COMMANDS", "build_parser", "main", "missing_rl_modules"]
+__all__ = ["COMMANDS", "build_parser", "main"]
 
 
 def build_parser() -> argparse.ArgumentParser:

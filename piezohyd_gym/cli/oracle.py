@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
 from pathlib import Path
 
 from piezohyd_gym.agents.controllers.oracle import DEFAULT_DIR, run_oracle
@@ -46,10 +45,3 @@ def register(sub) -> None:
     )
     add_oracle_arguments(p)
     p.set_defaults(func=run)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``piezohyd oracle`` on its own (``argv``: its arguments)."""
-    p = argparse.ArgumentParser(prog="piezohyd oracle", description=DESCRIPTION)
-    add_oracle_arguments(p)
-    return run(p.parse_args(argv))

@@ -294,7 +294,7 @@ class PiezoHydraulicEnv(gym.Env):
         self.render_mode = render_mode
         self._params = F.make_params(self.config, 1)
         # the episode state and how it is stepped: the fused kernel (numba backend, no
-        # rendering) or the functional reference path (envs/fused.py)
+        # rendering) or the functional reference path (envs/compiled/stepper.py)
         self._stepper = make_stepper(self._params, fused=render_mode is None)
         self._ended = False  # terminated or truncated, not reset since
         self.observation_space = spaces.Box(self._params.low, self._params.high, dtype=np.float32)

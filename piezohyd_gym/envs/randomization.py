@@ -43,7 +43,7 @@ The seat gap of a preset is relative to the ``seat_gap_m`` keyword (+-0.5 % abou
 other entry is absolute.  The ranges are chosen so that each parameter alone, at either end
 of its range, costs the best classical controller (inverse FF + DOB) a comparable amount:
 settled RMSE 0.026 nominal, 0.03-0.09 at one parameter's extreme
-(``python -m piezohyd_gym.studies.sensitivity``, ``results/robust_sensitivity.md``).  The
+(``piezohyd sensitivity``, ``results/robust_sensitivity.md``).  The
 seat gap is unobservable from the displacement sensor and the jet closes over the first
 100 um of gap, so +-5 % (+-50 um, the first version of the preset) made the column a
 measurement of the gap alone (0.38-0.53 at its ends); +-0.5 % is an assembly shimmed against

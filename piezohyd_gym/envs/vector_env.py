@@ -137,7 +137,7 @@ class PiezoHydraulicVectorEnv(VectorEnv):
         self.render_mode = render_mode
         self._params = F.make_params(self.config, self.num_envs)
         # the episode state and how it is stepped: the fused kernel (numba backend, no
-        # rendering) or the functional reference path (envs/fused.py)
+        # rendering) or the functional reference path (envs/compiled/stepper.py)
         self._stepper = make_stepper(self._params, fused=render_mode is None)
         self._started = np.zeros(self.num_envs, bool)  # sub-envs reset at least once
         self.single_observation_space = spaces.Box(self._params.low, self._params.high, dtype=np.float32)

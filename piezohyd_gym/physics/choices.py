@@ -16,7 +16,7 @@ Switches of a parameter set (a TOML key ``[section] field``):
 ==============================  ===========================================================
 ``[stack] model``               :data:`STACK_MODEL`
 ``[fluid] bulk_modulus_model``  :data:`BULK_MODULUS_MODEL`
-``[fluid] nozzle_inertance``    :data:`NOZZLE_INERTANCE` (NumPy path only: ``fast.py`` refuses
+``[fluid] nozzle_inertance``    :data:`NOZZLE_INERTANCE` (NumPy path only: ``physics/compiled/driver.py`` refuses
                                 ``"slug"`` by name, the backend ``"auto"`` runs it on NumPy)
 ``[diaphragm] kinematics``      :data:`KINEMATICS`
 ``[operating] bias_mode``       :data:`BIAS_MODE`
@@ -30,10 +30,10 @@ Not a string switch: the HEM's relay or kinetic form is chosen by the number
 ``[hysteresis] kinetic_time_s`` (0 = rate-independent relay, > 0 = kinetic relaxation with
 that time constant); the tests cover both forms.
 
-Adding a value: append it to its table (never reorder: the compiled kernels of ``fast.py``
+Adding a value: append it to its table (never reorder: the compiled kernels of ``physics/compiled/``
 are cached by numba, which does not notice a change of this file, and they compare codes
 that were frozen at compile time -- the all-combinations test would catch the mismatch),
-then implement it at every :meth:`Choice.pick` site and in ``fast.py``, whose import
+then implement it at every :meth:`Choice.pick` site and in ``physics/compiled/``, whose import
 refuses a table it does not implement.
 """
 
@@ -206,7 +206,7 @@ BACKEND = Choice(
     (
         ("auto", "numba when it imports, else NumPy (with one RuntimeWarning)"),
         ("numpy", "the NumPy reference path"),
-        ("numba", "the compiled path of fast.py (an error if numba is missing)"),
+        ("numba", "the compiled path, physics/compiled/ (an error if numba is missing)"),
     ),
 )
 

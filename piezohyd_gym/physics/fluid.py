@@ -61,7 +61,7 @@ MIN_ABS_PRESSURE_PA = 10e3  # [Pa] floor of the absolute pressure in the air law
 
 
 def _coeffs(f: FluidParams, air_fraction=None):
-    """``(a, b)`` of ``1/beta = a + b (P_ref/P_abs)^2`` for the chosen law (also packed by fast.py).
+    """``(a, b)`` of ``1/beta = a + b (P_ref/P_abs)^2`` for the chosen law (also packed by physics/compiled/pack.py).
 
     ``air_fraction`` (scalar or per-row array) replaces ``f.air_compliance_fraction``
     (the per-actuator variation); the constant law ignores it."""

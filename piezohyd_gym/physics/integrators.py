@@ -37,7 +37,7 @@ METHODS = METHOD.values
 TRBDF2_GAMMA = 2.0 - np.sqrt(2.0)
 GAMMA = 1.0 + 1.0 / np.sqrt(2.0)
 #: typical magnitudes of the states, used to scale the linear solves (the paper's 6 states;
-#: fast.py packs exactly these)
+#: physics/compiled/pack.py packs exactly these)
 STATE_SCALE = np.array([1e-5, 1e-2, 1e5, 1e5, 1e-3, 1.0])
 #: [kg/s] typical nozzle mass flow, the 7th state's scale (nozzle_inertance = "slug"): the
 #: piston at 1e-2 m/s pushes rho A_pi v1 = 1.2e-2 kg/s

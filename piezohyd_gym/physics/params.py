@@ -39,13 +39,12 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any, ClassVar
-
-import tomllib
 
 from piezohyd_gym._fields import Spec, check_fields, spec_field
 from piezohyd_gym.physics import choices as ch
@@ -387,8 +386,8 @@ class ActuatorParams:
     def fingerprint_repr(self) -> str:
         """``repr(self)`` without the fields that are at the value of the earlier model.
 
-        What the fingerprints of trained models and caches hash (``agents/provenance.py``,
-        ``agents/oracle.py``): a field added to a section later (:data:`NEUTRAL_FIELDS`) is
+        What the fingerprints of trained models and caches hash (``agents/rl/provenance.py``,
+        ``agents/controllers/oracle.py``): a field added to a section later (:data:`NEUTRAL_FIELDS`) is
         left out while its section is at the model that was there before it, so that a set
         describing the same physics keeps the fingerprint it had.  Otherwise the dataclass
         ``repr``, character for character."""

@@ -66,7 +66,7 @@ FREE, RAMP, FULL, CLIPPED = 0, 1, 2, 3
 NO_BAND_M = 1e-300
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SeatParams:
     """The valve seat in front of the diaphragm apex (SI units; checked, errors name the field).
 

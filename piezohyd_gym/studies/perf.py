@@ -52,7 +52,7 @@ import gymnasium as gym
 import numpy as np
 
 import piezohyd_gym  # noqa: F401  (registers the env)
-from piezohyd_gym.envs import DEFAULT_DT
+from piezohyd_gym.envs import DEFAULT_DT, ENV_ID
 from piezohyd_gym.envs.compiled import stepper as fused
 from piezohyd_gym.envs.config import DEFAULT_METHOD, DEFAULT_SUBSTEPS
 from piezohyd_gym.physics import core
@@ -130,8 +130,8 @@ def _paths() -> list[str]:
 
 # ------------------------------------------------------------------ arithmetic
 #: flops (each +, -, *, / one; min/max/abs/compares not counted) and transcendental calls
-#: of one actuator-step, counted by hand from the kernels of physics/fast.py and
-#: envs/fused_kernels.py with the defaults (trbdf2, 2 substeps, clamped cavity, 3 Ogden
+#: of one actuator-step, counted by hand from the kernels of physics/compiled/ and
+#: envs/compiled/kernels.py with the defaults (trbdf2, 2 substeps, clamped cavity, 3 Ogden
 #: terms, 32 HEM nodes, seat on, outside the seat band); see flop_estimate
 FLOPS = {
     "bulk modulus, with derivative (x2 per rhs)": 12,
@@ -187,7 +187,7 @@ def flop_estimate(substeps: int = 2) -> dict[str, Any]:
         "env_actuator_step": core + F["env: voltage map, read-outs, limits, observation, reward"],
         "transcendental_per_actuator_step": 3 * substeps * TRANSCENDENTAL["exp/log/atan per rhs"],
         "erfc_per_actuator_step_max": TRANSCENDENTAL["erfc (at most, per HEM node)"],
-        "how": "hand count from physics/fast.py and envs/fused_kernels.py: each +, -, *, / one flop; "
+        "how": "hand count from physics/compiled/ and envs/compiled/kernels.py: each +, -, *, / one flop; "
         "min/max/abs/compares and the transcendental calls (exp, log, atan, erfc) not counted as flops",
     }
 
@@ -393,7 +393,7 @@ def _interleaved_ratio(steps: int, pairs: int, ref_id: str = "Pendulum-v1", **kw
     median of the per-pair ratios.  On a shared machine the load changes within seconds; a
     pair sees the same load, so the ratio is steadier than one of two separate medians."""
     runs = []
-    for env_id, kw in ((ref_id, {}), ("PiezoHydraulic-v0", kwargs)):
+    for env_id, kw in ((ref_id, {}), (ENV_ID, kwargs)):
         env = gym.make(env_id, **kw).unwrapped
         env.action_space.seed(0)
         acts = [env.action_space.sample() for _ in range(steps)]
@@ -464,7 +464,7 @@ def _env_numbers(ns: list[int], quick: bool) -> dict[str, Any]:
         with _Path(path):
             n_steps = (60 if quick else 200) if path == "numpy" else (500 if quick else 900)
             for variant, kw in variants:
-                scal[f"{path}_{variant}_us"] = _scalar_step("PiezoHydraulic-v0", n_steps, rep, **kw) * 1e6
+                scal[f"{path}_{variant}_us"] = _scalar_step(ENV_ID, n_steps, rep, **kw) * 1e6
     t_pend2 = _scalar_step("Pendulum-v1", n_gym, rep)
     t_cart2 = _scalar_step("CartPole-v1", n_gym, rep)
     scal["pendulum_us_before_after"] = [t_pend * 1e6, t_pend2 * 1e6]
@@ -488,7 +488,7 @@ def _env_numbers(ns: list[int], quick: bool) -> dict[str, Any]:
             with _Path(path):
                 for variant, kw in variants[:2]:
                     st = steps_slow if path == "numpy" else steps_fast
-                    r = _vector_rate("PiezoHydraulic-v0", n, st, rep, **kw)
+                    r = _vector_rate(ENV_ID, n, st, rep, **kw)
                     row[f"{path}_{variant}_steps_per_s"] = r
                     row[f"{path}_{variant}_vs_cartpole"] = r / row["cartpole_steps_per_s"]
                     row[f"{path}_{variant}_us_per_env_step"] = 1e6 / r
@@ -514,7 +514,7 @@ def _thread_rates(ns: list[int], quick: bool) -> list[dict[str, Any]]:
             for name, threshold in (("serial", 1 << 62), ("threaded", 1)):
                 fast.PARALLEL_MIN_N = threshold
                 with _Path("fused"):
-                    row[f"{name}_steps_per_s"] = _vector_rate("PiezoHydraulic-v0", n, steps, 3 if quick else 5)
+                    row[f"{name}_steps_per_s"] = _vector_rate(ENV_ID, n, steps, 3 if quick else 5)
             rows.append(row)
     finally:
         fast.PARALLEL_MIN_N = old
@@ -527,7 +527,7 @@ def _fused_vs_functional(n: int = 8, steps: int = 400) -> dict[str, Any]:
     envs = {}
     for path in ("numba", "fused"):
         with _Path(path):
-            envs[path] = gym.make_vec("PiezoHydraulic-v0", num_envs=n, max_episode_steps=150)
+            envs[path] = gym.make_vec(ENV_ID, num_envs=n, max_episode_steps=150)
             envs[path].reset(seed=0)
     rng = np.random.default_rng(0)
     d_obs = d_rew = 0.0
@@ -610,7 +610,7 @@ def _ppo_fraction(total_steps: int, n_envs: int) -> dict[str, Any]:
             self.calls += 1
             return r
 
-    venv = _Timed(SB3VecEnvAdapter(gym.make_vec("PiezoHydraulic-v0", num_envs=n_envs)))
+    venv = _Timed(SB3VecEnvAdapter(gym.make_vec(ENV_ID, num_envs=n_envs)))
     n_steps = max(16, min(256, total_steps // n_envs))
     model = PPO(
         "MlpPolicy",
@@ -642,7 +642,7 @@ def _ppo_fraction(total_steps: int, n_envs: int) -> dict[str, Any]:
 
 def _profile_scalar_env(steps: int = 2000) -> list[dict[str, Any]]:
     """Top functions (own time) of the scalar env's step, outside the physics core."""
-    env = gym.make("PiezoHydraulic-v0").unwrapped
+    env = gym.make(ENV_ID).unwrapped
     env.reset(seed=0)
     env.action_space.seed(0)
     acts = [env.action_space.sample() for _ in range(steps)]
@@ -702,7 +702,7 @@ def _seat_classes(absolute: bool, n: int, steps: int, seed: int = 0) -> dict[str
     """Fractions of the row-substeps (the first substep of each env step, from the step's
     start state) by what ``core.advance`` does with them; the one-step try is replayed on
     the NumPy path with the stack force held over the substep (an approximation)."""
-    env = gym.make_vec("PiezoHydraulic-v0", num_envs=n)
+    env = gym.make_vec(ENV_ID, num_envs=n)
     base = env.unwrapped if hasattr(env, "unwrapped") else env
     venv = AbsoluteVoltageVector(env) if absolute else env
     venv.reset(seed=seed)

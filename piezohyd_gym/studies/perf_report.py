@@ -73,7 +73,7 @@ def write(results: Path, d: dict[str, Any], bes: list[str], paths: list[str]) ->
         f"Default backend: **{d['default_backend']}** (`PIEZOHYD_BACKEND=numpy|numba`). Env paths: "
         '`numpy` = the functional step on the NumPy reference physics ("before" of the numba core), '
         "`numba` = the functional step on the numba core (the default before the fused step), "
-        "`fused` = the default now: one compiled call per env step (`envs/fused.py`; "
+        "`fused` = the default now: one compiled call per env step (`envs/compiled/stepper.py`; "
         "`PIEZOHYD_FUSED=0` turns it off).",
         "",
         "## Goals",
@@ -127,7 +127,7 @@ def write(results: Path, d: dict[str, Any], bes: list[str], paths: list[str]) ->
             "",
             "## Batch kernel vs per-actuator kernel (same run)",
             "",
-            f"`physics/fast_batch.py` (structure of arrays, blocks of {bk['block']} actuators in the vector "
+            f"`physics/compiled/batch.py` (structure of arrays, blocks of {bk['block']} actuators in the vector "
             f"lanes; below {bk['min_batch']} actuators, and for integrators other than TR-BDF2, the per-actuator "
             "kernel runs) against `fast._advance_range` (the per-actuator kernel, the core before), both called "
             "directly with the same arguments on the state after 150 samples of random pulses; the last "
@@ -321,7 +321,7 @@ def write(results: Path, d: dict[str, Any], bes: list[str], paths: list[str]) ->
             "The core rows run without the seat (as the core table); the env rows run the default "
             "env with random actions, where the seat's refined substeps add work that is not in the count "
             "(integrator steps per row-substep in 'The valve seat's cost'), so their GFLOP/s understate "
-            "the work done. From 8 actuators on the core is the batch kernel (`physics/fast_batch.py`: "
+            "the work done. From 8 actuators on the core is the batch kernel (`physics/compiled/batch.py`: "
             "a block of actuators in the vector lanes, the diaphragm's exp/log/atan in plain arithmetic); "
             "what keeps it below the FMA peak is the HEM's erfc (a libm call per lane and node), the "
             "divisions of the stiff model and, with the seat, the refined substeps that run per actuator.",

@@ -51,7 +51,7 @@ CACHE_SOURCES = (
 #: printed (stderr) before the first compile of a process that finds the cache cold
 COMPILE_NOTICE = "piezohyd_gym: compiling the {what} (first run on this machine, ~{minutes} min; cached afterwards)"
 
-_noticed = False  # the notice was printed in this process
+_noticed: set[str] = set()  # the kernel sets whose notice this process printed
 
 
 def source_tag(modules: Iterable[ModuleType]) -> str:
@@ -116,11 +116,11 @@ def is_cold(dispatcher) -> bool:
 
 def notice_if_cold(dispatchers, what: str = "physics kernels", minutes: int = 1) -> bool:
     """Print :data:`COMPILE_NOTICE` to stderr if any of ``dispatchers`` is cold (:func:`is_cold`),
-    once per process.  Pass the entry points about to be called (an inlined helper is never
-    compiled on its own: its index stays empty).  Returns whether it printed."""
-    global _noticed
-    if _noticed or not any(is_cold(d) for d in dispatchers):
+    once per process and kernel set (``what``: the simulator's and the env's compile apart).
+    Pass the entry points about to be called (an inlined helper is never compiled on its own:
+    its index stays empty).  Returns whether it printed."""
+    if what in _noticed or not any(is_cold(d) for d in dispatchers):
         return False
-    _noticed = True
+    _noticed.add(what)
     print(COMPILE_NOTICE.format(what=what, minutes=minutes), file=sys.stderr, flush=True)
     return True

@@ -161,9 +161,14 @@ def seat_constants(seat) -> np.ndarray:
 
 
 def kernel_constants(plant: Plant, op, n: int, method_code: int) -> tuple:
-    """The constant arguments of the compiled drivers, one tuple (numba unboxes a plain tuple
-    as fast as the arguments one by one; a NamedTuple takes numba's slow typing path, ~1.4 us
-    a call): ``(c, rows, ogden, coercive, weight, scale, ratio, kinematics, ferro, method)``.
+    """The constant arguments of the compiled drivers, one tuple
+    ``(c, rows, ogden, coercive, weight, scale, ratio, kinematics, ferro, method)``.
+
+    A plain tuple costs numba's dispatcher ~0.45 us a call more than the arguments one by one
+    (measured on the env kernels, whose entry points keep positional arguments for that reason:
+    :mod:`piezohyd_gym.envs.compiled.kernels`); a driver call advances a whole batch, and the
+    env step through it (``PIEZOHYD_FUSED=0``) measured no slower.  A NamedTuple takes numba's
+    slow typing path (~1.4 us a call), hence the plain tuple.
 
     ``c`` the plant's constants with ``op``'s seat filled in (a copy where there is a seat),
     ``rows`` the per-actuator ones (:func:`row_constants`; ``op=None``: the nominal device
