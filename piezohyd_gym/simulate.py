@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from piezohyd_gym.checks import require_finite
+from piezohyd_gym.checks import real_array, require_finite
 from piezohyd_gym.physics.bounds import (
     STATE_BOUND_NAMES,
     STATE_BOUNDS,
@@ -16,6 +16,7 @@ from piezohyd_gym.physics.bounds import (
     describe_violation,
     displacement_at_stretch,
     input_range_violation,
+    refuse_or_warn,
     state_violations,
 )
 from piezohyd_gym.physics.choices import METHOD
@@ -69,8 +70,43 @@ def _diverged(bad: dict[str, np.ndarray], k: int, dt: float, substeps: int, meth
     )
 
 
+def _describe(value) -> str:
+    """A short description of a refused value for the error messages."""
+    r = repr(value)
+    return f"{type(value).__name__} {r if len(r) <= 60 else r[:57] + '...'}"
+
+
+def _real_array(value, name: str, unit: str) -> np.ndarray:
+    """``value`` as a float64 array; ``TypeError`` naming ``name`` unless it holds real numbers
+    (:func:`~piezohyd_gym.checks.real_array`: refused are a masked array, whose mask would be
+    ignored, strings (also ``"1.5"``), bools, complex numbers, ``None`` and other objects; a
+    ragged nesting is a ``ValueError``, a shape)."""
+    v = real_array(value)
+    if v is not None:
+        return v
+    if isinstance(value, np.ma.MaskedArray):
+        raise TypeError(
+            f"{name} must be a plain array of real numbers [{unit}], not a masked array (numpy.ma): "
+            f"its mask would be ignored; pass {name}.filled(...) or the values to simulate"
+        )
+    if isinstance(value, (str, bytes)):
+        raise TypeError(f"{name} must be real numbers [{unit}], got the string {value!r}")
+    try:
+        raw = np.asarray(value)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"{name} must be a scalar or a regular (rectangular) array [{unit}], got a ragged sequence"
+        ) from None
+    if raw.dtype.kind == "c":
+        raise TypeError(
+            f"{name} must be real [{unit}], got complex values (dtype {raw.dtype}); "
+            f"pass {name}.real if the imaginary part is to be dropped"
+        )
+    raise TypeError(f"{name} must be real numbers [{unit}], got {_describe(value)}")
+
+
 def _check_voltage(voltage) -> np.ndarray:
-    v = np.asarray(voltage, dtype=float)
+    v = _real_array(voltage, "voltage", "V")
     if v.ndim not in (1, 2):
         raise ValueError(f"voltage must have shape (T,) or (N, T), got shape {v.shape}")
     if v.shape[-1] < 1 or (v.ndim == 2 and v.shape[0] < 1):
@@ -126,7 +162,10 @@ def simulate(
     allow_out_of_range : bool
         Run inputs outside the documented range (stack voltage beyond its rated field,
         ambient pressure outside [0, 2 MPa]; :mod:`piezohyd_gym.physics.bounds`) instead
-        of refusing them.  An ambient pressure below vacuum is refused always.
+        of refusing them (with an
+        :class:`~piezohyd_gym.physics.bounds.OutOfRangeWarning` naming the input).  An
+        ambient pressure below vacuum is refused always.  A bool
+        (``True``/``False``, NumPy's too); anything else raises ``TypeError``.
     seat : SeatParams, True or None
         Valve seat in front of the diaphragm (:mod:`piezohyd_gym.physics.valve`): contact
         and supply pressure on the seat area; ``True`` = default :class:`SeatParams`;
@@ -137,6 +176,10 @@ def simulate(
 
     Raises
     ------
+    TypeError
+        ``voltage`` or ``ambient_pressure`` not real numbers (a string, bool, complex
+        number, ``None``, a masked array: named), ``allow_out_of_range`` not a bool, a bad
+        ``params``.
     ValueError
         Bad input, named (shape, NaN, ``dt``, integrator, parameter set, an input outside
         the documented range).
@@ -145,6 +188,8 @@ def simulate(
         :data:`~piezohyd_gym.physics.bounds.STATE_BOUNDS` (a failed integration, even if
         still finite), naming the bound, the time and the actuator.
     """
+    if not isinstance(allow_out_of_range, (bool, np.bool_)):
+        raise TypeError(f"allow_out_of_range must be a bool (True or False), got {allow_out_of_range!r}")
     v = _check_voltage(voltage)
     dt = _check_dt(dt)
     if isinstance(substeps, bool) or not isinstance(substeps, numbers.Integral) or not substeps >= 1:
@@ -155,7 +200,7 @@ def simulate(
     batched = v.ndim == 2
     vb = v if batched else v[None, :]
     n, T = vb.shape
-    amb = np.asarray(ambient_pressure, dtype=float)
+    amb = _real_array(ambient_pressure, "ambient_pressure", "Pa")
     if amb.ndim > 1 or (amb.ndim == 1 and amb.shape[0] != n):
         raise ValueError(f"ambient_pressure must be a scalar or have shape ({n},), got shape {amb.shape}")
     if not np.all(np.isfinite(amb)):
@@ -163,10 +208,7 @@ def simulate(
     p_vac = -plant.params.fluid.atmospheric_pressure_pa
     if amb.size and not np.all(amb >= p_vac):
         raise ValueError(f"ambient_pressure {float(np.min(amb)):.6g} Pa is below vacuum ({p_vac:.6g} Pa)")
-    if not allow_out_of_range:
-        msg = input_range_violation(plant.params, vb, amb)
-        if msg is not None:
-            raise ValueError(msg + "; pass allow_out_of_range=True to simulate it anyway")
+    refuse_or_warn(input_range_violation(plant.params, vb, amb), bool(allow_out_of_range))
     if seat is True:
         seat = SeatParams()
     elif seat is False:

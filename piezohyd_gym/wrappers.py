@@ -197,9 +197,28 @@ def noise_std(std: Any, names: list[str] | None, d: int) -> np.ndarray:
     return np.full(d, num("std", std))
 
 
-def _noisy_box(space: gym.spaces.Box, std: np.ndarray) -> gym.spaces.Box:
+def _noisy_box(space: gym.spaces.Box, std: np.ndarray, names: list[str] | None = None) -> gym.spaces.Box:
+    """The observation space widened by :data:`NOISE_BOUND_SIGMAS` std per entry.
+
+    Its bounds must stay finite in the space's dtype (float32: 3.4e38): a larger std is
+    refused by name (``ValueError``), as the noisy observations themselves would overflow
+    to infinity.  (The largest std is ``(finfo.max - max|bound|) / NOISE_BOUND_SIGMAS``,
+    about 3.4e37 observation units; any physical sensor noise is many orders below it.)
+    """
     if not isinstance(space, gym.spaces.Box) or space.shape != std.shape:
         raise TypeError(f"ObservationNoise needs a 1-D Box observation space of shape {std.shape}, got {space}")
+    big = float(np.finfo(space.dtype).max) if np.issubdtype(space.dtype, np.floating) else np.inf
+    reach = np.maximum(np.abs(space.low.astype(np.float64)), np.abs(space.high.astype(np.float64)))
+    limit = (big - reach) / NOISE_BOUND_SIGMAS
+    too_big = std > limit
+    if too_big.any():
+        j = int(np.flatnonzero(too_big)[0])
+        where = f"std[{names[j]!r}]" if names is not None and len(names) == std.size else f"std[{j}]"
+        raise ValueError(
+            f"ObservationNoise: {where} = {std[j]:g} is too large: the observation space widened by "
+            f"{NOISE_BOUND_SIGMAS:g} std must stay finite in {np.dtype(space.dtype).name} "
+            f"(std <= {limit[j]:.3g} for this entry), else the noisy observations overflow to infinity"
+        )
     w = (NOISE_BOUND_SIGMAS * std).astype(space.dtype)
     return gym.spaces.Box(space.low - w, space.high + w, dtype=space.dtype)
 
@@ -215,8 +234,10 @@ class ObservationNoise(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
     from the wrapper's own generator, seeded at ``reset(seed=s)`` (a stream apart from the
     env's, so the episode is the env's episode of ``s``); ``reset()`` without a seed
     continues it.  Nothing is clipped: the observation space of the noisy entries is
-    widened by :data:`NOISE_BOUND_SIGMAS` standard deviations.  The env's ``info`` (true
-    opening, displacement, ...) is not noised.
+    widened by :data:`NOISE_BOUND_SIGMAS` standard deviations, and a std so large that
+    those bounds would not be finite in float32 (above ~3.4e37) is refused by name
+    (``ValueError``), as its observations would overflow to infinity.  The env's ``info``
+    (true opening, displacement, ...) is not noised.
     """
 
     def __init__(self, env: gym.Env, std: Any = 0.0):
@@ -225,7 +246,7 @@ class ObservationNoise(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         space = env.observation_space
         names = getattr(env.unwrapped, "observation_names", None)
         self.std = noise_std(std, names, int(np.prod(space.shape)))
-        self.observation_space = _noisy_box(space, self.std)
+        self.observation_space = _noisy_box(space, self.std, names)
         self._noise_rng: np.random.Generator | None = None
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -313,7 +334,7 @@ class ObservationNoiseVector(_RowObservationWrapper):
         space = env.single_observation_space
         names = getattr(env.unwrapped, "observation_names", None)
         self.std = noise_std(std, names, int(np.prod(space.shape)))
-        self.single_observation_space = _noisy_box(space, self.std)
+        self.single_observation_space = _noisy_box(space, self.std, names)
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
         self._noise_rngs: list[np.random.Generator | None] = [None] * self.num_envs
 

@@ -9,6 +9,7 @@ import piezohyd_gym as pg
 from piezohyd_gym.physics.bounds import (
     MAX_AMBIENT_PA,
     STATE_BOUND_NAMES,
+    OutOfRangeWarning,
     SimulationDiverged,
     state_violations,
     voltage_range_v,
@@ -53,9 +54,11 @@ def test_inputs_outside_the_documented_range_are_refused_by_name(voltage, ambien
 
 
 def test_out_of_range_inputs_run_when_allowed():
-    r = pg.simulate(_ramp(1300.0), DT, allow_out_of_range=True)
+    with pytest.warns(OutOfRangeWarning, match=r"^voltage 1300 V is outside .*; simulated anyway"):
+        r = pg.simulate(_ramp(1300.0), DT, allow_out_of_range=True)
     assert np.isfinite(r.displacement).all()
-    r = pg.simulate(_ramp(500.0), DT, ambient_pressure=MAX_AMBIENT_PA * 1.1, allow_out_of_range=True)
+    with pytest.warns(OutOfRangeWarning, match=r"^ambient_pressure 2\.2e\+06 Pa is outside .*; simulated anyway"):
+        r = pg.simulate(_ramp(500.0), DT, ambient_pressure=MAX_AMBIENT_PA * 1.1, allow_out_of_range=True)
     assert np.isfinite(r.displacement).all()
 
 

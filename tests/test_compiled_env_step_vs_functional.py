@@ -27,14 +27,20 @@ from piezohyd_gym.physics.model import load_params  # noqa: E402
 # the observed ambient pressure beyond its bound clips the observation in some episodes
 CONFIGS = {
     "terminations": dict(max_pressure_pa=1.2e6, max_episode_steps=80),
-    "obs_clipping": dict(
-        observe_ambient=True, ambient_range=(0.0, 7.5e6), max_episode_steps=60, max_voltage_step_v=200.0
+    "obs_clipping": dict(  # ambient beyond the model's 2 MPa, so allowed: only the clipping is the point
+        observe_ambient=True,
+        ambient_range=(0.0, 7.5e6),
+        allow_out_of_range=True,
+        max_episode_steps=60,
+        max_voltage_step_v=200.0,
     ),
     # per-episode plant parameters (per-row constants in the kernel, per-row seat gap)
     "randomized": dict(randomize="robust", max_episode_steps=70, max_pressure_pa=1.1e6),
     "no_seat": dict(seat_contact=False, max_pressure_pa=1.2e6, max_episode_steps=80),
 }
 STACKS = ("ferroelectric", "linear")
+# "obs_clipping" is allowed beyond the model's ambient range: its warning is expected
+pytestmark = pytest.mark.filterwarnings("ignore::piezohyd_gym.physics.bounds.OutOfRangeWarning")
 
 
 def _kwargs(stack: str, name: str) -> dict:

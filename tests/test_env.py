@@ -31,7 +31,8 @@ def _run(env, actions, seed=0, options=None):
 def test_make_after_import():
     env = gym.make("PiezoHydraulic-v0", dt=1e-5)
     assert isinstance(env.unwrapped, PiezoHydraulicEnv)
-    with warnings.catch_warnings(record=True) as caught:  # through the passive checker
+    assert "PassiveEnvChecker" not in str(env)  # registered without it (envs/__init__.py)
+    with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         env.reset(seed=0)
         env.step(env.action_space.sample())
@@ -39,6 +40,15 @@ def test_make_after_import():
     assert env.unwrapped.config.dt == 1e-5
     assert env.spec.max_episode_steps == 1000 == env.unwrapped.config.max_episode_steps
     env.close()
+    # Gymnasium's checker, asked for, finds nothing either
+    env = gym.make("PiezoHydraulic-v0", disable_env_checker=False, dt=1e-5)
+    assert "PassiveEnvChecker" in str(env)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        env.reset(seed=0)
+        env.step(env.action_space.sample())
+        env.step(env.action_space.sample())
+    assert [str(w.message) for w in caught] == []
 
 
 def test_register_idempotent():

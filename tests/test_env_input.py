@@ -193,19 +193,26 @@ def test_failed_first_reset_with_the_checker_disabled():
     assert np.isfinite(env.step(A)[1])
 
 
-@pytest.mark.xfail(
-    raises=TypeError,
-    strict=True,
-    reason="Gymnasium's PassiveEnvChecker marks its reset check done before the first reset "
-    "returns; when that reset raised, its first step check unpacks None (documented in the "
-    "env docstring, 'Invalid input'; update the docstring when this starts to pass)",
+@pytest.mark.parametrize(
+    "bad_reset",
+    [
+        {"seed": 0, "options": {"target": [2.0]}},  # a refused option
+        {"seed": 1.5},  # a refused seed
+        {"seed": 0, "options": {"ambient_pressure": 3e6}},  # outside the model's range
+    ],
 )
-def test_failed_first_reset_then_good_reset_under_the_passive_checker():
+def test_failed_first_reset_then_good_reset_under_gym_make(bad_reset):
+    """Gymnasium's PassiveEnvChecker marked its reset check done before a first reset that
+    raised, and its first step check then unpacked None ("cannot unpack non-iterable
+    NoneType object"); the id is registered without it, so the next good reset works."""
     env = gym.make("PiezoHydraulic-v0", **SHORT)
-    with pytest.raises(ValueError):
-        env.reset(seed=0, options={"target": [2.0]})
-    env.reset(seed=0)
-    env.step(A)
+    with pytest.raises((ValueError, TypeError)):
+        env.reset(**bad_reset)
+    obs, _ = env.reset(seed=0)
+    twin = gym.make("PiezoHydraulic-v0", **SHORT)
+    obs2, _ = twin.reset(seed=0)
+    np.testing.assert_array_equal(obs, obs2)
+    _same_step(env.step(A), twin.step(A))
 
 
 # --------------------------------------------------------------------------- keywords

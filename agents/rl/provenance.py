@@ -27,7 +27,7 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
-from piezohyd_gym.envs.config import EnvConfig
+from piezohyd_gym.envs.config import NEUTRAL_FIELDS, EnvConfig
 from piezohyd_gym.package_data import shipped_config
 
 __all__ = [
@@ -174,6 +174,8 @@ def env_config_mismatch(meta: Mapping[str, Any]) -> list[str] | None:
     now = env_config_record(cfg)
     out = []
     for k in now:
+        if k not in stored and k in NEUTRAL_FIELDS and getattr(cfg, k) == NEUTRAL_FIELDS[k]:
+            continue  # a field added since, at the value of the earlier env (the fingerprint leaves it out too)
         if k not in stored:
             out.append(f"{k}: not in the model's record (the env has it now, = {now[k]!r})")
         elif stored[k] != now[k]:

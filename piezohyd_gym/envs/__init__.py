@@ -4,6 +4,11 @@
 point (:class:`PiezoHydraulicVectorEnv`) used by ``gymnasium.make_vec``.  Registration
 happens on ``import piezohyd_gym`` (and on ``gymnasium.make("piezohyd_gym:PiezoHydraulic-v0")``).
 
+The id is registered with ``disable_env_checker=True`` (see :func:`register_envs`): a
+refused first ``reset()`` then leaves a ``gymnasium.make`` env usable, which Gymnasium's
+``PassiveEnvChecker`` does not; ``gymnasium.make(ENV_ID, disable_env_checker=False)``
+adds the checker back.
+
 The environments truncate by themselves after their ``max_episode_steps`` keyword
 (default 1000); the spec records the same default, so ``gymnasium.make`` also adds its
 ``TimeLimit(1000)`` (which then coincides).  ``gymnasium.make(id, max_episode_steps=K)``
@@ -42,4 +47,10 @@ def register_envs() -> None:
         entry_point="piezohyd_gym.envs.piezo_env:PiezoHydraulicEnv",
         vector_entry_point="piezohyd_gym.envs.vector_env:PiezoHydraulicVectorEnv",
         max_episode_steps=DEFAULT_MAX_EPISODE_STEPS,
+        # Gymnasium's PassiveEnvChecker (1.x) marks its first-reset check done before that
+        # reset returns: if it raises (a refused option or seed), the checker's first step
+        # then fails on its own missing record ("cannot unpack non-iterable NoneType") after
+        # any later good reset. Its checks are a subset of gymnasium.utils.env_checker.check_env,
+        # which tests/test_env.py runs on this env; disable_env_checker=False adds it back.
+        disable_env_checker=True,
     )

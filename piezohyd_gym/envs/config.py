@@ -12,7 +12,9 @@
   ``python -c "from piezohyd_gym.envs.config import keyword_table; print(keyword_table())"``).
 * :func:`observation_names`, :func:`observation_bounds` -- the observation layout.
 * :func:`check_ambient` -- the one check of an ambient pressure (fixed, drawn by a
-  callable, or a reset option): finite and not below vacuum.
+  callable, or a reset option): finite, not below vacuum, and in the model's range
+  [0, 2 MPa] unless ``allow_out_of_range`` (:mod:`piezohyd_gym.physics.bounds`, the
+  ranges ``simulate`` checks; the voltage limits are checked there too).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ import numpy as np
 from piezohyd_gym._fields import Spec, check, check_fields, spec_field
 from piezohyd_gym.envs import targets as tg
 from piezohyd_gym.envs.randomization import Randomization, make_randomization
+from piezohyd_gym.physics.bounds import ambient_violation, refuse_or_warn, voltage_violation
 from piezohyd_gym.physics.integrators import METHODS
 from piezohyd_gym.physics.model import load_params
 from piezohyd_gym.physics.params import ActuatorParams
@@ -125,8 +128,11 @@ def _pair(name: str, v: Any) -> tuple[float, float]:
     return lo, hi
 
 
-def check_ambient(name: str, value: Any, atmospheric_pa: float) -> float:
-    """An ambient pressure [Pa, model datum] as a float: finite and ``>= -atmospheric_pa``.
+def check_ambient(name: str, value: Any, atmospheric_pa: float, allow_out_of_range: bool = False) -> float:
+    """An ambient pressure [Pa, model datum] as a float: finite, ``>= -atmospheric_pa``
+    (vacuum: refused always) and within the model's range ``[0, MAX_AMBIENT_PA]``
+    (:func:`piezohyd_gym.physics.bounds.ambient_violation`, as ``simulate`` checks it) unless
+    ``allow_out_of_range`` (then an :class:`~piezohyd_gym.physics.bounds.OutOfRangeWarning`).
 
     The one check of every ambient pressure: the ``ambient_pressure`` keyword, a value
     drawn by its callable, and ``reset(options={"ambient_pressure": ...})``.
@@ -135,6 +141,7 @@ def check_ambient(name: str, value: Any, atmospheric_pa: float) -> float:
     p_vac = -atmospheric_pa  # model datum of vacuum
     if v < p_vac:
         raise ValueError(f"{name} must be >= {p_vac} Pa (vacuum), got {v!r}")
+    refuse_or_warn(ambient_violation(v, name), allow_out_of_range)
     return v
 
 
@@ -242,6 +249,15 @@ class EnvConfig:
     max_stretch: float = _kw(3.0, "-", "membrane stretch limit (> 1), else `over_stretch`", _NUMBER)
     min_abs_pressure_pa: float = _kw(20e3, "Pa", "lowest absolute chamber pressure, else `cavitation`", _NONNEG)
     max_pressure_pa: float = _kw(5e6, "Pa", "highest model chamber pressure, else `over_pressure`", _POSITIVE)
+    # validity
+    allow_out_of_range: bool = _kw(
+        False,
+        "-",
+        "`False`: voltage limits beyond the stack's rated field (-200 to 1200 V for the shipped sets) and ambient "
+        "pressures outside [0, 2 MPa] (keyword, range, callable draws, reset options) are refused, as `simulate` "
+        "refuses them (`physics/bounds.py`); `True`: simulated with an `OutOfRangeWarning`",
+        _BOOL,
+    )
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -262,13 +278,17 @@ class EnvConfig:
                 "the voltage range must contain the rest voltage 0 V: need min_voltage_v <= 0 < "
                 f"max_voltage_v, got [{self.min_voltage_v!r}, {self.max_voltage_v!r}]"
             )
+        allow = self.allow_out_of_range
+        for key in ("min_voltage_v", "max_voltage_v"):  # the stack's rated range, as simulate checks it
+            refuse_or_warn(voltage_violation(params, getattr(self, key), key), allow)
         atm = params.fluid.atmospheric_pressure_pa
         amb = self.ambient_pressure
         if amb is not None and not callable(amb):
-            s(self, "ambient_pressure", check_ambient("ambient_pressure", amb, atm))
+            s(self, "ambient_pressure", check_ambient("ambient_pressure", amb, atm, allow))
         lo, hi = _pair("ambient_range", self.ambient_range)
         if not -atm <= lo <= hi:
             raise ValueError(f"ambient_range must be finite with {-atm} <= low <= high, got {self.ambient_range!r}")
+        refuse_or_warn(ambient_violation(np.array([lo, hi]), "ambient_range"), allow)
         s(self, "ambient_range", (lo, hi))
         s(self, "randomize", make_randomization(self.randomize, self.seat_gap_m))
         for key in (
@@ -382,7 +402,7 @@ _SHELL_KEYWORDS = (
 
 #: config fields added after fingerprints were recorded, with the value that keeps the earlier
 #: dynamics (:meth:`EnvConfig.fingerprint` leaves them out at that value)
-NEUTRAL_FIELDS = {"randomize": Randomization(), "seat_contact": False}
+NEUTRAL_FIELDS = {"randomize": Randomization(), "seat_contact": False, "allow_out_of_range": False}
 
 
 def keyword_docs() -> tuple[KeywordDoc, ...]:

@@ -56,7 +56,7 @@ from gymnasium import spaces
 from gymnasium.experimental.functional import FuncEnv
 from gymnasium.vector.utils import batch_space
 
-from piezohyd_gym.checks import require_finite
+from piezohyd_gym.checks import real_array, require_finite
 from piezohyd_gym.envs import targets as tg
 from piezohyd_gym.envs.config import (
     AMBIENT_SCALE_PA,
@@ -88,6 +88,8 @@ __all__ = [
     "ResetOptions",
     "make_params",
     "reset_options",
+    "check_seed",
+    "vector_seeds",
     "blank_state",
     "initial",
     "reset_rows",
@@ -126,8 +128,8 @@ def validate_actions(actions: Any, n: int) -> np.ndarray:
     """Actions as a float64 array (n,); accepts shape (n, 1) or (n,) (and () for n = 1).
 
     Raises ``ValueError`` for a non-numeric action (``None``, a string, a bool, a complex
-    number, or arrays of those: the message names the type), a wrong shape, NaN or
-    infinity.  Real floats and integers (Python, NumPy, or array-likes) are accepted.
+    number, or arrays of those: the message names the type; a masked array, whose mask
+    would be ignored), a wrong shape, NaN or infinity.  Real floats and integers (Python, NumPy, or array-likes) are accepted.
     """
     if type(actions) is np.ndarray and actions.dtype.kind == "f" and actions.size == n and actions.ndim <= 2:
         # the common case (a float array from a policy or action_space.sample()), without
@@ -137,6 +139,11 @@ def validate_actions(actions: Any, n: int) -> np.ndarray:
             math.isfinite(a[0]) if n == 1 else np.isfinite(a).all()
         ):
             return a
+    if isinstance(actions, np.ma.MaskedArray):  # np.asarray would drop the mask: masked entries used as numbers
+        raise ValueError(
+            "action must be numeric (real numbers), got a masked array (numpy.ma): its mask would be "
+            "ignored; pass a plain array"
+        )
     if isinstance(actions, np.ndarray):
         a = actions
     else:
@@ -462,6 +469,72 @@ def _rows(mask: Any, n: int) -> np.ndarray:
 
 
 # -------------------------------------------------------------------- reset options
+# ----------------------------------------------------------------------------- seeds
+def _seed(value: Any, what: str) -> int | None:
+    """One seed: ``None`` or an integer >= 0 (Python or NumPy, not a bool) as an int."""
+    if value is None:
+        return None
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{what}, got {value!r}")
+    if value < 0:
+        raise ValueError(f"{what}, got {value!r}")
+    return int(value)
+
+
+def check_seed(seed: Any) -> int | None:
+    """The ``seed`` of a scalar ``reset``: ``None`` or an int >= 0 (NumPy integers too).
+
+    ``TypeError`` for anything else (a float, a string, a bool), ``ValueError`` for a
+    negative one, each naming ``seed`` and what is accepted.
+    """
+    return _seed(seed, "seed must be an int >= 0 or None")
+
+
+def vector_seeds(seed: Any, n: int) -> list[int | None]:
+    """The per-row seeds of a vector ``reset(seed=...)`` of ``n`` rows, as ``SyncVectorEnv``
+    takes them: ``None`` (no reseeding), an int ``s`` (row ``i`` gets ``s + i``) or a list
+    (or tuple, or 1-D integer array) of ``n`` entries, each an int >= 0 or ``None``.
+
+    ``TypeError`` naming ``seed`` and what is accepted for another type (a float, a string,
+    a bool, a list of floats), ``ValueError`` for a list of another length or a negative seed.
+    """
+    accepted = f"an int >= 0, a list of num_envs={n} ints >= 0 (or None entries), or None"
+    if seed is None:
+        return [None] * n
+    if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
+        if seed < 0:
+            raise ValueError(f"seed must be {accepted}; got {seed!r}")
+        return [int(seed) + i for i in range(n)]
+    if isinstance(seed, np.ndarray) and seed.ndim == 1 and seed.dtype.kind in "iu":
+        seed = seed.tolist()
+    if not isinstance(seed, (list, tuple)):
+        raise TypeError(f"seed must be {accepted}; got {seed!r}")
+    if len(seed) != n:
+        raise ValueError(
+            f"seed: a list of seeds must have one entry per sub-env (num_envs={n}), got length {len(seed)}"
+        )
+    return [_seed(s, f"seed[{i}] must be an int >= 0 or None (seed: {accepted})") for i, s in enumerate(seed)]
+
+
+def _refuse_masked(value: Any, name: str) -> None:
+    """``ValueError`` naming ``name`` if ``value`` is a masked array (``numpy.ma``): its mask
+    would be dropped by every conversion here, so masked values would be used as numbers.
+    (A ``ValueError`` as every refused action and reset option of the envs.)"""
+    if isinstance(value, np.ma.MaskedArray):
+        raise ValueError(
+            f"{name} must not be a masked array (numpy.ma): its mask would be ignored; "
+            "pass a plain array (e.g. .filled(...) or .compressed())"
+        )
+
+
+def _real_array_or_none(value: Any, name: str) -> np.ndarray | None:
+    """``value`` as a float array if it holds real numbers (:func:`~piezohyd_gym.checks.real_array`),
+    else ``None`` (a string, bool, complex number, ``None``, ragged nesting: the caller names
+    it); a masked array raises :func:`_refuse_masked`'s ``ValueError``."""
+    _refuse_masked(value, name)
+    return real_array(value)
+
+
 class ResetOptions(NamedTuple):
     """Validated ``reset`` options: per-row values (``None``: not given)."""
 
@@ -498,10 +571,7 @@ def reset_options(options: Any, params: EnvParams, mask: Any = None) -> ResetOpt
     plant_params = _params_option(options.get("params"), n, idx)
     value = options.get("ambient_pressure")
     if value is not None:
-        try:
-            a = np.asarray(value, dtype=float) if not isinstance(value, (str, bytes)) else None
-        except (TypeError, ValueError):
-            a = None
+        a = _real_array_or_none(value, "options['ambient_pressure']")
         if a is None or a.ndim > 1 or (a.ndim == 1 and a.shape[0] != n):
             raise ValueError(
                 "options['ambient_pressure'] must be a number"
@@ -511,16 +581,15 @@ def reset_options(options: Any, params: EnvParams, mask: Any = None) -> ResetOpt
         src = np.broadcast_to(value if a.ndim == 0 else np.asarray(value, dtype=object), (n,))
         atm = cfg.params.fluid.atmospheric_pressure_pa
         ambient = np.full(n, np.nan)
+        allow = cfg.allow_out_of_range
         for i in idx:
             v = src[i]
-            ambient[i] = check_ambient("options['ambient_pressure']", v.item() if isinstance(v, np.ndarray) else v, atm)
+            where = "options['ambient_pressure']" + (f"[{i}]" if a.ndim == 1 else "")
+            ambient[i] = check_ambient(where, v.item() if isinstance(v, np.ndarray) else v, atm, allow)
     value = options.get("target")
     if value is not None:
         T = cfg.n_target_samples
-        try:
-            arr = np.asarray(value, dtype=float) if not isinstance(value, (str, bytes)) else None
-        except (TypeError, ValueError):
-            arr = None
+        arr = _real_array_or_none(value, "options['target']")
         if arr is None:
             raise ValueError(f"options['target'] must be an array of openings, got {value!r}")
         rows: list[np.ndarray | None] = [None] * n
@@ -556,10 +625,7 @@ def _params_option(value: Any, n: int, idx: np.ndarray) -> dict[str, np.ndarray]
                 f"options['params']: unknown parameter {k!r}; randomizable parameters: {', '.join(VARIED)}"
             )
         where = " in options['params']"
-        try:
-            a = np.asarray(v, dtype=float) if not isinstance(v, (str, bytes)) and v is not None else None
-        except (TypeError, ValueError):
-            a = None
+        a = _real_array_or_none(v, f"{k}{where}")
         if a is None or a.ndim > 1 or (a.ndim == 1 and a.shape[0] != n):
             raise ValueError(
                 f"{k}{where} must be a number" + (f" or an array of shape ({n},)" if n > 1 else "") + f", got {v!r}"
@@ -583,7 +649,10 @@ def draw_ambient(cfg: EnvConfig, rng: np.random.Generator) -> float:
         return float(rng.uniform(*cfg.ambient_range))
     if callable(amb):
         return check_ambient(
-            "ambient_pressure (drawn by the callable)", amb(rng), cfg.params.fluid.atmospheric_pressure_pa
+            "ambient_pressure (drawn by the callable)",
+            amb(rng),
+            cfg.params.fluid.atmospheric_pressure_pa,
+            cfg.allow_out_of_range,
         )
     return float(amb)
 

@@ -215,16 +215,30 @@ class PiezoHydraulicEnv(gym.Env):
     * An unknown keyword raises ``TypeError`` naming it; a bad keyword value
       ``ValueError`` naming the keyword.  A value drawn by an ``ambient_pressure``
       callable is checked like a fixed one (finite, not below vacuum) at each reset.
-    * ``reset`` checks its options before it touches anything: a reset that raises (an
-      unknown option, a bad option value, a bad value of the ``ambient_pressure``
-      callable) leaves the env as it was -- the previous episode, if there was one, can
-      be stepped on, and ``np_random`` is neither reseeded nor advanced; before the first
-      successful reset, ``step`` raises ``RuntimeError("reset() must be called before
-      step()")``.  (Under ``gymnasium.make``, Gymnasium 1.x's ``PassiveEnvChecker``
-      marks its one-time reset check as done even when that first reset raised, and
-      its first ``step`` check then fails with a ``TypeError`` of its own after a later
-      successful reset; pass ``disable_env_checker=True`` or make a new env if the
-      *first* reset of an env may fail.)
+    * ``reset`` checks its seed and options before it touches anything: a reset that
+      raises (a seed that is not an int >= 0 or ``None``: ``TypeError``/``ValueError``
+      naming ``seed``; an unknown option, a bad option value, a bad value of the
+      ``ambient_pressure`` callable) leaves the env as it was -- the previous episode, if
+      there was one, can be stepped on, and ``np_random`` is neither reseeded nor
+      advanced; before the first successful reset, ``step`` raises
+      ``RuntimeError("reset() must be called before step()")``.  This holds under
+      ``gymnasium.make`` too: the id is registered with ``disable_env_checker=True``,
+      since Gymnasium 1.x's ``PassiveEnvChecker`` marks its one-time reset check done
+      even when that first reset raised, and its first ``step`` check then fails with a
+      ``TypeError`` of its own after a later successful reset.  (The env passes
+      Gymnasium's full ``check_env``, of which the passive checks are a part;
+      ``gymnasium.make(..., disable_env_checker=False)`` adds the checker back, with that
+      flaw.)
+    * The input ranges of the model (:mod:`piezohyd_gym.physics.bounds`, the ranges
+      :func:`~piezohyd_gym.simulate` refuses): ``min_voltage_v`` and ``max_voltage_v``
+      must lie in the stack's rated range (layer field -0.4 to 2.4 MV/m: -200 to 1200 V
+      for the shipped sets), and every ambient pressure (``ambient_pressure``, both ends
+      of ``ambient_range``, a value of the callable, ``options["ambient_pressure"]``) in
+      [0, 2 MPa]; outside, ``ValueError`` naming the keyword or option, its value and the
+      range.  ``allow_out_of_range=True`` simulates them anyway, with an
+      ``OutOfRangeWarning`` naming each; an ambient pressure below vacuum is refused
+      always.  A masked array (``numpy.ma``) as an action or option value is refused
+      (``ValueError``): its mask would be ignored.
 
     ## Arguments
 
@@ -267,6 +281,7 @@ class PiezoHydraulicEnv(gym.Env):
     | `max_stretch` | `3.0` | - | membrane stretch limit (> 1), else `over_stretch` |
     | `min_abs_pressure_pa` | `20e3` | Pa | lowest absolute chamber pressure, else `cavitation` |
     | `max_pressure_pa` | `5e6` | Pa | highest model chamber pressure, else `over_pressure` |
+    | `allow_out_of_range` | `False` | - | `False`: voltage limits beyond the stack's rated field (-200 to 1200 V for the shipped sets) and ambient pressures outside [0, 2 MPa] (keyword, range, callable draws, reset options) are refused, as `simulate` refuses them (`physics/bounds.py`); `True`: simulated with an `OutOfRangeWarning` |
     | `render_mode` | `None` | - | `None`, `"rgb_array"` (a frame of the actuator and the recent opening/target/voltage traces) or `"human"` (the same in a window) |
 
     ## Version History
@@ -325,6 +340,7 @@ class PiezoHydraulicEnv(gym.Env):
         callable) changes nothing: not the episode, not ``np_random``.
         """
         p = self._params
+        seed = F.check_seed(seed)  # TypeError / ValueError naming seed, before anything is touched
         opts = F.reset_options(options, p)  # validated before anything is touched
         if seed is not None:
             rng, rng_seed = seeding.np_random(seed)

@@ -104,8 +104,10 @@ class PiezoHydraulicVectorEnv(VectorEnv):
     ## Invalid input
 
     As in the scalar env (see its docstring): a non-numeric, non-finite or wrongly shaped
-    action raises ``ValueError`` and changes nothing; a reset that raises (a bad seed
-    list, option, ``reset_mask`` or drawn ambient pressure) leaves the episodes and the
+    action raises ``ValueError`` and changes nothing; ``reset(seed=...)`` takes ``None``,
+    an int >= 0 or a list of ``num_envs`` of them (``None`` entries allowed), anything else
+    raises ``TypeError``/``ValueError`` naming ``seed``; a reset that raises (a bad seed,
+    option, ``reset_mask`` or drawn ambient pressure) leaves the episodes and the
     generators as they were; a step whose autoreset raises (an ``ambient_pressure``
     callable giving a bad value) is undone the same way.
 
@@ -194,16 +196,7 @@ class PiezoHydraulicVectorEnv(VectorEnv):
         nothing: not the episodes, not the generators.
         """
         n = self.num_envs
-        if seed is None:
-            seeds: list[int | None] = [None] * n
-        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-            seeds = [int(seed) + i for i in range(n)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != n:
-                raise ValueError(
-                    f"If seeds are passed as a list the length must match num_envs={n} but got length={len(seeds)}."
-                )
+        seeds = F.vector_seeds(seed, n)  # TypeError / ValueError naming seed and what it may be
         options = dict(options or {})
         mask = options.pop("reset_mask", None)
         if mask is not None:

@@ -4,7 +4,12 @@ Two kinds of bound, both documented here and nowhere else:
 
 * **Input range** (:func:`input_range_violation`): the stack's rated drive and the
   ambient pressures the model was built for.  :func:`~piezohyd_gym.simulate` refuses an
-  input outside them unless ``allow_out_of_range=True``.
+  input outside them unless ``allow_out_of_range=True``, and so do the environments
+  (:class:`~piezohyd_gym.envs.config.EnvConfig`: its voltage limits ``min_voltage_v`` /
+  ``max_voltage_v`` and every ambient pressure -- the keyword, ``ambient_range``, a value
+  drawn by an ``ambient_pressure`` callable, ``reset(options={"ambient_pressure": ...})``
+  -- unless its ``allow_out_of_range=True``), through the same functions
+  (:func:`voltage_violation`, :func:`ambient_violation`).
 
   - stack field ``E = V / (L / n_layers)`` within ``[MIN_FIELD_V_PER_M, MAX_FIELD_V_PER_M]``
     = [-0.4, 2.4] MV/m: the paper's stack is driven 0-1000 V, 2 MV/m on its 0.5 mm layers;
@@ -41,6 +46,7 @@ Two kinds of bound, both documented here and nowhere else:
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,7 +62,12 @@ __all__ = [
     "STATE_BOUNDS",
     "StateBounds",
     "SimulationDiverged",
+    "OUT_OF_RANGE_HINT",
+    "OutOfRangeWarning",
+    "refuse_or_warn",
     "voltage_range_v",
+    "voltage_violation",
+    "ambient_violation",
     "input_range_violation",
     "state_violations",
     "describe_violation",
@@ -93,25 +104,63 @@ def voltage_range_v(params: ActuatorParams) -> tuple[float, float]:
     return MIN_FIELD_V_PER_M * t, MAX_FIELD_V_PER_M * t
 
 
-def input_range_violation(params: ActuatorParams, voltage_v: np.ndarray, ambient_pa: np.ndarray) -> str | None:
-    """A message naming the first input outside the documented range, or ``None``."""
+#: how a refusal of an out-of-range input ends (the same escape in ``simulate`` and the env config)
+OUT_OF_RANGE_HINT = "pass allow_out_of_range=True to simulate it anyway"
+
+
+class OutOfRangeWarning(UserWarning):
+    """An input outside the documented range is simulated because ``allow_out_of_range=True``."""
+
+
+def refuse_or_warn(message: str | None, allow_out_of_range: bool) -> None:
+    """Act on a violation ``message`` (of :func:`voltage_violation` / :func:`ambient_violation`;
+    ``None``: nothing to do): ``ValueError`` ending in :data:`OUT_OF_RANGE_HINT`, or, when
+    ``allow_out_of_range``, an :class:`OutOfRangeWarning` saying it is simulated anyway."""
+    if message is None:
+        return
+    if not allow_out_of_range:
+        raise ValueError(f"{message}; {OUT_OF_RANGE_HINT}")
+    warnings.warn(f"{message}; simulated anyway (allow_out_of_range=True)", OutOfRangeWarning, stacklevel=3)
+
+
+def voltage_violation(params: ActuatorParams, voltage_v, name: str = "voltage") -> str | None:
+    """A message naming ``name`` and its value if any voltage [V] is outside the stack's rated
+    range (:func:`voltage_range_v`), else ``None``.
+
+    ``name`` is the argument the value came from (``"voltage"`` in ``simulate``, the keyword
+    ``"max_voltage_v"`` in the env config, ...); the message ends without the escape, which
+    the caller adds (:data:`OUT_OF_RANGE_HINT`).
+    """
     lo, hi = voltage_range_v(params)
     v = np.asarray(voltage_v, float)
     if v.size and (v.min() < lo or v.max() > hi):
         bad = v.min() if v.min() < lo else v.max()
         return (
-            f"voltage {bad:.6g} V is outside the stack's rated range [{lo:.6g}, {hi:.6g}] V "
+            f"{name} {bad:.6g} V is outside the stack's rated range [{lo:.6g}, {hi:.6g}] V "
             f"(layer field {MIN_FIELD_V_PER_M / 1e6:g} to {MAX_FIELD_V_PER_M / 1e6:g} MV/m, "
             "piezohyd_gym.physics.bounds)"
         )
+    return None
+
+
+def ambient_violation(ambient_pa, name: str = "ambient_pressure") -> str | None:
+    """A message naming ``name`` and its value if any ambient pressure [Pa, model datum] is
+    outside ``[0, MAX_AMBIENT_PA]``, else ``None`` (vacuum is the caller's check: it is
+    refused always)."""
     a = np.asarray(ambient_pa, float)
     if a.size and (a.min() < 0.0 or a.max() > MAX_AMBIENT_PA):
         bad = a.min() if a.min() < 0.0 else a.max()
         return (
-            f"ambient_pressure {bad:.6g} Pa is outside the model's range [0, {MAX_AMBIENT_PA:.6g}] Pa "
+            f"{name} {bad:.6g} Pa is outside the model's range [0, {MAX_AMBIENT_PA:.6g}] Pa "
             "(model datum: 0 = the laboratory condition of Table 2; piezohyd_gym.physics.bounds)"
         )
     return None
+
+
+def input_range_violation(params: ActuatorParams, voltage_v: np.ndarray, ambient_pa: np.ndarray) -> str | None:
+    """A message naming the first input outside the documented range, or ``None``
+    (:func:`voltage_violation`, then :func:`ambient_violation`)."""
+    return voltage_violation(params, voltage_v) or ambient_violation(ambient_pa)
 
 
 def displacement_at_stretch(max_stretch: float, diaphragm) -> float:
