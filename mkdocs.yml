@@ -68,6 +68,7 @@ nav:
   - The environment: environment.md
   - Controllers and the benchmark: controllers.md
   - Training and HPO: training-and-hpo.md
+  - Loading models safely: safety.md
   - Results: results.md
   - Speed: speed.md
   - API reference:

@@ -145,6 +145,7 @@ def test_benchmark_loads_sb3_models_with_vecnormalize_and_plots_curves(tmp_path)
 
     from piezohyd_gym.agents.rl.callbacks import write_curve
     from piezohyd_gym.agents.rl.models import NormalizedPolicy
+    from piezohyd_gym.agents.rl.policy_file import export_policy
     from piezohyd_gym.envs.sb3_adapter import SB3VecEnvAdapter
 
     models = tmp_path / "models"
@@ -159,6 +160,7 @@ def test_benchmark_loads_sb3_models_with_vecnormalize_and_plots_curves(tmp_path)
     model.save(models / "ppo_s0.zip")
     with open(models / "ppo_s0_vecnormalize.pkl", "wb") as f:
         pickle.dump(venv, f)
+    export_policy(model, venv, None, models / "ppo_s0.safetensors")  # what piezohyd train writes too
     for s in (0, 1):  # learning curves of two seeds
         write_curve(
             tmp_path / "learning_curves" / f"ppo_s{s}.csv",

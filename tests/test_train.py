@@ -135,6 +135,7 @@ def test_smoke_training_saves_reloads_and_predicts(tmp_path):
     assert list((tmp_path / "run").glob("PPO_*/events.out.tfevents.*")), "no TensorBoard log"
     # reload (with its VecNormalize statistics) and predict a batch
     ctrl = load_sb3_controller(a.model_out)
+    assert ctrl.path == a.model_out.with_suffix(".safetensors")  # the safe file written next to the zip
     assert ctrl.vecnormalize is not None
     obs = np.zeros((5, 17), np.float32)
     act, state = ctrl.predict(obs, deterministic=True)

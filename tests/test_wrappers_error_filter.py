@@ -173,7 +173,7 @@ PiezoHydraulic-v0:
     with pytest.raises(
         ValueError,
         match=re.escape(
-            "ppo_s1.zip: the model expects observations of shape (19,), the benchmark env gives (15,) "
+            "ppo_s1.safetensors: the model expects observations of shape (19,), the benchmark env gives (15,) "
             f"through its env_wrapper {wrappers} (trained with other env_kwargs?)"
         ),
     ):

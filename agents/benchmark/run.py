@@ -108,9 +108,10 @@ from piezohyd_gym.agents.evaluation.rollout import (
 )
 
 # rl.models and rl.provenance import no torch / SB3 at module level: the classical benchmark runs without [rl]
-from piezohyd_gym.agents.rl.models import NormalizedPolicy, load_sb3_controller
+from piezohyd_gym.agents.rl.models import NormalizedPolicy, load_sb3_controller, model_files
 from piezohyd_gym.agents.rl.provenance import env_config_mismatch
 from piezohyd_gym.envs.config import EnvConfig
+from piezohyd_gym.errors import InputError
 from piezohyd_gym.package_data import shipped_curves_dir, shipped_models_dir
 
 __all__ = [
@@ -172,26 +173,33 @@ def classical_controllers(env_config: Any) -> dict[str, Any]:
     return out
 
 
-def sb3_controllers(models_dir: Path, env_kwargs: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """Every ``models_dir/*.zip`` (algo from the prefix), with its VecNormalize statistics.
+def sb3_controllers(
+    models_dir: Path, env_kwargs: Mapping[str, Any] | None = None, trust: bool = False
+) -> dict[str, Any]:
+    """Every model of ``models_dir`` (:func:`~piezohyd_gym.agents.rl.models.model_files`: its
+    ``<stem>.safetensors``, else ``<stem>.zip``; algo from the prefix), with its VecNormalize statistics.
 
-    A model whose observation shape differs from the benchmark env's (``env_kwargs``) as its
-    own ``env_wrapper`` wraps it (an observation wrapper such as ``TrackingErrorFilter`` adds
-    entries) is refused, ``ValueError`` naming it.
+    An SB3 zip without a safe file next to it is refused
+    (:class:`~piezohyd_gym.errors.UntrustedModelError`) unless ``trust``
+    (:func:`~piezohyd_gym.agents.rl.models.load_sb3_controller`).  A model whose observation
+    shape differs from the benchmark env's (``env_kwargs``) as its own ``env_wrapper`` wraps
+    it (an observation wrapper such as ``TrackingErrorFilter`` adds entries) is refused,
+    :class:`~piezohyd_gym.errors.InputError` naming its file and both shapes.
     """
     out: dict[str, Any] = {}
-    for path in sorted(Path(models_dir).glob("*.zip")):
-        ctrl = load_sb3_controller(path)
+    for path in model_files(models_dir):
+        ctrl = load_sb3_controller(path, trust=trust)
         shape = tuple(ctrl.model.observation_space.shape)
         expected = acting_observation_shape(ctrl, env_kwargs)
         if shape != expected:
             via = f" through its env_wrapper {ctrl.env_wrapper}" if ctrl.env_wrapper is not None else ""
-            raise ValueError(
+            raise InputError(
                 f"{path}: the model expects observations of shape {shape}, the benchmark env gives "
                 f"{expected}{via} (trained with other env_kwargs?)"
             )
-        out[path.stem] = ctrl
-        warn_env_mismatch(path.stem, getattr(ctrl, "metadata", {}), path.with_suffix(".json").name)
+        name = path.stem
+        out[name] = ctrl
+        warn_env_mismatch(name, getattr(ctrl, "metadata", {}), f"{name}.json")
     return out
 
 
@@ -225,11 +233,13 @@ def default_controllers(
     models_dir: Path | str | None = None,
     classical: bool = True,
     sb3: bool = True,
+    trust: bool = False,
 ) -> dict[str, Any]:
     """Classical controllers (for the benchmark env's config) plus every SB3 model of ``models_dir``.
 
     ``models_dir=None``: the shipped models (package data; ``results/models`` in the project).
-    A ``models_dir`` that does not exist raises; ``sb3=False`` loads no model.
+    A ``models_dir`` that does not exist raises; ``sb3=False`` loads no model; ``trust``:
+    load SB3 zips and pickles that have no safe file (:func:`sb3_controllers`).
     """
     cfg = EnvConfig.from_kwargs(dict(env_kwargs or {}))
     out: dict[str, Any] = {}
@@ -239,7 +249,7 @@ def default_controllers(
         d = shipped_models_dir() if models_dir is None else Path(models_dir)
         if not d.is_dir():
             raise FileNotFoundError(f"models folder {str(d)!r} does not exist")
-        out.update(sb3_controllers(d, env_kwargs))
+        out.update(sb3_controllers(d, env_kwargs, trust=trust))
     return out
 
 

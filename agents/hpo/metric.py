@@ -14,6 +14,7 @@ from piezohyd_gym.agents.evaluation.metrics import SETTLE_TIME_S
 from piezohyd_gym.agents.evaluation.rollout import rollout
 from piezohyd_gym.agents.evaluation.stats import window_rmse
 from piezohyd_gym.agents.rl.models import load_sb3_controller
+from piezohyd_gym.agents.rl.policy_file import policy_path
 from piezohyd_gym.envs.config import EnvConfig
 
 __all__ = ["settle_steps", "settled_rmse", "evaluate_model"]
@@ -38,6 +39,10 @@ def settled_rmse(ro: Any, settle: int) -> float:
 
 
 def evaluate_model(model_path: Path, n_episodes: int, eval_seed: int, env_kwargs: dict, settle: int) -> float:
-    """Settled RMSE of a saved model on the evaluation episodes (a run that had nothing left to train)."""
-    ctrl = load_sb3_controller(model_path)
+    """Settled RMSE of a saved model on the evaluation episodes (a run that had nothing left to train).
+
+    Loads the safe ``<model>.safetensors`` that the trial's training wrote next to the zip
+    (:func:`~piezohyd_gym.agents.rl.models.load_sb3_controller`, no unpickling).
+    """
+    ctrl = load_sb3_controller(policy_path(model_path))
     return settled_rmse(rollout(ctrl, max(1, n_episodes), eval_seed, env_kwargs=env_kwargs), settle)

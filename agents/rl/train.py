@@ -23,7 +23,9 @@ work, are dropped) and so is its ``wall_time_s`` (from the checkpoint's recorded
 time).  Without a checkpoint (a run killed before its first one) it starts from scratch
 with a fresh curve.  At the end the model goes to ``model_out`` (default
 ``results/models/<algo>_s<seed>.zip``), its VecNormalize statistics (if ``normalize``)
-to ``<model>_vecnormalize.pkl``, a ``<model>.json`` with the run's metadata (config,
+to ``<model>_vecnormalize.pkl``, the safe model file that the benchmark and the evaluation
+load without unpickling to ``<model>.safetensors``
+(:mod:`piezohyd_gym.agents.rl.policy_file`), a ``<model>.json`` with the run's metadata (config,
 budget, wall time, and :func:`piezohyd_gym.agents.rl.provenance.training_record`: the resolved
 env config and its fingerprint, the machine, torch threads, package version and commit), and the
 learning curve to ``results/learning_curves/<algo>_s<seed>.csv``; all atomically.
@@ -269,6 +271,27 @@ def _make_train_env(n_envs: int, env_kwargs: dict, seed: int, wrap_vector_env=No
     return VecMonitor(venv)
 
 
+def _export_safe_model(model, vecnormalize, env_wrapper, model_out: Path) -> None:
+    """``<model>.safetensors`` next to the zip (what the benchmark and the evaluation load, no
+    unpickling); a model the safe format cannot hold (a custom policy class or argument) gets
+    none, with a warning saying so, and a stale one of an earlier model is removed."""
+    import warnings
+
+    from piezohyd_gym.agents.rl.policy_file import export_policy, policy_path
+    from piezohyd_gym.errors import InputError
+
+    safe = policy_path(model_out)
+    try:
+        export_policy(model, vecnormalize, env_wrapper, safe)
+    except InputError as exc:
+        safe.unlink(missing_ok=True)
+        warnings.warn(
+            f"{safe.name} not written ({exc}): {model_out.name} loads only with --trust-models (trust=True)",
+            UserWarning,
+            stacklevel=3,
+        )
+
+
 def _save_model_outputs(model, a: TrainArgs, meta: dict, curve: list[dict]) -> None:
     from piezohyd_gym.agents.rl.callbacks import write_curve  # imports SB3
 
@@ -281,6 +304,7 @@ def _save_model_outputs(model, a: TrainArgs, meta: dict, curve: list[dict]) -> N
             pickle.dump(vn, f)
     elif vpath.exists():
         vpath.unlink()  # stale statistics of an earlier normalized model
+    _export_safe_model(model, vn, meta.get("env_wrapper"), a.model_out)
     atomic_write_text(a.model_out.with_suffix(".json"), json.dumps(meta, indent=2, default=str) + "\n")
     write_curve(a.curve_out, curve)
 

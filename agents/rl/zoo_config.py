@@ -56,6 +56,9 @@ __all__ = [
     "config_from_mapping",
     "linear_schedule",
     "env_wrapper_spec",
+    "ENV_WRAPPERS",
+    "ACTIVATIONS",
+    "check_env_wrapper_names",
     "vector_env_wrapper",
 ]
 
@@ -68,7 +71,15 @@ ZOO_ONLY_KEYS = ("frame_stack", "vec_env_wrapper", "callback", "monitor_kwargs")
 #: constructor arguments set by the training command, not by the file
 _RESERVED = ("self", "policy", "env", "tensorboard_log", "verbose", "seed", "device", "_init_setup_model")
 _SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf")
-_NN_NAMES = ("ReLU", "Tanh", "ELU", "LeakyReLU", "SiLU", "GELU", "Sigmoid", "Softplus", "Identity")
+#: the activation classes (of ``torch.nn``) a config's ``policy_kwargs`` and a model file may name
+ACTIVATIONS = ("ReLU", "Tanh", "ELU", "LeakyReLU", "SiLU", "GELU", "Sigmoid", "Softplus", "Identity")
+_NN_NAMES = ACTIVATIONS
+#: the env wrappers a model file may name (its ``env_wrapper``), by the exact dotted names the
+#: configs write; each is looked up in :mod:`piezohyd_gym.wrappers`, no module is imported by name
+ENV_WRAPPERS = tuple(
+    f"piezohyd_gym.wrappers.{n}"
+    for n in ("AbsoluteVoltage", "ObservationNoise", "DelayObservation", "TrackingErrorFilter")
+)
 
 
 class _DictExprError(ValueError):
@@ -203,6 +214,37 @@ def _wrapper_entries(spec: Any) -> list[tuple[str, dict]]:
     return [(next(iter(i)), next(iter(i.values()))) if isinstance(i, dict) else (i, {}) for i in items]
 
 
+def check_env_wrapper_names(spec: Any, where: str = "env_wrapper", trust: bool = False) -> Any:
+    """``spec`` (see :func:`env_wrapper_spec`) checked for shape and, unless ``trust``, for names:
+    each wrapper must be one of :data:`ENV_WRAPPERS`.
+
+    A model file naming another class would have its module imported (run) when the model is
+    loaded; that name raises :class:`~piezohyd_gym.errors.UntrustedModelError` naming it, and
+    nothing is imported.  Returns the stored form of ``spec``.
+    """
+    from piezohyd_gym.errors import UntrustedModelError
+
+    spec = env_wrapper_spec(spec, where)
+    if not trust:
+        for name, _ in _wrapper_entries(spec):
+            if name not in ENV_WRAPPERS:
+                raise UntrustedModelError(
+                    f"{where}: {name!r} is not one of the package's env wrappers ({', '.join(ENV_WRAPPERS)}); "
+                    f"loading it would import (run) the module {name.rpartition('.')[0] or name!r}: "
+                    "pass --trust-models (trust=True) only if you trust the model's source"
+                )
+    return spec
+
+
+def _wrapper_class(name: str, where: str) -> type:
+    """The class of a wrapper name: one of :data:`ENV_WRAPPERS` from the package, else imported."""
+    if name in ENV_WRAPPERS:
+        from piezohyd_gym import wrappers
+
+        return getattr(wrappers, name.rpartition(".")[2])
+    return _import_class(name, where)
+
+
 def _import_class(name: str, where: str) -> type:
     module, _, attr = name.rpartition(".")
     if not module:
@@ -222,12 +264,15 @@ def vector_env_wrapper(spec: Any, where: str = "env_wrapper") -> Callable[[Any],
 
     Each wrapper class must name its vector form in a ``vector_wrapper`` attribute (a
     Gymnasium ``VectorWrapper`` taking the same keyword arguments); one without raises
-    ``ValueError`` naming it.  Wrappers apply in the order given, as in the zoo.
+    ``ValueError`` naming it.  Wrappers apply in the order given, as in the zoo.  A name of
+    :data:`ENV_WRAPPERS` is taken from the package; any other dotted name is imported, as the
+    zoo does for its configs -- a model file's names are checked first
+    (:func:`check_env_wrapper_names`, by :func:`~piezohyd_gym.agents.rl.models.load_sb3_controller`).
     """
     spec = env_wrapper_spec(spec, where)
     chain = []
     for name, kwargs in _wrapper_entries(spec):
-        cls = _import_class(name, where)
+        cls = _wrapper_class(name, where)
         vec = getattr(cls, "vector_wrapper", None)
         if vec is None:
             raise ValueError(

@@ -62,6 +62,12 @@ def add_benchmark_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--no-models", dest="sb3", action="store_false", help="benchmark no SB3 model")
     p.add_argument(
+        "--trust-models",
+        action="store_true",
+        help="also load SB3 zips and pickles that have no safe <model>.safetensors; unpickling runs any code "
+        "in them: only for models from a source you trust (docs/safety.md)",
+    )
+    p.add_argument(
         "--results",
         "--out",
         dest="results",
@@ -142,6 +148,8 @@ def _command(a: argparse.Namespace) -> str:
         parts.append(f"--seed {a.seed}")
     if a.models is not None:
         parts.append(f"--models {path(a.models)}")
+    if a.trust_models:
+        parts.append("--trust-models")
     if not a.sb3:
         parts.append("--no-models")
     if a.results is not None:
@@ -288,7 +296,7 @@ def run_from_namespace(a: argparse.Namespace, argv: Sequence[str] | None = None)
     published_dir, published = _published()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ModelEnvWarning)
-        ctrls = default_controllers(env_kwargs, models, classical=a.classical, sb3=a.sb3)
+        ctrls = default_controllers(env_kwargs, models, classical=a.classical, sb3=a.sb3, trust=a.trust_models)
     for w in caught:  # one line each, naming the model
         if issubclass(w.category, ModelEnvWarning):
             print(f"warning: {w.message}", file=sys.stderr, flush=True)

@@ -30,6 +30,7 @@ from piezohyd_gym.cli import (
     accuracy,
     benchmark,
     calibrate,
+    convert,
     gains,
     oracle,
     perf,
@@ -41,7 +42,7 @@ from piezohyd_gym.cli import (
 from piezohyd_gym.cli._common import interrupted
 
 #: the subcommands, each a module with register(subparsers) (which sets func=run), in --help order
-COMMANDS = (calibrate, reproduce, accuracy, perf, train, tune, benchmark, oracle, gains, sensitivity)
+COMMANDS = (calibrate, reproduce, accuracy, perf, train, tune, benchmark, oracle, gains, sensitivity, convert)
 
 __all__ = ["COMMANDS", "build_parser", "main"]
 

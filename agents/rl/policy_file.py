@@ -1,0 +1,395 @@
+"""The project's own model file: a policy that loads without unpickling (``<model>.safetensors``).
+
+An SB3 zip holds pickled Python objects and a ``_vecnormalize.pkl`` is a pickle: loading
+either runs whatever code the file names.  ``<stem>.safetensors`` (written next to
+``<stem>.zip`` by ``piezohyd train`` and ``piezohyd convert``) is a
+`safetensors <https://huggingface.co/docs/safetensors>`_ file, a container of plain tensors
+and string metadata with no path to code execution.  It holds
+
+* the tensors: the policy's ``state_dict`` (``policy.<name>``), the VecNormalize observation
+  statistics (``obs_rms.mean``, ``obs_rms.var``, ``obs_rms.count``, float64 as SB3 keeps
+  them) and the bounds of the observation and action spaces (``observation_space.low`` /
+  ``.high``, ``action_space.low`` / ``.high``, in the spaces' dtype);
+* in its metadata header, under ``piezohyd_policy``, a JSON spec: ``format`` and
+  ``version`` (:data:`FORMAT`, :data:`VERSION`), ``algo`` (one of
+  :data:`~piezohyd_gym.agents.rl.zoo_config.ALGOS`), ``policy`` (a name of the algorithm's
+  ``policy_aliases``, e.g. ``MlpPolicy``), ``policy_kwargs`` (the policy's constructor
+  arguments: plain numbers, booleans, strings, lists and mappings of them, and the classes
+  ``activation_fn`` / ``features_extractor_class`` / ``optimizer_class`` by a name of
+  :data:`~piezohyd_gym.agents.rl.zoo_config.ACTIVATIONS`, :data:`FEATURES_EXTRACTORS`,
+  :data:`OPTIMIZERS`), ``normalization`` (``clip_obs`` and ``epsilon`` of VecNormalize, or
+  ``null``), the spaces' kinds and dtypes, and ``env_wrapper`` (names of
+  :data:`~piezohyd_gym.agents.rl.zoo_config.ENV_WRAPPERS`).
+
+:func:`load_policy` reads the file, rebuilds the policy class of the project's SB3 from those
+names (never a module path from the file), loads the weights with ``strict=True`` and puts
+the policy in evaluation mode; :class:`ObservationNormalizer` applies the statistics exactly
+as ``VecNormalize.normalize_obs`` does.  An SB3 model's ``predict`` is its policy's
+``predict``, so the loaded policy acts bit for bit as the zip does (``tests/test_model_safety.py``).
+:func:`export_policy` writes the file and refuses, by name, anything the format cannot hold.
+"""
+
+from __future__ import annotations
+
+import inspect
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from piezohyd_gym._atomic import atomic_open
+from piezohyd_gym.agents.rl.zoo_config import ACTIVATIONS, ALGOS, algo_class, check_env_wrapper_names, env_wrapper_spec
+from piezohyd_gym.errors import InputError
+
+__all__ = [
+    "FORMAT",
+    "VERSION",
+    "SUFFIX",
+    "FEATURES_EXTRACTORS",
+    "OPTIMIZERS",
+    "ObservationNormalizer",
+    "LoadedPolicy",
+    "policy_path",
+    "export_policy",
+    "load_policy",
+]
+
+FORMAT = "piezohyd-policy"
+VERSION = 1
+SUFFIX = ".safetensors"
+#: the metadata key of the JSON spec
+SPEC_KEY = "piezohyd_policy"
+#: the feature extractors (of ``stable_baselines3.common.torch_layers``) a model file may name
+FEATURES_EXTRACTORS = ("FlattenExtractor",)
+#: the optimizers (of ``torch.optim``) a model file may name (only built, never stepped, when loaded)
+OPTIMIZERS = ("Adam", "AdamW", "RMSprop", "SGD")
+#: the space dtypes a model file may name
+_DTYPES = ("float32", "float64")
+#: constructor arguments that are not kwargs of the file: the spaces (tensors) and the schedule (a dummy)
+_NOT_KWARGS = ("self", "observation_space", "action_space", "lr_schedule")
+
+
+def _class_tables() -> dict[str, dict[str, type]]:
+    import torch
+    from stable_baselines3.common import torch_layers
+
+    return {
+        "activation_fn": {n: getattr(torch.nn, n) for n in ACTIVATIONS},
+        "features_extractor_class": {n: getattr(torch_layers, n) for n in FEATURES_EXTRACTORS},
+        "optimizer_class": {n: getattr(torch.optim, n) for n in OPTIMIZERS},
+    }
+
+
+def policy_path(model_path: str | Path) -> Path:
+    """``<model stem>.safetensors`` next to the model (``ppo_s0.zip`` -> ``ppo_s0.safetensors``)."""
+    p = Path(model_path)
+    stem = p.name[: -len(".zip")] if p.name.endswith(".zip") else p.name
+    stem = stem[: -len(SUFFIX)] if stem.endswith(SUFFIX) else stem
+    return p.with_name(stem + SUFFIX)
+
+
+class ObservationNormalizer:
+    """VecNormalize's observation normalization from its statistics, without VecNormalize.
+
+    ``normalize_obs`` computes ``clip((obs - mean) / sqrt(var + epsilon), -clip_obs, clip_obs)``
+    in float64 and returns float32, as ``VecNormalize.normalize_obs`` (``norm_obs=True``)
+    does; it never updates the statistics.  ``obs_rms`` holds ``mean``, ``var`` and ``count``
+    as SB3's ``RunningMeanStd`` does.
+    """
+
+    norm_obs = True
+    training = False
+    norm_reward = False
+
+    def __init__(self, mean: np.ndarray, var: np.ndarray, count: float, clip_obs: float, epsilon: float):
+        from stable_baselines3.common.running_mean_std import RunningMeanStd
+
+        self.obs_rms = RunningMeanStd(shape=np.shape(mean))
+        self.obs_rms.mean = np.asarray(mean, np.float64)
+        self.obs_rms.var = np.asarray(var, np.float64)
+        self.obs_rms.count = float(count)
+        self.clip_obs = float(clip_obs)
+        self.epsilon = float(epsilon)
+
+    def normalize_obs(self, obs: np.ndarray) -> np.ndarray:
+        rms = self.obs_rms
+        return np.clip((obs - rms.mean) / np.sqrt(rms.var + self.epsilon), -self.clip_obs, self.clip_obs).astype(
+            np.float32
+        )
+
+    def __repr__(self) -> str:
+        return f"ObservationNormalizer(shape={self.obs_rms.mean.shape}, clip_obs={self.clip_obs:g})"
+
+
+@dataclass
+class LoadedPolicy:
+    """What :func:`load_policy` returns: the SB3 policy (evaluation mode), the normalizer
+    (``None``: the model saw raw observations), the ``env_wrapper`` value and the spec."""
+
+    policy: Any
+    normalizer: ObservationNormalizer | None
+    env_wrapper: Any
+    algo: str
+    spec: dict
+
+
+# ------------------------------------------------------------------------------ export
+def _plain(value: Any, where: str) -> Any:
+    """``value`` as plain JSON data (tuples become lists), or ``InputError`` naming ``where``."""
+    if value is None or isinstance(value, (bool, str)):
+        return value
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        if isinstance(value, float) and not math.isfinite(value):
+            raise InputError(f"{where}: {value!r} is not finite; the safe model format stores finite numbers only")
+        return value
+    if isinstance(value, (np.integer, np.floating)):
+        return _plain(value.item(), where)
+    if isinstance(value, (list, tuple)):
+        return [_plain(v, f"{where}[{i}]") for i, v in enumerate(value)]
+    if isinstance(value, dict):
+        out = {}
+        for k, v in value.items():
+            if not isinstance(k, str):
+                raise InputError(f"{where}: key {k!r} is not a string; the safe model format stores string keys only")
+            out[k] = _plain(v, f"{where}[{k!r}]")
+        return out
+    raise InputError(
+        f"{where}: {value!r} ({type(value).__name__}) cannot be stored in the safe model format "
+        "(numbers, booleans, strings, lists and mappings of those only)"
+    )
+
+
+def _box_spec(space: Any, name: str, tensors: dict, where: str) -> dict:
+    from gymnasium import spaces
+
+    if type(space) is not spaces.Box:
+        raise InputError(f"{where}: the {name} {space} is not a gymnasium Box; the safe model format stores Box only")
+    dtype = np.dtype(space.dtype).name
+    if dtype not in _DTYPES:
+        raise InputError(f"{where}: the {name} has dtype {dtype}; the safe model format stores {', '.join(_DTYPES)}")
+    tensors[f"{name}.low"] = np.ascontiguousarray(space.low)
+    tensors[f"{name}.high"] = np.ascontiguousarray(space.high)
+    return {"type": "Box", "dtype": dtype}
+
+
+def _algo_of(model: Any, where: str) -> str:
+    for algo in ALGOS:
+        if type(model) is algo_class(algo):
+            return algo
+    raise InputError(
+        f"{where}: {type(model).__name__} is not one of the algorithms {', '.join(a.upper() for a in ALGOS)}"
+    )
+
+
+def export_policy(model: Any, vecnormalize: Any, env_wrapper: Any, path: str | Path) -> Path:
+    """Write ``model`` (an SB3 PPO / SAC / TD3), its observation statistics (a ``VecNormalize``
+    or an :class:`ObservationNormalizer`; ``None``: none) and its ``env_wrapper`` value to
+    ``path`` (a ``.safetensors`` file, written atomically); returns ``path``.
+
+    Refuses (:class:`~piezohyd_gym.errors.InputError`, naming it) a policy class that is not
+    one of the algorithm's ``policy_aliases``, a constructor argument the format cannot hold
+    (a class outside the closed tables, an object), a space that is not a float ``Box``, and
+    dict-observation statistics.  ``env_wrapper`` is stored as given (its shape checked);
+    :func:`load_policy` refuses names outside :data:`~piezohyd_gym.agents.rl.zoo_config.ENV_WRAPPERS`.
+    """
+    import torch
+    from safetensors.torch import save
+
+    path = Path(path)
+    where = str(path)
+    algo = _algo_of(model, where)
+    policy = model.policy
+    aliases = algo_class(algo).policy_aliases
+    policy_name = next((n for n, cls in aliases.items() if type(policy) is cls), None)
+    if policy_name is None:
+        raise InputError(
+            f"{where}: the policy class {type(policy).__name__} is not one of {algo.upper()}'s "
+            f"{', '.join(aliases)}; the safe model format rebuilds only those"
+        )
+    tables = _class_tables()
+    kwargs: dict[str, Any] = {}
+    for key, value in policy._get_constructor_parameters().items():
+        if key in _NOT_KWARGS:
+            continue
+        if key in tables:
+            name = next((n for n, cls in tables[key].items() if value is cls), None)
+            if name is None:
+                shown = f"{value.__module__}.{value.__qualname__}" if isinstance(value, type) else repr(value)
+                raise InputError(
+                    f"{where}: policy_kwargs {key}={shown} is not one of {', '.join(tables[key])}; "
+                    "the safe model format names only those"
+                )
+            kwargs[key] = name
+        else:
+            kwargs[key] = _plain(value, f"{where}: policy_kwargs {key}")
+    tensors: dict[str, Any] = {}
+    spec: dict[str, Any] = {
+        "format": FORMAT,
+        "version": VERSION,
+        "algo": algo,
+        "policy": policy_name,
+        "policy_kwargs": kwargs,
+        "observation_space": _box_spec(policy.observation_space, "observation_space", tensors, where),
+        "action_space": _box_spec(policy.action_space, "action_space", tensors, where),
+        "normalization": None,
+        "env_wrapper": env_wrapper_spec(env_wrapper, f"{where}: env_wrapper"),
+    }
+    if vecnormalize is not None and getattr(vecnormalize, "norm_obs", True):
+        rms = vecnormalize.obs_rms
+        if isinstance(rms, dict):
+            raise InputError(f"{where}: dict-observation statistics cannot be stored in the safe model format")
+        tensors["obs_rms.mean"] = np.asarray(rms.mean, np.float64)
+        tensors["obs_rms.var"] = np.asarray(rms.var, np.float64)
+        tensors["obs_rms.count"] = np.asarray([rms.count], np.float64)
+        spec["normalization"] = {
+            "clip_obs": _plain(float(vecnormalize.clip_obs), f"{where}: clip_obs"),
+            "epsilon": _plain(float(vecnormalize.epsilon), f"{where}: epsilon"),
+        }
+    out = {k: torch.from_numpy(np.array(v, copy=True)) for k, v in tensors.items()}
+    for k, v in policy.state_dict().items():
+        out[f"policy.{k}"] = v.detach().cpu().clone().contiguous()
+    # one metadata entry: safetensors writes them in a hash map's order; one keeps the bytes reproducible
+    data = save(out, metadata={SPEC_KEY: json.dumps(spec, allow_nan=False)})
+    with atomic_open(path, "wb") as f:
+        f.write(data)
+    return path
+
+
+# -------------------------------------------------------------------------------- load
+def _read(path: Path) -> tuple[dict, dict]:
+    """The spec and the tensors of ``path``; a file that is not such a safetensors file raises ``InputError``."""
+    from safetensors import safe_open
+
+    try:
+        with safe_open(str(path), framework="pt", device="cpu") as f:
+            meta = f.metadata() or {}
+            tensors = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 - safe_open has no __iter__
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such model file") from None
+    except Exception as exc:  # noqa: BLE001 - safetensors raises its own error types for a bad file
+        raise InputError(f"{path}: not a readable safetensors model file ({type(exc).__name__}: {exc})") from None
+    if SPEC_KEY not in meta:
+        raise InputError(f"{path}: a safetensors file without the {SPEC_KEY!r} spec of a piezohyd model")
+    try:
+        spec = json.loads(meta[SPEC_KEY])
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: the {SPEC_KEY!r} spec is not JSON ({exc})") from None
+    if not isinstance(spec, dict):
+        raise InputError(f"{path}: the {SPEC_KEY!r} spec must be a JSON object, got {type(spec).__name__}")
+    if spec.get("format") != FORMAT or spec.get("version") != VERSION:
+        raise InputError(
+            f"{path}: format {spec.get('format')!r} version {spec.get('version')!r}; expected {FORMAT!r} version {VERSION}"
+        )
+    return spec, tensors
+
+
+def _field(spec: dict, key: str, types: type | tuple, path: Path) -> Any:
+    if key not in spec:
+        raise InputError(f"{path}: the spec has no {key!r}")
+    value = spec[key]
+    if not isinstance(value, types):
+        raise InputError(f"{path}: the spec's {key!r} has the wrong type ({type(value).__name__}): {value!r}")
+    return value
+
+
+def _tensor(tensors: dict, key: str, path: Path, dtype: str, shape: tuple | None = None) -> np.ndarray:
+    if key not in tensors:
+        raise InputError(f"{path}: no tensor {key!r}")
+    a = tensors[key].numpy()
+    if a.dtype.name != dtype or (shape is not None and a.shape != shape):
+        raise InputError(
+            f"{path}: tensor {key!r} is {a.dtype.name} of shape {a.shape}; expected {dtype}"
+            + ("" if shape is None else f" of shape {shape}")
+        )
+    return a
+
+
+def _box(spec: dict, name: str, tensors: dict, path: Path):
+    from gymnasium import spaces
+
+    s = _field(spec, name, dict, path)
+    if s.get("type") != "Box" or s.get("dtype") not in _DTYPES:
+        raise InputError(f"{path}: {name} {s!r}: expected a Box of dtype {' or '.join(_DTYPES)}")
+    low = _tensor(tensors, f"{name}.low", path, s["dtype"])
+    high = _tensor(tensors, f"{name}.high", path, s["dtype"], low.shape)
+    return spaces.Box(low=low, high=high, dtype=np.dtype(s["dtype"]))
+
+
+def _policy_kwargs(spec: dict, policy_class: type, path: Path) -> dict:
+    raw = _field(spec, "policy_kwargs", dict, path)
+    allowed = [p for p in inspect.signature(policy_class.__init__).parameters if p not in _NOT_KWARGS]
+    tables = _class_tables()
+    kwargs = {}
+    for key, value in raw.items():
+        if key not in allowed:
+            raise InputError(
+                f"{path}: policy_kwargs {key!r} is not an argument of {policy_class.__name__} ({', '.join(allowed)})"
+            )
+        if key in tables:
+            if not isinstance(value, str) or value not in tables[key]:
+                raise InputError(f"{path}: policy_kwargs {key}={value!r} is not one of {', '.join(tables[key])}")
+            kwargs[key] = tables[key][value]
+        else:
+            kwargs[key] = value  # plain JSON data: numbers, strings, lists, mappings
+    return kwargs
+
+
+def load_policy(path: str | Path, device: str = "cpu", trust: bool = False) -> LoadedPolicy:
+    """Load a model file written by :func:`export_policy`; nothing in it is unpickled or imported.
+
+    A file that is not one (truncated, garbage, another format or version, a missing or
+    ill-typed entry, weights that do not fit the rebuilt network) raises
+    :class:`~piezohyd_gym.errors.InputError` naming it; an ``env_wrapper`` outside
+    :data:`~piezohyd_gym.agents.rl.zoo_config.ENV_WRAPPERS` raises
+    :class:`~piezohyd_gym.errors.UntrustedModelError` unless ``trust`` (then the wrapper's
+    module is imported when the controller is built, as for a zoo config).
+    """
+    import torch
+
+    path = Path(path)
+    spec, tensors = _read(path)
+    algo = _field(spec, "algo", str, path)
+    if algo not in ALGOS:
+        raise InputError(f"{path}: algo {algo!r} is not one of {', '.join(ALGOS)}")
+    aliases = algo_class(algo).policy_aliases
+    policy_name = _field(spec, "policy", str, path)
+    if policy_name not in aliases:
+        raise InputError(f"{path}: policy {policy_name!r} is not one of {algo.upper()}'s {', '.join(aliases)}")
+    policy_class = aliases[policy_name]
+    kwargs = _policy_kwargs(spec, policy_class, path)
+    obs_space = _box(spec, "observation_space", tensors, path)
+    act_space = _box(spec, "action_space", tensors, path)
+    env_wrapper = check_env_wrapper_names(spec.get("env_wrapper"), f"{path}: env_wrapper", trust)
+    normalizer = None
+    norm = spec.get("normalization")
+    if norm is not None:
+        if not isinstance(norm, dict):
+            raise InputError(f"{path}: normalization must be an object with clip_obs and epsilon, got {norm!r}")
+        nums = {}
+        for key in ("clip_obs", "epsilon"):
+            v = norm.get(key)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise InputError(f"{path}: normalization {key} must be a finite number >= 0, got {v!r}")
+            nums[key] = v
+        shape = obs_space.shape
+        normalizer = ObservationNormalizer(
+            _tensor(tensors, "obs_rms.mean", path, "float64", shape),
+            _tensor(tensors, "obs_rms.var", path, "float64", shape),
+            float(_tensor(tensors, "obs_rms.count", path, "float64", (1,))[0]),
+            **nums,
+        )
+    state = {k[len("policy.") :]: v for k, v in tensors.items() if k.startswith("policy.")}
+    try:
+        policy = policy_class(obs_space, act_space, policy_class._dummy_schedule, **kwargs)
+    except (TypeError, ValueError, KeyError, AssertionError) as exc:
+        raise InputError(f"{path}: cannot build {algo.upper()} {policy_name} from its policy_kwargs ({exc})") from None
+    try:
+        policy.load_state_dict(state, strict=True)
+    except RuntimeError as exc:
+        raise InputError(f"{path}: the weights do not fit {algo.upper()} {policy_name}: {exc}") from None
+    policy = policy.to(torch.device(device))
+    policy.set_training_mode(False)
+    return LoadedPolicy(policy=policy, normalizer=normalizer, env_wrapper=env_wrapper, algo=algo, spec=spec)

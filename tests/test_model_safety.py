@@ -1,0 +1,442 @@
+"""Loading a model must not execute code: the safe model file, the trust flag, the payloads.
+
+The three payloads of issue 23 -- a pickled object inside the SB3 zip's ``data``, a pickle
+in ``*_vecnormalize.pkl``, a ``.json`` naming a module that runs code on import -- each
+through :func:`load_sb3_controller` and through the benchmark's model-folder loading
+(:func:`sb3_controllers`, what ``piezohyd benchmark --models`` uses): refused without trust
+and the marker file absent; with trust the payload runs (that is what trust means).  Then the
+safe format: the shipped models act bit for bit as their zips on observations of real
+rollouts, a round trip of tiny PPO / SAC / TD3 models, bad files named, closed names refused.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import pathlib
+import pickle
+import re
+import shutil
+import sys
+import uuid
+import warnings
+import zipfile
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+pytest.importorskip("safetensors")
+
+import gymnasium as gym  # noqa: E402
+from safetensors import safe_open  # noqa: E402
+from safetensors.torch import load_file, save_file  # noqa: E402
+
+import piezohyd_gym  # noqa: E402, F401
+from piezohyd_gym.agents.benchmark.run import sb3_controllers  # noqa: E402
+from piezohyd_gym.agents.evaluation.rollout import make_eval_env  # noqa: E402
+from piezohyd_gym.agents.rl.models import convert_model, load_sb3_controller, model_files  # noqa: E402
+from piezohyd_gym.agents.rl.policy_file import SPEC_KEY, export_policy, load_policy, policy_path  # noqa: E402
+from piezohyd_gym.agents.rl.zoo_config import ENV_WRAPPERS, algo_class  # noqa: E402
+from piezohyd_gym.errors import InputError, UntrustedModelError  # noqa: E402
+from piezohyd_gym.package_data import shipped_models_dir  # noqa: E402
+
+SHIPPED = sorted(p.stem for p in shipped_models_dir().glob("*.zip"))
+UNPICKLING = "unpickling an SB3 zip"  # the trust warning
+
+
+class _Touch:
+    """Unpickles as ``pathlib.Path.touch(marker)``: the stand-in for any code a pickle can run."""
+
+    def __init__(self, marker: pathlib.Path):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (pathlib.Path.touch, (self.marker,))
+
+
+def _copy_model(name: str, dest: pathlib.Path, safe: bool = False) -> pathlib.Path:
+    """The shipped model ``name`` (zip, pickle, json; and its safe file if ``safe``) copied into ``dest``."""
+    dest.mkdir(parents=True, exist_ok=True)
+    src = shipped_models_dir()
+    for f in (f"{name}.zip", f"{name}_vecnormalize.pkl", f"{name}.json") + ((f"{name}.safetensors",) if safe else ()):
+        shutil.copy(src / f, dest / f)
+    return dest / f"{name}.zip"
+
+
+def _poison_zip(zpath: pathlib.Path, marker: pathlib.Path) -> None:
+    """Add to the zip's ``data`` an entry SB3 deserializes with cloudpickle on load."""
+    with zipfile.ZipFile(zpath) as z:
+        items = {n: z.read(n) for n in z.namelist()}
+    data = json.loads(items["data"])
+    data["payload"] = {":type:": "<class 'x'>", ":serialized:": base64.b64encode(pickle.dumps(_Touch(marker))).decode()}
+    items["data"] = json.dumps(data).encode()
+    with zipfile.ZipFile(zpath, "w") as z:
+        for n, b in items.items():
+            z.writestr(n, b)
+
+
+@pytest.fixture
+def evil_module(tmp_path, monkeypatch):
+    """A module on sys.path whose import creates a marker file; yields (dotted wrapper name, marker)."""
+    name = f"evil_{uuid.uuid4().hex[:8]}"
+    marker = tmp_path / f"{name}.imported"
+    (tmp_path / "mods").mkdir()
+    (tmp_path / "mods" / f"{name}.py").write_text(
+        f"import pathlib\npathlib.Path({str(marker)!r}).touch()\n\n"
+        "class Wrapper:\n    vector_wrapper = staticmethod(lambda env: env)\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path / "mods"))
+    yield f"{name}.Wrapper", marker
+    sys.modules.pop(name, None)
+
+
+def _load_file(path: pathlib.Path, trust: bool):
+    return load_sb3_controller(path, trust=trust)
+
+
+def _load_folder(path: pathlib.Path, trust: bool):
+    return sb3_controllers(path.parent, {}, trust=trust)[path.stem]
+
+
+LOADERS = pytest.mark.parametrize("load", [_load_file, _load_folder], ids=["load_sb3_controller", "sb3_controllers"])
+
+
+# ---------------------------------------------------------------------------- payloads
+@LOADERS
+def test_a_payload_in_the_zip_runs_only_with_trust(tmp_path, load):
+    marker = tmp_path / "zip.ran"
+    zpath = _copy_model("ppo_s0", tmp_path / "m")
+    _poison_zip(zpath, marker)
+    with pytest.raises(UntrustedModelError, match=re.escape(f"{zpath}: an SB3 zip") + ".*--trust-models"):
+        load(zpath, trust=False)
+    assert not marker.exists()
+    with pytest.warns(UserWarning, match=re.escape(f"{zpath}: {UNPICKLING}")):
+        load(zpath, trust=True)
+    assert marker.exists()
+
+
+@LOADERS
+def test_a_payload_in_the_vecnormalize_pickle_runs_only_with_trust(tmp_path, load):
+    marker = tmp_path / "pkl.ran"
+    zpath = _copy_model("ppo_s0", tmp_path / "m")
+    vpath = zpath.with_name("ppo_s0_vecnormalize.pkl")
+    vpath.write_bytes(pickle.dumps(_Touch(marker)))
+    with pytest.raises(UntrustedModelError, match=re.escape(str(zpath))):
+        load(zpath, trust=False)
+    assert not marker.exists()
+    with (
+        pytest.warns(UserWarning, match=UNPICKLING),
+        pytest.raises(InputError, match=re.escape(f"{vpath}: holds a NoneType, not VecNormalize statistics")),
+    ):
+        load(zpath, trust=True)
+    assert marker.exists()
+
+
+@LOADERS
+def test_a_json_naming_a_module_is_refused_without_importing_it(tmp_path, load, evil_module):
+    name, marker = evil_module
+    zpath = _copy_model("ppo_s0", tmp_path / "m", safe=True)
+    jpath = zpath.with_suffix(".json")
+    jpath.write_text(json.dumps(dict(json.loads(jpath.read_text()), env_wrapper=name)))
+    # next to the safe file: the json's name is checked against the package's wrappers, not imported
+    with pytest.raises(UntrustedModelError, match=re.escape(f"{jpath}: env_wrapper: {name!r} is not one of")):
+        load(zpath, trust=False)
+    assert not marker.exists() and name.split(".")[0] not in sys.modules
+    # a plain zip: refused as a zip; with trust the json's module is imported, as today
+    policy_path(zpath).unlink()
+    with pytest.raises(UntrustedModelError, match=re.escape(f"{zpath}: an SB3 zip")):
+        load(zpath, trust=False)
+    assert not marker.exists()
+    with pytest.warns(UserWarning, match=UNPICKLING):
+        load(zpath, trust=True)
+    assert marker.exists()
+
+
+@LOADERS
+@pytest.mark.filterwarnings("ignore::piezohyd_gym.agents.benchmark.run.ModelEnvWarning")  # no .json: no env record
+def test_a_safe_file_naming_a_module_is_refused_without_importing_it(tmp_path, load, evil_module):
+    name, marker = evil_module
+    zpath = _copy_model("ppo_s0", tmp_path / "m", safe=True)
+    zpath.with_suffix(".json").unlink()
+    safe = policy_path(zpath)
+    _rewrite_spec(safe, env_wrapper=[ENV_WRAPPERS[0], name])
+    with pytest.raises(UntrustedModelError, match=re.escape(f"{safe}: env_wrapper: {name!r} is not one of")):
+        load(zpath, trust=False)
+    assert not marker.exists()
+    load(zpath, trust=True)
+    assert marker.exists()
+
+
+@LOADERS
+def test_the_safe_file_is_loaded_and_the_zip_and_pickle_are_not_opened(tmp_path, load):
+    marker = tmp_path / "ran"
+    zpath = _copy_model("ppo_s0", tmp_path / "m", safe=True)
+    _poison_zip(zpath, marker)
+    zpath.with_name("ppo_s0_vecnormalize.pkl").write_bytes(pickle.dumps(_Touch(marker)))
+    ctrl = load(zpath, trust=False)
+    assert ctrl.path == policy_path(zpath) and ctrl.algo == "ppo" and ctrl.vecnormalize is not None
+    assert not marker.exists()
+
+
+def test_model_files_prefers_the_safe_file_per_model(tmp_path):
+    d = tmp_path / "m"
+    _copy_model("ppo_s0", d, safe=True)
+    _copy_model("ppo_s1", d)
+    assert [p.name for p in model_files(d)] == ["ppo_s0.safetensors", "ppo_s1.zip"]
+
+
+# ------------------------------------------------------------ shipped models, bit for bit
+def _rollout_observations(ctrl, env_kwargs: dict, n_envs: int = 8, steps: int = 40, seed: int = 10_000):
+    env = ctrl.wrap_vector_env(make_eval_env(n_envs, env_kwargs))
+    obs, _ = env.reset(seed=seed)
+    out = []
+    for _ in range(steps):
+        out.append(obs)
+        act, _ = ctrl.predict(obs, deterministic=True)
+        obs, *_ = env.step(act)
+    env.close()
+    return np.concatenate(out)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", SHIPPED)
+def test_the_shipped_safe_models_act_bit_for_bit_as_their_zips(tmp_path, name):
+    """On 640 observations of real rollouts (the benchmark's env and the robust preset) plus
+    the space's bounds, out-of-range values (the clip of the normalization) and random samples."""
+    safe = load_sb3_controller(shipped_models_dir() / f"{name}.zip")
+    assert safe.path == shipped_models_dir() / f"{name}.safetensors"
+    with pytest.warns(UserWarning, match=UNPICKLING):
+        old = load_sb3_controller(_copy_model(name, tmp_path), trust=True)
+    assert safe.env_wrapper == old.env_wrapper and safe.metadata == old.metadata
+    assert safe.model.observation_space == old.model.observation_space
+    assert safe.model.action_space == old.model.action_space
+    space = old.model.observation_space
+    space.seed(1)
+    obs = np.concatenate(
+        [_rollout_observations(old, {}), _rollout_observations(old, {"randomize": "robust"})]
+        + [space.low[None], space.high[None], 3 * space.low[None] - 1, 3 * space.high[None] + 1]
+        + [np.stack([space.sample() for _ in range(64)])]
+    )
+    assert obs.shape[0] == 2 * 8 * 40 + 4 + 64
+    assert np.array_equal(safe.vecnormalize.normalize_obs(obs), old.vecnormalize.normalize_obs(obs))
+    a_safe, _ = safe.predict(obs)
+    a_old, _ = old.predict(obs)
+    assert a_safe.dtype == a_old.dtype and np.array_equal(a_safe, a_old)
+
+
+def test_every_shipped_model_has_its_safe_file():
+    assert SHIPPED and [p.name for p in model_files(shipped_models_dir())] == [f"{n}.safetensors" for n in SHIPPED]
+
+
+# ------------------------------------------------------------------ tiny models, round trip
+def _tiny(algo: str):
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    venv = VecNormalize(DummyVecEnv([lambda: gym.make("PiezoHydraulic-v0", max_episode_steps=16)]))
+    kw = {
+        "ppo": dict(n_steps=32, batch_size=32, n_epochs=1, policy_kwargs=dict(net_arch=dict(pi=[8], vf=[8]))),
+        "sac": dict(learning_starts=8, batch_size=8, policy_kwargs=dict(net_arch=[8], log_std_init=-1.5)),
+        "td3": dict(learning_starts=8, batch_size=8, policy_kwargs=dict(net_arch=[8, 4])),
+    }[algo]
+    import torch
+
+    kw["policy_kwargs"]["activation_fn"] = torch.nn.Tanh
+    model = algo_class(algo)("MlpPolicy", venv, seed=0, device="cpu", **kw)
+    model.learn(32)
+    return model, venv
+
+
+@pytest.fixture(scope="module", params=["ppo", "sac", "td3"])
+def tiny(request):
+    return request.param, *_tiny(request.param)
+
+
+def test_a_round_trip_predicts_bit_for_bit(tmp_path, tiny):
+    from piezohyd_gym.agents.rl.models import NormalizedPolicy
+
+    algo, model, venv = tiny
+    path = export_policy(model, venv, ENV_WRAPPERS[0], tmp_path / f"{algo}_s0.safetensors")
+    with safe_open(str(path), framework="np") as f:
+        spec = json.loads(f.metadata()[SPEC_KEY])
+        assert f.get_tensor("obs_rms.mean").dtype == np.float64
+    assert spec["algo"] == algo and spec["policy"] == "MlpPolicy" and spec["policy_kwargs"]["activation_fn"] == "Tanh"
+    loaded = load_policy(path)
+    assert not loaded.policy.training and loaded.env_wrapper == ENV_WRAPPERS[0]
+    ctrl = load_sb3_controller(path)
+    ref = NormalizedPolicy(model, venv, env_wrapper=ENV_WRAPPERS[0])
+    obs = _rollout_observations(ref, {"max_episode_steps": 30}, n_envs=4, steps=25)
+    space = model.observation_space
+    space.seed(0)
+    obs = np.concatenate([obs, np.stack([space.sample() for _ in range(100)])])
+    assert np.array_equal(ctrl.predict(obs)[0], ref.predict(obs)[0])
+    assert np.array_equal(ctrl.vecnormalize.normalize_obs(obs), venv.normalize_obs(obs))
+
+
+def test_export_refuses_what_the_format_cannot_hold_by_name(tmp_path):
+    import torch
+    from stable_baselines3 import PPO
+
+    class MyAct(torch.nn.ReLU):
+        pass
+
+    env = gym.make("PiezoHydraulic-v0", max_episode_steps=8)
+    model = PPO("MlpPolicy", env, n_steps=8, batch_size=8, policy_kwargs=dict(activation_fn=MyAct), device="cpu")
+    path = tmp_path / "ppo_s0.safetensors"
+    with pytest.raises(InputError, match=r"policy_kwargs activation_fn=.*MyAct is not one of ReLU, Tanh"):
+        export_policy(model, None, None, path)
+    with pytest.raises(InputError, match="A2C is not one of the algorithms PPO, SAC, TD3"):
+        from stable_baselines3 import A2C
+
+        export_policy(A2C("MlpPolicy", env, device="cpu"), None, None, path)
+    assert not path.exists()
+
+
+# ------------------------------------------------------------------------ bad files, named
+def _rewrite_spec(path: pathlib.Path, **changes) -> None:
+    with safe_open(str(path), framework="pt") as f:
+        meta = f.metadata()
+    tensors = load_file(str(path))
+    spec = json.loads(meta[SPEC_KEY])
+    for k, v in changes.items():
+        if k.startswith("policy_kwargs."):
+            spec["policy_kwargs"][k.split(".", 1)[1]] = v
+        else:
+            spec[k] = v
+    save_file(tensors, str(path), metadata=dict(meta, **{SPEC_KEY: json.dumps(spec)}))
+
+
+@pytest.fixture
+def safe_copy(tmp_path):
+    zpath = _copy_model("ppo_s0", tmp_path / "m", safe=True)
+    return policy_path(zpath)
+
+
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        ({"policy_kwargs.activation_fn": "Evil"}, "policy_kwargs activation_fn='Evil' is not one of ReLU, Tanh"),
+        (
+            {"policy_kwargs.optimizer_class": "os.system"},
+            "policy_kwargs optimizer_class='os.system' is not one of Adam",
+        ),
+        ({"policy_kwargs.evil": 1}, "policy_kwargs 'evil' is not an argument of ActorCriticPolicy"),
+        ({"policy": "EvilPolicy"}, "policy 'EvilPolicy' is not one of PPO's MlpPolicy, CnnPolicy, MultiInputPolicy"),
+        ({"algo": "a2c"}, "algo 'a2c' is not one of ppo, sac, td3"),
+        ({"version": 99}, "format 'piezohyd-policy' version 99; expected 'piezohyd-policy' version 1"),
+        ({"policy_kwargs.net_arch": [3]}, "the weights do not fit PPO MlpPolicy"),
+        ({"normalization": {"clip_obs": "x", "epsilon": 1e-8}}, "normalization clip_obs must be a finite number"),
+        ({"observation_space": {"type": "Dict", "dtype": "float32"}}, "observation_space {'type': 'Dict'"),
+    ],
+)
+def test_a_spec_outside_the_closed_lists_is_refused_by_name(safe_copy, changes, message):
+    _rewrite_spec(safe_copy, **changes)
+    with pytest.raises(InputError, match=re.escape(f"{safe_copy}: {message}")):
+        load_sb3_controller(safe_copy)
+
+
+def test_a_wrapper_name_outside_the_table_is_untrusted(safe_copy):
+    _rewrite_spec(safe_copy, env_wrapper="os.path.Wrapper")
+    safe_copy.with_suffix(".json").unlink()
+    with pytest.raises(UntrustedModelError, match=re.escape(f"{safe_copy}: env_wrapper: 'os.path.Wrapper' is not one")):
+        load_sb3_controller(safe_copy)
+
+
+@pytest.mark.parametrize("how", ["truncated", "garbage", "empty"])
+def test_a_bad_safetensors_file_is_named(safe_copy, how):
+    data = safe_copy.read_bytes()
+    safe_copy.write_bytes({"truncated": data[: len(data) // 2], "garbage": b"\x00\xff" * 100, "empty": b""}[how])
+    with pytest.raises(InputError, match=re.escape(f"{safe_copy}: not a readable safetensors model file")):
+        load_sb3_controller(safe_copy.with_suffix(".zip"))
+
+
+BAD_JSON = [
+    ("{not json", "not a JSON file"),
+    ("[1, 2]", "must be a JSON object (the model's metadata), got list"),
+    ('{"env_wrapper": 5}', "env_wrapper: expected a dotted class name"),
+    ('{"action_mode": "volts"}', "action_mode must be one of"),
+]
+
+
+@pytest.mark.parametrize(
+    "text, message, safe",
+    [(t, m, True) for t, m in BAD_JSON]
+    + [(t, m, False) for t, m in BAD_JSON]
+    + [('{"env_wrapper": null}', "env_wrapper None disagrees with the 'piezohyd_gym.wrappers.AbsoluteVoltage'", True)],
+)
+def test_a_bad_json_is_named(tmp_path, text, message, safe):
+    """Next to the safe file, and next to a zip loaded with trust."""
+    zpath = _copy_model("ppo_s0", tmp_path / "m", safe=safe)
+    jpath = zpath.with_suffix(".json")
+    jpath.write_text(text)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # the trust warning of the zip
+        with pytest.raises(InputError, match=re.escape(f"{jpath}: ") + ".*" + re.escape(message)):
+            load_sb3_controller(zpath, trust=not safe)
+
+
+@pytest.mark.parametrize("how", ["truncated", "garbage"])
+def test_a_bad_zip_and_a_bad_pickle_are_named_when_trusted(tmp_path, how):
+    zpath = _copy_model("ppo_s0", tmp_path / "m")
+    data = zpath.read_bytes()
+    zpath.write_bytes(data[: len(data) // 2] if how == "truncated" else b"PK\x03\x04" + b"\x00" * 64)
+    with (
+        pytest.warns(UserWarning),
+        pytest.raises(InputError, match=re.escape(f"{zpath}: not a readable SB3 model zip")),
+    ):
+        load_sb3_controller(zpath, trust=True)
+    zpath = _copy_model("ppo_s0", tmp_path / "n")
+    vpath = zpath.with_name("ppo_s0_vecnormalize.pkl")
+    data = vpath.read_bytes()
+    vpath.write_bytes(data[: len(data) // 2] if how == "truncated" else b"garbage")
+    with (
+        pytest.warns(UserWarning),
+        pytest.raises(InputError, match=re.escape(f"{vpath}: not a readable VecNormalize pickle")),
+    ):
+        load_sb3_controller(zpath, trust=True)
+
+
+def test_a_model_with_another_observation_shape_is_refused_naming_both(tmp_path):
+    zpath = _copy_model("ppo_s0", tmp_path / "m", safe=True)
+    with pytest.raises(
+        InputError,
+        match=re.escape(
+            f"{policy_path(zpath)}: the model expects observations of shape (17,), the benchmark env gives (13,) through its env_wrapper"
+        ),
+    ):
+        sb3_controllers(zpath.parent, {"n_preview": 4})
+
+
+def _content(path):
+    with safe_open(str(path), framework="np") as f:
+        return f.metadata(), {k: f.get_tensor(k).tobytes() for k in sorted(f.keys())}
+
+
+def test_convert_writes_a_safe_file_that_loads_without_trust(tmp_path, capsys):
+    from piezohyd_gym.cli.main import main
+
+    zpath = _copy_model("td3_s1", tmp_path / "m")
+    assert main(["convert", str(zpath.parent)]) == 0
+    out = capsys.readouterr()
+    assert f"{zpath} -> {policy_path(zpath)}" in out.out and f"warning: {zpath}: {UNPICKLING}" in out.err
+    assert _content(policy_path(zpath)) == _content(shipped_models_dir() / "td3_s1.safetensors")
+    assert load_sb3_controller(zpath).path == policy_path(zpath)
+    with pytest.warns(UserWarning):
+        assert convert_model(zpath) == policy_path(zpath)  # again, from the zip
+    assert main(["convert", str(tmp_path / "nope")]) == 2
+    assert capsys.readouterr().err == f"piezohyd convert: error: {tmp_path / 'nope'}: no such model file or folder\n"
+
+
+def test_the_hpo_metric_loads_the_safe_file_its_trial_wrote(tmp_path):
+    from piezohyd_gym.agents.hpo.metric import evaluate_model, settle_steps
+
+    marker = tmp_path / "ran"
+    zpath = _copy_model("ppo_s0", tmp_path / "m", safe=True)
+    _poison_zip(zpath, marker)
+    kw = {"max_episode_steps": 300}
+    assert np.isfinite(evaluate_model(zpath, 1, 1_000_000, kw, settle_steps(kw)))
+    assert not marker.exists()
+    policy_path(zpath).unlink()  # a trial's model without its safe file: refused, not unpickled
+    with pytest.raises(InputError, match=re.escape(f"{policy_path(zpath)}: no such model file")):
+        evaluate_model(zpath, 1, 1_000_000, kw, settle_steps(kw))
+    assert not marker.exists()
