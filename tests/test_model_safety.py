@@ -327,6 +327,8 @@ def safe_copy(tmp_path):
         ({"policy_kwargs.net_arch": [3]}, "the weights do not fit PPO MlpPolicy"),
         ({"normalization": {"clip_obs": "x", "epsilon": 1e-8}}, "normalization clip_obs must be a finite number"),
         ({"observation_space": {"type": "Dict", "dtype": "float32"}}, "observation_space {'type': 'Dict'"),
+        ({"env_wrapper": 5}, "env_wrapper: expected a dotted class name, a mapping"),
+        ({"policy_kwargs": [1]}, "the spec's 'policy_kwargs' has the wrong type (list): [1]"),
     ],
 )
 def test_a_spec_outside_the_closed_lists_is_refused_by_name(safe_copy, changes, message):

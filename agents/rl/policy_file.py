@@ -42,7 +42,7 @@ import numpy as np
 
 from piezohyd_gym._atomic import atomic_open
 from piezohyd_gym.agents.rl.zoo_config import ACTIVATIONS, ALGOS, algo_class, check_env_wrapper_names, env_wrapper_spec
-from piezohyd_gym.errors import InputError
+from piezohyd_gym.errors import InputError, UntrustedModelError
 
 __all__ = [
     "FORMAT",
@@ -362,7 +362,12 @@ def load_policy(path: str | Path, device: str = "cpu", trust: bool = False) -> L
     kwargs = _policy_kwargs(spec, policy_class, path)
     obs_space = _box(spec, "observation_space", tensors, path)
     act_space = _box(spec, "action_space", tensors, path)
-    env_wrapper = check_env_wrapper_names(spec.get("env_wrapper"), f"{path}: env_wrapper", trust)
+    try:
+        env_wrapper = check_env_wrapper_names(spec.get("env_wrapper"), f"{path}: env_wrapper", trust)
+    except UntrustedModelError:
+        raise
+    except ValueError as exc:  # the shape of the value, named by env_wrapper_spec
+        raise InputError(str(exc)) from None
     normalizer = None
     norm = spec.get("normalization")
     if norm is not None:
