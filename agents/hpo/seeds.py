@@ -40,26 +40,45 @@ from piezohyd_gym.agents.hpo.workers import (
 )
 from piezohyd_gym.agents.rl import train as rl_train
 from piezohyd_gym.agents.rl.zoo_config import load_algo_config
+from piezohyd_gym.cli._common import nonnegative_int, positive_int, seed_int
+from piezohyd_gym.cli._dataclass_args import check_values
+from piezohyd_gym.errors import InputError
 from piezohyd_gym.package_data import default_results_dir
 
 __all__ = ["SeedsSpec", "parse_seeds", "seeds_worker", "train_seeds"]
 
 
+#: the most seeds one ``--seeds`` may name (each is a training run)
+MAX_SEEDS = 10_000
+
+
 def parse_seeds(text: str) -> list[int]:
-    """``"0-9"``, ``"0,3,5"``, ``"0-3,8"`` -> sorted distinct seeds (``ValueError`` naming the bad part)."""
+    """``"0-9"``, ``"0,3,5"``, ``"0-3,8"`` -> sorted distinct seeds (``InputError`` naming the bad part;
+    each seed in the range of ``--seed``, at most :data:`MAX_SEEDS` of them)."""
+
+    def seed(t: str) -> int:
+        try:
+            return seed_int(t)
+        except InputError as exc:
+            raise InputError(f"--seeds {text!r}: {exc}") from None
+
     out: set[int] = set()
     for part in str(text).split(","):
         part = part.strip()
         m = re.fullmatch(r"(\d+)\s*-\s*(\d+)", part)
         if m:
-            lo, hi = int(m.group(1)), int(m.group(2))
+            lo, hi = seed(m.group(1)), seed(m.group(2))
             if hi < lo:
-                raise ValueError(f"--seeds {text}: empty range {part!r}")
+                raise InputError(f"--seeds {text!r}: empty range {part!r}")
+            if hi - lo + 1 > MAX_SEEDS:
+                raise InputError(f"--seeds {text!r}: {part!r} names {hi - lo + 1} seeds, more than {MAX_SEEDS}")
             out.update(range(lo, hi + 1))
         elif re.fullmatch(r"\d+", part):
-            out.add(int(part))
+            out.add(seed(part))
         else:
-            raise ValueError(f"--seeds {text}: expected seeds like 0-9 or 0,3,5, got {part!r}")
+            raise InputError(f"--seeds {text!r}: expected seeds like 0-9 or 0,3,5, got {part!r}")
+        if len(out) > MAX_SEEDS:
+            raise InputError(f"--seeds {text!r}: more than {MAX_SEEDS} seeds")
     return sorted(out)
 
 
@@ -87,18 +106,29 @@ class SeedsSpec:
     )
     storage: str | None = field(
         default=None,
+        repr=False,  # it may hold a password
         metadata={"help": "with --seeds: Optuna storage URL (default sqlite:///<results>/seeds/<algo>.db)"},
     )
-    jobs: int = field(default=1, metadata={"help": "with --seeds: local worker processes (default %(default)s)"})
+    jobs: int = field(
+        default=1, metadata={"help": "with --seeds: local worker processes (default %(default)s)", "type": positive_int}
+    )
     heartbeat: int = field(
         default=30,
-        metadata={"help": "with --seeds: seconds between heartbeats (default %(default)s); see piezohyd tune --help"},
+        metadata={
+            "help": "with --seeds: seconds between heartbeats (default %(default)s); see piezohyd tune --help",
+            "type": positive_int,
+        },
     )
     max_retry: int = field(
-        default=3, metadata={"help": "with --seeds: times a dead worker's seed is queued again (default %(default)s)"}
+        default=3,
+        metadata={
+            "help": "with --seeds: times a dead worker's seed is queued again (default %(default)s)",
+            "type": nonnegative_int,
+        },
     )
 
     def resolved(self) -> SeedsSpec:
+        check_values(self)
         t = self.train
         for name in ("log_dir", "model_out", "curve_out"):
             if getattr(t, name) is not None:
@@ -211,7 +241,8 @@ def _requeue_failed_seeds(study: Any, seeds: Sequence[int], max_retry: int | Non
 def _open_seeds_study(spec: SeedsSpec):
     import optuna
 
-    storage = make_storage(spec.storage, spec.heartbeat, max_retry=spec.max_retry)
+    default = spec.storage == default_storage(spec.train.results, "seeds", spec.train.resolved().algo)
+    storage = make_storage(spec.storage, spec.heartbeat, max_retry=spec.max_retry, make_folder=default)
     study = optuna.create_study(
         study_name=spec.study_name,
         storage=storage,

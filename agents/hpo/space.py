@@ -16,8 +16,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from piezohyd_gym.agents.rl.train import yaml_error_line
 from piezohyd_gym.agents.rl.zoo_config import config_from_mapping
 from piezohyd_gym.envs import ENV_ID
+from piezohyd_gym.errors import InputError
 from piezohyd_gym.package_data import shipped_config
 
 __all__ = ["SearchSpace", "load_search_space", "enqueue_trials", "suggest", "config_yaml"]
@@ -132,6 +134,19 @@ def _resolve_base(base: str | Path, search_path: Path | None) -> Path:
     return shipped_config(str(base))
 
 
+def _read_yaml(path: Path, what: str) -> Any:
+    """The YAML document of ``path``; ``InputError`` naming ``what`` (``--search x.yml``, ``base y.yml``)
+    for a file that cannot be read or is not YAML (in one line, with the line it fails at)."""
+    import yaml
+
+    try:
+        return yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise InputError(f"{what}: {exc.strerror or exc}") from None
+    except yaml.YAMLError as exc:
+        raise InputError(f"{what}: {yaml_error_line(exc)}") from None
+
+
 def load_search_space(path: str | Path, algo: str, base: str | Path | None = None) -> SearchSpace:
     """Read and check a search-space file (format: ``configs/ppo_search.yml``).
 
@@ -139,10 +154,8 @@ def load_search_space(path: str | Path, algo: str, base: str | Path | None = Non
     is checked as the zoo config reads it, with each categorical choice and each range's
     ends, so a bad space fails here with the key named, not in trial 17.
     """
-    import yaml
-
     path = Path(path)
-    doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+    doc = _read_yaml(path, f"search space {path}")
     where = str(path)
     if not isinstance(doc, dict):
         raise ValueError(f"{where}: expected a mapping with the keys base, n_timesteps, fixed, search")
@@ -152,7 +165,7 @@ def load_search_space(path: str | Path, algo: str, base: str | Path | None = Non
             f"{where}: unknown key {sorted(unknown)[0]!r}; expected base, n_timesteps, fixed, search, enqueue"
         )
     base_path = Path(base) if base is not None else _resolve_base(doc.get("base", f"{algo}.yml"), path)
-    base_doc = yaml.safe_load(Path(base_path).read_text(encoding="utf-8"))
+    base_doc = _read_yaml(base_path, f"base config {base_path}")
     if not isinstance(base_doc, dict) or not isinstance(base_doc.get(ENV_ID), dict):
         raise ValueError(f"{base_path}: missing the mapping {ENV_ID!r}:")
     base_raw = dict(base_doc[ENV_ID])

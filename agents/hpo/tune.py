@@ -72,9 +72,17 @@ from piezohyd_gym.agents.rl.train import (
     TrainArgs,
     check_env_kwargs,
     parse_env_kwarg,
-    parse_steps,
 )
 from piezohyd_gym.agents.rl.zoo_config import ALGOS
+from piezohyd_gym.cli._common import (
+    nonnegative_int,
+    positive_int,
+    positive_steps,
+    sb3_verbosity,
+    seed_int,
+)
+from piezohyd_gym.cli._dataclass_args import check_values
+from piezohyd_gym.errors import InputError
 from piezohyd_gym.package_data import default_results_dir, shipped_config
 
 __all__ = ["SAMPLERS", "PRUNERS", "TuneSpec", "tune", "tune_worker"]
@@ -97,6 +105,7 @@ class TuneSpec:
         metadata={
             "help": "the study's target: run until it holds this many COMPLETE or PRUNED trials (all workers together)",
             "required": True,
+            "type": positive_int,
         },
     )
     study_name: str | None = field(
@@ -107,6 +116,7 @@ class TuneSpec:
     )
     storage: str | None = field(
         default=None,
+        repr=False,  # it may hold a password
         metadata={  # default: sqlite:///<results>/tuning/<algo>.db
             "help": "Optuna storage URL (default sqlite:///<results>/tuning/<algo>.db); e.g. "
             "postgresql+psycopg2://user:pw@host:5432/optuna (pip install psycopg2-binary) to share the study "
@@ -124,10 +134,12 @@ class TuneSpec:
         default=None,
         metadata={  # per trial; default the search file's n_timesteps
             "help": "training steps per trial (default: n_timesteps of the search file)",
-            "type": parse_steps,
+            "type": positive_steps,
         },
     )
-    n_envs: int | None = field(default=None, metadata={"help": "sub-envs (default: the config's)"})
+    n_envs: int | None = field(
+        default=None, metadata={"help": "sub-envs (default: the config's)", "type": positive_int}
+    )
     env_kwargs: dict[str, Any] = field(
         default_factory=dict,
         metadata={
@@ -139,21 +151,27 @@ class TuneSpec:
         },
     )
     n_evaluations: int = field(
-        default=5, metadata={"help": "evaluations (reports to the pruner) per trial (default %(default)s)"}
+        default=5,
+        metadata={"help": "evaluations (reports to the pruner) per trial (default %(default)s)", "type": positive_int},
     )
     n_eval_episodes: int = field(
         default=16,
-        metadata={"help": "evaluation episodes (default %(default)s; seeds 1000000+, never the benchmark's)"},
+        metadata={
+            "help": "evaluation episodes (default %(default)s; seeds 1000000+, never the benchmark's)",
+            "type": positive_int,
+        },
     )
     eval_seed: int = 1_000_000
     checkpoint_freq: int | None = field(
         default=None,
         metadata={  # default: every evaluation
             "help": "checkpoint every N steps within a trial (default: at every evaluation)",
-            "type": parse_steps,
+            "type": positive_steps,
         },
     )
-    seed: int = field(default=0, metadata={"help": "training seed of every trial (default %(default)s)"})
+    seed: int = field(
+        default=0, metadata={"help": "training seed of every trial (default %(default)s)", "type": seed_int}
+    )
     #: seeds trained per trial, with the same hyperparameters: ``seed``, ``seed + 1``, ...,
     #: ``seed + trial_seeds - 1``, the same in every trial; the trial's reports and value are
     #: their mean settled RMSE (1: one seed, ``seed``)
@@ -164,24 +182,32 @@ class TuneSpec:
             "trial's reports (to the pruner) and its value are their mean settled RMSE (default 1; K times "
             "the training of a trial)",
             "metavar": "K",
+            "type": positive_int,
         },
     )
     sampler: str = field(default="tpe", metadata={"help": "Optuna sampler (default %(default)s)", "choices": SAMPLERS})
     pruner: str = field(default="median", metadata={"help": "Optuna pruner (default %(default)s)", "choices": PRUNERS})
     n_startup_trials: int = field(
         default=5,
-        metadata={"help": "random trials before TPE, and trials before the median pruner prunes (default %(default)s)"},
+        metadata={
+            "help": "random trials before TPE, and trials before the median pruner prunes (default %(default)s)",
+            "type": nonnegative_int,
+        },
     )
-    jobs: int = field(default=1, metadata={"help": "local worker processes (default %(default)s)"})
+    jobs: int = field(
+        default=1, metadata={"help": "local worker processes (default %(default)s)", "type": positive_int}
+    )
     heartbeat: int = field(
         default=30,
         metadata={
             "help": "seconds between a running trial's heartbeats (default %(default)s); a trial silent for twice "
-            "that is taken to be dead, marked FAIL and queued again"
+            "that is taken to be dead, marked FAIL and queued again",
+            "type": positive_int,
         },
     )
     max_retry: int = field(
-        default=3, metadata={"help": "times a dead worker's trial is queued again (default %(default)s)"}
+        default=3,
+        metadata={"help": "times a dead worker's trial is queued again (default %(default)s)", "type": nonnegative_int},
     )
     results: Path | None = field(
         default=None, metadata={"help": "output folder (default ./results): <results>/tuning/"}
@@ -192,7 +218,9 @@ class TuneSpec:
             "help": "trial run folders (default ./runs/tune/<study>)"
         },
     )
-    verbose: int = field(default=0, metadata={"help": "SB3 verbosity (default %(default)s)"})
+    verbose: int = field(
+        default=0, metadata={"help": "SB3 verbosity: 0, 1 or 2 (default %(default)s)", "type": sb3_verbosity}
+    )
     #: a bar over the study's trials on stderr (:class:`_TrialsBar`: only on a terminal, with tqdm)
     progress: bool = field(
         default=True,
@@ -203,9 +231,11 @@ class TuneSpec:
     )
 
     def resolved(self) -> TuneSpec:
+        """A copy with the defaults filled in; ``InputError`` for a value out of its flag's range."""
         algo = self.algo.lower()
         if algo not in ALGOS:
-            raise ValueError(f"unknown algo {self.algo!r}; expected one of {ALGOS}")
+            raise InputError(f"unknown algo {self.algo!r}; expected one of {ALGOS}")
+        check_values(self)
         results = Path(self.results) if self.results else default_results_dir()
         name = self.study_name or algo
         return dataclasses.replace(
@@ -370,18 +400,22 @@ class _TuneObjective:
         return statistics.fmean(values)
 
 
+def _load_space(spec: TuneSpec) -> SearchSpace:
+    """The search space of ``spec``; a file its flag names that is missing or a folder is an
+    ``InputError`` naming the flag (``--search``, ``--config``) and the file."""
+    for flag, path in (("--search", spec.search), ("--config", spec.config)):
+        if path is not None and not Path(path).is_file():
+            why = "is a folder, not a file" if Path(path).is_dir() else "no such file"
+            raise InputError(f"{flag} {path}: {why}")
+    return load_search_space(spec.search, spec.algo, spec.config)
+
+
 def _tune_setup(spec: TuneSpec):
     """Search space, per-trial budget, evaluation interval, settle steps (checked before any trial)."""
-    space = load_search_space(spec.search, spec.algo, spec.config)
+    space = _load_space(spec)
     total = int(spec.total_timesteps if spec.total_timesteps is not None else space.n_timesteps)
     if total < 1:
-        raise ValueError(f"the per-trial budget must be >= 1 step, got {total}")
-    if spec.n_evaluations < 1:
-        raise ValueError(f"--n-evaluations must be >= 1, got {spec.n_evaluations}")
-    if spec.n_eval_episodes < 1:
-        raise ValueError(f"--n-eval-episodes must be >= 1, got {spec.n_eval_episodes}")
-    if spec.trial_seeds < 1:
-        raise ValueError(f"--trial-seeds must be >= 1, got {spec.trial_seeds}")
+        raise InputError(f"{spec.search}: n_timesteps (the per-trial budget) must be >= 1 step, got {total}")
     eval_freq = max(1, total // spec.n_evaluations)
     base_env = space.mapping({}).get("env_kwargs") or {}
     check_env_kwargs(base_env, spec.env_kwargs, str(space.base))
@@ -394,7 +428,8 @@ def _open_tune_study(
 ):
     import optuna
 
-    storage = make_storage(spec.storage, spec.heartbeat, max_retry=spec.max_retry)
+    default = spec.storage == default_storage(spec.results, "tuning", spec.algo)
+    storage = make_storage(spec.storage, spec.heartbeat, max_retry=spec.max_retry, make_folder=default)
     study = optuna.create_study(
         study_name=spec.study_name,
         storage=storage,

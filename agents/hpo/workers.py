@@ -29,7 +29,6 @@ import json
 import logging
 import multiprocessing as mp
 import os
-import re
 import socket
 import sys
 import time
@@ -38,11 +37,15 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from piezohyd_gym.errors import InputError
+
 __all__ = [
     "StorageError",
     "Skipped",
     "default_storage",
+    "check_storage",
     "make_storage",
+    "redact_url",
     "check_study_attrs",
     "states",
     "trial_of",
@@ -58,8 +61,9 @@ __all__ = [
 ]
 
 
-class StorageError(ValueError):
-    """A storage URL that cannot be opened (e.g. its database driver is missing)."""
+class StorageError(InputError):
+    """A ``--storage`` URL that cannot be opened: not a URL, a SQLite folder that does not exist, a
+    missing database driver, a database that refuses the connection (the URL in it redacted)."""
 
 
 class Skipped(Exception):
@@ -71,25 +75,126 @@ def default_storage(results: Path, kind: str, algo: str) -> str:
     return f"sqlite:///{Path(results) / kind / f'{algo}.db'}"
 
 
-def make_storage(url: str, heartbeat_s: int = 30, grace_s: int | None = None, max_retry: int | None = 3):
+#: query parameters of a database URL that carry a secret (psycopg2, PyMySQL, ... read a password from them)
+SECRET_QUERY_KEYS = frozenset({"password", "passwd", "pwd", "sslpassword", "secret", "token", "access_token"})
+_EXAMPLE = "sqlite:///results/tuning/ppo.db or postgresql+psycopg2://user:pw@host:5432/optuna"
+
+
+def _parse_url(url: str):
+    """SQLAlchemy's ``URL`` of ``url`` with an unencoded ``@`` in the password put back where it belongs
+    (SQLAlchemy stops the password at the first ``@`` and takes the rest into the host); ``None`` for
+    text that is not a database URL."""
+    from sqlalchemy.engine import make_url
+
+    try:
+        u = make_url(url)
+    except Exception:  # noqa: BLE001 - ArgumentError, ValueError, ...: not a URL
+        return None
+    if u.host and "@" in u.host:
+        extra, _, host = u.host.rpartition("@")
+        u = u.set(password=f"{u.password or ''}@{extra}", host=host)
+    return u
+
+
+def _unencoded_at(url: str) -> bool:
+    """Whether SQLAlchemy reads an ``@`` of the password of ``url`` as the end of it (and the rest as the host)."""
+    from sqlalchemy.engine import make_url
+
+    try:
+        return "@" in (make_url(url).host or "")
+    except Exception:  # noqa: BLE001 - not a URL
+        return False
+
+
+def redact_url(url: str) -> str:
+    """``url`` as it may be printed: its password, and any secret query parameter, as ``***``.
+
+    Through SQLAlchemy's URL parser (``make_url``, ``render_as_string(hide_password=True)``),
+    for every dialect (``sqlite``, ``postgresql+psycopg2``, ``mysql+pymysql``, ...), a password
+    with an unencoded ``@`` and query strings (``?password=...``) included; a URL with nothing
+    to hide is returned as it was written.  Text the parser does not read is redacted
+    conservatively: everything between ``://`` (or the start) and its last ``@``.
+    """
+    u = _parse_url(url)
+    if u is None:
+        if "@" not in url:
+            return url
+        head, sep, rest = url.rpartition("://")[0], "://" in url, url.rpartition("@")[2]
+        return f"{head}://***@{rest}" if sep else f"***@{rest}"
+    secret = {k: "***" for k in u.query if k.lower() in SECRET_QUERY_KEYS}
+    if u.password is None and not secret:
+        return url
+    return u.update_query_dict(secret).render_as_string(hide_password=True).replace("%2A%2A%2A", "***")
+
+
+def _hide(text: str, url: str) -> str:
+    """``text`` with the password of ``url`` (and its secret query values) replaced by ``***``."""
+    u = _parse_url(url)
+    secrets = [] if u is None else [u.password, *(v for k, v in u.query.items() if k.lower() in SECRET_QUERY_KEYS)]
+    for value in secrets:
+        for v in value if isinstance(value, tuple) else (value,):
+            if v:
+                text = text.replace(str(v), "***")
+    return text
+
+
+def check_storage(url: str, make_folder: bool = False, flag: str = "--storage") -> None:
+    """Refuse, before anything is created, a storage URL that cannot work (:class:`StorageError`,
+    naming ``flag`` and the redacted URL): text that is not a database URL; for SQLite, a file
+    whose folder does not exist (``make_folder``: create it, for the default storage) or is a file.
+    """
+    u = _parse_url(url)
+    if u is None:
+        raise StorageError(f"{flag} {redact_url(url)}: not a database URL; expected e.g. {_EXAMPLE}")
+    if _unencoded_at(url):
+        raise StorageError(
+            f"{flag} {redact_url(url)}: the password holds an unencoded '@', which the database library reads as "
+            "the end of the password; write it as %40 (urllib.parse.quote_plus encodes a password)"
+        )
+    if u.get_backend_name() != "sqlite":
+        return
+    db = u.database
+    if not db or db == ":memory:" or db.startswith("file:"):
+        return
+    folder = Path(db).parent
+    if make_folder and not folder.exists():
+        folder.mkdir(parents=True, exist_ok=True)
+    if not folder.exists():
+        raise StorageError(
+            f"{flag} {redact_url(url)}: the folder {folder} does not exist; create it first "
+            "(only the default storage's folder is created)"
+        )
+    if not folder.is_dir():
+        raise StorageError(f"{flag} {redact_url(url)}: {folder} is a file, not a folder")
+    if Path(db).is_dir():
+        raise StorageError(f"{flag} {redact_url(url)}: {db} is a folder, not a database file")
+
+
+def make_storage(
+    url: str,
+    heartbeat_s: int = 30,
+    grace_s: int | None = None,
+    max_retry: int | None = 3,
+    make_folder: bool = False,
+):
     """An Optuna ``RDBStorage`` with heartbeat and ``RetryHeartbeatStaleTrialCallback``.
 
-    SQLite: the folder of the file is created, and connections wait up to 60 s for a lock
-    (several worker processes write to one file).
+    The URL is checked first (:func:`check_storage`; ``make_folder``: create the folder of a
+    SQLite file, which the default storage asks for; a folder the user named must exist).
+    SQLite connections wait up to 60 s for a lock (several worker processes write to one
+    file).  A URL that cannot be opened raises :class:`StorageError`, the URL redacted
+    (:func:`redact_url`).
     """
     import optuna
+    import sqlalchemy.exc
     from optuna.storages import RDBStorage, RetryHeartbeatStaleTrialCallback
 
+    check_storage(url, make_folder)
     engine_kwargs: dict[str, Any] = {}
     if url.startswith("sqlite:"):
-        from sqlalchemy.engine import make_url
-
-        db = make_url(url).database
-        if db and db != ":memory:":
-            Path(db).parent.mkdir(parents=True, exist_ok=True)
         engine_kwargs = {"connect_args": {"timeout": 60}}
     if int(heartbeat_s) < 1:
-        raise ValueError(f"--heartbeat must be >= 1 s, got {heartbeat_s!r}")
+        raise InputError(f"--heartbeat must be >= 1 s, got {heartbeat_s!r}")
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
@@ -103,15 +208,13 @@ def make_storage(url: str, heartbeat_s: int = 30, grace_s: int | None = None, ma
     except ImportError as exc:
         cause = exc.__cause__ or exc
         raise StorageError(
-            f"--storage {_redact(url)}: its database driver is not installed ({cause}); for PostgreSQL: "
+            f"--storage {redact_url(url)}: its database driver is not installed ({cause}); for PostgreSQL: "
             "pip install psycopg2-binary and write postgresql+psycopg2://user:pw@host:5432/db (SQLAlchemy 2.1 "
             "reads a bare postgresql:// as psycopg 3: pip install 'psycopg[binary]')"
         ) from None
-
-
-def _redact(url: str) -> str:
-    """``url`` without its password."""
-    return re.sub(r"(://[^:/@]+):[^@]*@", r"\1:***@", url)
+    except sqlalchemy.exc.SQLAlchemyError as exc:  # an unknown dialect, a refused connection, a bad file
+        reason = _hide(str(getattr(exc, "orig", None) or exc).strip().splitlines()[0], url)
+        raise StorageError(f"--storage {redact_url(url)}: cannot open the database: {reason}") from None
 
 
 def check_study_attrs(study: Any, attrs: dict[str, Any], older: dict[str, Any] | None = None) -> None:

@@ -42,6 +42,7 @@ import ast
 import dataclasses
 import json
 import pickle
+import re
 import shutil
 import time
 from collections.abc import Callable, Sequence
@@ -54,9 +55,18 @@ import gymnasium as gym
 from piezohyd_gym._atomic import atomic_open, atomic_write_text
 from piezohyd_gym.agents.rl.models import vecnormalize_path
 from piezohyd_gym.agents.rl.provenance import display_path, training_record
-from piezohyd_gym.agents.rl.zoo_config import ALGOS, algo_class, load_algo_config
+from piezohyd_gym.agents.rl.zoo_config import ALGOS, AlgoConfig, algo_class, load_algo_config
+from piezohyd_gym.cli._common import (
+    nonnegative_steps,
+    positive_int,
+    positive_steps,
+    sb3_verbosity,
+    seed_int,
+)
+from piezohyd_gym.cli._dataclass_args import check_values
 from piezohyd_gym.envs import ENV_ID
 from piezohyd_gym.envs.piezo_env import PiezoHydraulicEnv
+from piezohyd_gym.errors import InputError
 from piezohyd_gym.package_data import default_results_dir, shipped_config
 
 __all__ = [
@@ -67,6 +77,9 @@ __all__ = [
     "train",
     "parse_env_kwarg",
     "parse_steps",
+    "parse_device",
+    "check_device",
+    "load_config",
     "check_env_kwargs",
 ]
 
@@ -92,11 +105,67 @@ def parse_env_kwarg(text: str) -> tuple[str, Any]:
 
 
 def parse_steps(text: str) -> int:
-    """A number of environment steps: ``20000``, ``2e4``, ``1.5e5`` (``int(float(text))``)."""
+    """A number of environment steps >= 0: ``20000``, ``2e4``, ``1.5e5`` (a whole number; ``ValueError``
+    otherwise).  The flags use the readers of :mod:`piezohyd_gym.cli._common`, which add the range."""
+    return nonnegative_steps(text)
+
+
+#: the torch devices ``--device`` accepts (SB3's ``get_device``: ``auto`` is CUDA where there is one)
+DEVICES = ("cpu", "cuda", "cuda:N", "mps", "auto")
+
+
+def parse_device(text: str) -> str:
+    """``--device``: one of :data:`DEVICES` (``cuda:0``, ``cuda:1``, ...); ``InputError`` otherwise."""
+    device = str(text).strip().lower()
+    if device in ("cpu", "cuda", "mps", "auto") or re.fullmatch(r"cuda:\d+", device):
+        return device
+    raise InputError(f"expected one of {', '.join(DEVICES)}, got {text!r}")
+
+
+def check_device(device: str, flag: str = "--device") -> None:
+    """Refuse, before any work, a device this machine lacks (``InputError`` naming ``flag``).
+
+    SB3 would run a missing CUDA on the CPU without a word, and fail on a missing ``cuda:N``
+    or ``mps`` only when it builds the model.
+    """
+    import torch
+
+    device = parse_device(device)
+    if device.startswith("cuda"):
+        if not torch.cuda.is_available():
+            raise InputError(
+                f"{flag} {device}: CUDA is not available on this machine (torch {torch.__version__}); "
+                "use --device cpu, or auto (CUDA where there is one)"
+            )
+        index = int(device.partition(":")[2] or 0)
+        if index >= torch.cuda.device_count():
+            raise InputError(f"{flag} {device}: this machine has {torch.cuda.device_count()} CUDA device(s)")
+    if device == "mps" and not torch.backends.mps.is_available():
+        raise InputError(f"{flag} mps: the Apple MPS backend is not available on this machine; use --device cpu")
+
+
+def load_config(path: Path, algo: str, flag: str = "--config") -> AlgoConfig:
+    """:func:`~piezohyd_gym.agents.rl.zoo_config.load_algo_config`, its refusals as ``InputError`` naming
+    ``flag`` and the file: a missing or unreadable file, bad YAML (in one line, with its line), an
+    unknown key."""
+    import yaml
+
     try:
-        return int(float(text))
-    except (ValueError, OverflowError):
-        raise ValueError(f"expected a number of steps (20000, 2e4), got {text!r}") from None
+        return load_algo_config(path, algo)
+    except OSError as exc:
+        raise InputError(f"{flag} {path}: {exc.strerror or exc}") from None
+    except yaml.YAMLError as exc:
+        raise InputError(f"{flag} {path}: {yaml_error_line(exc)}") from None
+    except ValueError as exc:
+        raise InputError(f"{flag} {exc}" if str(exc).startswith(str(path)) else f"{flag} {path}: {exc}") from None
+
+
+def yaml_error_line(exc: Exception) -> str:
+    """A YAML parser's error in one line: ``not valid YAML: <problem> (line L, column C)``."""
+    problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+    mark = getattr(exc, "problem_mark", None)
+    where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+    return f"not valid YAML: {problem}{where}"
 
 
 @dataclass
@@ -106,7 +175,7 @@ class TrainArgs:
 
     algo: str = field(default="ppo", metadata={"help": "algorithm (default %(default)s)", "choices": ALGOS})
     """the algorithm: ``ppo``, ``sac`` or ``td3``"""
-    seed: int = field(default=0, metadata={"help": "seed (default %(default)s)"})
+    seed: int = field(default=0, metadata={"help": "seed (default %(default)s)", "type": seed_int})
     """seed of the algorithm (torch, action sampling) and of the training envs (sub-env ``i`` gets ``seed + i``)"""
     config: Path | None = field(
         default=None, metadata={"help": "hyperparameter YAML (default: the shipped configs/<algo>.yml)"}
@@ -114,10 +183,12 @@ class TrainArgs:
     """hyperparameter file (rl-baselines3-zoo style YAML); default the shipped ``configs/<algo>.yml``"""
     total_timesteps: int | None = field(
         default=None,
-        metadata={"help": "total environment steps (default: n_timesteps of the config)", "type": parse_steps},
+        metadata={"help": "total environment steps (default: n_timesteps of the config)", "type": positive_steps},
     )
     """total environment steps (over all sub-envs); default ``n_timesteps`` of the config"""
-    n_envs: int | None = field(default=None, metadata={"help": "sub-envs (default: n_envs of the config)"})
+    n_envs: int | None = field(
+        default=None, metadata={"help": "sub-envs (default: n_envs of the config)", "type": positive_int}
+    )
     """number of sub-envs of the native vector env; default ``n_envs`` of the config"""
     env_kwargs: dict[str, Any] = field(
         default_factory=dict,
@@ -133,15 +204,21 @@ class TrainArgs:
     """keyword arguments of ``PiezoHydraulic-v0``, merged over the config's ``env_kwargs``"""
     eval_freq: int = field(
         default=20_000,
-        metadata={"help": "evaluate every N env steps (default %(default)s; 0 = never)", "type": parse_steps},
+        metadata={"help": "evaluate every N env steps (default %(default)s; 0 = never)", "type": nonnegative_steps},
     )
     """evaluate every this many environment steps (0: never)"""
-    n_eval_episodes: int = field(default=16, metadata={"help": "episodes per evaluation (default %(default)s)"})
+    n_eval_episodes: int = field(
+        default=16, metadata={"help": "episodes per evaluation (default %(default)s)", "type": positive_int}
+    )
     """held-out episodes per evaluation (run as one batch)"""
     eval_seed: int = 1_000_000
     """base seed of the evaluation episodes (fixed: every evaluation sees the same episodes)"""
     checkpoint_freq: int = field(
-        default=50_000, metadata={"help": "checkpoint every N env steps (default %(default)s)", "type": parse_steps}
+        default=50_000,
+        metadata={
+            "help": "checkpoint every N env steps (default %(default)s; 0 = only at the end)",
+            "type": nonnegative_steps,
+        },
     )
     """write a resumable checkpoint every this many environment steps (0: only at the end)"""
     results: Path | None = field(
@@ -165,18 +242,31 @@ class TrainArgs:
         metadata={"help": "start from scratch even if a checkpoint exists (deletes it)", "flag": "--no-resume"},
     )
     """resume from the newest checkpoint in ``log_dir``; off: start from scratch (old checkpoints and curve are deleted)"""
-    device: str = field(default="cpu", metadata={"help": "torch device (default %(default)s)"})
+    device: str = field(
+        default="cpu",
+        metadata={"help": f"torch device: {', '.join(DEVICES)} (default %(default)s)", "type": parse_device},
+    )
     """torch device"""
-    torch_threads: int = field(default=1, metadata={"help": "torch threads (default %(default)s)"})
+    torch_threads: int = field(
+        default=1, metadata={"help": "torch threads (default %(default)s)", "type": positive_int}
+    )
     """torch intra-op threads (small MLPs: 1 is fastest next to the simulator)"""
-    verbose: int = field(default=0, metadata={"help": "SB3 verbosity (default %(default)s)"})
+    verbose: int = field(
+        default=0, metadata={"help": "SB3 verbosity: 0, 1 or 2 (default %(default)s)", "type": sb3_verbosity}
+    )
     """SB3 verbosity (1: print the training statistics)"""
 
     def resolved(self) -> TrainArgs:
-        """A copy with the defaults that depend on ``algo``/``seed`` filled in."""
+        """A copy with the defaults that depend on ``algo``/``seed`` filled in; ``InputError`` for a
+        value out of its flag's range (``TrainArgs.total_timesteps must be ... >= 1, got 0``)."""
         algo = self.algo.lower()
         if algo not in ALGOS:
-            raise ValueError(f"unknown algo {self.algo!r}; expected one of {ALGOS}")
+            raise InputError(f"unknown algo {self.algo!r}; expected one of {ALGOS}")
+        check_values(self)
+        try:
+            parse_device(self.device)
+        except InputError as exc:
+            raise InputError(f"TrainArgs.device: {exc}") from None
         tag = f"{algo}_s{self.seed}"
         results = Path(self.results) if self.results else default_results_dir()
         return dataclasses.replace(
@@ -208,7 +298,7 @@ def _set_threads(n: int) -> None:
         torch.set_num_threads(int(n))
 
 
-class EnvKwargError(ValueError):
+class EnvKwargError(InputError):
     """An env keyword argument (``--env-kwarg`` or the config's ``env_kwargs``) the env refuses."""
 
 
@@ -311,8 +401,10 @@ def train(
         write_evaluations,
     )
 
-    cfg = load_algo_config(a.config, a.algo)
+    cfg = load_config(a.config, a.algo)
     total = int(a.total_timesteps if a.total_timesteps is not None else cfg.n_timesteps)
+    if total < 1:  # (--total-timesteps is >= 1 by its flag) an untrained model would replace the last one
+        raise InputError(f"--config {a.config}: n_timesteps must be >= 1, got {total}")
     n_envs = int(a.n_envs if a.n_envs is not None else cfg.n_envs)
     check_env_kwargs(cfg.env_kwargs, a.env_kwargs, str(a.config))
     env_kwargs = {**cfg.env_kwargs, **a.env_kwargs}

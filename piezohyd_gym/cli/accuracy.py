@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from piezohyd_gym.cli._common import results_dir
+from piezohyd_gym.cli._common import check_output_dir, results_dir
 from piezohyd_gym.studies.accuracy import accuracy_study
 
 __all__ = ["register", "run"]
@@ -15,7 +15,7 @@ __all__ = ["register", "run"]
 def run(a: argparse.Namespace) -> int:
     cases = None if a.cases is None else [c.strip() for c in a.cases.split(",") if c.strip()]
     try:
-        accuracy_study(results_dir(a), quick=a.quick, cases=cases)
+        accuracy_study(check_output_dir(results_dir(a), "--results"), quick=a.quick, cases=cases)
     except ValueError as e:
         print(f"piezohyd accuracy: error: {e}", file=sys.stderr)
         return 2

@@ -30,6 +30,7 @@ from piezohyd_gym.agents.benchmark.run import (
     QUICK_EPISODES,
     QUICK_STEPS,
     ModelEnvWarning,
+    controller_kind,
     default_controllers,
     default_curves,
     run_benchmark,
@@ -37,8 +38,18 @@ from piezohyd_gym.agents.benchmark.run import (
 from piezohyd_gym.agents.evaluation.metrics import DEFAULT_EPISODES, DEFAULT_SEED
 from piezohyd_gym.agents.rl.train import TrainArgs, train
 from piezohyd_gym.agents.rl.zoo_config import ALGOS
-from piezohyd_gym.cli._common import RL_INSTALL, interrupted, require_rl
+from piezohyd_gym.cli._common import (
+    RL_INSTALL,
+    check_input_dir,
+    check_output_dir,
+    interrupted,
+    positive_int,
+    positive_steps,
+    require_rl,
+    seed_int,
+)
 from piezohyd_gym.envs.config import EnvConfig
+from piezohyd_gym.errors import InputError
 from piezohyd_gym.package_data import (
     DEFAULT_BENCHMARK_RUNS,
     default_results_dir,
@@ -77,11 +88,13 @@ def add_benchmark_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--episodes",
-        type=int,
+        type=positive_int,
         default=None,
         help=f"held-out episodes (default {DEFAULT_EPISODES}, quick {QUICK_EPISODES})",
     )
-    p.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"base seed of the episodes (default {DEFAULT_SEED})")
+    p.add_argument(
+        "--seed", type=seed_int, default=DEFAULT_SEED, help=f"base seed of the episodes (default {DEFAULT_SEED})"
+    )
     p.add_argument("--quick", action="store_true", help=f"{QUICK_EPISODES} episodes of {QUICK_STEPS} steps (seconds)")
     p.add_argument("--no-classical", dest="classical", action="store_false", help="skip the classical controllers")
     p.add_argument(
@@ -106,11 +119,12 @@ def add_benchmark_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--algos",
         nargs="+",
+        choices=ALGOS,
         default=None,
         help="algorithms for --retrain (default: ppo sac td3, those with a shipped config)",
     )
     p.add_argument(
-        "--seeds", nargs="+", type=int, default=[0, 1, 2], help="training seeds for --retrain (default 0 1 2)"
+        "--seeds", nargs="+", type=seed_int, default=[0, 1, 2], help="training seeds for --retrain (default 0 1 2)"
     )
     p.add_argument(
         "--runs",
@@ -120,7 +134,7 @@ def add_benchmark_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--retrain-timesteps",
-        type=lambda s: int(float(s)),
+        type=positive_steps,
         default=None,
         help="override n_timesteps of the configs for --retrain",
     )
@@ -294,6 +308,11 @@ def run_from_namespace(a: argparse.Namespace, argv: Sequence[str] | None = None)
             print(f"warning: {w.message}", file=sys.stderr, flush=True)
         else:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    if a.sb3 and a.models is not None and not any(controller_kind(c) == "sb3" for c in ctrls.values()):
+        raise InputError(
+            f"--models {a.models}: no models in the folder (<algo>_s<seed> models as piezohyd train writes them); "
+            "--no-models runs the benchmark without any"
+        )
     command = _command(a)
     print(
         f"benchmarking {len(ctrls)} controllers: {', '.join(ctrls)} (built in {time.perf_counter() - t0:.0f} s)",
@@ -317,6 +336,23 @@ def run_from_namespace(a: argparse.Namespace, argv: Sequence[str] | None = None)
     return 0
 
 
+def check_benchmark_paths(a: argparse.Namespace) -> None:
+    """The folders the run reads and writes, checked before any work (``InputError`` naming the flag):
+    ``--models`` and ``--curves`` must be folders (unless ``--retrain`` writes them), the results
+    folder and, with ``--retrain``, the models', curves' and runs' folders must be writable."""
+    check_output_dir(results_root(a), "--results")
+    if a.retrain:
+        models = Path(a.models) if a.models is not None else results_root(a) / "models"
+        check_output_dir(models, "--models")
+        check_output_dir(Path(a.curves) if a.curves is not None else models.parent / "learning_curves", "--curves")
+        check_output_dir(a.runs, "--runs")
+        return
+    if a.sb3 and a.models is not None:
+        check_input_dir(a.models, "--models")
+    if a.curves is not None:
+        check_input_dir(a.curves, "--curves")
+
+
 def run(a: argparse.Namespace) -> int:
     if a.update_reference and (a.results is not None or a.quick):
         flag = "--results" if a.results is not None else "--quick"
@@ -330,6 +366,7 @@ def run(a: argparse.Namespace) -> int:
         code = require_rl("benchmark")
         if code is not None:
             return code
+    check_benchmark_paths(a)
     try:
         return run_from_namespace(a, getattr(a, "argv", None))
     except KeyboardInterrupt:

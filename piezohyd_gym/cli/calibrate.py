@@ -6,7 +6,7 @@ import argparse
 import time
 from pathlib import Path
 
-from piezohyd_gym.cli._common import results_dir
+from piezohyd_gym.cli._common import check_output_dir, check_output_file, open_fraction, results_dir
 from piezohyd_gym.studies.calibration import calibrate, calibration_check
 
 __all__ = ["register", "run"]
@@ -14,12 +14,12 @@ __all__ = ["register", "run"]
 
 def run(a: argparse.Namespace) -> int:
     t0 = time.perf_counter()
-    results = results_dir(a)
+    results = check_output_dir(results_dir(a), "--results")
     if a.check:
         calibration_check(results, loop_target=a.loop_target, chamber2_fraction=a.chamber2_fraction)
         print(f"wrote {results}/calibration_check.(json|md) in {time.perf_counter() - t0:.1f} s")
         return 0
-    out_config = a.out or results / "calibration" / "actuator_calibrated.toml"
+    out_config = check_output_file(a.out or results / "calibration" / "actuator_calibrated.toml", "--out")
     out = calibrate(
         out_config=out_config, results_dir=results, loop_target=a.loop_target, chamber2_fraction=a.chamber2_fraction
     )
@@ -43,11 +43,16 @@ def register(sub) -> None:
     c.add_argument("--results", type=Path, default=None, help="folder for table2_comparison.* (default ./results)")
     c.add_argument(
         "--loop-target",
-        type=float,
+        type=open_fraction,
         default=0.12,
-        help="assumed stack minor-loop width, fraction of the 1000 V stroke (default 0.12)",
+        help="assumed stack minor-loop width, fraction of the 1000 V stroke, in (0, 1) (default 0.12)",
     )
-    c.add_argument("--chamber2-fraction", type=float, default=0.25, help="V20 / (V1 + V20) (default 0.25)")
+    c.add_argument(
+        "--chamber2-fraction",
+        type=open_fraction,
+        default=0.25,
+        help="V20 / (V1 + V20), the share of the oil volume in chamber 2, in (0, 1) (default 0.25)",
+    )
     c.add_argument(
         "--check",
         action="store_true",

@@ -6,10 +6,25 @@ import argparse
 import importlib.util
 import shlex
 import sys
+import tomllib
 from pathlib import Path
 
 from piezohyd_gym.agents.controllers import gains as tuning
-from piezohyd_gym.cli._common import RL_INSTALL, interrupted
+from piezohyd_gym.agents.controllers.base import load_gains
+from piezohyd_gym.cli._common import (
+    RL_INSTALL,
+    Number,
+    check_output_file,
+    interrupted,
+    positive_float,
+    positive_int,
+    seed_int,
+)
+from piezohyd_gym.errors import InputError
+
+#: the tuning episodes' seeds stay below the benchmark's (10 000 on)
+TUNING_SEED = Number(int, 0, 9_999)
+TUNING_EPISODES = Number(int, 1, 10_000)
 
 DESCRIPTION = (
     "Tune the classical controllers on training episodes (seeds < 10 000) over the randomized ambient "
@@ -26,12 +41,14 @@ def add_gains_arguments(p: argparse.ArgumentParser) -> None:
         choices=tuning.TUNABLE,
         help="which to tune (default: all); the others keep their section of --out",
     )
-    p.add_argument("--trials", type=int, default=60, help="Optuna trials per controller (default 60)")
-    p.add_argument("--episodes", type=int, default=64, help="training episodes per trial (default 64)")
-    p.add_argument("--seed", type=int, default=0, help="first episode seed (default 0; seed + episodes <= 10 000)")
-    p.add_argument("--steps", type=int, default=None, help="episode length (default: the env's, 1000)")
-    p.add_argument("--sampler-seed", type=int, default=0, help="seed of the TPE sampler (default 0)")
-    p.add_argument("--timeout", type=float, default=None, help="wall-time limit per study [s]")
+    p.add_argument("--trials", type=positive_int, default=60, help="Optuna trials per controller (default 60)")
+    p.add_argument("--episodes", type=TUNING_EPISODES, default=64, help="training episodes per trial (default 64)")
+    p.add_argument(
+        "--seed", type=TUNING_SEED, default=0, help="first episode seed (default 0; seed + episodes <= 10 000)"
+    )
+    p.add_argument("--steps", type=positive_int, default=None, help="episode length (default: the env's, 1000)")
+    p.add_argument("--sampler-seed", type=seed_int, default=0, help="seed of the TPE sampler (default 0)")
+    p.add_argument("--timeout", type=positive_float, default=None, help="wall-time limit per study [s], > 0")
     p.add_argument("--out", type=Path, default=tuning.DEFAULT_OUT, help=f"gains file (default {tuning.DEFAULT_OUT})")
 
 
@@ -40,6 +57,12 @@ def run(a: argparse.Namespace) -> int:
     if studies and importlib.util.find_spec("optuna") is None:
         print(f"piezohyd gains needs Optuna for {', '.join(studies)} (the [rl] extra): {RL_INSTALL}", file=sys.stderr)
         return 2
+    check_output_file(a.out, "--out")
+    if Path(a.out).is_file():  # its other sections are kept: read it now, not after the studies
+        try:
+            load_gains(a.out)
+        except (tomllib.TOMLDecodeError, ValueError, TypeError) as exc:
+            raise InputError(f"--out {a.out}: not a gains file (TOML): {exc}") from None
     try:
         tuning.check_tuning(a.controllers, a.episodes, a.seed)
     except ValueError as e:

@@ -19,6 +19,11 @@ Every command writes under ./results of the current folder (--results DIR to cha
 benchmark, which writes ./runs/benchmark/ unless --update-reference; --quick runs write under
 ./results/quick.  train, tune and benchmark with SB3 models need the [rl] extra.
 Each subcommand has --help.
+
+A user error (a flag out of range, a file that is missing or not what it should be, a folder
+that cannot be written) is one line, `piezohyd <command>: error: ...`, and exit code 2;
+`piezohyd --debug <command> ...` shows its traceback instead.  Any other error is a bug and
+keeps its traceback.
 """
 
 from __future__ import annotations
@@ -38,17 +43,25 @@ from piezohyd_gym.cli import (
     train,
     tune,
 )
-from piezohyd_gym.cli._common import interrupted
+from piezohyd_gym.cli._common import interrupted, os_error_line
+from piezohyd_gym.errors import InputError
 
 #: the subcommands, each a module with register(subparsers) (which sets func=run), in --help order
 COMMANDS = (calibrate, reproduce, accuracy, perf, train, tune, benchmark, oracle, gains, sensitivity)
 
-__all__ = ["COMMANDS", "build_parser", "main"]
+__all__ = ["COMMANDS", "USER_ERRORS", "build_parser", "main"]
+
+#: what a subcommand raises for the user's input (a flag, a file or folder they named): one line, exit 2
+#: (the OS errors only when they name a path)
+USER_ERRORS = (InputError, FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError, FileExistsError)
 
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="piezohyd", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "--debug", action="store_true", help="show the traceback of a user error (a bad flag or file) as well"
     )
     sub = ap.add_subparsers(dest="command", required=True)
     for command in COMMANDS:
@@ -60,11 +73,18 @@ def main(argv: list[str] | None = None) -> int:
     ap = build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
     a = ap.parse_args(argv)
-    a.argv = argv[1:]  # the subcommand's own arguments (the benchmark records its command line)
+    at = argv.index(a.command) if a.command in argv else 0
+    a.argv = argv[at + 1 :]  # the subcommand's own arguments (the benchmark records its command line)
     try:
         return int(a.func(a) or 0)
     except KeyboardInterrupt:  # one the subcommand did not report itself
         return interrupted(a.command)
+    except USER_ERRORS as exc:
+        if a.debug or (isinstance(exc, OSError) and exc.filename is None and not isinstance(exc, FileNotFoundError)):
+            raise
+        text = os_error_line(exc) if isinstance(exc, OSError) else str(exc)
+        print(f"piezohyd {a.command}: error: {' '.join(text.split())}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -6,14 +6,14 @@ import argparse
 import json
 from pathlib import Path
 
-from piezohyd_gym.cli._common import results_dir
+from piezohyd_gym.cli._common import check_output_dir, results_dir
 from piezohyd_gym.studies.perf import run_perf
 
 __all__ = ["register", "run"]
 
 
 def run(a: argparse.Namespace) -> int:
-    d = run_perf(results_dir(a), quick=a.quick)
+    d = run_perf(check_output_dir(results_dir(a), "--results"), quick=a.quick)
     print(json.dumps(d["summary"], indent=2, default=float))
     return 0
 

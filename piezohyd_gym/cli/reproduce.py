@@ -5,14 +5,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from piezohyd_gym.cli._common import results_dir
+from piezohyd_gym.cli._common import check_output_dir, results_dir
 from piezohyd_gym.studies.reproduce import reproduce
 
 __all__ = ["register", "run"]
 
 
 def run(a: argparse.Namespace) -> int:
-    reproduce(results_dir(a), quick=a.quick)
+    reproduce(check_output_dir(results_dir(a), "--results"), quick=a.quick)
     return 0
 
 

@@ -8,19 +8,19 @@ import json
 import sys
 from pathlib import Path
 
-from piezohyd_gym.cli._common import results_dir
+from piezohyd_gym.cli._common import check_output_dir, positive_int, results_dir
 from piezohyd_gym.studies import sensitivity as study
 
 __all__ = ["register", "run"]
 
 
 def run(a: argparse.Namespace) -> int:
+    res = check_output_dir(results_dir(a), "--results")  # before the study's minutes
     try:
         out = study.sensitivity(a.controller, a.episodes, a.preset)
     except ValueError as exc:  # an unknown controller or preset
         print(f"piezohyd sensitivity: error: {exc}", file=sys.stderr)
         return 2
-    res = results_dir(a)
     res.mkdir(parents=True, exist_ok=True)
     cmd = " ".join(["piezohyd sensitivity", *getattr(a, "argv", [])])
     (res / "robust_sensitivity.json").write_text(json.dumps(out, indent=2) + "\n")
@@ -38,7 +38,7 @@ def register(sub) -> None:
         description=study.__doc__.split("\n\n")[0],
     )
     p.add_argument("--controller", default="inverse_ff_dob", help="classical controller name (default inverse_ff_dob)")
-    p.add_argument("--episodes", type=int, default=16, help="episodes per plant (default 16)")
+    p.add_argument("--episodes", type=positive_int, default=16, help="episodes per plant (default 16)")
     p.add_argument("--preset", default="robust", help="randomization preset (default robust)")
     p.add_argument("--results", type=Path, default=None, help="output folder (default ./results)")
     p.set_defaults(func=run)

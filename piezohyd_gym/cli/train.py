@@ -8,13 +8,23 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 from typing import Any
 
 from piezohyd_gym.agents.hpo.seeds import SeedsSpec, train_seeds
 from piezohyd_gym.agents.rl import train as rl_train
-from piezohyd_gym.agents.rl.train import EnvKwargError, TrainArgs, TrainingInterrupted
-from piezohyd_gym.cli._common import RL_INSTALL, TUNE_MODULES, interrupted, require_rl
+from piezohyd_gym.agents.rl.train import TrainArgs, TrainingInterrupted, check_device, load_config
+from piezohyd_gym.cli._common import (
+    RL_INSTALL,
+    TUNE_MODULES,
+    check_output_dir,
+    check_output_file,
+    interrupted,
+    os_error_line,
+    require_rl,
+)
 from piezohyd_gym.cli._dataclass_args import add_arguments, flags, from_namespace
+from piezohyd_gym.errors import InputError
 
 __all__ = ["register", "run", "args_from_namespace", "seeds_option_defaults"]
 
@@ -42,15 +52,30 @@ def _interrupt_note(exc: KeyboardInterrupt, a: TrainArgs) -> str:
     )
 
 
+def check_train_args(a: TrainArgs, seeds: bool = False) -> None:
+    """What a run would refuse after minutes or hours, refused now (``InputError`` naming the flag):
+    the ranges of the flags given through the API, the config (a missing file, bad YAML, an unknown
+    key), the device, and the folders and files it writes (a file where a folder goes, a folder that
+    cannot be written).  ``seeds``: the per-seed run folders under ./runs."""
+    r = a.resolved()
+    load_config(r.config, r.algo)
+    check_device(r.device)
+    check_output_dir(r.results, "--results")
+    if seeds:
+        check_output_dir(Path("runs"), "--log-dir")  # runs/<algo>_s<seed>
+        return
+    check_output_dir(r.log_dir, "--log-dir")
+    check_output_file(r.model_out, "--model-out")
+    check_output_file(r.curve_out, "--curve-out")
+
+
 def _run_one(a: TrainArgs) -> int:
     def on_resume(folder, steps: int) -> None:
         print(f"piezohyd train: resuming from checkpoint {folder} at {steps} steps", flush=True)
 
+    check_train_args(a)
     try:
         res = rl_train.train(a, on_resume=on_resume)
-    except EnvKwargError as exc:  # a usage error: one line, before any training
-        print(f"piezohyd train: error: {exc}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt as exc:
         return interrupted("train", _interrupt_note(exc, a))
     src = f" (resumed from {res.resumed_from})" if res.resumed_from is not None else ""
@@ -65,10 +90,13 @@ def _run_one(a: TrainArgs) -> int:
 
 def _run_seeds(ns: argparse.Namespace) -> int:
     spec = from_namespace(SeedsSpec, ns, train=args_from_namespace(ns))
+    check_train_args(spec.train, seeds=True)
     try:
         rows = train_seeds(spec)
-    except (EnvKwargError, FileNotFoundError, ValueError) as exc:
-        print(f"piezohyd train: error: {exc}", file=sys.stderr)
+    except InputError:
+        raise  # main() reports it (a traceback with --debug)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"piezohyd train: error: {os_error_line(exc) if isinstance(exc, OSError) else exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return interrupted("train", "rerun the same command to continue (each seed resumes from its checkpoint)")

@@ -9,9 +9,16 @@ import sys
 from piezohyd_gym.agents.hpo import tune as hpo_tune
 from piezohyd_gym.agents.hpo.report import seeds_note
 from piezohyd_gym.agents.hpo.tune import TuneSpec
-from piezohyd_gym.agents.rl.train import EnvKwargError
-from piezohyd_gym.cli._common import RL_INSTALL, TUNE_MODULES, interrupted, require_rl
+from piezohyd_gym.cli._common import (
+    RL_INSTALL,
+    TUNE_MODULES,
+    check_output_dir,
+    interrupted,
+    os_error_line,
+    require_rl,
+)
 from piezohyd_gym.cli._dataclass_args import add_arguments, from_namespace
+from piezohyd_gym.errors import InputError
 
 __all__ = ["register", "run"]
 
@@ -21,10 +28,15 @@ def run(a: argparse.Namespace) -> int:
     if code is not None:
         return code
     spec = from_namespace(TuneSpec, a)
+    r = spec.resolved()  # the ranges of the flags; the folders it writes, before any trial:
+    check_output_dir(r.results, "--results")
+    check_output_dir(r.runs, "--runs")
     try:
         out = hpo_tune.tune(spec)
-    except (EnvKwargError, FileNotFoundError, ValueError) as exc:  # usage: a bad space, flag or study name
-        print(f"piezohyd tune: error: {exc}", file=sys.stderr)
+    except InputError:
+        raise  # main() reports it (a traceback with --debug)
+    except (FileNotFoundError, ValueError) as exc:  # usage: a bad space or study name
+        print(f"piezohyd tune: error: {os_error_line(exc) if isinstance(exc, OSError) else exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return interrupted("tune", "the trial was queued again: rerun the same command to continue")
