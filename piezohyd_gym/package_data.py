@@ -27,6 +27,8 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
+from piezohyd_gym._atomic import recover_dir_for_reading
+
 __all__ = [
     "CONFIGS_PACKAGE",
     "MODELS_PACKAGE",
@@ -96,7 +98,10 @@ def published_benchmark_dir() -> Path | None:
     """
     package = Path(__file__).resolve().parent
     repo = package.parent
-    if (repo / "pyproject.toml").is_file() and (repo / "results" / "benchmark" / "benchmark.csv").is_file():
-        return repo / "results" / "benchmark"
+    if (repo / "pyproject.toml").is_file():
+        # a benchmark killed while publishing leaves its complete set beside the folder: put it in place
+        published = recover_dir_for_reading(repo / "results" / "benchmark")
+        if (published / "benchmark.csv").is_file():
+            return published
     wheel = package / PUBLISHED_PACKAGE.rsplit(".", 1)[1]
     return wheel if (wheel / "benchmark.csv").is_file() else None

@@ -78,6 +78,7 @@ from typing import Any
 
 import numpy as np
 
+from piezohyd_gym._atomic import recover_dir
 from piezohyd_gym.agents.benchmark.generalization import CONDITIONS, run_generalization
 from piezohyd_gym.agents.benchmark.progress import Progress
 from piezohyd_gym.agents.benchmark.report import (
@@ -300,7 +301,9 @@ def run_benchmark(
     ``quick``: ``QUICK_EPISODES`` episodes of ``QUICK_STEPS`` steps (unless ``n_episodes`` /
     ``env_kwargs["max_episode_steps"]`` say otherwise).  The files go into
     ``out_dir/benchmark/`` (:data:`~piezohyd_gym.agents.benchmark.report.BENCHMARK_FILES`), replacing the previous set as one
-    set; ``curves_dir`` (default: the shipped learning curves) feeds the learning-curve plot.
+    set (:func:`piezohyd_gym._atomic.atomic_dir`; a set a killed run left complete but unpublished
+    is published first, before the controllers run); ``curves_dir`` (default: the shipped
+    learning curves) feeds the learning-curve plot.
     ``generalization``: also run every controller on the conditions outside the training
     distribution (``True``: :data:`piezohyd_gym.agents.benchmark.generalization.CONDITIONS`, or a
     sequence of :class:`~piezohyd_gym.agents.benchmark.generalization.Condition`), into
@@ -311,6 +314,8 @@ def run_benchmark(
     """
     t0 = time.perf_counter()
     out_dir = Path(out_dir)
+    # a complete set a killed run left unpublished goes in place now, not when this run ends
+    recover_dir(out_dir / "benchmark", drop_unfinished=False)
     env_kwargs = dict(env_kwargs or {})
     if quick:
         env_kwargs.setdefault("max_episode_steps", QUICK_STEPS)
