@@ -1,7 +1,9 @@
-"""Injected faults: a process killed while it publishes a result set."""
+"""Injected faults: a process killed while it publishes a result set, a corrupted kernel cache."""
 
 from __future__ import annotations
 
+import importlib.util
+import os
 import subprocess
 import sys
 import textwrap
@@ -11,6 +13,7 @@ import pytest
 
 import piezohyd_gym._atomic as atomic_module
 from piezohyd_gym._atomic import atomic_dir, recover_dir, recover_dir_for_reading
+from piezohyd_gym.physics.compiled import cache as cache_module
 
 FILES = ("a.csv", "b.md", "c.png")
 
@@ -199,3 +202,125 @@ def test_the_published_tables_are_recovered_when_read(tmp_path, monkeypatch):
     assert package_data.published_benchmark_dir() == repo / "results" / "benchmark"
     assert (repo / "results" / "benchmark" / "benchmark.csv").read_text() == "controller\n"
     assert sorted(p.name for p in (repo / "results").iterdir()) == ["benchmark"]
+
+
+# ------------------------------------------------------------------ a corrupted kernel cache
+def _corrupt(cache_dir: Path, how: str) -> list[Path]:
+    """Spoil numba's cache files under ``cache_dir``: ``"index"``: every index (.nbi) overwritten
+    with garbage; ``"data"``: every data file (.nbc) truncated to a third, the index left sound;
+    ``"both"``: the data files truncated, the indexes garbage.  Returns their folders."""
+    files = sorted(p for p in cache_dir.rglob("*") if p.suffix in (".nbi", ".nbc"))
+    assert files, f"no cache files under {cache_dir}"
+    for p in files:
+        if p.suffix == ".nbi" and how in ("index", "both"):
+            p.write_bytes(b"garbage\n" * 8)
+        elif p.suffix == ".nbc" and how in ("data", "both"):
+            p.write_bytes(p.read_bytes()[: p.stat().st_size // 3])
+    return sorted({p.parent for p in files})
+
+
+def _run_python(code: str, cache_dir: Path, *args: str, timeout: float = 300) -> list[str]:
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache_dir))
+    r = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, env=env, timeout=timeout)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return r.stdout.splitlines()
+
+
+def _tiny_kernel(folder: Path, name: str):
+    """A fresh dispatcher of the one-line kernel in ``folder/tiny_kernel.py`` (module ``name``),
+    keyed and guarded as the package's kernels are (:func:`cache.key_cache_on_sources`): the
+    dispatchers of two names share their on-disk cache entry."""
+    source = folder / "tiny_kernel.py"
+    if not source.exists():
+        source.write_text("from numba import njit\n\n@njit(cache=True)\ndef twice(x):\n    return 2.0 * x\n")
+    spec = importlib.util.spec_from_file_location(name, source)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    cache_module.key_cache_on_sources([module.twice], "tag")
+    return module.twice
+
+
+def _hits_misses(d) -> tuple[int, int]:
+    return sum(d.stats.cache_hits.values()), sum(d.stats.cache_misses.values())
+
+
+@pytest.mark.parametrize("how", ["data", "index"])
+def test_a_corrupted_kernel_cache_is_deleted_warned_once_and_recompiled(tmp_path, monkeypatch, how):
+    """A small kernel's cache files spoilt: the call recompiles with the same result and one
+    warning naming the folder (also for a second kernel there); the next dispatcher loads the
+    fresh entry without a warning."""
+    monkeypatch.setattr(cache_module, "_warned_folders", set(), raising=False)
+    d = _tiny_kernel(tmp_path, "tiny_a")
+    assert d(1.5) == 3.0 and _hits_misses(d) == (0, 1)  # cold: compiled, saved
+    d = _tiny_kernel(tmp_path, "tiny_b")
+    assert d(1.5) == 3.0 and _hits_misses(d) == (1, 0)  # warm: loaded
+    folder = Path(d._cache._cache_path)
+    assert _corrupt(folder, how) == [folder]
+    d = _tiny_kernel(tmp_path, "tiny_c")
+    with pytest.warns(RuntimeWarning) as caught:
+        assert d(1.5) == 3.0 and d(2.5) == 5.0
+        assert _tiny_kernel(tmp_path, "tiny_d")(1.5) == 3.0  # a second bad load in the folder: no second warning
+    assert _hits_misses(d) == (0, 1)  # a miss: compiled anew, not a crash
+    (w,) = [str(w.message) for w in caught]
+    error = "UnpicklingError: pickle data was truncated" if how == "data" else "ValueError: invalid literal"
+    assert w.startswith(
+        f"piezohyd_gym: numba's cache of the compiled kernels in {folder} holds unreadable files ({error}"
+    )
+    assert w.endswith("); deleted them, compiling anew (~1 min; cached again afterwards)")
+    d = _tiny_kernel(tmp_path, "tiny_e")
+    assert d(1.5) == 3.0 and _hits_misses(d) == (1, 0)  # the fresh entry loads
+
+
+def test_a_bad_index_that_cannot_be_deleted_turns_the_cache_off(tmp_path, monkeypatch):
+    """numba's save reads the index again: left in place, it would crash the call after the
+    compile; the function runs uncached instead."""
+    monkeypatch.setattr(cache_module, "_warned_folders", set(), raising=False)
+    assert _tiny_kernel(tmp_path, "tiny_a")(1.5) == 3.0
+    d = _tiny_kernel(tmp_path, "tiny_b")
+    folder = Path(d._cache._cache_path)
+    _corrupt(folder, "index")
+
+    def read_only(path, *a, **k):
+        raise PermissionError(13, "Permission denied", str(path))
+
+    monkeypatch.setattr(os, "unlink", read_only)
+    with pytest.warns(RuntimeWarning, match="holds unreadable files"):
+        assert d(1.5) == 3.0
+    assert not d._cache._enabled and _hits_misses(d) == (0, 1)
+    assert all(p.read_bytes() == b"garbage\n" * 8 for p in folder.glob("*.nbi"))
+
+
+# a simulate and an env step through the public API: their results (exact), then each warning
+KERNELS_RUN = textwrap.dedent(
+    """
+    import warnings
+    import gymnasium as gym
+    import numpy as np
+    import piezohyd_gym
+    from piezohyd_gym import simulate
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RuntimeWarning)
+        r = simulate(np.linspace(0.0, 300.0, 40), dt=1e-5)
+        env = gym.make("PiezoHydraulic-v0")
+        obs, _ = env.reset(seed=3)
+        obs2, reward, *_ = env.step(np.full(env.action_space.shape, 0.3, dtype=np.float32))
+    print(r.displacement.tobytes().hex(), obs.tobytes().hex(), obs2.tobytes().hex(), float(reward).hex())
+    for w in caught:
+        if "numba's cache" in str(w.message):
+            print(str(w.message))
+    """
+)
+
+
+@pytest.mark.slow
+def test_simulate_and_an_env_step_survive_a_corrupted_kernel_cache(tmp_path):
+    """The package's kernels in their own NUMBA_CACHE_DIR (two compiles of ~1 min): warmed, every
+    cache file spoilt, then a simulate and an env step give the results of the sound cache, with
+    exactly one warning per cache folder, naming it."""
+    cache_dir = tmp_path / "numba_cache"
+    (sound,) = _run_python(KERNELS_RUN, cache_dir, timeout=600)
+    folders = _corrupt(cache_dir, "both")
+    result, *warned = _run_python(KERNELS_RUN, cache_dir, timeout=600)
+    assert result == sound
+    assert len(warned) == len(folders) == 2  # the physics kernels' folder and the env kernels'
+    assert sorted(w.split(" in ", 1)[1].split(" holds ")[0] for w in warned) == sorted(str(f) for f in folders)

@@ -10,13 +10,24 @@ of :data:`CACHE_SOURCES` and the caller's own modules) to each dispatcher's inde
 A cold cache means minutes of compiling on the first call: :func:`notice_if_cold` prints one
 line to stderr before it (once per process), where a dispatcher's cache index holds no entry
 for the present sources.
+
+Unreadable cache files (garbage, a truncated write, a disk error) make numba's load raise
+(``UnpicklingError``, ``EOFError``, ``ValueError``, ... from its index or data file) on every
+call that would use them.  :func:`recompile_on_bad_cache` (applied by
+:func:`key_cache_on_sources`) makes such a load a cache miss instead: the function's own
+files are deleted, :data:`BAD_CACHE_WARNING` is warned once per folder and process, and numba
+compiles and writes a fresh entry.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib
+import os
+import re
 import sys
+import warnings
 from collections.abc import Iterable
 from types import ModuleType
 
@@ -31,6 +42,8 @@ __all__ = [
     "is_cold",
     "notice_if_cold",
     "COMPILE_NOTICE",
+    "recompile_on_bad_cache",
+    "BAD_CACHE_WARNING",
 ]
 
 #: the modules whose constants and inlined definitions compile into the physics kernels (the
@@ -53,6 +66,14 @@ COMPILE_NOTICE = "piezohyd_gym: compiling the {what} (first run on this machine,
 
 _noticed: set[str] = set()  # the kernel sets whose notice this process printed
 
+#: warned (RuntimeWarning) when a file of numba's cache cannot be loaded
+BAD_CACHE_WARNING = (
+    "piezohyd_gym: numba's cache of the compiled kernels in {folder} holds unreadable files "
+    "({error}); deleted them, compiling anew (~1 min; cached again afterwards)"
+)
+
+_warned_folders: set[str] = set()  # the cache folders whose bad files this process warned about
+
 
 def source_tag(modules: Iterable[ModuleType]) -> str:
     """sha256 of the source files of ``modules`` (module objects)."""
@@ -69,9 +90,13 @@ def core_tag(*own: ModuleType) -> str:
 
 
 def key_cache_on_sources(dispatchers, tag: str) -> int:
-    """Add ``tag`` to the on-disk cache index key of each numba dispatcher in ``dispatchers``.
+    """Add ``tag`` to the on-disk cache index key of each numba dispatcher in ``dispatchers``, and
+    make an unreadable cache file of theirs a cache miss (:func:`recompile_on_bad_cache`: every
+    cached kernel of the package passes here).
 
     Returns how many dispatchers were keyed (a numba without ``_index_key``: 0)."""
+    dispatchers = list(dispatchers)
+    recompile_on_bad_cache(dispatchers)
     n = 0
     for d in dispatchers:
         cache = getattr(d, "_cache", None)
@@ -124,3 +149,58 @@ def notice_if_cold(dispatchers, what: str = "physics kernels", minutes: int = 1)
     _noticed.add(what)
     print(COMPILE_NOTICE.format(what=what, minutes=minutes), file=sys.stderr, flush=True)
     return True
+
+
+def recompile_on_bad_cache(dispatchers) -> int:
+    """Make a failed load from the on-disk cache of each of ``dispatchers`` a cache miss.
+
+    Where numba cannot load a function's cache entry (an index or data file it cannot unpickle
+    or rebuild), the function's cache files (its ``.nbi`` index and ``.<n>.nbc`` data files,
+    nothing else in the folder) are deleted, :data:`BAD_CACHE_WARNING` is warned once per
+    folder and process, and the call compiles as on a cold cache; numba then saves a fresh
+    entry.  An index that cannot be deleted turns the function's cache off for the process
+    (numba's save would read it again).  Returns how many dispatchers were guarded (already
+    guarded ones, and those of a numba without these internals, are not counted)."""
+    n = 0
+    for d in dispatchers:
+        cache = getattr(d, "_cache", None)
+        load = getattr(cache, "load_overload", None)
+        if load is None or getattr(cache, "_cache_file", None) is None or getattr(cache, "_bad_cache_guard", False):
+            continue
+        cache.load_overload = functools.partial(_load_or_miss, cache, load)
+        cache._bad_cache_guard = True
+        n += 1
+    return n
+
+
+def _load_or_miss(cache, load, sig, target_context):
+    try:
+        return load(sig, target_context)
+    except Exception as exc:  # whatever a bad file raises: a miss, warned, recompiled
+        folder, index_left = _delete_cache_files(cache)
+        if index_left:
+            cache.disable()
+        if folder not in _warned_folders:
+            _warned_folders.add(folder)
+            error = f"{type(exc).__name__}: {exc}"
+            warnings.warn(BAD_CACHE_WARNING.format(folder=folder, error=error), RuntimeWarning, stacklevel=2)
+        return None
+
+
+def _delete_cache_files(cache) -> tuple[str, bool]:
+    """Delete the index and data files of ``cache``'s function: (their folder, whether the index is left)."""
+    cache_file = cache._cache_file
+    folder = cache_file._cache_path
+    base = cache_file._index_name[: -len(".nbi")]
+    own = re.compile(re.escape(base) + r"(\.nbi|\.\d+\.nbc)")
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        names = []
+    for name in names:
+        if own.fullmatch(name):
+            try:
+                os.unlink(os.path.join(folder, name))
+            except OSError:  # gone (another process), or not deletable: a data file left is overwritten
+                pass  # on save, an index left turns the cache off (the caller)
+    return folder, os.path.exists(cache_file._index_path)
