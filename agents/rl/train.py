@@ -459,7 +459,7 @@ def train(
     if found is not None:
         folder, state = found
         if state.get("algo", a.algo) != a.algo:
-            raise ValueError(
+            raise InputError(
                 f"{folder} is a checkpoint of {state['algo']!r}, not {a.algo!r}: use another --log-dir or --no-resume"
             )
         resumed_from = int(state["num_timesteps"])

@@ -36,6 +36,7 @@ from piezohyd_gym.agents.benchmark.run import (
     run_benchmark,
 )
 from piezohyd_gym.agents.evaluation.metrics import DEFAULT_EPISODES, DEFAULT_SEED
+from piezohyd_gym.agents.rl.models import model_files
 from piezohyd_gym.agents.rl.train import TrainArgs, train
 from piezohyd_gym.agents.rl.zoo_config import ALGOS
 from piezohyd_gym.cli._common import (
@@ -296,7 +297,7 @@ def run_from_namespace(a: argparse.Namespace, argv: Sequence[str] | None = None)
     n = a.episodes if a.episodes is not None else (QUICK_EPISODES if a.quick else DEFAULT_EPISODES)
     steps = EnvConfig.from_kwargs(env_kwargs).max_episode_steps
     models_dir = shipped_models_dir() if models is None else Path(models)
-    n_models = len(list(models_dir.glob("*.zip"))) if a.sb3 and models_dir.is_dir() else 0
+    n_models = len(model_files(models_dir)) if a.sb3 and models_dir.is_dir() else 0
     parts = ([f"{len(CLASSICAL_ROWS)} classical controllers"] if a.classical else []) + (
         [f"{n_models} SB3 models"] if a.sb3 else []
     )
