@@ -2,7 +2,7 @@
 
 The flags are found in :func:`piezohyd_gym.cli.main.build_parser`, so a new one is covered
 without a change here: each numeric flag reads its value with a
-:class:`~piezohyd_gym.cli._common.Number` (its range), and
+:class:`~piezohyd_gym._number_readers.Number` (its range), and
 :func:`test_every_numeric_flag_declares_its_range` fails for one that reads a bare ``int``
 or ``float``.  For any text -- integers small and huge, floats with NaN and infinity,
 negative, zero, words, blanks -- parsing either gives a value of the flag's kind inside its
@@ -19,7 +19,7 @@ hypothesis = pytest.importorskip("hypothesis")
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from piezohyd_gym.cli._common import Number  # noqa: E402
+from piezohyd_gym._number_readers import Number  # noqa: E402
 from piezohyd_gym.cli.main import build_parser  # noqa: E402
 
 PARSER = build_parser()

@@ -91,6 +91,15 @@ def test_the_envs_do_not_import_the_agents():
             assert not bad, (m, bad)
 
 
+def test_only_the_cli_imports_the_cli():
+    """The command line is the outer shell: no library module (physics, envs, agents) imports it."""
+    g = _graph()
+    for m in g:
+        if not m.startswith("piezohyd_gym.cli"):
+            bad = sorted(x for x in g[m] if x.startswith("piezohyd_gym.cli"))
+            assert not bad, (m, bad)
+
+
 def test_no_import_circles():
     """Between modules (package __init__ re-exports left out), counting lazy imports too."""
     g = _graph()

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from piezohyd_gym._number_readers import check_values, nonnegative_int, positive_int, seed_int
 from piezohyd_gym.agents.hpo.metric import evaluate_model, settle_steps, settled_rmse
 from piezohyd_gym.agents.hpo.workers import (
     check_study_attrs,
@@ -40,8 +41,6 @@ from piezohyd_gym.agents.hpo.workers import (
 )
 from piezohyd_gym.agents.rl import train as rl_train
 from piezohyd_gym.agents.rl.zoo_config import load_algo_config
-from piezohyd_gym.cli._common import nonnegative_int, positive_int, seed_int
-from piezohyd_gym.cli._dataclass_args import check_values
 from piezohyd_gym.errors import InputError
 from piezohyd_gym.package_data import default_results_dir
 

@@ -43,6 +43,14 @@ from pathlib import Path
 from typing import Any
 
 from piezohyd_gym._atomic import atomic_write_text
+from piezohyd_gym._number_readers import (
+    check_values,
+    nonnegative_int,
+    positive_int,
+    positive_steps,
+    sb3_verbosity,
+    seed_int,
+)
 from piezohyd_gym.agents.hpo.lockstep import Lockstep, Reporter, report_means
 from piezohyd_gym.agents.hpo.metric import evaluate_model, settle_steps
 from piezohyd_gym.agents.hpo.report import write_report
@@ -74,14 +82,6 @@ from piezohyd_gym.agents.rl.train import (
     parse_env_kwarg,
 )
 from piezohyd_gym.agents.rl.zoo_config import ALGOS
-from piezohyd_gym.cli._common import (
-    nonnegative_int,
-    positive_int,
-    positive_steps,
-    sb3_verbosity,
-    seed_int,
-)
-from piezohyd_gym.cli._dataclass_args import check_values
 from piezohyd_gym.errors import InputError
 from piezohyd_gym.package_data import default_results_dir, shipped_config
 

@@ -55,17 +55,17 @@ from typing import Any
 import gymnasium as gym
 
 from piezohyd_gym._atomic import atomic_open, atomic_write_text
-from piezohyd_gym.agents.rl.models import vecnormalize_path
-from piezohyd_gym.agents.rl.provenance import display_path, training_record
-from piezohyd_gym.agents.rl.zoo_config import ALGOS, AlgoConfig, algo_class, load_algo_config
-from piezohyd_gym.cli._common import (
+from piezohyd_gym._number_readers import (
+    check_values,
     nonnegative_steps,
     positive_int,
     positive_steps,
     sb3_verbosity,
     seed_int,
 )
-from piezohyd_gym.cli._dataclass_args import check_values
+from piezohyd_gym.agents.rl.models import vecnormalize_path
+from piezohyd_gym.agents.rl.provenance import display_path, training_record
+from piezohyd_gym.agents.rl.zoo_config import ALGOS, AlgoConfig, algo_class, load_algo_config
 from piezohyd_gym.envs import ENV_ID
 from piezohyd_gym.envs.piezo_env import PiezoHydraulicEnv
 from piezohyd_gym.errors import InputError
@@ -108,7 +108,7 @@ def parse_env_kwarg(text: str) -> tuple[str, Any]:
 
 def parse_steps(text: str) -> int:
     """A number of environment steps >= 0: ``20000``, ``2e4``, ``1.5e5`` (a whole number; ``ValueError``
-    otherwise).  The flags use the readers of :mod:`piezohyd_gym.cli._common`, which add the range."""
+    otherwise).  The flags use the readers of :mod:`piezohyd_gym._number_readers`, which add the range."""
     return nonnegative_steps(text)
 
 

@@ -9,7 +9,8 @@ A field is a flag when its ``metadata`` has a ``"help"`` (argparse's help text; 
     the function that reads the text (default from the annotation: ``int``, ``float``,
     ``Path``, else the text); a ``ValueError`` it raises is reported by argparse with its
     message: ``piezohyd <cmd>: error: argument --flag: <message>``.  A numeric flag's is a
-    :class:`~piezohyd_gym.cli._common.Number` (its range): :func:`check_values` applies
+    :class:`~piezohyd_gym._number_readers.Number` (its range):
+    :func:`~piezohyd_gym._number_readers.check_values` applies
     the same range to an instance made through the API
 ``"choices"``, ``"metavar"``, ``"required"``
     as for ``add_argument``
@@ -23,6 +24,7 @@ A ``bool`` field is a switch: the flag sets it to the opposite of its default (n
     add_arguments(parser, TrainArgs)          # --algo, --seed, ...
     args = from_namespace(TrainArgs, ns)      # back into the dataclass
     check_values(args)                        # the ranges, for an instance made in code
+                                              # (piezohyd_gym._number_readers)
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["add_arguments", "check_values", "flags", "from_namespace"]
+__all__ = ["add_arguments", "flags", "from_namespace"]
 
 #: annotations read without a "type" in the metadata
 _READERS = {int: int, float: float, Path: Path, str: None}
@@ -113,15 +115,3 @@ def from_namespace(cls: type, ns: argparse.Namespace, **given: Any) -> Any:
             value = dict(value or [])
         kw[f.name] = value
     return cls(**{**kw, **given})
-
-
-def check_values(obj: Any) -> None:
-    """Check each field of the dataclass instance ``obj`` whose flag reads a number against the
-    flag's range (its ``"type"`` has a ``check``, as :class:`~piezohyd_gym.cli._common.Number`);
-    ``None`` (a default left to the config) passes.  ``InputError``:
-    ``TrainArgs.total_timesteps must be a whole number of steps >= 1, got 0``."""
-    for f in flags(type(obj)):
-        check = getattr(f.metadata.get("type"), "check", None)
-        value = getattr(obj, f.name)
-        if check is not None and value is not None:
-            check(value, f"{type(obj).__name__}.{f.name}")

@@ -22,6 +22,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from piezohyd_gym._number_readers import positive_int, positive_steps, seed_int
 from piezohyd_gym.agents.benchmark import compare
 from piezohyd_gym.agents.benchmark.generalization import CONDITIONS
 from piezohyd_gym.agents.benchmark.report import GENERALIZATION_FILE
@@ -39,16 +40,7 @@ from piezohyd_gym.agents.evaluation.metrics import DEFAULT_EPISODES, DEFAULT_SEE
 from piezohyd_gym.agents.rl.models import model_files
 from piezohyd_gym.agents.rl.train import TrainArgs, train
 from piezohyd_gym.agents.rl.zoo_config import ALGOS
-from piezohyd_gym.cli._common import (
-    RL_INSTALL,
-    check_input_dir,
-    check_output_dir,
-    interrupted,
-    positive_int,
-    positive_steps,
-    require_rl,
-    seed_int,
-)
+from piezohyd_gym.cli._common import RL_INSTALL, check_input_dir, check_output_dir, interrupted, require_rl
 from piezohyd_gym.envs.config import EnvConfig
 from piezohyd_gym.errors import InputError
 from piezohyd_gym.package_data import (

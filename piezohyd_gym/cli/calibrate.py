@@ -6,7 +6,8 @@ import argparse
 import time
 from pathlib import Path
 
-from piezohyd_gym.cli._common import check_output_dir, check_output_file, open_fraction, results_dir
+from piezohyd_gym._number_readers import open_fraction
+from piezohyd_gym.cli._common import check_output_dir, check_output_file, results_dir
 from piezohyd_gym.studies.calibration import calibrate, calibration_check
 
 __all__ = ["register", "run"]

@@ -9,17 +9,10 @@ import sys
 import tomllib
 from pathlib import Path
 
+from piezohyd_gym._number_readers import Number, positive_float, positive_int, seed_int
 from piezohyd_gym.agents.controllers import gains as tuning
 from piezohyd_gym.agents.controllers.base import load_gains
-from piezohyd_gym.cli._common import (
-    RL_INSTALL,
-    Number,
-    check_output_file,
-    interrupted,
-    positive_float,
-    positive_int,
-    seed_int,
-)
+from piezohyd_gym.cli._common import RL_INSTALL, check_output_file, interrupted
 from piezohyd_gym.errors import InputError
 
 #: the tuning episodes' seeds stay below the benchmark's (10 000 on)

@@ -5,9 +5,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from piezohyd_gym._number_readers import positive_int, seed_int
 from piezohyd_gym.agents.controllers.oracle import DEFAULT_DIR, run_oracle
 from piezohyd_gym.agents.evaluation.metrics import DEFAULT_EPISODES, DEFAULT_SEED
-from piezohyd_gym.cli._common import check_output_dir, interrupted, positive_int, seed_int
+from piezohyd_gym.cli._common import check_output_dir, interrupted
 
 DESCRIPTION = (
     "Run the oracle MPC (true plant, true ambient, full target preview) on the benchmark's episodes "

@@ -8,7 +8,8 @@ import json
 import sys
 from pathlib import Path
 
-from piezohyd_gym.cli._common import check_output_dir, positive_int, results_dir
+from piezohyd_gym._number_readers import positive_int
+from piezohyd_gym.cli._common import check_output_dir, results_dir
 from piezohyd_gym.studies import sensitivity as study
 
 __all__ = ["register", "run"]
