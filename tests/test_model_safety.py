@@ -324,7 +324,24 @@ def safe_copy(tmp_path):
         ({"policy": "EvilPolicy"}, "policy 'EvilPolicy' is not one of PPO's MlpPolicy, CnnPolicy, MultiInputPolicy"),
         ({"algo": "a2c"}, "algo 'a2c' is not one of ppo, sac, td3"),
         ({"version": 99}, "format 'piezohyd-policy' version 99; expected 'piezohyd-policy' version 1"),
-        ({"policy_kwargs.net_arch": [3]}, "the weights do not fit PPO MlpPolicy"),
+        (
+            {"policy_kwargs.net_arch": [3]},
+            "the weights do not fit PPO MlpPolicy: tensor 'policy.mlp_extractor.policy_net.0.weight' is float32 of "
+            "shape (64, 17), the policy_kwargs build float32 of shape (3, 17)",
+        ),
+        (  # a build of 2**40 units would be 75 TB: built on the meta device, it is compared, not allocated
+            {"policy_kwargs.net_arch": [2**40]},
+            "the weights do not fit PPO MlpPolicy: tensor 'policy.mlp_extractor.policy_net.0.weight' is float32 of "
+            f"shape (64, 17), the policy_kwargs build float32 of shape ({2**40}, 17)",
+        ),
+        (
+            {"policy_kwargs.net_arch": {"pi": [64], "vf": [64, 64]}},
+            "the weights do not fit PPO MlpPolicy: unexpected tensor 'policy.mlp_extractor.policy_net.2.bias'",
+        ),
+        (
+            {"policy_kwargs.net_arch": {"pi": [64, 64, 64], "vf": [64, 64]}},
+            "the weights do not fit PPO MlpPolicy: no tensor 'policy.mlp_extractor.policy_net.4.weight'",
+        ),
         ({"normalization": {"clip_obs": "x", "epsilon": 1e-8}}, "normalization clip_obs must be a finite number"),
         ({"observation_space": {"type": "Dict", "dtype": "float32"}}, "observation_space {'type': 'Dict'"),
         ({"env_wrapper": 5}, "env_wrapper: expected a dotted class name, a mapping"),
@@ -414,31 +431,186 @@ def _content(path):
         return f.metadata(), {k: f.get_tensor(k).tobytes() for k in sorted(f.keys())}
 
 
+CONVERT_REFUSAL = (
+    "converting unpickles the SB3 zip (and its _vecnormalize.pkl), which can run any code in them; "
+    "pass --trust-models (trust=True) if you trust its source"
+)
+
+
 def test_convert_writes_a_safe_file_that_loads_without_trust(tmp_path, capsys):
     from piezohyd_gym.cli.main import main
 
     zpath = _copy_model("td3_s1", tmp_path / "m")
-    assert main(["convert", str(zpath.parent)]) == 0
+    assert main(["convert", "--trust-models", str(zpath.parent)]) == 0
     out = capsys.readouterr()
     assert f"{zpath} -> {policy_path(zpath)}" in out.out and f"warning: {zpath}: {UNPICKLING}" in out.err
     assert _content(policy_path(zpath)) == _content(shipped_models_dir() / "td3_s1.safetensors")
     assert load_sb3_controller(zpath).path == policy_path(zpath)
     with pytest.warns(UserWarning):
-        assert convert_model(zpath) == policy_path(zpath)  # again, from the zip
+        assert convert_model(zpath, trust=True) == policy_path(zpath)  # again, from the zip
     assert main(["convert", str(tmp_path / "nope")]) == 2
     assert capsys.readouterr().err == f"piezohyd convert: error: {tmp_path / 'nope'}: no such model file or folder\n"
+    with pytest.raises(InputError, match="no such model file or folder"):  # main reports it: --debug shows it
+        main(["--debug", "convert", str(tmp_path / "nope")])
 
 
-def test_the_hpo_metric_loads_the_safe_file_its_trial_wrote(tmp_path):
-    from piezohyd_gym.agents.hpo.metric import evaluate_model, settle_steps
+def test_convert_unpickles_nothing_without_trust(tmp_path, capsys):
+    from piezohyd_gym.cli.main import main
 
     marker = tmp_path / "ran"
-    zpath = _copy_model("ppo_s0", tmp_path / "m", safe=True)
+    zpath = _copy_model("ppo_s0", tmp_path / "m")
     _poison_zip(zpath, marker)
+    assert main(["convert", str(zpath.parent)]) == 2
+    assert capsys.readouterr().err == f"piezohyd convert: error: {zpath}: {CONVERT_REFUSAL}\n"
+    with pytest.raises(UntrustedModelError, match=re.escape(f"{zpath}: {CONVERT_REFUSAL}")):
+        convert_model(zpath)
+    assert not marker.exists() and not policy_path(zpath).exists()
+    # the refusal of a zip without its safe file names the command that converts it
+    with pytest.raises(UntrustedModelError, match=re.escape(f"(piezohyd convert --trust-models {zpath})")):
+        load_sb3_controller(zpath)
+
+
+def test_the_hpo_metric_loads_the_files_its_own_run_wrote(tmp_path, evil_module):
+    """The run's safe file, whatever env_wrapper its config named (a custom one too); without
+    a safe file (a model the format cannot hold) the run's own zip, without the trust warning."""
+    from piezohyd_gym.agents.hpo.metric import evaluate_model, settle_steps
+
+    name, marker = evil_module
+    zpath = _copy_model("ppo_s0", tmp_path / "m", safe=True)
+    zpath.with_suffix(".json").unlink()
+    _rewrite_spec(policy_path(zpath), env_wrapper=[ENV_WRAPPERS[0], name])
     kw = {"max_episode_steps": 300}
     assert np.isfinite(evaluate_model(zpath, 1, 1_000_000, kw, settle_steps(kw)))
-    assert not marker.exists()
-    policy_path(zpath).unlink()  # a trial's model without its safe file: refused, not unpickled
-    with pytest.raises(InputError, match=re.escape(f"{policy_path(zpath)}: no such model file")):
-        evaluate_model(zpath, 1, 1_000_000, kw, settle_steps(kw))
-    assert not marker.exists()
+    assert marker.exists()  # the run's own custom wrapper
+    policy_path(zpath).unlink()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert np.isfinite(evaluate_model(zpath, 1, 1_000_000, kw, settle_steps(kw)))
+
+
+# ------------------------------------------------------------------- env wrapper arguments
+AV, NOISE, DELAY = (f"piezohyd_gym.wrappers.{n}" for n in ("AbsoluteVoltage", "ObservationNoise", "DelayObservation"))
+
+
+@pytest.mark.parametrize(
+    "wrapper, message",
+    [
+        ([{AV: {"bogus": 1}}], f"env_wrapper: {AV!r} takes no argument 'bogus' (it takes none)"),
+        ([AV, {NOISE: {"sigma": 0.1}}], f"env_wrapper: {NOISE!r} takes no argument 'sigma' (its arguments: std)"),
+        ([AV, DELAY], f"env_wrapper: {DELAY!r} needs the argument 'delay' (its arguments: delay)"),
+        (
+            [AV, {NOISE: {"std": 1e300}}],
+            f"env_wrapper {[AV, {NOISE: {'std': 1e300}}]!r}: ObservationNoise: std['displacement'] = 1e+300 is too large",
+        ),
+    ],
+)
+@pytest.mark.parametrize("where", ["safe file", "json of a trusted zip"])
+def test_a_bad_wrapper_argument_is_named_with_its_file(tmp_path, wrapper, message, where):
+    """Through the benchmark's folder loading: the arguments a wrapper does not take are
+    refused when the file is read, the values it refuses when the benchmark builds it."""
+    zpath = _copy_model("ppo_s0", tmp_path / "m", safe=where == "safe file")
+    jpath = zpath.with_suffix(".json")
+    jpath.write_text(json.dumps(dict(json.loads(jpath.read_text()), env_wrapper=wrapper)))
+    named = jpath
+    if where == "safe file":
+        _rewrite_spec(policy_path(zpath), env_wrapper=wrapper)
+        named = policy_path(zpath)
+    if "too large" in message and where != "safe file":
+        named = zpath  # the trusted zip's controller is named by its zip
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # the trust warning of the zip
+        with pytest.raises(InputError, match=re.escape(f"{named}: {message}")):
+            sb3_controllers(zpath.parent, {}, trust=where != "safe file")
+
+
+def test_a_trusted_custom_wrapper_with_a_bad_argument_is_named(safe_copy, evil_module):
+    name, _ = evil_module
+    safe_copy.with_suffix(".json").unlink()
+    _rewrite_spec(safe_copy, env_wrapper=[ENV_WRAPPERS[0], {name: {"x": 1}}])
+    with pytest.raises(InputError, match=re.escape(f"{safe_copy}: env_wrapper: {name!r} takes no argument 'x'")):
+        load_sb3_controller(safe_copy, trust=True)
+
+
+def test_a_config_wrapper_argument_is_checked_when_the_config_is_read():
+    from piezohyd_gym.agents.rl.zoo_config import config_from_mapping
+
+    with pytest.raises(ValueError, match=re.escape(f"config: env_wrapper: {AV!r} takes no argument 'bogus'")):
+        config_from_mapping({"n_timesteps": 8, "env_wrapper": {AV: {"bogus": 1}}}, "ppo")
+
+
+# ------------------------------------------------------------------------ deeply nested JSON
+def test_a_deeply_nested_spec_or_json_is_named(safe_copy):
+    deep = "[" * 200_000 + "]" * 200_000
+    jpath = safe_copy.with_suffix(".json")
+    jpath.write_text(deep)
+    with pytest.raises(InputError, match=re.escape(f"{jpath}: not a JSON file")):
+        load_sb3_controller(safe_copy)
+    jpath.unlink()
+    save_file(load_file(str(safe_copy)), str(safe_copy), metadata={SPEC_KEY: deep})
+    with pytest.raises(InputError, match=re.escape(f"{safe_copy}: the {SPEC_KEY!r} spec is nested too deeply")):
+        load_sb3_controller(safe_copy)
+
+
+# ----------------------------------------------------------------- a save cut short by a kill
+@pytest.mark.parametrize("step", ["zip", "pickle", "json", "safe file"])
+def test_a_save_cut_short_leaves_no_stale_safe_file(tmp_path, monkeypatch, tiny, step):
+    """The earlier model's safe file is never left next to the new zip: a save killed at any
+    step leaves no safe file (refused, named) or the new model's."""
+    import types
+
+    from piezohyd_gym.agents.rl import policy_file, train
+
+    algo, model, _ = tiny
+    out = tmp_path / f"{algo}_s0.zip"
+    old = shutil.copy(shipped_models_dir() / f"{algo}_s0.safetensors", policy_path(out))
+    old_content = _content(old)
+
+    class Killed(BaseException):
+        pass
+
+    def kill(*args, **kwargs):
+        raise Killed
+
+    target = {"zip": (type(model), "save"), "pickle": (train.pickle, "dump"), "json": (train, "atomic_write_text")}
+    target["safe file"] = (policy_file, "export_policy")
+    monkeypatch.setattr(*target[step], kill)
+    a = types.SimpleNamespace(model_out=out, curve_out=tmp_path / "curve.csv")
+    with pytest.raises(Killed):
+        train._save_model_outputs(model, a, {"env_wrapper": None}, [])
+    assert not policy_path(out).exists() or _content(policy_path(out)) != old_content
+    monkeypatch.undo()
+    train._save_model_outputs(model, a, {"env_wrapper": None}, [])
+    assert load_sb3_controller(out).path == policy_path(out) and _content(policy_path(out)) != old_content
+
+
+# --------------------------------------------------------------- the CLI's --trust-models
+def test_the_benchmark_cli_loads_a_zip_only_with_trust_models_and_says_so_in_one_line(tmp_path, capsys, monkeypatch):
+    """A folder with only a zip: refused without --trust-models (one line, exit 2); with it
+    loaded, the trust warning printed as one ``warning:`` line (the run itself is stubbed)."""
+    from piezohyd_gym.cli import benchmark as cli_benchmark
+    from piezohyd_gym.cli.main import main
+
+    zpath = _copy_model("ppo_s0", tmp_path / "m")
+    argv = ["benchmark", "--models", str(zpath.parent), "--no-classical", "--quick", "--results", str(tmp_path / "r")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"piezohyd benchmark: error: {zpath}: an SB3 zip") and err.count("\n") == 1
+
+    class Ran(Exception):
+        pass
+
+    loaded = {}
+
+    def stub(ctrls, **kwargs):
+        loaded.update(ctrls)
+        raise Ran
+
+    monkeypatch.setattr(cli_benchmark, "run_benchmark", stub)
+    with pytest.raises(Ran):
+        main([*argv, "--trust-models"])
+    assert list(loaded) == ["ppo_s0"] and loaded["ppo_s0"].path == zpath
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln]
+    assert lines == [
+        f"warning: {zpath}: {UNPICKLING} and ppo_s0_vecnormalize.pkl, which runs any code in them "
+        "(trusted: --trust-models / trust=True); piezohyd convert --trust-models writes its safe ppo_s0.safetensors"
+    ]

@@ -102,7 +102,6 @@ from piezohyd_gym.agents.evaluation.metrics import (
 )
 from piezohyd_gym.agents.evaluation.rollout import (
     Rollout,
-    acting_observation_shape,
     make_eval_env,
     rollout,
     torch_single_thread,
@@ -185,13 +184,21 @@ def sb3_controllers(
     (:func:`~piezohyd_gym.agents.rl.models.load_sb3_controller`).  A model whose observation
     shape differs from the benchmark env's (``env_kwargs``) as its own ``env_wrapper`` wraps
     it (an observation wrapper such as ``TrackingErrorFilter`` adds entries) is refused,
-    :class:`~piezohyd_gym.errors.InputError` naming its file and both shapes.
+    :class:`~piezohyd_gym.errors.InputError` naming its file and both shapes, and so is one
+    whose wrapper refuses the arguments the file gives it (naming the file and the wrapper).
     """
     out: dict[str, Any] = {}
     for path in model_files(models_dir):
         ctrl = load_sb3_controller(path, trust=trust)
         shape = tuple(ctrl.model.observation_space.shape)
-        expected = acting_observation_shape(ctrl, env_kwargs)
+        env = make_eval_env(1, env_kwargs)
+        try:  # the wrappers built with the file's arguments: one the wrapper refuses names the file
+            acting = ctrl.wrap_vector_env(env)
+        except (TypeError, ValueError) as exc:
+            env.close()
+            raise InputError(f"{ctrl.path}: env_wrapper {ctrl.env_wrapper!r}: {exc}") from None
+        expected = tuple(acting.single_observation_space.shape)  # as acting_observation_shape
+        acting.close()
         if shape != expected:
             via = f" through its env_wrapper {ctrl.env_wrapper}" if ctrl.env_wrapper is not None else ""
             raise InputError(

@@ -7,14 +7,14 @@ benchmark's 10 000+); minimized by ``piezohyd tune``, recorded by ``piezohyd tra
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any
 
 from piezohyd_gym.agents.evaluation.metrics import SETTLE_TIME_S
 from piezohyd_gym.agents.evaluation.rollout import rollout
 from piezohyd_gym.agents.evaluation.stats import window_rmse
-from piezohyd_gym.agents.rl.models import load_sb3_controller
-from piezohyd_gym.agents.rl.policy_file import policy_path
+from piezohyd_gym.agents.rl.models import TrustedModelWarning, load_sb3_controller
 from piezohyd_gym.envs.config import EnvConfig
 
 __all__ = ["settle_steps", "settled_rmse", "evaluate_model"]
@@ -41,8 +41,15 @@ def settled_rmse(ro: Any, settle: int) -> float:
 def evaluate_model(model_path: Path, n_episodes: int, eval_seed: int, env_kwargs: dict, settle: int) -> float:
     """Settled RMSE of a saved model on the evaluation episodes (a run that had nothing left to train).
 
-    Loads the safe ``<model>.safetensors`` that the trial's training wrote next to the zip
-    (:func:`~piezohyd_gym.agents.rl.models.load_sb3_controller`, no unpickling).
+    ``model_path`` is the zip that this run's training (of the trial, of the seed) wrote, and
+    its files are the run's own output, trusted as its resume trusts its own checkpoints: the
+    safe ``<model>.safetensors`` written next to it is loaded, with whatever ``env_wrapper``
+    the run's config named (a custom one too, as training supports); where the safe format
+    could not hold the model (a custom policy class: training warned so), the run's own zip is
+    loaded instead (:func:`~piezohyd_gym.agents.rl.models.load_sb3_controller`, ``trust=True``,
+    without repeating the warning).
     """
-    ctrl = load_sb3_controller(policy_path(model_path))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", TrustedModelWarning)
+        ctrl = load_sb3_controller(model_path, trust=True)
     return settled_rmse(rollout(ctrl, max(1, n_episodes), eval_seed, env_kwargs=env_kwargs), settle)

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from piezohyd_gym.agents.rl.action_modes import env_wrapper_from_metadata
-from piezohyd_gym.agents.rl.policy_file import SUFFIX, load_policy, policy_path
+from piezohyd_gym.agents.rl.policy_file import SUFFIX, load_policy, model_stem, policy_path
 from piezohyd_gym.agents.rl.zoo_config import (
     ALGOS,
     algo_class,
@@ -47,6 +47,7 @@ __all__ = [
     "vecnormalize_path",
     "model_files",
     "NormalizedPolicy",
+    "TrustedModelWarning",
     "load_sb3_controller",
     "load_model_metadata",
     "convert_model",
@@ -63,17 +64,10 @@ def algo_from_name(path: str | Path) -> str:
     return m.group(1)
 
 
-def _stem(path: Path) -> str:
-    for suffix in (".zip", SUFFIX):
-        if path.name.endswith(suffix):
-            return path.name[: -len(suffix)]
-    return path.name
-
-
 def vecnormalize_path(model_path: str | Path) -> Path:
     """``<model stem>_vecnormalize.pkl`` next to the model."""
     p = Path(model_path)
-    return p.with_name(f"{_stem(p)}_vecnormalize.pkl")
+    return p.with_name(f"{model_stem(p)}_vecnormalize.pkl")
 
 
 def model_files(models_dir: str | Path) -> list[Path]:
@@ -82,7 +76,7 @@ def model_files(models_dir: str | Path) -> list[Path]:
     found: dict[str, Path] = {}
     for p in sorted(Path(models_dir).iterdir()):
         if p.is_file() and p.name.endswith((".zip", SUFFIX)) and not p.name.startswith("."):
-            stem = _stem(p)
+            stem = model_stem(p)
             if stem not in found or p.name.endswith(SUFFIX):
                 found[stem] = p
     return [found[k] for k in sorted(found)]
@@ -97,15 +91,15 @@ class NormalizedPolicy:
     :class:`~piezohyd_gym.agents.rl.policy_file.ObservationNormalizer` (from a safe file);
     only its ``normalize_obs`` is used, which does not update the statistics.
     ``env_wrapper`` is the zoo-style ``env_wrapper`` value the model was trained with
-    (``None``: the bare env).  ``predict`` returns the model's actions, which are actions
+    (``None``: the bare env; ``where`` names it in an error).  ``predict`` returns the model's actions, which are actions
     of the *wrapped* env: step ``wrap_vector_env(env)``, not ``env`` (the rollout does).
     """
 
-    def __init__(self, model: Any, vecnormalize: Any = None, env_wrapper: Any = None):
+    def __init__(self, model: Any, vecnormalize: Any = None, env_wrapper: Any = None, where: str = "env_wrapper"):
         self.model = model
         self.vecnormalize = vecnormalize
-        self.env_wrapper = env_wrapper_spec(env_wrapper)
-        self._wrap = vector_env_wrapper(self.env_wrapper)
+        self.env_wrapper = env_wrapper_spec(env_wrapper, where)
+        self._wrap = vector_env_wrapper(self.env_wrapper, where)
         self.metadata: dict[str, Any] = {}  # the model's .json (load_sb3_controller fills it)
         self.path: Path | None = None  # the file it was loaded from
         self.algo: str | None = None
@@ -124,6 +118,21 @@ class NormalizedPolicy:
         wrap = f", {self.env_wrapper}" if self.env_wrapper is not None else ""
         name = self.algo.upper() if self.algo else type(self.model).__name__
         return f"NormalizedPolicy({name}{norm}{wrap})"
+
+
+class TrustedModelWarning(UserWarning):
+    """A pickled model file being loaded because its source is trusted (``--trust-models`` /
+    ``trust=True``): the message names the file."""
+
+
+def _controller(model: Any, vecnormalize: Any, env_wrapper: Any, where: str) -> NormalizedPolicy:
+    """:class:`NormalizedPolicy`, a wrapper that cannot be built for its arguments an ``InputError`` naming ``where``."""
+    try:
+        return NormalizedPolicy(model, vecnormalize, env_wrapper=env_wrapper, where=where)
+    except InputError:
+        raise
+    except ValueError as exc:  # a trusted wrapper's import or arguments, named by zoo_config
+        raise InputError(str(exc)) from None
 
 
 def load_vecnormalize(path: str | Path):
@@ -153,6 +162,8 @@ def load_model_metadata(meta_path: str | Path) -> dict:
         meta = json.loads(meta_path.read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise InputError(f"{meta_path}: not a JSON file ({exc})") from None
+    except RecursionError:
+        raise InputError(f"{meta_path}: not a JSON file this reader can read (nested too deeply)") from None
     if not isinstance(meta, dict):
         raise InputError(f"{meta_path}: must be a JSON object (the model's metadata), got {type(meta).__name__}")
     return meta
@@ -174,7 +185,7 @@ def _refuse_untrusted(path: Path) -> None:
     raise UntrustedModelError(
         f"{path}: an SB3 zip (and its _vecnormalize.pkl) is a pickle, and loading it can run any code in it; "
         f"there is no {safe.name} (the safe format) next to it. If you trust its source, convert it "
-        f"(piezohyd convert {path}) or load it with --trust-models (trust=True)"
+        f"(piezohyd convert --trust-models {path}) or load it with --trust-models (trust=True)"
     )
 
 
@@ -206,7 +217,7 @@ def load_sb3_controller(
     and the zip and ``_vecnormalize.pkl`` are not opened.  Otherwise the SB3 zip and its
     VecNormalize pickle, which can execute code, are refused with
     :class:`~piezohyd_gym.errors.UntrustedModelError` naming the file, unless ``trust`` --
-    then they are loaded after a ``UserWarning`` naming the file.  The env wrapper comes from
+    then they are loaded after a :class:`TrustedModelWarning` naming the file.  The env wrapper comes from
     the safe file, else from the metadata ``<stem>.json`` (``env_wrapper``, or an old
     ``action_mode``); a wrapper name outside
     :data:`~piezohyd_gym.agents.rl.zoo_config.ENV_WRAPPERS` is refused without importing it
@@ -217,7 +228,7 @@ def load_sb3_controller(
     """
     path = Path(path)
     safe = path if path.name.endswith(SUFFIX) else policy_path(path)
-    meta_path = path.with_name(_stem(path) + ".json")
+    meta_path = path.with_name(model_stem(path) + ".json")
     meta = load_model_metadata(meta_path)
     if safe == path or safe.exists():
         loaded = load_policy(safe, device=device, trust=trust)
@@ -229,7 +240,7 @@ def load_sb3_controller(
                 raise InputError(
                     f"{meta_path}: env_wrapper {named!r} disagrees with the {loaded.env_wrapper!r} of {safe.name}"
                 )
-        ctrl = NormalizedPolicy(loaded.policy, loaded.normalizer, env_wrapper=loaded.env_wrapper)
+        ctrl = _controller(loaded.policy, loaded.normalizer, loaded.env_wrapper, f"{safe}: env_wrapper")
         ctrl.algo, ctrl.metadata, ctrl.path = loaded.algo, meta, safe
         return ctrl
     if not trust:
@@ -242,25 +253,27 @@ def _load_trusted_zip(path: Path, algo: str | None, device: str, meta: dict, met
     vpath = vecnormalize_path(path)
     warnings.warn(
         f"{path}: unpickling an SB3 zip{' and ' + vpath.name if vpath.exists() else ''}, which runs any code "
-        f"in them (trusted: --trust-models / trust=True); piezohyd convert writes its safe {policy_path(path).name}",
-        UserWarning,
+        f"in them (trusted: --trust-models / trust=True); piezohyd convert --trust-models writes its safe "
+        f"{policy_path(path).name}",
+        TrustedModelWarning,
         stacklevel=3,
     )
     algo = (algo or algo_from_name(path)).lower()
     wrapper = _metadata_wrapper(meta, meta_path, trust=True)
     model = _load_sb3_zip(path, algo, device)
     vn = load_vecnormalize(vpath) if vpath.exists() else None
-    ctrl = NormalizedPolicy(model, vn, env_wrapper=wrapper)
+    ctrl = _controller(model, vn, wrapper, f"{meta_path}: env_wrapper")
     ctrl.algo, ctrl.metadata, ctrl.path = algo, meta, path
     return ctrl
 
 
-def convert_model(path: str | Path, check_observations: int = 256) -> Path:
+def convert_model(path: str | Path, check_observations: int = 256, trust: bool = False) -> Path:
     """Write ``<stem>.safetensors`` next to the SB3 model ``path`` (``<stem>.zip`` with its
     ``_vecnormalize.pkl`` and ``.json``) and return it; the zip and pickle stay.
 
-    Loading the zip unpickles it (``trust=True``, with its warning): convert only models from
-    a source you trust.  The safe file is written from the zip (replacing one that exists),
+    Loading the zip unpickles it: convert only models from a source you trust, and say so
+    with ``trust=True`` (``--trust-models``; the zip is loaded with its warning); without it
+    the zip is refused (:class:`~piezohyd_gym.errors.UntrustedModelError` naming it).  The safe file is written from the zip (replacing one that exists),
     then loaded back, and its actions must equal the zip's bit for bit on ``check_observations``
     observations drawn from the observation space (``InputError`` otherwise, the file removed).
     """
@@ -269,8 +282,13 @@ def convert_model(path: str | Path, check_observations: int = 256) -> Path:
     path = Path(path)
     if path.name.endswith(SUFFIX) or not path.name.endswith(".zip"):
         raise InputError(f"{path}: expected an SB3 model zip <algo>_s<seed>.zip to convert")
+    if not trust:
+        raise UntrustedModelError(
+            f"{path}: converting unpickles the SB3 zip (and its _vecnormalize.pkl), which can run any code in "
+            "them; pass --trust-models (trust=True) if you trust its source"
+        )
     safe = policy_path(path)
-    meta_path = path.with_name(_stem(path) + ".json")
+    meta_path = path.with_name(model_stem(path) + ".json")
     src = _load_trusted_zip(path, None, "cpu", load_model_metadata(meta_path), meta_path)
     export_policy(src.model, src.vecnormalize, src.env_wrapper, safe)
     back = load_sb3_controller(safe)

@@ -22,7 +22,8 @@ and string metadata with no path to code execution.  It holds
   :data:`~piezohyd_gym.agents.rl.zoo_config.ENV_WRAPPERS`).
 
 :func:`load_policy` reads the file, rebuilds the policy class of the project's SB3 from those
-names (never a module path from the file), loads the weights with ``strict=True`` and puts
+names (never a module path from the file; first on torch's ``meta`` device, to compare its
+tensors' names, shapes and dtypes with the file's), loads the weights with ``strict=True`` and puts
 the policy in evaluation mode; :class:`ObservationNormalizer` applies the statistics exactly
 as ``VecNormalize.normalize_obs`` does.  An SB3 model's ``predict`` is its policy's
 ``predict``, so the loaded policy acts bit for bit as the zip does (``tests/test_model_safety.py``).
@@ -52,6 +53,7 @@ __all__ = [
     "OPTIMIZERS",
     "ObservationNormalizer",
     "LoadedPolicy",
+    "model_stem",
     "policy_path",
     "export_policy",
     "load_policy",
@@ -83,12 +85,20 @@ def _class_tables() -> dict[str, dict[str, type]]:
     }
 
 
+def model_stem(model_path: str | Path) -> str:
+    """The model's name without its suffix (``ppo_s0.zip`` and ``ppo_s0.safetensors`` -> ``ppo_s0``),
+    from which the names of its other files are made."""
+    name = Path(model_path).name
+    for suffix in (".zip", SUFFIX):
+        if name.endswith(suffix):
+            return name[: -len(suffix)]
+    return name
+
+
 def policy_path(model_path: str | Path) -> Path:
     """``<model stem>.safetensors`` next to the model (``ppo_s0.zip`` -> ``ppo_s0.safetensors``)."""
     p = Path(model_path)
-    stem = p.name[: -len(".zip")] if p.name.endswith(".zip") else p.name
-    stem = stem[: -len(SUFFIX)] if stem.endswith(SUFFIX) else stem
-    return p.with_name(stem + SUFFIX)
+    return p.with_name(model_stem(p) + SUFFIX)
 
 
 class ObservationNormalizer:
@@ -277,6 +287,8 @@ def _read(path: Path) -> tuple[dict, dict]:
         spec = json.loads(meta[SPEC_KEY])
     except json.JSONDecodeError as exc:
         raise InputError(f"{path}: the {SPEC_KEY!r} spec is not JSON ({exc})") from None
+    except RecursionError:
+        raise InputError(f"{path}: the {SPEC_KEY!r} spec is nested too deeply to read") from None
     if not isinstance(spec, dict):
         raise InputError(f"{path}: the {SPEC_KEY!r} spec must be a JSON object, got {type(spec).__name__}")
     if spec.get("format") != FORMAT or spec.get("version") != VERSION:
@@ -337,13 +349,52 @@ def _policy_kwargs(spec: dict, policy_class: type, path: Path) -> dict:
     return kwargs
 
 
+def _meta_state(policy_class: type, obs_space: Any, act_space: Any, kwargs: dict, path: Path, built: str) -> dict:
+    """The ``state_dict`` of the policy the file's names and ``policy_kwargs`` build, built on
+    torch's ``meta`` device: shapes and dtypes, no memory, whatever sizes the file asks for."""
+    import torch
+
+    # SB3 moves its sub-networks to the policy's device (the CPU for a policy without parameters yet)
+    meta = type(policy_class.__name__, (policy_class,), {"device": property(lambda self: torch.device("meta"))})
+    try:
+        with torch.device("meta"):
+            policy = meta(obs_space, act_space, policy_class._dummy_schedule, **kwargs)
+    except (TypeError, ValueError, KeyError, AssertionError, RuntimeError) as exc:
+        raise InputError(f"{path}: cannot build {built} from its policy_kwargs ({exc})") from None
+    return policy.state_dict()
+
+
+def _dtype(tensor: Any) -> str:
+    return str(tensor.dtype).removeprefix("torch.")
+
+
+def _check_weights(expected: dict, state: dict, path: Path, built: str) -> None:
+    """The file's ``policy.*`` tensors against the rebuilt policy's: the first missing, extra or
+    differently shaped or typed one raises ``InputError`` naming it."""
+    for key, want in expected.items():
+        got = state.get(key)
+        if got is None:
+            raise InputError(f"{path}: the weights do not fit {built}: no tensor 'policy.{key}'")
+        if tuple(got.shape) != tuple(want.shape) or got.dtype != want.dtype:
+            raise InputError(
+                f"{path}: the weights do not fit {built}: tensor 'policy.{key}' is {_dtype(got)} of shape "
+                f"{tuple(got.shape)}, the policy_kwargs build {_dtype(want)} of shape {tuple(want.shape)}"
+            )
+    extra = sorted(k for k in state if k not in expected)
+    if extra:
+        raise InputError(f"{path}: the weights do not fit {built}: unexpected tensor 'policy.{extra[0]}'")
+
+
 def load_policy(path: str | Path, device: str = "cpu", trust: bool = False) -> LoadedPolicy:
     """Load a model file written by :func:`export_policy`; nothing in it is unpickled or imported.
 
     A file that is not one (truncated, garbage, another format or version, a missing or
-    ill-typed entry, weights that do not fit the rebuilt network) raises
-    :class:`~piezohyd_gym.errors.InputError` naming it; an ``env_wrapper`` outside
-    :data:`~piezohyd_gym.agents.rl.zoo_config.ENV_WRAPPERS` raises
+    ill-typed entry, weights that do not fit the rebuilt network, an env wrapper argument its
+    constructor does not take) raises :class:`~piezohyd_gym.errors.InputError` naming it.  The
+    network is first built on torch's ``meta`` device, which allocates nothing, and its tensor
+    names, shapes and dtypes are compared with the file's; only a file that fits is built for
+    real, so ``policy_kwargs`` cannot make it allocate more than its own weights.  An
+    ``env_wrapper`` outside :data:`~piezohyd_gym.agents.rl.zoo_config.ENV_WRAPPERS` raises
     :class:`~piezohyd_gym.errors.UntrustedModelError` unless ``trust`` (then the wrapper's
     module is imported when the controller is built, as for a zoo config).
     """
@@ -366,7 +417,7 @@ def load_policy(path: str | Path, device: str = "cpu", trust: bool = False) -> L
         env_wrapper = check_env_wrapper_names(spec.get("env_wrapper"), f"{path}: env_wrapper", trust)
     except UntrustedModelError:
         raise
-    except ValueError as exc:  # the shape of the value, named by env_wrapper_spec
+    except ValueError as exc:  # the value's shape or a wrapper's argument, named by zoo_config
         raise InputError(str(exc)) from None
     normalizer = None
     norm = spec.get("normalization")
@@ -387,10 +438,12 @@ def load_policy(path: str | Path, device: str = "cpu", trust: bool = False) -> L
             **nums,
         )
     state = {k[len("policy.") :]: v for k, v in tensors.items() if k.startswith("policy.")}
+    built = f"{algo.upper()} {policy_name}"
+    _check_weights(_meta_state(policy_class, obs_space, act_space, kwargs, path, built), state, path, built)
     try:
         policy = policy_class(obs_space, act_space, policy_class._dummy_schedule, **kwargs)
     except (TypeError, ValueError, KeyError, AssertionError) as exc:
-        raise InputError(f"{path}: cannot build {algo.upper()} {policy_name} from its policy_kwargs ({exc})") from None
+        raise InputError(f"{path}: cannot build {built} from its policy_kwargs ({exc})") from None
     try:
         policy.load_state_dict(state, strict=True)
     except RuntimeError as exc:

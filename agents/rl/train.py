@@ -376,15 +376,23 @@ def _export_safe_model(model, vecnormalize, env_wrapper, model_out: Path) -> Non
     except InputError as exc:
         safe.unlink(missing_ok=True)
         warnings.warn(
-            f"{safe.name} not written ({exc}): {model_out.name} loads only with --trust-models (trust=True)",
+            f"{safe.name} not written ({exc}): {model_out.name} loads only with --trust-models (trust=True); "
+            "piezohyd tune and train --seeds score such a model from its zip, which this run wrote",
             UserWarning,
             stacklevel=3,
         )
 
 
 def _save_model_outputs(model, a: TrainArgs, meta: dict, curve: list[dict]) -> None:
+    """The model's files, each written atomically, in an order that a kill at any point leaves
+    no stale safe file: the earlier model's ``.safetensors`` (which the loaders prefer to the
+    zip) is removed first and the new one written last, after the zip, the pickle and the
+    ``.json``; a save cut short leaves a model without its safe file, refused as such (or
+    loaded from its zip with ``--trust-models``), never the earlier model's weights."""
     from piezohyd_gym.agents.rl.callbacks import write_curve  # imports SB3
+    from piezohyd_gym.agents.rl.policy_file import policy_path
 
+    policy_path(a.model_out).unlink(missing_ok=True)
     with atomic_open(a.model_out, "wb") as f:
         model.save(f)
     vn = model.get_vec_normalize_env()
@@ -394,8 +402,8 @@ def _save_model_outputs(model, a: TrainArgs, meta: dict, curve: list[dict]) -> N
             pickle.dump(vn, f)
     elif vpath.exists():
         vpath.unlink()  # stale statistics of an earlier normalized model
-    _export_safe_model(model, vn, meta.get("env_wrapper"), a.model_out)
     atomic_write_text(a.model_out.with_suffix(".json"), json.dumps(meta, indent=2, default=str) + "\n")
+    _export_safe_model(model, vn, meta.get("env_wrapper"), a.model_out)
     write_curve(a.curve_out, curve)
 
 

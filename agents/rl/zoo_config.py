@@ -59,6 +59,7 @@ __all__ = [
     "ENV_WRAPPERS",
     "ACTIVATIONS",
     "check_env_wrapper_names",
+    "check_wrapper_kwargs",
     "vector_env_wrapper",
 ]
 
@@ -216,7 +217,10 @@ def _wrapper_entries(spec: Any) -> list[tuple[str, dict]]:
 
 def check_env_wrapper_names(spec: Any, where: str = "env_wrapper", trust: bool = False) -> Any:
     """``spec`` (see :func:`env_wrapper_spec`) checked for shape and, unless ``trust``, for names:
-    each wrapper must be one of :data:`ENV_WRAPPERS`.
+    each wrapper must be one of :data:`ENV_WRAPPERS`.  The keyword arguments of a wrapper of the
+    table are bound to its vector form's constructor (:func:`check_wrapper_kwargs`: an unknown or
+    missing one raises ``ValueError`` naming it); a trusted name outside it is checked so when
+    :func:`vector_env_wrapper` imports it.
 
     A model file naming another class would have its module imported (run) when the model is
     loaded; that name raises :class:`~piezohyd_gym.errors.UntrustedModelError` naming it, and
@@ -225,15 +229,43 @@ def check_env_wrapper_names(spec: Any, where: str = "env_wrapper", trust: bool =
     from piezohyd_gym.errors import UntrustedModelError
 
     spec = env_wrapper_spec(spec, where)
-    if not trust:
-        for name, _ in _wrapper_entries(spec):
-            if name not in ENV_WRAPPERS:
-                raise UntrustedModelError(
-                    f"{where}: {name!r} is not one of the package's env wrappers ({', '.join(ENV_WRAPPERS)}); "
-                    f"loading it would import (run) the module {name.rpartition('.')[0] or name!r}: "
-                    "pass --trust-models (trust=True) only if you trust the model's source"
-                )
+    for name, kwargs in _wrapper_entries(spec):
+        if name in ENV_WRAPPERS:
+            vec = getattr(_wrapper_class(name, where), "vector_wrapper", None)
+            if vec is not None:
+                check_wrapper_kwargs(name, vec, kwargs, where)
+        elif not trust:
+            raise UntrustedModelError(
+                f"{where}: {name!r} is not one of the package's env wrappers ({', '.join(ENV_WRAPPERS)}); "
+                f"loading it would import (run) the module {name.rpartition('.')[0] or name!r}: "
+                "pass --trust-models (trust=True) only if you trust the model's source"
+            )
     return spec
+
+
+def check_wrapper_kwargs(name: str, vector_wrapper: Any, kwargs: dict, where: str = "env_wrapper") -> None:
+    """``kwargs`` bound to the constructor of ``vector_wrapper`` (the vector form of the wrapper
+    ``name``, after its env argument): an argument it does not take or a required one missing
+    raises ``ValueError`` naming it and the accepted ones.  The values are the wrapper's to check."""
+    try:
+        sig = inspect.signature(vector_wrapper)
+    except (TypeError, ValueError):  # no signature to read (a builtin): its constructor checks
+        return
+    params = list(sig.parameters.values())[1:]  # after the env
+    named = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+    accepted = [p.name for p in params if p.kind in named]
+    shown = f"its arguments: {', '.join(accepted)}" if accepted else "it takes none"
+    if not any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params):
+        unknown = [k for k in kwargs if k not in accepted]
+        if unknown:
+            raise ValueError(f"{where}: {name!r} takes no argument {unknown[0]!r} ({shown})")
+    missing = [p.name for p in params if p.kind in named and p.default is p.empty and p.name not in kwargs]
+    if missing:
+        raise ValueError(f"{where}: {name!r} needs the argument {missing[0]!r} ({shown})")
+    try:
+        sig.bind(None, **kwargs)
+    except TypeError as exc:
+        raise ValueError(f"{where}: {name!r}: {exc}") from None
 
 
 def _wrapper_class(name: str, where: str) -> type:
@@ -264,7 +296,9 @@ def vector_env_wrapper(spec: Any, where: str = "env_wrapper") -> Callable[[Any],
 
     Each wrapper class must name its vector form in a ``vector_wrapper`` attribute (a
     Gymnasium ``VectorWrapper`` taking the same keyword arguments); one without raises
-    ``ValueError`` naming it.  Wrappers apply in the order given, as in the zoo.  A name of
+    ``ValueError`` naming it, and so does a keyword argument that its constructor does not take
+    or a required one missing (:func:`check_wrapper_kwargs`; the values are checked when the
+    wrapper is built).  Wrappers apply in the order given, as in the zoo.  A name of
     :data:`ENV_WRAPPERS` is taken from the package; any other dotted name is imported, as the
     zoo does for its configs -- a model file's names are checked first
     (:func:`check_env_wrapper_names`, by :func:`~piezohyd_gym.agents.rl.models.load_sb3_controller`).
@@ -279,6 +313,7 @@ def vector_env_wrapper(spec: Any, where: str = "env_wrapper") -> Callable[[Any],
                 f"{where}: {name!r} has no vector form (a 'vector_wrapper' attribute) for the native vector env "
                 "of piezohyd train; train this config with python -m rl_zoo3.train"
             )
+        check_wrapper_kwargs(name, vec, kwargs, where)
         chain.append((vec, kwargs))
     if not chain:
         return None

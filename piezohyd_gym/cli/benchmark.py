@@ -37,7 +37,7 @@ from piezohyd_gym.agents.benchmark.run import (
     run_benchmark,
 )
 from piezohyd_gym.agents.evaluation.metrics import DEFAULT_EPISODES, DEFAULT_SEED
-from piezohyd_gym.agents.rl.models import model_files
+from piezohyd_gym.agents.rl.models import TrustedModelWarning, model_files
 from piezohyd_gym.agents.rl.train import TrainArgs, train
 from piezohyd_gym.agents.rl.zoo_config import ALGOS
 from piezohyd_gym.cli._common import RL_INSTALL, check_input_dir, check_output_dir, interrupted, require_rl
@@ -257,6 +257,26 @@ def comparison_lines(
 
 
 # ------------------------------------------------------------------------------ run
+#: the warnings of loading the models, each naming its model: printed as one ``warning: ...`` line
+MODEL_WARNINGS = (ModelEnvWarning, TrustedModelWarning)
+
+
+def build_controllers(a: argparse.Namespace, env_kwargs: dict, models: Path | None) -> dict[str, Any]:
+    """The controllers of the run (:func:`default_controllers` for the flags); the warnings of
+    loading the models (an env-config mismatch, a zip unpickled under ``--trust-models``) are
+    printed as one line each, ``warning: <message>``, on stderr; any other warning is re-issued."""
+    with warnings.catch_warnings(record=True) as caught:
+        for category in MODEL_WARNINGS:
+            warnings.simplefilter("always", category)
+        ctrls = default_controllers(env_kwargs, models, classical=a.classical, sb3=a.sb3, trust=a.trust_models)
+    for w in caught:
+        if issubclass(w.category, MODEL_WARNINGS):
+            print(f"warning: {' '.join(str(w.message).split())}", file=sys.stderr, flush=True)
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return ctrls
+
+
 def run_from_namespace(a: argparse.Namespace, argv: Sequence[str] | None = None) -> int:
     t0 = time.perf_counter()
     results = results_root(a)
@@ -301,14 +321,7 @@ def run_from_namespace(a: argparse.Namespace, argv: Sequence[str] | None = None)
         flush=True,
     )
     published_dir, published = _published()
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", ModelEnvWarning)
-        ctrls = default_controllers(env_kwargs, models, classical=a.classical, sb3=a.sb3, trust=a.trust_models)
-    for w in caught:  # one line each, naming the model
-        if issubclass(w.category, ModelEnvWarning):
-            print(f"warning: {w.message}", file=sys.stderr, flush=True)
-        else:
-            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    ctrls = build_controllers(a, env_kwargs, models)
     if a.sb3 and a.models is not None and not any(controller_kind(c) == "sb3" for c in ctrls.values()):
         raise InputError(
             f"--models {a.models}: no models in the folder (<algo>_s<seed> models as piezohyd train writes them); "

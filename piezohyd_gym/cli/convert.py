@@ -14,8 +14,9 @@ DESCRIPTION = (
     "Write <stem>.safetensors, the project's model file that loads without unpickling, next to each SB3 "
     "model <stem>.zip (with its _vecnormalize.pkl and .json) named, or every zip of a folder named; the zip "
     "and pickle stay (training and resume use them). Converting unpickles the zip and the pickle, which runs "
-    "any code in them: convert only models from a source you trust. Each converted policy is loaded back and "
-    "must act as the zip does, bit for bit. See docs/safety.md."
+    "any code in them: convert only models from a source you trust, and say so with --trust-models (without "
+    "it nothing is converted). Each converted policy is loaded back and must act as the zip does, bit for "
+    "bit. See docs/safety.md."
 )
 
 
@@ -41,20 +42,15 @@ def run(a: argparse.Namespace) -> int:
     if code is not None:
         return code
     from piezohyd_gym.agents.rl.models import convert_model
-    from piezohyd_gym.errors import InputError
 
-    try:
-        sources = _sources(a.models)
-        for src in sources:
-            with warnings.catch_warnings(record=True) as caught:
-                warnings.simplefilter("always")
-                safe = convert_model(src)
-            for w in caught:
-                print(f"warning: {w.message}", file=sys.stderr, flush=True)
-            print(f"{src} -> {safe}", flush=True)
-    except InputError as exc:
-        print(f"piezohyd convert: error: {exc}", file=sys.stderr)
-        return 2
+    sources = _sources(a.models)  # an InputError: main prints it as one line (a traceback with --debug)
+    for src in sources:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            safe = convert_model(src, trust=a.trust_models)
+        for w in caught:
+            print(f"warning: {w.message}", file=sys.stderr, flush=True)
+        print(f"{src} -> {safe}", flush=True)
     return 0
 
 
@@ -66,4 +62,10 @@ def register(sub: Any) -> None:
         description=DESCRIPTION,
     )
     p.add_argument("models", nargs="+", type=Path, metavar="MODEL", help="an SB3 model <stem>.zip, or a folder of them")
+    p.add_argument(
+        "--trust-models",
+        action="store_true",
+        help="I trust the source of these models: unpickle them (which runs any code in them) to convert them; "
+        "required (docs/safety.md)",
+    )
     p.set_defaults(func=run)
