@@ -48,6 +48,10 @@ TRAIN = ["train", "--config", "tiny.yml", "--no-progress-bar", "--eval-freq", "0
 TUNE = ["tune", "--n-trials", "1", "--search", "search.yml", "--results", "r", "--runs", "rr", "--no-progress"]
 BENCH = ["benchmark", "--quick", "--no-generalization", "--results", "b"]
 SEED_RANGE = "an integer in [0, 4294967295]"
+UNENCODED_AT = (
+    "the user name or password holds an unencoded '@', which the database library reads as the end of the "
+    "password; write it as %40 (urllib.parse.quote_plus encodes a password)"
+)
 
 
 @pytest.fixture
@@ -194,11 +198,20 @@ RUN_ERRORS = [
     ),
     pytest.param(
         [*TUNE, "--storage", "postgresql+psycopg2://user:p@ss@127.0.0.1:1/db"],
-        "--storage postgresql+psycopg2://user:***@127.0.0.1:1/db: the password holds an unencoded '@', which the "
-        "database library reads as the end of the password; write it as %40 (urllib.parse.quote_plus encodes a "
-        "password)",
+        "--storage postgresql+psycopg2://***@127.0.0.1:1/db: " + UNENCODED_AT,
         marks=needs_tune,
     ),
+    pytest.param(
+        [*TUNE, "--storage", "postgresql://user:p@ss/word@host/db"],
+        "--storage postgresql://***@host/db: " + UNENCODED_AT,
+        marks=needs_tune,
+    ),
+    pytest.param(
+        [*TUNE, "--storage", "postgresql://user:p@ss?x@host/db"],
+        "--storage postgresql://***@host/db: " + UNENCODED_AT,
+        marks=needs_tune,
+    ),
+
     pytest.param([*BENCH, "--models", "afile"], "--models afile: is a file, not a folder", marks=needs_rl),
     pytest.param([*BENCH, "--models", "missing"], "--models missing: no such folder", marks=needs_rl),
     pytest.param(
@@ -259,6 +272,23 @@ def test_a_device_this_machine_lacks_is_refused_before_training(work, capsys):
         got,
     ), got
     assert not (work / "runs").exists()
+
+
+@needs_rl
+@pytest.mark.parametrize("files", [(), ("notes.txt", ".hidden.zip", "ppo_s0.vecnormalize.pkl")])
+def test_a_models_folder_without_models_is_refused_before_the_controllers_are_built(work, monkeypatch, capsys, files):
+    from piezohyd_gym.cli import benchmark
+
+    def build(*args, **kwargs):
+        pytest.fail("the controllers were built (kernels compiled) before --models was refused")
+
+    monkeypatch.setattr(benchmark, "default_controllers", build)
+    for name in files:
+        (work / "empty" / name).write_text("x")
+    assert _one_line_error([*BENCH, "--models", "empty"], capsys) == (
+        "piezohyd benchmark: error: --models empty: no models in the folder (<algo>_s<seed> models as piezohyd "
+        "train writes them); --no-models runs the benchmark without any"
+    )
 
 
 @pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0, reason="needs a POSIX user whom permissions bind")
@@ -359,12 +389,19 @@ def test_tune_spec_out_of_range_is_refused_through_the_api_too():
 @pytest.mark.parametrize(
     ("url", "shown", "secret"),
     [
-        ("postgresql+psycopg2://user:hunt@er2@host/db", "postgresql+psycopg2://user:***@host/db", "hunt@er2"),
+        ("postgresql+psycopg2://user:hunt@er2@host/db", "postgresql+psycopg2://***@host/db", "hunt@er2"),
         (
             "postgresql+psycopg2://user:hu@nt@er2@host:5432/db?sslmode=require",
-            "postgresql+psycopg2://user:***@host:5432/db?sslmode=require",
+            "postgresql+psycopg2://***@host:5432/db?sslmode=require",
             "hu@nt@er2",
         ),
+        # a password with an unencoded '@' and a '/', '?' or '#' after it: the whole user:password hidden
+        ("postgresql://user:hunt@er/2@host/db", "postgresql://***@host/db", "hunt@er/2"),
+        ("postgresql://user:hunt@er?2@host/db", "postgresql://***@host/db", "hunt@er?2"),
+        ("postgresql://user:hunt@er#2@host/db", "postgresql://***@host/db", "hunt@er#2"),
+        ("postgresql://user:hu@nt/er?2#x@host:5432/db", "postgresql://***@host:5432/db", "hu@nt/er?2#x"),
+        ("postgresql://us@er:pw@host/db", "postgresql://***@host/db", "us@er:pw"),
+        ("postgresql://u:hunt@er/2@h/db?password=sw0rd", "postgresql://***@h/db?password=***", "hunt@er/2@sw0rd"),
         ("postgresql://u:hunt%40er2@h/db", "postgresql://u:***@h/db", "hunt%40er2"),
         (
             "mysql+pymysql://u:hunter2@h:3306/db?charset=utf8&password=swordfish",
@@ -372,7 +409,8 @@ def test_tune_spec_out_of_range_is_refused_through_the_api_too():
             "hunter2@swordfish",
         ),
         ("postgresql://h/db?password=swordfish", "postgresql://h/db?password=***", "swordfish"),
-        ("oracle+cx_oracle://scott:ti@ger@tnsname", "oracle+cx_oracle://scott:***@tnsname", "ti@ger"),
+        ("oracle+cx_oracle://scott:ti@ger@tnsname", "oracle+cx_oracle://***@tnsname", "ti@ger"),
+        ("sqlite:////tmp/a@b@c/x.db", "sqlite:////tmp/a@b@c/x.db", None),  # SQLite has no password
         ("sqlite:////tmp/a@b/x.db", "sqlite:////tmp/a@b/x.db", None),  # no password: as written
         ("sqlite:///results/tuning/ppo.db", "sqlite:///results/tuning/ppo.db", None),
         ("weird url user:hunter2@host", "***@host", "hunter2"),  # not a URL: everything up to the last @
@@ -385,6 +423,24 @@ def test_a_storage_password_is_never_shown(url, shown, secret):
     assert redact_url(url) == shown
     for part in secret.split("@") if secret else ():
         assert part not in shown
+
+
+@needs_tune
+@pytest.mark.parametrize(
+    ("url", "shown"),
+    [
+        ("postgresql://user:p@ss/word@host/db", "postgresql://***@host/db"),
+        ("postgresql://user:p@ss?x@host/db", "postgresql://***@host/db"),
+        ("postgresql://user:p@ss#x@host/db", "postgresql://***@host/db"),
+        ("mysql+pymysql://us@er:pw@host/db", "mysql+pymysql://***@host/db"),
+        ("postgresql://u:p@ss/w@h/db?password=sw0rd", "postgresql://***@h/db?password=***"),
+    ],
+)
+def test_a_storage_url_with_an_unencoded_at_before_the_host_is_refused(url, shown):
+    from piezohyd_gym.agents.hpo.workers import StorageError, check_storage
+
+    with pytest.raises(StorageError, match=f"^{re.escape(f'--storage {shown}: {UNENCODED_AT}')}$"):
+        check_storage(url)
 
 
 @needs_tune

@@ -81,40 +81,37 @@ _EXAMPLE = "sqlite:///results/tuning/ppo.db or postgresql+psycopg2://user:pw@hos
 
 
 def _parse_url(url: str):
-    """SQLAlchemy's ``URL`` of ``url`` with an unencoded ``@`` in the password put back where it belongs
-    (SQLAlchemy stops the password at the first ``@`` and takes the rest into the host); ``None`` for
-    text that is not a database URL."""
+    """SQLAlchemy's ``URL`` of ``url``; ``None`` for text that is not a database URL."""
     from sqlalchemy.engine import make_url
 
     try:
-        u = make_url(url)
+        return make_url(url)
     except Exception:  # noqa: BLE001 - ArgumentError, ValueError, ...: not a URL
         return None
-    if u.host and "@" in u.host:
-        extra, _, host = u.host.rpartition("@")
-        u = u.set(password=f"{u.password or ''}@{extra}", host=host)
-    return u
 
 
 def _unencoded_at(url: str) -> bool:
-    """Whether SQLAlchemy reads an ``@`` of the password of ``url`` as the end of it (and the rest as the host)."""
-    from sqlalchemy.engine import make_url
-
-    try:
-        return "@" in (make_url(url).host or "")
-    except Exception:  # noqa: BLE001 - not a URL
+    """Whether the text of ``url`` between ``://`` and its last ``@`` (the user name and password)
+    holds another ``@``: SQLAlchemy ends the password at the first one and reads the rest (a ``/`` or
+    ``?`` of the password included) as the host, database or query.  SQLite URLs have no password."""
+    scheme, sep, rest = url.partition("://")
+    if not sep or scheme.split("+")[0].strip().lower() == "sqlite":
         return False
+    return "@" in rest.rpartition("@")[0]
 
 
 def redact_url(url: str) -> str:
     """``url`` as it may be printed: its password, and any secret query parameter, as ``***``.
 
     Through SQLAlchemy's URL parser (``make_url``, ``render_as_string(hide_password=True)``),
-    for every dialect (``sqlite``, ``postgresql+psycopg2``, ``mysql+pymysql``, ...), a password
-    with an unencoded ``@`` and query strings (``?password=...``) included; a URL with nothing
-    to hide is returned as it was written.  Text the parser does not read is redacted
-    conservatively: everything between ``://`` (or the start) and its last ``@``.
+    for every dialect (``sqlite``, ``postgresql+psycopg2``, ``mysql+pymysql``, ...), query
+    strings (``?password=...``) included; a URL with nothing to hide is returned as it was
+    written.  A URL whose user name or password holds an unencoded ``@`` (:func:`_unencoded_at`),
+    and text the parser does not read, are redacted conservatively: everything between ``://``
+    (or the start) and the last ``@``.
     """
+    if _unencoded_at(url):
+        return redact_url(f"{url.partition('://')[0]}://***@{url.rpartition('@')[2]}")
     u = _parse_url(url)
     if u is None:
         if "@" not in url:
@@ -148,8 +145,8 @@ def check_storage(url: str, make_folder: bool = False, flag: str = "--storage") 
         raise StorageError(f"{flag} {redact_url(url)}: not a database URL; expected e.g. {_EXAMPLE}")
     if _unencoded_at(url):
         raise StorageError(
-            f"{flag} {redact_url(url)}: the password holds an unencoded '@', which the database library reads as "
-            "the end of the password; write it as %40 (urllib.parse.quote_plus encodes a password)"
+            f"{flag} {redact_url(url)}: the user name or password holds an unencoded '@', which the database "
+            "library reads as the end of the password; write it as %40 (urllib.parse.quote_plus encodes a password)"
         )
     if u.get_backend_name() != "sqlite":
         return

@@ -31,7 +31,6 @@ from piezohyd_gym.agents.benchmark.run import (
     QUICK_EPISODES,
     QUICK_STEPS,
     ModelEnvWarning,
-    controller_kind,
     default_controllers,
     default_curves,
     run_benchmark,
@@ -309,11 +308,6 @@ def run_from_namespace(a: argparse.Namespace, argv: Sequence[str] | None = None)
             print(f"warning: {w.message}", file=sys.stderr, flush=True)
         else:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    if a.sb3 and a.models is not None and not any(controller_kind(c) == "sb3" for c in ctrls.values()):
-        raise InputError(
-            f"--models {a.models}: no models in the folder (<algo>_s<seed> models as piezohyd train writes them); "
-            "--no-models runs the benchmark without any"
-        )
     command = _command(a)
     print(
         f"benchmarking {len(ctrls)} controllers: {', '.join(ctrls)} (built in {time.perf_counter() - t0:.0f} s)",
@@ -339,7 +333,8 @@ def run_from_namespace(a: argparse.Namespace, argv: Sequence[str] | None = None)
 
 def check_benchmark_paths(a: argparse.Namespace) -> None:
     """The folders the run reads and writes, checked before any work (``InputError`` naming the flag):
-    ``--models`` and ``--curves`` must be folders (unless ``--retrain`` writes them), the results
+    ``--models`` and ``--curves`` must be folders (unless ``--retrain`` writes them), ``--models`` one
+    with models in it, the results
     folder and, with ``--retrain``, the models', curves' and runs' folders must be writable."""
     check_output_dir(results_root(a), "--results")
     if a.retrain:
@@ -350,6 +345,11 @@ def check_benchmark_paths(a: argparse.Namespace) -> None:
         return
     if a.sb3 and a.models is not None:
         check_input_dir(a.models, "--models")
+        if not model_files(a.models):  # refused now, not after building the controllers (~2 min cold)
+            raise InputError(
+                f"--models {a.models}: no models in the folder (<algo>_s<seed> models as piezohyd train writes "
+                "them); --no-models runs the benchmark without any"
+            )
     if a.curves is not None:
         check_input_dir(a.curves, "--curves")
 
