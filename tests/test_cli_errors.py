@@ -66,6 +66,8 @@ def work(tmp_path, monkeypatch):
     (tmp_path / "unknown.yml").write_text(TINY + "  bogus_key: 3\n")
     (tmp_path / "zero.yml").write_text(TINY.replace("n_timesteps: 64", "n_timesteps: 0"))
     (tmp_path / "bad.toml").write_text("[x\n")
+    (tmp_path / "binary.yml").write_bytes(b"\xff\xfe\x00x")
+    (tmp_path / "nobase.yml").write_text(SEARCH.replace("base: tiny.yml", "base: nope.yml"))
     (tmp_path / "afile").write_text("x")
     (tmp_path / "empty").mkdir()
     return tmp_path
@@ -141,9 +143,7 @@ def test_a_flag_out_of_range_is_refused_while_parsing(argv, message, capsys):
 #: (argv, the line; a line ending in "..." is a prefix); each ran into a traceback, ran and wrote, or
 #: gave another message before
 RUN_ERRORS = [
-    pytest.param(
-        [*TRAIN, "--config", "missing.yml"], "--config missing.yml: No such file or directory", marks=needs_rl
-    ),
+    pytest.param([*TRAIN, "--config", "missing.yml"], "--config missing.yml: no such file", marks=needs_rl),
     pytest.param(
         [*TRAIN, "--config", "bad.yml"],
         "--config bad.yml: not valid YAML: expected ',' or ']', but got '<stream end>' (line 2, column 1)",
@@ -154,7 +154,7 @@ RUN_ERRORS = [
         "--config unknown.yml: unknown key 'bogus_key' for PPO; allowed are ...",
         marks=needs_rl,
     ),
-    pytest.param([*TRAIN, "--config", "empty"], "--config empty: Is a directory", marks=needs_rl),
+    pytest.param([*TRAIN, "--config", "empty"], "--config empty: is a folder, not a file", marks=needs_rl),
     pytest.param(
         [*TRAIN, "--config", "zero.yml"], "--config zero.yml: n_timesteps must be >= 1, got 0", marks=needs_rl
     ),
@@ -167,13 +167,13 @@ RUN_ERRORS = [
     pytest.param([*TRAIN, "--curve-out", "empty"], "--curve-out empty: is a folder, not a file", marks=needs_rl),
     pytest.param(
         [*TRAIN, "--seeds", "0-1", "--config", "missing.yml", "--results", "r"],
-        "--config missing.yml: No such file or directory",
+        "--config missing.yml: no such file",
         marks=needs_tune,
     ),
     pytest.param([*TUNE, "--search", "missing.yml"], "--search missing.yml: no such file", marks=needs_tune),
     pytest.param(
         [*TUNE, "--search", "bad.yml"],
-        "search space bad.yml: not valid YAML: expected ',' or ']', but got '<stream end>' (line 2, column 1)",
+        "--search bad.yml: not valid YAML: expected ',' or ']', but got '<stream end>' (line 2, column 1)",
         marks=needs_tune,
     ),
     pytest.param([*TUNE, "--config", "missing.yml"], "--config missing.yml: no such file", marks=needs_tune),
@@ -211,7 +211,6 @@ RUN_ERRORS = [
         "--storage postgresql://***@host/db: " + UNENCODED_AT,
         marks=needs_tune,
     ),
-
     pytest.param([*BENCH, "--models", "afile"], "--models afile: is a file, not a folder", marks=needs_rl),
     pytest.param([*BENCH, "--models", "missing"], "--models missing: no such folder", marks=needs_rl),
     pytest.param(
@@ -272,6 +271,96 @@ def test_a_device_this_machine_lacks_is_refused_before_training(work, capsys):
         got,
     ), got
     assert not (work / "runs").exists()
+
+
+#: one condition of a YAML file a flag names, one message, whatever the command
+YAML_FILE_ERRORS = [
+    ("missing.yml", "no such file"),
+    ("empty", "is a folder, not a file"),
+    ("binary.yml", "not a text file (UTF-8)"),
+    ("bad.yml", "not valid YAML: expected ',' or ']', but got '<stream end>' (line 2, column 1)"),
+]
+YAML_COMMANDS = {
+    "train --config": (TRAIN, "--config"),
+    "train --seeds --config": ([*TRAIN, "--seeds", "0-1", "--results", "r"], "--config"),
+    "tune --search": (TUNE, "--search"),
+    "tune --config": (TUNE, "--config"),
+}
+
+
+@needs_tune
+@pytest.mark.parametrize(("file", "reason"), YAML_FILE_ERRORS, ids=[f for f, _ in YAML_FILE_ERRORS])
+@pytest.mark.parametrize("command", list(YAML_COMMANDS))
+def test_a_yaml_file_a_flag_names_gets_one_message_in_every_command(work, capsys, command, file, reason):
+    argv, flag = YAML_COMMANDS[command]
+    assert _one_line_error([*argv, flag, file], capsys) == f"piezohyd {argv[0]}: error: {flag} {file}: {reason}"
+
+
+@needs_tune
+def test_a_search_file_whose_base_is_missing_is_refused_by_name(work, capsys):
+    assert _one_line_error([*TUNE, "--search", "nobase.yml"], capsys) == (
+        "piezohyd tune: error: --search nobase.yml: base nope.yml: no such file (beside the search file, in the "
+        "working folder or shipped)"
+    )
+
+
+@needs_tune
+@pytest.mark.parametrize(
+    ("argv", "line"),
+    [
+        (
+            [*TUNE, "--search", "lowhigh.yml"],
+            "--search lowhigh.yml: search: n_epochs: need low < high, got 2, 1",
+        ),
+        (
+            [*TUNE, "--search", "search.yml", "--env-kwarg", "max_episode_steps=50"],
+            "episodes of 50 steps end within the 2 ms (100 steps) start-up window: the settled RMSE is undefined "
+            "(raise max_episode_steps)",
+        ),
+        (
+            [*TRAIN, "--seeds", "0-1", "--results", "r"],
+            "--log-dir names one run; with --seeds each seed has its own (runs/<algo>_s<seed>, "
+            "<results>/models/<algo>_s<seed>.zip)",
+        ),
+    ],
+    ids=["tune bad space", "tune short episodes", "train --seeds --log-dir"],
+)
+def test_a_bad_search_space_or_seeds_run_is_an_input_error_in_one_line(work, capsys, argv, line):
+    (work / "lowhigh.yml").write_text(SEARCH.replace("low: 1, high: 2", "low: 2, high: 1"))
+    assert _one_line_error(argv, capsys) == f"piezohyd {argv[0]}: error: {line}"
+    with pytest.raises(InputError, match=f"^{re.escape(line)}$"):  # with --debug: its traceback
+        main(["--debug", *argv])
+
+
+@needs_tune
+@pytest.mark.parametrize("command", ["tune", "train --seeds"])
+def test_a_bug_in_tune_or_train_seeds_keeps_its_traceback(work, monkeypatch, capsys, command):
+    """A ValueError that is not an InputError is a bug: not turned into one line with exit 2."""
+    from piezohyd_gym.agents.hpo import seeds, tune
+
+    def bug(*args, **kwargs):
+        raise ValueError("a bug")
+
+    monkeypatch.setattr(tune, "_tune_setup", bug)
+    monkeypatch.setattr(seeds, "_open_seeds_study", bug)
+    argv = TUNE if command == "tune" else [*TRAIN[:-2], "--seeds", "0-1", "--results", "r"]
+    with pytest.raises(ValueError, match="^a bug$"):
+        main(argv)
+    assert capsys.readouterr().err == ""
+
+
+@needs_tune
+def test_a_study_made_with_other_settings_is_an_input_error():
+    from piezohyd_gym.agents.hpo.workers import check_study_attrs
+
+    class Study:
+        study_name, user_attrs = "ppo", {"kind": "tune", "algo": "sac"}
+
+    with pytest.raises(
+        InputError,
+        match=r"""^study 'ppo' was created with another algo \("sac"\); this run has "ppo": use another --study-name$""",
+    ):
+        check_study_attrs(Study(), {"kind": "tune", "algo": "ppo"})
 
 
 @needs_rl

@@ -169,7 +169,7 @@ def test_enqueue_entries_outside_the_space_are_refused_by_name(space_dir, entry,
     (space_dir / "bad.yml").write_text(SEARCH + f"enqueue: {entry}\n", encoding="utf-8")
     with pytest.raises(
         ValueError,
-        match="^"
+        match="^--search "
         + str(space_dir / "bad.yml").replace("[", r"\[")
         + ": "
         + msg.replace("[", r"\[").replace("(", r"\(").replace(")", r"\)"),

@@ -16,6 +16,7 @@ from piezohyd_gym.agents.evaluation.stats import window_rmse
 from piezohyd_gym.agents.rl.models import load_sb3_controller
 from piezohyd_gym.agents.rl.policy_file import policy_path
 from piezohyd_gym.envs.config import EnvConfig
+from piezohyd_gym.errors import InputError
 
 __all__ = ["settle_steps", "settled_rmse", "evaluate_model"]
 
@@ -26,7 +27,7 @@ def settle_steps(env_kwargs: dict) -> int:
     cfg = EnvConfig.from_kwargs(dict(env_kwargs))
     settle = int(round(SETTLE_TIME_S / cfg.dt))
     if cfg.max_episode_steps <= settle:
-        raise ValueError(
+        raise InputError(
             f"episodes of {cfg.max_episode_steps} steps end within the {SETTLE_TIME_S * 1e3:g} ms ({settle} steps) "
             "start-up window: the settled RMSE is undefined (raise max_episode_steps)"
         )

@@ -131,12 +131,12 @@ class SeedsSpec:
         t = self.train
         for name in ("log_dir", "model_out", "curve_out"):
             if getattr(t, name) is not None:
-                raise ValueError(
+                raise InputError(
                     f"--{name.replace('_', '-')} names one run; with --seeds each seed has its own "
                     "(runs/<algo>_s<seed>, <results>/models/<algo>_s<seed>.zip)"
                 )
         if not self.seeds:
-            raise ValueError("no seeds")
+            raise InputError("--seeds: no seeds")
         results = Path(t.results) if t.results else default_results_dir()
         t = dataclasses.replace(t, results=results)
         a = t.resolved()

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from piezohyd_gym.agents.rl.train import yaml_error_line
+from piezohyd_gym._yaml_files import read_yaml
 from piezohyd_gym.agents.rl.zoo_config import config_from_mapping
 from piezohyd_gym.envs import ENV_ID
 from piezohyd_gym.errors import InputError
@@ -66,56 +66,56 @@ class SearchSpace:
 def _number(value: Any, where: str) -> float:
     """A YAML number; also ``"1e-5"``, which YAML 1.1 (PyYAML) reads as a string."""
     if isinstance(value, bool):
-        raise ValueError(f"{where}: expected a number, got {value!r}")
+        raise InputError(f"{where}: expected a number, got {value!r}")
     if isinstance(value, (int, float)):
         return value
     try:
         return float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"{where}: expected a number, got {value!r}") from None
+        raise InputError(f"{where}: expected a number, got {value!r}") from None
 
 
 def _distribution_spec(name: str, d: Any, where: str) -> dict:
     if not isinstance(d, dict) or "type" not in d:
-        raise ValueError(
+        raise InputError(
             f"{where}: search: {name}: expected a mapping with a 'type' (float, int or categorical), got {d!r}"
         )
     kind = d["type"]
     if kind not in _DIST_KEYS:
-        raise ValueError(f"{where}: search: {name}: type must be float, int or categorical, got {kind!r}")
+        raise InputError(f"{where}: search: {name}: type must be float, int or categorical, got {kind!r}")
     extra = set(d) - _DIST_KEYS[kind] - {"type"}
     if extra:
-        raise ValueError(f"{where}: search: {name}: unknown key {sorted(extra)[0]!r} for type {kind}")
+        raise InputError(f"{where}: search: {name}: unknown key {sorted(extra)[0]!r} for type {kind}")
     if kind == "categorical":
         choices = d.get("choices")
         if not isinstance(choices, list) or not choices:
-            raise ValueError(f"{where}: search: {name}: categorical needs a non-empty list 'choices'")
+            raise InputError(f"{where}: search: {name}: categorical needs a non-empty list 'choices'")
         for c in choices:
             if c is not None and not isinstance(c, (str, int, float, bool)):
-                raise ValueError(
+                raise InputError(
                     f"{where}: search: {name}: choices must be scalars (write nested values as zoo strings), got {c!r}"
                 )
         return {"type": kind, "choices": list(choices)}
     for k in ("low", "high"):
         if k not in d:
-            raise ValueError(f"{where}: search: {name}: {kind} needs '{k}'")
+            raise InputError(f"{where}: search: {name}: {kind} needs '{k}'")
     low, high = _number(d["low"], f"{where}: search: {name}: low"), _number(d["high"], f"{where}: search: {name}: high")
     log = bool(d.get("log", False))
     step = d.get("step")
     if kind == "int":
         if int(low) != low or int(high) != high:
-            raise ValueError(f"{where}: search: {name}: int bounds must be integers, got {low!r}, {high!r}")
+            raise InputError(f"{where}: search: {name}: int bounds must be integers, got {low!r}, {high!r}")
         low, high = int(low), int(high)
         step = 1 if step is None else int(_number(step, f"{where}: search: {name}: step"))
     else:
         low, high = float(low), float(high)
         step = None if step is None else float(_number(step, f"{where}: search: {name}: step"))
     if not low < high:
-        raise ValueError(f"{where}: search: {name}: need low < high, got {low!r}, {high!r}")
+        raise InputError(f"{where}: search: {name}: need low < high, got {low!r}, {high!r}")
     if log and low <= 0:
-        raise ValueError(f"{where}: search: {name}: a log scale needs low > 0, got {low!r}")
+        raise InputError(f"{where}: search: {name}: a log scale needs low > 0, got {low!r}")
     if log and step not in (None, 1):
-        raise ValueError(f"{where}: search: {name}: step and log cannot be combined")
+        raise InputError(f"{where}: search: {name}: step and log cannot be combined")
     return {"type": kind, "low": low, "high": high, "log": log, "step": step}
 
 
@@ -123,7 +123,8 @@ def _candidates(spec: dict) -> list[Any]:
     return list(spec["choices"]) if spec["type"] == "categorical" else [spec["low"], spec["high"]]
 
 
-def _resolve_base(base: str | Path, search_path: Path | None) -> Path:
+def _resolve_base(base: str | Path, search_path: Path | None, where: str) -> Path:
+    """The file of the search file's ``base``: beside the search file, then as written, then shipped."""
     p = Path(base)
     if p.is_absolute() and p.is_file():
         return p
@@ -131,20 +132,12 @@ def _resolve_base(base: str | Path, search_path: Path | None) -> Path:
         return search_path.parent / p
     if p.is_file():
         return p
-    return shipped_config(str(base))
-
-
-def _read_yaml(path: Path, what: str) -> Any:
-    """The YAML document of ``path``; ``InputError`` naming ``what`` (``--search x.yml``, ``base y.yml``)
-    for a file that cannot be read or is not YAML (in one line, with the line it fails at)."""
-    import yaml
-
     try:
-        return yaml.safe_load(Path(path).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise InputError(f"{what}: {exc.strerror or exc}") from None
-    except yaml.YAMLError as exc:
-        raise InputError(f"{what}: {yaml_error_line(exc)}") from None
+        return shipped_config(str(base))
+    except FileNotFoundError:
+        raise InputError(
+            f"{where}: base {base}: no such file (beside the search file, in the working folder or shipped)"
+        ) from None
 
 
 def load_search_space(path: str | Path, algo: str, base: str | Path | None = None) -> SearchSpace:
@@ -155,32 +148,35 @@ def load_search_space(path: str | Path, algo: str, base: str | Path | None = Non
     ends, so a bad space fails here with the key named, not in trial 17.
     """
     path = Path(path)
-    doc = _read_yaml(path, f"search space {path}")
-    where = str(path)
+    doc = read_yaml(path, "--search")
+    where = f"--search {path}"
     if not isinstance(doc, dict):
-        raise ValueError(f"{where}: expected a mapping with the keys base, n_timesteps, fixed, search")
+        raise InputError(f"{where}: expected a mapping with the keys base, n_timesteps, fixed, search")
     unknown = set(doc) - {"base", "n_timesteps", "fixed", "search", "enqueue"}
     if unknown:
-        raise ValueError(
+        raise InputError(
             f"{where}: unknown key {sorted(unknown)[0]!r}; expected base, n_timesteps, fixed, search, enqueue"
         )
-    base_path = Path(base) if base is not None else _resolve_base(doc.get("base", f"{algo}.yml"), path)
-    base_doc = _read_yaml(base_path, f"base config {base_path}")
+    if base is not None:
+        base_path, base_what = Path(base), "--config"
+    else:
+        base_path, base_what = _resolve_base(doc.get("base", f"{algo}.yml"), path, where), f"{where}: base"
+    base_doc = read_yaml(base_path, base_what)
     if not isinstance(base_doc, dict) or not isinstance(base_doc.get(ENV_ID), dict):
-        raise ValueError(f"{base_path}: missing the mapping {ENV_ID!r}:")
+        raise InputError(f"{base_what} {base_path}: missing the mapping {ENV_ID!r}:")
     base_raw = dict(base_doc[ENV_ID])
     if "n_timesteps" not in doc:
-        raise ValueError(f"{where}: missing n_timesteps (the training budget of one trial)")
+        raise InputError(f"{where}: missing n_timesteps (the training budget of one trial)")
     n_timesteps = int(_number(doc["n_timesteps"], f"{where}: n_timesteps"))
     fixed = doc.get("fixed") or {}
     search = doc.get("search") or {}
     if not isinstance(fixed, dict) or not isinstance(search, dict):
-        raise ValueError(f"{where}: fixed and search must be mappings")
+        raise InputError(f"{where}: fixed and search must be mappings")
     if not search:
-        raise ValueError(f"{where}: search is empty: nothing to tune")
+        raise InputError(f"{where}: search is empty: nothing to tune")
     for k in _NOT_SEARCHABLE:
         if k in fixed or k in search:
-            raise ValueError(f"{where}: {k} is the top-level per-trial budget, not a fixed or searched key")
+            raise InputError(f"{where}: {k} is the top-level per-trial budget, not a fixed or searched key")
     specs = {name: _distribution_spec(name, d, where) for name, d in search.items()}
     enqueue = _enqueue_list(doc.get("enqueue"), specs, where)
     space = SearchSpace(
@@ -195,18 +191,23 @@ def load_search_space(path: str | Path, algo: str, base: str | Path | None = Non
     )
     # every value the search can produce must be a valid config value
     first = {name: _candidates(s)[0] for name, s in specs.items()}
-    config_from_mapping(space.mapping(first), algo, Path(f"{where} (base {base_path})"))
+    try:
+        config_from_mapping(space.mapping(first), algo, Path(f"{where} (base {base_path})"))
+    except InputError:
+        raise
+    except ValueError as exc:  # the zoo config's refusal of a key or value of the file
+        raise InputError(str(exc)) from None
     for name, s in specs.items():
         for value in _candidates(s)[1:]:
             try:
                 config_from_mapping(space.mapping({**first, name: value}), algo)
             except ValueError as exc:
-                raise ValueError(f"{where}: search: {name}: the value {value!r} is refused: {exc}") from None
+                raise InputError(f"{where}: search: {name}: the value {value!r} is refused: {exc}") from None
     for i, params in enumerate(enqueue):
         try:
             config_from_mapping(space.mapping({**first, **params}), algo)
         except ValueError as exc:
-            raise ValueError(f"{where}: enqueue[{i}] is refused: {exc}") from None
+            raise InputError(f"{where}: enqueue[{i}] is refused: {exc}") from None
     return space
 
 
@@ -229,17 +230,17 @@ def _enqueue_list(raw: Any, specs: dict[str, dict], where: str) -> list[dict[str
     if raw is None:
         return []
     if not isinstance(raw, list):
-        raise ValueError(f"{where}: enqueue must be a list of mappings (searched key -> value), got {raw!r}")
+        raise InputError(f"{where}: enqueue must be a list of mappings (searched key -> value), got {raw!r}")
     out = []
     for i, params in enumerate(raw):
         if not isinstance(params, dict) or not params:
-            raise ValueError(
+            raise InputError(
                 f"{where}: enqueue[{i}]: expected a non-empty mapping of searched keys to values, got {params!r}"
             )
         entry = {}
         for name, value in params.items():
             if name not in specs:
-                raise ValueError(f"{where}: enqueue[{i}]: {name!r} is not a searched key (search: {', '.join(specs)})")
+                raise InputError(f"{where}: enqueue[{i}]: {name!r} is not a searched key (search: {', '.join(specs)})")
             s = specs[name]
             if s["type"] != "categorical":  # a number, also "1e-4" (a string to YAML 1.1), as for low / high
                 value = _number(value, f"{where}: enqueue[{i}]: {name}")
@@ -251,10 +252,10 @@ def _enqueue_list(raw: Any, specs: dict[str, dict], where: str) -> list[dict[str
                     span = f"[{s['low']}, {s['high']}]" + (
                         f" in steps of {s['step']}" if s["step"] not in (None, 1) else ""
                     )
-                raise ValueError(f"{where}: enqueue[{i}]: {name}: {value!r} is outside the search space {span}")
+                raise InputError(f"{where}: enqueue[{i}]: {name}: {value!r} is outside the search space {span}")
             entry[name] = int(value) if s["type"] == "int" else value
         if entry in out:
-            raise ValueError(f"{where}: enqueue[{i}] repeats an earlier entry")
+            raise InputError(f"{where}: enqueue[{i}] repeats an earlier entry")
         out.append(entry)
     return out
 

@@ -258,7 +258,7 @@ def _make_sampler(name: str, n_startup: int):
             return optuna.samplers.TPESampler(n_startup_trials=n_startup, multivariate=True, constant_liar=True)
         if name == "random":
             return optuna.samplers.RandomSampler()
-    raise ValueError(f"unknown sampler {name!r}; expected one of {SAMPLERS}")
+    raise InputError(f"--sampler {name!r}: expected one of {', '.join(SAMPLERS)}")
 
 
 def _make_pruner(name: str, n_startup: int, total: int, eval_freq: int):
@@ -270,7 +270,7 @@ def _make_pruner(name: str, n_startup: int, total: int, eval_freq: int):
         return optuna.pruners.SuccessiveHalvingPruner(min_resource=eval_freq, reduction_factor=4)
     if name == "none":
         return optuna.pruners.NopPruner()
-    raise ValueError(f"unknown pruner {name!r}; expected one of {PRUNERS}")
+    raise InputError(f"--pruner {name!r}: expected one of {', '.join(PRUNERS)}")
 
 
 def _drop_checkpoints(run_dir: Path) -> None:
@@ -400,22 +400,13 @@ class _TuneObjective:
         return statistics.fmean(values)
 
 
-def _load_space(spec: TuneSpec) -> SearchSpace:
-    """The search space of ``spec``; a file its flag names that is missing or a folder is an
-    ``InputError`` naming the flag (``--search``, ``--config``) and the file."""
-    for flag, path in (("--search", spec.search), ("--config", spec.config)):
-        if path is not None and not Path(path).is_file():
-            why = "is a folder, not a file" if Path(path).is_dir() else "no such file"
-            raise InputError(f"{flag} {path}: {why}")
-    return load_search_space(spec.search, spec.algo, spec.config)
-
-
 def _tune_setup(spec: TuneSpec):
-    """Search space, per-trial budget, evaluation interval, settle steps (checked before any trial)."""
-    space = _load_space(spec)
+    """Search space, per-trial budget, evaluation interval, settle steps (checked before any trial;
+    ``InputError`` naming the flag, ``--search`` or ``--config``, and the file)."""
+    space = load_search_space(spec.search, spec.algo, spec.config)
     total = int(spec.total_timesteps if spec.total_timesteps is not None else space.n_timesteps)
     if total < 1:
-        raise InputError(f"{spec.search}: n_timesteps (the per-trial budget) must be >= 1 step, got {total}")
+        raise InputError(f"--search {spec.search}: n_timesteps (the per-trial budget) must be >= 1 step, got {total}")
     eval_freq = max(1, total // spec.n_evaluations)
     base_env = space.mapping({}).get("env_kwargs") or {}
     check_env_kwargs(base_env, spec.env_kwargs, str(space.base))

@@ -228,7 +228,7 @@ def check_study_attrs(study: Any, attrs: dict[str, Any], older: dict[str, Any] |
         if k not in have:
             study.set_user_attr(k, v)
         elif have[k] != v:
-            raise ValueError(
+            raise InputError(
                 f"study {study.study_name!r} was created with another {k} ({json.dumps(have[k], default=str)[:200]}); "
                 f"this run has {json.dumps(v, default=str)[:200]}: use another --study-name"
             )

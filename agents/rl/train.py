@@ -148,26 +148,14 @@ def check_device(device: str, flag: str = "--device") -> None:
 
 def load_config(path: Path, algo: str, flag: str = "--config") -> AlgoConfig:
     """:func:`~piezohyd_gym.agents.rl.zoo_config.load_algo_config`, its refusals as ``InputError`` naming
-    ``flag`` and the file: a missing or unreadable file, bad YAML (in one line, with its line), an
-    unknown key."""
-    import yaml
-
+    ``flag`` and the file: a missing or unreadable file, bad YAML (in one line, with its line; the
+    messages of :func:`~piezohyd_gym._yaml_files.read_yaml`), an unknown key."""
     try:
-        return load_algo_config(path, algo)
-    except OSError as exc:
-        raise InputError(f"{flag} {path}: {exc.strerror or exc}") from None
-    except yaml.YAMLError as exc:
-        raise InputError(f"{flag} {path}: {yaml_error_line(exc)}") from None
+        return load_algo_config(path, algo, flag)
+    except InputError:
+        raise
     except ValueError as exc:
         raise InputError(f"{flag} {exc}" if str(exc).startswith(str(path)) else f"{flag} {path}: {exc}") from None
-
-
-def yaml_error_line(exc: Exception) -> str:
-    """A YAML parser's error in one line: ``not valid YAML: <problem> (line L, column C)``."""
-    problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-    mark = getattr(exc, "problem_mark", None)
-    where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
-    return f"not valid YAML: {problem}{where}"
 
 
 @dataclass

@@ -43,6 +43,7 @@ from typing import Any
 
 import numpy as np
 
+from piezohyd_gym._yaml_files import read_yaml
 from piezohyd_gym.envs import ENV_ID
 
 __all__ = [
@@ -315,13 +316,12 @@ def _algo_kwargs(algo: str) -> set[str]:
     return {p for p in sig.parameters if p not in _RESERVED}
 
 
-def load_algo_config(path: str | Path, algo: str) -> AlgoConfig:
-    """Read and validate ``path`` for ``algo``; unknown keys raise ``ValueError`` naming them."""
-    import yaml
-
+def load_algo_config(path: str | Path, algo: str, what: str = "config") -> AlgoConfig:
+    """Read and validate ``path`` for ``algo``; unknown keys raise ``ValueError`` naming them, a file
+    that cannot be read or is not YAML ``InputError`` naming ``what`` and the file
+    (:func:`~piezohyd_gym._yaml_files.read_yaml`)."""
     path = Path(path)
-    with open(path, encoding="utf-8") as f:
-        doc = yaml.safe_load(f)
+    doc = read_yaml(path, what)
     if not isinstance(doc, dict):
         raise ValueError(f"{path}: expected a mapping with the top-level key {ENV_ID!r}")
     extra = [k for k in doc if k != ENV_ID]

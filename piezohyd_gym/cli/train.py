@@ -20,11 +20,9 @@ from piezohyd_gym.cli._common import (
     check_output_dir,
     check_output_file,
     interrupted,
-    os_error_line,
     require_rl,
 )
 from piezohyd_gym.cli._dataclass_args import add_arguments, flags, from_namespace
-from piezohyd_gym.errors import InputError
 
 __all__ = ["register", "run", "args_from_namespace", "seeds_option_defaults"]
 
@@ -92,12 +90,7 @@ def _run_seeds(ns: argparse.Namespace) -> int:
     spec = from_namespace(SeedsSpec, ns, train=args_from_namespace(ns))
     check_train_args(spec.train, seeds=True)
     try:
-        rows = train_seeds(spec)
-    except InputError:
-        raise  # main() reports it (a traceback with --debug)
-    except (FileNotFoundError, ValueError) as exc:
-        print(f"piezohyd train: error: {os_error_line(exc) if isinstance(exc, OSError) else exc}", file=sys.stderr)
-        return 2
+        rows = train_seeds(spec)  # an InputError: main() reports it in one line (a traceback with --debug)
     except KeyboardInterrupt:
         return interrupted("train", "rerun the same command to continue (each seed resumes from its checkpoint)")
     print("seed  trial  steps     settled RMSE  resumed from  worker                model")

@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 from piezohyd_gym.agents.hpo import tune as hpo_tune
 from piezohyd_gym.agents.hpo.report import seeds_note
@@ -14,11 +13,9 @@ from piezohyd_gym.cli._common import (
     TUNE_MODULES,
     check_output_dir,
     interrupted,
-    os_error_line,
     require_rl,
 )
 from piezohyd_gym.cli._dataclass_args import add_arguments, from_namespace
-from piezohyd_gym.errors import InputError
 
 __all__ = ["register", "run"]
 
@@ -32,12 +29,7 @@ def run(a: argparse.Namespace) -> int:
     check_output_dir(r.results, "--results")
     check_output_dir(r.runs, "--runs")
     try:
-        out = hpo_tune.tune(spec)
-    except InputError:
-        raise  # main() reports it (a traceback with --debug)
-    except (FileNotFoundError, ValueError) as exc:  # usage: a bad space or study name
-        print(f"piezohyd tune: error: {os_error_line(exc) if isinstance(exc, OSError) else exc}", file=sys.stderr)
-        return 2
+        out = hpo_tune.tune(spec)  # an InputError (a bad space or study name): main() reports it in one line
     except KeyboardInterrupt:
         return interrupted("tune", "the trial was queued again: rerun the same command to continue")
     c = out["counts"]
