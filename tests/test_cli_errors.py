@@ -446,6 +446,28 @@ def test_the_subcommand_gets_its_own_arguments_after_debug(work, monkeypatch):
     assert seen["argv"] == ["--quick"]
 
 
+def test_the_gains_seed_range_is_the_one_below_the_benchmark_block(monkeypatch, capsys):
+    """``gains --seed`` / ``--episodes`` end where the benchmark's held-out episodes (DEFAULT_SEED) start."""
+    import importlib
+
+    from piezohyd_gym.agents.evaluation import metrics
+    from piezohyd_gym.cli import gains
+
+    with pytest.raises(SystemExit):
+        main(["gains", "--help"])
+    assert "the tuning seeds stay below the benchmark's held-out episodes, seeds 10000 on" in " ".join(
+        capsys.readouterr().out.split()
+    )
+    monkeypatch.setattr(metrics, "DEFAULT_SEED", 5_000)
+    try:
+        importlib.reload(gains)
+        assert (gains.TUNING_SEED.hi, gains.TUNING_EPISODES.hi) == (4_999, 5_000)
+    finally:
+        monkeypatch.undo()
+        importlib.reload(gains)
+    assert (gains.TUNING_SEED.hi, gains.TUNING_EPISODES.hi) == (metrics.DEFAULT_SEED - 1, metrics.DEFAULT_SEED)
+
+
 # ------------------------------------------------------------------------- the API side
 @needs_rl
 @pytest.mark.parametrize(

@@ -12,15 +12,17 @@ from pathlib import Path
 from piezohyd_gym._number_readers import Number, positive_float, positive_int, seed_int
 from piezohyd_gym.agents.controllers import gains as tuning
 from piezohyd_gym.agents.controllers.base import load_gains
+from piezohyd_gym.agents.evaluation.metrics import DEFAULT_SEED
 from piezohyd_gym.cli._common import RL_INSTALL, check_output_file, interrupted
 from piezohyd_gym.errors import InputError
 
-#: the tuning episodes' seeds stay below the benchmark's (10 000 on)
-TUNING_SEED = Number(int, 0, 9_999)
-TUNING_EPISODES = Number(int, 1, 10_000)
+#: the tuning episodes' seeds stay below the benchmark's frozen test block (DEFAULT_SEED on)
+TUNING_SEED = Number(int, 0, DEFAULT_SEED - 1)
+TUNING_EPISODES = Number(int, 1, DEFAULT_SEED)
 
 DESCRIPTION = (
-    "Tune the classical controllers on training episodes (seeds < 10 000) over the randomized ambient "
+    f"Tune the classical controllers on training episodes (seeds < {DEFAULT_SEED}, below the benchmark's "
+    "held-out episodes) over the randomized ambient "
     "pressure and write their gains to configs/classical.toml (read by from_env_config). The Optuna "
     f"studies need the [rl] extra: {RL_INSTALL}"
 )
@@ -37,7 +39,11 @@ def add_gains_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trials", type=positive_int, default=60, help="Optuna trials per controller (default 60)")
     p.add_argument("--episodes", type=TUNING_EPISODES, default=64, help="training episodes per trial (default 64)")
     p.add_argument(
-        "--seed", type=TUNING_SEED, default=0, help="first episode seed (default 0; seed + episodes <= 10 000)"
+        "--seed",
+        type=TUNING_SEED,
+        default=0,
+        help=f"first episode seed (default 0; seed + episodes <= {DEFAULT_SEED}: the tuning seeds stay below "
+        f"the benchmark's held-out episodes, seeds {DEFAULT_SEED} on)",
     )
     p.add_argument("--steps", type=positive_int, default=None, help="episode length (default: the env's, 1000)")
     p.add_argument("--sampler-seed", type=seed_int, default=0, help="seed of the TPE sampler (default 0)")
