@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares, minimize
 
+from piezohyd_gym._number_readers import open_fraction
 from piezohyd_gym.physics.model import Plant, load_params
 from piezohyd_gym.physics.params import ActuatorParams, save_params
 from piezohyd_gym.physics.statics import loop_width, peak_force, quasi_static_peaks
@@ -283,6 +284,13 @@ def peak_response(
     return {"diaphragm": r.displacement.max(axis=1), "free": free, "result": r}
 
 
+def _check_fractions(**fractions: float) -> None:
+    """``ValueError`` (an ``InputError``: ``chamber2_fraction must be a number in (0, 1), got 2``)
+    for an argument of :func:`calibrate` / :func:`calibration_check` that is not a fraction in (0, 1)."""
+    for name, value in fractions.items():
+        open_fraction.check(value, name)
+
+
 def calibrate(
     out_config: Path | None = None,
     results_dir: Path | None = None,
@@ -292,7 +300,13 @@ def calibrate(
     dt: float = 5e-5,
     verbose: bool = True,
 ) -> dict:
-    """Run the whole calibration; write the calibrated set and the comparison table."""
+    """Run the whole calibration; write the calibrated set and the comparison table.
+
+    ``chamber2_fraction`` (V20 / (V1 + V20)) and ``loop_target`` (the stack's minor-loop width,
+    a fraction of the 1000 V stroke) must lie in (0, 1): ``ValueError`` naming the argument
+    otherwise, before anything is fitted or written.
+    """
+    _check_fractions(chamber2_fraction=chamber2_fraction, loop_target=loop_target)
     table = load_table2(table_path)
     say = print if verbose else (lambda *a, **k: None)
     base = load_params("uncalibrated")
@@ -724,6 +738,7 @@ def calibration_check(
     leave-one-out predictions; on Table 2 also the leave-one-out with the stack refit on
     the three voltages, the Jacobian of the residuals (3-free fit), and profile intervals.
     """
+    _check_fractions(chamber2_fraction=chamber2_fraction, loop_target=loop_target)
     t_start = time.perf_counter()
     say = print if verbose else (lambda *a, **k: None)
     results_dir = Path(results_dir) if results_dir else Path("results")
