@@ -217,5 +217,5 @@ def test_tuning_command_runs_a_tiny_study_and_writes_its_file(tmp_path):
     ctl.InverseFeedforwardDOB.from_env_config(EnvConfig(), gains=g["inverse_ff_dob"])  # the file builds controllers
     text = out.read_text()
     assert "--trials 2" in text and "seeds 0-1" in text
-    with pytest.raises(ValueError, match="below 10 000"):
+    with pytest.raises(ValueError, match="below 10000 "):
         tuning.run_tuning(["feedforward_pi"], trials=1, n_episodes=2, seed=9999, out=tmp_path / "x.toml")

@@ -48,6 +48,10 @@ TRAIN = ["train", "--config", "tiny.yml", "--no-progress-bar", "--eval-freq", "0
 TUNE = ["tune", "--n-trials", "1", "--search", "search.yml", "--results", "r", "--runs", "rr", "--no-progress"]
 BENCH = ["benchmark", "--quick", "--no-generalization", "--results", "b"]
 SEED_RANGE = "an integer in [0, 4294967295]"
+UNENCODED_AT = (
+    "the user name or password holds an unencoded '@', which the database library reads as the end of the "
+    "password; write it as %40 (urllib.parse.quote_plus encodes a password)"
+)
 
 
 @pytest.fixture
@@ -62,6 +66,8 @@ def work(tmp_path, monkeypatch):
     (tmp_path / "unknown.yml").write_text(TINY + "  bogus_key: 3\n")
     (tmp_path / "zero.yml").write_text(TINY.replace("n_timesteps: 64", "n_timesteps: 0"))
     (tmp_path / "bad.toml").write_text("[x\n")
+    (tmp_path / "binary.yml").write_bytes(b"\xff\xfe\x00x")
+    (tmp_path / "nobase.yml").write_text(SEARCH.replace("base: tiny.yml", "base: nope.yml"))
     (tmp_path / "afile").write_text("x")
     (tmp_path / "empty").mkdir()
     return tmp_path
@@ -137,9 +143,7 @@ def test_a_flag_out_of_range_is_refused_while_parsing(argv, message, capsys):
 #: (argv, the line; a line ending in "..." is a prefix); each ran into a traceback, ran and wrote, or
 #: gave another message before
 RUN_ERRORS = [
-    pytest.param(
-        [*TRAIN, "--config", "missing.yml"], "--config missing.yml: No such file or directory", marks=needs_rl
-    ),
+    pytest.param([*TRAIN, "--config", "missing.yml"], "--config missing.yml: no such file", marks=needs_rl),
     pytest.param(
         [*TRAIN, "--config", "bad.yml"],
         "--config bad.yml: not valid YAML: expected ',' or ']', but got '<stream end>' (line 2, column 1)",
@@ -150,7 +154,7 @@ RUN_ERRORS = [
         "--config unknown.yml: unknown key 'bogus_key' for PPO; allowed are ...",
         marks=needs_rl,
     ),
-    pytest.param([*TRAIN, "--config", "empty"], "--config empty: Is a directory", marks=needs_rl),
+    pytest.param([*TRAIN, "--config", "empty"], "--config empty: is a folder, not a file", marks=needs_rl),
     pytest.param(
         [*TRAIN, "--config", "zero.yml"], "--config zero.yml: n_timesteps must be >= 1, got 0", marks=needs_rl
     ),
@@ -163,13 +167,13 @@ RUN_ERRORS = [
     pytest.param([*TRAIN, "--curve-out", "empty"], "--curve-out empty: is a folder, not a file", marks=needs_rl),
     pytest.param(
         [*TRAIN, "--seeds", "0-1", "--config", "missing.yml", "--results", "r"],
-        "--config missing.yml: No such file or directory",
+        "--config missing.yml: no such file",
         marks=needs_tune,
     ),
     pytest.param([*TUNE, "--search", "missing.yml"], "--search missing.yml: no such file", marks=needs_tune),
     pytest.param(
         [*TUNE, "--search", "bad.yml"],
-        "search space bad.yml: not valid YAML: expected ',' or ']', but got '<stream end>' (line 2, column 1)",
+        "--search bad.yml: not valid YAML: expected ',' or ']', but got '<stream end>' (line 2, column 1)",
         marks=needs_tune,
     ),
     pytest.param([*TUNE, "--config", "missing.yml"], "--config missing.yml: no such file", marks=needs_tune),
@@ -194,9 +198,17 @@ RUN_ERRORS = [
     ),
     pytest.param(
         [*TUNE, "--storage", "postgresql+psycopg2://user:p@ss@127.0.0.1:1/db"],
-        "--storage postgresql+psycopg2://user:***@127.0.0.1:1/db: the password holds an unencoded '@', which the "
-        "database library reads as the end of the password; write it as %40 (urllib.parse.quote_plus encodes a "
-        "password)",
+        "--storage postgresql+psycopg2://***@127.0.0.1:1/db: " + UNENCODED_AT,
+        marks=needs_tune,
+    ),
+    pytest.param(
+        [*TUNE, "--storage", "postgresql://user:p@ss/word@host/db"],
+        "--storage postgresql://***@host/db: " + UNENCODED_AT,
+        marks=needs_tune,
+    ),
+    pytest.param(
+        [*TUNE, "--storage", "postgresql://user:p@ss?x@host/db"],
+        "--storage postgresql://***@host/db: " + UNENCODED_AT,
         marks=needs_tune,
     ),
     pytest.param([*BENCH, "--models", "afile"], "--models afile: is a file, not a folder", marks=needs_rl),
@@ -259,6 +271,113 @@ def test_a_device_this_machine_lacks_is_refused_before_training(work, capsys):
         got,
     ), got
     assert not (work / "runs").exists()
+
+
+#: one condition of a YAML file a flag names, one message, whatever the command
+YAML_FILE_ERRORS = [
+    ("missing.yml", "no such file"),
+    ("empty", "is a folder, not a file"),
+    ("binary.yml", "not a text file (UTF-8)"),
+    ("bad.yml", "not valid YAML: expected ',' or ']', but got '<stream end>' (line 2, column 1)"),
+]
+YAML_COMMANDS = {
+    "train --config": (TRAIN, "--config"),
+    "train --seeds --config": ([*TRAIN, "--seeds", "0-1", "--results", "r"], "--config"),
+    "tune --search": (TUNE, "--search"),
+    "tune --config": (TUNE, "--config"),
+}
+
+
+@needs_tune
+@pytest.mark.parametrize(("file", "reason"), YAML_FILE_ERRORS, ids=[f for f, _ in YAML_FILE_ERRORS])
+@pytest.mark.parametrize("command", list(YAML_COMMANDS))
+def test_a_yaml_file_a_flag_names_gets_one_message_in_every_command(work, capsys, command, file, reason):
+    argv, flag = YAML_COMMANDS[command]
+    assert _one_line_error([*argv, flag, file], capsys) == f"piezohyd {argv[0]}: error: {flag} {file}: {reason}"
+
+
+@needs_tune
+def test_a_search_file_whose_base_is_missing_is_refused_by_name(work, capsys):
+    assert _one_line_error([*TUNE, "--search", "nobase.yml"], capsys) == (
+        "piezohyd tune: error: --search nobase.yml: base nope.yml: no such file (beside the search file, in the "
+        "working folder or shipped)"
+    )
+
+
+@needs_tune
+@pytest.mark.parametrize(
+    ("argv", "line"),
+    [
+        (
+            [*TUNE, "--search", "lowhigh.yml"],
+            "--search lowhigh.yml: search: n_epochs: need low < high, got 2, 1",
+        ),
+        (
+            [*TUNE, "--search", "search.yml", "--env-kwarg", "max_episode_steps=50"],
+            "episodes of 50 steps end within the 2 ms (100 steps) start-up window: the settled RMSE is undefined "
+            "(raise max_episode_steps)",
+        ),
+        (
+            [*TRAIN, "--seeds", "0-1", "--results", "r"],
+            "--log-dir names one run; with --seeds each seed has its own (runs/<algo>_s<seed>, "
+            "<results>/models/<algo>_s<seed>.zip)",
+        ),
+    ],
+    ids=["tune bad space", "tune short episodes", "train --seeds --log-dir"],
+)
+def test_a_bad_search_space_or_seeds_run_is_an_input_error_in_one_line(work, capsys, argv, line):
+    (work / "lowhigh.yml").write_text(SEARCH.replace("low: 1, high: 2", "low: 2, high: 1"))
+    assert _one_line_error(argv, capsys) == f"piezohyd {argv[0]}: error: {line}"
+    with pytest.raises(InputError, match=f"^{re.escape(line)}$"):  # with --debug: its traceback
+        main(["--debug", *argv])
+
+
+@needs_tune
+@pytest.mark.parametrize("command", ["tune", "train --seeds"])
+def test_a_bug_in_tune_or_train_seeds_keeps_its_traceback(work, monkeypatch, capsys, command):
+    """A ValueError that is not an InputError is a bug: not turned into one line with exit 2."""
+    from piezohyd_gym.agents.hpo import seeds, tune
+
+    def bug(*args, **kwargs):
+        raise ValueError("a bug")
+
+    monkeypatch.setattr(tune, "_tune_setup", bug)
+    monkeypatch.setattr(seeds, "_open_seeds_study", bug)
+    argv = TUNE if command == "tune" else [*TRAIN[:-2], "--seeds", "0-1", "--results", "r"]
+    with pytest.raises(ValueError, match="^a bug$"):
+        main(argv)
+    assert capsys.readouterr().err == ""
+
+
+@needs_tune
+def test_a_study_made_with_other_settings_is_an_input_error():
+    from piezohyd_gym.agents.hpo.workers import check_study_attrs
+
+    class Study:
+        study_name, user_attrs = "ppo", {"kind": "tune", "algo": "sac"}
+
+    with pytest.raises(
+        InputError,
+        match=r"""^study 'ppo' was created with another algo \("sac"\); this run has "ppo": use another --study-name$""",
+    ):
+        check_study_attrs(Study(), {"kind": "tune", "algo": "ppo"})
+
+
+@needs_rl
+@pytest.mark.parametrize("files", [(), ("notes.txt", ".hidden.zip", "ppo_s0.vecnormalize.pkl")])
+def test_a_models_folder_without_models_is_refused_before_the_controllers_are_built(work, monkeypatch, capsys, files):
+    from piezohyd_gym.cli import benchmark
+
+    def build(*args, **kwargs):
+        pytest.fail("the controllers were built (kernels compiled) before --models was refused")
+
+    monkeypatch.setattr(benchmark, "default_controllers", build)
+    for name in files:
+        (work / "empty" / name).write_text("x")
+    assert _one_line_error([*BENCH, "--models", "empty"], capsys) == (
+        "piezohyd benchmark: error: --models empty: no models in the folder (<algo>_s<seed> models as piezohyd "
+        "train writes them); --no-models runs the benchmark without any"
+    )
 
 
 @pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0, reason="needs a POSIX user whom permissions bind")
@@ -327,6 +446,28 @@ def test_the_subcommand_gets_its_own_arguments_after_debug(work, monkeypatch):
     assert seen["argv"] == ["--quick"]
 
 
+def test_the_gains_seed_range_is_the_one_below_the_benchmark_block(monkeypatch, capsys):
+    """``gains --seed`` / ``--episodes`` end where the benchmark's held-out episodes (DEFAULT_SEED) start."""
+    import importlib
+
+    from piezohyd_gym.agents.evaluation import metrics
+    from piezohyd_gym.cli import gains
+
+    with pytest.raises(SystemExit):
+        main(["gains", "--help"])
+    assert "the tuning seeds stay below the benchmark's held-out episodes, seeds 10000 on" in " ".join(
+        capsys.readouterr().out.split()
+    )
+    monkeypatch.setattr(metrics, "DEFAULT_SEED", 5_000)
+    try:
+        importlib.reload(gains)
+        assert (gains.TUNING_SEED.hi, gains.TUNING_EPISODES.hi) == (4_999, 5_000)
+    finally:
+        monkeypatch.undo()
+        importlib.reload(gains)
+    assert (gains.TUNING_SEED.hi, gains.TUNING_EPISODES.hi) == (metrics.DEFAULT_SEED - 1, metrics.DEFAULT_SEED)
+
+
 # ------------------------------------------------------------------------- the API side
 @needs_rl
 @pytest.mark.parametrize(
@@ -359,12 +500,19 @@ def test_tune_spec_out_of_range_is_refused_through_the_api_too():
 @pytest.mark.parametrize(
     ("url", "shown", "secret"),
     [
-        ("postgresql+psycopg2://user:hunt@er2@host/db", "postgresql+psycopg2://user:***@host/db", "hunt@er2"),
+        ("postgresql+psycopg2://user:hunt@er2@host/db", "postgresql+psycopg2://***@host/db", "hunt@er2"),
         (
             "postgresql+psycopg2://user:hu@nt@er2@host:5432/db?sslmode=require",
-            "postgresql+psycopg2://user:***@host:5432/db?sslmode=require",
+            "postgresql+psycopg2://***@host:5432/db?sslmode=require",
             "hu@nt@er2",
         ),
+        # a password with an unencoded '@' and a '/', '?' or '#' after it: the whole user:password hidden
+        ("postgresql://user:hunt@er/2@host/db", "postgresql://***@host/db", "hunt@er/2"),
+        ("postgresql://user:hunt@er?2@host/db", "postgresql://***@host/db", "hunt@er?2"),
+        ("postgresql://user:hunt@er#2@host/db", "postgresql://***@host/db", "hunt@er#2"),
+        ("postgresql://user:hu@nt/er?2#x@host:5432/db", "postgresql://***@host:5432/db", "hu@nt/er?2#x"),
+        ("postgresql://us@er:pw@host/db", "postgresql://***@host/db", "us@er:pw"),
+        ("postgresql://u:hunt@er/2@h/db?password=sw0rd", "postgresql://***@h/db?password=***", "hunt@er/2@sw0rd"),
         ("postgresql://u:hunt%40er2@h/db", "postgresql://u:***@h/db", "hunt%40er2"),
         (
             "mysql+pymysql://u:hunter2@h:3306/db?charset=utf8&password=swordfish",
@@ -372,7 +520,8 @@ def test_tune_spec_out_of_range_is_refused_through_the_api_too():
             "hunter2@swordfish",
         ),
         ("postgresql://h/db?password=swordfish", "postgresql://h/db?password=***", "swordfish"),
-        ("oracle+cx_oracle://scott:ti@ger@tnsname", "oracle+cx_oracle://scott:***@tnsname", "ti@ger"),
+        ("oracle+cx_oracle://scott:ti@ger@tnsname", "oracle+cx_oracle://***@tnsname", "ti@ger"),
+        ("sqlite:////tmp/a@b@c/x.db", "sqlite:////tmp/a@b@c/x.db", None),  # SQLite has no password
         ("sqlite:////tmp/a@b/x.db", "sqlite:////tmp/a@b/x.db", None),  # no password: as written
         ("sqlite:///results/tuning/ppo.db", "sqlite:///results/tuning/ppo.db", None),
         ("weird url user:hunter2@host", "***@host", "hunter2"),  # not a URL: everything up to the last @
@@ -385,6 +534,24 @@ def test_a_storage_password_is_never_shown(url, shown, secret):
     assert redact_url(url) == shown
     for part in secret.split("@") if secret else ():
         assert part not in shown
+
+
+@needs_tune
+@pytest.mark.parametrize(
+    ("url", "shown"),
+    [
+        ("postgresql://user:p@ss/word@host/db", "postgresql://***@host/db"),
+        ("postgresql://user:p@ss?x@host/db", "postgresql://***@host/db"),
+        ("postgresql://user:p@ss#x@host/db", "postgresql://***@host/db"),
+        ("mysql+pymysql://us@er:pw@host/db", "mysql+pymysql://***@host/db"),
+        ("postgresql://u:p@ss/w@h/db?password=sw0rd", "postgresql://***@h/db?password=***"),
+    ],
+)
+def test_a_storage_url_with_an_unencoded_at_before_the_host_is_refused(url, shown):
+    from piezohyd_gym.agents.hpo.workers import StorageError, check_storage
+
+    with pytest.raises(StorageError, match=f"^{re.escape(f'--storage {shown}: {UNENCODED_AT}')}$"):
+        check_storage(url)
 
 
 @needs_tune

@@ -42,7 +42,7 @@ from piezohyd_gym._atomic import atomic_write_text
 from piezohyd_gym.agents.controllers.base import GAINS_FILE, NOMINAL_AMBIENT_PA, load_gains
 from piezohyd_gym.agents.controllers.inverse import InverseFeedforwardDOB, InverseFeedforwardPI
 from piezohyd_gym.agents.controllers.linear import ConstantVoltage, FeedforwardPI
-from piezohyd_gym.agents.evaluation.metrics import SETTLE_TIME_S
+from piezohyd_gym.agents.evaluation.metrics import DEFAULT_SEED, SETTLE_TIME_S
 from piezohyd_gym.agents.evaluation.rollout import make_eval_env, rollout
 from piezohyd_gym.agents.evaluation.stats import window_rmse
 from piezohyd_gym.envs.config import EnvConfig
@@ -264,9 +264,10 @@ def write_gains(path: Path | str, sections: Mapping[str, Mapping[str, Any]], met
 
 def check_tuning(controllers: Sequence[str], n_episodes: int, seed: int) -> None:
     """``ValueError`` naming what is wrong: episodes that reach the benchmark's seeds, an unknown controller."""
-    if seed + n_episodes > 10_000:
+    if seed + n_episodes > DEFAULT_SEED:
         raise ValueError(
-            f"tuning episodes must have seeds below 10 000 (the benchmark's start); got {seed}..{seed + n_episodes - 1}"
+            f"tuning episodes must have seeds below {DEFAULT_SEED} (the benchmark's start); "
+            f"got {seed}..{seed + n_episodes - 1}"
         )
     unknown = [c for c in controllers if c not in TUNABLE]
     if unknown:
