@@ -83,4 +83,5 @@ nav:
       - Ambient pressure and free air: design/ambient.md
       - Bandwidth and nozzle inertance: design/bandwidth.md
       - Integrator accuracy: design/accuracy.md
+      - Temperature: design/temperature.md
       - The batch kernel: design/batch-kernel.md

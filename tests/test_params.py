@@ -110,7 +110,7 @@ def test_empty_file_is_refused(tmp_path):
         load_params(path)
     assert str(err.value) == (
         "section [stack], section [hysteresis], section [fluid], section [diaphragm], "
-        f"section [operating] missing in {path}; {HINT}"
+        f"section [operating], section [thermal] missing in {path}; {HINT}"
     )
 
 

@@ -20,6 +20,7 @@ Switches of a parameter set (a TOML key ``[section] field``):
                                 ``"slug"`` by name, the backend ``"auto"`` runs it on NumPy)
 ``[diaphragm] kinematics``      :data:`KINEMATICS`
 ``[operating] bias_mode``       :data:`BIAS_MODE`
+``[thermal] model``             :data:`THERMAL_MODEL`
 ==============================  ===========================================================
 
 Switches of a run (arguments, not parameters): :data:`METHOD` (``method=`` of
@@ -49,6 +50,7 @@ __all__ = [
     "NOZZLE_INERTANCE",
     "KINEMATICS",
     "BIAS_MODE",
+    "THERMAL_MODEL",
     "METHOD",
     "BACKEND",
     "PARAM_CHOICES",
@@ -189,6 +191,19 @@ BIAS_MODE = Choice(
     ),
 )
 
+THERMAL_MODEL = Choice(
+    "thermal",
+    "model",
+    (
+        ("off", "the device stays at its charging temperature: no self-heating, no oil expansion (v0)"),
+        (
+            "lumped",
+            "two thermal nodes (stack; oil and housing) heated by the stack's dielectric loss; the sealed "
+            "oil's expansion behind the check valve and the temperature coefficients (see physics/thermal.py)",
+        ),
+    ),
+)
+
 METHOD = Choice(
     None,
     "method",
@@ -211,6 +226,13 @@ BACKEND = Choice(
 )
 
 #: the switches of a parameter set, in section order
-PARAM_CHOICES: tuple[Choice, ...] = (STACK_MODEL, BULK_MODULUS_MODEL, NOZZLE_INERTANCE, KINEMATICS, BIAS_MODE)
+PARAM_CHOICES: tuple[Choice, ...] = (
+    STACK_MODEL,
+    BULK_MODULUS_MODEL,
+    NOZZLE_INERTANCE,
+    KINEMATICS,
+    BIAS_MODE,
+    THERMAL_MODEL,
+)
 #: the switches of a run
 RUN_CHOICES: tuple[Choice, ...] = (METHOD, BACKEND)

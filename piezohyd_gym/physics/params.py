@@ -30,7 +30,7 @@ Parameter files are complete or say what they inherit:
   membrane's instability pressure, see :meth:`~piezohyd_gym.physics.model.Plant.diaphragm_rest`).
   :meth:`ActuatorParams.replace` does not check this (the plant reports it when it is used).
 
-(Over 500 lines on purpose: the five parameter sections, their checks and the TOML reader and
+(Over 500 lines on purpose: the six parameter sections, their checks and the TOML reader and
 writer are one definition, the parameter file format.)
 """
 
@@ -56,6 +56,7 @@ __all__ = [
     "FluidParams",
     "DiaphragmParams",
     "OperatingParams",
+    "ThermalParams",
     "ActuatorParams",
     "read_params_and_source",
     "save_params",
@@ -300,8 +301,70 @@ class OperatingParams:
         _validate(self)
 
 
+@dataclass(frozen=True)
+class ThermalParams:
+    """Temperature of the device: the stack's self-heating and the sealed oil's expansion.
+
+    ``model`` (:data:`~piezohyd_gym.physics.choices.THERMAL_MODEL`): ``"off"`` (the device at its
+    charging temperature, the earlier model) or ``"lumped"`` (:mod:`~piezohyd_gym.physics.thermal`).
+    Temperatures are offsets [K] from ``reference_temperature_k``, the temperature at which
+    the device was charged and Table 2 measured.  Every value below is a datasheet figure or
+    an estimate with its range (docs/design/temperature.md).
+    """
+
+    SECTION: ClassVar[str] = "thermal"
+
+    model: str = _choice(ch.THERMAL_MODEL, "off")  # "off" | "lumped"
+    # [K] charging / calibration temperature (a lab, 20 C; the paper gives none)
+    reference_temperature_k: float = _positive(293.15, 1e4)
+    # [F] stack capacitance: 44 layers of 0.5 mm, 19 mm diameter, eps33/eps0 ~ 3400 (soft PZT,
+    # PZT-5H class): 0.75 uF; estimate, 0.6-1.0 uF for eps33/eps0 2700-4500
+    stack_capacitance_f: float = _positive(0.75e-6, 1.0)
+    # [-] dielectric loss factor tan(delta): 0.01-0.02 small-signal, up to ~0.1-0.2 at large
+    # fields (PI, "Piezoelectric actuators", heat generation P = pi/4 tan(d) f C Upp^2); estimate 0.05
+    loss_tangent: float = _nonneg(0.05, 10.0)
+    # [J/K] stack: 6.2 cm^3 of PZT, 7.7 g/cm^3, 380 J/(kg K) -> 18 J/K; estimate, 15-22 J/K
+    stack_heat_capacity_j_per_k: float = _positive(18.0, 1e6)
+    # [J/K] oil (3.25 mL, 760 kg/m^3, 1.6 kJ/(kg K): 4 J/K) and the aluminium cylinder head it
+    # wets (~60 g at 0.9 J/(g K)); estimate, 30-150 J/K
+    body_heat_capacity_j_per_k: float = _positive(60.0, 1e6)
+    # [W/K] stack -> piston and housing (end-face contact through the piston); estimate, 0.1-1 W/K
+    stack_body_conductance_w_per_k: float = _positive(0.3, 1e6)
+    # [W/K] housing -> surroundings (natural convection 5-15 W/(m^2 K) on ~80 cm^2, and the mount);
+    # estimate, 0.04-0.3 W/K
+    body_ambient_conductance_w_per_k: float = _positive(0.1, 1e6)
+    # [1/K] volumetric expansion of the oil: DOWSIL 200 fluid 0.65 cSt data sheet, 1.34e-3 1/K
+    oil_expansion_per_k: float = _nonneg(1.34e-3, 1.0)
+    # [1/K] volumetric expansion of the cavity (aluminium, 3 x 23e-6 1/K)
+    housing_expansion_per_k: float = _nonneg(6.9e-5, 1.0)
+    # [1/K] relative change of the rubber's moduli: entropic elasticity G = n k T gives +1/T =
+    # +3.4e-3 (Treloar, The Physics of Rubber Elasticity); filled rubbers may soften instead:
+    # estimate, -5e-3 to +3.4e-3
+    rubber_modulus_per_k: float = _number(3.4e-3, -0.1, 0.1)
+    # [1/K] relative change of the stack's force coefficient (d33 of soft PZT rises with
+    # temperature near 20 C); estimate, +1e-3 to +4e-3
+    piezo_coefficient_per_k: float = _number(2.0e-3, -0.1, 0.1)
+    # [1/K] relative change of the coercive fields (they fall towards the Curie point); estimate,
+    # -2e-3 to -5e-3
+    coercive_field_per_k: float = _number(-3.0e-3, -0.1, 0.1)
+
+    def __post_init__(self) -> None:
+        _validate(self)
+        if not self.oil_expansion_per_k >= self.housing_expansion_per_k:
+            raise ValueError(
+                "[thermal] housing_expansion_per_k must not exceed oil_expansion_per_k "
+                f"({self.housing_expansion_per_k!r} > {self.oil_expansion_per_k!r}): the oil would contract "
+                "relative to its cavity on heating"
+            )
+
+    @property
+    def net_expansion_per_k(self) -> float:
+        """[1/K] the oil's volumetric expansion relative to its cavity."""
+        return self.oil_expansion_per_k - self.housing_expansion_per_k
+
+
 _SECTIONS: dict[str, type] = {
-    k.SECTION: k for k in (StackParams, HysteresisParams, FluidParams, DiaphragmParams, OperatingParams)
+    k.SECTION: k for k in (StackParams, HysteresisParams, FluidParams, DiaphragmParams, OperatingParams, ThermalParams)
 }
 
 # every field has a check; a choice field is the one its table names
@@ -322,6 +385,12 @@ assert {(c.section, c.field) for c in ch.PARAM_CHOICES} == {
 #: ``orifice_length_m`` (then not read) changes the physics.
 NEUTRAL_FIELDS: dict[str, tuple[Any, tuple[str, ...]]] = {
     "fluid": (lambda f: f.nozzle_inertance == "none", ("nozzle_inertance", "orifice_length_m")),
+}
+#: section -> is it at the earlier model?  A whole section added later, left out of
+#: :meth:`ActuatorParams.fingerprint_repr` while it describes the earlier physics: the
+#: temperature model (issue 24) with ``[thermal] model = "off"`` reads none of its values.
+NEUTRAL_SECTIONS: dict[str, Any] = {
+    "thermal": lambda t: t.model == "off",
 }
 
 
@@ -357,6 +426,7 @@ class ActuatorParams:
     fluid: FluidParams = field(default_factory=FluidParams)
     diaphragm: DiaphragmParams = field(default_factory=DiaphragmParams)
     operating: OperatingParams = field(default_factory=OperatingParams)
+    thermal: ThermalParams = field(default_factory=ThermalParams)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str):
@@ -394,6 +464,8 @@ class ActuatorParams:
         parts = [f"name={self.name!r}"]
         for sec in _SECTIONS:
             obj = getattr(self, sec)
+            if sec in NEUTRAL_SECTIONS and NEUTRAL_SECTIONS[sec](obj):
+                continue
             neutral = NEUTRAL_FIELDS.get(sec)
             omit = neutral[1] if neutral is not None and neutral[0](obj) else ()
             body = ", ".join(f"{f.name}={getattr(obj, f.name)!r}" for f in fields(obj) if f.repr and f.name not in omit)

@@ -94,13 +94,20 @@ def rest_point(params: ActuatorParams, ambient_pa: float = 0.0) -> tuple[float, 
     return float(x[0]), rest
 
 
-def quasi_static_peaks(params: ActuatorParams, forces_n: np.ndarray, ambient_pa: float = 0.0) -> np.ndarray:
+def quasi_static_peaks(
+    params: ActuatorParams, forces_n: np.ndarray, ambient_pa: float = 0.0, extra_volume_m3: float = 0.0
+) -> np.ndarray:
     """Quasi-static diaphragm displacement from rest [m] under stack forces ``forces_n``.
 
     Follows the stable branch upward from rest (continuation in the force): if the branch
     folds (snap-through of the free sphere) the displacement jumps to the next branch, as
-    the dynamic response does.
+    the dynamic response does.  ``extra_volume_m3`` [m^3] is oil added to the sealed charge
+    at the rest pressure (the oil's thermal expansion behind the check valve,
+    :func:`~piezohyd_gym.physics.thermal.thermal_volume`); it must be >= 0 (the grid runs
+    upward from rest).
     """
+    if not extra_volume_m3 >= 0.0:
+        raise ValueError(f"extra_volume_m3 must be >= 0, got {extra_volume_m3!r}")
     d, f = params.diaphragm, params.fluid
     x2r, p_rest = rest_point(params, ambient_pa)
     vol = f.chamber1_volume_m3 + f.chamber2_volume_m3
@@ -114,6 +121,8 @@ def quasi_static_peaks(params: ActuatorParams, forces_n: np.ndarray, ambient_pa:
     i_prev = 0
     for F in np.sort(np.asarray(forces_n, float)):
         r = A * F / k + base
+        if extra_volume_m3:
+            r = r + extra_volume_m3
         neg = np.nonzero(r[i_prev:] <= 0)[0]
         if neg.size == 0:
             out.append(np.nan)
