@@ -193,3 +193,53 @@ def test_study_heating_matches_the_closed_forms():
     assert h["power_w"] == pytest.approx(0.25 * math.pi * 0.05 * 1000.0 * 0.75e-6 * 1000.0**2)
     assert h["stack_rate_k_per_s"] == pytest.approx(h["power_w"] / 18.0)
     assert 0 < h["band_time_s"] < 60.0
+
+
+# ------------------------------------------------------------------ the warm rest state
+def _warm(seat, theta, tmin, ambient=(0.0, 300e3, 0.0, 0.0)):
+    from piezohyd_gym.physics.model import get_plant
+
+    plant = get_plant("calibrated")
+    op = plant.operating_point(np.array(ambient), seat=seat)
+    return plant, op, *th.warm_rest(plant, op, np.array(theta), np.array(tmin))
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+@pytest.mark.parametrize("with_seat", [False, True])
+def test_the_dynamic_model_stays_at_the_warm_rest(backend, with_seat):
+    from piezohyd_gym.physics.core import CoreState, advance
+    from piezohyd_gym.physics.valve import SeatParams
+
+    plant, op, warm, x = _warm(SeatParams() if with_seat else None, [1.0, 1.0, -2.0, 0.5], [0.0, 0.0, -2.0, -1.0])
+    assert np.array_equal(warm.x2_rest_m, op.x2_rest_m)  # the seat and the read-out stay
+    hyst = plant.hem.poled_state(4, warm.variation.coercive_field_scale)
+    st = CoreState(x=x, hysterons=hyst, voltage_v=np.zeros(4), force_n=np.zeros(4))
+    for _ in range(100):
+        st = advance(plant, warm, st, np.zeros(4), 2e-5, backend=backend)
+    assert np.max(np.abs(st.x[:, 4] - x[:, 4])) < 1e-12  # [m]
+    assert np.max(np.abs(st.x[:, 3] - x[:, 3])) < 1e-3  # [Pa]
+    shift = x[:, 4] - op.x2_rest_m
+    assert shift[0] == pytest.approx(study.rest_shift(plant.params, 1.0), rel=5e-3)
+    assert shift[2] == pytest.approx(study.rest_shift(plant.params, -2.0), rel=1e-9)
+    # refilled at -1 K and warmed to +0.5 K: 1.5 K of sealed expansion, more than 1 K's
+    assert shift[3] > shift[0]
+
+
+def test_the_reference_temperature_gives_the_rest_state():
+    plant, op, warm, x = _warm(None, [0.0, 0.0], [0.0, 0.0], ambient=(0.0, 500e3))
+    np.testing.assert_allclose(x, plant.rest_state(op), rtol=1e-11, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    "theta,tmin,match",
+    [
+        ([1.0], [2.0], "theta_min_k must not exceed theta_k"),
+        ([np.nan], [0.0], "theta_k and theta_min_k must be finite"),
+        ([9.0], [0.0], "pushes the apex onto the seat at rest"),
+    ],
+)
+def test_warm_rest_refuses(theta, tmin, match):
+    from piezohyd_gym.physics.valve import SeatParams
+
+    with pytest.raises(ValueError, match=match):
+        _warm(SeatParams(), theta, tmin, ambient=(0.0,))

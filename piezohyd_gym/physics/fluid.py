@@ -98,9 +98,10 @@ def dbulk_modulus(pressure_pa: np.ndarray, f: FluidParams, air_fraction=None) ->
     return np.where(p_raw > MIN_ABS_PRESSURE_PA, 2.0 * b * beta**2 * r * r / p_abs, 0.0)
 
 
-def compression_integral(p_from: np.ndarray, p_to: np.ndarray, f: FluidParams) -> np.ndarray:
-    """``int_{p_from}^{p_to} dP / beta(P)`` [-]: relative volume lost to compression."""
-    a, b = _coeffs(f)
+def compression_integral(p_from: np.ndarray, p_to: np.ndarray, f: FluidParams, air_fraction=None) -> np.ndarray:
+    """``int_{p_from}^{p_to} dP / beta(P)`` [-]: relative volume lost to compression
+    (``air_fraction``: see :func:`_coeffs`)."""
+    a, b = _coeffs(f, air_fraction)
     atm, ref = f.atmospheric_pressure_pa, f.reference_abs_pressure_pa
     pa0 = np.maximum(np.asarray(p_from, float) + atm, MIN_ABS_PRESSURE_PA)
     pa1 = np.maximum(np.asarray(p_to, float) + atm, MIN_ABS_PRESSURE_PA)

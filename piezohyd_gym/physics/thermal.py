@@ -38,6 +38,12 @@ pressure rises by ``beta(P) alpha_net d(theta_exp)`` (:func:`pressure_rise`), an
 the quasi-static balance of :func:`~piezohyd_gym.physics.statics.quasi_static_peaks` takes
 the extra volume.
 
+**The rest state of a warm device** (:func:`warm_rest`): the operating point keeps the
+seat where the device at the reference temperature put it, the variation takes the
+coefficients (:func:`scaled_variation`), and the initial state is the equilibrium of the
+oil charge refilled at ``theta_min`` and sealed since: its own quasi-static volume balance,
+row by row (the dynamic model then stays at it, ``tests/test_thermal.py``).
+
 **Temperature coefficients** (:func:`scaled_params`): the rubber's moduli, the stack's
 force coefficient and the coercive fields, each ``x (1 + c theta)`` with the coefficients of
 ``[thermal]`` (estimates with ranges; docs/design/temperature.md).
@@ -51,8 +57,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
+from piezohyd_gym.physics import diaphragm as dia
 from piezohyd_gym.physics import fluid as fl
+from piezohyd_gym.physics import valve
+from piezohyd_gym.physics.model import P1, P2, X1, X2, OperatingPoint, Plant
 from piezohyd_gym.physics.params import ActuatorParams, ThermalParams
+from piezohyd_gym.physics.variation import Variation
 
 __all__ = [
     "LOSS_MEMORY_DEPTH",
@@ -67,6 +77,8 @@ __all__ = [
     "thermal_volume",
     "pressure_rise",
     "scaled_params",
+    "scaled_variation",
+    "warm_rest",
 ]
 
 
@@ -241,3 +253,93 @@ def scaled_params(params: ActuatorParams, theta_k: float) -> ActuatorParams:
         },
         stack={"d33_m_per_v": s.d33_m_per_v * fp},
     )
+
+
+def _factor(tp: ThermalParams, key: str, theta_k) -> np.ndarray:
+    f = 1.0 + getattr(tp, key) * np.asarray(theta_k, float)
+    if not np.all(f > 0.0):
+        bad = float(np.asarray(theta_k, float).ravel()[np.argmin(np.ravel(f))])
+        raise ValueError(f"[thermal] {key} = {getattr(tp, key)!r} gives a factor <= 0 at {bad:+g} K")
+    return f
+
+
+def scaled_variation(params: ActuatorParams, variation: Variation, theta_k) -> Variation:
+    """``variation`` at the temperature offsets ``theta_k`` [K] (N,): the rows' Ogden and
+    coercive-field scales times ``1 + c theta``.  (The stack's force coefficient is not a
+    per-row parameter of the dynamic model: :func:`scaled_params` scales it for the statics.)"""
+    tp = params.thermal
+    d = variation.as_dict()
+    d["ogden_modulus_scale"] = d["ogden_modulus_scale"] * _factor(tp, "rubber_modulus_per_k", theta_k)
+    d["coercive_field_scale"] = d["coercive_field_scale"] * _factor(tp, "coercive_field_per_k", theta_k)
+    return Variation(**d)
+
+
+def _row_balance(plant: Plant, op: OperatingPoint, x2, x2_base, extra_m3):
+    """The quasi-static volume balance [m^3] of each row's sealed charge at apex ``x2`` (N,),
+    and the pressure there: positive while the charge has more oil than the cavity holds."""
+    p = plant.params
+    d, f = p.diaphragm, p.fluid
+    var = op.variation
+    aeff = dia.area(x2, d)
+    el = var.ogden_modulus_scale * dia.pressure(x2, d)
+    if op.seat is not None:  # the supply pressure on the seat, held by the membrane
+        gap = var.seat_gap_m - (x2 - op.x2_rest_m)
+        el = el - valve.supply_force(op.seat, op.ambient_pa, gap)[0] / aeff
+    pres = op.ambient_pa + el
+    vol = (plant.v1 + plant.v20) * var.oil_volume_scale
+    dvd = dia.volume(x2, d) - dia.volume(x2_base, d)
+    comp = fl.compression_integral(op.rest_pa, pres, f, var.air_compliance_fraction)
+    area, k = p.stack.piston_area_m2, p.stack.stiffness_n_per_m
+    return -(pres - op.rest_pa) * area * area / k + extra_m3 - dvd - (vol + dvd) * comp, pres
+
+
+def warm_rest(plant: Plant, op: OperatingPoint, theta_k, theta_min_k=0.0) -> tuple[OperatingPoint, np.ndarray]:
+    """The operating point and the rest state (N, nx) of devices at ``theta_k`` [K] (N,),
+    refilled from the accumulator at ``theta_min_k`` (<= ``theta_k``; 0: charged at the
+    reference temperature and never colder) and sealed since.
+
+    ``op`` is the devices' operating point at the reference temperature: the returned one
+    keeps its rest displacement (the seat and the displacement read-out stay where they
+    were) and scales the variation (:func:`scaled_variation`).  ``ValueError`` names the
+    temperature if the expansion leaves no rest state on the membrane's stable branch or
+    pushes the apex onto the seat."""
+    th = np.broadcast_to(np.asarray(theta_k, float), (op.n,))
+    tmin = np.broadcast_to(np.asarray(theta_min_k, float), (op.n,))
+    if not (np.all(np.isfinite(th)) and np.all(np.isfinite(tmin))):
+        raise ValueError("theta_k and theta_min_k must be finite")
+    if np.any(tmin > th):
+        raise ValueError("theta_min_k must not exceed theta_k (the coldest temperature since the refill)")
+    p = plant.params
+    var_min = scaled_variation(p, op.variation, tmin)
+    extra_min = 0.0 if op.seat is None else valve.rest_force(op.seat, op.ambient_pa, op.variation.seat_gap_m)
+    base = plant.diaphragm_rest(op.rest_pa - op.ambient_pa, var_min.ogden_modulus_scale, extra_min)
+    warm = OperatingPoint(op.ambient_pa, op.rest_pa, op.x2_rest_m, scaled_variation(p, op.variation, th), op.seat)
+    extra = p.thermal.net_expansion_per_k * (plant.v1 + plant.v20) * op.variation.oil_volume_scale * (th - tmin)
+    radius = p.diaphragm.radius_m
+    lo, hi = base - 0.5 * radius, base + 4.0 * radius
+    r_lo, _ = _row_balance(plant, warm, lo, base, extra)
+    r_hi, _ = _row_balance(plant, warm, hi, base, extra)
+    if not (np.all(r_lo > 0.0) and np.all(r_hi < 0.0)):
+        raise ValueError(
+            f"no rest state of the sealed charge at theta_k = {float(np.max(th)):+g} K (refilled at "
+            f"{float(np.min(tmin)):+g} K) on the membrane's stable branch"
+        )
+    for _ in range(200):  # bisection: the balance falls monotonically with x2 on the branch
+        mid = 0.5 * (lo + hi)
+        r_mid, _ = _row_balance(plant, warm, mid, base, extra)
+        lo = np.where(r_mid > 0.0, mid, lo)
+        hi = np.where(r_mid > 0.0, hi, mid)
+        if np.all(hi - lo <= 1e-15 + 1e-13 * np.abs(mid)):
+            break
+    x2 = 0.5 * (lo + hi)
+    _, pres = _row_balance(plant, warm, x2, base, extra)
+    if op.seat is not None and np.any(warm.variation.seat_gap_m - (x2 - op.x2_rest_m) <= 0.0):
+        raise ValueError(
+            f"the sealed oil's expansion at theta_k = {float(np.max(th)):+g} K pushes the apex onto the seat at rest"
+        )
+    x = plant.rest_state(warm)
+    x[:, X2] = x2
+    x[:, P1] = pres
+    x[:, P2] = pres
+    x[:, X1] = -(pres - op.rest_pa) * p.stack.piston_area_m2 / p.stack.stiffness_n_per_m
+    return warm, x
