@@ -26,6 +26,12 @@ def _arrays(state: F.EnvState) -> dict[str, np.ndarray]:
         elif name == "limits":
             for j, a in enumerate(v):
                 out[f"limits[{j}]"] = a.copy()
+        elif name == "thermal":
+            if v is not None:
+                for k in ("theta_k", "theta_min_k", "initial_k"):
+                    out[f"thermal.{k}"] = getattr(v, k).copy()
+                for k in ("points", "count", "direction"):
+                    out[f"thermal.memory.{k}"] = getattr(v.memory, k).copy()
         else:
             out[name] = v.copy()
     return out

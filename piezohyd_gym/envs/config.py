@@ -219,6 +219,14 @@ class EnvConfig:
         'parameter -> distribution (a number, `("uniform", low, high)`, `("loguniform", low, high)` or '
         '`{"dist": ..., "low": ..., "high": ...}`; see Randomization)',
     )
+    # temperature
+    temperature_range_k: tuple[float, float] = _kw(
+        (0.0, 0.0),
+        "K",
+        "uniform range of the episode's initial temperature offset from the charging temperature (device and "
+        "surroundings); warming seals the oil's expansion behind the check valve, cooling is refilled. Needs a "
+        'parameter set with `[thermal] model = "lumped"` (which also heats the stack during the episode)',
+    )
     # observation
     n_past_voltages: int = _kw(
         4, "-", "applied voltages in the observation, oldest first (the current one last)", _integer(1)
@@ -291,6 +299,17 @@ class EnvConfig:
         refuse_or_warn(ambient_violation(np.array([lo, hi]), "ambient_range"), allow)
         s(self, "ambient_range", (lo, hi))
         s(self, "randomize", make_randomization(self.randomize, self.seat_gap_m))
+        t_lo, t_hi = _pair("temperature_range_k", self.temperature_range_k)
+        if not -50.0 <= t_lo <= t_hi <= 50.0:
+            raise ValueError(
+                f"temperature_range_k must have -50 <= low <= high <= 50 [K], got {self.temperature_range_k!r}"
+            )
+        if (t_lo, t_hi) != (0.0, 0.0) and params.thermal.model == "off":
+            raise ValueError(
+                f"temperature_range_k = {(t_lo, t_hi)!r} needs a parameter set with [thermal] model = 'lumped'; "
+                f"params {params.name!r} has model = 'off'"
+            )
+        s(self, "temperature_range_k", (t_lo, t_hi))
         for key in (
             "target_frequency_range",
             "target_duty_range",
@@ -402,7 +421,12 @@ _SHELL_KEYWORDS = (
 
 #: config fields added after fingerprints were recorded, with the value that keeps the earlier
 #: dynamics (:meth:`EnvConfig.fingerprint` leaves them out at that value)
-NEUTRAL_FIELDS = {"randomize": Randomization(), "seat_contact": False, "allow_out_of_range": False}
+NEUTRAL_FIELDS = {
+    "randomize": Randomization(),
+    "seat_contact": False,
+    "allow_out_of_range": False,
+    "temperature_range_k": (0.0, 0.0),
+}
 
 
 def keyword_docs() -> tuple[KeywordDoc, ...]:

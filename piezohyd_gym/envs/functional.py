@@ -68,6 +68,7 @@ from piezohyd_gym.envs.config import (
     check_ambient,
     observation_bounds,
 )
+from piezohyd_gym.physics import thermal as thm
 from piezohyd_gym.physics.bounds import STATE_BOUNDS, displacement_at_stretch
 from piezohyd_gym.physics.core import CoreState, advance, initial_state
 from piezohyd_gym.physics.model import P1, P2, X1, X2, OperatingPoint, Plant, get_plant
@@ -304,6 +305,8 @@ class EnvParams(NamedTuple):
     preview_flat: np.ndarray  # (n, n_preview) flat indices of the preview samples at step 0
     nominal: dict[str, float]  # the plant parameters of an episode without randomization (VARIED names)
     seat: Any  # the valve seat of the physics (SeatParams), None without seat contact
+    #: the two thermal nodes stepped over dt (physics.thermal.ThermalNetwork); None: [thermal] model = "off"
+    thermal_net: Any = None
 
 
 def make_params(config: EnvConfig | None = None, n: int = 1) -> EnvParams:
@@ -333,6 +336,7 @@ def make_params(config: EnvConfig | None = None, n: int = 1) -> EnvParams:
         preview_flat=row_start[:, None] + offsets,
         nominal=nominal,
         seat=seat,
+        thermal_net=None if cfg.params.thermal.model == "off" else thm.network(cfg.params.thermal, cfg.dt),
     )
 
 
@@ -368,6 +372,32 @@ def check_rest_states(cfg: EnvConfig, plant: Plant, nominal: dict[str, float], s
         ) from None
 
 
+class ThermalState(NamedTuple):
+    """The temperature of ``N`` devices (``[thermal] model = "lumped"``; :mod:`~piezohyd_gym.physics.thermal`)."""
+
+    theta_k: np.ndarray  # (N, 2) [K] stack and body, offsets from the charging temperature
+    theta_min_k: np.ndarray  # (N,) [K] the coldest body temperature since the last refill
+    initial_k: np.ndarray  # (N,) [K] the episode's initial offset (and its surroundings')
+    memory: thm.LossMemory  # the stack voltage's reversal points (its dielectric loss)
+
+    def take_rows(self, idx: np.ndarray, other: ThermalState) -> ThermalState:
+        """A copy with the rows ``idx`` taken from ``other``."""
+        th, tmin, t0 = self.theta_k.copy(), self.theta_min_k.copy(), self.initial_k.copy()
+        pts, cnt, d = self.memory.points.copy(), self.memory.count.copy(), self.memory.direction.copy()
+        th[idx], tmin[idx], t0[idx] = other.theta_k[idx], other.theta_min_k[idx], other.initial_k[idx]
+        pts[idx], cnt[idx], d[idx] = other.memory.points[idx], other.memory.count[idx], other.memory.direction[idx]
+        return ThermalState(th, tmin, t0, thm.LossMemory(pts, cnt, d))
+
+
+def _thermal_start(theta0_k: np.ndarray) -> ThermalState:
+    """Devices at ``theta0_k`` (N,) and their surroundings, charged at the reference and refilled
+    at ``min(theta0, 0)``, the stack at 0 V."""
+    t0 = np.asarray(theta0_k, float)
+    return ThermalState(
+        np.stack([t0, t0], axis=1), np.minimum(t0, 0.0), t0.copy(), thm.LossMemory.start(np.zeros(t0.shape[0]))
+    )
+
+
 class EnvState(NamedTuple):
     """Episode state of ``N`` actuators; every array has the leading batch axis ``N``.
 
@@ -392,6 +422,8 @@ class EnvState(NamedTuple):
     target: np.ndarray  # (N,) current target opening (sample ``steps``)
     limits: tuple[np.ndarray, ...]  # (N,) bool per name in VIOLATIONS
     violated: np.ndarray  # (N,) bool: any limit violated (= terminal)
+    # -- the temperature model (None with [thermal] model = "off")
+    thermal: ThermalState | None = None
 
     @property
     def n(self) -> int:
@@ -422,6 +454,7 @@ def _make_state(
     action_clipped: np.ndarray,
     voltage_clipped: np.ndarray,
     slew_limited: np.ndarray,
+    thermal: ThermalState | None = None,
 ) -> EnvState:
     """An :class:`EnvState` with its read-outs computed (the only constructor used)."""
     cfg = params.config
@@ -445,6 +478,7 @@ def _make_state(
         target,
         flags,
         violated,
+        thermal,
     )
 
 
@@ -677,6 +711,7 @@ def blank_state(params: EnvParams) -> EnvState:
         false,
         false,
         false,
+        None if params.thermal_net is None else _thermal_start(np.zeros(n)),
     )
 
 
@@ -708,6 +743,8 @@ def reset_rows(
     var = {k: getattr(state.op.variation, k).copy() for k in VARIED}
     given = opts.params or {}
     new_targets = []
+    theta0 = None if state.thermal is None else state.thermal.initial_k.copy()
+    t_lo, t_hi = cfg.temperature_range_k
     for i in idx:
         g = rngs[i]
         ambient[i] = opts.ambient[i] if opts.ambient is not None else draw_ambient(cfg, g)
@@ -716,6 +753,8 @@ def reset_rows(
         row = {**params.nominal, **cfg.randomize.draw(g), **{k: a[i] for k, a in given.items()}}
         for k in VARIED:
             var[k][i] = row[k]
+        if theta0 is not None:  # after every other draw: the other draws stay those of the seed
+            theta0[i] = g.uniform(t_lo, t_hi) if t_hi > t_lo else t_lo
     variation = Variation(**var)
     try:  # may raise for an impossible P0 or plant
         op = plant.operating_point(ambient, n=n, variation=variation, seat=params.seat)
@@ -725,7 +764,18 @@ def reset_rows(
         raise ValueError(
             f"no rest state for the episode's plant parameters {_rows_text(variation, idx)}: {exc}"
         ) from None
-    rest = initial_state(plant, op)
+    thermal = None
+    if theta0 is not None:
+        start = _thermal_start(theta0)
+        try:
+            op, x_warm = thm.warm_rest(plant, op, start.theta_k[:, 1], start.theta_min_k)
+        except ValueError as exc:
+            raise ValueError(f"temperature_range_k {cfg.temperature_range_k!r}: {exc}") from None
+        rest = initial_state(plant, op)
+        rest = CoreState(x=x_warm, hysterons=rest.hysterons, voltage_v=rest.voltage_v, force_n=rest.force_n)
+        thermal = start if idx.size == n else state.thermal.take_rows(idx, start)
+    else:
+        rest = initial_state(plant, op)
     if idx.size == n:  # every row: nothing of the old state is kept
         core = rest
         targets = np.array(new_targets, dtype=float).reshape(n, T)
@@ -760,7 +810,7 @@ def reset_rows(
         v_clip[idx] = False
         slew = state.slew_limited.copy()
         slew[idx] = False
-    return _make_state(params, core, op, targets, steps, vhist, a_clip, v_clip, slew)
+    return _make_state(params, core, op, targets, steps, vhist, a_clip, v_clip, slew, thermal)
 
 
 def initial(rng: Any, params: EnvParams, options: dict[str, Any] | ResetOptions | None = None) -> EnvState:
@@ -782,11 +832,39 @@ def transition(state: EnvState, action: Any, rng: Any, params: EnvParams) -> Env
     a = validate_actions(action, params.n)
     v, _, a_clip, v_clip, slew = action_to_voltage(cfg, state.core.voltage_v, a)
     core = advance(params.plant, state.op, state.core, v, cfg.dt, cfg.substeps, cfg.method)
+    thermal = state.thermal
+    if thermal is not None:
+        thermal, core = thermal_transition(params, state, core)
     old = state.vhist
     vhist = np.empty_like(old)
     vhist[:, :-1] = old[:, 1:]
     vhist[:, -1] = v
-    return _make_state(params, core, state.op, state.targets, state.steps + 1, vhist, a_clip, v_clip, slew)
+    return _make_state(params, core, state.op, state.targets, state.steps + 1, vhist, a_clip, v_clip, slew, thermal)
+
+
+def thermal_transition(params: EnvParams, state: EnvState, core: CoreState) -> tuple[ThermalState, CoreState]:
+    """The temperature one step on, and ``core`` (the physics' step from ``state``) with the
+    pressure rise of the sealed oil's expansion over the step in both chambers.
+
+    The stack's dielectric loss of the step's voltage change heats it
+    (:func:`~piezohyd_gym.physics.thermal.loss_energy`, held over the step as a power); the
+    two nodes advance exactly, the surroundings at the episode's initial offset; the body's
+    warming beyond its coldest temperature raises each chamber's pressure by ``beta(P)
+    alpha d theta`` (:func:`~piezohyd_gym.physics.thermal.pressure_rise`).  The rise enters
+    the state after the step (the next step's physics sees it)."""
+    th = state.thermal
+    p = params.plant.params
+    energy, mem = thm.loss_energy(p.thermal, state.core.voltage_v, core.voltage_v, th.memory)
+    theta = thm.advance_temperatures(params.thermal_net, th.theta_k, energy / params.config.dt, th.initial_k)
+    exp_old = th.theta_k[:, 1] - th.theta_min_k
+    exp_new, tmin = thm.ratchet(theta[:, 1], th.theta_min_k)
+    d_exp = exp_new - exp_old
+    x = core.x.copy()
+    air = state.op.variation.air_compliance_fraction
+    x[:, P1] += thm.pressure_rise(p, x[:, P1], d_exp, air)
+    x[:, P2] += thm.pressure_rise(p, x[:, P2], d_exp, air)
+    new_core = CoreState(x=x, hysterons=core.hysterons, voltage_v=core.voltage_v, force_n=core.force_n)
+    return ThermalState(theta, tmin, th.initial_k, mem), new_core
 
 
 def observe(state: EnvState, params: EnvParams) -> tuple[np.ndarray, np.ndarray]:
@@ -857,6 +935,18 @@ def _info(state: EnvState, obs_clipped: np.ndarray, with_violations: bool) -> di
         "slew_limited": state.slew_limited.copy(),
         "obs_clipped": obs_clipped,
         "violations": violations,
+        **_thermal_info(state.thermal),
+    }
+
+
+def _thermal_info(th: ThermalState | None) -> dict[str, np.ndarray]:
+    """The temperature entries of ``info`` (none with ``[thermal] model = "off"``)."""
+    if th is None:
+        return {}
+    return {
+        "stack_temperature_k": th.theta_k[:, 0].copy(),
+        "body_temperature_k": th.theta_k[:, 1].copy(),
+        "initial_temperature_k": th.initial_k.copy(),
     }
 
 

@@ -267,6 +267,7 @@ class PiezoHydraulicEnv(gym.Env):
     | `ambient_range` | `(0.0, 690e3)` | Pa | uniform range of the random ambient pressure |
     | `observe_ambient` | `False` | - | append the ambient pressure to the observation |
     | `randomize` | `None` | - | domain randomization of the plant, drawn per episode: `None`, a preset (`"robust"`) or a mapping parameter -> distribution (a number, `("uniform", low, high)`, `("loguniform", low, high)` or `{"dist": ..., "low": ..., "high": ...}`; see Randomization) |
+    | `temperature_range_k` | `(0.0, 0.0)` | K | uniform range of the episode's initial temperature offset from the charging temperature (device and surroundings); warming seals the oil's expansion behind the check valve, cooling is refilled. Needs a parameter set with `[thermal] model = "lumped"` (which also heats the stack during the episode) |
     | `n_past_voltages` | `4` | - | applied voltages in the observation, oldest first (the current one last) |
     | `n_preview` | `8` | - | future target samples in the observation |
     | `preview_stride` | `2` | steps | spacing of the preview samples (at t+1, t+1+stride, ...) |

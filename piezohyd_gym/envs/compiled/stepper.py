@@ -166,6 +166,8 @@ def env_cache_tag(driver) -> str:
 
 def fused_supported(params: F.EnvParams) -> str | None:
     """``None`` if the fused step can run ``params`` on this installation, else why not."""
+    if params.thermal_net is not None:  # its per-step update is NumPy (envs/functional.thermal_transition)
+        return "the temperature model ([thermal] model = 'lumped') steps on the functional path"
     if _core.resolve_backend(plant=params.plant) != "numba":  # nozzle_inertance: numpy (or refused)
         return "the physics backend is numpy"
     try:
