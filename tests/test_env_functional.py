@@ -28,7 +28,7 @@ def _arrays(state: F.EnvState) -> dict[str, np.ndarray]:
                 out[f"limits[{j}]"] = a.copy()
         elif name == "thermal":
             if v is not None:
-                for k in ("theta_k", "theta_min_k", "initial_k"):
+                for k in ("theta_k", "theta_min_k", "initial_k", "pending_pa"):
                     out[f"thermal.{k}"] = getattr(v, k).copy()
                 for k in ("points", "count", "direction"):
                     out[f"thermal.memory.{k}"] = getattr(v.memory, k).copy()

@@ -103,6 +103,35 @@ def test_a_partial_reset_keeps_the_other_rows_temperature():
     assert after.initial_k[0] == info0["initial_temperature_k"][0]
 
 
-def test_the_temperature_model_steps_on_the_functional_path():
-    env = gym.make("PiezoHydraulic-v0", params=WARM).unwrapped
-    assert not isinstance(env._stepper, FusedStepper)
+def _rollout(render_mode, vector):
+    kw = dict(params=WARM, temperature_range_k=(-0.3, 0.6), max_episode_steps=120)
+    rng = np.random.default_rng(4)
+    if vector:
+        env = gym.make_vec("PiezoHydraulic-v0", num_envs=3, render_mode=render_mode, **kw)
+        acts = rng.uniform(-1.0, 1.0, (300, 3, 1)).astype(np.float32)
+    else:
+        env = gym.make("PiezoHydraulic-v0", render_mode=render_mode, **kw)
+        acts = rng.uniform(-1.0, 1.0, (300, 1)).astype(np.float32)
+    obs, info = env.reset(seed=9)
+    out = [obs]
+    for a in acts:
+        obs, r, term, trunc, info = env.step(a)
+        out += [obs, np.atleast_1d(r)] + [np.atleast_1d(info[k]) for k in THERMAL_KEYS + ("displacement",)]
+        if not vector and (term or trunc):
+            obs, info = env.reset()
+            out.append(obs)
+    stepper = (env.unwrapped if not vector else env)._stepper
+    return out, stepper
+
+
+@pytest.mark.parametrize("vector", [False, True])
+def test_the_fused_step_carries_the_temperature_bit_for_bit(vector):
+    fused, s_fused = _rollout(None, vector)
+    ref, s_ref = _rollout("rgb_array", vector)  # rendering: the functional reference path
+    assert isinstance(s_fused, FusedStepper) and not isinstance(s_ref, FusedStepper)
+    assert len(fused) == len(ref)
+    for a, b in zip(fused, ref):
+        assert np.array_equal(a, b)
+    # the materialised state of the fused stepper holds the same temperature
+    assert np.array_equal(s_fused.state.thermal.theta_k, s_ref.state.thermal.theta_k)
+    assert np.array_equal(s_fused.state.thermal.pending_pa, s_ref.state.thermal.pending_pa)

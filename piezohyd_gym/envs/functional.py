@@ -379,22 +379,26 @@ class ThermalState(NamedTuple):
     theta_min_k: np.ndarray  # (N,) [K] the coldest body temperature since the last refill
     initial_k: np.ndarray  # (N,) [K] the episode's initial offset (and its surroundings')
     memory: thm.LossMemory  # the stack voltage's reversal points (its dielectric loss)
+    pending_pa: np.ndarray  # (N, 2) [Pa] the sealed oil's pressure rise in P1, P2 that the next step applies
 
     def take_rows(self, idx: np.ndarray, other: ThermalState) -> ThermalState:
         """A copy with the rows ``idx`` taken from ``other``."""
         th, tmin, t0 = self.theta_k.copy(), self.theta_min_k.copy(), self.initial_k.copy()
         pts, cnt, d = self.memory.points.copy(), self.memory.count.copy(), self.memory.direction.copy()
+        pend = self.pending_pa.copy()
         th[idx], tmin[idx], t0[idx] = other.theta_k[idx], other.theta_min_k[idx], other.initial_k[idx]
         pts[idx], cnt[idx], d[idx] = other.memory.points[idx], other.memory.count[idx], other.memory.direction[idx]
-        return ThermalState(th, tmin, t0, thm.LossMemory(pts, cnt, d))
+        pend[idx] = other.pending_pa[idx]
+        return ThermalState(th, tmin, t0, thm.LossMemory(pts, cnt, d), pend)
 
 
 def _thermal_start(theta0_k: np.ndarray) -> ThermalState:
     """Devices at ``theta0_k`` (N,) and their surroundings, charged at the reference and refilled
     at ``min(theta0, 0)``, the stack at 0 V."""
     t0 = np.asarray(theta0_k, float)
+    n = t0.shape[0]
     return ThermalState(
-        np.stack([t0, t0], axis=1), np.minimum(t0, 0.0), t0.copy(), thm.LossMemory.start(np.zeros(t0.shape[0]))
+        np.stack([t0, t0], axis=1), np.minimum(t0, 0.0), t0.copy(), thm.LossMemory.start(np.zeros(n)), np.zeros((n, 2))
     )
 
 
@@ -831,10 +835,11 @@ def transition(state: EnvState, action: Any, rng: Any, params: EnvParams) -> Env
     cfg = params.config
     a = validate_actions(action, params.n)
     v, _, a_clip, v_clip, slew = action_to_voltage(cfg, state.core.voltage_v, a)
-    core = advance(params.plant, state.op, state.core, v, cfg.dt, cfg.substeps, cfg.method)
     thermal = state.thermal
+    start = state.core if thermal is None else _with_pending(state.core, thermal.pending_pa)
+    core = advance(params.plant, state.op, start, v, cfg.dt, cfg.substeps, cfg.method)
     if thermal is not None:
-        thermal, core = thermal_transition(params, state, core)
+        thermal = thermal_transition(params, state, core)
     old = state.vhist
     vhist = np.empty_like(old)
     vhist[:, :-1] = old[:, 1:]
@@ -842,16 +847,25 @@ def transition(state: EnvState, action: Any, rng: Any, params: EnvParams) -> Env
     return _make_state(params, core, state.op, state.targets, state.steps + 1, vhist, a_clip, v_clip, slew, thermal)
 
 
-def thermal_transition(params: EnvParams, state: EnvState, core: CoreState) -> tuple[ThermalState, CoreState]:
-    """The temperature one step on, and ``core`` (the physics' step from ``state``) with the
-    pressure rise of the sealed oil's expansion over the step in both chambers.
+def _with_pending(core: CoreState, pending_pa: np.ndarray) -> CoreState:
+    """``core`` with the pending pressure rises added to P1 and P2."""
+    x = core.x.copy()
+    x[:, P1] = x[:, P1] + pending_pa[:, 0]
+    x[:, P2] = x[:, P2] + pending_pa[:, 1]
+    return CoreState(x=x, hysterons=core.hysterons, voltage_v=core.voltage_v, force_n=core.force_n)
+
+
+def thermal_transition(params: EnvParams, state: EnvState, core: CoreState) -> ThermalState:
+    """The temperature one step on from ``state``, ``core`` being the physics' step from it.
 
     The stack's dielectric loss of the step's voltage change heats it
     (:func:`~piezohyd_gym.physics.thermal.loss_energy`, held over the step as a power); the
     two nodes advance exactly, the surroundings at the episode's initial offset; the body's
     warming beyond its coldest temperature raises each chamber's pressure by ``beta(P)
-    alpha d theta`` (:func:`~piezohyd_gym.physics.thermal.pressure_rise`).  The rise enters
-    the state after the step (the next step's physics sees it)."""
+    alpha d theta`` (:func:`~piezohyd_gym.physics.thermal.pressure_rise`), which the *next*
+    step adds to the state before its physics (``pending_pa``): this step's read-outs and
+    observation are those of the physics' state.  ``envs/compiled/thermal_kernel.py``
+    repeats these operations for the fused step, bit for bit."""
     th = state.thermal
     p = params.plant.params
     energy, mem = thm.loss_energy(p.thermal, state.core.voltage_v, core.voltage_v, th.memory)
@@ -859,12 +873,11 @@ def thermal_transition(params: EnvParams, state: EnvState, core: CoreState) -> t
     exp_old = th.theta_k[:, 1] - th.theta_min_k
     exp_new, tmin = thm.ratchet(theta[:, 1], th.theta_min_k)
     d_exp = exp_new - exp_old
-    x = core.x.copy()
     air = state.op.variation.air_compliance_fraction
-    x[:, P1] += thm.pressure_rise(p, x[:, P1], d_exp, air)
-    x[:, P2] += thm.pressure_rise(p, x[:, P2], d_exp, air)
-    new_core = CoreState(x=x, hysterons=core.hysterons, voltage_v=core.voltage_v, force_n=core.force_n)
-    return ThermalState(theta, tmin, th.initial_k, mem), new_core
+    pend = np.empty((state.n, 2))
+    pend[:, 0] = thm.pressure_rise(p, core.x[:, P1], d_exp, air)
+    pend[:, 1] = thm.pressure_rise(p, core.x[:, P2], d_exp, air)
+    return ThermalState(theta, tmin, th.initial_k, mem, pend)
 
 
 def observe(state: EnvState, params: EnvParams) -> tuple[np.ndarray, np.ndarray]:

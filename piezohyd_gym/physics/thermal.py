@@ -196,7 +196,12 @@ def advance_temperatures(net: ThermalNetwork, theta_k: np.ndarray, power_w, thet
     th = np.asarray(theta_k, float)
     p = np.asarray(power_w, float)
     ta = np.asarray(theta_ambient_k, float)
-    return th @ net.phi.T + p[..., None] * net.gamma_loss + ta[..., None] * net.gamma_amb
+    f, gl, ga = net.phi, net.gamma_loss, net.gamma_amb
+    # written out (not th @ phi.T): the compiled env step repeats these operations bit for bit
+    out = np.empty(np.broadcast_shapes(th.shape, p.shape + (2,), ta.shape + (2,)))
+    out[..., 0] = th[..., 0] * f[0, 0] + th[..., 1] * f[0, 1] + p * gl[0] + ta * ga[0]
+    out[..., 1] = th[..., 0] * f[1, 0] + th[..., 1] * f[1, 1] + p * gl[1] + ta * ga[1]
+    return out
 
 
 def ratchet(theta_body_k, theta_min_k):

@@ -150,7 +150,9 @@ def _kernels():
 
 
 def _dispatchers(kernels) -> list:
-    return [kernels.env_chunk, kernels.env_serial, kernels.env_parallel]
+    from piezohyd_gym.envs.compiled import thermal_kernel
+
+    return [kernels.env_chunk, kernels.env_serial, kernels.env_parallel, thermal_kernel.thermal_rows]
 
 
 def env_cache_tag(driver) -> str:
@@ -166,8 +168,6 @@ def env_cache_tag(driver) -> str:
 
 def fused_supported(params: F.EnvParams) -> str | None:
     """``None`` if the fused step can run ``params`` on this installation, else why not."""
-    if params.thermal_net is not None:  # its per-step update is NumPy (envs/functional.thermal_transition)
-        return "the temperature model ([thermal] model = 'lumped') steps on the functional path"
     if _core.resolve_backend(plant=params.plant) != "numba":  # nozzle_inertance: numpy (or refused)
         return "the physics backend is numpy"
     try:
@@ -245,6 +245,7 @@ class FusedStepper:
         self._head = ()  # the kernel's constants and per-episode arrays, one tuple (set by load)
         self._state: F.EnvState | None = None
         self.ready = False  # loaded at least once
+        self._thermal = _ThermalBuffers(params) if params.thermal_net is not None else None
 
     # ------------------------------------------------------------------ state in/out
     def load(self, state: F.EnvState) -> None:
@@ -276,6 +277,8 @@ class FusedStepper:
         self._state = state
         self._prev = None
         self.ready = True
+        if self._thermal is not None:
+            self._thermal.load(state)
 
     @property
     def state(self) -> F.EnvState | None:
@@ -294,6 +297,7 @@ class FusedStepper:
                 fl[Flag.ACTION_CLIPPED].copy(),
                 fl[Flag.VOLTAGE_CLIPPED].copy(),
                 fl[Flag.SLEW_LIMITED].copy(),
+                None if self._thermal is None else self._thermal.state(),
             )
         return self._state
 
@@ -308,6 +312,8 @@ class FusedStepper:
         self._cur, self._nxt = self._nxt, self._cur
         self._flags, self._state = self._prev
         self._prev = None
+        if self._thermal is not None:
+            self._thermal.swap()
 
     # ------------------------------------------------------------------------- step
     def _run(self, action: np.ndarray, reuse: bool = False):
@@ -321,14 +327,21 @@ class FusedStepper:
             rv = np.empty((len(Out), n))
             fl = np.empty((len(Flag), n), bool)
         cur, nxt = self._cur, self._nxt
+        th = self._thermal
+        if th is not None:  # the pending pressure rise of the sealed oil, into the state the physics starts from
+            saved = th.apply_pending(cur[0])
         if n >= _fast.PARALLEL_MIN_N and n > 1:
             from numba import get_num_threads  # numba: imported with the kernels (see _kernels)
 
             err = _K.env_parallel(min(n, 4 * get_num_threads()), *self._head, *cur, *nxt, action, obs, rv, fl)
         else:  # positional: see kernels.py (a tuple argument costs numba's dispatcher ~0.45 us)
             err = _K.env_serial(*self._head, *cur, *nxt, action, obs, rv, fl)
+        if th is not None:
+            th.restore(cur[0], saved)
         if err:  # nothing committed
             raise IndexError("the target sequence ended: step beyond the episode's target samples")
+        if th is not None:
+            th.step(cur[3], nxt[3], nxt[0])
         self._prev = (self._flags, self._state)
         self._cur, self._nxt = nxt, cur
         self._flags = fl[:_N_ACTION_FLAGS].copy()  # the action's clippings, for `state` (the caller gets fl's rows)
@@ -352,7 +365,10 @@ class FusedStepper:
             for i in np.flatnonzero(term):
                 violations[i] = tuple(name for name, f in zip(VIOLATIONS, lim[:, i]) if f)
         info["violations"] = violations
-        return obs, rv[_REWARD], term, fl[_TRUNC], {k: info[k] for k in INFO_KEYS}
+        out = {k: info[k] for k in INFO_KEYS}
+        if self._thermal is not None:
+            out.update(self._thermal.info())
+        return obs, rv[_REWARD], term, fl[_TRUNC], out
 
     def step1(self, action: Any):
         """One env (N = 1): ``(obs (d,), reward float, terminated bool, truncated bool, info scalars)``."""
@@ -374,12 +390,117 @@ class FusedStepper:
             "obs_clipped": flags[_OCLIP],
             "violations": viol,
         }
+        if self._thermal is not None:
+            info.update({k: float(v[0]) for k, v in self._thermal.info().items()})
         return obs[0], vals[_REWARD], term, flags[_TRUNC], info
 
     def readouts(self):
         """``(opening, target, voltage)`` (N,) of the current state (for the render history)."""
         s = self.state
         return s.opening, s.target, s.core.voltage_v
+
+
+class _ThermalBuffers:
+    """The temperature of a :class:`FusedStepper`'s rows: two sets of buffers (a step reads one,
+    writes the other, then they swap, as the physics' buffers) and the compiled
+    :func:`~piezohyd_gym.envs.compiled.thermal_kernel.thermal_rows`."""
+
+    def __init__(self, params: F.EnvParams):
+        from piezohyd_gym.envs.compiled import thermal_kernel as tk
+        from piezohyd_gym.physics.thermal import LOSS_MEMORY_DEPTH
+
+        self._tk = tk
+        self.params = params
+        n = params.n
+        p = params.plant.params
+        tp, net, f = p.thermal, params.thermal_net, p.fluid
+        c = np.zeros(tk.N_C)
+        c[tk.K_LOSS] = 0.125 * np.pi * tp.loss_tangent * tp.stack_capacitance_f
+        c[tk.DT] = params.config.dt
+        c[[tk.PHI00, tk.PHI01, tk.PHI10, tk.PHI11]] = net.phi.ravel()
+        c[[tk.GL0, tk.GL1]] = net.gamma_loss
+        c[[tk.GA0, tk.GA1]] = net.gamma_amb
+        c[tk.ALPHA] = tp.net_expansion_per_k
+        c[tk.ATM] = f.atmospheric_pressure_pa
+        c[tk.PREF] = f.reference_abs_pressure_pa
+        from piezohyd_gym.physics.fluid import MIN_ABS_PRESSURE_PA
+
+        c[tk.PMIN] = MIN_ABS_PRESSURE_PA
+        self._c = c
+
+        def bufs():  # points, count, direction, theta, theta_min, initial, pending
+            return (
+                np.zeros((n, LOSS_MEMORY_DEPTH)),
+                np.ones(n, np.int64),
+                np.zeros(n),
+                np.zeros((n, 2)),
+                np.zeros(n),
+                np.zeros(n),
+                np.zeros((n, 2)),
+            )
+
+        self._cur, self._nxt = bufs(), bufs()
+        self._a = np.zeros(n)
+        self._b = np.zeros(n)
+        self._op = None
+
+    def load(self, state: F.EnvState) -> None:
+        t = state.thermal
+        pts, cnt, d, th, tmin, t0, pend = self._cur
+        pts[...] = t.memory.points
+        cnt[...] = t.memory.count
+        d[...] = t.memory.direction
+        th[...] = t.theta_k
+        tmin[...] = t.theta_min_k
+        t0[...] = t.initial_k
+        pend[...] = t.pending_pa
+        if state.op is not self._op:  # fluid._coeffs per row, as bulk_modulus reads them
+            from piezohyd_gym.physics.fluid import _coeffs
+
+            a, b = _coeffs(self.params.plant.params.fluid, state.op.variation.air_compliance_fraction)
+            self._a[...] = a
+            self._b[...] = b
+            self._op = state.op
+
+    def apply_pending(self, x: np.ndarray) -> np.ndarray:
+        """Add the pending rises to ``x``'s P1, P2 (in place); the values they replace."""
+        from piezohyd_gym.physics.model import P1, P2
+
+        saved = x[:, [P1, P2]].copy()
+        pend = self._cur[6]
+        x[:, P1] = x[:, P1] + pend[:, 0]
+        x[:, P2] = x[:, P2] + pend[:, 1]
+        return saved
+
+    def restore(self, x: np.ndarray, saved: np.ndarray) -> None:
+        from piezohyd_gym.physics.model import P1, P2
+
+        x[:, P1] = saved[:, 0]
+        x[:, P2] = saved[:, 1]
+
+    def step(self, v_from: np.ndarray, v_to: np.ndarray, x_new: np.ndarray) -> None:
+        for a, b in zip(self._nxt, self._cur):
+            np.copyto(a, b)
+        pts, cnt, d, th, tmin, t0, pend = self._nxt
+        self._tk.thermal_rows(v_from, v_to, pts, cnt, d, th, tmin, t0, pend, x_new, self._a, self._b, self._c)
+        self.swap()
+
+    def swap(self) -> None:
+        self._cur, self._nxt = self._nxt, self._cur
+
+    def state(self):
+        from piezohyd_gym.physics.thermal import LossMemory
+
+        pts, cnt, d, th, tmin, t0, pend = (a.copy() for a in self._cur)
+        return F.ThermalState(th, tmin, t0, LossMemory(pts, cnt, d), pend)
+
+    def info(self) -> dict[str, np.ndarray]:
+        th = self._cur[3]
+        return {
+            "stack_temperature_k": th[:, 0].copy(),
+            "body_temperature_k": th[:, 1].copy(),
+            "initial_temperature_k": self._cur[5].copy(),
+        }
 
 
 def make_stepper(params: F.EnvParams, fused: bool = True, current=None):
