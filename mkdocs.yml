@@ -79,6 +79,7 @@ nav:
   - Design notes:
       - design/index.md
       - The valve seat: design/seat.md
+      - The jet's flow: design/jet-flow.md
       - Calibration check: design/calibration-check.md
       - Ambient pressure and free air: design/ambient.md
       - Bandwidth and nozzle inertance: design/bandwidth.md

@@ -18,10 +18,12 @@ from typing import Any
 import numpy as np
 
 from piezohyd_gym.envs.config import DISPLACEMENT_SCALE_M, EnvConfig, observation_names
+from piezohyd_gym.envs.functional import make_output
 from piezohyd_gym.package_data import CONFIGS_PACKAGE
 
 __all__ = [
     "NOMINAL_AMBIENT_PA",
+    "working_point_m",
     "ObservationReader",
     "episode_start_mask",
     "GAINS_FILE",
@@ -30,6 +32,13 @@ __all__ = [
 ]
 
 NOMINAL_AMBIENT_PA = 207e3  # [Pa] 30 psia, the paper's typical microjet supply pressure
+
+
+def working_point_m(config: EnvConfig, ambient_pa: float = NOMINAL_AMBIENT_PA) -> float:
+    """[m] the displacement of the half-open valve (output 0.5 of ``config.valve_output``, at
+    ``ambient_pa`` for the mass flow): the working point the linear designs linearise at
+    (``seat_gap - jet_diameter / 8`` for the geometric map, to the bit)."""
+    return float(config.seat_gap_m - make_output(config).gap(0.5, ambient_pa))
 
 
 # -------------------------------------------------------------------------- observation
@@ -53,6 +62,7 @@ class ObservationReader:
         self._lags = np.array([0.0] + [1.0 + config.preview_stride * j for j in range(config.n_preview)])
         self._vscale = config.voltage_scale_v
         self._expected_dim = len(names)
+        self.output = make_output(config)  # the tracked output map (valve_output) and its inverse
 
     def _obs(self, observation) -> tuple[np.ndarray, bool]:
         obs = np.asarray(observation, dtype=np.float64)
@@ -65,11 +75,13 @@ class ObservationReader:
             )
         return obs, single
 
-    def desired_displacement(self, opening: np.ndarray) -> np.ndarray:
-        """Inverse valve law [m]; saturated targets are driven ``margin_m`` past the band."""
+    def desired_displacement(self, opening: np.ndarray, ambient_pa=NOMINAL_AMBIENT_PA) -> np.ndarray:
+        """Inverse valve law [m] (of ``valve_output``: :meth:`~piezohyd_gym.physics.valve.ValveOutput.gap`;
+        the mass flow's at ``ambient_pa``, by default the nominal one); saturated targets are
+        driven ``margin_m`` past the band."""
         c = self.config
         o = np.clip(opening, 0.0, 1.0)
-        x = c.seat_gap_m - o * c.jet_diameter_m / 4.0
+        x = c.seat_gap_m - self.output.gap(o, ambient_pa)
         x = np.where(o >= 1.0, x - self.margin_m, x)
         return np.where(o <= 0.0, x + self.margin_m, x)
 

@@ -21,7 +21,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from piezohyd_gym.agents.controllers.base import NOMINAL_AMBIENT_PA, ObservationReader
+from piezohyd_gym.agents.controllers.base import NOMINAL_AMBIENT_PA, ObservationReader, working_point_m
 from piezohyd_gym.envs import targets as tg
 from piezohyd_gym.envs.config import EnvConfig
 from piezohyd_gym.physics import diaphragm as dia
@@ -242,7 +242,7 @@ class PreviewInverse:
 def _preview_inverse(
     config: EnvConfig, ambient: float, n_past: int, reg: float, n_trains: int, seed: int
 ) -> PreviewInverse:
-    x0 = config.seat_gap_m - config.jet_diameter_m / 8
+    x0 = working_point_m(config, ambient)
     s = step_response(config.params, x0, ambient, config.dt, config.substeps, config.method)
     g = np.diff(np.r_[0.0, s])  # x_{k+1} = sum_m g_m u_{k-m}
     H = config.preview_horizon

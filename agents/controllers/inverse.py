@@ -11,7 +11,13 @@ from typing import Any
 
 import numpy as np
 
-from piezohyd_gym.agents.controllers.base import NOMINAL_AMBIENT_PA, ObservationReader, episode_start_mask, gains_for
+from piezohyd_gym.agents.controllers.base import (
+    NOMINAL_AMBIENT_PA,
+    ObservationReader,
+    episode_start_mask,
+    gains_for,
+    working_point_m,
+)
 from piezohyd_gym.agents.controllers.design import InputShaper, PreviewInverse, dominant_mode
 from piezohyd_gym.agents.controllers.models import HysteresisModel, StaticMap
 from piezohyd_gym.envs.config import EnvConfig
@@ -68,7 +74,7 @@ class _InverseFeedforward(ObservationReader):
         self.static = StaticMap.from_params(config.params, ambients_pa or (self.design_ambient_pa,))
         self.shaper_kind = str(shaper)
         self.shaper_scale = float(shaper_scale)
-        mode = dominant_mode(config.params, config.seat_gap_m - config.jet_diameter_m / 8, self.design_ambient_pa)
+        mode = dominant_mode(config.params, working_point_m(config, self.design_ambient_pa), self.design_ambient_pa)
         self.shaper = InputShaper.design(self.shaper_kind, *mode, config.dt, self.shaper_scale)
         self._bracket_v = 1.5 * config.max_voltage_step_v
 

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from piezohyd_gym.agents.controllers.base import ObservationReader, episode_start_mask, gains_for
+from piezohyd_gym.agents.controllers.base import ObservationReader, episode_start_mask, gains_for, working_point_m
 from piezohyd_gym.agents.controllers.design import FeedforwardDesign
 from piezohyd_gym.envs.config import EnvConfig, observation_names
 
@@ -97,9 +97,7 @@ class LinearFeedforward(ObservationReader):
         advance_steps: float | None = None,
     ):
         super().__init__(config, margin_m)
-        self.design = design or FeedforwardDesign.from_params(
-            config.params, config.seat_gap_m - config.jet_diameter_m / 8
-        )
+        self.design = design or FeedforwardDesign.from_params(config.params, working_point_m(config))
         self.advance = bool(advance)
         self.advance_steps = None if advance_steps is None else float(advance_steps)
 

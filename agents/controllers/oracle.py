@@ -14,7 +14,9 @@ controller": its row bounds what any controller could reach on these episodes wi
 **Method.**  Receding-horizon least squares on the voltage increments ``a_0 .. a_{H-1}``
 (the env's actions, in [-1, 1]) of every env at once: minimise ``sum_k (opening_{t+k} -
 target_{t+k})^2 + excess sum_k (beyond_k)^2 + rho sum_k a_k^2`` over the horizon, where
-the opening in the cost is the unclipped ``4 g / d`` clipped at fully open only (below zero
+the opening in the cost is the unclipped output (``4 g / d`` for ``valve_output="geometric"``;
+the other maps continued beyond their band by ``o - clip(o, 0, 1)``, ``o = 4 g / d``:
+:meth:`~piezohyd_gym.physics.valve.ValveOutput.unclipped`) clipped at fully open only (below zero
 the seat holds the gap at minus its small penetration: continued linearly, a seated valve
 still sees the way back open, see :func:`_planned_opening`), and ``beyond_k`` is how far the
 unclipped opening lies above the valve's band (where the jet is fully open the opening error
@@ -61,7 +63,7 @@ from piezohyd_gym.agents.controllers.inverse import InverseFeedforwardDOB
 from piezohyd_gym.agents.controllers.models import HysteresisModel, StaticMap
 from piezohyd_gym.agents.evaluation.metrics import SETTLE_TIME_S, controller_metrics
 from piezohyd_gym.agents.evaluation.rollout import make_eval_env, rollout
-from piezohyd_gym.envs.functional import action_to_voltage, check_limits
+from piezohyd_gym.envs.functional import action_to_voltage, check_limits, make_output
 from piezohyd_gym.physics.core import CoreState, advance
 from piezohyd_gym.physics.model import X2
 
@@ -202,6 +204,7 @@ class OracleMPC:
         self.excess = float(excess)
         self.backend = backend
         self._check_limits = check_limits
+        self._output = make_output(self.config)  # the tracked output (valve_output), continued beyond its band
         self.plan_s = 0.0
         self.calls = 0
 
@@ -224,7 +227,7 @@ class OracleMPC:
             v = action_to_voltage(c, v, actions[:, k])[0]
             st = advance(self.plant, op, st, v, c.dt, c.substeps, c.method, backend=self.backend)
             disp = st.x[:, X2] - op.x2_rest_m
-            lin[:, k] = 4.0 * (c.seat_gap_m - disp) / c.jet_diameter_m
+            lin[:, k] = self._output.unclipped(disp, c.seat_gap_m, op.ambient_pa)
             if limits:
                 flags = self._check_limits(c, self.plant, st.x, self.batch.x2_limit_m)
                 for f in flags.values():
@@ -263,7 +266,7 @@ class OracleMPC:
                 backend=self.backend,
             )
             x, h, f = st.x, st.hysterons, st.force_n
-            o = 4.0 * (c.seat_gap_m - (x[:, X2] - op.x2_rest_m)) / c.jet_diameter_m
+            o = self._output.unclipped(x[:, X2] - op.x2_rest_m, c.seat_gap_m, op.ambient_pa)
             o = np.where(np.isfinite(o), o, 0.0).reshape(k + 2, n)
             lin[0, :, k] = o[0]
             lin[1 : k + 2, :, k] = o[1:]
@@ -345,7 +348,7 @@ class OracleMPC:
             self._hyst = HysteresisModel(c.params)
             self._reader = ObservationReader(c)
         tgt, _ = self._targets()
-        x = self._reader.desired_displacement(tgt[:, min(10, self.horizon - 1)])
+        x = self._reader.desired_displacement(tgt[:, min(10, self.horizon - 1)], b.op.ambient_pa)
         f = self._static.force_for(x, b.op.ambient_pa)
         v_star = self._hyst.inverse(f, b.core.hysterons, np.full(b.n, c.min_voltage_v), np.full(b.n, c.max_voltage_v))
         a = np.zeros((b.n, self.horizon))

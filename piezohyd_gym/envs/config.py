@@ -32,6 +32,7 @@ from piezohyd_gym._fields import Spec, check, check_fields, spec_field
 from piezohyd_gym.envs import targets as tg
 from piezohyd_gym.envs.randomization import Randomization, make_randomization
 from piezohyd_gym.physics.bounds import ambient_violation, refuse_or_warn, voltage_violation
+from piezohyd_gym.physics.choices import VALVE_OUTPUT
 from piezohyd_gym.physics.integrators import METHODS
 from piezohyd_gym.physics.model import load_params
 from piezohyd_gym.physics.params import ActuatorParams
@@ -235,6 +236,14 @@ class EnvConfig:
         "`physics/valve.py`); `False`: the earlier pass-through valve (an output map only, the diaphragm may pass the seat)",
         _BOOL,
     )
+    valve_output: str = _kw(
+        "geometric",
+        "-",
+        'the tracked output (reward, `info["opening"]`, observation): `"geometric"` (`clip(4 g / d, 0, 1)`), '
+        '`"flow_area"` (the effective area of curtain and orifice in series) or `"mass_flow"` (the compressible '
+        "air mass flow through them at the episode's supply pressure), each 0 at a closed gap and 1 from "
+        "`g = d / 4` on (clipped above; `physics/valve.py`, docs/design/jet-flow.md)",
+    )
     # targets
     target_frequency_range: tuple[float, float] = _kw(
         (100.0, 1000.0), "Hz", "range of the pulse frequency (at most the Nyquist frequency `0.5 / dt`)"
@@ -271,6 +280,7 @@ class EnvConfig:
             raise ValueError(f"params: {exc}") from None
         s(self, "params", params)
         check_fields(self, lambda name: name)  # the fields of the simple kinds (their spec), in field order
+        VALVE_OUTPUT.check(self.valve_output, "valve_output")
         if not isinstance(self.method, str) or self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
         if not self.min_voltage_v <= 0.0 < self.max_voltage_v:
@@ -402,7 +412,12 @@ _SHELL_KEYWORDS = (
 
 #: config fields added after fingerprints were recorded, with the value that keeps the earlier
 #: dynamics (:meth:`EnvConfig.fingerprint` leaves them out at that value)
-NEUTRAL_FIELDS = {"randomize": Randomization(), "seat_contact": False, "allow_out_of_range": False}
+NEUTRAL_FIELDS = {
+    "randomize": Randomization(),
+    "seat_contact": False,
+    "allow_out_of_range": False,
+    "valve_output": "geometric",
+}
 
 
 def keyword_docs() -> tuple[KeywordDoc, ...]:

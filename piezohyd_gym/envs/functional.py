@@ -71,7 +71,7 @@ from piezohyd_gym.envs.config import (
 from piezohyd_gym.physics.bounds import STATE_BOUNDS, displacement_at_stretch
 from piezohyd_gym.physics.core import CoreState, advance, initial_state
 from piezohyd_gym.physics.model import P1, P2, X1, X2, OperatingPoint, Plant, get_plant
-from piezohyd_gym.physics.valve import SeatParams, valve_opening
+from piezohyd_gym.physics.valve import SeatParams, ValveOutput
 from piezohyd_gym.physics.variation import VARIED, Variation, check_value
 
 __all__ = [
@@ -304,6 +304,7 @@ class EnvParams(NamedTuple):
     preview_flat: np.ndarray  # (n, n_preview) flat indices of the preview samples at step 0
     nominal: dict[str, float]  # the plant parameters of an episode without randomization (VARIED names)
     seat: Any  # the valve seat of the physics (SeatParams), None without seat contact
+    output: ValveOutput = ValveOutput()  # the tracked output map (config.valve_output)
 
 
 def make_params(config: EnvConfig | None = None, n: int = 1) -> EnvParams:
@@ -333,6 +334,7 @@ def make_params(config: EnvConfig | None = None, n: int = 1) -> EnvParams:
         preview_flat=row_start[:, None] + offsets,
         nominal=nominal,
         seat=seat,
+        output=make_output(cfg),
     )
 
 
@@ -341,6 +343,16 @@ def make_seat(cfg: EnvConfig):
     if not cfg.seat_contact:
         return None
     return SeatParams(jet_diameter_m=cfg.jet_diameter_m)  # the gap is per row (nominal: cfg.seat_gap_m)
+
+
+def make_output(cfg: EnvConfig) -> ValveOutput:
+    """The tracked output map of ``cfg`` (``valve_output``; the seat's exit pressure, the atmosphere)."""
+    return ValveOutput(
+        kind=cfg.valve_output,
+        jet_diameter_m=cfg.jet_diameter_m,
+        exit_pressure_pa=SeatParams().exit_pressure_pa,
+        atmospheric_pressure_pa=cfg.params.fluid.atmospheric_pressure_pa,
+    )
 
 
 def nominal_variation(params: EnvParams, n: int | None = None) -> Variation:
@@ -388,7 +400,7 @@ class EnvState(NamedTuple):
     slew_limited: np.ndarray  # (N,) bool: the amplifier's current limit was hit
     # -- read-outs
     displacement: np.ndarray  # (N,) [m] diaphragm apex from its rest position
-    opening: np.ndarray  # (N,) jet opening in [0, 1] (NaN for a non-finite state)
+    opening: np.ndarray  # (N,) the tracked output in [0, 1] (config.valve_output; NaN for a non-finite state)
     target: np.ndarray  # (N,) current target opening (sample ``steps``)
     limits: tuple[np.ndarray, ...]  # (N,) bool per name in VIOLATIONS
     violated: np.ndarray  # (N,) bool: any limit violated (= terminal)
@@ -427,7 +439,7 @@ def _make_state(
     cfg = params.config
     x = core.x
     disp = x[:, X2] - op.x2_rest_m
-    opening = valve_opening(disp, cfg.jet_diameter_m, op.variation.seat_gap_m)
+    opening = params.output.opening(disp, op.variation.seat_gap_m, op.ambient_pa)
     target = targets.reshape(-1)[params.row_start + steps]  # reshape: a view (C-contiguous)
     flags = tuple(check_limits(cfg, params.plant, x, params.x2_limit_m, core.hysterons).values())
     violated = np.logical_or.reduce(flags)

@@ -50,7 +50,11 @@ class PiezoHydraulicEnv(gym.Env):
     (penetration below 2 um under held loads, a few um on a hard impact), so the jet is
     held shut without the diaphragm passing through, and the supply pressure P0 acts on
     the closed seat's area (pressing the diaphragm onto the seat); ``seat_contact=False``
-    is the earlier pass-through valve (an output map only).
+    is the earlier pass-through valve (an output map only).  The opening above is the
+    default ``valve_output="geometric"``; ``"flow_area"`` tracks the effective flow area of
+    the curtain and the orifice in series and ``"mass_flow"`` the compressible air mass flow
+    through them at the episode's P0, each normalised to 0 at the closed gap and 1 from the
+    gap ``jet_diameter_m / 4`` on (docs/design/jet-flow.md).
 
     The **plant** may vary per episode (domain randomization, ``randomize``; see
     *Randomization*): the share of free air in the oil, the oil volume, the membrane
@@ -273,6 +277,7 @@ class PiezoHydraulicEnv(gym.Env):
     | `jet_diameter_m` | `4e-4` | m | jet orifice diameter |
     | `seat_gap_m` | `0.001` | m | gap between diaphragm apex and valve seat at rest |
     | `seat_contact` | `True` | - | `True`: the seat stops the diaphragm (contact force and the supply pressure on the closed seat, `physics/valve.py`); `False`: the earlier pass-through valve (an output map only, the diaphragm may pass the seat) |
+    | `valve_output` | `"geometric"` | - | the tracked output (reward, `info["opening"]`, observation): `"geometric"` (`clip(4 g / d, 0, 1)`), `"flow_area"` (the effective area of curtain and orifice in series) or `"mass_flow"` (the compressible air mass flow through them at the episode's supply pressure), each 0 at a closed gap and 1 from `g = d / 4` on (clipped above; `physics/valve.py`, docs/design/jet-flow.md) |
     | `target_frequency_range` | `(100.0, 1000.0)` | Hz | range of the pulse frequency (at most the Nyquist frequency `0.5 / dt`) |
     | `target_duty_range` | `(0.2, 0.8)` | - | range of the duty cycle (fraction of the period) |
     | `target_low_range` | `(0.0, 0.4)` | - | range of the low opening level |

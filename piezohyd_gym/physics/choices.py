@@ -24,7 +24,10 @@ Switches of a parameter set (a TOML key ``[section] field``):
 
 Switches of a run (arguments, not parameters): :data:`METHOD` (``method=`` of
 :func:`~piezohyd_gym.simulate`, :func:`~piezohyd_gym.physics.core.advance`, the env) and
-:data:`BACKEND` (``backend=`` / ``PIEZOHYD_BACKEND``).
+:data:`BACKEND` (``backend=`` / ``PIEZOHYD_BACKEND``).  Switches of an env (keywords of
+:class:`~piezohyd_gym.envs.config.EnvConfig`): :data:`VALVE_OUTPUT` (``valve_output=``, the
+tracked output map of :mod:`piezohyd_gym.physics.valve`; the fused env kernels of
+``envs/compiled/`` implement every value).
 
 Not a string switch: the HEM's relay or kinetic form is chosen by the number
 ``[hysteresis] kinetic_time_s`` (0 = rate-independent relay, > 0 = kinetic relaxation with
@@ -51,8 +54,10 @@ __all__ = [
     "BIAS_MODE",
     "METHOD",
     "BACKEND",
+    "VALVE_OUTPUT",
     "PARAM_CHOICES",
     "RUN_CHOICES",
+    "ENV_CHOICES",
 ]
 
 T = TypeVar("T")
@@ -210,7 +215,27 @@ BACKEND = Choice(
     ),
 )
 
+VALVE_OUTPUT = Choice(
+    None,
+    "valve_output",
+    (
+        ("geometric", "curtain over orifice area, clip(4 g / d, 0, 1): the kinked geometric ratio (v0)"),
+        (
+            "flow_area",
+            "effective area of curtain and orifice in series, (o / sqrt(1 + o^2)) / (1 / sqrt 2) with "
+            "o = 4 g / d, clipped at 1 above o = 1 (the seat law's own pair; see valve.py)",
+        ),
+        (
+            "mass_flow",
+            "isentropic air mass flow through the series pair (choked above the critical ratio) at the "
+            "episode's supply pressure, over its value at o = 1, clipped at 1 (see valve.py)",
+        ),
+    ),
+)
+
 #: the switches of a parameter set, in section order
 PARAM_CHOICES: tuple[Choice, ...] = (STACK_MODEL, BULK_MODULUS_MODEL, NOZZLE_INERTANCE, KINEMATICS, BIAS_MODE)
 #: the switches of a run
 RUN_CHOICES: tuple[Choice, ...] = (METHOD, BACKEND)
+#: the switches of an env (EnvConfig keywords)
+ENV_CHOICES: tuple[Choice, ...] = (VALVE_OUTPUT,)

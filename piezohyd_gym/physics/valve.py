@@ -14,23 +14,41 @@ towards +x2 (``F = F_s - F_c``, :func:`seat_terms`)::
 Kelvin-Voigt contact whose damping blends in over ``delta_b``, never adhesive).  Within
 ``jacobian_band_m`` of the seat the Jacobian carries the contact before it begins (a
 look-ahead), and the core takes such substeps as ``contact_refinement`` finer steps or
-one kept try (:func:`contact_regime`).  The output map (:func:`valve_opening`) is the
-curtain area over the orifice area, ``opening = clip(4 g / d, 0, 1)``: the jet starts to
-close at ``u = seat_gap - d / 4`` and is shut at ``u = seat_gap`` (:func:`closing_range`).
-All functions are pure and vectorised (any array shape); the force routines return the
-force and its exact derivatives by ``x2`` and ``v2`` (the compiled kernels follow them
-operation by operation).
+one kept try (:func:`contact_regime`).
 
-Derivation and measurements: docs/design/seat.md.
+The output maps (the env's ``valve_output``, :data:`~piezohyd_gym.physics.choices.VALVE_OUTPUT`;
+:class:`ValveOutput` dispatches), each a function of the gap in [0, 1], 0 where the gap
+closes and 1 from ``g = d / 4`` on (``o = 4 g / d = 1``, clipped at 1 above it):
+
+* ``"geometric"`` (:func:`valve_opening`, v0): the curtain area over the orifice area,
+  ``opening = clip(o, 0, 1)``;
+* ``"flow_area"`` (:func:`flow_area_output`): the effective area of the curtain and the
+  orifice in series -- the pair whose pressure law gives ``F_s`` above --
+  ``A_eff = A_seat o / sqrt(1 + o^2)``, over its value ``A_seat / sqrt 2`` at ``o = 1``;
+* ``"mass_flow"`` (:func:`mass_flow_output`): the isentropic mass flow of air through the
+  same pair (compressible, choked above the critical ratio) at the row's supply pressure,
+  over its value at ``o = 1``; at zero pressure difference its incompressible limit, which
+  is the ``"flow_area"`` map.
+
+The jet starts to close at ``u = seat_gap - d / 4`` and is shut at ``u = seat_gap``
+(:func:`closing_range`), whatever the map.  All functions are pure and vectorised (any
+array shape); the force routines return the force and its exact derivatives by ``x2`` and
+``v2`` (the compiled kernels follow them operation by operation, as the fused env kernel
+follows the output maps).
+
+Derivation and measurements: docs/design/seat.md, docs/design/jet-flow.md.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
 from piezohyd_gym._fields import Spec, check_fields, spec_field
+from piezohyd_gym.physics.choices import VALVE_OUTPUT
 from piezohyd_gym.physics.variation import DEFAULT_SEAT_GAP_M
 
 __all__ = [
@@ -50,6 +68,26 @@ __all__ = [
     "valve_gap",
     "valve_opening",
     "closing_range",
+    "GAMMA_AIR",
+    "R_AIR_J_PER_KG_K",
+    "DEFAULT_SUPPLY_TEMPERATURE_K",
+    "CRITICAL_PRESSURE_RATIO",
+    "T_CRIT",
+    "PSI2_CRIT",
+    "SERIES_BISECTIONS",
+    "gap_ratio",
+    "effective_area_m2",
+    "flow_area_output",
+    "flow_area_gap",
+    "geometric_gap",
+    "FlowConstants",
+    "flow_constants",
+    "series_terms",
+    "series_solve",
+    "mass_flow_kg_s",
+    "mass_flow_output",
+    "mass_flow_gap",
+    "ValveOutput",
 ]
 
 #: [m] the jet orifice diameter d_jet (the seat ring's inner diameter) by default
@@ -199,3 +237,317 @@ def closing_range(
 ) -> tuple[float, float]:
     """Displacements [m] at which the jet starts to close and at which it is shut."""
     return seat_gap_m - jet_diameter_m / 4.0, seat_gap_m
+
+
+# ================================================================ the jet's flow maps
+# The seat ring's curtain (area pi d g) and the jet orifice (pi d^2 / 4) are two
+# restrictions in series, area ratio o = 4 g / d (curtain over orifice).  Supply side: the
+# ambient (supply) pressure P0, exit side: the seat's exit_pressure_pa (both model datum,
+# + atmospheric for the absolute pressures); the jet flows from the supply through the
+# curtain into the space over the orifice and out (reversed where P0 is below the exit).
+#
+# Compressible restriction (isentropic nozzle of throat area A, ideal gas, upstream
+# stagnation state p_u, T_u, downstream p_d; ISO 6358-1:2013 eqs. for the ideal orifice;
+# e.g. White, Fluid Mechanics, 7th ed., sec. 9.4, or Shapiro, The Dynamics and
+# Thermodynamics of Compressible Fluid Flow, vol. 1, ch. 4):
+#
+#     m' = A p_u / sqrt(R T_u) psi(pi),   pi = p_d / p_u,
+#     psi(pi)^2 = 2 gamma / (gamma - 1) (pi^(2/gamma) - pi^((gamma + 1)/gamma))  for pi >= b,
+#     psi = psi(b) (choked)  for pi < b,   b = (2 / (gamma + 1))^(gamma / (gamma - 1)) = 0.528.
+#
+# With gamma = 7/5 every power is an integer power of t = pi^(1/7):
+# psi^2 = 7 t^10 (1 - t^2), and b^(1/7) = sqrt(5/6) = T_CRIT (where psi^2 is largest, so the
+# choked branch joins it with zero slope).  In series the restrictions pass one mass flow
+# at a common intermediate pressure p_m (stagnation temperature T_0 throughout: the first
+# jet's kinetic energy is dissipated over the orifice):
+#
+#     o^2 psi(t1)^2 = t1^14 psi(t2)^2,   t1 = (p_m / p_u)^(1/7),  t2 = (p_d / p_m)^(1/7),
+#
+# and t1 t2 = (p_d / p_u)^(1/7) = b7, a constant of the row.  The unknown: w in [0, 1] with
+# t2 = 1 - q w, q = 1 - b7 (w = 0: p_m = p_d, w = 1: p_m = p_u); then 1 - t2 = q w and
+# 1 - t1 = q (1 - w) / t2 exactly, so both sides divided by q,
+#
+#     A(w) = psi(t1)^2 / q = 7 t1^10 (1 + t1) (1 - w) / t2   (PSI2_CRIT / q if t1 < T_CRIT),
+#     B(w) = t1^14 psi(t2)^2 / q = t1^14 7 t2^10 (1 + t2) w   (t1^14 PSI2_CRIT / q if t2 < T_CRIT),
+#
+# stay finite as the pressure difference vanishes (q -> 0: A = 14 (1 - w), B = 14 w, the
+# incompressible pair w = o^2 / (1 + o^2)), and m'^2 = A_seat^2 p_u^2 q B / (R T_0).  A
+# falls and B rises with w: G = o^2 A - B has one root, found by bisection in s = sqrt(w)
+# (SERIES_BISECTIONS halvings of [0, 1]: arithmetic and sqrt only, so the fused env kernel
+# gives the same bits; monotone in o by construction).  Reversed flow: the orifice is
+# upstream, G = A - o^2 B, and m'^2 = A_seat^2 p_u^2 q A.  The normalised map is
+# sqrt(Y(o) / Y(1)) (Y = B, reversed A): the temperature and the gas constant cancel.
+
+#: [-] ratio of specific heats of air (gamma = 7/5 exactly: the powers above are integers in t)
+GAMMA_AIR = 1.4
+#: [J/(kg K)] specific gas constant of dry air
+R_AIR_J_PER_KG_K = 287.0
+#: [K] supply temperature of :func:`mass_flow_kg_s` by default (20 C; the normalised map does not depend on it)
+DEFAULT_SUPPLY_TEMPERATURE_K = 293.15
+#: [-] the critical pressure ratio (2 / (gamma + 1))^(gamma / (gamma - 1)) = (5/6)^3.5 = 0.5283
+CRITICAL_PRESSURE_RATIO = (5.0 / 6.0) ** 3.5
+#: [-] its 7th root, sqrt(5/6): a restriction is choked where t = (p_d / p_u)^(1/7) < T_CRIT
+T_CRIT = math.sqrt(5.0 / 6.0)
+#: [-] psi^2 = 7 t^10 (1 - t^2) at T_CRIT (the choked value; by the unchoked branch's own operations)
+PSI2_CRIT = 7.0 * ((T_CRIT * T_CRIT) ** 5) * (1.0 - T_CRIT * T_CRIT)
+#: bisection steps of the series solve: s in [0, 1] to 2^-56 (the fused kernel runs the same)
+SERIES_BISECTIONS = 56
+
+
+def gap_ratio(gap_m, jet_diameter_m: float = DEFAULT_JET_DIAMETER_M) -> np.ndarray:
+    """``o = 4 g / d`` [-] (curtain over orifice area; unclipped, NaN propagates), as
+    :func:`valve_opening` computes it (``g * (4 / d)``)."""
+    return np.asarray(gap_m, float) * (4.0 / jet_diameter_m)
+
+
+def geometric_gap(opening, jet_diameter_m: float = DEFAULT_JET_DIAMETER_M) -> np.ndarray:
+    """Inverse of the geometric map [m]: ``g = clip(opening, 0, 1) d / 4``."""
+    o = np.clip(np.asarray(opening, float), 0.0, 1.0)
+    return o * jet_diameter_m / 4.0
+
+
+def effective_area_m2(gap_m, jet_diameter_m: float = DEFAULT_JET_DIAMETER_M) -> np.ndarray:
+    """[m^2] effective area of curtain and orifice in series, ``A_seat o / sqrt(1 + o^2)``
+    (incompressible: ``1 / A_eff^2 = 1 / A_curtain^2 + 1 / A_seat^2``); 0 for a closed gap."""
+    o = np.maximum(gap_ratio(gap_m, jet_diameter_m), 0.0)
+    return 0.25 * np.pi * jet_diameter_m**2 * o / np.sqrt(1.0 + o * o)
+
+
+def flow_area_output(gap_m, jet_diameter_m: float = DEFAULT_JET_DIAMETER_M) -> np.ndarray:
+    """The ``"flow_area"`` map in [0, 1]: :func:`effective_area_m2` over its value at ``o = 1``.
+
+    ``sqrt(2 / (1 + 1 / o^2))`` for ``o = clip(4 g / d, 0, 1)`` (= ``sqrt 2 o / sqrt(1 + o^2)``,
+    written so that each operation is monotone: the map is non-decreasing in the gap to the
+    last bit); 0 where the gap closes, 1 from ``o = 1`` on (clipped, as the geometric map);
+    NaN propagates.  0.5 at ``o = 1 / sqrt 7 = 0.378`` and 0.9 at ``o = 0.825`` (geometric: 0.5, 0.9)."""
+    oc = np.minimum(np.maximum(gap_ratio(gap_m, jet_diameter_m), 0.0), 1.0)
+    with np.errstate(divide="ignore"):
+        return np.sqrt(2.0 / (1.0 + 1.0 / (oc * oc)))
+
+
+def flow_area_gap(opening, jet_diameter_m: float = DEFAULT_JET_DIAMETER_M) -> np.ndarray:
+    """Inverse of :func:`flow_area_output` [m]: ``o = y / sqrt(2 - y^2)``, ``g = o d / 4`` (y clipped to [0, 1])."""
+    y = np.clip(np.asarray(opening, float), 0.0, 1.0)
+    return y / np.sqrt(2.0 - y * y) * jet_diameter_m / 4.0
+
+
+class FlowConstants(NamedTuple):
+    """The per-row constants of the series solve (:func:`flow_constants`), arrays of the rows' shape."""
+
+    q: np.ndarray  # 1 - b7: q = 0 at zero pressure difference (the incompressible limit)
+    b7: np.ndarray  # (p_down / p_up)^(1/7)
+    pcq: np.ndarray  # PSI2_CRIT / q (q where q > 0, else 1: used only where a restriction chokes)
+    rev: np.ndarray  # bool: the supply is below the exit pressure (the flow reversed)
+    yref: np.ndarray  # Y at o = 1 (the normalisation)
+    p_up_pa: np.ndarray  # [Pa] absolute upstream pressure
+
+
+def flow_constants(ambient_pa, exit_pressure_pa: float = 0.0, atmospheric_pa: float = 101325.0) -> FlowConstants:
+    """The constants of :func:`series_solve` for supply pressures ``ambient_pa`` (model datum).
+
+    ``q = 1 - (p_d / p_u)^(1/7) = -expm1(log1p(-dp / p_u) / 7)`` from the datum difference
+    ``dp = |P0 - p_exit|`` (exact 0 at equal pressures: no cancellation near the limit)."""
+    amb = np.asarray(ambient_pa, float)
+    rev = amb < exit_pressure_pa
+    dp = np.abs(amb - exit_pressure_pa)
+    p_up = np.maximum(amb, exit_pressure_pa) + atmospheric_pa
+    if np.any(p_up <= 0.0):
+        raise ValueError(f"the upstream pressure of the jet must be above vacuum, got {p_up!r} Pa (absolute)")
+    q = -np.expm1(np.log1p(-dp / p_up) / 7.0)
+    b7 = 1.0 - q
+    pcq = PSI2_CRIT / np.where(q > 0.0, q, 1.0)
+    one = np.ones_like(q)
+    _, a, b = series_solve(one, q, b7, pcq, rev)
+    return FlowConstants(q, b7, pcq, rev, np.where(rev, a, b), p_up)
+
+
+def series_terms(w, q, b7, pcq):
+    """``(A(w), B(w))`` of the series equation (the derivation above); elementwise.
+
+    The fused env kernel (``envs/compiled/kernels.py``, ``_series_terms``) restates these
+    operations one by one."""
+    t2 = 1.0 - q * w
+    t1 = b7 / t2
+    a2 = t1 * t1
+    a4 = a2 * a2
+    a10 = a4 * a4 * a2
+    a14 = a10 * a4
+    c2 = t2 * t2
+    c4 = c2 * c2
+    c10 = c4 * c4 * c2
+    a = np.where(t1 < T_CRIT, pcq, 7.0 * a10 * (1.0 + t1) * (1.0 - w) / t2)
+    b = a14 * np.where(t2 < T_CRIT, pcq, 7.0 * c10 * (1.0 + t2) * w)
+    return a, b
+
+
+def series_solve(o2, q, b7, pcq, rev):
+    """The root ``s = sqrt(w)`` of ``o^2 A - B`` (reversed: ``A - o^2 B``) and ``(A, B)`` there.
+
+    ``o2``: the squared area ratio; the other arguments from :func:`flow_constants`.
+    Bisection of [0, 1] in :data:`SERIES_BISECTIONS` steps (G falls with s)."""
+    o2 = np.asarray(o2, float)
+
+    def up(a, b):
+        return np.where(rev, a - o2 * b, o2 * a - b) > 0.0
+
+    s = _bisect(up, np.broadcast_shapes(o2.shape, np.shape(q)), q, b7, pcq)
+    a, b = series_terms(s * s, q, b7, pcq)
+    return s, a, b
+
+
+def _bisect(up, shape, q, b7, pcq) -> np.ndarray:
+    """``s`` in [0, 1] by :data:`SERIES_BISECTIONS` halvings: the lower end moves to the
+    midpoint where ``up(A, B)`` (the series terms there) holds, else the upper end."""
+    lo = np.zeros(shape)
+    hi = np.ones(shape)
+    for _ in range(SERIES_BISECTIONS):
+        s = 0.5 * (lo + hi)
+        u = up(*series_terms(s * s, q, b7, pcq))
+        lo = np.where(u, s, lo)
+        hi = np.where(u, hi, s)
+    return 0.5 * (lo + hi)
+
+
+def mass_flow_kg_s(
+    gap_m,
+    jet_diameter_m: float = DEFAULT_JET_DIAMETER_M,
+    ambient_pa=0.0,
+    exit_pressure_pa: float = 0.0,
+    atmospheric_pa: float = 101325.0,
+    supply_temperature_k: float = DEFAULT_SUPPLY_TEMPERATURE_K,
+) -> np.ndarray:
+    """[kg/s] mass flow of air through the curtain and the orifice in series (the derivation
+    above: isentropic, ideal gas, gamma = 1.4, R = 287 J/(kg K), choked below the critical
+    ratio), unclipped in the gap (0 where it closes); negative where the supply is below the
+    exit pressure (reversed flow).  ``ambient_pa``: the supply pressure P0 (model datum),
+    ``supply_temperature_k``: the upstream stagnation temperature."""
+    if not supply_temperature_k > 0.0:
+        raise ValueError(f"supply_temperature_k must be > 0 K, got {supply_temperature_k!r}")
+    o = np.maximum(gap_ratio(gap_m, jet_diameter_m), 0.0)
+    k = flow_constants(ambient_pa, exit_pressure_pa, atmospheric_pa)
+    _, a, b = series_solve(o * o, k.q, k.b7, k.pcq, k.rev)
+    y = np.where(k.rev, a, b)
+    m = 0.25 * np.pi * jet_diameter_m**2 * k.p_up_pa * np.sqrt(k.q * y / (R_AIR_J_PER_KG_K * supply_temperature_k))
+    return np.where(k.rev, -m, m)
+
+
+def mass_flow_output(
+    gap_m,
+    jet_diameter_m: float = DEFAULT_JET_DIAMETER_M,
+    ambient_pa=0.0,
+    exit_pressure_pa: float = 0.0,
+    atmospheric_pa: float = 101325.0,
+    constants: FlowConstants | None = None,
+) -> np.ndarray:
+    """The ``"mass_flow"`` map in [0, 1]: :func:`mass_flow_kg_s` over its value at ``o = 1``
+    at the same supply pressure (temperature and gas constant cancel), ``sqrt(Y(o) / Y(1))``.
+
+    0 where the gap closes, 1 from ``o = 1`` on (clipped, as the geometric map), NaN
+    propagates; at zero pressure difference (``P0 = p_exit``, the lab datum ``P0 = 0``) the
+    incompressible limit, :func:`flow_area_output` (to rounding).  ``constants``: those of
+    :func:`flow_constants` for ``ambient_pa`` (computed if not given)."""
+    o = gap_ratio(gap_m, jet_diameter_m)
+    oc = np.minimum(np.maximum(o, 0.0), 1.0)
+    k = flow_constants(ambient_pa, exit_pressure_pa, atmospheric_pa) if constants is None else constants
+    _, a, b = series_solve(oc * oc, k.q, k.b7, k.pcq, k.rev)
+    y = np.minimum(np.sqrt(np.where(k.rev, a, b) / k.yref), 1.0)
+    y = np.where(oc >= 1.0, 1.0, np.where(oc > 0.0, y, 0.0))
+    return np.where(o != o, np.nan, y)
+
+
+def mass_flow_gap(
+    opening,
+    jet_diameter_m: float = DEFAULT_JET_DIAMETER_M,
+    ambient_pa=0.0,
+    exit_pressure_pa: float = 0.0,
+    atmospheric_pa: float = 101325.0,
+) -> np.ndarray:
+    """Inverse of :func:`mass_flow_output` [m] (openings clipped to [0, 1]): the ``s`` at which
+    ``Y(s) = y^2 Y(1)`` (bisection, Y monotone in s), then ``o^2 = B / A`` (reversed ``A / B``)."""
+    y = np.clip(np.asarray(opening, float), 0.0, 1.0)
+    k = flow_constants(ambient_pa, exit_pressure_pa, atmospheric_pa)
+    want = y * y * k.yref
+    s = _bisect(
+        lambda a, b: np.where(k.rev, a > want, b < want), np.broadcast_shapes(y.shape, k.q.shape), k.q, k.b7, k.pcq
+    )
+    a, b = series_terms(s * s, k.q, k.b7, k.pcq)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        o = np.sqrt(np.where(k.rev, a / b, b / a))
+    o = np.where(y >= 1.0, 1.0, np.where(y > 0.0, np.minimum(o, 1.0), 0.0))
+    return o * jet_diameter_m / 4.0
+
+
+#: supply-pressure arrays whose flow constants a :class:`ValveOutput` keeps
+_CACHE_SIZE = 16
+
+
+@dataclass(frozen=True)
+class ValveOutput:
+    """The tracked output of the valve: one of the maps of :data:`~piezohyd_gym.physics.choices.VALVE_OUTPUT`.
+
+    ``kind`` (the env's ``valve_output``), the jet diameter [m], the seat's exit pressure
+    [Pa, model datum] and the atmospheric pressure [Pa] (the mass flow's absolute pressures).
+    :meth:`opening` is the map (displacement -> output, per row's seat gap and supply
+    pressure), :meth:`gap` its inverse (output -> gap), :meth:`unclipped` its continuation
+    beyond [0, 1] (the oracle's planning cost).  ``"geometric"`` computes exactly what
+    :func:`valve_opening` does (the v0 bits)."""
+
+    kind: str = "geometric"
+    jet_diameter_m: float = DEFAULT_JET_DIAMETER_M
+    exit_pressure_pa: float = 0.0
+    atmospheric_pressure_pa: float = 101325.0
+    _cache: dict = field(default_factory=dict, compare=False, repr=False)  # the last flow_constants
+
+    def __post_init__(self):
+        VALVE_OUTPUT.check(self.kind, "valve_output")
+        if not (isinstance(self.jet_diameter_m, (int, float)) and self.jet_diameter_m > 0.0):
+            raise ValueError(f"ValveOutput.jet_diameter_m must be > 0, got {self.jet_diameter_m!r}")
+
+    def constants(self, ambient_pa) -> FlowConstants:
+        """:func:`flow_constants` of the supply pressures ``ambient_pa`` (the last
+        :data:`_CACHE_SIZE` kept by value: an episode's rows keep theirs from step to step)."""
+        amb = np.asarray(ambient_pa, float)
+        key = (amb.shape, amb.tobytes())
+        c = self._cache
+        hit = c.pop(key, None)
+        if hit is None:
+            hit = flow_constants(amb, self.exit_pressure_pa, self.atmospheric_pressure_pa)
+            while len(c) >= _CACHE_SIZE:
+                c.pop(next(iter(c)))
+        c[key] = hit  # the most recent last
+        return hit
+
+    def opening(self, displacement_m, seat_gap_m, ambient_pa=0.0) -> np.ndarray:
+        """The output in [0, 1] at ``displacement_m`` from rest (gap ``seat_gap_m - displacement``)."""
+        d = self.jet_diameter_m
+        if self.kind == "geometric":  # the v0 path, bit for bit
+            return valve_opening(displacement_m, d, seat_gap_m)
+        g = valve_gap(displacement_m, seat_gap_m)
+        return VALVE_OUTPUT.pick(
+            self.kind,
+            geometric=None,
+            flow_area=lambda: flow_area_output(g, d),
+            mass_flow=lambda: mass_flow_output(g, d, constants=self.constants(np.broadcast_to(ambient_pa, g.shape))),
+        )()
+
+    def gap(self, opening, ambient_pa=0.0) -> np.ndarray:
+        """[m] the gap at which the output is ``opening`` (clipped to [0, 1]; ``d / 4`` at 1, 0 at 0)."""
+        d = self.jet_diameter_m
+        return VALVE_OUTPUT.pick(
+            self.kind,
+            geometric=lambda: geometric_gap(opening, d),
+            flow_area=lambda: flow_area_gap(opening, d),
+            mass_flow=lambda: mass_flow_gap(
+                opening, d, ambient_pa, self.exit_pressure_pa, self.atmospheric_pressure_pa
+            ),
+        )()
+
+    def unclipped(self, displacement_m, seat_gap_m, ambient_pa=0.0) -> np.ndarray:
+        """The output continued beyond the band: the map inside, ``o - clip(o, 0, 1)`` added
+        outside (``o = 4 g / d``; ``"geometric"``: ``4 g / d`` itself, as the oracle has it)."""
+        d = self.jet_diameter_m
+        g = seat_gap_m - np.asarray(displacement_m, float)
+        o = 4.0 * g / d
+        if self.kind == "geometric":
+            return o
+        return self.opening(displacement_m, seat_gap_m, ambient_pa) + (o - np.clip(o, 0.0, 1.0))

@@ -18,9 +18,21 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from piezohyd_gym.envs.compiled.layout import EF, EI, INV_AS, INV_DS, INV_PS, Flag, Op, Out
+from piezohyd_gym.envs.compiled.layout import (
+    EF,
+    EI,
+    INV_AS,
+    INV_DS,
+    INV_PS,
+    OUT_FLOW_AREA,
+    OUT_GEOMETRIC,
+    Flag,
+    Op,
+    Out,
+)
 from piezohyd_gym.physics.compiled.batch import MIN_BATCH, advance_rows
 from piezohyd_gym.physics.model import P1, P2, X1, X2
+from piezohyd_gym.physics.valve import SERIES_BISECTIONS, T_CRIT
 
 
 @njit(cache=True, inline="always")
@@ -35,6 +47,61 @@ def _nanmax(a, b):  # np.maximum: NaN if either is NaN
     if a != a or b != b:
         return math.nan
     return a if a > b else b
+
+
+# ------------------------------------------------------------- the tracked output maps
+# valve.flow_area_output, valve.series_terms / series_solve and valve.mass_flow_output for one
+# row, operation by operation (arithmetic and sqrt only: the same bits as the NumPy maps)
+@njit(cache=True, inline="always")
+def _flow_area(o):
+    if o != o:
+        return math.nan
+    oc = min(max(o, 0.0), 1.0)
+    o2 = oc * oc
+    if o2 > 0.0:
+        return math.sqrt(2.0 / (1.0 + 1.0 / o2))
+    return 0.0  # NumPy: 1 / 0 = inf -> sqrt(2 / inf) = 0
+
+
+@njit(cache=True, inline="always")
+def _series_terms(w, q, b7, pcq):
+    t2 = 1.0 - q * w
+    t1 = b7 / t2
+    a2 = t1 * t1
+    a4 = a2 * a2
+    a10 = a4 * a4 * a2
+    a14 = a10 * a4
+    c2 = t2 * t2
+    c4 = c2 * c2
+    c10 = c4 * c4 * c2
+    a = pcq if t1 < T_CRIT else 7.0 * a10 * (1.0 + t1) * (1.0 - w) / t2
+    b = a14 * (pcq if t2 < T_CRIT else 7.0 * c10 * (1.0 + t2) * w)
+    return a, b
+
+
+@njit(cache=True)
+def _mass_flow(o, q, b7, pcq, rev, yref):
+    if o != o:
+        return math.nan
+    oc = min(max(o, 0.0), 1.0)
+    if oc >= 1.0:
+        return 1.0
+    if not oc > 0.0:
+        return 0.0
+    o2 = oc * oc
+    lo = 0.0
+    hi = 1.0
+    for _ in range(SERIES_BISECTIONS):
+        s = 0.5 * (lo + hi)
+        a, b = _series_terms(s * s, q, b7, pcq)
+        g = (a - o2 * b) if rev else (o2 * a - b)
+        if g > 0.0:
+            lo = s
+        else:
+            hi = s
+    s = 0.5 * (lo + hi)
+    a, b = _series_terms(s * s, q, b7, pcq)
+    return min(math.sqrt((a if rev else b) / yref), 1.0)
 
 
 @njit(cache=True)
@@ -72,8 +139,8 @@ def env_chunk(
     fl,
 ):
     """functional.step for rows lo..hi-1: the state (x, h, f, volt, steps, vhist) -> the
-    next state (xo, ho, fo, vo, so, vho); op4 (len(Op), N): ambient, rest pressure, x2 at rest
-    and the seat gap; c, rows: the plant's constants and the per-row ones (pack.kernel_constants:
+    next state (xo, ho, fo, vo, so, vho); op4 (len(Op), N): ambient, rest pressure, x2 at rest,
+    the seat gap and the mass-flow map's constants (layout.Op); c, rows: the plant's constants and the per-row ones (pack.kernel_constants:
     the seat's in c); batch: the batch kernel or the per-actuator one
     (batch.advance_rows; set from the whole call's N, not the chunk's).
 
@@ -94,6 +161,7 @@ def env_chunk(
     rest = op4[Op.REST]
     x2r = op4[Op.X2_REST]
     gap = op4[Op.SEAT_GAP]
+    out_kind = ie[EI.OUTPUT]
     nv = ie[EI.NV]
     npv = ie[EI.NPV]
     stride = ie[EI.STRIDE]
@@ -179,11 +247,23 @@ def env_chunk(
         vho[i, nv - 1] = vo[i]
         st = steps[i] + 1
         so[i] = st
-        # 3. functional._make_state: read-outs (valve.valve_opening) and check_limits
+        # 3. functional._make_state: read-outs (valve.ValveOutput.opening) and check_limits
         x2 = xo[i, X2]
         disp = x2 - x2r[i]
         q = (gap[i] - disp) * e[EF.K4J]
-        opening = q if q != q else min(max(q, 0.0), 1.0)
+        if out_kind == OUT_GEOMETRIC:  # valve.valve_opening
+            opening = q if q != q else min(max(q, 0.0), 1.0)
+        elif out_kind == OUT_FLOW_AREA:
+            opening = _flow_area(q)
+        else:
+            opening = _mass_flow(
+                q,
+                op4[Op.FLOW_Q, i],
+                op4[Op.FLOW_B7, i],
+                op4[Op.FLOW_PCQ, i],
+                op4[Op.FLOW_REV, i] != 0.0,
+                op4[Op.FLOW_YREF, i],
+            )
         k0 = i * T + st  # the flat index of functional._make_state
         if k0 >= ntot:
             err = 1

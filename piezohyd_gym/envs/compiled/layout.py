@@ -8,6 +8,17 @@ from __future__ import annotations
 from enum import IntEnum, unique
 
 from piezohyd_gym.envs.config import AMBIENT_SCALE_PA, DISPLACEMENT_SCALE_M, PRESSURE_SCALE_PA, VIOLATIONS
+from piezohyd_gym.physics import choices as ch
+
+# the output maps the kernel implements (choices.VALVE_OUTPUT's codes, as physics/compiled/layout.py's IMPLEMENTED)
+_OUTPUTS = ("geometric", "flow_area", "mass_flow")
+if set(ch.VALVE_OUTPUT.values) != set(_OUTPUTS):  # pragma: no cover
+    raise ImportError(
+        f"the fused env kernel implements valve_output = {_OUTPUTS}, the table has {ch.VALVE_OUTPUT.values}"
+    )
+OUT_GEOMETRIC = ch.VALVE_OUTPUT.code("geometric")
+OUT_FLOW_AREA = ch.VALVE_OUTPUT.code("flow_area")
+OUT_MASS_FLOW = ch.VALVE_OUTPUT.code("mass_flow")
 
 
 def _contiguous(cls):
@@ -96,6 +107,7 @@ class EI(IntEnum):
     FERRO = 8
     METHOD = 9
     SUB = 10
+    OUTPUT = 11  # the tracked output map (choices.VALVE_OUTPUT's code)
 
 
 @_contiguous
@@ -106,6 +118,12 @@ class Op(IntEnum):
     REST = 1  # rest pressure
     X2_REST = 2  # x2 at rest
     SEAT_GAP = 3  # the seat gap (valve.valve_opening's, per row)
+    # the mass-flow map's per-row constants (valve.flow_constants; zeros for the other maps)
+    FLOW_Q = 4  # 1 - (p_down / p_up)^(1/7)
+    FLOW_B7 = 5  # (p_down / p_up)^(1/7)
+    FLOW_PCQ = 6  # PSI2_CRIT / q
+    FLOW_REV = 7  # 1.0: reversed flow (supply below the exit pressure)
+    FLOW_YREF = 8  # Y at o = 1
 
 
 N_E = len(EF)

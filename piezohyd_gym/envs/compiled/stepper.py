@@ -10,7 +10,7 @@ numba kernel (:func:`_env_chunk`) over mutable row buffers held by a
     validated action -> voltage (clip, slew; the three clipping flags)
     -> physics (``actuator._advance_range``: the HEM/linear stack force and the integrator
        substeps, the very kernels of the numba core)
-    -> read-outs (displacement, valve opening, target) -> limit checks
+    -> read-outs (displacement, the tracked output of ``valve_output``, target) -> limit checks
     -> observation (scaled, clipped into the bounds, NaN/inf -> 0) -> reward.
 
 Each formula restates the NumPy function of :mod:`~piezohyd_gym.envs.functional` it
@@ -44,6 +44,7 @@ from piezohyd_gym.envs.compiled.layout import BOOL_KEYS, EF, EI, FLOAT_KEYS, LIM
 from piezohyd_gym.envs.config import INFO_KEYS, VIOLATIONS
 from piezohyd_gym.physics import core as _core
 from piezohyd_gym.physics.bounds import STATE_BOUNDS
+from piezohyd_gym.physics.choices import VALVE_OUTPUT
 from piezohyd_gym.physics.compiled.layout import METHOD_CODES
 from piezohyd_gym.physics.core import CoreState
 
@@ -217,6 +218,7 @@ class FusedStepper:
         ie[EI.FERRO] = pk.ferro
         ie[EI.METHOD] = METHOD_CODES[cfg.method]
         ie[EI.SUB] = cfg.substeps
+        ie[EI.OUTPUT] = VALVE_OUTPUT.code(cfg.valve_output)
         self._bounds = np.ascontiguousarray(np.stack([params.low, params.high]), dtype=np.float32)
         self._e, self._ie = e, ie
         m = pk.coercive.shape[0]
@@ -261,6 +263,13 @@ class FusedStepper:
         self._op4[Op.REST] = op.rest_pa
         self._op4[Op.X2_REST] = op.x2_rest_m
         self._op4[Op.SEAT_GAP] = op.variation.seat_gap_m  # valve.valve_opening's gap, per row
+        if self.params.config.valve_output == "mass_flow":  # the functional path's constants (the same bits)
+            k = self.params.output.constants(op.ambient_pa)
+            self._op4[Op.FLOW_Q] = k.q
+            self._op4[Op.FLOW_B7] = k.b7
+            self._op4[Op.FLOW_PCQ] = k.pcq
+            self._op4[Op.FLOW_REV] = k.rev
+            self._op4[Op.FLOW_YREF] = k.yref
         if op is not self._op:  # the constants of the physics drivers (pack.kernel_constants), then the env's
             plant_k = _pack.kernel_constants(self.params.plant, op, self.params.n, self._ie[EI.METHOD])
             self._head = (*plant_k[:7], self._e, self._ie, self._bounds, self._op4, self._targets)
