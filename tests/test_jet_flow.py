@@ -311,3 +311,28 @@ def test_oracle_plans_on_the_configured_output():
     ro_pi = rollout(FeedforwardPI.from_env_config(env.unwrapped.config), 2, 5000, env=env)
     ro_or = rollout(oracle, 2, 5000, env=env)
     assert ro_or.rmse() < 0.8 * ro_pi.rmse()
+
+
+@pytestmark_numba
+@pytest.mark.parametrize("kind", ["flow_area", "mass_flow"])
+def test_fused_threaded_step_gives_the_serial_bits(kind, monkeypatch):
+    from piezohyd_gym.physics.compiled import driver
+
+    cfg = EnvConfig(valve_output=kind, ambient_range=(0.0, 1.2e6))
+    p = F.make_params(cfg, 9)
+    serial, threaded = fused.FusedStepper(p), fused.FusedStepper(p)
+    s = F.initial([np.random.default_rng(i) for i in range(9)], p)
+    serial.load(s)
+    threaded.load(s)
+    rng = np.random.default_rng(5)
+    inside = 0
+    for _ in range(120):
+        a = rng.uniform(-1.2, 1.2, 9)
+        monkeypatch.setattr(driver, "PARALLEL_MIN_N", 1 << 40)
+        oa, ra, *_, ia = serial.step(a)
+        monkeypatch.setattr(driver, "PARALLEL_MIN_N", 1)
+        ob, rb, *_, ib = threaded.step(a)
+        assert np.array_equal(oa, ob) and np.array_equal(ra, rb)
+        assert np.array_equal(ia["opening"], ib["opening"], equal_nan=True)
+        inside += int(((ia["opening"] > 0) & (ia["opening"] < 1)).sum())
+    assert inside > 20
