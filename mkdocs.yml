@@ -82,5 +82,6 @@ nav:
       - Calibration check: design/calibration-check.md
       - Ambient pressure and free air: design/ambient.md
       - Bandwidth and nozzle inertance: design/bandwidth.md
+      - "Damping: rubber, added mass, nozzle loss": design/damping.md
       - Integrator accuracy: design/accuracy.md
       - The batch kernel: design/batch-kernel.md

@@ -158,6 +158,56 @@ def test_every_choice_without_seat(stack, kinematics, bulk):
     )
 
 
+#: the damping options (docs/design/damping.md): each alone and all together, every value of
+#: [fluid] nozzle_loss_model
+DAMPING_OPTIONS = {
+    "rubber_loss": ({"rubber_loss_factor": 0.3}, {}),
+    "oil_added_mass": ({"oil_added_mass_coefficient": 8.0 / 3.0}, {}),
+    "quadratic_nozzle": ({}, {"nozzle_loss_model": "quadratic"}),
+    "all": ({"rubber_loss_factor": 0.2, "oil_added_mass_coefficient": 8.0 / 3.0}, {"nozzle_loss_model": "quadratic"}),
+}
+
+
+#: the quadratic nozzle loss amplifies rounding: near zero flow its conductance changes by its own
+#: size per pascal of pressure drop (dg/d dP = -2 K g^3), which the linearly implicit stages see
+#: through the Jacobian (measured: 1.9e-7 of the scale at worst in 120 steps, in v2; the seat's 1e-9)
+AGREE_QUADRATIC = 1e-6
+
+
+def test_damping_options_cover_the_nozzle_loss_table():
+    assert {f.get("nozzle_loss_model", "linearized") for _, f in DAMPING_OPTIONS.values()} == set(
+        ch.NOZZLE_LOSS_MODEL.values
+    )
+
+
+@pytest.mark.parametrize("seat", [False, True])
+@pytest.mark.parametrize("option", DAMPING_OPTIONS)
+def test_damping_options_batch_vs_actuator_vs_numpy(option, seat):
+    """Each damping option through the batch kernel, the per-actuator kernel and (a few
+    rows) the NumPy reference, with device variation (the rubber's damper is per row)."""
+    dia, fluid = DAMPING_OPTIONS[option]
+    plant = Plant(load_params().replace(diaphragm=dia, fluid=fluid))
+    n = 70
+    op = _op(plant, n, seat=seat, seed=3)
+    if not seat:  # vary the membrane too: the rubber's k_m(x_rest) and its damper per row
+        rng = np.random.default_rng(4)
+        op = plant.operating_point(
+            op.ambient_pa, n=n, variation={"ogden_modulus_scale": rng.uniform(0.8, 1.2, n), "damping_scale": 1.5}
+        )
+    volts = _voltages(n, 120)
+    a = _rollout(actuator._advance_range, plant, op, volts)
+    b = _rollout(fast_batch.advance_block, plant, op, volts)
+    quad = fluid.get("nozzle_loss_model") == "quadratic"
+    _assert_same(a, b, AGREE_QUADRATIC if quad else AGREE_CONTACT if seat else AGREE)
+    rows = np.arange(0, n, 23)
+    sub = op.take(rows)
+    st = initial_state(plant, sub)
+    for k, v in enumerate(volts[:60]):
+        st = advance(plant, sub, st, v[rows], DT, SUBSTEPS, backend="numpy")
+        scale = np.abs(st.x) + STATE_SCALE
+        assert np.all(np.abs(st.x - a[0][k][rows]) <= (1e-6 if quad else 1e-8) * scale), (option, k)
+
+
 @pytest.mark.parametrize("coarse_try", [True, False])
 @pytest.mark.parametrize("stack", ch.STACK_MODEL.values)
 def test_with_seat_contact(stack, coarse_try):

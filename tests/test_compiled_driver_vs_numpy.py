@@ -113,9 +113,16 @@ def test_all_choice_tables_are_covered():
     # the product above covers every table of choices.py that the physics reads, except
     # [fluid] nozzle_inertance: the compiled path implements only its "none" (the 6-state
     # model, which every case here is) and refuses "slug" by name (tests/test_nozzle_inertance.py)
-    assert {ch.METHOD, ch.STACK_MODEL, ch.KINEMATICS, ch.BULK_MODULUS_MODEL, ch.BIAS_MODE, ch.NOZZLE_INERTANCE} == set(
-        ch.PARAM_CHOICES
-    ) | {ch.METHOD}
+    # [fluid] nozzle_loss_model: every value by test_damping_options_match_numpy below
+    assert {
+        ch.METHOD,
+        ch.STACK_MODEL,
+        ch.KINEMATICS,
+        ch.BULK_MODULUS_MODEL,
+        ch.BIAS_MODE,
+        ch.NOZZLE_INERTANCE,
+        ch.NOZZLE_LOSS_MODEL,
+    } == set(ch.PARAM_CHOICES) | {ch.METHOD}
     assert load_params().fluid.nozzle_inertance == "none"
     assert len(ALL_CHOICES) == len(ch.METHOD.values) * 2 * 2 * 2 * (1 + 2)
 
@@ -134,16 +141,58 @@ def test_numba_matches_numpy_for_every_choice(method, stack, kinematics, bulk, b
     # an absolute bias loads the membrane with bias - P0: keep P0 below the bias
     amb = AMBIENT if bias_mode == "tracks_ambient" else np.array([0.0, 0.25, 0.5]) * bias
     op = plant.operating_point(amb, n=3)
-    rng = np.random.default_rng(sum(map(ord, method + stack + kinematics + bulk + bias_mode + hem)))
+    a, _ = _walk_both(plant, op, method, method + stack + kinematics + bulk + bias_mode + hem)
+    assert np.all(np.isfinite(a.x))
+    assert np.all(np.abs(a.x[:, 4] - op.x2_rest_m) > 1e-6)  # the drive moved the diaphragm
+
+
+def _walk_both(plant, op, method, seed_text, steps=40):
+    """A random-walk drive (seeded by ``seed_text``) on both paths, compared at every step;
+    the NumPy path's final state and each row's largest diaphragm excursion from rest."""
+    rng = np.random.default_rng(sum(map(ord, seed_text)))
     a = b = initial_state(plant, op)
-    v = np.zeros(3)
-    for _ in range(40):
-        v = np.clip(v + rng.uniform(-100.0, 150.0, 3), 0.0, 1000.0)  # [V] random walk
+    v = np.zeros(op.n)
+    moved = np.zeros(op.n)
+    for _ in range(steps):
+        v = np.clip(v + rng.uniform(-100.0, 150.0, op.n), 0.0, 1000.0)  # [V] random walk
         a = advance(plant, op, a, v, DT, 2, method, backend="numpy")
         b = advance(plant, op, b, v, DT, 2, method, backend="numba")
         _assert_close(a, b)
-    assert np.all(np.isfinite(a.x))
-    assert np.all(np.abs(a.x[:, 4] - op.x2_rest_m) > 1e-6)  # the drive moved the diaphragm
+        moved = np.maximum(moved, np.abs(a.x[:, 4] - op.x2_rest_m))
+    return a, moved
+
+
+#: the damping options (docs/design/damping.md), each alone and all together
+DAMPING = {
+    "rubber_loss": ({"rubber_loss_factor": 0.3}, {}),
+    "oil_added_mass": ({"oil_added_mass_coefficient": 8.0 / 3.0}, {}),
+    "quadratic_nozzle": ({}, {"nozzle_loss_model": "quadratic"}),
+    "all": ({"rubber_loss_factor": 0.2, "oil_added_mass_coefficient": 8.0 / 3.0}, {"nozzle_loss_model": "quadratic"}),
+}
+
+
+@pytest.mark.parametrize("option", DAMPING)
+@pytest.mark.parametrize("method", ch.METHOD.values)
+def test_damping_options_match_numpy(method, option):
+    """Each damping option, every integrator, with device variation (the rubber's damper is
+    per row: the membrane's stiffness at each row's rest point)."""
+    dia, fluid = DAMPING[option]
+    plant = Plant(load_params().replace(diaphragm=dia, fluid=fluid))
+    op = plant.operating_point(
+        AMBIENT, n=3, variation={"ogden_modulus_scale": np.array([0.9, 1.0, 1.2]), "damping_scale": 1.3}
+    )
+    _, moved = _walk_both(plant, op, method, method + option)
+    assert np.all(moved > 1e-5)  # the drive moved every diaphragm
+
+
+def test_rubber_loss_needs_the_operating_point():
+    from piezohyd_gym.physics.compiled import driver as fast
+
+    plant = Plant(load_params().replace(diaphragm={"rubber_loss_factor": 0.1}))
+    op = plant.operating_point(0.0, n=1)
+    s = initial_state(plant, op)
+    with pytest.raises(ValueError, match=r"rubber_loss_factor > 0 needs the operating point"):
+        fast.advance_arrays(plant, s.x, s.hysterons, s.force_n, np.ones(1), op.ambient_pa, op.rest_pa, DT, 1, "trbdf2")
 
 
 def _corrupt(params, choice, value):
@@ -155,7 +204,9 @@ def _corrupt(params, choice, value):
     return out
 
 
-@pytest.mark.parametrize("choice", [ch.STACK_MODEL, ch.KINEMATICS, ch.BULK_MODULUS_MODEL], ids=lambda c: c.key)
+@pytest.mark.parametrize(
+    "choice", [ch.STACK_MODEL, ch.KINEMATICS, ch.BULK_MODULUS_MODEL, ch.NOZZLE_LOSS_MODEL], ids=lambda c: c.key
+)
 def test_packing_refuses_an_unknown_choice(choice):
     """No silent default: a value outside the table raises, naming the key and the values."""
     from piezohyd_gym.physics.compiled.pack import pack

@@ -125,6 +125,19 @@ def test_inertance_figures():
         assert Plant(_slug(BASE, L)).inv_l_n == pytest.approx(a_o / L, rel=1e-12)
 
 
+def _without_damping_defaults(r: str) -> str:
+    """``repr`` of a set without the damping options' fields at their v0 values (issue 24,
+    docs/design/damping.md: left out of the fingerprint like the nozzle inertance)."""
+    for field in (
+        ", nozzle_loss_model='linearized'",
+        ", rubber_loss_factor=0.0, rubber_loss_reference_hz=3000.0",
+        ", oil_added_mass_coefficient=0.0",
+    ):
+        assert field in r
+        r = r.replace(field, "")
+    return r
+
+
 @pytest.mark.parametrize("name", pg.available_params())
 def test_fingerprints_of_trained_models_and_caches_keep_the_earlier_model(name):
     """The agents' records and the oracle's cache hash the parameter set: without the option
@@ -133,12 +146,12 @@ def test_fingerprints_of_trained_models_and_caches_keep_the_earlier_model(name):
     from piezohyd_gym.agents.rl.provenance import params_fingerprint
 
     p = pg.load_params(name)
-    before = repr(p).replace(", nozzle_inertance='none', orifice_length_m=0.004", "")
+    before = _without_damping_defaults(repr(p)).replace(", nozzle_inertance='none', orifice_length_m=0.004", "")
     assert "nozzle_inertance" not in before
     assert p.fingerprint_repr() == before
     assert p.replace(fluid={"orifice_length_m": 7e-3}).fingerprint_repr() == before  # not read without the option
     slug4, slug7 = _slug(p, 4e-3), _slug(p, 7e-3)
-    assert slug4.fingerprint_repr() == repr(slug4)
+    assert slug4.fingerprint_repr() == _without_damping_defaults(repr(slug4))
     assert len({params_fingerprint(p), params_fingerprint(slug4), params_fingerprint(slug7)}) == 3
 
 

@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 import piezohyd_gym as pg
 from piezohyd_gym.physics import choices as ch
 from piezohyd_gym.physics.model import load_params
-from piezohyd_gym.physics.params import ActuatorParams, available_params
+from piezohyd_gym.physics.params import OPTIONAL_KEYS, ActuatorParams, available_params
 
 SHIPPED = ("calibrated", "paper", "paper_refit", "uncalibrated")
 HINT = (
@@ -67,9 +67,12 @@ def test_shipped_set_is_complete_and_round_trips(name, tmp_path):
     # every key is in the file itself: no value comes from the dataclass defaults
     raw = tomllib.loads(resources.files("piezohyd_gym.configs").joinpath(f"actuator_{name}.toml").read_text())
     assert "extends" not in raw
-    assert {k: set(v) for k, v in raw.items() if isinstance(v, dict)} == {
-        k: set(v) for k, v in p.to_dict().items() if isinstance(v, dict)
-    }
+    # (but the keys added later, params.OPTIONAL_KEYS, which a file may leave at the v0 value)
+    have = {k: set(v) for k, v in raw.items() if isinstance(v, dict)}
+    full = {k: set(v) for k, v in p.to_dict().items() if isinstance(v, dict)}
+    assert have.keys() == full.keys()
+    for sec in full:
+        assert have[sec] <= full[sec] and full[sec] - have[sec] <= set(OPTIONAL_KEYS.get(sec, ())), sec
     pg.save_params(p, tmp_path / "x.toml")
     assert load_params(tmp_path / "x.toml") == p
 

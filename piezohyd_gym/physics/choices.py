@@ -18,6 +18,7 @@ Switches of a parameter set (a TOML key ``[section] field``):
 ``[fluid] bulk_modulus_model``  :data:`BULK_MODULUS_MODEL`
 ``[fluid] nozzle_inertance``    :data:`NOZZLE_INERTANCE` (NumPy path only: ``physics/compiled/driver.py`` refuses
                                 ``"slug"`` by name, the backend ``"auto"`` runs it on NumPy)
+``[fluid] nozzle_loss_model``   :data:`NOZZLE_LOSS_MODEL`
 ``[diaphragm] kinematics``      :data:`KINEMATICS`
 ``[operating] bias_mode``       :data:`BIAS_MODE`
 ==============================  ===========================================================
@@ -47,6 +48,7 @@ __all__ = [
     "STACK_MODEL",
     "BULK_MODULUS_MODEL",
     "NOZZLE_INERTANCE",
+    "NOZZLE_LOSS_MODEL",
     "KINEMATICS",
     "BIAS_MODE",
     "METHOD",
@@ -164,6 +166,22 @@ NOZZLE_INERTANCE = Choice(
     ),
 )
 
+NOZZLE_LOSS_MODEL = Choice(
+    "fluid",
+    "nozzle_loss_model",
+    (
+        (
+            "linearized",
+            "the paper's nozzle resistance: the Bernoulli loss's tangent R_f frozen at nominal_flow_m3_per_s",
+        ),
+        (
+            "quadratic",
+            "dP = R_lam m' + K m'|m'|: a laminar term (Poiseuille over orifice_length_m plus Sampson's entrance) "
+            "and the Bernoulli loss K = factor / (2 rho); nominal_flow_m3_per_s is not read (see fluid.py)",
+        ),
+    ),
+)
+
 KINEMATICS = Choice(
     "diaphragm",
     "kinematics",
@@ -211,6 +229,13 @@ BACKEND = Choice(
 )
 
 #: the switches of a parameter set, in section order
-PARAM_CHOICES: tuple[Choice, ...] = (STACK_MODEL, BULK_MODULUS_MODEL, NOZZLE_INERTANCE, KINEMATICS, BIAS_MODE)
+PARAM_CHOICES: tuple[Choice, ...] = (
+    STACK_MODEL,
+    BULK_MODULUS_MODEL,
+    NOZZLE_INERTANCE,
+    NOZZLE_LOSS_MODEL,
+    KINEMATICS,
+    BIAS_MODE,
+)
 #: the switches of a run
 RUN_CHOICES: tuple[Choice, ...] = (METHOD, BACKEND)

@@ -36,6 +36,25 @@ Nozzle flow, ``nozzle_inertance`` (:data:`~piezohyd_gym.physics.choices.NOZZLE_I
   so ``m'`` becomes the 7th ODE state (:data:`~piezohyd_gym.physics.model.MN`).  The slug
   relaxes to the algebraic flow in ``I / R_v = L / (A_o R_f)`` (0.46 ms for 4 mm in the shipped
   sets) and rings with the chamber compliances at ``w^2 = (1/C1 + 1/C2') / I``.
+
+Nozzle loss, ``nozzle_loss_model`` (:data:`~piezohyd_gym.physics.choices.NOZZLE_LOSS_MODEL`):
+
+* ``"linearized"`` (default, the paper): ``dP = R_f m'`` with ``R_f`` the Bernoulli loss's
+  tangent frozen at ``Q_nom = nominal_flow_m3_per_s`` (:func:`nozzle_resistance`).
+* ``"quadratic"``: ``dP = R_lam m' + K m'|m'|`` (:func:`nozzle_loss_terms`), the Bernoulli loss
+  itself, ``K = factor / (2 rho)`` in mass flow (``factor = (1 + K_L)/A_o^2 - 1/A_pi^2``), whose
+  tangent ``2 K |m'|`` is ``R_f`` at ``Q_nom`` exactly, plus a laminar term that keeps the
+  conductance finite at zero flow: Poiseuille over ``L = orifice_length_m`` and Sampson's
+  entrance/exit loss of a hole in a wall, added as Dagan, Weinbaum & Pfeffer (J. Fluid Mech. 115,
+  505, 1982) found for short pores, ``R_lam = (8 mu L / (pi a^4) + 3 mu / a^3) / rho`` (``a`` the
+  orifice radius; 7.1e3 Pa s/kg in the shipped sets, 0.3 % of R_f).  The two are equal at
+  ``|m'| = R_lam / (2 K)`` (4e-5 kg/s, a volume flow 0.3 % of ``Q_nom``).  With the algebraic
+  flow the law is inverted in closed form, free of cancellation (:func:`nozzle_flow`)::
+
+      m' = 2 dP / (R_lam + sqrt(R_lam^2 + 4 K |dP|)),   dm'/d dP = 1 / (R_lam + 2 K |m'|)
+
+  and with ``"slug"`` the same loss is in the slug's momentum balance,
+  ``(L / A_o) dm'/dt = dP - R_lam m' - K m'|m'|``.  ``nominal_flow_m3_per_s`` is not read.
 """
 
 from __future__ import annotations
@@ -55,6 +74,8 @@ __all__ = [
     "nozzle_resistance",
     "orifice_area",
     "nozzle_inertance",
+    "nozzle_loss_terms",
+    "nozzle_flow",
 ]
 
 MIN_ABS_PRESSURE_PA = 10e3  # [Pa] floor of the absolute pressure in the air law
@@ -113,6 +134,8 @@ def nozzle_resistance(f: FluidParams, piston_area_m2: float) -> float:
     Bernoulli loss ``dP = (rho Q^2/2) [(1 + K_L)/A_o^2 - 1/A_pi^2]`` with ``A_o`` the
     orifice area; with mass flow ``m' = rho Q``, ``R_f = d(dP)/dm' = Q_nom [(1+K_L)/A_o^2 - 1/A_pi^2]``
     frozen at the nominal flow ``Q_nom`` (the paper found the flow dependence negligible).
+    Used with ``nozzle_loss_model = "linearized"`` only: the ``"quadratic"`` loss
+    (:func:`nozzle_loss_terms`) does not read ``Q_nom``.
     """
     return float(f.nominal_flow_m3_per_s * nozzle_loss_factor(f, piston_area_m2))
 
@@ -133,3 +156,26 @@ def nozzle_inertance(f: FluidParams) -> float:
         none=lambda: 0.0,
         slug=lambda: f.density_kg_per_m3 * f.orifice_length_m / orifice_area(f),
     )()
+
+
+def nozzle_loss_terms(f: FluidParams, piston_area_m2: float) -> tuple[float, float]:
+    """``(R_lam [Pa s/kg], K [Pa s^2/kg^2])`` of the quadratic nozzle loss ``dP = R_lam m' + K m'|m'|``.
+
+    ``R_lam = (8 mu L / (pi a^4) + 3 mu / a^3) / rho``: Poiseuille over ``L = orifice_length_m``
+    plus Sampson's hole-in-a-wall term (Dagan, Weinbaum & Pfeffer 1982), ``a`` the orifice
+    radius, in mass flow; ``K = factor / (2 rho)``, the Bernoulli loss of :func:`nozzle_resistance`
+    (so that ``2 K m'_nom = R_f`` at ``m'_nom = rho Q_nom``)."""
+    rho, mu, a = f.density_kg_per_m3, f.viscosity_pa_s, 0.5 * f.orifice_diameter_m
+    r_lam = (8.0 * mu * f.orifice_length_m / (math.pi * a**4) + 3.0 * mu / a**3) / rho
+    return float(r_lam), float(nozzle_loss_factor(f, piston_area_m2) / (2.0 * rho))
+
+
+def nozzle_flow(dp_pa, r_lam: float, k: float):
+    """``(m' [kg/s], dm'/d dP [kg/(s Pa)])`` of the quadratic loss at the pressure drop ``dp_pa``.
+
+    ``m' = 2 dP / (R_lam + sqrt(R_lam^2 + 4 K |dP|))``: the root of ``R_lam m' + K m'|m'| = dP``
+    written without the cancellation of ``(-R_lam + sqrt(...)) / (2 K)`` at small ``dP``;
+    ``dm'/d dP = 1 / (R_lam + 2 K |m'|)``."""
+    dp = np.asarray(dp_pa, float)
+    m = 2.0 * dp / (r_lam + np.sqrt(r_lam * r_lam + 4.0 * k * np.abs(dp)))
+    return m, 1.0 / (r_lam + 2.0 * k * np.abs(m))

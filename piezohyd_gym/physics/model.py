@@ -23,6 +23,16 @@ Equations (paper eqs. 1, 4, 8-16; see ``shared/docs/model-notes.md``)::
     m' = (P1 - P2) / R_f                          ("none": algebraic, the paper)
     (L / A_o) d(m')/dt = (P1 - P2) - R_f m'       ("slug": a state; see physics/fluid.py)
 
+The damping options of ``[diaphragm]`` and ``[fluid]`` (off by default, the paper's model;
+``docs/design/damping.md``):
+
+* ``oil_added_mass_coefficient`` C_a: ``m_r`` includes the oil moving with the membrane,
+  ``C_a rho_oil R^3`` (:attr:`Plant.m_oil`);
+* ``rubber_loss_factor`` eta: ``c_r`` includes a Kelvin-Voigt damper ``eta k_m / (2 pi f_ref)``
+  per row, ``k_m = d(A_eff P_el)/dx2`` at the row's rest point (:meth:`Plant.rubber_damping`);
+* ``nozzle_loss_model = "quadratic"``: ``R_f m'`` becomes ``R_lam m' + K m'|m'|``
+  (:func:`~piezohyd_gym.physics.fluid.nozzle_flow` inverts it for the algebraic flow).
+
 ``P_rest`` is the internal rest (bias) pressure: the accumulator preload balances it on
 the piston, so only its change pushes back.  ``F_act`` is the stack's blocked force
 (:mod:`~piezohyd_gym.physics.stack`), an input to this ODE: the stack's polarization depends
@@ -45,7 +55,7 @@ import numpy as np
 from piezohyd_gym.physics import diaphragm as dia
 from piezohyd_gym.physics import fluid as fl
 from piezohyd_gym.physics import valve
-from piezohyd_gym.physics.choices import BIAS_MODE, NOZZLE_INERTANCE, STACK_MODEL
+from piezohyd_gym.physics.choices import BIAS_MODE, NOZZLE_INERTANCE, NOZZLE_LOSS_MODEL, STACK_MODEL
 from piezohyd_gym.physics.params import ActuatorParams, read_params_and_source
 from piezohyd_gym.physics.stack import HEMGrid, hem_grid
 from piezohyd_gym.physics.valve import SeatParams
@@ -146,8 +156,18 @@ class Plant:
         self.nx = NOZZLE_INERTANCE.pick(f.nozzle_inertance, none=lambda: NX, slug=lambda: NX_INERTANCE)()
         #: [m] A_o / L, the inverse mass-flow inertance of the slug (0: no inertance state)
         self.inv_l_n = 0.0 if self.nx == NX else fl.orifice_area(f) / f.orifice_length_m
-        self.m_r = d.mass_kg
+        # the nozzle's loss law: R_f m' (the paper) or R_lam m' + K m'|m'| (then R_f is not used)
+        self.nozzle_loss_model = NOZZLE_LOSS_MODEL.check(f.nozzle_loss_model, "[fluid] nozzle_loss_model")
+        self.quadratic_loss = NOZZLE_LOSS_MODEL.pick(f.nozzle_loss_model, linearized=False, quadratic=True)
+        #: [Pa s/kg], [Pa s^2/kg^2] R_lam and K of the quadratic loss (0 with the linearized one)
+        self.r_lam, self.k_q = fl.nozzle_loss_terms(f, s.piston_area_m2) if self.quadratic_loss else (0.0, 0.0)
+        #: [kg] the oil moving with the membrane, C_a rho_oil R^3 (0: off)
+        self.m_oil = d.oil_added_mass_coefficient * f.density_kg_per_m3 * d.radius_m**3
+        self.m_r = d.mass_kg + self.m_oil
         self.c_r = d.damping_n_s_per_m
+        #: [-], [rad/s] the rubber's loss factor and the reference frequency of its damper
+        self.rubber_eta = d.rubber_loss_factor
+        self.rubber_omega_ref = 2.0 * np.pi * d.rubber_loss_reference_hz
         self.hem: HEMGrid | None = STACK_MODEL.pick(
             s.model, linear=lambda: None, ferroelectric=lambda: hem_grid(params.hysteresis)
         )()
@@ -301,6 +321,34 @@ class Plant:
 
         return derived(op, self, "hem_p0", compute)
 
+    def membrane_stiffness(self, op: OperatingPoint) -> np.ndarray:
+        """The membrane's tangent stiffness k_m = d(A_eff P_el)/dx2 [N/m] at each row's rest
+        point, shape (N,) (Ogden moduli scaled per row).  Positive on the stable branch, where
+        every rest point is; the current x2 is never used (near snap-through it goes negative)."""
+        pd = self.params.diaphragm
+        xr = op.x2_rest_m
+        mus = op.variation.ogden_modulus_scale
+        return mus * (dia.darea(xr, pd) * dia.pressure(xr, pd) + dia.area(xr, pd) * dia.dpressure(xr, pd))
+
+    def rubber_damping(self, op: OperatingPoint) -> np.ndarray:
+        """The rubber's Kelvin-Voigt damper eta k_m(x_rest) / omega_ref [N s/m] of each row, (N,);
+        zeros with ``rubber_loss_factor = 0``.  At omega_ref its energy loss per cycle is the
+        loss factor's (a damping ratio eta/2 on the membrane's own stiffness); above it the
+        state-free damper over-damps (docs/design/damping.md).  Cached on ``op``."""
+        if self.rubber_eta == 0.0:
+            return np.zeros(op.n)
+        return derived(
+            op, self, "rubber_damping", lambda: self.rubber_eta * self.membrane_stiffness(op) / self.rubber_omega_ref
+        )
+
+    def membrane_damping(self, op: OperatingPoint) -> np.ndarray:
+        """The membrane's damping [N s/m] of each row: ``(c_r + rubber) * damping_scale``
+        (``c_r * damping_scale`` exactly, the paper's, with ``rubber_loss_factor = 0``)."""
+        scale = op.variation.damping_scale
+        if self.rubber_eta == 0.0:
+            return self.c_r * scale
+        return (self.c_r + self.rubber_damping(op)) * scale
+
     def rest_state(self, op: OperatingPoint) -> np.ndarray:
         """Equilibrium state at zero voltage, shape (N, nx) (no nozzle flow)."""
         x = np.zeros((op.n, self.nx))
@@ -388,7 +436,7 @@ def rhs_jac(
     pd = plant.params.diaphragm
     var = op.variation
     c_p = plant.c_p * var.damping_scale  # [N s/m] per row
-    c_r = plant.c_r * var.damping_scale
+    c_r = plant.membrane_damping(op)
     v1_m3 = plant.v1 * var.oil_volume_scale
     v20_m3 = plant.v20 * var.oil_volume_scale
     mus = var.ogden_modulus_scale  # P_el is linear in the Ogden moduli
@@ -400,7 +448,13 @@ def rhs_jac(
     aeff = dia.area(x2, pd)
     pel = mus * dia.pressure(x2, pd)
     slug = nx != NX
-    q_n = x[:, MN] if slug else (p1 - p2) / plant.r_f  # [kg/s] nozzle mass flow
+    quad = plant.quadratic_loss
+    if slug:
+        q_n = x[:, MN]  # [kg/s] nozzle mass flow
+    elif quad:
+        q_n, g_n = fl.nozzle_flow(p1 - p2, plant.r_lam, plant.k_q)  # and its conductance dm'/d dP
+    else:
+        q_n = (p1 - p2) / plant.r_f
     in1 = plant.rho * plant.a_pi * v1 - q_n
     in2 = q_n - plant.rho * aeff * v2
     net = p2 - op.ambient_pa - pel
@@ -412,7 +466,9 @@ def rhs_jac(
     f[:, P2] = beta2 * in2 / (plant.rho * vol2)
     f[:, X2] = v2
     f[:, V2] = (aeff * net - c_r * v2) / plant.m_r
-    if slug:
+    if slug and quad:
+        f[:, MN] = plant.inv_l_n * (p1 - p2 - (plant.r_lam * q_n + plant.k_q * q_n * np.abs(q_n)))
+    elif slug:
         f[:, MN] = plant.inv_l_n * (p1 - p2 - plant.r_f * q_n)
     if op.seat is not None:
         _, _, _, seat_dx2, seat_dv2 = terms = valve.seat_terms(
@@ -438,7 +494,12 @@ def rhs_jac(
         J[:, P2, MN] = g2
         J[:, MN, P1] = plant.inv_l_n
         J[:, MN, P2] = -plant.inv_l_n
-        J[:, MN, MN] = -plant.inv_l_n * plant.r_f
+        J[:, MN, MN] = -plant.inv_l_n * (plant.r_lam + 2.0 * plant.k_q * np.abs(q_n) if quad else plant.r_f)
+    elif quad:  # the algebraic flow's conductance g_n in place of 1 / R_f
+        J[:, P1, P1] = -g1 * g_n + fl.dbulk_modulus(p1, pf, air) * in1 / (plant.rho * v1_m3)
+        J[:, P1, P2] = g1 * g_n
+        J[:, P2, P1] = g2 * g_n
+        J[:, P2, P2] = -g2 * g_n + fl.dbulk_modulus(p2, pf, air) * in2 / (plant.rho * vol2)
     else:
         J[:, P1, P1] = -g1 / plant.r_f + fl.dbulk_modulus(p1, pf, air) * in1 / (plant.rho * v1_m3)
         J[:, P1, P2] = g1 / plant.r_f

@@ -213,14 +213,22 @@ class FluidParams:
     atmospheric_pressure_pa: float = _nonneg(101.325e3, 1e8)  # [Pa] offset of the model datum to absolute
     orifice_diameter_m: float = _positive(2.1e-3, 1.0)  # [m] A_o in the nozzle loss
     loss_coefficient: float = _nonneg(0.5, 1e3)  # [-] K_L, sharp corner
-    nominal_flow_m3_per_s: float = _positive(2.0e-5, 1e3)  # [m^3/s] flow at which R_f is frozen
+    # [m^3/s] flow at which R_f is frozen (nozzle_loss_model "linearized" only; "quadratic" does not read it)
+    nominal_flow_m3_per_s: float = _positive(2.0e-5, 1e3)
+    # "linearized" (the paper: R_f frozen at Q_nom) | "quadratic" (dP = R_lam m' + K m'|m'|, fluid.py)
+    nozzle_loss_model: str = _choice(ch.NOZZLE_LOSS_MODEL, "linearized")
     nozzle_inertance: str = _choice(ch.NOZZLE_INERTANCE, "none")  # "none" (the paper) | "slug" (7th state)
     orifice_length_m: float = _positive(
         4e-3, 1.0
-    )  # [m] effective length of the oil slug at A_o (read with "slug" only)
+    )  # [m] effective length of the oil slug at A_o (read with "slug", and by the "quadratic" loss's laminar term)
 
     def __post_init__(self) -> None:
         _validate(self)
+        if self.nozzle_loss_model == "quadratic" and not self.viscosity_pa_s > 0:
+            raise ValueError(
+                '[fluid] viscosity_pa_s must be > 0 with [fluid] nozzle_loss_model = "quadratic" (the laminar '
+                f"term R_lam ~ viscosity keeps the nozzle's conductance finite at zero flow), got {self.viscosity_pa_s!r}"
+            )
         if self.bulk_modulus_pa > self.oil_bulk_modulus_pa:
             raise ValueError(
                 "[fluid] bulk_modulus_pa must not exceed [fluid] oil_bulk_modulus_pa "
@@ -250,6 +258,20 @@ class DiaphragmParams:
     density_kg_per_m3: float = _positive(1346.0, 1e5)  # [kg/m^3]
     damping_n_s_per_m: float = _nonneg(1e-4, 1e6)  # [N s/m] c_r (Kelvin-Voigt)
     added_mass_kg: float = _nonneg(0.0, 1e3)  # [kg] e.g. the 1 g probe pin of the experiments
+    # [-] rubber's loss factor eta, a Kelvin-Voigt damper eta k_m(x_rest) / (2 pi f_ref) added to c_r
+    # (0: off, the paper).  0.1-0.3 for filled elastomers at room temperature and kHz (Nashif,
+    # Jones & Henderson, "Vibration Damping", Wiley 1985, ch. 3; Jones, "Handbook of Viscoelastic
+    # Vibration Damping", Wiley 2001): an estimate in that range, the compound is not given
+    rubber_loss_factor: float = _nonneg(0.0, 2.0)
+    # [Hz] f_ref, where the state-free damper has the loss factor's damping (read with eta > 0 only);
+    # estimate: the calibrated set's membrane mode with the oil's added mass, ~3 kHz (docs/design/damping.md)
+    rubber_loss_reference_hz: float = _positive(3.0e3, 1e7)
+    # [-] C_a: oil mass C_a rho_oil R^3 moving with the membrane (0: off, the paper).  8/3 for a rigid
+    # disk in a baffle with fluid on one side (potential flow: Kinsler et al., "Fundamentals of
+    # Acoustics", the baffled piston's low-frequency radiation mass; Blevins, "Formulas for Natural
+    # Frequency and Mode Shape", 1979, table 14-2): an estimate, range ~1-8/3 (a clamped membrane's
+    # shape moves less fluid than a piston; the finite chamber more)
+    oil_added_mass_coefficient: float = _nonneg(0.0, 100.0)
     ogden_mu_pa: tuple[float, ...] = _numbers((1680e3, 239e3, -0.239e3), 1e10, 16)  # [Pa] mu_p
     ogden_alpha: tuple[float, ...] = _numbers((0.30, 2.00, -5.55), 50.0, 16)  # [-] alpha_p
 
@@ -323,6 +345,36 @@ assert {(c.section, c.field) for c in ch.PARAM_CHOICES} == {
 NEUTRAL_FIELDS: dict[str, tuple[Any, tuple[str, ...]]] = {
     "fluid": (lambda f: f.nozzle_inertance == "none", ("nozzle_inertance", "orifice_length_m")),
 }
+#: more entries of the same kind, several per section (the damping options of issue 24, item 4):
+#: the nozzle's loss law (``orifice_length_m`` is read by the quadratic loss too, so it stays
+#: out only while both the inertance and the loss are the paper's), the rubber's loss factor
+#: with its reference frequency, and the oil's added mass.  :data:`OPTIONAL_KEYS` lists them
+#: for the reader: a parameter file may leave them out (they then take the v0 value).
+NEUTRAL_EXTRA: dict[str, tuple[tuple[Any, tuple[str, ...]], ...]] = {
+    "fluid": ((lambda f: f.nozzle_loss_model == "linearized", ("nozzle_loss_model",)),),
+    "diaphragm": (
+        (lambda d: d.rubber_loss_factor == 0.0, ("rubber_loss_factor", "rubber_loss_reference_hz")),
+        (lambda d: d.oil_added_mass_coefficient == 0.0, ("oil_added_mass_coefficient",)),
+    ),
+}
+#: section -> keys a parameter file may omit (the default is the earlier model's, v0's):
+#: the fields added after the shipped files were written
+OPTIONAL_KEYS: dict[str, tuple[str, ...]] = {
+    "fluid": ("nozzle_loss_model",),
+    "diaphragm": ("rubber_loss_factor", "rubber_loss_reference_hz", "oil_added_mass_coefficient"),
+}
+
+
+def _neutral_omitted(sec: str, obj: Any) -> set[str]:
+    """The fields of section ``sec`` that :meth:`ActuatorParams.fingerprint_repr` leaves out for ``obj``."""
+    entries = ((NEUTRAL_FIELDS[sec],) if sec in NEUTRAL_FIELDS else ()) + NEUTRAL_EXTRA.get(sec, ())
+    out: set[str] = set()
+    for pred, names in entries:
+        if pred(obj):
+            out.update(names)
+    if sec == "fluid" and getattr(obj, "nozzle_loss_model", "linearized") != "linearized":
+        out.discard("orifice_length_m")  # the quadratic loss's laminar term reads it
+    return out
 
 
 def nozzle_loss_factor(f: FluidParams, piston_area_m2: float) -> float:
@@ -394,8 +446,7 @@ class ActuatorParams:
         parts = [f"name={self.name!r}"]
         for sec in _SECTIONS:
             obj = getattr(self, sec)
-            neutral = NEUTRAL_FIELDS.get(sec)
-            omit = neutral[1] if neutral is not None and neutral[0](obj) else ()
+            omit = _neutral_omitted(sec, obj)
             body = ", ".join(f"{f.name}={getattr(obj, f.name)!r}" for f in fields(obj) if f.repr and f.name not in omit)
             parts.append(f"{sec}={type(obj).__qualname__}({body})")
         return f"{type(self).__qualname__}({', '.join(parts)})"
@@ -471,7 +522,9 @@ def _build(
             if sec not in data:
                 missing.append(f"section [{sec}]")
             else:
-                missing += [f"[{sec}] {k}" for k in _keys(sec) if k not in data[sec]]
+                missing += [
+                    f"[{sec}] {k}" for k in _keys(sec) if k not in data[sec] and k not in OPTIONAL_KEYS.get(sec, ())
+                ]
         if missing:
             raise ValueError(f"{', '.join(missing)} missing in {source}; {_HINT}")
     kw: dict[str, Any] = {}

@@ -169,6 +169,15 @@ def _bulk(c, p, want_d):
 
 
 @njit(cache=True, inline="always")
+def _nozzle_quadratic(c, dp):
+    """fluid.nozzle_flow: the mass flow of the quadratic loss at the pressure drop dp and its
+    conductance dm'/d dP."""
+    rl = c[C.RLAM]
+    q = 2.0 * dp / (rl + math.sqrt(rl * rl + 4.0 * c[C.KQ] * abs(dp)))
+    return q, 1.0 / (rl + 2.0 * c[C.KQ] * abs(q))
+
+
+@njit(cache=True, inline="always")
 def _finite6(x):
     """All six entries of ``x`` finite."""
     for i in range(6):
@@ -206,7 +215,12 @@ def _rhs(c, og, kin, x, force, amb, rest, f, J, jac):
     pel = c[C.MUS] * pel  # P_el is linear in the Ogden moduli
     dpel = c[C.MUS] * dpel
     vol2 = c[C.V20] + vd
-    q_n = (p1 - p2) / c[C.RF]
+    quad = c[C.NQ] != 0.0
+    g_n = 0.0
+    if quad:
+        q_n, g_n = _nozzle_quadratic(c, p1 - p2)
+    else:
+        q_n = (p1 - p2) / c[C.RF]
     in1 = rho * c[C.API] * v1 - q_n
     in2 = q_n - rho * aeff * v2
     net = p2 - amb - pel
@@ -256,12 +270,18 @@ def _rhs(c, og, kin, x, force, amb, rest, f, J, jac):
     J[1, 2] = -c[C.API] / mp
     g1 = beta1 / rv1
     J[2, 1] = g1 * rho * c[C.API]
-    J[2, 2] = -g1 / rf + db1 * in1 / rv1
-    J[2, 3] = g1 / rf
     rv2 = rho * vol2
     g2 = beta2 / rv2
-    J[3, 2] = g2 / rf
-    J[3, 3] = -g2 / rf + db2 * in2 / rv2
+    if quad:
+        J[2, 2] = -g1 * g_n + db1 * in1 / rv1
+        J[2, 3] = g1 * g_n
+        J[3, 2] = g2 * g_n
+        J[3, 3] = -g2 * g_n + db2 * in2 / rv2
+    else:
+        J[2, 2] = -g1 / rf + db1 * in1 / rv1
+        J[2, 3] = g1 / rf
+        J[3, 2] = g2 / rf
+        J[3, 3] = -g2 / rf + db2 * in2 / rv2
     J[3, 4] = -g2 * in2 * aeff / vol2 - g2 * rho * dA * v2
     J[3, 5] = -g2 * rho * aeff
     J[4, 5] = 1.0

@@ -55,6 +55,7 @@ from piezohyd_gym.physics.compiled.actuator import (
     _diaphragm,
     _membrane,
     _near_substep,
+    _nozzle_quadratic,
     _ogden_share,
     _refine,
     _stack_force,
@@ -135,7 +136,13 @@ def _rhs_l(
     pel = mus * pel
     dpel = mus * dpel
     vol2 = v20 + vd
-    q_n = (p1 - p2) / c[C.RF]
+    # the nozzle's loss law is the same in every lane (a plant constant): a branch, not a select
+    quad = c[C.NQ] != 0.0
+    g_n = 0.0
+    if quad:  # fluid.nozzle_flow, as actuator._rhs
+        q_n, g_n = _nozzle_quadratic(c, p1 - p2)
+    else:
+        q_n = (p1 - p2) / c[C.RF]
     in1 = rho * c[C.API] * v1 - q_n
     in2 = q_n - rho * aeff * v2
     net = p2 - amb - pel
@@ -183,12 +190,18 @@ def _rhs_l(
     j12 = -c[C.API] / mp
     g1 = beta1 / rv1
     j21 = g1 * rho * c[C.API]
-    j22 = -g1 / rf + db1 * in1 / rv1
-    j23 = g1 / rf
     rv2 = rho * vol2
     g2 = beta2 / rv2
-    j32 = g2 / rf
-    j33 = -g2 / rf + db2 * in2 / rv2
+    if quad:
+        j22 = -g1 * g_n + db1 * in1 / rv1
+        j23 = g1 * g_n
+        j32 = g2 * g_n
+        j33 = -g2 * g_n + db2 * in2 / rv2
+    else:
+        j22 = -g1 / rf + db1 * in1 / rv1
+        j23 = g1 / rf
+        j32 = g2 / rf
+        j33 = -g2 / rf + db2 * in2 / rv2
     j34 = -g2 * in2 * aeff / vol2 - g2 * rho * dA * v2
     j35 = -g2 * rho * aeff
     j53 = aeff / mr

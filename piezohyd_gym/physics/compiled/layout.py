@@ -23,6 +23,7 @@ IMPLEMENTED = {
     ch.STACK_MODEL: ("linear", "ferroelectric"),
     ch.KINEMATICS: ("free_sphere", "clamped_cavity"),
     ch.BULK_MODULUS_MODEL: ("constant", "entrained_air"),  # through the packed (a, b) of fluid._coeffs
+    ch.NOZZLE_LOSS_MODEL: ("linearized", "quadratic"),  # the packed flag C.NQ (1.0: quadratic), C.RLAM, C.KQ
     ch.METHOD: ("trbdf2", "ros2", "crank_nicolson", "backward_euler"),
 }
 for _c, _impl in IMPLEMENTED.items():
@@ -32,6 +33,7 @@ STACK_LINEAR = ch.STACK_MODEL.code("linear")
 STACK_FERRO = ch.STACK_MODEL.code("ferroelectric")
 KIN_FREE_SPHERE = ch.KINEMATICS.code("free_sphere")
 KIN_CLAMPED_CAVITY = ch.KINEMATICS.code("clamped_cavity")
+NQ_QUADRATIC = ch.NOZZLE_LOSS_MODEL.code("quadratic")
 M_TRBDF2 = ch.METHOD.code("trbdf2")
 M_ROS2 = ch.METHOD.code("ros2")
 M_CRANK_NICOLSON = ch.METHOD.code("crank_nicolson")
@@ -100,6 +102,9 @@ class C(IntEnum):
     SBAND = 43  # Jacobian look-ahead band
     SREF = 44  # contact refinement (steps per substep)
     SCOARSE = 45  # one-step try (1.0) or not
+    NQ = 46  # nozzle loss: 1.0 quadratic (dP = R_lam m' + K m'|m'|), 0.0 linearized (R_f)
+    RLAM = 47  # quadratic loss: laminar resistance R_lam
+    KQ = 48  # quadratic loss: Bernoulli coefficient K
 
 
 N_CONST = len(C)
@@ -110,6 +115,8 @@ SEAT_SLICE = slice(C.SEAT, C.SCOARSE + 1)
 #: this order): the variation of :mod:`~piezohyd_gym.physics.variation` as it enters the
 #: equations, the HEM's poled rest polarization and the seat's rest gap and rest position
 ROW_CONSTS = (C.BA, C.BB, C.V1, C.V20, C.MUS, C.CP, C.CR, C.ECS, C.P0, C.GAP, C.XR)
+# (C.CR per row is the whole membrane damping, (c_r + the rubber's eta k_m(x_rest) / omega_ref) * damping_scale:
+# Plant.membrane_damping; the oil's added mass is in C.MR, a plant constant)
 N_ROW = len(ROW_CONSTS)
 
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from piezohyd_gym.physics import choices as ch
 from piezohyd_gym.physics import fluid as fl
-from piezohyd_gym.physics.compiled.layout import N_CONST, N_ROW, ROW_CONSTS, SEAT_SLICE, STACK_FERRO, C
+from piezohyd_gym.physics.compiled.layout import N_CONST, N_ROW, NQ_QUADRATIC, ROW_CONSTS, SEAT_SLICE, STACK_FERRO, C
 from piezohyd_gym.physics.integrators import STATE_SCALE
 from piezohyd_gym.physics.model import Plant, derived
 from piezohyd_gym.physics.valve import seat_area
@@ -75,6 +75,8 @@ def pack(plant: Plant) -> Packed:
     c[C.LAYER] = s.layer_thickness_m
     c[C.FPV] = s.force_per_volt
     c[C.MUS] = 1.0
+    c[C.NQ] = 1.0 if ch.NOZZLE_LOSS_MODEL.code(f.nozzle_loss_model) == NQ_QUADRATIC else 0.0
+    c[C.RLAM], c[C.KQ] = plant.r_lam, plant.k_q
     if ferro == STACK_FERRO:
         c[C.BDEN] = np.sqrt(2.0) * hy.interaction_spread_v_per_m
         c[C.INVETA] = hy.inv_eta_f_per_m
@@ -128,7 +130,7 @@ def row_constants(plant: Plant, op) -> np.ndarray:
             C.V20: plant.v20 * var.oil_volume_scale,
             C.MUS: var.ogden_modulus_scale,
             C.CP: plant.c_p * var.damping_scale,
-            C.CR: plant.c_r * var.damping_scale,
+            C.CR: plant.membrane_damping(op),
             C.ECS: var.coercive_field_scale if plant.hem is not None else 1.0,
             C.P0: plant.stack_rest_polarization(op) if plant.hem is not None else pk.c[C.P0],
             C.GAP: var.seat_gap_m,
@@ -175,6 +177,11 @@ def kernel_constants(plant: Plant, op, n: int, method_code: int) -> tuple:
     without a seat, ``n`` rows)."""
     pk = pack(plant)
     c = pk.c
+    if op is None and plant.rubber_eta != 0.0:
+        raise ValueError(
+            "[diaphragm] rubber_loss_factor > 0 needs the operating point: its damper is per row "
+            "(the membrane's stiffness at the row's rest point); pass op"
+        )
     if op is None:
         rows = np.ascontiguousarray(np.broadcast_to(pk.c[list(ROW_CONSTS)], (n, N_ROW)))
     else:
