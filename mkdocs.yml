@@ -83,6 +83,7 @@ nav:
       - Calibration check: design/calibration-check.md
       - Ambient pressure and free air: design/ambient.md
       - Bandwidth and nozzle inertance: design/bandwidth.md
+      - "Damping: rubber, added mass, nozzle loss": design/damping.md
       - Integrator accuracy: design/accuracy.md
       - Temperature: design/temperature.md
       - The batch kernel: design/batch-kernel.md

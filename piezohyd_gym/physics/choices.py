@@ -18,6 +18,7 @@ Switches of a parameter set (a TOML key ``[section] field``):
 ``[fluid] bulk_modulus_model``  :data:`BULK_MODULUS_MODEL`
 ``[fluid] nozzle_inertance``    :data:`NOZZLE_INERTANCE` (NumPy path only: ``physics/compiled/driver.py`` refuses
                                 ``"slug"`` by name, the backend ``"auto"`` runs it on NumPy)
+``[fluid] nozzle_loss_model``   :data:`NOZZLE_LOSS_MODEL`
 ``[diaphragm] kinematics``      :data:`KINEMATICS`
 ``[operating] bias_mode``       :data:`BIAS_MODE`
 ``[thermal] model``             :data:`THERMAL_MODEL`
@@ -51,6 +52,7 @@ __all__ = [
     "STACK_MODEL",
     "BULK_MODULUS_MODEL",
     "NOZZLE_INERTANCE",
+    "NOZZLE_LOSS_MODEL",
     "KINEMATICS",
     "BIAS_MODE",
     "THERMAL_MODEL",
@@ -171,6 +173,22 @@ NOZZLE_INERTANCE = Choice(
     ),
 )
 
+NOZZLE_LOSS_MODEL = Choice(
+    "fluid",
+    "nozzle_loss_model",
+    (
+        (
+            "linearized",
+            "the paper's nozzle resistance: the Bernoulli loss's tangent R_f frozen at nominal_flow_m3_per_s",
+        ),
+        (
+            "quadratic",
+            "dP = R_lam m' + K m'|m'|: a laminar term (Poiseuille over orifice_length_m plus Sampson's entrance) "
+            "and the Bernoulli loss K = factor / (2 rho); nominal_flow_m3_per_s is not read (see fluid.py)",
+        ),
+    ),
+)
+
 KINEMATICS = Choice(
     "diaphragm",
     "kinematics",
@@ -253,6 +271,7 @@ PARAM_CHOICES: tuple[Choice, ...] = (
     STACK_MODEL,
     BULK_MODULUS_MODEL,
     NOZZLE_INERTANCE,
+    NOZZLE_LOSS_MODEL,
     KINEMATICS,
     BIAS_MODE,
     THERMAL_MODEL,
