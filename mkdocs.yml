@@ -80,6 +80,7 @@ nav:
       - design/index.md
       - The valve seat: design/seat.md
       - Calibration check: design/calibration-check.md
+      - A membrane law that conserves energy: design/membrane-law.md
       - Ambient pressure and free air: design/ambient.md
       - Bandwidth and nozzle inertance: design/bandwidth.md
       - Integrator accuracy: design/accuracy.md

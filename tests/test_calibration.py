@@ -48,7 +48,15 @@ def test_paper_set_is_the_linear_stack_of_the_paper():
 
 def test_fake_tables_keep_the_free_strokes(table):
     fakes = fake_tables(table)
-    assert set(fakes) == {"Table 2", "+30 % shift", "-30 % shift", "amplification 100 -> 50", "flat amplification"}
+    assert set(fakes) == {
+        "Table 2",
+        "+30 % shift",
+        "-30 % shift",
+        "amplification 100 -> 50",
+        "flat amplification",
+        "400 V only +30 %",
+    }
+    np.testing.assert_allclose(fakes["400 V only +30 %"].diaphragm_m / table.diaphragm_m, [1.3, 1.0, 1.0, 1.0])
     for t in fakes.values():
         np.testing.assert_array_equal(t.pzt_free_m, table.pzt_free_m)
     np.testing.assert_allclose(fakes["amplification 100 -> 50"].amplification[[0, -1]], [100.0, 50.0])
@@ -138,3 +146,41 @@ def test_cli_has_the_check_option():
     a = build_parser().parse_args(["calibrate", "--check"])
     assert a.check is True
     assert build_parser().parse_args(["calibrate"]).check is False
+
+
+def test_cli_takes_a_base_and_a_name_and_its_default_is_unchanged():
+    a = build_parser().parse_args(["calibrate"])
+    assert (a.base, a.name, a.out) == ("uncalibrated", "calibrated", None)
+    a = build_parser().parse_args(["calibrate", "--base", "uncalibrated_energy", "--name", "calibrated_energy"])
+    assert (a.base, a.name) == ("uncalibrated_energy", "calibrated_energy")
+    # the default run names the command it always named; another base names its own
+    assert cal.calibrate_command() == "piezohyd calibrate --out configs/actuator_calibrated.toml"
+    assert cal.calibrate_command("uncalibrated_energy", "calibrated_energy") == (
+        "piezohyd calibrate --base uncalibrated_energy --name calibrated_energy "
+        "--out configs/actuator_calibrated_energy.toml"
+    )
+
+
+def test_the_energy_sets_are_the_uncalibrated_and_calibrated_with_the_energy_law(table):
+    """``uncalibrated_energy`` extends ``uncalibrated`` by the kinematics alone; the shipped
+    ``calibrated_energy`` was written by the command its header names, has a rest state and
+    meets Table 2 within the criterion (quasi-static and dynamic)."""
+    from importlib import resources
+
+    from piezohyd_gym.physics.model import Plant
+
+    unc, base = pg.load_params("uncalibrated"), pg.load_params("uncalibrated_energy")
+    assert base.diaphragm.kinematics == "clamped_cavity_energy" and unc.diaphragm.kinematics == "clamped_cavity"
+    assert base.replace(diaphragm={"kinematics": "clamped_cavity"}).to_dict() == {
+        **unc.to_dict(),
+        "name": "uncalibrated_energy",
+    }
+    p = pg.load_params("calibrated_energy")
+    assert p.name == "calibrated_energy" and p.diaphragm.kinematics == "clamped_cavity_energy"
+    text = resources.files("piezohyd_gym.configs").joinpath("actuator_calibrated_energy.toml").read_text()
+    assert f"`{cal.calibrate_command('uncalibrated_energy', 'calibrated_energy')}`" in text
+    op = Plant(p).operating_point(0.0, n=1)
+    assert 1.0e-3 < float(op.x2_rest_m[0]) < 1.5e-3  # just past the hemisphere (R = 1.25 mm)
+    for predict, dt in (("quasi_static", None), ("dynamic", 1e-3)):
+        pk = predict_peaks(p, table.voltage_v, predict, **({} if dt is None else {"dt": dt}))
+        assert np.max(np.abs(pk / table.diaphragm_m - 1.0)) < 0.015, predict  # 1.3 % at the fit

@@ -224,6 +224,7 @@ RUN_ERRORS = [
     ([*BENCH, "--no-models", "--results", "afile"], "--results afile: is a file, not a folder"),
     (["calibrate", "--results", "afile"], "--results afile: is a file, not a folder"),
     (["calibrate", "--out", "empty"], "--out empty: is a folder, not a file"),
+    (["calibrate", "--base", "nosuch"], "--base nosuch: unknown parameter set 'nosuch': not a .toml file and not ..."),
     (["oracle", "--episodes", "1", "--steps", "5", "--out", "afile"], "--out afile: is a file, not a folder"),
     pytest.param(
         ["gains", "--controllers", "constant_voltage", "--episodes", "1", "--steps", "5", "--out", "bad.toml"],

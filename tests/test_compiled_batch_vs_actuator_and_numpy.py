@@ -35,7 +35,7 @@ SUBSTEPS = 2
 
 def _plant(stack="ferroelectric", kinematics="clamped_cavity", bulk="entrained_air", kinetic=False):
     # the free sphere snaps through below the calibrated 406 kPa bias: 200 kPa (as test_compiled_driver_vs_numpy.py)
-    bias = 406e3 if kinematics == "clamped_cavity" else 200e3
+    bias = 200e3 if kinematics == "free_sphere" else 406e3
     p = load_params().replace(
         stack={"model": stack},
         diaphragm={"kinematics": kinematics},
@@ -158,12 +158,15 @@ def test_every_choice_without_seat(stack, kinematics, bulk):
     )
 
 
-@pytest.mark.parametrize("coarse_try", [True, False])
-@pytest.mark.parametrize("stack", ch.STACK_MODEL.values)
-def test_with_seat_contact(stack, coarse_try):
+@pytest.mark.parametrize(
+    "stack, coarse_try, kinematics",
+    [(s, t, "clamped_cavity") for s in ch.STACK_MODEL.values for t in (True, False)]
+    + [("ferroelectric", True, "clamped_cavity_energy")],
+)
+def test_with_seat_contact(stack, coarse_try, kinematics):
     """Rows that close onto the seat, stay on it and lift off: the seat's tries, their
     refinements and the look-ahead band all take the per-actuator kernel's decisions."""
-    plant = _plant(stack)
+    plant = _plant(stack, kinematics)
     op = _op(plant, 96, seat=True, coarse_try=coarse_try)
     volts = _voltages(96, 250)
     a = _rollout(actuator._advance_range, plant, op, volts)

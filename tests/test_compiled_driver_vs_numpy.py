@@ -40,7 +40,7 @@ def voltage_sequence(n_samples: int = 300) -> np.ndarray:
 def _params(stack: str, kinematics: str, bulk: str, kinetic: bool = False):
     p = load_params()
     # the free sphere snaps through below the calibrated 406 kPa bias: run it at 200 kPa
-    bias = 406e3 if kinematics == "clamped_cavity" else 200e3
+    bias = 200e3 if kinematics == "free_sphere" else 406e3
     p = p.replace(
         stack={"model": stack},
         diaphragm={"kinematics": kinematics},
@@ -117,12 +117,13 @@ def test_all_choice_tables_are_covered():
         ch.PARAM_CHOICES
     ) | {ch.METHOD}
     assert load_params().fluid.nozzle_inertance == "none"
-    assert len(ALL_CHOICES) == len(ch.METHOD.values) * 2 * 2 * 2 * (1 + 2)
+    assert len(ALL_CHOICES) == len(ch.METHOD.values) * len(ch.KINEMATICS.values) * 2 * 2 * (1 + 2)
+    assert ch.KINEMATICS.values == ("free_sphere", "clamped_cavity", "clamped_cavity_energy")
 
 
 @pytest.mark.parametrize("method, stack, kinematics, bulk, bias_mode, hem", ALL_CHOICES)
 def test_numba_matches_numpy_for_every_choice(method, stack, kinematics, bulk, bias_mode, hem):
-    bias = 406e3 if kinematics == "clamped_cavity" else 200e3  # free sphere: below its snap
+    bias = 200e3 if kinematics == "free_sphere" else 406e3  # free sphere: below its snap
     p = load_params().replace(
         stack={"model": stack},
         diaphragm={"kinematics": kinematics},
@@ -185,17 +186,18 @@ def test_kernel_codes_come_from_the_tables():
     from piezohyd_gym.physics.compiled import layout
 
     assert layout.METHOD_CODES == {m: i for i, m in enumerate(ch.METHOD.values)}
-    assert (layout.KIN_FREE_SPHERE, layout.KIN_CLAMPED_CAVITY) == tuple(
-        ch.KINEMATICS.values.index(v) for v in ("free_sphere", "clamped_cavity")
+    assert (layout.KIN_FREE_SPHERE, layout.KIN_CLAMPED_CAVITY, layout.KIN_CLAMPED_ENERGY) == tuple(
+        ch.KINEMATICS.values.index(v) for v in ("free_sphere", "clamped_cavity", "clamped_cavity_energy")
     )
     assert (layout.STACK_LINEAR, layout.STACK_FERRO) == tuple(
         ch.STACK_MODEL.values.index(v) for v in ("linear", "ferroelectric")
     )
 
 
+@pytest.mark.parametrize("kinematics", ["clamped_cavity", "clamped_cavity_energy"])
 @pytest.mark.parametrize("method", ["trbdf2", "ros2"])
-def test_numba_matches_numpy_kinetic_hem_and_substeps(method):
-    plant = Plant(_params("ferroelectric", "clamped_cavity", "entrained_air", kinetic=True))
+def test_numba_matches_numpy_kinetic_hem_and_substeps(method, kinematics):
+    plant = Plant(_params("ferroelectric", kinematics, "entrained_air", kinetic=True))
     for substeps in (1, 3):
         _run_both(plant, method, substeps=substeps, n_samples=120)
 

@@ -198,7 +198,7 @@ BAD_VALUES = [
         "diaphragm",
         "kinematics",
         "hinged",
-        "[diaphragm] kinematics must be one of ('free_sphere', 'clamped_cavity'), got 'hinged'",
+        "[diaphragm] kinematics must be one of ('free_sphere', 'clamped_cavity', 'clamped_cavity_energy'), got 'hinged'",
     ),
     ("diaphragm", "radius_m", -1.25e-3, "[diaphragm] radius_m must be > 0, got -0.00125"),
     ("fluid", "chamber1_volume_m3", "big", "[fluid] chamber1_volume_m3 must be a number, got 'big'"),
@@ -295,8 +295,8 @@ def test_bias_without_a_rest_state_is_refused_at_load(tmp_path):
 @pytest.mark.parametrize("bad", [3, 3.5, ["calibrated"], b"calibrated"])
 def test_params_of_a_wrong_type_say_what_params_may_be(bad):
     want = (
-        "params must be None (the calibrated set), the name of a shipped set ('calibrated', 'paper', "
-        "'paper_refit', 'uncalibrated'), a path to a .toml file or an ActuatorParams; "
+        "params must be None (the calibrated set), the name of a shipped set ('calibrated', 'calibrated_energy', "
+        "'paper', 'paper_refit', 'uncalibrated', 'uncalibrated_energy'), a path to a .toml file or an ActuatorParams; "
         f"got {bad!r} ({type(bad).__name__})"
     )
     with pytest.raises(TypeError) as err:

@@ -70,7 +70,7 @@ def test_ogden_unstretched_is_stress_free_and_free_sphere_form_is_eq17():
     assert dia.pressure(np.array(x), p) == pytest.approx(hand, rel=1e-12)
 
 
-@pytest.mark.parametrize("kinematics", ["free_sphere", "clamped_cavity"])
+@pytest.mark.parametrize("kinematics", ["free_sphere", "clamped_cavity", "clamped_cavity_energy"])
 def test_diaphragm_derivatives_are_consistent(kinematics):
     d = DiaphragmParams(kinematics=kinematics)
     x = np.linspace(-0.5e-3, 3e-3, 37) + 1e-6
@@ -220,7 +220,7 @@ def test_numpy_dispatch_refuses_an_unknown_choice():
     for fn in (dia.pressure, dia.dpressure, dia.volume, dia.area, dia.darea, dia.stretch):
         with pytest.raises(
             ValueError,
-            match=r"^\[diaphragm\] kinematics must be one of \('free_sphere', 'clamped_cavity'\), got 'hinged'$",
+            match=r"^\[diaphragm\] kinematics must be one of \('free_sphere', 'clamped_cavity', 'clamped_cavity_energy'\), got 'hinged'$",
         ):
             fn(np.zeros(2), d)
     f = _corrupt(p.fluid, "bulk_modulus_model", "polytropic")

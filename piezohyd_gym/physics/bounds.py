@@ -167,7 +167,7 @@ def displacement_at_stretch(max_stretch: float, diaphragm) -> float:
     """Displacement [m] from the unstretched membrane at which the stretch reaches ``max_stretch``.
 
     The stretch grows monotonically with the displacement (with ``|x2|`` for the
-    clamped-cavity kinematics), so a stretch bound is a comparison with this value (found
+    clamped kinematics, :func:`~piezohyd_gym.physics.diaphragm.symmetric`), so a stretch bound is a comparison with this value (found
     once by bisection, cached) instead of evaluating the kinematics every step.
     """
     key = (diaphragm, float(max_stretch))
@@ -205,7 +205,7 @@ def state_violations(
     atm = p.fluid.atmospheric_pressure_pa
     x2_lim = displacement_at_stretch(bounds.max_stretch, p.diaphragm) if x2_limit_m is None else x2_limit_m
     with np.errstate(invalid="ignore"):
-        reach = np.abs(x[:, X2]) if p.diaphragm.kinematics == "clamped_cavity" else x[:, X2]
+        reach = np.abs(x[:, X2]) if dia.symmetric(p.diaphragm.kinematics) else x[:, X2]
         p_abs_lo = np.minimum(x[:, P1], x[:, P2]) + atm
         p_abs_hi = np.maximum(x[:, P1], x[:, P2]) + atm
         non_finite = ~np.isfinite(x).all(axis=1)

@@ -4,8 +4,8 @@ Each :class:`Choice` is the single table of one switch: its allowed values in a 
 order, what each value means, and where it is set.  Everything else reads these tables:
 
 * parameter validation (:mod:`~piezohyd_gym.physics.params`): an unknown value raises
-  ``ValueError("[diaphragm] kinematics must be one of ('free_sphere', 'clamped_cavity'),
-  got 'hinged'")``;
+  ``ValueError("[diaphragm] kinematics must be one of ('free_sphere', 'clamped_cavity',
+  'clamped_cavity_energy'), got 'hinged'")``;
 * the NumPy dispatch sites (:meth:`Choice.pick` insists on one implementation per value);
 * the numba packing (:mod:`~piezohyd_gym.physics.compiled.driver`): the integer code of a value is
   its position in the table (:meth:`Choice.code`), an unknown value raises;
@@ -175,7 +175,12 @@ KINEMATICS = Choice(
         (
             "clamped_cavity",
             "membrane clamped on radius R: spherical cap up to a hemisphere, then a hemispherical cap "
-            "on a cylindrical skirt up the cavity (see diaphragm.py)",
+            "on a cylindrical skirt up the cavity, meridional-arc stretch in the Laplace law (see diaphragm.py)",
+        ),
+        (
+            "clamped_cavity_energy",
+            "the clamped cavity's shape with the stretch of its area (lambda^2 = area / pi R^2) and "
+            "P_el = dU/dV of its Ogden strain energy: A_eff P_el is the gradient of the energy (see diaphragm.py)",
         ),
     ),
 )

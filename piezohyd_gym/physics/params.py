@@ -239,12 +239,16 @@ class DiaphragmParams:
     * ``"clamped_cavity"`` -- a membrane clamped on a circle of radius R bulges as a
       spherical cap of apex height ``x2`` until it is a hemisphere, then extrudes up the
       cylindrical cavity of radius R as a hemispherical cap on a cylindrical skirt
-      (the paper's own suspicion for its misfit at low voltage).
+      (the paper's own suspicion for its misfit at low voltage).  Its Laplace law uses the
+      cap's meridional arc stretch, which is not the gradient of the shape's strain energy.
+    * ``"clamped_cavity_energy"`` -- the same shape with the stretch of its area and the
+      pressure-volume law ``dU/dV`` of its Ogden strain energy (energy-consistent;
+      ``docs/design/membrane-law.md``).
     """
 
     SECTION: ClassVar[str] = "diaphragm"
 
-    kinematics: str = _choice(ch.KINEMATICS, "clamped_cavity")  # "free_sphere" | "clamped_cavity"
+    kinematics: str = _choice(ch.KINEMATICS, "clamped_cavity")  # one of choices.KINEMATICS
     radius_m: float = _positive(1.25e-3, 1.0)  # [m] R
     thickness_m: float = _positive(0.8e-3, 1.0)  # [m] H
     density_kg_per_m3: float = _positive(1346.0, 1e5)  # [kg/m^3]

@@ -52,6 +52,7 @@ __all__ = [
     "fit_stack",
     "quasi_static_peaks",
     "calibrate",
+    "calibrate_command",
     "peak_response",
     "fit_hydraulics",
     "fake_tables",
@@ -272,6 +273,23 @@ def _fit_hydraulics(base: ActuatorParams, table: Table2, free: str, chamber2_fra
     return _with_hydraulics(base, best[1], chamber2_fraction, free)
 
 
+#: the set `piezohyd calibrate` starts from, and the name it gives the result, by default
+DEFAULT_BASE = "uncalibrated"
+DEFAULT_NAME = "calibrated"
+
+
+def _is_name(base) -> bool:
+    """A shipped set's name (not a path to a ``.toml`` file)."""
+    return isinstance(base, str) and not base.endswith(".toml") and "/" not in base
+
+
+def calibrate_command(base=DEFAULT_BASE, name: str = DEFAULT_NAME) -> str:
+    """The command line that rewrites the shipped calibrated set ``name`` from ``base``."""
+    if str(base) == DEFAULT_BASE and name == DEFAULT_NAME:
+        return "piezohyd calibrate --out configs/actuator_calibrated.toml"
+    return f"piezohyd calibrate --base {base} --name {name} --out configs/actuator_{name}.toml"
+
+
 # ---------------------------------------------------------------------------- dynamic
 def peak_response(
     params: ActuatorParams, voltages: np.ndarray, dt: float = 5e-5, freq_hz: float = 1.0, ambient_pa: float = 0.0
@@ -299,17 +317,27 @@ def calibrate(
     loop_target: float = 0.12,
     dt: float = 5e-5,
     verbose: bool = True,
+    base: str | Path = DEFAULT_BASE,
+    name: str = DEFAULT_NAME,
 ) -> dict:
     """Run the whole calibration; write the calibrated set and the comparison table.
 
     ``chamber2_fraction`` (V20 / (V1 + V20)) and ``loop_target`` (the stack's minor-loop width,
     a fraction of the 1000 V stroke) must lie in (0, 1): ``ValueError`` naming the argument
     otherwise, before anything is fitted or written.
+
+    ``base`` is the set the fit starts from (a shipped name or a ``.toml`` path; its model
+    form -- kinematics, bulk modulus law, bias -- is kept, its open parameters are fitted)
+    and ``name`` the calibrated set's name.  With another base than ``"uncalibrated"`` the
+    paper-form refit (which does not depend on the base's diaphragm) is written into
+    ``results_dir``, not beside ``out_config``, so that the shipped refit is never replaced.
     """
     _check_fractions(chamber2_fraction=chamber2_fraction, loop_target=loop_target)
     table = load_table2(table_path)
     say = print if verbose else (lambda *a, **k: None)
-    base = load_params("uncalibrated")
+    default = str(base) == DEFAULT_BASE
+    base_set = base
+    base = load_params(base)
     say(f"stage 1: stack HEM (a1, 1/eta, E_c, b) to the free strokes and a {100 * loop_target:.0f} % loop")
     stacked = fit_stack(base, table, loop_target)
     hy = stacked.hysteresis
@@ -318,29 +346,41 @@ def calibrate(
         f"E_c = {hy.coercive_field_v_per_m:.4g} V/m, b = {hy.interaction_spread_v_per_m:.4g} V/m, "
         f"loop width {100 * loop_width(stacked):.1f} %"
     )
-    say("stage 2: hydraulics (oil volume, mu1/mu2 scale; mu3 the paper's) at bias 406 kPa, clamped-cavity diaphragm")
+    say(
+        f"stage 2: hydraulics (oil volume, mu1/mu2 scale; mu3 the paper's) at bias "
+        f"{base.operating.bias_pressure_pa / 1e3:.0f} kPa, {base.diaphragm.kinematics.replace('_', '-')} diaphragm"
+    )
     cal = _fit_hydraulics(stacked, table, "ogden", chamber2_fraction)
-    cal = dataclasses.replace(cal, name="calibrated")
+    cal = dataclasses.replace(cal, name=name)
     say("stage 2': the paper's form (free sphere, constant beta), volume and bias free")
     paper0 = load_params("paper")  # the paper's form; its stack is the linear one, replaced by the fitted HEM
     paper_st = paper0.replace(stack={"model": "ferroelectric"}, hysteresis=dataclasses.asdict(stacked.hysteresis))
     paper = dataclasses.replace(_fit_hydraulics(paper_st, table, "bias", chamber2_fraction), name="paper_refit")
 
     results_dir = Path(results_dir) if results_dir else Path("results")
-    out_config = Path(out_config) if out_config else results_dir / "calibration" / "actuator_calibrated.toml"
+    out_config = Path(out_config) if out_config else results_dir / "calibration" / f"actuator_{name}.toml"
     out_config.parent.mkdir(parents=True, exist_ok=True)
+    command = calibrate_command(base_set, name)
+    base_file = f"configs/actuator_{base_set}.toml" if _is_name(base_set) else str(base_set)
     header = (
         "Calibrated parameter set: written by `piezohyd calibrate` (piezohyd_gym/studies/calibration.py).\n"
-        "Do not edit by hand; change configs/actuator_uncalibrated.toml or the calibration and rerun\n"
-        "`piezohyd calibrate --out configs/actuator_calibrated.toml` from the project root."
+        f"Do not edit by hand; change {base_file} or the calibration and rerun\n"
+        f"`{command}` from the project root."
     )
     save_params(cal, out_config, header=header)
+    refit_dir = out_config.parent if default else results_dir
+    refit_dir.mkdir(parents=True, exist_ok=True)
     save_params(
         paper,
-        out_config.with_name("actuator_paper_refit.toml"),
+        refit_dir / "actuator_paper_refit.toml",
         header="The paper's model form (free sphere, constant beta) refit by `piezohyd calibrate`.",
     )
-    rows = table2_comparison(cal, paper, results_dir, table, dt=dt, say=say)
+    regenerate = (
+        "`piezohyd calibrate` (fits and rewrites `configs/actuator_calibrated.toml`)"
+        if default and name == DEFAULT_NAME
+        else f"`{command} --results {results_dir.as_posix()}`"
+    )
+    rows = table2_comparison(cal, paper, results_dir, table, dt=dt, say=say, regenerate=regenerate)
     worst = max(abs(r["calibrated_error_pct"]) for r in rows)
     say(f"worst |error| of the calibrated model: {worst:.2f} %")
     return {"rows": rows, "params": cal, "paper": paper, "worst_error_pct": worst}
@@ -353,10 +393,12 @@ def table2_comparison(
     table: Table2 | None = None,
     dt: float = 5e-5,
     say=print,
+    regenerate: str = "`piezohyd calibrate` (fits and rewrites `configs/actuator_calibrated.toml`)",
 ) -> list[dict]:
     """Dynamic 1 Hz runs of the calibrated set (both stacks) and the refit paper form vs Table 2.
 
-    Writes ``results_dir/table2_comparison.csv`` and ``.md``; returns the rows.
+    Writes ``results_dir/table2_comparison.csv`` and ``.md`` (its "Regenerate:" line says
+    ``regenerate``); returns the rows.
     """
     table = table or load_table2()
     rows = []
@@ -389,11 +431,11 @@ def table2_comparison(
         rows.append(row)
 
     results_dir.mkdir(parents=True, exist_ok=True)
-    _write_table(rows, results_dir, cal, paper)
+    _write_table(rows, results_dir, cal, paper, regenerate)
     return rows
 
 
-def _write_table(rows, results_dir: Path, cal: ActuatorParams, paper: ActuatorParams) -> None:
+def _write_table(rows, results_dir: Path, cal: ActuatorParams, paper: ActuatorParams, regenerate: str) -> None:
     keys = list(rows[0].keys())
     tmp = results_dir / "table2_comparison.csv.tmp"
     with open(tmp, "w", newline="") as fh:
@@ -406,7 +448,7 @@ def _write_table(rows, results_dir: Path, cal: ActuatorParams, paper: ActuatorPa
     lines = [
         "# Table 2: paper vs model (1 Hz sinusoid, 0 to V, ambient 0 Pa)",
         "",
-        "Regenerate: `piezohyd calibrate` (fits and rewrites `configs/actuator_calibrated.toml`).",
+        f"Regenerate: {regenerate}.",
         "Model numbers are peaks of the *dynamic* simulation (TR-BDF2, dt = 50 us) of one period.",
         "",
         "| V | paper free [um] | model free [um] | paper diaphragm [um] | calibrated [um] | error | amplification paper / model | linear stack [um] | error | paper form refit [um] | error |",
@@ -468,7 +510,9 @@ FIT_VARIANTS: dict[str, dict] = {
 
 
 def fake_tables(table: Table2) -> dict[str, Table2]:
-    """Table 2 and four tables it is *not*: the free strokes kept, the diaphragm peaks changed."""
+    """Table 2 and five tables it is *not*: the free strokes kept, the diaphragm peaks changed
+    (scaled, reshaped, or only the lowest voltage's peak raised 30 %: a change of shape the
+    fit absorbs, issue 24 item 6)."""
     v, free, dia_m = table.voltage_v, table.pzt_free_m, table.diaphragm_m
     ramp = 100.0 + (50.0 - 100.0) * (v - v.min()) / (v.max() - v.min())
     return {
@@ -477,6 +521,7 @@ def fake_tables(table: Table2) -> dict[str, Table2]:
         "-30 % shift": Table2(v, free, 0.7 * dia_m),
         "amplification 100 -> 50": Table2(v, free, free * ramp),
         "flat amplification": Table2(v, free, free * float(np.mean(table.amplification))),
+        f"{v.min():.0f} V only +30 %": Table2(v, free, np.where(v == v.min(), 1.3, 1.0) * dia_m),
     }
 
 
@@ -730,6 +775,7 @@ def calibration_check(
     table_path=None,
     command: str = "piezohyd calibrate --check",
     verbose: bool = True,
+    base: str | Path = DEFAULT_BASE,
 ) -> dict:
     """Is the calibration falsifiable?  Writes ``calibration_check.(json|md)`` into ``results_dir``.
 
@@ -737,6 +783,7 @@ def calibration_check(
     :func:`fake_tables`): the full fit, checked by the dynamic 1 Hz simulation, and the
     leave-one-out predictions; on Table 2 also the leave-one-out with the stack refit on
     the three voltages, the Jacobian of the residuals (3-free fit), and profile intervals.
+    ``base``: the set the fits start from (as :func:`calibrate`'s).
     """
     _check_fractions(chamber2_fraction=chamber2_fraction, loop_target=loop_target)
     t_start = time.perf_counter()
@@ -746,7 +793,7 @@ def calibration_check(
     all_tables = fake_tables(real)
     tables = tuple(all_tables) if tables is None else tuple(tables)
     variants = tuple(FIT_VARIANTS) if variants is None else tuple(variants)
-    unc = load_params("uncalibrated")
+    unc = load_params(base)
     stacked = fit_stack(unc, real, loop_target)
     out: dict = {
         "command": command,
@@ -807,6 +854,7 @@ def calibration_check(
     if "Table 2" in tables:
         ref = fits.get(("3 free", "Table 2"), fits.get((variants[0], "Table 2")))
         out["sensitivity"] = peak_sensitivities(ref.params, real)
+        out["sensitivity_fit"] = next(vn for (vn, tn), f in fits.items() if f is ref and tn == "Table 2")
         if jacobian and ref is not None and len(ref.free) == 3:
             say("Jacobian of the residuals at the 3-free optimum")
             out["jacobian"] = jacobian_analysis(stacked, ref.q, real, chamber2_fraction)
@@ -909,7 +957,8 @@ def _check_md(out: dict) -> str:
         s = out["sensitivity"]
         L += [
             "",
-            "## What Table 2 does not pin (quasi-static change of each peak, at the 3-free fit of Table 2)",
+            "## What Table 2 does not pin (quasi-static change of each peak, at the "
+            f"{out.get('sensitivity_fit', '3 free').replace(' free', '-free')} fit of Table 2)",
             "",
             "| change | " + " | ".join(f"{v:.0f} V" for v in s["voltage_V"]) + " |",
             "|---|" + "---|" * len(s["voltage_V"]),

@@ -21,6 +21,8 @@ import numpy as np
 from numba import njit
 
 from piezohyd_gym.physics.compiled.layout import (
+    KIN_CLAMPED_CAVITY,
+    KIN_CLAMPED_ENERGY,
     KIN_FREE_SPHERE,
     M_CRANK_NICOLSON,
     M_ROS2,
@@ -92,8 +94,9 @@ def _cavity_u(c, x):
 
 @njit(cache=True, inline="always")
 def _cavity_atan(c, kin, x):
-    """atan(|x| / R) where the clamped cavity's stretch needs it (a libm call), else 0."""
-    if kin == KIN_FREE_SPHERE:
+    """atan(|x| / R) where the clamped cavity's stretch needs it (a libm call), else 0
+    (the free sphere and the energy-consistent law need none)."""
+    if kin != KIN_CLAMPED_CAVITY:
         return 0.0
     u, need = _cavity_u(c, x)
     return math.atan(u) if need else 0.0
@@ -108,13 +111,21 @@ def _stretch(c, kin, x, at):
         lam = max(1.0 + x / R, MIN_STRETCH_)
         dlam = 1.0 / R if 1.0 + x / R > MIN_STRETCH_ else 0.0
         return lam, dlam, 0.0, 0.0
-    # KIN_CLAMPED_CAVITY (pack admits no other code): clamped membrane + cylindrical cavity
+    # the clamped kinematics (pack admits no other code): clamped membrane + cylindrical cavity
+    # KIN_CLAMPED_CAVITY: the meridional arc stretch; KIN_CLAMPED_ENERGY: the area stretch
+    # lam^2 = 2h/R (skirt), 1 + u^2 (cap) of diaphragm._ce_parts
     h = abs(x)
     u = min(h / R, 1.0)
     if h > R:  # the skirt
+        if kin == KIN_CLAMPED_ENERGY:
+            lam = math.sqrt(2.0 * h / R)
+            return lam, 1.0 / (R * lam), 1.0 / R, 0.0
         return HALF_PI + (h - R) / R, 1.0 / R, 1.0 / R, 0.0
     kap = 2.0 * u / (R * (1.0 + u * u))
     dkap = 2.0 * (1.0 - u * u) / (c[C.R2] * ((1.0 + u * u) * (1.0 + u * u)))
+    if kin == KIN_CLAMPED_ENERGY:
+        lam = math.sqrt(1.0 + u * u)
+        return lam, u / (R * lam), kap, dkap
     if u < 1e-4:
         return 1.0 + 2.0 * (u * u) / 3.0, (4.0 * u / 3.0) / R, kap, dkap
     return (1.0 + u * u) * at / u, (((u * u - 1.0) * at + u) / (u * u)) / R, kap, dkap
@@ -123,7 +134,8 @@ def _stretch(c, kin, x, at):
 @njit(cache=True, inline="always")
 def _membrane(c, kin, x, lam, dlam, kap, dkap, g, dg, want_d):
     """pressure, volume, area and (if want_d) dpressure, darea of the diaphragm at x from
-    its stretch (:func:`_stretch`) and the Ogden law's g(lam), dg/dlam."""
+    its stretch (:func:`_stretch`) and the Ogden law's g(lam), dg/dlam (the two clamped
+    kinematics share the shape and the Laplace form; they differ in the stretch only)."""
     if kin == KIN_FREE_SPHERE:
         pel = c[C.KFS] * g / lam
         dpel = c[C.KFS] * (dg / lam - g / (lam * lam)) * dlam if want_d else 0.0

@@ -62,7 +62,7 @@ from piezohyd_gym.physics.compiled.actuator import (
     _stretch,
 )
 from piezohyd_gym.physics.compiled.layout import (
-    KIN_FREE_SPHERE,
+    KIN_CLAMPED_CAVITY,
     M_TRBDF2,
     N_LANE,
     N_ROW,
@@ -298,18 +298,18 @@ def _solve_l(s, w, l, r0, r1, r2, r3, r4, r5):
 @njit(cache=True, error_model="numpy")  # not inlined: three copies in _block doubled its compile time
 def _diaphragm_pass(c, og, kin, w, row, nb, want_d):
     """actuator._diaphragm at x2 = w[row] of each lane into w[Lane.PEL .. Lane.DA]: the stretch (the
-    cavity's atan), the Ogden law (exp and log) and the membrane in vectorised lane loops,
-    with vmath's atan, exp and log; a lane whose argument of one of them is outside vmath's
-    range is recomputed by actuator._diaphragm itself (libm there)."""
-    clamped = kin != KIN_FREE_SPHERE
+    clamped cavity's atan, the energy law's sqrt), the Ogden law (exp and log) and the membrane
+    in vectorised lane loops, with vmath's atan, exp and log; a lane whose argument of one of
+    them is outside vmath's range is recomputed by actuator._diaphragm itself (libm there)."""
+    arc = kin == KIN_CLAMPED_CAVITY  # the only stretch with an atan (the energy law's is a sqrt)
     for l in range(nb):
         x = w[row * BLOCK + l]
         u, need = _cavity_u(c, x)
         at, ok_at = atan_core(u)
-        at = at if (clamped & need) else 0.0
+        at = at if (arc & need) else 0.0
         lam, dlam, kap, dkap = _stretch(c, kin, x, at)
         L, ok = log_core(lam)
-        ok = ok & (ok_at | (not clamped) | (not need))
+        ok = ok & (ok_at | (not arc) | (not need))
         w[Lane.LAM * BLOCK + l] = lam
         w[Lane.DLAM * BLOCK + l] = dlam
         w[Lane.KAP * BLOCK + l] = kap

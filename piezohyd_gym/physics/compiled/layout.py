@@ -21,7 +21,7 @@ from piezohyd_gym.physics.valve import CLIPPED, FREE, FULL, NO_BAND_M, RAMP
 # value's branch.
 IMPLEMENTED = {
     ch.STACK_MODEL: ("linear", "ferroelectric"),
-    ch.KINEMATICS: ("free_sphere", "clamped_cavity"),
+    ch.KINEMATICS: ("free_sphere", "clamped_cavity", "clamped_cavity_energy"),
     ch.BULK_MODULUS_MODEL: ("constant", "entrained_air"),  # through the packed (a, b) of fluid._coeffs
     ch.METHOD: ("trbdf2", "ros2", "crank_nicolson", "backward_euler"),
 }
@@ -32,6 +32,7 @@ STACK_LINEAR = ch.STACK_MODEL.code("linear")
 STACK_FERRO = ch.STACK_MODEL.code("ferroelectric")
 KIN_FREE_SPHERE = ch.KINEMATICS.code("free_sphere")
 KIN_CLAMPED_CAVITY = ch.KINEMATICS.code("clamped_cavity")
+KIN_CLAMPED_ENERGY = ch.KINEMATICS.code("clamped_cavity_energy")
 M_TRBDF2 = ch.METHOD.code("trbdf2")
 M_ROS2 = ch.METHOD.code("ros2")
 M_CRANK_NICOLSON = ch.METHOD.code("crank_nicolson")

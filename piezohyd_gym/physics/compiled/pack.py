@@ -33,7 +33,7 @@ class Packed(NamedTuple):
     weight: np.ndarray  # (M,)
     scale: np.ndarray  # (6,) STATE_SCALE
     ratio: np.ndarray  # (6, 6) s_j / s_i
-    kinematics: int  # choices.KINEMATICS code: KIN_FREE_SPHERE or KIN_CLAMPED_CAVITY
+    kinematics: int  # choices.KINEMATICS code: KIN_FREE_SPHERE, KIN_CLAMPED_CAVITY or KIN_CLAMPED_ENERGY
     ferro: int  # choices.STACK_MODEL code: STACK_LINEAR or STACK_FERRO (HEM)
 
 
