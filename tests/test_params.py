@@ -21,7 +21,9 @@ from piezohyd_gym.physics import choices as ch
 from piezohyd_gym.physics.model import load_params
 from piezohyd_gym.physics.params import ActuatorParams, available_params
 
-SHIPPED = ("calibrated", "paper", "paper_refit", "uncalibrated")
+# the complete shipped sets (uncalibrated_energy is uncalibrated plus one key, by extends:
+# tests/test_calibration.py::test_the_energy_sets_are_the_uncalibrated_and_calibrated_with_the_energy_law)
+SHIPPED = ("calibrated", "calibrated_energy", "paper", "paper_refit", "uncalibrated")
 HINT = (
     'a parameter file sets every key of every section, or declares extends = "calibrated" '
     "(a shipped set name, or a .toml path relative to the file) to inherit the values it does not set"
