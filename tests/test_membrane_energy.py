@@ -205,3 +205,11 @@ def test_the_new_law_runs_with_every_other_choice(monkeypatch, stack, bulk, nozz
     assert 0.0 < x2 and float(dia.pressure(np.array(x2), p.diaphragm)) == pytest.approx(
         p.operating.bias_pressure_pa, rel=1e-9
     )
+
+
+def test_ogden_energy_of_a_zero_exponent_term_is_its_limit():
+    lam = np.array([1.0, 1.3, 2.0])
+    np.testing.assert_array_equal(dia.ogden_energy(lam, (1e5,), (0.0,)), 0.0)
+    # the a -> 0 limit of (mu/a)(2 lam^a + lam^-2a - 3) = 3 mu a ln(lam)^2 + ... is 0
+    assert np.all(np.abs(dia.ogden_energy(lam, (1e5,), (1e-6,))) < 1.0)  # 3 mu a ln(lam)^2
+    assert np.all(dia.ogden_g(lam, (1e5,), (0.0,)) == 0.0)

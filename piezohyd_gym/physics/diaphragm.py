@@ -88,11 +88,13 @@ def ogden_dg(lam: np.ndarray, mu: tuple[float, ...], alpha: tuple[float, ...]) -
 
 def ogden_energy(lam: np.ndarray, mu: tuple[float, ...], alpha: tuple[float, ...]) -> np.ndarray:
     """Ogden strain energy per unit reference volume of the equibiaxial incompressible stretch
-    ``lam``: ``W = sum (mu/a)(2 lam^a + lam^(-2a) - 3)`` [J/m^3]; ``dW/dlam = 2 lam g(lam)``."""
+    ``lam``: ``W = sum (mu/a)(2 lam^a + lam^(-2a) - 3)`` [J/m^3]; ``dW/dlam = 2 lam g(lam)``.
+    A term with ``a = 0`` stores nothing (its limit; it adds nothing to ``g`` either)."""
     lam = np.asarray(lam, dtype=float)
     out = np.zeros_like(lam)
     for m, a in zip(mu, alpha):
-        out = out + (m / a) * (2.0 * lam**a + lam ** (-2.0 * a) - 3.0)
+        if a != 0.0:
+            out = out + (m / a) * (2.0 * lam**a + lam ** (-2.0 * a) - 3.0)
     return out
 
 
