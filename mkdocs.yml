@@ -81,6 +81,7 @@ nav:
       - The valve seat: design/seat.md
       - The jet's flow: design/jet-flow.md
       - Calibration check: design/calibration-check.md
+      - A membrane law that conserves energy: design/membrane-law.md
       - Ambient pressure and free air: design/ambient.md
       - Bandwidth and nozzle inertance: design/bandwidth.md
       - "Damping: rubber, added mass, nozzle loss": design/damping.md

@@ -70,7 +70,9 @@ from piezohyd_gym.envs.config import (
 )
 from piezohyd_gym.physics import thermal as thm
 from piezohyd_gym.physics.bounds import STATE_BOUNDS, displacement_at_stretch
+from piezohyd_gym.physics.choices import KINEMATICS
 from piezohyd_gym.physics.core import CoreState, advance, initial_state
+from piezohyd_gym.physics.diaphragm import symmetric
 from piezohyd_gym.physics.model import P1, P2, X1, X2, OperatingPoint, Plant, get_plant
 from piezohyd_gym.physics.valve import SeatParams, ValveOutput
 from piezohyd_gym.physics.variation import VARIED, Variation, check_value
@@ -209,6 +211,10 @@ def stretch_limit_displacement(max_stretch: float, diaphragm) -> float:
     return displacement_at_stretch(max_stretch, diaphragm)
 
 
+#: kinematics -> whether the stretch bound applies to |x2| (diaphragm.symmetric, looked up per step)
+_SYMMETRIC = {k: symmetric(k) for k in KINEMATICS.values}
+
+
 def check_limits(
     cfg: EnvConfig, plant, x: np.ndarray, x2_limit_m: float | None = None, hysterons: np.ndarray | None = None
 ) -> dict[str, np.ndarray]:
@@ -236,7 +242,7 @@ def check_limits(
     x2 = x[:, X2]
     p1, p2 = x[:, P1], x[:, P2]
     # no np.errstate needed (it costs more than the checks): comparisons with NaN do not warn
-    reach = np.abs(x2) if pr.diaphragm.kinematics == "clamped_cavity" else x2
+    reach = np.abs(x2) if _SYMMETRIC[pr.diaphragm.kinematics] else x2
     return {
         "over_stretch": reach > x2_limit_m,
         "cavitation": np.minimum(p1, p2) + pr.fluid.atmospheric_pressure_pa < cfg.min_abs_pressure_pa,

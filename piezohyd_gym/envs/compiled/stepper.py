@@ -47,6 +47,7 @@ from piezohyd_gym.physics.bounds import STATE_BOUNDS
 from piezohyd_gym.physics.choices import VALVE_OUTPUT
 from piezohyd_gym.physics.compiled.layout import METHOD_CODES
 from piezohyd_gym.physics.core import CoreState
+from piezohyd_gym.physics.diaphragm import symmetric
 
 __all__ = ["FunctionalStepper", "FusedStepper", "make_stepper", "fused_supported", "scalar_info"]
 
@@ -214,7 +215,7 @@ class FusedStepper:
         ie[EI.STRIDE] = cfg.preview_stride
         ie[EI.MAXSTEPS] = cfg.max_episode_steps
         ie[EI.OBSAMB] = int(bool(cfg.observe_ambient))
-        ie[EI.CLAMPED] = int(pr.diaphragm.kinematics == "clamped_cavity")
+        ie[EI.CLAMPED] = int(symmetric(pr.diaphragm.kinematics))  # the stretch bound on |x2|
         ie[EI.T] = cfg.n_target_samples
         ie[EI.KIN] = pk.kinematics
         ie[EI.FERRO] = pk.ferro

@@ -21,7 +21,7 @@ from piezohyd_gym.physics.valve import CLIPPED, FREE, FULL, NO_BAND_M, RAMP
 # value's branch.
 IMPLEMENTED = {
     ch.STACK_MODEL: ("linear", "ferroelectric"),
-    ch.KINEMATICS: ("free_sphere", "clamped_cavity"),
+    ch.KINEMATICS: ("free_sphere", "clamped_cavity", "clamped_cavity_energy"),
     ch.BULK_MODULUS_MODEL: ("constant", "entrained_air"),  # through the packed (a, b) of fluid._coeffs
     ch.NOZZLE_LOSS_MODEL: ("linearized", "quadratic"),  # the packed flag C.NQ (1.0: quadratic), C.RLAM, C.KQ
     ch.METHOD: ("trbdf2", "ros2", "crank_nicolson", "backward_euler"),
@@ -34,6 +34,7 @@ STACK_FERRO = ch.STACK_MODEL.code("ferroelectric")
 KIN_FREE_SPHERE = ch.KINEMATICS.code("free_sphere")
 KIN_CLAMPED_CAVITY = ch.KINEMATICS.code("clamped_cavity")
 NQ_QUADRATIC = ch.NOZZLE_LOSS_MODEL.code("quadratic")
+KIN_CLAMPED_ENERGY = ch.KINEMATICS.code("clamped_cavity_energy")
 M_TRBDF2 = ch.METHOD.code("trbdf2")
 M_ROS2 = ch.METHOD.code("ros2")
 M_CRANK_NICOLSON = ch.METHOD.code("crank_nicolson")
