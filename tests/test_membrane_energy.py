@@ -213,3 +213,19 @@ def test_ogden_energy_of_a_zero_exponent_term_is_its_limit():
     # the a -> 0 limit of (mu/a)(2 lam^a + lam^-2a - 3) = 3 mu a ln(lam)^2 + ... is 0
     assert np.all(np.abs(dia.ogden_energy(lam, (1e5,), (1e-6,))) < 1.0)  # 3 mu a ln(lam)^2
     assert np.all(dia.ogden_g(lam, (1e5,), (0.0,)) == 0.0)
+
+
+@pytest.mark.parametrize("kinematics", ["clamped_cavity", "clamped_cavity_energy"])
+def test_the_env_bounds_the_stretch_of_an_inward_bulge_too(kinematics):
+    """Both clamped laws bulge either way: the env's over_stretch check reads |x2|."""
+    from piezohyd_gym.envs import functional as F
+    from piezohyd_gym.envs.config import EnvConfig
+    from piezohyd_gym.physics.model import load_params as _load
+
+    cfg = EnvConfig(params=_load("calibrated").replace(diaphragm={"kinematics": kinematics}))
+    p = F.make_params(cfg, 2)
+    x = np.zeros((2, 6))
+    x[:, 2] = x[:, 3] = 406e3
+    x[:, 4] = [-1.01 * p.x2_limit_m, -0.99 * p.x2_limit_m]
+    flags = F.check_limits(cfg, p.plant, x, p.x2_limit_m, None)
+    assert list(flags["over_stretch"]) == [True, False]
