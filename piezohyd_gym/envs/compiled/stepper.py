@@ -152,9 +152,13 @@ def _kernels():
 
 
 def _dispatchers(kernels) -> list:
+    """Every cached kernel of the env's modules (each keyed on the sources and guarded against
+    an unreadable cache file: a helper kernel compiled from the entry points loads its own cache)."""
     from piezohyd_gym.envs.compiled import thermal_kernel
+    from piezohyd_gym.physics.compiled import cache
 
-    return [kernels.env_chunk, kernels.env_serial, kernels.env_parallel, thermal_kernel.thermal_rows]
+    mods = (kernels, thermal_kernel)  # defined there (not the physics kernels they import: those have their tag)
+    return [d for d in cache.cached_dispatchers(*mods) if d.py_func.__module__ in {m.__name__ for m in mods}]
 
 
 def env_cache_tag(driver) -> str:
