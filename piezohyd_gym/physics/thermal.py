@@ -68,6 +68,7 @@ __all__ = [
     "LOSS_MEMORY_DEPTH",
     "LossMemory",
     "loss_energy",
+    "loss_coefficient",
     "mean_loss_power",
     "ThermalNetwork",
     "network",
@@ -127,7 +128,7 @@ def loss_energy(tp: ThermalParams, v_from_v, v_to_v, memory: LossMemory) -> tupl
         cnt[full] -= 1
     pts[rows[turned], cnt[turned]] = v0[turned]
     cnt[turned] += 1
-    k = 0.125 * math.pi * tp.loss_tangent * tp.stack_capacitance_f
+    k = loss_coefficient(tp)
     energy = np.zeros_like(v0)
     pos = v0.copy()  # where each row's step has got to
     while True:
@@ -237,17 +238,12 @@ def scaled_params(params: ActuatorParams, theta_k: float) -> ActuatorParams:
     temperature the estimates hold for)."""
     tp = params.thermal
     th = float(theta_k)
-    factors = {
-        "rubber_modulus_per_k": 1.0 + tp.rubber_modulus_per_k * th,
-        "piezo_coefficient_per_k": 1.0 + tp.piezo_coefficient_per_k * th,
-        "coercive_field_per_k": 1.0 + tp.coercive_field_per_k * th,
-    }
-    for key, f in factors.items():
-        if not f > 0.0:
-            raise ValueError(f"[thermal] {key} = {getattr(tp, key)!r} gives a factor {f:.3g} <= 0 at {th:+g} K")
+    fm, fp, fc = (
+        float(_factor(tp, key, th))
+        for key in ("rubber_modulus_per_k", "piezo_coefficient_per_k", "coercive_field_per_k")
+    )
     if th == 0.0:
         return params
-    fm, fp, fc = factors.values()
     d, h, s = params.diaphragm, params.hysteresis, params.stack
     return params.replace(
         diaphragm={"ogden_mu_pa": tuple(m * fm for m in d.ogden_mu_pa)},
@@ -261,11 +257,21 @@ def scaled_params(params: ActuatorParams, theta_k: float) -> ActuatorParams:
 
 
 def _factor(tp: ThermalParams, key: str, theta_k) -> np.ndarray:
-    f = 1.0 + getattr(tp, key) * np.asarray(theta_k, float)
+    """``1 + c theta`` of the coefficient ``[thermal] key``; ``ValueError`` naming it where a factor is not positive."""
+    th = np.asarray(theta_k, float)
+    f = 1.0 + getattr(tp, key) * th
     if not np.all(f > 0.0):
-        bad = float(np.asarray(theta_k, float).ravel()[np.argmin(np.ravel(f))])
-        raise ValueError(f"[thermal] {key} = {getattr(tp, key)!r} gives a factor <= 0 at {bad:+g} K")
+        i = int(np.argmin(np.ravel(f)))
+        raise ValueError(
+            f"[thermal] {key} = {getattr(tp, key)!r} gives a factor {float(np.ravel(f)[i]):.3g} <= 0 "
+            f"at {float(np.ravel(th)[i]):+g} K"
+        )
     return f
+
+
+def loss_coefficient(tp: ThermalParams) -> float:
+    """[J/V^2] ``(pi/8) tan(delta) C``: the loss of a half cycle is this times its swing squared."""
+    return 0.125 * math.pi * tp.loss_tangent * tp.stack_capacitance_f
 
 
 def scaled_variation(params: ActuatorParams, variation: Variation, theta_k) -> Variation:

@@ -48,6 +48,9 @@ from piezohyd_gym.physics.choices import VALVE_OUTPUT
 from piezohyd_gym.physics.compiled.layout import METHOD_CODES
 from piezohyd_gym.physics.core import CoreState
 from piezohyd_gym.physics.diaphragm import symmetric
+from piezohyd_gym.physics.fluid import MIN_ABS_PRESSURE_PA, _coeffs
+from piezohyd_gym.physics.model import P1, P2
+from piezohyd_gym.physics.thermal import LOSS_MEMORY_DEPTH, LossMemory, loss_coefficient
 
 __all__ = ["FunctionalStepper", "FusedStepper", "make_stepper", "fused_supported", "scalar_info"]
 
@@ -420,8 +423,7 @@ class _ThermalBuffers:
     :func:`~piezohyd_gym.envs.compiled.thermal_kernel.thermal_rows`."""
 
     def __init__(self, params: F.EnvParams):
-        from piezohyd_gym.envs.compiled import thermal_kernel as tk
-        from piezohyd_gym.physics.thermal import LOSS_MEMORY_DEPTH
+        from piezohyd_gym.envs.compiled import thermal_kernel as tk  # numba: imported on first use
 
         self._tk = tk
         self.params = params
@@ -429,7 +431,7 @@ class _ThermalBuffers:
         p = params.plant.params
         tp, net, f = p.thermal, params.thermal_net, p.fluid
         c = np.zeros(tk.N_C)
-        c[tk.K_LOSS] = 0.125 * np.pi * tp.loss_tangent * tp.stack_capacitance_f
+        c[tk.K_LOSS] = loss_coefficient(tp)
         c[tk.DT] = params.config.dt
         c[[tk.PHI00, tk.PHI01, tk.PHI10, tk.PHI11]] = net.phi.ravel()
         c[[tk.GL0, tk.GL1]] = net.gamma_loss
@@ -437,8 +439,6 @@ class _ThermalBuffers:
         c[tk.ALPHA] = tp.net_expansion_per_k
         c[tk.ATM] = f.atmospheric_pressure_pa
         c[tk.PREF] = f.reference_abs_pressure_pa
-        from piezohyd_gym.physics.fluid import MIN_ABS_PRESSURE_PA
-
         c[tk.PMIN] = MIN_ABS_PRESSURE_PA
         self._c = c
 
@@ -469,8 +469,6 @@ class _ThermalBuffers:
         t0[...] = t.initial_k
         pend[...] = t.pending_pa
         if state.op is not self._op:  # fluid._coeffs per row, as bulk_modulus reads them
-            from piezohyd_gym.physics.fluid import _coeffs
-
             a, b = _coeffs(self.params.plant.params.fluid, state.op.variation.air_compliance_fraction)
             self._a[...] = a
             self._b[...] = b
@@ -478,8 +476,6 @@ class _ThermalBuffers:
 
     def apply_pending(self, x: np.ndarray) -> np.ndarray:
         """Add the pending rises to ``x``'s P1, P2 (in place); the values they replace."""
-        from piezohyd_gym.physics.model import P1, P2
-
         saved = x[:, [P1, P2]].copy()
         pend = self._cur[6]
         x[:, P1] = x[:, P1] + pend[:, 0]
@@ -487,8 +483,6 @@ class _ThermalBuffers:
         return saved
 
     def restore(self, x: np.ndarray, saved: np.ndarray) -> None:
-        from piezohyd_gym.physics.model import P1, P2
-
         x[:, P1] = saved[:, 0]
         x[:, P2] = saved[:, 1]
 
@@ -503,8 +497,6 @@ class _ThermalBuffers:
         self._cur, self._nxt = self._nxt, self._cur
 
     def state(self):
-        from piezohyd_gym.physics.thermal import LossMemory
-
         pts, cnt, d, th, tmin, t0, pend = (a.copy() for a in self._cur)
         return F.ThermalState(th, tmin, t0, LossMemory(pts, cnt, d), pend)
 
