@@ -224,7 +224,9 @@ def main(argv: list[str] | None = None) -> int:
     matplotlib.use("Agg")
     a.img.parent.mkdir(parents=True, exist_ok=True)
     figure(a.img)
-    text = ["# valve_output maps: where each reaches 0.5 and 0.9", "", "`python -m piezohyd_gym.studies.jet_flow`", ""]
+    flags = "".join(f" --{k.replace('_', '-')}" for k in ("cost", "controllers", "step_cost") if getattr(a, k))
+    command = f"python -m piezohyd_gym.studies.jet_flow{flags}"  # the command that wrote this table
+    text = ["# valve_output maps: where each reaches 0.5 and 0.9", "", f"`{command}`", ""]
     text.append(crossing_table())
     text += ["", deviation_table()]
     if a.cost:
