@@ -405,12 +405,26 @@ assert {(c.section, c.field) for c in ch.PARAM_CHOICES} == {
 }, "choices.PARAM_CHOICES and the choice fields of the parameter sections differ"
 
 
-#: section -> (is it at the earlier model?, the fields added later): the fields that
-#: :meth:`ActuatorParams.fingerprint_repr` leaves out then.  The nozzle inertance came after the
-#: round-3 models; with ``nozzle_inertance = "none"`` (the paper's nozzle) neither it nor
-#: ``orifice_length_m`` (then not read) changes the physics.
-NEUTRAL_FIELDS: dict[str, tuple[Any, tuple[str, ...]]] = {
-    "fluid": (lambda f: f.nozzle_inertance == "none", ("nozzle_inertance", "orifice_length_m")),
+#: section -> entries (is this part of the section at the earlier model?, the fields added
+#: later that it covers): the fields that :meth:`ActuatorParams.fingerprint_repr` leaves out
+#: while their predicate holds, so that a set describing the same physics keeps its
+#: fingerprint.  The nozzle inertance came after the round-3 models; ``orifice_length_m`` is
+#: read by the slug and by the quadratic loss, so it is left out only while both are the
+#: paper's.  Issue 24 added the nozzle's loss law, the rubber's loss factor with its reference
+#: frequency, and the oil's added mass.
+NEUTRAL_FIELDS: dict[str, tuple[tuple[Any, tuple[str, ...]], ...]] = {
+    "fluid": (
+        (lambda f: f.nozzle_inertance == "none", ("nozzle_inertance",)),
+        (lambda f: f.nozzle_loss_model == "linearized", ("nozzle_loss_model",)),
+        (
+            lambda f: f.nozzle_inertance == "none" and f.nozzle_loss_model == "linearized",
+            ("orifice_length_m",),
+        ),
+    ),
+    "diaphragm": (
+        (lambda d: d.rubber_loss_factor == 0.0, ("rubber_loss_factor", "rubber_loss_reference_hz")),
+        (lambda d: d.oil_added_mass_coefficient == 0.0, ("oil_added_mass_coefficient",)),
+    ),
 }
 #: section -> is it at the earlier model?  A whole section added later, left out of
 #: :meth:`ActuatorParams.fingerprint_repr` while it describes the earlier physics: the
@@ -418,29 +432,11 @@ NEUTRAL_FIELDS: dict[str, tuple[Any, tuple[str, ...]]] = {
 NEUTRAL_SECTIONS: dict[str, Any] = {
     "thermal": lambda t: t.model == "off",
 }
-#: more entries of the same kind, several per section (the damping options of issue 24, item 4):
-#: the nozzle's loss law (``orifice_length_m`` is read by the quadratic loss too, so it stays
-#: out only while both the inertance and the loss are the paper's), the rubber's loss factor
-#: with its reference frequency, and the oil's added mass.
-NEUTRAL_EXTRA: dict[str, tuple[tuple[Any, tuple[str, ...]], ...]] = {
-    "fluid": ((lambda f: f.nozzle_loss_model == "linearized", ("nozzle_loss_model",)),),
-    "diaphragm": (
-        (lambda d: d.rubber_loss_factor == 0.0, ("rubber_loss_factor", "rubber_loss_reference_hz")),
-        (lambda d: d.oil_added_mass_coefficient == 0.0, ("oil_added_mass_coefficient",)),
-    ),
-}
 
 
 def _neutral_omitted(sec: str, obj: Any) -> set[str]:
     """The fields of section ``sec`` that :meth:`ActuatorParams.fingerprint_repr` leaves out for ``obj``."""
-    entries = ((NEUTRAL_FIELDS[sec],) if sec in NEUTRAL_FIELDS else ()) + NEUTRAL_EXTRA.get(sec, ())
-    out: set[str] = set()
-    for pred, names in entries:
-        if pred(obj):
-            out.update(names)
-    if sec == "fluid" and getattr(obj, "nozzle_loss_model", "linearized") != "linearized":
-        out.discard("orifice_length_m")  # the quadratic loss's laminar term reads it
-    return out
+    return {name for pred, names in NEUTRAL_FIELDS.get(sec, ()) if pred(obj) for name in names}
 
 
 def nozzle_loss_factor(f: FluidParams, piston_area_m2: float) -> float:
