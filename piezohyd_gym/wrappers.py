@@ -8,7 +8,10 @@
   :class:`DelayObservationVector`: the observation of ``delay`` steps ago;
 * :class:`TrackingErrorFilter` / :class:`TrackingErrorFilterVector`: low-passed tracking
   errors appended to the observation, the memory a memoryless policy needs for integral
-  action (below).
+  action (below);
+* :class:`ObservationHistory` / :class:`ObservationHistoryVector`: the past few samples of
+  chosen observation entries (the sensors, by default) appended to the observation, the
+  memory a feed-forward policy needs to see a velocity, a ringing phase or a delay.
 
 Each scalar wrapper names its vector form in ``vector_wrapper``, so a list of them with
 keyword arguments is an ``env_wrapper`` of ``piezohyd train`` (and of the zoo)::
@@ -81,6 +84,9 @@ __all__ = [
     "TrackingErrorFilter",
     "TrackingErrorFilterVector",
     "tracking_error_time_constants",
+    "ObservationHistory",
+    "ObservationHistoryVector",
+    "HISTORY_ENTRIES",
     "noise_std",
     "NOISE_BOUND_SIGMAS",
 ]
@@ -444,6 +450,11 @@ def tracking_error_time_constants(value: Any) -> tuple[float, ...]:
     return tuple(out)
 
 
+def _names(env: Any) -> list[str] | None:
+    """The observation names of ``env``: an observation wrapper's own (it appended entries), else the env's."""
+    return getattr(env, "observation_names", None) or getattr(env.unwrapped, "observation_names", None)
+
+
 class _ErrorFilter:
     """The filter of :class:`TrackingErrorFilter` for one env: its checked time constants,
     the entries it reads and the observation space it makes; :meth:`step` advances a state."""
@@ -493,9 +504,7 @@ class TrackingErrorFilter(gym.ObservationWrapper, gym.utils.RecordConstructorArg
     def __init__(self, env: gym.Env, time_constants_steps: Any = (10.0, 200.0)):
         gym.utils.RecordConstructorArgs.__init__(self, time_constants_steps=time_constants_steps)
         super().__init__(env)
-        self._filter = _ErrorFilter(
-            env.observation_space, getattr(env.unwrapped, "observation_names", None), time_constants_steps
-        )
+        self._filter = _ErrorFilter(env.observation_space, _names(env), time_constants_steps)
         self.time_constants_steps = self._filter.taus
         self.observation_space, self.observation_names = self._filter.space, self._filter.names
         self._z = np.zeros(len(self.time_constants_steps))
@@ -517,9 +526,7 @@ class TrackingErrorFilterVector(_RowObservationWrapper):
 
     def __init__(self, env: VectorEnv, time_constants_steps: Any = (10.0, 200.0)):
         super().__init__(env)
-        self._filter = _ErrorFilter(
-            env.single_observation_space, getattr(env.unwrapped, "observation_names", None), time_constants_steps
-        )
+        self._filter = _ErrorFilter(env.single_observation_space, _names(env), time_constants_steps)
         self.time_constants_steps = self._filter.taus
         self.single_observation_space, self.observation_names = self._filter.space, self._filter.names
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
@@ -534,3 +541,108 @@ class TrackingErrorFilterVector(_RowObservationWrapper):
 
 
 TrackingErrorFilter.vector_wrapper = TrackingErrorFilterVector
+
+
+# ----------------------------------------------------------------------- observation history
+#: the entries :class:`ObservationHistory` keeps by default: the sensor readings (the recent
+#: voltages and the target preview are in the observation already)
+HISTORY_ENTRIES = ("displacement", "opening", "pressure1", "pressure2")
+
+
+class _History:
+    """The history of :class:`ObservationHistory` for one env: its checked arguments, the
+    entries it keeps and the observation space it makes; :meth:`step` advances a state."""
+
+    def __init__(self, space: gym.spaces.Box, names: list[str] | None, length: Any, entries: Any):
+        if isinstance(length, (bool, np.bool_)) or not isinstance(length, (int, np.integer)) or length < 2:
+            raise ValueError(f"ObservationHistory: length must be an integer >= 2 [samples], got {length!r}")
+        if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
+            raise TypeError(f"ObservationHistory needs a 1-D Box observation space, got {space}")
+        if names is None:
+            raise ValueError("ObservationHistory needs an env with observation_names")
+        entries = [entries] if isinstance(entries, str) else list(entries)
+        unknown = [e for e in entries if e not in names]
+        if not entries or unknown:
+            raise ValueError(
+                f"ObservationHistory: entries must name observation entries ({', '.join(names)}); "
+                f"got {unknown if unknown else 'none'}"
+            )
+        self.length = int(length)
+        self.entries = tuple(entries)
+        self.index = np.array([names.index(e) for e in entries])
+        past = self.length - 1
+        low = np.concatenate([space.low, np.tile(space.low[self.index], past)]).astype(space.dtype)
+        high = np.concatenate([space.high, np.tile(space.high[self.index], past)]).astype(space.dtype)
+        self.space = gym.spaces.Box(low, high, dtype=space.dtype)
+        self.names = list(names) + [f"{e}[-{k}]" for k in range(1, self.length) for e in self.entries]
+
+    def start(self, obs: np.ndarray) -> np.ndarray:
+        """The state (length - 1, len(entries)) at an episode's first observation: that sample repeated."""
+        return np.tile(obs[self.index], (self.length - 1, 1))
+
+    def step(self, past: np.ndarray | None, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(state', obs with the past samples appended, newest first)``; ``past=None`` starts an episode."""
+        if past is None:
+            past = self.start(obs)
+        out = np.concatenate([obs, past.reshape(-1).astype(obs.dtype)])
+        return np.concatenate([obs[self.index][None, :], past[:-1]], axis=0), out
+
+
+class ObservationHistory(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
+    """The past ``length - 1`` samples of chosen observation entries appended to the observation.
+
+    Each observation gets, for ``k = 1 .. length - 1`` and each name of ``entries`` (default
+    :data:`HISTORY_ENTRIES`, the sensor readings), the entry's value ``k`` steps ago in the
+    episode, named ``<entry>[-k]`` (newest first); before the episode's first observation the
+    first one stands in (Gymnasium's ``FrameStackObservation`` pads alike).  Only what the
+    agent observed is used, so the task is unchanged.
+
+    Why: a feed-forward policy of one observation cannot tell a velocity, the phase of the
+    membrane's ringing or what a sensor delay hides; a few past samples give it the finite
+    differences a state estimator would form.  Gymnasium's own ``FrameStackObservation``
+    stacks whole observations into a 2-D array and has no vector form for the native vector
+    env; this one keeps the observation 1-D and adds only the entries named.
+    """
+
+    def __init__(self, env: gym.Env, length: int = 4, entries: Any = HISTORY_ENTRIES):
+        gym.utils.RecordConstructorArgs.__init__(self, length=length, entries=entries)
+        super().__init__(env)
+        names = _names(env)
+        self._history = _History(env.observation_space, names, length, entries)
+        self.length, self.entries = self._history.length, self._history.entries
+        self.observation_space, self.observation_names = self._history.space, self._history.names
+        self._past: np.ndarray | None = None
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._past = None
+        return self.observation(obs), info
+
+    def observation(self, observation: np.ndarray) -> np.ndarray:
+        self._past, out = self._history.step(self._past, observation)
+        return out
+
+
+class ObservationHistoryVector(_RowObservationWrapper):
+    """:class:`ObservationHistory` of a vector env (``SAME_STEP`` autoreset), row by row as a
+    ``SyncVectorEnv`` of scalar wrapped envs: each row's history restarts with its episode
+    (an ended row's ``info["final_obs"]`` carries the ending episode's history)."""
+
+    def __init__(self, env: VectorEnv, length: int = 4, entries: Any = HISTORY_ENTRIES):
+        super().__init__(env)
+        names = _names(env)
+        self._history = _History(env.single_observation_space, names, length, entries)
+        self.length, self.entries = self._history.length, self._history.entries
+        self.single_observation_space, self.observation_names = self._history.space, self._history.names
+        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
+        self._past: list[np.ndarray | None] = [None] * self.num_envs
+
+    def _begin(self, i: int, seed: int | None) -> None:
+        self._past[i] = None
+
+    def _row(self, i: int, obs: np.ndarray) -> np.ndarray:
+        self._past[i], out = self._history.step(self._past[i], obs)
+        return out
+
+
+ObservationHistory.vector_wrapper = ObservationHistoryVector

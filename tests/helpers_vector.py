@@ -22,3 +22,13 @@ def compare_vector_to_sync(native, sync, n, steps=15, atol=1e-6):
             np.testing.assert_allclose(s1[4]["final_obs"][i], s2[4]["final_obs"][i], rtol=1e-6, atol=atol)
         ends += int(done.sum())
     assert ends >= n  # autoresets were exercised
+
+
+def random_episode(env, seed, steps):
+    """The observations (steps + 1, d) of ``env`` from ``reset(seed=seed)`` under fixed random actions."""
+    obs = [env.reset(seed=seed)[0]]
+    rng = np.random.default_rng(3)
+    for _ in range(steps):
+        o, *_ = env.step(rng.uniform(-1, 1, (1,)).astype(np.float32))
+        obs.append(o)
+    return np.array(obs)

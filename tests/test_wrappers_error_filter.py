@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from helpers_vector import compare_vector_to_sync
+from helpers_vector import random_episode as _episode
 
 import piezohyd_gym  # noqa: F401
 from piezohyd_gym.envs import PiezoHydraulicEnv
@@ -22,15 +23,6 @@ from piezohyd_gym.wrappers import (
 )
 
 KW = {"max_episode_steps": 7}
-
-
-def _episode(env, seed, steps):
-    obs = [env.reset(seed=seed)[0]]
-    rng = np.random.default_rng(3)
-    for _ in range(steps):
-        o, *_ = env.step(rng.uniform(-1, 1, (1,)).astype(np.float32))
-        obs.append(o)
-    return np.array(obs)
 
 
 @pytest.mark.parametrize("taus", [(10.0, 200.0), 3, [1.5]])

@@ -80,7 +80,7 @@ _NN_NAMES = ACTIVATIONS
 #: configs write; each is looked up in :mod:`piezohyd_gym.wrappers`, no module is imported by name
 ENV_WRAPPERS = tuple(
     f"piezohyd_gym.wrappers.{n}"
-    for n in ("AbsoluteVoltage", "ObservationNoise", "DelayObservation", "TrackingErrorFilter")
+    for n in ("AbsoluteVoltage", "ObservationNoise", "DelayObservation", "TrackingErrorFilter", "ObservationHistory")
 ) + ("piezohyd_gym.agents.rl.residual.ResidualOnClassical",)
 
 
