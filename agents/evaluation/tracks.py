@@ -65,6 +65,7 @@ SEED_USES: tuple[tuple[str, int, int], ...] = (
     ("generalization conditions (agents/benchmark/generalization.py SEED_BLOCK)", 20_000, 29_999),
     ("robustness sensitivity study (studies/sensitivity.py SEED)", 500_000, 599_999),
     ("evaluation episodes during training and tuning (eval_seed)", 1_000_000, 1_099_999),
+    ("piezohyd distill: DAgger rounds and validation (agents/rl/dagger.py SEED_BLOCK)", 2_000_000, 2_999_999),
 )
 
 _KEYS = {

@@ -8,6 +8,7 @@
                          --seeds 0-9 trains several seeds as the trials of an Optuna study
     piezohyd tune        Optuna hyperparameter search (configs/<algo>_search.yml), resumable, shareable
                          across machines (results/tuning/)
+    piezohyd distill     distil the oracle into a sensor-only policy on a track (DAgger), resumable
     piezohyd benchmark   every controller on the same held-out episodes (./runs/benchmark/, compared with
                          the published results/benchmark/; --update-reference rewrites those)
     piezohyd oracle      run the oracle MPC on the benchmark's episodes and store it (results/oracle/)
@@ -36,6 +37,7 @@ from piezohyd_gym.cli import (
     benchmark,
     calibrate,
     convert,
+    distill,
     evaluate,
     gains,
     leaderboard,
@@ -57,6 +59,7 @@ COMMANDS = (
     perf,
     train,
     tune,
+    distill,
     benchmark,
     evaluate,
     leaderboard,
