@@ -77,7 +77,9 @@ def main(mode: str) -> None:
             rows = (cwd / "results" / "quick" / "tracks" / track / "track.csv").read_text().splitlines()
             assert any(line.startswith("oracle_mpc,oracle,") for line in rows), rows
             assert any(line.startswith("inverse_ff_dob,classical,") for line in rows), rows
-        print("  benchmark --quick: both tracks, with the oracle")
+            # the learned controllers shipped for the track (package data models/<track>/)
+            assert any(line.startswith("td3_dagger_s0,sb3,") for line in rows), rows
+        print("  benchmark --quick: both tracks, with the oracle and the shipped learned controllers")
     assert snapshot(pkg) == before, "a command wrote into the installed package"
     print(f"wheel smoke test ({mode}) passed: {pkg}")
 

@@ -58,6 +58,34 @@ def test_shipped_model_matches_the_current_env(name, meta):
     )
 
 
+# ------------------------------------------------------------ the tracks' learned models
+def _track_models() -> list:
+    """``(track folder, stem, meta)`` of every model in ``piezohyd_gym.models/<track>/``."""
+    root = resources.files(MODELS)
+    out = []
+    for folder in sorted(
+        (p for p in root.iterdir() if p.is_dir() and not p.name.startswith("_")), key=lambda q: q.name
+    ):
+        for p in sorted(folder.iterdir(), key=lambda q: q.name):
+            if p.name.endswith(".safetensors"):
+                stem = p.name[: -len(".safetensors")]
+                meta = json.loads(folder.joinpath(stem + ".json").read_text())
+                out.append(pytest.param(folder.name, stem, meta, id=f"{folder.name}/{stem}"))
+    return out
+
+
+@pytest.mark.parametrize(("track", "stem", "meta"), _track_models())
+def test_a_track_model_was_trained_on_its_track_as_it_is_now(track, stem, meta):
+    from piezohyd_gym.agents.evaluation.tracks import load_track
+
+    assert meta["track"] == {"name": track, "digest": load_track(track).digest}, (
+        f"{track}/{stem} was trained on another version of the {track} track: retrain it"
+    )
+    assert env_config_mismatch(meta) == [], f"{track}/{stem}: {env_config_mismatch(meta)}"
+    for key in ("wall_time_s", "machine", "package_version"):
+        assert key in meta, f"{track}/{stem}.json lacks its training budget's {key}"
+
+
 # ---------------------------------------------------------------- the check itself
 def _meta(env_kwargs: dict) -> dict:
     return json.loads(json.dumps({"env_kwargs": env_kwargs, **training_record(env_kwargs)}))

@@ -122,6 +122,7 @@ def test_digest_is_the_files_content(tmp_path):
 def _used_blocks() -> list[tuple[str, int, int]]:
     """Every block of episode seeds the trainers, tuners and gain tuning use, read from them."""
     from piezohyd_gym.agents.hpo.tune import TuneSpec
+    from piezohyd_gym.agents.rl import dagger
     from piezohyd_gym.agents.rl.train import TrainArgs
     from piezohyd_gym.cli.gains import TUNING_EPISODES, TUNING_SEED
     from piezohyd_gym.studies.sensitivity import SEED as SENSITIVITY_SEED
@@ -137,7 +138,10 @@ def _used_blocks() -> list[tuple[str, int, int]]:
     for c in generalization.CONDITIONS:
         out.append((f"generalization {c.name}", c.seed, 100))
     out.append(("sensitivity", SENSITIVITY_SEED, 100))
-    for meta in sorted((REPO / "results" / "models").glob("*.json")):  # the shipped models' training envs
+    last = dagger.validation_seed(dagger.MAX_SEEDS - 1) + dagger.MAX_EPISODES
+    assert dagger.round_seed(dagger.MAX_SEEDS - 1, dagger.MAX_ROUNDS - 1) + dagger.MAX_EPISODES <= last
+    out.append(("distill rounds and validation", dagger.SEED_BLOCK, last - dagger.SEED_BLOCK))
+    for meta in sorted((REPO / "results" / "models").glob("**/*.json")):  # the shipped models' training envs
         d = json.loads(meta.read_text())
         if "seed" in d:
             out.append((meta.stem, int(d["seed"]), int(d.get("n_envs", 16))))
@@ -220,7 +224,7 @@ def test_track_run_has_every_row_and_the_oracle(deploy_run):
     assert res.oracle_status.startswith("live") and again.oracle_status.startswith("cached")
     np.testing.assert_array_equal(again.rollouts[ORACLE].error, res.rollouts[ORACLE].error)
     md = (root / "tracks" / "deploy" / "track.md").read_text()
-    assert "| ppo | sb3 | pending: not trained on this track yet (issue 26)" in md and "declared exception" in md
+    assert "| td3_dagger | sb3 | pending: not trained on this track yet (issue 26)" in md and "declared exception" in md
     assert len(list((root / "oracle").glob("deploy_*.npz"))) == 1
 
 
@@ -274,6 +278,16 @@ def test_cli_benchmark_tracks(tmp_path, capsys):
     )
     assert (tmp_path / "tracks" / "ideal" / "track.md").is_file() and (tmp_path / "leaderboard.md").is_file()
     assert (tmp_path / "scorecards" / "ideal" / "inverse_ff_dob.json").is_file()
+    # the shipped learned controllers of the track (results/models/ideal/) are scored by default
+    from piezohyd_gym.agents.benchmark.track_run import track_models_dir
+    from piezohyd_gym.agents.rl.models import model_files
+    from piezohyd_gym.agents.rl.policy_file import model_stem
+
+    shipped = track_models_dir("ideal")
+    assert shipped is not None and shipped.name == "ideal"
+    md = (tmp_path / "tracks" / "ideal" / "track.md").read_text()
+    for p in model_files(shipped):
+        assert f"| {model_stem(p)} |" in md
     capsys.readouterr()
     assert piezohyd(["benchmark", "--track", "legacy_v0", "ideal"]) == 2
     assert capsys.readouterr().err.strip().splitlines() == [

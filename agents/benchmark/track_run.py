@@ -32,6 +32,7 @@ from __future__ import annotations
 import hashlib
 import inspect
 import json
+import re
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -59,12 +60,18 @@ __all__ = [
     "headline",
     "run_track",
     "PENDING_RL",
+    "APPROACHES",
+    "pending_approaches",
+    "track_models_dir",
 ]
 
 #: the oracle's row name
 ORACLE = "oracle_mpc"
 #: the learned rows the v1 tracks wait for (issue 26 trains them on the track they are scored on)
-PENDING_RL = ("ppo", "sac", "td3")
+#: the learned approaches of issue 26 (model names ``<approach>_s<seed>``); a track's table names
+#: those without a shipped model on it as pending
+APPROACHES = ("td3_dagger", "sac_residual", "recurrent_ppo", "tqc")
+PENDING_RL = APPROACHES
 
 
 @dataclass
@@ -76,6 +83,20 @@ class TrackResult:
     oracle_status: str
     files: dict[str, Path] = field(default_factory=dict)
     wall_s: float = 0.0
+
+
+def track_models_dir(track: str) -> Path | None:
+    """The shipped learned controllers of ``track``: ``results/models/<track>/`` when it holds models."""
+    from piezohyd_gym.agents.rl.models import model_files
+    from piezohyd_gym.package_data import shipped_models_dir
+
+    d = shipped_models_dir() / track
+    return d if d.is_dir() and model_files(d) else None
+
+
+def pending_approaches(names) -> tuple[str, ...]:
+    """The :data:`APPROACHES` none of ``names`` (controller names) is a seed of."""
+    return tuple(ap for ap in APPROACHES if not any(re.match(rf"^{ap}_s\d+$", n) for n in names))
 
 
 def track_controllers(track: Track | str, **config_overrides) -> dict[str, Any]:
@@ -223,19 +244,27 @@ def _markdown(res: TrackResult, n: int, steps: int, settle: int, command: str, p
         lines.append(f"| {name} | sb3 | pending: not trained on this track yet (issue 26) | | | | | |")
     seeds = seed_statistics(res.rows, res.rollouts, settle, tr.reference)
     if seeds:
+        oracle = ORACLE if ORACLE in res.rollouts else None
+        to_oracle = (
+            {g["algorithm"]: g for g in seed_statistics(res.rows, res.rollouts, settle, oracle)} if oracle else {}
+        )
         lines += [
             "",
-            "Over training seeds (`<algo>_s<seed>`): the IQM of the per-episode settled RMSE over seeds x episodes "
-            "with its 95 % stratified-bootstrap interval, and the seeds' mean settled RMSE over the reference's "
-            "with its paired 95 % interval.",
+            "Over training seeds (`<algo>_s<seed>`): the mean of the seeds' settled RMSE, the IQM of the per-episode "
+            "settled RMSE over seeds x episodes with its 95 % stratified-bootstrap interval, and the seeds' mean "
+            "settled RMSE over the reference's and over the oracle's, each with its paired 95 % interval.",
             "",
-            "| algorithm | seeds | IQM [95 %] | ratio to reference [95 %] | P(a seed beats the best classical) |",
-            "|---|---|---|---|---|",
+            "| algorithm | seeds | mean settled RMSE | IQM [95 %] | ratio to reference [95 %] | ratio to oracle [95 %] "
+            "| P(a seed beats the best classical) |",
+            "|---|---|---|---|---|---|---|",
         ]
         for g in seeds:
+            o = to_oracle.get(g["algorithm"])
+            to_o = f"{_fmt(o['ratio'], 2)} [{_fmt(o['ratio_low'], 2)}, {_fmt(o['ratio_high'], 2)}]" if o else "-"
             lines.append(
-                f"| {g['algorithm']} | {g['seeds']} | {g['iqm']:.4f} [{g['ci_low']:.4f}, {g['ci_high']:.4f}] "
-                f"| {_fmt(g['ratio'], 2)} [{_fmt(g['ratio_low'], 2)}, {_fmt(g['ratio_high'], 2)}] "
+                f"| {g['algorithm']} | {g['seeds']} | {_fmt(float(np.mean(list(g['per_seed'].values()))))} "
+                f"| {g['iqm']:.4f} [{g['ci_low']:.4f}, {g['ci_high']:.4f}] "
+                f"| {_fmt(g['ratio'], 2)} [{_fmt(g['ratio_low'], 2)}, {_fmt(g['ratio_high'], 2)}] | {to_o} "
                 f"| {_fmt(g['p_improvement'], 2)} |"
             )
     lines += [

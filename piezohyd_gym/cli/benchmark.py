@@ -40,7 +40,14 @@ from piezohyd_gym.agents.evaluation.tracks import load_track
 from piezohyd_gym.agents.rl.models import TrustedModelWarning, model_files
 from piezohyd_gym.agents.rl.train import TrainArgs, train
 from piezohyd_gym.agents.rl.zoo_config import ALGOS
-from piezohyd_gym.cli._common import RL_INSTALL, check_input_dir, check_output_dir, interrupted, require_rl
+from piezohyd_gym.cli._common import (
+    RL_INSTALL,
+    check_input_dir,
+    check_output_dir,
+    interrupted,
+    missing_rl_modules,
+    require_rl,
+)
 from piezohyd_gym.envs.config import EnvConfig
 from piezohyd_gym.errors import InputError
 from piezohyd_gym.package_data import (
@@ -463,7 +470,13 @@ def run_tracks(a: argparse.Namespace, tracks: Sequence[Any]) -> int:
     """The v1 tracks' tables (:func:`~piezohyd_gym.agents.benchmark.track_run.run_track`), their
     scorecards and the leaderboard."""
     from piezohyd_gym.agents.benchmark.scorecard import write_leaderboard
-    from piezohyd_gym.agents.benchmark.track_run import run_track, track_controllers
+    from piezohyd_gym.agents.benchmark.track_run import (
+        PENDING_RL,
+        pending_approaches,
+        run_track,
+        track_controllers,
+        track_models_dir,
+    )
 
     if a.update_reference and (a.results is not None or a.quick):
         flag = "--results" if a.results is not None else "--quick"
@@ -482,9 +495,18 @@ def run_tracks(a: argparse.Namespace, tracks: Sequence[Any]) -> int:
     for tr in tracks:
         steps = QUICK_STEPS if a.quick else tr.config().max_episode_steps
         ctrls = track_controllers(tr, max_episode_steps=steps) if a.classical else {}
-        pending = ("ppo", "sac", "td3")
-        if a.sb3 and a.models is not None:
-            models = build_controllers(a, dict(tr.make_kwargs, max_episode_steps=steps), a.models, classical=False)
+        pending = PENDING_RL
+        models_dir = a.models if a.models is not None else track_models_dir(tr.name)
+        if a.sb3 and a.models is None and models_dir is not None and missing_rl_modules():
+            print(
+                f"warning: track {tr.name}: the shipped learned controllers in {models_dir} need the [rl] extra "
+                f"({RL_INSTALL}); their rows are left out",
+                file=sys.stderr,
+                flush=True,
+            )
+            models_dir = None
+        if a.sb3 and models_dir is not None:
+            models = build_controllers(a, dict(tr.make_kwargs, max_episode_steps=steps), models_dir, classical=False)
             for name, m in models.items():  # scored where it was not trained: said, not refused
                 trained = (getattr(m, "metadata", None) or {}).get("track") or {}
                 if trained.get("name") != tr.name:
@@ -495,7 +517,7 @@ def run_tracks(a: argparse.Namespace, tracks: Sequence[Any]) -> int:
                         flush=True,
                     )
             ctrls.update(models)
-            pending = ()
+            pending = () if a.models is not None else pending_approaches(models)
         argv = ["piezohyd benchmark", f"--track {tr.name}"]
         argv += [f"--test-set {a.test_set}"] if a.test_set != "test" else []
         argv += ["--quick"] if a.quick else []
