@@ -79,6 +79,7 @@ nav:
   - Design notes:
       - design/index.md
       - "Two tracks: ideal and deploy": design/tracks.md
+      - Learned controllers on the tracks: design/learned-controllers.md
       - The valve seat: design/seat.md
       - The jet's flow: design/jet-flow.md
       - Calibration check: design/calibration-check.md

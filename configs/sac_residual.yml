@@ -4,8 +4,9 @@
 # Train it on the track its base's gains come from:
 #   piezohyd train --algo sac --config configs/sac_residual.yml --track deploy --seed 0
 # The other values are configs/sac.yml's; the entropy starts lower still (a residual near 0 is
-# the classical controller, the place to explore from). Measured so far: a 50k-step smoke run
-# only (see CHANGELOG / the issue 26 note).
+# the classical controller, the place to explore from). Measured (issue 26, one seed, 1e6 steps,
+# results/models/deploy/sac_residual_s0): training-time evaluation 0.227 -> 0.216; test set 0.1698,
+# 0.99x [0.94, 1.04] the DOB alone (docs/design/learned-controllers.md).
 PiezoHydraulic-v0:
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
