@@ -125,11 +125,9 @@ def run(track_name: str, out: Path | None, models: Path | None = None) -> dict[s
     if folder is None:
         folder = track_models_dir(tr.name)
     if folder is not None:
-        from piezohyd_gym.agents.rl.models import load_sb3_controller, model_files
-        from piezohyd_gym.agents.rl.policy_file import model_stem
+        from piezohyd_gym.agents.benchmark.run import sb3_controllers
 
-        for p in model_files(folder):
-            ctrls[model_stem(p)] = load_sb3_controller(p)
+        ctrls.update(sb3_controllers(folder, dict(tr.make_kwargs)))  # as the benchmark loads them
     parts: dict[str, dict[str, float]] = {}
     for name, c in ctrls.items():
         if name in ("zero_action", "constant_voltage", "feedforward"):

@@ -340,6 +340,12 @@ def _normalizer(x: np.ndarray):
     return ObservationNormalizer(x.mean(axis=0), x.var(axis=0), float(len(x)), clip_obs=10.0, epsilon=1e-8)
 
 
+def _spec(a: DaggerArgs) -> dict[str, Any]:
+    """The arguments that define a run, as its ``args.json`` holds them (JSON values; not the thread count)."""
+    spec = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(a).items() if k != "torch_threads"}
+    return json.loads(json.dumps(spec))
+
+
 def _check_seeds(a: DaggerArgs) -> None:
     from piezohyd_gym.agents.evaluation.tracks import check_not_test_seeds
 
@@ -367,15 +373,12 @@ def run_dagger(a: DaggerArgs, log=print) -> DaggerResult:
     folder = a.folder
     folder.mkdir(parents=True, exist_ok=True)
     spec_file = folder / "args.json"
-    spec = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(a).items()}
-    spec.pop("torch_threads")
+    spec = _spec(a)
     if spec_file.exists():  # the same run: every argument equal but the number of rounds (more extend it)
         old = json.loads(spec_file.read_text(encoding="utf-8"))
-        defaults = json.loads(
-            json.dumps({k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(DaggerArgs()).items()})
-        )
+        defaults = _spec(DaggerArgs())
         old = {**{k: defaults[k] for k in spec if k not in old}, **old}  # a field added since: its default then
-        if {**old, "rounds": a.rounds} != json.loads(json.dumps(spec)):
+        if {**old, "rounds": a.rounds} != spec:
             raise InputError(f"{folder}: holds a run with other arguments ({spec_file}); name another --run-dir")
     atomic_write_text(spec_file, json.dumps(spec, indent=2) + "\n")
     env_wrapper = student_wrapper(a.history, not a.no_error_filter, not a.increments, a.residual_bound, track.name)
@@ -451,7 +454,8 @@ def run_dagger(a: DaggerArgs, log=print) -> DaggerResult:
     student.load(folder / f"student_{best}.safetensors")
     out = a.model_path
     out.parent.mkdir(parents=True, exist_ok=True)
-    env_kwargs = {**dict(track.make_kwargs)}
+    out.unlink(missing_ok=True)  # the loaders prefer the safe file: no earlier model's beside the new .json
+    env_kwargs = dict(track.make_kwargs)
     meta = {
         "algo": "td3",
         "approach": "dagger",
