@@ -55,9 +55,11 @@ __all__ = [
 
 
 def algo_from_name(path: str | Path) -> str:
-    """The algorithm of a model file from its name prefix (``ppo_``, ``sac_``, ``td3_``: :data:`ALGOS`)."""
+    """The algorithm of a model file from its name prefix (``ppo_``, ``sac_``, ``td3_``, ``tqc_``,
+    ``ppo_lstm_``: :data:`ALGOS`)."""
     name = Path(path).name.lower()
-    m = re.match(rf"^({'|'.join(ALGOS)})(_|\.|$)", name)
+    # the longest name first: ppo_lstm_s0 is RecurrentPPO's, not PPO's
+    m = re.match(rf"^({'|'.join(sorted(ALGOS, key=len, reverse=True))})(_|\.|$)", name)
     if not m:
         prefixes = ", ".join(f"{a}_" for a in ALGOS[:-1]) + f" or {ALGOS[-1]}_"
         raise InputError(f"cannot tell the algorithm of {Path(path).name!r}: expected a prefix {prefixes}")

@@ -187,15 +187,36 @@ def _box_spec(space: Any, name: str, tensors: dict, where: str) -> dict:
 
 def _algo_of(model: Any, where: str) -> str:
     for algo in ALGOS:
-        if type(model) is algo_class(algo):
+        try:
+            cls = algo_class(algo)
+        except ImportError:  # sb3-contrib absent: none of its models can be at hand
+            continue
+        if type(model) is cls:
             return algo
     raise InputError(
         f"{where}: {type(model).__name__} is not one of the algorithms {', '.join(a.upper() for a in ALGOS)}"
     )
 
 
+def _constructor_parameters(policy: Any) -> dict[str, Any]:
+    """The policy's constructor arguments: SB3's ``_get_constructor_parameters``, and for
+    sb3-contrib's recurrent policies the LSTM arguments it leaves out (sb3-contrib 2.9 keeps
+    them only in the zip's ``policy_kwargs``), read back from the built LSTM."""
+    params = dict(policy._get_constructor_parameters())
+    lstm = getattr(policy, "lstm_actor", None)
+    if lstm is not None and hasattr(policy, "lstm_hidden_state_shape"):
+        params.update(
+            lstm_hidden_size=lstm.hidden_size,
+            n_lstm_layers=lstm.num_layers,
+            shared_lstm=policy.shared_lstm,
+            enable_critic_lstm=policy.enable_critic_lstm,
+            lstm_kwargs=dict(policy.lstm_kwargs),
+        )
+    return params
+
+
 def export_policy(model: Any, vecnormalize: Any, env_wrapper: Any, path: str | Path) -> Path:
-    """Write ``model`` (an SB3 PPO / SAC / TD3), its observation statistics (a ``VecNormalize``
+    """Write ``model`` (an SB3 PPO / SAC / TD3 or an sb3-contrib TQC / RecurrentPPO), its observation statistics (a ``VecNormalize``
     or an :class:`ObservationNormalizer`; ``None``: none) and its ``env_wrapper`` value to
     ``path`` (a ``.safetensors`` file, written atomically); returns ``path``.
 
@@ -221,7 +242,7 @@ def export_policy(model: Any, vecnormalize: Any, env_wrapper: Any, path: str | P
         )
     tables = _class_tables()
     kwargs: dict[str, Any] = {}
-    for key, value in policy._get_constructor_parameters().items():
+    for key, value in _constructor_parameters(policy).items():
         if key in _NOT_KWARGS:
             continue
         if key in tables:

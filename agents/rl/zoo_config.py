@@ -48,6 +48,8 @@ from piezohyd_gym.envs import ENV_ID
 
 __all__ = [
     "ALGOS",
+    "CONTRIB_ALGOS",
+    "LEGACY_ALGOS",
     "algo_class",
     "META_KEYS",
     "ZOO_ONLY_KEYS",
@@ -64,8 +66,14 @@ __all__ = [
     "vector_env_wrapper",
 ]
 
-#: the algorithms of ``piezohyd train`` / ``tune`` (and of the shipped configs ``configs/<algo>.yml``)
-ALGOS = ("ppo", "sac", "td3")
+#: the algorithms of ``piezohyd train`` / ``tune``, by rl-baselines3-zoo's names: SB3's PPO, SAC
+#: and TD3, and sb3-contrib's TQC and RecurrentPPO (``ppo_lstm``)
+ALGOS = ("ppo", "sac", "td3", "tqc", "ppo_lstm")
+#: the algorithms of sb3-contrib (in the ``[rl]`` extra)
+CONTRIB_ALGOS = ("tqc", "ppo_lstm")
+#: the algorithms the legacy benchmark (``piezohyd benchmark --track legacy_v0 --retrain``) trains,
+#: each with its shipped ``configs/<algo>.yml``
+LEGACY_ALGOS = ("ppo", "sac", "td3")
 META_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "env_wrapper", "noise_type", "noise_std")
 #: rl-baselines3-zoo keys that ``piezohyd train`` refuses: its evaluation and the benchmark
 #: feed the models single, unwrapped observations of the native vector env
@@ -89,12 +97,22 @@ class _DictExprError(ValueError):
 
 
 def algo_class(algo: str):
-    """The SB3 class of ``algo`` (``"ppo"``, ``"sac"`` or ``"td3"``)."""
-    import stable_baselines3 as sb3
-
+    """The class of ``algo`` (one of :data:`ALGOS`): SB3's ``PPO``, ``SAC``, ``TD3``, or
+    sb3-contrib's ``TQC`` and ``RecurrentPPO`` (``"ppo_lstm"``); without sb3-contrib installed
+    the latter two raise ``ImportError`` naming the package."""
     key = algo.lower()
     if key not in ALGOS:
         raise ValueError(f"unknown algo {algo!r}; expected one of {ALGOS}")
+    if key in CONTRIB_ALGOS:
+        try:
+            import sb3_contrib
+        except ImportError:
+            raise ImportError(
+                f'the algo {key!r} is sb3-contrib\'s, which is not installed: pip install "piezohyd-gym[rl]"'
+            ) from None
+        return {"tqc": sb3_contrib.TQC, "ppo_lstm": sb3_contrib.RecurrentPPO}[key]
+    import stable_baselines3 as sb3
+
     return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[key]
 
 

@@ -39,7 +39,7 @@ from piezohyd_gym.agents.evaluation.metrics import DEFAULT_EPISODES, DEFAULT_SEE
 from piezohyd_gym.agents.evaluation.tracks import load_track
 from piezohyd_gym.agents.rl.models import TrustedModelWarning, model_files
 from piezohyd_gym.agents.rl.train import TrainArgs, train
-from piezohyd_gym.agents.rl.zoo_config import ALGOS
+from piezohyd_gym.agents.rl.zoo_config import LEGACY_ALGOS
 from piezohyd_gym.cli._common import (
     RL_INSTALL,
     check_input_dir,
@@ -145,7 +145,7 @@ def add_benchmark_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--algos",
         nargs="+",
-        choices=ALGOS,
+        choices=LEGACY_ALGOS,
         default=None,
         help="algorithms for --retrain (default: ppo sac td3, those with a shipped config)",
     )
@@ -319,7 +319,7 @@ def run_from_namespace(a: argparse.Namespace, argv: Sequence[str] | None = None)
     if a.retrain:
         models = models if models is not None else results / "models"
         curves = a.curves or models.parent / "learning_curves"
-        algos = a.algos or list(ALGOS)
+        algos = a.algos or list(LEGACY_ALGOS)
         for algo in algos:
             shipped_config(f"{algo}.yml")  # a clear error before hours of training
         for algo in algos:
