@@ -37,7 +37,7 @@ from piezohyd_gym.agents.benchmark.run import sb3_controllers  # noqa: E402
 from piezohyd_gym.agents.evaluation.rollout import make_eval_env  # noqa: E402
 from piezohyd_gym.agents.rl.models import convert_model, load_sb3_controller, model_files  # noqa: E402
 from piezohyd_gym.agents.rl.policy_file import SPEC_KEY, export_policy, load_policy, policy_path  # noqa: E402
-from piezohyd_gym.agents.rl.zoo_config import ENV_WRAPPERS, algo_class  # noqa: E402
+from piezohyd_gym.agents.rl.zoo_config import ALGOS, ENV_WRAPPERS, algo_class  # noqa: E402
 from piezohyd_gym.errors import InputError, UntrustedModelError  # noqa: E402
 from piezohyd_gym.package_data import shipped_models_dir  # noqa: E402
 
@@ -238,16 +238,23 @@ def _tiny(algo: str):
         "ppo": dict(n_steps=32, batch_size=32, n_epochs=1, policy_kwargs=dict(net_arch=dict(pi=[8], vf=[8]))),
         "sac": dict(learning_starts=8, batch_size=8, policy_kwargs=dict(net_arch=[8], log_std_init=-1.5)),
         "td3": dict(learning_starts=8, batch_size=8, policy_kwargs=dict(net_arch=[8, 4])),
+        "tqc": dict(learning_starts=8, batch_size=8, policy_kwargs=dict(net_arch=[8], n_quantiles=5, n_critics=2)),
+        # an LSTM size other than the default 256: the file must carry it (sb3-contrib's
+        # constructor parameters leave it out)
+        "ppo_lstm": dict(
+            n_steps=32, batch_size=32, n_epochs=1, policy_kwargs=dict(net_arch=[8], lstm_hidden_size=6, n_lstm_layers=2)
+        ),
     }[algo]
     import torch
 
     kw["policy_kwargs"]["activation_fn"] = torch.nn.Tanh
-    model = algo_class(algo)("MlpPolicy", venv, seed=0, device="cpu", **kw)
+    policy = "MlpLstmPolicy" if algo == "ppo_lstm" else "MlpPolicy"
+    model = algo_class(algo)(policy, venv, seed=0, device="cpu", **kw)
     model.learn(32)
     return model, venv
 
 
-@pytest.fixture(scope="module", params=["ppo", "sac", "td3"])
+@pytest.fixture(scope="module", params=ALGOS)
 def tiny(request):
     return request.param, *_tiny(request.param)
 
@@ -260,7 +267,8 @@ def test_a_round_trip_predicts_bit_for_bit(tmp_path, tiny):
     with safe_open(str(path), framework="np") as f:
         spec = json.loads(f.metadata()[SPEC_KEY])
         assert f.get_tensor("obs_rms.mean").dtype == np.float64
-    assert spec["algo"] == algo and spec["policy"] == "MlpPolicy" and spec["policy_kwargs"]["activation_fn"] == "Tanh"
+    assert spec["algo"] == algo and spec["policy_kwargs"]["activation_fn"] == "Tanh"
+    assert spec["policy"] == ("MlpLstmPolicy" if algo == "ppo_lstm" else "MlpPolicy")
     loaded = load_policy(path)
     assert not loaded.policy.training and loaded.env_wrapper == ENV_WRAPPERS[0]
     ctrl = load_sb3_controller(path)
@@ -271,6 +279,41 @@ def test_a_round_trip_predicts_bit_for_bit(tmp_path, tiny):
     obs = np.concatenate([obs, np.stack([space.sample() for _ in range(100)])])
     assert np.array_equal(ctrl.predict(obs)[0], ref.predict(obs)[0])
     assert np.array_equal(ctrl.vecnormalize.normalize_obs(obs), venv.normalize_obs(obs))
+
+
+def test_a_recurrent_model_carries_its_memory_as_the_original_does(tmp_path):
+    """RecurrentPPO through the safe file: over 12 steps of 3 episodes, with an episode start
+    in the middle, the loaded policy's actions and LSTM states equal the model's bit for bit
+    (and the memory matters: the same observation gives another action once it has a past)."""
+    from piezohyd_gym.agents.rl.models import NormalizedPolicy
+
+    model, venv = _tiny("ppo_lstm")
+    ctrl = load_sb3_controller(export_policy(model, venv, None, tmp_path / "ppo_lstm_s0.safetensors"))
+    assert ctrl.algo == "ppo_lstm" and ctrl.model.lstm_actor.hidden_size == 6 and ctrl.model.lstm_actor.num_layers == 2
+    ref = NormalizedPolicy(model, venv)
+    obs = _rollout_observations(ref, {"max_episode_steps": 30}, n_envs=3, steps=12).reshape(12, 3, -1)
+    state_a = state_b = None
+    actions = []
+    for t in range(12):
+        start = np.array([t == 0, t == 0, t in (0, 6)])
+        a, state_a = ref.predict(obs[t], state=state_a, episode_start=start)
+        b, state_b = ctrl.predict(obs[t], state=state_b, episode_start=start)
+        assert np.array_equal(a, b) and all(np.array_equal(x, y) for x, y in zip(state_a, state_b, strict=True))
+        actions.append(a)
+    fresh, _ = ctrl.predict(obs[11], state=None, episode_start=np.ones(3, bool))
+    assert not np.array_equal(fresh, actions[11])
+
+
+def test_algo_from_name_takes_the_longest_prefix():
+    from piezohyd_gym.agents.rl.models import algo_from_name
+
+    assert [algo_from_name(n) for n in ("ppo_lstm_s0.zip", "ppo_s0.zip", "tqc_residual_s1.zip")] == [
+        "ppo_lstm",
+        "ppo",
+        "tqc",
+    ]
+    with pytest.raises(InputError, match="expected a prefix ppo_, sac_, td3_, tqc_ or ppo_lstm_"):
+        algo_from_name("a2c_s0.zip")
 
 
 def test_export_refuses_what_the_format_cannot_hold_by_name(tmp_path):
@@ -285,7 +328,7 @@ def test_export_refuses_what_the_format_cannot_hold_by_name(tmp_path):
     path = tmp_path / "ppo_s0.safetensors"
     with pytest.raises(InputError, match=r"policy_kwargs activation_fn=.*MyAct is not one of ReLU, Tanh"):
         export_policy(model, None, None, path)
-    with pytest.raises(InputError, match="A2C is not one of the algorithms PPO, SAC, TD3"):
+    with pytest.raises(InputError, match="A2C is not one of the algorithms PPO, SAC, TD3, TQC, PPO_LSTM"):
         from stable_baselines3 import A2C
 
         export_policy(A2C("MlpPolicy", env, device="cpu"), None, None, path)

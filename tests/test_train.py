@@ -85,6 +85,53 @@ def test_shipped_configs_parse(algo):
     assert "net_arch" in cfg.hyperparams["policy_kwargs"]
 
 
+@pytest.mark.parametrize(
+    "name, algo, policy",
+    [
+        ("sac_residual", "sac", "MlpPolicy"),
+        ("tqc_residual", "tqc", "MlpPolicy"),
+        ("ppo_lstm_residual", "ppo_lstm", "MlpLstmPolicy"),
+    ],
+)
+def test_the_residual_configs_parse_for_their_algorithm(name, algo, policy):
+    cfg = load_algo_config(REPO / "configs" / f"{name}.yml", algo)
+    assert cfg.policy == policy and cfg.env_wrapper[0] == {
+        "piezohyd_gym.agents.rl.residual.ResidualOnClassical": {"track": "deploy", "bound": 0.25}
+    }
+    with pytest.raises(ValueError, match=f"unknown key .* for {'TD3' if algo != 'td3' else 'PPO'}"):
+        load_algo_config(REPO / "configs" / f"{name}.yml", "td3" if algo != "td3" else "ppo")
+
+
+TQC_TINY = SAC_TINY.replace(
+    'policy_kwargs: "dict(net_arch=[16, 16])"',
+    'top_quantiles_to_drop_per_net: 1\n  policy_kwargs: "dict(net_arch=[16, 16], n_quantiles=5, n_critics=2)"',
+)
+LSTM_TINY = (
+    PPO_TINY.replace("policy: 'MlpPolicy'", "policy: 'MlpLstmPolicy'")
+    .replace("n_timesteps: 2048", "n_timesteps: 512")
+    .replace("n_steps: 256", "n_steps: 128")
+    .replace("activation_fn=nn.Tanh)", "activation_fn=nn.Tanh, lstm_hidden_size=8)")
+)
+
+
+@pytest.mark.parametrize("algo, text", [("tqc", TQC_TINY), ("ppo_lstm", LSTM_TINY)])
+def test_sb3_contrib_agents_train_and_act_from_their_safe_file(tmp_path, algo, text):
+    """TQC and RecurrentPPO through piezohyd train: the safe file next to the zip acts as the
+    trained model over a whole evaluation rollout (the LSTM's state carried by the rollout)."""
+    from piezohyd_gym.agents.evaluation.rollout import rollout
+    from piezohyd_gym.agents.rl.models import NormalizedPolicy
+
+    a = _args(tmp_path, _cfg(tmp_path, text), algo=algo, eval_freq=0, checkpoint_freq=0)
+    res = train(a)
+    assert json.loads(a.model_out.with_suffix(".json").read_text())["algo"] == algo
+    safe = load_sb3_controller(a.model_out)
+    assert safe.path == a.model_out.with_suffix(".safetensors") and safe.algo == algo
+    live = NormalizedPolicy(res.model, safe.vecnormalize)
+    kw = {"max_episode_steps": 60}
+    got, want = rollout(safe, 3, 500, env_kwargs=kw), rollout(live, 3, 500, env_kwargs=kw)
+    assert np.array_equal(got.voltage, want.voltage) and np.isfinite(got.voltage).all()
+
+
 def test_unknown_yaml_key_is_refused_by_name(tmp_path):
     p = _cfg(tmp_path, PPO_TINY + "  learning_rat: 0.001\n")
     with pytest.raises(ValueError, match="learning_rat"):

@@ -235,6 +235,23 @@ class TrainArgs:
         default=None, metadata={"help": "learning-curve copy (default <results>/learning_curves/<algo>_s<seed>.csv)"}
     )
     """copy of the learning curve; default ``<results>/learning_curves/<algo>_s<seed>.csv``"""
+    init_policy: Path | None = field(
+        default=None,
+        metadata={
+            "help": "start the actor from this safe model file (a TD3 actor of the config's env_wrapper, e.g. a "
+            "distilled student of piezohyd distill); the critic starts fresh (RL fine-tuning)"
+        },
+    )
+    """a ``.safetensors`` model whose actor (and observation statistics) the run starts from
+    (:mod:`piezohyd_gym.agents.rl.finetune`)"""
+    actor_warmup_steps: int = field(
+        default=0,
+        metadata={
+            "help": "hold the actor fixed for the first N env steps while the critic learns (default %(default)s)",
+            "type": nonnegative_steps,
+        },
+    )
+    """environment steps for which the actor is held fixed (:class:`~piezohyd_gym.agents.rl.finetune.ActorWarmup`)"""
     progress_bar: bool = field(default=True, metadata={"help": "no progress bar", "flag": "--no-progress-bar"})
     """show SB3's progress bar (needs tqdm and rich; silently off without them)"""
     resume: bool = field(
@@ -267,6 +284,17 @@ class TrainArgs:
             parse_device(self.device)
         except InputError as exc:
             raise InputError(f"TrainArgs.device: {exc}") from None
+        if self.init_policy is not None:
+            from piezohyd_gym.agents.rl.finetune import FINETUNE_ALGOS
+
+            if algo not in FINETUNE_ALGOS:
+                raise InputError(
+                    f"--init-policy starts a {' or '.join(x.upper() for x in FINETUNE_ALGOS)} actor, not {algo.upper()}"
+                )
+            if not Path(self.init_policy).is_file():
+                raise InputError(f"--init-policy {self.init_policy}: no such model file")
+        elif self.actor_warmup_steps:
+            raise InputError("--actor-warmup-steps holds a given actor fixed: it needs --init-policy")
         tag = f"{algo}_s{self.seed}"
         results = Path(self.results) if self.results else default_results_dir()
         return dataclasses.replace(
@@ -437,6 +465,10 @@ def train(
     if total < 1:  # (--total-timesteps is >= 1 by its flag) an untrained model would replace the last one
         raise InputError(f"--config {a.config}: n_timesteps must be >= 1, got {total}")
     n_envs = int(a.n_envs if a.n_envs is not None else cfg.n_envs)
+    if a.init_policy is not None:
+        from piezohyd_gym.agents.rl.finetune import check_normalize
+
+        check_normalize(cfg.normalize, a.init_policy, f"--config {a.config}")
     # training and its model selection never see a track's frozen test episodes
     check_not_test_seeds(a.seed, n_envs, f"--seed {a.seed} (the {n_envs} training envs are seeded seed + i)")
     check_not_test_seeds(a.eval_seed, a.n_eval_episodes, "the evaluation episodes (eval_seed)")
@@ -481,7 +513,7 @@ def train(
         if cfg.normalize is not None:
             vpath = folder / "vecnormalize.pkl"
             env = VecNormalize.load(str(vpath), env.venv)
-            env.training = True
+            env.training = a.init_policy is None  # a fine-tuned actor's statistics stay fixed
         model = cls.load(folder / "model.zip", env=env, device=a.device, tensorboard_log=str(log_dir))
         if (folder / "replay_buffer.pkl").exists():
             model.load_replay_buffer(folder / "replay_buffer.pkl")
@@ -502,6 +534,10 @@ def train(
             tensorboard_log=str(log_dir),
             **cfg.hyperparams,
         )
+        if a.init_policy is not None:
+            from piezohyd_gym.agents.rl.finetune import init_actor
+
+            init_actor(model, env, a.init_policy, a.algo, cfg.env_wrapper, f"--config {a.config}: env_wrapper")
 
     run_info = {
         "algo": a.algo,
@@ -515,6 +551,11 @@ def train(
         "env_wrapper": cfg.env_wrapper,
         "hyperparams": cfg.raw,
     }
+    if a.init_policy is not None:
+        from piezohyd_gym.agents.rl.finetune import ActorWarmup, init_record
+
+        run_info["init_policy"] = dict(init_record(a.init_policy), actor_warmup_steps=a.actor_warmup_steps)
+        extra_callbacks = [ActorWarmup(a.actor_warmup_steps), *extra_callbacks]
     cb = EvalCheckpointCallback(
         log_dir,
         eval_freq=a.eval_freq,

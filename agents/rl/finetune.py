@@ -1,0 +1,128 @@
+"""RL fine-tuning from a model file's actor: ``piezohyd train --init-policy FILE``.
+
+The DAgger student of :mod:`piezohyd_gym.agents.rl.dagger` is TD3's actor in the safe model
+format; fine-tuning it with TD3 starts a fresh TD3 whose actor (and target actor) are the
+file's, on the same observations: the same ``env_wrapper`` and observation statistics.  The
+critic starts untrained, and an actor that follows an untrained critic forgets what it was
+taught, so for the first ``actor_warmup_steps`` environment steps the actor is held fixed
+(:class:`ActorWarmup`) while the critic learns the values of the student's own behaviour;
+exploration noise (the config's ``noise_type``) comes on top of the student's action from the
+first step (``learning_starts: 0`` in ``configs/td3_finetune.yml``: no uniform random actions).
+
+The file's observation statistics become the training VecNormalize's and stay fixed (the
+actor's inputs mean what they meant when it was fitted); the config must normalize
+observations and not rewards (``normalize: "dict(norm_obs=True, norm_reward=False)"``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from piezohyd_gym.errors import InputError
+
+__all__ = ["FINETUNE_ALGOS", "init_record", "init_actor", "ActorWarmup", "check_normalize"]
+
+#: the algorithms whose actor a model file can start (deterministic actors of one layout)
+FINETUNE_ALGOS = ("td3",)
+
+
+def check_normalize(normalize: dict | None, path: Path, where: str) -> None:
+    """The config's ``normalize`` must hold the file's observation statistics fixed: observations
+    normalized, rewards not (one VecNormalize flag updates both); ``InputError`` otherwise."""
+    from piezohyd_gym.agents.rl.policy_file import load_policy
+
+    has_stats = load_policy(path).normalizer is not None
+    if has_stats and (normalize is None or not normalize.get("norm_obs", True) or normalize.get("norm_reward", True)):
+        raise InputError(
+            f"{where}: --init-policy {path} normalizes its observations; the config must set "
+            f'normalize: "dict(norm_obs=True, norm_reward=False)" (its statistics are kept fixed), got {normalize!r}'
+        )
+    if not has_stats and normalize is not None:
+        raise InputError(f"{where}: --init-policy {path} sees raw observations; the config must not normalize")
+
+
+def init_actor(model: Any, env: Any, path: Path, algo: str, env_wrapper: Any, where: str) -> dict:
+    """Load the actor of the safe model file ``path`` into the fresh ``model`` (its ``actor`` and
+    ``actor_target``) and its observation statistics into ``env`` (a VecNormalize, frozen);
+    returns :func:`init_record`.  A file of another algorithm,
+    env wrapper, observation or action space or network layout raises ``InputError`` naming
+    both sides."""
+    from piezohyd_gym.agents.rl.policy_file import load_policy
+    from piezohyd_gym.agents.rl.zoo_config import env_wrapper_spec
+
+    path = Path(path)
+    if algo not in FINETUNE_ALGOS:
+        raise InputError(
+            f"--init-policy starts a {' or '.join(a.upper() for a in FINETUNE_ALGOS)} actor, not {algo.upper()}"
+        )
+    loaded = load_policy(path)
+    if loaded.algo != algo:
+        raise InputError(f"--init-policy {path}: a {loaded.algo.upper()} model, not {algo.upper()}")
+    ours = env_wrapper_spec(env_wrapper, where)
+    if loaded.env_wrapper != ours:
+        raise InputError(
+            f"--init-policy {path}: its env_wrapper {loaded.env_wrapper!r} differs from the config's {ours!r} "
+            "(the actor must see the observations it was fitted on)"
+        )
+    for name in ("observation_space", "action_space"):
+        theirs, mine = getattr(loaded.policy, name), getattr(model.policy, name)
+        if theirs.shape != mine.shape or not (
+            np.array_equal(theirs.low, mine.low) and np.array_equal(theirs.high, mine.high)
+        ):
+            raise InputError(f"--init-policy {path}: its {name} {theirs} differs from the training env's {mine}")
+    state = loaded.policy.actor.state_dict()
+    try:
+        model.policy.actor.load_state_dict(state, strict=True)
+        model.policy.actor_target.load_state_dict(state, strict=True)
+    except RuntimeError as exc:
+        raise InputError(
+            f"--init-policy {path}: its actor does not fit the config's policy_kwargs "
+            f"({loaded.spec['policy_kwargs'].get('net_arch')!r} in the file): {str(exc).splitlines()[0]}"
+        ) from None
+    if loaded.normalizer is not None:
+        rms = env.obs_rms
+        rms.mean = loaded.normalizer.obs_rms.mean.copy()
+        rms.var = loaded.normalizer.obs_rms.var.copy()
+        rms.count = loaded.normalizer.obs_rms.count
+        env.clip_obs, env.epsilon = loaded.normalizer.clip_obs, loaded.normalizer.epsilon
+        env.training = False  # the statistics stay the actor's
+    return init_record(path)
+
+
+def init_record(path: Path) -> dict:
+    """What a model's ``.json`` records of the file its actor started from: name and SHA-256."""
+    import hashlib
+
+    path = Path(path)
+    return {"file": path.name, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+
+
+class ActorWarmup(BaseCallback):
+    """Hold the actor's weights fixed (no gradient) until ``steps`` environment steps, counted
+    over all sub-envs as ``num_timesteps`` is; the critic trains meanwhile.  A resumed run past
+    ``steps`` trains the actor from its start."""
+
+    def __init__(self, steps: int):
+        super().__init__()
+        self.steps = int(steps)
+        self.frozen = False
+
+    def _set(self, frozen: bool) -> None:
+        for p in self.model.actor.parameters():
+            p.requires_grad_(not frozen)
+        self.frozen = frozen
+
+    def _on_training_start(self) -> None:
+        self._set(self.model.num_timesteps < self.steps)
+
+    def _on_step(self) -> bool:
+        if self.frozen and self.model.num_timesteps >= self.steps:
+            self._set(False)
+        return True
+
+    def _on_training_end(self) -> None:
+        self._set(False)

@@ -1,0 +1,137 @@
+"""``piezohyd train --init-policy``: TD3 starting from a safe model file's actor (the RL
+fine-tuning of the distilled student, agents/rl/finetune.py)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+pytest.importorskip("safetensors")
+
+import torch  # noqa: E402
+
+from piezohyd_gym.agents.rl.models import load_sb3_controller  # noqa: E402
+from piezohyd_gym.agents.rl.train import TrainArgs, train  # noqa: E402
+from piezohyd_gym.errors import InputError  # noqa: E402
+
+TD3_TINY = """\
+PiezoHydraulic-v0:
+  n_timesteps: 600
+  policy: 'MlpPolicy'
+  env_wrapper: {wrapper}
+  n_envs: 2
+  normalize: {normalize}
+  env_kwargs: {{max_episode_steps: 100}}
+  buffer_size: 5000
+  learning_starts: {starts}
+  batch_size: 32
+  train_freq: 1
+  gradient_steps: 1
+  gamma: 0.98
+  learning_rate: !!float 1e-3
+  noise_type: normal
+  noise_std: 0.1
+  policy_kwargs: "dict(net_arch=[16, 16])"
+"""
+WRAPPER = "piezohyd_gym.wrappers.TrackingErrorFilter"
+FROZEN_NORM = '"dict(norm_obs=True, norm_reward=False)"'
+
+
+def _cfg(tmp_path: Path, name: str, wrapper=WRAPPER, normalize=FROZEN_NORM, starts=100) -> Path:
+    p = tmp_path / f"{name}.yml"
+    p.write_text(TD3_TINY.format(wrapper=wrapper, normalize=normalize, starts=starts), encoding="utf-8")
+    return p
+
+
+def _args(tmp_path: Path, cfg: Path, name: str, **kw) -> TrainArgs:
+    return TrainArgs(
+        **{
+            "algo": "td3",
+            "seed": 5,
+            "config": cfg,
+            "eval_freq": 0,
+            "checkpoint_freq": 0,
+            "log_dir": tmp_path / f"run_{name}",
+            "model_out": tmp_path / "models" / f"td3_{name}.zip",
+            "curve_out": tmp_path / "curves" / f"td3_{name}.csv",
+            "progress_bar": False,
+            **kw,
+        }
+    )
+
+
+@pytest.fixture(scope="module")
+def student(tmp_path_factory):
+    """A small trained TD3 with normalized observations: the file a fine-tuning starts from."""
+    tmp = tmp_path_factory.mktemp("student")
+    a = _args(tmp, _cfg(tmp, "student", normalize='"dict(norm_obs=True, norm_reward=True)"'), "student")
+    train(a)
+    return a.model_out.with_suffix(".safetensors")
+
+
+def _actor(model_or_policy) -> dict:
+    policy = getattr(model_or_policy, "policy", model_or_policy)
+    return {k: v.detach().clone() for k, v in policy.actor.state_dict().items()}
+
+
+def _same(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_the_actor_starts_as_the_file_and_is_held_while_the_critic_learns(tmp_path, student):
+    src = load_sb3_controller(student)
+    a = _args(tmp_path, _cfg(tmp_path, "ft", starts=0), "ft", init_policy=student, actor_warmup_steps=10_000)
+    res = train(a)
+    assert _same(_actor(res.model), _actor(src.model))
+    # the target actor too, but for the rounding of its Polyak averages of equal weights
+    target = res.model.policy.actor_target.state_dict()
+    assert all(torch.allclose(target[k], v, rtol=0, atol=1e-6) for k, v in _actor(src.model).items())
+    # the critic did learn (it is not the fresh critic of the same seed)
+    fresh = train(_args(tmp_path, _cfg(tmp_path, "fresh", normalize="false", starts=0), "fresh", total_timesteps=2))
+    assert not torch.equal(res.model.critic.qf0[0].weight, fresh.model.critic.qf0[0].weight)
+    # the file's observation statistics, held fixed through the training
+    vn = res.model.get_vec_normalize_env()
+    assert (
+        np.array_equal(vn.obs_rms.mean, src.vecnormalize.obs_rms.mean)
+        and vn.obs_rms.count == src.vecnormalize.obs_rms.count
+    )
+    meta = load_sb3_controller(a.model_out).metadata
+    assert meta["init_policy"]["file"] == student.name and meta["init_policy"]["actor_warmup_steps"] == 10_000
+    assert len(meta["init_policy"]["sha256"]) == 64
+
+
+def test_after_its_warmup_the_actor_trains(tmp_path, student):
+    src = load_sb3_controller(student)
+    a = _args(tmp_path, _cfg(tmp_path, "ft2", starts=0), "ft2", init_policy=student, actor_warmup_steps=200)
+    res = train(a)
+    assert not _same(_actor(res.model), _actor(src.model))
+    assert all(p.requires_grad for p in res.model.actor.parameters())
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (dict(algo="sac"), "--init-policy starts a TD3 actor, not SAC"),
+        (
+            dict(wrapper="piezohyd_gym.wrappers.AbsoluteVoltage"),
+            "its env_wrapper 'piezohyd_gym.wrappers.TrackingErrorFilter' differs from the config's 'piezohyd_gym.wrappers.AbsoluteVoltage'",
+        ),
+        (
+            dict(normalize='"dict(norm_obs=True, norm_reward=True)"'),
+            'the config must set normalize: "dict(norm_obs=True, norm_reward=False)"',
+        ),
+        (dict(normalize="false"), 'the config must set normalize: "dict(norm_obs=True, norm_reward=False)"'),
+        (dict(init_policy="missing.safetensors"), "--init-policy missing.safetensors: no such model file"),
+        (dict(init_policy=None), "--actor-warmup-steps holds a given actor fixed: it needs --init-policy"),
+    ],
+)
+def test_a_start_that_does_not_fit_is_refused_by_name(tmp_path, student, change, message):
+    cfg_kw = {k: change.pop(k) for k in ("wrapper", "normalize") if k in change}
+    kw = {"init_policy": student, "actor_warmup_steps": 10, **change}
+    with pytest.raises(InputError) as e:
+        train(_args(tmp_path, _cfg(tmp_path, "bad", **cfg_kw), "bad", **kw))
+    assert message in str(e.value)
+    assert not (tmp_path / "models" / "td3_bad.zip").exists()
