@@ -605,7 +605,8 @@ def test_a_save_cut_short_leaves_no_stale_safe_file(tmp_path, monkeypatch, tiny,
 
     algo, model, _ = tiny
     out = tmp_path / f"{algo}_s0.zip"
-    old = shutil.copy(shipped_models_dir() / f"{algo}_s0.safetensors", policy_path(out))
+    earlier = shipped_models_dir() / f"{algo}_s0.safetensors"  # sb3-contrib's have no shipped v0 model: PPO's
+    old = shutil.copy(earlier if earlier.exists() else shipped_models_dir() / "ppo_s0.safetensors", policy_path(out))
     old_content = _content(old)
 
     class Killed(BaseException):

@@ -67,10 +67,18 @@ __all__ = [
 
 #: the oracle's row name
 ORACLE = "oracle_mpc"
-#: the learned rows the v1 tracks wait for (issue 26 trains them on the track they are scored on)
-#: the learned approaches of issue 26 (model names ``<approach>_s<seed>``); a track's table names
-#: those without a shipped model on it as pending
-APPROACHES = ("td3_dagger", "sac_residual", "recurrent_ppo", "tqc")
+#: the learned approaches of issue 26 (model names ``<approach>_s<seed>``), each trained on the
+#: track it is scored on; a track's table names those without a shipped model on it as pending:
+#: DAgger from the oracle (plain and residual on the DOB), the residual student fine-tuned with
+#: TD3, and residual SAC, TQC and RecurrentPPO (sb3-contrib) trained by RL alone
+APPROACHES = (
+    "td3_dagger",
+    "td3_dagger_res",
+    "td3_dagger_res_ft",
+    "sac_residual",
+    "tqc_residual",
+    "ppo_lstm_residual",
+)
 PENDING_RL = APPROACHES
 
 
