@@ -304,6 +304,17 @@ def test_a_recurrent_model_carries_its_memory_as_the_original_does(tmp_path):
     assert not np.array_equal(fresh, actions[11])
 
 
+def test_a_contrib_model_without_sb3_contrib_is_named(tmp_path, monkeypatch):
+    model, _ = _tiny("tqc")
+    path = export_policy(model, None, None, tmp_path / "tqc_s0.safetensors")
+    monkeypatch.setitem(sys.modules, "sb3_contrib", None)  # as if not installed: its import fails
+    with pytest.raises(InputError) as e:
+        load_sb3_controller(path)
+    assert str(e.value) == (
+        f"{path}: the algo 'tqc' is sb3-contrib's, which is not installed: pip install \"piezohyd-gym[rl]\""
+    )
+
+
 def test_algo_from_name_takes_the_longest_prefix():
     from piezohyd_gym.agents.rl.models import algo_from_name
 
@@ -365,7 +376,7 @@ def safe_copy(tmp_path):
         ),
         ({"policy_kwargs.evil": 1}, "policy_kwargs 'evil' is not an argument of ActorCriticPolicy"),
         ({"policy": "EvilPolicy"}, "policy 'EvilPolicy' is not one of PPO's MlpPolicy, CnnPolicy, MultiInputPolicy"),
-        ({"algo": "a2c"}, "algo 'a2c' is not one of ppo, sac, td3"),
+        ({"algo": "a2c"}, "algo 'a2c' is not one of ppo, sac, td3, tqc, ppo_lstm"),
         ({"version": 99}, "format 'piezohyd-policy' version 99; expected 'piezohyd-policy' version 1"),
         (
             {"policy_kwargs.net_arch": [3]},

@@ -426,7 +426,10 @@ def load_policy(path: str | Path, device: str = "cpu", trust: bool = False) -> L
     algo = _field(spec, "algo", str, path)
     if algo not in ALGOS:
         raise InputError(f"{path}: algo {algo!r} is not one of {', '.join(ALGOS)}")
-    aliases = algo_class(algo).policy_aliases
+    try:
+        aliases = algo_class(algo).policy_aliases
+    except ImportError as exc:  # an sb3-contrib model without sb3-contrib
+        raise InputError(f"{path}: {exc}") from None
     policy_name = _field(spec, "policy", str, path)
     if policy_name not in aliases:
         raise InputError(f"{path}: policy {policy_name!r} is not one of {algo.upper()}'s {', '.join(aliases)}")
