@@ -166,6 +166,7 @@ def test_smoke_training_saves_reloads_and_predicts(tmp_path):
     assert a.model_out.exists() and vecnormalize_path(a.model_out).exists()
     meta = json.loads(a.model_out.with_suffix(".json").read_text())
     assert meta["algo"] == "ppo" and meta["num_timesteps"] == res.num_timesteps
+    assert meta["cpu_time_s"] > 0 and meta["wall_time_s"] > 0  # the budget: steps, wall and CPU time
     # provenance: the resolved env config matches what the current code builds, and the run's machine/code
     from piezohyd_gym.agents.rl.provenance import env_config_mismatch
     from piezohyd_gym.envs.config import EnvConfig
@@ -222,7 +223,8 @@ def test_interrupted_training_resumes_from_checkpoint(tmp_path):
     # as if the dead run had evaluated once more past its checkpoint, and had run 500 s by it
     write_curve(a.log_dir / "learning_curve.csv", before + [dict(before[-1], timesteps=2560, mean_reward=999.0)])
     state = json.loads((found[0] / "state.json").read_text())
-    (found[0] / "state.json").write_text(json.dumps(dict(state, wall_time_s=500.0)))
+    assert 0 < state["cpu_time_s"]
+    (found[0] / "state.json").write_text(json.dumps(dict(state, wall_time_s=500.0, cpu_time_s=300.0)))
 
     seen = []
     res = train(a, on_resume=lambda folder, steps: seen.append((folder.name, steps)))  # the same command again
@@ -236,7 +238,8 @@ def test_interrupted_training_resumes_from_checkpoint(tmp_path):
     assert 999.0 not in [r["mean_reward"] for r in after]
     assert after[:3] == before  # finished work kept as it was
     assert all(r["wall_time_s"] > 500.0 for r in after[3:])  # wall time continues from the checkpoint's
-    assert json.loads(a.model_out.with_suffix(".json").read_text())["wall_time_s"] > 500.0
+    meta = json.loads(a.model_out.with_suffix(".json").read_text())
+    assert meta["wall_time_s"] > 500.0 and meta["cpu_time_s"] > 300.0  # and CPU time from the checkpoint's
     assert np.load(a.log_dir / "evaluations.npz")["timesteps"].tolist() == ts
     # finished: rerunning does no work
     again = train(a)

@@ -100,7 +100,8 @@ class EvalCheckpointCallback(BaseCallback):
     ``eval_freq`` / ``checkpoint_freq`` are in environment steps (summed over the
     sub-envs, like ``num_timesteps``): act at the first rollout start past each multiple
     (so runs of different seeds evaluate at the same steps); 0 disables.  ``elapsed_s`` is the training wall
-    time of earlier (resumed) sessions, so ``wall_time_s`` counts the whole run.
+    time of earlier (resumed) sessions, so ``wall_time_s`` counts the whole run (``elapsed_cpu_s`` the same for
+    :meth:`cpu_time`, the process's CPU time, which a checkpoint records as ``cpu_time_s``).
     ``on_eval(row, rollout)``, if given, is called after each evaluation with its curve row
     and its :class:`~piezohyd_gym.agents.evaluation.rollout.Rollout` (the hyperparameter search reports
     the settled RMSE from it; an exception it raises, e.g. ``optuna.TrialPruned``, ends the
@@ -118,6 +119,7 @@ class EvalCheckpointCallback(BaseCallback):
         env_kwargs: dict | None = None,
         run_info: dict | None = None,
         elapsed_s: float = 0.0,
+        elapsed_cpu_s: float = 0.0,
         verbose: int = 0,
         on_eval: Callable[[dict[str, float], Any], None] | None = None,
     ):
@@ -130,17 +132,23 @@ class EvalCheckpointCallback(BaseCallback):
         self.env_kwargs = dict(env_kwargs or {})
         self.run_info = dict(run_info or {})
         self.elapsed_s = float(elapsed_s)
+        self.elapsed_cpu_s = float(elapsed_cpu_s)
         self.on_eval = on_eval
         self.curve_path = self.log_dir / "learning_curve.csv"
         self.rows = read_curve(self.curve_path)
         self._eval_env = None
         self._t_start = time.perf_counter()
+        self._cpu_start = time.process_time()
         self._last_eval = self.rows[-1]["timesteps"] if self.rows else None
         self._last_ckpt: int | None = None
 
     # ------------------------------------------------------------------ helpers
     def wall_time(self) -> float:
         return self.elapsed_s + (time.perf_counter() - self._t_start)
+
+    def cpu_time(self) -> float:
+        """The run's CPU time (this process, all its threads; earlier sessions' from ``elapsed_cpu_s``)."""
+        return self.elapsed_cpu_s + (time.process_time() - self._cpu_start)
 
     def _vecnormalize(self):
         return self.model.get_vec_normalize_env()
@@ -199,7 +207,9 @@ class EvalCheckpointCallback(BaseCallback):
         vn = self._vecnormalize()
         if vn is not None:
             vn.save(str(folder / "vecnormalize.pkl"))
-        state = dict(self.run_info, num_timesteps=n, wall_time_s=self.wall_time(), time=time.time())
+        state = dict(
+            self.run_info, num_timesteps=n, wall_time_s=self.wall_time(), cpu_time_s=self.cpu_time(), time=time.time()
+        )
         (folder / "state.json").write_text(json.dumps(state, indent=2, default=str), encoding="utf-8")
         atomic_write_text(root / "latest.json", json.dumps({"folder": folder.name, "num_timesteps": n}))
         for old in root.glob("step_*"):
@@ -213,6 +223,7 @@ class EvalCheckpointCallback(BaseCallback):
     # ---------------------------------------------------------------- callbacks
     def _on_training_start(self) -> None:
         self._t_start = time.perf_counter()
+        self._cpu_start = time.process_time()
         found = latest_checkpoint(self.log_dir)
         if found is not None:
             self._last_ckpt = int(found[1]["num_timesteps"])

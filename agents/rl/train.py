@@ -501,7 +501,7 @@ def train(
         env = VecNormalize(env, **cfg.normalize)
 
     resumed_from = None
-    elapsed = 0.0
+    elapsed = elapsed_cpu = 0.0
     if found is not None:
         folder, state = found
         if state.get("algo", a.algo) != a.algo:
@@ -510,6 +510,7 @@ def train(
             )
         resumed_from = int(state["num_timesteps"])
         elapsed = float(state.get("wall_time_s", 0.0))
+        elapsed_cpu = float(state.get("cpu_time_s", 0.0))  # 0 for a checkpoint of before it was recorded
         if cfg.normalize is not None:
             vpath = folder / "vecnormalize.pkl"
             env = VecNormalize.load(str(vpath), env.venv)
@@ -565,6 +566,7 @@ def train(
         env_kwargs=env_kwargs,
         run_info=run_info,
         elapsed_s=elapsed,
+        elapsed_cpu_s=elapsed_cpu,
         verbose=a.verbose,
         on_eval=on_eval,
     )
@@ -601,6 +603,7 @@ def train(
         run_info,
         num_timesteps=int(model.num_timesteps),
         wall_time_s=cb.wall_time() if remaining > 0 else elapsed,
+        cpu_time_s=cb.cpu_time() if remaining > 0 else elapsed_cpu,
         resumed_from=resumed_from,
         final_eval=curve[-1] if curve else None,
         sb3_version=_sb3_version(),
