@@ -2,12 +2,15 @@
 # DAgger student on the deploy track (piezohyd distill --residual-bound 2), with a fresh critic:
 #   piezohyd train --algo td3 --config configs/td3_finetune.yml --track deploy --seed 0 \
 #     --init-policy results/models/deploy/td3_dagger_res_s0.safetensors --actor-warmup-steps 50000 \
-#     --model-out results/models/deploy/td3_dagger_res_ft_s0.zip
+#     --anchor-alpha 2.5 --model-out results/models/deploy/td3_dagger_res_ft_s0.zip
 # The env_wrapper, net_arch and observation statistics must be the student's (checked; the
 # statistics are copied from the file and held fixed, hence no reward normalization). The actor is
 # held fixed for the first 50k steps while the critic learns the student's values; exploration
 # noise sits on the student's action from the first step (learning_starts 0, no uniform random
-# actions), and the actor then moves slowly (learning rate 3e-5, a tenth of TD3's usual).
+# actions), and the actor then moves slowly (learning rate 3e-5, a tenth of TD3's usual) and on
+# a leash: --anchor-alpha 2.5 is TD3+BC's loss with the student's actions as the data's. Without
+# the leash (plain TD3, the rest as here) the student went from 0.18 to 0.61 training-time RMSE
+# within 10k steps of the warm-up's end (results/learning_curves/deploy/td3_dagger_res_ft_plain_s0.csv).
 # What it scored, with its budget: docs/design/learned-controllers.md.
 PiezoHydraulic-v0:
   n_timesteps: !!float 2e5

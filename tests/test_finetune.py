@@ -111,6 +111,54 @@ def test_after_its_warmup_the_actor_trains(tmp_path, student):
     assert all(p.requires_grad for p in res.model.actor.parameters())
 
 
+def test_the_anchor_makes_the_actor_loss_td3_bc(student):
+    """q1_forward becomes lambda Q1 - |a - pi_0(s)|^2, lambda = alpha / mean |Q1|: TD3's actor loss
+    -mean(q1_forward(s, pi(s))) is then TD3+BC's, with the file's actor for the data's actions."""
+    from stable_baselines3 import TD3
+
+    from piezohyd_gym.agents.rl.finetune import anchor_actor
+
+    src = load_sb3_controller(student).model
+    model = TD3("MlpPolicy", _env_like(src), policy_kwargs={"net_arch": [16, 16]}, seed=0, device="cpu")
+    plain_q1 = model.critic.q1_forward
+    anchor_actor(model, student, alpha=2.5)
+    obs = torch.as_tensor(
+        np.random.default_rng(0).normal(size=(64, src.observation_space.shape[0])), dtype=torch.float32
+    )
+    with torch.no_grad():
+        a0 = src.actor(obs)
+        for actions in (a0, torch.zeros_like(a0), a0 + 0.3):
+            q = plain_q1(obs, actions)
+            want = 2.5 / q.abs().mean() * q - ((actions - a0) ** 2).sum(dim=1, keepdim=True)
+            assert torch.allclose(model.critic.q1_forward(obs, actions), want, rtol=1e-6, atol=1e-7)
+    with pytest.raises(InputError, match="--anchor-alpha must be > 0, got 0.0"):
+        anchor_actor(model, student, alpha=0.0)
+
+
+def _env_like(policy):
+    import gymnasium as gym
+
+    class Box(gym.Env):
+        observation_space, action_space = policy.observation_space, policy.action_space
+
+    return Box()
+
+
+def test_an_anchored_actor_stays_nearer_its_start(tmp_path, student):
+    src = load_sb3_controller(student).model
+    obs = torch.as_tensor(
+        np.random.default_rng(1).normal(size=(256, src.observation_space.shape[0])), dtype=torch.float32
+    )
+    moved = {}
+    for alpha in (0.0, 0.01):
+        a = _args(tmp_path, _cfg(tmp_path, f"a{alpha}", starts=0), f"a{alpha}", init_policy=student, anchor_alpha=alpha)
+        res = train(a)
+        with torch.no_grad():
+            moved[alpha] = float((res.model.actor(obs) - src.actor(obs)).abs().mean())
+        assert load_sb3_controller(a.model_out).metadata["init_policy"]["anchor_alpha"] == alpha
+    assert 0 < moved[0.01] < 0.5 * moved[0.0], moved
+
+
 @pytest.mark.parametrize(
     "change, message",
     [
@@ -125,7 +173,8 @@ def test_after_its_warmup_the_actor_trains(tmp_path, student):
         ),
         (dict(normalize="false"), 'the config must set normalize: "dict(norm_obs=True, norm_reward=False)"'),
         (dict(init_policy="missing.safetensors"), "--init-policy missing.safetensors: no such model file"),
-        (dict(init_policy=None), "--actor-warmup-steps holds a given actor fixed: it needs --init-policy"),
+        (dict(init_policy=None), "--actor-warmup-steps acts on a given actor: it needs --init-policy"),
+        (dict(anchor_alpha=-1.0), "--anchor-alpha must be a finite number >= 0, got -1.0"),
     ],
 )
 def test_a_start_that_does_not_fit_is_refused_by_name(tmp_path, student, change, message):

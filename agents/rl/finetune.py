@@ -9,6 +9,14 @@ taught, so for the first ``actor_warmup_steps`` environment steps the actor is h
 exploration noise (the config's ``noise_type``) comes on top of the student's action from the
 first step (``learning_starts: 0`` in ``configs/td3_finetune.yml``: no uniform random actions).
 
+With ``anchor_alpha`` > 0 (``--anchor-alpha``) the actor is also kept near the file's, as
+TD3+BC keeps its actor near the data (Fujimoto & Gu 2021, "A minimalist approach to offline
+reinforcement learning"): its loss becomes ``-lambda Q(s, pi(s)) + (pi(s) - pi_0(s))^2`` with
+``lambda = alpha / mean |Q|`` over the batch and ``pi_0`` the file's actor, frozen
+(:func:`anchor_actor`).  Without it, TD3's actor follows the critic's action gradient alone,
+which on the deploy track took the student from 0.18 to 0.61 RMSE within 10 000 steps of
+its warm-up's end (docs/design/learned-controllers.md).
+
 The file's observation statistics become the training VecNormalize's and stay fixed (the
 actor's inputs mean what they meant when it was fitted); the config must normalize
 observations and not rewards (``normalize: "dict(norm_obs=True, norm_reward=False)"``).
@@ -24,7 +32,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from piezohyd_gym.errors import InputError
 
-__all__ = ["FINETUNE_ALGOS", "init_record", "init_actor", "ActorWarmup", "check_normalize"]
+__all__ = ["FINETUNE_ALGOS", "init_record", "init_actor", "anchor_actor", "ActorWarmup", "check_normalize"]
 
 #: the algorithms whose actor a model file can start (deterministic actors of one layout)
 FINETUNE_ALGOS = ("td3",)
@@ -91,6 +99,37 @@ def init_actor(model: Any, env: Any, path: Path, algo: str, env_wrapper: Any, wh
         env.clip_obs, env.epsilon = loaded.normalizer.clip_obs, loaded.normalizer.epsilon
         env.training = False  # the statistics stay the actor's
     return init_record(path)
+
+
+def anchor_actor(model: Any, path: Path, alpha: float) -> None:
+    """Make TD3's actor loss ``-lambda Q1(s, pi(s)) + |pi(s) - pi_0(s)|^2``, ``lambda = alpha /
+    mean |Q1|`` (detached, per batch), ``pi_0`` the actor of the safe file ``path`` (frozen).
+
+    TD3's ``train`` computes its actor loss as ``-critic.q1_forward(s, actor(s)).mean()`` and
+    uses ``q1_forward`` for nothing else; this replaces the critic's ``q1_forward`` (on this
+    model only) by ``lambda Q1 - |a - pi_0(s)|^2``, which makes that loss TD3+BC's with the
+    file's actor in place of the data's actions.  The critic's own loss and targets are
+    untouched.  Not saved with the model: a resumed run calls it again (``piezohyd train``
+    does, from its ``--init-policy``)."""
+    import torch
+
+    from piezohyd_gym.agents.rl.policy_file import load_policy
+
+    if not (alpha > 0):
+        raise InputError(f"--anchor-alpha must be > 0, got {alpha!r}")
+    anchor = load_policy(path).policy.actor
+    anchor.requires_grad_(False)
+    critic = model.policy.critic
+    q1 = type(critic).q1_forward.__get__(critic)
+
+    def anchored_q1(obs, actions):
+        q = q1(obs, actions)
+        with torch.no_grad():
+            lam = alpha / q.abs().mean().clamp_min(1e-8)
+            a0 = anchor(obs)
+        return lam * q - ((actions - a0) ** 2).sum(dim=1, keepdim=True)
+
+    critic.q1_forward = anchored_q1
 
 
 def init_record(path: Path) -> dict:

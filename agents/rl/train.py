@@ -43,6 +43,7 @@ from __future__ import annotations
 import ast
 import dataclasses
 import json
+import math
 import pickle
 import re
 import shutil
@@ -252,6 +253,15 @@ class TrainArgs:
         },
     )
     """environment steps for which the actor is held fixed (:class:`~piezohyd_gym.agents.rl.finetune.ActorWarmup`)"""
+    anchor_alpha: float = field(
+        default=0.0,
+        metadata={
+            "help": "with --init-policy: keep the actor near the file's, TD3+BC's loss -lambda Q + (pi - pi_0)^2 "
+            "with lambda = ALPHA / mean |Q| (2.5 in TD3+BC; default %(default)s: plain TD3)",
+            "type": float,
+        },
+    )
+    """TD3+BC's ``alpha`` for the anchor to the file's actor (:func:`~piezohyd_gym.agents.rl.finetune.anchor_actor`); 0: none"""
     progress_bar: bool = field(default=True, metadata={"help": "no progress bar", "flag": "--no-progress-bar"})
     """show SB3's progress bar (needs tqdm and rich; silently off without them)"""
     resume: bool = field(
@@ -293,8 +303,11 @@ class TrainArgs:
                 )
             if not Path(self.init_policy).is_file():
                 raise InputError(f"--init-policy {self.init_policy}: no such model file")
-        elif self.actor_warmup_steps:
-            raise InputError("--actor-warmup-steps holds a given actor fixed: it needs --init-policy")
+            if not (math.isfinite(self.anchor_alpha) and self.anchor_alpha >= 0):
+                raise InputError(f"--anchor-alpha must be a finite number >= 0, got {self.anchor_alpha!r}")
+        elif self.actor_warmup_steps or self.anchor_alpha:
+            flag = "--actor-warmup-steps" if self.actor_warmup_steps else "--anchor-alpha"
+            raise InputError(f"{flag} acts on a given actor: it needs --init-policy")
         tag = f"{algo}_s{self.seed}"
         results = Path(self.results) if self.results else default_results_dir()
         return dataclasses.replace(
@@ -553,9 +566,13 @@ def train(
         "hyperparams": cfg.raw,
     }
     if a.init_policy is not None:
-        from piezohyd_gym.agents.rl.finetune import ActorWarmup, init_record
+        from piezohyd_gym.agents.rl.finetune import ActorWarmup, anchor_actor, init_record
 
-        run_info["init_policy"] = dict(init_record(a.init_policy), actor_warmup_steps=a.actor_warmup_steps)
+        if a.anchor_alpha > 0:  # on the loaded model too: the anchor is not part of its zip
+            anchor_actor(model, a.init_policy, a.anchor_alpha)
+        run_info["init_policy"] = dict(
+            init_record(a.init_policy), actor_warmup_steps=a.actor_warmup_steps, anchor_alpha=a.anchor_alpha
+        )
         extra_callbacks = [ActorWarmup(a.actor_warmup_steps), *extra_callbacks]
     cb = EvalCheckpointCallback(
         log_dir,
