@@ -14,7 +14,14 @@ import pytest
 
 from piezohyd_gym.agents.benchmark import generalization
 from piezohyd_gym.agents.benchmark.scorecard import leaderboard_markdown, read_scorecards
-from piezohyd_gym.agents.benchmark.track_run import ORACLE, oracle_key, run_track, track_controllers
+from piezohyd_gym.agents.benchmark.track_run import (
+    APPROACHES,
+    ORACLE,
+    oracle_key,
+    pending_approaches,
+    run_track,
+    track_controllers,
+)
 from piezohyd_gym.agents.evaluation.stats import paired_gap_closed
 from piezohyd_gym.agents.evaluation.tracks import (
     SEED_USES,
@@ -226,6 +233,25 @@ def test_track_run_has_every_row_and_the_oracle(deploy_run):
     md = (root / "tracks" / "deploy" / "track.md").read_text()
     assert "| td3_dagger | sb3 | pending: not trained on this track yet (issue 26)" in md and "declared exception" in md
     assert len(list((root / "oracle").glob("deploy_*.npz"))) == 1
+
+
+@pytest.mark.parametrize(
+    "names, pending",
+    [
+        ([], APPROACHES),
+        (
+            ["td3_dagger_res_s0", "td3_dagger_res_ft_s3", "inverse_ff_dob"],
+            ("td3_dagger", "sac_residual", "tqc_residual", "ppo_lstm_residual"),
+        ),
+        # a seed's name, not a prefix: td3_dagger_res_s0 is no seed of td3_dagger
+        (
+            ["td3_dagger_res_s0", "tqc_residual_s1", "ppo_lstm_residual_s0"],
+            ("td3_dagger", "td3_dagger_res_ft", "sac_residual"),
+        ),
+    ],
+)
+def test_the_approaches_without_a_seed_are_pending(names, pending):
+    assert pending_approaches(names) == pending
 
 
 def test_scorecards_and_leaderboard(deploy_run):
