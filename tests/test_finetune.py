@@ -3,6 +3,7 @@ fine-tuning of the distilled student, agents/rl/finetune.py)."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -157,6 +158,26 @@ def test_an_anchored_actor_stays_nearer_its_start(tmp_path, student):
             moved[alpha] = float((res.model.actor(obs) - src.actor(obs)).abs().mean())
         assert load_sb3_controller(a.model_out).metadata["init_policy"]["anchor_alpha"] == alpha
     assert 0 < moved[0.01] < 0.5 * moved[0.0], moved
+
+
+def test_a_resumed_fine_tuning_must_start_from_the_same_file(tmp_path, student):
+    """The checkpoint records the file's SHA-256; another file under the same run is refused
+    (the actor in the checkpoint and the anchor would come from different students)."""
+    import shutil
+
+    cfg = _cfg(tmp_path, "ft", starts=0)
+    mine = shutil.copy(student, tmp_path / "student.safetensors")
+    a = _args(tmp_path, cfg, "ft", init_policy=mine, anchor_alpha=1.0, checkpoint_freq=200, total_timesteps=400)
+    train(a)
+    again = train(dataclasses.replace(a, total_timesteps=600))  # the same file: resumes
+    assert again.resumed_from == 400 and again.num_timesteps == 600
+    other = _args(
+        tmp_path, _cfg(tmp_path, "other", normalize='"dict(norm_obs=True, norm_reward=True)"'), "other", seed=6
+    )
+    train(other)  # another student (seed 6; the same seed would train the very same bytes)
+    shutil.copy(other.model_out.with_suffix(".safetensors"), mine)
+    with pytest.raises(InputError, match="a run that started from 'student.safetensors' with another content"):
+        train(dataclasses.replace(a, total_timesteps=800))
 
 
 @pytest.mark.parametrize(

@@ -521,6 +521,16 @@ def train(
             raise InputError(
                 f"{folder} is a checkpoint of {state['algo']!r}, not {a.algo!r}: use another --log-dir or --no-resume"
             )
+        if a.init_policy is not None:
+            from piezohyd_gym.agents.rl.finetune import init_record
+
+            started = (state.get("init_policy") or {}).get("sha256")
+            if started != init_record(a.init_policy)["sha256"]:
+                raise InputError(
+                    f"{folder} is a checkpoint of a run that started from "
+                    f"{(state.get('init_policy') or {}).get('file', 'no --init-policy')!r} with another content "
+                    f"than --init-policy {a.init_policy}: use another --log-dir or --no-resume"
+                )
         resumed_from = int(state["num_timesteps"])
         elapsed = float(state.get("wall_time_s", 0.0))
         elapsed_cpu = float(state.get("cpu_time_s", 0.0))  # 0 for a checkpoint of before it was recorded
