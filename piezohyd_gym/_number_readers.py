@@ -139,6 +139,7 @@ nonnegative_steps = Number(int, 0, steps=True)
 #: a seed of numpy's and torch's generators (``np.random.seed`` takes 0 .. 2**32 - 1)
 seed_int = Number(int, 0, 2**32 - 1)
 positive_float = Number(float, 0, open_lo=True)
+nonnegative_float = Number(float, 0)
 #: a fraction strictly between 0 and 1
 open_fraction = Number(float, 0, 1, open_lo=True, open_hi=True)
 #: SB3's verbosity: 0 (quiet), 1 (info), 2 (debug)

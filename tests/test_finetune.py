@@ -4,6 +4,7 @@ fine-tuning of the distilled student, agents/rl/finetune.py)."""
 from __future__ import annotations
 
 import dataclasses
+import re
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ pytest.importorskip("stable_baselines3")
 pytest.importorskip("safetensors")
 
 import torch  # noqa: E402
+from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 
 from piezohyd_gym.agents.rl.models import load_sb3_controller  # noqa: E402
 from piezohyd_gym.agents.rl.train import TrainArgs, train  # noqa: E402
@@ -41,9 +43,12 @@ WRAPPER = "piezohyd_gym.wrappers.TrackingErrorFilter"
 FROZEN_NORM = '"dict(norm_obs=True, norm_reward=False)"'
 
 
-def _cfg(tmp_path: Path, name: str, wrapper=WRAPPER, normalize=FROZEN_NORM, starts=100) -> Path:
+def _cfg(tmp_path: Path, name: str, wrapper=WRAPPER, normalize=FROZEN_NORM, starts=100, policy_kwargs=None) -> Path:
     p = tmp_path / f"{name}.yml"
-    p.write_text(TD3_TINY.format(wrapper=wrapper, normalize=normalize, starts=starts), encoding="utf-8")
+    text = TD3_TINY.format(wrapper=wrapper, normalize=normalize, starts=starts)
+    if policy_kwargs is not None:
+        text = text.replace('"dict(net_arch=[16, 16])"', f'"{policy_kwargs}"')
+    p.write_text(text, encoding="utf-8")
     return p
 
 
@@ -73,6 +78,14 @@ def student(tmp_path_factory):
     return a.model_out.with_suffix(".safetensors")
 
 
+class _CriticAtStart(BaseCallback):
+    def _on_training_start(self) -> None:
+        self.weight = self.model.critic.qf0[0].weight.detach().clone()
+
+    def _on_step(self) -> bool:
+        return True
+
+
 def _actor(model_or_policy) -> dict:
     policy = getattr(model_or_policy, "policy", model_or_policy)
     return {k: v.detach().clone() for k, v in policy.actor.state_dict().items()}
@@ -85,14 +98,14 @@ def _same(a: dict, b: dict) -> bool:
 def test_the_actor_starts_as_the_file_and_is_held_while_the_critic_learns(tmp_path, student):
     src = load_sb3_controller(student)
     a = _args(tmp_path, _cfg(tmp_path, "ft", starts=0), "ft", init_policy=student, actor_warmup_steps=10_000)
-    res = train(a)
+    first = _CriticAtStart()
+    res = train(a, extra_callbacks=[first])
     assert _same(_actor(res.model), _actor(src.model))
     # the target actor too, but for the rounding of its Polyak averages of equal weights
     target = res.model.policy.actor_target.state_dict()
     assert all(torch.allclose(target[k], v, rtol=0, atol=1e-6) for k, v in _actor(src.model).items())
-    # the critic did learn (it is not the fresh critic of the same seed)
-    fresh = train(_args(tmp_path, _cfg(tmp_path, "fresh", normalize="false", starts=0), "fresh", total_timesteps=2))
-    assert not torch.equal(res.model.critic.qf0[0].weight, fresh.model.critic.qf0[0].weight)
+    # the critic did learn meanwhile (from its weights when the training started)
+    assert not torch.equal(res.model.critic.qf0[0].weight, first.weight)
     # the file's observation statistics, held fixed through the training
     vn = res.model.get_vec_normalize_env()
     assert (
@@ -178,6 +191,16 @@ def test_a_resumed_fine_tuning_must_start_from_the_same_file(tmp_path, student):
     shutil.copy(other.model_out.with_suffix(".safetensors"), mine)
     with pytest.raises(InputError, match="a run that started from 'student.safetensors' with another content"):
         train(dataclasses.replace(a, total_timesteps=800))
+    shutil.copy(student, mine)  # the same content again, but other flags: each named
+    for change, message in [
+        ({"anchor_alpha": 2.0}, "anchor_alpha 1.0 there, 2.0 here"),
+        (
+            {"init_policy": None, "anchor_alpha": 0.0},
+            "started from --init-policy 'student.safetensors'; this one is without --init-policy",
+        ),
+    ]:
+        with pytest.raises(InputError, match=re.escape(message)):
+            train(dataclasses.replace(a, total_timesteps=800, **change))
 
 
 @pytest.mark.parametrize(
@@ -195,11 +218,16 @@ def test_a_resumed_fine_tuning_must_start_from_the_same_file(tmp_path, student):
         (dict(normalize="false"), 'the config must set normalize: "dict(norm_obs=True, norm_reward=False)"'),
         (dict(init_policy="missing.safetensors"), "--init-policy missing.safetensors: no such model file"),
         (dict(init_policy=None), "--actor-warmup-steps acts on a given actor: it needs --init-policy"),
-        (dict(anchor_alpha=-1.0), "--anchor-alpha must be a finite number >= 0, got -1.0"),
+        (dict(anchor_alpha=-1.0), "TrainArgs.anchor_alpha must be a finite number >= 0, got -1.0"),
+        (
+            dict(policy_kwargs="dict(net_arch=[16, 16], activation_fn=nn.Tanh)"),
+            "its actor's {'net_arch': [16, 16], 'activation_fn': 'ReLU'} differs from the config's policy_kwargs "
+            "{'net_arch': [16, 16], 'activation_fn': 'Tanh'}",
+        ),
     ],
 )
 def test_a_start_that_does_not_fit_is_refused_by_name(tmp_path, student, change, message):
-    cfg_kw = {k: change.pop(k) for k in ("wrapper", "normalize") if k in change}
+    cfg_kw = {k: change.pop(k) for k in ("wrapper", "normalize", "policy_kwargs") if k in change}
     kw = {"init_policy": student, "actor_warmup_steps": 10, **change}
     with pytest.raises(InputError) as e:
         train(_args(tmp_path, _cfg(tmp_path, "bad", **cfg_kw), "bad", **kw))

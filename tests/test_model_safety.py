@@ -315,6 +315,27 @@ def test_a_contrib_model_without_sb3_contrib_is_named(tmp_path, monkeypatch):
     )
 
 
+@pytest.mark.parametrize(
+    "lstm_kwargs, message",
+    [
+        ({"device": "cpu"}, "'device' is not one of bias, dropout; the safe model format refuses others"),
+        ({"bidirectional": True}, "'bidirectional' is not one of bias, dropout"),
+        ({"dropout": True}, "dropout=True has the wrong type"),
+        ("x", "must be a mapping, got 'x'"),
+    ],
+)
+def test_a_recurrent_file_s_lstm_kwargs_are_a_closed_list(tmp_path, lstm_kwargs, message):
+    """An LSTM argument could put the network on a real device around the meta build that checks
+    its size (a few bytes asking for gigabytes), or give it another output shape: refused by name."""
+    model, _ = _tiny("ppo_lstm")
+    path = export_policy(model, None, None, tmp_path / "ppo_lstm_s0.safetensors")
+    _rewrite_spec(path, **{"policy_kwargs.lstm_kwargs": lstm_kwargs, "policy_kwargs.lstm_hidden_size": 100_000})
+    with pytest.raises(
+        InputError, match=re.escape(f"{path}: policy_kwargs lstm_kwargs{'' if lstm_kwargs == 'x' else ':'} {message}")
+    ):
+        load_policy(path)
+
+
 def test_algo_from_name_takes_the_longest_prefix():
     from piezohyd_gym.agents.rl.models import algo_from_name
 

@@ -147,7 +147,9 @@ class EvalCheckpointCallback(BaseCallback):
         return self.elapsed_s + (time.perf_counter() - self._t_start)
 
     def cpu_time(self) -> float:
-        """The run's CPU time (this process, all its threads; earlier sessions' from ``elapsed_cpu_s``)."""
+        """The run's CPU time (this process, all its threads; earlier sessions' from ``elapsed_cpu_s``).
+        Under ``piezohyd tune --trial-seeds K`` a trial's seeds train as threads of one process:
+        each seed's figure then counts all of them (about K times its own)."""
         return self.elapsed_cpu_s + (time.process_time() - self._cpu_start)
 
     def _vecnormalize(self):

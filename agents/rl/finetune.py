@@ -82,6 +82,11 @@ def init_actor(model: Any, env: Any, path: Path, algo: str, env_wrapper: Any, wh
             np.array_equal(theirs.low, mine.low) and np.array_equal(theirs.high, mine.high)
         ):
             raise InputError(f"--init-policy {path}: its {name} {theirs} differs from the training env's {mine}")
+    theirs = {k: loaded.spec["policy_kwargs"].get(k) for k in ("net_arch", "activation_fn")}
+    params = model.policy._get_constructor_parameters()
+    mine = {"net_arch": list(params["net_arch"]), "activation_fn": params["activation_fn"].__name__}
+    if theirs != mine:  # an activation has no weights: load_state_dict would not see it differ
+        raise InputError(f"--init-policy {path}: its actor's {theirs} differs from the config's policy_kwargs {mine}")
     state = loaded.policy.actor.state_dict()
     try:
         model.policy.actor.load_state_dict(state, strict=True)
@@ -117,7 +122,7 @@ def anchor_actor(model: Any, path: Path, alpha: float) -> None:
 
     if not (alpha > 0):
         raise InputError(f"--anchor-alpha must be > 0, got {alpha!r}")
-    anchor = load_policy(path).policy.actor
+    anchor = load_policy(path, device=str(model.device)).policy.actor  # on the replay data's device
     anchor.requires_grad_(False)
     critic = model.policy.critic
     q1 = type(critic).q1_forward.__get__(critic)

@@ -68,6 +68,10 @@ SPEC_KEY = "piezohyd_policy"
 FEATURES_EXTRACTORS = ("FlattenExtractor",)
 #: the optimizers (of ``torch.optim``) a model file may name (only built, never stepped, when loaded)
 OPTIMIZERS = ("Adam", "AdamW", "RMSprop", "SGD")
+#: the ``lstm_kwargs`` (of ``torch.nn.LSTM``) a recurrent model file may give, with their types: the
+#: others would place the LSTM on a device (around the ``meta`` build that checks the sizes) or
+#: change its output's shape from what the policy's layers take
+LSTM_KWARGS = {"bias": bool, "dropout": (int, float)}
 #: the space dtypes a model file may name
 _DTYPES = ("float32", "float64")
 #: constructor arguments that are not kwargs of the file: the spaces (tensors) and the schedule (a dummy)
@@ -256,6 +260,8 @@ def export_policy(model: Any, vecnormalize: Any, env_wrapper: Any, path: str | P
             kwargs[key] = name
         else:
             kwargs[key] = _plain(value, f"{where}: policy_kwargs {key}")
+            if key == "lstm_kwargs":
+                _lstm_kwargs(kwargs[key], f"{where}: policy_kwargs lstm_kwargs")
     tensors: dict[str, Any] = {}
     spec: dict[str, Any] = {
         "format": FORMAT,
@@ -365,9 +371,27 @@ def _policy_kwargs(spec: dict, policy_class: type, path: Path) -> dict:
             if not isinstance(value, str) or value not in tables[key]:
                 raise InputError(f"{path}: policy_kwargs {key}={value!r} is not one of {', '.join(tables[key])}")
             kwargs[key] = tables[key][value]
+        elif key == "lstm_kwargs":
+            kwargs[key] = _lstm_kwargs(value, f"{path}: policy_kwargs lstm_kwargs")
         else:
             kwargs[key] = value  # plain JSON data: numbers, strings, lists, mappings
     return kwargs
+
+
+def _lstm_kwargs(value: Any, where: str) -> dict | None:
+    """``value`` if it holds only :data:`LSTM_KWARGS` of their types, else ``InputError`` naming the key."""
+    if value is None:
+        return None
+    if not isinstance(value, dict):
+        raise InputError(f"{where} must be a mapping, got {value!r}")
+    for k, v in value.items():
+        if k not in LSTM_KWARGS:
+            raise InputError(
+                f"{where}: {k!r} is not one of {', '.join(LSTM_KWARGS)}; the safe model format refuses others"
+            )
+        if isinstance(v, bool) is not (LSTM_KWARGS[k] is bool) or not isinstance(v, LSTM_KWARGS[k]):
+            raise InputError(f"{where}: {k}={v!r} has the wrong type")
+    return value
 
 
 def _meta_state(policy_class: type, obs_space: Any, act_space: Any, kwargs: dict, path: Path, built: str) -> dict:

@@ -43,7 +43,6 @@ from __future__ import annotations
 import ast
 import dataclasses
 import json
-import math
 import pickle
 import re
 import shutil
@@ -58,6 +57,7 @@ import gymnasium as gym
 from piezohyd_gym._atomic import atomic_open, atomic_write_text
 from piezohyd_gym._number_readers import (
     check_values,
+    nonnegative_float,
     nonnegative_steps,
     positive_int,
     positive_steps,
@@ -156,6 +156,8 @@ def load_config(path: Path, algo: str, flag: str = "--config") -> AlgoConfig:
         return load_algo_config(path, algo, flag)
     except InputError:
         raise
+    except ImportError as exc:  # an sb3-contrib algorithm without sb3-contrib
+        raise InputError(str(exc)) from None
     except ValueError as exc:
         raise InputError(f"{flag} {exc}" if str(exc).startswith(str(path)) else f"{flag} {path}: {exc}") from None
 
@@ -258,7 +260,7 @@ class TrainArgs:
         metadata={
             "help": "with --init-policy: keep the actor near the file's, TD3+BC's loss -lambda Q + (pi - pi_0)^2 "
             "with lambda = ALPHA / mean |Q| (2.5 in TD3+BC; default %(default)s: plain TD3)",
-            "type": float,
+            "type": nonnegative_float,
         },
     )
     """TD3+BC's ``alpha`` for the anchor to the file's actor (:func:`~piezohyd_gym.agents.rl.finetune.anchor_actor`); 0: none"""
@@ -303,8 +305,6 @@ class TrainArgs:
                 )
             if not Path(self.init_policy).is_file():
                 raise InputError(f"--init-policy {self.init_policy}: no such model file")
-            if not (math.isfinite(self.anchor_alpha) and self.anchor_alpha >= 0):
-                raise InputError(f"--anchor-alpha must be a finite number >= 0, got {self.anchor_alpha!r}")
         elif self.actor_warmup_steps or self.anchor_alpha:
             flag = "--actor-warmup-steps" if self.actor_warmup_steps else "--anchor-alpha"
             raise InputError(f"{flag} acts on a given actor: it needs --init-policy")
@@ -447,6 +447,38 @@ def _save_model_outputs(model, a: TrainArgs, meta: dict, curve: list[dict]) -> N
     write_curve(a.curve_out, curve)
 
 
+def _init_policy_record(a: TrainArgs) -> dict | None:
+    """What a run records of its ``--init-policy`` start (file, SHA-256, warm-up, anchor), or ``None``."""
+    if a.init_policy is None:
+        return None
+    from piezohyd_gym.agents.rl.finetune import init_record
+
+    return dict(init_record(a.init_policy), actor_warmup_steps=a.actor_warmup_steps, anchor_alpha=a.anchor_alpha)
+
+
+def _check_same_start(folder: Path, recorded: dict | None, a: TrainArgs) -> None:
+    """A resumed run must start as its checkpoint's did: the same ``--init-policy`` content,
+    warm-up and anchor (or none of them); ``InputError`` naming the difference otherwise."""
+    wanted = _init_policy_record(a)
+    if (recorded or None) == wanted:
+        return
+    if wanted is None or recorded is None:
+        said = "without --init-policy" if wanted is None else f"with --init-policy {a.init_policy}"
+        was = "from no --init-policy" if recorded is None else f"from --init-policy {recorded.get('file')!r}"
+        raise InputError(
+            f"{folder} is a checkpoint of a run started {was}; this one is {said}: use another --log-dir or --no-resume"
+        )
+    diff = [k for k in ("sha256", "actor_warmup_steps", "anchor_alpha") if recorded.get(k) != wanted[k]]
+    shown = ", ".join(f"{k} {recorded.get(k)!r} there, {wanted[k]!r} here" for k in diff if k != "sha256")
+    if "sha256" in diff:
+        shown = f"{recorded.get('file')!r} with another content than --init-policy {a.init_policy}" + (
+            f"; {shown}" if shown else ""
+        )
+    raise InputError(
+        f"{folder} is a checkpoint of a run that started from {shown}: use another --log-dir or --no-resume"
+    )
+
+
 def train(
     args: TrainArgs,
     extra_callbacks: Sequence[Any] = (),
@@ -521,16 +553,7 @@ def train(
             raise InputError(
                 f"{folder} is a checkpoint of {state['algo']!r}, not {a.algo!r}: use another --log-dir or --no-resume"
             )
-        if a.init_policy is not None:
-            from piezohyd_gym.agents.rl.finetune import init_record
-
-            started = (state.get("init_policy") or {}).get("sha256")
-            if started != init_record(a.init_policy)["sha256"]:
-                raise InputError(
-                    f"{folder} is a checkpoint of a run that started from "
-                    f"{(state.get('init_policy') or {}).get('file', 'no --init-policy')!r} with another content "
-                    f"than --init-policy {a.init_policy}: use another --log-dir or --no-resume"
-                )
+        _check_same_start(folder, state.get("init_policy"), a)
         resumed_from = int(state["num_timesteps"])
         elapsed = float(state.get("wall_time_s", 0.0))
         elapsed_cpu = float(state.get("cpu_time_s", 0.0))  # 0 for a checkpoint of before it was recorded
@@ -576,13 +599,11 @@ def train(
         "hyperparams": cfg.raw,
     }
     if a.init_policy is not None:
-        from piezohyd_gym.agents.rl.finetune import ActorWarmup, anchor_actor, init_record
+        from piezohyd_gym.agents.rl.finetune import ActorWarmup, anchor_actor
 
         if a.anchor_alpha > 0:  # on the loaded model too: the anchor is not part of its zip
             anchor_actor(model, a.init_policy, a.anchor_alpha)
-        run_info["init_policy"] = dict(
-            init_record(a.init_policy), actor_warmup_steps=a.actor_warmup_steps, anchor_alpha=a.anchor_alpha
-        )
+        run_info["init_policy"] = _init_policy_record(a)
         extra_callbacks = [ActorWarmup(a.actor_warmup_steps), *extra_callbacks]
     cb = EvalCheckpointCallback(
         log_dir,
