@@ -182,21 +182,22 @@ def test_a_resumed_fine_tuning_must_start_from_the_same_file(tmp_path, student):
     mine = shutil.copy(student, tmp_path / "student.safetensors")
     a = _args(tmp_path, cfg, "ft", init_policy=mine, anchor_alpha=1.0, checkpoint_freq=200, total_timesteps=400)
     train(a)
-    again = train(dataclasses.replace(a, total_timesteps=600))  # the same file: resumes
+    moved = shutil.copy(mine, tmp_path / "moved.safetensors")  # the same content under another name: resumes
+    again = train(dataclasses.replace(a, init_policy=moved, total_timesteps=600))
     assert again.resumed_from == 400 and again.num_timesteps == 600
     other = _args(
         tmp_path, _cfg(tmp_path, "other", normalize='"dict(norm_obs=True, norm_reward=True)"'), "other", seed=6
     )
     train(other)  # another student (seed 6; the same seed would train the very same bytes)
     shutil.copy(other.model_out.with_suffix(".safetensors"), mine)
-    with pytest.raises(InputError, match="a run that started from 'student.safetensors' with another content"):
+    with pytest.raises(InputError, match="a run that started from 'moved.safetensors' with another content"):
         train(dataclasses.replace(a, total_timesteps=800))
-    shutil.copy(student, mine)  # the same content again, but other flags: each named
+    shutil.copy(student, mine)  # the same content again (the checkpoint names moved.safetensors), other flags
     for change, message in [
         ({"anchor_alpha": 2.0}, "anchor_alpha 1.0 there, 2.0 here"),
         (
             {"init_policy": None, "anchor_alpha": 0.0},
-            "started from --init-policy 'student.safetensors'; this one is without --init-policy",
+            "started from --init-policy 'moved.safetensors'; this one is without --init-policy",
         ),
     ]:
         with pytest.raises(InputError, match=re.escape(message)):

@@ -53,10 +53,9 @@ def check_normalize(normalize: dict | None, path: Path, where: str) -> None:
         raise InputError(f"{where}: --init-policy {path} sees raw observations; the config must not normalize")
 
 
-def init_actor(model: Any, env: Any, path: Path, algo: str, env_wrapper: Any, where: str) -> dict:
+def init_actor(model: Any, env: Any, path: Path, algo: str, env_wrapper: Any, where: str) -> None:
     """Load the actor of the safe model file ``path`` into the fresh ``model`` (its ``actor`` and
-    ``actor_target``) and its observation statistics into ``env`` (a VecNormalize, frozen);
-    returns :func:`init_record`.  A file of another algorithm,
+    ``actor_target``) and its observation statistics into ``env`` (a VecNormalize, frozen).  A file of another algorithm,
     env wrapper, observation or action space or network layout raises ``InputError`` naming
     both sides."""
     from piezohyd_gym.agents.rl.policy_file import load_policy
@@ -103,7 +102,6 @@ def init_actor(model: Any, env: Any, path: Path, algo: str, env_wrapper: Any, wh
         rms.count = loaded.normalizer.obs_rms.count
         env.clip_obs, env.epsilon = loaded.normalizer.clip_obs, loaded.normalizer.epsilon
         env.training = False  # the statistics stay the actor's
-    return init_record(path)
 
 
 def anchor_actor(model: Any, path: Path, alpha: float) -> None:

@@ -457,10 +457,12 @@ def _init_policy_record(a: TrainArgs) -> dict | None:
 
 
 def _check_same_start(folder: Path, recorded: dict | None, a: TrainArgs) -> None:
-    """A resumed run must start as its checkpoint's did: the same ``--init-policy`` content,
-    warm-up and anchor (or none of them); ``InputError`` naming the difference otherwise."""
+    """A resumed run must start as its checkpoint's did: the same ``--init-policy`` content (its
+    file may have moved), warm-up and anchor, or none of them; ``InputError`` naming the difference."""
     wanted = _init_policy_record(a)
-    if (recorded or None) == wanted:
+    recorded = recorded or None
+    keys = ("sha256", "actor_warmup_steps", "anchor_alpha")
+    if wanted is None and recorded is None:
         return
     if wanted is None or recorded is None:
         said = "without --init-policy" if wanted is None else f"with --init-policy {a.init_policy}"
@@ -468,7 +470,9 @@ def _check_same_start(folder: Path, recorded: dict | None, a: TrainArgs) -> None
         raise InputError(
             f"{folder} is a checkpoint of a run started {was}; this one is {said}: use another --log-dir or --no-resume"
         )
-    diff = [k for k in ("sha256", "actor_warmup_steps", "anchor_alpha") if recorded.get(k) != wanted[k]]
+    diff = [k for k in keys if recorded.get(k) != wanted[k]]
+    if not diff:
+        return
     shown = ", ".join(f"{k} {recorded.get(k)!r} there, {wanted[k]!r} here" for k in diff if k != "sha256")
     if "sha256" in diff:
         shown = f"{recorded.get('file')!r} with another content than --init-policy {a.init_policy}" + (
