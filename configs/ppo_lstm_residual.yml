@@ -3,7 +3,7 @@
 # ambient from what it has seen, correcting the classical command by at most 0.25 (25 V per
 # step; agents/rl/residual.py), with the low-passed tracking error as in the other residual
 # configs. The PPO values are configs/ppo.yml's, with fewer sub-envs and a smaller rollout
-# (RecurrentPPO trains on whole sequences, slower per sample). Train it on its track:
+# (RecurrentPPO trains on whole sequences, slower per sample). Train it with --track (its base takes that track's gains):
 #   piezohyd train --algo ppo_lstm --config configs/ppo_lstm_residual.yml --track deploy --seed 0 \
 #     --model-out results/models/deploy/ppo_lstm_residual_s0.zip
 # What it scored, with its budget: docs/design/learned-controllers.md.
@@ -11,7 +11,7 @@ PiezoHydraulic-v0:
   n_timesteps: !!float 1e6
   policy: 'MlpLstmPolicy'
   env_wrapper:
-    - piezohyd_gym.agents.rl.residual.ResidualOnClassical: {track: deploy, bound: 0.25}
+    - piezohyd_gym.agents.rl.residual.ResidualOnClassical: {bound: 0.25}
     - piezohyd_gym.wrappers.TrackingErrorFilter
   n_envs: 8
   normalize: "dict(norm_obs=True, norm_reward=True, gamma=0.98)"

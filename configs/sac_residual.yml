@@ -1,7 +1,7 @@
 # Residual SAC on the inverse FF + DOB (issue 26, a first config; not tuned): the agent's action
 # is a correction of at most 0.25 (25 V per step) of the classical command, which it observes
 # (agents/rl/residual.py); the tracking error low-passed at 10 and 200 steps as in configs/sac.yml.
-# Train it on the track its base's gains come from:
+# Train it with --track: the base takes that track's gains (a config naming another track is refused):
 #   piezohyd train --algo sac --config configs/sac_residual.yml --track deploy --seed 0
 # The other values are configs/sac.yml's; the entropy starts lower still (a residual near 0 is
 # the classical controller, the place to explore from). Measured (issue 26, one seed, 1e6 steps,
@@ -11,7 +11,7 @@ PiezoHydraulic-v0:
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
   env_wrapper:
-    - piezohyd_gym.agents.rl.residual.ResidualOnClassical: {track: deploy, bound: 0.25}
+    - piezohyd_gym.agents.rl.residual.ResidualOnClassical: {bound: 0.25}
     - piezohyd_gym.wrappers.TrackingErrorFilter
   n_envs: 8
   normalize: "dict(norm_obs=True, norm_reward=True, gamma=0.98)"

@@ -3,7 +3,8 @@
 #   piezohyd train --algo td3 --config configs/td3_finetune.yml --track deploy --seed 0 \
 #     --init-policy results/models/deploy/td3_dagger_res_s0.safetensors --actor-warmup-steps 50000 \
 #     --anchor-alpha 2.5 --model-out results/models/deploy/td3_dagger_res_ft_s0.zip
-# The env_wrapper, net_arch and observation statistics must be the student's (checked; the
+# The residual's base takes --track's gains. The env_wrapper, net_arch and observation statistics
+# must be the student's (checked; the
 # statistics are copied from the file and held fixed, hence no reward normalization). The actor is
 # held fixed for the first 50k steps while the critic learns the student's values; exploration
 # noise sits on the student's action from the first step (learning_starts 0, no uniform random
@@ -16,7 +17,7 @@ PiezoHydraulic-v0:
   n_timesteps: !!float 2e5
   policy: 'MlpPolicy'
   env_wrapper:
-    - piezohyd_gym.agents.rl.residual.ResidualOnClassical: {track: deploy, bound: 2.0}
+    - piezohyd_gym.agents.rl.residual.ResidualOnClassical: {bound: 2.0}
     - piezohyd_gym.wrappers.ObservationHistory: {length: 4}
     - piezohyd_gym.wrappers.TrackingErrorFilter
   n_envs: 8

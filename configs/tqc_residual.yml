@@ -2,7 +2,7 @@
 # agent's action is a correction of at most 0.25 (25 V per step) of the classical command, which it
 # observes (agents/rl/residual.py); the tracking error low-passed at 10 and 200 steps. The other
 # values are configs/sac_residual.yml's; TQC adds a distributional critic whose top quantiles are
-# dropped (less overestimation than SAC's twin minimum). Train it on the track it is scored on:
+# dropped (less overestimation than SAC's twin minimum). Train it with --track (its base takes that track's gains):
 #   piezohyd train --algo tqc --config configs/tqc_residual.yml --track deploy --seed 0 \
 #     --model-out results/models/deploy/tqc_residual_s0.zip
 # What it scored, with its budget: docs/design/learned-controllers.md.
@@ -10,7 +10,7 @@ PiezoHydraulic-v0:
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
   env_wrapper:
-    - piezohyd_gym.agents.rl.residual.ResidualOnClassical: {track: deploy, bound: 0.25}
+    - piezohyd_gym.agents.rl.residual.ResidualOnClassical: {bound: 0.25}
     - piezohyd_gym.wrappers.TrackingErrorFilter
   n_envs: 8
   normalize: "dict(norm_obs=True, norm_reward=True, gamma=0.98)"

@@ -234,3 +234,115 @@ def test_a_start_that_does_not_fit_is_refused_by_name(tmp_path, student, change,
         train(_args(tmp_path, _cfg(tmp_path, "bad", **cfg_kw), "bad", **kw))
     assert message in str(e.value)
     assert not (tmp_path / "models" / "td3_bad.zip").exists()
+
+
+# ------------------------------------------------ one student per seed: train --seeds, tune --trial-seeds
+@pytest.fixture(scope="module")
+def students(tmp_path_factory):
+    """Students of seeds 0 and 1 (``student_s{seed}.safetensors``), different bytes each."""
+    tmp = tmp_path_factory.mktemp("students")
+    cfg = _cfg(tmp, "student", normalize='"dict(norm_obs=True, norm_reward=True)"')
+    for s in (0, 1):
+        a = _args(tmp, cfg, f"s{s}", seed=s, total_timesteps=300)
+        train(a)
+        a.model_out.with_suffix(".safetensors").rename(tmp / f"student_s{s}.safetensors")
+    return tmp / "student_s{seed}.safetensors"
+
+
+def _sha(path) -> str:
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def test_init_policy_names_each_seeds_own_file(tmp_path, students):
+    a = _args(tmp_path, _cfg(tmp_path, "ft"), "ft", seed=1, init_policy=students)
+    assert a.resolved().init_policy == students.parent / "student_s1.safetensors"
+    with pytest.raises(InputError) as e:
+        dataclasses.replace(a, seed=2).resolved()
+    assert str(e.value) == f"--init-policy {students.parent / 'student_s2.safetensors'}: no such model file"
+
+
+def _tune_spec(tmp_path: Path, students, **kw):
+    from piezohyd_gym.agents.hpo.tune import TuneSpec
+
+    (tmp_path / "search.yml").write_text(
+        f"base: {_cfg(tmp_path, 'base', starts=0)}\nn_timesteps: 256\n"
+        "search:\n  learning_rate: {type: float, low: 1.0e-4, high: 1.0e-3, log: true}\n",
+        encoding="utf-8",
+    )
+    spec = dict(
+        algo="td3",
+        n_trials=1,
+        search=tmp_path / "search.yml",
+        storage=f"sqlite:///{tmp_path / 'study.db'}",
+        study_name="ft",
+        n_evaluations=1,
+        n_eval_episodes=2,
+        trial_seeds=2,
+        pruner="none",
+        env_kwargs={"max_episode_steps": 150},  # 50 settled steps to score
+        init_policy=students,
+        actor_warmup_steps=64,
+        anchor_alpha=2.5,
+        results=tmp_path / "results",
+        runs=tmp_path / "runs",
+        progress=False,
+    )
+    return TuneSpec(**{**spec, **kw})
+
+
+def test_a_tune_trial_fine_tunes_each_trial_seed_from_its_own_student(tmp_path, students):
+    pytest.importorskip("optuna")
+    from piezohyd_gym.agents.hpo import tune as hpo
+
+    out = hpo.tune(_tune_spec(tmp_path, students))
+    assert out["counts"]["COMPLETE"] == 1
+    wanted = [_sha(str(students).replace("{seed}", str(s))) for s in (0, 1)]
+    assert wanted[0] != wanted[1]
+    for s in (0, 1):
+        meta = load_sb3_controller(tmp_path / "runs" / "trial_0000" / f"seed_{s}" / f"td3_trial_0000_s{s}.zip").metadata
+        assert meta["init_policy"] == {
+            "file": f"student_s{s}.safetensors",
+            "sha256": wanted[s],
+            "actor_warmup_steps": 64,
+            "anchor_alpha": 2.5,
+        }
+    import optuna
+
+    study = optuna.load_study(study_name="ft", storage=f"sqlite:///{tmp_path / 'study.db'}")
+    assert study.user_attrs["init_policy"] == {"sha256": wanted, "actor_warmup_steps": 64, "anchor_alpha": 2.5}
+    best = out["files"]["best"].read_text(encoding="utf-8")
+    assert f"--init-policy {students} --actor-warmup-steps 64 --anchor-alpha 2.5 --seeds 0-2" in best.replace("'", "")
+    # the same study with another start is refused by name
+    with pytest.raises(InputError, match=r"study 'ft' was created with another init_policy"):
+        hpo.tune(_tune_spec(tmp_path, students, anchor_alpha=1.0, n_trials=2))
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (dict(trial_seeds=3), "--init-policy {dir}/student_s2.safetensors: no such model file"),
+        (dict(init_policy=None), "--actor-warmup-steps acts on a given actor: it needs --init-policy"),
+        (dict(algo="sac"), "--init-policy starts a TD3 actor, not SAC"),
+    ],
+)
+def test_tune_checks_every_trial_seeds_start_before_a_trial(tmp_path, students, change, message):
+    with pytest.raises(InputError) as e:
+        _tune_spec(tmp_path, students, **change).resolved()
+    assert str(e.value) == message.format(dir=students.parent)
+    assert not (tmp_path / "study.db").exists()
+
+
+def test_train_seeds_checks_each_seeds_student_and_names_its_study_by_them(tmp_path, students):
+    from piezohyd_gym.agents.hpo.seeds import SeedsSpec
+
+    t = _args(tmp_path, _cfg(tmp_path, "ft"), "ft", init_policy=students, actor_warmup_steps=10)
+    t = dataclasses.replace(t, log_dir=None, model_out=None, curve_out=None)
+    one = SeedsSpec(train=t, seeds=[1]).resolved()  # seed 0's file is not asked for
+    both = SeedsSpec(train=t, seeds=[0, 1]).resolved()
+    plain = SeedsSpec(train=dataclasses.replace(t, init_policy=None, actor_warmup_steps=0), seeds=[0, 1]).resolved()
+    alpha = SeedsSpec(train=dataclasses.replace(t, anchor_alpha=1.0), seeds=[0, 1]).resolved()
+    assert len({one.study_name, both.study_name, plain.study_name, alpha.study_name}) == 4
+    with pytest.raises(InputError, match=re.escape(f"--init-policy {students.parent / 'student_s2.safetensors'}")):
+        SeedsSpec(train=t, seeds=[0, 2]).resolved()

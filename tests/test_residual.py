@@ -12,7 +12,7 @@ import piezohyd_gym  # noqa: F401
 from piezohyd_gym.agents.benchmark.track_run import track_controllers
 from piezohyd_gym.agents.evaluation.rollout import rollout
 from piezohyd_gym.agents.evaluation.tracks import load_track
-from piezohyd_gym.agents.rl.residual import ResidualOnClassical, ResidualOnClassicalVector
+from piezohyd_gym.agents.rl.residual import ResidualOnClassical, ResidualOnClassicalVector, base_gains_from
 from piezohyd_gym.agents.rl.zoo_config import ENV_WRAPPERS, check_env_wrapper_names, vector_env_wrapper
 from piezohyd_gym.envs.functional import action_to_voltage
 
@@ -166,9 +166,11 @@ def test_an_ended_rows_final_observation_carries_the_base_action():
     assert all(-1.0 <= float(np.asarray(f)[-1]) <= 1.0 for f in info["final_obs"])
 
 
-def test_piezohyd_train_with_the_residual_config(tmp_path):
-    """``configs/sac_residual.yml`` trains on the deploy track through episode ends (the final
-    observations normalized in the wrapped shape) and records its wrappers."""
+@pytest.mark.parametrize("track", ["ideal", "deploy"])
+def test_piezohyd_train_with_the_residual_config(tmp_path, track):
+    """``configs/sac_residual.yml`` trains on either track through episode ends (the final
+    observations normalized in the wrapped shape) and records its wrappers, the base's gains
+    those of the track trained on."""
     import json
 
     from piezohyd_gym.agents.rl.train import TrainArgs, train
@@ -178,7 +180,7 @@ def test_piezohyd_train_with_the_residual_config(tmp_path):
         TrainArgs(
             algo="sac",
             config=shipped_config("sac_residual.yml"),
-            track="deploy",
+            track=track,
             total_timesteps=240,
             n_envs=2,
             env_kwargs={"max_episode_steps": 40},
@@ -189,6 +191,49 @@ def test_piezohyd_train_with_the_residual_config(tmp_path):
         )
     )
     meta = json.loads((tmp_path / "models" / "sac_s0.json").read_text())
-    assert meta["track"]["name"] == "deploy"
-    assert next(iter(meta["env_wrapper"][0])) == "piezohyd_gym.agents.rl.residual.ResidualOnClassical"
+    assert meta["track"]["name"] == track
+    assert meta["env_wrapper"][0] == {
+        "piezohyd_gym.agents.rl.residual.ResidualOnClassical": {"bound": 0.25, "track": track}
+    }
     assert (tmp_path / "models" / "sac_s0.safetensors").is_file()
+
+
+RES = "piezohyd_gym.agents.rl.residual.ResidualOnClassical"
+FILTER = "piezohyd_gym.wrappers.TrackingErrorFilter"
+
+
+@pytest.mark.parametrize(
+    "spec, track, wanted",
+    [
+        ([{RES: {"bound": 0.25}}, FILTER], "ideal", [{RES: {"bound": 0.25, "track": "ideal"}}, FILTER]),
+        ({RES: {"bound": 2.0}}, "deploy", {RES: {"bound": 2.0, "track": "deploy"}}),
+        (RES, "deploy", {RES: {"track": "deploy"}}),
+        ([{RES: {"track": "deploy"}}], "deploy", [{RES: {"track": "deploy"}}]),
+        (FILTER, "deploy", FILTER),
+        (None, "deploy", None),
+    ],
+)
+def test_the_residual_base_takes_the_gains_of_the_track_trained_on(spec, track, wanted):
+    assert base_gains_from(spec, track, "cfg") == wanted
+
+
+def test_a_config_naming_another_track_than_the_training_one_is_refused(tmp_path):
+    from piezohyd_gym.agents.rl.train import TrainArgs, train
+    from piezohyd_gym.errors import InputError
+
+    with pytest.raises(ValueError) as e:
+        base_gains_from([{RES: {"track": "deploy", "bound": 0.25}}], "ideal", "cfg")
+    assert str(e.value) == (
+        "cfg: ResidualOnClassical's track 'deploy' is not the track trained on ('ideal'); "
+        "leave track out of the config to take the training track's gains"
+    )
+    cfg = tmp_path / "res.yml"
+    cfg.write_text(
+        "PiezoHydraulic-v0:\n  n_timesteps: 100\n  policy: MlpPolicy\n  env_wrapper:\n"
+        f"    - {RES}: {{track: deploy, bound: 0.25}}\n",
+        encoding="utf-8",
+    )
+    with pytest.raises(InputError) as e:
+        train(TrainArgs(algo="sac", config=cfg, track="ideal", log_dir=tmp_path / "run", progress_bar=False))
+    assert str(e.value).startswith(f"--config {cfg}: env_wrapper: ResidualOnClassical's track 'deploy' is not")
+    assert not (tmp_path / "run").exists()

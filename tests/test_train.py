@@ -96,8 +96,8 @@ def test_shipped_configs_parse(algo):
 def test_the_residual_configs_parse_for_their_algorithm(name, algo, policy):
     cfg = load_algo_config(REPO / "configs" / f"{name}.yml", algo)
     assert cfg.policy == policy and cfg.env_wrapper[0] == {
-        "piezohyd_gym.agents.rl.residual.ResidualOnClassical": {"track": "deploy", "bound": 0.25}
-    }
+        "piezohyd_gym.agents.rl.residual.ResidualOnClassical": {"bound": 0.25}
+    }  # no track: piezohyd train --track gives the base its gains
     with pytest.raises(ValueError, match=f"unknown key .* for {'TD3' if algo != 'td3' else 'PPO'}"):
         load_algo_config(REPO / "configs" / f"{name}.yml", "td3" if algo != "td3" else "ppo")
 

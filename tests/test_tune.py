@@ -7,6 +7,7 @@ real processes on one SQLite file (``--jobs 2``, and a worker process killed wit
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -723,3 +724,18 @@ def test_the_progress_bar_over_the_trials_does_not_get_in_the_way(space_dir, mon
     assert len(_done(_study(space_dir))) == 2
     assert "2/2" in term.buf.getvalue()  # the bar, on the terminal
     assert main(_cli_tune(space_dir, 2, "--no-progress")) == 0  # done already; no bar
+
+
+def test_train_seeds_on_a_track_is_its_own_study_and_scored_on_the_tracks_env(space_dir):
+    """The study name depends on the track (the same config on another track is other work),
+    and a seed with nothing left to train is evaluated on the track's env, not on v0."""
+    from piezohyd_gym.agents.evaluation.tracks import load_track
+
+    t = TrainArgs(algo="ppo", config=space_dir / "base.yml")
+    names = {
+        track: SeedsSpec(train=dataclasses.replace(t, track=track), seeds=[0, 1]).resolved().study_name
+        for track in (None, "ideal", "deploy")
+    }
+    assert len(set(names.values())) == 3
+    _, env_kwargs = hpo_seeds._seeds_setup(SeedsSpec(train=dataclasses.replace(t, track="deploy"), seeds=[0]))
+    assert env_kwargs == {**load_track("deploy").make_kwargs, "max_episode_steps": 150}

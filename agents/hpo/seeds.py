@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from piezohyd_gym._number_readers import check_values, nonnegative_int, positive_int, seed_int
+from piezohyd_gym.agents.evaluation.tracks import load_track
 from piezohyd_gym.agents.hpo.metric import evaluate_model, settle_steps, settled_rmse
 from piezohyd_gym.agents.hpo.workers import (
     check_study_attrs,
@@ -139,17 +140,19 @@ class SeedsSpec:
             raise InputError("--seeds: no seeds")
         results = Path(t.results) if t.results else default_results_dir()
         t = dataclasses.replace(t, results=results)
-        a = t.resolved()
+        seeds = sorted(set(int(s) for s in self.seeds))
+        for seed in seeds if t.init_policy is not None else seeds[:1]:  # each seed's --init-policy file
+            a = dataclasses.replace(t, seed=seed).resolved()
         return dataclasses.replace(
             self,
             train=t,
-            seeds=sorted(set(int(s) for s in self.seeds)),
-            study_name=self.study_name or _seeds_study_name(a, self.seeds),
+            seeds=seeds,
+            study_name=self.study_name or _seeds_study_name(a, self.seeds, t),
             storage=self.storage or default_storage(results, "seeds", a.algo),
         )
 
 
-def _seeds_study_name(a: Any, seeds: Sequence[int]) -> str:
+def _seeds_study_name(a: Any, seeds: Sequence[int], t: Any) -> str:
     """``<algo>_seeds_<hash>``: the same training arguments give the same study on every machine."""
     ident = {
         "algo": a.algo,
@@ -161,6 +164,14 @@ def _seeds_study_name(a: Any, seeds: Sequence[int]) -> str:
         "checkpoint_freq": a.checkpoint_freq,
         "seeds": sorted(seeds),
     }
+    if a.track is not None:  # absent otherwise, as the next: the names of the studies made before stay
+        ident["track"] = load_track(a.track).digest
+    if t.init_policy is not None:  # absent otherwise: the names of the studies made before it stay
+        from piezohyd_gym.agents.rl.finetune import init_record
+        from piezohyd_gym.agents.rl.train import seed_path
+
+        files = [init_record(seed_path(t.init_policy, s))["sha256"] for s in sorted(seeds)]
+        ident["init_policy"] = [files, a.actor_warmup_steps, a.anchor_alpha]
     digest = hashlib.sha1(json.dumps(ident, sort_keys=True, default=str).encode()).hexdigest()[:10]
     return f"{a.algo}_seeds_{digest}"
 
@@ -240,7 +251,7 @@ def _requeue_failed_seeds(study: Any, seeds: Sequence[int], max_retry: int | Non
 def _open_seeds_study(spec: SeedsSpec):
     import optuna
 
-    default = spec.storage == default_storage(spec.train.results, "seeds", spec.train.resolved().algo)
+    default = spec.storage == default_storage(spec.train.results, "seeds", _first_seed(spec).algo)
     storage = make_storage(spec.storage, spec.heartbeat, max_retry=spec.max_retry, make_folder=default)
     study = optuna.create_study(
         study_name=spec.study_name,
@@ -249,7 +260,7 @@ def _open_seeds_study(spec: SeedsSpec):
         direction="minimize",
         load_if_exists=True,
     )
-    a = spec.train.resolved()
+    a = _first_seed(spec)
     check_study_attrs(
         study,
         {
@@ -262,11 +273,18 @@ def _open_seeds_study(spec: SeedsSpec):
     return study, storage
 
 
+def _first_seed(spec: SeedsSpec) -> Any:
+    """The resolved training arguments of the first seed (its own ``--init-policy`` file)."""
+    return dataclasses.replace(spec.train, seed=spec.seeds[0]).resolved()
+
+
 def _seeds_setup(spec: SeedsSpec) -> tuple[int, dict]:
-    a = spec.train.resolved()
+    """Settle steps and the env keywords a seed is scored on: the track's, the config's, ``--env-kwarg``."""
+    a = _first_seed(spec)
     cfg = load_algo_config(a.config, a.algo)
-    rl_train.check_env_kwargs(cfg.env_kwargs, a.env_kwargs, str(a.config))
-    env_kwargs = {**cfg.env_kwargs, **a.env_kwargs}
+    base = {**({} if a.track is None else dict(load_track(a.track).make_kwargs)), **cfg.env_kwargs}
+    rl_train.check_env_kwargs(base, a.env_kwargs, str(a.config))
+    env_kwargs = {**base, **a.env_kwargs}
     return settle_steps(env_kwargs), env_kwargs
 
 

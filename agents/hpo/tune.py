@@ -45,7 +45,9 @@ from typing import Any
 from piezohyd_gym._atomic import atomic_write_text
 from piezohyd_gym._number_readers import (
     check_values,
+    nonnegative_float,
     nonnegative_int,
+    nonnegative_steps,
     positive_int,
     positive_steps,
     sb3_verbosity,
@@ -177,6 +179,31 @@ class TuneSpec:
     seed: int = field(
         default=0, metadata={"help": "training seed of every trial (default %(default)s)", "type": seed_int}
     )
+    #: RL fine-tuning trials (``piezohyd train --init-policy``): each trial seed starts from this
+    #: file, ``{seed}`` in its name replaced by the seed, with the warm-up and anchor below
+    init_policy: Path | None = field(
+        default=None,
+        metadata={
+            "help": "fine-tune: every trial starts its actor from this safe model file, as piezohyd train "
+            "--init-policy; {seed} in the name is the trial seed (each seed its own student)"
+        },
+    )
+    actor_warmup_steps: int = field(
+        default=0,
+        metadata={
+            "help": "with --init-policy: hold the actor fixed for the first N env steps of each trial "
+            "(default %(default)s)",
+            "type": nonnegative_steps,
+        },
+    )
+    anchor_alpha: float = field(
+        default=0.0,
+        metadata={
+            "help": "with --init-policy: TD3+BC's anchor to the file's actor, as piezohyd train "
+            "(default %(default)s: none)",
+            "type": nonnegative_float,
+        },
+    )
     #: seeds trained per trial, with the same hyperparameters: ``seed``, ``seed + 1``, ...,
     #: ``seed + trial_seeds - 1``, the same in every trial; the trial's reports and value are
     #: their mean settled RMSE (1: one seed, ``seed``)
@@ -243,6 +270,8 @@ class TuneSpec:
         check_values(self)
         results = Path(self.results) if self.results else default_results_dir()
         name = self.study_name or algo
+        for s in range(self.seed, self.seed + self.trial_seeds):  # each trial seed's student, checked once here
+            self.train_args(algo, s).resolved()
         return dataclasses.replace(
             self,
             algo=algo,
@@ -252,6 +281,32 @@ class TuneSpec:
             search=Path(self.search) if self.search else shipped_config(f"{algo}_search.yml"),
             runs=Path(self.runs) if self.runs else Path("runs") / "tune" / name,
         )
+
+    def train_args(self, algo: str, seed: int, **kwargs: Any) -> TrainArgs:
+        """The :class:`TrainArgs` of one trial seed (the fine-tuning start as given, ``{seed}`` and all)."""
+        return TrainArgs(
+            algo=algo,
+            seed=seed,
+            init_policy=self.init_policy,
+            actor_warmup_steps=self.actor_warmup_steps,
+            anchor_alpha=self.anchor_alpha,
+            **kwargs,
+        )
+
+    def init_identity(self) -> dict | None:
+        """What a study records of its fine-tuning start: each trial seed's file content (SHA-256),
+        the warm-up and the anchor; ``None`` without ``init_policy``."""
+        if self.init_policy is None:
+            return None
+        from piezohyd_gym.agents.rl.finetune import init_record
+        from piezohyd_gym.agents.rl.train import seed_path
+
+        seeds = range(self.seed, self.seed + self.trial_seeds)
+        return {
+            "sha256": [init_record(seed_path(self.init_policy, s))["sha256"] for s in seeds],
+            "actor_warmup_steps": self.actor_warmup_steps,
+            "anchor_alpha": self.anchor_alpha,
+        }
 
 
 def _make_sampler(name: str, n_startup: int):
@@ -307,9 +362,9 @@ class _TuneObjective:
         atomic_write_text(
             cfg_path, config_yaml(space.mapping(params, self.total), f"trial {trial.number} of study {spec.study_name}")
         )
-        args = TrainArgs(
-            algo=spec.algo,
-            seed=spec.seed,
+        args = spec.train_args(
+            spec.algo,
+            spec.seed,
             config=cfg_path,
             total_timesteps=self.total,
             n_envs=spec.n_envs,
@@ -456,8 +511,9 @@ def _open_tune_study(
             "n_evaluations": spec.n_evaluations,
             "seed": spec.seed,
             "trial_seeds": spec.trial_seeds,
+            "init_policy": spec.init_identity(),
         },
-        older={"trial_seeds": 1, "track": None},
+        older={"trial_seeds": 1, "track": None, "init_policy": None},
     )
     return study, storage
 
@@ -551,4 +607,15 @@ def tune(spec: TuneSpec, pruner: Any = None, sampler: Any = None) -> dict[str, A
         bar.update(study.get_trials(deepcopy=False))
     finally:
         bar.close()
-    return write_report(study, space, Path(spec.results) / "tuning", spec.study_name)
+    return write_report(study, space, Path(spec.results) / "tuning", spec.study_name, _train_flags(spec))
+
+
+def _train_flags(spec: TuneSpec) -> str:
+    """The flags of ``piezohyd train`` that the trials ran with beyond their config."""
+    import shlex
+
+    flags = [] if spec.track is None else ["--track", str(spec.track)]
+    if spec.init_policy is not None:
+        flags += ["--init-policy", str(spec.init_policy)]
+        flags += ["--actor-warmup-steps", str(spec.actor_warmup_steps), "--anchor-alpha", str(spec.anchor_alpha)]
+    return "".join(f" {shlex.quote(f)}" for f in flags)

@@ -21,7 +21,9 @@ model file)::
     env_wrapper:
       - piezohyd_gym.agents.rl.residual.ResidualOnClassical: {track: deploy, bound: 0.25}
 
-It must be the first wrapper (the base controller reads the env's own observation).
+It must be the first wrapper (the base controller reads the env's own observation).  A config
+may leave ``track`` out: ``piezohyd train --track T`` fills in ``T`` (:func:`base_gains_from`),
+so one config serves both tracks, and a config naming another track than ``--track`` is refused.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import VectorEnv, VectorWrapper
 
-__all__ = ["ResidualOnClassical", "ResidualOnClassicalVector", "BASES"]
+__all__ = ["ResidualOnClassical", "ResidualOnClassicalVector", "BASES", "base_gains_from"]
 
 #: the classical controllers a residual policy can correct (rows of the benchmark)
 BASES = ("feedforward_pi", "inverse_ff_pi", "inverse_ff_dob")
@@ -59,6 +61,39 @@ def _base_controller(env: Any, base: str, track: str, where: str):
             f"{where} must be the first env_wrapper: it got observations of shape {space.shape}, the env's are {own.shape}"
         )
     return cfg, classical_controllers(cfg, gains=load_track(track).gains())[base]
+
+
+#: the dotted name a config and a model record give this wrapper
+WRAPPER_NAME = "piezohyd_gym.agents.rl.residual.ResidualOnClassical"
+
+
+def base_gains_from(spec: Any, track: str, where: str) -> Any:
+    """An ``env_wrapper`` value (stored form, :func:`~piezohyd_gym.agents.rl.zoo_config.env_wrapper_spec`)
+    whose :class:`ResidualOnClassical` takes its base controller's gains from ``track``, the
+    track trained on: a wrapper without ``track`` gets it; one naming another track (by its
+    content) raises ``ValueError`` naming both, since a base tuned for one track would be
+    trained on and scored with another's."""
+    from piezohyd_gym.agents.evaluation.tracks import load_track
+
+    if spec is None:
+        return None
+    items = spec if isinstance(spec, list) else [spec]
+    out = []
+    for item in items:
+        if isinstance(item, str) and item == WRAPPER_NAME:
+            item = {WRAPPER_NAME: {}}
+        if isinstance(item, dict) and next(iter(item)) == WRAPPER_NAME:
+            kwargs = dict(next(iter(item.values())))
+            if "track" not in kwargs:
+                kwargs["track"] = str(track)
+            elif load_track(kwargs["track"]).digest != load_track(track).digest:
+                raise ValueError(
+                    f"{where}: ResidualOnClassical's track {kwargs['track']!r} is not the track trained on "
+                    f"({track!r}); leave track out of the config to take the training track's gains"
+                )
+            item = {WRAPPER_NAME: kwargs}
+        out.append(item)
+    return out if isinstance(spec, list) else out[0]
 
 
 def _check_bound(bound: Any, where: str) -> float:

@@ -162,6 +162,28 @@ def load_config(path: Path, algo: str, flag: str = "--config") -> AlgoConfig:
         raise InputError(f"{flag} {exc}" if str(exc).startswith(str(path)) else f"{flag} {path}: {exc}") from None
 
 
+def seed_path(path: str | Path, seed: int) -> Path:
+    """``path`` with ``{seed}`` replaced by ``seed`` (one file per seed: ``td3_dagger_res_s{seed}.safetensors``)."""
+    return Path(str(path).replace("{seed}", str(int(seed))))
+
+
+def _residual_on_track(cfg: AlgoConfig, track: str, config: Path) -> AlgoConfig:
+    """``cfg`` whose residual wrapper's base takes ``track``'s gains
+    (:func:`~piezohyd_gym.agents.rl.residual.base_gains_from`); a config naming another track is
+    an ``InputError``."""
+    from piezohyd_gym.agents.rl.residual import base_gains_from
+    from piezohyd_gym.agents.rl.zoo_config import vector_env_wrapper
+
+    where = f"--config {config}: env_wrapper"
+    try:
+        spec = base_gains_from(cfg.env_wrapper, track, where)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    if spec == cfg.env_wrapper:
+        return cfg
+    return dataclasses.replace(cfg, env_wrapper=spec, wrap_vector_env=vector_env_wrapper(spec, where))
+
+
 @dataclass
 class TrainArgs:
     """Arguments of a training run (CleanRL ``Args`` style): each field with a ``help`` is a flag of
@@ -242,11 +264,12 @@ class TrainArgs:
         default=None,
         metadata={
             "help": "start the actor from this safe model file (a TD3 actor of the config's env_wrapper, e.g. a "
-            "distilled student of piezohyd distill); the critic starts fresh (RL fine-tuning)"
+            "distilled student of piezohyd distill); the critic starts fresh (RL fine-tuning); {seed} in the "
+            "name is the run's seed (with --seeds or tune --trial-seeds: each seed its own student)"
         },
     )
     """a ``.safetensors`` model whose actor (and observation statistics) the run starts from
-    (:mod:`piezohyd_gym.agents.rl.finetune`)"""
+    (:mod:`piezohyd_gym.agents.rl.finetune`); ``{seed}`` in it is replaced by ``seed``"""
     actor_warmup_steps: int = field(
         default=0,
         metadata={
@@ -296,15 +319,16 @@ class TrainArgs:
             parse_device(self.device)
         except InputError as exc:
             raise InputError(f"TrainArgs.device: {exc}") from None
-        if self.init_policy is not None:
+        init_policy = None if self.init_policy is None else seed_path(self.init_policy, self.seed)
+        if init_policy is not None:
             from piezohyd_gym.agents.rl.finetune import FINETUNE_ALGOS
 
             if algo not in FINETUNE_ALGOS:
                 raise InputError(
                     f"--init-policy starts a {' or '.join(x.upper() for x in FINETUNE_ALGOS)} actor, not {algo.upper()}"
                 )
-            if not Path(self.init_policy).is_file():
-                raise InputError(f"--init-policy {self.init_policy}: no such model file")
+            if not init_policy.is_file():
+                raise InputError(f"--init-policy {init_policy}: no such model file")
         elif self.actor_warmup_steps or self.anchor_alpha:
             flag = "--actor-warmup-steps" if self.actor_warmup_steps else "--anchor-alpha"
             raise InputError(f"{flag} acts on a given actor: it needs --init-policy")
@@ -314,6 +338,7 @@ class TrainArgs:
             self,
             algo=algo,
             config=Path(self.config) if self.config else shipped_config(f"{algo}.yml"),
+            init_policy=init_policy,
             results=results,
             log_dir=Path(self.log_dir) if self.log_dir else Path("runs") / tag,
             model_out=Path(self.model_out) if self.model_out else results / "models" / f"{tag}.zip",
@@ -510,6 +535,8 @@ def train(
     )
 
     cfg = load_config(a.config, a.algo)
+    if a.track is not None:
+        cfg = _residual_on_track(cfg, a.track, a.config)
     total = int(a.total_timesteps if a.total_timesteps is not None else cfg.n_timesteps)
     if total < 1:  # (--total-timesteps is >= 1 by its flag) an untrained model would replace the last one
         raise InputError(f"--config {a.config}: n_timesteps must be >= 1, got {total}")
