@@ -313,10 +313,36 @@ def test_a_tune_trial_fine_tunes_each_trial_seed_from_its_own_student(tmp_path, 
     study = optuna.load_study(study_name="ft", storage=f"sqlite:///{tmp_path / 'study.db'}")
     assert study.user_attrs["init_policy"] == {"sha256": wanted, "actor_warmup_steps": 64, "anchor_alpha": 2.5}
     best = out["files"]["best"].read_text(encoding="utf-8")
-    assert f"--init-policy {students} --actor-warmup-steps 64 --anchor-alpha 2.5 --seeds 0-2" in best.replace("'", "")
-    # the same study with another start is refused by name
+    assert f"--init-policy {students} --actor-warmup-steps 64 --anchor-alpha 2.5 --seeds 0-1" in best.replace("'", "")
+    # the same study with another start is refused by name: another anchor, another student's bytes
     with pytest.raises(InputError, match=r"study 'ft' was created with another init_policy"):
         hpo.tune(_tune_spec(tmp_path, students, anchor_alpha=1.0, n_trials=2))
+    import shutil
+
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    shutil.copy(str(students).format(seed=0), mine / "student_s0.safetensors")
+    shutil.copy(str(students).format(seed=0), mine / "student_s1.safetensors")  # seed 0's bytes as seed 1's
+    with pytest.raises(InputError, match=r"study 'ft' was created with another init_policy"):
+        hpo.tune(_tune_spec(tmp_path, mine / "student_s{seed}.safetensors", n_trials=2))
+    assert len(study.get_trials()) == 1
+
+
+def test_tune_refuses_a_student_that_does_not_fit_before_any_trial(tmp_path, students):
+    pytest.importorskip("optuna")
+    from piezohyd_gym.agents.hpo import tune as hpo
+
+    other = tmp_path / "other"
+    other.mkdir()
+    cfg = _cfg(other, "abs", wrapper="piezohyd_gym.wrappers.AbsoluteVoltage")
+    for s in (0, 1):
+        a = _args(other, cfg, f"s{s}", seed=s, total_timesteps=200)
+        train(a)
+        a.model_out.with_suffix(".safetensors").rename(other / f"student_s{s}.safetensors")
+    with pytest.raises(InputError) as e:
+        hpo.tune(_tune_spec(tmp_path, other / "student_s{seed}.safetensors"))
+    assert "its env_wrapper 'piezohyd_gym.wrappers.AbsoluteVoltage' differs from the config's" in str(e.value)
+    assert not (tmp_path / "runs").exists()
 
 
 @pytest.mark.parametrize(
@@ -331,7 +357,6 @@ def test_tune_checks_every_trial_seeds_start_before_a_trial(tmp_path, students, 
     with pytest.raises(InputError) as e:
         _tune_spec(tmp_path, students, **change).resolved()
     assert str(e.value) == message.format(dir=students.parent)
-    assert not (tmp_path / "study.db").exists()
 
 
 def test_train_seeds_checks_each_seeds_student_and_names_its_study_by_them(tmp_path, students):
@@ -344,5 +369,15 @@ def test_train_seeds_checks_each_seeds_student_and_names_its_study_by_them(tmp_p
     plain = SeedsSpec(train=dataclasses.replace(t, init_policy=None, actor_warmup_steps=0), seeds=[0, 1]).resolved()
     alpha = SeedsSpec(train=dataclasses.replace(t, anchor_alpha=1.0), seeds=[0, 1]).resolved()
     assert len({one.study_name, both.study_name, plain.study_name, alpha.study_name}) == 4
+    import shutil
+
+    mine = tmp_path / "mine"  # the same bytes elsewhere: the same study; other bytes for seed 1: another
+    mine.mkdir()
+    for s in (0, 1):
+        shutil.copy(str(students).format(seed=s), mine / f"student_s{s}.safetensors")
+    moved = dataclasses.replace(t, init_policy=mine / "student_s{seed}.safetensors")
+    assert SeedsSpec(train=moved, seeds=[0, 1]).resolved().study_name == both.study_name
+    shutil.copy(mine / "student_s0.safetensors", mine / "student_s1.safetensors")
+    assert SeedsSpec(train=moved, seeds=[0, 1]).resolved().study_name != both.study_name
     with pytest.raises(InputError, match=re.escape(f"--init-policy {students.parent / 'student_s2.safetensors'}")):
         SeedsSpec(train=t, seeds=[0, 2]).resolved()

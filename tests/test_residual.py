@@ -4,6 +4,8 @@ wrapper is an env_wrapper that training and a model's record can name."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -215,6 +217,42 @@ FILTER = "piezohyd_gym.wrappers.TrackingErrorFilter"
 )
 def test_the_residual_base_takes_the_gains_of_the_track_trained_on(spec, track, wanted):
     assert base_gains_from(spec, track, "cfg") == wanted
+
+
+def test_a_track_file_is_named_by_the_shipped_track_of_its_content_or_its_absolute_path(tmp_path, monkeypatch):
+    from piezohyd_gym.package_data import shipped_config
+
+    monkeypatch.chdir(tmp_path)
+    Path("same.toml").write_bytes(shipped_config("track_deploy.toml").read_bytes())
+    Path("mine.toml").write_bytes(shipped_config("track_deploy.toml").read_bytes() + b"# mine\n")
+    assert base_gains_from({RES: {}}, "same.toml", "cfg") == {RES: {"track": "deploy"}}
+    assert base_gains_from({RES: {}}, "mine.toml", "cfg") == {RES: {"track": str(tmp_path / "mine.toml")}}
+    assert base_gains_from({RES: {"track": "deploy"}}, "same.toml", "cfg") == {RES: {"track": "deploy"}}
+    with pytest.raises(ValueError, match="track 'deploy' is not the track trained on"):
+        base_gains_from({RES: {"track": "deploy"}}, "mine.toml", "cfg")
+
+
+@pytest.mark.parametrize(
+    "spec, track, message",
+    [
+        (
+            {RES: {"bound": 0.25}},
+            None,
+            "cfg: ResidualOnClassical names no track for its base's gains: train with --track T, or give track: "
+            "in the config",
+        ),
+        (
+            {RES: {"track": "nope"}},
+            "deploy",
+            "cfg: ResidualOnClassical's track: unknown track 'nope'; shipped: ideal, deploy, legacy_v0 "
+            "(or a track file, *.toml)",
+        ),
+    ],
+)
+def test_a_residual_base_without_a_track_it_can_read_is_refused(spec, track, message):
+    with pytest.raises(ValueError) as e:
+        base_gains_from(spec, track, "cfg")
+    assert str(e.value) == message
 
 
 def test_a_config_naming_another_track_than_the_training_one_is_refused(tmp_path):

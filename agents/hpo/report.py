@@ -159,13 +159,15 @@ def _plot(study: Any, imp: dict[str, float] | None, imp_note: str, path: Path) -
     plt.close(fig)
 
 
-def write_report(study: Any, space: SearchSpace, out_dir: Path, name: str, train_flags: str = "") -> dict[str, Any]:
+def write_report(
+    study: Any, space: SearchSpace, out_dir: Path, name: str, train_flags: str = " --seeds 0-2"
+) -> dict[str, Any]:
     """``<name>.csv`` (all trials), ``<name>_best.yml`` (the best trial's config), ``<name>.png``.
 
     The best config is the base config with the best trial's values, its ``n_timesteps`` the
     base's (a full run; ``piezohyd train --total-timesteps`` sets another).  ``train_flags``:
-    the flags of ``piezohyd train`` the trials ran with beyond the config (``--track``, the
-    fine-tuning's start), written into the best config's "Train it" line.  Returns the
+    the flags of ``piezohyd train`` that train it as the trials ran (``--track``, the
+    fine-tuning's start, ``--seeds``), written into the best config's "Train it" line.  Returns the
     paths, the best trial (or ``None``) and the note on the importances.
     """
     S = states()
@@ -195,7 +197,7 @@ def write_report(study: Any, space: SearchSpace, out_dir: Path, name: str, train
             f"{study.user_attrs.get('trial_timesteps', '?')} steps{seeds_note(best)}.\n"
             f"Base config {display_path(space.base)} with the trial's values (and the study's --env-kwarg / --n-envs);\n"
             "n_timesteps is the base's (the full run).\n"
-            f"Train it: piezohyd train --algo {space.algo} --config {files['best']}{train_flags} --seeds 0-2"
+            f"Train it: piezohyd train --algo {space.algo} --config {files['best']}{train_flags}"
         )
         atomic_write_text(files["best"], config_yaml(mapping, header))
     imp, note = _importances(study)

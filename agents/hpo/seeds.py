@@ -152,6 +152,19 @@ class SeedsSpec:
         )
 
 
+def _start_identity(a: Any, t: Any, seeds: Sequence[int]) -> dict[str, Any]:
+    """The track (its digest) and the fine-tuning start (each seed's file content, the warm-up and
+    the anchor) that the seeds train from; ``None`` for each that is not given."""
+    init = None
+    if t.init_policy is not None:
+        from piezohyd_gym.agents.rl.finetune import init_record
+        from piezohyd_gym.agents.rl.train import seed_path
+
+        files = [init_record(seed_path(t.init_policy, s))["sha256"] for s in sorted(seeds)]
+        init = [files, a.actor_warmup_steps, a.anchor_alpha]
+    return {"track": None if a.track is None else load_track(a.track).digest, "init_policy": init}
+
+
 def _seeds_study_name(a: Any, seeds: Sequence[int], t: Any) -> str:
     """``<algo>_seeds_<hash>``: the same training arguments give the same study on every machine."""
     ident = {
@@ -164,14 +177,8 @@ def _seeds_study_name(a: Any, seeds: Sequence[int], t: Any) -> str:
         "checkpoint_freq": a.checkpoint_freq,
         "seeds": sorted(seeds),
     }
-    if a.track is not None:  # absent otherwise, as the next: the names of the studies made before stay
-        ident["track"] = load_track(a.track).digest
-    if t.init_policy is not None:  # absent otherwise: the names of the studies made before it stay
-        from piezohyd_gym.agents.rl.finetune import init_record
-        from piezohyd_gym.agents.rl.train import seed_path
-
-        files = [init_record(seed_path(t.init_policy, s))["sha256"] for s in sorted(seeds)]
-        ident["init_policy"] = [files, a.actor_warmup_steps, a.anchor_alpha]
+    # absent when None: the names of the studies made before these keys stay
+    ident.update({k: v for k, v in _start_identity(a, t, seeds).items() if v is not None})
     digest = hashlib.sha1(json.dumps(ident, sort_keys=True, default=str).encode()).hexdigest()[:10]
     return f"{a.algo}_seeds_{digest}"
 
@@ -268,7 +275,9 @@ def _open_seeds_study(spec: SeedsSpec):
             "algo": a.algo,
             "seeds": list(spec.seeds),
             "metric": "settled RMSE of the final evaluation (not optimized)",
+            **_start_identity(a, spec.train, spec.seeds),
         },
+        older={"track": None, "init_policy": None},
     )
     return study, storage
 

@@ -389,6 +389,9 @@ class _TuneObjective:
         except optuna.TrialPruned:
             _drop_checkpoints(run_dir)
             raise
+        except InputError:  # a refusal (a ValueError too) is the user's to read, not a pruned trial
+            _drop_checkpoints(run_dir)
+            raise
         except (AssertionError, ValueError) as exc:  # as rl-baselines3-zoo: a configuration that gives NaNs
             trial.set_user_attr("error", f"{type(exc).__name__}: {exc}"[:500])
             _drop_checkpoints(run_dir)
@@ -472,6 +475,18 @@ def _tune_setup(spec: TuneSpec):
     base_env = {**_track_kwargs(spec), **(space.mapping({}).get("env_kwargs") or {})}
     check_env_kwargs(base_env, spec.env_kwargs, str(space.base))
     settle = settle_steps({**base_env, **spec.env_kwargs})
+    if spec.init_policy is not None:  # each trial seed's student fits the base config: before any trial
+        from piezohyd_gym.agents.rl.finetune import check_start
+        from piezohyd_gym.agents.rl.train import seed_path
+        from piezohyd_gym.agents.rl.zoo_config import config_from_mapping
+
+        try:
+            cfg = config_from_mapping(space.mapping({}, total), spec.algo, space.base)
+        except ValueError as exc:
+            raise InputError(f"--search {spec.search}: {exc}") from None
+        cfg = rl_train.residual_on_track(cfg, spec.track, space.base)
+        for s in range(spec.seed, spec.seed + spec.trial_seeds):
+            check_start(cfg, seed_path(spec.init_policy, s), f"--search {spec.search} (base {space.base})")
     return space, total, eval_freq, settle
 
 
@@ -611,11 +626,14 @@ def tune(spec: TuneSpec, pruner: Any = None, sampler: Any = None) -> dict[str, A
 
 
 def _train_flags(spec: TuneSpec) -> str:
-    """The flags of ``piezohyd train`` that the trials ran with beyond their config."""
+    """The flags of ``piezohyd train`` that train the best config as the trials ran: ``--track``,
+    the fine-tuning's start (on the trial seeds, whose students exist), ``--seeds``."""
     import shlex
 
     flags = [] if spec.track is None else ["--track", str(spec.track)]
+    seeds = "0-2"
     if spec.init_policy is not None:
         flags += ["--init-policy", str(spec.init_policy)]
         flags += ["--actor-warmup-steps", str(spec.actor_warmup_steps), "--anchor-alpha", str(spec.anchor_alpha)]
-    return "".join(f" {shlex.quote(f)}" for f in flags)
+        seeds = f"{spec.seed}-{spec.seed + spec.trial_seeds - 1}"  # the seeds with a student ({seed})
+    return "".join(f" {shlex.quote(f)}" for f in [*flags, "--seeds", seeds])

@@ -381,7 +381,11 @@ def run_dagger(a: DaggerArgs, log=print) -> DaggerResult:
         if {**old, "rounds": a.rounds} != spec:
             raise InputError(f"{folder}: holds a run with other arguments ({spec_file}); name another --run-dir")
     atomic_write_text(spec_file, json.dumps(spec, indent=2) + "\n")
-    env_wrapper = student_wrapper(a.history, not a.no_error_filter, not a.increments, a.residual_bound, track.name)
+    from piezohyd_gym.agents.rl.residual import track_reference  # a track file: its absolute path
+
+    env_wrapper = student_wrapper(
+        a.history, not a.no_error_filter, not a.increments, a.residual_bound, track_reference(a.track)
+    )
     wrap = vector_env_wrapper(env_wrapper) if env_wrapper else None
     rng = np.random.default_rng([a.seed, 26])
     torch.manual_seed(a.seed)

@@ -32,7 +32,15 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from piezohyd_gym.errors import InputError
 
-__all__ = ["FINETUNE_ALGOS", "init_record", "init_actor", "anchor_actor", "ActorWarmup", "check_normalize"]
+__all__ = [
+    "FINETUNE_ALGOS",
+    "init_record",
+    "init_actor",
+    "anchor_actor",
+    "ActorWarmup",
+    "check_normalize",
+    "check_start",
+]
 
 #: the algorithms whose actor a model file can start (deterministic actors of one layout)
 FINETUNE_ALGOS = ("td3",)
@@ -53,20 +61,13 @@ def check_normalize(normalize: dict | None, path: Path, where: str) -> None:
         raise InputError(f"{where}: --init-policy {path} sees raw observations; the config must not normalize")
 
 
-def init_actor(model: Any, env: Any, path: Path, algo: str, env_wrapper: Any, where: str) -> None:
-    """Load the actor of the safe model file ``path`` into the fresh ``model`` (its ``actor`` and
-    ``actor_target``) and its observation statistics into ``env`` (a VecNormalize, frozen).  A file of another algorithm,
-    env wrapper, observation or action space or network layout raises ``InputError`` naming
-    both sides."""
-    from piezohyd_gym.agents.rl.policy_file import load_policy
+def _check_algo_and_wrapper(loaded: Any, path: Path, algo: str, env_wrapper: Any, where: str) -> None:
     from piezohyd_gym.agents.rl.zoo_config import env_wrapper_spec
 
-    path = Path(path)
     if algo not in FINETUNE_ALGOS:
         raise InputError(
             f"--init-policy starts a {' or '.join(a.upper() for a in FINETUNE_ALGOS)} actor, not {algo.upper()}"
         )
-    loaded = load_policy(path)
     if loaded.algo != algo:
         raise InputError(f"--init-policy {path}: a {loaded.algo.upper()} model, not {algo.upper()}")
     ours = env_wrapper_spec(env_wrapper, where)
@@ -75,6 +76,31 @@ def init_actor(model: Any, env: Any, path: Path, algo: str, env_wrapper: Any, wh
             f"--init-policy {path}: its env_wrapper {loaded.env_wrapper!r} differs from the config's {ours!r} "
             "(the actor must see the observations it was fitted on)"
         )
+
+
+def check_start(cfg: Any, path: Path, where: str) -> None:
+    """What can be checked of a fine-tuning's start before any env or model is built: the
+    config's algorithm, ``normalize`` and ``env_wrapper`` (``cfg``, an
+    :class:`~piezohyd_gym.agents.rl.zoo_config.AlgoConfig` with its track filled in) against the
+    file ``path``; ``InputError`` naming both (the spaces and the layout are checked by
+    :func:`init_actor`)."""
+    from piezohyd_gym.agents.rl.policy_file import load_policy
+
+    path = Path(path)
+    check_normalize(cfg.normalize, path, where)
+    _check_algo_and_wrapper(load_policy(path), path, cfg.algo, cfg.env_wrapper, f"{where}: env_wrapper")
+
+
+def init_actor(model: Any, env: Any, path: Path, algo: str, env_wrapper: Any, where: str) -> None:
+    """Load the actor of the safe model file ``path`` into the fresh ``model`` (its ``actor`` and
+    ``actor_target``) and its observation statistics into ``env`` (a VecNormalize, frozen).  A file of another algorithm,
+    env wrapper, observation or action space or network layout raises ``InputError`` naming
+    both sides."""
+    from piezohyd_gym.agents.rl.policy_file import load_policy
+
+    path = Path(path)
+    loaded = load_policy(path)
+    _check_algo_and_wrapper(loaded, path, algo, env_wrapper, where)
     for name in ("observation_space", "action_space"):
         theirs, mine = getattr(loaded.policy, name), getattr(model.policy, name)
         if theirs.shape != mine.shape or not (

@@ -35,7 +35,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import VectorEnv, VectorWrapper
 
-__all__ = ["ResidualOnClassical", "ResidualOnClassicalVector", "BASES", "base_gains_from"]
+__all__ = ["ResidualOnClassical", "ResidualOnClassicalVector", "BASES", "base_gains_from", "track_reference"]
 
 #: the classical controllers a residual policy can correct (rows of the benchmark)
 BASES = ("feedforward_pi", "inverse_ff_pi", "inverse_ff_dob")
@@ -67,13 +67,30 @@ def _base_controller(env: Any, base: str, track: str, where: str):
 WRAPPER_NAME = "piezohyd_gym.agents.rl.residual.ResidualOnClassical"
 
 
-def base_gains_from(spec: Any, track: str, where: str) -> Any:
+def track_reference(track: str) -> str:
+    """How a model record names ``track`` (a name or a track file): the shipped track's name when
+    the content is a shipped track's, else the file's absolute path (a record read from another
+    folder still finds it)."""
+    from pathlib import Path
+
+    from piezohyd_gym.agents.evaluation.tracks import TRACKS, load_track
+
+    digest = load_track(track).digest
+    for name in TRACKS:
+        if load_track(name).digest == digest:
+            return name
+    return str(Path(track).resolve())
+
+
+def base_gains_from(spec: Any, track: str | None, where: str) -> Any:
     """An ``env_wrapper`` value (stored form, :func:`~piezohyd_gym.agents.rl.zoo_config.env_wrapper_spec`)
     whose :class:`ResidualOnClassical` takes its base controller's gains from ``track``, the
-    track trained on: a wrapper without ``track`` gets it; one naming another track (by its
-    content) raises ``ValueError`` naming both, since a base tuned for one track would be
-    trained on and scored with another's."""
+    track trained on (``None``: ``PiezoHydraulic-v0``, no track): a wrapper without ``track``
+    gets :func:`track_reference`'s name for it; one naming another track (by its content)
+    raises ``ValueError`` naming both, since a base tuned for one track would be trained on and
+    scored with another's; without a training track the wrapper must name one."""
     from piezohyd_gym.agents.evaluation.tracks import load_track
+    from piezohyd_gym.errors import InputError
 
     if spec is None:
         return None
@@ -85,12 +102,22 @@ def base_gains_from(spec: Any, track: str, where: str) -> Any:
         if isinstance(item, dict) and next(iter(item)) == WRAPPER_NAME:
             kwargs = dict(next(iter(item.values())))
             if "track" not in kwargs:
-                kwargs["track"] = str(track)
-            elif load_track(kwargs["track"]).digest != load_track(track).digest:
-                raise ValueError(
-                    f"{where}: ResidualOnClassical's track {kwargs['track']!r} is not the track trained on "
-                    f"({track!r}); leave track out of the config to take the training track's gains"
-                )
+                if track is None:
+                    raise ValueError(
+                        f"{where}: ResidualOnClassical names no track for its base's gains: train with --track T, "
+                        "or give track: in the config"
+                    )
+                kwargs["track"] = track_reference(track)
+            elif track is not None:
+                try:
+                    mine = load_track(kwargs["track"]).digest
+                except InputError as exc:
+                    raise ValueError(f"{where}: ResidualOnClassical's track: {exc}") from None
+                if mine != load_track(track).digest:
+                    raise ValueError(
+                        f"{where}: ResidualOnClassical's track {kwargs['track']!r} is not the track trained on "
+                        f"({track!r}); leave track out of the config to take the training track's gains"
+                    )
             item = {WRAPPER_NAME: kwargs}
         out.append(item)
     return out if isinstance(spec, list) else out[0]

@@ -167,7 +167,7 @@ def seed_path(path: str | Path, seed: int) -> Path:
     return Path(str(path).replace("{seed}", str(int(seed))))
 
 
-def _residual_on_track(cfg: AlgoConfig, track: str, config: Path) -> AlgoConfig:
+def residual_on_track(cfg: AlgoConfig, track: str | None, config: Path) -> AlgoConfig:
     """``cfg`` whose residual wrapper's base takes ``track``'s gains
     (:func:`~piezohyd_gym.agents.rl.residual.base_gains_from`); a config naming another track is
     an ``InputError``."""
@@ -534,17 +534,15 @@ def train(
         write_evaluations,
     )
 
-    cfg = load_config(a.config, a.algo)
-    if a.track is not None:
-        cfg = _residual_on_track(cfg, a.track, a.config)
+    cfg = residual_on_track(load_config(a.config, a.algo), a.track, a.config)
     total = int(a.total_timesteps if a.total_timesteps is not None else cfg.n_timesteps)
     if total < 1:  # (--total-timesteps is >= 1 by its flag) an untrained model would replace the last one
         raise InputError(f"--config {a.config}: n_timesteps must be >= 1, got {total}")
     n_envs = int(a.n_envs if a.n_envs is not None else cfg.n_envs)
     if a.init_policy is not None:
-        from piezohyd_gym.agents.rl.finetune import check_normalize
+        from piezohyd_gym.agents.rl.finetune import check_start
 
-        check_normalize(cfg.normalize, a.init_policy, f"--config {a.config}")
+        check_start(cfg, a.init_policy, f"--config {a.config}")
     # training and its model selection never see a track's frozen test episodes
     check_not_test_seeds(a.seed, n_envs, f"--seed {a.seed} (the {n_envs} training envs are seeded seed + i)")
     check_not_test_seeds(a.eval_seed, a.n_eval_episodes, "the evaluation episodes (eval_seed)")
