@@ -8,6 +8,8 @@
 # the full budget of the shipped runs, 2e5 steps, and is scored on the training-time evaluation
 # episodes (seeds 1000000+). The warm-up and the anchor are flags of the run, fixed in the study
 # (recorded with the students' SHA-256 in its attributes). The format: configs/ppo_search.yml.
+# Result (97 min, 2 workers): trial 2, learning rate 6.4e-5 and noise 0.057, 0.1178 against the
+# baseline's 0.1487 -> configs/td3_finetune_tuned.yml (docs/design/learned-controllers.md).
 base: td3_finetune.yml
 n_timesteps: 200000
 fixed: {}

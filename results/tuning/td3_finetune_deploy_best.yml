@@ -2,7 +2,7 @@
 # settled RMSE 0.1178 on the training-time evaluation episodes after 200000 steps (mean of seeds 0, 1: 0.1176, 0.118; sd 0.00029).
 # Base config configs/td3_finetune.yml with the trial's values (and the study's --env-kwarg / --n-envs);
 # n_timesteps is the base's (the full run).
-# Train it: piezohyd train --algo td3 --config results/tuning/td3_finetune_deploy_best.yml --seeds 0-2
+# Train it: piezohyd train --algo td3 --config results/tuning/td3_finetune_deploy_best.yml --track deploy --init-policy 'results/models/deploy/td3_dagger_res_s{seed}.safetensors' --actor-warmup-steps 50000 --anchor-alpha 2.5 --seeds 0-1
 PiezoHydraulic-v0:
   n_timesteps: 200000.0
   policy: MlpPolicy
